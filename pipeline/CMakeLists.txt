@@ -1,0 +1,11 @@
+# The file-format layer: what a real microscope rig reads and writes (images, clouds, JSON).
+# Every layer uses it; it depends on nothing of the project. Rule 1: nothing here uses sim.
+add_library(twin_io
+  io/files.cpp
+  io/images.cpp
+  io/ply.cpp
+)
+add_library(twin::io ALIAS twin_io)
+target_include_directories(twin_io PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(twin_io PUBLIC opencv_core opencv_imgcodecs Eigen3::Eigen nlohmann_json::nlohmann_json
+                              PRIVATE fmt::fmt)

@@ -1,0 +1,77 @@
+#include "pipeline/io/files.hpp"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cerrno>
+#include <cstring>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+
+namespace twin::io {
+namespace {
+
+std::string TempName(const std::filesystem::path& path) {
+  static std::atomic<unsigned> counter{0};
+  return fmt::format("{}.tmp.{}.{}", path.string(), static_cast<long>(::getpid()), counter++);
+}
+
+}  // namespace
+
+void WriteFileAtomic(const std::filesystem::path& path, std::string_view bytes) {
+  const std::string tmp = TempName(path);
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) {
+    throw InputError(fmt::format("cannot write '{}': {}", path.string(), std::strerror(errno)));
+  }
+  size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      const int err = errno;
+      ::close(fd);
+      ::unlink(tmp.c_str());
+      throw InputError(fmt::format("cannot write '{}': {}", path.string(), std::strerror(err)));
+    }
+    done += static_cast<size_t>(n);
+  }
+  if (::fsync(fd) != 0 || ::close(fd) != 0) {
+    const int err = errno;
+    ::unlink(tmp.c_str());
+    throw InputError(fmt::format("cannot write '{}': {}", path.string(), std::strerror(err)));
+  }
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    const int err = errno;
+    ::unlink(tmp.c_str());
+    throw InputError(fmt::format("cannot write '{}': {}", path.string(), std::strerror(err)));
+  }
+}
+
+void WriteJsonAtomic(const std::filesystem::path& path, const nlohmann::json& value) {
+  WriteFileAtomic(path, value.dump(2) + "\n");
+}
+
+std::string ReadFile(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(fmt::format("cannot read '{}': no such file or not readable", path.string()));
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+nlohmann::json ReadJson(const std::filesystem::path& path) {
+  const std::string text = ReadFile(path);
+  try {
+    return nlohmann::json::parse(text);
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(fmt::format("'{}' is not valid JSON: {}", path.string(), e.what()));
+  }
+}
+
+}  // namespace twin::io

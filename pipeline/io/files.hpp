@@ -1,0 +1,26 @@
+// Atomic file output: a reader never sees a half-written file, and an interrupted run leaves
+// either the old file or the new one.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <string_view>
+
+#include <nlohmann/json_fwd.hpp>
+
+namespace twin::io {
+
+// Writes `bytes` to a temporary file next to `path`, flushes it, then renames it over `path`.
+// Throws InputError naming `path` when the directory is not writable.
+void WriteFileAtomic(const std::filesystem::path& path, std::string_view bytes);
+
+// Pretty-printed JSON, written atomically.
+void WriteJsonAtomic(const std::filesystem::path& path, const nlohmann::json& value);
+
+// Reads a whole file; throws InputError naming `path` if it cannot be read.
+std::string ReadFile(const std::filesystem::path& path);
+
+// Reads and parses a JSON file; throws InputError naming `path` on I/O or parse errors.
+nlohmann::json ReadJson(const std::filesystem::path& path);
+
+}  // namespace twin::io

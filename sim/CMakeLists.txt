@@ -1,0 +1,21 @@
+# The twin: rig and camera models, scenes, procedural objects, the Embree renderer.
+file(READ ${PROJECT_SOURCE_DIR}/scenes/default.yaml TWIN_DEFAULT_SCENE_TEXT)
+configure_file(default_scene.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp @ONLY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/scenes/default.yaml)
+
+add_library(twin_sim
+  camera.cpp
+  rig.cpp
+  params.cpp
+  scene.cpp
+  mesh.cpp
+  objects.cpp
+  embree_renderer.cpp
+  frame_io.cpp
+  ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp
+)
+add_library(twin::sim ALIAS twin_sim)
+target_include_directories(twin_sim PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(twin_sim
+  PUBLIC twin::io Eigen3::Eigen opencv_core yaml-cpp
+  PRIVATE embree assimp::assimp TBB::tbb fmt::fmt opencv_imgcodecs)

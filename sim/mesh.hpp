@@ -1,0 +1,53 @@
+// Triangle meshes and their materials. Frame: the object's own frame, millimetres.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+namespace twin::sim {
+
+// How the albedo is made. Procedural textures are functions of the object-frame point (x, y) in
+// mm, so they need no UVs and have exact edges; kImage samples `image` bilinearly at the UVs.
+enum class TextureKind { kConstant, kChecker, kSpeckle, kImage };
+
+struct Material {
+  TextureKind texture = TextureKind::kConstant;
+  Eigen::Vector3f albedo{0.8f, 0.8f, 0.8f};        // linear RGB in [0,1]; the colour for kConstant
+  Eigen::Vector3f albedo_dark{0.05f, 0.05f, 0.05f};  // kChecker's dark squares, kSpeckle's dark end
+  double checker_square_mm = 1.0;
+  Eigen::Vector2d checker_origin_mm{0, 0};  // a corner of the square grid
+  Eigen::Vector2d checker_extent_mm{0, 0};  // half-size of the checkered area; outside: albedo
+  double speckle_size_mm = 0.25;            // finest feature of the speckle
+  uint64_t texture_seed = 0;
+  cv::Mat image;        // CV_8UC3 BGR for kImage; v = 0 is the image's top row
+  double specular = 0.0;   // Blinn-Phong weight
+  double shininess = 40.0;
+  // Labels: a label image (CV_8U, nearest sampling at the UVs) wins over per-face labels,
+  // which win over the constant.
+  uint8_t label = 0;
+  cv::Mat label_image;
+  bool skull_standin_labels = false;  // MakeDome's suture layout, darker along the sutures
+};
+
+struct TriangleMesh {
+  std::vector<Eigen::Vector3f> vertices_mm;
+  std::vector<Eigen::Vector3i> faces;        // counter-clockwise seen from outside
+  std::vector<Eigen::Vector3f> normals;      // per vertex, or empty (flat shading)
+  std::vector<Eigen::Vector2f> uvs;          // per vertex, or empty
+  std::vector<uint8_t> face_labels;          // per face, or empty
+  Material material;
+};
+
+// Throws InputError naming `name` for an empty mesh, NaN/Inf vertices, out-of-range indices, or
+// only degenerate faces. Degenerate faces among good ones are dropped; returns how many.
+size_t ValidateMesh(TriangleMesh* mesh, const std::string& name);
+
+// Loads PLY/STL/OBJ/glTF with assimp, merged into one mesh, scaled by `scale_to_mm`.
+TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm);
+
+}  // namespace twin::sim

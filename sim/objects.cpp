@@ -1,0 +1,191 @@
+#include "sim/objects.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+#include "sim/random.hpp"
+
+namespace twin::sim {
+namespace {
+
+constexpr double kSutureHalfWidthMm = 0.08;
+constexpr double kLambdaYMm = -4.2;  // bregma-lambda distance of DESIGN.md
+
+enum Label : uint8_t {
+  kUndefined = 0,
+  kInterfrontal = 1,
+  kSagittal = 2,
+  kCoronal = 3,
+  kLambdoid = 4,
+  kLeftParietal = 5,
+  kRightParietal = 6,
+};
+
+// Suture curves of the stand-in: coronal and lambdoid bend rostrally with |x|.
+double CoronalY(double x) { return 0.08 * x * x; }
+double LambdoidY(double x) { return kLambdaYMm + 0.10 * x * x; }
+
+uint8_t SkullStandInLabel(double x, double y) {
+  const double w = kSutureHalfWidthMm;
+  if (std::abs(y - CoronalY(x)) < w) return kCoronal;
+  if (std::abs(y - LambdoidY(x)) < w) return kLambdoid;
+  if (std::abs(x) < w) {
+    if (y > CoronalY(x)) return kInterfrontal;
+    if (y > LambdoidY(x)) return kSagittal;
+    return kUndefined;
+  }
+  if (y < CoronalY(x) && y > LambdoidY(x)) return x < 0 ? kLeftParietal : kRightParietal;
+  return kUndefined;
+}
+
+double Smooth(double t) { return t * t * (3 - 2 * t); }
+
+float LatticeValue(int64_t i, int64_t j, uint64_t seed, uint64_t octave) {
+  const uint64_t key = HashKey(seed, octave, Stream::kTexture, static_cast<uint64_t>(i),
+                               static_cast<uint64_t>(j));
+  return static_cast<float>(ToUnit(key));
+}
+
+float ValueNoise(double x, double y, uint64_t seed, uint64_t octave) {
+  const double fx = std::floor(x), fy = std::floor(y);
+  const auto i = static_cast<int64_t>(fx), j = static_cast<int64_t>(fy);
+  const double tx = Smooth(x - fx), ty = Smooth(y - fy);
+  const float a = LatticeValue(i, j, seed, octave), b = LatticeValue(i + 1, j, seed, octave);
+  const float c = LatticeValue(i, j + 1, seed, octave), d = LatticeValue(i + 1, j + 1, seed, octave);
+  return static_cast<float>((a + (b - a) * tx) * (1 - ty) + (c + (d - c) * tx) * ty);
+}
+
+template <typename T>
+T SampleNearest(const cv::Mat& img, const Eigen::Vector2f& uv) {
+  const int x = std::clamp(static_cast<int>(std::floor(uv.x() * img.cols)), 0, img.cols - 1);
+  const int y = std::clamp(static_cast<int>(std::floor(uv.y() * img.rows)), 0, img.rows - 1);
+  return img.at<T>(y, x);
+}
+
+Eigen::Vector3f SampleBilinear(const cv::Mat& img, const Eigen::Vector2f& uv) {
+  // Texel centres at (i + 0.5) / size, clamped at the border.
+  const double x = uv.x() * img.cols - 0.5, y = uv.y() * img.rows - 0.5;
+  const int x0 = static_cast<int>(std::floor(x)), y0 = static_cast<int>(std::floor(y));
+  const double tx = x - x0, ty = y - y0;
+  Eigen::Vector3f out = Eigen::Vector3f::Zero();
+  for (int dy = 0; dy <= 1; ++dy) {
+    for (int dx = 0; dx <= 1; ++dx) {
+      const int xi = std::clamp(x0 + dx, 0, img.cols - 1), yi = std::clamp(y0 + dy, 0, img.rows - 1);
+      const cv::Vec3b bgr = img.at<cv::Vec3b>(yi, xi);
+      const auto w = static_cast<float>((dx ? tx : 1 - tx) * (dy ? ty : 1 - ty));
+      out += w * Eigen::Vector3f(bgr[2], bgr[1], bgr[0]) / 255.0f;
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+TriangleMesh MakeRectangle(double width_mm, double height_mm) {
+  TriangleMesh m;
+  const auto w = static_cast<float>(width_mm / 2), h = static_cast<float>(height_mm / 2);
+  m.vertices_mm = {{-w, -h, 0}, {w, -h, 0}, {w, h, 0}, {-w, h, 0}};
+  m.normals.assign(4, Eigen::Vector3f(0, 0, 1));
+  m.uvs = {{0, 1}, {1, 1}, {1, 0}, {0, 0}};
+  m.faces = {{0, 1, 2}, {0, 2, 3}};
+  return m;
+}
+
+TriangleMesh MakeCheckerboard(int cols, int rows, double square_mm, double margin_mm) {
+  TriangleMesh m = MakeRectangle(cols * square_mm + 2 * margin_mm, rows * square_mm + 2 * margin_mm);
+  m.material.texture = TextureKind::kChecker;
+  m.material.checker_square_mm = square_mm;
+  m.material.checker_origin_mm = {-cols * square_mm / 2, -rows * square_mm / 2};
+  m.material.checker_extent_mm = {cols * square_mm / 2, rows * square_mm / 2};
+  m.material.albedo = {0.9f, 0.9f, 0.9f};
+  m.material.albedo_dark = {0.05f, 0.05f, 0.05f};
+  return m;
+}
+
+std::vector<Eigen::Vector3d> CheckerboardCorners(int cols, int rows, double square_mm) {
+  std::vector<Eigen::Vector3d> out;
+  for (int j = 0; j < rows - 1; ++j) {
+    for (int i = 0; i < cols - 1; ++i) {
+      out.emplace_back((i + 1 - cols / 2.0) * square_mm, (j + 1 - rows / 2.0) * square_mm, 0);
+    }
+  }
+  return out;
+}
+
+TriangleMesh MakeDome(double a, double b, double h, int rings) {
+  TriangleMesh m;
+  const int segments = 4 * rings;
+  auto add = [&](double rho, double theta) {
+    const double x = a * rho * std::cos(theta), y = b * rho * std::sin(theta);
+    const double z = h * (1 - rho * rho);
+    m.vertices_mm.emplace_back(static_cast<float>(x), static_cast<float>(y), static_cast<float>(z));
+    const Eigen::Vector3d n(2 * h * x / (a * a), 2 * h * y / (b * b), 1);
+    m.normals.push_back(n.normalized().cast<float>());
+  };
+  add(0, 0);
+  for (int r = 1; r <= rings; ++r) {
+    for (int s = 0; s < segments; ++s) add(static_cast<double>(r) / rings, 2 * std::numbers::pi * s / segments);
+  }
+  auto idx = [&](int r, int s) { return r == 0 ? 0 : 1 + (r - 1) * segments + (s % segments); };
+  for (int s = 0; s < segments; ++s) m.faces.emplace_back(0, idx(1, s), idx(1, s + 1));
+  for (int r = 1; r < rings; ++r) {
+    for (int s = 0; s < segments; ++s) {
+      m.faces.emplace_back(idx(r, s), idx(r + 1, s), idx(r + 1, s + 1));
+      m.faces.emplace_back(idx(r, s), idx(r + 1, s + 1), idx(r, s + 1));
+    }
+  }
+  m.material.skull_standin_labels = true;
+  return m;
+}
+
+float SpeckleNoise(double x, double y, double size_mm, uint64_t seed) {
+  // Three octaves from size to 4x size; the finest carries the most weight for matching.
+  float v = 0;
+  constexpr float kWeights[3] = {0.5f, 0.3f, 0.2f};
+  double cell = size_mm;
+  for (int o = 0; o < 3; ++o, cell *= 2) v += kWeights[o] * ValueNoise(x / cell, y / cell, seed, o);
+  return v;
+}
+
+Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p, const Eigen::Vector2f& uv) {
+  Eigen::Vector3f c = m.albedo;
+  switch (m.texture) {
+    case TextureKind::kConstant:
+      break;
+    case TextureKind::kChecker: {
+      const double dx = p.x() - m.checker_origin_mm.x(), dy = p.y() - m.checker_origin_mm.y();
+      const bool inside = std::abs(p.x()) < m.checker_extent_mm.x() && std::abs(p.y()) < m.checker_extent_mm.y();
+      if (inside) {
+        const auto i = static_cast<int64_t>(std::floor(dx / m.checker_square_mm));
+        const auto j = static_cast<int64_t>(std::floor(dy / m.checker_square_mm));
+        if (((i + j) & 1) == 0) c = m.albedo_dark;
+      }
+      break;
+    }
+    case TextureKind::kSpeckle: {
+      const float n = SpeckleNoise(p.x(), p.y(), m.speckle_size_mm, m.texture_seed);
+      // Stretch the noise's narrow middle-heavy distribution for contrast.
+      const float t = std::clamp((n - 0.5f) * 2.2f + 0.5f, 0.0f, 1.0f);
+      c = m.albedo_dark + t * (m.albedo - m.albedo_dark);
+      break;
+    }
+    case TextureKind::kImage:
+      c = SampleBilinear(m.image, uv);
+      break;
+  }
+  if (m.skull_standin_labels) {
+    const uint8_t l = SkullStandInLabel(p.x(), p.y());
+    if (l >= kInterfrontal && l <= kLambdoid) c *= 0.55f;  // sutures: darker grooves
+  }
+  return c;
+}
+
+uint8_t EvalLabel(const Material& m, const Eigen::Vector3d& p, const Eigen::Vector2f& uv, int face_label) {
+  if (!m.label_image.empty()) return SampleNearest<uint8_t>(m.label_image, uv);
+  if (face_label >= 0) return static_cast<uint8_t>(face_label);
+  if (m.skull_standin_labels) return SkullStandInLabel(p.x(), p.y());
+  return m.label;
+}
+
+}  // namespace twin::sim

@@ -1,0 +1,309 @@
+#include "sim/scene.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <opencv2/imgcodecs.hpp>
+#include <set>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+#include "sim/objects.hpp"
+#include "sim/params.hpp"
+#include "sim/random.hpp"
+
+namespace twin::sim {
+namespace {
+
+constexpr double kDegToRad = std::numbers::pi / 180.0;
+
+Eigen::Vector3f ReadColor(const Params& p, const std::string& key, const Eigen::Vector3f& def) {
+  const Eigen::Vector3d c = p.GetVec3(key, def.cast<double>());
+  for (int i = 0; i < 3; ++i) p.CheckRange(key, c[i], 0.0, 1.0);
+  return c.cast<float>();
+}
+
+Distortion ReadDistortion(const Params& p, const Distortion& def) {
+  Distortion d;
+  d.k1 = p.GetDouble("k1", def.k1);
+  d.k2 = p.GetDouble("k2", def.k2);
+  d.k3 = p.GetDouble("k3", def.k3);
+  d.p1 = p.GetDouble("p1", def.p1);
+  d.p2 = p.GetDouble("p2", def.p2);
+  return d;
+}
+
+RigOptions ReadRig(const Params& p) {
+  RigOptions r;
+  r.baseline_mm = p.GetOptionalDouble("baseline_mm");
+  r.convergence_distance_mm = p.GetOptionalDouble("convergence_distance_mm");
+  r.convergence_half_angle_deg = p.GetDouble("convergence_half_angle_deg", r.convergence_half_angle_deg);
+  const Params lens = p.Child("lens");
+  r.lens.focal_length_mm = lens.GetDouble("focal_length_mm", r.lens.focal_length_mm);
+  r.lens.magnification = lens.GetDouble("magnification", r.lens.magnification);
+  r.lens.f_number = lens.GetDouble("f_number", r.lens.f_number);
+  const Params sensor = p.Child("sensor");
+  r.sensor.width_px = sensor.GetInt("width_px", r.sensor.width_px);
+  r.sensor.height_px = sensor.GetInt("height_px", r.sensor.height_px);
+  r.sensor.pixel_pitch_um = sensor.GetDouble("pixel_pitch_um", r.sensor.pixel_pitch_um);
+  r.sensor.binning = sensor.GetInt("binning", r.sensor.binning);
+  if (sensor.Has("principal_point_px")) {
+    const std::vector<double> pp = sensor.GetDoubles("principal_point_px", {}, 2);
+    r.sensor.principal_point_px = Eigen::Vector2d(pp[0], pp[1]);
+  }
+  r.distortion_left = ReadDistortion(p.Child("distortion"), Distortion{});
+  r.distortion_right = p.Has("distortion_right") ? ReadDistortion(p.Child("distortion_right"), r.distortion_left)
+                                                 : r.distortion_left;
+  const Params defocus = p.Child("defocus");
+  r.defocus.enabled = defocus.GetBool("enabled", r.defocus.enabled);
+  r.defocus.focus_distance_mm = defocus.GetOptionalDouble("focus_distance_mm");
+  const Params noise = p.Child("noise");
+  r.noise.enabled = noise.GetBool("enabled", r.noise.enabled);
+  r.noise.full_well_e = noise.GetDouble("full_well_e", r.noise.full_well_e);
+  r.noise.read_noise_e = noise.GetDouble("read_noise_e", r.noise.read_noise_e);
+  // Range errors name the file too.
+  try {
+    r.Check();
+  } catch (const InputError& e) {
+    throw InputError(fmt::format("{}: {}", p.file(), e.what()));
+  }
+  return r;
+}
+
+Eigen::Isometry3d ReadPose(const Params& p) {
+  const Eigen::Vector3d t = p.GetVec3("translation_mm", Eigen::Vector3d::Zero());
+  const Eigen::Vector3d r = p.GetVec3("rotation_deg", Eigen::Vector3d::Zero()) * kDegToRad;
+  Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
+  // Extrinsic x, then y, then z.
+  pose.linear() = (Eigen::AngleAxisd(r.z(), Eigen::Vector3d::UnitZ()) *
+                   Eigen::AngleAxisd(r.y(), Eigen::Vector3d::UnitY()) *
+                   Eigen::AngleAxisd(r.x(), Eigen::Vector3d::UnitX()))
+                      .toRotationMatrix();
+  pose.translation() = t;
+  return pose;
+}
+
+cv::Mat ReadImageFile(const Params& p, const std::string& key, const std::filesystem::path& base, int flags) {
+  std::filesystem::path path = p.RequireString(key);
+  if (path.is_relative()) path = base / path;
+  if (!std::filesystem::exists(path)) p.Fail(key, fmt::format("names '{}', which does not exist", path.string()));
+  cv::Mat img = cv::imread(path.string(), flags);
+  if (img.empty()) p.Fail(key, fmt::format("names '{}', which is not a readable image", path.string()));
+  return img;
+}
+
+void ReadMaterial(const Params& p, const std::filesystem::path& base, Material* m) {
+  const std::string tex = p.GetString("texture", "");
+  if (tex == "constant") {
+    m->texture = TextureKind::kConstant;
+  } else if (tex == "checker") {
+    m->texture = TextureKind::kChecker;
+  } else if (tex == "speckle") {
+    m->texture = TextureKind::kSpeckle;
+  } else if (tex == "image") {
+    m->texture = TextureKind::kImage;
+  } else if (!tex.empty()) {
+    p.Fail("texture", "must be one of constant, checker, speckle, image; got '" + tex + "'");
+  }
+  m->albedo = ReadColor(p, "albedo", m->albedo);
+  m->albedo_dark = ReadColor(p, "albedo_dark", m->albedo_dark);
+  m->speckle_size_mm = p.GetDouble("speckle_size_mm", m->speckle_size_mm);
+  p.CheckRange("speckle_size_mm", m->speckle_size_mm, 1e-4, 1e4);
+  m->specular = p.GetDouble("specular", m->specular);
+  p.CheckRange("specular", m->specular, 0, 10);
+  m->shininess = p.GetDouble("shininess", m->shininess);
+  p.CheckRange("shininess", m->shininess, 1, 1e5);
+  const int label = p.GetInt("label", m->label);
+  p.CheckRange("label", label, 0, 255);
+  m->label = static_cast<uint8_t>(label);
+  if (m->texture == TextureKind::kImage) m->image = ReadImageFile(p, "image", base, cv::IMREAD_COLOR);
+  if (p.Has("label_image")) {
+    m->label_image = ReadImageFile(p, "label_image", base, cv::IMREAD_GRAYSCALE);
+  }
+}
+
+double UnitsToMm(const Params& p) {
+  const std::string u = p.GetString("units", "mm");
+  if (u == "mm") return 1.0;
+  if (u == "um") return 1e-3;
+  if (u == "cm") return 10.0;
+  if (u == "m") return 1000.0;
+  p.Fail("units", "must be one of um, mm, cm, m; got '" + u + "'");
+}
+
+SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::path& base, uint64_t seed) {
+  SceneObject o;
+  const std::string type = p.RequireString("type");
+  o.name = p.GetString("name", fmt::format("{}{}", type, index));
+  if (o.name.empty() || o.name.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_") != std::string::npos) {
+    p.Fail("name", "must be lower-case letters, digits and '_', got '" + o.name + "'");
+  }
+  if (type == "checkerboard") {
+    o.kind = ObjectKind::kCheckerboard;
+    const std::vector<double> sq = p.GetDoubles("squares", {10, 7}, 2);
+    o.board_cols = static_cast<int>(sq[0]);
+    o.board_rows = static_cast<int>(sq[1]);
+    if (o.board_cols != sq[0] || o.board_rows != sq[1] || o.board_cols < 2 || o.board_rows < 2) {
+      p.Fail("squares", "must be two integers >= 2 (squares, not inner corners)");
+    }
+    o.board_square_mm = p.GetDouble("square_mm", 0.5);
+    p.CheckRange("square_mm", o.board_square_mm, 1e-3, 1e4);
+    const double margin = p.GetDouble("margin_mm", o.board_square_mm);
+    p.CheckRange("margin_mm", margin, 0, 1e4);
+    o.mesh = MakeCheckerboard(o.board_cols, o.board_rows, o.board_square_mm, margin);
+  } else if (type == "plate") {
+    o.kind = ObjectKind::kPlate;
+    const std::vector<double> size = p.GetDoubles("size_mm", {80, 50}, 2);
+    p.CheckRange("size_mm", size[0], 1e-3, 1e5);
+    p.CheckRange("size_mm", size[1], 1e-3, 1e5);
+    o.mesh = MakeRectangle(size[0], size[1]);
+    o.mesh.material.texture = TextureKind::kSpeckle;
+    o.stage_heights_mm = p.GetDoubles("stage_heights_mm", {}, 0);
+  } else if (type == "dome") {
+    o.kind = ObjectKind::kDome;
+    const std::vector<double> axes = p.GetDoubles("semi_axes_mm", {5.5, 11.5}, 2);
+    p.CheckRange("semi_axes_mm", axes[0], 1e-3, 1e4);
+    p.CheckRange("semi_axes_mm", axes[1], 1e-3, 1e4);
+    const double h = p.GetDouble("height_mm", 1.3);
+    p.CheckRange("height_mm", h, 0, 1e4);
+    const int rings = p.GetInt("rings", 96);
+    p.CheckRange("rings", rings, 2, 4096);
+    o.mesh = MakeDome(axes[0], axes[1], h, rings);
+    o.mesh.material.texture = TextureKind::kSpeckle;
+    o.mesh.material.albedo = {0.93f, 0.86f, 0.74f};
+    o.mesh.material.albedo_dark = {0.55f, 0.45f, 0.36f};
+    o.mesh.material.specular = 0.3;
+  } else if (type == "mesh") {
+    o.kind = ObjectKind::kMesh;
+    std::filesystem::path path = p.RequireString("path");
+    if (path.is_relative()) path = base / path;
+    const double scale = UnitsToMm(p);
+    try {
+      o.mesh = LoadMesh(path, scale);
+    } catch (const InputError& e) {
+      p.Fail("path", e.what());
+    }
+  } else {
+    p.Fail("type", "must be one of checkerboard, plate, dome, mesh; got '" + type + "'");
+  }
+  o.mesh.material.texture_seed = Mix64(seed ^ Mix64(index + 1));
+  ReadMaterial(p.Child("material"), base, &o.mesh.material);
+  if (o.mesh.material.texture == TextureKind::kImage || !o.mesh.material.label_image.empty()) {
+    if (o.mesh.uvs.empty()) p.Fail("material", "uses an image texture but the mesh has no UV coordinates");
+  }
+  o.rig_from_object = ReadPose(p.Child("pose"));
+  try {
+    const size_t dropped = ValidateMesh(&o.mesh, o.name);
+    (void)dropped;  // zero-area faces cannot be hit; dropping them changes no image
+  } catch (const InputError& e) {
+    throw InputError(fmt::format("{}: {}", p.file(), e.what()));
+  }
+  return o;
+}
+
+void ReadLights(const Params& root, Scene* s) {
+  for (const Params& p : root.List("lights")) {
+    const std::string type = p.RequireString("type");
+    PointLight base;
+    base.color = ReadColor(p, "color", base.color);
+    base.intensity = p.GetDouble("intensity", 1.0);
+    p.CheckRange("intensity", base.intensity, 0, 1e6);
+    base.reference_distance_mm = p.GetDouble("reference_distance_mm", 500.0);
+    p.CheckRange("reference_distance_mm", base.reference_distance_mm, 1e-3, 1e7);
+    if (type == "point") {
+      base.position_in_rig_mm = p.GetVec3("position_mm", Eigen::Vector3d::Zero());
+      s->lights.push_back(base);
+    } else if (type == "ring") {
+      // A ring of point lights around the rig's z axis, sharing `intensity`.
+      const int count = p.GetInt("count", 8);
+      p.CheckRange("count", count, 1, 1024);
+      const double radius = p.GetDouble("radius_mm", 70.0);
+      p.CheckRange("radius_mm", radius, 0, 1e5);
+      const double z = p.GetDouble("z_mm", 0.0);
+      base.intensity /= count;
+      for (int i = 0; i < count; ++i) {
+        const double a = 2 * std::numbers::pi * (i + 0.5) / count;
+        PointLight l = base;
+        l.position_in_rig_mm = {radius * std::cos(a), radius * std::sin(a), z};
+        s->lights.push_back(l);
+      }
+    } else {
+      p.Fail("type", "must be point or ring; got '" + type + "'");
+    }
+  }
+}
+
+}  // namespace
+
+Eigen::Isometry3d Scene::RigFromObject(const SceneObject& o, int frame) const {
+  Eigen::Isometry3d pose = o.rig_from_object;
+  if (!o.stage_heights_mm.empty()) {
+    const size_t i = std::min(static_cast<size_t>(std::max(frame, 0)), o.stage_heights_mm.size() - 1);
+    pose = pose * Eigen::Translation3d(0, 0, o.stage_heights_mm[i]);
+  }
+  return pose;
+}
+
+Scene ParseScene(const std::string& text, const std::string& source, const std::filesystem::path& base_dir,
+                 const std::vector<std::string>& overrides) {
+  YAML::Node doc = ParseYaml(text, source);
+  if (doc.IsNull() || !doc.IsDefined()) doc = YAML::Node(YAML::NodeType::Map);
+  for (const std::string& o : overrides) {
+    try {
+      ApplyOverride(doc, o);
+    } catch (const InputError& e) {
+      throw InputError(fmt::format("{}: {}", source, e.what()));
+    }
+  }
+  const Params root(doc, source);
+  Scene s;
+  s.source = source;
+  const int seed = root.GetInt("seed", 1);
+  root.CheckRange("seed", seed, 0, 2147483647);
+  s.seed = static_cast<uint64_t>(seed);
+  s.rig = ReadRig(root.Child("rig"));
+  const Params render = root.Child("render");
+  s.render.samples_per_pixel = render.GetInt("samples_per_pixel", 1);
+  render.CheckRange("samples_per_pixel", s.render.samples_per_pixel, 1, 4096);
+  s.render.threads = render.GetInt("threads", 0);
+  render.CheckRange("threads", s.render.threads, 0, 1024);
+  s.render.ambient = render.GetDouble("ambient", s.render.ambient);
+  render.CheckRange("ambient", s.render.ambient, 0, 1);
+  s.render.shadows = render.GetBool("shadows", s.render.shadows);
+  s.render.exposure = render.GetDouble("exposure", s.render.exposure);
+  render.CheckRange("exposure", s.render.exposure, 0, 1e6);
+  ReadLights(root, &s);
+  const std::vector<Params> objects = root.List("objects");
+  std::set<std::string> names;
+  size_t max_heights = 0;
+  for (size_t i = 0; i < objects.size(); ++i) {
+    s.objects.push_back(ReadObject(objects[i], i, base_dir, s.seed));
+    if (!names.insert(s.objects.back().name).second) {
+      objects[i].Fail("name", "'" + s.objects.back().name + "' is used by another object");
+    }
+    const size_t n = s.objects.back().stage_heights_mm.size();
+    if (n > 1 && max_heights > 1 && n != max_heights) {
+      objects[i].Fail("stage_heights_mm", "must have as many entries as the other objects' lists");
+    }
+    max_heights = std::max(max_heights, n);
+  }
+  if (s.objects.empty()) throw InputError(fmt::format("{}: key 'objects' must list at least one object", source));
+  s.frames = root.GetInt("frames", static_cast<int>(std::max<size_t>(max_heights, 1)));
+  root.CheckRange("frames", s.frames, 1, 1000000);
+  root.CheckAllKeysUsed();
+  return s;
+}
+
+Scene LoadScene(const std::filesystem::path& path, const std::vector<std::string>& overrides) {
+  if (!std::filesystem::is_regular_file(path)) {
+    throw InputError(fmt::format("scene file '{}' does not exist", path.string()));
+  }
+  return ParseScene(io::ReadFile(path), path.string(), path.parent_path(), overrides);
+}
+
+Scene LoadDefaultScene(const std::vector<std::string>& overrides) {
+  return ParseScene(DefaultSceneText(), "<default scene>", std::filesystem::current_path(), overrides);
+}
+
+}  // namespace twin::sim

@@ -1,0 +1,72 @@
+// A scene: the rig, the lights, the objects and how to render them, read strictly from YAML.
+// Frame of every pose here: rig (DESIGN.md), millimetres; rotations are degrees in the file.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "sim/mesh.hpp"
+#include "sim/rig.hpp"
+
+namespace twin::sim {
+
+struct PointLight {
+  Eigen::Vector3d position_in_rig_mm{0, 0, 0};
+  Eigen::Vector3f color{1, 1, 1};
+  // Irradiance relative to full scale at reference_distance_mm; falls off with 1/r^2.
+  double intensity = 1.0;
+  double reference_distance_mm = 500.0;
+};
+
+enum class ObjectKind { kMesh, kCheckerboard, kPlate, kDome };
+
+struct SceneObject {
+  std::string name;  // poses.json key: cam_left_from_<name>
+  ObjectKind kind = ObjectKind::kMesh;
+  Eigen::Isometry3d rig_from_object = Eigen::Isometry3d::Identity();
+  // z-stage: per-frame translation along the object's +z (towards the camera for a plate facing
+  // it), mm. Empty: static. One entry per frame otherwise.
+  std::vector<double> stage_heights_mm;
+  TriangleMesh mesh;  // in the object frame
+  // Checkerboard only (for tests and calibration): squares and inner corners in the object frame.
+  int board_cols = 0, board_rows = 0;  // squares
+  double board_square_mm = 0;
+};
+
+struct RenderOptions {
+  int samples_per_pixel = 1;  // >1: stratified jitter inside the pixel (antialiasing, defocus)
+  int threads = 0;            // 0: all cores; the images do not depend on it
+  double ambient = 0.05;      // fraction of albedo lit by an ambient term
+  bool shadows = false;       // shadow rays towards each light
+  double exposure = 1.0;      // scales radiance before the sensor model
+};
+
+struct Scene {
+  std::string source;  // file name, for messages
+  uint64_t seed = 1;
+  int frames = 1;      // from the longest stage-height list; --frames overrides
+  RigOptions rig;
+  RenderOptions render;
+  std::vector<PointLight> lights;
+  std::vector<SceneObject> objects;
+
+  // rig_from_object at a frame, with the stage height applied.
+  Eigen::Isometry3d RigFromObject(const SceneObject& o, int frame) const;
+};
+
+// Reads a scene file; `overrides` are "--set key.path=value" strings applied before reading.
+// Relative paths inside the file are relative to the file's folder. Throws InputError.
+Scene LoadScene(const std::filesystem::path& path, const std::vector<std::string>& overrides = {});
+
+// The built-in default scene (scenes/default.yaml, compiled in).
+Scene LoadDefaultScene(const std::vector<std::string>& overrides = {});
+const char* DefaultSceneText();
+
+// Parses scene text; `source` names it in messages and `base_dir` resolves relative paths.
+Scene ParseScene(const std::string& text, const std::string& source, const std::filesystem::path& base_dir,
+                 const std::vector<std::string>& overrides);
+
+}  // namespace twin::sim

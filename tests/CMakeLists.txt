@@ -1,0 +1,17 @@
+include(GoogleTest)
+add_executable(twin_unit_tests
+  test_camera.cpp
+  test_scene.cpp
+)
+target_link_libraries(twin_unit_tests PRIVATE twin::sim GTest::gtest_main GTest::gmock opencv_calib3d opencv_imgproc)
+gtest_discover_tests(twin_unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+
+add_executable(twin_e2e_tests
+  test_render.cpp
+  test_cli.cpp
+)
+target_link_libraries(twin_e2e_tests PRIVATE twin::validation GTest::gtest_main opencv_calib3d opencv_imgproc opencv_imgcodecs fmt::fmt)
+target_compile_definitions(twin_e2e_tests PRIVATE TWIN_CLI_PATH="$<TARGET_FILE:mscs-twin>"
+                                                  TWIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(twin_e2e_tests mscs-twin)
+gtest_discover_tests(twin_e2e_tests PROPERTIES LABELS e2e DISCOVERY_TIMEOUT 60)

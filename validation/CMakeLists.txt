@@ -1,0 +1,11 @@
+# Validation: commands that join the twin and the pipeline, benchmarks, and the CLI.
+add_library(twin_validation
+  render_command.cpp
+  bench_render.cpp
+)
+add_library(twin::validation ALIAS twin_validation)
+target_include_directories(twin_validation PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(twin_validation PUBLIC twin::sim twin::io PRIVATE fmt::fmt)
+
+add_executable(mscs-twin main.cpp)
+target_link_libraries(mscs-twin PRIVATE twin::validation CLI11::CLI11 fmt::fmt)

@@ -1,0 +1,70 @@
+#include <algorithm>
+#include <chrono>
+#include <nlohmann/json.hpp>
+#include <vector>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+#include "sim/renderer.hpp"
+#include "sim/scene.hpp"
+#include "validation/commands.hpp"
+
+namespace twin::validation {
+
+sim::Scene LoadSceneArgs(const SceneArgs& a);
+
+namespace {
+
+double Median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+template <typename F>
+double Seconds(F&& f) {
+  const auto t0 = std::chrono::steady_clock::now();
+  f();
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+void RunBenchRender(const BenchRenderArgs& args, const Log& log) {
+  if (args.repeats < 1) throw InputError(fmt::format("--repeats must be >= 1, got {}", args.repeats));
+  sim::Scene scene = LoadSceneArgs(args.scene);
+  scene.render.samples_per_pixel = 1;  // the benchmark's definition
+  if (args.threads) scene.render.threads = *args.threads;
+  auto renderer = sim::MakeEmbreeRenderer(scene);
+  const sim::Intrinsics& in = renderer->rig().intrinsics(sim::Side::kLeft);
+  const double rays = 2.0 * in.width_px * in.height_px;
+  // Warm-up: BVH build, page faults, caches.
+  renderer->Render(0);
+  renderer->TraceRawPrimaryRays(0);
+  std::vector<double> full, raw;
+  size_t hits = 0;
+  // Interleaved so that machine noise hits both alike.
+  for (int i = 0; i < args.repeats; ++i) {
+    full.push_back(Seconds([&] { renderer->Render(0); }));
+    raw.push_back(Seconds([&] { hits = renderer->TraceRawPrimaryRays(0); }));
+  }
+  const double full_s = Median(full), raw_s = Median(raw);
+  nlohmann::json j;
+  j["render"] = {{"pairs_per_s", 1.0 / full_s},
+                 {"raw_rays_per_s", rays / raw_s},
+                 {"ratio_to_raw", full_s / raw_s},
+                 {"median_ms", full_s * 1e3},
+                 {"raw_median_ms", raw_s * 1e3},
+                 {"width", in.width_px},
+                 {"height", in.height_px},
+                 {"repeats", args.repeats},
+                 {"threads", scene.render.threads},
+                 {"hit_fraction", hits / rays},
+                 {"scene", scene.source}};
+  io::WriteJsonAtomic(args.json, j);
+  log(fmt::format("render: {:.1f} pairs/s ({:.1f} ms median of {}), raw rays {:.2f} M/s ({:.1f} ms), ratio {:.2f}",
+                  1.0 / full_s, full_s * 1e3, args.repeats, rays / raw_s / 1e6, raw_s * 1e3, full_s / raw_s));
+}
+
+}  // namespace twin::validation
