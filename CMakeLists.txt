@@ -20,6 +20,8 @@ if(CCACHE_PROGRAM)
 endif()
 
 add_compile_options(-Wall -Wextra -Wpedantic -Wno-deprecated-declarations)
+# No code reads errno from maths functions; this lets sqrt compile to one instruction.
+add_compile_options(-fno-math-errno)
 if(TWIN_WERROR)
   add_compile_options(-Werror)
 endif()

@@ -77,6 +77,15 @@ class EmbreeRenderer final : public Renderer {
       rtcAttachGeometryByID(rtc_scene_, g.handle, static_cast<unsigned>(i));
     }
     PrecomputeChiefRays();
+    for (const PointLight& l : scene_.lights) {
+      lights_.x.push_back(static_cast<float>(l.position_in_rig_mm.x()));
+      lights_.y.push_back(static_cast<float>(l.position_in_rig_mm.y()));
+      lights_.z.push_back(static_cast<float>(l.position_in_rig_mm.z()));
+      lights_.e0.push_back(static_cast<float>(l.intensity * l.reference_distance_mm * l.reference_distance_mm));
+      lights_.r.push_back(l.color.x());
+      lights_.g.push_back(l.color.y());
+      lights_.b.push_back(l.color.z());
+    }
     CheckDevice();
   }
 
@@ -88,11 +97,13 @@ class EmbreeRenderer final : public Renderer {
 
   const StereoRig& rig() const override { return rig_; }
 
-  Frame Render(int index) override {
+  using Renderer::Render;
+  void Render(int index, Frame* out) override {
     Prepare(index);
-    Frame frame;
+    Frame& frame = *out;
     frame.index = index;
     const Eigen::Isometry3d left_from_rig = rig_.rig_from_cam(Side::kLeft).inverse();
+    frame.cam_left_from_object.clear();
     for (const Geometry& g : geometries_) frame.cam_left_from_object.push_back(left_from_rig * g.rig_from_object);
     for (int c = 0; c < 2; ++c) {
       const Intrinsics& in = rig_.intrinsics(static_cast<Side>(c));
@@ -100,7 +111,8 @@ class EmbreeRenderer final : public Renderer {
       img.rgb.create(in.height_px, in.width_px, CV_8UC3);
       img.depth_mm.create(in.height_px, in.width_px, CV_32F);
       img.labels.create(in.height_px, in.width_px, CV_8U);
-      img.normals.create(in.height_px, in.width_px, CV_32FC3);
+      // Normals are ground truth of the left view only (the right one is not written).
+      if (c == 0) img.normals.create(in.height_px, in.width_px, CV_32FC3);
     }
     const Intrinsics& left = rig_.intrinsics(Side::kLeft);
     frame.disparity_left.create(left.height_px, left.width_px, CV_32F);
@@ -109,12 +121,12 @@ class EmbreeRenderer final : public Renderer {
       const int h = rig_.intrinsics(static_cast<Side>(c)).height_px;
       arena_.execute([&] {
         tbb::parallel_for(tbb::blocked_range<int>(0, h, 2), [&](const tbb::blocked_range<int>& r) {
-          for (int y = r.begin(); y < r.end(); ++y) RenderRow(static_cast<Side>(c), index, y, &frame);
+          RowScratch scratch;
+          for (int y = r.begin(); y < r.end(); ++y) RenderRow(static_cast<Side>(c), index, y, &frame, &scratch);
         });
       });
     }
     CheckDevice();
-    return frame;
   }
 
   size_t TraceRawPrimaryRays(int index) override {
@@ -129,13 +141,14 @@ class EmbreeRenderer final : public Renderer {
           RTCIntersectContext ctx;
           rtcInitIntersectContext(&ctx);
           ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+          std::vector<RTCRayHit> rays(in.width_px);
           for (int y = r.begin(); y < r.end(); ++y) {
             for (int x = 0; x < in.width_px; ++x) {
               const Eigen::Vector3f& d = chief_dirs_[c][static_cast<size_t>(y) * in.width_px + x];
-              RTCRayHit rh = MakeRay(rig_from_cam.translation(), rig_from_cam.linear() * d.cast<double>());
-              rtcIntersect1(rtc_scene_, &ctx, &rh);
-              local += rh.hit.geomID != RTC_INVALID_GEOMETRY_ID;
+              rays[x] = MakeRay(rig_from_cam.translation(), rig_from_cam.linear() * d.cast<double>());
             }
+            rtcIntersect1M(rtc_scene_, &ctx, rays.data(), in.width_px, sizeof(RTCRayHit));
+            for (int x = 0; x < in.width_px; ++x) local += rays[x].hit.geomID != RTC_INVALID_GEOMETRY_ID;
           }
           hits += local;
         });
@@ -207,10 +220,16 @@ class EmbreeRenderer final : public Renderer {
     return rh;
   }
 
-  // `d` need not be normalised. Refines the hit on the triangle's plane in double precision.
-  Hit Trace(RTCIntersectContext* ctx, const Eigen::Vector3d& o, const Eigen::Vector3d& d) const {
-    RTCRayHit rh = MakeRay(o, d);
-    rtcIntersect1(rtc_scene_, ctx, &rh);
+  // Embree skips rays whose tfar < tnear; the stream keeps its shape.
+  static RTCRayHit InactiveRay() {
+    RTCRayHit rh = MakeRay(Eigen::Vector3d::Zero(), Eigen::Vector3d::UnitZ());
+    rh.ray.tfar = -1;
+    return rh;
+  }
+
+  // The surface point of a traced ray (o, d as given to MakeRay; d need not be normalised),
+  // refined on the triangle's plane in double precision.
+  Hit Resolve(const RTCRayHit& rh, const Eigen::Vector3d& o, const Eigen::Vector3d& d) const {
     Hit h;
     if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return h;
     const Geometry& g = geometries_[rh.hit.geomID];
@@ -251,42 +270,70 @@ class EmbreeRenderer final : public Renderer {
     return ray.tfar < 0;  // Embree sets tfar to -inf on a hit
   }
 
-  // Linear radiance (1 = full scale before exposure) leaving the hit towards -d.
+  // Linear radiance (1 = full scale before exposure) leaving the hit towards -d. Float and the
+  // lights as arrays: the shading needs no more precision, and it is the hot loop.
   Eigen::Vector3f Shade(RTCIntersectContext* ctx, const Hit& h, const Eigen::Vector3d& d) const {
     const Material& mat = geometries_[h.object].object->mesh.material;
     const Eigen::Vector3f albedo = EvalAlbedo(mat, h.p_in_object, h.uv);
-    Eigen::Vector3f out = static_cast<float>(scene_.render.ambient) * albedo;
-    const Eigen::Vector3d view = -d.normalized();
-    for (const PointLight& light : scene_.lights) {
-      Eigen::Vector3d l = light.position_in_rig_mm - h.p_in_rig;
-      const double r2 = l.squaredNorm();
-      l /= std::sqrt(r2);
-      const double ndl = h.n_in_rig.dot(l);
-      if (ndl <= 0) continue;
-      if (scene_.render.shadows && Occluded(ctx, light.position_in_rig_mm, h.p_in_rig)) continue;
-      const double e = light.intensity * light.reference_distance_mm * light.reference_distance_mm / r2;
-      double spec = 0;
-      if (mat.specular > 0) {
-        const double ndh = std::max(0.0, h.n_in_rig.dot((l + view).normalized()));
-        spec = mat.specular * std::pow(ndh, mat.shininess);
+    const Eigen::Vector3f n = h.n_in_rig.cast<float>();
+    const Eigen::Vector3f view = -d.normalized().cast<float>();
+    const Eigen::Vector3f p = h.p_in_rig.cast<float>();
+    const auto specular = static_cast<float>(mat.specular), shininess = static_cast<float>(mat.shininess);
+    const size_t count = lights_.x.size();
+    Eigen::Vector3f diffuse = Eigen::Vector3f::Zero(), spec_sum = Eigen::Vector3f::Zero();
+    if (!scene_.render.shadows) {
+      // Branch-free over the light arrays so that the compiler vectorises it.
+      float dr = 0, dg = 0, db = 0;
+      for (size_t i = 0; i < count; ++i) {
+        const float lx = lights_.x[i] - p.x(), ly = lights_.y[i] - p.y(), lz = lights_.z[i] - p.z();
+        const float r2 = lx * lx + ly * ly + lz * lz;
+        const float ndl = std::max(0.0f, (n.x() * lx + n.y() * ly + n.z() * lz) / std::sqrt(r2));
+        const float e = lights_.e0[i] / r2 * ndl;
+        dr += e * lights_.r[i];
+        dg += e * lights_.g[i];
+        db += e * lights_.b[i];
       }
-      out += static_cast<float>(e) * light.color.cwiseProduct(static_cast<float>(ndl) * albedo +
-                                                               Eigen::Vector3f::Constant(static_cast<float>(spec)));
+      diffuse = {dr, dg, db};
     }
-    return out;
+    for (size_t i = 0; i < count && (specular > 0 || scene_.render.shadows); ++i) {
+      const float lx = lights_.x[i] - p.x(), ly = lights_.y[i] - p.y(), lz = lights_.z[i] - p.z();
+      const float r2 = lx * lx + ly * ly + lz * lz;
+      const float inv_r = 1.0f / std::sqrt(r2);
+      const float ndl = (n.x() * lx + n.y() * ly + n.z() * lz) * inv_r;
+      if (ndl <= 0) continue;
+      if (scene_.render.shadows && Occluded(ctx, scene_.lights[i].position_in_rig_mm, h.p_in_rig)) continue;
+      const float e = lights_.e0[i] / r2;
+      const Eigen::Vector3f& color = scene_.lights[i].color;
+      if (scene_.render.shadows) diffuse += (e * ndl) * color;
+      if (specular > 0) {
+        const Eigen::Vector3f half = Eigen::Vector3f(lx * inv_r, ly * inv_r, lz * inv_r) + view;
+        const float ndh = n.dot(half) / half.norm();
+        if (ndh > 0) spec_sum += (e * specular * std::pow(ndh, shininess)) * color;
+      }
+    }
+    return static_cast<float>(scene_.render.ambient) * albedo + albedo.cwiseProduct(diffuse) + spec_sum;
   }
 
-  uint8_t ToDigital(double value, uint64_t key) const {
+  // Sensor model: photo-electrons with shot and read noise, quantised to 8 bits. Shot (Poisson,
+  // Gaussian limit) and read noise are independent, so one Gaussian of the summed variance has
+  // the same distribution.
+  void ToDigital(const Eigen::Vector3f& value, uint64_t key, cv::Vec3b* bgr) const {
     const NoiseOptions& n = rig_.options().noise;
-    double dn = value * 255.0;
+    float g[4] = {0, 0, 0, 0};
     if (n.enabled) {
-      // Shot (Poisson, Gaussian limit) and read noise are independent: one Gaussian of the summed
-      // variance has the same distribution.
-      const double e = std::max(0.0, value * n.full_well_e);
-      const double sigma = std::sqrt(e + n.read_noise_e * n.read_noise_e);
-      dn = (e + sigma * Gaussian(key)) / n.full_well_e * 255.0;
+      GaussianPair(key, &g[0], &g[1]);
+      GaussianPair(Mix64(key), &g[2], &g[3]);
     }
-    return static_cast<uint8_t>(std::clamp(std::lround(dn), 0L, 255L));
+    const auto full_well = static_cast<float>(n.full_well_e);
+    const auto read2 = static_cast<float>(n.read_noise_e * n.read_noise_e);
+    for (int ch = 0; ch < 3; ++ch) {
+      float dn = value[ch] * 255.0f;
+      if (n.enabled) {
+        const float e = std::max(0.0f, value[ch] * full_well);
+        dn = (e + std::sqrt(e + read2) * g[ch]) * (255.0f / full_well);
+      }
+      (*bgr)[2 - ch] = static_cast<uint8_t>(std::clamp(dn, 0.0f, 255.0f) + 0.5f);
+    }
   }
 
   // Jittered sample position inside pixel (x, y) and, with defocus, a point on the lens.
@@ -319,82 +366,139 @@ class EmbreeRenderer final : public Renderer {
     }
   }
 
-  void RenderRow(Side side, int frame_index, int y, Frame* frame) const {
+  // Per-task scratch for one row's ray streams (Embree packetises coherent streams itself).
+  struct RowScratch {
+    std::vector<RTCRayHit> rays;
+    std::vector<Eigen::Vector3d> dirs;
+    std::vector<Hit> hits;
+    std::vector<RTCRay> occlusion;
+    std::vector<int> occlusion_x;
+    std::vector<Eigen::Vector2d> disparity;
+    std::vector<Eigen::Vector3f> radiance;
+    std::vector<Eigen::Vector3d> sample_origins, sample_dirs;
+  };
+
+  void RenderRow(Side side, int frame_index, int y, Frame* frame, RowScratch* sc) const {
     const int c = static_cast<int>(side);
     const Intrinsics& in = rig_.intrinsics(side);
+    const int w = in.width_px;
     const Eigen::Isometry3d& rig_from_cam = rig_.rig_from_cam(side);
     const Eigen::Matrix3d cam_from_rig_r = rig_from_cam.linear().transpose();
-    const Eigen::Isometry3d right_from_rig = rig_.rig_from_cam(Side::kRight).inverse();
-    const Eigen::Vector3d right_centre = rig_.rig_from_cam(Side::kRight).translation();
-    const Intrinsics& rin = rig_.intrinsics(Side::kRight);
     const Eigen::Vector3d origin = rig_from_cam.translation();
     const int spp = scene_.render.samples_per_pixel;
     const bool single = spp == 1 && !rig_.options().defocus.enabled;
-    const double exposure = scene_.render.exposure;
-    CameraImages& img = frame->camera[c];
-    auto* rgb = img.rgb.ptr<cv::Vec3b>(y);
-    auto* depth = img.depth_mm.ptr<float>(y);
-    auto* labels = img.labels.ptr<uint8_t>(y);
-    auto* normals = img.normals.ptr<cv::Vec3f>(y);
-    float* disp = side == Side::kLeft ? frame->disparity_left.ptr<float>(y) : nullptr;
-    float* vpar = side == Side::kLeft ? frame->vparallax_left.ptr<float>(y) : nullptr;
+    const auto exposure = static_cast<float>(scene_.render.exposure);
+    sc->rays.resize(w);
+    sc->dirs.resize(w);
+    sc->hits.resize(w);
+    sc->radiance.assign(w, Eigen::Vector3f::Zero());
     RTCIntersectContext ctx;
     rtcInitIntersectContext(&ctx);
     ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-    for (int x = 0; x < in.width_px; ++x) {
-      const size_t pixel = static_cast<size_t>(y) * in.width_px + x;
-      const Eigen::Vector3f& dc = chief_dirs_[c][pixel];
-      Hit h;
-      Eigen::Vector3d d = Eigen::Vector3d::Zero();
-      if (dc.allFinite()) {
-        d = rig_from_cam.linear() * dc.cast<double>();
-        h = Trace(&ctx, origin, d);
-      }
+
+    // Chief rays: the ground truth.
+    const size_t row = static_cast<size_t>(y) * w;
+    for (int x = 0; x < w; ++x) {
+      const Eigen::Vector3f& dc = chief_dirs_[c][row + x];
+      sc->dirs[x] = rig_from_cam.linear() * dc.cast<double>();  // NaN where not invertible
+      sc->rays[x] = dc.allFinite() ? MakeRay(origin, sc->dirs[x]) : InactiveRay();
+    }
+    rtcIntersect1M(rtc_scene_, &ctx, sc->rays.data(), w, sizeof(RTCRayHit));
+    CameraImages& img = frame->camera[c];
+    auto* depth = img.depth_mm.ptr<float>(y);
+    auto* labels = img.labels.ptr<uint8_t>(y);
+    auto* normals = img.normals.empty() ? nullptr : img.normals.ptr<cv::Vec3f>(y);
+    for (int x = 0; x < w; ++x) {
+      Hit& h = sc->hits[x];
+      h = sc->rays[x].ray.tfar >= 0 ? Resolve(sc->rays[x], origin, sc->dirs[x]) : Hit{};
       if (h.valid) {
-        const Eigen::Vector3d p_cam = cam_from_rig_r * (h.p_in_rig - origin);
-        depth[x] = static_cast<float>(p_cam.z());
-        const Eigen::Vector3d n_cam = cam_from_rig_r * h.n_in_rig;
-        normals[x] = cv::Vec3f(static_cast<float>(n_cam.x()), static_cast<float>(n_cam.y()),
-                               static_cast<float>(n_cam.z()));
+        depth[x] = static_cast<float>((cam_from_rig_r * (h.p_in_rig - origin)).z());
+        if (normals != nullptr) {
+          const Eigen::Vector3f n_cam = (cam_from_rig_r * h.n_in_rig).cast<float>();
+          normals[x] = cv::Vec3f(n_cam.x(), n_cam.y(), n_cam.z());
+        }
         const TriangleMesh& m = geometries_[h.object].object->mesh;
         labels[x] = EvalLabel(m.material, h.p_in_object, h.uv, m.face_labels.empty() ? -1 : m.face_labels[h.face]);
       } else {
         depth[x] = kNaN;
-        normals[x] = cv::Vec3f(kNaN, kNaN, kNaN);
+        if (normals != nullptr) normals[x] = cv::Vec3f(kNaN, kNaN, kNaN);
         labels[x] = 0;
       }
-      if (disp != nullptr) {
-        disp[x] = vpar[x] = kNaN;
-        Eigen::Vector2d pl, pr;
-        if (h.valid && ProjectToPixel(in, cam_from_rig_r * (h.p_in_rig - origin), &pl) &&
-            ProjectToPixel(rin, right_from_rig * h.p_in_rig, &pr) && pr.x() >= -0.5 &&
-            pr.x() < rin.width_px - 0.5 && pr.y() >= -0.5 && pr.y() < rin.height_px - 0.5 &&
-            !Occluded(&ctx, right_centre, h.p_in_rig)) {
-          disp[x] = static_cast<float>(pl.x() - pr.x());
-          vpar[x] = static_cast<float>(pr.y() - pl.y());
-        }
+    }
+
+    if (side == Side::kLeft) DisparityRow(y, &ctx, sc, frame);
+
+    if (single) {
+      for (int x = 0; x < w; ++x) {
+        if (sc->hits[x].valid) sc->radiance[x] = Shade(&ctx, sc->hits[x], sc->dirs[x]);
       }
-      Eigen::Vector3f radiance = Eigen::Vector3f::Zero();
-      if (single) {
-        if (h.valid) radiance = Shade(&ctx, h, d);
-      } else {
-        for (int s = 0; s < spp; ++s) {
+    } else {
+      std::vector<Eigen::Vector3d>& o_rig = sc->sample_origins;
+      std::vector<Eigen::Vector3d>& d_rig = sc->sample_dirs;
+      o_rig.resize(w);
+      d_rig.resize(w);
+      for (int s = 0; s < spp; ++s) {
+        for (int x = 0; x < w; ++x) {
           Eigen::Vector3d o_cam, d_cam;
           bool ok = false;
-          SampleRay(side, frame_index, pixel, s, x, y, &o_cam, &d_cam, &ok);
-          if (!ok) continue;
-          const Eigen::Vector3d ds = rig_from_cam.linear() * d_cam;
-          const Hit hs = Trace(&ctx, rig_from_cam * o_cam, ds);
-          if (hs.valid) radiance += Shade(&ctx, hs, ds);
+          SampleRay(side, frame_index, row + x, s, x, y, &o_cam, &d_cam, &ok);
+          o_rig[x] = rig_from_cam * o_cam;
+          d_rig[x] = rig_from_cam.linear() * d_cam;
+          sc->rays[x] = ok ? MakeRay(o_rig[x], d_rig[x]) : InactiveRay();
         }
-        radiance /= static_cast<float>(spp);
+        rtcIntersect1M(rtc_scene_, &ctx, sc->rays.data(), w, sizeof(RTCRayHit));
+        for (int x = 0; x < w; ++x) {
+          if (sc->rays[x].ray.tfar < 0) continue;
+          const Hit hs = Resolve(sc->rays[x], o_rig[x], d_rig[x]);
+          if (hs.valid) sc->radiance[x] += Shade(&ctx, hs, d_rig[x]);
+        }
       }
-      const uint64_t key = HashKey(scene_.seed, static_cast<uint64_t>(frame_index), Stream::kShotNoise,
-                                   pixel * 2 + static_cast<uint64_t>(c), 0);
-      cv::Vec3b& out = rgb[x];
-      for (int ch = 0; ch < 3; ++ch) {  // BGR in memory
-        out[2 - ch] = ToDigital(radiance[ch] * exposure, Mix64(key + static_cast<uint64_t>(ch)));
+      for (int x = 0; x < w; ++x) sc->radiance[x] /= static_cast<float>(spp);
+    }
+
+    // Keyed by (seed, frame, camera) here and by the pixel below: one mix per pixel.
+    const uint64_t noise_base =
+        HashKey(scene_.seed, static_cast<uint64_t>(frame_index), Stream::kShotNoise, static_cast<uint64_t>(c), 0);
+    auto* rgb = img.rgb.ptr<cv::Vec3b>(y);
+    for (int x = 0; x < w; ++x) ToDigital(sc->radiance[x] * exposure, Mix64(noise_base ^ (row + x)), &rgb[x]);
+  }
+
+  // For each left pixel of row y with a surface point: its exact projections into both cameras,
+  // kept where the right camera sees the point (an occlusion ray from the right centre).
+  void DisparityRow(int y, RTCIntersectContext* ctx, RowScratch* sc, Frame* frame) const {
+    const Intrinsics& in = rig_.intrinsics(Side::kLeft);
+    const Intrinsics& rin = rig_.intrinsics(Side::kRight);
+    const Eigen::Isometry3d left_from_rig = rig_.rig_from_cam(Side::kLeft).inverse();
+    const Eigen::Isometry3d right_from_rig = rig_.rig_from_cam(Side::kRight).inverse();
+    const Eigen::Vector3d right_centre = rig_.rig_from_cam(Side::kRight).translation();
+    float* disp = frame->disparity_left.ptr<float>(y);
+    float* vpar = frame->vparallax_left.ptr<float>(y);
+    sc->occlusion.clear();
+    sc->occlusion_x.clear();
+    sc->disparity.clear();
+    for (int x = 0; x < in.width_px; ++x) {
+      disp[x] = vpar[x] = kNaN;
+      const Hit& h = sc->hits[x];
+      Eigen::Vector2d pl, pr;
+      if (!h.valid || !ProjectToPixel(in, left_from_rig * h.p_in_rig, &pl) ||
+          !ProjectToPixel(rin, right_from_rig * h.p_in_rig, &pr) || pr.x() < -0.5 || pr.x() >= rin.width_px - 0.5 ||
+          pr.y() < -0.5 || pr.y() >= rin.height_px - 0.5) {
+        continue;
       }
+      const Eigen::Vector3d d = h.p_in_rig - right_centre;
+      const double dist = d.norm();
+      RTCRay ray = MakeRay(right_centre, d / dist).ray;
+      ray.tfar = static_cast<float>(dist - kOcclusionMarginMm);
+      sc->occlusion.push_back(ray);
+      sc->occlusion_x.push_back(x);
+      sc->disparity.emplace_back(pl.x() - pr.x(), pr.y() - pl.y());
+    }
+    rtcOccluded1M(rtc_scene_, ctx, sc->occlusion.data(), static_cast<unsigned>(sc->occlusion.size()), sizeof(RTCRay));
+    for (size_t i = 0; i < sc->occlusion.size(); ++i) {
+      if (sc->occlusion[i].tfar < 0) continue;  // Embree sets tfar to -inf when something is in the way
+      const int x = sc->occlusion_x[i];
+      disp[x] = static_cast<float>(sc->disparity[i].x());
+      vpar[x] = static_cast<float>(sc->disparity[i].y());
     }
   }
 
@@ -407,6 +511,10 @@ class EmbreeRenderer final : public Renderer {
   bool committed_ = false;
   std::vector<Geometry> geometries_;
   std::vector<Eigen::Vector3f> chief_dirs_[2];  // unit, in the camera frame; NaN: not invertible
+  struct {
+    std::vector<float> x, y, z, e0;  // rig frame, mm; e0 = intensity * reference distance^2
+    std::vector<float> r, g, b;
+  } lights_;
 };
 
 }  // namespace

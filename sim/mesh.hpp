@@ -23,6 +23,11 @@ struct Material {
   Eigen::Vector2d checker_origin_mm{0, 0};  // a corner of the square grid
   Eigen::Vector2d checker_extent_mm{0, 0};  // half-size of the checkered area; outside: albedo
   double speckle_size_mm = 0.25;            // finest feature of the speckle
+  // The speckle baked onto a grid over the mesh's (x, y) extent (BakeSpeckle), sampled
+  // bilinearly; empty: evaluated procedurally.
+  cv::Mat speckle_grid;  // CV_32F
+  Eigen::Vector2d speckle_grid_origin_mm{0, 0};
+  double speckle_grid_texel_mm = 0;
   uint64_t texture_seed = 0;
   cv::Mat image;        // CV_8UC3 BGR for kImage; v = 0 is the image's top row
   double specular = 0.0;   // Blinn-Phong weight
@@ -42,6 +47,10 @@ struct TriangleMesh {
   std::vector<uint8_t> face_labels;          // per face, or empty
   Material material;
 };
+
+// Bakes a kSpeckle material's noise onto a grid of speckle_size/4 texels over the mesh's (x, y)
+// bounding box, when that takes at most 2^24 texels; larger areas stay procedural.
+void BakeSpeckle(TriangleMesh* mesh);
 
 // Throws InputError naming `name` for an empty mesh, NaN/Inf vertices, out-of-range indices, or
 // only degenerate faces. Degenerate faces among good ones are dropped; returns how many.

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 
 #include "sim/random.hpp"
@@ -41,19 +42,29 @@ uint8_t SkullStandInLabel(double x, double y) {
 
 double Smooth(double t) { return t * t * (3 - 2 * t); }
 
-float LatticeValue(int64_t i, int64_t j, uint64_t seed, uint64_t octave) {
-  const uint64_t key = HashKey(seed, octave, Stream::kTexture, static_cast<uint64_t>(i),
-                               static_cast<uint64_t>(j));
-  return static_cast<float>(ToUnit(key));
+// A cheap integer hash (lowbias32): the texture needs spatial decorrelation, not the
+// statistical quality of the noise streams.
+uint32_t Hash32(uint32_t x) {
+  x ^= x >> 16;
+  x *= 0x7feb352dU;
+  x ^= x >> 15;
+  x *= 0x846ca68bU;
+  x ^= x >> 16;
+  return x;
 }
 
-float ValueNoise(double x, double y, uint64_t seed, uint64_t octave) {
+float LatticeValue(int64_t i, int64_t j, uint32_t seed) {
+  const uint32_t h = Hash32(seed ^ (static_cast<uint32_t>(i) * 0x8da6b343U) ^ (static_cast<uint32_t>(j) * 0xd8163841U));
+  return static_cast<float>(h >> 8) * (1.0f / 16777216.0f);
+}
+
+float ValueNoise(double x, double y, uint32_t seed) {
   const double fx = std::floor(x), fy = std::floor(y);
   const auto i = static_cast<int64_t>(fx), j = static_cast<int64_t>(fy);
-  const double tx = Smooth(x - fx), ty = Smooth(y - fy);
-  const float a = LatticeValue(i, j, seed, octave), b = LatticeValue(i + 1, j, seed, octave);
-  const float c = LatticeValue(i, j + 1, seed, octave), d = LatticeValue(i + 1, j + 1, seed, octave);
-  return static_cast<float>((a + (b - a) * tx) * (1 - ty) + (c + (d - c) * tx) * ty);
+  const auto tx = static_cast<float>(Smooth(x - fx)), ty = static_cast<float>(Smooth(y - fy));
+  const float a = LatticeValue(i, j, seed), b = LatticeValue(i + 1, j, seed);
+  const float c = LatticeValue(i, j + 1, seed), d = LatticeValue(i + 1, j + 1, seed);
+  return (a + (b - a) * tx) * (1 - ty) + (c + (d - c) * tx) * ty;
 }
 
 template <typename T>
@@ -80,7 +91,40 @@ Eigen::Vector3f SampleBilinear(const cv::Mat& img, const Eigen::Vector2f& uv) {
   return out;
 }
 
+float SampleGrid(const Material& m, double x_mm, double y_mm) {
+  const cv::Mat& g = m.speckle_grid;
+  const double x = std::clamp((x_mm - m.speckle_grid_origin_mm.x()) / m.speckle_grid_texel_mm, 0.0, g.cols - 1.0);
+  const double y = std::clamp((y_mm - m.speckle_grid_origin_mm.y()) / m.speckle_grid_texel_mm, 0.0, g.rows - 1.0);
+  const int x0 = std::min(static_cast<int>(x), g.cols - 2), y0 = std::min(static_cast<int>(y), g.rows - 2);
+  const auto tx = static_cast<float>(x - x0), ty = static_cast<float>(y - y0);
+  const float* r0 = g.ptr<float>(y0) + x0;
+  const float* r1 = g.ptr<float>(y0 + 1) + x0;
+  return (r0[0] + (r0[1] - r0[0]) * tx) * (1 - ty) + (r1[0] + (r1[1] - r1[0]) * tx) * ty;
+}
+
 }  // namespace
+
+void BakeSpeckle(TriangleMesh* mesh) {
+  Material& m = mesh->material;
+  if (m.texture != TextureKind::kSpeckle || mesh->vertices_mm.empty()) return;
+  Eigen::Vector2d lo = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity()), hi = -lo;
+  for (const Eigen::Vector3f& v : mesh->vertices_mm) {
+    lo = lo.cwiseMin(v.head<2>().cast<double>());
+    hi = hi.cwiseMax(v.head<2>().cast<double>());
+  }
+  const double texel = m.speckle_size_mm / 4;
+  const double cols = std::ceil((hi.x() - lo.x()) / texel) + 2, rows = std::ceil((hi.y() - lo.y()) / texel) + 2;
+  if (!(cols * rows <= double(1 << 24))) return;
+  m.speckle_grid.create(static_cast<int>(rows), static_cast<int>(cols), CV_32F);
+  m.speckle_grid_origin_mm = lo;
+  m.speckle_grid_texel_mm = texel;
+  for (int r = 0; r < m.speckle_grid.rows; ++r) {
+    float* row = m.speckle_grid.ptr<float>(r);
+    for (int c = 0; c < m.speckle_grid.cols; ++c) {
+      row[c] = SpeckleNoise(lo.x() + c * texel, lo.y() + r * texel, m.speckle_size_mm, m.texture_seed);
+    }
+  }
+}
 
 TriangleMesh MakeRectangle(double width_mm, double height_mm) {
   TriangleMesh m;
@@ -144,7 +188,10 @@ float SpeckleNoise(double x, double y, double size_mm, uint64_t seed) {
   float v = 0;
   constexpr float kWeights[3] = {0.5f, 0.3f, 0.2f};
   double cell = size_mm;
-  for (int o = 0; o < 3; ++o, cell *= 2) v += kWeights[o] * ValueNoise(x / cell, y / cell, seed, o);
+  const auto seed32 = static_cast<uint32_t>(seed ^ (seed >> 32));
+  for (int o = 0; o < 3; ++o, cell *= 2) {
+    v += kWeights[o] * ValueNoise(x / cell, y / cell, Hash32(seed32 + 0x9e3779b9U * static_cast<uint32_t>(o + 1)));
+  }
   return v;
 }
 
@@ -164,7 +211,8 @@ Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p, const Ei
       break;
     }
     case TextureKind::kSpeckle: {
-      const float n = SpeckleNoise(p.x(), p.y(), m.speckle_size_mm, m.texture_seed);
+      const float n = m.speckle_grid.empty() ? SpeckleNoise(p.x(), p.y(), m.speckle_size_mm, m.texture_seed)
+                                             : SampleGrid(m, p.x(), p.y());
       // Stretch the noise's narrow middle-heavy distribution for contrast.
       const float t = std::clamp((n - 0.5f) * 2.2f + 0.5f, 0.0f, 1.0f);
       c = m.albedo_dark + t * (m.albedo - m.albedo_dark);

@@ -43,4 +43,15 @@ inline double Gaussian(uint64_t key) {
   return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * std::numbers::pi * u2);
 }
 
+// Two independent standard normals from one key, in float (sensor noise needs no more).
+inline void GaussianPair(uint64_t key, float* g0, float* g1) {
+  const uint64_t h = Mix64(key ^ 0x5851f42d4c957f2dULL);
+  const float u1 = 1.0f - static_cast<float>(h >> 40) * (1.0f / 16777216.0f);  // (0, 1]
+  const float u2 = static_cast<float>(h & 0xFFFFFFu) * (1.0f / 16777216.0f);
+  const float r = std::sqrt(-2.0f * std::log(u1));
+  const float a = 2.0f * std::numbers::pi_v<float> * u2;
+  *g0 = r * std::cos(a);
+  *g1 = r * std::sin(a);
+}
+
 }  // namespace twin::sim

@@ -36,8 +36,14 @@ struct Frame {
 class Renderer {
  public:
   virtual ~Renderer() = default;
-  // Renders frame `index` of the scene (stage heights and noise depend on it).
-  virtual Frame Render(int index) = 0;
+  // Renders frame `index` of the scene (stage heights and noise depend on it) into `frame`,
+  // reusing its buffers when their sizes already fit.
+  virtual void Render(int index, Frame* frame) = 0;
+  Frame Render(int index) {
+    Frame f;
+    Render(index, &f);
+    return f;
+  }
   // The bench's floor: casts exactly the primary rays of one stereo pair at 1 sample per pixel
   // and does nothing with the hits. Returns the number of hits (so the loop is not elided).
   virtual size_t TraceRawPrimaryRays(int index) = 0;

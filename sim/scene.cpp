@@ -192,6 +192,7 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
   if (o.mesh.material.texture == TextureKind::kImage || !o.mesh.material.label_image.empty()) {
     if (o.mesh.uvs.empty()) p.Fail("material", "uses an image texture but the mesh has no UV coordinates");
   }
+  BakeSpeckle(&o.mesh);
   o.rig_from_object = ReadPose(p.Child("pose"));
   try {
     const size_t dropped = ValidateMesh(&o.mesh, o.name);

@@ -40,13 +40,14 @@ void RunBenchRender(const BenchRenderArgs& args, const Log& log) {
   const sim::Intrinsics& in = renderer->rig().intrinsics(sim::Side::kLeft);
   const double rays = 2.0 * in.width_px * in.height_px;
   // Warm-up: BVH build, page faults, caches.
-  renderer->Render(0);
+  sim::Frame frame;
+  renderer->Render(0, &frame);
   renderer->TraceRawPrimaryRays(0);
   std::vector<double> full, raw;
   size_t hits = 0;
   // Interleaved so that machine noise hits both alike.
   for (int i = 0; i < args.repeats; ++i) {
-    full.push_back(Seconds([&] { renderer->Render(0); }));
+    full.push_back(Seconds([&] { renderer->Render(0, &frame); }));
     raw.push_back(Seconds([&] { hits = renderer->TraceRawPrimaryRays(0); }));
   }
   const double full_s = Median(full), raw_s = Median(raw);
