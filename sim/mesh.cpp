@@ -103,6 +103,9 @@ TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm) {
     }
     for (unsigned c = 0; c < node->mNumChildren; ++c) stack.emplace_back(node->mChildren[c], world);
   }
+  if (mesh.faces.empty()) {
+    throw InputError(fmt::format("mesh file '{}' has no triangle faces", path.string()));
+  }
   return mesh;
 }
 

@@ -121,8 +121,9 @@ void Params::CheckRange(const std::string& key, double value, double lo, double 
 }
 
 Params Params::Child(const std::string& key) const {
-  YAML::Node n = Read(key);
-  if (!n.IsDefined() || n.IsNull()) n = YAML::Node(YAML::NodeType::Map);
+  const YAML::Node n = Read(key);
+  // A missing key reads as an empty map (so defaults apply); a zombie node cannot be assigned to.
+  if (!n.IsDefined() || n.IsNull()) return Params(YAML::Node(YAML::NodeType::Map), file_, KeyPath(key), used_);
   if (!n.IsMap()) Fail(key, "must be a map, got " + Describe(n));
   return Params(n, file_, KeyPath(key), used_);
 }

@@ -62,13 +62,7 @@ RigOptions ReadRig(const Params& p) {
   r.noise.enabled = noise.GetBool("enabled", r.noise.enabled);
   r.noise.full_well_e = noise.GetDouble("full_well_e", r.noise.full_well_e);
   r.noise.read_noise_e = noise.GetDouble("read_noise_e", r.noise.read_noise_e);
-  // Range errors name the file too.
-  try {
-    r.Check();
-  } catch (const InputError& e) {
-    throw InputError(fmt::format("{}: {}", p.file(), e.what()));
-  }
-  return r;
+  return r;  // checked in ParseScene after the unknown-key check: a misspelt key explains more
 }
 
 Eigen::Isometry3d ReadPose(const Params& p) {
@@ -181,6 +175,7 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     const double scale = UnitsToMm(p);
     try {
       o.mesh = LoadMesh(path, scale);
+      ValidateMesh(&o.mesh, path.string());
     } catch (const InputError& e) {
       p.Fail("path", e.what());
     }
@@ -251,6 +246,13 @@ Scene ParseScene(const std::string& text, const std::string& source, const std::
   YAML::Node doc = ParseYaml(text, source);
   if (doc.IsNull() || !doc.IsDefined()) doc = YAML::Node(YAML::NodeType::Map);
   for (const std::string& o : overrides) {
+    // Baseline and convergence distance are two ways to say one thing: overriding one replaces
+    // the other that the file gives, so "--set rig.baseline_mm=120" works on any scene.
+    const std::string key = o.substr(0, o.find('='));
+    const char* other = key == "rig.baseline_mm"             ? "convergence_distance_mm"
+                        : key == "rig.convergence_distance_mm" ? "baseline_mm"
+                                                               : nullptr;
+    if (other != nullptr && doc.IsMap() && doc["rig"].IsMap()) doc["rig"].remove(other);
     try {
       ApplyOverride(doc, o);
     } catch (const InputError& e) {
@@ -293,6 +295,11 @@ Scene ParseScene(const std::string& text, const std::string& source, const std::
   s.frames = root.GetInt("frames", static_cast<int>(std::max<size_t>(max_heights, 1)));
   root.CheckRange("frames", s.frames, 1, 1000000);
   root.CheckAllKeysUsed();
+  try {
+    s.rig.Check();
+  } catch (const InputError& e) {
+    throw InputError(fmt::format("{}: {}", source, e.what()));
+  }
   return s;
 }
 

@@ -3,7 +3,7 @@ add_executable(twin_unit_tests
   test_camera.cpp
   test_scene.cpp
 )
-target_link_libraries(twin_unit_tests PRIVATE twin::sim GTest::gtest_main GTest::gmock opencv_calib3d opencv_imgproc)
+target_link_libraries(twin_unit_tests PRIVATE twin::sim GTest::gtest_main GTest::gmock assimp::assimp opencv_calib3d opencv_imgproc)
 gtest_discover_tests(twin_unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
 add_executable(twin_e2e_tests
