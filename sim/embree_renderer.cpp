@@ -39,9 +39,9 @@ struct Hit {
   bool valid = false;
   int object = -1;
   int face = -1;
-  Eigen::Vector3d p_in_rig;
-  Eigen::Vector3d n_in_rig;  // shading normal, facing the ray
-  Eigen::Vector3d p_in_object;
+  Eigen::Vector3d p_in_rig = Eigen::Vector3d::Zero();
+  Eigen::Vector3d n_in_rig = Eigen::Vector3d::Zero();  // shading normal, facing the ray
+  Eigen::Vector3d p_in_object = Eigen::Vector3d::Zero();
   Eigen::Vector2f uv{0, 0};
 };
 

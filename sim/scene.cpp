@@ -177,7 +177,7 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
       o.mesh = LoadMesh(path, scale);
       ValidateMesh(&o.mesh, path.string());
     } catch (const InputError& e) {
-      p.Fail("path", e.what());
+      p.Fail("path", std::string("names an unusable mesh: ") + e.what());
     }
   } else {
     p.Fail("type", "must be one of checkerboard, plate, dome, mesh; got '" + type + "'");

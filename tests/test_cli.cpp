@@ -1,0 +1,122 @@
+// The command line on bad input: one clear line on stderr, a non-zero exit, no output written.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+#include "test_util.hpp"
+
+namespace twin {
+namespace {
+
+using ::testing::HasSubstr;
+using testing::TempDir;
+using testing::WriteText;
+
+struct Result {
+  int exit_code = -1;
+  std::string out, err;
+};
+
+std::string Slurp(const std::filesystem::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+Result RunCli(const TempDir& dir, const std::string& args) {
+  const std::string cmd = std::string("'") + TWIN_CLI_PATH + "' " + args + " >'" + (dir / "stdout").string() +
+                          "' 2>'" + (dir / "stderr").string() + "'";
+  const int status = std::system(cmd.c_str());
+  Result r;
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  r.out = Slurp(dir / "stdout");
+  r.err = Slurp(dir / "stderr");
+  return r;
+}
+
+// One line, naming what was wrong, and nothing written.
+void ExpectCleanFailure(const TempDir& dir, const std::string& args, const std::string& names) {
+  const Result r = RunCli(dir, args + " --out '" + (dir / "out").string() + "'");
+  EXPECT_NE(r.exit_code, 0) << args;
+  EXPECT_LT(r.exit_code, 128) << "crashed: " << args;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_THAT(r.err, HasSubstr(names)) << args;
+  EXPECT_FALSE(std::filesystem::exists(dir / "out")) << "partial output for " << args;
+}
+
+constexpr char kPlateScene[] = "rig: {baseline_mm: 120}\nobjects:\n  - {type: plate, pose: {translation_mm: [0, 0, 490]}}\n";
+
+TEST(Cli, UnknownKey) {
+  TempDir dir;
+  WriteText(dir / "s.yaml", "rig: {baseline_mm: 120, focal_mm: 75}\nobjects: [{type: plate}]\n");
+  ExpectCleanFailure(dir, "render '" + (dir / "s.yaml").string() + "'", "unknown key 'rig.focal_mm'");
+  WriteText(dir / "ok.yaml", kPlateScene);
+  ExpectCleanFailure(dir, "render '" + (dir / "ok.yaml").string() + "' --set rig.lens.fnumber=4",
+                     "unknown key 'rig.lens.fnumber'");
+}
+
+TEST(Cli, MissingMeshFile) {
+  TempDir dir;
+  WriteText(dir / "s.yaml", "rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: skull.stl}]\n");
+  ExpectCleanFailure(dir, "render '" + (dir / "s.yaml").string() + "'", "skull.stl");
+}
+
+TEST(Cli, MeshWithNanVertices) {
+  TempDir dir;
+  WriteText(dir / "bad.obj", "v 0 0 0\nv 1 nan 0\nv 0 1 0\nf 1 2 3\n");
+  WriteText(dir / "s.yaml", "rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: bad.obj}]\n");
+  ExpectCleanFailure(dir, "render '" + (dir / "s.yaml").string() + "'", "NaN");
+}
+
+TEST(Cli, MeshWithoutFaces) {
+  TempDir dir;
+  WriteText(dir / "empty.ply",
+            "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+            "element face 0\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n");
+  WriteText(dir / "s.yaml", "rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: empty.ply}]\n");
+  ExpectCleanFailure(dir, "render '" + (dir / "s.yaml").string() + "'", "empty.ply");
+}
+
+TEST(Cli, ZeroOrNegativeResolution) {
+  TempDir dir;
+  WriteText(dir / "s.yaml", kPlateScene);
+  const std::string scene = "render '" + (dir / "s.yaml").string() + "'";
+  ExpectCleanFailure(dir, scene + " --set rig.sensor.width_px=0", "rig.sensor.width_px");
+  ExpectCleanFailure(dir, scene + " --set rig.sensor.height_px=-1080", "rig.sensor.height_px");
+  ExpectCleanFailure(dir, scene + " --set rig.sensor.binning=0", "rig.sensor.binning");
+}
+
+TEST(Cli, MissingSceneFileAndBadArguments) {
+  TempDir dir;
+  ExpectCleanFailure(dir, "render '" + (dir / "nope.yaml").string() + "'", "nope.yaml");
+  ExpectCleanFailure(dir, "render --frames 0", "--frames");
+}
+
+TEST(Cli, RendersTheDefaultSceneWithProgress) {
+  TempDir dir;
+  const Result r = RunCli(dir, "render --out '" + (dir / "out").string() + "' --frames 2");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_THAT(r.err, HasSubstr("frame 2/2"));
+  for (const char* f : {"left.png", "right.png", "depth_left.tiff", "depth_right.tiff", "labels_left.png",
+                        "labels_right.png", "disparity_left.tiff", "vparallax_left.tiff", "normals_left.tiff",
+                        "gt_cloud_left.ply", "cameras.json", "poses.json"}) {
+    EXPECT_TRUE(std::filesystem::exists(dir / "out" / "frame_0001" / f)) << f;
+  }
+  // No temporary files or folders are left behind.
+  for (const auto& e : std::filesystem::recursive_directory_iterator(dir / "out")) {
+    EXPECT_THAT(e.path().filename().string(), ::testing::Not(HasSubstr(".tmp"))) << e.path();
+    EXPECT_THAT(e.path().filename().string(), ::testing::Not(HasSubstr(".partial"))) << e.path();
+  }
+  // --resume keeps finished frames.
+  const Result again = RunCli(dir, "render --out '" + (dir / "out").string() + "' --frames 2 --resume");
+  ASSERT_EQ(again.exit_code, 0) << again.err;
+  EXPECT_THAT(again.err, HasSubstr("kept from an earlier run"));
+}
+
+}  // namespace
+}  // namespace twin
