@@ -10,6 +10,7 @@ add_library(twin_sim
   scene.cpp
   mesh.cpp
   objects.cpp
+  random.cpp
   embree_renderer.cpp
   frame_io.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp

@@ -229,9 +229,10 @@ class EmbreeRenderer final : public Renderer {
 
   // The surface point of a traced ray (o, d as given to MakeRay; d need not be normalised),
   // refined on the triangle's plane in double precision.
-  Hit Resolve(const RTCRayHit& rh, const Eigen::Vector3d& o, const Eigen::Vector3d& d) const {
-    Hit h;
-    if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return h;
+  void Resolve(const RTCRayHit& rh, const Eigen::Vector3d& o, const Eigen::Vector3d& d, Hit* out) const {
+    Hit& h = *out;
+    h.valid = false;
+    if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return;
     const Geometry& g = geometries_[rh.hit.geomID];
     const TriangleMesh& m = g.object->mesh;
     const Eigen::Vector3i& f = m.faces[rh.hit.primID];
@@ -239,7 +240,7 @@ class EmbreeRenderer final : public Renderer {
     const Eigen::Vector3d ng = (g.vertices_in_rig[f[1]] - v0).cross(g.vertices_in_rig[f[2]] - v0);
     const double denom = d.dot(ng);
     double t = rh.ray.tfar;
-    if (std::abs(denom) > 1e-12 * ng.norm() * d.norm()) t = (v0 - o).dot(ng) / denom;
+    if (denom * denom > 1e-24 * ng.squaredNorm() * d.squaredNorm()) t = (v0 - o).dot(ng) / denom;
     h.valid = true;
     h.object = static_cast<int>(rh.hit.geomID);
     h.face = static_cast<int>(rh.hit.primID);
@@ -257,7 +258,6 @@ class EmbreeRenderer final : public Renderer {
     if (n.dot(d) > 0) n = ng.normalized() * (denom > 0 ? -1.0 : 1.0);
     h.n_in_rig = n;
     if (!m.uvs.empty()) h.uv = w * m.uvs[f[0]] + u * m.uvs[f[1]] + v * m.uvs[f[2]];
-    return h;
   }
 
   bool Occluded(RTCIntersectContext* ctx, const Eigen::Vector3d& from, const Eigen::Vector3d& to) const {
@@ -319,11 +319,8 @@ class EmbreeRenderer final : public Renderer {
   // the same distribution.
   void ToDigital(const Eigen::Vector3f& value, uint64_t key, cv::Vec3b* bgr) const {
     const NoiseOptions& n = rig_.options().noise;
-    float g[4] = {0, 0, 0, 0};
-    if (n.enabled) {
-      GaussianPair(key, &g[0], &g[1]);
-      GaussianPair(Mix64(key), &g[2], &g[3]);
-    }
+    float g[3] = {0, 0, 0};
+    if (n.enabled) normals_.Three(key, g);
     const auto full_well = static_cast<float>(n.full_well_e);
     const auto read2 = static_cast<float>(n.read_noise_e * n.read_noise_e);
     for (int ch = 0; ch < 3; ++ch) {
@@ -410,7 +407,8 @@ class EmbreeRenderer final : public Renderer {
     auto* normals = img.normals.empty() ? nullptr : img.normals.ptr<cv::Vec3f>(y);
     for (int x = 0; x < w; ++x) {
       Hit& h = sc->hits[x];
-      h = sc->rays[x].ray.tfar >= 0 ? Resolve(sc->rays[x], origin, sc->dirs[x]) : Hit{};
+      h.valid = false;
+      if (sc->rays[x].ray.tfar >= 0) Resolve(sc->rays[x], origin, sc->dirs[x], &h);
       if (h.valid) {
         depth[x] = static_cast<float>((cam_from_rig_r * (h.p_in_rig - origin)).z());
         if (normals != nullptr) {
@@ -449,7 +447,8 @@ class EmbreeRenderer final : public Renderer {
         rtcIntersect1M(rtc_scene_, &ctx, sc->rays.data(), w, sizeof(RTCRayHit));
         for (int x = 0; x < w; ++x) {
           if (sc->rays[x].ray.tfar < 0) continue;
-          const Hit hs = Resolve(sc->rays[x], o_rig[x], d_rig[x]);
+          Hit hs;
+          Resolve(sc->rays[x], o_rig[x], d_rig[x], &hs);
           if (hs.valid) sc->radiance[x] += Shade(&ctx, hs, d_rig[x]);
         }
       }
@@ -511,6 +510,7 @@ class EmbreeRenderer final : public Renderer {
   bool committed_ = false;
   std::vector<Geometry> geometries_;
   std::vector<Eigen::Vector3f> chief_dirs_[2];  // unit, in the camera frame; NaN: not invertible
+  const NormalTable& normals_ = NormalTable::Get();
   struct {
     std::vector<float> x, y, z, e0;  // rig frame, mm; e0 = intensity * reference distance^2
     std::vector<float> r, g, b;

@@ -33,6 +33,7 @@ size_t ValidateMesh(TriangleMesh* mesh, const std::string& name) {
   }
   std::vector<Eigen::Vector3i> kept;
   std::vector<uint8_t> kept_labels;
+  std::vector<uint16_t> kept_materials;
   kept.reserve(mesh->faces.size());
   for (size_t f = 0; f < mesh->faces.size(); ++f) {
     const Eigen::Vector3i& t = mesh->faces[f];
@@ -46,11 +47,13 @@ size_t ValidateMesh(TriangleMesh* mesh, const std::string& name) {
     if (!(area2 > 0)) continue;  // zero area: nothing to hit
     kept.push_back(t);
     if (!mesh->face_labels.empty()) kept_labels.push_back(mesh->face_labels[f]);
+    if (!mesh->face_materials.empty()) kept_materials.push_back(mesh->face_materials[f]);
   }
   if (kept.empty()) throw InputError(fmt::format("mesh '{}' has only degenerate (zero-area) faces", name));
   const size_t dropped = mesh->faces.size() - kept.size();
   mesh->faces = std::move(kept);
   if (!mesh->face_labels.empty()) mesh->face_labels = std::move(kept_labels);
+  if (!mesh->face_materials.empty()) mesh->face_materials = std::move(kept_materials);
   return dropped;
 }
 
@@ -65,6 +68,11 @@ TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm) {
     throw InputError(fmt::format("cannot load mesh '{}': {}", path.string(), importer.GetErrorString()));
   }
   TriangleMesh mesh;
+  for (unsigned i = 0; i < scene->mNumMaterials; ++i) {
+    aiString name;
+    scene->mMaterials[i]->Get(AI_MATKEY_NAME, name);
+    mesh.material_names.emplace_back(name.C_Str());
+  }
   bool all_normals = true, all_uvs = true;
   for (unsigned m = 0; m < scene->mNumMeshes; ++m) {
     all_normals = all_normals && scene->mMeshes[m]->HasNormals();
@@ -99,6 +107,7 @@ TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm) {
         if (face.mNumIndices != 3) continue;
         mesh.faces.emplace_back(base + static_cast<int>(face.mIndices[0]), base + static_cast<int>(face.mIndices[1]),
                                 base + static_cast<int>(face.mIndices[2]));
+        mesh.face_materials.push_back(static_cast<uint16_t>(am->mMaterialIndex));
       }
     }
     for (unsigned c = 0; c < node->mNumChildren; ++c) stack.emplace_back(node->mChildren[c], world);

@@ -67,16 +67,17 @@ float ValueNoise(double x, double y, uint32_t seed) {
   return (a + (b - a) * tx) * (1 - ty) + (c + (d - c) * tx) * ty;
 }
 
+// UVs follow assimp's (OpenGL's) convention: v = 0 is the bottom row of the image.
 template <typename T>
 T SampleNearest(const cv::Mat& img, const Eigen::Vector2f& uv) {
   const int x = std::clamp(static_cast<int>(std::floor(uv.x() * img.cols)), 0, img.cols - 1);
-  const int y = std::clamp(static_cast<int>(std::floor(uv.y() * img.rows)), 0, img.rows - 1);
+  const int y = std::clamp(static_cast<int>(std::floor((1 - uv.y()) * img.rows)), 0, img.rows - 1);
   return img.at<T>(y, x);
 }
 
 Eigen::Vector3f SampleBilinear(const cv::Mat& img, const Eigen::Vector2f& uv) {
   // Texel centres at (i + 0.5) / size, clamped at the border.
-  const double x = uv.x() * img.cols - 0.5, y = uv.y() * img.rows - 0.5;
+  const double x = uv.x() * img.cols - 0.5, y = (1 - uv.y()) * img.rows - 0.5;
   const int x0 = static_cast<int>(std::floor(x)), y0 = static_cast<int>(std::floor(y));
   const double tx = x - x0, ty = y - y0;
   Eigen::Vector3f out = Eigen::Vector3f::Zero();
@@ -131,7 +132,7 @@ TriangleMesh MakeRectangle(double width_mm, double height_mm) {
   const auto w = static_cast<float>(width_mm / 2), h = static_cast<float>(height_mm / 2);
   m.vertices_mm = {{-w, -h, 0}, {w, -h, 0}, {w, h, 0}, {-w, h, 0}};
   m.normals.assign(4, Eigen::Vector3f(0, 0, 1));
-  m.uvs = {{0, 1}, {1, 1}, {1, 0}, {0, 0}};
+  m.uvs = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};  // v up along +y
   m.faces = {{0, 1, 2}, {0, 2, 3}};
   return m;
 }

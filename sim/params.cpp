@@ -120,6 +120,23 @@ void Params::CheckRange(const std::string& key, double value, double lo, double 
   }
 }
 
+std::vector<std::pair<std::string, int>> Params::GetIntMap(const std::string& key) const {
+  const YAML::Node n = Read(key);
+  std::vector<std::pair<std::string, int>> out;
+  if (!n.IsDefined() || n.IsNull()) return out;
+  if (!n.IsMap()) Fail(key, "must be a map of names to integers, got " + Describe(n));
+  for (const auto& kv : n) {
+    const std::string name = kv.first.as<std::string>();
+    used_->insert(KeyPath(key) + "." + name);
+    int v = 0;
+    if (!kv.second.IsScalar() || !YAML::convert<int>::decode(kv.second, v)) {
+      Fail(key + "." + name, "must be an integer, got " + Describe(kv.second));
+    }
+    out.emplace_back(name, v);
+  }
+  return out;
+}
+
 Params Params::Child(const std::string& key) const {
   const YAML::Node n = Read(key);
   // A missing key reads as an empty map (so defaults apply); a zombie node cannot be assigned to.

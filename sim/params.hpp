@@ -34,6 +34,9 @@ class Params {
                                  size_t expected_size) const;  // expected_size 0: any length
   Eigen::Vector3d GetVec3(const std::string& key, const Eigen::Vector3d& def) const;
 
+  // A map from names to integers, e.g. material names to labels; every entry is read.
+  std::vector<std::pair<std::string, int>> GetIntMap(const std::string& key) const;
+
   // A child map; absent keys give an empty map so defaults apply.
   Params Child(const std::string& key) const;
   // A list of maps.

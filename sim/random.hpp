@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdint>
 #include <numbers>
+#include <vector>
 
 namespace twin::sim {
 
@@ -36,22 +37,23 @@ constexpr uint64_t HashKey(uint64_t seed, uint64_t frame, Stream stream, uint64_
 // Uniform in [0, 1) with 53 random bits.
 constexpr double ToUnit(uint64_t h) { return static_cast<double>(h >> 11) * 0x1.0p-53; }
 
-// Standard normal from one key (Box-Muller on two derived uniforms).
-inline double Gaussian(uint64_t key) {
-  const double u1 = 1.0 - ToUnit(Mix64(key ^ 0x5851f42d4c957f2dULL));  // (0, 1]
-  const double u2 = ToUnit(Mix64(key ^ 0x14057b7ef767814fULL));
-  return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * std::numbers::pi * u2);
-}
+// Standard normals by inverse-transform sampling from a table of the inverse normal CDF at the
+// 2^16 quantile midpoints (tails to +-4.3 sigma). Exact in distribution to 1/65536 in probability,
+// and several times cheaper than Box-Muller in the per-pixel sensor model.
+class NormalTable {
+ public:
+  static const NormalTable& Get();
+  float operator()(uint16_t u) const { return table_[u]; }
+  // Three independent standard normals from one 64-bit hash.
+  void Three(uint64_t h, float out[3]) const {
+    out[0] = table_[h & 0xFFFF];
+    out[1] = table_[(h >> 16) & 0xFFFF];
+    out[2] = table_[(h >> 32) & 0xFFFF];
+  }
 
-// Two independent standard normals from one key, in float (sensor noise needs no more).
-inline void GaussianPair(uint64_t key, float* g0, float* g1) {
-  const uint64_t h = Mix64(key ^ 0x5851f42d4c957f2dULL);
-  const float u1 = 1.0f - static_cast<float>(h >> 40) * (1.0f / 16777216.0f);  // (0, 1]
-  const float u2 = static_cast<float>(h & 0xFFFFFFu) * (1.0f / 16777216.0f);
-  const float r = std::sqrt(-2.0f * std::log(u1));
-  const float a = 2.0f * std::numbers::pi_v<float> * u2;
-  *g0 = r * std::cos(a);
-  *g1 = r * std::sin(a);
-}
+ private:
+  NormalTable();
+  float table_[1 << 16];
+};
 
 }  // namespace twin::sim

@@ -7,6 +7,7 @@
 #include <set>
 
 #include "fmt/format.h"
+#include "fmt/ranges.h"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "sim/objects.hpp"
@@ -117,6 +118,28 @@ void ReadMaterial(const Params& p, const std::filesystem::path& base, Material* 
   }
 }
 
+// Per-face labels from the mesh file's materials: {material name: label}; other faces get the
+// material's constant label.
+void ReadLabelsByMaterial(const Params& p, TriangleMesh* mesh) {
+  const auto entries = p.GetIntMap("labels_by_material");
+  if (entries.empty()) return;
+  std::vector<int> by_index(mesh->material_names.size(), -1);
+  for (const auto& [name, label] : entries) {
+    p.CheckRange("labels_by_material." + name, label, 0, 255);
+    const auto it = std::find(mesh->material_names.begin(), mesh->material_names.end(), name);
+    if (it == mesh->material_names.end()) {
+      p.Fail("labels_by_material." + name, fmt::format("names no material of the mesh (it has: {})",
+                                                       fmt::join(mesh->material_names, ", ")));
+    }
+    by_index[it - mesh->material_names.begin()] = label;
+  }
+  mesh->face_labels.resize(mesh->faces.size());
+  for (size_t f = 0; f < mesh->faces.size(); ++f) {
+    const int l = by_index[mesh->face_materials[f]];
+    mesh->face_labels[f] = static_cast<uint8_t>(l >= 0 ? l : mesh->material.label);
+  }
+}
+
 double UnitsToMm(const Params& p) {
   const std::string u = p.GetString("units", "mm");
   if (u == "mm") return 1.0;
@@ -184,6 +207,7 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
   }
   o.mesh.material.texture_seed = Mix64(seed ^ Mix64(index + 1));
   ReadMaterial(p.Child("material"), base, &o.mesh.material);
+  if (o.kind == ObjectKind::kMesh) ReadLabelsByMaterial(p.Child("material"), &o.mesh);
   if (o.mesh.material.texture == TextureKind::kImage || !o.mesh.material.label_image.empty()) {
     if (o.mesh.uvs.empty()) p.Fail("material", "uses an image texture but the mesh has no UV coordinates");
   }

@@ -256,6 +256,44 @@ TEST(GroundTruth, LabelsOfTheSkullStandInArePresent) {
   for (int c = 7; c < 256; ++c) EXPECT_EQ(counts[c], 0) << "class " << c;
 }
 
+TEST(Meshes, ImageTextureAndLabelsByMaterialOfAnObjFile) {
+  TempDir dir;
+  // A 40 x 40 mm quad: left half material "bone", right half "suture"; UVs span the texture.
+  WriteText(dir / "quad.mtl", "newmtl bone\nKd 1 1 1\nnewmtl suture\nKd 1 1 1\n");
+  WriteText(dir / "quad.obj",
+            "mtllib quad.mtl\n"
+            "v -20 -20 0\nv 0 -20 0\nv 0 20 0\nv -20 20 0\nv 20 -20 0\nv 20 20 0\n"
+            "vt 0 0\nvt 0.5 0\nvt 0.5 1\nvt 0 1\nvt 1 0\nvt 1 1\n"
+            "usemtl bone\nf 1/1 2/2 3/3\nf 1/1 3/3 4/4\n"
+            "usemtl suture\nf 2/2 5/5 6/6\nf 2/2 6/6 3/3\n");
+  // Texture: top half red, bottom half blue (image rows; v = 1 is the top).
+  cv::Mat tex(64, 64, CV_8UC3, cv::Scalar(255, 0, 0));
+  tex.rowRange(0, 32).setTo(cv::Scalar(0, 0, 255));
+  cv::imwrite((dir / "tex.png").string(), tex);
+  const std::string scene = fmt::format(R"(
+rig: {{convergence_distance_mm: 499.82, noise: {{enabled: false}}}}
+lights: [{{type: point, position_mm: [0, 0, 0]}}]
+objects:
+  - name: quad
+    type: mesh
+    path: {}
+    units: mm
+    pose: {{translation_mm: [0, 0, 499.82], rotation_deg: [180, 0, 0]}}
+    material: {{texture: image, image: {}, label: 0, labels_by_material: {{bone: 5, suture: 2}}}}
+)",
+                                        (dir / "quad.obj").string(), (dir / "tex.png").string());
+  const RenderedFrame r = RenderScene(scene);
+  // The quad's +x is the rig's +x (image right); its +y is the rig's -y (image up).
+  const int cy = 269, cx = 479;
+  EXPECT_EQ(r.labels_left.at<uint8_t>(cy, cx - 100), 5);
+  EXPECT_EQ(r.labels_left.at<uint8_t>(cy, cx + 100), 2);
+  const cv::Vec3b up = r.left.at<cv::Vec3b>(cy - 100, cx), down = r.left.at<cv::Vec3b>(cy + 100, cx);
+  EXPECT_GT(up[2], 100);  // red above
+  EXPECT_LT(up[0], 10);
+  EXPECT_GT(down[0], 100);  // blue below
+  EXPECT_LT(down[2], 10);
+}
+
 bool SameBytes(const cv::Mat& a, const cv::Mat& b) {
   if (a.size() != b.size() || a.type() != b.type()) return false;
   for (int y = 0; y < a.rows; ++y) {
