@@ -53,8 +53,9 @@ void DeviceError(void* user, RTCError code, const char* message) {
 class EmbreeRenderer final : public Renderer {
  public:
   explicit EmbreeRenderer(const Scene& scene)
-      : scene_(scene), rig_(scene.rig), arena_(scene.render.threads > 0 ? scene.render.threads
-                                                                        : tbb::task_arena::automatic) {
+      : scene_(scene),
+        rig_(scene.rig),
+        arena_(scene.render.threads > 0 ? scene.render.threads : tbb::task_arena::automatic) {
     device_ = rtcNewDevice(nullptr);
     if (device_ == nullptr) throw std::runtime_error("cannot create an Embree device");
     rtcSetDeviceErrorFunction(device_, DeviceError, &device_error_);
@@ -66,10 +67,11 @@ class EmbreeRenderer final : public Renderer {
       g.object = &scene_.objects[i];
       const TriangleMesh& m = g.object->mesh;
       g.handle = rtcNewGeometry(device_, RTC_GEOMETRY_TYPE_TRIANGLE);
-      rtcSetNewGeometryBuffer(g.handle, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float),
-                              m.vertices_mm.size());
-      auto* idx = static_cast<unsigned*>(rtcSetNewGeometryBuffer(
-          g.handle, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(unsigned), m.faces.size()));
+      rtcSetNewGeometryBuffer(g.handle, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
+                              3 * sizeof(float), m.vertices_mm.size());
+      auto* idx = static_cast<unsigned*>(
+          rtcSetNewGeometryBuffer(g.handle, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
+                                  3 * sizeof(unsigned), m.faces.size()));
       for (size_t f = 0; f < m.faces.size(); ++f) {
         for (int k = 0; k < 3; ++k) idx[3 * f + k] = static_cast<unsigned>(m.faces[f][k]);
       }
@@ -81,7 +83,8 @@ class EmbreeRenderer final : public Renderer {
       lights_.x.push_back(static_cast<float>(l.position_in_rig_mm.x()));
       lights_.y.push_back(static_cast<float>(l.position_in_rig_mm.y()));
       lights_.z.push_back(static_cast<float>(l.position_in_rig_mm.z()));
-      lights_.e0.push_back(static_cast<float>(l.intensity * l.reference_distance_mm * l.reference_distance_mm));
+      lights_.e0.push_back(
+          static_cast<float>(l.intensity * l.reference_distance_mm * l.reference_distance_mm));
       lights_.r.push_back(l.color.x());
       lights_.g.push_back(l.color.y());
       lights_.b.push_back(l.color.z());
@@ -104,7 +107,8 @@ class EmbreeRenderer final : public Renderer {
     frame.index = index;
     const Eigen::Isometry3d left_from_rig = rig_.rig_from_cam(Side::kLeft).inverse();
     frame.cam_left_from_object.clear();
-    for (const Geometry& g : geometries_) frame.cam_left_from_object.push_back(left_from_rig * g.rig_from_object);
+    for (const Geometry& g : geometries_)
+      frame.cam_left_from_object.push_back(left_from_rig * g.rig_from_object);
     for (int c = 0; c < 2; ++c) {
       const Intrinsics& in = rig_.intrinsics(static_cast<Side>(c));
       CameraImages& img = frame.camera[c];
@@ -122,7 +126,8 @@ class EmbreeRenderer final : public Renderer {
       arena_.execute([&] {
         tbb::parallel_for(tbb::blocked_range<int>(0, h, 2), [&](const tbb::blocked_range<int>& r) {
           RowScratch scratch;
-          for (int y = r.begin(); y < r.end(); ++y) RenderRow(static_cast<Side>(c), index, y, &frame, &scratch);
+          for (int y = r.begin(); y < r.end(); ++y)
+            RenderRow(static_cast<Side>(c), index, y, &frame, &scratch);
         });
       });
     }
@@ -136,22 +141,26 @@ class EmbreeRenderer final : public Renderer {
       const Intrinsics& in = rig_.intrinsics(static_cast<Side>(c));
       const Eigen::Isometry3d& rig_from_cam = rig_.rig_from_cam(static_cast<Side>(c));
       arena_.execute([&] {
-        tbb::parallel_for(tbb::blocked_range<int>(0, in.height_px, 2), [&](const tbb::blocked_range<int>& r) {
-          size_t local = 0;
-          RTCIntersectContext ctx;
-          rtcInitIntersectContext(&ctx);
-          ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-          std::vector<RTCRayHit> rays(in.width_px);
-          for (int y = r.begin(); y < r.end(); ++y) {
-            for (int x = 0; x < in.width_px; ++x) {
-              const Eigen::Vector3f& d = chief_dirs_[c][static_cast<size_t>(y) * in.width_px + x];
-              rays[x] = MakeRay(rig_from_cam.translation(), rig_from_cam.linear() * d.cast<double>());
-            }
-            rtcIntersect1M(rtc_scene_, &ctx, rays.data(), in.width_px, sizeof(RTCRayHit));
-            for (int x = 0; x < in.width_px; ++x) local += rays[x].hit.geomID != RTC_INVALID_GEOMETRY_ID;
-          }
-          hits += local;
-        });
+        tbb::parallel_for(
+            tbb::blocked_range<int>(0, in.height_px, 2), [&](const tbb::blocked_range<int>& r) {
+              size_t local = 0;
+              RTCIntersectContext ctx;
+              rtcInitIntersectContext(&ctx);
+              ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+              std::vector<RTCRayHit> rays(in.width_px);
+              for (int y = r.begin(); y < r.end(); ++y) {
+                for (int x = 0; x < in.width_px; ++x) {
+                  const Eigen::Vector3f& d =
+                      chief_dirs_[c][static_cast<size_t>(y) * in.width_px + x];
+                  rays[x] =
+                      MakeRay(rig_from_cam.translation(), rig_from_cam.linear() * d.cast<double>());
+                }
+                rtcIntersect1M(rtc_scene_, &ctx, rays.data(), in.width_px, sizeof(RTCRayHit));
+                for (int x = 0; x < in.width_px; ++x)
+                  local += rays[x].hit.geomID != RTC_INVALID_GEOMETRY_ID;
+              }
+              hits += local;
+            });
       });
     }
     return hits;
@@ -183,7 +192,8 @@ class EmbreeRenderer final : public Renderer {
     bool changed = false;
     for (Geometry& g : geometries_) {
       const Eigen::Isometry3d pose = scene_.RigFromObject(*g.object, index);
-      if (committed_ && (pose.matrix() - g.rig_from_object.matrix()).cwiseAbs().maxCoeff() == 0) continue;
+      if (committed_ && (pose.matrix() - g.rig_from_object.matrix()).cwiseAbs().maxCoeff() == 0)
+        continue;
       g.rig_from_object = pose;
       g.object_from_rig = pose.inverse();
       auto* v = static_cast<float*>(rtcGetGeometryBufferData(g.handle, RTC_BUFFER_TYPE_VERTEX, 0));
@@ -229,7 +239,8 @@ class EmbreeRenderer final : public Renderer {
 
   // The surface point of a traced ray (o, d as given to MakeRay; d need not be normalised),
   // refined on the triangle's plane in double precision.
-  void Resolve(const RTCRayHit& rh, const Eigen::Vector3d& o, const Eigen::Vector3d& d, Hit* out) const {
+  void Resolve(const RTCRayHit& rh, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
+               Hit* out) const {
     Hit& h = *out;
     h.valid = false;
     if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return;
@@ -250,7 +261,8 @@ class EmbreeRenderer final : public Renderer {
     Eigen::Vector3d n = ng;
     if (!m.normals.empty()) {
       const Eigen::Vector3f ns = w * m.normals[f[0]] + u * m.normals[f[1]] + v * m.normals[f[2]];
-      if (ns.allFinite() && ns.squaredNorm() > 0) n = g.rig_from_object.linear() * ns.cast<double>();
+      if (ns.allFinite() && ns.squaredNorm() > 0)
+        n = g.rig_from_object.linear() * ns.cast<double>();
     }
     n.normalize();
     // Two-sided: face the ray. The geometric normal decides the side.
@@ -260,7 +272,8 @@ class EmbreeRenderer final : public Renderer {
     if (!m.uvs.empty()) h.uv = w * m.uvs[f[0]] + u * m.uvs[f[1]] + v * m.uvs[f[2]];
   }
 
-  bool Occluded(RTCIntersectContext* ctx, const Eigen::Vector3d& from, const Eigen::Vector3d& to) const {
+  bool Occluded(RTCIntersectContext* ctx, const Eigen::Vector3d& from,
+                const Eigen::Vector3d& to) const {
     const Eigen::Vector3d d = to - from;
     const double dist = d.norm();
     RTCRay ray = MakeRay(from, d / dist).ray;
@@ -278,7 +291,8 @@ class EmbreeRenderer final : public Renderer {
     const Eigen::Vector3f n = h.n_in_rig.cast<float>();
     const Eigen::Vector3f view = -d.normalized().cast<float>();
     const Eigen::Vector3f p = h.p_in_rig.cast<float>();
-    const auto specular = static_cast<float>(mat.specular), shininess = static_cast<float>(mat.shininess);
+    const auto specular = static_cast<float>(mat.specular),
+               shininess = static_cast<float>(mat.shininess);
     const size_t count = lights_.x.size();
     Eigen::Vector3f diffuse = Eigen::Vector3f::Zero(), spec_sum = Eigen::Vector3f::Zero();
     if (!scene_.render.shadows) {
@@ -301,7 +315,8 @@ class EmbreeRenderer final : public Renderer {
       const float inv_r = 1.0f / std::sqrt(r2);
       const float ndl = (n.x() * lx + n.y() * ly + n.z() * lz) * inv_r;
       if (ndl <= 0) continue;
-      if (scene_.render.shadows && Occluded(ctx, scene_.lights[i].position_in_rig_mm, h.p_in_rig)) continue;
+      if (scene_.render.shadows && Occluded(ctx, scene_.lights[i].position_in_rig_mm, h.p_in_rig))
+        continue;
       const float e = lights_.e0[i] / r2;
       const Eigen::Vector3f& color = scene_.lights[i].color;
       if (scene_.render.shadows) diffuse += (e * ndl) * color;
@@ -311,7 +326,8 @@ class EmbreeRenderer final : public Renderer {
         if (ndh > 0) spec_sum += (e * specular * std::pow(ndh, shininess)) * color;
       }
     }
-    return static_cast<float>(scene_.render.ambient) * albedo + albedo.cwiseProduct(diffuse) + spec_sum;
+    return static_cast<float>(scene_.render.ambient) * albedo + albedo.cwiseProduct(diffuse) +
+           spec_sum;
   }
 
   // Sensor model: photo-electrons with shot and read noise, quantised to 8 bits. Shot (Poisson,
@@ -352,8 +368,9 @@ class EmbreeRenderer final : public Renderer {
     *ok = PixelToRay(rig_.intrinsics(side), {x + jx, y + jy}, d_cam);
     *o_cam = Eigen::Vector3d::Zero();
     if (*ok && rig_.options().defocus.enabled) {
-      const uint64_t lk = HashKey(scene_.seed, static_cast<uint64_t>(frame), Stream::kLensSample,
-                                  pixel * 2 + static_cast<uint64_t>(side), static_cast<uint64_t>(s));
+      const uint64_t lk =
+          HashKey(scene_.seed, static_cast<uint64_t>(frame), Stream::kLensSample,
+                  pixel * 2 + static_cast<uint64_t>(side), static_cast<uint64_t>(s));
       // Uniform point on the aperture disk (polar map), aimed at the focus plane.
       const double rad = rig_.aperture_radius_mm() * std::sqrt(ToUnit(Mix64(lk)));
       const double phi = 2 * std::numbers::pi * ToUnit(Mix64(lk ^ 0x1234567ULL));
@@ -416,7 +433,8 @@ class EmbreeRenderer final : public Renderer {
           normals[x] = cv::Vec3f(n_cam.x(), n_cam.y(), n_cam.z());
         }
         const TriangleMesh& m = geometries_[h.object].object->mesh;
-        labels[x] = EvalLabel(m.material, h.p_in_object, h.uv, m.face_labels.empty() ? -1 : m.face_labels[h.face]);
+        labels[x] = EvalLabel(m.material, h.p_in_object, h.uv,
+                              m.face_labels.empty() ? -1 : m.face_labels[h.face]);
       } else {
         depth[x] = kNaN;
         if (normals != nullptr) normals[x] = cv::Vec3f(kNaN, kNaN, kNaN);
@@ -456,10 +474,11 @@ class EmbreeRenderer final : public Renderer {
     }
 
     // Keyed by (seed, frame, camera) here and by the pixel below: one mix per pixel.
-    const uint64_t noise_base =
-        HashKey(scene_.seed, static_cast<uint64_t>(frame_index), Stream::kShotNoise, static_cast<uint64_t>(c), 0);
+    const uint64_t noise_base = HashKey(scene_.seed, static_cast<uint64_t>(frame_index),
+                                        Stream::kShotNoise, static_cast<uint64_t>(c), 0);
     auto* rgb = img.rgb.ptr<cv::Vec3b>(y);
-    for (int x = 0; x < w; ++x) ToDigital(sc->radiance[x] * exposure, Mix64(noise_base ^ (row + x)), &rgb[x]);
+    for (int x = 0; x < w; ++x)
+      ToDigital(sc->radiance[x] * exposure, Mix64(noise_base ^ (row + x)), &rgb[x]);
   }
 
   // For each left pixel of row y with a surface point: its exact projections into both cameras,
@@ -480,8 +499,8 @@ class EmbreeRenderer final : public Renderer {
       const Hit& h = sc->hits[x];
       Eigen::Vector2d pl, pr;
       if (!h.valid || !ProjectToPixel(in, left_from_rig * h.p_in_rig, &pl) ||
-          !ProjectToPixel(rin, right_from_rig * h.p_in_rig, &pr) || pr.x() < -0.5 || pr.x() >= rin.width_px - 0.5 ||
-          pr.y() < -0.5 || pr.y() >= rin.height_px - 0.5) {
+          !ProjectToPixel(rin, right_from_rig * h.p_in_rig, &pr) || pr.x() < -0.5 ||
+          pr.x() >= rin.width_px - 0.5 || pr.y() < -0.5 || pr.y() >= rin.height_px - 0.5) {
         continue;
       }
       const Eigen::Vector3d d = h.p_in_rig - right_centre;
@@ -492,9 +511,11 @@ class EmbreeRenderer final : public Renderer {
       sc->occlusion_x.push_back(x);
       sc->disparity.emplace_back(pl.x() - pr.x(), pr.y() - pl.y());
     }
-    rtcOccluded1M(rtc_scene_, ctx, sc->occlusion.data(), static_cast<unsigned>(sc->occlusion.size()), sizeof(RTCRay));
+    rtcOccluded1M(rtc_scene_, ctx, sc->occlusion.data(),
+                  static_cast<unsigned>(sc->occlusion.size()), sizeof(RTCRay));
     for (size_t i = 0; i < sc->occlusion.size(); ++i) {
-      if (sc->occlusion[i].tfar < 0) continue;  // Embree sets tfar to -inf when something is in the way
+      if (sc->occlusion[i].tfar < 0)
+        continue;  // Embree sets tfar to -inf when something is in the way
       const int x = sc->occlusion_x[i];
       disp[x] = static_cast<float>(sc->disparity[i].x());
       vpar[x] = static_cast<float>(sc->disparity[i].y());
@@ -519,6 +540,8 @@ class EmbreeRenderer final : public Renderer {
 
 }  // namespace
 
-std::unique_ptr<Renderer> MakeEmbreeRenderer(const Scene& scene) { return std::make_unique<EmbreeRenderer>(scene); }
+std::unique_ptr<Renderer> MakeEmbreeRenderer(const Scene& scene) {
+  return std::make_unique<EmbreeRenderer>(scene);
+}
 
 }  // namespace twin::sim

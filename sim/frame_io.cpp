@@ -23,7 +23,10 @@ nlohmann::json CamerasJson(const StereoRig& rig) {
     nlohmann::json kj = nlohmann::json::array();
     for (int r = 0; r < 3; ++r) kj.push_back({k(r, 0), k(r, 1), k(r, 2)});
     const auto d = in.distortion.ToOpenCv();
-    j[names[c]] = {{"K", kj}, {"dist", {d[0], d[1], d[2], d[3], d[4]}}, {"width", in.width_px}, {"height", in.height_px}};
+    j[names[c]] = {{"K", kj},
+                   {"dist", {d[0], d[1], d[2], d[3], d[4]}},
+                   {"width", in.width_px},
+                   {"height", in.height_px}};
   }
   j["right_from_left"] = MatrixJson(rig.right_from_left().matrix());
   j["left_from_rig"] = MatrixJson(rig.rig_from_cam(Side::kLeft).inverse().matrix());
@@ -38,13 +41,15 @@ nlohmann::json CamerasJson(const StereoRig& rig) {
 nlohmann::json PosesJson(const Scene& scene, const Frame& frame) {
   nlohmann::json j;
   for (size_t i = 0; i < scene.objects.size(); ++i) {
-    j["cam_left_from_" + scene.objects[i].name] = MatrixJson(frame.cam_left_from_object[i].matrix());
+    j["cam_left_from_" + scene.objects[i].name] =
+        MatrixJson(frame.cam_left_from_object[i].matrix());
   }
   j["frame"] = frame.index;
   return j;
 }
 
-void WriteFrame(const std::filesystem::path& dir, const Scene& scene, const StereoRig& rig, const Frame& frame) {
+void WriteFrame(const std::filesystem::path& dir, const Scene& scene, const StereoRig& rig,
+                const Frame& frame) {
   const CameraImages& l = frame.left();
   const CameraImages& r = frame.right();
   io::WritePng(dir / "left.png", l.rgb);

@@ -19,7 +19,8 @@ nlohmann::json PosesJson(const Scene& scene, const Frame& frame);
 // left.png right.png depth_left.tiff depth_right.tiff labels_left.png labels_right.png
 // disparity_left.tiff vparallax_left.tiff normals_left.tiff gt_cloud_left.ply cameras.json
 // poses.json.
-void WriteFrame(const std::filesystem::path& dir, const Scene& scene, const StereoRig& rig, const Frame& frame);
+void WriteFrame(const std::filesystem::path& dir, const Scene& scene, const StereoRig& rig,
+                const Frame& frame);
 
 nlohmann::json MatrixJson(const Eigen::Matrix4d& m);
 

@@ -22,14 +22,15 @@ size_t ValidateMesh(TriangleMesh* mesh, const std::string& name) {
   }
   const auto n = static_cast<int>(mesh->vertices_mm.size());
   if (!mesh->normals.empty() && mesh->normals.size() != mesh->vertices_mm.size()) {
-    throw InputError(fmt::format("mesh '{}': {} normals for {} vertices", name, mesh->normals.size(), n));
+    throw InputError(
+        fmt::format("mesh '{}': {} normals for {} vertices", name, mesh->normals.size(), n));
   }
   if (!mesh->uvs.empty() && mesh->uvs.size() != mesh->vertices_mm.size()) {
     throw InputError(fmt::format("mesh '{}': {} UVs for {} vertices", name, mesh->uvs.size(), n));
   }
   if (!mesh->face_labels.empty() && mesh->face_labels.size() != mesh->faces.size()) {
-    throw InputError(fmt::format("mesh '{}': {} face labels for {} faces", name, mesh->face_labels.size(),
-                                 mesh->faces.size()));
+    throw InputError(fmt::format("mesh '{}': {} face labels for {} faces", name,
+                                 mesh->face_labels.size(), mesh->faces.size()));
   }
   std::vector<Eigen::Vector3i> kept;
   std::vector<uint8_t> kept_labels;
@@ -39,7 +40,8 @@ size_t ValidateMesh(TriangleMesh* mesh, const std::string& name) {
     const Eigen::Vector3i& t = mesh->faces[f];
     for (int k = 0; k < 3; ++k) {
       if (t[k] < 0 || t[k] >= n) {
-        throw InputError(fmt::format("mesh '{}': face {} refers to vertex {} of {}", name, f, t[k], n));
+        throw InputError(
+            fmt::format("mesh '{}': face {} refers to vertex {} of {}", name, f, t[k], n));
       }
     }
     const Eigen::Vector3f& a = mesh->vertices_mm[t[0]];
@@ -49,7 +51,8 @@ size_t ValidateMesh(TriangleMesh* mesh, const std::string& name) {
     if (!mesh->face_labels.empty()) kept_labels.push_back(mesh->face_labels[f]);
     if (!mesh->face_materials.empty()) kept_materials.push_back(mesh->face_materials[f]);
   }
-  if (kept.empty()) throw InputError(fmt::format("mesh '{}' has only degenerate (zero-area) faces", name));
+  if (kept.empty())
+    throw InputError(fmt::format("mesh '{}' has only degenerate (zero-area) faces", name));
   const size_t dropped = mesh->faces.size() - kept.size();
   mesh->faces = std::move(kept);
   if (!mesh->face_labels.empty()) mesh->face_labels = std::move(kept_labels);
@@ -63,9 +66,11 @@ TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm) {
   }
   Assimp::Importer importer;
   // No normal generation or vertex joining here: NaN checks must see the file's own data.
-  const aiScene* scene = importer.ReadFile(path.string(), aiProcess_Triangulate | aiProcess_SortByPType);
+  const aiScene* scene =
+      importer.ReadFile(path.string(), aiProcess_Triangulate | aiProcess_SortByPType);
   if (scene == nullptr) {
-    throw InputError(fmt::format("cannot load mesh '{}': {}", path.string(), importer.GetErrorString()));
+    throw InputError(
+        fmt::format("cannot load mesh '{}': {}", path.string(), importer.GetErrorString()));
   }
   TriangleMesh mesh;
   for (unsigned i = 0; i < scene->mNumMaterials; ++i) {
@@ -93,7 +98,8 @@ TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm) {
       const int base = static_cast<int>(mesh.vertices_mm.size());
       for (unsigned v = 0; v < am->mNumVertices; ++v) {
         const aiVector3D p = world * am->mVertices[v];
-        mesh.vertices_mm.emplace_back(static_cast<float>(p.x * scale_to_mm), static_cast<float>(p.y * scale_to_mm),
+        mesh.vertices_mm.emplace_back(static_cast<float>(p.x * scale_to_mm),
+                                      static_cast<float>(p.y * scale_to_mm),
                                       static_cast<float>(p.z * scale_to_mm));
         if (all_normals) {
           aiVector3D nn = normal_m * am->mNormals[v];
@@ -105,7 +111,8 @@ TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm) {
       for (unsigned f = 0; f < am->mNumFaces; ++f) {
         const aiFace& face = am->mFaces[f];
         if (face.mNumIndices != 3) continue;
-        mesh.faces.emplace_back(base + static_cast<int>(face.mIndices[0]), base + static_cast<int>(face.mIndices[1]),
+        mesh.faces.emplace_back(base + static_cast<int>(face.mIndices[0]),
+                                base + static_cast<int>(face.mIndices[1]),
                                 base + static_cast<int>(face.mIndices[2]));
         mesh.face_materials.push_back(static_cast<uint16_t>(am->mMaterialIndex));
       }

@@ -17,7 +17,7 @@ enum class TextureKind { kConstant, kChecker, kSpeckle, kImage };
 
 struct Material {
   TextureKind texture = TextureKind::kConstant;
-  Eigen::Vector3f albedo{0.8f, 0.8f, 0.8f};        // linear RGB in [0,1]; the colour for kConstant
+  Eigen::Vector3f albedo{0.8f, 0.8f, 0.8f};  // linear RGB in [0,1]; the colour for kConstant
   Eigen::Vector3f albedo_dark{0.05f, 0.05f, 0.05f};  // kChecker's dark squares, kSpeckle's dark end
   double checker_square_mm = 1.0;
   Eigen::Vector2d checker_origin_mm{0, 0};  // a corner of the square grid
@@ -29,8 +29,8 @@ struct Material {
   Eigen::Vector2d speckle_grid_origin_mm{0, 0};
   double speckle_grid_texel_mm = 0;
   uint64_t texture_seed = 0;
-  cv::Mat image;        // CV_8UC3 BGR for kImage; v = 0 is the image's bottom row (assimp/OpenGL)
-  double specular = 0.0;   // Blinn-Phong weight
+  cv::Mat image;          // CV_8UC3 BGR for kImage; v = 0 is the image's bottom row (assimp/OpenGL)
+  double specular = 0.0;  // Blinn-Phong weight
   double shininess = 40.0;
   // Labels: a label image (CV_8U, nearest sampling at the UVs) wins over per-face labels,
   // which win over the constant.
@@ -41,10 +41,10 @@ struct Material {
 
 struct TriangleMesh {
   std::vector<Eigen::Vector3f> vertices_mm;
-  std::vector<Eigen::Vector3i> faces;        // counter-clockwise seen from outside
-  std::vector<Eigen::Vector3f> normals;      // per vertex, or empty (flat shading)
-  std::vector<Eigen::Vector2f> uvs;          // per vertex, or empty; v = 0 at the image's bottom
-  std::vector<uint8_t> face_labels;          // per face, or empty
+  std::vector<Eigen::Vector3i> faces;    // counter-clockwise seen from outside
+  std::vector<Eigen::Vector3f> normals;  // per vertex, or empty (flat shading)
+  std::vector<Eigen::Vector2f> uvs;      // per vertex, or empty; v = 0 at the image's bottom
+  std::vector<uint8_t> face_labels;      // per face, or empty
   // Per face, an index into material_names (the file's materials: OBJ usemtl, glTF materials);
   // empty for procedural meshes. Scenes map material names to class labels with it.
   std::vector<uint16_t> face_materials;

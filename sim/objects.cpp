@@ -54,7 +54,8 @@ uint32_t Hash32(uint32_t x) {
 }
 
 float LatticeValue(int64_t i, int64_t j, uint32_t seed) {
-  const uint32_t h = Hash32(seed ^ (static_cast<uint32_t>(i) * 0x8da6b343U) ^ (static_cast<uint32_t>(j) * 0xd8163841U));
+  const uint32_t h = Hash32(seed ^ (static_cast<uint32_t>(i) * 0x8da6b343U) ^
+                            (static_cast<uint32_t>(j) * 0xd8163841U));
   return static_cast<float>(h >> 8) * (1.0f / 16777216.0f);
 }
 
@@ -83,7 +84,8 @@ Eigen::Vector3f SampleBilinear(const cv::Mat& img, const Eigen::Vector2f& uv) {
   Eigen::Vector3f out = Eigen::Vector3f::Zero();
   for (int dy = 0; dy <= 1; ++dy) {
     for (int dx = 0; dx <= 1; ++dx) {
-      const int xi = std::clamp(x0 + dx, 0, img.cols - 1), yi = std::clamp(y0 + dy, 0, img.rows - 1);
+      const int xi = std::clamp(x0 + dx, 0, img.cols - 1),
+                yi = std::clamp(y0 + dy, 0, img.rows - 1);
       const cv::Vec3b bgr = img.at<cv::Vec3b>(yi, xi);
       const auto w = static_cast<float>((dx ? tx : 1 - tx) * (dy ? ty : 1 - ty));
       out += w * Eigen::Vector3f(bgr[2], bgr[1], bgr[0]) / 255.0f;
@@ -94,9 +96,12 @@ Eigen::Vector3f SampleBilinear(const cv::Mat& img, const Eigen::Vector2f& uv) {
 
 float SampleGrid(const Material& m, double x_mm, double y_mm) {
   const cv::Mat& g = m.speckle_grid;
-  const double x = std::clamp((x_mm - m.speckle_grid_origin_mm.x()) / m.speckle_grid_texel_mm, 0.0, g.cols - 1.0);
-  const double y = std::clamp((y_mm - m.speckle_grid_origin_mm.y()) / m.speckle_grid_texel_mm, 0.0, g.rows - 1.0);
-  const int x0 = std::min(static_cast<int>(x), g.cols - 2), y0 = std::min(static_cast<int>(y), g.rows - 2);
+  const double x = std::clamp((x_mm - m.speckle_grid_origin_mm.x()) / m.speckle_grid_texel_mm, 0.0,
+                              g.cols - 1.0);
+  const double y = std::clamp((y_mm - m.speckle_grid_origin_mm.y()) / m.speckle_grid_texel_mm, 0.0,
+                              g.rows - 1.0);
+  const int x0 = std::min(static_cast<int>(x), g.cols - 2),
+            y0 = std::min(static_cast<int>(y), g.rows - 2);
   const auto tx = static_cast<float>(x - x0), ty = static_cast<float>(y - y0);
   const float* r0 = g.ptr<float>(y0) + x0;
   const float* r1 = g.ptr<float>(y0 + 1) + x0;
@@ -114,7 +119,8 @@ void BakeSpeckle(TriangleMesh* mesh) {
     hi = hi.cwiseMax(v.head<2>().cast<double>());
   }
   const double texel = m.speckle_size_mm / 4;
-  const double cols = std::ceil((hi.x() - lo.x()) / texel) + 2, rows = std::ceil((hi.y() - lo.y()) / texel) + 2;
+  const double cols = std::ceil((hi.x() - lo.x()) / texel) + 2,
+               rows = std::ceil((hi.y() - lo.y()) / texel) + 2;
   if (!(cols * rows <= double(1 << 24))) return;
   m.speckle_grid.create(static_cast<int>(rows), static_cast<int>(cols), CV_32F);
   m.speckle_grid_origin_mm = lo;
@@ -122,7 +128,8 @@ void BakeSpeckle(TriangleMesh* mesh) {
   for (int r = 0; r < m.speckle_grid.rows; ++r) {
     float* row = m.speckle_grid.ptr<float>(r);
     for (int c = 0; c < m.speckle_grid.cols; ++c) {
-      row[c] = SpeckleNoise(lo.x() + c * texel, lo.y() + r * texel, m.speckle_size_mm, m.texture_seed);
+      row[c] =
+          SpeckleNoise(lo.x() + c * texel, lo.y() + r * texel, m.speckle_size_mm, m.texture_seed);
     }
   }
 }
@@ -138,7 +145,8 @@ TriangleMesh MakeRectangle(double width_mm, double height_mm) {
 }
 
 TriangleMesh MakeCheckerboard(int cols, int rows, double square_mm, double margin_mm) {
-  TriangleMesh m = MakeRectangle(cols * square_mm + 2 * margin_mm, rows * square_mm + 2 * margin_mm);
+  TriangleMesh m =
+      MakeRectangle(cols * square_mm + 2 * margin_mm, rows * square_mm + 2 * margin_mm);
   m.material.texture = TextureKind::kChecker;
   m.material.checker_square_mm = square_mm;
   m.material.checker_origin_mm = {-cols * square_mm / 2, -rows * square_mm / 2};
@@ -170,7 +178,8 @@ TriangleMesh MakeDome(double a, double b, double h, int rings) {
   };
   add(0, 0);
   for (int r = 1; r <= rings; ++r) {
-    for (int s = 0; s < segments; ++s) add(static_cast<double>(r) / rings, 2 * std::numbers::pi * s / segments);
+    for (int s = 0; s < segments; ++s)
+      add(static_cast<double>(r) / rings, 2 * std::numbers::pi * s / segments);
   }
   auto idx = [&](int r, int s) { return r == 0 ? 0 : 1 + (r - 1) * segments + (s % segments); };
   for (int s = 0; s < segments; ++s) m.faces.emplace_back(0, idx(1, s), idx(1, s + 1));
@@ -191,7 +200,8 @@ float SpeckleNoise(double x, double y, double size_mm, uint64_t seed) {
   double cell = size_mm;
   const auto seed32 = static_cast<uint32_t>(seed ^ (seed >> 32));
   for (int o = 0; o < 3; ++o, cell *= 2) {
-    v += kWeights[o] * ValueNoise(x / cell, y / cell, Hash32(seed32 + 0x9e3779b9U * static_cast<uint32_t>(o + 1)));
+    v += kWeights[o] * ValueNoise(x / cell, y / cell,
+                                  Hash32(seed32 + 0x9e3779b9U * static_cast<uint32_t>(o + 1)));
   }
   return v;
 }
@@ -203,7 +213,8 @@ Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p, const Ei
       break;
     case TextureKind::kChecker: {
       const double dx = p.x() - m.checker_origin_mm.x(), dy = p.y() - m.checker_origin_mm.y();
-      const bool inside = std::abs(p.x()) < m.checker_extent_mm.x() && std::abs(p.y()) < m.checker_extent_mm.y();
+      const bool inside =
+          std::abs(p.x()) < m.checker_extent_mm.x() && std::abs(p.y()) < m.checker_extent_mm.y();
       if (inside) {
         const auto i = static_cast<int64_t>(std::floor(dx / m.checker_square_mm));
         const auto j = static_cast<int64_t>(std::floor(dy / m.checker_square_mm));
@@ -212,8 +223,9 @@ Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p, const Ei
       break;
     }
     case TextureKind::kSpeckle: {
-      const float n = m.speckle_grid.empty() ? SpeckleNoise(p.x(), p.y(), m.speckle_size_mm, m.texture_seed)
-                                             : SampleGrid(m, p.x(), p.y());
+      const float n = m.speckle_grid.empty()
+                          ? SpeckleNoise(p.x(), p.y(), m.speckle_size_mm, m.texture_seed)
+                          : SampleGrid(m, p.x(), p.y());
       // Stretch the noise's narrow middle-heavy distribution for contrast.
       const float t = std::clamp((n - 0.5f) * 2.2f + 0.5f, 0.0f, 1.0f);
       c = m.albedo_dark + t * (m.albedo - m.albedo_dark);
@@ -230,7 +242,8 @@ Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p, const Ei
   return c;
 }
 
-uint8_t EvalLabel(const Material& m, const Eigen::Vector3d& p, const Eigen::Vector2f& uv, int face_label) {
+uint8_t EvalLabel(const Material& m, const Eigen::Vector3d& p, const Eigen::Vector2f& uv,
+                  int face_label) {
   if (!m.label_image.empty()) return SampleNearest<uint8_t>(m.label_image, uv);
   if (face_label >= 0) return static_cast<uint8_t>(face_label);
   if (m.skull_standin_labels) return SkullStandInLabel(p.x(), p.y());

@@ -14,7 +14,8 @@ namespace twin::sim {
 TriangleMesh MakeRectangle(double width_mm, double height_mm);
 
 // A checkerboard of cols x rows squares (so (cols-1) x (rows-1) inner corners) centred on the
-// origin with a white margin. Inner corner (i, j) is at ((i + 1 - cols/2) s, (j + 1 - rows/2) s, 0).
+// origin with a white margin. Inner corner (i, j) is at ((i + 1 - cols/2) s, (j + 1 - rows/2) s,
+// 0).
 TriangleMesh MakeCheckerboard(int cols, int rows, double square_mm, double margin_mm);
 
 // Inner corner positions in the board frame, row-major (j outer, i inner).
@@ -26,7 +27,8 @@ std::vector<Eigen::Vector3d> CheckerboardCorners(int cols, int rows, double squa
 TriangleMesh MakeDome(double semi_x_mm, double semi_y_mm, double height_mm, int rings);
 
 // Albedo (linear RGB) at an object-frame point with interpolated UV.
-Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p_in_object, const Eigen::Vector2f& uv);
+Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p_in_object,
+                           const Eigen::Vector2f& uv);
 
 // Class label; `face_label` is the mesh's per-face label or -1 when it has none.
 uint8_t EvalLabel(const Material& m, const Eigen::Vector3d& p_in_object, const Eigen::Vector2f& uv,

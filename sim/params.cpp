@@ -22,12 +22,16 @@ Params::Params(YAML::Node root, std::string file)
     : Params(std::move(root), std::make_shared<const std::string>(std::move(file)), "",
              std::make_shared<std::set<std::string>>()) {
   if (node_.IsNull()) node_ = YAML::Node(YAML::NodeType::Map);
-  if (!node_.IsMap()) throw InputError(fmt::format("{}: the document must be a map of keys", *file_));
+  if (!node_.IsMap())
+    throw InputError(fmt::format("{}: the document must be a map of keys", *file_));
 }
 
 Params::Params(YAML::Node node, std::shared_ptr<const std::string> file, std::string path,
                std::shared_ptr<std::set<std::string>> used)
-    : node_(std::move(node)), file_(std::move(file)), path_(std::move(path)), used_(std::move(used)) {}
+    : node_(std::move(node)),
+      file_(std::move(file)),
+      path_(std::move(path)),
+      used_(std::move(used)) {}
 
 std::string Params::KeyPath(const std::string& key) const {
   return path_.empty() ? key : path_ + "." + key;
@@ -140,7 +144,8 @@ std::vector<std::pair<std::string, int>> Params::GetIntMap(const std::string& ke
 Params Params::Child(const std::string& key) const {
   const YAML::Node n = Read(key);
   // A missing key reads as an empty map (so defaults apply); a zombie node cannot be assigned to.
-  if (!n.IsDefined() || n.IsNull()) return Params(YAML::Node(YAML::NodeType::Map), file_, KeyPath(key), used_);
+  if (!n.IsDefined() || n.IsNull())
+    return Params(YAML::Node(YAML::NodeType::Map), file_, KeyPath(key), used_);
   if (!n.IsMap()) Fail(key, "must be a map, got " + Describe(n));
   return Params(n, file_, KeyPath(key), used_);
 }
@@ -153,7 +158,8 @@ std::vector<Params> Params::List(const std::string& key) const {
   for (size_t i = 0; i < n.size(); ++i) {
     const std::string item_path = fmt::format("{}[{}]", KeyPath(key), i);
     if (!n[i].IsMap()) {
-      throw InputError(fmt::format("{}: key '{}' must be a map, got {}", *file_, item_path, Describe(n[i])));
+      throw InputError(
+          fmt::format("{}: key '{}' must be a map, got {}", *file_, item_path, Describe(n[i])));
     }
     used_->insert(item_path);
     out.push_back(Params(n[i], file_, item_path, used_));
@@ -188,7 +194,8 @@ YAML::Node ParseYaml(const std::string& text, const std::string& file) {
   try {
     return YAML::Load(text);
   } catch (const YAML::Exception& e) {
-    throw InputError(fmt::format("{}: YAML syntax error at line {}: {}", file, e.mark.line + 1, e.msg));
+    throw InputError(
+        fmt::format("{}: YAML syntax error at line {}: {}", file, e.mark.line + 1, e.msg));
   }
 }
 
@@ -227,11 +234,12 @@ void ApplyOverride(YAML::Node root, const std::string& assignment) {
       try {
         idx = std::stoul(tok);
       } catch (...) {
-        throw InputError(fmt::format("--set '{}': '{}' is a list, index it with a number", assignment, tok));
+        throw InputError(
+            fmt::format("--set '{}': '{}' is a list, index it with a number", assignment, tok));
       }
       if (idx >= node.size()) {
-        throw InputError(fmt::format("--set '{}': index {} is past the end of a list of {}", assignment, idx,
-                                     node.size()));
+        throw InputError(fmt::format("--set '{}': index {} is past the end of a list of {}",
+                                     assignment, idx, node.size()));
       }
       if (last) {
         node[idx] = value;
@@ -241,7 +249,8 @@ void ApplyOverride(YAML::Node root, const std::string& assignment) {
       return;
     }
     if (!node.IsMap() && !node.IsNull()) {
-      throw InputError(fmt::format("--set '{}': '{}' is inside a value, not a map", assignment, tok));
+      throw InputError(
+          fmt::format("--set '{}': '{}' is inside a value, not a map", assignment, tok));
     }
     if (last) {
       node[tok] = value;

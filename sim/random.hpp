@@ -26,7 +26,8 @@ enum class Stream : uint64_t {
   kTexture = 5,
 };
 
-constexpr uint64_t HashKey(uint64_t seed, uint64_t frame, Stream stream, uint64_t index, uint64_t sample) {
+constexpr uint64_t HashKey(uint64_t seed, uint64_t frame, Stream stream, uint64_t index,
+                           uint64_t sample) {
   uint64_t h = Mix64(seed);
   h = Mix64(h ^ frame);
   h = Mix64(h ^ static_cast<uint64_t>(stream));

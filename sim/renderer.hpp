@@ -25,8 +25,8 @@ struct Frame {
   CameraImages camera[2];  // indexed by Side
   // For each left pixel whose surface point is visible in the right camera, from the exact
   // projections of that point: x_left - x_right and y_right - y_left (px). NaN otherwise.
-  cv::Mat disparity_left;  // CV_32F
-  cv::Mat vparallax_left;  // CV_32F
+  cv::Mat disparity_left;                               // CV_32F
+  cv::Mat vparallax_left;                               // CV_32F
   std::vector<Eigen::Isometry3d> cam_left_from_object;  // one per scene object, scene order
 
   const CameraImages& left() const { return camera[0]; }

@@ -54,7 +54,8 @@ StereoRig::StereoRig(const RigOptions& options) : options_(options) {
   const int w = s.width_px / s.binning, h = s.height_px / s.binning;
   const double pitch_mm = s.pixel_pitch_um * 1e-3 * s.binning;
   const double f_px = principal_distance_mm() / pitch_mm;
-  const Eigen::Vector2d pp = s.principal_point_px.value_or(Eigen::Vector2d((w - 1) / 2.0, (h - 1) / 2.0));
+  const Eigen::Vector2d pp =
+      s.principal_point_px.value_or(Eigen::Vector2d((w - 1) / 2.0, (h - 1) / 2.0));
   for (int i = 0; i < 2; ++i) {
     Intrinsics& in = intrinsics_[i];
     in.fx_px = in.fy_px = f_px;
@@ -63,7 +64,8 @@ StereoRig::StereoRig(const RigOptions& options) : options_(options) {
     in.width_px = w;
     in.height_px = h;
     in.distortion = i == 0 ? options_.distortion_left : options_.distortion_right;
-    // Left: centre (-B/2,0,0), axis (sin phi, 0, cos phi); right mirrored. Columns: cam axes in rig.
+    // Left: centre (-B/2,0,0), axis (sin phi, 0, cos phi); right mirrored. Columns: cam axes in
+    // rig.
     const double sgn = i == 0 ? 1.0 : -1.0;
     const double c = std::cos(phi_rad_), sn = std::sin(phi_rad_);
     Eigen::Matrix3d r;

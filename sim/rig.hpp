@@ -17,10 +17,10 @@ struct LensOptions {
 };
 
 struct SensorOptions {
-  int width_px = 1920;            // full sensor, before binning
+  int width_px = 1920;  // full sensor, before binning
   int height_px = 1080;
   double pixel_pitch_um = 6.7313;  // 73.85 mm field of view * m / 1920 px
-  int binning = 2;                // output resolution = sensor / binning (960x540 by default)
+  int binning = 2;                 // output resolution = sensor / binning (960x540 by default)
   std::optional<Eigen::Vector2d> principal_point_px;  // binned pixels; default: image centre
 };
 

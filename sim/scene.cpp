@@ -39,7 +39,8 @@ RigOptions ReadRig(const Params& p) {
   RigOptions r;
   r.baseline_mm = p.GetOptionalDouble("baseline_mm");
   r.convergence_distance_mm = p.GetOptionalDouble("convergence_distance_mm");
-  r.convergence_half_angle_deg = p.GetDouble("convergence_half_angle_deg", r.convergence_half_angle_deg);
+  r.convergence_half_angle_deg =
+      p.GetDouble("convergence_half_angle_deg", r.convergence_half_angle_deg);
   const Params lens = p.Child("lens");
   r.lens.focal_length_mm = lens.GetDouble("focal_length_mm", r.lens.focal_length_mm);
   r.lens.magnification = lens.GetDouble("magnification", r.lens.magnification);
@@ -54,8 +55,9 @@ RigOptions ReadRig(const Params& p) {
     r.sensor.principal_point_px = Eigen::Vector2d(pp[0], pp[1]);
   }
   r.distortion_left = ReadDistortion(p.Child("distortion"), Distortion{});
-  r.distortion_right = p.Has("distortion_right") ? ReadDistortion(p.Child("distortion_right"), r.distortion_left)
-                                                 : r.distortion_left;
+  r.distortion_right = p.Has("distortion_right")
+                           ? ReadDistortion(p.Child("distortion_right"), r.distortion_left)
+                           : r.distortion_left;
   const Params defocus = p.Child("defocus");
   r.defocus.enabled = defocus.GetBool("enabled", r.defocus.enabled);
   r.defocus.focus_distance_mm = defocus.GetOptionalDouble("focus_distance_mm");
@@ -79,12 +81,15 @@ Eigen::Isometry3d ReadPose(const Params& p) {
   return pose;
 }
 
-cv::Mat ReadImageFile(const Params& p, const std::string& key, const std::filesystem::path& base, int flags) {
+cv::Mat ReadImageFile(const Params& p, const std::string& key, const std::filesystem::path& base,
+                      int flags) {
   std::filesystem::path path = p.RequireString(key);
   if (path.is_relative()) path = base / path;
-  if (!std::filesystem::exists(path)) p.Fail(key, fmt::format("names '{}', which does not exist", path.string()));
+  if (!std::filesystem::exists(path))
+    p.Fail(key, fmt::format("names '{}', which does not exist", path.string()));
   cv::Mat img = cv::imread(path.string(), flags);
-  if (img.empty()) p.Fail(key, fmt::format("names '{}', which is not a readable image", path.string()));
+  if (img.empty())
+    p.Fail(key, fmt::format("names '{}', which is not a readable image", path.string()));
   return img;
 }
 
@@ -112,7 +117,8 @@ void ReadMaterial(const Params& p, const std::filesystem::path& base, Material* 
   const int label = p.GetInt("label", m->label);
   p.CheckRange("label", label, 0, 255);
   m->label = static_cast<uint8_t>(label);
-  if (m->texture == TextureKind::kImage) m->image = ReadImageFile(p, "image", base, cv::IMREAD_COLOR);
+  if (m->texture == TextureKind::kImage)
+    m->image = ReadImageFile(p, "image", base, cv::IMREAD_COLOR);
   if (p.Has("label_image")) {
     m->label_image = ReadImageFile(p, "label_image", base, cv::IMREAD_GRAYSCALE);
   }
@@ -149,11 +155,13 @@ double UnitsToMm(const Params& p) {
   p.Fail("units", "must be one of um, mm, cm, m; got '" + u + "'");
 }
 
-SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::path& base, uint64_t seed) {
+SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::path& base,
+                       uint64_t seed) {
   SceneObject o;
   const std::string type = p.RequireString("type");
   o.name = p.GetString("name", fmt::format("{}{}", type, index));
-  if (o.name.empty() || o.name.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_") != std::string::npos) {
+  if (o.name.empty() ||
+      o.name.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_") != std::string::npos) {
     p.Fail("name", "must be lower-case letters, digits and '_', got '" + o.name + "'");
   }
   if (type == "checkerboard") {
@@ -209,7 +217,8 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
   ReadMaterial(p.Child("material"), base, &o.mesh.material);
   if (o.kind == ObjectKind::kMesh) ReadLabelsByMaterial(p.Child("material"), &o.mesh);
   if (o.mesh.material.texture == TextureKind::kImage || !o.mesh.material.label_image.empty()) {
-    if (o.mesh.uvs.empty()) p.Fail("material", "uses an image texture but the mesh has no UV coordinates");
+    if (o.mesh.uvs.empty())
+      p.Fail("material", "uses an image texture but the mesh has no UV coordinates");
   }
   BakeSpeckle(&o.mesh);
   o.rig_from_object = ReadPose(p.Child("pose"));
@@ -259,21 +268,22 @@ void ReadLights(const Params& root, Scene* s) {
 Eigen::Isometry3d Scene::RigFromObject(const SceneObject& o, int frame) const {
   Eigen::Isometry3d pose = o.rig_from_object;
   if (!o.stage_heights_mm.empty()) {
-    const size_t i = std::min(static_cast<size_t>(std::max(frame, 0)), o.stage_heights_mm.size() - 1);
+    const size_t i =
+        std::min(static_cast<size_t>(std::max(frame, 0)), o.stage_heights_mm.size() - 1);
     pose = pose * Eigen::Translation3d(0, 0, o.stage_heights_mm[i]);
   }
   return pose;
 }
 
-Scene ParseScene(const std::string& text, const std::string& source, const std::filesystem::path& base_dir,
-                 const std::vector<std::string>& overrides) {
+Scene ParseScene(const std::string& text, const std::string& source,
+                 const std::filesystem::path& base_dir, const std::vector<std::string>& overrides) {
   YAML::Node doc = ParseYaml(text, source);
   if (doc.IsNull() || !doc.IsDefined()) doc = YAML::Node(YAML::NodeType::Map);
   for (const std::string& o : overrides) {
     // Baseline and convergence distance are two ways to say one thing: overriding one replaces
     // the other that the file gives, so "--set rig.baseline_mm=120" works on any scene.
     const std::string key = o.substr(0, o.find('='));
-    const char* other = key == "rig.baseline_mm"             ? "convergence_distance_mm"
+    const char* other = key == "rig.baseline_mm"               ? "convergence_distance_mm"
                         : key == "rig.convergence_distance_mm" ? "baseline_mm"
                                                                : nullptr;
     if (other != nullptr && doc.IsMap() && doc["rig"].IsMap()) doc["rig"].remove(other);
@@ -315,7 +325,8 @@ Scene ParseScene(const std::string& text, const std::string& source, const std::
     }
     max_heights = std::max(max_heights, n);
   }
-  if (s.objects.empty()) throw InputError(fmt::format("{}: key 'objects' must list at least one object", source));
+  if (s.objects.empty())
+    throw InputError(fmt::format("{}: key 'objects' must list at least one object", source));
   s.frames = root.GetInt("frames", static_cast<int>(std::max<size_t>(max_heights, 1)));
   root.CheckRange("frames", s.frames, 1, 1000000);
   root.CheckAllKeysUsed();
@@ -335,7 +346,8 @@ Scene LoadScene(const std::filesystem::path& path, const std::vector<std::string
 }
 
 Scene LoadDefaultScene(const std::vector<std::string>& overrides) {
-  return ParseScene(DefaultSceneText(), "<default scene>", std::filesystem::current_path(), overrides);
+  return ParseScene(DefaultSceneText(), "<default scene>", std::filesystem::current_path(),
+                    overrides);
 }
 
 }  // namespace twin::sim

@@ -47,7 +47,7 @@ struct RenderOptions {
 struct Scene {
   std::string source;  // file name, for messages
   uint64_t seed = 1;
-  int frames = 1;      // from the longest stage-height list; --frames overrides
+  int frames = 1;  // from the longest stage-height list; --frames overrides
   RigOptions rig;
   RenderOptions render;
   std::vector<PointLight> lights;
@@ -66,7 +66,7 @@ Scene LoadDefaultScene(const std::vector<std::string>& overrides = {});
 const char* DefaultSceneText();
 
 // Parses scene text; `source` names it in messages and `base_dir` resolves relative paths.
-Scene ParseScene(const std::string& text, const std::string& source, const std::filesystem::path& base_dir,
-                 const std::vector<std::string>& overrides);
+Scene ParseScene(const std::string& text, const std::string& source,
+                 const std::filesystem::path& base_dir, const std::vector<std::string>& overrides);
 
 }  // namespace twin::sim

@@ -15,12 +15,14 @@
 namespace twin::sim {
 namespace {
 
-constexpr double kModelTolPx = 1e-9;        // two implementations of one formula
-constexpr double kInverseTol = 1e-12;       // Newton inversion, normalised units
+constexpr double kModelTolPx = 1e-9;   // two implementations of one formula
+constexpr double kInverseTol = 1e-12;  // Newton inversion, normalised units
 constexpr double kGeometryTolMm = 1e-9;
 constexpr double kDeg = std::numbers::pi / 180;
 
-Distortion StrongDistortion() { return {.k1 = -0.3, .k2 = 0.12, .k3 = -0.02, .p1 = 1.5e-3, .p2 = -8e-4}; }
+Distortion StrongDistortion() {
+  return {.k1 = -0.3, .k2 = 0.12, .k3 = -0.02, .p1 = 1.5e-3, .p2 = -8e-4};
+}
 
 TEST(Distortion, UndistortInvertsDistortOverTheImage) {
   const Distortion d = StrongDistortion();
@@ -51,8 +53,8 @@ TEST(Distortion, ProjectionMatchesOpenCvProjectPoints) {
   cv::eigen2cv(in.K(), k);
   const auto dist = in.distortion.ToOpenCv();
   std::vector<cv::Point2d> cv_px;
-  cv::projectPoints(pts, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0), k, std::vector<double>(dist.begin(), dist.end()),
-                    cv_px);
+  cv::projectPoints(pts, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0), k,
+                    std::vector<double>(dist.begin(), dist.end()), cv_px);
   for (size_t i = 0; i < pts.size(); ++i) {
     Eigen::Vector2d px;
     ASSERT_TRUE(ProjectToPixel(in, {pts[i].x, pts[i].y, pts[i].z}, &px));
@@ -93,8 +95,10 @@ TEST(Rig, FramesFollowDesignMd) {
   const Eigen::Isometry3d& r = rig.rig_from_cam(Side::kRight);
   EXPECT_LT((l.translation() - Eigen::Vector3d(-67.5, 0, 0)).norm(), kGeometryTolMm);
   EXPECT_LT((r.translation() - Eigen::Vector3d(67.5, 0, 0)).norm(), kGeometryTolMm);
-  EXPECT_LT((l.linear().col(2) - Eigen::Vector3d(std::sin(phi), 0, std::cos(phi))).norm(), kGeometryTolMm);
-  EXPECT_LT((r.linear().col(2) - Eigen::Vector3d(-std::sin(phi), 0, std::cos(phi))).norm(), kGeometryTolMm);
+  EXPECT_LT((l.linear().col(2) - Eigen::Vector3d(std::sin(phi), 0, std::cos(phi))).norm(),
+            kGeometryTolMm);
+  EXPECT_LT((r.linear().col(2) - Eigen::Vector3d(-std::sin(phi), 0, std::cos(phi))).norm(),
+            kGeometryTolMm);
   EXPECT_NEAR(l.linear().determinant(), 1.0, 1e-12);
   EXPECT_NEAR(r.linear().determinant(), 1.0, 1e-12);
   // The convergence point lies on both optical axes: it projects to both principal points.

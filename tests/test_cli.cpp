@@ -29,8 +29,8 @@ std::string Slurp(const std::filesystem::path& p) {
 }
 
 Result RunCli(const TempDir& dir, const std::string& args) {
-  const std::string cmd = std::string("'") + TWIN_CLI_PATH + "' " + args + " >'" + (dir / "stdout").string() +
-                          "' 2>'" + (dir / "stderr").string() + "'";
+  const std::string cmd = std::string("'") + TWIN_CLI_PATH + "' " + args + " >'" +
+                          (dir / "stdout").string() + "' 2>'" + (dir / "stderr").string() + "'";
   const int status = std::system(cmd.c_str());
   Result r;
   r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
@@ -49,12 +49,14 @@ void ExpectCleanFailure(const TempDir& dir, const std::string& args, const std::
   EXPECT_FALSE(std::filesystem::exists(dir / "out")) << "partial output for " << args;
 }
 
-constexpr char kPlateScene[] = "rig: {baseline_mm: 120}\nobjects:\n  - {type: plate, pose: {translation_mm: [0, 0, 490]}}\n";
+constexpr char kPlateScene[] =
+    "rig: {baseline_mm: 120}\nobjects:\n  - {type: plate, pose: {translation_mm: [0, 0, 490]}}\n";
 
 TEST(Cli, UnknownKey) {
   TempDir dir;
   WriteText(dir / "s.yaml", "rig: {baseline_mm: 120, focal_mm: 75}\nobjects: [{type: plate}]\n");
-  ExpectCleanFailure(dir, "render '" + (dir / "s.yaml").string() + "'", "unknown key 'rig.focal_mm'");
+  ExpectCleanFailure(dir, "render '" + (dir / "s.yaml").string() + "'",
+                     "unknown key 'rig.focal_mm'");
   WriteText(dir / "ok.yaml", kPlateScene);
   ExpectCleanFailure(dir, "render '" + (dir / "ok.yaml").string() + "' --set rig.lens.fnumber=4",
                      "unknown key 'rig.lens.fnumber'");
@@ -75,9 +77,11 @@ TEST(Cli, MeshWithNanVertices) {
 
 TEST(Cli, MeshWithoutFaces) {
   TempDir dir;
-  WriteText(dir / "empty.ply",
-            "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
-            "element face 0\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n");
+  WriteText(
+      dir / "empty.ply",
+      "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float "
+      "z\n"
+      "element face 0\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n");
   WriteText(dir / "s.yaml", "rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: empty.ply}]\n");
   ExpectCleanFailure(dir, "render '" + (dir / "s.yaml").string() + "'", "empty.ply");
 }
@@ -102,9 +106,10 @@ TEST(Cli, RendersTheDefaultSceneWithProgress) {
   const Result r = RunCli(dir, "render --out '" + (dir / "out").string() + "' --frames 2");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_THAT(r.err, HasSubstr("frame 2/2"));
-  for (const char* f : {"left.png", "right.png", "depth_left.tiff", "depth_right.tiff", "labels_left.png",
-                        "labels_right.png", "disparity_left.tiff", "vparallax_left.tiff", "normals_left.tiff",
-                        "gt_cloud_left.ply", "cameras.json", "poses.json"}) {
+  for (const char* f :
+       {"left.png", "right.png", "depth_left.tiff", "depth_right.tiff", "labels_left.png",
+        "labels_right.png", "disparity_left.tiff", "vparallax_left.tiff", "normals_left.tiff",
+        "gt_cloud_left.ply", "cameras.json", "poses.json"}) {
     EXPECT_TRUE(std::filesystem::exists(dir / "out" / "frame_0001" / f)) << f;
   }
   // No temporary files or folders are left behind.
@@ -113,7 +118,8 @@ TEST(Cli, RendersTheDefaultSceneWithProgress) {
     EXPECT_THAT(e.path().filename().string(), ::testing::Not(HasSubstr(".partial"))) << e.path();
   }
   // --resume keeps finished frames.
-  const Result again = RunCli(dir, "render --out '" + (dir / "out").string() + "' --frames 2 --resume");
+  const Result again =
+      RunCli(dir, "render --out '" + (dir / "out").string() + "' --frames 2 --resume");
   ASSERT_EQ(again.exit_code, 0) << again.err;
   EXPECT_THAT(again.err, HasSubstr("kept from an earlier run"));
 }

@@ -3,6 +3,7 @@
 
 #include <Eigen/Core>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <nlohmann/json.hpp>
 #include <numbers>
@@ -24,9 +25,9 @@ namespace {
 using testing::TempDir;
 using testing::WriteText;
 
-constexpr double kCornerRmsTolPx = 0.1;     // the bound for detected vs true corners
-constexpr double kDisparityTolPx = 1e-3;    // GT disparity vs reprojected GT depth
-constexpr double kPlateDepthTolMm = 1e-4;   // rendered vs analytic plate depth
+constexpr double kCornerRmsTolPx = 0.1;    // the bound for detected vs true corners
+constexpr double kDisparityTolPx = 1e-3;   // GT disparity vs reprojected GT depth
+constexpr double kPlateDepthTolMm = 1e-4;  // rendered vs analytic plate depth
 constexpr double kNormalTol = 1e-6;
 
 struct Camera {
@@ -50,7 +51,8 @@ cv::Matx44d ToMatx(const nlohmann::json& m) {
 }
 
 // Renders frame 0 of `scene_yaml` through the CLI's code path and reads every file back.
-RenderedFrame RenderScene(const std::string& scene_yaml, const std::vector<std::string>& overrides = {}) {
+RenderedFrame RenderScene(const std::string& scene_yaml,
+                          const std::vector<std::string>& overrides = {}) {
   TempDir dir;
   WriteText(dir / "scene.yaml", scene_yaml);
   validation::RenderArgs args;
@@ -89,8 +91,8 @@ RenderedFrame RenderScene(const std::string& scene_yaml, const std::vector<std::
   return r;
 }
 
-std::vector<cv::Point2d> Project(const std::vector<cv::Point3d>& pts, const cv::Matx44d& cam_from_obj,
-                                 const Camera& cam) {
+std::vector<cv::Point2d> Project(const std::vector<cv::Point3d>& pts,
+                                 const cv::Matx44d& cam_from_obj, const Camera& cam) {
   const cv::Matx33d r = cam_from_obj.get_minor<3, 3>(0, 0);
   cv::Vec3d rvec;
   cv::Rodrigues(r, rvec);
@@ -131,7 +133,8 @@ double CornerRms(const RenderedFrame& r, int side) {
   cv::cornerSubPix(gray, found, cv::Size(11, 11), cv::Size(-1, -1),
                    cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 100, 1e-4));
   std::vector<cv::Point3d> corners;
-  for (const Eigen::Vector3d& c : sim::CheckerboardCorners(12, 9, 2.5)) corners.emplace_back(c.x(), c.y(), c.z());
+  for (const Eigen::Vector3d& c : sim::CheckerboardCorners(12, 9, 2.5))
+    corners.emplace_back(c.x(), c.y(), c.z());
   cv::Matx44d cam_from_board = ToMatx(r.poses.at("cam_left_from_board"));
   if (side == 1) cam_from_board = r.right_from_left * cam_from_board;
   const std::vector<cv::Point2d> truth = Project(corners, cam_from_board, r.cam[side]);
@@ -157,7 +160,8 @@ TEST(Checkerboard, CornersLieWhereTheFilesProjectThemWithoutDistortion) {
 
 TEST(Checkerboard, CornersLieWhereTheFilesProjectThemWithDistortion) {
   // About 10 px of barrel-free pincushion at the frame's edge plus tangential terms.
-  const RenderedFrame r = RenderScene(BoardScene("{k1: 4.0, k2: -20.0, k3: 0, p1: 0.002, p2: -0.001}"));
+  const RenderedFrame r =
+      RenderScene(BoardScene("{k1: 4.0, k2: -20.0, k3: 0, p1: 0.002, p2: -0.001}"));
   for (int side = 0; side < 2; ++side) {
     const double rms = CornerRms(r, side);
     RecordProperty(side == 0 ? "rms_left_px" : "rms_right_px", std::to_string(rms));
@@ -181,8 +185,9 @@ void CheckDisparityAgainstDepth(const RenderedFrame& r) {
   // Most of the frame sees a surface that the right camera sees too.
   ASSERT_GT(px.size(), static_cast<size_t>(0.9 * r.depth_left.total()));
   std::vector<cv::Point2d> norm;
-  cv::undistortPoints(px, norm, r.cam[0].K, r.cam[0].dist, cv::noArray(), cv::noArray(),
-                      cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 200, 1e-15));
+  cv::undistortPoints(
+      px, norm, r.cam[0].K, r.cam[0].dist, cv::noArray(), cv::noArray(),
+      cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 200, 1e-15));
   std::vector<cv::Point3d> p_left(px.size());
   for (size_t i = 0; i < px.size(); ++i) p_left[i] = {norm[i].x * z[i], norm[i].y * z[i], z[i]};
   const std::vector<cv::Point2d> right = Project(p_left, r.right_from_left, r.cam[1]);
@@ -201,9 +206,9 @@ TEST(GroundTruth, DisparityAgreesWithReprojectedDepth) {
 }
 
 TEST(GroundTruth, DisparityAgreesWithReprojectedDepthUnderDistortion) {
-  CheckDisparityAgainstDepth(
-      RenderScene(sim::DefaultSceneText(), {"rig.distortion.k1=3.0", "rig.distortion.p1=0.001",
-                                            "rig.distortion_right.k1=-2.0", "rig.distortion_right.p2=0.002"}));
+  CheckDisparityAgainstDepth(RenderScene(
+      sim::DefaultSceneText(), {"rig.distortion.k1=3.0", "rig.distortion.p1=0.001",
+                                "rig.distortion_right.k1=-2.0", "rig.distortion_right.p2=0.002"}));
 }
 
 std::string FrontoParallelPlate(double distance_mm, const std::string& distortion) {
@@ -238,7 +243,8 @@ TEST(GroundTruth, FrontoParallelPlateDepthIsAnalytic) {
         worst = std::max(worst, std::abs(z - d));
         // The file holds (x, y, z); cv::imread turns 3-channel TIFFs from RGB into BGR order.
         const cv::Vec3f bgr = r.normals_left.at<cv::Vec3f>(y, x);
-        worst_n = std::max(worst_n, cv::norm(cv::Vec3d(bgr[2], bgr[1], bgr[0]) - cv::Vec3d(0, 0, -1)));
+        worst_n =
+            std::max(worst_n, cv::norm(cv::Vec3d(bgr[2], bgr[1], bgr[0]) - cv::Vec3d(0, 0, -1)));
       }
     }
     EXPECT_LT(worst, kPlateDepthTolMm) << dist;
@@ -287,7 +293,8 @@ objects:
   const int cy = 269, cx = 479;
   EXPECT_EQ(r.labels_left.at<uint8_t>(cy, cx - 100), 5);
   EXPECT_EQ(r.labels_left.at<uint8_t>(cy, cx + 100), 2);
-  const cv::Vec3b up = r.left.at<cv::Vec3b>(cy - 100, cx), down = r.left.at<cv::Vec3b>(cy + 100, cx);
+  const cv::Vec3b up = r.left.at<cv::Vec3b>(cy - 100, cx),
+                  down = r.left.at<cv::Vec3b>(cy + 100, cx);
   EXPECT_GT(up[2], 100);  // red above
   EXPECT_LT(up[0], 10);
   EXPECT_GT(down[0], 100);  // blue below
@@ -316,8 +323,9 @@ void ExpectSameFrames(const sim::Frame& a, const sim::Frame& b) {
 TEST(Determinism, SameImagesForOneAndTwoThreads) {
   for (const std::vector<std::string>& extra :
        {std::vector<std::string>{},
-        std::vector<std::string>{"render.samples_per_pixel=4", "rig.defocus.enabled=true", "rig.sensor.binning=4",
-                                 "rig.distortion.k1=2.0", "render.shadows=true"}}) {
+        std::vector<std::string>{"render.samples_per_pixel=4", "rig.defocus.enabled=true",
+                                 "rig.sensor.binning=4", "rig.distortion.k1=2.0",
+                                 "render.shadows=true"}}) {
     std::vector<std::string> one = extra, two = extra;
     one.push_back("render.threads=1");
     two.push_back("render.threads=2");
@@ -344,9 +352,11 @@ objects:
   const sim::Frame at = renderer->Render(0), deeper = renderer->Render(1);
   const sim::StereoRig& rig = renderer->rig();
   const sim::Intrinsics& in = rig.intrinsics(sim::Side::kLeft);
-  // Along the axis: d(disparity)/dz = -2 f_px sin(phi) / d_w (closed form at the convergence point).
+  // Along the axis: d(disparity)/dz = -2 f_px sin(phi) / d_w (closed form at the convergence
+  // point).
   const double closed = -2 * in.fx_px * std::sin(rig.phi_rad()) / rig.working_distance_mm();
-  const double measured = deeper.disparity_left.at<float>(269, 479) - at.disparity_left.at<float>(269, 479);
+  const double measured =
+      deeper.disparity_left.at<float>(269, 479) - at.disparity_left.at<float>(269, 479);
   RecordProperty("disparity_px_per_mm", std::to_string(measured));
   EXPECT_NEAR(measured, closed, 0.01);
   EXPECT_NEAR(std::abs(measured), 3.17, 0.01);  // DESIGN.md's "about 2.4" does not hold
@@ -354,14 +364,21 @@ objects:
   const Eigen::Isometry3d left_from_rig = rig.rig_from_cam(sim::Side::kLeft).inverse();
   auto vpar_at = [&](double x, double y) {
     Eigen::Vector2d px;
-    EXPECT_TRUE(sim::ProjectToPixel(in, left_from_rig * Eigen::Vector3d(x, y, rig.convergence_distance_mm()), &px));
-    return std::abs(at.vparallax_left.at<float>(static_cast<int>(std::lround(px.y())), static_cast<int>(std::lround(px.x()))));
+    EXPECT_TRUE(sim::ProjectToPixel(
+        in, left_from_rig * Eigen::Vector3d(x, y, rig.convergence_distance_mm()), &px));
+    return std::abs(at.vparallax_left.at<float>(static_cast<int>(std::lround(px.y())),
+                                                static_cast<int>(std::lround(px.x()))));
   };
   const double v_10_10 = vpar_at(10, 10), v_20_10 = vpar_at(20, 10);
   const double v_corner = std::abs(at.vparallax_left.at<float>(0, 0));
   RecordProperty("vparallax_10_10_px", std::to_string(v_10_10));
   RecordProperty("vparallax_20_10_px", std::to_string(v_20_10));
   RecordProperty("vparallax_corner_px", std::to_string(v_corner));
+  std::printf(
+      "disparity per mm %.4f px (closed form %.4f); vertical parallax (10,10) %.4f px, (20,10) "
+      "%.4f px, "
+      "corner %.4f px\n",
+      measured, closed, v_10_10, v_20_10, v_corner);
   // Parallax grows with x*y: doubling x doubles it.
   EXPECT_NEAR(v_20_10 / v_10_10, 2.0, 0.05);
   EXPECT_GT(v_corner, 3.0);

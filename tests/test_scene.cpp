@@ -1,9 +1,9 @@
 // Strict scene reading, overrides and mesh loading.
+#include <assimp/scene.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
 #include <assimp/Exporter.hpp>
-#include <assimp/scene.h>
 
 #include "pipeline/io/errors.hpp"
 #include "sim/objects.hpp"
@@ -47,7 +47,8 @@ TEST(Scene, DefaultSceneLoads) {
 TEST(Scene, UnknownKeysAreErrorsNamingFileAndPath) {
   EXPECT_THAT(ErrorOf("rig: {baselin_mm: 120}\nobjects: [{type: plate}]"),
               AllOf(HasSubstr("test.yaml"), HasSubstr("unknown key 'rig.baselin_mm'")));
-  EXPECT_THAT(ErrorOf(std::string(kMinimal) + "    materail: {}\n"), HasSubstr("unknown key 'objects[0].materail'"));
+  EXPECT_THAT(ErrorOf(std::string(kMinimal) + "    materail: {}\n"),
+              HasSubstr("unknown key 'objects[0].materail'"));
   EXPECT_THAT(ErrorOf(std::string(kMinimal) + "colour: red\n"), HasSubstr("unknown key 'colour'"));
   // A key valid for one object type is unknown for another.
   EXPECT_THAT(ErrorOf("rig: {baseline_mm: 120}\nobjects: [{type: plate, squares: [3, 3]}]"),
@@ -60,16 +61,18 @@ TEST(Scene, WrongTypesAndRangesNameTheKey) {
   EXPECT_THAT(ErrorOf(kMinimal, {"rig.sensor.width_px=0"}), HasSubstr("rig.sensor.width_px"));
   EXPECT_THAT(ErrorOf(kMinimal, {"rig.sensor.height_px=-540"}), HasSubstr("rig.sensor.height_px"));
   EXPECT_THAT(ErrorOf(kMinimal, {"rig.sensor.width_px=1.5"}), HasSubstr("integer"));
-  EXPECT_THAT(ErrorOf(kMinimal, {"render.samples_per_pixel=0"}), HasSubstr("render.samples_per_pixel"));
+  EXPECT_THAT(ErrorOf(kMinimal, {"render.samples_per_pixel=0"}),
+              HasSubstr("render.samples_per_pixel"));
   EXPECT_THAT(ErrorOf(kMinimal, {"objects[0].type=teapot"}), HasSubstr("objects[0].type"));
   EXPECT_THAT(ErrorOf("rig: {baseline_mm: 120}\nobjects: []"), HasSubstr("at least one object"));
   EXPECT_THAT(ErrorOf("rig: [1, 2"), HasSubstr("YAML syntax error"));
 }
 
 TEST(Scene, OverridesSetNestedAndListKeys) {
-  const Scene s = ParseScene(kMinimal, "test.yaml", ".",
-                             {"rig.baseline_mm=100", "objects.0.stage_heights_mm=[0, 0.5, 1.0]",
-                              "objects[0].pose.translation_mm=[1, 2, 480]", "rig.distortion.k1=0.25"});
+  const Scene s =
+      ParseScene(kMinimal, "test.yaml", ".",
+                 {"rig.baseline_mm=100", "objects.0.stage_heights_mm=[0, 0.5, 1.0]",
+                  "objects[0].pose.translation_mm=[1, 2, 480]", "rig.distortion.k1=0.25"});
   EXPECT_DOUBLE_EQ(*s.rig.baseline_mm, 100);
   EXPECT_DOUBLE_EQ(s.rig.distortion_left.k1, 0.25);
   EXPECT_DOUBLE_EQ(s.rig.distortion_right.k1, 0.25);
@@ -79,7 +82,8 @@ TEST(Scene, OverridesSetNestedAndListKeys) {
   // The stage lifts along the object's +z.
   EXPECT_DOUBLE_EQ(s.RigFromObject(s.objects[0], 2).translation().z(), 481);
   // A misspelt override is an unknown key, not a silent no-op.
-  EXPECT_THAT(ErrorOf(kMinimal, {"rig.lens.focal_lenght_mm=50"}), HasSubstr("unknown key 'rig.lens.focal_lenght_mm'"));
+  EXPECT_THAT(ErrorOf(kMinimal, {"rig.lens.focal_lenght_mm=50"}),
+              HasSubstr("unknown key 'rig.lens.focal_lenght_mm'"));
   EXPECT_THAT(ErrorOf(kMinimal, {"objects.3.name=x"}), HasSubstr("past the end"));
   EXPECT_THAT(ErrorOf(kMinimal, {"novalue"}), HasSubstr("key.path=value"));
 }
@@ -88,25 +92,32 @@ TEST(Scene, BaselineOverrideReplacesConvergenceDistance) {
   const Scene s = LoadDefaultScene({"rig.baseline_mm=135"});
   EXPECT_DOUBLE_EQ(*s.rig.baseline_mm, 135);
   EXPECT_FALSE(s.rig.convergence_distance_mm.has_value());
-  EXPECT_THAT(ErrorOf("rig: {baseline_mm: 100, convergence_distance_mm: 500}\nobjects: [{type: plate}]"),
-              HasSubstr("exactly one"));
+  EXPECT_THAT(
+      ErrorOf("rig: {baseline_mm: 100, convergence_distance_mm: 500}\nobjects: [{type: plate}]"),
+      HasSubstr("exactly one"));
 }
 
 TEST(Scene, MissingAndBadMeshesAreErrors) {
   TempDir dir;
-  EXPECT_THAT(ErrorOf("rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: nope.ply}]", {}, dir.path()),
-              AllOf(HasSubstr("objects[0].path"), HasSubstr("nope.ply"), HasSubstr("does not exist")));
+  EXPECT_THAT(
+      ErrorOf("rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: nope.ply}]", {}, dir.path()),
+      AllOf(HasSubstr("objects[0].path"), HasSubstr("nope.ply"), HasSubstr("does not exist")));
   WriteText(dir / "nan.obj", "v 0 0 0\nv 1 0 nan\nv 0 1 0\nf 1 2 3\n");
-  EXPECT_THAT(ErrorOf("rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: nan.obj}]", {}, dir.path()),
-              HasSubstr("NaN"));
-  WriteText(dir / "nofaces.ply",
-            "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
-            "element face 0\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n");
-  EXPECT_THAT(ErrorOf("rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: nofaces.ply}]", {}, dir.path()),
+  EXPECT_THAT(
+      ErrorOf("rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: nan.obj}]", {}, dir.path()),
+      HasSubstr("NaN"));
+  WriteText(
+      dir / "nofaces.ply",
+      "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float "
+      "z\n"
+      "element face 0\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n");
+  EXPECT_THAT(ErrorOf("rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: nofaces.ply}]", {},
+                      dir.path()),
               AllOf(HasSubstr("nofaces.ply"), HasSubstr("face")));
   WriteText(dir / "flat.obj", "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n");
-  EXPECT_THAT(ErrorOf("rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: flat.obj}]", {}, dir.path()),
-              HasSubstr("degenerate"));
+  EXPECT_THAT(
+      ErrorOf("rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: flat.obj}]", {}, dir.path()),
+      HasSubstr("degenerate"));
 }
 
 // Every format the issue names loads through assimp to the same geometry, in the given units.
@@ -117,9 +128,9 @@ TEST_P(MeshFormats, RoundTripThroughAssimp) {
   const TriangleMesh dome = MakeDome(5, 8, 1.5, 8);
   aiScene scene;
   scene.mRootNode = new aiNode();
-  scene.mMaterials = new aiMaterial*[1]{new aiMaterial()};
+  scene.mMaterials = new aiMaterial* [1] { new aiMaterial() };
   scene.mNumMaterials = 1;
-  scene.mMeshes = new aiMesh*[1]{new aiMesh()};
+  scene.mMeshes = new aiMesh* [1] { new aiMesh() };
   scene.mNumMeshes = 1;
   scene.mRootNode->mMeshes = new unsigned[1]{0};
   scene.mRootNode->mNumMeshes = 1;
@@ -128,7 +139,8 @@ TEST_P(MeshFormats, RoundTripThroughAssimp) {
   m->mNumVertices = static_cast<unsigned>(dome.vertices_mm.size());
   m->mVertices = new aiVector3D[m->mNumVertices];
   for (unsigned i = 0; i < m->mNumVertices; ++i) {
-    m->mVertices[i] = aiVector3D(dome.vertices_mm[i].x(), dome.vertices_mm[i].y(), dome.vertices_mm[i].z());
+    m->mVertices[i] =
+        aiVector3D(dome.vertices_mm[i].x(), dome.vertices_mm[i].y(), dome.vertices_mm[i].z());
   }
   m->mNumFaces = static_cast<unsigned>(dome.faces.size());
   m->mFaces = new aiFace[m->mNumFaces];
@@ -141,7 +153,8 @@ TEST_P(MeshFormats, RoundTripThroughAssimp) {
   TempDir dir;
   const auto path = dir / ("dome." + ext);
   Assimp::Exporter exporter;
-  ASSERT_EQ(exporter.Export(&scene, format_id, path.string()), AI_SUCCESS) << exporter.GetErrorString();
+  ASSERT_EQ(exporter.Export(&scene, format_id, path.string()), AI_SUCCESS)
+      << exporter.GetErrorString();
   TriangleMesh loaded = LoadMesh(path, 1e3);  // file in metres' worth of numbers -> x1000
   ValidateMesh(&loaded, path.string());
   ASSERT_EQ(loaded.faces.size(), dome.faces.size());
@@ -156,11 +169,12 @@ TEST_P(MeshFormats, RoundTripThroughAssimp) {
   EXPECT_NEAR(hi.z(), 1500, kTolMm);
 }
 
-INSTANTIATE_TEST_SUITE_P(Assimp, MeshFormats,
-                         ::testing::Values(std::make_pair("ply", "ply"), std::make_pair("plyb", "ply"),
-                                           std::make_pair("stl", "stl"), std::make_pair("obj", "obj"),
-                                           std::make_pair("gltf2", "gltf"), std::make_pair("glb2", "glb")),
-                         [](const auto& info) { return info.param.first; });
+INSTANTIATE_TEST_SUITE_P(
+    Assimp, MeshFormats,
+    ::testing::Values(std::make_pair("ply", "ply"), std::make_pair("plyb", "ply"),
+                      std::make_pair("stl", "stl"), std::make_pair("obj", "obj"),
+                      std::make_pair("gltf2", "gltf"), std::make_pair("glb2", "glb")),
+    [](const auto& info) { return info.param.first; });
 
 }  // namespace
 }  // namespace twin::sim

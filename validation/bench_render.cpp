@@ -32,7 +32,8 @@ double Seconds(F&& f) {
 }  // namespace
 
 void RunBenchRender(const BenchRenderArgs& args, const Log& log) {
-  if (args.repeats < 1) throw InputError(fmt::format("--repeats must be >= 1, got {}", args.repeats));
+  if (args.repeats < 1)
+    throw InputError(fmt::format("--repeats must be >= 1, got {}", args.repeats));
   sim::Scene scene = LoadSceneArgs(args.scene);
   scene.render.samples_per_pixel = 1;  // the benchmark's definition
   if (args.threads) scene.render.threads = *args.threads;
@@ -64,8 +65,10 @@ void RunBenchRender(const BenchRenderArgs& args, const Log& log) {
                  {"hit_fraction", hits / rays},
                  {"scene", scene.source}};
   io::WriteJsonAtomic(args.json, j);
-  log(fmt::format("render: {:.1f} pairs/s ({:.1f} ms median of {}), raw rays {:.2f} M/s ({:.1f} ms), ratio {:.2f}",
-                  1.0 / full_s, full_s * 1e3, args.repeats, rays / raw_s / 1e6, raw_s * 1e3, full_s / raw_s));
+  log(fmt::format(
+      "render: {:.1f} pairs/s ({:.1f} ms median of {}), raw rays {:.2f} M/s ({:.1f} ms), ratio "
+      "{:.2f}",
+      1.0 / full_s, full_s * 1e3, args.repeats, rays / raw_s / 1e6, raw_s * 1e3, full_s / raw_s));
 }
 
 }  // namespace twin::validation

@@ -10,8 +10,9 @@
 namespace {
 
 void AddSceneOptions(CLI::App* cmd, twin::validation::SceneArgs* a, bool positional) {
-  auto opt = positional ? cmd->add_option("scene", a->scene, "Scene YAML (default: the built-in scene)")
-                        : cmd->add_option("--scene", a->scene, "Scene YAML (default: the built-in scene)");
+  auto opt = positional
+                 ? cmd->add_option("scene", a->scene, "Scene YAML (default: the built-in scene)")
+                 : cmd->add_option("--scene", a->scene, "Scene YAML (default: the built-in scene)");
   opt->check(CLI::ExistingFile);
   cmd->add_option("--set", a->overrides, "Override a scene key: key.path=value (repeatable)");
 }
@@ -23,17 +24,20 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
 
   twin::validation::RenderArgs render;
-  CLI::App* render_cmd = app.add_subcommand("render", "Render stereo frames with exact ground truth");
+  CLI::App* render_cmd =
+      app.add_subcommand("render", "Render stereo frames with exact ground truth");
   AddSceneOptions(render_cmd, &render.scene, true);
   render_cmd->add_option("--out", render.out_dir, "Output folder")->required();
   render_cmd->add_option("--frames", render.frames, "Number of frames (default: the scene's)");
   render_cmd->add_option("--threads", render.threads, "Worker threads, 0 = all cores");
-  render_cmd->add_flag("--resume", render.resume, "Keep frames an interrupted run already finished");
+  render_cmd->add_flag("--resume", render.resume,
+                       "Keep frames an interrupted run already finished");
 
   CLI::App* bench = app.add_subcommand("bench", "Benchmarks that print and record figures");
   bench->require_subcommand(1);
   twin::validation::BenchRenderArgs bench_render;
-  CLI::App* bench_render_cmd = bench->add_subcommand("render", "Stereo pairs per second vs bare Embree rays");
+  CLI::App* bench_render_cmd =
+      bench->add_subcommand("render", "Stereo pairs per second vs bare Embree rays");
   AddSceneOptions(bench_render_cmd, &bench_render.scene, false);
   bench_render_cmd->add_option("--json", bench_render.json, "Write the figures here")->required();
   bench_render_cmd->add_option("--repeats", bench_render.repeats, "Timed repetitions");
@@ -52,7 +56,8 @@ int main(int argc, char** argv) {
     if (render_cmd->parsed()) {
       twin::validation::RunRender(render, log);
     } else if (bench_render_cmd->parsed()) {
-      twin::validation::RunBenchRender(bench_render, [](const std::string& line) { std::cout << line << std::endl; });
+      twin::validation::RunBenchRender(
+          bench_render, [](const std::string& line) { std::cout << line << std::endl; });
     }
   } catch (const twin::InputError& e) {
     std::cerr << "mscs-twin: error: " << e.what() << "\n";

@@ -28,17 +28,22 @@ int RunRender(const RenderArgs& args, const Log& log) {
   if (frames < 1) throw InputError(fmt::format("--frames must be >= 1, got {}", frames));
   for (const sim::SceneObject& o : scene.objects) {
     if (o.stage_heights_mm.size() > 1 && static_cast<int>(o.stage_heights_mm.size()) != frames) {
-      throw InputError(fmt::format("{}: object '{}' has {} stage heights but {} frames were asked for",
-                                   scene.source, o.name, o.stage_heights_mm.size(), frames));
+      throw InputError(
+          fmt::format("{}: object '{}' has {} stage heights but {} frames were asked for",
+                      scene.source, o.name, o.stage_heights_mm.size(), frames));
     }
   }
   auto renderer = sim::MakeEmbreeRenderer(scene);
   if (args.out_dir.empty()) throw InputError("--out is required");
   std::error_code ec;
   fs::create_directories(args.out_dir, ec);
-  if (ec) throw InputError(fmt::format("cannot create output folder '{}': {}", args.out_dir.string(), ec.message()));
+  if (ec)
+    throw InputError(
+        fmt::format("cannot create output folder '{}': {}", args.out_dir.string(), ec.message()));
 
-  nlohmann::json run = {{"scene", scene.source}, {"overrides", args.scene.overrides}, {"frames", frames},
+  nlohmann::json run = {{"scene", scene.source},
+                        {"overrides", args.scene.overrides},
+                        {"frames", frames},
                         {"seed", scene.seed}};
   io::WriteJsonAtomic(args.out_dir / "run.json", run);
   int rendered = 0;
@@ -50,7 +55,8 @@ int RunRender(const RenderArgs& args, const Log& log) {
     }
     const auto t0 = std::chrono::steady_clock::now();
     const sim::Frame frame = renderer->Render(i);
-    const fs::path tmp_dir = args.out_dir / fmt::format(".frame_{:04d}.partial.{}", i, static_cast<long>(::getpid()));
+    const fs::path tmp_dir =
+        args.out_dir / fmt::format(".frame_{:04d}.partial.{}", i, static_cast<long>(::getpid()));
     fs::remove_all(tmp_dir);
     fs::create_directory(tmp_dir);
     sim::WriteFrame(tmp_dir, scene, renderer->rig(), frame);

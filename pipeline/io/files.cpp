@@ -59,7 +59,8 @@ void WriteJsonAtomic(const std::filesystem::path& path, const nlohmann::json& va
 
 std::string ReadFile(const std::filesystem::path& path) {
   std::ifstream in(path, std::ios::binary);
-  if (!in) throw InputError(fmt::format("cannot read '{}': no such file or not readable", path.string()));
+  if (!in)
+    throw InputError(fmt::format("cannot read '{}': no such file or not readable", path.string()));
   std::ostringstream ss;
   ss << in.rdbuf();
   return ss.str();

@@ -25,7 +25,8 @@ void Encode(const std::filesystem::path& path, const std::string& ext, const cv:
 
 void WritePng(const std::filesystem::path& path, const cv::Mat& image) {
   if (image.depth() != CV_8U || (image.channels() != 1 && image.channels() != 3)) {
-    throw InputError(fmt::format("'{}': PNG output needs an 8-bit 1- or 3-channel image", path.string()));
+    throw InputError(
+        fmt::format("'{}': PNG output needs an 8-bit 1- or 3-channel image", path.string()));
   }
   // Level 1: a good size at a fraction of the default level's time for noisy images.
   Encode(path, ".png", image, {cv::IMWRITE_PNG_COMPRESSION, 1});
@@ -33,7 +34,8 @@ void WritePng(const std::filesystem::path& path, const cv::Mat& image) {
 
 void WriteFloatTiff(const std::filesystem::path& path, const cv::Mat& image) {
   if (image.depth() != CV_32F || (image.channels() != 1 && image.channels() != 3)) {
-    throw InputError(fmt::format("'{}': TIFF output needs a float32 1- or 3-channel image", path.string()));
+    throw InputError(
+        fmt::format("'{}': TIFF output needs a float32 1- or 3-channel image", path.string()));
   }
   cv::Mat out = image;
   // OpenCV's TIFF encoder swaps BGR to RGB for 3 channels; pre-swap so the file keeps our order.
