@@ -9,3 +9,14 @@ add_library(twin::io ALIAS twin_io)
 target_include_directories(twin_io PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(twin_io PUBLIC opencv_core opencv_imgcodecs Eigen3::Eigen nlohmann_json::nlohmann_json
                               PRIVATE fmt::fmt)
+
+# The stereo pipeline: SGBM, sub-pixel refinement, the linear model, calibration.
+add_library(twin_pipeline
+  stereo/disparity.cpp
+  stereo/linear_model.cpp
+  stereo/calibration.cpp
+)
+add_library(twin::pipeline ALIAS twin_pipeline)
+target_include_directories(twin_pipeline PUBLIC ${PROJECT_SOURCE_DIR})
+target_link_libraries(twin_pipeline PUBLIC twin::io opencv_core opencv_imgproc opencv_calib3d Eigen3::Eigen
+                                    PRIVATE fmt::fmt)

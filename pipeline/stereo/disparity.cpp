@@ -1,0 +1,143 @@
+#include "pipeline/stereo/disparity.hpp"
+
+#include <cmath>
+#include <limits>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+
+namespace twin::pipeline {
+namespace {
+
+int SgbmMode(const std::string& mode) {
+  if (mode == "sgbm") return cv::StereoSGBM::MODE_SGBM;
+  if (mode == "3way") return cv::StereoSGBM::MODE_SGBM_3WAY;
+  if (mode == "hh") return cv::StereoSGBM::MODE_HH;
+  if (mode == "hh4") return cv::StereoSGBM::MODE_HH4;
+  throw InputError(fmt::format("sgbm mode '{}' is not one of sgbm, 3way, hh, hh4", mode));
+}
+
+}  // namespace
+
+void SgbmOptions::Check() const {
+  if (num_disparities <= 0 || num_disparities % 16 != 0) {
+    throw InputError(fmt::format("--num-disparities must be a positive multiple of 16, got {}", num_disparities));
+  }
+  if (block_size < 1 || block_size % 2 == 0 || block_size > 51) {
+    throw InputError(fmt::format("--block-size must be odd and in [1, 51], got {}", block_size));
+  }
+  if (p1 < 0 || p2 < 0 || (p2 != 0 && p2 <= p1)) {
+    throw InputError(fmt::format("SGBM penalties need 0 <= P1 < P2, got P1={} P2={}", p1, p2));
+  }
+  if (uniqueness_ratio < 0 || uniqueness_ratio > 100) {
+    throw InputError(fmt::format("--uniqueness must be in [0, 100], got {}", uniqueness_ratio));
+  }
+  if (speckle_window < 0 || speckle_range < 0) throw InputError("speckle window and range must be >= 0");
+  SgbmMode(mode);
+  if (refine && (refine_window < 3 || refine_window % 2 == 0 || refine_iterations < 1)) {
+    throw InputError(
+        fmt::format("refinement needs an odd window >= 3 and >= 1 iteration, got {} and {}", refine_window,
+                    refine_iterations));
+  }
+}
+
+cv::Mat ToGray8(const cv::Mat& image, const std::string& name) {
+  if (image.depth() != CV_8U) throw InputError(fmt::format("{}: expected an 8-bit image", name));
+  cv::Mat gray;
+  switch (image.channels()) {
+    case 1:
+      return image;
+    case 3:
+      cv::cvtColor(image, gray, cv::COLOR_BGR2GRAY);
+      return gray;
+    case 4:
+      cv::cvtColor(image, gray, cv::COLOR_BGRA2GRAY);
+      return gray;
+    default:
+      throw InputError(fmt::format("{}: expected 1, 3 or 4 channels, got {}", name, image.channels()));
+  }
+}
+
+cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOptions& o) {
+  o.Check();
+  if (left.size() != right.size()) {
+    throw InputError(fmt::format("left and right images differ in size: {}x{} vs {}x{}", left.cols, left.rows,
+                                 right.cols, right.rows));
+  }
+  const cv::Mat l = ToGray8(left, "left image"), r = ToGray8(right, "right image");
+  const int area = o.block_size * o.block_size;
+  auto sgbm = cv::StereoSGBM::create(o.min_disparity, o.num_disparities, o.block_size, o.p1 ? o.p1 : 8 * area,
+                                     o.p2 ? o.p2 : 32 * area, o.disp12_max_diff, 0, o.uniqueness_ratio,
+                                     o.speckle_window, o.speckle_range, SgbmMode(o.mode));
+  cv::Mat fixed;
+  sgbm->compute(l, r, fixed);  // CV_16S, 1/16 px; invalid = (min_disparity - 1) * 16
+  cv::Mat disparity(fixed.size(), CV_32F);
+  const short invalid = static_cast<short>((o.min_disparity - 1) * 16);
+  constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+  for (int y = 0; y < fixed.rows; ++y) {
+    const short* in = fixed.ptr<short>(y);
+    float* out = disparity.ptr<float>(y);
+    for (int x = 0; x < fixed.cols; ++x) out[x] = in[x] <= invalid ? kNaN : in[x] * (1.0f / 16);
+  }
+  if (o.refine) RefineDisparity(l, r, o.refine_window, o.refine_iterations, &disparity);
+  return disparity;
+}
+
+void RefineDisparity(const cv::Mat& left_gray, const cv::Mat& right_gray, int window, int iterations,
+                     cv::Mat* disparity) {
+  cv::Mat lf, rf, grad;
+  left_gray.convertTo(lf, CV_32F);
+  right_gray.convertTo(rf, CV_32F);
+  cv::Sobel(rf, grad, CV_32F, 1, 0, 3, 1.0 / 8);  // d right / dx, per pixel
+  const cv::Size size = lf.size();
+  cv::Mat map_x(size, CV_32F), map_y(size, CV_32F), valid(size, CV_8U);
+  cv::Mat warped, gwarped, eg(size, CV_32F), gg(size, CV_32F), sum_eg, sum_gg;
+  cv::Mat& d = *disparity;
+  for (int it = 0; it < iterations; ++it) {
+    for (int y = 0; y < size.height; ++y) {
+      const float* dp = d.ptr<float>(y);
+      float* mx = map_x.ptr<float>(y);
+      float* my = map_y.ptr<float>(y);
+      uint8_t* v = valid.ptr<uint8_t>(y);
+      for (int x = 0; x < size.width; ++x) {
+        v[x] = std::isfinite(dp[x]);
+        mx[x] = static_cast<float>(x) - (v[x] ? dp[x] : 0.0f);
+        my[x] = static_cast<float>(y);
+      }
+    }
+    cv::remap(rf, warped, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+    cv::remap(grad, gwarped, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+    for (int y = 0; y < size.height; ++y) {
+      const float* l = lf.ptr<float>(y);
+      const float* w = warped.ptr<float>(y);
+      const float* g = gwarped.ptr<float>(y);
+      const uint8_t* v = valid.ptr<uint8_t>(y);
+      float* a = eg.ptr<float>(y);
+      float* b = gg.ptr<float>(y);
+      for (int x = 0; x < size.width; ++x) {
+        const float e = v[x] ? l[x] - w[x] : 0.0f;
+        const float gx = v[x] ? g[x] : 0.0f;
+        a[x] = e * gx;
+        b[x] = gx * gx;
+      }
+    }
+    cv::boxFilter(eg, sum_eg, CV_32F, cv::Size(window, window), cv::Point(-1, -1), false);
+    cv::boxFilter(gg, sum_gg, CV_32F, cv::Size(window, window), cv::Point(-1, -1), false);
+    // left(x) = right(x - d - delta) ~ warped - delta g, so with e = left - warped the windowed
+    // least-squares step is delta = -sum(e g) / sum(g g).
+    for (int y = 0; y < size.height; ++y) {
+      float* dp = d.ptr<float>(y);
+      const float* a = sum_eg.ptr<float>(y);
+      const float* b = sum_gg.ptr<float>(y);
+      for (int x = 0; x < size.width; ++x) {
+        if (!std::isfinite(dp[x]) || b[x] < 1e-3f * window * window) continue;
+        const float delta = -a[x] / b[x];
+        if (std::abs(delta) < 1.0f) dp[x] += delta;
+      }
+    }
+  }
+}
+
+}  // namespace twin::pipeline

@@ -1,0 +1,43 @@
+// Disparity from a stereo pair: OpenCV StereoSGBM plus an optional sub-pixel refinement.
+// Images: any size, grey or colour (converted to grey). Disparity: left view, x_left - x_right,
+// pixels, CV_32F, NaN where invalid. Rule 1: nothing here knows about the twin.
+#pragma once
+
+#include <opencv2/core.hpp>
+#include <string>
+
+namespace twin::pipeline {
+
+struct SgbmOptions {
+  int min_disparity = -24;    // may be negative: the raw pair of a converged rig
+  int num_disparities = 48;   // a multiple of 16
+  int block_size = 3;         // odd
+  int p1 = 0, p2 = 0;         // smoothness penalties; 0: 8 and 32 times block_size^2
+  int uniqueness_ratio = 10;  // percent
+  int speckle_window = 0;     // pixels; 0 disables the speckle filter
+  int speckle_range = 2;      // disparity levels (OpenCV's units: 1/16 px steps are scaled)
+  int disp12_max_diff = 1;    // left-right check in pixels; < 0 disables it
+  std::string mode = "3way";  // sgbm, 3way, hh, hh4 (cv::StereoSGBM modes)
+  // Gradient-based (Lucas-Kanade) refinement of the parabola-fitted disparity, which removes
+  // most of SGBM's sub-pixel "pixel-locking" bias.
+  bool refine = true;
+  int refine_window = 9;  // odd, pixels
+  int refine_iterations = 2;
+
+  // Throws InputError naming the option.
+  void Check() const;
+};
+
+// Converts BGR or BGRA to 8-bit grey; grey passes through. Throws InputError on other types.
+cv::Mat ToGray8(const cv::Mat& image, const std::string& name);
+
+// Runs SGBM on grey images and returns float disparity (NaN where SGBM found none). Throws
+// InputError if the images differ in size or type.
+cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOptions& options);
+
+// Refines `disparity` in place so that left(x) ~ right(x - d): per pixel, Gauss-Newton steps on
+// the windowed squared difference, the window's pixels each warped by its own disparity.
+void RefineDisparity(const cv::Mat& left_gray, const cv::Mat& right_gray, int window, int iterations,
+                     cv::Mat* disparity);
+
+}  // namespace twin::pipeline

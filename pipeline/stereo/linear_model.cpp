@@ -1,0 +1,166 @@
+#include "pipeline/stereo/linear_model.hpp"
+
+#include <cmath>
+#include <limits>
+#include <opencv2/core/persistence.hpp>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+
+namespace twin::pipeline {
+
+void CompensationMap::Terms(int degree, double u, double v, double* out) {
+  int k = 0;
+  for (int n = 0; n <= degree; ++n) {
+    for (int j = 0; j <= n; ++j) out[k++] = std::pow(u, n - j) * std::pow(v, j);
+  }
+}
+
+double CompensationMap::At(double x_px, double y_px) const {
+  if (coeffs.empty()) return 0;
+  double terms[128];
+  Terms(degree, (x_px - cx_px) / scale_px, (y_px - cy_px) / scale_px, terms);
+  double r = 0;
+  for (size_t i = 0; i < coeffs.size(); ++i) r += coeffs[i] * terms[i];
+  return r;
+}
+
+void LinearModel::Check() const {
+  for (const auto& [name, v] : {std::pair{"P_rho_x", p_rho_x_mm_per_px}, std::pair{"P_rho_y", p_rho_y_mm_per_px},
+                                std::pair{"h_rho", h_rho_px_per_mm}}) {
+    if (!std::isfinite(v) || v == 0) throw InputError(fmt::format("linear model: {} is {}", name, v));
+  }
+  if (!compensation.empty() &&
+      static_cast<int>(compensation.coeffs.size()) != CompensationMap::TermCount(compensation.degree)) {
+    throw InputError("linear model: compensation has the wrong number of coefficients for its degree");
+  }
+  if (compensation.degree < 0 || compensation.degree > 14) {
+    throw InputError(fmt::format("linear model: compensation degree {} is not in [0, 14]", compensation.degree));
+  }
+}
+
+Eigen::Vector3d LinearModel::Point(double x_px, double y_px, double h, bool compensate) const {
+  double z = d_e_mm + h / h_rho_px_per_mm;
+  if (compensate) z -= compensation.At(x_px, y_px);
+  return {(x_px - cx_px) * p_rho_x_mm_per_px, (y_px - cy_px) * p_rho_y_mm_per_px, z};
+}
+
+void WriteLinearModel(const std::filesystem::path& path, const LinearModel& m) {
+  cv::FileStorage fs(".yaml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY);
+  fs << "model" << "linear";
+  fs << "P_rho_x_mm_per_px" << m.p_rho_x_mm_per_px << "P_rho_y_mm_per_px" << m.p_rho_y_mm_per_px;
+  fs << "cx_px" << m.cx_px << "cy_px" << m.cy_px;
+  fs << "h_rho_px_per_mm" << m.h_rho_px_per_mm << "d_e_mm" << m.d_e_mm;
+  fs << "width_px" << m.width_px << "height_px" << m.height_px;
+  fs << "compensation" << "{";
+  fs << "degree" << m.compensation.degree << "cx_px" << m.compensation.cx_px << "cy_px" << m.compensation.cy_px
+     << "scale_px" << m.compensation.scale_px;
+  fs << "coeffs" << m.compensation.coeffs;
+  fs << "}";
+  io::WriteFileAtomic(path, fs.releaseAndGetString());
+}
+
+namespace {
+
+template <typename T>
+T Field(const cv::FileNode& node, const char* key, const std::filesystem::path& path) {
+  const cv::FileNode n = node[key];
+  if (n.empty()) throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), key));
+  T v;
+  n >> v;
+  return v;
+}
+
+}  // namespace
+
+LinearModel ReadLinearModel(const std::filesystem::path& path) {
+  const std::string text = io::ReadFile(path);
+  cv::FileStorage fs;
+  try {
+    fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY);
+  } catch (const cv::Exception& e) {
+    throw InputError(fmt::format("calibration file '{}' is not OpenCV YAML: {}", path.string(), e.what()));
+  }
+  if (!fs.isOpened()) throw InputError(fmt::format("calibration file '{}' cannot be parsed", path.string()));
+  const cv::FileNode root = fs.root();
+  if (Field<std::string>(root, "model", path) != "linear") {
+    throw InputError(fmt::format("calibration file '{}' is not a linear model", path.string()));
+  }
+  LinearModel m;
+  m.p_rho_x_mm_per_px = Field<double>(root, "P_rho_x_mm_per_px", path);
+  m.p_rho_y_mm_per_px = Field<double>(root, "P_rho_y_mm_per_px", path);
+  m.cx_px = Field<double>(root, "cx_px", path);
+  m.cy_px = Field<double>(root, "cy_px", path);
+  m.h_rho_px_per_mm = Field<double>(root, "h_rho_px_per_mm", path);
+  m.d_e_mm = Field<double>(root, "d_e_mm", path);
+  m.width_px = Field<int>(root, "width_px", path);
+  m.height_px = Field<int>(root, "height_px", path);
+  const cv::FileNode c = root["compensation"];
+  if (c.empty()) throw InputError(fmt::format("calibration file '{}' has no field 'compensation'", path.string()));
+  m.compensation.degree = Field<int>(c, "degree", path);
+  m.compensation.cx_px = Field<double>(c, "cx_px", path);
+  m.compensation.cy_px = Field<double>(c, "cy_px", path);
+  m.compensation.scale_px = Field<double>(c, "scale_px", path);
+  c["coeffs"] >> m.compensation.coeffs;
+  try {
+    m.Check();
+  } catch (const InputError& e) {
+    throw InputError(fmt::format("calibration file '{}': {}", path.string(), e.what()));
+  }
+  return m;
+}
+
+cv::Mat DepthMap(const LinearModel& m, const cv::Mat& disparity, bool compensate) {
+  cv::Mat z(disparity.size(), CV_32F);
+  const bool comp = compensate && !m.compensation.empty();
+  const int terms = CompensationMap::TermCount(m.compensation.degree);
+  cv::parallel_for_(cv::Range(0, disparity.rows), [&](const cv::Range& rows) {
+    double t[128];
+    for (int y = rows.start; y < rows.end; ++y) {
+      const float* d = disparity.ptr<float>(y);
+      float* out = z.ptr<float>(y);
+      for (int x = 0; x < disparity.cols; ++x) {
+        if (!std::isfinite(d[x])) {
+          out[x] = std::numeric_limits<float>::quiet_NaN();
+          continue;
+        }
+        double v = m.d_e_mm + d[x] / m.h_rho_px_per_mm;
+        if (comp) {
+          CompensationMap::Terms(m.compensation.degree, (x - m.compensation.cx_px) / m.compensation.scale_px,
+                                 (y - m.compensation.cy_px) / m.compensation.scale_px, t);
+          for (int k = 0; k < terms; ++k) v -= m.compensation.coeffs[k] * t[k];
+        }
+        out[x] = static_cast<float>(v);
+      }
+    }
+  });
+  return z;
+}
+
+io::ColoredCloud ReconstructCloud(const LinearModel& m, const cv::Mat& disparity, const cv::Mat& left_bgr,
+                                  bool compensate) {
+  const cv::Mat z = DepthMap(m, disparity, compensate);
+  io::ColoredCloud cloud;
+  cloud.points_mm.reserve(z.total());
+  cloud.rgb.reserve(z.total());
+  const bool color = left_bgr.type() == CV_8UC3 && left_bgr.size() == z.size();
+  for (int y = 0; y < z.rows; ++y) {
+    const float* zr = z.ptr<float>(y);
+    for (int x = 0; x < z.cols; ++x) {
+      if (!std::isfinite(zr[x])) continue;
+      cloud.points_mm.emplace_back(static_cast<float>((x - m.cx_px) * m.p_rho_x_mm_per_px),
+                                   static_cast<float>((y - m.cy_px) * m.p_rho_y_mm_per_px), zr[x]);
+      if (color) {
+        const cv::Vec3b c = left_bgr.at<cv::Vec3b>(y, x);
+        cloud.rgb.emplace_back(c[2], c[1], c[0]);
+      } else {
+        const uint8_t g = left_bgr.empty() ? 255 : left_bgr.at<uint8_t>(y, x);
+        cloud.rgb.emplace_back(g, g, g);
+      }
+    }
+  }
+  return cloud;
+}
+
+}  // namespace twin::pipeline

@@ -1,0 +1,61 @@
+// The paper's linear model (its "Depth Perception with An Orthographic Projection Model"):
+//   x = (x'_l - c_x) P_rho_x,  y = (y'_l - c_y) P_rho_y,  z = d_e + h / h_rho - r(x'_l, y'_l)
+// with P_rho in mm per pixel, h the disparity (x_left - x_right, px) and h_rho in px of
+// disparity per mm of depth (negative: a deeper point has a smaller disparity). r is the
+// distortion-compensation map (mm), a smooth polynomial fitted to a flat board's residual.
+//
+// Frame lm: x right and y down along the left image's axes, z away from the cameras, 0 at the
+// zero-disparity surface (plus d_e); millimetres. It is not the left camera's frame and not even
+// orthonormal: x and y come from the left image while z comes from disparity, so the space is
+// sheared by the convergence half-angle.
+#pragma once
+
+#include <Eigen/Core>
+#include <filesystem>
+#include <opencv2/core.hpp>
+#include <vector>
+
+#include "pipeline/io/ply.hpp"
+
+namespace twin::pipeline {
+
+// z residual r(u, v) = sum c_ij u^i v^j over i + j <= degree, with u = (x - cx) / scale,
+// v = (y - cy) / scale and scale = half the larger image side.
+struct CompensationMap {
+  int degree = 0;  // 0 with no coefficients: no compensation
+  double cx_px = 0, cy_px = 0, scale_px = 1;
+  std::vector<double> coeffs;  // in the order of Terms()
+
+  bool empty() const { return coeffs.empty(); }
+  double At(double x_px, double y_px) const;
+  // Monomials u^i v^j for i + j <= degree, graded order: 1, u, v, u^2, uv, v^2, ...
+  static void Terms(int degree, double u, double v, double* out);
+  static int TermCount(int degree) { return (degree + 1) * (degree + 2) / 2; }
+};
+
+struct LinearModel {
+  double p_rho_x_mm_per_px = 0, p_rho_y_mm_per_px = 0;
+  double cx_px = 0, cy_px = 0;
+  double h_rho_px_per_mm = 0;  // d(disparity) / d(depth)
+  double d_e_mm = 0;           // effective working distance; 0 as the paper allows
+  int width_px = 0, height_px = 0;
+  CompensationMap compensation;
+
+  // Throws InputError if a factor is zero or not finite.
+  void Check() const;
+  Eigen::Vector3d Point(double x_px, double y_px, double disparity_px, bool compensate) const;
+};
+
+// Calibration file (OpenCV FileStorage YAML): model "linear" and the fields above.
+void WriteLinearModel(const std::filesystem::path& path, const LinearModel& m);
+// Throws InputError naming the file and the missing field.
+LinearModel ReadLinearModel(const std::filesystem::path& path);
+
+// z (lm frame) of every pixel with a disparity; NaN elsewhere. CV_32F.
+cv::Mat DepthMap(const LinearModel& m, const cv::Mat& disparity, bool compensate);
+
+// The coloured cloud of every valid pixel in the lm frame; `left_bgr` gives the colours.
+io::ColoredCloud ReconstructCloud(const LinearModel& m, const cv::Mat& disparity, const cv::Mat& left_bgr,
+                                  bool compensate);
+
+}  // namespace twin::pipeline
