@@ -27,7 +27,7 @@ if(TWIN_WERROR)
 endif()
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d video)
 find_package(embree 3 REQUIRED)
 find_package(assimp REQUIRED)
 find_package(yaml-cpp REQUIRED)

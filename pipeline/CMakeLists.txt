@@ -18,5 +18,5 @@ add_library(twin_pipeline
 )
 add_library(twin::pipeline ALIAS twin_pipeline)
 target_include_directories(twin_pipeline PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(twin_pipeline PUBLIC twin::io opencv_core opencv_imgproc opencv_calib3d Eigen3::Eigen
+target_link_libraries(twin_pipeline PUBLIC twin::io opencv_core opencv_imgproc opencv_calib3d opencv_video Eigen3::Eigen
                                     PRIVATE fmt::fmt)

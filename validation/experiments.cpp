@@ -96,27 +96,30 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
     names.push_back(fmt::format("board_{}", i));
   }
   const pipeline::PixelSize px = pipeline::EstimatePixelSize(boards, names, board);
-  // h_rho: the plate on the stage, 0..10 mm in 1 mm steps around the convergence plane.
-  std::vector<double> heights, disparities;
-  for (int i = 0; i <= 10; ++i) {
-    heights.push_back(i);
-    const Pair p = RenderPair(WithObjects(base, PlateYaml(zc + 5 - i)), kCalibrationFrameBase + 10 + i);
-    disparities.push_back(pipeline::MedianDisparity(pipeline::ComputeDisparity(p.left, p.right, sgbm),
-                                                    pipeline::CentralRoi(p.left.size())));
-  }
-  const pipeline::DepthResponse resp = pipeline::FitDepthResponse(disparities, heights);
   pipeline::LinearModel& m = c.linear;
   m.p_rho_x_mm_per_px = px.p_rho_x_mm_per_px;
   m.p_rho_y_mm_per_px = px.p_rho_y_mm_per_px;
   m.cx_px = px.cx_px;
   m.cy_px = px.cy_px;
-  m.h_rho_px_per_mm = resp.h_rho_px_per_mm;
   m.width_px = boards[0].cols;
   m.height_px = boards[0].rows;
-  // Compensation: a flat plate in the convergence plane.
+  // Vertical parallax of the raw pair, from a flat textured plate in the convergence plane.
+  const Pair flat = RenderPair(WithObjects(base, PlateYaml(zc)), kCalibrationFrameBase + 30);
+  m.vertical_parallax = pipeline::FitVerticalParallax(flat.left, flat.right, 3);
+  const pipeline::RowAlignment align = pipeline::MakeRowAlignment(m);
+  // h_rho: the plate on the stage, 0..10 mm in 1 mm steps around the convergence plane.
+  std::vector<double> heights, disparities;
+  for (int i = 0; i <= 10; ++i) {
+    heights.push_back(i);
+    const Pair p = RenderPair(WithObjects(base, PlateYaml(zc + 5 - i)), kCalibrationFrameBase + 10 + i);
+    disparities.push_back(pipeline::MedianDisparity(pipeline::ComputeDisparity(p.left, align.Apply(p.right), sgbm),
+                                                    pipeline::CentralRoi(p.left.size())));
+  }
+  const pipeline::DepthResponse resp = pipeline::FitDepthResponse(disparities, heights);
+  m.h_rho_px_per_mm = resp.h_rho_px_per_mm;
+  // Compensation: the same flat plate, row-aligned.
   {
-    const Pair p = RenderPair(WithObjects(base, PlateYaml(zc)), kCalibrationFrameBase + 30);
-    const cv::Mat z = pipeline::DepthMap(m, pipeline::ComputeDisparity(p.left, p.right, sgbm), false);
+    const cv::Mat z = pipeline::DepthMap(m, pipeline::ComputeDisparity(flat.left, align.Apply(flat.right), sgbm), false);
     m.compensation = pipeline::FitCompensation(z, 4, m.cx_px, m.cy_px);
   }
   pipeline::WriteLinearModel(out_dir / "calib_linear.yaml", m);
@@ -217,6 +220,7 @@ StepRun RunSteps(const sim::Scene& base, const Calibrations& cal, const pipeline
   const double zc = rig.convergence_distance_mm();
   pipeline::RectifyMaps maps;
   if (with_pinhole) maps = pipeline::MakeRectifyMaps(cal.pinhole);
+  const pipeline::RowAlignment align = pipeline::MakeRowAlignment(cal.linear);
   const size_t np = std::size(kPositions);
   // raw[step][capture][position]
   std::vector<std::vector<std::vector<double>>> lm_raw(heights.size()), pm_raw(heights.size());
@@ -227,7 +231,7 @@ StepRun RunSteps(const sim::Scene& base, const Calibrations& cal, const pipeline
     auto renderer = sim::MakeEmbreeRenderer(scene);
     for (int c = 0; c < captures; ++c) {
       const sim::Frame f = renderer->Render(static_cast<int>(s) * captures + c);
-      const cv::Mat d = pipeline::ComputeDisparity(f.left().rgb, f.right().rgb, sgbm);
+      const cv::Mat d = pipeline::ComputeDisparity(f.left().rgb, align.Apply(f.right().rgb), sgbm);
       std::vector<double> lm(np), pm(np);
       for (size_t k = 0; k < np; ++k) lm[k] = LinearHeight(cal.linear, d, Window(d.size(), kPositions[k]));
       if (with_pinhole) {
@@ -445,13 +449,18 @@ void DepthMapExperiment(const sim::Scene& base, const ExperimentArgs& a, const L
   const double zc = rig.convergence_distance_mm();
   pipeline::SgbmOptions plain = a.sgbm;
   plain.refine = false;
-  const cv::Mat d = pipeline::ComputeDisparity(p.left, p.right, a.sgbm);
-  const cv::Mat d_plain = pipeline::ComputeDisparity(p.left, p.right, plain);
+  const pipeline::RowAlignment align = pipeline::MakeRowAlignment(cal.linear);
+  const cv::Mat right_aligned = align.Apply(p.right);
+  const cv::Mat d = pipeline::ComputeDisparity(p.left, right_aligned, a.sgbm);
+  const cv::Mat d_plain = pipeline::ComputeDisparity(p.left, right_aligned, plain);
+  const cv::Mat d_raw = pipeline::ComputeDisparity(p.left, p.right, a.sgbm);
   cv::Mat err;
   const DepthScore comp = ScoreDepth(pipeline::DepthMap(cal.linear, d, true), rig_z, gt.disparity_left, zc, &err);
   const DepthScore uncomp = ScoreDepth(pipeline::DepthMap(cal.linear, d, false), rig_z, gt.disparity_left, zc, nullptr);
   const DepthScore unrefined =
       ScoreDepth(pipeline::DepthMap(cal.linear, d_plain, true), rig_z, gt.disparity_left, zc, nullptr);
+  const DepthScore unaligned =
+      ScoreDepth(pipeline::DepthMap(cal.linear, d_raw, true), rig_z, gt.disparity_left, zc, nullptr);
   nlohmann::json j;
   j["depth"] = {{"rmse_mm", comp.rmse},
                 {"p95_abs_mm", comp.p95},
@@ -459,10 +468,13 @@ void DepthMapExperiment(const sim::Scene& base, const ExperimentArgs& a, const L
                 {"rmse_uncompensated_mm", uncomp.rmse},
                 {"p95_abs_uncompensated_mm", uncomp.p95},
                 {"rmse_without_refinement_mm", unrefined.rmse},
+                {"rmse_without_row_alignment_mm", unaligned.rmse},
+                {"valid_fraction_without_row_alignment", unaligned.valid_fraction},
                 {"offset_mm", comp.offset},
                 {"surface_pixels", comp.surface}};
   j["disparity"] = {{"rmse_px", DisparityRms(d, gt.disparity_left)},
-                    {"rmse_px_without_refinement", DisparityRms(d_plain, gt.disparity_left)}};
+                    {"rmse_px_without_refinement", DisparityRms(d_plain, gt.disparity_left)},
+                    {"rmse_px_without_row_alignment", DisparityRms(d_raw, gt.disparity_left)}};
   j["calibration"] = cal.report;
   io::WriteJsonAtomic(a.json, j);
   io::WriteFloatTiff(a.out_dir / "depth_error_mm.tiff", err);
@@ -520,8 +532,9 @@ void RunBenchReconstruct(const BenchReconstructArgs& a, const Log& log) {
   refined.refine = true;
   cv::Mat fixed;
   size_t points = 0;
+  const pipeline::RowAlignment align = pipeline::MakeRowAlignment(cal.linear);  // once, as a live system would
   auto ours = [&](const pipeline::SgbmOptions& opt) {
-    const cv::Mat d = pipeline::ComputeDisparity(p.left, p.right, opt);
+    const cv::Mat d = pipeline::ComputeDisparity(p.left, align.Apply(p.right), opt);
     points = pipeline::ReconstructCloud(cal.linear, d, p.left, true).points_mm.size();
   };
   bare->compute(gl, gr, fixed);  // warm-up

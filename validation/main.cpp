@@ -89,6 +89,7 @@ int main(int argc, char** argv) {
   lin_cmd->add_option("--flat-left", lin.flat_left, "Flat board, left (compensation map)");
   lin_cmd->add_option("--flat-right", lin.flat_right, "Flat board, right (compensation map)");
   lin_cmd->add_option("--compensation-degree", lin.compensation_degree, "Polynomial degree of the map");
+  lin_cmd->add_option("--parallax-degree", lin.parallax_degree, "Polynomial degree of the vertical parallax map");
   lin_cmd->add_option("--d-e-mm", lin.d_e_mm, "Effective working distance d_e (mm)");
   lin_cmd->add_option("--out", lin.out, "Calibration file (OpenCV YAML)")->required();
   lin_cmd->add_option("--json", lin.json, "Also write a report here");
@@ -126,12 +127,27 @@ int main(int argc, char** argv) {
   }
 
   const auto log = [](const std::string& line) { std::cerr << line << std::endl; };
+  const auto print = [](const std::string& line) { std::cout << line << std::endl; };
   try {
     if (render_cmd->parsed()) {
       twin::validation::RunRender(render, log);
     } else if (bench_render_cmd->parsed()) {
-      twin::validation::RunBenchRender(
-          bench_render, [](const std::string& line) { std::cout << line << std::endl; });
+      twin::validation::RunBenchRender(bench_render, print);
+    } else if (bench_reconstruct_cmd->parsed()) {
+      twin::validation::RunBenchReconstruct(bench_reconstruct, print);
+    } else if (disparity_cmd->parsed()) {
+      twin::validation::RunDisparity(disparity, log);
+    } else if (reconstruct_cmd->parsed()) {
+      twin::validation::RunReconstruct(reconstruct, log);
+    } else if (lin_cmd->parsed()) {
+      twin::validation::RunCalibrateLinear(lin, log);
+    } else if (pin_cmd->parsed()) {
+      twin::validation::RunCalibratePinhole(pin, log);
+    } else if (experiment_cmd->parsed()) {
+      twin::validation::RunExperiment(experiment_name, experiment, log);
+    } else {
+      std::cerr << "mscs-twin: error: no command run\n";
+      return 2;
     }
   } catch (const twin::InputError& e) {
     std::cerr << "mscs-twin: error: " << e.what() << "\n";

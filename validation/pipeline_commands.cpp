@@ -63,7 +63,7 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
       throw InputError(fmt::format("calibration '{}' is for {}x{} images, '{}' is {}x{}", a.calib.string(),
                                    m.width_px, m.height_px, a.left.string(), left.cols, left.rows));
     }
-    disparity = pipeline::ComputeDisparity(left, right, a.sgbm);
+    disparity = pipeline::ComputeDisparity(left, pipeline::MakeRowAlignment(m).Apply(right), a.sgbm);
     cloud = pipeline::ReconstructCloud(m, disparity, left, a.compensate);
   } else {
     const pipeline::PinholeStereo s = pipeline::ReadPinholeStereo(a.calib);
@@ -113,28 +113,36 @@ void RunCalibrateLinear(const CalibrateLinearArgs& a, const Log& log) {
   }
   const pipeline::PixelSize px = pipeline::EstimatePixelSize(boards, names, board);
   if (!px.failed.empty()) log(fmt::format("no checkerboard found in: {} (going on with the rest)", fmt::join(px.failed, ", ")));
-  std::vector<double> disparities;
-  cv::Size size = boards[0].size();
-  for (size_t i = 0; i < a.step_left.size(); ++i) {
-    const auto [l, r] = ReadPair(a.step_left[i], a.step_right[i]);
-    if (l.size() != size) {
-      throw InputError(fmt::format("'{}' differs in size from the board images", a.step_left[i].string()));
-    }
-    disparities.push_back(pipeline::MedianDisparity(pipeline::ComputeDisparity(l, r, a.sgbm), pipeline::CentralRoi(size)));
-  }
-  const pipeline::DepthResponse resp = pipeline::FitDepthResponse(disparities, a.heights_mm);
   pipeline::LinearModel m;
   m.p_rho_x_mm_per_px = px.p_rho_x_mm_per_px;
   m.p_rho_y_mm_per_px = px.p_rho_y_mm_per_px;
   m.cx_px = px.cx_px;
   m.cy_px = px.cy_px;
-  m.h_rho_px_per_mm = resp.h_rho_px_per_mm;
   m.d_e_mm = a.d_e_mm;
+  const cv::Size size = boards[0].size();
   m.width_px = size.width;
   m.height_px = size.height;
-  if (!a.flat_left.empty() || !a.flat_right.empty()) {
-    const auto [l, r] = ReadPair(a.flat_left, a.flat_right);
-    const cv::Mat z = pipeline::DepthMap(m, pipeline::ComputeDisparity(l, r, a.sgbm), false);
+  cv::Mat flat_left, flat_right;
+  const bool flat = !a.flat_left.empty() || !a.flat_right.empty();
+  if (flat) {
+    std::tie(flat_left, flat_right) = ReadPair(a.flat_left, a.flat_right);
+    if (flat_left.size() != size) throw InputError(fmt::format("'{}' differs in size from the board images", a.flat_left.string()));
+    m.vertical_parallax = pipeline::FitVerticalParallax(flat_left, flat_right, a.parallax_degree);
+  }
+  const pipeline::RowAlignment align = pipeline::MakeRowAlignment(m);
+  std::vector<double> disparities;
+  for (size_t i = 0; i < a.step_left.size(); ++i) {
+    const auto [l, r] = ReadPair(a.step_left[i], a.step_right[i]);
+    if (l.size() != size) {
+      throw InputError(fmt::format("'{}' differs in size from the board images", a.step_left[i].string()));
+    }
+    disparities.push_back(pipeline::MedianDisparity(pipeline::ComputeDisparity(l, align.Apply(r), a.sgbm),
+                                                    pipeline::CentralRoi(size)));
+  }
+  const pipeline::DepthResponse resp = pipeline::FitDepthResponse(disparities, a.heights_mm);
+  m.h_rho_px_per_mm = resp.h_rho_px_per_mm;
+  if (flat) {
+    const cv::Mat z = pipeline::DepthMap(m, pipeline::ComputeDisparity(flat_left, align.Apply(flat_right), a.sgbm), false);
     m.compensation = pipeline::FitCompensation(z, a.compensation_degree, m.cx_px, m.cy_px);
   }
   m.Check();

@@ -34,6 +34,7 @@ struct CalibrateLinearArgs {
   std::vector<double> heights_mm;  // stage height of each step pair, towards the camera
   std::filesystem::path flat_left, flat_right;  // a flat board for the compensation map
   int compensation_degree = 4;
+  int parallax_degree = 3;  // vertical parallax map, fitted on the flat board
   double d_e_mm = 0;
   pipeline::SgbmOptions sgbm;
   std::filesystem::path out, json;  // json: optional report

@@ -7,6 +7,7 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/persistence.hpp>
 #include <opencv2/imgproc.hpp>
+#include <opencv2/video/tracking.hpp>
 #include <regex>
 
 #include "fmt/format.h"
@@ -259,6 +260,70 @@ CompensationMap FitCompensation(const cv::Mat& z, int degree, double cx, double 
   const Eigen::VectorXd residual = b - a * plane;
   const Eigen::VectorXd coeffs = Eigen::MatrixXd(pr).colPivHouseholderQr().solve(residual);
   c.coeffs.assign(coeffs.data(), coeffs.data() + coeffs.size());
+  return c;
+}
+
+namespace {
+
+// Least-squares polynomial of `degree` through (u, v) -> value samples, u and v normalised.
+std::vector<double> FitPolynomial(const std::vector<Eigen::Vector3d>& samples, int degree) {
+  const int terms = CompensationMap::TermCount(degree);
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> a(samples.size(), terms);
+  Eigen::VectorXd b(samples.size());
+  for (size_t i = 0; i < samples.size(); ++i) {
+    CompensationMap::Terms(degree, samples[i].x(), samples[i].y(), a.row(i).data());
+    b(i) = samples[i].z();
+  }
+  const Eigen::VectorXd c = Eigen::MatrixXd(a).colPivHouseholderQr().solve(b);
+  return {c.data(), c.data() + c.size()};
+}
+
+}  // namespace
+
+CompensationMap FitVerticalParallax(const cv::Mat& left, const cv::Mat& right, int degree) {
+  if (left.size() != right.size()) throw InputError("vertical parallax: left and right images differ in size");
+  const cv::Mat l = ToGray8(left, "left image"), r = ToGray8(right, "right image");
+  std::vector<cv::Point2f> pts, next;
+  const int step = 16, margin = 24;
+  for (int y = margin; y < l.rows - margin; y += step) {
+    for (int x = margin; x < l.cols - margin; x += step) pts.emplace_back(static_cast<float>(x), static_cast<float>(y));
+  }
+  std::vector<uint8_t> status;
+  std::vector<float> err;
+  cv::calcOpticalFlowPyrLK(l, r, pts, next, status, err, cv::Size(21, 21), 3,
+                           cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 50, 1e-3));
+  CompensationMap c;
+  c.degree = degree;
+  c.cx_px = (l.cols - 1) / 2.0;
+  c.cy_px = (l.rows - 1) / 2.0;
+  c.scale_px = std::max(l.cols, l.rows) / 2.0;
+  std::vector<Eigen::Vector3d> samples;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    if (!status[i] || next[i].x < 0 || next[i].x >= l.cols || next[i].y < 0 || next[i].y >= l.rows) continue;
+    samples.emplace_back((next[i].x - c.cx_px) / c.scale_px, (pts[i].y - c.cy_px) / c.scale_px, next[i].y - pts[i].y);
+  }
+  const int terms = CompensationMap::TermCount(degree);
+  if (static_cast<int>(samples.size()) < 4 * terms) {
+    throw InputError(fmt::format("vertical parallax: only {} points tracked, too few for degree {}", samples.size(),
+                                 degree));
+  }
+  for (int pass = 0; pass < 2; ++pass) {
+    c.coeffs = FitPolynomial(samples, degree);
+    if (pass == 1) break;
+    double s2 = 0;
+    for (const auto& s : samples) {
+      const double e = s.z() - c.At(s.x() * c.scale_px + c.cx_px, s.y() * c.scale_px + c.cy_px);
+      s2 += e * e;
+    }
+    const double sigma = std::sqrt(s2 / samples.size());
+    std::vector<Eigen::Vector3d> kept;
+    for (const auto& s : samples) {
+      if (std::abs(s.z() - c.At(s.x() * c.scale_px + c.cx_px, s.y() * c.scale_px + c.cy_px)) <= 3 * sigma) {
+        kept.push_back(s);
+      }
+    }
+    if (static_cast<int>(kept.size()) >= 4 * terms) samples = std::move(kept);
+  }
   return c;
 }
 

@@ -61,6 +61,12 @@ DepthResponse FitDepthResponse(const std::vector<double>& disparities_px, const 
 // about the best plane, fitted by a polynomial of `degree` (every 4th pixel, least squares).
 CompensationMap FitCompensation(const cv::Mat& z_map, int degree, double cx_px, double cy_px);
 
+// The raw pair's vertical parallax from one pair of a textured flat target: pyramidal
+// Lucas-Kanade flow on a grid of left-image points, then a polynomial of `degree` in the right
+// image's coordinates, refitted once without residuals beyond 3 sigma. Throws InputError when
+// too few points track.
+CompensationMap FitVerticalParallax(const cv::Mat& left, const cv::Mat& right, int degree);
+
 // The conventional model: OpenCV calibrateCamera per camera, stereoCalibrate, stereoRectify.
 struct PinholeStereo {
   cv::Mat K1, D1, K2, D2, R, T, R1, R2, P1, P2, Q;

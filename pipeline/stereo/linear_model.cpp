@@ -3,6 +3,7 @@
 #include <cmath>
 #include <limits>
 #include <opencv2/core/persistence.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
@@ -46,6 +47,42 @@ Eigen::Vector3d LinearModel::Point(double x_px, double y_px, double h, bool comp
   return {(x_px - cx_px) * p_rho_x_mm_per_px, (y_px - cy_px) * p_rho_y_mm_per_px, z};
 }
 
+RowAlignment MakeRowAlignment(const LinearModel& m) {
+  RowAlignment a;
+  if (m.vertical_parallax.empty()) return a;
+  a.map_x.create(m.height_px, m.width_px, CV_32F);
+  a.map_y.create(m.height_px, m.width_px, CV_32F);
+  for (int y = 0; y < m.height_px; ++y) {
+    for (int x = 0; x < m.width_px; ++x) {
+      a.map_x.at<float>(y, x) = static_cast<float>(x);
+      a.map_y.at<float>(y, x) = static_cast<float>(y + m.vertical_parallax.At(x, y));
+    }
+  }
+  return a;
+}
+
+cv::Mat RowAlignment::Apply(const cv::Mat& right) const {
+  if (empty()) return right;
+  if (right.size() != map_x.size()) {
+    throw InputError(fmt::format("right image is {}x{} but the calibration is for {}x{}", right.cols, right.rows,
+                                 map_x.cols, map_x.rows));
+  }
+  cv::Mat out;
+  cv::remap(right, out, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  return out;
+}
+
+namespace {
+
+void WriteMap(cv::FileStorage& fs, const char* name, const CompensationMap& c) {
+  fs << name << "{";
+  fs << "degree" << c.degree << "cx_px" << c.cx_px << "cy_px" << c.cy_px << "scale_px" << c.scale_px;
+  fs << "coeffs" << c.coeffs;
+  fs << "}";
+}
+
+}  // namespace
+
 void WriteLinearModel(const std::filesystem::path& path, const LinearModel& m) {
   cv::FileStorage fs(".yaml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY);
   fs << "model" << "linear";
@@ -53,11 +90,8 @@ void WriteLinearModel(const std::filesystem::path& path, const LinearModel& m) {
   fs << "cx_px" << m.cx_px << "cy_px" << m.cy_px;
   fs << "h_rho_px_per_mm" << m.h_rho_px_per_mm << "d_e_mm" << m.d_e_mm;
   fs << "width_px" << m.width_px << "height_px" << m.height_px;
-  fs << "compensation" << "{";
-  fs << "degree" << m.compensation.degree << "cx_px" << m.compensation.cx_px << "cy_px" << m.compensation.cy_px
-     << "scale_px" << m.compensation.scale_px;
-  fs << "coeffs" << m.compensation.coeffs;
-  fs << "}";
+  WriteMap(fs, "compensation", m.compensation);
+  WriteMap(fs, "vertical_parallax", m.vertical_parallax);
   io::WriteFileAtomic(path, fs.releaseAndGetString());
 }
 
@@ -96,13 +130,15 @@ LinearModel ReadLinearModel(const std::filesystem::path& path) {
   m.d_e_mm = Field<double>(root, "d_e_mm", path);
   m.width_px = Field<int>(root, "width_px", path);
   m.height_px = Field<int>(root, "height_px", path);
-  const cv::FileNode c = root["compensation"];
-  if (c.empty()) throw InputError(fmt::format("calibration file '{}' has no field 'compensation'", path.string()));
-  m.compensation.degree = Field<int>(c, "degree", path);
-  m.compensation.cx_px = Field<double>(c, "cx_px", path);
-  m.compensation.cy_px = Field<double>(c, "cy_px", path);
-  m.compensation.scale_px = Field<double>(c, "scale_px", path);
-  c["coeffs"] >> m.compensation.coeffs;
+  for (auto [name, map] : {std::pair{"compensation", &m.compensation}, std::pair{"vertical_parallax", &m.vertical_parallax}}) {
+    const cv::FileNode c = root[name];
+    if (c.empty()) throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), name));
+    map->degree = Field<int>(c, "degree", path);
+    map->cx_px = Field<double>(c, "cx_px", path);
+    map->cy_px = Field<double>(c, "cy_px", path);
+    map->scale_px = Field<double>(c, "scale_px", path);
+    c["coeffs"] >> map->coeffs;
+  }
   try {
     m.Check();
   } catch (const InputError& e) {
@@ -113,11 +149,34 @@ LinearModel ReadLinearModel(const std::filesystem::path& path) {
 
 cv::Mat DepthMap(const LinearModel& m, const cv::Mat& disparity, bool compensate) {
   cv::Mat z(disparity.size(), CV_32F);
-  const bool comp = compensate && !m.compensation.empty();
-  const int terms = CompensationMap::TermCount(m.compensation.degree);
+  const CompensationMap& c = m.compensation;
+  const bool comp = compensate && !c.empty();
+  const int deg = c.degree;
+  // Powers of u per column and of v per row, so that each pixel costs one multiply-add per term.
+  std::vector<double> upow, vpow;
+  if (comp) {
+    upow.resize(static_cast<size_t>(disparity.cols) * (deg + 1));
+    vpow.resize(static_cast<size_t>(disparity.rows) * (deg + 1));
+    for (int x = 0; x < disparity.cols; ++x) {
+      double p = 1;
+      for (int i = 0; i <= deg; ++i, p *= (x - c.cx_px) / c.scale_px) upow[x * (deg + 1) + i] = p;
+    }
+    for (int y = 0; y < disparity.rows; ++y) {
+      double p = 1;
+      for (int j = 0; j <= deg; ++j, p *= (y - c.cy_px) / c.scale_px) vpow[y * (deg + 1) + j] = p;
+    }
+  }
+  const double inv_h = 1 / m.h_rho_px_per_mm;
   cv::parallel_for_(cv::Range(0, disparity.rows), [&](const cv::Range& rows) {
-    double t[128];
+    std::vector<double> row_coeff(deg + 1);  // sum_j c_ij v^j for each power i of u
     for (int y = rows.start; y < rows.end; ++y) {
+      if (comp) {
+        std::fill(row_coeff.begin(), row_coeff.end(), 0.0);
+        int k = 0;
+        for (int n = 0; n <= deg; ++n) {
+          for (int j = 0; j <= n; ++j) row_coeff[n - j] += c.coeffs[k++] * vpow[y * (deg + 1) + j];
+        }
+      }
       const float* d = disparity.ptr<float>(y);
       float* out = z.ptr<float>(y);
       for (int x = 0; x < disparity.cols; ++x) {
@@ -125,11 +184,10 @@ cv::Mat DepthMap(const LinearModel& m, const cv::Mat& disparity, bool compensate
           out[x] = std::numeric_limits<float>::quiet_NaN();
           continue;
         }
-        double v = m.d_e_mm + d[x] / m.h_rho_px_per_mm;
+        double v = m.d_e_mm + d[x] * inv_h;
         if (comp) {
-          CompensationMap::Terms(m.compensation.degree, (x - m.compensation.cx_px) / m.compensation.scale_px,
-                                 (y - m.compensation.cy_px) / m.compensation.scale_px, t);
-          for (int k = 0; k < terms; ++k) v -= m.compensation.coeffs[k] * t[k];
+          const double* up = &upow[x * (deg + 1)];
+          for (int i = 0; i <= deg; ++i) v -= row_coeff[i] * up[i];
         }
         out[x] = static_cast<float>(v);
       }

@@ -40,6 +40,10 @@ struct LinearModel {
   double d_e_mm = 0;           // effective working distance; 0 as the paper allows
   int width_px = 0, height_px = 0;
   CompensationMap compensation;
+  // Vertical parallax v (px) of the raw pair as a function of the right image's (x, y): the
+  // toe-in of a converged rig puts a right-image point v rows below its left match, growing with
+  // x y, which unrectified SGBM cannot match near the corners. Empty: none.
+  CompensationMap vertical_parallax;
 
   // Throws InputError if a factor is zero or not finite.
   void Check() const;
@@ -50,6 +54,16 @@ struct LinearModel {
 void WriteLinearModel(const std::filesystem::path& path, const LinearModel& m);
 // Throws InputError naming the file and the missing field.
 LinearModel ReadLinearModel(const std::filesystem::path& path);
+
+// Remap tables that move each right-image row by the calibrated vertical parallax, so that the
+// raw pair matches along rows; built once per model. Empty maps when the model has none.
+struct RowAlignment {
+  cv::Mat map_x, map_y;  // CV_32F
+  bool empty() const { return map_x.empty(); }
+  // The right image resampled so that row y holds what the left image's row y sees.
+  cv::Mat Apply(const cv::Mat& right) const;
+};
+RowAlignment MakeRowAlignment(const LinearModel& m);
 
 // z (lm frame) of every pixel with a disparity; NaN elsewhere. CV_32F.
 cv::Mat DepthMap(const LinearModel& m, const cv::Mat& disparity, bool compensate);
