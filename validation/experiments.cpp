@@ -52,12 +52,18 @@ std::string PlateYaml(double z_mm) {
       z_mm);
 }
 
-std::string BoardYaml(const Eigen::Vector3d& t, const Eigen::Vector3d& r_deg) {
+std::string BoardYaml(const Eigen::Vector3d& t, const Eigen::Vector3d& r_deg, int cols = kBoardCols,
+                      int rows = kBoardRows, double square_mm = kBoardSquareMm) {
   return fmt::format(
-      "  - {{name: board, type: checkerboard, squares: [{}, {}], square_mm: {}, margin_mm: 2.5, "
+      "  - {{name: board, type: checkerboard, squares: [{}, {}], square_mm: {}, margin_mm: {}, "
       "pose: {{translation_mm: [{}, {}, {}], rotation_deg: [{}, {}, {}]}}}}\n",
-      kBoardCols, kBoardRows, kBoardSquareMm, t.x(), t.y(), t.z(), r_deg.x(), r_deg.y(), r_deg.z());
+      cols, rows, square_mm, square_mm, t.x(), t.y(), t.z(), r_deg.x(), r_deg.y(), r_deg.z());
 }
+
+// The pinhole calibration needs boards that fill the view, or its distortion terms extrapolate
+// wildly beyond them: 15 x 8 squares of 4 mm (60 x 32 mm of a 74 x 42 mm field).
+constexpr int kWideCols = 15, kWideRows = 8;
+constexpr double kWideSquareMm = 4.0;
 
 struct Pair {
   cv::Mat left, right;
@@ -138,15 +144,17 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
     int k = 0;
     for (double rx : {-15.0, 0.0, 15.0}) {
       for (double ry : {-15.0, 0.0, 15.0}) {
-        const sim::Scene s = WithObjects(board_base, BoardYaml({0.5 * k - 2, 0.3 * k - 1, zc + (k % 3) - 1},
-                                                               {180 + rx, ry, 3.0 * k - 12}));
+        const sim::Scene s =
+            WithObjects(board_base, BoardYaml({0.3 * k - 1.2, 0.2 * k - 0.8, zc + (k % 3) - 1}, {180 + rx, ry, k - 4.0},
+                                              kWideCols, kWideRows, kWideSquareMm));
         const Pair p = RenderPair(s, kCalibrationFrameBase + 40 + k);
         left.push_back(p.left);
         right.push_back(p.right);
         pair_names.push_back(fmt::format("tilted_board_{}", k++));
       }
     }
-    c.pinhole = pipeline::CalibratePinhole(left, right, pair_names, board);
+    c.pinhole = pipeline::CalibratePinhole(left, right, pair_names,
+                                           pipeline::BoardSpec{{kWideCols - 1, kWideRows - 1}, kWideSquareMm});
     pipeline::WritePinholeStereo(out_dir / "calib_pinhole.yaml", c.pinhole);
     c.report["pinhole"] = {{"rms_px", c.pinhole.rms}, {"pairs_used", c.pinhole.used.size()}};
     log(fmt::format("calibrated pinhole model from {} pairs: RMS {:.4f} px", c.pinhole.used.size(), c.pinhole.rms));
@@ -251,7 +259,9 @@ StepRun RunSteps(const sim::Scene& base, const Calibrations& cal, const pipeline
             }
           }
           cv::PCA pca(cv::Mat(pts).reshape(1), cv::noArray(), cv::PCA::DATA_AS_ROW);
-          normal = cv::Vec3d(pca.eigenvectors.row(2));
+          cv::Mat ev;
+          pca.eigenvectors.row(2).convertTo(ev, CV_64F);
+          normal = cv::Vec3d(ev.at<double>(0), ev.at<double>(1), ev.at<double>(2));
           if (normal[2] > 0) normal = -normal;  // towards the camera
         }
         for (size_t k = 0; k < np; ++k) {

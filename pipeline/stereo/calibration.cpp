@@ -30,30 +30,19 @@ std::vector<cv::Point3f> BoardPoints(const BoardSpec& b) {
 }
 
 // A converged rig rectified to parallel views has disparities of f B / Z, over 1000 px at a
-// microscope's working distance. Shifting the right principal point by the disparity where the
-// calibrated optical axes cross makes the disparity zero there, so the raw pair's small search
-// range serves the rectified pair too; Q is rebuilt to match, so the geometry is unchanged.
-void ShiftZeroDisparityToConvergence(PinholeStereo* s) {
-  // Left axis: origin, direction (0,0,1) in the left frame. Right axis in the left frame: centre
-  // c = -R^T T, direction R^T (0,0,1). Closest points of the two lines.
-  cv::Mat r = s->R, t = s->T;
-  const cv::Vec3d c(cv::Mat(-r.t() * t));
-  const cv::Vec3d dr(cv::Mat(r.t() * (cv::Mat_<double>(3, 1) << 0, 0, 1)));
-  const cv::Vec3d dl(0, 0, 1);
-  const double a = dl.dot(dl), b = dl.dot(dr), cc = dr.dot(dr), d = dl.dot(-c), e = dr.dot(-c);
-  const double den = a * cc - b * b;
-  if (std::abs(den) < 1e-12) return;  // parallel axes: nothing to shift
-  const double sl = (b * e - cc * d) / den;
-  const cv::Vec3d p_left = sl * dl;  // convergence point in the left camera frame
-  // Into the rectified left frame, then its disparity f * B / Z.
+// microscope's working distance. Shifting the right principal point by the disparity of the
+// calibration boards' centroid makes the disparity zero where the boards were, so the raw pair's
+// small search range serves the rectified pair too; Q is rebuilt to match, so the geometry is
+// unchanged. (The crossing of the calibrated optical axes would be the natural choice, but with
+// near-orthographic optics the principal points, and so the axes, are too poorly determined.)
+void ShiftZeroDisparityTo(const cv::Vec3d& p_left, PinholeStereo* s) {
   const cv::Vec3d p_rect(cv::Mat(s->R1 * cv::Mat(p_left)));
   if (p_rect[2] <= 0) return;
   const double f = s->P1.at<double>(0, 0);
-  const double tx = s->P2.at<double>(0, 3) / s->P2.at<double>(0, 0);  // -B in the rectified frame
+  const double tx = s->P2.at<double>(0, 3) / s->P2.at<double>(0, 0);  // baseline, signed, rectified frame
   const double d0 = (s->P1.at<double>(0, 2) - s->P2.at<double>(0, 2)) - f * tx / p_rect[2];
   s->P2.at<double>(0, 2) += d0;
-  const double cx1 = s->P1.at<double>(0, 2), cx2 = s->P2.at<double>(0, 2);
-  s->Q.at<double>(3, 3) = (cx1 - cx2) / tx;
+  s->Q.at<double>(3, 3) = (s->P1.at<double>(0, 2) - s->P2.at<double>(0, 2)) / tx;
 }
 
 }  // namespace
@@ -356,15 +345,24 @@ PinholeStereo CalibratePinhole(const std::vector<cv::Mat>& left, const std::vect
     throw InputError(fmt::format("the board was found in both images of only {} pairs (need 3); failed: {}",
                                  s.used.size(), fmt::join(s.failed, ", ")));
   }
-  std::vector<cv::Mat> rv, tv;
-  s.rms_left = cv::calibrateCamera(obj, pl, s.image_size, s.K1, s.D1, rv, tv);
-  s.rms_right = cv::calibrateCamera(obj, pr, s.image_size, s.K2, s.D2, rv, tv);
+  std::vector<cv::Mat> rv, tv, rv_right, tv_right;
+  // k3 fixed at 0, the usual choice for ordinary lenses: it mostly fits noise and extrapolates badly.
+  s.rms_left = cv::calibrateCamera(obj, pl, s.image_size, s.K1, s.D1, rv, tv, cv::CALIB_FIX_K3);
+  cv::Vec3d centroid(0, 0, 0);  // of every board corner, left camera frame
+  for (size_t v = 0; v < rv.size(); ++v) {
+    cv::Matx33d r;
+    cv::Rodrigues(rv[v], r);
+    const cv::Vec3d t(tv[v]);
+    for (const cv::Point3f& p : pts) centroid += (r * cv::Vec3d(p.x, p.y, p.z) + t) / double(rv.size() * pts.size());
+  }
+  s.rms_right = cv::calibrateCamera(obj, pr, s.image_size, s.K2, s.D2, rv_right, tv_right, cv::CALIB_FIX_K3);
   cv::Mat e, f;
   s.rms = cv::stereoCalibrate(obj, pl, pr, s.K1, s.D1, s.K2, s.D2, s.image_size, s.R, s.T, e, f,
                               cv::CALIB_FIX_INTRINSIC);
-  cv::stereoRectify(s.K1, s.D1, s.K2, s.D2, s.image_size, s.R, s.T, s.R1, s.R2, s.P1, s.P2, s.Q,
-                    cv::CALIB_ZERO_DISPARITY, 0);
-  ShiftZeroDisparityToConvergence(&s);
+  // No CALIB_ZERO_DISPARITY: turning a 7 degree toe-in parallel moves each view by f tan(7 deg),
+  // about 800 px here, so each view needs its own principal point to stay in the frame.
+  cv::stereoRectify(s.K1, s.D1, s.K2, s.D2, s.image_size, s.R, s.T, s.R1, s.R2, s.P1, s.P2, s.Q, 0, 0);
+  ShiftZeroDisparityTo(centroid, &s);
   return s;
 }
 

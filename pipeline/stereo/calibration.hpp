@@ -74,8 +74,10 @@ struct PinholeStereo {
   cv::Size image_size;
   std::vector<std::string> used, failed;  // pair names ("left | right")
 };
-// Throws InputError if the lists differ in length, images differ in size, or fewer than three
-// pairs show the board in both images (the message names the failed ones).
+// The right rectified principal point is shifted so that disparity is zero at the boards' mean
+// depth (P2 and Q agree), keeping disparities small for a converged rig. Throws InputError if
+// the lists differ in length, images differ in size, or fewer than three pairs show the board
+// in both images (the message names the failed ones).
 PinholeStereo CalibratePinhole(const std::vector<cv::Mat>& left, const std::vector<cv::Mat>& right,
                                const std::vector<std::string>& names, const BoardSpec& board);
 void WritePinholeStereo(const std::filesystem::path& path, const PinholeStereo& s);
