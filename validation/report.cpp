@@ -58,7 +58,7 @@ void WritePlot(const std::filesystem::path& path, const std::string& title, cons
       if (axis == 0) {
         cv::putText(img, label, a + cv::Point(-12, 22), font, 0.5, black, 1, cv::LINE_AA);
       } else {
-        cv::putText(img, label, a + cv::Point(-70, 5), font, 0.5, black, 1, cv::LINE_AA);
+        cv::putText(img, label, a + cv::Point(-46, 5), font, 0.45, black, 1, cv::LINE_AA);
       }
     }
   }
