@@ -6,6 +6,11 @@ add_executable(twin_unit_tests
 target_link_libraries(twin_unit_tests PRIVATE twin::sim GTest::gtest_main GTest::gmock assimp::assimp opencv_calib3d opencv_imgproc)
 gtest_discover_tests(twin_unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
+# The pipeline's tests link the pipeline alone: they cannot see the twin (DESIGN.md rule 1).
+add_executable(twin_pipeline_tests test_pipeline.cpp)
+target_link_libraries(twin_pipeline_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock)
+gtest_discover_tests(twin_pipeline_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+
 add_executable(twin_e2e_tests
   test_render.cpp
   test_cli.cpp

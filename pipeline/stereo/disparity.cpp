@@ -87,54 +87,61 @@ cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOp
 
 void RefineDisparity(const cv::Mat& left_gray, const cv::Mat& right_gray, int window, int iterations,
                      cv::Mat* disparity) {
+  // Each window pixel i is warped by its own disparity d_i (so one remap serves all windows) and
+  // its residual moved to the centre's disparity d by the first-order term:
+  //   e_i(d) = e_i(d_i) + (d - d_i) g_i,  e = left - right(x - d),  g = d right / dx.
+  // The Gauss-Newton step of sum_i e_i(d + delta)^2 then gives the new disparity in closed form,
+  //   d + delta = (sum d_i g_i^2 - sum e_i(d_i) g_i) / sum g_i^2,
+  // three box filters per iteration, stable because it averages the window.
   cv::Mat lf, rf, grad;
   left_gray.convertTo(lf, CV_32F);
   right_gray.convertTo(rf, CV_32F);
   cv::Sobel(rf, grad, CV_32F, 1, 0, 3, 1.0 / 8);  // d right / dx, per pixel
   const cv::Size size = lf.size();
-  cv::Mat map_x(size, CV_32F), map_y(size, CV_32F), valid(size, CV_8U);
-  cv::Mat warped, gwarped, eg(size, CV_32F), gg(size, CV_32F), sum_eg, sum_gg;
+  cv::Mat map_x(size, CV_32F), map_y(size, CV_32F);
+  cv::Mat warped, gwarped, eg(size, CV_32F), gg(size, CV_32F), dgg(size, CV_32F), sum_eg, sum_gg, sum_dgg;
   cv::Mat& d = *disparity;
+  const cv::Size box(window, window);
   for (int it = 0; it < iterations; ++it) {
     for (int y = 0; y < size.height; ++y) {
       const float* dp = d.ptr<float>(y);
       float* mx = map_x.ptr<float>(y);
       float* my = map_y.ptr<float>(y);
-      uint8_t* v = valid.ptr<uint8_t>(y);
       for (int x = 0; x < size.width; ++x) {
-        v[x] = std::isfinite(dp[x]);
-        mx[x] = static_cast<float>(x) - (v[x] ? dp[x] : 0.0f);
+        mx[x] = static_cast<float>(x) - (std::isfinite(dp[x]) ? dp[x] : 0.0f);
         my[x] = static_cast<float>(y);
       }
     }
-    cv::remap(rf, warped, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
-    cv::remap(grad, gwarped, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+    cv::remap(rf, warped, map_x, map_y, cv::INTER_CUBIC, cv::BORDER_REPLICATE);
+    cv::remap(grad, gwarped, map_x, map_y, cv::INTER_CUBIC, cv::BORDER_REPLICATE);
     for (int y = 0; y < size.height; ++y) {
       const float* l = lf.ptr<float>(y);
       const float* w = warped.ptr<float>(y);
       const float* g = gwarped.ptr<float>(y);
-      const uint8_t* v = valid.ptr<uint8_t>(y);
+      const float* dp = d.ptr<float>(y);
       float* a = eg.ptr<float>(y);
       float* b = gg.ptr<float>(y);
+      float* c = dgg.ptr<float>(y);
       for (int x = 0; x < size.width; ++x) {
-        const float e = v[x] ? l[x] - w[x] : 0.0f;
-        const float gx = v[x] ? g[x] : 0.0f;
-        a[x] = e * gx;
+        const bool valid = std::isfinite(dp[x]);
+        const float gx = valid ? g[x] : 0.0f;
+        a[x] = valid ? (l[x] - w[x]) * gx : 0.0f;
         b[x] = gx * gx;
+        c[x] = valid ? dp[x] * gx * gx : 0.0f;
       }
     }
-    cv::boxFilter(eg, sum_eg, CV_32F, cv::Size(window, window), cv::Point(-1, -1), false);
-    cv::boxFilter(gg, sum_gg, CV_32F, cv::Size(window, window), cv::Point(-1, -1), false);
-    // left(x) = right(x - d - delta) ~ warped - delta g, so with e = left - warped the windowed
-    // least-squares step is delta = -sum(e g) / sum(g g).
+    cv::boxFilter(eg, sum_eg, CV_32F, box, cv::Point(-1, -1), false);
+    cv::boxFilter(gg, sum_gg, CV_32F, box, cv::Point(-1, -1), false);
+    cv::boxFilter(dgg, sum_dgg, CV_32F, box, cv::Point(-1, -1), false);
     for (int y = 0; y < size.height; ++y) {
       float* dp = d.ptr<float>(y);
       const float* a = sum_eg.ptr<float>(y);
       const float* b = sum_gg.ptr<float>(y);
+      const float* c = sum_dgg.ptr<float>(y);
       for (int x = 0; x < size.width; ++x) {
         if (!std::isfinite(dp[x]) || b[x] < 1e-3f * window * window) continue;
-        const float delta = -a[x] / b[x];
-        if (std::abs(delta) < 1.0f) dp[x] += delta;
+        const float refined = (c[x] - a[x]) / b[x];
+        if (std::abs(refined - dp[x]) < 1.0f) dp[x] = refined;
       }
     }
   }

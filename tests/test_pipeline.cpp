@@ -1,0 +1,209 @@
+// The stereo pipeline on synthetic images with exactly known answers (no twin: rule 1).
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
+#include <cmath>
+#include <functional>
+#include <opencv2/imgproc.hpp>
+#include <random>
+
+#include "pipeline/io/errors.hpp"
+#include "pipeline/stereo/calibration.hpp"
+#include "pipeline/stereo/disparity.hpp"
+#include "pipeline/stereo/linear_model.hpp"
+#include "test_util.hpp"
+
+namespace twin::pipeline {
+namespace {
+
+using ::testing::HasSubstr;
+using twin::testing::TempDir;
+
+constexpr double kExactTol = 1e-9;
+
+// A band-limited random texture (blurred noise), 8-bit.
+cv::Mat Texture(cv::Size size, unsigned seed) {
+  cv::Mat noise(size, CV_32F);
+  cv::RNG rng(seed);
+  rng.fill(noise, cv::RNG::UNIFORM, 0, 255);
+  cv::GaussianBlur(noise, noise, cv::Size(0, 0), 1.2);
+  cv::normalize(noise, noise, 20, 235, cv::NORM_MINMAX);
+  cv::Mat out;
+  noise.convertTo(out, CV_8U);
+  return out;
+}
+
+// out(x, y) = in(x + dx(x, y), y + dy(x, y)), bicubic.
+cv::Mat Warp(const cv::Mat& in, const std::function<double(int, int)>& dx, const std::function<double(int, int)>& dy) {
+  cv::Mat mx(in.size(), CV_32F), my(in.size(), CV_32F), out;
+  for (int y = 0; y < in.rows; ++y) {
+    for (int x = 0; x < in.cols; ++x) {
+      mx.at<float>(y, x) = static_cast<float>(x + dx(x, y));
+      my.at<float>(y, x) = static_cast<float>(y + dy(x, y));
+    }
+  }
+  cv::remap(in, out, mx, my, cv::INTER_CUBIC, cv::BORDER_REFLECT);
+  return out;
+}
+
+TEST(LineFit, ExactOnALine) {
+  const LineFit f = FitLine({0, 1, 2, 3}, {1, 3.5, 6, 8.5});
+  EXPECT_NEAR(f.slope, 2.5, kExactTol);
+  EXPECT_NEAR(f.intercept, 1, kExactTol);
+  EXPECT_NEAR(f.r2, 1, kExactTol);
+  EXPECT_NEAR(f.rmse, 0, kExactTol);
+  EXPECT_THROW(FitLine({1, 1}, {2, 3}), InputError);
+}
+
+TEST(DepthResponse, SlopeIsMinusHRho) {
+  // Disparity falls by 3.2 px per mm of depth, i.e. rises by 3.2 per mm of stage height.
+  const DepthResponse r = FitDepthResponse({-5, -1.8, 1.4, 4.6}, {0, 1, 2, 3});
+  EXPECT_NEAR(r.h_rho_px_per_mm, -3.2, kExactTol);
+  EXPECT_NEAR(r.rmse_mm, 0, kExactTol);
+  EXPECT_THROW(FitDepthResponse({1, 2}, {0}), InputError);
+}
+
+TEST(LinearModel, DepthMapAgreesWithPointAndTheMap) {
+  LinearModel m;
+  m.p_rho_x_mm_per_px = 0.077;
+  m.p_rho_y_mm_per_px = 0.076;
+  m.cx_px = 40;
+  m.cy_px = 30;
+  m.h_rho_px_per_mm = -3.17;
+  m.d_e_mm = 1.5;
+  m.width_px = 80;
+  m.height_px = 60;
+  m.compensation.degree = 4;
+  m.compensation.cx_px = 41;
+  m.compensation.cy_px = 29;
+  m.compensation.scale_px = 40;
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (int i = 0; i < CompensationMap::TermCount(4); ++i) m.compensation.coeffs.push_back(u(rng));
+  cv::Mat d(60, 80, CV_32F);
+  cv::randu(d, -10, 10);
+  d.at<float>(5, 5) = std::numeric_limits<float>::quiet_NaN();
+  const cv::Mat z = DepthMap(m, d, true), zu = DepthMap(m, d, false);
+  EXPECT_TRUE(std::isnan(z.at<float>(5, 5)));
+  for (int y = 0; y < 60; y += 7) {
+    for (int x = 0; x < 80; x += 9) {
+      if (x == 5 && y == 5) continue;
+      const Eigen::Vector3d p = m.Point(x, y, d.at<float>(y, x), true);
+      EXPECT_NEAR(z.at<float>(y, x), p.z(), 1e-4);  // float output
+      EXPECT_NEAR(zu.at<float>(y, x) - z.at<float>(y, x), m.compensation.At(x, y), 1e-4);
+      EXPECT_NEAR(p.x(), (x - 40) * 0.077, kExactTol);
+    }
+  }
+  // Round trip through the file.
+  TempDir dir;
+  WriteLinearModel(dir / "lm.yaml", m);
+  const LinearModel back = ReadLinearModel(dir / "lm.yaml");
+  EXPECT_DOUBLE_EQ(back.h_rho_px_per_mm, m.h_rho_px_per_mm);
+  EXPECT_EQ(back.compensation.coeffs, m.compensation.coeffs);
+  EXPECT_EQ(CalibrationKind(dir / "lm.yaml"), "linear");
+}
+
+TEST(LinearModel, MissingFieldsNameTheFileAndField) {
+  TempDir dir;
+  twin::testing::WriteText(dir / "bad.yaml", "%YAML:1.0\n---\nmodel: linear\nP_rho_x_mm_per_px: 0.07\n");
+  try {
+    ReadLinearModel(dir / "bad.yaml");
+    FAIL() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("bad.yaml"));
+    EXPECT_THAT(e.what(), HasSubstr("P_rho_y_mm_per_px"));
+  }
+  EXPECT_THROW(ReadLinearModel(dir / "missing.yaml"), InputError);
+}
+
+TEST(Compensation, RecoversABowlOnATiltedPlane) {
+  cv::Mat z(120, 200, CV_32F);
+  const double cx = 99.5, cy = 59.5, s = 100;
+  for (int y = 0; y < z.rows; ++y) {
+    for (int x = 0; x < z.cols; ++x) {
+      const double u = (x - cx) / s, v = (y - cy) / s;
+      // Plane (tilt, unknown to the fit) + bowl + a quartic term.
+      z.at<float>(y, x) = static_cast<float>(0.3 + 0.2 * u - 0.1 * v + 0.7 * (u * u + v * v) + 0.05 * u * u * v * v);
+    }
+  }
+  const CompensationMap c = FitCompensation(z, 4, cx, cy);
+  // The residual about the best plane is reproduced; the compensated map is flat.
+  double worst = 0;
+  std::vector<double> flat;
+  for (int y = 0; y < z.rows; y += 5) {
+    for (int x = 0; x < z.cols; x += 5) flat.push_back(z.at<float>(y, x) - c.At(x, y));
+  }
+  // Flat means: a plane. Fit one through the compensated values and check the residual.
+  Eigen::MatrixXd a(flat.size(), 3);
+  Eigen::VectorXd b(flat.size());
+  size_t i = 0;
+  for (int y = 0; y < z.rows; y += 5) {
+    for (int x = 0; x < z.cols; x += 5, ++i) {
+      a.row(i) << 1, x, y;
+      b(i) = flat[i];
+    }
+  }
+  const Eigen::VectorXd r = b - a * a.colPivHouseholderQr().solve(b);
+  worst = r.cwiseAbs().maxCoeff();
+  EXPECT_LT(worst, 1e-5);  // float input
+}
+
+TEST(Disparity, RecoversAKnownSubPixelShiftAndRefinementHelps) {
+  const cv::Mat left = Texture({320, 200}, 7);
+  // right(x) = left(x + d): a point at left x appears at right x - d, so disparity = d.
+  const double d = 3.3;
+  const cv::Mat right = Warp(left, [&](int, int) { return d; }, [](int, int) { return 0.0; });
+  SgbmOptions o;
+  o.refine = false;
+  const cv::Mat plain = ComputeDisparity(left, right, o);
+  o.refine = true;
+  const cv::Mat refined = ComputeDisparity(left, right, o);
+  auto rms = [&](const cv::Mat& m) {
+    double s2 = 0;
+    int n = 0;
+    for (int y = 20; y < m.rows - 20; ++y) {
+      for (int x = 40; x < m.cols - 20; ++x) {
+        if (!std::isfinite(m.at<float>(y, x))) continue;
+        s2 += (m.at<float>(y, x) - d) * (m.at<float>(y, x) - d);
+        ++n;
+      }
+    }
+    EXPECT_GT(n, 0.9 * (m.rows - 40) * (m.cols - 60));
+    return std::sqrt(s2 / n);
+  };
+  const double e_plain = rms(plain), e_refined = rms(refined);
+  RecordProperty("rms_plain_px", std::to_string(e_plain));
+  RecordProperty("rms_refined_px", std::to_string(e_refined));
+  EXPECT_LT(e_refined, 0.05);
+  EXPECT_LT(e_refined, e_plain);
+}
+
+TEST(Disparity, BadInputIsAnError) {
+  const cv::Mat a = Texture({64, 48}, 1), b = Texture({60, 48}, 2);
+  EXPECT_THROW(ComputeDisparity(a, b, SgbmOptions{}), InputError);
+  SgbmOptions o;
+  o.num_disparities = 40;
+  EXPECT_THROW(o.Check(), InputError);
+  o = SgbmOptions{};
+  o.block_size = 4;
+  EXPECT_THROW(o.Check(), InputError);
+  EXPECT_THROW(ParseBoard("9by6", 1), InputError);
+  EXPECT_THROW(ParseBoard("9x6", -1), InputError);
+}
+
+TEST(VerticalParallax, RecoversAToeInField) {
+  const cv::Mat left = Texture({480, 270}, 11);
+  // Toe-in: v grows with x y; plus a horizontal disparity that varies across the image.
+  auto v = [](double x, double y) { return 2.0 * ((x - 239.5) / 240) * ((y - 134.5) / 240) * 2; };
+  const cv::Mat right = Warp(left, [](int x, int) { return 2.0 + 0.004 * x; }, [&](int x, int y) { return -v(x, y); });
+  const CompensationMap c = FitVerticalParallax(left, right, 3);
+  double worst = 0;
+  for (int y = 30; y < 240; y += 10) {
+    for (int x = 30; x < 450; x += 10) worst = std::max(worst, std::abs(c.At(x, y) - v(x, y)));
+  }
+  EXPECT_LT(worst, 0.05);
+}
+
+}  // namespace
+}  // namespace twin::pipeline
