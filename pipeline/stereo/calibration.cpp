@@ -397,7 +397,11 @@ PinholeStereo ReadPinholeStereo(const std::filesystem::path& path) {
   PinholeStereo s;
   auto mat = [&](const char* key) {
     cv::Mat m;
-    fs[key] >> m;
+    try {
+      fs[key] >> m;
+    } catch (const cv::Exception&) {
+      throw InputError(fmt::format("calibration file '{}': field '{}' is not a matrix", path.string(), key));
+    }
     if (m.empty()) throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), key));
     return m;
   };

@@ -102,7 +102,11 @@ T Field(const cv::FileNode& node, const char* key, const std::filesystem::path& 
   const cv::FileNode n = node[key];
   if (n.empty()) throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), key));
   T v;
-  n >> v;
+  try {
+    n >> v;
+  } catch (const cv::Exception&) {
+    throw InputError(fmt::format("calibration file '{}': field '{}' has the wrong type", path.string(), key));
+  }
   return v;
 }
 

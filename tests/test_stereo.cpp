@@ -1,0 +1,193 @@
+// The stereo pipeline end to end: the paper's experiments on the twin against their minimums, and
+// the calibration and reconstruction commands on rendered image files.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/stereo/calibration.hpp"
+#include "sim/renderer.hpp"
+#include "sim/scene.hpp"
+#include "test_util.hpp"
+#include "validation/experiments.hpp"
+#include "validation/pipeline_commands.hpp"
+
+namespace twin {
+namespace {
+
+using ::testing::HasSubstr;
+using testing::TempDir;
+
+const validation::Log kQuiet = [](const std::string&) {};
+
+nlohmann::json RunExperiment(const std::string& name, const TempDir& dir) {
+  validation::ExperimentArgs a;
+  a.out_dir = dir.path();
+  a.json = dir / (name + ".json");
+  validation::RunExperiment(name, a, kQuiet);
+  return io::ReadJson(a.json);
+}
+
+TEST(Experiments, StepHeightMeetsTheMinimums) {
+  TempDir dir;
+  const nlohmann::json j = RunExperiment("step-height", dir);
+  RecordProperty("linear", j["linear"].dump());
+  RecordProperty("pinhole", j["pinhole"].dump());
+  std::printf("step-height: linear %s pinhole %s\n", j["linear"].dump().c_str(), j["pinhole"].dump().c_str());
+  EXPECT_GE(j["linear"]["r2"].get<double>(), 0.999);
+  EXPECT_LT(j["linear"]["rmse_mm"].get<double>(), 0.14);  // the paper's accuracy requirement
+  EXPECT_GT(j["pinhole"]["r2"].get<double>(), 0.99);      // a well-calibrated pinhole model holds too
+  for (const char* f : {"step_height.png", "step_height.csv", "calib_linear.yaml", "calib_pinhole.yaml"}) {
+    EXPECT_TRUE(std::filesystem::exists(dir / f)) << f;
+  }
+}
+
+TEST(Experiments, ResolutionTellsAdjacentStepsApart) {
+  TempDir dir;
+  const nlohmann::json j = RunExperiment("resolution", dir);
+  std::printf("resolution: %s\n", j["resolution"].dump().c_str());
+  EXPECT_LE(j["resolution"]["rmse_mm"].get<double>(), 0.02);
+  EXPECT_TRUE(j["resolution"]["distinguishable"].get<bool>());
+  EXPECT_TRUE(std::filesystem::exists(dir / "resolution.png"));
+}
+
+TEST(Experiments, DepthMapWithCompensationAndRefinement) {
+  TempDir dir;
+  const nlohmann::json j = RunExperiment("depth-map", dir);
+  std::printf("depth-map: %s %s\n", j["depth"].dump().c_str(), j["disparity"].dump().c_str());
+  const auto& d = j["depth"];
+  EXPECT_GE(d["valid_fraction"].get<double>(), 0.85);
+  EXPECT_LE(d["rmse_mm"].get<double>(), 0.10);
+  EXPECT_LT(d["rmse_mm"].get<double>(), 0.5 * d["rmse_uncompensated_mm"].get<double>());
+  // The sub-pixel refinement beats SGBM's own parabola fit against the exact disparity.
+  EXPECT_LT(j["disparity"]["rmse_px"].get<double>(), j["disparity"]["rmse_px_without_refinement"].get<double>());
+  EXPECT_TRUE(std::filesystem::exists(dir / "depth_map.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "depth_error_mm.tiff"));
+}
+
+// Renders the left and right images of a scene made of `objects_yaml` to dir/name_{left,right}.png.
+std::pair<std::filesystem::path, std::filesystem::path> RenderFiles(const TempDir& dir, const std::string& name,
+                                                                    const std::string& objects_yaml, int frame) {
+  sim::Scene s = sim::LoadDefaultScene();
+  const sim::Scene objects = sim::ParseScene("rig: {baseline_mm: 1}\nobjects:\n" + objects_yaml, "t", ".", {});
+  s.objects = objects.objects;
+  s.render.samples_per_pixel = 4;
+  const sim::Frame f = sim::MakeEmbreeRenderer(s)->Render(frame);
+  const auto l = dir / (name + "_left.png"), r = dir / (name + "_right.png");
+  cv::imwrite(l.string(), f.left().rgb);
+  cv::imwrite(r.string(), f.right().rgb);
+  return {l, r};
+}
+
+std::string Board(double x, double y, double z, double rx, double ry, double rz) {
+  return fmt::format(
+      "  - {{type: checkerboard, squares: [15, 8], square_mm: 4, margin_mm: 4, "
+      "pose: {{translation_mm: [{}, {}, {}], rotation_deg: [{}, {}, {}]}}}}\n",
+      x, y, z, rx, ry, rz);
+}
+
+std::string Plate(double z) {
+  return fmt::format("  - {{type: plate, size_mm: [120, 80], pose: {{translation_mm: [0, 0, {}], rotation_deg: [180, 0, 0]}}}}\n",
+                     z);
+}
+
+TEST(Commands, CalibrateBothModelsAndReconstructFromFiles) {
+  TempDir dir;
+  const double zc = 499.82;
+  validation::CalibratePinholeArgs pin;
+  int k = 0;
+  for (double rx : {-12.0, 0.0, 12.0}) {
+    for (double ry : {-12.0, 12.0}) {
+      const auto [l, r] = RenderFiles(dir, fmt::format("board{}", k), Board(0, 0, zc + k % 2, 180 + rx, ry, k), 10 + k);
+      pin.left.push_back(l);
+      pin.right.push_back(r);
+      ++k;
+    }
+  }
+  // A pair without a board: reported, and calibration goes on with the rest.
+  const auto [pl, pr] = RenderFiles(dir, "noboard", Plate(zc), 50);
+  pin.left.push_back(pl);
+  pin.right.push_back(pr);
+  pin.board = "14x7";
+  pin.square_mm = 4;
+  pin.out = dir / "pinhole.yaml";
+  std::vector<std::string> lines;
+  validation::RunCalibratePinhole(pin, [&](const std::string& l) { lines.push_back(l); });
+  ASSERT_FALSE(lines.empty());
+  EXPECT_THAT(lines.front(), HasSubstr("noboard_left.png"));
+  // OpenCV's stereo sample names.
+  const std::string text = io::ReadFile(pin.out);
+  for (const char* key : {"K1:", "D1:", "K2:", "D2:", "R:", "T:", "R1:", "R2:", "P1:", "P2:", "Q:", "rms:"}) {
+    EXPECT_THAT(text, HasSubstr(key)) << key;
+  }
+  const pipeline::PinholeStereo s = pipeline::ReadPinholeStereo(pin.out);
+  EXPECT_LT(s.rms, 0.5);
+  // True baseline of the default rig: 2 * 503.57 * sin(7 deg) = 122.74 mm.
+  EXPECT_NEAR(cv::norm(s.T), 122.74, 1.5);
+
+  validation::CalibrateLinearArgs lin;
+  lin.board_left = {pin.left[2], pin.left[3], pl};  // the boards not tilted about x
+  lin.board = "14x7";
+  lin.square_mm = 4;
+  for (int i = 0; i <= 4; ++i) {
+    const auto [l, r] = RenderFiles(dir, fmt::format("step{}", i), Plate(zc + 2 - i), 60 + i);
+    lin.step_left.push_back(l);
+    lin.step_right.push_back(r);
+    lin.heights_mm.push_back(i);
+  }
+  std::tie(lin.flat_left, lin.flat_right) = RenderFiles(dir, "flat", Plate(zc), 70);
+  lin.out = dir / "linear.yaml";
+  lin.json = dir / "linear.json";
+  validation::RunCalibrateLinear(lin, kQuiet);
+  const nlohmann::json report = io::ReadJson(lin.json);
+  EXPECT_EQ(report["boards_failed"].size(), 1u);
+  // P_rho along y: 73.85 mm / 960 px at the working distance (the board plane here).
+  EXPECT_NEAR(report["P_rho_y_mm_per_px"].get<double>(), 73.85 / 960, 0.0005);
+  EXPECT_NEAR(report["h_rho_px_per_mm"].get<double>(), -3.168, 0.03);
+
+  for (const auto& calib : {lin.out, pin.out}) {
+    validation::ReconstructArgs rec;
+    std::tie(rec.left, rec.right) = RenderFiles(dir, "scene", Plate(zc - 1), 80);
+    rec.calib = calib;
+    rec.out_dir = dir / ("rec_" + calib.stem().string());
+    validation::RunReconstruct(rec, kQuiet);
+    EXPECT_TRUE(std::filesystem::exists(rec.out_dir / "cloud.ply"));
+    EXPECT_GT(std::filesystem::file_size(rec.out_dir / "cloud.ply"), 100000u);
+    EXPECT_TRUE(std::filesystem::exists(rec.out_dir / "disparity.tiff"));
+  }
+}
+
+TEST(Commands, ClearErrors) {
+  TempDir dir;
+  cv::imwrite((dir / "a.png").string(), cv::Mat(40, 60, CV_8UC3, cv::Scalar(1, 2, 3)));
+  cv::imwrite((dir / "b.png").string(), cv::Mat(40, 64, CV_8UC3, cv::Scalar(1, 2, 3)));
+  testing::WriteText(dir / "junk.png", "not an image");
+  auto error_of = [](const std::function<void()>& f) -> std::string {
+    try {
+      f();
+    } catch (const InputError& e) {
+      return e.what();
+    }
+    return "";
+  };
+  validation::DisparityArgs d{dir / "a.png", dir / "b.png", dir / "d.tiff", {}};
+  EXPECT_THAT(error_of([&] { validation::RunDisparity(d, kQuiet); }), HasSubstr("b.png' is 64x40"));
+  d.right = dir / "junk.png";
+  EXPECT_THAT(error_of([&] { validation::RunDisparity(d, kQuiet); }), HasSubstr("junk.png"));
+  d.right = dir / "missing.png";
+  EXPECT_THAT(error_of([&] { validation::RunDisparity(d, kQuiet); }), HasSubstr("missing.png"));
+  testing::WriteText(dir / "calib.yaml", "%YAML:1.0\n---\nmodel: pinhole\nK1: 1\n");
+  validation::ReconstructArgs r{dir / "a.png", dir / "a.png", dir / "calib.yaml", dir / "out", {}, true};
+  EXPECT_THAT(error_of([&] { validation::RunReconstruct(r, kQuiet); }), HasSubstr("calib.yaml"));
+  validation::CalibratePinholeArgs p{{dir / "a.png", dir / "a.png", dir / "a.png"}, {dir / "a.png", dir / "a.png", dir / "a.png"}, "9x6", 1.0, dir / "p.yaml"};
+  EXPECT_THAT(error_of([&] { validation::RunCalibratePinhole(p, kQuiet); }), HasSubstr("a.png"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "d.tiff"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "p.yaml"));
+}
+
+}  // namespace
+}  // namespace twin
