@@ -544,7 +544,9 @@ void RunBenchReconstruct(const BenchReconstructArgs& a, const Log& log) {
   size_t points = 0;
   const pipeline::RowAlignment align = pipeline::MakeRowAlignment(cal.linear);  // once, as a live system would
   auto ours = [&](const pipeline::SgbmOptions& opt) {
-    const cv::Mat d = pipeline::ComputeDisparity(p.left, align.Apply(p.right), opt);
+    // Grey first, so that the row alignment resamples one channel, not three.
+    const cv::Mat left_gray = pipeline::ToGray8(p.left, "left");
+    const cv::Mat d = pipeline::ComputeDisparity(left_gray, align.Apply(pipeline::ToGray8(p.right, "right")), opt);
     points = pipeline::ReconstructCloud(cal.linear, d, p.left, true).points_mm.size();
   };
   bare->compute(gl, gr, fixed);  // warm-up

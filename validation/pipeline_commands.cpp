@@ -63,7 +63,9 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
       throw InputError(fmt::format("calibration '{}' is for {}x{} images, '{}' is {}x{}", a.calib.string(),
                                    m.width_px, m.height_px, a.left.string(), left.cols, left.rows));
     }
-    disparity = pipeline::ComputeDisparity(left, pipeline::MakeRowAlignment(m).Apply(right), a.sgbm);
+    disparity = pipeline::ComputeDisparity(pipeline::ToGray8(left, a.left.string()),
+                                           pipeline::MakeRowAlignment(m).Apply(pipeline::ToGray8(right, a.right.string())),
+                                           a.sgbm);
     cloud = pipeline::ReconstructCloud(m, disparity, left, a.compensate);
   } else {
     const pipeline::PinholeStereo s = pipeline::ReadPinholeStereo(a.calib);

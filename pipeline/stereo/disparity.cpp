@@ -76,11 +76,13 @@ cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOp
   cv::Mat disparity(fixed.size(), CV_32F);
   const short invalid = static_cast<short>((o.min_disparity - 1) * 16);
   constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
-  for (int y = 0; y < fixed.rows; ++y) {
-    const short* in = fixed.ptr<short>(y);
-    float* out = disparity.ptr<float>(y);
-    for (int x = 0; x < fixed.cols; ++x) out[x] = in[x] <= invalid ? kNaN : in[x] * (1.0f / 16);
-  }
+  cv::parallel_for_(cv::Range(0, fixed.rows), [&](const cv::Range& rows) {
+    for (int y = rows.start; y < rows.end; ++y) {
+      const short* in = fixed.ptr<short>(y);
+      float* out = disparity.ptr<float>(y);
+      for (int x = 0; x < fixed.cols; ++x) out[x] = in[x] <= invalid ? kNaN : in[x] * (1.0f / 16);
+    }
+  });
   if (o.refine) RefineDisparity(l, r, o.refine_window, o.refine_iterations, &disparity);
   return disparity;
 }

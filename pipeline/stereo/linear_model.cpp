@@ -203,25 +203,38 @@ cv::Mat DepthMap(const LinearModel& m, const cv::Mat& disparity, bool compensate
 io::ColoredCloud ReconstructCloud(const LinearModel& m, const cv::Mat& disparity, const cv::Mat& left_bgr,
                                   bool compensate) {
   const cv::Mat z = DepthMap(m, disparity, compensate);
-  io::ColoredCloud cloud;
-  cloud.points_mm.reserve(z.total());
-  cloud.rgb.reserve(z.total());
-  const bool color = left_bgr.type() == CV_8UC3 && left_bgr.size() == z.size();
+  // Rows are filled in parallel at offsets from a prefix sum of their valid counts.
+  std::vector<size_t> offset(z.rows + 1, 0);
   for (int y = 0; y < z.rows; ++y) {
     const float* zr = z.ptr<float>(y);
-    for (int x = 0; x < z.cols; ++x) {
-      if (!std::isfinite(zr[x])) continue;
-      cloud.points_mm.emplace_back(static_cast<float>((x - m.cx_px) * m.p_rho_x_mm_per_px),
-                                   static_cast<float>((y - m.cy_px) * m.p_rho_y_mm_per_px), zr[x]);
-      if (color) {
-        const cv::Vec3b c = left_bgr.at<cv::Vec3b>(y, x);
-        cloud.rgb.emplace_back(c[2], c[1], c[0]);
-      } else {
-        const uint8_t g = left_bgr.empty() ? 255 : left_bgr.at<uint8_t>(y, x);
-        cloud.rgb.emplace_back(g, g, g);
+    size_t n = 0;
+    for (int x = 0; x < z.cols; ++x) n += std::isfinite(zr[x]);
+    offset[y + 1] = offset[y] + n;
+  }
+  io::ColoredCloud cloud;
+  cloud.points_mm.resize(offset.back());
+  cloud.rgb.resize(offset.back());
+  const bool color = left_bgr.type() == CV_8UC3 && left_bgr.size() == z.size();
+  const bool gray = left_bgr.type() == CV_8UC1 && left_bgr.size() == z.size();
+  cv::parallel_for_(cv::Range(0, z.rows), [&](const cv::Range& rows) {
+    for (int y = rows.start; y < rows.end; ++y) {
+      const float* zr = z.ptr<float>(y);
+      size_t i = offset[y];
+      const auto py = static_cast<float>((y - m.cy_px) * m.p_rho_y_mm_per_px);
+      for (int x = 0; x < z.cols; ++x) {
+        if (!std::isfinite(zr[x])) continue;
+        cloud.points_mm[i] = {static_cast<float>((x - m.cx_px) * m.p_rho_x_mm_per_px), py, zr[x]};
+        if (color) {
+          const cv::Vec3b c = left_bgr.at<cv::Vec3b>(y, x);
+          cloud.rgb[i] = {c[2], c[1], c[0]};
+        } else {
+          const uint8_t g = gray ? left_bgr.at<uint8_t>(y, x) : 255;
+          cloud.rgb[i] = {g, g, g};
+        }
+        ++i;
       }
     }
-  }
+  });
   return cloud;
 }
 
