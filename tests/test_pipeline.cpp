@@ -35,7 +35,8 @@ cv::Mat Texture(cv::Size size, unsigned seed) {
 }
 
 // out(x, y) = in(x + dx(x, y), y + dy(x, y)), bicubic.
-cv::Mat Warp(const cv::Mat& in, const std::function<double(int, int)>& dx, const std::function<double(int, int)>& dy) {
+cv::Mat Warp(const cv::Mat& in, const std::function<double(int, int)>& dx,
+             const std::function<double(int, int)>& dy) {
   cv::Mat mx(in.size(), CV_32F), my(in.size(), CV_32F), out;
   for (int y = 0; y < in.rows; ++y) {
     for (int x = 0; x < in.cols; ++x) {
@@ -106,7 +107,8 @@ TEST(LinearModel, DepthMapAgreesWithPointAndTheMap) {
 
 TEST(LinearModel, MissingFieldsNameTheFileAndField) {
   TempDir dir;
-  twin::testing::WriteText(dir / "bad.yaml", "%YAML:1.0\n---\nmodel: linear\nP_rho_x_mm_per_px: 0.07\n");
+  twin::testing::WriteText(dir / "bad.yaml",
+                           "%YAML:1.0\n---\nmodel: linear\nP_rho_x_mm_per_px: 0.07\n");
   try {
     ReadLinearModel(dir / "bad.yaml");
     FAIL() << "no error";
@@ -124,7 +126,8 @@ TEST(Compensation, RecoversABowlOnATiltedPlane) {
     for (int x = 0; x < z.cols; ++x) {
       const double u = (x - cx) / s, v = (y - cy) / s;
       // Plane (tilt, unknown to the fit) + bowl + a quartic term.
-      z.at<float>(y, x) = static_cast<float>(0.3 + 0.2 * u - 0.1 * v + 0.7 * (u * u + v * v) + 0.05 * u * u * v * v);
+      z.at<float>(y, x) = static_cast<float>(0.3 + 0.2 * u - 0.1 * v + 0.7 * (u * u + v * v) +
+                                             0.05 * u * u * v * v);
     }
   }
   const CompensationMap c = FitCompensation(z, 4, cx, cy);
@@ -153,7 +156,8 @@ TEST(Disparity, RecoversAKnownSubPixelShiftAndRefinementHelps) {
   const cv::Mat left = Texture({320, 200}, 7);
   // right(x) = left(x + d): a point at left x appears at right x - d, so disparity = d.
   const double d = 3.3;
-  const cv::Mat right = Warp(left, [&](int, int) { return d; }, [](int, int) { return 0.0; });
+  const cv::Mat right = Warp(
+      left, [&](int, int) { return d; }, [](int, int) { return 0.0; });
   SgbmOptions o;
   o.refine = false;
   const cv::Mat plain = ComputeDisparity(left, right, o);
@@ -196,7 +200,8 @@ TEST(VerticalParallax, RecoversAToeInField) {
   const cv::Mat left = Texture({480, 270}, 11);
   // Toe-in: v grows with x y; plus a horizontal disparity that varies across the image.
   auto v = [](double x, double y) { return 2.0 * ((x - 239.5) / 240) * ((y - 134.5) / 240) * 2; };
-  const cv::Mat right = Warp(left, [](int x, int) { return 2.0 + 0.004 * x; }, [&](int x, int y) { return -v(x, y); });
+  const cv::Mat right = Warp(
+      left, [](int x, int) { return 2.0 + 0.004 * x; }, [&](int x, int y) { return -v(x, y); });
   const CompensationMap c = FitVerticalParallax(left, right, 3);
   double worst = 0;
   for (int y = 30; y < 240; y += 10) {

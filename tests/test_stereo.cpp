@@ -37,11 +37,13 @@ TEST(Experiments, StepHeightMeetsTheMinimums) {
   const nlohmann::json j = RunExperiment("step-height", dir);
   RecordProperty("linear", j["linear"].dump());
   RecordProperty("pinhole", j["pinhole"].dump());
-  std::printf("step-height: linear %s pinhole %s\n", j["linear"].dump().c_str(), j["pinhole"].dump().c_str());
+  std::printf("step-height: linear %s pinhole %s\n", j["linear"].dump().c_str(),
+              j["pinhole"].dump().c_str());
   EXPECT_GE(j["linear"]["r2"].get<double>(), 0.999);
   EXPECT_LT(j["linear"]["rmse_mm"].get<double>(), 0.14);  // the paper's accuracy requirement
-  EXPECT_GT(j["pinhole"]["r2"].get<double>(), 0.99);      // a well-calibrated pinhole model holds too
-  for (const char* f : {"step_height.png", "step_height.csv", "calib_linear.yaml", "calib_pinhole.yaml"}) {
+  EXPECT_GT(j["pinhole"]["r2"].get<double>(), 0.99);  // a well-calibrated pinhole model holds too
+  for (const char* f :
+       {"step_height.png", "step_height.csv", "calib_linear.yaml", "calib_pinhole.yaml"}) {
     EXPECT_TRUE(std::filesystem::exists(dir / f)) << f;
   }
 }
@@ -64,16 +66,20 @@ TEST(Experiments, DepthMapWithCompensationAndRefinement) {
   EXPECT_LE(d["rmse_mm"].get<double>(), 0.10);
   EXPECT_LT(d["rmse_mm"].get<double>(), 0.5 * d["rmse_uncompensated_mm"].get<double>());
   // The sub-pixel refinement beats SGBM's own parabola fit against the exact disparity.
-  EXPECT_LT(j["disparity"]["rmse_px"].get<double>(), j["disparity"]["rmse_px_without_refinement"].get<double>());
+  EXPECT_LT(j["disparity"]["rmse_px"].get<double>(),
+            j["disparity"]["rmse_px_without_refinement"].get<double>());
   EXPECT_TRUE(std::filesystem::exists(dir / "depth_map.png"));
   EXPECT_TRUE(std::filesystem::exists(dir / "depth_error_mm.tiff"));
 }
 
 // Renders the left and right images of a scene made of `objects_yaml` to dir/name_{left,right}.png.
-std::pair<std::filesystem::path, std::filesystem::path> RenderFiles(const TempDir& dir, const std::string& name,
-                                                                    const std::string& objects_yaml, int frame) {
+std::pair<std::filesystem::path, std::filesystem::path> RenderFiles(const TempDir& dir,
+                                                                    const std::string& name,
+                                                                    const std::string& objects_yaml,
+                                                                    int frame) {
   sim::Scene s = sim::LoadDefaultScene();
-  const sim::Scene objects = sim::ParseScene("rig: {baseline_mm: 1}\nobjects:\n" + objects_yaml, "t", ".", {});
+  const sim::Scene objects =
+      sim::ParseScene("rig: {baseline_mm: 1}\nobjects:\n" + objects_yaml, "t", ".", {});
   s.objects = objects.objects;
   s.render.samples_per_pixel = 4;
   const sim::Frame f = sim::MakeEmbreeRenderer(s)->Render(frame);
@@ -91,8 +97,10 @@ std::string Board(double x, double y, double z, double rx, double ry, double rz)
 }
 
 std::string Plate(double z) {
-  return fmt::format("  - {{type: plate, size_mm: [120, 80], pose: {{translation_mm: [0, 0, {}], rotation_deg: [180, 0, 0]}}}}\n",
-                     z);
+  return fmt::format(
+      "  - {{type: plate, size_mm: [120, 80], pose: {{translation_mm: [0, 0, {}], rotation_deg: "
+      "[180, 0, 0]}}}}\n",
+      z);
 }
 
 TEST(Commands, CalibrateBothModelsAndReconstructFromFiles) {
@@ -102,7 +110,8 @@ TEST(Commands, CalibrateBothModelsAndReconstructFromFiles) {
   int k = 0;
   for (double rx : {-12.0, 0.0, 12.0}) {
     for (double ry : {-12.0, 12.0}) {
-      const auto [l, r] = RenderFiles(dir, fmt::format("board{}", k), Board(0, 0, zc + k % 2, 180 + rx, ry, k), 10 + k);
+      const auto [l, r] = RenderFiles(dir, fmt::format("board{}", k),
+                                      Board(0, 0, zc + k % 2, 180 + rx, ry, k), 10 + k);
       pin.left.push_back(l);
       pin.right.push_back(r);
       ++k;
@@ -121,7 +130,8 @@ TEST(Commands, CalibrateBothModelsAndReconstructFromFiles) {
   EXPECT_THAT(lines.front(), HasSubstr("noboard_left.png"));
   // OpenCV's stereo sample names.
   const std::string text = io::ReadFile(pin.out);
-  for (const char* key : {"K1:", "D1:", "K2:", "D2:", "R:", "T:", "R1:", "R2:", "P1:", "P2:", "Q:", "rms:"}) {
+  for (const char* key :
+       {"K1:", "D1:", "K2:", "D2:", "R:", "T:", "R1:", "R2:", "P1:", "P2:", "Q:", "rms:"}) {
     EXPECT_THAT(text, HasSubstr(key)) << key;
   }
   const pipeline::PinholeStereo s = pipeline::ReadPinholeStereo(pin.out);
@@ -181,9 +191,14 @@ TEST(Commands, ClearErrors) {
   d.right = dir / "missing.png";
   EXPECT_THAT(error_of([&] { validation::RunDisparity(d, kQuiet); }), HasSubstr("missing.png"));
   testing::WriteText(dir / "calib.yaml", "%YAML:1.0\n---\nmodel: pinhole\nK1: 1\n");
-  validation::ReconstructArgs r{dir / "a.png", dir / "a.png", dir / "calib.yaml", dir / "out", {}, true};
+  validation::ReconstructArgs r{dir / "a.png", dir / "a.png", dir / "calib.yaml", dir / "out", {},
+                                true};
   EXPECT_THAT(error_of([&] { validation::RunReconstruct(r, kQuiet); }), HasSubstr("calib.yaml"));
-  validation::CalibratePinholeArgs p{{dir / "a.png", dir / "a.png", dir / "a.png"}, {dir / "a.png", dir / "a.png", dir / "a.png"}, "9x6", 1.0, dir / "p.yaml"};
+  validation::CalibratePinholeArgs p{{dir / "a.png", dir / "a.png", dir / "a.png"},
+                                     {dir / "a.png", dir / "a.png", dir / "a.png"},
+                                     "9x6",
+                                     1.0,
+                                     dir / "p.yaml"};
   EXPECT_THAT(error_of([&] { validation::RunCalibratePinhole(p, kQuiet); }), HasSubstr("a.png"));
   EXPECT_FALSE(std::filesystem::exists(dir / "d.tiff"));
   EXPECT_FALSE(std::filesystem::exists(dir / "p.yaml"));

@@ -36,7 +36,8 @@ constexpr int kCalibrationFrameBase = 100000;
 
 // A scene with `base`'s rig, render options, lights and seed and the given objects (YAML list).
 sim::Scene WithObjects(const sim::Scene& base, const std::string& objects_yaml) {
-  sim::Scene s = sim::ParseScene("rig: {baseline_mm: 100}\nobjects:\n" + objects_yaml, "<experiment>", ".", {});
+  sim::Scene s = sim::ParseScene("rig: {baseline_mm: 100}\nobjects:\n" + objects_yaml,
+                                 "<experiment>", ".", {});
   s.rig = base.rig;
   s.render = base.render;
   s.lights = base.lights;
@@ -85,8 +86,8 @@ struct Calibrations {
 
 // Renders the calibration targets with the scene's rig and calibrates both models from the
 // images alone, as a user would with the real microscope.
-Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm, const fs::path& out_dir,
-                       bool with_pinhole, const Log& log) {
+Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm,
+                       const fs::path& out_dir, bool with_pinhole, const Log& log) {
   const sim::StereoRig rig(base.rig);
   const double zc = rig.convergence_distance_mm();
   const pipeline::BoardSpec board{{kBoardCols - 1, kBoardRows - 1}, kBoardSquareMm};
@@ -97,7 +98,8 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
   std::vector<cv::Mat> boards;
   std::vector<std::string> names;
   for (int i = 0; i < 3; ++i) {
-    const sim::Scene s = WithObjects(board_base, BoardYaml({2.0 * i - 2, 1.0 - i, zc}, {180, 0, 6.0 * i - 6}));
+    const sim::Scene s =
+        WithObjects(board_base, BoardYaml({2.0 * i - 2, 1.0 - i, zc}, {180, 0, 6.0 * i - 6}));
     boards.push_back(RenderPair(s, kCalibrationFrameBase + i).left);
     names.push_back(fmt::format("board_{}", i));
   }
@@ -117,15 +119,18 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
   std::vector<double> heights, disparities;
   for (int i = 0; i <= 10; ++i) {
     heights.push_back(i);
-    const Pair p = RenderPair(WithObjects(base, PlateYaml(zc + 5 - i)), kCalibrationFrameBase + 10 + i);
-    disparities.push_back(pipeline::MedianDisparity(pipeline::ComputeDisparity(p.left, align.Apply(p.right), sgbm),
-                                                    pipeline::CentralRoi(p.left.size())));
+    const Pair p =
+        RenderPair(WithObjects(base, PlateYaml(zc + 5 - i)), kCalibrationFrameBase + 10 + i);
+    disparities.push_back(
+        pipeline::MedianDisparity(pipeline::ComputeDisparity(p.left, align.Apply(p.right), sgbm),
+                                  pipeline::CentralRoi(p.left.size())));
   }
   const pipeline::DepthResponse resp = pipeline::FitDepthResponse(disparities, heights);
   m.h_rho_px_per_mm = resp.h_rho_px_per_mm;
   // Compensation: the same flat plate, row-aligned.
   {
-    const cv::Mat z = pipeline::DepthMap(m, pipeline::ComputeDisparity(flat.left, align.Apply(flat.right), sgbm), false);
+    const cv::Mat z = pipeline::DepthMap(
+        m, pipeline::ComputeDisparity(flat.left, align.Apply(flat.right), sgbm), false);
     m.compensation = pipeline::FitCompensation(z, 4, m.cx_px, m.cy_px);
   }
   pipeline::WriteLinearModel(out_dir / "calib_linear.yaml", m);
@@ -144,20 +149,22 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
     int k = 0;
     for (double rx : {-15.0, 0.0, 15.0}) {
       for (double ry : {-15.0, 0.0, 15.0}) {
-        const sim::Scene s =
-            WithObjects(board_base, BoardYaml({0.3 * k - 1.2, 0.2 * k - 0.8, zc + (k % 3) - 1}, {180 + rx, ry, k - 4.0},
-                                              kWideCols, kWideRows, kWideSquareMm));
+        const sim::Scene s = WithObjects(
+            board_base, BoardYaml({0.3 * k - 1.2, 0.2 * k - 0.8, zc + (k % 3) - 1},
+                                  {180 + rx, ry, k - 4.0}, kWideCols, kWideRows, kWideSquareMm));
         const Pair p = RenderPair(s, kCalibrationFrameBase + 40 + k);
         left.push_back(p.left);
         right.push_back(p.right);
         pair_names.push_back(fmt::format("tilted_board_{}", k++));
       }
     }
-    c.pinhole = pipeline::CalibratePinhole(left, right, pair_names,
-                                           pipeline::BoardSpec{{kWideCols - 1, kWideRows - 1}, kWideSquareMm});
+    c.pinhole = pipeline::CalibratePinhole(
+        left, right, pair_names,
+        pipeline::BoardSpec{{kWideCols - 1, kWideRows - 1}, kWideSquareMm});
     pipeline::WritePinholeStereo(out_dir / "calib_pinhole.yaml", c.pinhole);
     c.report["pinhole"] = {{"rms_px", c.pinhole.rms}, {"pairs_used", c.pinhole.used.size()}};
-    log(fmt::format("calibrated pinhole model from {} pairs: RMS {:.4f} px", c.pinhole.used.size(), c.pinhole.rms));
+    log(fmt::format("calibrated pinhole model from {} pairs: RMS {:.4f} px", c.pinhole.used.size(),
+                    c.pinhole.rms));
   }
   return c;
 }
@@ -167,13 +174,15 @@ struct Position {
   const char* name;
   double fx, fy;
 };
-constexpr Position kPositions[] = {{"top_left", 0.2, 0.2}, {"top_right", 0.8, 0.2}, {"bottom_left", 0.2, 0.8},
+constexpr Position kPositions[] = {{"top_left", 0.2, 0.2},
+                                   {"top_right", 0.8, 0.2},
+                                   {"bottom_left", 0.2, 0.8},
                                    {"centre", 0.5, 0.5}};
 constexpr int kWindowPx = 31;
 
 cv::Rect Window(cv::Size s, const Position& p) {
-  return {static_cast<int>(p.fx * s.width) - kWindowPx / 2, static_cast<int>(p.fy * s.height) - kWindowPx / 2,
-          kWindowPx, kWindowPx};
+  return {static_cast<int>(p.fx * s.width) - kWindowPx / 2,
+          static_cast<int>(p.fy * s.height) - kWindowPx / 2, kWindowPx, kWindowPx};
 }
 
 // L.M. height (towards the camera, mm) at a window: minus the compensated lm depth.
@@ -184,7 +193,8 @@ double LinearHeight(const pipeline::LinearModel& m, const cv::Mat& disparity, co
 }
 
 // P.M.: the median 3-D point (rectified left frame) at a window of the rectified pair.
-cv::Vec3d PinholePoint(const pipeline::PinholeStereo& s, const cv::Mat& disparity, const cv::Rect& w) {
+cv::Vec3d PinholePoint(const pipeline::PinholeStereo& s, const cv::Mat& disparity,
+                       const cv::Rect& w) {
   const double d = pipeline::MedianDisparity(disparity, w);
   const double x = w.x + w.width / 2.0, y = w.y + w.height / 2.0;
   const cv::Matx44d q(s.Q);
@@ -216,14 +226,14 @@ HeightScore Score(const std::vector<double>& truth, const std::vector<double>& m
 
 // Step-height sequences: `heights` above the lowest plate position (deepest at zc + start).
 struct StepRun {
-  std::vector<double> truth;  // per sample
+  std::vector<double> truth;   // per sample
   std::vector<double> lm, pm;  // measured heights, relative to the first step's mean
   std::vector<std::vector<std::string>> rows;
 };
 
 StepRun RunSteps(const sim::Scene& base, const Calibrations& cal, const pipeline::SgbmOptions& sgbm,
-                 const std::vector<double>& heights, double start_offset_mm, int captures, bool with_pinhole,
-                 const Log& log) {
+                 const std::vector<double>& heights, double start_offset_mm, int captures,
+                 bool with_pinhole, const Log& log) {
   const sim::StereoRig rig(base.rig);
   const double zc = rig.convergence_distance_mm();
   pipeline::RectifyMaps maps;
@@ -241,7 +251,8 @@ StepRun RunSteps(const sim::Scene& base, const Calibrations& cal, const pipeline
       const sim::Frame f = renderer->Render(static_cast<int>(s) * captures + c);
       const cv::Mat d = pipeline::ComputeDisparity(f.left().rgb, align.Apply(f.right().rgb), sgbm);
       std::vector<double> lm(np), pm(np);
-      for (size_t k = 0; k < np; ++k) lm[k] = LinearHeight(cal.linear, d, Window(d.size(), kPositions[k]));
+      for (size_t k = 0; k < np; ++k)
+        lm[k] = LinearHeight(cal.linear, d, Window(d.size(), kPositions[k]));
       if (with_pinhole) {
         cv::Mat rl, rr;
         cv::remap(f.left().rgb, rl, maps.left_x, maps.left_y, cv::INTER_LINEAR);
@@ -289,8 +300,8 @@ StepRun RunSteps(const sim::Scene& base, const Calibrations& cal, const pipeline
         run.truth.push_back(heights[s] - heights[0]);
         run.lm.push_back(lm);
         run.pm.push_back(pm);
-        run.rows.push_back({fmt::format("{}", s), fmt::format("{:.4f}", heights[s] - heights[0]), kPositions[k].name,
-                            fmt::format("{}", c), fmt::format("{:.5f}", lm),
+        run.rows.push_back({fmt::format("{}", s), fmt::format("{:.4f}", heights[s] - heights[0]),
+                            kPositions[k].name, fmt::format("{}", c), fmt::format("{:.5f}", lm),
                             with_pinhole ? fmt::format("{:.5f}", pm) : std::string("")});
       }
     }
@@ -316,17 +327,26 @@ void StepHeight(const sim::Scene& base, const ExperimentArgs& a, const Log& log)
   j["steps"] = heights.size();
   j["captures_per_step"] = a.captures;
   io::WriteJsonAtomic(a.json, j);
-  WriteCsv(a.out_dir / "step_height.csv", {"step", "true_height_mm", "position", "capture", "lm_height_mm", "pm_height_mm"},
+  WriteCsv(a.out_dir / "step_height.csv",
+           {"step", "true_height_mm", "position", "capture", "lm_height_mm", "pm_height_mm"},
            run.rows);
-  WritePlot(a.out_dir / "step_height.png", "Step height: measured vs stage height", "stage height (mm)",
-            "measured height (mm)",
+  WritePlot(a.out_dir / "step_height.png", "Step height: measured vs stage height",
+            "stage height (mm)", "measured height (mm)",
             {{"L.M. measurements", run.truth, run.lm, cv::Scalar(0, 0, 0), false},
              {"P.M. measurements", run.truth, run.pm, cv::Scalar(120, 120, 120), false},
-             {fmt::format("L.M. fit (R2 {:.4f}, RMSE {:.3f} mm)", lm.r2, lm.rmse), {0, 10},
-              {lm.intercept, lm.intercept + 10 * lm.slope}, cv::Scalar(0, 0, 220), true},
-             {fmt::format("P.M. fit (R2 {:.4f}, RMSE {:.3f} mm)", pm.r2, pm.rmse), {0, 10},
-              {pm.intercept, pm.intercept + 10 * pm.slope}, cv::Scalar(220, 0, 0), true}});
-  log(fmt::format("step-height: L.M. R2 {:.5f} RMSE {:.4f} MAE {:.4f} mm; P.M. R2 {:.5f} RMSE {:.4f} MAE {:.4f} mm",
+             {fmt::format("L.M. fit (R2 {:.4f}, RMSE {:.3f} mm)", lm.r2, lm.rmse),
+              {0, 10},
+              {lm.intercept, lm.intercept + 10 * lm.slope},
+              cv::Scalar(0, 0, 220),
+              true},
+             {fmt::format("P.M. fit (R2 {:.4f}, RMSE {:.3f} mm)", pm.r2, pm.rmse),
+              {0, 10},
+              {pm.intercept, pm.intercept + 10 * pm.slope},
+              cv::Scalar(220, 0, 0),
+              true}});
+  log(
+      fmt::format("step-height: L.M. R2 {:.5f} RMSE {:.4f} MAE {:.4f} mm; P.M. R2 {:.5f} RMSE "
+                  "{:.4f} MAE {:.4f} mm",
                   lm.r2, lm.rmse, lm.mae, pm.r2, pm.rmse, pm.mae));
 }
 
@@ -348,7 +368,9 @@ void Resolution(const sim::Scene& base, const ExperimentArgs& a, const Log& log)
     }
     for (size_t i = 0; i < run.truth.size(); ++i) {
       const size_t step = i / (a.captures * np);
-      if (i % np == k) var[step] += (run.lm[i] - mean[step]) * (run.lm[i] - mean[step]) / std::max(1, a.captures - 1);
+      if (i % np == k)
+        var[step] +=
+            (run.lm[i] - mean[step]) * (run.lm[i] - mean[step]) / std::max(1, a.captures - 1);
     }
     for (size_t st = 0; st + 1 < heights.size(); ++st) {
       const double se = std::sqrt((var[st] + var[st + 1]) / a.captures);
@@ -367,16 +389,20 @@ void Resolution(const sim::Scene& base, const ExperimentArgs& a, const Log& log)
                      {"distinguishable", told_apart == pairs}};
   j["calibration"] = cal.report;
   io::WriteJsonAtomic(a.json, j);
-  WriteCsv(a.out_dir / "resolution.csv", {"step", "true_height_mm", "position", "capture", "lm_height_mm", "pm_height_mm"},
+  WriteCsv(a.out_dir / "resolution.csv",
+           {"step", "true_height_mm", "position", "capture", "lm_height_mm", "pm_height_mm"},
            run.rows);
   WritePlot(a.out_dir / "resolution.png", "Depth resolution: 0.05 mm steps", "stage height (mm)",
             "measured height (mm)",
             {{"L.M. measurements", run.truth, run.lm, cv::Scalar(0, 0, 0), false},
              {"centre, mean of captures", heights, step_mean, cv::Scalar(0, 150, 0), true},
-             {fmt::format("fit (R2 {:.4f}, RMSE {:.4f} mm)", s.r2, s.rmse), {0, 1}, {s.intercept, s.intercept + s.slope},
-              cv::Scalar(0, 0, 220), true}});
-  log(fmt::format("resolution: R2 {:.5f} RMSE {:.4f} mm; adjacent 0.05 mm steps told apart {}/{}", s.r2, s.rmse,
-                  told_apart, pairs));
+             {fmt::format("fit (R2 {:.4f}, RMSE {:.4f} mm)", s.r2, s.rmse),
+              {0, 1},
+              {s.intercept, s.intercept + s.slope},
+              cv::Scalar(0, 0, 220),
+              true}});
+  log(fmt::format("resolution: R2 {:.5f} RMSE {:.4f} mm; adjacent 0.05 mm steps told apart {}/{}",
+                  s.r2, s.rmse, told_apart, pairs));
 }
 
 struct DepthScore {
@@ -386,8 +412,8 @@ struct DepthScore {
 
 // Per-pixel error of the lm depth against the ground-truth depth along rig z, over every pixel
 // the right camera also sees; the constant d_e (unknown to the pipeline) is the median offset.
-DepthScore ScoreDepth(const cv::Mat& z_lm, const cv::Mat& gt_rig_z, const cv::Mat& gt_disparity, double zc,
-                      cv::Mat* error_map) {
+DepthScore ScoreDepth(const cv::Mat& z_lm, const cv::Mat& gt_rig_z, const cv::Mat& gt_disparity,
+                      double zc, cv::Mat* error_map) {
   std::vector<double> diff;
   DepthScore s;
   for (int y = 0; y < z_lm.rows; ++y) {
@@ -415,7 +441,8 @@ DepthScore ScoreDepth(const cv::Mat& z_lm, const cv::Mat& gt_rig_z, const cv::Ma
       for (int x = 0; x < z_lm.cols; ++x) {
         const float z = z_lm.at<float>(y, x);
         if (std::isfinite(z) && std::isfinite(gt_disparity.at<float>(y, x))) {
-          error_map->at<float>(y, x) = static_cast<float>(z - (gt_rig_z.at<double>(y, x) - zc) - s.offset);
+          error_map->at<float>(y, x) =
+              static_cast<float>(z - (gt_rig_z.at<double>(y, x) - zc) - s.offset);
         }
       }
     }
@@ -446,7 +473,8 @@ void DepthMapExperiment(const sim::Scene& base, const ExperimentArgs& a, const L
   const sim::StereoRig rig(base.rig);
   // Ground truth along rig z for each left pixel.
   const sim::Intrinsics& in = rig.intrinsics(sim::Side::kLeft);
-  cv::Mat rig_z(gt.left().depth_mm.size(), CV_64F, cv::Scalar(std::numeric_limits<double>::quiet_NaN()));
+  cv::Mat rig_z(gt.left().depth_mm.size(), CV_64F,
+                cv::Scalar(std::numeric_limits<double>::quiet_NaN()));
   for (int y = 0; y < rig_z.rows; ++y) {
     for (int x = 0; x < rig_z.cols; ++x) {
       const float z = gt.left().depth_mm.at<float>(y, x);
@@ -465,12 +493,14 @@ void DepthMapExperiment(const sim::Scene& base, const ExperimentArgs& a, const L
   const cv::Mat d_plain = pipeline::ComputeDisparity(p.left, right_aligned, plain);
   const cv::Mat d_raw = pipeline::ComputeDisparity(p.left, p.right, a.sgbm);
   cv::Mat err;
-  const DepthScore comp = ScoreDepth(pipeline::DepthMap(cal.linear, d, true), rig_z, gt.disparity_left, zc, &err);
-  const DepthScore uncomp = ScoreDepth(pipeline::DepthMap(cal.linear, d, false), rig_z, gt.disparity_left, zc, nullptr);
-  const DepthScore unrefined =
-      ScoreDepth(pipeline::DepthMap(cal.linear, d_plain, true), rig_z, gt.disparity_left, zc, nullptr);
-  const DepthScore unaligned =
-      ScoreDepth(pipeline::DepthMap(cal.linear, d_raw, true), rig_z, gt.disparity_left, zc, nullptr);
+  const DepthScore comp =
+      ScoreDepth(pipeline::DepthMap(cal.linear, d, true), rig_z, gt.disparity_left, zc, &err);
+  const DepthScore uncomp =
+      ScoreDepth(pipeline::DepthMap(cal.linear, d, false), rig_z, gt.disparity_left, zc, nullptr);
+  const DepthScore unrefined = ScoreDepth(pipeline::DepthMap(cal.linear, d_plain, true), rig_z,
+                                          gt.disparity_left, zc, nullptr);
+  const DepthScore unaligned = ScoreDepth(pipeline::DepthMap(cal.linear, d_raw, true), rig_z,
+                                          gt.disparity_left, zc, nullptr);
   nlohmann::json j;
   j["depth"] = {{"rmse_mm", comp.rmse},
                 {"p95_abs_mm", comp.p95},
@@ -489,27 +519,31 @@ void DepthMapExperiment(const sim::Scene& base, const ExperimentArgs& a, const L
   io::WriteJsonAtomic(a.json, j);
   io::WriteFloatTiff(a.out_dir / "depth_error_mm.tiff", err);
   // Table and plot: error along the middle row, with and without compensation.
-  const cv::Mat zc_map = pipeline::DepthMap(cal.linear, d, true), zu_map = pipeline::DepthMap(cal.linear, d, false);
+  const cv::Mat zc_map = pipeline::DepthMap(cal.linear, d, true),
+                zu_map = pipeline::DepthMap(cal.linear, d, false);
   std::vector<double> xs, ec, eu;
   std::vector<std::vector<std::string>> rows;
   const int y = rig_z.rows / 2;
   for (int x = 0; x < rig_z.cols; x += 4) {
     if (!std::isfinite(gt.disparity_left.at<float>(y, x))) continue;
     const double truth = rig_z.at<double>(y, x) - zc;
-    const double c = zc_map.at<float>(y, x) - comp.offset - truth, u = zu_map.at<float>(y, x) - uncomp.offset - truth;
+    const double c = zc_map.at<float>(y, x) - comp.offset - truth,
+                 u = zu_map.at<float>(y, x) - uncomp.offset - truth;
     xs.push_back(x);
     ec.push_back(c);
     eu.push_back(u);
-    rows.push_back({fmt::format("{}", x), fmt::format("{}", y), fmt::format("{:.5f}", truth), fmt::format("{:.5f}", c),
-                    fmt::format("{:.5f}", u)});
+    rows.push_back({fmt::format("{}", x), fmt::format("{}", y), fmt::format("{:.5f}", truth),
+                    fmt::format("{:.5f}", c), fmt::format("{:.5f}", u)});
   }
-  WriteCsv(a.out_dir / "depth_map.csv", {"x_px", "y_px", "true_depth_mm", "error_mm", "error_uncompensated_mm"}, rows);
+  WriteCsv(a.out_dir / "depth_map.csv",
+           {"x_px", "y_px", "true_depth_mm", "error_mm", "error_uncompensated_mm"}, rows);
   WritePlot(a.out_dir / "depth_map.png", "Depth error along the middle row", "x (px)", "error (mm)",
             {{"uncompensated", xs, eu, cv::Scalar(220, 0, 0), false},
              {"compensated", xs, ec, cv::Scalar(0, 0, 220), false}});
-  log(fmt::format("depth-map: RMSE {:.4f} mm (uncompensated {:.4f}, without refinement {:.4f}), p95 {:.4f} mm, "
-                  "valid {:.1f}%",
-                  comp.rmse, uncomp.rmse, unrefined.rmse, comp.p95, 100 * comp.valid_fraction));
+  log(fmt::format(
+      "depth-map: RMSE {:.4f} mm (uncompensated {:.4f}, without refinement {:.4f}), p95 {:.4f} mm, "
+      "valid {:.1f}%",
+      comp.rmse, uncomp.rmse, unrefined.rmse, comp.p95, 100 * comp.valid_fraction));
 }
 
 double Median(std::vector<double> v) { return Percentile(std::move(v), 0.5); }
@@ -535,18 +569,20 @@ void RunBenchReconstruct(const BenchReconstructArgs& a, const Log& log) {
   const Pair p = RenderPair(base, 0);
   const cv::Mat gl = pipeline::ToGray8(p.left, "left"), gr = pipeline::ToGray8(p.right, "right");
   const int area = o.block_size * o.block_size;
-  auto bare = cv::StereoSGBM::create(o.min_disparity, o.num_disparities, o.block_size, 8 * area, 32 * area,
-                                     o.disp12_max_diff, 0, o.uniqueness_ratio, o.speckle_window, o.speckle_range,
-                                     cv::StereoSGBM::MODE_SGBM_3WAY);
+  auto bare = cv::StereoSGBM::create(
+      o.min_disparity, o.num_disparities, o.block_size, 8 * area, 32 * area, o.disp12_max_diff, 0,
+      o.uniqueness_ratio, o.speckle_window, o.speckle_range, cv::StereoSGBM::MODE_SGBM_3WAY);
   pipeline::SgbmOptions refined = o;
   refined.refine = true;
   cv::Mat fixed;
   size_t points = 0;
-  const pipeline::RowAlignment align = pipeline::MakeRowAlignment(cal.linear);  // once, as a live system would
+  const pipeline::RowAlignment align =
+      pipeline::MakeRowAlignment(cal.linear);  // once, as a live system would
   auto ours = [&](const pipeline::SgbmOptions& opt) {
     // Grey first, so that the row alignment resamples one channel, not three.
     const cv::Mat left_gray = pipeline::ToGray8(p.left, "left");
-    const cv::Mat d = pipeline::ComputeDisparity(left_gray, align.Apply(pipeline::ToGray8(p.right, "right")), opt);
+    const cv::Mat d = pipeline::ComputeDisparity(
+        left_gray, align.Apply(pipeline::ToGray8(p.right, "right")), opt);
     points = pipeline::ReconstructCloud(cal.linear, d, p.left, true).points_mm.size();
   };
   bare->compute(gl, gr, fixed);  // warm-up
@@ -575,14 +611,17 @@ void RunBenchReconstruct(const BenchReconstructArgs& a, const Log& log) {
                       {"repeats", a.repeats},
                       {"threads", cv::getNumThreads()}};
   io::WriteJsonAtomic(a.json, j);
-  log(fmt::format("reconstruct: {:.1f} fps ({:.1f} ms), bare SGBM {:.1f} ms, ratio {:.3f}; with refinement {:.1f} fps "
+  log(
+      fmt::format("reconstruct: {:.1f} fps ({:.1f} ms), bare SGBM {:.1f} ms, ratio {:.3f}; with "
+                  "refinement {:.1f} fps "
                   "(ratio {:.3f})",
                   1 / ou, ou * 1e3, b * 1e3, ou / b, 1 / r, r / b));
 }
 
 void RunExperiment(const std::string& name, const ExperimentArgs& a, const Log& log) {
   if (name != "step-height" && name != "resolution" && name != "depth-map") {
-    throw InputError(fmt::format("unknown experiment '{}': step-height, resolution or depth-map", name));
+    throw InputError(
+        fmt::format("unknown experiment '{}': step-height, resolution or depth-map", name));
   }
   a.sgbm.Check();
   if (a.captures < 2) throw InputError(fmt::format("--captures must be >= 2, got {}", a.captures));
@@ -590,7 +629,9 @@ void RunExperiment(const std::string& name, const ExperimentArgs& a, const Log& 
   const sim::Scene base = LoadSceneArgs(a.scene);
   std::error_code ec;
   fs::create_directories(a.out_dir, ec);
-  if (ec) throw InputError(fmt::format("cannot create output folder '{}': {}", a.out_dir.string(), ec.message()));
+  if (ec)
+    throw InputError(
+        fmt::format("cannot create output folder '{}': {}", a.out_dir.string(), ec.message()));
   if (name == "step-height") StepHeight(base, a, log);
   if (name == "resolution") Resolution(base, a, log);
   if (name == "depth-map") DepthMapExperiment(base, a, log);

@@ -20,7 +20,8 @@ void AddSceneOptions(CLI::App* cmd, twin::validation::SceneArgs* a, bool positio
 }
 
 void AddSgbmOptions(CLI::App* cmd, twin::pipeline::SgbmOptions* o) {
-  cmd->add_option("--min-disparity", o->min_disparity, "Smallest disparity searched (px, may be negative)");
+  cmd->add_option("--min-disparity", o->min_disparity,
+                  "Smallest disparity searched (px, may be negative)");
   cmd->add_option("--num-disparities", o->num_disparities, "Disparity range (px, multiple of 16)");
   cmd->add_option("--block-size", o->block_size, "SGBM block size (odd)");
   cmd->add_option("--p1", o->p1, "SGBM P1 (0: 8 block^2)");
@@ -60,42 +61,54 @@ int main(int argc, char** argv) {
   bench_render_cmd->add_option("--threads", bench_render.threads, "Worker threads, 0 = all cores");
 
   twin::validation::DisparityArgs disparity;
-  CLI::App* disparity_cmd = app.add_subcommand("disparity", "Disparity of any rectified or raw stereo pair");
+  CLI::App* disparity_cmd =
+      app.add_subcommand("disparity", "Disparity of any rectified or raw stereo pair");
   disparity_cmd->add_option("--left", disparity.left, "Left image")->required();
   disparity_cmd->add_option("--right", disparity.right, "Right image")->required();
   disparity_cmd->add_option("--out", disparity.out, "Output float32 TIFF")->required();
   AddSgbmOptions(disparity_cmd, &disparity.sgbm);
 
   twin::validation::ReconstructArgs reconstruct;
-  CLI::App* reconstruct_cmd = app.add_subcommand("reconstruct", "Coloured point cloud from a stereo pair");
+  CLI::App* reconstruct_cmd =
+      app.add_subcommand("reconstruct", "Coloured point cloud from a stereo pair");
   reconstruct_cmd->add_option("--left", reconstruct.left, "Left image")->required();
   reconstruct_cmd->add_option("--right", reconstruct.right, "Right image")->required();
-  reconstruct_cmd->add_option("--calib", reconstruct.calib, "Calibration file (linear or pinhole)")->required();
+  reconstruct_cmd->add_option("--calib", reconstruct.calib, "Calibration file (linear or pinhole)")
+      ->required();
   reconstruct_cmd->add_option("--out", reconstruct.out_dir, "Output folder")->required();
-  reconstruct_cmd->add_flag("!--no-compensation", reconstruct.compensate, "Skip the distortion compensation");
+  reconstruct_cmd->add_flag("!--no-compensation", reconstruct.compensate,
+                            "Skip the distortion compensation");
   AddSgbmOptions(reconstruct_cmd, &reconstruct.sgbm);
 
-  CLI::App* calibrate = app.add_subcommand("calibrate", "Calibrate the linear or the pinhole model");
+  CLI::App* calibrate =
+      app.add_subcommand("calibrate", "Calibrate the linear or the pinhole model");
   calibrate->require_subcommand(1);
   twin::validation::CalibrateLinearArgs lin;
-  CLI::App* lin_cmd = calibrate->add_subcommand("linear", "P_rho from boards, h_rho from steps, compensation");
-  lin_cmd->add_option("--board-left", lin.board_left, "Checkerboard images of the left camera")->required();
+  CLI::App* lin_cmd =
+      calibrate->add_subcommand("linear", "P_rho from boards, h_rho from steps, compensation");
+  lin_cmd->add_option("--board-left", lin.board_left, "Checkerboard images of the left camera")
+      ->required();
   lin_cmd->add_option("--board", lin.board, "COLSxROWS inner corners")->required();
   lin_cmd->add_option("--square-mm", lin.square_mm, "Checkerboard square size (mm)")->required();
   lin_cmd->add_option("--step-left", lin.step_left, "Step-height images, left")->required();
   lin_cmd->add_option("--step-right", lin.step_right, "Step-height images, right")->required();
-  lin_cmd->add_option("--heights-mm", lin.heights_mm, "Stage height of each step (mm, towards the camera)")
+  lin_cmd
+      ->add_option("--heights-mm", lin.heights_mm,
+                   "Stage height of each step (mm, towards the camera)")
       ->required();
   lin_cmd->add_option("--flat-left", lin.flat_left, "Flat board, left (compensation map)");
   lin_cmd->add_option("--flat-right", lin.flat_right, "Flat board, right (compensation map)");
-  lin_cmd->add_option("--compensation-degree", lin.compensation_degree, "Polynomial degree of the map");
-  lin_cmd->add_option("--parallax-degree", lin.parallax_degree, "Polynomial degree of the vertical parallax map");
+  lin_cmd->add_option("--compensation-degree", lin.compensation_degree,
+                      "Polynomial degree of the map");
+  lin_cmd->add_option("--parallax-degree", lin.parallax_degree,
+                      "Polynomial degree of the vertical parallax map");
   lin_cmd->add_option("--d-e-mm", lin.d_e_mm, "Effective working distance d_e (mm)");
   lin_cmd->add_option("--out", lin.out, "Calibration file (OpenCV YAML)")->required();
   lin_cmd->add_option("--json", lin.json, "Also write a report here");
   AddSgbmOptions(lin_cmd, &lin.sgbm);
   twin::validation::CalibratePinholeArgs pin;
-  CLI::App* pin_cmd = calibrate->add_subcommand("pinhole", "OpenCV stereo calibration and rectification");
+  CLI::App* pin_cmd =
+      calibrate->add_subcommand("pinhole", "OpenCV stereo calibration and rectification");
   pin_cmd->add_option("--left", pin.left, "Left checkerboard images")->required();
   pin_cmd->add_option("--right", pin.right, "Right checkerboard images, same order")->required();
   pin_cmd->add_option("--board", pin.board, "COLSxROWS inner corners")->required();
@@ -104,18 +117,24 @@ int main(int argc, char** argv) {
 
   std::string experiment_name;
   twin::validation::ExperimentArgs experiment;
-  CLI::App* experiment_cmd = app.add_subcommand("experiment", "The paper's experiments on the twin");
-  experiment_cmd->add_option("name", experiment_name, "step-height, resolution or depth-map")->required();
+  CLI::App* experiment_cmd =
+      app.add_subcommand("experiment", "The paper's experiments on the twin");
+  experiment_cmd->add_option("name", experiment_name, "step-height, resolution or depth-map")
+      ->required();
   AddSceneOptions(experiment_cmd, &experiment.scene, false);
-  experiment_cmd->add_option("--out", experiment.out_dir, "Output folder (plots, tables, calibrations)")->required();
+  experiment_cmd
+      ->add_option("--out", experiment.out_dir, "Output folder (plots, tables, calibrations)")
+      ->required();
   experiment_cmd->add_option("--json", experiment.json, "Figures as JSON")->required();
   experiment_cmd->add_option("--captures", experiment.captures, "Noisy captures per step");
   AddSgbmOptions(experiment_cmd, &experiment.sgbm);
 
   twin::validation::BenchReconstructArgs bench_reconstruct;
-  CLI::App* bench_reconstruct_cmd = bench->add_subcommand("reconstruct", "Reconstruction fps vs bare SGBM");
+  CLI::App* bench_reconstruct_cmd =
+      bench->add_subcommand("reconstruct", "Reconstruction fps vs bare SGBM");
   AddSceneOptions(bench_reconstruct_cmd, &bench_reconstruct.scene, false);
-  bench_reconstruct_cmd->add_option("--json", bench_reconstruct.json, "Write the figures here")->required();
+  bench_reconstruct_cmd->add_option("--json", bench_reconstruct.json, "Write the figures here")
+      ->required();
   bench_reconstruct_cmd->add_option("--repeats", bench_reconstruct.repeats, "Timed repetitions");
 
   try {

@@ -28,8 +28,8 @@ namespace {
 std::pair<cv::Mat, cv::Mat> ReadPair(const fs::path& l, const fs::path& r) {
   cv::Mat left = ReadImageOrThrow(l), right = ReadImageOrThrow(r);
   if (left.size() != right.size()) {
-    throw InputError(fmt::format("'{}' is {}x{} but '{}' is {}x{}", l.string(), left.cols, left.rows, r.string(),
-                                 right.cols, right.rows));
+    throw InputError(fmt::format("'{}' is {}x{} but '{}' is {}x{}", l.string(), left.cols,
+                                 left.rows, r.string(), right.cols, right.rows));
   }
   return {left, right};
 }
@@ -37,7 +37,8 @@ std::pair<cv::Mat, cv::Mat> ReadPair(const fs::path& l, const fs::path& r) {
 void EnsureDir(const fs::path& d) {
   std::error_code ec;
   fs::create_directories(d, ec);
-  if (ec) throw InputError(fmt::format("cannot create output folder '{}': {}", d.string(), ec.message()));
+  if (ec)
+    throw InputError(fmt::format("cannot create output folder '{}': {}", d.string(), ec.message()));
 }
 
 }  // namespace
@@ -60,18 +61,20 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
   if (kind == "linear") {
     const pipeline::LinearModel m = pipeline::ReadLinearModel(a.calib);
     if (m.width_px != left.cols || m.height_px != left.rows) {
-      throw InputError(fmt::format("calibration '{}' is for {}x{} images, '{}' is {}x{}", a.calib.string(),
-                                   m.width_px, m.height_px, a.left.string(), left.cols, left.rows));
+      throw InputError(fmt::format("calibration '{}' is for {}x{} images, '{}' is {}x{}",
+                                   a.calib.string(), m.width_px, m.height_px, a.left.string(),
+                                   left.cols, left.rows));
     }
-    disparity = pipeline::ComputeDisparity(pipeline::ToGray8(left, a.left.string()),
-                                           pipeline::MakeRowAlignment(m).Apply(pipeline::ToGray8(right, a.right.string())),
-                                           a.sgbm);
+    disparity = pipeline::ComputeDisparity(
+        pipeline::ToGray8(left, a.left.string()),
+        pipeline::MakeRowAlignment(m).Apply(pipeline::ToGray8(right, a.right.string())), a.sgbm);
     cloud = pipeline::ReconstructCloud(m, disparity, left, a.compensate);
   } else {
     const pipeline::PinholeStereo s = pipeline::ReadPinholeStereo(a.calib);
     if (s.image_size != left.size()) {
-      throw InputError(fmt::format("calibration '{}' is for {}x{} images, '{}' is {}x{}", a.calib.string(),
-                                   s.image_size.width, s.image_size.height, a.left.string(), left.cols, left.rows));
+      throw InputError(fmt::format("calibration '{}' is for {}x{} images, '{}' is {}x{}",
+                                   a.calib.string(), s.image_size.width, s.image_size.height,
+                                   a.left.string(), left.cols, left.rows));
     }
     const pipeline::RectifyMaps maps = pipeline::MakeRectifyMaps(s);
     cv::Mat rl, rr;
@@ -85,7 +88,8 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
         const cv::Vec3f p = xyz.at<cv::Vec3f>(y, x);
         if (!std::isfinite(disparity.at<float>(y, x)) || !std::isfinite(p[2])) continue;
         cloud.points_mm.emplace_back(p[0], p[1], p[2]);
-        const cv::Vec3b c = rl.channels() == 3 ? rl.at<cv::Vec3b>(y, x) : cv::Vec3b::all(rl.at<uint8_t>(y, x));
+        const cv::Vec3b c =
+            rl.channels() == 3 ? rl.at<cv::Vec3b>(y, x) : cv::Vec3b::all(rl.at<uint8_t>(y, x));
         cloud.rgb.emplace_back(c[2], c[1], c[0]);
       }
     }
@@ -103,8 +107,9 @@ void RunCalibrateLinear(const CalibrateLinearArgs& a, const Log& log) {
   const pipeline::BoardSpec board = pipeline::ParseBoard(a.board, a.square_mm);
   if (a.board_left.empty()) throw InputError("--board-left needs at least one checkerboard image");
   if (a.step_left.size() != a.step_right.size() || a.step_left.size() != a.heights_mm.size()) {
-    throw InputError(fmt::format("--step-left, --step-right and --heights-mm must have equal lengths (got {}, {}, {})",
-                                 a.step_left.size(), a.step_right.size(), a.heights_mm.size()));
+    throw InputError(fmt::format(
+        "--step-left, --step-right and --heights-mm must have equal lengths (got {}, {}, {})",
+        a.step_left.size(), a.step_right.size(), a.heights_mm.size()));
   }
   if (a.step_left.size() < 2) throw InputError("the step-height sequence needs at least two steps");
   std::vector<cv::Mat> boards;
@@ -114,7 +119,9 @@ void RunCalibrateLinear(const CalibrateLinearArgs& a, const Log& log) {
     names.push_back(p.string());
   }
   const pipeline::PixelSize px = pipeline::EstimatePixelSize(boards, names, board);
-  if (!px.failed.empty()) log(fmt::format("no checkerboard found in: {} (going on with the rest)", fmt::join(px.failed, ", ")));
+  if (!px.failed.empty())
+    log(fmt::format("no checkerboard found in: {} (going on with the rest)",
+                    fmt::join(px.failed, ", ")));
   pipeline::LinearModel m;
   m.p_rho_x_mm_per_px = px.p_rho_x_mm_per_px;
   m.p_rho_y_mm_per_px = px.p_rho_y_mm_per_px;
@@ -128,7 +135,9 @@ void RunCalibrateLinear(const CalibrateLinearArgs& a, const Log& log) {
   const bool flat = !a.flat_left.empty() || !a.flat_right.empty();
   if (flat) {
     std::tie(flat_left, flat_right) = ReadPair(a.flat_left, a.flat_right);
-    if (flat_left.size() != size) throw InputError(fmt::format("'{}' differs in size from the board images", a.flat_left.string()));
+    if (flat_left.size() != size)
+      throw InputError(
+          fmt::format("'{}' differs in size from the board images", a.flat_left.string()));
     m.vertical_parallax = pipeline::FitVerticalParallax(flat_left, flat_right, a.parallax_degree);
   }
   const pipeline::RowAlignment align = pipeline::MakeRowAlignment(m);
@@ -136,40 +145,46 @@ void RunCalibrateLinear(const CalibrateLinearArgs& a, const Log& log) {
   for (size_t i = 0; i < a.step_left.size(); ++i) {
     const auto [l, r] = ReadPair(a.step_left[i], a.step_right[i]);
     if (l.size() != size) {
-      throw InputError(fmt::format("'{}' differs in size from the board images", a.step_left[i].string()));
+      throw InputError(
+          fmt::format("'{}' differs in size from the board images", a.step_left[i].string()));
     }
-    disparities.push_back(pipeline::MedianDisparity(pipeline::ComputeDisparity(l, align.Apply(r), a.sgbm),
-                                                    pipeline::CentralRoi(size)));
+    disparities.push_back(pipeline::MedianDisparity(
+        pipeline::ComputeDisparity(l, align.Apply(r), a.sgbm), pipeline::CentralRoi(size)));
   }
   const pipeline::DepthResponse resp = pipeline::FitDepthResponse(disparities, a.heights_mm);
   m.h_rho_px_per_mm = resp.h_rho_px_per_mm;
   if (flat) {
-    const cv::Mat z = pipeline::DepthMap(m, pipeline::ComputeDisparity(flat_left, align.Apply(flat_right), a.sgbm), false);
+    const cv::Mat z = pipeline::DepthMap(
+        m, pipeline::ComputeDisparity(flat_left, align.Apply(flat_right), a.sgbm), false);
     m.compensation = pipeline::FitCompensation(z, a.compensation_degree, m.cx_px, m.cy_px);
   }
   m.Check();
   pipeline::WriteLinearModel(a.out, m);
-  const nlohmann::json report = {{"P_rho_x_mm_per_px", m.p_rho_x_mm_per_px},
-                                 {"P_rho_y_mm_per_px", m.p_rho_y_mm_per_px},
-                                 {"principal_point_px", {m.cx_px, m.cy_px}},
-                                 {"principal_point_source", px.principal_point_source},
-                                 {"boards_used", px.used},
-                                 {"boards_failed", px.failed},
-                                 {"h_rho_px_per_mm", m.h_rho_px_per_mm},
-                                 {"step_fit", {{"r2", resp.fit.r2}, {"rmse_mm", resp.rmse_mm}, {"mae_mm", resp.mae_mm}}},
-                                 {"compensation_degree", m.compensation.degree}};
+  const nlohmann::json report = {
+      {"P_rho_x_mm_per_px", m.p_rho_x_mm_per_px},
+      {"P_rho_y_mm_per_px", m.p_rho_y_mm_per_px},
+      {"principal_point_px", {m.cx_px, m.cy_px}},
+      {"principal_point_source", px.principal_point_source},
+      {"boards_used", px.used},
+      {"boards_failed", px.failed},
+      {"h_rho_px_per_mm", m.h_rho_px_per_mm},
+      {"step_fit", {{"r2", resp.fit.r2}, {"rmse_mm", resp.rmse_mm}, {"mae_mm", resp.mae_mm}}},
+      {"compensation_degree", m.compensation.degree}};
   if (!a.json.empty()) io::WriteJsonAtomic(a.json, report);
-  log(fmt::format("linear model: P_rho = ({:.6f}, {:.6f}) mm/px, h_rho = {:.4f} px/mm (R^2 {:.6f}, RMSE {:.4f} mm, "
+  log(
+      fmt::format("linear model: P_rho = ({:.6f}, {:.6f}) mm/px, h_rho = {:.4f} px/mm (R^2 {:.6f}, "
+                  "RMSE {:.4f} mm, "
                   "MAE {:.4f} mm) -> {}",
-                  m.p_rho_x_mm_per_px, m.p_rho_y_mm_per_px, m.h_rho_px_per_mm, resp.fit.r2, resp.rmse_mm, resp.mae_mm,
-                  a.out.string()));
+                  m.p_rho_x_mm_per_px, m.p_rho_y_mm_per_px, m.h_rho_px_per_mm, resp.fit.r2,
+                  resp.rmse_mm, resp.mae_mm, a.out.string()));
 }
 
 void RunCalibratePinhole(const CalibratePinholeArgs& a, const Log& log) {
   if (a.out.empty()) throw InputError("--out is required");
   const pipeline::BoardSpec board = pipeline::ParseBoard(a.board, a.square_mm);
   if (a.left.size() != a.right.size()) {
-    throw InputError(fmt::format("{} left images but {} right images", a.left.size(), a.right.size()));
+    throw InputError(
+        fmt::format("{} left images but {} right images", a.left.size(), a.right.size()));
   }
   std::vector<cv::Mat> left, right;
   std::vector<std::string> names;
@@ -180,10 +195,13 @@ void RunCalibratePinhole(const CalibratePinholeArgs& a, const Log& log) {
     names.push_back(a.left[i].string() + " | " + a.right[i].string());
   }
   const pipeline::PinholeStereo s = pipeline::CalibratePinhole(left, right, names, board);
-  if (!s.failed.empty()) log(fmt::format("no checkerboard in both images of: {} (going on with the rest)", fmt::join(s.failed, ", ")));
+  if (!s.failed.empty())
+    log(fmt::format("no checkerboard in both images of: {} (going on with the rest)",
+                    fmt::join(s.failed, ", ")));
   pipeline::WritePinholeStereo(a.out, s);
-  log(fmt::format("pinhole model from {} pairs: stereo RMS {:.4f} px (left {:.4f}, right {:.4f}) -> {}", s.used.size(),
-                  s.rms, s.rms_left, s.rms_right, a.out.string()));
+  log(fmt::format(
+      "pinhole model from {} pairs: stereo RMS {:.4f} px (left {:.4f}, right {:.4f}) -> {}",
+      s.used.size(), s.rms, s.rms_left, s.rms_right, a.out.string()));
 }
 
 }  // namespace twin::validation

@@ -23,8 +23,9 @@ double TickStep(double range, int target) {
 
 }  // namespace
 
-void WritePlot(const std::filesystem::path& path, const std::string& title, const std::string& x_label,
-               const std::string& y_label, const std::vector<Series>& series) {
+void WritePlot(const std::filesystem::path& path, const std::string& title,
+               const std::string& x_label, const std::string& y_label,
+               const std::vector<Series>& series) {
   const int w = 960, h = 640, left = 90, right = 30, top = 50, bottom = 70;
   cv::Mat img(h, w, CV_8UC3, cv::Scalar(255, 255, 255));
   double x0 = 1e300, x1 = -1e300, y0 = 1e300, y1 = -1e300;

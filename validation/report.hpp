@@ -11,13 +11,14 @@ namespace twin::validation {
 struct Series {
   std::string label;
   std::vector<double> x, y;
-  cv::Scalar color;    // BGR
-  bool line = false;   // false: points
+  cv::Scalar color;   // BGR
+  bool line = false;  // false: points
 };
 
 // Axes with ticks, labelled, and a legend; written atomically.
-void WritePlot(const std::filesystem::path& path, const std::string& title, const std::string& x_label,
-               const std::string& y_label, const std::vector<Series>& series);
+void WritePlot(const std::filesystem::path& path, const std::string& title,
+               const std::string& x_label, const std::string& y_label,
+               const std::vector<Series>& series);
 
 // Rows of already-formatted cells under a header; written atomically.
 void WriteCsv(const std::filesystem::path& path, const std::vector<std::string>& header,

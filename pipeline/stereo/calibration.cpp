@@ -19,11 +19,14 @@
 namespace twin::pipeline {
 namespace {
 
+constexpr double kPrincipalPointStdPx = 3.0;
+
 std::vector<cv::Point3f> BoardPoints(const BoardSpec& b) {
   std::vector<cv::Point3f> pts;
   for (int j = 0; j < b.inner_corners.height; ++j) {
     for (int i = 0; i < b.inner_corners.width; ++i) {
-      pts.emplace_back(static_cast<float>(i * b.square_mm), static_cast<float>(j * b.square_mm), 0.0f);
+      pts.emplace_back(static_cast<float>(i * b.square_mm), static_cast<float>(j * b.square_mm),
+                       0.0f);
     }
   }
   return pts;
@@ -39,7 +42,8 @@ void ShiftZeroDisparityTo(const cv::Vec3d& p_left, PinholeStereo* s) {
   const cv::Vec3d p_rect(cv::Mat(s->R1 * cv::Mat(p_left)));
   if (p_rect[2] <= 0) return;
   const double f = s->P1.at<double>(0, 0);
-  const double tx = s->P2.at<double>(0, 3) / s->P2.at<double>(0, 0);  // baseline, signed, rectified frame
+  const double tx =
+      s->P2.at<double>(0, 3) / s->P2.at<double>(0, 0);  // baseline, signed, rectified frame
   const double d0 = (s->P1.at<double>(0, 2) - s->P2.at<double>(0, 2)) - f * tx / p_rect[2];
   s->P2.at<double>(0, 2) += d0;
   s->Q.at<double>(3, 3) = (s->P1.at<double>(0, 2) - s->P2.at<double>(0, 2)) / tx;
@@ -51,7 +55,8 @@ BoardSpec ParseBoard(const std::string& text, double square_mm) {
   static const std::regex re(R"((\d+)[xX](\d+))");
   std::smatch m;
   if (!std::regex_match(text, m, re)) {
-    throw InputError(fmt::format("--board '{}': expected COLSxROWS of inner corners, e.g. 9x6", text));
+    throw InputError(
+        fmt::format("--board '{}': expected COLSxROWS of inner corners, e.g. 9x6", text));
   }
   BoardSpec b{{std::stoi(m[1]), std::stoi(m[2])}, square_mm};
   if (b.inner_corners.width < 2 || b.inner_corners.height < 2) {
@@ -82,7 +87,8 @@ bool DetectCorners(const cv::Mat& image, cv::Size inner, std::vector<cv::Point2f
 }
 
 LineFit FitLine(const std::vector<double>& x, const std::vector<double>& y) {
-  if (x.size() != y.size() || x.size() < 2) throw InputError("a line fit needs at least two points");
+  if (x.size() != y.size() || x.size() < 2)
+    throw InputError("a line fit needs at least two points");
   const double n = static_cast<double>(x.size());
   const double mx = std::accumulate(x.begin(), x.end(), 0.0) / n;
   const double my = std::accumulate(y.begin(), y.end(), 0.0) / n;
@@ -109,8 +115,8 @@ LineFit FitLine(const std::vector<double>& x, const std::vector<double>& y) {
   return f;
 }
 
-PixelSize EstimatePixelSize(const std::vector<cv::Mat>& images, const std::vector<std::string>& names,
-                            const BoardSpec& board) {
+PixelSize EstimatePixelSize(const std::vector<cv::Mat>& images,
+                            const std::vector<std::string>& names, const BoardSpec& board) {
   PixelSize out;
   std::vector<std::vector<cv::Point2f>> image_points;
   std::vector<std::vector<cv::Point3f>> object_points;
@@ -119,8 +125,8 @@ PixelSize EstimatePixelSize(const std::vector<cv::Mat>& images, const std::vecto
   cv::Size size;
   for (size_t k = 0; k < images.size(); ++k) {
     if (k > 0 && images[k].size() != size) {
-      throw InputError(fmt::format("'{}' is {}x{}, unlike the first board image ({}x{})", names[k], images[k].cols,
-                                   images[k].rows, size.width, size.height));
+      throw InputError(fmt::format("'{}' is {}x{}, unlike the first board image ({}x{})", names[k],
+                                   images[k].cols, images[k].rows, size.width, size.height));
     }
     size = images[k].size();
     std::vector<cv::Point2f> corners;
@@ -149,8 +155,9 @@ PixelSize EstimatePixelSize(const std::vector<cv::Mat>& images, const std::vecto
     object_points.push_back(pts);
   }
   if (out.used.empty()) {
-    throw InputError(fmt::format("no checkerboard of {}x{} inner corners found in: {}", board.inner_corners.width,
-                                 board.inner_corners.height, fmt::join(names, ", ")));
+    throw InputError(fmt::format("no checkerboard of {}x{} inner corners found in: {}",
+                                 board.inner_corners.width, board.inner_corners.height,
+                                 fmt::join(names, ", ")));
   }
   out.p_rho_x_mm_per_px = sum_x / out.used.size();
   out.p_rho_y_mm_per_px = sum_y / out.used.size();
@@ -158,12 +165,16 @@ PixelSize EstimatePixelSize(const std::vector<cv::Mat>& images, const std::vecto
   out.cy_px = (size.height - 1) / 2.0;
   out.principal_point_source = "image centre";
   if (out.used.size() >= 3) {
-    cv::Mat k, d;
+    cv::Mat k, d, std_intrinsics, std_extrinsics, per_view;
     std::vector<cv::Mat> rv, tv;
-    const double rms = cv::calibrateCamera(object_points, image_points, size, k, d, rv, tv);
+    const double rms =
+        cv::calibrateCamera(object_points, image_points, size, k, d, rv, tv, std_intrinsics,
+                            std_extrinsics, per_view, cv::CALIB_FIX_K3);
     const double cx = k.at<double>(0, 2), cy = k.at<double>(1, 2);
-    // Near-orthographic optics pin the principal point down poorly: keep it only if sane.
-    if (std::isfinite(rms) && cx > 0 && cx < size.width && cy > 0 && cy < size.height) {
+    // Near-orthographic optics and boards facing the camera pin the principal point down poorly:
+    // keep calibrateCamera's only when its standard deviation is small.
+    const double sx = std_intrinsics.at<double>(2), sy = std_intrinsics.at<double>(3);
+    if (std::isfinite(rms) && sx < kPrincipalPointStdPx && sy < kPrincipalPointStdPx) {
       out.cx_px = cx;
       out.cy_px = cy;
       out.principal_point_source = "calibrateCamera";
@@ -189,9 +200,11 @@ double MedianDisparity(const cv::Mat& disparity, const cv::Rect& roi) {
 
 cv::Rect CentralRoi(cv::Size s) { return {s.width / 4, s.height / 4, s.width / 2, s.height / 2}; }
 
-DepthResponse FitDepthResponse(const std::vector<double>& disparities, const std::vector<double>& heights) {
+DepthResponse FitDepthResponse(const std::vector<double>& disparities,
+                               const std::vector<double>& heights) {
   if (disparities.size() != heights.size()) {
-    throw InputError(fmt::format("{} step images but {} stage heights", disparities.size(), heights.size()));
+    throw InputError(
+        fmt::format("{} step images but {} stage heights", disparities.size(), heights.size()));
   }
   for (size_t i = 0; i < disparities.size(); ++i) {
     if (!std::isfinite(disparities[i])) {
@@ -219,7 +232,8 @@ CompensationMap FitCompensation(const cv::Mat& z, int degree, double cx, double 
   c.cx_px = cx;
   c.cy_px = cy;
   c.scale_px = std::max(z.cols, z.rows) / 2.0;
-  if (degree < 2) throw InputError(fmt::format("--compensation-degree must be >= 2, got {}", degree));
+  if (degree < 2)
+    throw InputError(fmt::format("--compensation-degree must be >= 2, got {}", degree));
   const int terms = CompensationMap::TermCount(degree);
   std::vector<Eigen::Vector3d> samples;  // (u, v, z)
   for (int y = 0; y < z.rows; y += 4) {
@@ -229,8 +243,9 @@ CompensationMap FitCompensation(const cv::Mat& z, int degree, double cx, double 
     }
   }
   if (static_cast<int>(samples.size()) < 4 * terms) {
-    throw InputError(fmt::format("the flat board gives {} valid samples, too few for a degree-{} map",
-                                 samples.size(), degree));
+    throw InputError(
+        fmt::format("the flat board gives {} valid samples, too few for a degree-{} map",
+                    samples.size(), degree));
   }
   // Plane first (the board's tilt is unknown), then the polynomial of the residual. Two steps
   // equal one fit of the polynomial with the plane removed, which keeps r free of tilt.
@@ -270,17 +285,20 @@ std::vector<double> FitPolynomial(const std::vector<Eigen::Vector3d>& samples, i
 }  // namespace
 
 CompensationMap FitVerticalParallax(const cv::Mat& left, const cv::Mat& right, int degree) {
-  if (left.size() != right.size()) throw InputError("vertical parallax: left and right images differ in size");
+  if (left.size() != right.size())
+    throw InputError("vertical parallax: left and right images differ in size");
   const cv::Mat l = ToGray8(left, "left image"), r = ToGray8(right, "right image");
   std::vector<cv::Point2f> pts, next;
   const int step = 16, margin = 24;
   for (int y = margin; y < l.rows - margin; y += step) {
-    for (int x = margin; x < l.cols - margin; x += step) pts.emplace_back(static_cast<float>(x), static_cast<float>(y));
+    for (int x = margin; x < l.cols - margin; x += step)
+      pts.emplace_back(static_cast<float>(x), static_cast<float>(y));
   }
   std::vector<uint8_t> status;
   std::vector<float> err;
-  cv::calcOpticalFlowPyrLK(l, r, pts, next, status, err, cv::Size(21, 21), 3,
-                           cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 50, 1e-3));
+  cv::calcOpticalFlowPyrLK(
+      l, r, pts, next, status, err, cv::Size(21, 21), 3,
+      cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 50, 1e-3));
   CompensationMap c;
   c.degree = degree;
   c.cx_px = (l.cols - 1) / 2.0;
@@ -288,13 +306,15 @@ CompensationMap FitVerticalParallax(const cv::Mat& left, const cv::Mat& right, i
   c.scale_px = std::max(l.cols, l.rows) / 2.0;
   std::vector<Eigen::Vector3d> samples;
   for (size_t i = 0; i < pts.size(); ++i) {
-    if (!status[i] || next[i].x < 0 || next[i].x >= l.cols || next[i].y < 0 || next[i].y >= l.rows) continue;
-    samples.emplace_back((next[i].x - c.cx_px) / c.scale_px, (pts[i].y - c.cy_px) / c.scale_px, next[i].y - pts[i].y);
+    if (!status[i] || next[i].x < 0 || next[i].x >= l.cols || next[i].y < 0 || next[i].y >= l.rows)
+      continue;
+    samples.emplace_back((next[i].x - c.cx_px) / c.scale_px, (pts[i].y - c.cy_px) / c.scale_px,
+                         next[i].y - pts[i].y);
   }
   const int terms = CompensationMap::TermCount(degree);
   if (static_cast<int>(samples.size()) < 4 * terms) {
-    throw InputError(fmt::format("vertical parallax: only {} points tracked, too few for degree {}", samples.size(),
-                                 degree));
+    throw InputError(fmt::format("vertical parallax: only {} points tracked, too few for degree {}",
+                                 samples.size(), degree));
   }
   for (int pass = 0; pass < 2; ++pass) {
     c.coeffs = FitPolynomial(samples, degree);
@@ -307,7 +327,8 @@ CompensationMap FitVerticalParallax(const cv::Mat& left, const cv::Mat& right, i
     const double sigma = std::sqrt(s2 / samples.size());
     std::vector<Eigen::Vector3d> kept;
     for (const auto& s : samples) {
-      if (std::abs(s.z() - c.At(s.x() * c.scale_px + c.cx_px, s.y() * c.scale_px + c.cy_px)) <= 3 * sigma) {
+      if (std::abs(s.z() - c.At(s.x() * c.scale_px + c.cx_px, s.y() * c.scale_px + c.cy_px)) <=
+          3 * sigma) {
         kept.push_back(s);
       }
     }
@@ -327,12 +348,13 @@ PinholeStereo CalibratePinhole(const std::vector<cv::Mat>& left, const std::vect
   const std::vector<cv::Point3f> pts = BoardPoints(board);
   for (size_t k = 0; k < left.size(); ++k) {
     if (left[k].size() != right[k].size() || (k > 0 && left[k].size() != s.image_size)) {
-      throw InputError(fmt::format("pair '{}': image sizes differ ({}x{} and {}x{})", names[k], left[k].cols,
-                                   left[k].rows, right[k].cols, right[k].rows));
+      throw InputError(fmt::format("pair '{}': image sizes differ ({}x{} and {}x{})", names[k],
+                                   left[k].cols, left[k].rows, right[k].cols, right[k].rows));
     }
     s.image_size = left[k].size();
     std::vector<cv::Point2f> cl, cr;
-    if (!DetectCorners(left[k], board.inner_corners, &cl) || !DetectCorners(right[k], board.inner_corners, &cr)) {
+    if (!DetectCorners(left[k], board.inner_corners, &cl) ||
+        !DetectCorners(right[k], board.inner_corners, &cr)) {
       s.failed.push_back(names[k]);
       continue;
     }
@@ -342,33 +364,39 @@ PinholeStereo CalibratePinhole(const std::vector<cv::Mat>& left, const std::vect
     s.used.push_back(names[k]);
   }
   if (s.used.size() < 3) {
-    throw InputError(fmt::format("the board was found in both images of only {} pairs (need 3); failed: {}",
-                                 s.used.size(), fmt::join(s.failed, ", ")));
+    throw InputError(
+        fmt::format("the board was found in both images of only {} pairs (need 3); failed: {}",
+                    s.used.size(), fmt::join(s.failed, ", ")));
   }
   std::vector<cv::Mat> rv, tv, rv_right, tv_right;
-  // k3 fixed at 0, the usual choice for ordinary lenses: it mostly fits noise and extrapolates badly.
+  // k3 fixed at 0, the usual choice for ordinary lenses: it mostly fits noise and extrapolates
+  // badly.
   s.rms_left = cv::calibrateCamera(obj, pl, s.image_size, s.K1, s.D1, rv, tv, cv::CALIB_FIX_K3);
   cv::Vec3d centroid(0, 0, 0);  // of every board corner, left camera frame
   for (size_t v = 0; v < rv.size(); ++v) {
     cv::Matx33d r;
     cv::Rodrigues(rv[v], r);
     const cv::Vec3d t(tv[v]);
-    for (const cv::Point3f& p : pts) centroid += (r * cv::Vec3d(p.x, p.y, p.z) + t) / double(rv.size() * pts.size());
+    for (const cv::Point3f& p : pts)
+      centroid += (r * cv::Vec3d(p.x, p.y, p.z) + t) / double(rv.size() * pts.size());
   }
-  s.rms_right = cv::calibrateCamera(obj, pr, s.image_size, s.K2, s.D2, rv_right, tv_right, cv::CALIB_FIX_K3);
+  s.rms_right =
+      cv::calibrateCamera(obj, pr, s.image_size, s.K2, s.D2, rv_right, tv_right, cv::CALIB_FIX_K3);
   cv::Mat e, f;
   s.rms = cv::stereoCalibrate(obj, pl, pr, s.K1, s.D1, s.K2, s.D2, s.image_size, s.R, s.T, e, f,
                               cv::CALIB_FIX_INTRINSIC);
   // No CALIB_ZERO_DISPARITY: turning a 7 degree toe-in parallel moves each view by f tan(7 deg),
   // about 800 px here, so each view needs its own principal point to stay in the frame.
-  cv::stereoRectify(s.K1, s.D1, s.K2, s.D2, s.image_size, s.R, s.T, s.R1, s.R2, s.P1, s.P2, s.Q, 0, 0);
+  cv::stereoRectify(s.K1, s.D1, s.K2, s.D2, s.image_size, s.R, s.T, s.R1, s.R2, s.P1, s.P2, s.Q, 0,
+                    0);
   ShiftZeroDisparityTo(centroid, &s);
   return s;
 }
 
 void WritePinholeStereo(const std::filesystem::path& path, const PinholeStereo& s) {
   cv::FileStorage fs(".yaml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY);
-  fs << "model" << "pinhole";
+  fs << "model"
+     << "pinhole";
   fs << "image_width" << s.image_size.width << "image_height" << s.image_size.height;
   fs << "K1" << s.K1 << "D1" << s.D1 << "K2" << s.K2 << "D2" << s.D2 << "R" << s.R << "T" << s.T;
   fs << "R1" << s.R1 << "R2" << s.R2 << "P1" << s.P1 << "P2" << s.P2 << "Q" << s.Q;
@@ -386,7 +414,8 @@ cv::FileStorage OpenCalibration(const std::filesystem::path& path) {
   } catch (const cv::Exception& e) {
     throw InputError(fmt::format("calibration file '{}' is not OpenCV YAML", path.string()));
   }
-  if (!fs.isOpened()) throw InputError(fmt::format("calibration file '{}' cannot be parsed", path.string()));
+  if (!fs.isOpened())
+    throw InputError(fmt::format("calibration file '{}' cannot be parsed", path.string()));
   return fs;
 }
 
@@ -400,9 +429,11 @@ PinholeStereo ReadPinholeStereo(const std::filesystem::path& path) {
     try {
       fs[key] >> m;
     } catch (const cv::Exception&) {
-      throw InputError(fmt::format("calibration file '{}': field '{}' is not a matrix", path.string(), key));
+      throw InputError(
+          fmt::format("calibration file '{}': field '{}' is not a matrix", path.string(), key));
     }
-    if (m.empty()) throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), key));
+    if (m.empty())
+      throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), key));
     return m;
   };
   s.K1 = mat("K1");
@@ -417,7 +448,8 @@ PinholeStereo ReadPinholeStereo(const std::filesystem::path& path) {
   s.P2 = mat("P2");
   s.Q = mat("Q");
   if (fs["image_width"].empty() || fs["image_height"].empty()) {
-    throw InputError(fmt::format("calibration file '{}' has no field 'image_width'/'image_height'", path.string()));
+    throw InputError(fmt::format("calibration file '{}' has no field 'image_width'/'image_height'",
+                                 path.string()));
   }
   fs["image_width"] >> s.image_size.width;
   fs["image_height"] >> s.image_size.height;
@@ -439,7 +471,8 @@ std::string CalibrationKind(const std::filesystem::path& path) {
   if (model == "linear") return model;
   // Files from other tools with OpenCV's stereo names count as pinhole.
   if (model == "pinhole" || (!fs["Q"].empty() && !fs["P1"].empty())) return "pinhole";
-  throw InputError(fmt::format("calibration file '{}' holds neither a linear nor a pinhole model", path.string()));
+  throw InputError(fmt::format("calibration file '{}' holds neither a linear nor a pinhole model",
+                               path.string()));
 }
 
 }  // namespace twin::pipeline

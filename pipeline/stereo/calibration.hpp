@@ -24,8 +24,8 @@ bool DetectCorners(const cv::Mat& image, cv::Size inner_corners, std::vector<cv:
 
 struct LineFit {
   double slope = 0, intercept = 0;
-  double r2 = 0;               // coefficient of determination
-  double rmse = 0, mae = 0;    // of y about the line
+  double r2 = 0;             // coefficient of determination
+  double rmse = 0, mae = 0;  // of y about the line
   size_t n = 0;
 };
 // Least squares y = slope x + intercept. Throws InputError for fewer than two distinct x.
@@ -34,15 +34,16 @@ LineFit FitLine(const std::vector<double>& x, const std::vector<double>& y);
 struct PixelSize {
   double p_rho_x_mm_per_px = 0, p_rho_y_mm_per_px = 0;
   double cx_px = 0, cy_px = 0;
-  std::string principal_point_source;  // "calibrateCamera" or "image centre"
+  std::string principal_point_source;     // "calibrateCamera" or "image centre"
   std::vector<std::string> used, failed;  // image names
 };
 // P_rho from boards seen in the left images: per image, the affine map board (mm) -> pixel is
 // fitted to the corners, and mm per pixel along each image axis is |A^-1 e_x|, |A^-1 e_y|;
-// averaged. The principal point is calibrateCamera's when at least three boards are found,
-// else the image centre. Throws InputError if no board is found at all.
-PixelSize EstimatePixelSize(const std::vector<cv::Mat>& images, const std::vector<std::string>& names,
-                            const BoardSpec& board);
+// averaged. The principal point is calibrateCamera's when at least three boards are found and
+// its standard deviation is under 3 px, else the image centre. Throws InputError if no board is
+// found at all.
+PixelSize EstimatePixelSize(const std::vector<cv::Mat>& images,
+                            const std::vector<std::string>& names, const BoardSpec& board);
 
 // Median of the finite disparities inside `roi` (NaN if none).
 double MedianDisparity(const cv::Mat& disparity, const cv::Rect& roi);
@@ -50,12 +51,13 @@ double MedianDisparity(const cv::Mat& disparity, const cv::Rect& roi);
 cv::Rect CentralRoi(cv::Size size);
 
 struct DepthResponse {
-  double h_rho_px_per_mm = 0;  // disparity per mm of depth (= minus the slope per mm of height)
-  LineFit fit;                 // disparity against stage height (px per mm)
+  double h_rho_px_per_mm = 0;      // disparity per mm of depth (= minus the slope per mm of height)
+  LineFit fit;                     // disparity against stage height (px per mm)
   double rmse_mm = 0, mae_mm = 0;  // heights predicted from disparity vs the stage heights
 };
 // h_rho from disparities measured at known stage heights (towards the camera, mm).
-DepthResponse FitDepthResponse(const std::vector<double>& disparities_px, const std::vector<double>& heights_mm);
+DepthResponse FitDepthResponse(const std::vector<double>& disparities_px,
+                               const std::vector<double>& heights_mm);
 
 // The distortion-compensation map from a flat board's uncompensated lm depth map: the residual
 // about the best plane, fitted by a polynomial of `degree` (every 4th pixel, least squares).

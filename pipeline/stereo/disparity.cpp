@@ -23,7 +23,8 @@ int SgbmMode(const std::string& mode) {
 
 void SgbmOptions::Check() const {
   if (num_disparities <= 0 || num_disparities % 16 != 0) {
-    throw InputError(fmt::format("--num-disparities must be a positive multiple of 16, got {}", num_disparities));
+    throw InputError(fmt::format("--num-disparities must be a positive multiple of 16, got {}",
+                                 num_disparities));
   }
   if (block_size < 1 || block_size % 2 == 0 || block_size > 51) {
     throw InputError(fmt::format("--block-size must be odd and in [1, 51], got {}", block_size));
@@ -34,12 +35,13 @@ void SgbmOptions::Check() const {
   if (uniqueness_ratio < 0 || uniqueness_ratio > 100) {
     throw InputError(fmt::format("--uniqueness must be in [0, 100], got {}", uniqueness_ratio));
   }
-  if (speckle_window < 0 || speckle_range < 0) throw InputError("speckle window and range must be >= 0");
+  if (speckle_window < 0 || speckle_range < 0)
+    throw InputError("speckle window and range must be >= 0");
   SgbmMode(mode);
   if (refine && (refine_window < 3 || refine_window % 2 == 0 || refine_iterations < 1)) {
     throw InputError(
-        fmt::format("refinement needs an odd window >= 3 and >= 1 iteration, got {} and {}", refine_window,
-                    refine_iterations));
+        fmt::format("refinement needs an odd window >= 3 and >= 1 iteration, got {} and {}",
+                    refine_window, refine_iterations));
   }
 }
 
@@ -56,21 +58,23 @@ cv::Mat ToGray8(const cv::Mat& image, const std::string& name) {
       cv::cvtColor(image, gray, cv::COLOR_BGRA2GRAY);
       return gray;
     default:
-      throw InputError(fmt::format("{}: expected 1, 3 or 4 channels, got {}", name, image.channels()));
+      throw InputError(
+          fmt::format("{}: expected 1, 3 or 4 channels, got {}", name, image.channels()));
   }
 }
 
 cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOptions& o) {
   o.Check();
   if (left.size() != right.size()) {
-    throw InputError(fmt::format("left and right images differ in size: {}x{} vs {}x{}", left.cols, left.rows,
-                                 right.cols, right.rows));
+    throw InputError(fmt::format("left and right images differ in size: {}x{} vs {}x{}", left.cols,
+                                 left.rows, right.cols, right.rows));
   }
   const cv::Mat l = ToGray8(left, "left image"), r = ToGray8(right, "right image");
   const int area = o.block_size * o.block_size;
-  auto sgbm = cv::StereoSGBM::create(o.min_disparity, o.num_disparities, o.block_size, o.p1 ? o.p1 : 8 * area,
-                                     o.p2 ? o.p2 : 32 * area, o.disp12_max_diff, 0, o.uniqueness_ratio,
-                                     o.speckle_window, o.speckle_range, SgbmMode(o.mode));
+  auto sgbm = cv::StereoSGBM::create(o.min_disparity, o.num_disparities, o.block_size,
+                                     o.p1 ? o.p1 : 8 * area, o.p2 ? o.p2 : 32 * area,
+                                     o.disp12_max_diff, 0, o.uniqueness_ratio, o.speckle_window,
+                                     o.speckle_range, SgbmMode(o.mode));
   cv::Mat fixed;
   sgbm->compute(l, r, fixed);  // CV_16S, 1/16 px; invalid = (min_disparity - 1) * 16
   cv::Mat disparity(fixed.size(), CV_32F);
@@ -87,8 +91,8 @@ cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOp
   return disparity;
 }
 
-void RefineDisparity(const cv::Mat& left_gray, const cv::Mat& right_gray, int window, int iterations,
-                     cv::Mat* disparity) {
+void RefineDisparity(const cv::Mat& left_gray, const cv::Mat& right_gray, int window,
+                     int iterations, cv::Mat* disparity) {
   // Each window pixel i is warped by its own disparity d_i (so one remap serves all windows) and
   // its residual moved to the centre's disparity d by the first-order term:
   //   e_i(d) = e_i(d_i) + (d - d_i) g_i,  e = left - right(x - d),  g = d right / dx.
@@ -101,7 +105,8 @@ void RefineDisparity(const cv::Mat& left_gray, const cv::Mat& right_gray, int wi
   cv::Sobel(rf, grad, CV_32F, 1, 0, 3, 1.0 / 8);  // d right / dx, per pixel
   const cv::Size size = lf.size();
   cv::Mat map_x(size, CV_32F), map_y(size, CV_32F);
-  cv::Mat warped, gwarped, eg(size, CV_32F), gg(size, CV_32F), dgg(size, CV_32F), sum_eg, sum_gg, sum_dgg;
+  cv::Mat warped, gwarped, eg(size, CV_32F), gg(size, CV_32F), dgg(size, CV_32F), sum_eg, sum_gg,
+      sum_dgg;
   cv::Mat& d = *disparity;
   const cv::Size box(window, window);
   for (int it = 0; it < iterations; ++it) {

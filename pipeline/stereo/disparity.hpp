@@ -37,7 +37,7 @@ cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOp
 
 // Refines `disparity` in place so that left(x) ~ right(x - d): per pixel, Gauss-Newton steps on
 // the windowed squared difference, the window's pixels each warped by its own disparity.
-void RefineDisparity(const cv::Mat& left_gray, const cv::Mat& right_gray, int window, int iterations,
-                     cv::Mat* disparity);
+void RefineDisparity(const cv::Mat& left_gray, const cv::Mat& right_gray, int window,
+                     int iterations, cv::Mat* disparity);
 
 }  // namespace twin::pipeline

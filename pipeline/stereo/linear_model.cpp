@@ -28,16 +28,20 @@ double CompensationMap::At(double x_px, double y_px) const {
 }
 
 void LinearModel::Check() const {
-  for (const auto& [name, v] : {std::pair{"P_rho_x", p_rho_x_mm_per_px}, std::pair{"P_rho_y", p_rho_y_mm_per_px},
-                                std::pair{"h_rho", h_rho_px_per_mm}}) {
-    if (!std::isfinite(v) || v == 0) throw InputError(fmt::format("linear model: {} is {}", name, v));
+  for (const auto& [name, v] :
+       {std::pair{"P_rho_x", p_rho_x_mm_per_px}, std::pair{"P_rho_y", p_rho_y_mm_per_px},
+        std::pair{"h_rho", h_rho_px_per_mm}}) {
+    if (!std::isfinite(v) || v == 0)
+      throw InputError(fmt::format("linear model: {} is {}", name, v));
   }
-  if (!compensation.empty() &&
-      static_cast<int>(compensation.coeffs.size()) != CompensationMap::TermCount(compensation.degree)) {
-    throw InputError("linear model: compensation has the wrong number of coefficients for its degree");
+  if (!compensation.empty() && static_cast<int>(compensation.coeffs.size()) !=
+                                   CompensationMap::TermCount(compensation.degree)) {
+    throw InputError(
+        "linear model: compensation has the wrong number of coefficients for its degree");
   }
   if (compensation.degree < 0 || compensation.degree > 14) {
-    throw InputError(fmt::format("linear model: compensation degree {} is not in [0, 14]", compensation.degree));
+    throw InputError(
+        fmt::format("linear model: compensation degree {} is not in [0, 14]", compensation.degree));
   }
 }
 
@@ -64,8 +68,8 @@ RowAlignment MakeRowAlignment(const LinearModel& m) {
 cv::Mat RowAlignment::Apply(const cv::Mat& right) const {
   if (empty()) return right;
   if (right.size() != map_x.size()) {
-    throw InputError(fmt::format("right image is {}x{} but the calibration is for {}x{}", right.cols, right.rows,
-                                 map_x.cols, map_x.rows));
+    throw InputError(fmt::format("right image is {}x{} but the calibration is for {}x{}",
+                                 right.cols, right.rows, map_x.cols, map_x.rows));
   }
   cv::Mat out;
   cv::remap(right, out, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
@@ -76,7 +80,8 @@ namespace {
 
 void WriteMap(cv::FileStorage& fs, const char* name, const CompensationMap& c) {
   fs << name << "{";
-  fs << "degree" << c.degree << "cx_px" << c.cx_px << "cy_px" << c.cy_px << "scale_px" << c.scale_px;
+  fs << "degree" << c.degree << "cx_px" << c.cx_px << "cy_px" << c.cy_px << "scale_px"
+     << c.scale_px;
   fs << "coeffs" << c.coeffs;
   fs << "}";
 }
@@ -85,7 +90,8 @@ void WriteMap(cv::FileStorage& fs, const char* name, const CompensationMap& c) {
 
 void WriteLinearModel(const std::filesystem::path& path, const LinearModel& m) {
   cv::FileStorage fs(".yaml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY);
-  fs << "model" << "linear";
+  fs << "model"
+     << "linear";
   fs << "P_rho_x_mm_per_px" << m.p_rho_x_mm_per_px << "P_rho_y_mm_per_px" << m.p_rho_y_mm_per_px;
   fs << "cx_px" << m.cx_px << "cy_px" << m.cy_px;
   fs << "h_rho_px_per_mm" << m.h_rho_px_per_mm << "d_e_mm" << m.d_e_mm;
@@ -100,12 +106,14 @@ namespace {
 template <typename T>
 T Field(const cv::FileNode& node, const char* key, const std::filesystem::path& path) {
   const cv::FileNode n = node[key];
-  if (n.empty()) throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), key));
+  if (n.empty())
+    throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), key));
   T v;
   try {
     n >> v;
   } catch (const cv::Exception&) {
-    throw InputError(fmt::format("calibration file '{}': field '{}' has the wrong type", path.string(), key));
+    throw InputError(
+        fmt::format("calibration file '{}': field '{}' has the wrong type", path.string(), key));
   }
   return v;
 }
@@ -118,9 +126,11 @@ LinearModel ReadLinearModel(const std::filesystem::path& path) {
   try {
     fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY);
   } catch (const cv::Exception& e) {
-    throw InputError(fmt::format("calibration file '{}' is not OpenCV YAML: {}", path.string(), e.what()));
+    throw InputError(
+        fmt::format("calibration file '{}' is not OpenCV YAML: {}", path.string(), e.what()));
   }
-  if (!fs.isOpened()) throw InputError(fmt::format("calibration file '{}' cannot be parsed", path.string()));
+  if (!fs.isOpened())
+    throw InputError(fmt::format("calibration file '{}' cannot be parsed", path.string()));
   const cv::FileNode root = fs.root();
   if (Field<std::string>(root, "model", path) != "linear") {
     throw InputError(fmt::format("calibration file '{}' is not a linear model", path.string()));
@@ -134,9 +144,11 @@ LinearModel ReadLinearModel(const std::filesystem::path& path) {
   m.d_e_mm = Field<double>(root, "d_e_mm", path);
   m.width_px = Field<int>(root, "width_px", path);
   m.height_px = Field<int>(root, "height_px", path);
-  for (auto [name, map] : {std::pair{"compensation", &m.compensation}, std::pair{"vertical_parallax", &m.vertical_parallax}}) {
+  for (auto [name, map] : {std::pair{"compensation", &m.compensation},
+                           std::pair{"vertical_parallax", &m.vertical_parallax}}) {
     const cv::FileNode c = root[name];
-    if (c.empty()) throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), name));
+    if (c.empty())
+      throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), name));
     map->degree = Field<int>(c, "degree", path);
     map->cx_px = Field<double>(c, "cx_px", path);
     map->cy_px = Field<double>(c, "cy_px", path);
@@ -200,8 +212,8 @@ cv::Mat DepthMap(const LinearModel& m, const cv::Mat& disparity, bool compensate
   return z;
 }
 
-io::ColoredCloud ReconstructCloud(const LinearModel& m, const cv::Mat& disparity, const cv::Mat& left_bgr,
-                                  bool compensate) {
+io::ColoredCloud ReconstructCloud(const LinearModel& m, const cv::Mat& disparity,
+                                  const cv::Mat& left_bgr, bool compensate) {
   const cv::Mat z = DepthMap(m, disparity, compensate);
   // Rows are filled in parallel at offsets from a prefix sum of their valid counts.
   std::vector<size_t> offset(z.rows + 1, 0);

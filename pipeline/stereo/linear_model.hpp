@@ -69,7 +69,7 @@ RowAlignment MakeRowAlignment(const LinearModel& m);
 cv::Mat DepthMap(const LinearModel& m, const cv::Mat& disparity, bool compensate);
 
 // The coloured cloud of every valid pixel in the lm frame; `left_bgr` gives the colours.
-io::ColoredCloud ReconstructCloud(const LinearModel& m, const cv::Mat& disparity, const cv::Mat& left_bgr,
-                                  bool compensate);
+io::ColoredCloud ReconstructCloud(const LinearModel& m, const cv::Mat& disparity,
+                                  const cv::Mat& left_bgr, bool compensate);
 
 }  // namespace twin::pipeline
