@@ -9,27 +9,11 @@
 #include "sim/renderer.hpp"
 #include "sim/scene.hpp"
 #include "validation/commands.hpp"
+#include "validation/stats.hpp"
 
 namespace twin::validation {
 
 sim::Scene LoadSceneArgs(const SceneArgs& a);
-
-namespace {
-
-double Median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
-template <typename F>
-double Seconds(F&& f) {
-  const auto t0 = std::chrono::steady_clock::now();
-  f();
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
-}  // namespace
 
 void RunBenchRender(const BenchRenderArgs& args, const Log& log) {
   if (args.repeats < 1)

@@ -20,6 +20,7 @@
 #include "sim/renderer.hpp"
 #include "sim/scene.hpp"
 #include "validation/report.hpp"
+#include "validation/stats.hpp"
 
 namespace twin::validation {
 
@@ -200,13 +201,6 @@ cv::Vec3d PinholePoint(const pipeline::PinholeStereo& s, const cv::Mat& disparit
   const cv::Matx44d q(s.Q);
   const cv::Vec4d h = q * cv::Vec4d(x, y, d, 1);
   return {h[0] / h[3], h[1] / h[3], h[2] / h[3]};
-}
-
-double Percentile(std::vector<double> v, double p) {
-  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
-  const size_t k = std::min(v.size() - 1, static_cast<size_t>(p * (v.size() - 1) + 0.5));
-  std::nth_element(v.begin(), v.begin() + k, v.end());
-  return v[k];
 }
 
 struct HeightScore {
@@ -544,15 +538,6 @@ void DepthMapExperiment(const sim::Scene& base, const ExperimentArgs& a, const L
       "depth-map: RMSE {:.4f} mm (uncompensated {:.4f}, without refinement {:.4f}), p95 {:.4f} mm, "
       "valid {:.1f}%",
       comp.rmse, uncomp.rmse, unrefined.rmse, comp.p95, 100 * comp.valid_fraction));
-}
-
-double Median(std::vector<double> v) { return Percentile(std::move(v), 0.5); }
-
-template <typename F>
-double Seconds(F&& f) {
-  const auto t0 = std::chrono::steady_clock::now();
-  f();
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 }  // namespace
