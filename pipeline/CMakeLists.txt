@@ -1,9 +1,13 @@
 # The file-format layer: what a real microscope rig reads and writes (images, clouds, JSON).
 # Every layer uses it; it depends on nothing of the project. Rule 1: nothing here uses sim.
+file(READ ${PROJECT_SOURCE_DIR}/assets/labels.json TWIN_LABELS_JSON)
+configure_file(io/labels.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/labels.cpp @ONLY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/assets/labels.json)
 add_library(twin_io
   io/files.cpp
   io/images.cpp
   io/ply.cpp
+  ${CMAKE_CURRENT_BINARY_DIR}/labels.cpp
 )
 add_library(twin::io ALIAS twin_io)
 target_include_directories(twin_io PUBLIC ${PROJECT_SOURCE_DIR})

@@ -11,6 +11,7 @@ add_library(twin_sim
   mesh.cpp
   objects.cpp
   random.cpp
+  skull.cpp
   embree_renderer.cpp
   frame_io.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp

@@ -4,6 +4,7 @@
 #include <assimp/scene.h>
 
 #include <Eigen/Geometry>
+#include <assimp/Exporter.hpp>
 #include <assimp/Importer.hpp>
 #include <cmath>
 
@@ -58,6 +59,49 @@ size_t ValidateMesh(TriangleMesh* mesh, const std::string& name) {
   if (!mesh->face_labels.empty()) mesh->face_labels = std::move(kept_labels);
   if (!mesh->face_materials.empty()) mesh->face_materials = std::move(kept_materials);
   return dropped;
+}
+
+void ExportMesh(const TriangleMesh& mesh, const std::filesystem::path& path, const std::string& format_id,
+                const std::string& texture_file) {
+  aiScene scene;  // owns and frees everything below
+  scene.mRootNode = new aiNode();
+  scene.mMaterials = new aiMaterial*[1]{new aiMaterial()};
+  scene.mNumMaterials = 1;
+  if (!texture_file.empty()) {
+    const aiString tex(texture_file);
+    scene.mMaterials[0]->AddProperty(&tex, AI_MATKEY_TEXTURE_DIFFUSE(0));
+  }
+  scene.mMeshes = new aiMesh*[1]{new aiMesh()};
+  scene.mNumMeshes = 1;
+  scene.mRootNode->mMeshes = new unsigned[1]{0};
+  scene.mRootNode->mNumMeshes = 1;
+  aiMesh* m = scene.mMeshes[0];
+  m->mMaterialIndex = 0;
+  m->mPrimitiveTypes = aiPrimitiveType_TRIANGLE;
+  m->mNumVertices = static_cast<unsigned>(mesh.vertices_mm.size());
+  m->mVertices = new aiVector3D[m->mNumVertices];
+  if (!mesh.normals.empty()) m->mNormals = new aiVector3D[m->mNumVertices];
+  if (!mesh.uvs.empty()) {
+    m->mTextureCoords[0] = new aiVector3D[m->mNumVertices];
+    m->mNumUVComponents[0] = 2;
+  }
+  for (unsigned i = 0; i < m->mNumVertices; ++i) {
+    const Eigen::Vector3f& v = mesh.vertices_mm[i];
+    m->mVertices[i] = aiVector3D(v.x(), v.y(), v.z());
+    if (m->mNormals != nullptr) m->mNormals[i] = aiVector3D(mesh.normals[i].x(), mesh.normals[i].y(), mesh.normals[i].z());
+    if (m->mTextureCoords[0] != nullptr) m->mTextureCoords[0][i] = aiVector3D(mesh.uvs[i].x(), mesh.uvs[i].y(), 0);
+  }
+  m->mNumFaces = static_cast<unsigned>(mesh.faces.size());
+  m->mFaces = new aiFace[m->mNumFaces];
+  for (unsigned f = 0; f < m->mNumFaces; ++f) {
+    m->mFaces[f].mNumIndices = 3;
+    m->mFaces[f].mIndices = new unsigned[3]{static_cast<unsigned>(mesh.faces[f][0]), static_cast<unsigned>(mesh.faces[f][1]),
+                                            static_cast<unsigned>(mesh.faces[f][2])};
+  }
+  Assimp::Exporter exporter;
+  if (exporter.Export(&scene, format_id, path.string()) != AI_SUCCESS) {
+    throw InputError(fmt::format("cannot write mesh '{}': {}", path.string(), exporter.GetErrorString()));
+  }
 }
 
 TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm) {

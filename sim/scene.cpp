@@ -13,6 +13,7 @@
 #include "sim/objects.hpp"
 #include "sim/params.hpp"
 #include "sim/random.hpp"
+#include "sim/skull.hpp"
 
 namespace twin::sim {
 namespace {
@@ -117,8 +118,8 @@ void ReadMaterial(const Params& p, const std::filesystem::path& base, Material* 
   const int label = p.GetInt("label", m->label);
   p.CheckRange("label", label, 0, 255);
   m->label = static_cast<uint8_t>(label);
-  if (m->texture == TextureKind::kImage)
-    m->image = ReadImageFile(p, "image", base, cv::IMREAD_COLOR);
+  // A generated texture (the skull's) needs no file; an explicit `texture: image` does.
+  if (tex == "image") m->image = ReadImageFile(p, "image", base, cv::IMREAD_COLOR);
   if (p.Has("label_image")) {
     m->label_image = ReadImageFile(p, "label_image", base, cv::IMREAD_GRAYSCALE);
   }
@@ -199,6 +200,17 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     o.mesh.material.albedo = {0.93f, 0.86f, 0.74f};
     o.mesh.material.albedo_dark = {0.55f, 0.45f, 0.36f};
     o.mesh.material.specular = 0.3;
+  } else if (type == "skull") {
+    o.kind = ObjectKind::kSkull;
+    const int seed = p.GetInt("seed", 0);
+    p.CheckRange("seed", seed, 0, 2147483647);
+    const int grid = p.GetInt("grid", 160);
+    p.CheckRange("grid", grid, 8, 2048);
+    const int texture_rows = p.GetInt("texture_rows", 1024);
+    p.CheckRange("texture_rows", texture_rows, 16, 8192);
+    Skull skull = GenerateSkull(static_cast<uint64_t>(seed), grid, texture_rows);
+    o.mesh = std::move(skull.mesh);
+    o.landmarks = std::move(skull.landmarks);
   } else if (type == "mesh") {
     o.kind = ObjectKind::kMesh;
     std::filesystem::path path = p.RequireString("path");
@@ -211,7 +223,7 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
       p.Fail("path", std::string("names an unusable mesh: ") + e.what());
     }
   } else {
-    p.Fail("type", "must be one of checkerboard, plate, dome, mesh; got '" + type + "'");
+    p.Fail("type", "must be one of checkerboard, plate, dome, skull, mesh; got '" + type + "'");
   }
   o.mesh.material.texture_seed = Mix64(seed ^ Mix64(index + 1));
   ReadMaterial(p.Child("material"), base, &o.mesh.material);

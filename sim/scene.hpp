@@ -5,6 +5,7 @@
 #include <Eigen/Geometry>
 #include <cstdint>
 #include <filesystem>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -21,7 +22,7 @@ struct PointLight {
   double reference_distance_mm = 500.0;
 };
 
-enum class ObjectKind { kMesh, kCheckerboard, kPlate, kDome };
+enum class ObjectKind { kMesh, kCheckerboard, kPlate, kDome, kSkull };
 
 struct SceneObject {
   std::string name;  // poses.json key: cam_left_from_<name>
@@ -34,6 +35,7 @@ struct SceneObject {
   // Checkerboard only (for tests and calibration): squares and inner corners in the object frame.
   int board_cols = 0, board_rows = 0;  // squares
   double board_square_mm = 0;
+  std::map<std::string, Eigen::Vector3d> landmarks;  // object frame (skull: bregma, lambda)
 };
 
 struct RenderOptions {

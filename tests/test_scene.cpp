@@ -126,35 +126,9 @@ class MeshFormats : public ::testing::TestWithParam<std::pair<std::string, std::
 TEST_P(MeshFormats, RoundTripThroughAssimp) {
   const auto& [format_id, ext] = GetParam();
   const TriangleMesh dome = MakeDome(5, 8, 1.5, 8);
-  aiScene scene;
-  scene.mRootNode = new aiNode();
-  scene.mMaterials = new aiMaterial* [1] { new aiMaterial() };
-  scene.mNumMaterials = 1;
-  scene.mMeshes = new aiMesh* [1] { new aiMesh() };
-  scene.mNumMeshes = 1;
-  scene.mRootNode->mMeshes = new unsigned[1]{0};
-  scene.mRootNode->mNumMeshes = 1;
-  aiMesh* m = scene.mMeshes[0];
-  m->mPrimitiveTypes = aiPrimitiveType_TRIANGLE;
-  m->mNumVertices = static_cast<unsigned>(dome.vertices_mm.size());
-  m->mVertices = new aiVector3D[m->mNumVertices];
-  for (unsigned i = 0; i < m->mNumVertices; ++i) {
-    m->mVertices[i] =
-        aiVector3D(dome.vertices_mm[i].x(), dome.vertices_mm[i].y(), dome.vertices_mm[i].z());
-  }
-  m->mNumFaces = static_cast<unsigned>(dome.faces.size());
-  m->mFaces = new aiFace[m->mNumFaces];
-  for (unsigned f = 0; f < m->mNumFaces; ++f) {
-    m->mFaces[f].mNumIndices = 3;
-    m->mFaces[f].mIndices = new unsigned[3]{static_cast<unsigned>(dome.faces[f][0]),
-                                            static_cast<unsigned>(dome.faces[f][1]),
-                                            static_cast<unsigned>(dome.faces[f][2])};
-  }
   TempDir dir;
   const auto path = dir / ("dome." + ext);
-  Assimp::Exporter exporter;
-  ASSERT_EQ(exporter.Export(&scene, format_id, path.string()), AI_SUCCESS)
-      << exporter.GetErrorString();
+  ExportMesh(dome, path, format_id);
   TriangleMesh loaded = LoadMesh(path, 1e3);  // file in metres' worth of numbers -> x1000
   ValidateMesh(&loaded, path.string());
   ASSERT_EQ(loaded.faces.size(), dome.faces.size());

@@ -5,6 +5,7 @@ add_library(twin_validation
   pipeline_commands.cpp
   experiments.cpp
   report.cpp
+  skull_command.cpp
 )
 add_library(twin::validation ALIAS twin_validation)
 target_include_directories(twin_validation PUBLIC ${PROJECT_SOURCE_DIR})

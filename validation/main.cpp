@@ -8,6 +8,7 @@
 #include "validation/commands.hpp"
 #include "validation/experiments.hpp"
 #include "validation/pipeline_commands.hpp"
+#include "validation/skull_command.hpp"
 
 namespace {
 
@@ -129,6 +130,16 @@ int main(int argc, char** argv) {
   experiment_cmd->add_option("--captures", experiment.captures, "Noisy captures per step");
   AddSgbmOptions(experiment_cmd, &experiment.sgbm);
 
+  twin::validation::SkullArgs skull;
+  CLI::App* skull_cmd = app.add_subcommand("skull", "Generate a procedural skull and its pre-operative model");
+  skull_cmd->add_option("--seed", skull.seed, "Individual (0: the template)");
+  skull_cmd->add_option("--out", skull.out_dir, "Output folder")->required();
+  skull_cmd->add_option("--grid", skull.grid, "Vertices across each surface");
+  skull_cmd->add_option("--texture-rows", skull.texture_rows, "Texture height in pixels");
+  skull_cmd->add_option("--cloud-spacing-mm", skull.cloud_spacing_mm, "Cloud A point spacing");
+  skull_cmd->add_option("--craniotomy-center-mm", skull.craniotomy_center_mm, "x y from bregma")->expected(2);
+  skull_cmd->add_option("--craniotomy-radius-mm", skull.craniotomy_radius_mm, "Craniotomy radius");
+
   twin::validation::BenchReconstructArgs bench_reconstruct;
   CLI::App* bench_reconstruct_cmd =
       bench->add_subcommand("reconstruct", "Reconstruction fps vs bare SGBM");
@@ -162,6 +173,8 @@ int main(int argc, char** argv) {
       twin::validation::RunCalibrateLinear(lin, log);
     } else if (pin_cmd->parsed()) {
       twin::validation::RunCalibratePinhole(pin, log);
+    } else if (skull_cmd->parsed()) {
+      twin::validation::RunSkull(skull, log);
     } else if (experiment_cmd->parsed()) {
       twin::validation::RunExperiment(experiment_name, experiment, log);
     } else {

@@ -1,0 +1,276 @@
+#include "sim/skull.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+
+#include "pipeline/io/labels.hpp"
+#include "sim/objects.hpp"
+#include "sim/random.hpp"
+
+namespace twin::sim {
+namespace {
+
+constexpr double kPi = std::numbers::pi;
+
+double Lerp(double a, double b, double t) { return a + (b - a) * t; }
+
+// Cubic Hermite through knots (y ascending) with slopes averaged from the neighbouring chords.
+double HermiteProfile(const std::vector<Eigen::Vector2d>& k, double y) {
+  const size_t n = k.size();
+  if (y <= k.front().x()) return k.front().y();
+  if (y >= k.back().x()) return k.back().y();
+  size_t i = 0;
+  while (k[i + 1].x() < y) ++i;
+  auto slope = [&](size_t j) {
+    const double left = j > 0 ? (k[j].y() - k[j - 1].y()) / (k[j].x() - k[j - 1].x()) : 0;
+    const double right = j + 1 < n ? (k[j + 1].y() - k[j].y()) / (k[j + 1].x() - k[j].x()) : 0;
+    if (j == 0) return right;
+    if (j + 1 == n) return left;
+    return 0.5 * (left + right);
+  };
+  const double h = k[i + 1].x() - k[i].x(), t = (y - k[i].x()) / h;
+  const double t2 = t * t, t3 = t2 * t;
+  return (2 * t3 - 3 * t2 + 1) * k[i].y() + (t3 - 2 * t2 + t) * h * slope(i) + (-2 * t3 + 3 * t2) * k[i + 1].y() +
+         (t3 - t2) * h * slope(i + 1);
+}
+
+double SegmentDistance(const Eigen::Vector2d& p, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+  const Eigen::Vector2d ab = b - a;
+  const double t = std::clamp((p - a).dot(ab) / ab.squaredNorm(), 0.0, 1.0);
+  return (p - (a + t * ab)).norm();
+}
+
+}  // namespace
+
+SkullParams SkullParams::FromSeed(uint64_t seed) {
+  SkullParams p;
+  p.texture_seed = Mix64(seed + 0x51ull);
+  if (seed == 0) return p;  // the template
+  int k = 0;
+  auto u = [&](double lo, double hi) { return Lerp(lo, hi, ToUnit(HashKey(seed, 0, Stream::kTexture, k++, 0x5ull))); };
+  p.scale = u(0.93, 1.07);
+  p.lambda_y_mm = -u(3.9, 4.5);
+  p.rostral_drop_mm = u(1.15, 1.45);
+  p.caudal_drop_mm = u(0.65, 0.95);
+  p.lateral_drop_mm = u(0.85, 1.15);
+  p.half_width_mm = u(5.0, 6.2);
+  p.suture_half_width_mm = u(0.07, 0.12);
+  p.groove_depth_mm = u(0.025, 0.06);
+  p.coronal_curvature = u(0.05, 0.09);
+  p.lambdoid_curvature = u(0.02, 0.06);
+  p.suture_wiggle_mm = u(0.02, 0.07);
+  p.suture_phase = u(0, 2 * kPi);
+  p.thickness_base_mm = u(0.32, 0.35);
+  p.thickness_suture_mm = u(0.60, 0.69);
+  p.bone_color += Eigen::Vector3f(static_cast<float>(u(-0.03, 0.03)), static_cast<float>(u(-0.03, 0.03)),
+                                  static_cast<float>(u(-0.03, 0.03)));
+  p.vessels = static_cast<int>(u(3, 8));
+  // Overall size scales every length of the vault.
+  p.lambda_y_mm *= p.scale;
+  p.half_width_mm *= p.scale;
+  p.y_min_mm *= p.scale;
+  p.y_max_mm *= p.scale;
+  return p;
+}
+
+SkullModel::SkullModel(const SkullParams& p) : p_(p) {
+  const double s = p.scale, l = p.lambda_y_mm;
+  // Midline heights: bregma and lambda level, the rostral and caudal drops of DESIGN.md, a
+  // slight bulge between bregma and lambda, quadratic continuation to the ends.
+  const double caudal_at = -7 * s, rostral_at = 8 * s;
+  auto caudal = [&](double y) { return -p.caudal_drop_mm * std::pow((y - l) / (caudal_at - l), 2); };
+  auto rostral = [&](double y) { return -p.rostral_drop_mm * std::pow(y / rostral_at, 2); };
+  knots_ = {{p.y_min_mm, caudal(p.y_min_mm)}, {caudal_at, -p.caudal_drop_mm}, {l, 0.0}, {l / 2, 0.05},
+            {0.0, 0.0},                        {rostral_at / 2, rostral(rostral_at / 2)},
+            {rostral_at, -p.rostral_drop_mm},  {p.y_max_mm, rostral(p.y_max_mm)}};
+  // Vessels: meandering polylines across the parietal and frontal bones.
+  for (int v = 0; v < p.vessels; ++v) {
+    auto r = [&](int k) { return ToUnit(HashKey(p.texture_seed, 1, Stream::kTexture, v, k)); };
+    const double side = r(0) < 0.5 ? -1 : 1;
+    const double x0 = side * Lerp(0.8, 0.9 * p.half_width_mm, r(1)), y0 = Lerp(p.y_min_mm * 0.8, p.y_max_mm * 0.6, r(2));
+    const double heading = Lerp(-kPi, kPi, r(3)), length = Lerp(3, 8, r(4)), freq = Lerp(0.5, 1.5, r(5));
+    std::vector<Eigen::Vector2d> line;
+    for (int i = 0; i <= 40; ++i) {
+      const double t = length * i / 40.0;
+      const double wiggle = 0.4 * std::sin(freq * t + 6 * r(6));
+      line.emplace_back(x0 + t * std::cos(heading) - wiggle * std::sin(heading),
+                        y0 + t * std::sin(heading) + wiggle * std::cos(heading));
+    }
+    vessels_.push_back(std::move(line));
+  }
+}
+
+double SkullModel::HalfWidth(double y) const {
+  const double yw = -3 * p_.scale;
+  const double t = y > yw ? (y - yw) / (p_.y_max_mm - yw) : (y - yw) / (p_.y_min_mm - yw);
+  return p_.half_width_mm * (1 - (y > yw ? 0.35 : 0.2) * t * t);
+}
+
+double SkullModel::Midline(double y) const { return HermiteProfile(knots_, y); }
+
+double SkullModel::SagittalX(double y) const {
+  return p_.suture_wiggle_mm * (std::sin(2.3 * y + p_.suture_phase) + 0.5 * std::sin(5.1 * y + 2 * p_.suture_phase));
+}
+
+double SkullModel::SutureDistance(double x, double y) const {
+  const double l = p_.lambda_y_mm;
+  // Midline sutures (interfrontal rostral of bregma, sagittal to lambda).
+  double d = y >= l ? std::abs(x - SagittalX(y)) : std::hypot(x - SagittalX(l), y - l);
+  // Coronal and lambdoid: vertical distance to y = f(x), divided by the curve's secant.
+  const double kc = p_.coronal_curvature, kl = p_.lambdoid_curvature;
+  d = std::min(d, std::abs(y - kc * x * x) / std::sqrt(1 + 4 * kc * kc * x * x));
+  d = std::min(d, std::abs(y - (l + kl * x * x)) / std::sqrt(1 + 4 * kl * kl * x * x));
+  return d;
+}
+
+uint8_t SkullModel::Label(double x, double y) const {
+  const double w = p_.suture_half_width_mm, l = p_.lambda_y_mm;
+  const double coronal = p_.coronal_curvature * x * x, lambdoid = l + p_.lambdoid_curvature * x * x;
+  const double kc = p_.coronal_curvature, kl = p_.lambdoid_curvature;
+  if (std::abs(y - coronal) / std::sqrt(1 + 4 * kc * kc * x * x) < w) return 3;
+  if (std::abs(y - lambdoid) / std::sqrt(1 + 4 * kl * kl * x * x) < w) return 4;
+  const double mx = SagittalX(y);
+  if (std::abs(x - mx) < w) {
+    if (y > coronal) return 1;
+    if (y > lambdoid) return 2;
+    return 0;
+  }
+  if (y < coronal && y > lambdoid) return x < mx ? 5 : 6;
+  return 0;
+}
+
+double SkullModel::OuterHeight(double x, double y) const {
+  const double q = 0.04 * p_.lateral_drop_mm, r = 0.36 * p_.lateral_drop_mm / 256;
+  const double x2 = x * x;
+  const double sigma = p_.suture_half_width_mm;
+  const double d = SutureDistance(x, y);
+  return Midline(y) - q * x2 - r * x2 * x2 - p_.groove_depth_mm * std::exp(-(d * d) / (sigma * sigma));
+}
+
+double SkullModel::Thickness(double x, double y) const {
+  const double local = p_.thickness_base_mm + 0.12 * (SpeckleNoise(x, y, 1.5, p_.texture_seed) - 0.5);
+  const double d = SutureDistance(x, y), s = 3 * p_.suture_half_width_mm;
+  return std::clamp(local + (p_.thickness_suture_mm - local) * std::exp(-(d * d) / (s * s)), 0.27, 0.70);
+}
+
+Eigen::Vector3d SkullModel::OuterNormal(double x, double y) const {
+  constexpr double h = 1e-4;
+  const double dx = (OuterHeight(x + h, y) - OuterHeight(x - h, y)) / (2 * h);
+  const double dy = (OuterHeight(x, y + h) - OuterHeight(x, y - h)) / (2 * h);
+  return Eigen::Vector3d(-dx, -dy, 1).normalized();
+}
+
+Eigen::Vector3f SkullModel::Albedo(double x, double y) const {
+  const float grain = SpeckleNoise(x, y, 0.1, p_.texture_seed ^ 0x77ull);
+  Eigen::Vector3f c = p_.bone_color * (0.72f + 0.28f * grain);
+  const double d = SutureDistance(x, y), s = p_.suture_half_width_mm;
+  c *= static_cast<float>(1 - 0.5 * std::exp(-(d * d) / (s * s)));
+  double dv = 1e9;
+  for (const auto& line : vessels_) {
+    for (size_t i = 0; i + 1 < line.size(); ++i) dv = std::min(dv, SegmentDistance({x, y}, line[i], line[i + 1]));
+  }
+  const auto blood = static_cast<float>(std::exp(-(dv * dv) / (0.035 * 0.035)));
+  return c + blood * (Eigen::Vector3f(0.68f, 0.30f, 0.27f) - c);
+}
+
+Eigen::Vector3d SkullModel::Bregma() const { return {0, 0, OuterHeight(0, 0)}; }
+
+Eigen::Vector3d SkullModel::Lambda() const {
+  const double x = SagittalX(p_.lambda_y_mm);
+  return {x, p_.lambda_y_mm, OuterHeight(x, p_.lambda_y_mm)};
+}
+
+Skull GenerateSkull(uint64_t seed, int grid, int texture_rows) {
+  Skull skull;
+  skull.params = SkullParams::FromSeed(seed);
+  const SkullModel model(skull.params);
+  const SkullParams& p = skull.params;
+  const int g = std::max(grid, 8);
+  skull.grid_cols = skull.grid_rows = g + 1;
+  skull.uv_min_mm = {-p.half_width_mm, p.y_min_mm};
+  skull.uv_max_mm = {p.half_width_mm, p.y_max_mm};
+  const Eigen::Vector2d span = skull.uv_max_mm - skull.uv_min_mm;
+  TriangleMesh& m = skull.mesh;
+  const int n = (g + 1) * (g + 1);
+  m.vertices_mm.resize(2 * n);
+  m.normals.resize(2 * n);
+  m.uvs.resize(2 * n);
+  auto idx = [&](int i, int j) { return j * (g + 1) + i; };
+  for (int j = 0; j <= g; ++j) {
+    const double y = p.y_min_mm + span.y() * j / g;
+    for (int i = 0; i <= g; ++i) {
+      const double x = model.HalfWidth(y) * (2.0 * i / g - 1);
+      const Eigen::Vector3d outer(x, y, model.OuterHeight(x, y));
+      const Eigen::Vector3d normal = model.OuterNormal(x, y);
+      const Eigen::Vector2f uv(static_cast<float>((x - skull.uv_min_mm.x()) / span.x()),
+                               static_cast<float>((y - skull.uv_min_mm.y()) / span.y()));
+      m.vertices_mm[idx(i, j)] = outer.cast<float>();
+      m.normals[idx(i, j)] = normal.cast<float>();
+      m.uvs[idx(i, j)] = uv;
+      m.vertices_mm[n + idx(i, j)] = (outer - model.Thickness(x, y) * normal).cast<float>();
+      m.normals[n + idx(i, j)] = (-normal).cast<float>();
+      m.uvs[n + idx(i, j)] = uv;
+    }
+  }
+  for (int j = 0; j < g; ++j) {
+    for (int i = 0; i < g; ++i) {
+      const int a = idx(i, j), b = idx(i + 1, j), c = idx(i + 1, j + 1), d = idx(i, j + 1);
+      m.faces.emplace_back(a, b, c);  // outer: counter-clockwise seen from +z
+      m.faces.emplace_back(a, c, d);
+      m.faces.emplace_back(n + a, n + c, n + b);  // inner: facing down, into the skull
+      m.faces.emplace_back(n + a, n + d, n + c);
+    }
+  }
+  // The rim joins the boundary loops (counter-clockwise seen from +z) of both surfaces.
+  std::vector<int> loop;
+  for (int i = 0; i < g; ++i) loop.push_back(idx(i, 0));
+  for (int j = 0; j < g; ++j) loop.push_back(idx(g, j));
+  for (int i = g; i > 0; --i) loop.push_back(idx(i, g));
+  for (int j = g; j > 0; --j) loop.push_back(idx(0, j));
+  for (size_t k = 0; k < loop.size(); ++k) {
+    const int oa = loop[k], ob = loop[(k + 1) % loop.size()];
+    m.faces.emplace_back(oa, n + oa, n + ob);
+    m.faces.emplace_back(oa, n + ob, ob);
+  }
+  // Textures over the (x, y) extent; v = 0 is the bottom row (caudal end).
+  const int rows = std::max(texture_rows, 16);
+  const int cols = std::max(16, static_cast<int>(std::lround(rows * span.x() / span.y())));
+  cv::Mat color(rows, cols, CV_8UC3), labels(rows, cols, CV_8U);
+  skull.thickness_mm.create(rows, cols, CV_32F);
+  for (int r = 0; r < rows; ++r) {
+    const double y = skull.uv_min_mm.y() + span.y() * (1 - (r + 0.5) / rows);
+    for (int c = 0; c < cols; ++c) {
+      const double x = skull.uv_min_mm.x() + span.x() * (c + 0.5) / cols;
+      const Eigen::Vector3f a = model.Albedo(x, y) * 255.0f;
+      color.at<cv::Vec3b>(r, c) = cv::Vec3b(cv::saturate_cast<uint8_t>(a.z()), cv::saturate_cast<uint8_t>(a.y()),
+                                            cv::saturate_cast<uint8_t>(a.x()));
+      labels.at<uint8_t>(r, c) = model.Label(x, y);
+      skull.thickness_mm.at<float>(r, c) = static_cast<float>(model.Thickness(x, y));
+    }
+  }
+  m.material.texture = TextureKind::kImage;
+  m.material.image = color;
+  m.material.label_image = labels;
+  m.material.specular = 0.35;
+  m.material.shininess = 60;
+  skull.landmarks["bregma"] = model.Bregma();
+  skull.landmarks["lambda"] = model.Lambda();
+  return skull;
+}
+
+LabeledCloud SampleCloudA(const SkullModel& model, double spacing_mm) {
+  LabeledCloud cloud;
+  const SkullParams& p = model.params();
+  for (double y = p.y_min_mm; y <= p.y_max_mm; y += spacing_mm) {
+    const double w = model.HalfWidth(y);
+    for (double x = -w; x <= w; x += spacing_mm) {
+      cloud.points_mm.emplace_back(static_cast<float>(x), static_cast<float>(y),
+                                   static_cast<float>(model.OuterHeight(x, y)));
+      cloud.labels.push_back(model.Label(x, y));
+    }
+  }
+  return cloud;
+}
+
+}  // namespace twin::sim
