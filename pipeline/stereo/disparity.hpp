@@ -14,8 +14,10 @@ struct SgbmOptions {
   int block_size = 3;         // odd
   int p1 = 0, p2 = 0;         // smoothness penalties; 0: 8 and 32 times block_size^2
   int uniqueness_ratio = 10;  // percent
-  int speckle_window = 0;     // pixels; 0 disables the speckle filter
-  int speckle_range = 2;      // disparity levels (OpenCV's units: 1/16 px steps are scaled)
+  // Speckle filter: connected regions under this many pixels whose disparity varies by more than
+  // speckle_range px are invalidated; it removes most mismatches at depth discontinuities.
+  int speckle_window = 150;   // pixels; 0 disables it
+  int speckle_range = 1;      // px
   int disp12_max_diff = 1;    // left-right check in pixels; < 0 disables it
   std::string mode = "3way";  // sgbm, 3way, hh, hh4 (cv::StereoSGBM modes)
   // Gradient-based (Lucas-Kanade) refinement of the parabola-fitted disparity, which removes
