@@ -61,17 +61,17 @@ size_t ValidateMesh(TriangleMesh* mesh, const std::string& name) {
   return dropped;
 }
 
-void ExportMesh(const TriangleMesh& mesh, const std::filesystem::path& path, const std::string& format_id,
-                const std::string& texture_file) {
+void ExportMesh(const TriangleMesh& mesh, const std::filesystem::path& path,
+                const std::string& format_id, const std::string& texture_file) {
   aiScene scene;  // owns and frees everything below
   scene.mRootNode = new aiNode();
-  scene.mMaterials = new aiMaterial*[1]{new aiMaterial()};
+  scene.mMaterials = new aiMaterial* [1] { new aiMaterial() };
   scene.mNumMaterials = 1;
   if (!texture_file.empty()) {
     const aiString tex(texture_file);
     scene.mMaterials[0]->AddProperty(&tex, AI_MATKEY_TEXTURE_DIFFUSE(0));
   }
-  scene.mMeshes = new aiMesh*[1]{new aiMesh()};
+  scene.mMeshes = new aiMesh* [1] { new aiMesh() };
   scene.mNumMeshes = 1;
   scene.mRootNode->mMeshes = new unsigned[1]{0};
   scene.mRootNode->mNumMeshes = 1;
@@ -88,19 +88,23 @@ void ExportMesh(const TriangleMesh& mesh, const std::filesystem::path& path, con
   for (unsigned i = 0; i < m->mNumVertices; ++i) {
     const Eigen::Vector3f& v = mesh.vertices_mm[i];
     m->mVertices[i] = aiVector3D(v.x(), v.y(), v.z());
-    if (m->mNormals != nullptr) m->mNormals[i] = aiVector3D(mesh.normals[i].x(), mesh.normals[i].y(), mesh.normals[i].z());
-    if (m->mTextureCoords[0] != nullptr) m->mTextureCoords[0][i] = aiVector3D(mesh.uvs[i].x(), mesh.uvs[i].y(), 0);
+    if (m->mNormals != nullptr)
+      m->mNormals[i] = aiVector3D(mesh.normals[i].x(), mesh.normals[i].y(), mesh.normals[i].z());
+    if (m->mTextureCoords[0] != nullptr)
+      m->mTextureCoords[0][i] = aiVector3D(mesh.uvs[i].x(), mesh.uvs[i].y(), 0);
   }
   m->mNumFaces = static_cast<unsigned>(mesh.faces.size());
   m->mFaces = new aiFace[m->mNumFaces];
   for (unsigned f = 0; f < m->mNumFaces; ++f) {
     m->mFaces[f].mNumIndices = 3;
-    m->mFaces[f].mIndices = new unsigned[3]{static_cast<unsigned>(mesh.faces[f][0]), static_cast<unsigned>(mesh.faces[f][1]),
+    m->mFaces[f].mIndices = new unsigned[3]{static_cast<unsigned>(mesh.faces[f][0]),
+                                            static_cast<unsigned>(mesh.faces[f][1]),
                                             static_cast<unsigned>(mesh.faces[f][2])};
   }
   Assimp::Exporter exporter;
   if (exporter.Export(&scene, format_id, path.string()) != AI_SUCCESS) {
-    throw InputError(fmt::format("cannot write mesh '{}': {}", path.string(), exporter.GetErrorString()));
+    throw InputError(
+        fmt::format("cannot write mesh '{}': {}", path.string(), exporter.GetErrorString()));
   }
 }
 

@@ -63,8 +63,8 @@ size_t ValidateMesh(TriangleMesh* mesh, const std::string& name);
 // Writes the mesh with assimp: format_id is assimp's ("ply", "plyb", "stl", "obj", "gltf2",
 // "glb2"); `texture_file`, when given, is referenced as the diffuse texture (glTF, OBJ). Writes
 // directly to `path` (callers wanting atomicity write into a temporary folder first).
-void ExportMesh(const TriangleMesh& mesh, const std::filesystem::path& path, const std::string& format_id,
-                const std::string& texture_file = "");
+void ExportMesh(const TriangleMesh& mesh, const std::filesystem::path& path,
+                const std::string& format_id, const std::string& texture_file = "");
 
 // Loads PLY/STL/OBJ/glTF with assimp, merged into one mesh, scaled by `scale_to_mm`.
 TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm);

@@ -4,7 +4,6 @@
 #include <cmath>
 #include <numbers>
 
-#include "pipeline/io/labels.hpp"
 #include "sim/objects.hpp"
 #include "sim/random.hpp"
 
@@ -31,11 +30,12 @@ double HermiteProfile(const std::vector<Eigen::Vector2d>& k, double y) {
   };
   const double h = k[i + 1].x() - k[i].x(), t = (y - k[i].x()) / h;
   const double t2 = t * t, t3 = t2 * t;
-  return (2 * t3 - 3 * t2 + 1) * k[i].y() + (t3 - 2 * t2 + t) * h * slope(i) + (-2 * t3 + 3 * t2) * k[i + 1].y() +
-         (t3 - t2) * h * slope(i + 1);
+  return (2 * t3 - 3 * t2 + 1) * k[i].y() + (t3 - 2 * t2 + t) * h * slope(i) +
+         (-2 * t3 + 3 * t2) * k[i + 1].y() + (t3 - t2) * h * slope(i + 1);
 }
 
-double SegmentDistance(const Eigen::Vector2d& p, const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+double SegmentDistance(const Eigen::Vector2d& p, const Eigen::Vector2d& a,
+                       const Eigen::Vector2d& b) {
   const Eigen::Vector2d ab = b - a;
   const double t = std::clamp((p - a).dot(ab) / ab.squaredNorm(), 0.0, 1.0);
   return (p - (a + t * ab)).norm();
@@ -48,7 +48,9 @@ SkullParams SkullParams::FromSeed(uint64_t seed) {
   p.texture_seed = Mix64(seed + 0x51ull);
   if (seed == 0) return p;  // the template
   int k = 0;
-  auto u = [&](double lo, double hi) { return Lerp(lo, hi, ToUnit(HashKey(seed, 0, Stream::kTexture, k++, 0x5ull))); };
+  auto u = [&](double lo, double hi) {
+    return Lerp(lo, hi, ToUnit(HashKey(seed, 0, Stream::kTexture, k++, 0x5ull)));
+  };
   p.scale = u(0.93, 1.07);
   p.lambda_y_mm = -u(3.9, 4.5);
   p.rostral_drop_mm = u(1.15, 1.45);
@@ -63,8 +65,9 @@ SkullParams SkullParams::FromSeed(uint64_t seed) {
   p.suture_phase = u(0, 2 * kPi);
   p.thickness_base_mm = u(0.32, 0.35);
   p.thickness_suture_mm = u(0.60, 0.69);
-  p.bone_color += Eigen::Vector3f(static_cast<float>(u(-0.03, 0.03)), static_cast<float>(u(-0.03, 0.03)),
-                                  static_cast<float>(u(-0.03, 0.03)));
+  p.bone_color +=
+      Eigen::Vector3f(static_cast<float>(u(-0.03, 0.03)), static_cast<float>(u(-0.03, 0.03)),
+                      static_cast<float>(u(-0.03, 0.03)));
   p.vessels = static_cast<int>(u(3, 8));
   // Overall size scales every length of the vault.
   p.lambda_y_mm *= p.scale;
@@ -79,17 +82,26 @@ SkullModel::SkullModel(const SkullParams& p) : p_(p) {
   // Midline heights: bregma and lambda level, the rostral and caudal drops of DESIGN.md, a
   // slight bulge between bregma and lambda, quadratic continuation to the ends.
   const double caudal_at = -7 * s, rostral_at = 8 * s;
-  auto caudal = [&](double y) { return -p.caudal_drop_mm * std::pow((y - l) / (caudal_at - l), 2); };
+  auto caudal = [&](double y) {
+    return -p.caudal_drop_mm * std::pow((y - l) / (caudal_at - l), 2);
+  };
   auto rostral = [&](double y) { return -p.rostral_drop_mm * std::pow(y / rostral_at, 2); };
-  knots_ = {{p.y_min_mm, caudal(p.y_min_mm)}, {caudal_at, -p.caudal_drop_mm}, {l, 0.0}, {l / 2, 0.05},
-            {0.0, 0.0},                        {rostral_at / 2, rostral(rostral_at / 2)},
-            {rostral_at, -p.rostral_drop_mm},  {p.y_max_mm, rostral(p.y_max_mm)}};
+  knots_ = {{p.y_min_mm, caudal(p.y_min_mm)},
+            {caudal_at, -p.caudal_drop_mm},
+            {l, 0.0},
+            {l / 2, 0.05},
+            {0.0, 0.0},
+            {rostral_at / 2, rostral(rostral_at / 2)},
+            {rostral_at, -p.rostral_drop_mm},
+            {p.y_max_mm, rostral(p.y_max_mm)}};
   // Vessels: meandering polylines across the parietal and frontal bones.
   for (int v = 0; v < p.vessels; ++v) {
     auto r = [&](int k) { return ToUnit(HashKey(p.texture_seed, 1, Stream::kTexture, v, k)); };
     const double side = r(0) < 0.5 ? -1 : 1;
-    const double x0 = side * Lerp(0.8, 0.9 * p.half_width_mm, r(1)), y0 = Lerp(p.y_min_mm * 0.8, p.y_max_mm * 0.6, r(2));
-    const double heading = Lerp(-kPi, kPi, r(3)), length = Lerp(3, 8, r(4)), freq = Lerp(0.5, 1.5, r(5));
+    const double x0 = side * Lerp(0.8, 0.9 * p.half_width_mm, r(1)),
+                 y0 = Lerp(p.y_min_mm * 0.8, p.y_max_mm * 0.6, r(2));
+    const double heading = Lerp(-kPi, kPi, r(3)), length = Lerp(3, 8, r(4)),
+                 freq = Lerp(0.5, 1.5, r(5));
     std::vector<Eigen::Vector2d> line;
     for (int i = 0; i <= 40; ++i) {
       const double t = length * i / 40.0;
@@ -110,7 +122,8 @@ double SkullModel::HalfWidth(double y) const {
 double SkullModel::Midline(double y) const { return HermiteProfile(knots_, y); }
 
 double SkullModel::SagittalX(double y) const {
-  return p_.suture_wiggle_mm * (std::sin(2.3 * y + p_.suture_phase) + 0.5 * std::sin(5.1 * y + 2 * p_.suture_phase));
+  return p_.suture_wiggle_mm *
+         (std::sin(2.3 * y + p_.suture_phase) + 0.5 * std::sin(5.1 * y + 2 * p_.suture_phase));
 }
 
 double SkullModel::SutureDistance(double x, double y) const {
@@ -145,13 +158,16 @@ double SkullModel::OuterHeight(double x, double y) const {
   const double x2 = x * x;
   const double sigma = p_.suture_half_width_mm;
   const double d = SutureDistance(x, y);
-  return Midline(y) - q * x2 - r * x2 * x2 - p_.groove_depth_mm * std::exp(-(d * d) / (sigma * sigma));
+  return Midline(y) - q * x2 - r * x2 * x2 -
+         p_.groove_depth_mm * std::exp(-(d * d) / (sigma * sigma));
 }
 
 double SkullModel::Thickness(double x, double y) const {
-  const double local = p_.thickness_base_mm + 0.12 * (SpeckleNoise(x, y, 1.5, p_.texture_seed) - 0.5);
+  const double local =
+      p_.thickness_base_mm + 0.12 * (SpeckleNoise(x, y, 1.5, p_.texture_seed) - 0.5);
   const double d = SutureDistance(x, y), s = 3 * p_.suture_half_width_mm;
-  return std::clamp(local + (p_.thickness_suture_mm - local) * std::exp(-(d * d) / (s * s)), 0.27, 0.70);
+  return std::clamp(local + (p_.thickness_suture_mm - local) * std::exp(-(d * d) / (s * s)), 0.27,
+                    0.70);
 }
 
 Eigen::Vector3d SkullModel::OuterNormal(double x, double y) const {
@@ -168,7 +184,8 @@ Eigen::Vector3f SkullModel::Albedo(double x, double y) const {
   c *= static_cast<float>(1 - 0.5 * std::exp(-(d * d) / (s * s)));
   double dv = 1e9;
   for (const auto& line : vessels_) {
-    for (size_t i = 0; i + 1 < line.size(); ++i) dv = std::min(dv, SegmentDistance({x, y}, line[i], line[i + 1]));
+    for (size_t i = 0; i + 1 < line.size(); ++i)
+      dv = std::min(dv, SegmentDistance({x, y}, line[i], line[i + 1]));
   }
   const auto blood = static_cast<float>(std::exp(-(dv * dv) / (0.035 * 0.035)));
   return c + blood * (Eigen::Vector3f(0.68f, 0.30f, 0.27f) - c);
@@ -243,8 +260,9 @@ Skull GenerateSkull(uint64_t seed, int grid, int texture_rows) {
     for (int c = 0; c < cols; ++c) {
       const double x = skull.uv_min_mm.x() + span.x() * (c + 0.5) / cols;
       const Eigen::Vector3f a = model.Albedo(x, y) * 255.0f;
-      color.at<cv::Vec3b>(r, c) = cv::Vec3b(cv::saturate_cast<uint8_t>(a.z()), cv::saturate_cast<uint8_t>(a.y()),
-                                            cv::saturate_cast<uint8_t>(a.x()));
+      color.at<cv::Vec3b>(r, c) =
+          cv::Vec3b(cv::saturate_cast<uint8_t>(a.z()), cv::saturate_cast<uint8_t>(a.y()),
+                    cv::saturate_cast<uint8_t>(a.x()));
       labels.at<uint8_t>(r, c) = model.Label(x, y);
       skull.thickness_mm.at<float>(r, c) = static_cast<float>(model.Thickness(x, y));
     }

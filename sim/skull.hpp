@@ -15,12 +15,12 @@ namespace twin::sim {
 
 // Individual variation, drawn from a seed; seed 0 is the template (all at their centre values).
 struct SkullParams {
-  double scale = 1.0;                // overall size
-  double lambda_y_mm = -4.2;         // bregma-lambda distance, along -y
-  double rostral_drop_mm = 1.3;      // below bregma at 8 mm rostral
-  double caudal_drop_mm = 0.8;       // below lambda-level at 7 mm caudal
-  double lateral_drop_mm = 1.0;      // below bregma at 4 mm lateral
-  double half_width_mm = 5.6;        // widest, at the parietals
+  double scale = 1.0;                        // overall size
+  double lambda_y_mm = -4.2;                 // bregma-lambda distance, along -y
+  double rostral_drop_mm = 1.3;              // below bregma at 8 mm rostral
+  double caudal_drop_mm = 0.8;               // below lambda-level at 7 mm caudal
+  double lateral_drop_mm = 1.0;              // below bregma at 4 mm lateral
+  double half_width_mm = 5.6;                // widest, at the parietals
   double y_min_mm = -10.0, y_max_mm = 13.0;  // caudal and rostral ends of the vault patch
   double suture_half_width_mm = 0.09;
   double groove_depth_mm = 0.04;
@@ -28,8 +28,8 @@ struct SkullParams {
   double lambdoid_curvature = 0.04;  // lambdoid suture: y = lambda + k x^2 (bends rostrally)
   double suture_wiggle_mm = 0.04;    // amplitude of the midline sutures' meander
   double suture_phase = 0.0;
-  double thickness_base_mm = 0.33;   // bone away from sutures, varies +-0.06
-  double thickness_suture_mm = 0.66; // along the sutures
+  double thickness_base_mm = 0.33;    // bone away from sutures, varies +-0.06
+  double thickness_suture_mm = 0.66;  // along the sutures
   Eigen::Vector3f bone_color{0.92f, 0.85f, 0.72f};
   int vessels = 5;
   uint64_t texture_seed = 0;
@@ -42,12 +42,12 @@ class SkullModel {
  public:
   explicit SkullModel(const SkullParams& p);
   const SkullParams& params() const { return p_; }
-  double HalfWidth(double y) const;                      // footprint half-width at y
-  double OuterHeight(double x, double y) const;          // dorsal surface z, grooves included
-  double Thickness(double x, double y) const;            // along the outer normal
-  double SutureDistance(double x, double y) const;       // to the nearest suture line
-  uint8_t Label(double x, double y) const;               // class of DESIGN.md
-  Eigen::Vector3f Albedo(double x, double y) const;      // bone, sutures, vessels
+  double HalfWidth(double y) const;                  // footprint half-width at y
+  double OuterHeight(double x, double y) const;      // dorsal surface z, grooves included
+  double Thickness(double x, double y) const;        // along the outer normal
+  double SutureDistance(double x, double y) const;   // to the nearest suture line
+  uint8_t Label(double x, double y) const;           // class of DESIGN.md
+  Eigen::Vector3f Albedo(double x, double y) const;  // bone, sutures, vessels
   Eigen::Vector3d OuterNormal(double x, double y) const;
   Eigen::Vector3d Bregma() const;
   Eigen::Vector3d Lambda() const;
@@ -56,7 +56,7 @@ class SkullModel {
   double Midline(double y) const;  // height profile along x = 0 without grooves
   double SagittalX(double y) const;
   SkullParams p_;
-  std::vector<Eigen::Vector2d> knots_;  // midline (y, z)
+  std::vector<Eigen::Vector2d> knots_;                 // midline (y, z)
   std::vector<std::vector<Eigen::Vector2d>> vessels_;  // polylines (x, y)
 };
 

@@ -28,16 +28,18 @@ TEST(Skull, ClosedWatertightAndConsistentlyOriented) {
     }
     // Euler characteristic of a sphere.
     std::set<std::pair<int, int>> undirected;
-    for (const auto& [e, c] : directed) undirected.insert({std::min(e.first, e.second), std::max(e.first, e.second)});
+    for (const auto& [e, c] : directed)
+      undirected.insert({std::min(e.first, e.second), std::max(e.first, e.second)});
     EXPECT_EQ(static_cast<long>(s.mesh.vertices_mm.size()) - static_cast<long>(undirected.size()) +
                   static_cast<long>(s.mesh.faces.size()),
               2);
     // Outward: the signed volume is positive.
     double volume = 0;
     for (const Eigen::Vector3i& f : s.mesh.faces) {
-      volume += s.mesh.vertices_mm[f[0]].cast<double>().dot(
-                    s.mesh.vertices_mm[f[1]].cast<double>().cross(s.mesh.vertices_mm[f[2]].cast<double>())) /
-                6;
+      volume +=
+          s.mesh.vertices_mm[f[0]].cast<double>().dot(s.mesh.vertices_mm[f[1]].cast<double>().cross(
+              s.mesh.vertices_mm[f[2]].cast<double>())) /
+          6;
     }
     EXPECT_GT(volume, 0) << "seed " << seed;
   }
@@ -53,7 +55,7 @@ TEST(Skull, ThicknessWithinTheAnatomicalRangeAndThickerAlongSutures) {
     ASSERT_LE(t, 0.70 + 1e-5);
   }
   const Eigen::Vector3d l = m.Lambda();
-  EXPECT_GT(m.Thickness(0, -2) , m.Thickness(2.5, -2) + 0.15);  // sagittal suture vs parietal
+  EXPECT_GT(m.Thickness(0, -2), m.Thickness(2.5, -2) + 0.15);  // sagittal suture vs parietal
   EXPECT_GT(m.Thickness(l.x(), l.y()), 0.55);
   EXPECT_LT(m.Thickness(2.5, -2), 0.45);
 }
@@ -73,21 +75,22 @@ TEST(Skull, LandmarksLieOnTheSurface) {
 TEST(Skull, DorsalProfileMatchesTheAnatomyOfTheTemplate) {
   const SkullModel m(SkullParams::FromSeed(0));
   const double b = m.Bregma().z();
-  EXPECT_NEAR(m.Lambda().z() - b, 0.0, kAnatomyTolMm);                // bregma-lambda level
-  EXPECT_NEAR(m.Lambda().y(), -4.2, kAnatomyTolMm);                   // bregma-lambda distance
-  EXPECT_NEAR(m.OuterHeight(4, 0) - b, -1.0, kAnatomyTolMm);          // 4 mm lateral
+  EXPECT_NEAR(m.Lambda().z() - b, 0.0, kAnatomyTolMm);        // bregma-lambda level
+  EXPECT_NEAR(m.Lambda().y(), -4.2, kAnatomyTolMm);           // bregma-lambda distance
+  EXPECT_NEAR(m.OuterHeight(4, 0) - b, -1.0, kAnatomyTolMm);  // 4 mm lateral
   EXPECT_NEAR(m.OuterHeight(-4, 0) - b, -1.0, kAnatomyTolMm);
-  EXPECT_NEAR(m.OuterHeight(0, 8) - b, -1.3, kAnatomyTolMm);          // 8 mm rostral
-  EXPECT_NEAR(m.OuterHeight(0, -7) - b, -0.8, kAnatomyTolMm);         // 7 mm caudal
+  EXPECT_NEAR(m.OuterHeight(0, 8) - b, -1.3, kAnatomyTolMm);   // 8 mm rostral
+  EXPECT_NEAR(m.OuterHeight(0, -7) - b, -0.8, kAnatomyTolMm);  // 7 mm caudal
   const SkullParams& p = m.params();
-  EXPECT_NEAR(p.y_max_mm - p.y_min_mm, 23, 1.0);                      // length
+  EXPECT_NEAR(p.y_max_mm - p.y_min_mm, 23, 1.0);  // length
   const double width = 2 * m.HalfWidth(-3);
   EXPECT_GE(width, 10);
   EXPECT_LE(width, 12.5);
 }
 
 TEST(Skull, DeterministicPerSeedAndVariesBetweenSeeds) {
-  const Skull a = GenerateSkull(5, 40, 128), b = GenerateSkull(5, 40, 128), c = GenerateSkull(6, 40, 128);
+  const Skull a = GenerateSkull(5, 40, 128), b = GenerateSkull(5, 40, 128),
+              c = GenerateSkull(6, 40, 128);
   ASSERT_EQ(a.mesh.vertices_mm.size(), b.mesh.vertices_mm.size());
   EXPECT_EQ(a.mesh.vertices_mm, b.mesh.vertices_mm);
   EXPECT_EQ(cv::norm(a.mesh.material.image, b.mesh.material.image, cv::NORM_INF), 0);
@@ -123,12 +126,14 @@ objects:
       Eigen::Vector3d ray;
       if (!std::isfinite(z) || !PixelToRay(in, {x, y}, &ray)) continue;
       const Eigen::Vector3d p = skull_from_left * (ray * z);
-      if (std::abs(p.z() - model.OuterHeight(p.x(), p.y())) > 1e-2) continue;  // the outer surface only
+      if (std::abs(p.z() - model.OuterHeight(p.x(), p.y())) > 1e-2)
+        continue;  // the outer surface only
       // Away from class borders: a pixel covers about 0.077 mm.
       const uint8_t truth = model.Label(p.x(), p.y());
       bool border = false;
       for (double dx : {-0.1, 0.1}) {
-        for (double dy : {-0.1, 0.1}) border = border || model.Label(p.x() + dx, p.y() + dy) != truth;
+        for (double dy : {-0.1, 0.1})
+          border = border || model.Label(p.x() + dx, p.y() + dy) != truth;
       }
       if (border) continue;
       ++total;

@@ -131,13 +131,15 @@ int main(int argc, char** argv) {
   AddSgbmOptions(experiment_cmd, &experiment.sgbm);
 
   twin::validation::SkullArgs skull;
-  CLI::App* skull_cmd = app.add_subcommand("skull", "Generate a procedural skull and its pre-operative model");
+  CLI::App* skull_cmd =
+      app.add_subcommand("skull", "Generate a procedural skull and its pre-operative model");
   skull_cmd->add_option("--seed", skull.seed, "Individual (0: the template)");
   skull_cmd->add_option("--out", skull.out_dir, "Output folder")->required();
   skull_cmd->add_option("--grid", skull.grid, "Vertices across each surface");
   skull_cmd->add_option("--texture-rows", skull.texture_rows, "Texture height in pixels");
   skull_cmd->add_option("--cloud-spacing-mm", skull.cloud_spacing_mm, "Cloud A point spacing");
-  skull_cmd->add_option("--craniotomy-center-mm", skull.craniotomy_center_mm, "x y from bregma")->expected(2);
+  skull_cmd->add_option("--craniotomy-center-mm", skull.craniotomy_center_mm, "x y from bregma")
+      ->expected(2);
   skull_cmd->add_option("--craniotomy-radius-mm", skull.craniotomy_radius_mm, "Craniotomy radius");
 
   twin::validation::BenchReconstructArgs bench_reconstruct;
