@@ -285,7 +285,7 @@ class EmbreeRenderer final : public Renderer {
 
   // Linear radiance (1 = full scale before exposure) leaving the hit towards -d. Float and the
   // lights as arrays: the shading needs no more precision, and it is the hot loop.
-  Eigen::Vector3f Shade(RTCIntersectContext* ctx, const Hit& h, const Eigen::Vector3d& d) const {
+  Eigen::Vector3f Shade(RTCIntersectContext* ctx, const Hit& h, const Eigen::Vector3d& d, float light_gain) const {
     const Material& mat = geometries_[h.object].object->mesh.material;
     const Eigen::Vector3f albedo = EvalAlbedo(mat, h.p_in_object, h.uv);
     const Eigen::Vector3f n = h.n_in_rig.cast<float>();
@@ -326,8 +326,8 @@ class EmbreeRenderer final : public Renderer {
         if (ndh > 0) spec_sum += (e * specular * std::pow(ndh, shininess)) * color;
       }
     }
-    return static_cast<float>(scene_.render.ambient) * albedo + albedo.cwiseProduct(diffuse) +
-           spec_sum;
+    return static_cast<float>(scene_.render.ambient) * albedo +
+           light_gain * (albedo.cwiseProduct(diffuse) + spec_sum);
   }
 
   // Sensor model: photo-electrons with shot and read noise, quantised to 8 bits. Shot (Poisson,
@@ -402,6 +402,7 @@ class EmbreeRenderer final : public Renderer {
     const int spp = scene_.render.samples_per_pixel;
     const bool single = spp == 1 && !rig_.options().defocus.enabled;
     const auto exposure = static_cast<float>(scene_.render.exposure);
+    const auto light_gain = static_cast<float>(scene_.LightGain(frame_index));
     sc->rays.resize(w);
     sc->dirs.resize(w);
     sc->hits.resize(w);
@@ -446,7 +447,7 @@ class EmbreeRenderer final : public Renderer {
 
     if (single) {
       for (int x = 0; x < w; ++x) {
-        if (sc->hits[x].valid) sc->radiance[x] = Shade(&ctx, sc->hits[x], sc->dirs[x]);
+        if (sc->hits[x].valid) sc->radiance[x] = Shade(&ctx, sc->hits[x], sc->dirs[x], light_gain);
       }
     } else {
       std::vector<Eigen::Vector3d>& o_rig = sc->sample_origins;
@@ -467,7 +468,7 @@ class EmbreeRenderer final : public Renderer {
           if (sc->rays[x].ray.tfar < 0) continue;
           Hit hs;
           Resolve(sc->rays[x], o_rig[x], d_rig[x], &hs);
-          if (hs.valid) sc->radiance[x] += Shade(&ctx, hs, d_rig[x]);
+          if (hs.valid) sc->radiance[x] += Shade(&ctx, hs, d_rig[x], light_gain);
         }
       }
       for (int x = 0; x < w; ++x) sc->radiance[x] /= static_cast<float>(spp);

@@ -193,6 +193,101 @@ TriangleMesh MakeDome(double a, double b, double h, int rings) {
   return m;
 }
 
+TriangleMesh MakeBox(const Eigen::Vector3d& size) {
+  TriangleMesh m;
+  const Eigen::Vector3f h = (size / 2).cast<float>();
+  // Each face its own four vertices, so the normals stay flat.
+  const Eigen::Vector3f axes[3] = {Eigen::Vector3f::UnitX(), Eigen::Vector3f::UnitY(), Eigen::Vector3f::UnitZ()};
+  for (int a = 0; a < 3; ++a) {
+    for (float sign : {-1.0f, 1.0f}) {
+      const Eigen::Vector3f n = sign * axes[a], u = axes[(a + 1) % 3], v = axes[(a + 2) % 3];
+      const Eigen::Vector3f c = n.cwiseProduct(h);
+      const Eigen::Vector3f du = u.cwiseProduct(h), dv = v.cwiseProduct(h);
+      const int base = static_cast<int>(m.vertices_mm.size());
+      for (const Eigen::Vector3f& corner : {Eigen::Vector3f(c - du - dv), Eigen::Vector3f(c + du - dv),
+                                            Eigen::Vector3f(c + du + dv), Eigen::Vector3f(c - du + dv)}) {
+        m.vertices_mm.push_back(corner);
+        m.normals.push_back(n);
+      }
+      // Counter-clockwise seen from outside: u x v = n for sign > 0.
+      if (sign > 0) {
+        m.faces.emplace_back(base, base + 1, base + 2);
+        m.faces.emplace_back(base, base + 2, base + 3);
+      } else {
+        m.faces.emplace_back(base, base + 2, base + 1);
+        m.faces.emplace_back(base, base + 3, base + 2);
+      }
+    }
+  }
+  m.material.albedo = {0.12f, 0.12f, 0.13f};
+  m.material.specular = 0.5;
+  m.material.shininess = 30;
+  return m;
+}
+
+TriangleMesh MakeFlap(double w, double h, double t, double bend) {
+  TriangleMesh m;
+  const int nu = 48, nv = 8;
+  // Height of the lower face at x: a circular arc of radius `bend` (0: flat).
+  auto z_at = [&](double x) { return bend > 0 ? std::sqrt(std::max(0.0, bend * bend - x * x)) - bend : 0.0; };
+  for (int layer = 0; layer < 2; ++layer) {
+    for (int j = 0; j <= nv; ++j) {
+      for (int i = 0; i <= nu; ++i) {
+        const double x = w * (static_cast<double>(i) / nu - 0.5), y = h * (static_cast<double>(j) / nv - 0.5);
+        m.vertices_mm.emplace_back(static_cast<float>(x), static_cast<float>(y),
+                                   static_cast<float>(z_at(x) + layer * t));
+      }
+    }
+  }
+  const int per = (nu + 1) * (nv + 1);
+  auto id = [&](int layer, int i, int j) { return layer * per + j * (nu + 1) + i; };
+  for (int j = 0; j < nv; ++j) {
+    for (int i = 0; i < nu; ++i) {
+      m.faces.emplace_back(id(1, i, j), id(1, i + 1, j), id(1, i + 1, j + 1));  // top, +z
+      m.faces.emplace_back(id(1, i, j), id(1, i + 1, j + 1), id(1, i, j + 1));
+      m.faces.emplace_back(id(0, i, j), id(0, i + 1, j + 1), id(0, i + 1, j));  // bottom
+      m.faces.emplace_back(id(0, i, j), id(0, i, j + 1), id(0, i + 1, j + 1));
+    }
+  }
+  m.material.texture = TextureKind::kSpeckle;
+  m.material.speckle_size_mm = 0.3;
+  m.material.albedo = {0.85f, 0.55f, 0.5f};
+  m.material.albedo_dark = {0.55f, 0.25f, 0.25f};
+  m.material.specular = 0.6;  // wet
+  m.material.shininess = 80;
+  return m;
+}
+
+TriangleMesh MakeDrill(double r, double length, double tip) {
+  TriangleMesh m;
+  const int seg = 32;
+  m.vertices_mm.emplace_back(0, 0, 0);  // the tip
+  m.normals.emplace_back(0, 0, -1);
+  for (int ring = 0; ring < 2; ++ring) {
+    const double z = ring == 0 ? tip : length;
+    for (int k = 0; k < seg; ++k) {
+      const double a = 2 * std::numbers::pi * k / seg;
+      m.vertices_mm.emplace_back(static_cast<float>(r * std::cos(a)), static_cast<float>(r * std::sin(a)),
+                                 static_cast<float>(z));
+      m.normals.emplace_back(static_cast<float>(std::cos(a)), static_cast<float>(std::sin(a)), 0.0f);
+    }
+  }
+  m.vertices_mm.emplace_back(0, 0, static_cast<float>(length));  // top centre
+  m.normals.emplace_back(0, 0, 1);
+  const int top = static_cast<int>(m.vertices_mm.size()) - 1;
+  for (int k = 0; k < seg; ++k) {
+    const int a = 1 + k, b = 1 + (k + 1) % seg, c = 1 + seg + k, d = 1 + seg + (k + 1) % seg;
+    m.faces.emplace_back(0, b, a);  // cone
+    m.faces.emplace_back(a, b, d);  // shaft
+    m.faces.emplace_back(a, d, c);
+    m.faces.emplace_back(c, d, top);  // cap
+  }
+  m.material.albedo = {0.6f, 0.62f, 0.65f};
+  m.material.specular = 1.2;
+  m.material.shininess = 120;
+  return m;
+}
+
 float SpeckleNoise(double x, double y, double size_mm, uint64_t seed) {
   // Three octaves from size to 4x size; the finest carries the most weight for matching.
   float v = 0;

@@ -26,6 +26,18 @@ std::vector<Eigen::Vector3d> CheckerboardCorners(int cols, int rows, double squa
 // DESIGN.md laid out around bregma at the origin (midline sutures, coronal and lambdoid lines).
 TriangleMesh MakeDome(double semi_x_mm, double semi_y_mm, double height_mm, int rings);
 
+// An axis-aligned box centred on the origin (a head-holder bar, a clamp).
+TriangleMesh MakeBox(const Eigen::Vector3d& size_mm);
+
+// A skin flap: a w x h sheet of `thickness_mm` arched about the y axis with `bend_radius_mm`
+// (0: flat; the edges drop as over a dome), its lower face through the origin at x = 0; wet,
+// tissue-coloured speckle.
+TriangleMesh MakeFlap(double width_mm, double height_mm, double thickness_mm, double bend_radius_mm);
+
+// A drill bit: tip at the origin, a cone of `tip_length_mm` widening to a shaft of `radius_mm`
+// along +z up to `length_mm`; steel-coloured and shiny.
+TriangleMesh MakeDrill(double radius_mm, double length_mm, double tip_length_mm);
+
 // Albedo (linear RGB) at an object-frame point with interpolated UV.
 Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p_in_object,
                            const Eigen::Vector2f& uv);

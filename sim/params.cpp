@@ -113,6 +113,27 @@ std::vector<double> Params::GetDoubles(const std::string& key, const std::vector
   return out;
 }
 
+std::vector<std::vector<double>> Params::GetPointList(const std::string& key) const {
+  const YAML::Node n = Read(key);
+  std::vector<std::vector<double>> out;
+  if (!n.IsDefined() || n.IsNull()) return out;
+  if (!n.IsSequence()) Fail(key, "must be a list of [x, y, z] points, got " + Describe(n));
+  for (size_t i = 0; i < n.size(); ++i) {
+    const YAML::Node pt = n[i];
+    std::vector<double> v;
+    if (pt.IsSequence() && pt.size() == 3) {
+      for (const YAML::Node& c : pt) {
+        double d = 0;
+        if (!c.IsScalar() || !YAML::convert<double>::decode(c, d) || !std::isfinite(d)) break;
+        v.push_back(d);
+      }
+    }
+    if (v.size() != 3) Fail(key, fmt::format("item {} must be [x, y, z] of finite numbers", i));
+    out.push_back(v);
+  }
+  return out;
+}
+
 Eigen::Vector3d Params::GetVec3(const std::string& key, const Eigen::Vector3d& def) const {
   const std::vector<double> v = GetDoubles(key, {def.x(), def.y(), def.z()}, 3);
   return {v[0], v[1], v[2]};

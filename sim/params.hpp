@@ -33,6 +33,8 @@ class Params {
   std::vector<double> GetDoubles(const std::string& key, const std::vector<double>& def,
                                  size_t expected_size) const;  // expected_size 0: any length
   Eigen::Vector3d GetVec3(const std::string& key, const Eigen::Vector3d& def) const;
+  // A list of [x, y, z] points (empty when absent).
+  std::vector<std::vector<double>> GetPointList(const std::string& key) const;
 
   // A map from names to integers, e.g. material names to labels; every entry is read.
   std::vector<std::pair<std::string, int>> GetIntMap(const std::string& key) const;

@@ -69,6 +69,13 @@ RigOptions ReadRig(const Params& p) {
   return r;  // checked in ParseScene after the unknown-key check: a misspelt key explains more
 }
 
+// A list of [x, y, z] points.
+std::vector<std::vector<double>> ReadPoints(const Params& p, const std::string& key) {
+  std::vector<std::vector<double>> out;
+  for (const std::vector<double>& pt : p.GetPointList(key)) out.push_back(pt);
+  return out;
+}
+
 Eigen::Isometry3d ReadPose(const Params& p) {
   const Eigen::Vector3d t = p.GetVec3("translation_mm", Eigen::Vector3d::Zero());
   const Eigen::Vector3d r = p.GetVec3("rotation_deg", Eigen::Vector3d::Zero()) * kDegToRad;
@@ -211,6 +218,29 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     Skull skull = GenerateSkull(static_cast<uint64_t>(seed), grid, texture_rows);
     o.mesh = std::move(skull.mesh);
     o.landmarks = std::move(skull.landmarks);
+  } else if (type == "box") {
+    o.kind = ObjectKind::kBox;
+    const Eigen::Vector3d size = p.GetVec3("size_mm", {4, 20, 4});
+    for (int i = 0; i < 3; ++i) p.CheckRange("size_mm", size[i], 1e-3, 1e5);
+    o.mesh = MakeBox(size);
+  } else if (type == "flap") {
+    o.kind = ObjectKind::kFlap;
+    const std::vector<double> size = p.GetDoubles("size_mm", {6, 14}, 2);
+    p.CheckRange("size_mm", size[0], 1e-2, 1e4);
+    p.CheckRange("size_mm", size[1], 1e-2, 1e4);
+    const double t = p.GetDouble("thickness_mm", 0.8);
+    p.CheckRange("thickness_mm", t, 1e-3, 100);
+    const double bend = p.GetDouble("bend_radius_mm", 8);
+    p.CheckRange("bend_radius_mm", bend, 0, 1e5);
+    if (bend > 0 && bend < size[0] / 2) p.Fail("bend_radius_mm", "must be 0 or at least half the flap's width");
+    o.mesh = MakeFlap(size[0], size[1], t, bend);
+  } else if (type == "drill") {
+    o.kind = ObjectKind::kDrill;
+    const double r = p.GetDouble("radius_mm", 0.25), len = p.GetDouble("length_mm", 12), tip = p.GetDouble("tip_length_mm", 0.5);
+    p.CheckRange("radius_mm", r, 1e-3, 100);
+    p.CheckRange("length_mm", len, 1e-2, 1e4);
+    p.CheckRange("tip_length_mm", tip, 1e-3, len * 0.99);
+    o.mesh = MakeDrill(r, len, tip);
   } else if (type == "mesh") {
     o.kind = ObjectKind::kMesh;
     std::filesystem::path path = p.RequireString("path");
@@ -223,7 +253,7 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
       p.Fail("path", std::string("names an unusable mesh: ") + e.what());
     }
   } else {
-    p.Fail("type", "must be one of checkerboard, plate, dome, skull, mesh; got '" + type + "'");
+    p.Fail("type", "must be one of checkerboard, plate, dome, skull, box, flap, drill, mesh; got '" + type + "'");
   }
   o.mesh.material.texture_seed = Mix64(seed ^ Mix64(index + 1));
   ReadMaterial(p.Child("material"), base, &o.mesh.material);
@@ -234,6 +264,8 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
   }
   BakeSpeckle(&o.mesh);
   o.rig_from_object = ReadPose(p.Child("pose"));
+  const Params motion = p.Child("motion");
+  for (const std::vector<double>& k : ReadPoints(motion, "path_mm")) o.path_mm.emplace_back(k[0], k[1], k[2]);
   try {
     const size_t dropped = ValidateMesh(&o.mesh, o.name);
     (void)dropped;  // zero-area faces cannot be hit; dropping them changes no image
@@ -277,8 +309,21 @@ void ReadLights(const Params& root, Scene* s) {
 
 }  // namespace
 
+double Scene::LightGain(int frame) const {
+  if (light_flicker == 0) return 1.0;
+  const uint64_t h = HashKey(seed, static_cast<uint64_t>(frame), Stream::kLightFlicker, 0, 0);
+  return std::max(0.0, 1.0 + light_flicker * NormalTable::Get()(static_cast<uint16_t>(h & 0xFFFF)));
+}
+
 Eigen::Isometry3d Scene::RigFromObject(const SceneObject& o, int frame) const {
   Eigen::Isometry3d pose = o.rig_from_object;
+  if (o.path_mm.size() == 1) pose.pretranslate(o.path_mm[0]);
+  if (o.path_mm.size() > 1) {
+    const double t = frames > 1 ? std::clamp(static_cast<double>(frame) / (frames - 1), 0.0, 1.0) : 0.0;
+    const double seg = t * (o.path_mm.size() - 1);
+    const size_t i = std::min(static_cast<size_t>(seg), o.path_mm.size() - 2);
+    pose.pretranslate(o.path_mm[i] + (seg - i) * (o.path_mm[i + 1] - o.path_mm[i]));
+  }
   if (!o.stage_heights_mm.empty()) {
     const size_t i =
         std::min(static_cast<size_t>(std::max(frame, 0)), o.stage_heights_mm.size() - 1);
@@ -339,8 +384,11 @@ Scene ParseScene(const std::string& text, const std::string& source,
   }
   if (s.objects.empty())
     throw InputError(fmt::format("{}: key 'objects' must list at least one object", source));
-  s.frames = root.GetInt("frames", static_cast<int>(std::max<size_t>(max_heights, 1)));
+  const Params sequence = root.Child("sequence");
+  s.frames = sequence.GetInt("frames", root.GetInt("frames", static_cast<int>(std::max<size_t>(max_heights, 1))));
   root.CheckRange("frames", s.frames, 1, 1000000);
+  s.light_flicker = sequence.GetDouble("light_flicker", 0.0);
+  sequence.CheckRange("light_flicker", s.light_flicker, 0, 0.5);
   root.CheckAllKeysUsed();
   try {
     s.rig.Check();

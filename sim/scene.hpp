@@ -22,7 +22,7 @@ struct PointLight {
   double reference_distance_mm = 500.0;
 };
 
-enum class ObjectKind { kMesh, kCheckerboard, kPlate, kDome, kSkull };
+enum class ObjectKind { kMesh, kCheckerboard, kPlate, kDome, kSkull, kBox, kFlap, kDrill };
 
 struct SceneObject {
   std::string name;  // poses.json key: cam_left_from_<name>
@@ -31,6 +31,9 @@ struct SceneObject {
   // z-stage: per-frame translation along the object's +z (towards the camera for a plate facing
   // it), mm. Empty: static. One entry per frame otherwise.
   std::vector<double> stage_heights_mm;
+  // Motion through a sequence: offsets (rig frame, mm) at evenly spaced keyframes from the first
+  // frame to the last, linearly interpolated and added to the translation. Empty: static.
+  std::vector<Eigen::Vector3d> path_mm;
   TriangleMesh mesh;  // in the object frame
   // Checkerboard only (for tests and calibration): squares and inner corners in the object frame.
   int board_cols = 0, board_rows = 0;  // squares
@@ -49,14 +52,19 @@ struct RenderOptions {
 struct Scene {
   std::string source;  // file name, for messages
   uint64_t seed = 1;
-  int frames = 1;  // from the longest stage-height list; --frames overrides
+  int frames = 1;  // sequence.frames, else the longest stage-height list; --frames overrides
+  double light_flicker = 0;  // relative RMS of a per-frame light intensity factor (seeded)
   RigOptions rig;
   RenderOptions render;
   std::vector<PointLight> lights;
   std::vector<SceneObject> objects;
 
-  // rig_from_object at a frame, with the stage height applied.
+  // rig_from_object at a frame, with the stage height and the motion applied.
   Eigen::Isometry3d RigFromObject(const SceneObject& o, int frame) const;
+  // The lights' intensity factor of a frame: 1 + light_flicker * N(0, 1), keyed by seed and frame.
+  double LightGain(int frame) const;
+  // Warnings about input that was repaired (e.g. degenerate faces dropped), for the CLI to print.
+  std::vector<std::string> warnings;
 };
 
 // Reads a scene file; `overrides` are "--set key.path=value" strings applied before reading.

@@ -69,6 +69,7 @@ SkullParams SkullParams::FromSeed(uint64_t seed) {
       Eigen::Vector3f(static_cast<float>(u(-0.03, 0.03)), static_cast<float>(u(-0.03, 0.03)),
                       static_cast<float>(u(-0.03, 0.03)));
   p.vessels = static_cast<int>(u(3, 8));
+  p.blood_spots = static_cast<int>(u(0, 6));
   // Overall size scales every length of the vault.
   p.lambda_y_mm *= p.scale;
   p.half_width_mm *= p.scale;
@@ -110,6 +111,11 @@ SkullModel::SkullModel(const SkullParams& p) : p_(p) {
                         y0 + t * std::sin(heading) + wiggle * std::cos(heading));
     }
     vessels_.push_back(std::move(line));
+  }
+  for (int b = 0; b < p.blood_spots; ++b) {
+    auto r = [&](int k) { return ToUnit(HashKey(p.texture_seed, 2, Stream::kTexture, b, k)); };
+    const double y = Lerp(p.y_min_mm * 0.7, p.y_max_mm * 0.7, r(0));
+    spots_.emplace_back(Lerp(-0.8, 0.8, r(1)) * HalfWidth(y), y, Lerp(0.05, 0.18, r(2)));
   }
 }
 
@@ -187,8 +193,13 @@ Eigen::Vector3f SkullModel::Albedo(double x, double y) const {
     for (size_t i = 0; i + 1 < line.size(); ++i)
       dv = std::min(dv, SegmentDistance({x, y}, line[i], line[i + 1]));
   }
-  const auto blood = static_cast<float>(std::exp(-(dv * dv) / (0.035 * 0.035)));
-  return c + blood * (Eigen::Vector3f(0.68f, 0.30f, 0.27f) - c);
+  const auto vessel = static_cast<float>(std::exp(-(dv * dv) / (0.035 * 0.035)));
+  c += vessel * (Eigen::Vector3f(0.68f, 0.30f, 0.27f) - c);
+  for (const Eigen::Vector3d& s : spots_) {
+    const double d2 = (Eigen::Vector2d(x, y) - s.head<2>()).squaredNorm() / (s.z() * s.z());
+    if (d2 < 9) c += static_cast<float>(std::exp(-d2 * d2)) * (Eigen::Vector3f(0.45f, 0.08f, 0.07f) - c);
+  }
+  return c;
 }
 
 Eigen::Vector3d SkullModel::Bregma() const { return {0, 0, OuterHeight(0, 0)}; }

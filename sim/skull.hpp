@@ -32,6 +32,7 @@ struct SkullParams {
   double thickness_suture_mm = 0.66;  // along the sutures
   Eigen::Vector3f bone_color{0.92f, 0.85f, 0.72f};
   int vessels = 5;
+  int blood_spots = 3;  // dried blood on the bone, 0.1-0.35 mm across
   uint64_t texture_seed = 0;
 
   static SkullParams FromSeed(uint64_t seed);
@@ -58,6 +59,7 @@ class SkullModel {
   SkullParams p_;
   std::vector<Eigen::Vector2d> knots_;                 // midline (y, z)
   std::vector<std::vector<Eigen::Vector2d>> vessels_;  // polylines (x, y)
+  std::vector<Eigen::Vector3d> spots_;                 // (x, y, radius)
 };
 
 struct Skull {
