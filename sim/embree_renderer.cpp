@@ -285,7 +285,8 @@ class EmbreeRenderer final : public Renderer {
 
   // Linear radiance (1 = full scale before exposure) leaving the hit towards -d. Float and the
   // lights as arrays: the shading needs no more precision, and it is the hot loop.
-  Eigen::Vector3f Shade(RTCIntersectContext* ctx, const Hit& h, const Eigen::Vector3d& d, float light_gain) const {
+  Eigen::Vector3f Shade(RTCIntersectContext* ctx, const Hit& h, const Eigen::Vector3d& d,
+                        float light_gain) const {
     const Material& mat = geometries_[h.object].object->mesh.material;
     const Eigen::Vector3f albedo = EvalAlbedo(mat, h.p_in_object, h.uv);
     const Eigen::Vector3f n = h.n_in_rig.cast<float>();

@@ -4,9 +4,11 @@
 #include <assimp/scene.h>
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <assimp/Exporter.hpp>
 #include <assimp/Importer.hpp>
 #include <cmath>
+#include <tuple>
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
@@ -59,6 +61,39 @@ size_t ValidateMesh(TriangleMesh* mesh, const std::string& name) {
   if (!mesh->face_labels.empty()) mesh->face_labels = std::move(kept_labels);
   if (!mesh->face_materials.empty()) mesh->face_materials = std::move(kept_materials);
   return dropped;
+}
+
+MeshTopology InspectTopology(const TriangleMesh& mesh) {
+  // Weld vertices at identical positions first: STL and OBJ loaders give each face its own
+  // vertices (split by normals or UVs), which says nothing about the surface being open.
+  std::vector<uint32_t> order(mesh.vertices_mm.size()), weld(mesh.vertices_mm.size());
+  for (uint32_t i = 0; i < order.size(); ++i) order[i] = i;
+  const auto less = [&](uint32_t a, uint32_t b) {
+    const Eigen::Vector3f &p = mesh.vertices_mm[a], &q = mesh.vertices_mm[b];
+    return std::tie(p.x(), p.y(), p.z()) < std::tie(q.x(), q.y(), q.z());
+  };
+  std::sort(order.begin(), order.end(), less);
+  for (size_t i = 0; i < order.size(); ++i) {
+    weld[order[i]] = (i > 0 && !less(order[i - 1], order[i])) ? weld[order[i - 1]] : order[i];
+  }
+  std::vector<uint64_t> edges;
+  edges.reserve(3 * mesh.faces.size());
+  for (const Eigen::Vector3i& f : mesh.faces) {
+    for (int k = 0; k < 3; ++k) {
+      const uint32_t a = weld[f[k]], b = weld[f[(k + 1) % 3]];
+      edges.push_back((static_cast<uint64_t>(std::min(a, b)) << 32) | std::max(a, b));
+    }
+  }
+  std::sort(edges.begin(), edges.end());
+  MeshTopology t;
+  for (size_t i = 0; i < edges.size();) {
+    size_t j = i;
+    while (j < edges.size() && edges[j] == edges[i]) ++j;
+    t.boundary_edges += (j - i) == 1;
+    t.nonmanifold_edges += (j - i) > 2;
+    i = j;
+  }
+  return t;
 }
 
 void ExportMesh(const TriangleMesh& mesh, const std::filesystem::path& path,

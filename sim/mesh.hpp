@@ -36,7 +36,12 @@ struct Material {
   // which win over the constant.
   uint8_t label = 0;
   cv::Mat label_image;
-  bool skull_standin_labels = false;  // MakeDome's suture layout, darker along the sutures
+  bool skull_standin_labels = false;
+  // Planar mapping: image and label_image are sampled at (x, y) over this rectangle of the
+  // object frame instead of at the mesh's UVs (textures made from landmarks).
+  bool planar = false;
+  Eigen::Vector2d planar_min_mm{0, 0},
+      planar_max_mm{1, 1};  // MakeDome's suture layout, darker along the sutures
 };
 
 struct TriangleMesh {
@@ -59,6 +64,12 @@ void BakeSpeckle(TriangleMesh* mesh);
 // Throws InputError naming `name` for an empty mesh, NaN/Inf vertices, out-of-range indices, or
 // only degenerate faces. Degenerate faces among good ones are dropped; returns how many.
 size_t ValidateMesh(TriangleMesh* mesh, const std::string& name);
+
+// Topology of a mesh as loaded: edges used by one face (holes) or more than two.
+struct MeshTopology {
+  size_t boundary_edges = 0, nonmanifold_edges = 0;
+};
+MeshTopology InspectTopology(const TriangleMesh& mesh);
 
 // Writes the mesh with assimp: format_id is assimp's ("ply", "plyb", "stl", "obj", "gltf2",
 // "glb2"); `texture_file`, when given, is referenced as the diffuse texture (glTF, OBJ). Writes

@@ -197,15 +197,17 @@ TriangleMesh MakeBox(const Eigen::Vector3d& size) {
   TriangleMesh m;
   const Eigen::Vector3f h = (size / 2).cast<float>();
   // Each face its own four vertices, so the normals stay flat.
-  const Eigen::Vector3f axes[3] = {Eigen::Vector3f::UnitX(), Eigen::Vector3f::UnitY(), Eigen::Vector3f::UnitZ()};
+  const Eigen::Vector3f axes[3] = {Eigen::Vector3f::UnitX(), Eigen::Vector3f::UnitY(),
+                                   Eigen::Vector3f::UnitZ()};
   for (int a = 0; a < 3; ++a) {
     for (float sign : {-1.0f, 1.0f}) {
       const Eigen::Vector3f n = sign * axes[a], u = axes[(a + 1) % 3], v = axes[(a + 2) % 3];
       const Eigen::Vector3f c = n.cwiseProduct(h);
       const Eigen::Vector3f du = u.cwiseProduct(h), dv = v.cwiseProduct(h);
       const int base = static_cast<int>(m.vertices_mm.size());
-      for (const Eigen::Vector3f& corner : {Eigen::Vector3f(c - du - dv), Eigen::Vector3f(c + du - dv),
-                                            Eigen::Vector3f(c + du + dv), Eigen::Vector3f(c - du + dv)}) {
+      for (const Eigen::Vector3f& corner :
+           {Eigen::Vector3f(c - du - dv), Eigen::Vector3f(c + du - dv),
+            Eigen::Vector3f(c + du + dv), Eigen::Vector3f(c - du + dv)}) {
         m.vertices_mm.push_back(corner);
         m.normals.push_back(n);
       }
@@ -229,11 +231,14 @@ TriangleMesh MakeFlap(double w, double h, double t, double bend) {
   TriangleMesh m;
   const int nu = 48, nv = 8;
   // Height of the lower face at x: a circular arc of radius `bend` (0: flat).
-  auto z_at = [&](double x) { return bend > 0 ? std::sqrt(std::max(0.0, bend * bend - x * x)) - bend : 0.0; };
+  auto z_at = [&](double x) {
+    return bend > 0 ? std::sqrt(std::max(0.0, bend * bend - x * x)) - bend : 0.0;
+  };
   for (int layer = 0; layer < 2; ++layer) {
     for (int j = 0; j <= nv; ++j) {
       for (int i = 0; i <= nu; ++i) {
-        const double x = w * (static_cast<double>(i) / nu - 0.5), y = h * (static_cast<double>(j) / nv - 0.5);
+        const double x = w * (static_cast<double>(i) / nu - 0.5),
+                     y = h * (static_cast<double>(j) / nv - 0.5);
         m.vertices_mm.emplace_back(static_cast<float>(x), static_cast<float>(y),
                                    static_cast<float>(z_at(x) + layer * t));
       }
@@ -267,9 +272,10 @@ TriangleMesh MakeDrill(double r, double length, double tip) {
     const double z = ring == 0 ? tip : length;
     for (int k = 0; k < seg; ++k) {
       const double a = 2 * std::numbers::pi * k / seg;
-      m.vertices_mm.emplace_back(static_cast<float>(r * std::cos(a)), static_cast<float>(r * std::sin(a)),
-                                 static_cast<float>(z));
-      m.normals.emplace_back(static_cast<float>(std::cos(a)), static_cast<float>(std::sin(a)), 0.0f);
+      m.vertices_mm.emplace_back(static_cast<float>(r * std::cos(a)),
+                                 static_cast<float>(r * std::sin(a)), static_cast<float>(z));
+      m.normals.emplace_back(static_cast<float>(std::cos(a)), static_cast<float>(std::sin(a)),
+                             0.0f);
     }
   }
   m.vertices_mm.emplace_back(0, 0, static_cast<float>(length));  // top centre
@@ -301,6 +307,17 @@ float SpeckleNoise(double x, double y, double size_mm, uint64_t seed) {
   return v;
 }
 
+namespace {
+
+Eigen::Vector2f TextureUv(const Material& m, const Eigen::Vector3d& p, const Eigen::Vector2f& uv) {
+  if (!m.planar) return uv;
+  const Eigen::Vector2d span = m.planar_max_mm - m.planar_min_mm;
+  return {static_cast<float>((p.x() - m.planar_min_mm.x()) / span.x()),
+          static_cast<float>((p.y() - m.planar_min_mm.y()) / span.y())};
+}
+
+}  // namespace
+
 Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p, const Eigen::Vector2f& uv) {
   Eigen::Vector3f c = m.albedo;
   switch (m.texture) {
@@ -327,7 +344,7 @@ Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p, const Ei
       break;
     }
     case TextureKind::kImage:
-      c = SampleBilinear(m.image, uv);
+      c = SampleBilinear(m.image, TextureUv(m, p, uv));
       break;
   }
   if (m.skull_standin_labels) {
@@ -339,7 +356,7 @@ Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p, const Ei
 
 uint8_t EvalLabel(const Material& m, const Eigen::Vector3d& p, const Eigen::Vector2f& uv,
                   int face_label) {
-  if (!m.label_image.empty()) return SampleNearest<uint8_t>(m.label_image, uv);
+  if (!m.label_image.empty()) return SampleNearest<uint8_t>(m.label_image, TextureUv(m, p, uv));
   if (face_label >= 0) return static_cast<uint8_t>(face_label);
   if (m.skull_standin_labels) return SkullStandInLabel(p.x(), p.y());
   return m.label;

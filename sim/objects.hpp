@@ -32,7 +32,8 @@ TriangleMesh MakeBox(const Eigen::Vector3d& size_mm);
 // A skin flap: a w x h sheet of `thickness_mm` arched about the y axis with `bend_radius_mm`
 // (0: flat; the edges drop as over a dome), its lower face through the origin at x = 0; wet,
 // tissue-coloured speckle.
-TriangleMesh MakeFlap(double width_mm, double height_mm, double thickness_mm, double bend_radius_mm);
+TriangleMesh MakeFlap(double width_mm, double height_mm, double thickness_mm,
+                      double bend_radius_mm);
 
 // A drill bit: tip at the origin, a cone of `tip_length_mm` widening to a shaft of `radius_mm`
 // along +z up to `length_mm`; steel-coloured and shiny.

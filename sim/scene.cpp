@@ -111,8 +111,10 @@ void ReadMaterial(const Params& p, const std::filesystem::path& base, Material* 
     m->texture = TextureKind::kSpeckle;
   } else if (tex == "image") {
     m->texture = TextureKind::kImage;
+  } else if (tex == "skull") {
+    // Made by ReadObject from the mesh's landmarks.
   } else if (!tex.empty()) {
-    p.Fail("texture", "must be one of constant, checker, speckle, image; got '" + tex + "'");
+    p.Fail("texture", "must be one of constant, checker, speckle, image, skull; got '" + tex + "'");
   }
   m->albedo = ReadColor(p, "albedo", m->albedo);
   m->albedo_dark = ReadColor(p, "albedo_dark", m->albedo_dark);
@@ -163,8 +165,33 @@ double UnitsToMm(const Params& p) {
   p.Fail("units", "must be one of um, mm, cm, m; got '" + u + "'");
 }
 
+// Puts an external mesh into the skull frame from landmarks given in the mesh's own frame (and
+// units): origin at bregma, +y from lambda to bregma, +z towards `dorsal` made orthogonal.
+void PlaceInSkullFrame(const Params& p, double scale, SceneObject* o) {
+  const Params lm = p.Child("landmarks");
+  if (!lm.Has("bregma") || !lm.Has("lambda"))
+    p.Fail("landmarks", "needs both bregma and lambda ([x, y, z])");
+  const Eigen::Vector3d bregma = lm.GetVec3("bregma", {}) * scale,
+                        lambda = lm.GetVec3("lambda", {}) * scale;
+  const Eigen::Vector3d dorsal = p.GetVec3("dorsal", Eigen::Vector3d::UnitZ());
+  const Eigen::Vector3d y = bregma - lambda;
+  if (y.norm() < 1e-6) p.Fail("landmarks", "bregma and lambda coincide");
+  const Eigen::Vector3d yn = y.normalized();
+  Eigen::Vector3d z = dorsal - dorsal.dot(yn) * yn;
+  if (z.norm() < 1e-6) p.Fail("dorsal", "is parallel to the bregma-lambda line");
+  z.normalize();
+  Eigen::Matrix3d mesh_from_skull;
+  mesh_from_skull << yn.cross(z), yn, z;
+  const Eigen::Matrix3d r = mesh_from_skull.transpose();  // skull_from_mesh
+  for (Eigen::Vector3f& v : o->mesh.vertices_mm)
+    v = (r * (v.cast<double>() - bregma)).cast<float>();
+  for (Eigen::Vector3f& n : o->mesh.normals) n = (r * n.cast<double>()).cast<float>();
+  o->landmarks["bregma"] = Eigen::Vector3d::Zero();
+  o->landmarks["lambda"] = r * (lambda - bregma);
+}
+
 SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::path& base,
-                       uint64_t seed) {
+                       uint64_t seed, std::vector<std::string>* warnings) {
   SceneObject o;
   const std::string type = p.RequireString("type");
   o.name = p.GetString("name", fmt::format("{}{}", type, index));
@@ -232,11 +259,13 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     p.CheckRange("thickness_mm", t, 1e-3, 100);
     const double bend = p.GetDouble("bend_radius_mm", 8);
     p.CheckRange("bend_radius_mm", bend, 0, 1e5);
-    if (bend > 0 && bend < size[0] / 2) p.Fail("bend_radius_mm", "must be 0 or at least half the flap's width");
+    if (bend > 0 && bend < size[0] / 2)
+      p.Fail("bend_radius_mm", "must be 0 or at least half the flap's width");
     o.mesh = MakeFlap(size[0], size[1], t, bend);
   } else if (type == "drill") {
     o.kind = ObjectKind::kDrill;
-    const double r = p.GetDouble("radius_mm", 0.25), len = p.GetDouble("length_mm", 12), tip = p.GetDouble("tip_length_mm", 0.5);
+    const double r = p.GetDouble("radius_mm", 0.25), len = p.GetDouble("length_mm", 12),
+                 tip = p.GetDouble("tip_length_mm", 0.5);
     p.CheckRange("radius_mm", r, 1e-3, 100);
     p.CheckRange("length_mm", len, 1e-2, 1e4);
     p.CheckRange("tip_length_mm", tip, 1e-3, len * 0.99);
@@ -246,26 +275,51 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     std::filesystem::path path = p.RequireString("path");
     if (path.is_relative()) path = base / path;
     const double scale = UnitsToMm(p);
+    size_t dropped = 0;
     try {
       o.mesh = LoadMesh(path, scale);
-      ValidateMesh(&o.mesh, path.string());
+      dropped = ValidateMesh(&o.mesh, path.string());
     } catch (const InputError& e) {
       p.Fail("path", std::string("names an unusable mesh: ") + e.what());
     }
+    // Repairs and oddities are warnings: the renderer needs no closed surface.
+    if (dropped > 0) {
+      warnings->push_back(fmt::format("{}: mesh '{}': dropped {} zero-area faces", p.file(),
+                                      path.string(), dropped));
+    }
+    const MeshTopology topo = InspectTopology(o.mesh);
+    if (topo.boundary_edges > 0 || topo.nonmanifold_edges > 0) {
+      warnings->push_back(
+          fmt::format("{}: mesh '{}' is not closed: {} boundary edges (holes), {} non-manifold "
+                      "edges; rendered as it is",
+                      p.file(), path.string(), topo.boundary_edges, topo.nonmanifold_edges));
+    }
+    if (p.Has("landmarks")) PlaceInSkullFrame(p, scale, &o);
   } else {
-    p.Fail("type", "must be one of checkerboard, plate, dome, skull, box, flap, drill, mesh; got '" + type + "'");
+    p.Fail("type",
+           "must be one of checkerboard, plate, dome, skull, box, flap, drill, mesh; got '" + type +
+               "'");
   }
   o.mesh.material.texture_seed = Mix64(seed ^ Mix64(index + 1));
   ReadMaterial(p.Child("material"), base, &o.mesh.material);
   if (o.kind == ObjectKind::kMesh) ReadLabelsByMaterial(p.Child("material"), &o.mesh);
+  if (p.Child("material").GetString("texture", "") == "skull") {
+    if (o.kind != ObjectKind::kMesh || !o.landmarks.count("bregma")) {
+      p.Fail("material.texture", "'skull' needs a mesh with landmarks (bregma, lambda)");
+    }
+    const int rows = p.Child("material").GetInt("texture_rows", 1024);
+    p.CheckRange("material.texture_rows", rows, 16, 8192);
+    TextureFromLandmarks(&o.mesh, o.landmarks.at("lambda").norm(), rows);
+  }
   if (o.mesh.material.texture == TextureKind::kImage || !o.mesh.material.label_image.empty()) {
-    if (o.mesh.uvs.empty())
+    if (o.mesh.uvs.empty() && !o.mesh.material.planar)
       p.Fail("material", "uses an image texture but the mesh has no UV coordinates");
   }
   BakeSpeckle(&o.mesh);
   o.rig_from_object = ReadPose(p.Child("pose"));
   const Params motion = p.Child("motion");
-  for (const std::vector<double>& k : ReadPoints(motion, "path_mm")) o.path_mm.emplace_back(k[0], k[1], k[2]);
+  for (const std::vector<double>& k : ReadPoints(motion, "path_mm"))
+    o.path_mm.emplace_back(k[0], k[1], k[2]);
   try {
     const size_t dropped = ValidateMesh(&o.mesh, o.name);
     (void)dropped;  // zero-area faces cannot be hit; dropping them changes no image
@@ -319,7 +373,8 @@ Eigen::Isometry3d Scene::RigFromObject(const SceneObject& o, int frame) const {
   Eigen::Isometry3d pose = o.rig_from_object;
   if (o.path_mm.size() == 1) pose.pretranslate(o.path_mm[0]);
   if (o.path_mm.size() > 1) {
-    const double t = frames > 1 ? std::clamp(static_cast<double>(frame) / (frames - 1), 0.0, 1.0) : 0.0;
+    const double t =
+        frames > 1 ? std::clamp(static_cast<double>(frame) / (frames - 1), 0.0, 1.0) : 0.0;
     const double seg = t * (o.path_mm.size() - 1);
     const size_t i = std::min(static_cast<size_t>(seg), o.path_mm.size() - 2);
     pose.pretranslate(o.path_mm[i] + (seg - i) * (o.path_mm[i + 1] - o.path_mm[i]));
@@ -372,7 +427,7 @@ Scene ParseScene(const std::string& text, const std::string& source,
   std::set<std::string> names;
   size_t max_heights = 0;
   for (size_t i = 0; i < objects.size(); ++i) {
-    s.objects.push_back(ReadObject(objects[i], i, base_dir, s.seed));
+    s.objects.push_back(ReadObject(objects[i], i, base_dir, s.seed, &s.warnings));
     if (!names.insert(s.objects.back().name).second) {
       objects[i].Fail("name", "'" + s.objects.back().name + "' is used by another object");
     }
@@ -385,7 +440,8 @@ Scene ParseScene(const std::string& text, const std::string& source,
   if (s.objects.empty())
     throw InputError(fmt::format("{}: key 'objects' must list at least one object", source));
   const Params sequence = root.Child("sequence");
-  s.frames = sequence.GetInt("frames", root.GetInt("frames", static_cast<int>(std::max<size_t>(max_heights, 1))));
+  s.frames = sequence.GetInt(
+      "frames", root.GetInt("frames", static_cast<int>(std::max<size_t>(max_heights, 1))));
   root.CheckRange("frames", s.frames, 1, 1000000);
   s.light_flicker = sequence.GetDouble("light_flicker", 0.0);
   sequence.CheckRange("light_flicker", s.light_flicker, 0, 0.5);

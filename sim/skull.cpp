@@ -43,6 +43,10 @@ double SegmentDistance(const Eigen::Vector2d& p, const Eigen::Vector2d& a,
 
 }  // namespace
 
+// Defined below the model: colour and label images of a model over a rectangle.
+void BakeTextures(const SkullModel& model, const Eigen::Vector2d& lo, const Eigen::Vector2d& hi,
+                  int rows, cv::Mat* color, cv::Mat* labels, cv::Mat* thickness);
+
 SkullParams SkullParams::FromSeed(uint64_t seed) {
   SkullParams p;
   p.texture_seed = Mix64(seed + 0x51ull);
@@ -197,7 +201,8 @@ Eigen::Vector3f SkullModel::Albedo(double x, double y) const {
   c += vessel * (Eigen::Vector3f(0.68f, 0.30f, 0.27f) - c);
   for (const Eigen::Vector3d& s : spots_) {
     const double d2 = (Eigen::Vector2d(x, y) - s.head<2>()).squaredNorm() / (s.z() * s.z());
-    if (d2 < 9) c += static_cast<float>(std::exp(-d2 * d2)) * (Eigen::Vector3f(0.45f, 0.08f, 0.07f) - c);
+    if (d2 < 9)
+      c += static_cast<float>(std::exp(-d2 * d2)) * (Eigen::Vector3f(0.45f, 0.08f, 0.07f) - c);
   }
   return c;
 }
@@ -262,22 +267,9 @@ Skull GenerateSkull(uint64_t seed, int grid, int texture_rows) {
     m.faces.emplace_back(oa, n + ob, ob);
   }
   // Textures over the (x, y) extent; v = 0 is the bottom row (caudal end).
-  const int rows = std::max(texture_rows, 16);
-  const int cols = std::max(16, static_cast<int>(std::lround(rows * span.x() / span.y())));
-  cv::Mat color(rows, cols, CV_8UC3), labels(rows, cols, CV_8U);
-  skull.thickness_mm.create(rows, cols, CV_32F);
-  for (int r = 0; r < rows; ++r) {
-    const double y = skull.uv_min_mm.y() + span.y() * (1 - (r + 0.5) / rows);
-    for (int c = 0; c < cols; ++c) {
-      const double x = skull.uv_min_mm.x() + span.x() * (c + 0.5) / cols;
-      const Eigen::Vector3f a = model.Albedo(x, y) * 255.0f;
-      color.at<cv::Vec3b>(r, c) =
-          cv::Vec3b(cv::saturate_cast<uint8_t>(a.z()), cv::saturate_cast<uint8_t>(a.y()),
-                    cv::saturate_cast<uint8_t>(a.x()));
-      labels.at<uint8_t>(r, c) = model.Label(x, y);
-      skull.thickness_mm.at<float>(r, c) = static_cast<float>(model.Thickness(x, y));
-    }
-  }
+  cv::Mat color, labels;
+  BakeTextures(model, skull.uv_min_mm, skull.uv_max_mm, std::max(texture_rows, 16), &color, &labels,
+               &skull.thickness_mm);
   m.material.texture = TextureKind::kImage;
   m.material.image = color;
   m.material.label_image = labels;
@@ -286,6 +278,50 @@ Skull GenerateSkull(uint64_t seed, int grid, int texture_rows) {
   skull.landmarks["bregma"] = model.Bregma();
   skull.landmarks["lambda"] = model.Lambda();
   return skull;
+}
+
+// Colour and label images of `model` over [lo, hi] in (x, y); row 0 at hi.y (v = 1).
+void BakeTextures(const SkullModel& model, const Eigen::Vector2d& lo, const Eigen::Vector2d& hi,
+                  int rows, cv::Mat* color, cv::Mat* labels, cv::Mat* thickness) {
+  const Eigen::Vector2d span = hi - lo;
+  const int cols = std::max(16, static_cast<int>(std::lround(rows * span.x() / span.y())));
+  color->create(rows, cols, CV_8UC3);
+  labels->create(rows, cols, CV_8U);
+  if (thickness != nullptr) thickness->create(rows, cols, CV_32F);
+  for (int r = 0; r < rows; ++r) {
+    const double y = lo.y() + span.y() * (1 - (r + 0.5) / rows);
+    for (int c = 0; c < cols; ++c) {
+      const double x = lo.x() + span.x() * (c + 0.5) / cols;
+      const Eigen::Vector3f a = model.Albedo(x, y) * 255.0f;
+      color->at<cv::Vec3b>(r, c) =
+          cv::Vec3b(cv::saturate_cast<uint8_t>(a.z()), cv::saturate_cast<uint8_t>(a.y()),
+                    cv::saturate_cast<uint8_t>(a.x()));
+      labels->at<uint8_t>(r, c) = model.Label(x, y);
+      if (thickness != nullptr)
+        thickness->at<float>(r, c) = static_cast<float>(model.Thickness(x, y));
+    }
+  }
+}
+
+void TextureFromLandmarks(TriangleMesh* mesh, double bregma_lambda_mm, int texture_rows) {
+  Eigen::Vector2d lo = Eigen::Vector2d::Constant(1e300), hi = -lo;
+  for (const Eigen::Vector3f& v : mesh->vertices_mm) {
+    lo = lo.cwiseMin(v.head<2>().cast<double>());
+    hi = hi.cwiseMax(v.head<2>().cast<double>());
+  }
+  SkullParams p;  // the template, fitted to the landmarks and the mesh's extent
+  p.scale = bregma_lambda_mm / 4.2;
+  p.lambda_y_mm = -bregma_lambda_mm;
+  p.y_min_mm = lo.y();
+  p.y_max_mm = hi.y();
+  p.half_width_mm = std::max(std::abs(lo.x()), std::abs(hi.x()));
+  const SkullModel model(p);
+  Material& m = mesh->material;
+  BakeTextures(model, lo, hi, texture_rows, &m.image, &m.label_image, nullptr);
+  m.texture = TextureKind::kImage;
+  m.planar = true;
+  m.planar_min_mm = lo;
+  m.planar_max_mm = hi;
 }
 
 LabeledCloud SampleCloudA(const SkullModel& model, double spacing_mm) {

@@ -74,6 +74,11 @@ struct Skull {
 // grid: vertices across each surface (u and v); texture_rows: texture height in pixels.
 Skull GenerateSkull(uint64_t seed, int grid = 160, int texture_rows = 1024);
 
+// Textures an external skull mesh already in the skull frame: the template's sutures, bone,
+// vessels and labels laid out from its bregma-lambda distance and baked onto planar images over
+// the mesh's (x, y) extent. `texture_rows` over the mesh's length.
+void TextureFromLandmarks(TriangleMesh* mesh, double bregma_lambda_mm, int texture_rows);
+
 // The paper's pre-operative model, "Cloud A": points on the outer surface every `spacing_mm`
 // in x and y, each painted with its class colour (assets/labels.json).
 struct LabeledCloud {

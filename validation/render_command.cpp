@@ -20,6 +20,7 @@ sim::Scene LoadSceneArgs(const SceneArgs& a) {
 
 int RunRender(const RenderArgs& args, const Log& log) {
   sim::Scene scene = LoadSceneArgs(args.scene);
+  for (const std::string& w : scene.warnings) log("warning: " + w);
   if (args.threads) {
     if (*args.threads < 0) throw InputError("--threads must be >= 0");
     scene.render.threads = *args.threads;
