@@ -17,6 +17,7 @@ add_executable(twin_e2e_tests
   test_cli.cpp
   test_stereo.cpp
   test_external_mesh.cpp
+  test_sequence.cpp
 )
 target_link_libraries(twin_e2e_tests PRIVATE twin::validation GTest::gtest_main opencv_calib3d opencv_imgproc opencv_imgcodecs fmt::fmt)
 target_compile_definitions(twin_e2e_tests PRIVATE TWIN_CLI_PATH="$<TARGET_FILE:mscs-twin>"
