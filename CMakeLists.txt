@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.22)
-project(mscs_twin VERSION 0.1.0 LANGUAGES CXX)
+project(mscs_twin VERSION 0.1.0 LANGUAGES C CXX)  # C: FindMPI (for VTK, for PCL) needs it
 
 # Release unless the user asks otherwise; never override an explicit choice.
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
@@ -35,6 +35,10 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(fmt REQUIRED)
 find_package(TBB REQUIRED)
+# PCL 1.13 loads VTK, whose Debian targets name MPI::MPI_C without finding MPI themselves.
+find_package(MPI QUIET COMPONENTS C)
+find_package(PCL 1.13 REQUIRED COMPONENTS common io features kdtree search)
+find_package(nanoflann REQUIRED)
 
 add_subdirectory(pipeline)
 add_subdirectory(sim)

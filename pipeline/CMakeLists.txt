@@ -19,8 +19,14 @@ add_library(twin_pipeline
   stereo/disparity.cpp
   stereo/linear_model.cpp
   stereo/calibration.cpp
+  registration/icp.cpp
+  registration/masked_cloud.cpp
+  registration/register.cpp
 )
 add_library(twin::pipeline ALIAS twin_pipeline)
 target_include_directories(twin_pipeline PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(twin_pipeline PUBLIC twin::io opencv_core opencv_imgproc opencv_calib3d opencv_video Eigen3::Eigen
                                     PRIVATE fmt::fmt)
+# PCL (normals, FPFH, PLY reading) only inside registration/register.cpp.
+target_include_directories(twin_pipeline SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+target_link_libraries(twin_pipeline PRIVATE ${PCL_LIBRARIES} nanoflann::nanoflann)

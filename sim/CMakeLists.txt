@@ -1,7 +1,9 @@
 # The twin: rig and camera models, scenes, procedural objects, the Embree renderer.
 file(READ ${PROJECT_SOURCE_DIR}/scenes/default.yaml TWIN_DEFAULT_SCENE_TEXT)
+file(READ ${PROJECT_SOURCE_DIR}/scenes/skull_sequence.yaml TWIN_SEQUENCE_SCENE_TEXT)
 configure_file(default_scene.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp @ONLY)
-set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/scenes/default.yaml)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/scenes/default.yaml
+                                                                ${PROJECT_SOURCE_DIR}/scenes/skull_sequence.yaml)
 
 add_library(twin_sim
   camera.cpp

@@ -245,6 +245,7 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     Skull skull = GenerateSkull(static_cast<uint64_t>(seed), grid, texture_rows);
     o.mesh = std::move(skull.mesh);
     o.landmarks = std::move(skull.landmarks);
+    o.specimen_seed = seed;
   } else if (type == "box") {
     o.kind = ObjectKind::kBox;
     const Eigen::Vector3d size = p.GetVec3("size_mm", {4, 20, 4});
@@ -464,6 +465,11 @@ Scene LoadScene(const std::filesystem::path& path, const std::vector<std::string
 Scene LoadDefaultScene(const std::vector<std::string>& overrides) {
   return ParseScene(DefaultSceneText(), "<default scene>", std::filesystem::current_path(),
                     overrides);
+}
+
+Scene LoadSequenceScene(const std::vector<std::string>& overrides) {
+  return ParseScene(SequenceSceneText(), "<built-in scenes/skull_sequence.yaml>",
+                    std::filesystem::current_path(), overrides);
 }
 
 }  // namespace twin::sim

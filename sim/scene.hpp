@@ -39,6 +39,7 @@ struct SceneObject {
   int board_cols = 0, board_rows = 0;  // squares
   double board_square_mm = 0;
   std::map<std::string, Eigen::Vector3d> landmarks;  // object frame (skull: bregma, lambda)
+  int specimen_seed = -1;                            // type skull: the individual's seed
 };
 
 struct RenderOptions {
@@ -74,6 +75,9 @@ Scene LoadScene(const std::filesystem::path& path, const std::vector<std::string
 // The built-in default scene (scenes/default.yaml, compiled in).
 Scene LoadDefaultScene(const std::vector<std::string>& overrides = {});
 const char* DefaultSceneText();
+// The built-in registration sequence (scenes/skull_sequence.yaml, compiled in).
+Scene LoadSequenceScene(const std::vector<std::string>& overrides = {});
+const char* SequenceSceneText();
 
 // Parses scene text; `source` names it in messages and `base_dir` resolves relative paths.
 Scene ParseScene(const std::string& text, const std::string& source,

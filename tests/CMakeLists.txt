@@ -12,12 +12,18 @@ add_executable(twin_pipeline_tests test_pipeline.cpp)
 target_link_libraries(twin_pipeline_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock)
 gtest_discover_tests(twin_pipeline_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
+# Registration, pipeline only as well.
+add_executable(twin_registration_tests test_registration.cpp test_icp.cpp)
+target_link_libraries(twin_registration_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock)
+gtest_discover_tests(twin_registration_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+
 add_executable(twin_e2e_tests
   test_render.cpp
   test_cli.cpp
   test_stereo.cpp
   test_external_mesh.cpp
   test_sequence.cpp
+  test_registration_e2e.cpp
 )
 target_link_libraries(twin_e2e_tests PRIVATE twin::validation GTest::gtest_main opencv_calib3d opencv_imgproc opencv_imgcodecs fmt::fmt)
 target_compile_definitions(twin_e2e_tests PRIVATE TWIN_CLI_PATH="$<TARGET_FILE:mscs-twin>"

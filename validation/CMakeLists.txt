@@ -6,6 +6,7 @@ add_library(twin_validation
   experiments.cpp
   report.cpp
   skull_command.cpp
+  registration.cpp
 )
 add_library(twin::validation ALIAS twin_validation)
 target_include_directories(twin_validation PUBLIC ${PROJECT_SOURCE_DIR})

@@ -21,19 +21,22 @@
 #include "sim/scene.hpp"
 #include "validation/report.hpp"
 #include "validation/stats.hpp"
+#include "validation/twin_calibration.hpp"
 
 namespace twin::validation {
 
 sim::Scene LoadSceneArgs(const SceneArgs& a);
 
-namespace {
 namespace fs = std::filesystem;
+namespace {
 
 // Board for calibration: 12 x 9 squares of 2.5 mm (11 x 8 inner corners).
 constexpr int kBoardCols = 12, kBoardRows = 9;
 constexpr double kBoardSquareMm = 2.5;
 // Frame indices key the noise: calibration captures never share noise with measurements.
 constexpr int kCalibrationFrameBase = 100000;
+
+}  // namespace
 
 // A scene with `base`'s rig, render options, lights and seed and the given objects (YAML list).
 sim::Scene WithObjects(const sim::Scene& base, const std::string& objects_yaml) {
@@ -46,6 +49,8 @@ sim::Scene WithObjects(const sim::Scene& base, const std::string& objects_yaml) 
   s.source = base.source;
   return s;
 }
+
+namespace {
 
 std::string PlateYaml(double z_mm) {
   return fmt::format(
@@ -67,23 +72,15 @@ std::string BoardYaml(const Eigen::Vector3d& t, const Eigen::Vector3d& r_deg, in
 constexpr int kWideCols = 15, kWideRows = 8;
 constexpr double kWideSquareMm = 4.0;
 
-struct Pair {
-  cv::Mat left, right;
-};
+}  // namespace
 
-Pair RenderPair(const sim::Scene& scene, int frame, sim::Frame* gt = nullptr) {
+Pair RenderPair(const sim::Scene& scene, int frame, sim::Frame* gt) {
   auto renderer = sim::MakeEmbreeRenderer(scene);
   sim::Frame f = renderer->Render(frame);
   Pair p{f.left().rgb, f.right().rgb};
   if (gt != nullptr) *gt = std::move(f);
   return p;
 }
-
-struct Calibrations {
-  pipeline::LinearModel linear;
-  pipeline::PinholeStereo pinhole;
-  nlohmann::json report;
-};
 
 // Renders the calibration targets with the scene's rig and calibrates both models from the
 // images alone, as a user would with the real microscope.
@@ -169,6 +166,8 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
   }
   return c;
 }
+
+namespace {
 
 // Sample windows of the paper's figure: top-left, top-right, bottom-left, centre.
 struct Position {

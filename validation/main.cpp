@@ -8,6 +8,7 @@
 #include "validation/commands.hpp"
 #include "validation/experiments.hpp"
 #include "validation/pipeline_commands.hpp"
+#include "validation/registration.hpp"
 #include "validation/skull_command.hpp"
 
 namespace {
@@ -120,7 +121,8 @@ int main(int argc, char** argv) {
   twin::validation::ExperimentArgs experiment;
   CLI::App* experiment_cmd =
       app.add_subcommand("experiment", "The paper's experiments on the twin");
-  experiment_cmd->add_option("name", experiment_name, "step-height, resolution or depth-map")
+  experiment_cmd
+      ->add_option("name", experiment_name, "step-height, resolution, depth-map or registration")
       ->required();
   AddSceneOptions(experiment_cmd, &experiment.scene, false);
   experiment_cmd
@@ -128,6 +130,11 @@ int main(int argc, char** argv) {
       ->required();
   experiment_cmd->add_option("--json", experiment.json, "Figures as JSON")->required();
   experiment_cmd->add_option("--captures", experiment.captures, "Noisy captures per step");
+  int experiment_frames = 0, template_seed = 0;
+  experiment_cmd->add_option("--frames", experiment_frames,
+                             "registration: frames of the sequence to use (default: all)");
+  experiment_cmd->add_option("--template-seed", template_seed,
+                             "registration: the template model's seed (0)");
   AddSgbmOptions(experiment_cmd, &experiment.sgbm);
 
   twin::validation::SkullArgs skull;
@@ -150,6 +157,63 @@ int main(int argc, char** argv) {
       ->required();
   bench_reconstruct_cmd->add_option("--repeats", bench_reconstruct.repeats, "Timed repetitions");
 
+  twin::validation::RegisterArgs reg;
+  std::string reg_method;
+  CLI::App* register_cmd = app.add_subcommand(
+      "register", "Register a model cloud to a coloured cloud (RANSAC + colored ICP)");
+  register_cmd->add_option("--cloud", reg.cloud, "Target cloud (PLY), e.g. the masked Cloud B")
+      ->required();
+  register_cmd->add_option("--model", reg.model, "Source cloud (PLY), e.g. the model's Cloud A")
+      ->required();
+  register_cmd->add_option("--json", reg.json, "Also write the result here");
+  register_cmd->add_option("--method", reg_method,
+                           "Preset: R, R+Cs, R+Co or R+Cs+Co (the options below override it)");
+  auto& ro = reg.options;
+  register_cmd->add_flag("!--no-same-class", ro.ransac.same_class,
+                         "RANSAC correspondences between any classes");
+  register_cmd->add_flag("!--any-class-icp", ro.icp.same_class,
+                         "ICP correspondences between any classes (nearest point)");
+  register_cmd->add_flag("!--geometric", ro.icp.colored, "Point-to-plane ICP, no colour term");
+  register_cmd->add_flag("--constrain", ro.ransac.constraint.enabled,
+                         "Bound the orientation (see --nominal-rotation-deg)");
+  register_cmd
+      ->add_option("--nominal-rotation-deg", reg.nominal_rotation_deg,
+                   "Expected rotation target_from_source, extrinsic x y z (180 0 0)")
+      ->expected(3);
+  register_cmd->add_option("--max-twist-deg", ro.ransac.constraint.max_twist_deg,
+                           "Bound on the rotation about the target's z axis");
+  register_cmd->add_option("--max-tilt-deg", ro.ransac.constraint.max_tilt_deg,
+                           "Bound on the tilt of the z axis");
+  register_cmd->add_flag("--scale", ro.estimate_scale,
+                         "Also estimate a uniform scale (a template of another individual)");
+  register_cmd->add_option("--voxel-mm", ro.ransac.voxel_mm, "RANSAC grid (mm)");
+  register_cmd->add_option("--feature-radius-mm", ro.ransac.feature_radius_mm, "FPFH radius (mm)");
+  register_cmd->add_option("--ransac-iterations", ro.ransac.iterations, "Hypotheses drawn");
+  register_cmd->add_option("--seed", ro.ransac.seed, "RANSAC seed");
+  register_cmd->add_option("--icp-voxel-mm", ro.icp_voxel_mm, "ICP grid (mm)");
+  register_cmd->add_option("--lambda-geometric", ro.icp.lambda_geometric,
+                           "Colored ICP weight of the geometric term");
+
+  twin::validation::BenchRegisterArgs bench_register;
+  CLI::App* bench_register_cmd =
+      bench->add_subcommand("register", "Registration time per frame (RANSAC + colored ICP)");
+  AddSceneOptions(bench_register_cmd, &bench_register.scene, false);
+  bench_register_cmd->add_option("--json", bench_register.json, "Write the figures here")
+      ->required();
+  bench_register_cmd->add_option("--repeats", bench_register.repeats, "Timed repetitions");
+
+  if (argc > 1 && std::string(argv[1]) == "register") {
+    // A preset first, so that explicit flags given with it override it.
+    for (int i = 2; i + 1 < argc; ++i) {
+      if (std::string(argv[i]) != "--method") continue;
+      try {
+        reg.options = twin::validation::MethodOptions(argv[i + 1]);
+      } catch (const twin::InputError& e) {
+        std::cerr << "mscs-twin: error: --method: " << e.what() << "\n";
+        return 2;
+      }
+    }
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -177,8 +241,21 @@ int main(int argc, char** argv) {
       twin::validation::RunCalibratePinhole(pin, log);
     } else if (skull_cmd->parsed()) {
       twin::validation::RunSkull(skull, log);
+    } else if (experiment_cmd->parsed() && experiment_name == "registration") {
+      twin::validation::RegistrationExperimentArgs r;
+      r.scene = experiment.scene;
+      r.out_dir = experiment.out_dir;
+      r.json = experiment.json;
+      r.sgbm = experiment.sgbm;
+      r.frames = experiment_frames;
+      r.template_seed = template_seed;
+      twin::validation::RunRegistrationExperiment(r, log);
     } else if (experiment_cmd->parsed()) {
       twin::validation::RunExperiment(experiment_name, experiment, log);
+    } else if (register_cmd->parsed()) {
+      twin::validation::RunRegister(reg, print);
+    } else if (bench_register_cmd->parsed()) {
+      twin::validation::RunBenchRegister(bench_register, print);
     } else {
       std::cerr << "mscs-twin: error: no command run\n";
       return 2;

@@ -83,6 +83,7 @@ void WritePlot(const std::filesystem::path& path, const std::string& title,
   ylab.copyTo(img(cv::Rect(2, std::max(0, h / 2 - 200), ylab.cols, ylab.rows)));
   int ly = top + 20;
   for (const Series& s : series) {
+    if (s.label.empty()) continue;  // drawn, not listed
     const cv::Point p(left + 20, ly);
     if (s.line) {
       cv::line(img, p - cv::Point(0, 5), p + cv::Point(25, -5), s.color, 2, cv::LINE_AA);

@@ -9,7 +9,7 @@
 namespace twin::validation {
 
 struct Series {
-  std::string label;
+  std::string label;  // empty: not in the legend
   std::vector<double> x, y;
   cv::Scalar color;   // BGR
   bool line = false;  // false: points

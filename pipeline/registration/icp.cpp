@@ -1,0 +1,424 @@
+// Colored ICP (Park, Zhou and Koltun, ICCV 2017) with the linearisation of Open3D's
+// TransformationEstimationForColoredICP; point-to-plane ICP is its lambda = 1 case.
+#include "pipeline/registration/icp.hpp"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <nanoflann.hpp>
+#include <string>
+#include <utility>
+
+#include "pipeline/io/errors.hpp"
+
+namespace twin::pipeline {
+namespace {
+
+using Matrix6d = Eigen::Matrix<double, 6, 6>;
+using Vector6d = Eigen::Matrix<double, 6, 1>;
+
+constexpr uint32_t kNoMatch = std::numeric_limits<uint32_t>::max();
+constexpr size_t kMinTargetPoints = 10;
+// Fewer radius neighbours than this make the PCA plane unreliable; then the 10 nearest are used.
+constexpr size_t kMinNormalNeighbours = 5;
+constexpr size_t kFallbackNeighbours = 10;
+// Open3D's threshold: the gradient needs the point and at least 3 neighbours.
+constexpr size_t kMinGradientNeighbours = 4;
+// Small leaves suit the 1-nearest queries that dominate the run time.
+constexpr size_t kLeafSize = 8;
+// LDLT pivots below this fraction of the largest mean a direction the data does not constrain
+// (e.g. in-plane motion on a plane without colour); double rounding sits near 1e-16.
+constexpr double kRankTolerance = 1e-12;
+// RMSE changes below this mean nothing for float clouds (they resolve ~1e-6 mm at 10 mm); it lets
+// an exact fit, whose RMSE dithers around zero, converge. Above 1e-3 mm RMSE the relative
+// threshold is the stricter one.
+constexpr double kRmseResolutionMm = 1e-9;
+
+// Each searchable point knows its nearest kRing neighbours: most queries start next to last
+// iteration's match and are settled by scanning those instead of descending the tree.
+constexpr size_t kRing = 12;
+
+// What the inner loop reads of a target point besides its position.
+struct Surfel {
+  Eigen::Vector3d n;
+  Eigen::Vector3d grad;  // intensity gradient in the tangent plane, 1/mm
+  double intensity;
+  double ring_r2;  // every point closer than sqrt(ring_r2) is in the ring (or the point itself)
+};
+
+// nanoflann reads coordinates through this; the points live in the owning Index and never move.
+struct PointsAdaptor {
+  const std::vector<Eigen::Vector3d>* points;
+  size_t kdtree_get_point_count() const { return points->size(); }
+  double kdtree_get_pt(uint32_t i, size_t dim) const { return (*points)[i][dim]; }
+  template <class BBox>
+  bool kdtree_get_bbox(BBox&) const {
+    return false;
+  }
+};
+
+using KdTree =
+    nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, PointsAdaptor>,
+                                        PointsAdaptor, 3, uint32_t>;
+
+// One searchable set: the whole target or one class of it. Not movable (the tree refers to the
+// adaptor), hence always held by unique_ptr.
+struct Index {
+  Index(std::vector<Eigen::Vector3d> pts, const std::vector<Surfel>& attributes)
+      : points(std::move(pts)),
+        adaptor{&points},
+        tree(3, adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(kLeafSize)) {
+    // Store the points in tree order so a leaf scan reads contiguous memory; the tree's bounding
+    // boxes stay valid because the point set is unchanged.
+    const size_t m = points.size();
+    std::vector<Eigen::Vector3d> ordered(m);
+    surfels.resize(m);
+    for (size_t i = 0; i < m; ++i) {
+      ordered[i] = points[tree.vAcc[i]];
+      surfels[i] = attributes[tree.vAcc[i]];
+    }
+    points = std::move(ordered);
+    for (uint32_t i = 0; i < m; ++i) tree.vAcc[i] = i;
+
+    const size_t k = std::min(kRing, m - 1);
+    ring.assign(m * kRing, kNoMatch);
+    std::array<uint32_t, kRing + 1> idx;
+    std::array<double, kRing + 1> d2;
+    for (uint32_t i = 0; i < m; ++i) {
+      const size_t found = tree.knnSearch(points[i].data(), k + 1, idx.data(), d2.data());
+      // Sorted by distance: all points closer than the last one found are in the list. With
+      // the whole set in the list, no other point exists.
+      surfels[i].ring_r2 = (k + 1 == m) ? std::numeric_limits<double>::infinity() : d2[found - 1];
+      size_t out = 0;
+      for (size_t f = 0; f < found && out < k; ++f) {
+        if (idx[f] != i) ring[i * kRing + out++] = idx[f];
+      }
+    }
+  }
+  Index(const Index&) = delete;
+  Index& operator=(const Index&) = delete;
+
+  std::vector<Eigen::Vector3d> points;
+  PointsAdaptor adaptor;
+  KdTree tree;
+  std::vector<Surfel> surfels;
+  std::vector<uint32_t> ring;  // kRing per point, kNoMatch where the set is smaller
+};
+
+// nanoflann result set for the single nearest point closer than a bound (squared). Starting with
+// a tight bound (last iteration's match) prunes most of the tree.
+struct NearestWithin {
+  double worst;
+  uint32_t index;
+  size_t size() const { return index == kNoMatch ? 0 : 1; }
+  bool full() const { return true; }
+  double worstDist() const { return worst; }
+  bool addPoint(double dist, uint32_t i) {
+    if (dist < worst) {
+      worst = dist;
+      index = i;
+    }
+    return true;
+  }
+};
+
+double Intensity(const Eigen::Matrix<uint8_t, 3, 1>& rgb) {
+  return (double(rgb[0]) + double(rgb[1]) + double(rgb[2])) / (3.0 * 255.0);
+}
+
+IcpResult Failure(const Eigen::Isometry3d& init) {
+  IcpResult r;
+  r.target_from_source = init;
+  return r;
+}
+
+}  // namespace
+
+struct IcpTarget::Impl {
+  std::vector<Eigen::Vector3d> normals;    // input order, for the accessors
+  std::vector<Eigen::Vector3d> gradients;  // input order
+  std::unique_ptr<Index> all;
+  std::array<std::unique_ptr<Index>, 256> by_label;  // null where the label is absent
+  bool has_labels = false;
+};
+
+IcpTarget::IcpTarget(const io::ColoredCloud& cloud, double normal_radius_mm,
+                     const Eigen::Vector3d& viewpoint)
+    : impl_(std::make_unique<Impl>()) {
+  const size_t n = cloud.points_mm.size();
+  if (n >= kNoMatch) throw InputError("ICP target has too many points: " + std::to_string(n));
+  if (n < kMinTargetPoints) {
+    throw InputError("ICP target has " + std::to_string(n) + " points; need at least " +
+                     std::to_string(kMinTargetPoints));
+  }
+  if (cloud.rgb.size() != n) {
+    throw InputError("ICP target has " + std::to_string(n) + " points but " +
+                     std::to_string(cloud.rgb.size()) + " colours");
+  }
+  if (!cloud.labels.empty() && cloud.labels.size() != n) {
+    throw InputError("ICP target has " + std::to_string(n) + " points but " +
+                     std::to_string(cloud.labels.size()) + " labels");
+  }
+  if (!(normal_radius_mm > 0) || !std::isfinite(normal_radius_mm)) {
+    throw InputError("ICP normal radius must be positive and finite, got " +
+                     std::to_string(normal_radius_mm) + " mm");
+  }
+  std::vector<Eigen::Vector3d> points(n);
+  std::vector<Surfel> surfels(n);
+  for (size_t i = 0; i < n; ++i) {
+    if (!cloud.points_mm[i].allFinite()) {
+      throw InputError("ICP target point " + std::to_string(i) + " is not finite");
+    }
+    points[i] = cloud.points_mm[i].cast<double>();
+    surfels[i].intensity = Intensity(cloud.rgb[i]);
+  }
+
+  // A temporary tree in input order for the neighbourhoods; the searchable ones are reordered.
+  const PointsAdaptor adaptor{&points};
+  const KdTree tree(3, adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(kLeafSize));
+  const double r2 = normal_radius_mm * normal_radius_mm;
+  std::vector<std::pair<uint32_t, double>> in_radius;
+  std::array<uint32_t, kFallbackNeighbours> knn_idx;
+  std::array<double, kFallbackNeighbours> knn_d2;
+  Impl& m = *impl_;
+  m.normals.resize(n);
+  m.gradients.assign(n, Eigen::Vector3d::Zero());
+  for (size_t k = 0; k < n; ++k) {
+    const Eigen::Vector3d& pk = points[k];
+    tree.radiusSearch(pk.data(), r2, in_radius, nanoflann::SearchParams(32, 0, false));
+
+    // Normal: least-variance direction of the neighbourhood (includes the point itself).
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    Eigen::Matrix3d second = Eigen::Matrix3d::Zero();
+    auto accumulate = [&](uint32_t j) {
+      const Eigen::Vector3d d = points[j] - pk;  // relative to pk for numerical accuracy
+      mean += d;
+      second.noalias() += d * d.transpose();
+    };
+    size_t count;
+    if (in_radius.size() >= kMinNormalNeighbours) {
+      for (const auto& [j, d2] : in_radius) accumulate(j);
+      count = in_radius.size();
+    } else {
+      count = tree.knnSearch(pk.data(), kFallbackNeighbours, knn_idx.data(), knn_d2.data());
+      for (size_t i = 0; i < count; ++i) accumulate(knn_idx[i]);
+    }
+    mean /= double(count);
+    const Eigen::Matrix3d cov = second / double(count) - mean * mean.transpose();
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+    Eigen::Vector3d nk = eig.eigenvectors().col(0);  // eigenvalues ascend
+    if (nk.dot(viewpoint - pk) < 0) nk = -nk;
+    m.normals[k] = nk;
+    surfels[k].n = nk;
+
+    // Gradient (Park et al. eq. 10, as Open3D): the intensity change to each radius neighbour
+    // projected into the tangent plane, plus the row (nn - 1) * n^T d = 0 that keeps d tangent.
+    const size_t nn = in_radius.size();
+    if (nn < kMinGradientNeighbours) continue;
+    Eigen::Matrix3d ata = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d atb = Eigen::Vector3d::Zero();
+    for (const auto& [j, d2] : in_radius) {
+      if (j == k) continue;
+      const Eigen::Vector3d off = points[j] - pk;
+      const Eigen::Vector3d a = off - off.dot(nk) * nk;
+      ata.noalias() += a * a.transpose();
+      atb += a * (surfels[j].intensity - surfels[k].intensity);
+    }
+    const double w = double(nn - 1);
+    ata.noalias() += (w * w) * nk * nk.transpose();
+    const Eigen::Vector3d grad = ata.ldlt().solve(atb);
+    if (grad.allFinite()) m.gradients[k] = grad;
+  }
+  for (size_t k = 0; k < n; ++k) surfels[k].grad = m.gradients[k];
+
+  if (!cloud.labels.empty()) {
+    m.has_labels = true;
+    std::array<std::vector<Eigen::Vector3d>, 256> class_points;
+    std::array<std::vector<Surfel>, 256> class_surfels;
+    for (size_t k = 0; k < n; ++k) {
+      class_points[cloud.labels[k]].push_back(points[k]);
+      class_surfels[cloud.labels[k]].push_back(surfels[k]);
+    }
+    for (size_t l = 0; l < class_points.size(); ++l) {
+      if (class_points[l].empty()) continue;
+      m.by_label[l] = std::make_unique<Index>(std::move(class_points[l]), class_surfels[l]);
+    }
+  }
+  m.all = std::make_unique<Index>(std::move(points), surfels);
+}
+
+IcpTarget::~IcpTarget() = default;
+IcpTarget::IcpTarget(IcpTarget&&) noexcept = default;
+IcpTarget& IcpTarget::operator=(IcpTarget&&) noexcept = default;
+
+size_t IcpTarget::size() const { return impl_->normals.size(); }
+const std::vector<Eigen::Vector3d>& IcpTarget::normals() const { return impl_->normals; }
+const std::vector<Eigen::Vector3d>& IcpTarget::gradients() const { return impl_->gradients; }
+
+IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
+                 const Eigen::Isometry3d& init, const IcpOptions& options) {
+  const size_t n = source.points_mm.size();
+  const double max_d2 = options.max_correspondence_mm * options.max_correspondence_mm;
+  // Malformed input is reported as a failed registration, never as an exception.
+  if (n < 3 || !(max_d2 > 0) || !std::isfinite(max_d2) || !init.matrix().allFinite() ||
+      (options.colored && source.rgb.size() != n) ||
+      (!source.labels.empty() && source.labels.size() != n)) {
+    return Failure(init);
+  }
+  const IcpTarget::Impl& tgt = target.impl();
+  const bool by_class = options.same_class && tgt.has_labels && !source.labels.empty();
+  const double lambda = options.colored ? std::clamp(options.lambda_geometric, 0.0, 1.0) : 1.0;
+  const double sqrt_geo = std::sqrt(lambda);
+  const double sqrt_photo = std::sqrt(1.0 - lambda);
+  const bool photometric = sqrt_photo > 0;
+
+  // Per-source data resolved once, so the inner loop only searches and accumulates.
+  std::vector<Eigen::Vector3d> src(n);
+  std::vector<double> src_intensity(photometric ? n : 0);
+  std::vector<const Index*> index(n);
+  for (size_t i = 0; i < n; ++i) {
+    src[i] = source.points_mm[i].cast<double>();
+    if (photometric) src_intensity[i] = Intensity(source.rgb[i]);
+    // A class the target lacks has nothing to match.
+    index[i] = by_class ? tgt.by_label[source.labels[i]].get() : tgt.all.get();
+  }
+  std::vector<uint32_t> match(n, kNoMatch);  // per source point, local to its index
+  const nanoflann::SearchParams search_params;
+
+  struct Evaluation {
+    Matrix6d jtj;
+    Vector6d jtr;
+    size_t count;
+    double sum_d2;
+    double Fitness(size_t n) const { return double(count) / double(n); }
+    double Rmse() const { return count ? std::sqrt(sum_d2 / double(count)) : 0.0; }
+  };
+  // Correspondences at `pose` and the normal equations of the step from there (one pass).
+  auto evaluate = [&](const Eigen::Isometry3d& pose, Evaluation& e) {
+    // Sums kept local and written back once.
+    Matrix6d jtj = Matrix6d::Zero();
+    Vector6d jtr = Vector6d::Zero();
+    size_t count = 0;
+    double sum_d2 = 0;
+    const Eigen::Matrix3d rot = pose.linear();
+    const Eigen::Vector3d trans = pose.translation();
+    uint32_t hint = kNoMatch;
+    const Index* hint_index = nullptr;
+    for (size_t i = 0; i < n; ++i) {
+      const Index* idx = index[i];
+      if (idx == nullptr) continue;
+      const Eigen::Vector3d q = rot * src[i] + trans;
+      NearestWithin nearest{max_d2, kNoMatch};
+      bool settled = !q.allFinite();
+      // Start from last iteration's match or, failing that, the previous source point's (sources
+      // are usually scanned in spatial order).
+      const uint32_t prev = match[i] != kNoMatch ? match[i] : idx == hint_index ? hint : kNoMatch;
+      if (prev != kNoMatch && !settled) {
+        const double d2 = (q - idx->points[prev]).squaredNorm();
+        // The nearest point lies within d of q, so within 2d of the previous match: if the ring
+        // reaches that far, the nearest is the match itself or in its ring. Exact, not a guess.
+        if (4 * d2 < idx->surfels[prev].ring_r2) {
+          settled = true;
+          uint32_t best = prev;
+          double best_d2 = d2;
+          const uint32_t* ring = &idx->ring[size_t(prev) * kRing];
+          for (size_t r = 0; r < kRing && ring[r] != kNoMatch; ++r) {
+            const double r2 = (q - idx->points[ring[r]]).squaredNorm();
+            if (r2 < best_d2) {
+              best_d2 = r2;
+              best = ring[r];
+            }
+          }
+          if (best_d2 < max_d2) nearest = {best_d2, best};
+        } else if (d2 < max_d2) {
+          nearest = {d2, prev};  // a tight bound prunes most of the tree
+        }
+      }
+      if (!settled) idx->tree.findNeighbors(nearest, q.data(), search_params);
+      match[i] = nearest.index;
+      if (nearest.index == kNoMatch) continue;
+      hint = nearest.index;
+      hint_index = idx;
+      const Surfel& t = idx->surfels[nearest.index];
+      ++count;
+      sum_d2 += nearest.worst;
+
+      const Eigen::Vector3d diff = q - idx->points[nearest.index];
+      const double dist_n = diff.dot(t.n);
+      Vector6d jg;
+      jg << q.cross(t.n), t.n;
+      jg *= sqrt_geo;
+      const double r_geo = sqrt_geo * dist_n;
+      jtr += jg * r_geo;
+      jtj.noalias() += jg * jg.transpose();
+      if (!photometric) continue;
+      // Intensity the target predicts at q's projection onto its tangent plane, and the
+      // derivative of the residual: -(I - n n^T) grad.
+      const Eigen::Vector3d tangent = diff - dist_n * t.n;
+      const double predicted = t.intensity + t.grad.dot(tangent);
+      const Eigen::Vector3d dr = t.n * t.n.dot(t.grad) - t.grad;
+      Vector6d jp;
+      jp << q.cross(dr), dr;
+      jp *= sqrt_photo;
+      const double r_photo = sqrt_photo * (src_intensity[i] - predicted);
+      jtr += jp * r_photo;
+      jtj.noalias() += jp * jp.transpose();
+    }
+    e = {jtj, jtr, count, sum_d2};
+  };
+
+  IcpResult result;
+  result.target_from_source = init;
+  Evaluation cur;
+  evaluate(init, cur);
+  if (cur.count == 0) return Failure(init);
+  result.fitness = cur.Fitness(n);
+  result.inlier_rmse_mm = cur.Rmse();
+
+  Evaluation next;
+  Eigen::Isometry3d pose = init;
+  for (int it = 0; it < options.max_iterations; ++it) {
+    const Eigen::LDLT<Matrix6d> ldlt(cur.jtj);
+    const Vector6d d = ldlt.vectorD().cwiseAbs();
+    if (ldlt.info() != Eigen::Success || !ldlt.isPositive() ||
+        !(d.minCoeff() > kRankTolerance * d.maxCoeff())) {
+      return result;  // degenerate: keep the current estimate, not converged
+    }
+    const Vector6d x = ldlt.solve(-cur.jtr);
+    if (!x.allFinite()) return result;
+
+    // Small-angle step q' = exp([w]x) q + t, composed on the left like Open3D.
+    const Eigen::Vector3d w = x.head<3>();
+    const double angle = w.norm();
+    Eigen::Isometry3d step = Eigen::Isometry3d::Identity();
+    if (angle > 0) step.linear() = Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
+    step.translation() = x.tail<3>();
+    Eigen::Isometry3d moved = step * pose;
+    // Re-orthonormalise so rounding does not accumulate over iterations.
+    moved.linear() = Eigen::Quaterniond(moved.linear()).normalized().toRotationMatrix();
+
+    evaluate(moved, next);
+    if (next.count == 0) return result;  // stepped off the target: keep the last good pose
+    pose = moved;
+    const double prev_fitness = cur.Fitness(n), prev_rmse = cur.Rmse();
+    std::swap(cur, next);
+    result.target_from_source = pose;
+    result.fitness = cur.Fitness(n);
+    result.inlier_rmse_mm = cur.Rmse();
+    result.iterations = it + 1;
+    const double d_fitness = std::abs(result.fitness - prev_fitness);
+    const double d_rmse = std::abs(result.inlier_rmse_mm - prev_rmse);
+    if (d_fitness <= options.relative_fitness * prev_fitness &&
+        (d_rmse <= options.relative_rmse * prev_rmse || d_rmse < kRmseResolutionMm)) {
+      result.converged = true;
+      break;
+    }
+  }
+  return result;
+}
+
+}  // namespace twin::pipeline

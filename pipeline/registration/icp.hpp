@@ -1,0 +1,63 @@
+// Fine registration: colored ICP after Park, Zhou and Koltun, "Colored Point Cloud Registration
+// Revisited" (ICCV 2017), and plain point-to-plane ICP as its geometric special case. Eigen and a
+// nanoflann k-d tree; no PCL. All clouds in millimetres; frames are the caller's.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <memory>
+#include <vector>
+
+#include "pipeline/io/ply.hpp"
+
+namespace twin::pipeline {
+
+struct IcpOptions {
+  bool colored = true;              // joint geometric + photometric term; false: point-to-plane
+  double lambda_geometric = 0.968;  // weight of the geometric term (Park et al., Open3D default)
+  // Correspondences only between points of equal label (both clouds must carry labels). With
+  // label colours of equal intensity the photometric term alone cannot tell classes apart.
+  bool same_class = false;
+  double max_correspondence_mm = 0.5;  // pairs farther apart are not used
+  int max_iterations = 30;
+  // Stop when both the inlier RMSE and the fitness change by less than these (relative).
+  double relative_rmse = 1e-6, relative_fitness = 1e-6;
+};
+
+// The fixed cloud of an ICP, prepared once and reused for many sources (e.g. the pre-operative
+// model over a sequence): a k-d tree (per class too), normals and the intensity gradient of every
+// point in its tangent plane. Intensity is the mean of R, G and B in [0, 1].
+class IcpTarget {
+ public:
+  // normal_radius_mm: neighbourhood for normals and gradients. Throws InputError when the cloud
+  // has fewer than 10 points. Normals are oriented towards `viewpoint`.
+  IcpTarget(const io::ColoredCloud& cloud, double normal_radius_mm,
+            const Eigen::Vector3d& viewpoint = Eigen::Vector3d(0, 0, 1e6));
+  ~IcpTarget();
+  IcpTarget(IcpTarget&&) noexcept;
+  IcpTarget& operator=(IcpTarget&&) noexcept;
+
+  size_t size() const;
+  const std::vector<Eigen::Vector3d>& normals() const;
+  const std::vector<Eigen::Vector3d>& gradients() const;  // d intensity / d position, 1/mm
+
+  struct Impl;
+  const Impl& impl() const { return *impl_; }
+
+ private:
+  std::unique_ptr<Impl> impl_;
+};
+
+struct IcpResult {
+  Eigen::Isometry3d target_from_source = Eigen::Isometry3d::Identity();
+  double fitness = 0;         // fraction of source points with a correspondence
+  double inlier_rmse_mm = 0;  // RMS distance of those correspondences
+  int iterations = 0;
+  bool converged = false;
+};
+
+// Moves `source` onto `target` starting from `init` (target_from_source). Deterministic; never
+// throws on small or empty input: fitness 0 and converged false instead.
+IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
+                 const Eigen::Isometry3d& init, const IcpOptions& options);
+
+}  // namespace twin::pipeline

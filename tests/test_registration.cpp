@@ -1,0 +1,263 @@
+// Registration (pipeline only, rule 1): RANSAC start with classes and the orientation constraint,
+// colored ICP, masked clouds and PLY reading, on synthetic clouds with exactly known poses.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <cmath>
+#include <numbers>
+#include <random>
+
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/io/labels.hpp"
+#include "pipeline/registration/masked_cloud.hpp"
+#include "pipeline/registration/register.hpp"
+#include "test_util.hpp"
+
+namespace twin::pipeline {
+namespace {
+
+using ::testing::HasSubstr;
+using twin::testing::TempDir;
+using twin::testing::WriteText;
+
+constexpr double kDeg = std::numbers::pi / 180;
+// With 0.01 mm of noise on ~10k points, the registration's pose error is a few micrometres;
+// these bounds leave a margin of about 5x.
+constexpr double kPoseTolMm = 0.02;
+constexpr double kPoseTolDeg = 0.2;
+constexpr double kDecomposeTolDeg = 1e-9;
+
+// A vault-like labelled surface in its own frame (z up): a dome with a midline "suture" (label
+// 2), a transverse one (3) and two surfaces either side (5 left, 6 right), 0.05 mm apart.
+io::ColoredCloud Vault(double half_x = 5, double half_y = 7) {
+  io::ColoredCloud c;
+  for (double y = -half_y; y <= half_y; y += 0.05) {
+    for (double x = -half_x; x <= half_x; x += 0.05) {
+      const double z = -0.04 * x * x - 0.015 * y * y + 0.1 * std::sin(0.7 * y);
+      uint8_t label = x < 0 ? 5 : 6;
+      if (std::abs(x) < 0.12) label = 2;
+      if (std::abs(y - 0.02 * x * x - 1.0) < 0.12) label = 3;
+      c.points_mm.emplace_back(x, y, z);
+      c.labels.push_back(label);
+      c.rgb.push_back(io::LabelColor8(label));
+    }
+  }
+  return c;
+}
+
+Eigen::Isometry3d Pose(double twist_deg, double tilt_deg, const Eigen::Vector3d& t) {
+  Eigen::Isometry3d p = Eigen::Isometry3d::Identity();
+  p.linear() = (Eigen::AngleAxisd(twist_deg * kDeg, Eigen::Vector3d::UnitZ()) *
+                Eigen::AngleAxisd(tilt_deg * kDeg, Eigen::Vector3d::UnitY()) *
+                Eigen::AngleAxisd(std::numbers::pi, Eigen::Vector3d::UnitX()))
+                   .toRotationMatrix();
+  p.translation() = t;
+  return p;
+}
+
+// The part a camera sees (a window of the model), moved by `target_from_source`, with noise.
+io::ColoredCloud View(const io::ColoredCloud& model, const Eigen::Isometry3d& target_from_source,
+                      double noise_mm, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> n(0, noise_mm);
+  io::ColoredCloud v;
+  for (size_t i = 0; i < model.points_mm.size(); ++i) {
+    const Eigen::Vector3f& p = model.points_mm[i];
+    if (p.x() < -3.5 || p.x() > 4.0 || p.y() < -5 || p.y() > 4) continue;
+    const Eigen::Vector3d q =
+        target_from_source * p.cast<double>() + Eigen::Vector3d(n(rng), n(rng), n(rng));
+    v.points_mm.push_back(q.cast<float>());
+    v.rgb.push_back(model.rgb[i]);
+    v.labels.push_back(model.labels[i]);
+  }
+  return v;
+}
+
+double AngleDeg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
+  return Eigen::AngleAxisd(a * b.transpose()).angle() / kDeg;
+}
+
+RegistrationOptions Scheme() {
+  RegistrationOptions o;
+  o.ransac.same_class = true;
+  o.icp.colored = true;
+  o.ransac.constraint.enabled = true;
+  o.ransac.constraint.nominal = Pose(0, 0, Eigen::Vector3d::Zero()).linear();
+  return o;
+}
+
+TEST(Orientation, DecomposesTwistAndTiltExactly) {
+  double twist = 0, tilt = 0;
+  const Eigen::Matrix3d d = (Eigen::AngleAxisd(0.3, Eigen::Vector3d(1, 1, 0).normalized()) *
+                             Eigen::AngleAxisd(25 * kDeg, Eigen::Vector3d::UnitZ()))
+                                .toRotationMatrix();
+  OrientationConstraint::Decompose(d, &twist, &tilt);
+  EXPECT_NEAR(twist, 25, kDecomposeTolDeg);
+  EXPECT_NEAR(tilt, 0.3 / kDeg, kDecomposeTolDeg);
+  OrientationConstraint c;
+  c.enabled = true;
+  c.nominal = Pose(0, 0, Eigen::Vector3d::Zero()).linear();
+  EXPECT_TRUE(c.Allows(Pose(29, 19, Eigen::Vector3d::Zero()).linear()));
+  EXPECT_FALSE(c.Allows(Pose(31, 0, Eigen::Vector3d::Zero()).linear()));
+  EXPECT_FALSE(c.Allows(Pose(0, 21, Eigen::Vector3d::Zero()).linear()));
+  EXPECT_FALSE(c.Allows(Pose(180, 0, Eigen::Vector3d::Zero()).linear()));  // the flipped skull
+}
+
+TEST(Registration, RecoversAKnownPoseFromAPartialNoisyView) {
+  const io::ColoredCloud model = Vault();
+  const Eigen::Isometry3d truth = Pose(12, 6, {1.5, -2.0, 3.0});
+  const io::ColoredCloud view = View(model, truth, 0.01, 1);
+  const RegistrationOptions o = Scheme();
+  const PreparedModel prepared(model, o);
+  const RegistrationResult r = Register(prepared, view, o);
+  ASSERT_TRUE(r.success) << r.reason;
+  EXPECT_LT((r.target_from_source.translation() - truth.translation()).norm(), kPoseTolMm);
+  EXPECT_LT(AngleDeg(r.target_from_source.linear(), truth.linear()), kPoseTolDeg);
+  EXPECT_GT(r.fitness, 0.95);
+  EXPECT_LT(r.inlier_rmse_mm, 0.05);
+  std::printf("RANSAC %.1f ms (%d inliers of %d), ICP %.1f ms (%d iterations), total %.1f ms\n",
+              r.ransac_ms, r.ransac_inliers, r.correspondences, r.icp_ms, r.icp_iterations,
+              r.total_ms);
+  // Seeded: the same input gives the same bits.
+  const RegistrationResult again = Register(prepared, view, o);
+  EXPECT_EQ(again.target_from_source.matrix(), r.target_from_source.matrix());
+}
+
+// The paper's four combinations: with labels (Co) the start is right with or without the
+// constraint (Cs); geometry alone (FPFH) on a smooth, symmetric vault is not, which is why the
+// scheme colours its clouds by class.
+TEST(Registration, LabelsMakeTheStartGeometryAloneDoesNot) {
+  const io::ColoredCloud model = Vault();
+  const Eigen::Isometry3d truth = Pose(-8, 4, Eigen::Vector3d(-0.5, 1.0, 2.0));
+  const io::ColoredCloud view = View(model, truth, 0.01, 2);
+  for (int variant = 0; variant < 4; ++variant) {
+    RegistrationOptions o = Scheme();
+    o.ransac.constraint.enabled = variant & 1;
+    const bool labels = variant & 2;
+    o.ransac.same_class = o.icp.colored = o.icp.same_class = labels;
+    if (!labels) {  // the wide FPFH settings of the R methods
+      o.ransac.feature_radius_mm = 2.5;
+      o.ransac.inlier_mm = 0.5;
+      o.ransac.iterations = 50000;
+    }
+    const PreparedModel prepared(model, o);
+    const RegistrationResult r = Register(prepared, view, o);
+    const double e_t = (r.target_from_source.translation() - truth.translation()).norm();
+    std::printf("variant labels=%d constraint=%d: success %d e_t %.4f mm (%s)\n", labels,
+                variant & 1, r.success, e_t, r.reason.c_str());
+    if (labels) {
+      ASSERT_TRUE(r.success) << variant << ": " << r.reason;
+      EXPECT_LT(e_t, kPoseTolMm) << variant;
+    } else {
+      EXPECT_TRUE(!r.success || e_t > 10 * kPoseTolMm) << variant;
+    }
+  }
+}
+
+TEST(Registration, SmallEmptyAndHopelessTargetsAreResultsNotCrashes) {
+  const io::ColoredCloud model = Vault();
+  const RegistrationOptions o = Scheme();
+  const PreparedModel prepared(model, o);
+  const RegistrationResult empty = Register(prepared, io::ColoredCloud{}, o);
+  EXPECT_FALSE(empty.success);
+  EXPECT_THAT(empty.reason, HasSubstr("too few points"));
+  io::ColoredCloud tiny;
+  for (int i = 0; i < 5; ++i) {
+    tiny.points_mm.emplace_back(i, 0, 0);
+    tiny.rgb.push_back(io::LabelColor8(5));
+    tiny.labels.push_back(5);
+  }
+  EXPECT_FALSE(Register(prepared, tiny, o).success);
+  // A flat plane of one class carries nothing to match: no consensus, or a fit too poor to keep.
+  io::ColoredCloud plane;
+  for (double y = 0; y < 6; y += 0.05) {
+    for (double x = 0; x < 6; x += 0.05) {
+      plane.points_mm.emplace_back(x + 50, y, 0);
+      plane.rgb.push_back(io::LabelColor8(4));
+      plane.labels.push_back(4);
+    }
+  }
+  const RegistrationResult hopeless = Register(prepared, plane, o);
+  EXPECT_FALSE(hopeless.success);
+  EXPECT_FALSE(hopeless.reason.empty());
+  // Non-finite points and tiny models are input errors.
+  io::ColoredCloud bad = tiny;
+  bad.points_mm[0].x() = NAN;
+  EXPECT_THROW(Register(prepared, bad, o), InputError);
+  EXPECT_THROW(PreparedModel(tiny, o), InputError);
+}
+
+TEST(Registration, VoxelDownsampleAveragesAndVotes) {
+  io::ColoredCloud c;
+  c.points_mm = {
+      {0.01f, 0.01f, 0.01f}, {0.03f, 0.05f, 0.07f}, {0.05f, 0.03f, 0.05f}, {0.25f, 0.01f, 0.01f}};
+  c.rgb = {{10, 20, 30}, {20, 30, 40}, {30, 40, 50}, {0, 0, 0}};
+  c.labels = {2, 3, 3, 4};
+  const io::ColoredCloud d = VoxelDownsample(c, 0.1);
+  ASSERT_EQ(d.points_mm.size(), 2u);
+  EXPECT_NEAR(d.points_mm[0].x(), 0.03f, 1e-6);
+  EXPECT_NEAR(d.points_mm[0].z(), 0.13f / 3, 1e-6);
+  EXPECT_EQ(d.rgb[0], (Eigen::Matrix<uint8_t, 3, 1>(20, 30, 40)));
+  EXPECT_EQ(d.labels[0], 3);
+  EXPECT_EQ(d.labels[1], 4);
+  EXPECT_THROW(VoxelDownsample(c, 0), InputError);
+}
+
+TEST(Ply, ReadsWhatWeWriteAndOtherLayouts) {
+  TempDir dir;
+  io::ColoredCloud c = Vault(0.5, 0.5);
+  io::WritePly(dir / "a.ply", c);
+  const io::ColoredCloud back = ReadPly(dir / "a.ply");
+  ASSERT_EQ(back.points_mm.size(), c.points_mm.size());
+  EXPECT_EQ(back.points_mm, c.points_mm);
+  EXPECT_EQ(back.rgb, c.rgb);
+  EXPECT_EQ(back.labels, c.labels);
+  // ASCII, doubles, properties in another order, no label.
+  WriteText(dir / "b.ply",
+            "ply\nformat ascii 1.0\nelement vertex 2\nproperty uchar red\nproperty uchar green\n"
+            "property uchar blue\nproperty double x\nproperty double y\nproperty double z\n"
+            "end_header\n255 0 128 1.5 2.5 3.5\n1 2 3 -1 -2 -3\n");
+  const io::ColoredCloud b = ReadPly(dir / "b.ply");
+  ASSERT_EQ(b.points_mm.size(), 2u);
+  EXPECT_EQ(b.points_mm[0], Eigen::Vector3f(1.5f, 2.5f, 3.5f));
+  EXPECT_EQ(b.rgb[0], (Eigen::Matrix<uint8_t, 3, 1>(255, 0, 128)));
+  EXPECT_TRUE(b.labels.empty());
+  try {
+    ReadPly(dir / "missing.ply");
+    ADD_FAILURE() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("missing.ply"));
+  }
+  WriteText(dir / "junk.ply", "not a ply file\n");
+  EXPECT_THROW(ReadPly(dir / "junk.ply"), InputError);
+}
+
+TEST(MaskedCloud, KeepsFeaturePixelsInTheirLabelColours) {
+  LinearModel m;
+  m.p_rho_x_mm_per_px = m.p_rho_y_mm_per_px = 0.1;
+  m.cx_px = 4;
+  m.cy_px = 3;
+  m.h_rho_px_per_mm = -2;
+  m.width_px = 8;
+  m.height_px = 6;
+  cv::Mat d(6, 8, CV_32F, cv::Scalar(4.0f)), labels(6, 8, CV_8U, cv::Scalar(0));
+  labels(cv::Rect(0, 0, 4, 6)).setTo(5);
+  labels.at<uint8_t>(1, 6) = 2;
+  d.at<float>(2, 1) = NAN;  // no disparity: left out
+  const io::ColoredCloud c = MaskedCloud(m, d, labels, {false, false});
+  ASSERT_EQ(c.points_mm.size(), 24u);  // 4 x 6 of class 5 less one, plus one of class 2
+  for (size_t i = 0; i < c.points_mm.size(); ++i) {
+    EXPECT_EQ(c.rgb[i], io::LabelColor8(c.labels[i]));
+    EXPECT_FLOAT_EQ(c.points_mm[i].z(), -2.0f);  // d / h_rho
+  }
+  EXPECT_FLOAT_EQ(c.points_mm[0].x(), -0.4f);  // (0 - 4) 0.1
+  // Desheared: x from the mean of the left and right columns, x - d / 2.
+  const io::ColoredCloud s = MaskedCloud(m, d, labels, {false, true});
+  EXPECT_FLOAT_EQ(s.points_mm[0].x(), -0.6f);
+  EXPECT_THROW(MaskedCloud(m, d, labels(cv::Rect(0, 0, 4, 4)).clone(), {}), InputError);
+}
+
+}  // namespace
+}  // namespace twin::pipeline

@@ -1,0 +1,137 @@
+// Registration end to end: the register command on files, and the paper's registration experiment
+// on the rendered sequence, scored against the exact ground-truth pose.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <Eigen/Geometry>
+#include <cstdlib>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <numbers>
+#include <sstream>
+
+#include "pipeline/io/ply.hpp"
+#include "pipeline/registration/register.hpp"
+#include "test_util.hpp"
+
+namespace twin {
+namespace {
+
+using ::testing::HasSubstr;
+using testing::TempDir;
+
+// The issue's minimums for the same-skull case with rendered labels (R+Cs+Co) and for the
+// template-to-individual case at bregma.
+constexpr double kMaxMeanETMm = 0.10;
+constexpr double kMaxMeanERDeg = 0.5;
+constexpr double kMaxTemplateBregmaMm = 0.30;
+constexpr double kCliPoseTolMm = 0.02;  // a noise-free view of the model itself
+
+int RunCli(const std::string& args, std::string* out, std::string* err, const TempDir& dir) {
+  const std::string cmd = std::string("'") + TWIN_CLI_PATH + "' " + args + " >'" +
+                          (dir / "o.txt").string() + "' 2>'" + (dir / "e.txt").string() + "'";
+  const int status = std::system(cmd.c_str());
+  auto slurp = [](const std::filesystem::path& p) {
+    std::ifstream in(p);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  };
+  *out = slurp(dir / "o.txt");
+  *err = slurp(dir / "e.txt");
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+}
+
+nlohmann::json ReadJson(const std::filesystem::path& p) {
+  std::ifstream in(p);
+  return nlohmann::json::parse(in);
+}
+
+TEST(RegisterCli, RegistersTheModelToAMovedViewOfItself) {
+  TempDir dir;
+  std::string out, err;
+  ASSERT_EQ(
+      RunCli("skull --seed 3 --grid 60 --texture-rows 128 --out '" + (dir / "skull").string() + "'",
+             &out, &err, dir),
+      0)
+      << err;
+  const io::ColoredCloud a = pipeline::ReadPly(dir / "skull" / "cloud_a.ply");
+  ASSERT_GT(a.points_mm.size(), 10000u);
+  Eigen::Isometry3d truth = Eigen::Isometry3d::Identity();
+  truth.linear() = (Eigen::AngleAxisd(0.2, Eigen::Vector3d::UnitZ()) *
+                    Eigen::AngleAxisd(std::numbers::pi, Eigen::Vector3d::UnitX()))
+                       .toRotationMatrix();
+  truth.translation() = Eigen::Vector3d(1, 2, -3);
+  io::ColoredCloud b;
+  for (size_t i = 0; i < a.points_mm.size(); ++i) {
+    const Eigen::Vector3f& p = a.points_mm[i];
+    if (a.labels[i] == 0 || p.y() < -6 || p.y() > 5) continue;  // the exposed part
+    b.points_mm.push_back((truth * p.cast<double>()).cast<float>());
+    b.rgb.push_back(a.rgb[i]);
+    b.labels.push_back(a.labels[i]);
+  }
+  io::WritePly(dir / "b.ply", b);
+  ASSERT_EQ(RunCli("register --method R+Cs+Co --cloud '" + (dir / "b.ply").string() +
+                       "' --model '" + (dir / "skull" / "cloud_a.ply").string() + "' --json '" +
+                       (dir / "r.json").string() + "'",
+                   &out, &err, dir),
+            0)
+      << err;
+  const nlohmann::json j = ReadJson(dir / "r.json");
+  ASSERT_TRUE(j["success"].get<bool>()) << j.dump(2);
+  Eigen::Matrix4d m;
+  for (int r = 0; r < 4; ++r) {
+    for (int c = 0; c < 4; ++c) m(r, c) = j["target_from_source"][r][c];
+  }
+  EXPECT_LT((m.topRightCorner<3, 1>() - truth.translation()).norm(), kCliPoseTolMm);
+  EXPECT_THAT(out, HasSubstr("\"target_from_source\""));
+
+  // A tiny cloud is a result with a reason, not a crash; a missing file is one error line.
+  io::ColoredCloud tiny;
+  tiny.points_mm = {{0, 0, 0}, {1, 0, 0}};
+  tiny.rgb = {{255, 0, 0}, {255, 0, 0}};
+  io::WritePly(dir / "tiny.ply", tiny);
+  ASSERT_EQ(RunCli("register --cloud '" + (dir / "tiny.ply").string() + "' --model '" +
+                       (dir / "skull" / "cloud_a.ply").string() + "'",
+                   &out, &err, dir),
+            0)
+      << err;
+  EXPECT_THAT(out, HasSubstr("\"success\": false"));
+  EXPECT_THAT(out, HasSubstr("too few points"));
+  EXPECT_EQ(RunCli("register --cloud '" + (dir / "nope.ply").string() + "' --model '" +
+                       (dir / "tiny.ply").string() + "'",
+                   &out, &err, dir),
+            2);
+  EXPECT_THAT(err, HasSubstr("nope.ply"));
+  EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+}
+
+TEST(RegistrationExperiment, MeetsTheMinimumsOnTheFirstFrames) {
+  TempDir dir;
+  std::string out, err;
+  ASSERT_EQ(RunCli("experiment registration --frames 4 --out '" + (dir / "reg").string() +
+                       "' --json '" + (dir / "reg.json").string() + "'",
+                   &out, &err, dir),
+            0)
+      << err;
+  const nlohmann::json j = ReadJson(dir / "reg.json");
+  const nlohmann::json& best = j["methods"]["R+Cs+Co"];
+  EXPECT_EQ(best["successes"].get<int>(), 4) << best.dump(2);
+  EXPECT_LE(best["e_t_mm"]["mean"].get<double>(), kMaxMeanETMm) << best.dump(2);
+  EXPECT_LE(best["e_r_deg"]["mean"].get<double>(), kMaxMeanERDeg) << best.dump(2);
+  EXPECT_LE(j["template"]["methods"]["R+Cs+Co"]["bregma_mm"]["mean"].get<double>(),
+            kMaxTemplateBregmaMm)
+      << j["template"].dump(2);
+  for (const char* m : {"R", "R+Cs", "R+Co", "R+Cs+Co"}) {
+    EXPECT_TRUE(j["methods"][m]["ms"].contains("median")) << m;
+  }
+  for (const char* f : {"registration.csv", "registration_box_e_t_same_skull.png",
+                        "registration_frames_template.png", "calib_linear.yaml"}) {
+    EXPECT_TRUE(std::filesystem::exists(dir / "reg" / f)) << f;
+  }
+  EXPECT_THAT(err, HasSubstr("R+Cs+Co"));
+}
+
+}  // namespace
+}  // namespace twin
