@@ -107,7 +107,14 @@ TEST(RegisterCli, RegistersTheModelToAMovedViewOfItself) {
   EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
 }
 
-TEST(RegistrationExperiment, MeetsTheMinimumsOnTheFirstFrames) {
+void CheckMethods(const nlohmann::json& j) {
+  for (const char* m : {"R", "R+Cs", "R+Co", "R+Cs+Co"}) {
+    EXPECT_TRUE(j["methods"][m]["ms"].contains("median")) << m;
+    EXPECT_TRUE(j["template"]["methods"][m]["e_t_mm"].contains("mean")) << m;
+  }
+}
+
+TEST(RegistrationExperiment, SameSkullMeetsTheMinimumsOnTheFirstFrames) {
   TempDir dir;
   std::string out, err;
   ASSERT_EQ(RunCli("experiment registration --frames 4 --out '" + (dir / "reg").string() +
@@ -120,17 +127,68 @@ TEST(RegistrationExperiment, MeetsTheMinimumsOnTheFirstFrames) {
   EXPECT_EQ(best["successes"].get<int>(), 4) << best.dump(2);
   EXPECT_LE(best["e_t_mm"]["mean"].get<double>(), kMaxMeanETMm) << best.dump(2);
   EXPECT_LE(best["e_r_deg"]["mean"].get<double>(), kMaxMeanERDeg) << best.dump(2);
-  EXPECT_LE(j["template"]["methods"]["R+Cs+Co"]["bregma_mm"]["mean"].get<double>(),
-            kMaxTemplateBregmaMm)
-      << j["template"].dump(2);
-  for (const char* m : {"R", "R+Cs", "R+Co", "R+Cs+Co"}) {
-    EXPECT_TRUE(j["methods"][m]["ms"].contains("median")) << m;
-  }
+  CheckMethods(j);
   for (const char* f : {"registration.csv", "registration_box_e_t_same_skull.png",
                         "registration_frames_template.png", "calib_linear.yaml"}) {
     EXPECT_TRUE(std::filesystem::exists(dir / "reg" / f)) << f;
   }
   EXPECT_THAT(err, HasSubstr("R+Cs+Co"));
+
+  // reconstruct --labels on the rendered files gives the experiment's Cloud B, point for point.
+  const std::string frame = (dir / "render" / "frame_0000").string();
+  ASSERT_EQ(RunCli("render '" TWIN_SOURCE_DIR "/scenes/skull_sequence.yaml' --frames 1 --out '" +
+                       (dir / "render").string() + "'",
+                   &out, &err, dir),
+            0)
+      << err;
+  ASSERT_EQ(RunCli("reconstruct --left '" + frame + "/left.png' --right '" + frame +
+                       "/right.png' --calib '" + (dir / "reg" / "calib_linear.yaml").string() +
+                       "' --labels '" + frame + "/labels_left.png' --out '" +
+                       (dir / "rec").string() + "'",
+                   &out, &err, dir),
+            0)
+      << err;
+  const io::ColoredCloud from_files = pipeline::ReadPly(dir / "rec" / "cloud_b.ply");
+  const io::ColoredCloud in_process = pipeline::ReadPly(dir / "reg" / "cloud_b_frame0.ply");
+  EXPECT_GT(from_files.points_mm.size(), 3000u);  // the exposed parietals and sutures
+  EXPECT_EQ(from_files.points_mm, in_process.points_mm);
+  EXPECT_EQ(from_files.labels, in_process.labels);
+  // A label image of another size is one clear error.
+  EXPECT_EQ(
+      RunCli("reconstruct --left '" + frame + "/left.png' --right '" + frame +
+                 "/right.png' --calib '" + (dir / "reg" / "calib_linear.yaml").string() +
+                 "' --labels '" + (dir / "reg" / "registration_box_e_t_same_skull.png").string() +
+                 "' --out '" + (dir / "rec2").string() + "'",
+             &out, &err, dir),
+      2);
+  EXPECT_THAT(err, HasSubstr("registration_box_e_t_same_skull.png"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "rec2" / "cloud.ply"));
+}
+
+// The issue's figures are over the whole 105-frame sequence (about 4 minutes on 2 cores).
+TEST(RegistrationExperiment, FullSequenceMeetsTheMinimums) {
+  TempDir dir;
+  std::string out, err;
+  ASSERT_EQ(RunCli("experiment registration --out '" + (dir / "reg").string() + "' --json '" +
+                       (dir / "reg.json").string() + "'",
+                   &out, &err, dir),
+            0)
+      << err;
+  const nlohmann::json j = ReadJson(dir / "reg.json");
+  EXPECT_EQ(j["frames"].get<int>(), 105);
+  const nlohmann::json& best = j["methods"]["R+Cs+Co"];
+  EXPECT_EQ(best["successes"].get<int>(), 105) << best["failures"].dump(2);
+  EXPECT_LE(best["e_t_mm"]["mean"].get<double>(), kMaxMeanETMm);
+  EXPECT_LE(best["e_r_deg"]["mean"].get<double>(), kMaxMeanERDeg);
+  EXPECT_LE(j["template"]["methods"]["R+Cs+Co"]["bregma_mm"]["mean"].get<double>(),
+            kMaxTemplateBregmaMm)
+      << j["template"]["methods"]["R+Cs+Co"].dump(2);
+  // Removing the shear is a gain: the lm frame is 5x further from rigid than the desheared one.
+  EXPECT_LT(j["lm_desheared_rigid_fit_rms_mm"].get<double>(),
+            0.5 * j["lm_rigid_fit_rms_mm"].get<double>());
+  EXPECT_LT(best["e_r_deg"]["mean"].get<double>(),
+            j["sheared"]["R+Cs+Co"]["e_r_deg"]["mean"].get<double>());
+  CheckMethods(j);
 }
 
 }  // namespace

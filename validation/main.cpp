@@ -78,6 +78,8 @@ int main(int argc, char** argv) {
   reconstruct_cmd->add_option("--calib", reconstruct.calib, "Calibration file (linear or pinhole)")
       ->required();
   reconstruct_cmd->add_option("--out", reconstruct.out_dir, "Output folder")->required();
+  reconstruct_cmd->add_option("--labels", reconstruct.labels,
+                              "Class-label image of the left view: also write cloud_b.ply");
   reconstruct_cmd->add_flag("!--no-compensation", reconstruct.compensate,
                             "Skip the distortion compensation");
   AddSgbmOptions(reconstruct_cmd, &reconstruct.sgbm);

@@ -10,6 +10,7 @@
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
 #include "pipeline/io/ply.hpp"
+#include "pipeline/registration/masked_cloud.hpp"
 #include "pipeline/stereo/calibration.hpp"
 #include "pipeline/stereo/linear_model.hpp"
 
@@ -56,7 +57,7 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
   a.sgbm.Check();
   const std::string kind = pipeline::CalibrationKind(a.calib);
   const auto [left, right] = ReadPair(a.left, a.right);
-  io::ColoredCloud cloud;
+  io::ColoredCloud cloud, cloud_b;
   cv::Mat disparity;
   if (kind == "linear") {
     const pipeline::LinearModel m = pipeline::ReadLinearModel(a.calib);
@@ -69,7 +70,23 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
         pipeline::ToGray8(left, a.left.string()),
         pipeline::MakeRowAlignment(m).Apply(pipeline::ToGray8(right, a.right.string())), a.sgbm);
     cloud = pipeline::ReconstructCloud(m, disparity, left, a.compensate);
+    if (!a.labels.empty()) {
+      cv::Mat labels = io::ReadImage(a.labels);
+      if (labels.type() != CV_8UC1) {
+        throw InputError(fmt::format("label image '{}' is not 8-bit single-channel class ids",
+                                     a.labels.string()));
+      }
+      if (labels.size() != left.size()) {
+        throw InputError(fmt::format("label image '{}' is {}x{} but '{}' is {}x{}",
+                                     a.labels.string(), labels.cols, labels.rows, a.left.string(),
+                                     left.cols, left.rows));
+      }
+      cloud_b = pipeline::MaskedCloud(m, disparity, labels, {a.compensate, true});
+    }
   } else {
+    if (!a.labels.empty()) {
+      throw InputError("--labels needs a linear-model calibration (Cloud B is in its frame)");
+    }
     const pipeline::PinholeStereo s = pipeline::ReadPinholeStereo(a.calib);
     if (s.image_size != left.size()) {
       throw InputError(fmt::format("calibration '{}' is for {}x{} images, '{}' is {}x{}",
@@ -97,6 +114,11 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
   EnsureDir(a.out_dir);
   io::WriteFloatTiff(a.out_dir / "disparity.tiff", disparity);
   io::WritePly(a.out_dir / "cloud.ply", cloud);
+  if (!a.labels.empty()) {
+    io::WritePly(a.out_dir / "cloud_b.ply", cloud_b);
+    log(fmt::format("Cloud B (desheared lm frame): {} feature points -> {}",
+                    cloud_b.points_mm.size(), (a.out_dir / "cloud_b.ply").string()));
+  }
   log(fmt::format("reconstruct ({} model): {} points -> {}", kind, cloud.points_mm.size(),
                   (a.out_dir / "cloud.ply").string()));
 }

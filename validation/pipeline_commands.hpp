@@ -20,6 +20,9 @@ struct ReconstructArgs {
   std::filesystem::path left, right, calib, out_dir;
   pipeline::SgbmOptions sgbm;
   bool compensate = true;
+  // Optional class-label image of the left view: also writes cloud_b.ply, the feature pixels in
+  // their label colours, in the desheared lm frame (x from the mean of the two columns).
+  std::filesystem::path labels;
 };
 // Linear model: SGBM on the raw pair, then the linear model with compensation. Pinhole model:
 // rectify, SGBM, reprojectImageTo3D (frame: rectified left camera). Writes cloud.ply and

@@ -240,6 +240,7 @@ struct PreparedModel::Impl {
   std::map<uint8_t, IndexedSet> features;   // per class (one class 0 without same_class)
   std::map<uint8_t, IndexedSet> positions;  // 3-D, per class likewise: hypothesis checks
   std::map<uint8_t, IndexedSet> fine;       // 3-D on the ICP grid, per class: scale estimation
+  std::vector<Eigen::Vector3f> fine_points;  // the ICP grid, in the ICP target's order
   std::unique_ptr<IcpTarget> icp;
 };
 
@@ -290,12 +291,13 @@ PreparedModel::PreparedModel(const io::ColoredCloud& source, const RegistrationO
       p.rows.resize(static_cast<Eigen::Index>(ids.size()), 3);
       for (size_t k = 0; k < ids.size(); ++k) {
         p.rows.row(static_cast<Eigen::Index>(k)) = fine.points_mm[ids[k]].transpose();
-        p.ids.push_back(k);  // rows, so that the pair's model point is rows.row(id)
+        p.ids.push_back(ids[k]);  // index into the fine cloud (and the ICP target's normals)
       }
       p.Build();
     }
   }
   m.icp = std::make_unique<IcpTarget>(fine, o.icp_normal_radius_mm, o.source_viewpoint);
+  m.fine_points = fine.points_mm;
 }
 
 PreparedModel::~PreparedModel() = default;
@@ -462,8 +464,11 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
         size_t id = 0;
         float d2 = 0;
         if (!p->second.Nearest(q.data(), &id, &d2) || d2 > reach2) continue;
+        // The foot on the model's tangent plane, not the grid point: point-to-point pairs on a
+        // grid lock the estimate to grid steps (measured: bregma errors in 0.1 mm steps).
+        const Eigen::Vector3d mp = m.fine_points[id].cast<double>(), n = m.icp->normals()[id];
         src.push_back(b);
-        dst.push_back(p->second.rows.row(static_cast<Eigen::Index>(id)).transpose().cast<double>());
+        dst.push_back(mp + (q.cast<double>() - mp).dot(n) * n);
       }
       if (src.size() < 10) break;
       Eigen::Matrix3Xd sm(3, src.size()), dm(3, dst.size());
