@@ -39,6 +39,9 @@ find_package(TBB REQUIRED)
 find_package(MPI QUIET COMPONENTS C)
 find_package(PCL 1.13 REQUIRED COMPONENTS common io features kdtree search)
 find_package(nanoflann REQUIRED)
+# Optional: Open3D's colored ICP as the benchmark's reference (here, so that its targets are seen
+# by every directory that links twin_validation).
+find_package(Open3D QUIET)
 
 add_subdirectory(pipeline)
 add_subdirectory(sim)

@@ -19,6 +19,7 @@ add_library(twin_pipeline
   stereo/disparity.cpp
   stereo/linear_model.cpp
   stereo/calibration.cpp
+  registration/frames.cpp
   registration/icp.cpp
   registration/masked_cloud.cpp
   registration/register.cpp

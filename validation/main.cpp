@@ -188,6 +188,11 @@ int main(int argc, char** argv) {
                            "Bound on the tilt of the z axis");
   register_cmd->add_flag("--scale", ro.estimate_scale,
                          "Also estimate a uniform scale (a template of another individual)");
+  std::vector<double> roi;
+  register_cmd
+      ->add_option("--roi-mm", roi,
+                   "x y z r: refine last on the cloud within r of (x, y, z) in the model's frame")
+      ->expected(4);
   register_cmd->add_option("--voxel-mm", ro.ransac.voxel_mm, "RANSAC grid (mm)");
   register_cmd->add_option("--feature-radius-mm", ro.ransac.feature_radius_mm, "FPFH radius (mm)");
   register_cmd->add_option("--ransac-iterations", ro.ransac.iterations, "Hypotheses drawn");
@@ -255,6 +260,11 @@ int main(int argc, char** argv) {
     } else if (experiment_cmd->parsed()) {
       twin::validation::RunExperiment(experiment_name, experiment, log);
     } else if (register_cmd->parsed()) {
+      if (roi.size() == 4) {
+        if (!(roi[3] > 0)) throw twin::InputError("--roi-mm: the radius must be > 0");
+        reg.options.roi_center_mm = {roi[0], roi[1], roi[2]};
+        reg.options.roi_radius_mm = roi[3];
+      }
       twin::validation::RunRegister(reg, print);
     } else if (bench_register_cmd->parsed()) {
       twin::validation::RunBenchRegister(bench_register, print);

@@ -18,9 +18,11 @@
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/labels.hpp"
+#include "pipeline/registration/frames.hpp"
 #include "pipeline/registration/masked_cloud.hpp"
 #include "sim/camera.hpp"
 #include "sim/skull.hpp"
+#include "validation/open3d_reference.hpp"
 #include "validation/report.hpp"
 #include "validation/stats.hpp"
 #include "validation/twin_calibration.hpp"
@@ -145,8 +147,9 @@ nlohmann::json ToJson(const Summary& s) {
 // Per-frame scores of one method in one case.
 struct Track {
   std::vector<double> e_t, e_r, ms, bregma, lambda, rim;
-  std::vector<int> frames;            // of the successful registrations
-  std::vector<std::string> failures;  // "frame N: reason"
+  std::vector<double> cam_e_t, cam_e_r, cam_rim;  // end to end, left camera frame
+  std::vector<int> frames;                        // of the successful registrations
+  std::vector<std::string> failures;              // "frame N: reason"
 };
 
 struct Case {
@@ -156,13 +159,19 @@ struct Case {
   std::map<std::string, Track> tracks;
   std::vector<Eigen::Vector3d> rim_model;  // the plan on the model, skull frame
   Eigen::Vector3d lambda_model;
+  std::unique_ptr<sim::SkullModel> surface;  // the model's analytic surface (for the plan)
 };
 
+// The default plan of `mscs-twin skull`: centre (2, -2) mm from bregma, radius 1.5 mm.
+const Eigen::Vector2d kCraniotomyCenterMm(2, -2);
+constexpr double kCraniotomyRadiusMm = 1.5;
+
 std::vector<Eigen::Vector3d> PlanRim(const sim::SkullModel& s) {
-  // The default plan of `mscs-twin skull`: centre (2, -2) mm from bregma, radius 1.5 mm.
   std::vector<Eigen::Vector3d> rim;
   for (int k = 0; k < 72; ++k) {
-    const double a = 5.0 * k * kDeg, x = 2 + 1.5 * std::cos(a), y = -2 + 1.5 * std::sin(a);
+    const double a = 5.0 * k * kDeg;
+    const double x = kCraniotomyCenterMm.x() + kCraniotomyRadiusMm * std::cos(a),
+                 y = kCraniotomyCenterMm.y() + kCraniotomyRadiusMm * std::sin(a);
     rim.emplace_back(x, y, s.OuterHeight(x, y));
   }
   return rim;
@@ -181,6 +190,10 @@ nlohmann::json TrackJson(const Track& t, int frames) {
                       {"bregma_mm", ToJson(Summarise(t.bregma))},
                       {"lambda_mm", ToJson(Summarise(t.lambda))},
                       {"rim_mm", ToJson(Summarise(t.rim))},
+                      {"camera",
+                       {{"e_t_mm", ToJson(Summarise(t.cam_e_t))},
+                        {"e_r_deg", ToJson(Summarise(t.cam_e_r))},
+                        {"rim_mm", ToJson(Summarise(t.cam_rim))}}},
                       {"successes", t.e_t.size()},
                       {"frames", frames},
                       {"failures", t.failures}};
@@ -266,9 +279,18 @@ pipeline::RegistrationOptions VariantOptions(const std::string& name) {
   return o;
 }
 // The template case registers another individual's model: with a uniform scale.
-pipeline::RegistrationOptions CaseOptions(const std::string& name, bool template_case) {
+pipeline::RegistrationOptions CaseOptions(const std::string& name, bool template_case,
+                                          const sim::SkullModel& model) {
   pipeline::RegistrationOptions o = VariantOptions(name);
-  o.estimate_scale = template_case;
+  if (template_case) {
+    // Fit the template where the plan is: the smallest circle holding bregma and the planned
+    // craniotomy, plus 0.5 mm (it leaves lambda out, where the individual differs most).
+    const Eigen::Vector2d c = kCraniotomyCenterMm;
+    const double reach = c.norm() + kCraniotomyRadiusMm;
+    const Eigen::Vector2d centre = c.normalized() * reach / 2;
+    o.roi_center_mm = {centre.x(), centre.y(), model.OuterHeight(centre.x(), centre.y())};
+    o.roi_radius_mm = reach / 2 + 0.5;
+  }
   return o;
 }
 }  // namespace
@@ -316,8 +338,11 @@ void RunRegistrationExperiment(const RegistrationExperimentArgs& a, const Log& l
     throw InputError(
         fmt::format("cannot create output folder '{}': {}", a.out_dir.string(), ec.message()));
 
-  const Calibrations cal = Calibrate(scene, a.sgbm, a.out_dir, false, log);
+  const Calibrations cal = Calibrate(scene, a.sgbm, a.out_dir, true, log);
   const pipeline::LinearModel& lm = cal.linear;
+  // The calibrated way back to the left camera, for the end-to-end errors (b): fitted over the
+  // image region where the first frame's features are, as a user would for the site.
+  pipeline::LmToCamera lm_to_cam, lm_to_cam_sheared;
   const pipeline::RowAlignment align = pipeline::MakeRowAlignment(lm);
   const sim::StereoRig rig(scene.rig);
   const LmMapper to_lm{rig, lm, false}, to_lm_desheared{rig, lm, true};
@@ -332,14 +357,17 @@ void RunRegistrationExperiment(const RegistrationExperimentArgs& a, const Log& l
     Case& k = cases[c];
     k.name = c == 0 ? "same_skull" : "template";
     k.model = CloudA(seed, a.cloud_a_spacing_mm);
-    const sim::SkullModel sm(sim::SkullParams::FromSeed(seed));
+    k.surface = std::make_unique<sim::SkullModel>(sim::SkullParams::FromSeed(seed));
+    const sim::SkullModel& sm = *k.surface;
     k.rim_model = PlanRim(sm);
     k.lambda_model = sm.Lambda() - sm.Bregma();
     for (const char* m : kMethods) {
-      k.prepared[m] = std::make_unique<pipeline::PreparedModel>(k.model, CaseOptions(m, c == 1));
+      k.prepared[m] =
+          std::make_unique<pipeline::PreparedModel>(k.model, CaseOptions(m, c == 1, sm));
     }
     for (const char* v : kVariants) {
-      k.prepared[v] = std::make_unique<pipeline::PreparedModel>(k.model, CaseOptions(v, c == 1));
+      k.prepared[v] =
+          std::make_unique<pipeline::PreparedModel>(k.model, CaseOptions(v, c == 1, sm));
     }
   }
   log(fmt::format("registration: {} frames, specimen seed {}, template seed {}", frames, specimen,
@@ -349,6 +377,13 @@ void RunRegistrationExperiment(const RegistrationExperimentArgs& a, const Log& l
   auto renderer = sim::MakeEmbreeRenderer(scene);
   for (int f = 0; f < frames; ++f) {
     const sim::Frame frame = renderer->Render(f);
+    if (f == 0) {
+      const cv::Rect site = cv::boundingRect(frame.left().labels > 0);
+      lm_to_cam = pipeline::FitLmToCamera(cal.pinhole, lm, true, 3.0, site);
+      lm_to_cam_sheared = pipeline::FitLmToCamera(cal.pinhole, lm, false, 3.0, site);
+      log(fmt::format("lm-to-camera affine fit over {}x{} px: {:.4f} mm RMS ({:.4f} sheared)",
+                      site.width, site.height, lm_to_cam.fit_rms_mm, lm_to_cam_sheared.fit_rms_mm));
+    }
     const Eigen::Isometry3d cam_left_from_skull = frame.cam_left_from_object[skull_index];
     const cv::Mat d = pipeline::ComputeDisparity(
         pipeline::ToGray8(frame.left().rgb, "left"),
@@ -368,15 +403,16 @@ void RunRegistrationExperiment(const RegistrationExperimentArgs& a, const Log& l
     for (Case& k : cases) {
       for (const auto& [name, prepared] : k.prepared) {
         const bool desheared = name != "R+Cs+Co sheared";
-        const pipeline::RegistrationResult r = pipeline::Register(
-            *prepared, desheared ? cloud_b_d : cloud_b, CaseOptions(name, k.name == "template"));
+        const pipeline::RegistrationResult r =
+            pipeline::Register(*prepared, desheared ? cloud_b_d : cloud_b,
+                               CaseOptions(name, k.name == "template", *k.surface));
         Track& t = k.tracks[name];
         const LmMapper& map = desheared ? to_lm_desheared : to_lm;
         const Eigen::Isometry3d& gt = desheared ? truth_d : truth;
         if (!r.success) {
           t.failures.push_back(fmt::format("frame {}: {}", f, r.reason));
           rows.push_back({fmt::format("{}", f), k.name, name, "0", "", "", "", "", "",
-                          fmt::format("{:.2f}", r.total_ms)});
+                          fmt::format("{:.2f}", r.total_ms), "", "", ""});
           continue;
         }
         const Eigen::Isometry3d& est = r.target_from_source;
@@ -386,7 +422,9 @@ void RunRegistrationExperiment(const RegistrationExperimentArgs& a, const Log& l
         Eigen::Vector3d q = Eigen::Vector3d::Constant(NAN);  // NaN where not in view
         map.Map(cam_left_from_skull * Eigen::Vector3d::Zero(), &q);
         const double sc = r.scale;
-        const double e_b = (est * Eigen::Vector3d::Zero() - q).norm();
+        // The bregma error along the skull's axes (x right, y rostral, z dorsal).
+        const Eigen::Vector3d d_b = gt.linear().transpose() * (est * Eigen::Vector3d::Zero() - q);
+        const double e_b = d_b.norm();
         map.Map(cam_left_from_skull * lambda_truth, &q);
         const double e_l = (est * (sc * k.lambda_model) - q).norm();
         double e_rim = 0;
@@ -394,6 +432,20 @@ void RunRegistrationExperiment(const RegistrationExperimentArgs& a, const Log& l
           map.Map(cam_left_from_skull * rim_truth[i], &q);
           e_rim += (est * (sc * k.rim_model[i]) - q).norm() / rim_truth.size();
         }
+        // (b) End to end: the pose through the calibrated lm-to-camera map, against the exact
+        // cam_left_from_skull.
+        const Eigen::Affine3d& a_cam = (desheared ? lm_to_cam : lm_to_cam_sheared).cam_left_from_lm;
+        const Eigen::Matrix3d r_cam = pipeline::NearestRotation(a_cam.linear() * est.linear());
+        const Eigen::Vector3d t_cam = a_cam * est.translation();
+        t.cam_e_t.push_back((t_cam - cam_left_from_skull.translation()).norm());
+        t.cam_e_r.push_back(RotationErrorDeg(r_cam, cam_left_from_skull.linear()));
+        double cam_rim = 0;
+        for (size_t i = 0; i < rim_truth.size(); ++i) {
+          cam_rim +=
+              (a_cam * (est * (sc * k.rim_model[i])) - cam_left_from_skull * rim_truth[i]).norm() /
+              rim_truth.size();
+        }
+        t.cam_rim.push_back(cam_rim);
         t.e_t.push_back(e_t);
         t.e_r.push_back(e_r);
         t.ms.push_back(r.total_ms);
@@ -404,7 +456,8 @@ void RunRegistrationExperiment(const RegistrationExperimentArgs& a, const Log& l
         rows.push_back({fmt::format("{}", f), k.name, name, "1", fmt::format("{:.5f}", e_t),
                         fmt::format("{:.4f}", e_r), fmt::format("{:.5f}", e_b),
                         fmt::format("{:.5f}", e_l), fmt::format("{:.5f}", e_rim),
-                        fmt::format("{:.2f}", r.total_ms)});
+                        fmt::format("{:.2f}", r.total_ms), fmt::format("{:.5f}", d_b.x()),
+                        fmt::format("{:.5f}", d_b.y()), fmt::format("{:.5f}", d_b.z())});
         if (name == std::string("R+Cs+Co")) {
           line += fmt::format(" {} e_t {:.3f} mm e_r {:.2f} deg ({:.0f} ms);", k.name, e_t, e_r,
                               r.total_ms);
@@ -424,6 +477,11 @@ void RunRegistrationExperiment(const RegistrationExperimentArgs& a, const Log& l
   j["template"]["seed"] = a.template_seed;
   j["specimen_seed"] = specimen;
   j["frames"] = frames;
+  j["lm_to_camera"] = {
+      {"fit_rms_mm", lm_to_cam.fit_rms_mm},
+      {"fit_rms_sheared_mm", lm_to_cam_sheared.fit_rms_mm},
+      {"cam_left_from_lm", Matrix(Eigen::Isometry3d(lm_to_cam.cam_left_from_lm.matrix()))},
+      {"pinhole_rms_px", cal.pinhole.rms}};
   j["lm_rigid_fit_rms_mm"] = fit_rms_sum / frames;
   j["lm_desheared_rigid_fit_rms_mm"] = fit_rms_desheared_sum / frames;
   j["calibration"] = cal.report;
@@ -434,7 +492,7 @@ void RunRegistrationExperiment(const RegistrationExperimentArgs& a, const Log& l
   io::WriteJsonAtomic(a.json, j);
   WriteCsv(a.out_dir / "registration.csv",
            {"frame", "case", "method", "success", "e_t_mm", "e_r_deg", "bregma_mm", "lambda_mm",
-            "rim_mm", "ms"},
+            "rim_mm", "ms", "bregma_dx_mm", "bregma_dy_mm", "bregma_dz_mm"},
            rows);
   for (const Case& k : cases) {
     std::vector<std::pair<std::string, std::vector<double>>> gt, gr;
@@ -460,13 +518,15 @@ void RunRegistrationExperiment(const RegistrationExperimentArgs& a, const Log& l
   }
   for (const Case& k : cases) {
     log(fmt::format("{}:", k.name));
-    log(fmt::format("  {:<18} {:>17} {:>17} {:>9} {:>8}", "method", "e_t mm (mean±std)",
-                    "e_r deg (mean±std)", "ms/frame", "success"));
+    log(fmt::format("  {:<18} {:>17} {:>17} {:>9} {:>8} {:>14}", "method", "e_t mm (mean±std)",
+                    "e_r deg (mean±std)", "ms/frame", "success", "camera e_t mm"));
     for (const char* m : {"R", "R+Cs", "R+Co", "R+Cs+Co", "R+Cs+Co sheared", "R+Cs+Co any-class"}) {
       const Track& t = k.tracks.at(m);
       const Summary st = Summarise(t.e_t), sr = Summarise(t.e_r), sm = Summarise(t.ms);
-      log(fmt::format("  {:<18} {:>8.3f} ± {:<6.3f} {:>8.2f} ± {:<6.2f} {:>9.1f} {:>4}/{}", m,
-                      st.mean, st.std, sr.mean, sr.std, sm.median, t.e_t.size(), frames));
+      log(fmt::format(
+          "  {:<18} {:>8.3f} ± {:<6.3f} {:>8.2f} ± {:<6.2f} {:>9.1f} {:>4}/{} {:>14.3f}", m,
+          st.mean, st.std, sr.mean, sr.std, sm.median, t.e_t.size(), frames,
+          Summarise(t.cam_e_t).mean));
     }
   }
   log(
@@ -515,6 +575,45 @@ void RunBenchRegister(const BenchRegisterArgs& a, const Log& log) {
   double rms = 0;
   const Eigen::Isometry3d gt =
       TruthInLm({rig, cal.linear, true}, frame.cam_left_from_object[skull_index], model, &rms);
+
+  // ICP alone, ours and Open3D's, on the same thinned clouds from the same RANSAC start: both
+  // class-blind (Open3D has no class rule), same lambda, stages and iterations. Target normals
+  // and gradients are prepared outside the timing for both (ours once per model).
+  pipeline::RegistrationOptions blind = o;
+  blind.icp.same_class = false;
+  const io::ColoredCloud fine_b = pipeline::VoxelDownsample(b, o.icp_voxel_mm);
+  const io::ColoredCloud fine_a = pipeline::VoxelDownsample(model, o.icp_voxel_mm);
+  const pipeline::IcpTarget icp_target(fine_a, o.icp_normal_radius_mm, o.source_viewpoint);
+  const Eigen::Isometry3d start = r.initial_target_from_source.inverse();  // model_from_cloud
+  std::vector<double> ours_ms;
+  Eigen::Isometry3d ours = start;
+  for (int i = 0; i < a.repeats; ++i) {
+    ours_ms.push_back(1e3 * Seconds([&] {
+                        ours = start;
+                        for (double reach : blind.icp_max_correspondence_mm) {
+                          pipeline::IcpOptions io = blind.icp;
+                          io.max_correspondence_mm = reach;
+                          const pipeline::IcpResult res =
+                              pipeline::RunIcp(fine_b, icp_target, ours, io);
+                          if (res.fitness > 0) ours = res.target_from_source;
+                        }
+                      }));
+  }
+  std::vector<double> o3d_ms;
+  Open3dIcpResult o3d;
+  for (int i = 0; i < a.repeats; ++i) {
+    o3d = Open3dColoredIcp(fine_b, fine_a, start, blind.icp_max_correspondence_mm,
+                           blind.icp.max_iterations, blind.icp.lambda_geometric,
+                           o.icp_normal_radius_mm, o.source_viewpoint);
+    if (!o3d.available) break;
+    o3d_ms.push_back(o3d.ms);
+  }
+  auto pose_errors = [&](const Eigen::Isometry3d& model_from_cloud) {
+    const Eigen::Isometry3d est = model_from_cloud.inverse();
+    return std::make_pair((est.translation() - gt.translation()).norm(),
+                          RotationErrorDeg(est.linear(), gt.linear()));
+  };
+  const auto [ours_t, ours_r] = pose_errors(ours);
   nlohmann::json j;
   j["register"] = {{"ms", Median(total)},
                    {"ransac_ms", Median(ransac)},
@@ -527,7 +626,23 @@ void RunBenchRegister(const BenchRegisterArgs& a, const Log& log) {
                    {"model_points", model.points_mm.size()},
                    {"repeats", a.repeats},
                    {"method", "R+Cs+Co"},
-                   {"open3d", "not built in (optional reference; libopen3d-dev not used)"}};
+                   {"icp_only_class_blind_ms", Median(ours_ms)},
+                   {"icp_only_class_blind_e_t_mm", ours_t},
+                   {"icp_only_class_blind_e_r_deg", ours_r}};
+  if (o3d.available) {
+    const auto [o3d_t, o3d_r] = pose_errors(o3d.target_from_source);
+    j["register"]["open3d_ms"] = Median(o3d_ms);
+    j["register"]["ratio_vs_open3d"] = Median(o3d_ms) / Median(ours_ms);
+    j["register"]["open3d_e_t_mm"] = o3d_t;
+    j["register"]["open3d_e_r_deg"] = o3d_r;
+    log(fmt::format(
+        "ICP alone, class-blind: ours {:.1f} ms (e_t {:.3f} mm, e_r {:.2f} deg), Open3D "
+        "{:.1f} ms (e_t {:.3f} mm, e_r {:.2f} deg): Open3D / ours {:.2f}",
+        Median(ours_ms), ours_t, ours_r, Median(o3d_ms), o3d_t, o3d_r,
+        Median(o3d_ms) / Median(ours_ms)));
+  } else {
+    j["register"]["open3d"] = "not built in (optional: install libopen3d-dev and rebuild)";
+  }
   io::WriteJsonAtomic(a.json, j);
   log(
       fmt::format("register: {:.1f} ms median (RANSAC {:.1f}, ICP {:.1f}); model prepared once in "

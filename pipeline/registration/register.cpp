@@ -236,10 +236,10 @@ io::ColoredCloud VoxelDownsample(const io::ColoredCloud& c, double voxel_mm) {
 }
 
 struct PreparedModel::Impl {
-  io::ColoredCloud thin;                    // RANSAC grid
-  std::map<uint8_t, IndexedSet> features;   // per class (one class 0 without same_class)
-  std::map<uint8_t, IndexedSet> positions;  // 3-D, per class likewise: hypothesis checks
-  std::map<uint8_t, IndexedSet> fine;       // 3-D on the ICP grid, per class: scale estimation
+  io::ColoredCloud thin;                     // RANSAC grid
+  std::map<uint8_t, IndexedSet> features;    // per class (one class 0 without same_class)
+  std::map<uint8_t, IndexedSet> positions;   // 3-D, per class likewise: hypothesis checks
+  std::map<uint8_t, IndexedSet> fine;        // 3-D on the ICP grid, per class: scale estimation
   std::vector<Eigen::Vector3f> fine_points;  // the ICP grid, in the ICP target's order
   std::unique_ptr<IcpTarget> icp;
 };
@@ -427,6 +427,29 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     r.icp_iterations += icp.iterations;
     if (icp.fitness == 0) break;
     model_from_target = icp.target_from_source;
+  }
+  if (o.roi_radius_mm > 0 && icp.fitness > 0) {
+    io::ColoredCloud local;
+    const double r2 = o.roi_radius_mm * o.roi_radius_mm;
+    for (size_t i = 0; i < fine.points_mm.size(); ++i) {
+      if ((model_from_target * fine.points_mm[i].cast<double>() - o.roi_center_mm).squaredNorm() >
+          r2)
+        continue;
+      local.points_mm.push_back(fine.points_mm[i]);
+      local.rgb.push_back(fine.rgb[i]);
+      if (!fine.labels.empty()) local.labels.push_back(fine.labels[i]);
+    }
+    if (local.points_mm.size() >= o.min_points) {
+      for (double reach : {0.3, 0.15}) {
+        IcpOptions io = o.icp;
+        io.max_correspondence_mm = reach;
+        io.lambda_geometric = o.roi_lambda_geometric;
+        const IcpResult l = RunIcp(local, *m.icp, model_from_target, io);
+        r.icp_iterations += l.iterations;
+        if (l.fitness == 0) break;
+        model_from_target = l.target_from_source;
+      }
+    }
   }
   r.icp_ms = Ms(t1, std::chrono::steady_clock::now());
   r.target_from_source = model_from_target.inverse();

@@ -56,6 +56,14 @@ struct RegistrationOptions {
   // Also estimate a uniform scale after ICP (a template model of another individual): the
   // result is then target = scale * (R source) + t. Point-to-point on same-class pairs.
   bool estimate_scale = false;
+  // Region of interest (source frame, mm; radius 0: none): after the global ICP, a last ICP on
+  // the target points that fall within it, so that a model of another individual fits best
+  // where it matters (e.g. bregma and a planned craniotomy). Runs before the scale estimate.
+  Eigen::Vector3d roi_center_mm = Eigen::Vector3d::Zero();
+  double roi_radius_mm = 0;
+  // The region's ICP weighs the class borders (the photometric term) more: few borders remain in
+  // a small region, and the geometric term alone slides along the vault in grid steps.
+  double roi_lambda_geometric = 0.5;
   int scale_iterations = 15;
   size_t min_points = 30;    // fewer after thinning: failure "too few points"
   double min_fitness = 0.3;  // final fitness below this: failure "no consensus"
