@@ -370,8 +370,27 @@ PinholeStereo CalibratePinhole(const std::vector<cv::Mat>& left, const std::vect
   }
   std::vector<cv::Mat> rv, tv, rv_right, tv_right;
   // k3 fixed at 0, the usual choice for ordinary lenses: it mostly fits noise and extrapolates
-  // badly.
-  s.rms_left = cv::calibrateCamera(obj, pl, s.image_size, s.K1, s.D1, rv, tv, cv::CALIB_FIX_K3);
+  // badly. A principal point the views do not pin down (standard deviation over 3 px: long
+  // focal lengths and small fields) is fixed at the image centre rather than left to trade
+  // against the extrinsics, which turns the camera frame (measured: 31 px off, 2.4 mm at 500 mm).
+  auto calibrate = [&](const std::vector<std::vector<cv::Point2f>>& img, cv::Mat& k, cv::Mat& d,
+                       std::vector<cv::Mat>& r, std::vector<cv::Mat>& t, std::string* source) {
+    cv::Mat std_in, std_ex, per_view;
+    double rms = cv::calibrateCamera(obj, img, s.image_size, k, d, r, t, std_in, std_ex, per_view,
+                                     cv::CALIB_FIX_K3);
+    *source = "calibrateCamera";
+    if (!(std_in.at<double>(2) < kPrincipalPointStdPx &&
+          std_in.at<double>(3) < kPrincipalPointStdPx)) {
+      k.at<double>(0, 2) = (s.image_size.width - 1) / 2.0;
+      k.at<double>(1, 2) = (s.image_size.height - 1) / 2.0;
+      rms = cv::calibrateCamera(
+          obj, img, s.image_size, k, d, r, t,
+          cv::CALIB_FIX_K3 | cv::CALIB_USE_INTRINSIC_GUESS | cv::CALIB_FIX_PRINCIPAL_POINT);
+      *source = "image centre";
+    }
+    return rms;
+  };
+  s.rms_left = calibrate(pl, s.K1, s.D1, rv, tv, &s.principal_point_source_left);
   cv::Vec3d centroid(0, 0, 0);  // of every board corner, left camera frame
   for (size_t v = 0; v < rv.size(); ++v) {
     cv::Matx33d r;
@@ -380,8 +399,7 @@ PinholeStereo CalibratePinhole(const std::vector<cv::Mat>& left, const std::vect
     for (const cv::Point3f& p : pts)
       centroid += (r * cv::Vec3d(p.x, p.y, p.z) + t) / double(rv.size() * pts.size());
   }
-  s.rms_right =
-      cv::calibrateCamera(obj, pr, s.image_size, s.K2, s.D2, rv_right, tv_right, cv::CALIB_FIX_K3);
+  s.rms_right = calibrate(pr, s.K2, s.D2, rv_right, tv_right, &s.principal_point_source_right);
   cv::Mat e, f;
   s.rms = cv::stereoCalibrate(obj, pl, pr, s.K1, s.D1, s.K2, s.D2, s.image_size, s.R, s.T, e, f,
                               cv::CALIB_FIX_INTRINSIC);

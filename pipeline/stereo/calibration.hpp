@@ -73,6 +73,8 @@ CompensationMap FitVerticalParallax(const cv::Mat& left, const cv::Mat& right, i
 struct PinholeStereo {
   cv::Mat K1, D1, K2, D2, R, T, R1, R2, P1, P2, Q;
   double rms = 0, rms_left = 0, rms_right = 0;  // reprojection RMS, px
+  // "calibrateCamera", or "image centre" where the views left it undetermined (std > 3 px).
+  std::string principal_point_source_left, principal_point_source_right;
   cv::Size image_size;
   std::vector<std::string> used, failed;  // pair names ("left | right")
 };
