@@ -65,6 +65,7 @@ nlohmann::json ResultJson(const pipeline::RegistrationResult& r) {
           {"iterations", {{"ransac", r.ransac_iterations}, {"icp", r.icp_iterations}}},
           {"correspondences", r.correspondences},
           {"ransac_inliers", r.ransac_inliers},
+          {"starts_tried", r.starts_tried},
           {"points", {{"source", r.source_points}, {"target", r.target_points}}},
           {"time_ms", {{"ransac", r.ransac_ms}, {"icp", r.icp_ms}, {"total", r.total_ms}}}};
 }

@@ -392,10 +392,10 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   }
   const size_t stride = std::max<size_t>(1, thin.points_mm.size() / 400);
   const float reach2 = static_cast<float>(4 * inlier2);
-  Eigen::Isometry3d best = shortlist.front().second;
-  int best_score = -1;
-  for (const auto& [inliers, h] : shortlist) {
-    const Eigen::Isometry3d model_from_target = h.inverse();
+  // Verified order: the best first; the next ones are fallbacks if ICP rejects a start.
+  std::vector<std::pair<int, size_t>> ranked;  // (-score, shortlist index)
+  for (size_t k = 0; k < shortlist.size(); ++k) {
+    const Eigen::Isometry3d model_from_target = shortlist[k].second.inverse();
     int score = 0;
     for (size_t i = 0; i < thin.points_mm.size(); i += stride) {
       const auto p = m.positions.find(o.ransac.same_class ? LabelOf(thin, i) : 0);
@@ -406,67 +406,83 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
       float d2 = 0;
       score += p->second.Nearest(q.data(), &id, &d2) && d2 < reach2;
     }
-    if (score > best_score) {
-      best_score = score;
-      best = h;
-      r.ransac_inliers = inliers;
-    }
+    ranked.emplace_back(-score, k);
   }
-  r.initial_target_from_source = best;
+  std::stable_sort(ranked.begin(), ranked.end());
   const auto t1 = std::chrono::steady_clock::now();
   r.ransac_ms = Ms(t0, t1);
 
-  // Colored ICP moves the (partial) reconstruction onto the (whole) model, coarse to fine.
+  // Colored ICP moves the (partial) reconstruction onto the (whole) model, coarse to fine. A
+  // start that ICP turns far away, or out of bounds, or that ends below the fitness, was wrong:
+  // the next verified hypothesis is tried, up to kStarts.
+  constexpr size_t kStarts = 3;
   const io::ColoredCloud fine = VoxelDownsample(target, o.icp_voxel_mm);
-  Eigen::Isometry3d model_from_target = best.inverse();
-  IcpResult icp;
-  for (double reach : o.icp_max_correspondence_mm) {
-    IcpOptions io = o.icp;
-    io.max_correspondence_mm = reach;
-    icp = RunIcp(fine, *m.icp, model_from_target, io);
-    r.icp_iterations += icp.iterations;
-    if (icp.fitness == 0) break;
-    model_from_target = icp.target_from_source;
-  }
-  if (o.roi_radius_mm > 0 && icp.fitness > 0) {
-    io::ColoredCloud local;
-    const double r2 = o.roi_radius_mm * o.roi_radius_mm;
-    for (size_t i = 0; i < fine.points_mm.size(); ++i) {
-      if ((model_from_target * fine.points_mm[i].cast<double>() - o.roi_center_mm).squaredNorm() >
-          r2)
-        continue;
-      local.points_mm.push_back(fine.points_mm[i]);
-      local.rgb.push_back(fine.rgb[i]);
-      if (!fine.labels.empty()) local.labels.push_back(fine.labels[i]);
+  std::string why;
+  bool accepted = false;
+  for (size_t attempt = 0; attempt < std::min(kStarts, ranked.size()) && !accepted; ++attempt) {
+    const Eigen::Isometry3d best = shortlist[ranked[attempt].second].second;
+    r.ransac_inliers = shortlist[ranked[attempt].second].first;
+    r.initial_target_from_source = best;
+    Eigen::Isometry3d model_from_target = best.inverse();
+    IcpResult icp;
+    for (double reach : o.icp_max_correspondence_mm) {
+      IcpOptions io = o.icp;
+      io.max_correspondence_mm = reach;
+      icp = RunIcp(fine, *m.icp, model_from_target, io);
+      r.icp_iterations += icp.iterations;
+      if (icp.fitness == 0) break;
+      model_from_target = icp.target_from_source;
     }
-    if (local.points_mm.size() >= o.min_points) {
-      for (double reach : {0.3, 0.15}) {
-        IcpOptions io = o.icp;
-        io.max_correspondence_mm = reach;
-        io.lambda_geometric = o.roi_lambda_geometric;
-        const IcpResult l = RunIcp(local, *m.icp, model_from_target, io);
-        r.icp_iterations += l.iterations;
-        if (l.fitness == 0) break;
-        model_from_target = l.target_from_source;
+    if (o.roi_radius_mm > 0 && icp.fitness > 0) {
+      io::ColoredCloud local;
+      const double r2 = o.roi_radius_mm * o.roi_radius_mm;
+      for (size_t i = 0; i < fine.points_mm.size(); ++i) {
+        if ((model_from_target * fine.points_mm[i].cast<double>() - o.roi_center_mm).squaredNorm() >
+            r2)
+          continue;
+        local.points_mm.push_back(fine.points_mm[i]);
+        local.rgb.push_back(fine.rgb[i]);
+        if (!fine.labels.empty()) local.labels.push_back(fine.labels[i]);
+      }
+      if (local.points_mm.size() >= o.min_points) {
+        for (double reach : {0.3, 0.15}) {
+          IcpOptions io = o.icp;
+          io.max_correspondence_mm = reach;
+          io.lambda_geometric = o.roi_lambda_geometric;
+          const IcpResult l = RunIcp(local, *m.icp, model_from_target, io);
+          r.icp_iterations += l.iterations;
+          if (l.fitness == 0) break;
+          model_from_target = l.target_from_source;
+        }
       }
     }
+    r.target_from_source = model_from_target.inverse();
+    r.fitness = icp.fitness;
+    r.inlier_rmse_mm = icp.inlier_rmse_mm;
+    if (!r.target_from_source.matrix().allFinite()) {
+      why = "divergence: ICP gave a non-finite pose";
+      continue;
+    }
+    const Eigen::Isometry3d step = r.target_from_source * best.inverse();
+    const double moved_deg = Eigen::AngleAxisd(step.linear()).angle() * kRadToDeg;
+    if (moved_deg > o.max_icp_turn_deg ||
+        !o.ransac.constraint.Allows(r.target_from_source.linear())) {
+      why = fmt::format("divergence: ICP turned {:.1f} deg away from the RANSAC start{}", moved_deg,
+                        o.ransac.constraint.enabled ? " or out of the orientation bounds" : "");
+      continue;
+    }
+    if (r.fitness < o.min_fitness) {
+      why = fmt::format("no consensus: fitness {:.3f} after ICP, need {:.3f}", r.fitness,
+                        o.min_fitness);
+      continue;
+    }
+    r.starts_tried = static_cast<int>(attempt + 1);
+    accepted = true;
   }
   r.icp_ms = Ms(t1, std::chrono::steady_clock::now());
-  r.target_from_source = model_from_target.inverse();
-  r.fitness = icp.fitness;
-  r.inlier_rmse_mm = icp.inlier_rmse_mm;
-  if (!r.target_from_source.matrix().allFinite())
-    return fail("divergence: ICP gave a non-finite pose");
-  const Eigen::Isometry3d step = r.target_from_source * best.inverse();
-  const double moved_deg = Eigen::AngleAxisd(step.linear()).angle() * kRadToDeg;
-  if (moved_deg > 30 || !o.ransac.constraint.Allows(r.target_from_source.linear())) {
+  if (!accepted) {
     return fail(
-        fmt::format("divergence: ICP turned {:.1f} deg away from the RANSAC start{}", moved_deg,
-                    o.ransac.constraint.enabled ? " or out of the orientation bounds" : ""));
-  }
-  if (r.fitness < o.min_fitness) {
-    return fail(fmt::format("no consensus: fitness {:.3f} after ICP, need {:.3f}", r.fitness,
-                            o.min_fitness));
+        fmt::format("{} (best {} RANSAC starts tried)", why, std::min(kStarts, ranked.size())));
   }
   if (o.estimate_scale) {
     // A template of another individual: a uniform scale too, by point-to-point Umeyama over

@@ -65,6 +65,8 @@ struct RegistrationOptions {
   // a small region, and the geometric term alone slides along the vault in grid steps.
   double roi_lambda_geometric = 0.5;
   int scale_iterations = 15;
+  // ICP turning its start by more than this means the start was wrong ("divergence"), deg.
+  double max_icp_turn_deg = 45;
   size_t min_points = 30;    // fewer after thinning: failure "too few points"
   double min_fitness = 0.3;  // final fitness below this: failure "no consensus"
   // Normals of each cloud point towards its viewpoint (its own frame): the model's outside and
@@ -100,6 +102,7 @@ struct RegistrationResult {
   double fitness = 0;         // fraction of target points with a model point within reach
   double inlier_rmse_mm = 0;  // of those pairs
   int ransac_inliers = 0, correspondences = 0, ransac_iterations = 0, icp_iterations = 0;
+  int starts_tried = 0;  // RANSAC hypotheses ICP refined until one held (up to 3)
   size_t source_points = 0, target_points = 0;  // after thinning for RANSAC
   double ransac_ms = 0, icp_ms = 0, total_ms = 0;
 };
