@@ -180,9 +180,9 @@ TEST(RegistrationExperiment, FullSequenceMeetsTheMinimums) {
   EXPECT_EQ(best["successes"].get<int>(), 105) << best["failures"].dump(2);
   EXPECT_LE(best["e_t_mm"]["mean"].get<double>(), kMaxMeanETMm);
   EXPECT_LE(best["e_r_deg"]["mean"].get<double>(), kMaxMeanERDeg);
-  EXPECT_LE(j["template"]["methods"]["R+Cs+Co"]["bregma_mm"]["mean"].get<double>(),
-            kMaxTemplateBregmaMm)
-      << j["template"]["methods"]["R+Cs+Co"].dump(2);
+  const nlohmann::json& templ = j["template"]["methods"]["R+Cs+Co"];
+  EXPECT_EQ(templ["successes"].get<int>(), 105) << templ["failures"].dump(2);
+  EXPECT_LE(templ["bregma_mm"]["mean"].get<double>(), kMaxTemplateBregmaMm) << templ.dump(2);
   // Removing the shear is a gain: the lm frame is 5x further from rigid than the desheared one.
   EXPECT_LT(j["lm_desheared_rigid_fit_rms_mm"].get<double>(),
             0.5 * j["lm_rigid_fit_rms_mm"].get<double>());
