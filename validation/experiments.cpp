@@ -160,11 +160,11 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
         left, right, pair_names,
         pipeline::BoardSpec{{kWideCols - 1, kWideRows - 1}, kWideSquareMm});
     pipeline::WritePinholeStereo(out_dir / "calib_pinhole.yaml", c.pinhole);
-    c.report["pinhole"] = {{"rms_px", c.pinhole.rms},
-                           {"pairs_used", c.pinhole.used.size()},
-                           {"principal_point_source",
-                            {c.pinhole.principal_point_source_left,
-                             c.pinhole.principal_point_source_right}}};
+    c.report["pinhole"] = {
+        {"rms_px", c.pinhole.rms},
+        {"pairs_used", c.pinhole.used.size()},
+        {"principal_point_source",
+         {c.pinhole.principal_point_source_left, c.pinhole.principal_point_source_right}}};
     log(fmt::format("calibrated pinhole model from {} pairs: RMS {:.4f} px", c.pinhole.used.size(),
                     c.pinhole.rms));
   }
