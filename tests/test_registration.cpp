@@ -174,18 +174,26 @@ TEST(Registration, SmallEmptyAndHopelessTargetsAreResultsNotCrashes) {
     tiny.labels.push_back(5);
   }
   EXPECT_FALSE(Register(prepared, tiny, o).success);
-  // A flat plane of one class carries nothing to match: no consensus, or a fit too poor to keep.
+  // A flat plane of one of the model's classes carries nothing to match: no consensus, or a fit
+  // that ICP rejects.
   io::ColoredCloud plane;
   for (double y = 0; y < 6; y += 0.05) {
     for (double x = 0; x < 6; x += 0.05) {
       plane.points_mm.emplace_back(x + 50, y, 0);
-      plane.rgb.push_back(io::LabelColor8(4));
-      plane.labels.push_back(4);
+      plane.rgb.push_back(io::LabelColor8(5));
+      plane.labels.push_back(5);
     }
   }
   const RegistrationResult hopeless = Register(prepared, plane, o);
   EXPECT_FALSE(hopeless.success);
-  EXPECT_FALSE(hopeless.reason.empty());
+  EXPECT_GT(hopeless.correspondences, 3);  // it got as far as RANSAC
+  EXPECT_TRUE(hopeless.reason.rfind("no consensus", 0) == 0 ||
+              hopeless.reason.rfind("divergence", 0) == 0)
+      << hopeless.reason;
+  // Options other than those the model was prepared with are refused, not misread.
+  RegistrationOptions other = o;
+  other.ransac.same_class = false;
+  EXPECT_THROW(Register(prepared, plane, other), InputError);
   // Non-finite points and tiny models are input errors.
   io::ColoredCloud bad = tiny;
   bad.points_mm[0].x() = NAN;
@@ -306,7 +314,7 @@ TEST(Frames, LinearModelFrameMapsBackToTheCamera) {
                        (project(a0, false).x() - project(a0, true).x())) /
                       2;
   const LmToCamera map = FitLmToCamera(s, m, true, 3.0, cv::Rect(430, 220, 100, 100));
-  EXPECT_GT(map.convergence_z_mm, 400);
+  EXPECT_NEAR(map.convergence_z_mm, kZc, 1e-6);  // the axes cross at (0, 0, zc) by construction
   EXPECT_LT(map.fit_rms_mm, kSiteTolMm);
   // Points of the site go there and back.
   for (const Eigen::Vector3d& p :

@@ -9,6 +9,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <numbers>
+#include <opencv2/imgcodecs.hpp>
 #include <sstream>
 
 #include "pipeline/io/ply.hpp"
@@ -27,6 +28,7 @@ constexpr double kMaxMeanETMm = 0.10;
 constexpr double kMaxMeanERDeg = 0.5;
 constexpr double kMaxTemplateBregmaMm = 0.30;
 constexpr double kCliPoseTolMm = 0.02;  // a noise-free view of the model itself
+constexpr double kCliPoseTolRad = 0.002;
 
 int RunCli(const std::string& args, std::string* out, std::string* err, const TempDir& dir) {
   const std::string cmd = std::string("'") + TWIN_CLI_PATH + "' " + args + " >'" +
@@ -85,6 +87,8 @@ TEST(RegisterCli, RegistersTheModelToAMovedViewOfItself) {
     for (int c = 0; c < 4; ++c) m(r, c) = j["target_from_source"][r][c];
   }
   EXPECT_LT((m.topRightCorner<3, 1>() - truth.translation()).norm(), kCliPoseTolMm);
+  const Eigen::Matrix3d rot = m.topLeftCorner<3, 3>();
+  EXPECT_LT(Eigen::AngleAxisd(rot * truth.linear().transpose()).angle(), kCliPoseTolRad);
   EXPECT_THAT(out, HasSubstr("\"target_from_source\""));
 
   // A tiny cloud is a result with a reason, not a crash; a missing file is one error line.
@@ -153,15 +157,19 @@ TEST(RegistrationExperiment, SameSkullMeetsTheMinimumsOnTheFirstFrames) {
   EXPECT_GT(from_files.points_mm.size(), 3000u);  // the exposed parietals and sutures
   EXPECT_EQ(from_files.points_mm, in_process.points_mm);
   EXPECT_EQ(from_files.labels, in_process.labels);
-  // A label image of another size is one clear error.
-  EXPECT_EQ(
-      RunCli("reconstruct --left '" + frame + "/left.png' --right '" + frame +
-                 "/right.png' --calib '" + (dir / "reg" / "calib_linear.yaml").string() +
-                 "' --labels '" + (dir / "reg" / "registration_box_e_t_same_skull.png").string() +
-                 "' --out '" + (dir / "rec2").string() + "'",
-             &out, &err, dir),
-      2);
-  EXPECT_THAT(err, HasSubstr("registration_box_e_t_same_skull.png"));
+  // A label image of another size, or not of class ids, is one clear error.
+  cv::imwrite((dir / "small.png").string(), cv::Mat(10, 10, CV_8U, cv::Scalar(5)));
+  for (const auto& [file, says] : {std::pair<std::string, std::string>{"small.png", "is 10x10 but"},
+                                   {"reg/registration_box_e_t_same_skull.png", "single-channel"}}) {
+    EXPECT_EQ(RunCli("reconstruct --left '" + frame + "/left.png' --right '" + frame +
+                         "/right.png' --calib '" + (dir / "reg" / "calib_linear.yaml").string() +
+                         "' --labels '" + (dir / file).string() + "' --out '" +
+                         (dir / "rec2").string() + "'",
+                     &out, &err, dir),
+              2);
+    EXPECT_THAT(err, HasSubstr(says)) << err;
+    EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+  }
   EXPECT_FALSE(std::filesystem::exists(dir / "rec2" / "cloud.ply"));
 }
 

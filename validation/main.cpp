@@ -186,8 +186,6 @@ int main(int argc, char** argv) {
                            "Bound on the rotation about the target's z axis");
   register_cmd->add_option("--max-tilt-deg", ro.ransac.constraint.max_tilt_deg,
                            "Bound on the tilt of the z axis");
-  register_cmd->add_flag("--scale", ro.estimate_scale,
-                         "Also estimate a uniform scale (a template of another individual)");
   std::vector<double> roi;
   register_cmd
       ->add_option("--roi-mm", roi,
@@ -211,10 +209,14 @@ int main(int argc, char** argv) {
 
   if (argc > 1 && std::string(argv[1]) == "register") {
     // A preset first, so that explicit flags given with it override it.
-    for (int i = 2; i + 1 < argc; ++i) {
-      if (std::string(argv[i]) != "--method") continue;
+    for (int i = 2; i < argc; ++i) {
+      const std::string arg = argv[i];
+      std::string name;
+      if (arg == "--method" && i + 1 < argc) name = argv[i + 1];
+      if (arg.rfind("--method=", 0) == 0) name = arg.substr(9);
+      if (name.empty()) continue;
       try {
-        reg.options = twin::validation::MethodOptions(argv[i + 1]);
+        reg.options = twin::validation::MethodOptions(name);
       } catch (const twin::InputError& e) {
         std::cerr << "mscs-twin: error: --method: " << e.what() << "\n";
         return 2;

@@ -35,9 +35,9 @@ Open3dIcpResult Open3dColoredIcp(const io::ColoredCloud& source, const io::Color
   const auto tgt = ToOpen3d(target);
   Open3dIcpResult r;
   r.available = true;
-  const auto t0 = std::chrono::steady_clock::now();
-  // Target normals are part of the work, as our IcpTarget's are (both timed; ours once per model,
-  // reported separately).
+  // Target normals are prepared outside the timing, as our IcpTarget is; Open3D's colour
+  // gradients and tree are rebuilt inside every RegistrationColoredICP call (2x the reach, 30
+  // neighbours), so they are timed.
   tgt->EstimateNormals(open3d::geometry::KDTreeSearchParamHybrid(normal_radius_mm, 30));
   tgt->OrientNormalsTowardsCameraLocation(target_viewpoint);
   const auto t1 = std::chrono::steady_clock::now();
@@ -51,7 +51,6 @@ Open3dIcpResult Open3dColoredIcp(const io::ColoredCloud& source, const io::Color
   }
   const auto t2 = std::chrono::steady_clock::now();
   r.ms = std::chrono::duration<double, std::milli>(t2 - t1).count();
-  (void)t0;
   r.target_from_source.matrix() = t;
   r.fitness = res.fitness_;
   r.inlier_rmse_mm = res.inlier_rmse_;

@@ -52,13 +52,9 @@ nlohmann::json Matrix(const Eigen::Isometry3d& t) {
 }
 
 nlohmann::json ResultJson(const pipeline::RegistrationResult& r) {
-  Eigen::Affine3d similarity = r.target_from_source * Eigen::Scaling(r.scale);
-  Eigen::Isometry3d as_matrix;
-  as_matrix.matrix() = similarity.matrix();
   return {{"success", r.success},
           {"reason", r.reason},
-          {"target_from_source", Matrix(as_matrix)},
-          {"scale", r.scale},
+          {"target_from_source", Matrix(r.target_from_source)},
           {"initial_target_from_source", Matrix(r.initial_target_from_source)},
           {"fitness", r.fitness},
           {"inlier_rmse_mm", r.inlier_rmse_mm},
@@ -279,7 +275,7 @@ pipeline::RegistrationOptions VariantOptions(const std::string& name) {
   if (name != "R+Cs+Co any-class" && name != "R+Cs+Co sheared") return MethodOptions(name);
   return o;
 }
-// The template case registers another individual's model: with a uniform scale.
+// The template case registers another individual's model: refined last around the planned site.
 pipeline::RegistrationOptions CaseOptions(const std::string& name, bool template_case,
                                           const sim::SkullModel& model) {
   pipeline::RegistrationOptions o = VariantOptions(name);
@@ -420,18 +416,21 @@ void RunRegistrationExperiment(const RegistrationExperimentArgs& a, const Log& l
         const double e_t = (est.translation() - gt.translation()).norm();
         const double e_r = RotationErrorDeg(est.linear(), gt.linear());
         // Landmark errors against the exact lm position of the specimen's own points.
-        Eigen::Vector3d q = Eigen::Vector3d::Constant(NAN);  // NaN where not in view
-        map.Map(cam_left_from_skull * Eigen::Vector3d::Zero(), &q);
-        const double sc = r.scale;
+        // Every point the scene puts in front of the cameras maps; NaN marks one that did not.
+        Eigen::Vector3d q;
+        auto map_or_nan = [&](const Eigen::Vector3d& p_in_left) {
+          if (!map.Map(p_in_left, &q)) q = Eigen::Vector3d::Constant(NAN);
+        };
+        map_or_nan(cam_left_from_skull * Eigen::Vector3d::Zero());
         // The bregma error along the skull's axes (x right, y rostral, z dorsal).
         const Eigen::Vector3d d_b = gt.linear().transpose() * (est * Eigen::Vector3d::Zero() - q);
         const double e_b = d_b.norm();
-        map.Map(cam_left_from_skull * lambda_truth, &q);
-        const double e_l = (est * (sc * k.lambda_model) - q).norm();
+        map_or_nan(cam_left_from_skull * lambda_truth);
+        const double e_l = (est * k.lambda_model - q).norm();
         double e_rim = 0;
         for (size_t i = 0; i < rim_truth.size(); ++i) {
-          map.Map(cam_left_from_skull * rim_truth[i], &q);
-          e_rim += (est * (sc * k.rim_model[i]) - q).norm() / rim_truth.size();
+          map_or_nan(cam_left_from_skull * rim_truth[i]);
+          e_rim += (est * k.rim_model[i] - q).norm() / rim_truth.size();
         }
         // (b) End to end: the pose through the calibrated lm-to-camera map, against the exact
         // cam_left_from_skull.
@@ -442,9 +441,8 @@ void RunRegistrationExperiment(const RegistrationExperimentArgs& a, const Log& l
         t.cam_e_r.push_back(RotationErrorDeg(r_cam, cam_left_from_skull.linear()));
         double cam_rim = 0;
         for (size_t i = 0; i < rim_truth.size(); ++i) {
-          cam_rim +=
-              (a_cam * (est * (sc * k.rim_model[i])) - cam_left_from_skull * rim_truth[i]).norm() /
-              rim_truth.size();
+          cam_rim += (a_cam * (est * k.rim_model[i]) - cam_left_from_skull * rim_truth[i]).norm() /
+                     rim_truth.size();
         }
         t.cam_rim.push_back(cam_rim);
         t.e_t.push_back(e_t);
@@ -584,7 +582,12 @@ void RunBenchRegister(const BenchRegisterArgs& a, const Log& log) {
   blind.icp.same_class = false;
   const io::ColoredCloud fine_b = pipeline::VoxelDownsample(b, o.icp_voxel_mm);
   const io::ColoredCloud fine_a = pipeline::VoxelDownsample(model, o.icp_voxel_mm);
-  const pipeline::IcpTarget icp_target(fine_a, o.icp_normal_radius_mm, o.source_viewpoint);
+  std::unique_ptr<pipeline::IcpTarget> target_holder;
+  const double target_prep_ms = 1e3 * Seconds([&] {
+                                  target_holder = std::make_unique<pipeline::IcpTarget>(
+                                      fine_a, o.icp_normal_radius_mm, o.source_viewpoint);
+                                });
+  const pipeline::IcpTarget& icp_target = *target_holder;
   const Eigen::Isometry3d start = r.initial_target_from_source.inverse();  // model_from_cloud
   std::vector<double> ours_ms;
   Eigen::Isometry3d ours = start;
@@ -628,19 +631,26 @@ void RunBenchRegister(const BenchRegisterArgs& a, const Log& log) {
                    {"repeats", a.repeats},
                    {"method", "R+Cs+Co"},
                    {"icp_only_class_blind_ms", Median(ours_ms)},
+                   {"icp_target_prepare_ms", target_prep_ms},
                    {"icp_only_class_blind_e_t_mm", ours_t},
                    {"icp_only_class_blind_e_r_deg", ours_r}};
   if (o3d.available) {
     const auto [o3d_t, o3d_r] = pose_errors(o3d.target_from_source);
     j["register"]["open3d_ms"] = Median(o3d_ms);
     j["register"]["ratio_vs_open3d"] = Median(o3d_ms) / Median(ours_ms);
+    // Open3D rebuilds its target tree and colour gradients in every call: counted against ours
+    // with our target preparation (once per model) added.
+    j["register"]["ratio_vs_open3d_with_target_prep"] =
+        Median(o3d_ms) / (Median(ours_ms) + target_prep_ms);
     j["register"]["open3d_e_t_mm"] = o3d_t;
     j["register"]["open3d_e_r_deg"] = o3d_r;
     log(fmt::format(
         "ICP alone, class-blind: ours {:.1f} ms (e_t {:.3f} mm, e_r {:.2f} deg), Open3D "
-        "{:.1f} ms (e_t {:.3f} mm, e_r {:.2f} deg): Open3D / ours {:.2f}",
+        "{:.1f} ms (e_t {:.3f} mm, e_r {:.2f} deg): Open3D / ours {:.2f} ({:.2f} with our "
+        "target preparation, {:.0f} ms)",
         Median(ours_ms), ours_t, ours_r, Median(o3d_ms), o3d_t, o3d_r,
-        Median(o3d_ms) / Median(ours_ms)));
+        Median(o3d_ms) / Median(ours_ms), Median(o3d_ms) / (Median(ours_ms) + target_prep_ms),
+        target_prep_ms));
   } else {
     j["register"]["open3d"] = "not built in (optional: install libopen3d-dev and rebuild)";
   }

@@ -25,6 +25,14 @@ LmToCamera FitLmToCamera(const PinholeStereo& s, const LinearModel& lm, bool des
     throw InputError("pinhole calibration lacks K1, K2, R or T");
   }
   lm.Check();
+  if (s.image_size.width <= 0 || s.image_size.height <= 0) {
+    throw InputError("pinhole calibration has no image size");
+  }
+  if (s.image_size != cv::Size(lm.width_px, lm.height_px)) {
+    throw InputError(
+        fmt::format("pinhole calibration is for {}x{} images, the linear model for {}x{}",
+                    s.image_size.width, s.image_size.height, lm.width_px, lm.height_px));
+  }
   Eigen::Matrix3d r;
   Eigen::Vector3d t;
   cv::Mat r64, t64;

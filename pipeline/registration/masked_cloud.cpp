@@ -13,6 +13,9 @@ io::ColoredCloud MaskedCloud(const LinearModel& m, const cv::Mat& disparity, con
   if (labels.type() != CV_8UC1) {
     throw InputError("label image: must be 8-bit single-channel class ids");
   }
+  if (disparity.type() != CV_32FC1) {
+    throw InputError("disparity: must be float32 single-channel pixels (x_left - x_right)");
+  }
   if (labels.size() != disparity.size()) {
     throw InputError(fmt::format("label image is {}x{} but the disparity is {}x{}", labels.cols,
                                  labels.rows, disparity.cols, disparity.rows));

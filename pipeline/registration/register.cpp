@@ -200,6 +200,11 @@ void OrientationConstraint::Decompose(const Eigen::Matrix3d& d, double* twist_de
 
 io::ColoredCloud VoxelDownsample(const io::ColoredCloud& c, double voxel_mm) {
   if (!(voxel_mm > 0)) throw InputError(fmt::format("voxel size must be > 0, got {}", voxel_mm));
+  CheckFinite(c, "cloud");
+  for (const Eigen::Vector3f& p : c.points_mm) {
+    if (p.cwiseAbs().maxCoeff() / voxel_mm > 1e15)
+      throw InputError("cloud: a point is too far out for the voxel grid");
+  }
   using Key = std::array<int64_t, 3>;
   std::vector<std::pair<Key, uint32_t>> keys(c.points_mm.size());
   for (size_t i = 0; i < keys.size(); ++i) {
@@ -236,12 +241,11 @@ io::ColoredCloud VoxelDownsample(const io::ColoredCloud& c, double voxel_mm) {
 }
 
 struct PreparedModel::Impl {
-  io::ColoredCloud thin;                     // RANSAC grid
-  std::map<uint8_t, IndexedSet> features;    // per class (one class 0 without same_class)
-  std::map<uint8_t, IndexedSet> positions;   // 3-D, per class likewise: hypothesis checks
-  std::map<uint8_t, IndexedSet> fine;        // 3-D on the ICP grid, per class: scale estimation
-  std::vector<Eigen::Vector3f> fine_points;  // the ICP grid, in the ICP target's order
+  io::ColoredCloud thin;                    // RANSAC grid
+  std::map<uint8_t, IndexedSet> features;   // per class (one class 0 without same_class)
+  std::map<uint8_t, IndexedSet> positions;  // 3-D, per class likewise: hypothesis checks
   std::unique_ptr<IcpTarget> icp;
+  RegistrationOptions options;  // what the structures above were built with
 };
 
 PreparedModel::PreparedModel(const io::ColoredCloud& source, const RegistrationOptions& o)
@@ -252,6 +256,7 @@ PreparedModel::PreparedModel(const io::ColoredCloud& source, const RegistrationO
         fmt::format("model cloud has {} points; need at least 10", source.points_mm.size()));
   pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);  // library code does not print
   Impl& m = *impl_;
+  m.options = o;
   m.thin = VoxelDownsample(source, o.ransac.voxel_mm);
   const Descriptors d = Describe(m.thin, o.ransac, o.source_viewpoint);
   std::map<uint8_t, std::vector<size_t>> rows_of;  // class -> rows of d
@@ -281,23 +286,7 @@ PreparedModel::PreparedModel(const io::ColoredCloud& source, const RegistrationO
     p.Build();
   }
   const io::ColoredCloud fine = VoxelDownsample(source, o.icp_voxel_mm);
-  if (o.estimate_scale) {
-    std::map<uint8_t, std::vector<size_t>> fine_members;
-    for (size_t i = 0; i < fine.points_mm.size(); ++i) {
-      fine_members[o.icp.same_class ? LabelOf(fine, i) : 0].push_back(i);
-    }
-    for (const auto& [label, ids] : fine_members) {
-      IndexedSet& p = m.fine[label];
-      p.rows.resize(static_cast<Eigen::Index>(ids.size()), 3);
-      for (size_t k = 0; k < ids.size(); ++k) {
-        p.rows.row(static_cast<Eigen::Index>(k)) = fine.points_mm[ids[k]].transpose();
-        p.ids.push_back(ids[k]);  // index into the fine cloud (and the ICP target's normals)
-      }
-      p.Build();
-    }
-  }
   m.icp = std::make_unique<IcpTarget>(fine, o.icp_normal_radius_mm, o.source_viewpoint);
-  m.fine_points = fine.points_mm;
 }
 
 PreparedModel::~PreparedModel() = default;
@@ -309,6 +298,15 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   const auto t0 = std::chrono::steady_clock::now();
   CheckFinite(target, "target cloud");
   const PreparedModel::Impl& m = model.impl();
+  // The model's descriptors, trees and grids follow the options it was prepared with.
+  const RegistrationOptions& p = m.options;
+  if (p.ransac.same_class != o.ransac.same_class || p.ransac.voxel_mm != o.ransac.voxel_mm ||
+      p.ransac.feature_radius_mm != o.ransac.feature_radius_mm ||
+      p.ransac.normal_radius_mm != o.ransac.normal_radius_mm || p.icp_voxel_mm != o.icp_voxel_mm ||
+      p.icp_normal_radius_mm != o.icp_normal_radius_mm || p.icp.same_class != o.icp.same_class ||
+      p.source_viewpoint != o.source_viewpoint) {
+    throw InputError("registration options differ from those the model was prepared with");
+  }
   RegistrationResult r;
   r.source_points = m.thin.points_mm.size();
   const io::ColoredCloud thin =
@@ -484,52 +482,6 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     return fail(
         fmt::format("{} (best {} RANSAC starts tried)", why, std::min(kStarts, ranked.size())));
   }
-  if (o.estimate_scale) {
-    // A template of another individual: a uniform scale too, by point-to-point Umeyama over
-    // same-class nearest pairs on the fine grid (target = s R source + t).
-    const auto t2 = std::chrono::steady_clock::now();
-    Eigen::Matrix4d model_from_target_s = r.target_from_source.inverse().matrix();
-    const float reach2 =
-        static_cast<float>(o.icp_max_correspondence_mm.back() * o.icp_max_correspondence_mm.back());
-    std::vector<Eigen::Vector3d> src, dst;
-    for (int it = 0; it < o.scale_iterations; ++it) {
-      src.clear();
-      dst.clear();
-      for (size_t i = 0; i < fine.points_mm.size(); ++i) {
-        const auto p = m.fine.find(o.icp.same_class ? LabelOf(fine, i) : 0);
-        if (p == m.fine.end()) continue;
-        const Eigen::Vector3d b = fine.points_mm[i].cast<double>();
-        const Eigen::Vector3f q = (model_from_target_s * b.homogeneous()).head<3>().cast<float>();
-        size_t id = 0;
-        float d2 = 0;
-        if (!p->second.Nearest(q.data(), &id, &d2) || d2 > reach2) continue;
-        // The foot on the model's tangent plane, not the grid point: point-to-point pairs on a
-        // grid lock the estimate to grid steps (measured: bregma errors in 0.1 mm steps).
-        const Eigen::Vector3d mp = m.fine_points[id].cast<double>(), n = m.icp->normals()[id];
-        src.push_back(b);
-        dst.push_back(mp + (q.cast<double>() - mp).dot(n) * n);
-      }
-      if (src.size() < 10) break;
-      Eigen::Matrix3Xd sm(3, src.size()), dm(3, dst.size());
-      for (size_t k = 0; k < src.size(); ++k) {
-        sm.col(k) = src[k];
-        dm.col(k) = dst[k];
-      }
-      model_from_target_s = Eigen::umeyama(sm, dm, true);
-    }
-    // target = (model_from_target_s)^-1 model: rotation R, scale s = 1 / (model scale).
-    const Eigen::Matrix3d a = model_from_target_s.topLeftCorner<3, 3>();
-    const double model_scale = std::cbrt(a.determinant());
-    if (!(model_scale > 0.5 && model_scale < 2))
-      return fail("divergence: scale estimate out of [0.5, 2]");
-    Eigen::Isometry3d mft = Eigen::Isometry3d::Identity();
-    mft.linear() = a / model_scale;
-    mft.translation() = model_from_target_s.topRightCorner<3, 1>() / model_scale;
-    // model = model_scale (R b) + t'  =>  b = R^T (model / model_scale - t / model_scale)
-    r.scale = 1 / model_scale;
-    r.target_from_source = mft.inverse();
-    r.icp_ms += Ms(t2, std::chrono::steady_clock::now());
-  }
   r.success = true;
   r.total_ms = Ms(t0, std::chrono::steady_clock::now());
   return r;
@@ -608,7 +560,11 @@ io::ColoredCloud ReadPly(const std::filesystem::path& path) {
     const Eigen::Vector3f x(static_cast<float>(value(*f[0], p)),
                             static_cast<float>(value(*f[1], p)),
                             static_cast<float>(value(*f[2], p)));
-    if (!x.allFinite()) continue;  // PCL's NaN points: no point
+    if (!x.allFinite()) {  // PCL's NaN points are no points; an unreadable type is an error
+      if (f[0]->datatype > pcl::PCLPointField::FLOAT64 || f[0]->datatype < 1)
+        throw InputError(fmt::format("'{}': x has an unsupported type", path.string()));
+      continue;
+    }
     c.points_mm.push_back(x);
     Eigen::Matrix<uint8_t, 3, 1> rgb(128, 128, 128);
     if (f[3] != nullptr) {
@@ -616,11 +572,29 @@ io::ColoredCloud ReadPly(const std::filesystem::path& path) {
       std::memcpy(&v, p + f[3]->offset, 4);
       rgb = {static_cast<uint8_t>(v >> 16), static_cast<uint8_t>(v >> 8), static_cast<uint8_t>(v)};
     } else if (red && green && blue) {
-      rgb = {static_cast<uint8_t>(value(*red, p)), static_cast<uint8_t>(value(*green, p)),
-             static_cast<uint8_t>(value(*blue, p))};
+      // Integer colours are 0..255; float colours 0..1 (as Open3D and MeshLab write them).
+      for (int k = 0; k < 3; ++k) {
+        const pcl::PCLPointField& field = *(k == 0 ? red : k == 1 ? green : blue);
+        double v = value(field, p);
+        if (field.datatype == pcl::PCLPointField::FLOAT32 ||
+            field.datatype == pcl::PCLPointField::FLOAT64)
+          v *= 255;
+        if (!(v >= -0.5 && v <= 255.5)) {
+          throw InputError(fmt::format("'{}': colour property '{}' is {} at vertex {}",
+                                       path.string(), field.name, value(field, p), i));
+        }
+        rgb[k] = static_cast<uint8_t>(std::lround(v));
+      }
     }
     c.rgb.push_back(rgb);
-    if (f[4] != nullptr) c.labels.push_back(static_cast<uint8_t>(value(*f[4], p)));
+    if (f[4] != nullptr) {
+      const double l = value(*f[4], p);
+      if (!(l >= 0 && l <= 255 && l == std::floor(l))) {
+        throw InputError(fmt::format("'{}': label {} at vertex {} is not a class id 0..255",
+                                     path.string(), l, i));
+      }
+      c.labels.push_back(static_cast<uint8_t>(l));
+    }
   }
   return c;
 }

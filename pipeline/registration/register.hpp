@@ -53,18 +53,14 @@ struct RegistrationOptions {
   double icp_normal_radius_mm = 0.4;
   // Coarse to fine: ICP runs with each of these correspondence distances in turn.
   std::vector<double> icp_max_correspondence_mm = {0.8, 0.3, 0.15};
-  // Also estimate a uniform scale after ICP (a template model of another individual): the
-  // result is then target = scale * (R source) + t. Point-to-point on same-class pairs.
-  bool estimate_scale = false;
   // Region of interest (source frame, mm; radius 0: none): after the global ICP, a last ICP on
   // the target points that fall within it, so that a model of another individual fits best
-  // where it matters (e.g. bregma and a planned craniotomy). Runs before the scale estimate.
+  // where it matters (e.g. bregma and a planned craniotomy).
   Eigen::Vector3d roi_center_mm = Eigen::Vector3d::Zero();
   double roi_radius_mm = 0;
   // The region's ICP weighs the class borders (the photometric term) more: few borders remain in
   // a small region, and the geometric term alone slides along the vault in grid steps.
   double roi_lambda_geometric = 0.5;
-  int scale_iterations = 15;
   // ICP turning its start by more than this means the start was wrong ("divergence"), deg.
   double max_icp_turn_deg = 45;
   size_t min_points = 30;    // fewer after thinning: failure "too few points"
@@ -97,8 +93,6 @@ struct RegistrationResult {
   std::string reason;  // why it failed: too few points, no consensus, divergence
   Eigen::Isometry3d target_from_source = Eigen::Isometry3d::Identity();
   Eigen::Isometry3d initial_target_from_source = Eigen::Isometry3d::Identity();  // RANSAC's
-  // p_target = target_from_source * (scale * p_source); scale is 1 unless estimate_scale.
-  double scale = 1;
   double fitness = 0;         // fraction of target points with a model point within reach
   double inlier_rmse_mm = 0;  // of those pairs
   int ransac_inliers = 0, correspondences = 0, ransac_iterations = 0, icp_iterations = 0;
