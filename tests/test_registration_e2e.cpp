@@ -27,6 +27,7 @@ using testing::TempDir;
 constexpr double kMaxMeanETMm = 0.10;
 constexpr double kMaxMeanERDeg = 0.5;
 constexpr double kMaxTemplateBregmaMm = 0.30;
+constexpr double kMaxCameraETMm = 0.5;  // about twice what the twin measures end to end
 constexpr double kCliPoseTolMm = 0.02;  // a noise-free view of the model itself
 constexpr double kCliPoseTolRad = 0.002;
 
@@ -111,10 +112,16 @@ TEST(RegisterCli, RegistersTheModelToAMovedViewOfItself) {
   EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
 }
 
+// Every method ran on every frame (a result each: registered or a reason), and with labels both
+// cases register every frame.
 void CheckMethods(const nlohmann::json& j) {
-  for (const char* m : {"R", "R+Cs", "R+Co", "R+Cs+Co"}) {
-    EXPECT_TRUE(j["methods"][m]["ms"].contains("median")) << m;
-    EXPECT_TRUE(j["template"]["methods"][m]["e_t_mm"].contains("mean")) << m;
+  const int frames = j["frames"].get<int>();
+  for (const nlohmann::json* c : {&j, &j["template"]}) {
+    for (const char* m : {"R", "R+Cs", "R+Co", "R+Cs+Co"}) {
+      const nlohmann::json& t = (*c)["methods"][m];
+      EXPECT_EQ(t["successes"].get<int>() + static_cast<int>(t["failures"].size()), frames) << m;
+    }
+    EXPECT_EQ((*c)["methods"]["R+Co"]["successes"].get<int>(), frames);
   }
 }
 
@@ -196,6 +203,9 @@ TEST(RegistrationExperiment, FullSequenceMeetsTheMinimums) {
             0.5 * j["lm_rigid_fit_rms_mm"].get<double>());
   EXPECT_LT(best["e_r_deg"]["mean"].get<double>(),
             j["sheared"]["R+Cs+Co"]["e_r_deg"]["mean"].get<double>());
+  // End to end in the left camera frame, through the calibrated lm-to-camera map (README: 0.26 mm,
+  // a calibration offset; 2.4 mm before the pinhole principal point was fixed).
+  EXPECT_LT(best["camera"]["e_t_mm"]["mean"].get<double>(), kMaxCameraETMm);
   CheckMethods(j);
 }
 

@@ -91,9 +91,7 @@ struct LmMapper {
     if (!sim::ProjectToPixel(rig.intrinsics(sim::Side::kRight), rig.right_from_left() * p_in_left,
                              &r))
       return false;
-    const double d = l.x() - r.x();
-    *out = m.Point(l.x(), l.y(), d, true);
-    if (deshear) out->x() = (l.x() - 0.5 * d - m.cx_px) * m.p_rho_x_mm_per_px;
+    *out = pipeline::LmPoint(m, l.x(), l.y(), l.x() - r.x(), {true, deshear});
     return true;
   }
 };
@@ -180,6 +178,21 @@ const char* const kVariants[] = {"R+Cs+Co sheared", "R+Cs+Co any-class"};
 
 pipeline::RegistrationOptions VariantOptions(const std::string& name);
 
+// The scene given, else the built-in skull sequence.
+sim::Scene SequenceScene(const SceneArgs& a) {
+  return a.scene ? LoadSceneArgs(a) : sim::LoadSequenceScene(a.overrides);
+}
+
+// The specimen: the last object of type skull.
+int SkullIndex(const sim::Scene& scene) {
+  int index = -1;
+  for (size_t i = 0; i < scene.objects.size(); ++i) {
+    if (scene.objects[i].kind == sim::ObjectKind::kSkull) index = static_cast<int>(i);
+  }
+  if (index < 0) throw InputError(fmt::format("{}: no object of type skull", scene.source));
+  return index;
+}
+
 nlohmann::json TrackJson(const Track& t, int frames) {
   nlohmann::json j = {{"e_t_mm", ToJson(Summarise(t.e_t))},
                       {"e_r_deg", ToJson(Summarise(t.e_r))},
@@ -260,7 +273,7 @@ pipeline::RegistrationOptions MethodOptions(const std::string& name) {
   o.ransac.constraint.nominal = RotationXyzDeg({180, 0, 0});
   if (!co) {
     // Geometry alone on a smooth vault: FPFH needs a wide support and many draws to find any
-    // consensus (measured: with 1.5 mm and 5000 draws it found none on any frame).
+    // consensus (measured: with 1.5 mm and 5000 draws it found none on the 3 frames tried).
     o.ransac.feature_radius_mm = 2.5;
     o.ransac.inlier_mm = 0.5;
     o.ransac.iterations = 50000;
@@ -319,14 +332,9 @@ void RunRegister(const RegisterArgs& a, const Log& print) {
 void RunRegistrationExperiment(const RegistrationExperimentArgs& a, const Log& log) {
   if (a.json.empty()) throw InputError("--json is required");
   a.sgbm.Check();
-  const sim::Scene scene =
-      a.scene.scene ? LoadSceneArgs(a.scene) : sim::LoadSequenceScene(a.scene.overrides);
+  const sim::Scene scene = SequenceScene(a.scene);
   for (const std::string& w : scene.warnings) log("warning: " + w);
-  int skull_index = -1;
-  for (size_t i = 0; i < scene.objects.size(); ++i) {
-    if (scene.objects[i].kind == sim::ObjectKind::kSkull) skull_index = static_cast<int>(i);
-  }
-  if (skull_index < 0) throw InputError(fmt::format("{}: no object of type skull", scene.source));
+  const int skull_index = SkullIndex(scene);
   const int specimen = scene.objects[skull_index].specimen_seed;
   const int frames = a.frames > 0 ? std::min(a.frames, scene.frames) : scene.frames;
   std::error_code ec;
@@ -536,13 +544,8 @@ void RunRegistrationExperiment(const RegistrationExperimentArgs& a, const Log& l
 
 void RunBenchRegister(const BenchRegisterArgs& a, const Log& log) {
   if (a.repeats < 1) throw InputError(fmt::format("--repeats must be >= 1, got {}", a.repeats));
-  const sim::Scene scene =
-      a.scene.scene ? LoadSceneArgs(a.scene) : sim::LoadSequenceScene(a.scene.overrides);
-  int skull_index = -1;
-  for (size_t i = 0; i < scene.objects.size(); ++i) {
-    if (scene.objects[i].kind == sim::ObjectKind::kSkull) skull_index = static_cast<int>(i);
-  }
-  if (skull_index < 0) throw InputError(fmt::format("{}: no object of type skull", scene.source));
+  const sim::Scene scene = SequenceScene(a.scene);
+  const int skull_index = SkullIndex(scene);
   const fs::path tmp = fs::temp_directory_path() / fmt::format("mscs_bench_reg_{}", ::getpid());
   fs::create_directories(tmp);
   pipeline::SgbmOptions sgbm;
@@ -593,14 +596,9 @@ void RunBenchRegister(const BenchRegisterArgs& a, const Log& log) {
   Eigen::Isometry3d ours = start;
   for (int i = 0; i < a.repeats; ++i) {
     ours_ms.push_back(1e3 * Seconds([&] {
-                        ours = start;
-                        for (double reach : blind.icp_max_correspondence_mm) {
-                          pipeline::IcpOptions io = blind.icp;
-                          io.max_correspondence_mm = reach;
-                          const pipeline::IcpResult res =
-                              pipeline::RunIcp(fine_b, icp_target, ours, io);
-                          if (res.fitness > 0) ours = res.target_from_source;
-                        }
+                        ours = pipeline::RunIcpStages(fine_b, icp_target, start, blind.icp,
+                                                      blind.icp_max_correspondence_mm)
+                                   .target_from_source;
                       }));
   }
   std::vector<double> o3d_ms;

@@ -8,6 +8,7 @@
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
+#include "pipeline/registration/masked_cloud.hpp"
 
 namespace twin::pipeline {
 
@@ -74,8 +75,7 @@ LmToCamera FitLmToCamera(const PinholeStereo& s, const LinearModel& lm, bool des
   Eigen::MatrixXd rhs(pts.size(), 3);
   for (size_t i = 0; i < pts.size(); ++i) {
     const double disp = pl[i].x - pr[i].x;
-    Eigen::Vector3d q = lm.Point(pl[i].x, pl[i].y, disp, true);
-    if (deshear) q.x() = (pl[i].x - 0.5 * disp - lm.cx_px) * lm.p_rho_x_mm_per_px;
+    const Eigen::Vector3d q = LmPoint(lm, pl[i].x, pl[i].y, disp, {true, deshear});
     a.row(static_cast<Eigen::Index>(i)) << q.x(), q.y(), q.z(), 1;
     rhs.row(static_cast<Eigen::Index>(i)) << pts[i].x, pts[i].y, pts[i].z;
   }

@@ -421,4 +421,24 @@ IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
   return result;
 }
 
+IcpResult RunIcpStages(const io::ColoredCloud& source, const IcpTarget& target,
+                       const Eigen::Isometry3d& init, IcpOptions options,
+                       const std::vector<double>& reaches_mm) {
+  IcpResult out;
+  out.target_from_source = init;
+  int iterations = 0;
+  for (double reach : reaches_mm) {
+    options.max_correspondence_mm = reach;
+    const IcpResult stage = RunIcp(source, target, out.target_from_source, options);
+    iterations += stage.iterations;
+    out.fitness = stage.fitness;
+    out.inlier_rmse_mm = stage.inlier_rmse_mm;
+    out.converged = stage.converged;
+    if (stage.fitness == 0) break;
+    out.target_from_source = stage.target_from_source;
+  }
+  out.iterations = iterations;
+  return out;
+}
+
 }  // namespace twin::pipeline

@@ -60,4 +60,12 @@ struct IcpResult {
 IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
                  const Eigen::Isometry3d& init, const IcpOptions& options);
 
+// Coarse to fine: RunIcp at each correspondence reach in turn (options.max_correspondence_mm is
+// replaced), each stage starting where the last ended, stopping at a stage without any
+// correspondence. The pose is the last one found; fitness and RMSE are the last stage's;
+// iterations are summed over the stages.
+IcpResult RunIcpStages(const io::ColoredCloud& source, const IcpTarget& target,
+                       const Eigen::Isometry3d& init, IcpOptions options,
+                       const std::vector<double>& reaches_mm);
+
 }  // namespace twin::pipeline

@@ -34,7 +34,7 @@ io::ColoredCloud MaskedCloud(const LinearModel& m, const cv::Mat& disparity, con
     const uint8_t* lr = labels.ptr<uint8_t>(y);
     for (int x = 0; x < z.cols; ++x) {
       if (!known[lr[x]] || !std::isfinite(zr[x])) continue;
-      const double col = o.deshear ? x - 0.5 * dr[x] : x;
+      const double col = LmColumnPx(x, dr[x], o.deshear);
       cloud.points_mm.emplace_back(static_cast<float>((col - m.cx_px) * m.p_rho_x_mm_per_px),
                                    static_cast<float>((y - m.cy_px) * m.p_rho_y_mm_per_px), zr[x]);
       cloud.rgb.push_back(colour[lr[x]]);

@@ -18,6 +18,18 @@ struct MaskOptions {
   bool deshear = false;
 };
 
+// The lm (or desheared lm) point of a left pixel with disparity d: the one formula for Cloud B,
+// the lm-to-camera fit and the validation's ground truth.
+inline double LmColumnPx(double x_left_px, double disparity_px, bool deshear) {
+  return deshear ? x_left_px - 0.5 * disparity_px : x_left_px;
+}
+inline Eigen::Vector3d LmPoint(const LinearModel& m, double x_px, double y_px, double disparity_px,
+                               const MaskOptions& o) {
+  Eigen::Vector3d p = m.Point(x_px, y_px, disparity_px, o.compensate);
+  p.x() = (LmColumnPx(x_px, disparity_px, o.deshear) - m.cx_px) * m.p_rho_x_mm_per_px;
+  return p;
+}
+
 // Frame: lm (x, y from the left image, z from disparity; mm), or the desheared lm frame. Pixels
 // with label 0 (undefined) or no disparity are left out. Throws InputError when the label image's
 // size differs from the disparity's or it is not 8-bit single-channel.

@@ -291,7 +291,6 @@ PreparedModel::PreparedModel(const io::ColoredCloud& source, const RegistrationO
 
 PreparedModel::~PreparedModel() = default;
 PreparedModel::PreparedModel(PreparedModel&&) noexcept = default;
-size_t PreparedModel::size() const { return impl_->thin.points_mm.size(); }
 
 RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& target,
                             const RegistrationOptions& o) {
@@ -421,16 +420,10 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     const Eigen::Isometry3d best = shortlist[ranked[attempt].second].second;
     r.ransac_inliers = shortlist[ranked[attempt].second].first;
     r.initial_target_from_source = best;
-    Eigen::Isometry3d model_from_target = best.inverse();
-    IcpResult icp;
-    for (double reach : o.icp_max_correspondence_mm) {
-      IcpOptions io = o.icp;
-      io.max_correspondence_mm = reach;
-      icp = RunIcp(fine, *m.icp, model_from_target, io);
-      r.icp_iterations += icp.iterations;
-      if (icp.fitness == 0) break;
-      model_from_target = icp.target_from_source;
-    }
+    const IcpResult icp =
+        RunIcpStages(fine, *m.icp, best.inverse(), o.icp, o.icp_max_correspondence_mm);
+    r.icp_iterations += icp.iterations;
+    Eigen::Isometry3d model_from_target = icp.target_from_source;
     if (o.roi_radius_mm > 0 && icp.fitness > 0) {
       io::ColoredCloud local;
       const double r2 = o.roi_radius_mm * o.roi_radius_mm;
@@ -443,15 +436,11 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
         if (!fine.labels.empty()) local.labels.push_back(fine.labels[i]);
       }
       if (local.points_mm.size() >= o.min_points) {
-        for (double reach : {0.3, 0.15}) {
-          IcpOptions io = o.icp;
-          io.max_correspondence_mm = reach;
-          io.lambda_geometric = o.roi_lambda_geometric;
-          const IcpResult l = RunIcp(local, *m.icp, model_from_target, io);
-          r.icp_iterations += l.iterations;
-          if (l.fitness == 0) break;
-          model_from_target = l.target_from_source;
-        }
+        IcpOptions io = o.icp;
+        io.lambda_geometric = o.roi_lambda_geometric;
+        const IcpResult l = RunIcpStages(local, *m.icp, model_from_target, io, {0.3, 0.15});
+        r.icp_iterations += l.iterations;
+        model_from_target = l.target_from_source;
       }
     }
     r.target_from_source = model_from_target.inverse();

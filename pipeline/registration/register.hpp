@@ -79,7 +79,6 @@ class PreparedModel {
   PreparedModel(const io::ColoredCloud& source, const RegistrationOptions& options);
   ~PreparedModel();
   PreparedModel(PreparedModel&&) noexcept;
-  size_t size() const;  // points after thinning for RANSAC
 
   struct Impl;
   const Impl& impl() const { return *impl_; }
