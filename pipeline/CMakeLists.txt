@@ -14,12 +14,16 @@ target_include_directories(twin_io PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(twin_io PUBLIC opencv_core opencv_imgcodecs Eigen3::Eigen nlohmann_json::nlohmann_json
                               PRIVATE fmt::fmt)
 
-# The stereo pipeline: SGBM, sub-pixel refinement, the linear model, calibration.
+# The pipeline: calibration (linear and pinhole models, files, lm to camera), stereo (SGBM,
+# sub-pixel refinement, the linear model) and registration.
 add_library(twin_pipeline
   stereo/disparity.cpp
   stereo/linear_model.cpp
-  stereo/calibration.cpp
-  registration/frames.cpp
+  calibration/board.cpp
+  calibration/linear_calibration.cpp
+  calibration/pinhole_calibration.cpp
+  calibration/calibration_io.cpp
+  calibration/lm_to_camera.cpp
   registration/icp.cpp
   registration/masked_cloud.cpp
   registration/register.cpp

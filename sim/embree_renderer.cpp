@@ -10,6 +10,7 @@
 #include <atomic>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <mutex>
 #include <numbers>
 
@@ -56,10 +57,14 @@ class EmbreeRenderer final : public Renderer {
       : scene_(scene),
         rig_(scene.rig),
         arena_(scene.render.threads > 0 ? scene.render.threads : tbb::task_arena::automatic) {
+    // Each handle is owned as soon as it exists, so a throw below releases what was made.
     device_ = rtcNewDevice(nullptr);
     if (device_ == nullptr) throw std::runtime_error("cannot create an Embree device");
+    device_owner_.reset(device_);
     rtcSetDeviceErrorFunction(device_, DeviceError, &device_error_);
     rtc_scene_ = rtcNewScene(device_);
+    if (rtc_scene_ == nullptr) throw std::runtime_error("cannot create an Embree scene");
+    scene_owner_.reset(rtc_scene_);
     rtcSetSceneBuildQuality(rtc_scene_, RTC_BUILD_QUALITY_HIGH);
     geometries_.resize(scene_.objects.size());
     for (size_t i = 0; i < scene_.objects.size(); ++i) {
@@ -67,6 +72,8 @@ class EmbreeRenderer final : public Renderer {
       g.object = &scene_.objects[i];
       const TriangleMesh& m = g.object->mesh;
       g.handle = rtcNewGeometry(device_, RTC_GEOMETRY_TYPE_TRIANGLE);
+      if (g.handle == nullptr) throw std::runtime_error("cannot create an Embree geometry");
+      geometry_owners_.emplace_back(g.handle);
       rtcSetNewGeometryBuffer(g.handle, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
                               3 * sizeof(float), m.vertices_mm.size());
       auto* idx = static_cast<unsigned*>(
@@ -92,11 +99,7 @@ class EmbreeRenderer final : public Renderer {
     CheckDevice();
   }
 
-  ~EmbreeRenderer() override {
-    for (Geometry& g : geometries_) rtcReleaseGeometry(g.handle);
-    rtcReleaseScene(rtc_scene_);
-    rtcReleaseDevice(device_);
-  }
+  ~EmbreeRenderer() override = default;  // the owners release geometries, scene, device
 
   const StereoRig& rig() const override { return rig_; }
 
@@ -527,9 +530,18 @@ class EmbreeRenderer final : public Renderer {
   Scene scene_;
   StereoRig rig_;
   mutable tbb::task_arena arena_;
-  RTCDevice device_ = nullptr;
+  std::string device_error_;  // before the device: its error callback writes here
+  // Owners of the Embree handles, destroyed in reverse: geometries, scene, device.
+  struct EmbreeRelease {
+    void operator()(RTCDeviceTy* d) const { rtcReleaseDevice(d); }
+    void operator()(RTCSceneTy* s) const { rtcReleaseScene(s); }
+    void operator()(RTCGeometryTy* g) const { rtcReleaseGeometry(g); }
+  };
+  std::unique_ptr<RTCDeviceTy, EmbreeRelease> device_owner_;
+  std::unique_ptr<RTCSceneTy, EmbreeRelease> scene_owner_;
+  std::vector<std::unique_ptr<RTCGeometryTy, EmbreeRelease>> geometry_owners_;
+  RTCDevice device_ = nullptr;  // views of the owned handles
   RTCScene rtc_scene_ = nullptr;
-  std::string device_error_;
   bool committed_ = false;
   std::vector<Geometry> geometries_;
   std::vector<Eigen::Vector3f> chief_dirs_[2];  // unit, in the camera frame; NaN: not invertible

@@ -17,6 +17,11 @@ add_executable(twin_registration_tests test_registration.cpp test_icp.cpp)
 target_link_libraries(twin_registration_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock)
 gtest_discover_tests(twin_registration_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
+# The report layer's figures (gnuplot).
+add_executable(twin_report_tests test_plot.cpp)
+target_link_libraries(twin_report_tests PRIVATE twin::validation GTest::gtest_main)
+gtest_discover_tests(twin_report_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+
 add_executable(twin_e2e_tests
   test_render.cpp
   test_cli.cpp
@@ -25,7 +30,7 @@ add_executable(twin_e2e_tests
   test_sequence.cpp
   test_registration_e2e.cpp
 )
-target_link_libraries(twin_e2e_tests PRIVATE twin::validation GTest::gtest_main opencv_calib3d opencv_imgproc opencv_imgcodecs fmt::fmt)
+target_link_libraries(twin_e2e_tests PRIVATE twin::validation GTest::gtest_main GTest::gmock opencv_calib3d opencv_imgproc opencv_imgcodecs fmt::fmt)
 target_compile_definitions(twin_e2e_tests PRIVATE TWIN_CLI_PATH="$<TARGET_FILE:mscs-twin>"
                                                   TWIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(twin_e2e_tests mscs-twin)

@@ -124,5 +124,18 @@ TEST(Cli, RendersTheDefaultSceneWithProgress) {
   EXPECT_THAT(again.err, HasSubstr("kept from an earlier run"));
 }
 
+// pbrt's unused-parameter rule: a flag the chosen command does not read is an error, not ignored.
+TEST(Cli, FlagsTheChosenCommandDoesNotReadAreErrors) {
+  TempDir dir;
+  const std::string json = " --json '" + (dir / "r.json").string() + "'";
+  ExpectCleanFailure(dir, "experiment registration --captures 3" + json, "--captures");
+  ExpectCleanFailure(dir, "experiment step-height --frames 3" + json, "--frames");
+  ExpectCleanFailure(dir, "experiment depth-map --template-seed 1" + json, "--template-seed");
+  ExpectCleanFailure(dir, "experiment depth-map --captures 4" + json, "--captures");
+  ExpectCleanFailure(dir, "experiment no-such-thing" + json, "no-such-thing");
+  ExpectCleanFailure(dir, "experiment step-height --captures 1" + json, "captures");
+  EXPECT_FALSE(std::filesystem::exists(dir / "r.json"));
+}
+
 }  // namespace
 }  // namespace twin

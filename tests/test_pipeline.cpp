@@ -8,8 +8,10 @@
 #include <opencv2/imgproc.hpp>
 #include <random>
 
+#include "pipeline/calibration/calibration_io.hpp"
+#include "pipeline/calibration/linear_calibration.hpp"
+#include "pipeline/calibration/pinhole_calibration.hpp"
 #include "pipeline/io/errors.hpp"
-#include "pipeline/stereo/calibration.hpp"
 #include "pipeline/stereo/disparity.hpp"
 #include "pipeline/stereo/linear_model.hpp"
 #include "test_util.hpp"
@@ -117,6 +119,44 @@ TEST(LinearModel, MissingFieldsNameTheFileAndField) {
     EXPECT_THAT(e.what(), HasSubstr("P_rho_y_mm_per_px"));
   }
   EXPECT_THROW(ReadLinearModel(dir / "missing.yaml"), InputError);
+}
+
+// A hand-edited calibration file with a vertical_parallax of degree 15 once overflowed a fixed
+// 128-term buffer in CompensationMap::At (a stack-buffer-overflow under AddressSanitizer).
+TEST(LinearModel, MapDegreesBeyondTheLimitAreRejectedNotEvaluated) {
+  LinearModel m;
+  m.p_rho_x_mm_per_px = m.p_rho_y_mm_per_px = 0.077;
+  m.h_rho_px_per_mm = -3.17;
+  m.width_px = 80;
+  m.height_px = 60;
+  m.vertical_parallax.degree = 15;
+  m.vertical_parallax.scale_px = 40;
+  m.vertical_parallax.coeffs.assign(CompensationMap::TermCount(15), 1e-3);
+  EXPECT_THAT([&] { m.Check(); },
+              ::testing::ThrowsMessage<InputError>(HasSubstr("vertical_parallax degree 15")));
+  TempDir dir;
+  WriteLinearModel(dir / "deg15.yaml", m);
+  EXPECT_THAT([&] { ReadLinearModel(dir / "deg15.yaml"); },
+              ::testing::ThrowsMessage<InputError>(HasSubstr("deg15.yaml")));
+  // A coefficient count that disagrees with the degree is an error too, and At never reads
+  // beyond the coefficients it has.
+  m.vertical_parallax.degree = 3;
+  m.vertical_parallax.coeffs.assign(4, 1.0);
+  EXPECT_THROW(m.Check(), InputError);
+  m.vertical_parallax.degree = 15;
+  EXPECT_DOUBLE_EQ(m.vertical_parallax.At(-40, -40),
+                   m.vertical_parallax.coeffs[0] + m.vertical_parallax.coeffs[1] * (-1) +
+                       m.vertical_parallax.coeffs[2] * (-1) + m.vertical_parallax.coeffs[3] * 1);
+  // The fits refuse such degrees up front.
+  const cv::Mat flat = cv::Mat(60, 80, CV_8UC1, cv::Scalar(128));
+  EXPECT_THAT([&] { FitVerticalParallax(flat, flat, 15); },
+              ::testing::ThrowsMessage<InputError>(HasSubstr("degree")));
+  EXPECT_THAT([&] { FitCompensation(cv::Mat(60, 80, CV_32F, cv::Scalar(0)), 15, 40, 30); },
+              ::testing::ThrowsMessage<InputError>(HasSubstr("degree")));
+  LinearCalibrationOptions o;
+  o.parallax_degree = 15;
+  EXPECT_THAT([&] { o.Check(); },
+              ::testing::ThrowsMessage<InputError>(HasSubstr("parallax_degree")));
 }
 
 TEST(Compensation, RecoversABowlOnATiltedPlane) {

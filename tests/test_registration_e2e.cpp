@@ -14,7 +14,11 @@
 
 #include "pipeline/io/ply.hpp"
 #include "pipeline/registration/register.hpp"
+#include "pose_matchers.hpp"
+#include "sim/scene.hpp"
 #include "test_util.hpp"
+#include "validation/experiments/registration.hpp"
+#include "validation/report/stats.hpp"
 
 namespace twin {
 namespace {
@@ -29,7 +33,7 @@ constexpr double kMaxMeanERDeg = 0.5;
 constexpr double kMaxTemplateBregmaMm = 0.30;
 constexpr double kMaxCameraETMm = 0.5;  // about twice what the twin measures end to end
 constexpr double kCliPoseTolMm = 0.02;  // a noise-free view of the model itself
-constexpr double kCliPoseTolRad = 0.002;
+constexpr double kCliPoseTolDeg = 0.002 * 180 / std::numbers::pi;
 
 int RunCli(const std::string& args, std::string* out, std::string* err, const TempDir& dir) {
   const std::string cmd = std::string("'") + TWIN_CLI_PATH + "' " + args + " >'" +
@@ -82,14 +86,12 @@ TEST(RegisterCli, RegistersTheModelToAMovedViewOfItself) {
             0)
       << err;
   const nlohmann::json j = ReadJson(dir / "r.json");
-  ASSERT_TRUE(j["success"].get<bool>()) << j.dump(2);
-  Eigen::Matrix4d m;
+  ASSERT_TRUE(j.at("success").get<bool>()) << j.dump(2);
+  Eigen::Isometry3d est = Eigen::Isometry3d::Identity();
   for (int r = 0; r < 4; ++r) {
-    for (int c = 0; c < 4; ++c) m(r, c) = j["target_from_source"][r][c];
+    for (int c = 0; c < 4; ++c) est.matrix()(r, c) = j.at("target_from_source").at(r).at(c);
   }
-  EXPECT_LT((m.topRightCorner<3, 1>() - truth.translation()).norm(), kCliPoseTolMm);
-  const Eigen::Matrix3d rot = m.topLeftCorner<3, 3>();
-  EXPECT_LT(Eigen::AngleAxisd(rot * truth.linear().transpose()).angle(), kCliPoseTolRad);
+  EXPECT_THAT(est, testing::PoseNear(truth, kCliPoseTolDeg, kCliPoseTolMm));
   EXPECT_THAT(out, HasSubstr("\"target_from_source\""));
 
   // A tiny cloud is a result with a reason, not a crash; a missing file is one error line.
@@ -112,16 +114,24 @@ TEST(RegisterCli, RegistersTheModelToAMovedViewOfItself) {
   EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
 }
 
-// Every method ran on every frame (a result each: registered or a reason), and with labels both
-// cases register every frame.
+// With labels (R+Co, R+Cs+Co) both cases register every frame; a failure of any method carries
+// one of the documented reasons.
 void CheckMethods(const nlohmann::json& j) {
-  const int frames = j["frames"].get<int>();
-  for (const nlohmann::json* c : {&j, &j["template"]}) {
+  const int frames = j.at("frames").get<int>();
+  for (const nlohmann::json* c : {&j, &j.at("template")}) {
     for (const char* m : {"R", "R+Cs", "R+Co", "R+Cs+Co"}) {
-      const nlohmann::json& t = (*c)["methods"][m];
-      EXPECT_EQ(t["successes"].get<int>() + static_cast<int>(t["failures"].size()), frames) << m;
+      const nlohmann::json& t = c->at("methods").at(m);
+      for (const nlohmann::json& f : t.at("failures")) {
+        EXPECT_THAT(f.get<std::string>(),
+                    ::testing::ContainsRegex("^frame [0-9]+: (too few points|no consensus|"
+                                             "divergence|ambiguous|not verified)"))
+            << m;
+      }
     }
-    EXPECT_EQ((*c)["methods"]["R+Co"]["successes"].get<int>(), frames);
+    for (const char* m : {"R+Co", "R+Cs+Co"}) {
+      EXPECT_EQ(c->at("methods").at(m).at("successes").get<int>(), frames) << m;
+      EXPECT_TRUE(c->at("methods").at(m).at("failures").empty()) << m;
+    }
   }
 }
 
@@ -134,10 +144,10 @@ TEST(RegistrationExperiment, SameSkullMeetsTheMinimumsOnTheFirstFrames) {
             0)
       << err;
   const nlohmann::json j = ReadJson(dir / "reg.json");
-  const nlohmann::json& best = j["methods"]["R+Cs+Co"];
-  EXPECT_EQ(best["successes"].get<int>(), 4) << best.dump(2);
-  EXPECT_LE(best["e_t_mm"]["mean"].get<double>(), kMaxMeanETMm) << best.dump(2);
-  EXPECT_LE(best["e_r_deg"]["mean"].get<double>(), kMaxMeanERDeg) << best.dump(2);
+  const nlohmann::json& best = j.at("methods").at("R+Cs+Co");
+  EXPECT_EQ(best.at("successes").get<int>(), 4) << best.dump(2);
+  EXPECT_LE(best.at("e_t_mm").at("mean").get<double>(), kMaxMeanETMm) << best.dump(2);
+  EXPECT_LE(best.at("e_r_deg").at("mean").get<double>(), kMaxMeanERDeg) << best.dump(2);
   CheckMethods(j);
   for (const char* f : {"registration.csv", "registration_box_e_t_same_skull.png",
                         "registration_frames_template.png", "calib_linear.yaml"}) {
@@ -180,33 +190,30 @@ TEST(RegistrationExperiment, SameSkullMeetsTheMinimumsOnTheFirstFrames) {
   EXPECT_FALSE(std::filesystem::exists(dir / "rec2" / "cloud.ply"));
 }
 
-// The issue's figures are over the whole 105-frame sequence (about 4 minutes on 2 cores).
+// The issue's figures are over the whole 105-frame sequence (about 4 minutes on 2 cores), asserted
+// on the experiment's typed result.
 TEST(RegistrationExperiment, FullSequenceMeetsTheMinimums) {
   TempDir dir;
-  std::string out, err;
-  ASSERT_EQ(RunCli("experiment registration --out '" + (dir / "reg").string() + "' --json '" +
-                       (dir / "reg.json").string() + "'",
-                   &out, &err, dir),
-            0)
-      << err;
-  const nlohmann::json j = ReadJson(dir / "reg.json");
-  EXPECT_EQ(j["frames"].get<int>(), 105);
-  const nlohmann::json& best = j["methods"]["R+Cs+Co"];
-  EXPECT_EQ(best["successes"].get<int>(), 105) << best["failures"].dump(2);
-  EXPECT_LE(best["e_t_mm"]["mean"].get<double>(), kMaxMeanETMm);
-  EXPECT_LE(best["e_r_deg"]["mean"].get<double>(), kMaxMeanERDeg);
-  const nlohmann::json& templ = j["template"]["methods"]["R+Cs+Co"];
-  EXPECT_EQ(templ["successes"].get<int>(), 105) << templ["failures"].dump(2);
-  EXPECT_LE(templ["bregma_mm"]["mean"].get<double>(), kMaxTemplateBregmaMm) << templ.dump(2);
+  validation::RegistrationExperimentOptions o;
+  o.out_dir = dir / "reg";
+  const validation::RegistrationExperimentResult r = validation::RunRegistrationExperiment(
+      sim::LoadSequenceScene({}), o, [](const std::string&) {});
+  EXPECT_EQ(r.frames, 105);
+  const validation::RegistrationTrack& best = r.Track("same_skull", "R+Cs+Co");
+  EXPECT_EQ(best.successes(), 105u) << ::testing::PrintToString(best.failures);
+  EXPECT_LE(validation::report::Summarise(best.e_t_mm).mean, kMaxMeanETMm);
+  EXPECT_LE(validation::report::Summarise(best.e_r_deg).mean, kMaxMeanERDeg);
+  const validation::RegistrationTrack& templ = r.Track("template", "R+Cs+Co");
+  EXPECT_EQ(templ.successes(), 105u) << ::testing::PrintToString(templ.failures);
+  EXPECT_LE(validation::report::Summarise(templ.bregma_mm).mean, kMaxTemplateBregmaMm);
   // Removing the shear is a gain: the lm frame is 5x further from rigid than the desheared one.
-  EXPECT_LT(j["lm_desheared_rigid_fit_rms_mm"].get<double>(),
-            0.5 * j["lm_rigid_fit_rms_mm"].get<double>());
-  EXPECT_LT(best["e_r_deg"]["mean"].get<double>(),
-            j["sheared"]["R+Cs+Co"]["e_r_deg"]["mean"].get<double>());
+  EXPECT_LT(r.lm_desheared_rigid_fit_rms_mm, 0.5 * r.lm_rigid_fit_rms_mm);
+  EXPECT_LT(validation::report::Summarise(best.e_r_deg).mean,
+            validation::report::Summarise(r.Track("same_skull", "R+Cs+Co sheared").e_r_deg).mean);
   // End to end in the left camera frame, through the calibrated lm-to-camera map (README: 0.26 mm,
   // a calibration offset; 2.4 mm before the pinhole principal point was fixed).
-  EXPECT_LT(best["camera"]["e_t_mm"]["mean"].get<double>(), kMaxCameraETMm);
-  CheckMethods(j);
+  EXPECT_LT(validation::report::Summarise(best.cam_e_t_mm).mean, kMaxCameraETMm);
+  CheckMethods(validation::ToJson(r));
 }
 
 }  // namespace

@@ -17,7 +17,7 @@
 #include "sim/renderer.hpp"
 #include "sim/scene.hpp"
 #include "test_util.hpp"
-#include "validation/commands.hpp"
+#include "validation/cli/render_command.hpp"
 
 namespace twin {
 namespace {

@@ -7,14 +7,16 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "fmt/format.h"
+#include "pipeline/calibration/calibration_io.hpp"
+#include "pipeline/calibration/linear_calibration.hpp"
+#include "pipeline/calibration/pinhole_calibration.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
-#include "pipeline/stereo/calibration.hpp"
 #include "sim/renderer.hpp"
 #include "sim/scene.hpp"
 #include "test_util.hpp"
-#include "validation/experiments.hpp"
-#include "validation/pipeline_commands.hpp"
+#include "validation/cli/pipeline_commands.hpp"
+#include "validation/experiments/experiments.hpp"
 
 namespace twin {
 namespace {
@@ -24,50 +26,52 @@ using testing::TempDir;
 
 const validation::Log kQuiet = [](const std::string&) {};
 
-nlohmann::json RunExperiment(const std::string& name, const TempDir& dir) {
-  validation::ExperimentArgs a;
-  a.out_dir = dir.path();
-  a.json = dir / (name + ".json");
-  validation::RunExperiment(name, a, kQuiet);
-  return io::ReadJson(a.json);
+validation::ExperimentOptions Options(const TempDir& dir) {
+  validation::ExperimentOptions o;
+  o.out_dir = dir.path();
+  return o;
 }
 
 TEST(Experiments, StepHeightMeetsTheMinimums) {
   TempDir dir;
-  const nlohmann::json j = RunExperiment("step-height", dir);
-  RecordProperty("linear", j["linear"].dump());
-  RecordProperty("pinhole", j["pinhole"].dump());
-  std::printf("step-height: linear %s pinhole %s\n", j["linear"].dump().c_str(),
-              j["pinhole"].dump().c_str());
-  EXPECT_GE(j["linear"]["r2"].get<double>(), 0.999);
-  EXPECT_LT(j["linear"]["rmse_mm"].get<double>(), 0.14);  // the paper's accuracy requirement
-  EXPECT_GT(j["pinhole"]["r2"].get<double>(), 0.99);  // a well-calibrated pinhole model holds too
-  for (const char* f :
-       {"step_height.png", "step_height.csv", "calib_linear.yaml", "calib_pinhole.yaml"}) {
+  const validation::StepHeightResult r =
+      validation::RunStepHeight(sim::LoadDefaultScene({}), Options(dir), kQuiet);
+  const nlohmann::json j = validation::ToJson(r);
+  RecordProperty("linear", j.at("linear").dump());
+  RecordProperty("pinhole", j.at("pinhole").dump());
+  std::printf("step-height: linear %s pinhole %s\n", j.at("linear").dump().c_str(),
+              j.at("pinhole").dump().c_str());
+  EXPECT_GE(r.linear.r2, 0.999);
+  EXPECT_LT(r.linear.rmse_mm, 0.14);  // the paper's accuracy requirement
+  EXPECT_GT(r.pinhole.r2, 0.99);      // a well-calibrated pinhole model holds too
+  for (const char* f : {"step_height.png", "step_height.gp", "step_height.dat", "step_height.csv",
+                        "calib_linear.yaml", "calib_pinhole.yaml"}) {
     EXPECT_TRUE(std::filesystem::exists(dir / f)) << f;
   }
 }
 
 TEST(Experiments, ResolutionTellsAdjacentStepsApart) {
   TempDir dir;
-  const nlohmann::json j = RunExperiment("resolution", dir);
-  std::printf("resolution: %s\n", j["resolution"].dump().c_str());
-  EXPECT_LE(j["resolution"]["rmse_mm"].get<double>(), 0.02);
-  EXPECT_TRUE(j["resolution"]["distinguishable"].get<bool>());
+  const validation::ResolutionResult r =
+      validation::RunResolution(sim::LoadDefaultScene({}), Options(dir), kQuiet);
+  std::printf("resolution: %s\n", validation::ToJson(r).at("resolution").dump().c_str());
+  EXPECT_LE(r.fit.rmse_mm, 0.02);
+  EXPECT_EQ(r.adjacent_pairs, 80);  // 4 positions x 20 adjacent pairs
+  EXPECT_TRUE(r.distinguishable());
   EXPECT_TRUE(std::filesystem::exists(dir / "resolution.png"));
 }
 
 TEST(Experiments, DepthMapWithCompensationAndRefinement) {
   TempDir dir;
-  const nlohmann::json j = RunExperiment("depth-map", dir);
-  std::printf("depth-map: %s %s\n", j["depth"].dump().c_str(), j["disparity"].dump().c_str());
-  const auto& d = j["depth"];
-  EXPECT_GE(d["valid_fraction"].get<double>(), 0.85);
-  EXPECT_LE(d["rmse_mm"].get<double>(), 0.10);
-  EXPECT_LT(d["rmse_mm"].get<double>(), 0.5 * d["rmse_uncompensated_mm"].get<double>());
+  const validation::DepthMapResult r =
+      validation::RunDepthMap(sim::LoadDefaultScene({}), Options(dir), kQuiet);
+  const nlohmann::json j = validation::ToJson(r);
+  std::printf("depth-map: %s %s\n", j.at("depth").dump().c_str(), j.at("disparity").dump().c_str());
+  EXPECT_GE(r.valid_fraction, 0.85);
+  EXPECT_LE(r.rmse_mm, 0.10);
+  EXPECT_LT(r.rmse_mm, 0.5 * r.rmse_uncompensated_mm);
   // The sub-pixel refinement beats SGBM's own parabola fit against the exact disparity.
-  EXPECT_LT(j["disparity"]["rmse_px"].get<double>(),
-            j["disparity"]["rmse_px_without_refinement"].get<double>());
+  EXPECT_LT(r.disparity_rmse_px, r.disparity_rmse_px_without_refinement);
   EXPECT_TRUE(std::filesystem::exists(dir / "depth_map.png"));
   EXPECT_TRUE(std::filesystem::exists(dir / "depth_error_mm.tiff"));
 }
@@ -154,10 +158,10 @@ TEST(Commands, CalibrateBothModelsAndReconstructFromFiles) {
   lin.json = dir / "linear.json";
   validation::RunCalibrateLinear(lin, kQuiet);
   const nlohmann::json report = io::ReadJson(lin.json);
-  EXPECT_EQ(report["boards_failed"].size(), 1u);
+  EXPECT_EQ(report.at("boards_failed").size(), 1u);
   // P_rho along y: 73.85 mm / 960 px at the working distance (the board plane here).
-  EXPECT_NEAR(report["P_rho_y_mm_per_px"].get<double>(), 73.85 / 960, 0.0005);
-  EXPECT_NEAR(report["h_rho_px_per_mm"].get<double>(), -3.168, 0.03);
+  EXPECT_NEAR(report.at("P_rho_y_mm_per_px").get<double>(), 73.85 / 960, 0.0005);
+  EXPECT_NEAR(report.at("h_rho_px_per_mm").get<double>(), -3.168, 0.03);
 
   for (const auto& calib : {lin.out, pin.out}) {
     validation::ReconstructArgs rec;

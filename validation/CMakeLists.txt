@@ -1,25 +1,39 @@
-# Validation: commands that join the twin and the pipeline, benchmarks, and the CLI.
+# Validation: where the twin and the pipeline meet (DESIGN.md rule 2), split by concern.
 add_library(twin_validation
-  render_command.cpp
-  bench_render.cpp
-  pipeline_commands.cpp
-  experiments.cpp
-  report.cpp
-  skull_command.cpp
-  registration.cpp
-  open3d_reference.cpp
+  cli/scene_args.cpp
+  cli/options.cpp
+  cli/render_command.cpp
+  cli/pipeline_commands.cpp
+  cli/register_command.cpp
+  cli/skull_command.cpp
+  cli/experiment_commands.cpp
+  cli/bench_commands.cpp
+  ground_truth/ground_truth.cpp
+  experiments/twin_calibration.cpp
+  experiments/stepped_plate.cpp
+  experiments/step_height.cpp
+  experiments/resolution.cpp
+  experiments/depth_map.cpp
+  experiments/registration.cpp
+  bench/bench_render.cpp
+  bench/bench_reconstruct.cpp
+  bench/bench_register.cpp
+  bench/open3d_reference.cpp
+  report/csv.cpp
+  report/plot.cpp
 )
 add_library(twin::validation ALIAS twin_validation)
 target_include_directories(twin_validation PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(twin_validation PUBLIC twin::sim twin::pipeline twin::io PRIVATE fmt::fmt opencv_imgcodecs)
+target_link_libraries(twin_validation PUBLIC twin::sim twin::pipeline twin::io CLI11::CLI11
+                                      PRIVATE fmt::fmt opencv_imgcodecs)
 # Optional reference for `bench register`: Open3D's colored ICP (Debian's libopen3d-dev).
 if(Open3D_FOUND)
   message(STATUS "Open3D ${Open3D_VERSION}: bench register compares with its colored ICP")
-  set_source_files_properties(open3d_reference.cpp PROPERTIES COMPILE_DEFINITIONS TWIN_HAVE_OPEN3D)
+  set_source_files_properties(bench/open3d_reference.cpp PROPERTIES COMPILE_DEFINITIONS TWIN_HAVE_OPEN3D)
   target_link_libraries(twin_validation PRIVATE Open3D::Open3D)
 else()
   message(STATUS "Open3D not found: bench register runs without its reference")
 endif()
 
-add_executable(mscs-twin main.cpp)
+add_executable(mscs-twin cli/main.cpp)
 target_link_libraries(mscs-twin PRIVATE twin::validation CLI11::CLI11 fmt::fmt)

@@ -63,6 +63,15 @@ cv::Mat ToGray8(const cv::Mat& image, const std::string& name) {
   }
 }
 
+cv::Ptr<cv::StereoSGBM> MakeSgbm(const SgbmOptions& o) {
+  o.Check();
+  const int area = o.block_size * o.block_size;
+  return cv::StereoSGBM::create(o.min_disparity, o.num_disparities, o.block_size,
+                                o.p1 ? o.p1 : 8 * area, o.p2 ? o.p2 : 32 * area, o.disp12_max_diff,
+                                0, o.uniqueness_ratio, o.speckle_window, o.speckle_range,
+                                SgbmMode(o.mode));
+}
+
 cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOptions& o) {
   o.Check();
   if (left.size() != right.size()) {
@@ -70,11 +79,7 @@ cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOp
                                  left.rows, right.cols, right.rows));
   }
   const cv::Mat l = ToGray8(left, "left image"), r = ToGray8(right, "right image");
-  const int area = o.block_size * o.block_size;
-  auto sgbm = cv::StereoSGBM::create(o.min_disparity, o.num_disparities, o.block_size,
-                                     o.p1 ? o.p1 : 8 * area, o.p2 ? o.p2 : 32 * area,
-                                     o.disp12_max_diff, 0, o.uniqueness_ratio, o.speckle_window,
-                                     o.speckle_range, SgbmMode(o.mode));
+  const cv::Ptr<cv::StereoSGBM> sgbm = MakeSgbm(o);
   cv::Mat fixed;
   sgbm->compute(l, r, fixed);  // CV_16S, 1/16 px; invalid = (min_disparity - 1) * 16
   cv::Mat disparity(fixed.size(), CV_32F);

@@ -3,6 +3,7 @@
 // pixels, CV_32F, NaN where invalid. Rule 1: nothing here knows about the twin.
 #pragma once
 
+#include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
 #include <string>
 
@@ -32,6 +33,10 @@ struct SgbmOptions {
 
 // Converts BGR or BGRA to 8-bit grey; grey passes through. Throws InputError on other types.
 cv::Mat ToGray8(const cv::Mat& image, const std::string& name);
+
+// The cv::StereoSGBM these options describe (Check()ed); ComputeDisparity runs it, and benchmarks
+// time it bare.
+cv::Ptr<cv::StereoSGBM> MakeSgbm(const SgbmOptions& options);
 
 // Runs SGBM on grey images and returns float disparity (NaN where SGBM found none). Throws
 // InputError if the images differ in size or type.

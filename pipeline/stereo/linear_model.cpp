@@ -2,12 +2,10 @@
 
 #include <cmath>
 #include <limits>
-#include <opencv2/core/persistence.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
-#include "pipeline/io/files.hpp"
 
 namespace twin::pipeline {
 
@@ -20,11 +18,36 @@ void CompensationMap::Terms(int degree, double u, double v, double* out) {
 
 double CompensationMap::At(double x_px, double y_px) const {
   if (coeffs.empty()) return 0;
-  double terms[128];
-  Terms(degree, (x_px - cx_px) / scale_px, (y_px - cy_px) / scale_px, terms);
+  // Term by term in the order of Terms(), with no buffer: the count is bounded by the
+  // coefficients, whatever the degree says.
+  const double u = (x_px - cx_px) / scale_px, v = (y_px - cy_px) / scale_px;
   double r = 0;
-  for (size_t i = 0; i < coeffs.size(); ++i) r += coeffs[i] * terms[i];
+  size_t k = 0;
+  for (int n = 0; n <= degree && k < coeffs.size(); ++n) {
+    for (int j = 0; j <= n && k < coeffs.size(); ++j) {
+      r += coeffs[k++] * (std::pow(u, n - j) * std::pow(v, j));
+    }
+  }
   return r;
+}
+
+void CompensationMap::Check(const char* what) const {
+  if (degree < 0 || degree > kMaxDegree) {
+    throw InputError(
+        fmt::format("linear model: {} degree {} is not in [0, {}]", what, degree, kMaxDegree));
+  }
+  if (!empty() && static_cast<int>(coeffs.size()) != TermCount(degree)) {
+    throw InputError(fmt::format("linear model: {} has {} coefficients, a degree-{} map has {}",
+                                 what, coeffs.size(), degree, TermCount(degree)));
+  }
+  for (double c : coeffs) {
+    if (!std::isfinite(c))
+      throw InputError(fmt::format("linear model: {} has a non-finite coefficient", what));
+  }
+  if (!empty() &&
+      !(std::isfinite(cx_px) && std::isfinite(cy_px) && std::isfinite(scale_px) && scale_px > 0)) {
+    throw InputError(fmt::format("linear model: {} has a bad centre or scale", what));
+  }
 }
 
 void LinearModel::Check() const {
@@ -34,15 +57,14 @@ void LinearModel::Check() const {
     if (!std::isfinite(v) || v == 0)
       throw InputError(fmt::format("linear model: {} is {}", name, v));
   }
-  if (!compensation.empty() && static_cast<int>(compensation.coeffs.size()) !=
-                                   CompensationMap::TermCount(compensation.degree)) {
+  if (!std::isfinite(d_e_mm) || !std::isfinite(cx_px) || !std::isfinite(cy_px))
+    throw InputError("linear model: d_e or the principal point is not finite");
+  if (width_px <= 0 || height_px <= 0) {
     throw InputError(
-        "linear model: compensation has the wrong number of coefficients for its degree");
+        fmt::format("linear model: image size {}x{} is not positive", width_px, height_px));
   }
-  if (compensation.degree < 0 || compensation.degree > 14) {
-    throw InputError(
-        fmt::format("linear model: compensation degree {} is not in [0, 14]", compensation.degree));
-  }
+  compensation.Check("compensation");
+  vertical_parallax.Check("vertical_parallax");
 }
 
 Eigen::Vector3d LinearModel::Point(double x_px, double y_px, double h, bool compensate) const {
@@ -74,93 +96,6 @@ cv::Mat RowAlignment::Apply(const cv::Mat& right) const {
   cv::Mat out;
   cv::remap(right, out, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
   return out;
-}
-
-namespace {
-
-void WriteMap(cv::FileStorage& fs, const char* name, const CompensationMap& c) {
-  fs << name << "{";
-  fs << "degree" << c.degree << "cx_px" << c.cx_px << "cy_px" << c.cy_px << "scale_px"
-     << c.scale_px;
-  fs << "coeffs" << c.coeffs;
-  fs << "}";
-}
-
-}  // namespace
-
-void WriteLinearModel(const std::filesystem::path& path, const LinearModel& m) {
-  cv::FileStorage fs(".yaml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY);
-  fs << "model"
-     << "linear";
-  fs << "P_rho_x_mm_per_px" << m.p_rho_x_mm_per_px << "P_rho_y_mm_per_px" << m.p_rho_y_mm_per_px;
-  fs << "cx_px" << m.cx_px << "cy_px" << m.cy_px;
-  fs << "h_rho_px_per_mm" << m.h_rho_px_per_mm << "d_e_mm" << m.d_e_mm;
-  fs << "width_px" << m.width_px << "height_px" << m.height_px;
-  WriteMap(fs, "compensation", m.compensation);
-  WriteMap(fs, "vertical_parallax", m.vertical_parallax);
-  io::WriteFileAtomic(path, fs.releaseAndGetString());
-}
-
-namespace {
-
-template <typename T>
-T Field(const cv::FileNode& node, const char* key, const std::filesystem::path& path) {
-  const cv::FileNode n = node[key];
-  if (n.empty())
-    throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), key));
-  T v;
-  try {
-    n >> v;
-  } catch (const cv::Exception&) {
-    throw InputError(
-        fmt::format("calibration file '{}': field '{}' has the wrong type", path.string(), key));
-  }
-  return v;
-}
-
-}  // namespace
-
-LinearModel ReadLinearModel(const std::filesystem::path& path) {
-  const std::string text = io::ReadFile(path);
-  cv::FileStorage fs;
-  try {
-    fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY);
-  } catch (const cv::Exception& e) {
-    throw InputError(
-        fmt::format("calibration file '{}' is not OpenCV YAML: {}", path.string(), e.what()));
-  }
-  if (!fs.isOpened())
-    throw InputError(fmt::format("calibration file '{}' cannot be parsed", path.string()));
-  const cv::FileNode root = fs.root();
-  if (Field<std::string>(root, "model", path) != "linear") {
-    throw InputError(fmt::format("calibration file '{}' is not a linear model", path.string()));
-  }
-  LinearModel m;
-  m.p_rho_x_mm_per_px = Field<double>(root, "P_rho_x_mm_per_px", path);
-  m.p_rho_y_mm_per_px = Field<double>(root, "P_rho_y_mm_per_px", path);
-  m.cx_px = Field<double>(root, "cx_px", path);
-  m.cy_px = Field<double>(root, "cy_px", path);
-  m.h_rho_px_per_mm = Field<double>(root, "h_rho_px_per_mm", path);
-  m.d_e_mm = Field<double>(root, "d_e_mm", path);
-  m.width_px = Field<int>(root, "width_px", path);
-  m.height_px = Field<int>(root, "height_px", path);
-  for (auto [name, map] : {std::pair{"compensation", &m.compensation},
-                           std::pair{"vertical_parallax", &m.vertical_parallax}}) {
-    const cv::FileNode c = root[name];
-    if (c.empty())
-      throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), name));
-    map->degree = Field<int>(c, "degree", path);
-    map->cx_px = Field<double>(c, "cx_px", path);
-    map->cy_px = Field<double>(c, "cy_px", path);
-    map->scale_px = Field<double>(c, "scale_px", path);
-    c["coeffs"] >> map->coeffs;
-  }
-  try {
-    m.Check();
-  } catch (const InputError& e) {
-    throw InputError(fmt::format("calibration file '{}': {}", path.string(), e.what()));
-  }
-  return m;
 }
 
 cv::Mat DepthMap(const LinearModel& m, const cv::Mat& disparity, bool compensate) {

@@ -11,7 +11,6 @@
 #pragma once
 
 #include <Eigen/Core>
-#include <filesystem>
 #include <opencv2/core.hpp>
 #include <vector>
 
@@ -22,11 +21,15 @@ namespace twin::pipeline {
 // z residual r(u, v) = sum c_ij u^i v^j over i + j <= degree, with u = (x - cx) / scale,
 // v = (y - cy) / scale and scale = half the larger image side.
 struct CompensationMap {
-  int degree = 0;  // 0 with no coefficients: no compensation
+  static constexpr int kMaxDegree = 14;  // 120 terms; beyond it the fits are ill-conditioned
+  int degree = 0;  // 0 with no coefficients: no compensation; at most kMaxDegree
   double cx_px = 0, cy_px = 0, scale_px = 1;
   std::vector<double> coeffs;  // in the order of Terms()
 
   bool empty() const { return coeffs.empty(); }
+  // Throws InputError naming `what` when the degree is out of [0, kMaxDegree], the coefficient
+  // count does not match it, or a number is not finite.
+  void Check(const char* what) const;
   double At(double x_px, double y_px) const;
   // Monomials u^i v^j for i + j <= degree, graded order: 1, u, v, u^2, uv, v^2, ...
   static void Terms(int degree, double u, double v, double* out);
@@ -45,15 +48,10 @@ struct LinearModel {
   // x y, which unrectified SGBM cannot match near the corners. Empty: none.
   CompensationMap vertical_parallax;
 
-  // Throws InputError if a factor is zero or not finite.
+  // Throws InputError if a factor is zero or not finite, or a map is malformed.
   void Check() const;
   Eigen::Vector3d Point(double x_px, double y_px, double disparity_px, bool compensate) const;
 };
-
-// Calibration file (OpenCV FileStorage YAML): model "linear" and the fields above.
-void WriteLinearModel(const std::filesystem::path& path, const LinearModel& m);
-// Throws InputError naming the file and the missing field.
-LinearModel ReadLinearModel(const std::filesystem::path& path);
 
 // Remap tables that move each right-image row by the calibrated vertical parallax, so that the
 // raw pair matches along rows; built once per model. Empty maps when the model has none.
@@ -64,6 +62,28 @@ struct RowAlignment {
   cv::Mat Apply(const cv::Mat& right) const;
 };
 RowAlignment MakeRowAlignment(const LinearModel& m);
+
+// Which lm frame a point is put in.
+struct LmFrameOptions {
+  bool compensate = true;  // apply the distortion-compensation map
+  // Take x from the mean of the left and right image columns, x_l - d / 2, instead of x_l: this
+  // cancels the shear by the convergence half-angle that the lm frame has (a point deeper by dz
+  // moves dz sin(phi) in the left image), leaving a frame that is orthogonal to first order
+  // (frame lm').
+  bool deshear = false;
+};
+
+// The lm (or desheared lm') point of a left pixel with disparity d: the one formula for Cloud B,
+// the lm-to-camera fit and the validation's ground truth.
+inline double LmColumnPx(double x_left_px, double disparity_px, bool deshear) {
+  return deshear ? x_left_px - 0.5 * disparity_px : x_left_px;
+}
+inline Eigen::Vector3d LmPoint(const LinearModel& m, double x_px, double y_px, double disparity_px,
+                               const LmFrameOptions& o) {
+  Eigen::Vector3d p = m.Point(x_px, y_px, disparity_px, o.compensate);
+  p.x() = (LmColumnPx(x_px, disparity_px, o.deshear) - m.cx_px) * m.p_rho_x_mm_per_px;
+  return p;
+}
 
 // z (lm frame) of every pixel with a disparity; NaN elsewhere. CV_32F.
 cv::Mat DepthMap(const LinearModel& m, const cv::Mat& disparity, bool compensate);

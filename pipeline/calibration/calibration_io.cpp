@@ -1,0 +1,165 @@
+// Calibration files: OpenCV FileStorage YAML, written atomically, read strictly.
+#include "pipeline/calibration/calibration_io.hpp"
+
+#include <opencv2/core/persistence.hpp>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+
+namespace twin::pipeline {
+
+void WritePinholeStereo(const std::filesystem::path& path, const PinholeStereo& s) {
+  cv::FileStorage fs(".yaml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY);
+  fs << "model"
+     << "pinhole";
+  fs << "image_width" << s.image_size.width << "image_height" << s.image_size.height;
+  fs << "K1" << s.K1 << "D1" << s.D1 << "K2" << s.K2 << "D2" << s.D2 << "R" << s.R << "T" << s.T;
+  fs << "R1" << s.R1 << "R2" << s.R2 << "P1" << s.P1 << "P2" << s.P2 << "Q" << s.Q;
+  fs << "rms" << s.rms << "rms_left" << s.rms_left << "rms_right" << s.rms_right;
+  io::WriteFileAtomic(path, fs.releaseAndGetString());
+}
+
+namespace {
+
+cv::FileStorage OpenCalibration(const std::filesystem::path& path) {
+  const std::string text = io::ReadFile(path);
+  cv::FileStorage fs;
+  try {
+    fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY);
+  } catch (const cv::Exception& e) {
+    throw InputError(fmt::format("calibration file '{}' is not OpenCV YAML", path.string()));
+  }
+  if (!fs.isOpened())
+    throw InputError(fmt::format("calibration file '{}' cannot be parsed", path.string()));
+  return fs;
+}
+
+}  // namespace
+
+PinholeStereo ReadPinholeStereo(const std::filesystem::path& path) {
+  cv::FileStorage fs = OpenCalibration(path);
+  PinholeStereo s;
+  auto mat = [&](const char* key) {
+    cv::Mat m;
+    try {
+      fs[key] >> m;
+    } catch (const cv::Exception&) {
+      throw InputError(
+          fmt::format("calibration file '{}': field '{}' is not a matrix", path.string(), key));
+    }
+    if (m.empty())
+      throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), key));
+    return m;
+  };
+  s.K1 = mat("K1");
+  s.D1 = mat("D1");
+  s.K2 = mat("K2");
+  s.D2 = mat("D2");
+  s.R = mat("R");
+  s.T = mat("T");
+  s.R1 = mat("R1");
+  s.R2 = mat("R2");
+  s.P1 = mat("P1");
+  s.P2 = mat("P2");
+  s.Q = mat("Q");
+  if (fs["image_width"].empty() || fs["image_height"].empty()) {
+    throw InputError(fmt::format("calibration file '{}' has no field 'image_width'/'image_height'",
+                                 path.string()));
+  }
+  fs["image_width"] >> s.image_size.width;
+  fs["image_height"] >> s.image_size.height;
+  fs["rms"] >> s.rms;
+  return s;
+}
+
+std::string CalibrationKind(const std::filesystem::path& path) {
+  cv::FileStorage fs = OpenCalibration(path);
+  std::string model;
+  if (!fs["model"].empty()) fs["model"] >> model;
+  if (model == "linear") return model;
+  // Files from other tools with OpenCV's stereo names count as pinhole.
+  if (model == "pinhole" || (!fs["Q"].empty() && !fs["P1"].empty())) return "pinhole";
+  throw InputError(fmt::format("calibration file '{}' holds neither a linear nor a pinhole model",
+                               path.string()));
+}
+
+namespace {
+
+void WriteMap(cv::FileStorage& fs, const char* name, const CompensationMap& c) {
+  fs << name << "{";
+  fs << "degree" << c.degree << "cx_px" << c.cx_px << "cy_px" << c.cy_px << "scale_px"
+     << c.scale_px;
+  fs << "coeffs" << c.coeffs;
+  fs << "}";
+}
+
+}  // namespace
+
+void WriteLinearModel(const std::filesystem::path& path, const LinearModel& m) {
+  cv::FileStorage fs(".yaml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY);
+  fs << "model"
+     << "linear";
+  fs << "P_rho_x_mm_per_px" << m.p_rho_x_mm_per_px << "P_rho_y_mm_per_px" << m.p_rho_y_mm_per_px;
+  fs << "cx_px" << m.cx_px << "cy_px" << m.cy_px;
+  fs << "h_rho_px_per_mm" << m.h_rho_px_per_mm << "d_e_mm" << m.d_e_mm;
+  fs << "width_px" << m.width_px << "height_px" << m.height_px;
+  WriteMap(fs, "compensation", m.compensation);
+  WriteMap(fs, "vertical_parallax", m.vertical_parallax);
+  io::WriteFileAtomic(path, fs.releaseAndGetString());
+}
+
+namespace {
+
+template <typename T>
+T Field(const cv::FileNode& node, const char* key, const std::filesystem::path& path) {
+  const cv::FileNode n = node[key];
+  if (n.empty())
+    throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), key));
+  T v;
+  try {
+    n >> v;
+  } catch (const cv::Exception&) {
+    throw InputError(
+        fmt::format("calibration file '{}': field '{}' has the wrong type", path.string(), key));
+  }
+  return v;
+}
+
+}  // namespace
+
+LinearModel ReadLinearModel(const std::filesystem::path& path) {
+  cv::FileStorage fs = OpenCalibration(path);
+  const cv::FileNode root = fs.root();
+  if (Field<std::string>(root, "model", path) != "linear") {
+    throw InputError(fmt::format("calibration file '{}' is not a linear model", path.string()));
+  }
+  LinearModel m;
+  m.p_rho_x_mm_per_px = Field<double>(root, "P_rho_x_mm_per_px", path);
+  m.p_rho_y_mm_per_px = Field<double>(root, "P_rho_y_mm_per_px", path);
+  m.cx_px = Field<double>(root, "cx_px", path);
+  m.cy_px = Field<double>(root, "cy_px", path);
+  m.h_rho_px_per_mm = Field<double>(root, "h_rho_px_per_mm", path);
+  m.d_e_mm = Field<double>(root, "d_e_mm", path);
+  m.width_px = Field<int>(root, "width_px", path);
+  m.height_px = Field<int>(root, "height_px", path);
+  for (auto [name, map] : {std::pair{"compensation", &m.compensation},
+                           std::pair{"vertical_parallax", &m.vertical_parallax}}) {
+    const cv::FileNode c = root[name];
+    if (c.empty())
+      throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), name));
+    map->degree = Field<int>(c, "degree", path);
+    map->cx_px = Field<double>(c, "cx_px", path);
+    map->cy_px = Field<double>(c, "cy_px", path);
+    map->scale_px = Field<double>(c, "scale_px", path);
+    c["coeffs"] >> map->coeffs;
+  }
+  try {
+    m.Check();
+  } catch (const InputError& e) {
+    throw InputError(fmt::format("calibration file '{}': {}", path.string(), e.what()));
+  }
+  return m;
+}
+
+}  // namespace twin::pipeline

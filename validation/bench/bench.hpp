@@ -1,0 +1,34 @@
+// Benchmarks that print and record figures: medians of interleaved repeats, and ratios against a
+// baseline run in the same process (bare Embree rays, bare OpenCV SGBM, Open3D's colored ICP).
+#pragma once
+
+#include <filesystem>
+#include <optional>
+
+#include "sim/scene.hpp"
+#include "validation/log.hpp"
+
+namespace twin::validation {
+
+struct BenchOptions {
+  std::filesystem::path json;  // the figures are written here (required)
+  int repeats = 15;            // timed repetitions, >= 1
+  std::optional<int> threads;  // render threads (bench render), 0 = all cores
+
+  // Throws InputError naming the field.
+  void Check() const;
+};
+
+// Stereo pairs per second with all ground truth, against bare Embree streams of the same
+// primary rays, at 1 sample per pixel.
+void RunBenchRender(sim::Scene scene, const BenchOptions& o, const Log& log);
+
+// Row alignment + SGBM + linear model + compensation to a coloured cloud, against a bare
+// cv::StereoSGBM::compute of the same options on the same rendered pair.
+void RunBenchReconstruct(const sim::Scene& scene, const BenchOptions& o, const Log& log);
+
+// RANSAC + colored ICP (R+Cs+Co) on frame 0 of a skull sequence, the model prepared once; and ICP
+// alone, class-blind, against Open3D's colored ICP when it is built in.
+void RunBenchRegister(const sim::Scene& sequence, const BenchOptions& o, const Log& log);
+
+}  // namespace twin::validation

@@ -1,0 +1,144 @@
+// The registration benchmark: one frame of the skull sequence, the model prepared once; and ICP
+// alone against Open3D's colored ICP at equal, class-blind settings.
+#include <unistd.h>
+
+#include <memory>
+#include <nlohmann/json.hpp>
+
+#include "fmt/format.h"
+#include "pipeline/geometry/geometry.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/registration/masked_cloud.hpp"
+#include "pipeline/registration/register.hpp"
+#include "sim/skull.hpp"
+#include "validation/bench/bench.hpp"
+#include "validation/bench/open3d_reference.hpp"
+#include "validation/experiments/registration.hpp"
+#include "validation/experiments/twin_calibration.hpp"
+#include "validation/ground_truth/ground_truth.hpp"
+#include "validation/report/stats.hpp"
+
+namespace twin::validation {
+namespace fs = std::filesystem;
+using report::Median;
+using report::Seconds;
+
+void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log& log) {
+  a.Check();
+  const int skull_index = SkullIndex(scene);
+  const fs::path tmp = fs::temp_directory_path() / fmt::format("mscs_bench_reg_{}", ::getpid());
+  fs::create_directories(tmp);
+  pipeline::SgbmOptions sgbm;
+  const Calibrations cal = Calibrate(scene, sgbm, tmp, false, [](const std::string&) {});
+  fs::remove_all(tmp);
+  sim::Frame frame;
+  RenderPair(scene, 0, &frame);
+  const cv::Mat d = pipeline::ComputeDisparity(
+      pipeline::ToGray8(frame.left().rgb, "left"),
+      pipeline::MakeRowAlignment(cal.linear).Apply(pipeline::ToGray8(frame.right().rgb, "right")),
+      sgbm);
+  const io::ColoredCloud b =
+      pipeline::MaskedCloud(cal.linear, d, frame.left().labels, {true, true});
+  const io::ColoredCloud model = CloudA(
+      sim::SkullModel(sim::SkullParams::FromSeed(scene.objects[skull_index].specimen_seed)), 0.05);
+  const pipeline::RegistrationOptions o = MethodOptions("R+Cs+Co");
+  std::unique_ptr<pipeline::PreparedModel> prepared;
+  const double prep_s =
+      Seconds([&] { prepared = std::make_unique<pipeline::PreparedModel>(model, o); });
+  std::vector<double> total, ransac, icp;
+  pipeline::RegistrationResult r;
+  for (int i = 0; i < a.repeats + 1; ++i) {
+    r = pipeline::Register(*prepared, b, o);
+    if (i == 0) continue;  // warm-up
+    total.push_back(r.total_ms);
+    ransac.push_back(r.ransac_ms);
+    icp.push_back(r.icp_ms);
+  }
+  const sim::StereoRig rig(scene.rig);
+  double rms = 0;
+  const Eigen::Isometry3d gt =
+      TruthInLm({rig, cal.linear, true}, frame.cam_left_from_object[skull_index], model, &rms);
+
+  // ICP alone, ours and Open3D's, on the same thinned clouds from the same RANSAC start: both
+  // class-blind (Open3D has no class rule), same lambda, stages and iterations. Target normals
+  // and gradients are prepared outside the timing for both (ours once per model).
+  pipeline::RegistrationOptions blind = o;
+  blind.icp.same_class = false;
+  const io::ColoredCloud fine_b = pipeline::VoxelDownsample(b, o.icp_voxel_mm);
+  const io::ColoredCloud fine_a = pipeline::VoxelDownsample(model, o.icp_voxel_mm);
+  std::unique_ptr<pipeline::IcpTarget> target_holder;
+  const double target_prep_ms = 1e3 * Seconds([&] {
+                                  target_holder = std::make_unique<pipeline::IcpTarget>(
+                                      fine_a, o.icp_normal_radius_mm, o.source_viewpoint);
+                                });
+  const pipeline::IcpTarget& icp_target = *target_holder;
+  const Eigen::Isometry3d start = r.initial_target_from_source.inverse();  // model_from_cloud
+  std::vector<double> ours_ms;
+  Eigen::Isometry3d ours = start;
+  for (int i = 0; i < a.repeats; ++i) {
+    ours_ms.push_back(1e3 * Seconds([&] {
+                        ours = pipeline::RunIcpStages(fine_b, icp_target, start, blind.icp,
+                                                      blind.icp_max_correspondence_mm)
+                                   .target_from_source;
+                      }));
+  }
+  std::vector<double> o3d_ms;
+  Open3dIcpResult o3d;
+  for (int i = 0; i < a.repeats; ++i) {
+    o3d = Open3dColoredIcp(fine_b, fine_a, start, blind.icp_max_correspondence_mm,
+                           blind.icp.max_iterations, blind.icp.lambda_geometric,
+                           o.icp_normal_radius_mm, o.source_viewpoint);
+    if (!o3d.available) break;
+    o3d_ms.push_back(o3d.ms);
+  }
+  auto pose_errors = [&](const Eigen::Isometry3d& model_from_cloud) {
+    const Eigen::Isometry3d est = model_from_cloud.inverse();
+    return std::make_pair((est.translation() - gt.translation()).norm(),
+                          geom::RotationErrorDeg(est.linear(), gt.linear()));
+  };
+  const auto [ours_t, ours_r] = pose_errors(ours);
+  nlohmann::json j;
+  j["register"] = {{"ms", Median(total)},
+                   {"ransac_ms", Median(ransac)},
+                   {"icp_ms", Median(icp)},
+                   {"model_prepare_ms", prep_s * 1e3},
+                   {"success", r.success},
+                   {"e_t_mm", (r.target_from_source.translation() - gt.translation()).norm()},
+                   {"e_r_deg", geom::RotationErrorDeg(r.target_from_source.linear(), gt.linear())},
+                   {"cloud_points", b.points_mm.size()},
+                   {"model_points", model.points_mm.size()},
+                   {"repeats", a.repeats},
+                   {"method", "R+Cs+Co"},
+                   {"icp_only_class_blind_ms", Median(ours_ms)},
+                   {"icp_target_prepare_ms", target_prep_ms},
+                   {"icp_only_class_blind_e_t_mm", ours_t},
+                   {"icp_only_class_blind_e_r_deg", ours_r}};
+  if (o3d.available) {
+    const auto [o3d_t, o3d_r] = pose_errors(o3d.target_from_source);
+    j["register"]["open3d_ms"] = Median(o3d_ms);
+    j["register"]["ratio_vs_open3d"] = Median(o3d_ms) / Median(ours_ms);
+    // Open3D rebuilds its target tree and colour gradients in every call: counted against ours
+    // with our target preparation (once per model) added.
+    j["register"]["ratio_vs_open3d_with_target_prep"] =
+        Median(o3d_ms) / (Median(ours_ms) + target_prep_ms);
+    j["register"]["open3d_e_t_mm"] = o3d_t;
+    j["register"]["open3d_e_r_deg"] = o3d_r;
+    log(fmt::format(
+        "ICP alone, class-blind: ours {:.1f} ms (e_t {:.3f} mm, e_r {:.2f} deg), Open3D "
+        "{:.1f} ms (e_t {:.3f} mm, e_r {:.2f} deg): Open3D / ours {:.2f} ({:.2f} with our "
+        "target preparation, {:.0f} ms)",
+        Median(ours_ms), ours_t, ours_r, Median(o3d_ms), o3d_t, o3d_r,
+        Median(o3d_ms) / Median(ours_ms), Median(o3d_ms) / (Median(ours_ms) + target_prep_ms),
+        target_prep_ms));
+  } else {
+    j["register"]["open3d"] = "not built in (optional: install libopen3d-dev and rebuild)";
+  }
+  io::WriteJsonAtomic(a.json, j);
+  log(
+      fmt::format("register: {:.1f} ms median (RANSAC {:.1f}, ICP {:.1f}); model prepared once in "
+                  "{:.0f} ms; e_t {:.3f} mm, e_r {:.2f} deg",
+                  Median(total), Median(ransac), Median(icp), prep_s * 1e3,
+                  j["register"]["e_t_mm"].get<double>(), j["register"]["e_r_deg"].get<double>()));
+}
+
+}  // namespace twin::validation

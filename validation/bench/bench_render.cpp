@@ -1,0 +1,65 @@
+#include <algorithm>
+#include <chrono>
+#include <nlohmann/json.hpp>
+#include <vector>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+#include "sim/renderer.hpp"
+#include "sim/scene.hpp"
+#include "validation/bench/bench.hpp"
+#include "validation/report/stats.hpp"
+
+namespace twin::validation {
+
+using report::Median;
+using report::Seconds;
+
+void BenchOptions::Check() const {
+  if (repeats < 1)
+    throw InputError(fmt::format("BenchOptions.repeats must be >= 1, got {}", repeats));
+  if (json.empty()) throw InputError("BenchOptions.json is empty");
+  if (threads && *threads < 0)
+    throw InputError(fmt::format("BenchOptions.threads must be >= 0, got {}", *threads));
+}
+
+void RunBenchRender(sim::Scene scene, const BenchOptions& args, const Log& log) {
+  args.Check();
+  scene.render.samples_per_pixel = 1;  // the benchmark's definition
+  if (args.threads) scene.render.threads = *args.threads;
+  auto renderer = sim::MakeEmbreeRenderer(scene);
+  const sim::Intrinsics& in = renderer->rig().intrinsics(sim::Side::kLeft);
+  const double rays = 2.0 * in.width_px * in.height_px;
+  // Warm-up: BVH build, page faults, caches.
+  sim::Frame frame;
+  renderer->Render(0, &frame);
+  renderer->TraceRawPrimaryRays(0);
+  std::vector<double> full, raw;
+  size_t hits = 0;
+  // Interleaved so that machine noise hits both alike.
+  for (int i = 0; i < args.repeats; ++i) {
+    full.push_back(Seconds([&] { renderer->Render(0, &frame); }));
+    raw.push_back(Seconds([&] { hits = renderer->TraceRawPrimaryRays(0); }));
+  }
+  const double full_s = Median(full), raw_s = Median(raw);
+  nlohmann::json j;
+  j["render"] = {{"pairs_per_s", 1.0 / full_s},
+                 {"raw_rays_per_s", rays / raw_s},
+                 {"ratio_to_raw", full_s / raw_s},
+                 {"median_ms", full_s * 1e3},
+                 {"raw_median_ms", raw_s * 1e3},
+                 {"width", in.width_px},
+                 {"height", in.height_px},
+                 {"repeats", args.repeats},
+                 {"threads", scene.render.threads},
+                 {"hit_fraction", hits / rays},
+                 {"scene", scene.source}};
+  io::WriteJsonAtomic(args.json, j);
+  log(fmt::format(
+      "render: {:.1f} pairs/s ({:.1f} ms median of {}), raw rays {:.2f} M/s ({:.1f} ms), ratio "
+      "{:.2f}",
+      1.0 / full_s, full_s * 1e3, args.repeats, rays / raw_s / 1e6, raw_s * 1e3, full_s / raw_s));
+}
+
+}  // namespace twin::validation

@@ -1,0 +1,39 @@
+// The command-line program's parts: each command group adds its subcommands to the app and a
+// runner per subcommand; main parses and runs the one that was chosen. Flags live on the
+// subcommand that reads them, so a flag the chosen command does not read is an error (pbrt's
+// unused-parameter rule), not silently ignored.
+#pragma once
+
+#include <CLI/CLI.hpp>
+#include <functional>
+#include <vector>
+
+#include "pipeline/stereo/disparity.hpp"
+#include "validation/cli/scene_args.hpp"
+#include "validation/log.hpp"
+
+namespace twin::validation::cli {
+
+struct Command {
+  CLI::App* app;
+  std::function<void()> run;
+};
+using Commands = std::vector<Command>;
+
+// Where progress (stderr) and results (stdout) go.
+struct Sinks {
+  Log log, print;
+};
+
+void AddRenderCommands(CLI::App& app, const Sinks& sinks, Commands* out);      // render
+void AddPipelineCommands(CLI::App& app, const Sinks& sinks, Commands* out);    // disparity, ...
+void AddRegisterCommand(CLI::App& app, const Sinks& sinks, Commands* out);     // register
+void AddSkullCommand(CLI::App& app, const Sinks& sinks, Commands* out);        // skull
+void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out);  // experiment ...
+void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out);       // bench ...
+
+// Shared flags.
+void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional);
+void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o);
+
+}  // namespace twin::validation::cli

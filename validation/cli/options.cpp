@@ -1,0 +1,27 @@
+#include "validation/cli/cli.hpp"
+
+namespace twin::validation::cli {
+
+void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional) {
+  auto opt = positional ? cmd->add_option("scene", a->scene, "Scene YAML (default: built in)")
+                        : cmd->add_option("--scene", a->scene, "Scene YAML (default: built in)");
+  opt->check(CLI::ExistingFile);
+  cmd->add_option("--set", a->overrides, "Override a scene key: key.path=value (repeatable)");
+}
+
+void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o) {
+  cmd->add_option("--min-disparity", o->min_disparity,
+                  "Smallest disparity searched (px, may be negative)");
+  cmd->add_option("--num-disparities", o->num_disparities, "Disparity range (px, multiple of 16)");
+  cmd->add_option("--block-size", o->block_size, "SGBM block size (odd)");
+  cmd->add_option("--p1", o->p1, "SGBM P1 (0: 8 block^2)");
+  cmd->add_option("--p2", o->p2, "SGBM P2 (0: 32 block^2)");
+  cmd->add_option("--uniqueness", o->uniqueness_ratio, "SGBM uniqueness ratio (%)");
+  cmd->add_option("--speckle-window", o->speckle_window, "Speckle filter window (px, 0: off)");
+  cmd->add_option("--speckle-range", o->speckle_range, "Speckle filter range");
+  cmd->add_option("--disp12-max-diff", o->disp12_max_diff, "Left-right check (px, <0: off)");
+  cmd->add_option("--sgbm-mode", o->mode, "sgbm, 3way, hh or hh4");
+  cmd->add_flag("!--no-refine", o->refine, "Skip the sub-pixel refinement after SGBM");
+}
+
+}  // namespace twin::validation::cli

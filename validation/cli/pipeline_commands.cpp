@@ -1,0 +1,246 @@
+#include "validation/cli/pipeline_commands.hpp"
+
+#include <nlohmann/json.hpp>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "fmt/format.h"
+#include "fmt/ranges.h"
+#include "pipeline/calibration/calibration_io.hpp"
+#include "pipeline/calibration/linear_calibration.hpp"
+#include "pipeline/calibration/pinhole_calibration.hpp"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/io/images.hpp"
+#include "pipeline/io/ply.hpp"
+#include "pipeline/registration/masked_cloud.hpp"
+#include "pipeline/stereo/linear_model.hpp"
+#include "validation/cli/cli.hpp"
+
+namespace twin::validation {
+namespace fs = std::filesystem;
+using pipeline::SgbmOptions;
+
+cv::Mat ReadImageOrThrow(const fs::path& p) {
+  cv::Mat img = io::ReadImage(p);
+  if (img.depth() != CV_8U) throw InputError(fmt::format("image '{}' is not 8-bit", p.string()));
+  return img;
+}
+
+namespace {
+
+std::pair<cv::Mat, cv::Mat> ReadPair(const fs::path& l, const fs::path& r) {
+  cv::Mat left = ReadImageOrThrow(l), right = ReadImageOrThrow(r);
+  if (left.size() != right.size()) {
+    throw InputError(fmt::format("'{}' is {}x{} but '{}' is {}x{}", l.string(), left.cols,
+                                 left.rows, r.string(), right.cols, right.rows));
+  }
+  return {left, right};
+}
+
+void EnsureDir(const fs::path& d) {
+  std::error_code ec;
+  fs::create_directories(d, ec);
+  if (ec)
+    throw InputError(fmt::format("cannot create output folder '{}': {}", d.string(), ec.message()));
+}
+
+}  // namespace
+
+void RunDisparity(const DisparityArgs& a, const Log& log) {
+  a.sgbm.Check();
+  const auto [left, right] = ReadPair(a.left, a.right);
+  const cv::Mat d = pipeline::ComputeDisparity(left, right, a.sgbm);
+  io::WriteFloatTiff(a.out, d);
+  log(fmt::format("disparity: {} ({}x{}, {:.1f}% valid)", a.out.string(), d.cols, d.rows,
+                  100.0 * cv::countNonZero(d == d) / d.total()));
+}
+
+void RunReconstruct(const ReconstructArgs& a, const Log& log) {
+  a.sgbm.Check();
+  const std::string kind = pipeline::CalibrationKind(a.calib);
+  const auto [left, right] = ReadPair(a.left, a.right);
+  io::ColoredCloud cloud, cloud_b;
+  cv::Mat disparity;
+  if (kind == "linear") {
+    const pipeline::LinearModel m = pipeline::ReadLinearModel(a.calib);
+    if (m.width_px != left.cols || m.height_px != left.rows) {
+      throw InputError(fmt::format("calibration '{}' is for {}x{} images, '{}' is {}x{}",
+                                   a.calib.string(), m.width_px, m.height_px, a.left.string(),
+                                   left.cols, left.rows));
+    }
+    disparity = pipeline::ComputeDisparity(
+        pipeline::ToGray8(left, a.left.string()),
+        pipeline::MakeRowAlignment(m).Apply(pipeline::ToGray8(right, a.right.string())), a.sgbm);
+    cloud = pipeline::ReconstructCloud(m, disparity, left, a.compensate);
+    if (!a.labels.empty()) {
+      cv::Mat labels = io::ReadImage(a.labels);
+      if (labels.type() != CV_8UC1) {
+        throw InputError(fmt::format("label image '{}' is not 8-bit single-channel class ids",
+                                     a.labels.string()));
+      }
+      if (labels.size() != left.size()) {
+        throw InputError(fmt::format("label image '{}' is {}x{} but '{}' is {}x{}",
+                                     a.labels.string(), labels.cols, labels.rows, a.left.string(),
+                                     left.cols, left.rows));
+      }
+      cloud_b = pipeline::MaskedCloud(m, disparity, labels, {a.compensate, true});
+    }
+  } else {
+    if (!a.labels.empty()) {
+      throw InputError("--labels needs a linear-model calibration (Cloud B is in its frame)");
+    }
+    const pipeline::PinholeStereo s = pipeline::ReadPinholeStereo(a.calib);
+    if (s.image_size != left.size()) {
+      throw InputError(fmt::format("calibration '{}' is for {}x{} images, '{}' is {}x{}",
+                                   a.calib.string(), s.image_size.width, s.image_size.height,
+                                   a.left.string(), left.cols, left.rows));
+    }
+    const pipeline::PinholeDepth depth =
+        pipeline::ReconstructPinhole(s, pipeline::MakeRectifyMaps(s), left, right, a.sgbm);
+    disparity = depth.disparity;
+    cloud = pipeline::PinholeCloud(depth);
+  }
+  EnsureDir(a.out_dir);
+  io::WriteFloatTiff(a.out_dir / "disparity.tiff", disparity);
+  io::WritePly(a.out_dir / "cloud.ply", cloud);
+  if (!a.labels.empty()) {
+    io::WritePly(a.out_dir / "cloud_b.ply", cloud_b);
+    log(fmt::format("Cloud B (desheared lm frame): {} feature points -> {}",
+                    cloud_b.points_mm.size(), (a.out_dir / "cloud_b.ply").string()));
+  }
+  log(fmt::format("reconstruct ({} model): {} points -> {}", kind, cloud.points_mm.size(),
+                  (a.out_dir / "cloud.ply").string()));
+}
+
+void RunCalibrateLinear(const CalibrateLinearArgs& a, const Log& log) {
+  if (a.out.empty()) throw InputError("--out is required");
+  if (a.board_left.empty()) throw InputError("--board-left needs at least one checkerboard image");
+  if (a.step_left.size() != a.step_right.size() || a.step_left.size() != a.heights_mm.size()) {
+    throw InputError(fmt::format(
+        "--step-left, --step-right and --heights-mm must have equal lengths (got {}, {}, {})",
+        a.step_left.size(), a.step_right.size(), a.heights_mm.size()));
+  }
+  if (a.flat_left.empty() != a.flat_right.empty())
+    throw InputError("--flat-left and --flat-right go together");
+  pipeline::LinearCalibrationOptions o;
+  o.compensation_degree = a.compensation_degree;
+  o.parallax_degree = a.parallax_degree;
+  o.d_e_mm = a.d_e_mm;
+  o.sgbm = a.sgbm;
+  o.Check();  // before any image is read
+  pipeline::LinearCalibrationInputs in;
+  in.board = pipeline::ParseBoard(a.board, a.square_mm);
+  auto named = [](const fs::path& p) {
+    return pipeline::NamedImage{ReadImageOrThrow(p), p.string()};
+  };
+  for (const fs::path& p : a.board_left) in.boards.push_back(named(p));
+  for (size_t i = 0; i < a.step_left.size(); ++i) {
+    in.step_left.push_back(named(a.step_left[i]));
+    in.step_right.push_back(named(a.step_right[i]));
+  }
+  in.heights_mm = a.heights_mm;
+  if (!a.flat_left.empty()) {
+    in.flat_left = named(a.flat_left);
+    in.flat_right = named(a.flat_right);
+  }
+  const pipeline::LinearCalibration c = pipeline::CalibrateLinear(in, o);
+  if (!c.pixel_size.failed.empty())
+    log(fmt::format("no checkerboard found in: {} (going on with the rest)",
+                    fmt::join(c.pixel_size.failed, ", ")));
+  const pipeline::LinearModel& m = c.model;
+  pipeline::WriteLinearModel(a.out, m);
+  if (!a.json.empty()) io::WriteJsonAtomic(a.json, pipeline::CalibrationReport(c));
+  log(fmt::format(
+      "linear model: P_rho = ({:.6f}, {:.6f}) mm/px, h_rho = {:.4f} px/mm (R^2 {:.6f}, RMSE "
+      "{:.4f} mm, MAE {:.4f} mm) -> {}",
+      m.p_rho_x_mm_per_px, m.p_rho_y_mm_per_px, m.h_rho_px_per_mm, c.response.fit.r2,
+      c.response.rmse_mm, c.response.mae_mm, a.out.string()));
+}
+
+void RunCalibratePinhole(const CalibratePinholeArgs& a, const Log& log) {
+  if (a.out.empty()) throw InputError("--out is required");
+  const pipeline::BoardSpec board = pipeline::ParseBoard(a.board, a.square_mm);
+  if (a.left.size() != a.right.size()) {
+    throw InputError(
+        fmt::format("{} left images but {} right images", a.left.size(), a.right.size()));
+  }
+  std::vector<cv::Mat> left, right;
+  std::vector<std::string> names;
+  for (size_t i = 0; i < a.left.size(); ++i) {
+    const auto [l, r] = ReadPair(a.left[i], a.right[i]);
+    left.push_back(l);
+    right.push_back(r);
+    names.push_back(a.left[i].string() + " | " + a.right[i].string());
+  }
+  const pipeline::PinholeStereo s = pipeline::CalibratePinhole(left, right, names, board);
+  if (!s.failed.empty())
+    log(fmt::format("no checkerboard in both images of: {} (going on with the rest)",
+                    fmt::join(s.failed, ", ")));
+  pipeline::WritePinholeStereo(a.out, s);
+  log(fmt::format(
+      "pinhole model from {} pairs: stereo RMS {:.4f} px (left {:.4f}, right {:.4f}) -> {}",
+      s.used.size(), s.rms, s.rms_left, s.rms_right, a.out.string()));
+}
+
+}  // namespace twin::validation
+
+namespace twin::validation::cli {
+
+void AddPipelineCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
+  auto d = std::make_shared<DisparityArgs>();
+  CLI::App* disparity =
+      app.add_subcommand("disparity", "Disparity of any rectified or raw stereo pair");
+  disparity->add_option("--left", d->left, "Left image")->required();
+  disparity->add_option("--right", d->right, "Right image")->required();
+  disparity->add_option("--out", d->out, "Output float32 TIFF")->required();
+  AddSgbmOptions(disparity, &d->sgbm);
+  out->push_back({disparity, [d, sinks] { RunDisparity(*d, sinks.log); }});
+
+  auto r = std::make_shared<ReconstructArgs>();
+  CLI::App* reconstruct = app.add_subcommand("reconstruct", "Coloured point cloud from a pair");
+  reconstruct->add_option("--left", r->left, "Left image")->required();
+  reconstruct->add_option("--right", r->right, "Right image")->required();
+  reconstruct->add_option("--calib", r->calib, "Calibration file (linear or pinhole)")->required();
+  reconstruct->add_option("--out", r->out_dir, "Output folder")->required();
+  reconstruct->add_option("--labels", r->labels,
+                          "Class-label image of the left view: also write cloud_b.ply");
+  reconstruct->add_flag("!--no-compensation", r->compensate, "Skip the distortion compensation");
+  AddSgbmOptions(reconstruct, &r->sgbm);
+  out->push_back({reconstruct, [r, sinks] { RunReconstruct(*r, sinks.log); }});
+
+  CLI::App* calibrate = app.add_subcommand("calibrate", "Calibrate the linear or pinhole model");
+  calibrate->require_subcommand(1);
+  auto l = std::make_shared<CalibrateLinearArgs>();
+  CLI::App* lin =
+      calibrate->add_subcommand("linear", "P_rho from boards, h_rho from steps, compensation");
+  lin->add_option("--board-left", l->board_left, "Checkerboard images of the left camera")
+      ->required();
+  lin->add_option("--board", l->board, "COLSxROWS inner corners")->required();
+  lin->add_option("--square-mm", l->square_mm, "Checkerboard square size (mm)")->required();
+  lin->add_option("--step-left", l->step_left, "Step-height images, left")->required();
+  lin->add_option("--step-right", l->step_right, "Step-height images, right")->required();
+  lin->add_option("--heights-mm", l->heights_mm, "Stage height of each step (mm, to the camera)")
+      ->required();
+  lin->add_option("--flat-left", l->flat_left, "Flat board, left (compensation map)");
+  lin->add_option("--flat-right", l->flat_right, "Flat board, right (compensation map)");
+  lin->add_option("--compensation-degree", l->compensation_degree, "Degree of the map [2, 14]");
+  lin->add_option("--parallax-degree", l->parallax_degree,
+                  "Degree of the vertical parallax map [1, 14]");
+  lin->add_option("--d-e-mm", l->d_e_mm, "Effective working distance d_e (mm)");
+  lin->add_option("--out", l->out, "Calibration file (OpenCV YAML)")->required();
+  lin->add_option("--json", l->json, "Also write a report here");
+  AddSgbmOptions(lin, &l->sgbm);
+  out->push_back({lin, [l, sinks] { RunCalibrateLinear(*l, sinks.log); }});
+
+  auto p = std::make_shared<CalibratePinholeArgs>();
+  CLI::App* pin = calibrate->add_subcommand("pinhole", "OpenCV stereo calibration, rectification");
+  pin->add_option("--left", p->left, "Left checkerboard images")->required();
+  pin->add_option("--right", p->right, "Right checkerboard images, same order")->required();
+  pin->add_option("--board", p->board, "COLSxROWS inner corners")->required();
+  pin->add_option("--square-mm", p->square_mm, "Checkerboard square size (mm)")->required();
+  pin->add_option("--out", p->out, "Calibration file (OpenCV YAML)")->required();
+  out->push_back({pin, [p, sinks] { RunCalibratePinhole(*p, sinks.log); }});
+}
+
+}  // namespace twin::validation::cli

@@ -1,0 +1,58 @@
+// Commands that run the pipeline on image files, as on a real microscope (no twin involved).
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "pipeline/stereo/disparity.hpp"
+#include "validation/log.hpp"
+
+namespace twin::validation {
+
+struct DisparityArgs {
+  std::filesystem::path left, right, out;
+  pipeline::SgbmOptions sgbm;
+};
+void RunDisparity(const DisparityArgs& a, const Log& log);
+
+struct ReconstructArgs {
+  std::filesystem::path left, right, calib, out_dir;
+  pipeline::SgbmOptions sgbm;
+  bool compensate = true;
+  // Optional class-label image of the left view: also writes cloud_b.ply, the feature pixels in
+  // their label colours, in the desheared lm frame (x from the mean of the two columns).
+  std::filesystem::path labels;
+};
+// Linear model: SGBM on the raw pair, then the linear model with compensation. Pinhole model:
+// rectify, SGBM, reprojectImageTo3D (frame: rectified left camera). Writes cloud.ply and
+// disparity.tiff (float32 px, NaN invalid) into out_dir.
+void RunReconstruct(const ReconstructArgs& a, const Log& log);
+
+struct CalibrateLinearArgs {
+  std::vector<std::filesystem::path> board_left;  // checkerboard images of the left camera
+  std::string board;                              // COLSxROWS inner corners
+  double square_mm = 0;
+  std::vector<std::filesystem::path> step_left, step_right;
+  std::vector<double> heights_mm;  // stage height of each step pair, towards the camera
+  std::filesystem::path flat_left, flat_right;  // a flat board for the compensation map
+  int compensation_degree = 4;
+  int parallax_degree = 3;  // vertical parallax map, fitted on the flat board
+  double d_e_mm = 0;
+  pipeline::SgbmOptions sgbm;
+  std::filesystem::path out, json;  // json: optional report
+};
+void RunCalibrateLinear(const CalibrateLinearArgs& a, const Log& log);
+
+struct CalibratePinholeArgs {
+  std::vector<std::filesystem::path> left, right;
+  std::string board;
+  double square_mm = 0;
+  std::filesystem::path out;
+};
+void RunCalibratePinhole(const CalibratePinholeArgs& a, const Log& log);
+
+// Reads an image file; throws InputError naming it when missing or unreadable.
+cv::Mat ReadImageOrThrow(const std::filesystem::path& p);
+
+}  // namespace twin::validation

@@ -1,0 +1,86 @@
+#include "validation/cli/render_command.hpp"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <nlohmann/json.hpp>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+#include "sim/frame_io.hpp"
+#include "sim/renderer.hpp"
+#include "sim/scene.hpp"
+#include "validation/cli/cli.hpp"
+
+namespace twin::validation {
+namespace fs = std::filesystem;
+
+int RunRender(const RenderArgs& args, const Log& log) {
+  sim::Scene scene = LoadSceneArgs(args.scene);
+  for (const std::string& w : scene.warnings) log("warning: " + w);
+  if (args.threads) {
+    if (*args.threads < 0) throw InputError("--threads must be >= 0");
+    scene.render.threads = *args.threads;
+  }
+  const int frames = args.frames.value_or(scene.frames);
+  if (frames < 1) throw InputError(fmt::format("--frames must be >= 1, got {}", frames));
+  for (const sim::SceneObject& o : scene.objects) {
+    if (o.stage_heights_mm.size() > 1 && static_cast<int>(o.stage_heights_mm.size()) != frames) {
+      throw InputError(
+          fmt::format("{}: object '{}' has {} stage heights but {} frames were asked for",
+                      scene.source, o.name, o.stage_heights_mm.size(), frames));
+    }
+  }
+  auto renderer = sim::MakeEmbreeRenderer(scene);
+  if (args.out_dir.empty()) throw InputError("--out is required");
+  std::error_code ec;
+  fs::create_directories(args.out_dir, ec);
+  if (ec)
+    throw InputError(
+        fmt::format("cannot create output folder '{}': {}", args.out_dir.string(), ec.message()));
+
+  nlohmann::json run = {{"scene", scene.source},
+                        {"overrides", args.scene.overrides},
+                        {"frames", frames},
+                        {"seed", scene.seed}};
+  io::WriteJsonAtomic(args.out_dir / "run.json", run);
+  int rendered = 0;
+  for (int i = 0; i < frames; ++i) {
+    const fs::path final_dir = args.out_dir / fmt::format("frame_{:04d}", i);
+    if (args.resume && fs::is_directory(final_dir)) {
+      log(fmt::format("frame {}/{}: kept from an earlier run", i + 1, frames));
+      continue;
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    const sim::Frame frame = renderer->Render(i);
+    const fs::path tmp_dir =
+        args.out_dir / fmt::format(".frame_{:04d}.partial.{}", i, static_cast<long>(::getpid()));
+    fs::remove_all(tmp_dir);
+    fs::create_directory(tmp_dir);
+    sim::WriteFrame(tmp_dir, scene, renderer->rig(), frame);
+    fs::remove_all(final_dir);
+    fs::rename(tmp_dir, final_dir);
+    ++rendered;
+    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    log(fmt::format("frame {}/{} -> {} ({:.2f} s)", i + 1, frames, final_dir.string(), s));
+  }
+  return rendered;
+}
+
+}  // namespace twin::validation
+
+namespace twin::validation::cli {
+
+void AddRenderCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
+  auto a = std::make_shared<RenderArgs>();
+  CLI::App* cmd = app.add_subcommand("render", "Render stereo frames with exact ground truth");
+  AddSceneOptions(cmd, &a->scene, true);
+  cmd->add_option("--out", a->out_dir, "Output folder")->required();
+  cmd->add_option("--frames", a->frames, "Number of frames (default: the scene's)");
+  cmd->add_option("--threads", a->threads, "Worker threads, 0 = all cores");
+  cmd->add_flag("--resume", a->resume, "Keep frames an interrupted run already finished");
+  out->push_back({cmd, [a, sinks] { RunRender(*a, sinks.log); }});
+}
+
+}  // namespace twin::validation::cli

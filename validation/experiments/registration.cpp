@@ -1,0 +1,400 @@
+// The registration scheme on the twin. Registration estimates lm'_from_skull; the ground truth in
+// lm' is the exact cam_left_from_skull pushed through the exact projections and the calibrated
+// linear model, then fitted by the best rigid transform (ground_truth.hpp).
+#include "validation/experiments/registration.hpp"
+
+#include <Eigen/Dense>
+#include <cmath>
+#include <memory>
+#include <opencv2/imgproc.hpp>
+
+#include "fmt/format.h"
+#include "pipeline/geometry/geometry.hpp"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/registration/masked_cloud.hpp"
+#include "sim/skull.hpp"
+#include "validation/experiments/twin_calibration.hpp"
+#include "validation/ground_truth/ground_truth.hpp"
+#include "validation/report/csv.hpp"
+#include "validation/report/plot.hpp"
+#include "validation/report/stats.hpp"
+
+namespace twin::validation {
+namespace {
+namespace fs = std::filesystem;
+using report::Percentile;
+using report::Summarise;
+using report::Summary;
+
+nlohmann::json ToJson(const Summary& s) {
+  return {{"mean", s.mean}, {"std", s.std}, {"median", s.median}, {"max", s.max}};
+}
+
+// One model registered over the sequence: the specimen's own (same_skull) or the template's.
+struct Case {
+  std::string name;
+  io::ColoredCloud model;
+  std::map<std::string, std::unique_ptr<pipeline::PreparedModel>> prepared;
+  std::map<std::string, RegistrationTrack> tracks;
+  std::vector<Eigen::Vector3d> rim_model;  // the plan on the model, skull frame
+  Eigen::Vector3d lambda_model;
+  std::unique_ptr<sim::SkullModel> surface;  // the model's analytic surface (for the plan)
+};
+
+const char* const kMethods[] = {"R", "R+Cs", "R+Co", "R+Cs+Co"};
+// R+Cs+Co on the sheared lm frame, and with class-blind ICP correspondences.
+const char* const kVariants[] = {"R+Cs+Co sheared", "R+Cs+Co any-class"};
+
+nlohmann::json TrackJson(const RegistrationTrack& t, int frames) {
+  nlohmann::json j = {{"e_t_mm", ToJson(Summarise(t.e_t_mm))},
+                      {"e_r_deg", ToJson(Summarise(t.e_r_deg))},
+                      {"ms", ToJson(Summarise(t.ms))},
+                      {"bregma_mm", ToJson(Summarise(t.bregma_mm))},
+                      {"lambda_mm", ToJson(Summarise(t.lambda_mm))},
+                      {"rim_mm", ToJson(Summarise(t.rim_mm))},
+                      {"camera",
+                       {{"e_t_mm", ToJson(Summarise(t.cam_e_t_mm))},
+                        {"e_r_deg", ToJson(Summarise(t.cam_e_r_deg))},
+                        {"rim_mm", ToJson(Summarise(t.cam_rim_mm))}}},
+                      {"successes", t.successes()},
+                      {"frames", frames},
+                      {"failures", t.failures}};
+  // Outliers: beyond Q3 + 3 IQR of e_t or of e_r.
+  nlohmann::json out = nlohmann::json::array();
+  const double q1t = Percentile(t.e_t_mm, 0.25), q3t = Percentile(t.e_t_mm, 0.75);
+  const double q1r = Percentile(t.e_r_deg, 0.25), q3r = Percentile(t.e_r_deg, 0.75);
+  for (size_t i = 0; i < t.successes(); ++i) {
+    if (t.e_t_mm[i] > q3t + 3 * (q3t - q1t) || t.e_r_deg[i] > q3r + 3 * (q3r - q1r)) {
+      out.push_back({{"frame", t.frames[i]}, {"e_t_mm", t.e_t_mm[i]}, {"e_r_deg", t.e_r_deg[i]}});
+    }
+  }
+  j["outliers"] = out;
+  return j;
+}
+
+// Box plots of e_t and e_r per method, and e_t per frame (a method's line breaks where it failed).
+void WritePlots(const RegistrationExperimentResult& res, const fs::path& dir) {
+  for (const RegistrationCaseResult& k : res.cases) {
+    report::BoxPlot bt{fmt::format("Translational error, {} ({} frames)", k.name, res.frames),
+                       "method",
+                       "e_t (mm)",
+                       {}};
+    report::BoxPlot br{fmt::format("Rotational error, {} ({} frames)", k.name, res.frames),
+                       "method",
+                       "e_r (deg)",
+                       {}};
+    report::LinePlot pf{
+        fmt::format("Translational error per frame, {}", k.name), "frame", "e_t (mm)", {}};
+    for (const char* m : kMethods) {
+      const RegistrationTrack& t = k.tracks.at(m);
+      bt.groups.push_back({m, t.e_t_mm});
+      br.groups.push_back({m, t.e_r_deg});
+      // NaN at the failed frames, so that no line joins successes across them.
+      std::vector<double> x, y;
+      size_t next = 0;
+      for (int f = 0; f < res.frames; ++f) {
+        x.push_back(f);
+        const bool ok = next < t.frames.size() && t.frames[next] == f;
+        y.push_back(ok ? t.e_t_mm[next++] : std::numeric_limits<double>::quiet_NaN());
+      }
+      pf.series.push_back({m, x, y, report::Series::Style::kLinesPoints});
+    }
+    report::WriteBoxPlot(dir / fmt::format("registration_box_e_t_{}.png", k.name), bt);
+    report::WriteBoxPlot(dir / fmt::format("registration_box_e_r_{}.png", k.name), br);
+    report::WriteLinePlot(dir / fmt::format("registration_frames_{}.png", k.name), pf);
+  }
+}
+
+}  // namespace
+
+void RegistrationExperimentOptions::Check() const {
+  sgbm.Check();
+  if (frames < 0)
+    throw InputError(
+        fmt::format("RegistrationExperimentOptions.frames must be >= 0, got {}", frames));
+  if (template_seed < 0) {
+    throw InputError(fmt::format("RegistrationExperimentOptions.template_seed must be >= 0, got {}",
+                                 template_seed));
+  }
+  if (!(cloud_a_spacing_mm >= 0.01))
+    throw InputError("RegistrationExperimentOptions.cloud_a_spacing_mm must be >= 0.01");
+  if (out_dir.empty()) throw InputError("RegistrationExperimentOptions.out_dir is empty");
+  std::error_code ec;
+  fs::create_directories(out_dir, ec);
+  if (ec) {
+    throw InputError(
+        fmt::format("cannot create output folder '{}': {}", out_dir.string(), ec.message()));
+  }
+}
+
+const RegistrationTrack& RegistrationExperimentResult::Track(const std::string& case_name,
+                                                             const std::string& method) const {
+  for (const RegistrationCaseResult& c : cases) {
+    if (c.name == case_name) return c.tracks.at(method);
+  }
+  throw std::out_of_range("no case " + case_name);
+}
+
+int SkullIndex(const sim::Scene& scene) {
+  int index = -1;
+  for (size_t i = 0; i < scene.objects.size(); ++i) {
+    if (scene.objects[i].kind == sim::ObjectKind::kSkull) index = static_cast<int>(i);
+  }
+  if (index < 0) throw InputError(fmt::format("{}: no object of type skull", scene.source));
+  return index;
+}
+
+pipeline::RegistrationOptions MethodOptions(const std::string& name) {
+  pipeline::RegistrationOptions o;
+  const bool cs = name == "R+Cs" || name == "R+Cs+Co", co = name == "R+Co" || name == "R+Cs+Co";
+  if (!cs && !co && name != "R") {
+    throw InputError(fmt::format("unknown method '{}': R, R+Cs, R+Co or R+Cs+Co", name));
+  }
+  o.ransac.same_class = co;
+  o.icp.colored = co;
+  o.icp.same_class = co;
+  o.ransac.constraint.enabled = cs;
+  // The head holder: rostral up in the image and dorsal towards the cameras (lm_from_skull is a
+  // half turn about x), within +-30 deg in the image and 20 deg of tilt.
+  o.ransac.constraint.nominal = geom::RotationXyzDeg({180, 0, 0});
+  if (!co) {
+    // Geometry alone on a smooth vault: FPFH needs a wide support and many draws to find any
+    // consensus (measured: with 1.5 mm and 5000 draws it found none on the 3 frames tried).
+    o.ransac.feature_radius_mm = 2.5;
+    o.ransac.inlier_mm = 0.5;
+    o.ransac.iterations = 50000;
+  }
+  return o;
+}
+
+namespace {
+pipeline::RegistrationOptions VariantOptions(const std::string& name) {
+  pipeline::RegistrationOptions o = MethodOptions("R+Cs+Co");
+  if (name == "R+Cs+Co any-class") o.icp.same_class = false;
+  if (name != "R+Cs+Co any-class" && name != "R+Cs+Co sheared") return MethodOptions(name);
+  return o;
+}
+// The template case registers another individual's model: refined last around the planned site.
+pipeline::RegistrationOptions CaseOptions(const std::string& name, bool template_case,
+                                          const sim::SkullModel& model,
+                                          const CraniotomyPlan& plan) {
+  pipeline::RegistrationOptions o = VariantOptions(name);
+  if (template_case) {
+    // Fit the template where the plan is: the smallest circle holding bregma and the planned
+    // craniotomy, plus 0.5 mm (it leaves lambda out, where the individual differs most).
+    const Eigen::Vector2d c = plan.center_mm;
+    const double reach = c.norm() + plan.radius_mm;
+    const Eigen::Vector2d centre = c.normalized() * reach / 2;
+    o.roi_center_mm = {centre.x(), centre.y(), model.OuterHeight(centre.x(), centre.y())};
+    o.roi_radius_mm = reach / 2 + 0.5;
+  }
+  return o;
+}
+
+}  // namespace
+
+RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
+                                                       const RegistrationExperimentOptions& a,
+                                                       const Log& log) {
+  a.Check();
+  for (const std::string& w : scene.warnings) log("warning: " + w);
+  const int skull_index = SkullIndex(scene);
+  const int specimen = scene.objects[skull_index].specimen_seed;
+  const int frames = a.frames > 0 ? std::min(a.frames, scene.frames) : scene.frames;
+
+  const Calibrations cal = Calibrate(scene, a.sgbm, a.out_dir, true, log);
+  const pipeline::LinearModel& lm = cal.linear;
+  // The calibrated way back to the left camera, for the end-to-end errors (b): fitted over the
+  // image region where the first frame's features are, as a user would for the site.
+  pipeline::LmToCamera lm_to_cam, lm_to_cam_sheared;
+  const pipeline::RowAlignment align = pipeline::MakeRowAlignment(lm);
+  const sim::StereoRig rig(scene.rig);
+  const LmMapper to_lm{rig, lm, false}, to_lm_desheared{rig, lm, true};
+
+  // Cases: the specimen's own model, and the template registered to the individual.
+  const sim::SkullModel specimen_model(sim::SkullParams::FromSeed(specimen));
+  const CraniotomyPlan plan;  // the default plan of `mscs-twin skull`
+  const std::vector<Eigen::Vector3d> rim_truth = plan.Rim(specimen_model);
+  const Eigen::Vector3d lambda_truth = specimen_model.Lambda() - specimen_model.Bregma();
+  std::vector<Case> cases(2);
+  for (int c = 0; c < 2; ++c) {
+    const int seed = c == 0 ? specimen : a.template_seed;
+    Case& k = cases[c];
+    k.name = c == 0 ? "same_skull" : "template";
+    k.surface = std::make_unique<sim::SkullModel>(sim::SkullParams::FromSeed(seed));
+    const sim::SkullModel& sm = *k.surface;
+    k.model = CloudA(sm, a.cloud_a_spacing_mm);
+    k.rim_model = plan.Rim(sm);
+    k.lambda_model = sm.Lambda() - sm.Bregma();
+    for (const char* m : kMethods) {
+      k.prepared[m] =
+          std::make_unique<pipeline::PreparedModel>(k.model, CaseOptions(m, c == 1, sm, plan));
+    }
+    for (const char* v : kVariants) {
+      k.prepared[v] =
+          std::make_unique<pipeline::PreparedModel>(k.model, CaseOptions(v, c == 1, sm, plan));
+    }
+  }
+  log(fmt::format("registration: {} frames, specimen seed {}, template seed {}", frames, specimen,
+                  a.template_seed));
+  std::vector<std::vector<std::string>> rows;
+  double fit_rms_sum = 0, fit_rms_desheared_sum = 0;
+  auto renderer = sim::MakeEmbreeRenderer(scene);
+  for (int f = 0; f < frames; ++f) {
+    const sim::Frame frame = renderer->Render(f);
+    if (f == 0) {
+      const cv::Rect site = cv::boundingRect(frame.left().labels > 0);
+      lm_to_cam = pipeline::FitLmToCamera(cal.pinhole, lm, true, 3.0, site);
+      lm_to_cam_sheared = pipeline::FitLmToCamera(cal.pinhole, lm, false, 3.0, site);
+      log(fmt::format("lm-to-camera affine fit over {}x{} px: {:.4f} mm RMS ({:.4f} sheared)",
+                      site.width, site.height, lm_to_cam.fit_rms_mm, lm_to_cam_sheared.fit_rms_mm));
+    }
+    const Eigen::Isometry3d cam_left_from_skull = frame.cam_left_from_object[skull_index];
+    const cv::Mat d = pipeline::ComputeDisparity(
+        pipeline::ToGray8(frame.left().rgb, "left"),
+        align.Apply(pipeline::ToGray8(frame.right().rgb, "right")), a.sgbm);
+    double rms = 0, rms_d = 0;
+    const Eigen::Isometry3d truth = TruthInLm(to_lm, cam_left_from_skull, cases[0].model, &rms);
+    const Eigen::Isometry3d truth_d =
+        TruthInLm(to_lm_desheared, cam_left_from_skull, cases[0].model, &rms_d);
+    fit_rms_sum += rms;
+    fit_rms_desheared_sum += rms_d;
+    const io::ColoredCloud cloud_b =
+        pipeline::MaskedCloud(lm, d, frame.left().labels, {true, false});
+    const io::ColoredCloud cloud_b_d =
+        pipeline::MaskedCloud(lm, d, frame.left().labels, {true, true});
+    if (f == 0) io::WritePly(a.out_dir / "cloud_b_frame0.ply", cloud_b_d);
+    std::string line = fmt::format("frame {}/{}:", f + 1, frames);
+    for (Case& k : cases) {
+      for (const auto& [name, prepared] : k.prepared) {
+        const bool desheared = name != "R+Cs+Co sheared";
+        const pipeline::RegistrationResult r =
+            pipeline::Register(*prepared, desheared ? cloud_b_d : cloud_b,
+                               CaseOptions(name, k.name == "template", *k.surface, plan));
+        RegistrationTrack& t = k.tracks[name];
+        const LmMapper& map = desheared ? to_lm_desheared : to_lm;
+        const Eigen::Isometry3d& gt = desheared ? truth_d : truth;
+        if (!r.success) {
+          t.failures.push_back(fmt::format("frame {}: {}", f, r.reason));
+          rows.push_back({fmt::format("{}", f), k.name, name, "0", "", "", "", "", "",
+                          fmt::format("{:.2f}", r.total_ms), "", "", ""});
+          continue;
+        }
+        const Eigen::Isometry3d& est = r.target_from_source;
+        const double e_t = (est.translation() - gt.translation()).norm();
+        const double e_r = geom::RotationErrorDeg(est.linear(), gt.linear());
+        // Landmark errors against the exact lm position of the specimen's own points.
+        // Every point the scene puts in front of the cameras maps; NaN marks one that did not.
+        Eigen::Vector3d q;
+        auto map_or_nan = [&](const Eigen::Vector3d& p_in_left) {
+          if (!map.Map(p_in_left, &q)) q = Eigen::Vector3d::Constant(NAN);
+        };
+        map_or_nan(cam_left_from_skull * Eigen::Vector3d::Zero());
+        // The bregma error along the skull's axes (x right, y rostral, z dorsal).
+        const Eigen::Vector3d d_b = gt.linear().transpose() * (est * Eigen::Vector3d::Zero() - q);
+        const double e_b = d_b.norm();
+        map_or_nan(cam_left_from_skull * lambda_truth);
+        const double e_l = (est * k.lambda_model - q).norm();
+        double e_rim = 0;
+        for (size_t i = 0; i < rim_truth.size(); ++i) {
+          map_or_nan(cam_left_from_skull * rim_truth[i]);
+          e_rim += (est * k.rim_model[i] - q).norm() / rim_truth.size();
+        }
+        // (b) End to end: the pose through the calibrated lm-to-camera map, against the exact
+        // cam_left_from_skull.
+        const Eigen::Affine3d& a_cam = (desheared ? lm_to_cam : lm_to_cam_sheared).cam_left_from_lm;
+        const Eigen::Matrix3d r_cam = pipeline::NearestRotation(a_cam.linear() * est.linear());
+        const Eigen::Vector3d t_cam = a_cam * est.translation();
+        t.cam_e_t_mm.push_back((t_cam - cam_left_from_skull.translation()).norm());
+        t.cam_e_r_deg.push_back(geom::RotationErrorDeg(r_cam, cam_left_from_skull.linear()));
+        double cam_rim = 0;
+        for (size_t i = 0; i < rim_truth.size(); ++i) {
+          cam_rim += (a_cam * (est * k.rim_model[i]) - cam_left_from_skull * rim_truth[i]).norm() /
+                     rim_truth.size();
+        }
+        t.cam_rim_mm.push_back(cam_rim);
+        t.e_t_mm.push_back(e_t);
+        t.e_r_deg.push_back(e_r);
+        t.ms.push_back(r.total_ms);
+        t.bregma_mm.push_back(e_b);
+        t.lambda_mm.push_back(e_l);
+        t.rim_mm.push_back(e_rim);
+        t.frames.push_back(f);
+        rows.push_back({fmt::format("{}", f), k.name, name, "1", fmt::format("{:.5f}", e_t),
+                        fmt::format("{:.4f}", e_r), fmt::format("{:.5f}", e_b),
+                        fmt::format("{:.5f}", e_l), fmt::format("{:.5f}", e_rim),
+                        fmt::format("{:.2f}", r.total_ms), fmt::format("{:.5f}", d_b.x()),
+                        fmt::format("{:.5f}", d_b.y()), fmt::format("{:.5f}", d_b.z())});
+        if (name == std::string("R+Cs+Co")) {
+          line += fmt::format(" {} e_t {:.3f} mm e_r {:.2f} deg ({:.0f} ms);", k.name, e_t, e_r,
+                              r.total_ms);
+        }
+      }
+    }
+    log(line);
+  }
+  RegistrationExperimentResult res;
+  for (Case& k : cases) res.cases.push_back({k.name, k.tracks, k.model.points_mm.size()});
+  res.frames = frames;
+  res.specimen_seed = specimen;
+  res.template_seed = a.template_seed;
+  res.lm_to_camera = lm_to_cam;
+  res.lm_to_camera_sheared = lm_to_cam_sheared;
+  res.pinhole_rms_px = cal.pinhole.rms;
+  res.lm_rigid_fit_rms_mm = fit_rms_sum / frames;
+  res.lm_desheared_rigid_fit_rms_mm = fit_rms_desheared_sum / frames;
+  res.calibration = cal.report;
+  report::WriteCsv(a.out_dir / "registration.csv",
+                   {"frame", "case", "method", "success", "e_t_mm", "e_r_deg", "bregma_mm",
+                    "lambda_mm", "rim_mm", "ms", "bregma_dx_mm", "bregma_dy_mm", "bregma_dz_mm"},
+                   rows);
+  WritePlots(res, a.out_dir);
+  for (const RegistrationCaseResult& k : res.cases) {
+    log(fmt::format("{}:", k.name));
+    log(fmt::format("  {:<18} {:>17} {:>17} {:>9} {:>8} {:>14}", "method", "e_t mm (mean±std)",
+                    "e_r deg (mean±std)", "ms/frame", "success", "camera e_t mm"));
+    for (const char* m : {"R", "R+Cs", "R+Co", "R+Cs+Co", "R+Cs+Co sheared", "R+Cs+Co any-class"}) {
+      const RegistrationTrack& t = k.tracks.at(m);
+      const Summary st = Summarise(t.e_t_mm), sr = Summarise(t.e_r_deg), sm = Summarise(t.ms);
+      log(fmt::format(
+          "  {:<18} {:>8.3f} ± {:<6.3f} {:>8.2f} ± {:<6.2f} {:>9.1f} {:>4}/{} {:>14.3f}", m,
+          st.mean, st.std, sr.mean, sr.std, sm.median, t.successes(), frames,
+          Summarise(t.cam_e_t_mm).mean));
+    }
+  }
+  log(
+      fmt::format("report: {}/registration.csv, {}/registration_box_e_t_*.png, "
+                  "{}/registration_frames_*.png",
+                  a.out_dir.string(), a.out_dir.string(), a.out_dir.string()));
+  return res;
+}
+
+nlohmann::json ToJson(const RegistrationExperimentResult& r) {
+  nlohmann::json j;
+  for (const RegistrationCaseResult& k : r.cases) {
+    nlohmann::json& dst = k.name == "same_skull" ? j : j["template"];
+    for (const char* m : kMethods) dst["methods"][m] = TrackJson(k.tracks.at(m), r.frames);
+    dst["sheared"]["R+Cs+Co"] = TrackJson(k.tracks.at("R+Cs+Co sheared"), r.frames);
+    dst["any_class_icp"]["R+Cs+Co"] = TrackJson(k.tracks.at("R+Cs+Co any-class"), r.frames);
+    dst["model_points"] = k.model_points;
+  }
+  j["template"]["seed"] = r.template_seed;
+  j["specimen_seed"] = r.specimen_seed;
+  j["frames"] = r.frames;
+  j["lm_to_camera"] = {
+      {"fit_rms_mm", r.lm_to_camera.fit_rms_mm},
+      {"fit_rms_sheared_mm", r.lm_to_camera_sheared.fit_rms_mm},
+      {"cam_left_from_lm", geom::MatrixJson(r.lm_to_camera.cam_left_from_lm.matrix())},
+      {"pinhole_rms_px", r.pinhole_rms_px}};
+  j["lm_rigid_fit_rms_mm"] = r.lm_rigid_fit_rms_mm;
+  j["lm_desheared_rigid_fit_rms_mm"] = r.lm_desheared_rigid_fit_rms_mm;
+  j["calibration"] = r.calibration;
+  j["pose_frame"] =
+      "errors in the desheared linear-model frame (x from the mean of the left and right columns; "
+      "'sheared': the plain lm frame), mm, against the exact pose mapped into it; landmark errors "
+      "against the exact positions of the specimen's points in that frame";
+  return j;
+}
+
+}  // namespace twin::validation

@@ -1,0 +1,72 @@
+// The paper's registration experiment on the twin: every frame of a rendered sequence goes
+// through the pipeline (SGBM, linear model, Cloud B from the rendered labels) and the four
+// methods (and two variants) register the skull's model to it, scored against exact ground truth.
+// Frames: `skull` (the model's), lm and lm' (the linear model's, sheared and desheared), cam_left.
+#pragma once
+
+#include <filesystem>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "pipeline/calibration/lm_to_camera.hpp"
+#include "pipeline/registration/register.hpp"
+#include "pipeline/stereo/disparity.hpp"
+#include "sim/scene.hpp"
+#include "validation/log.hpp"
+
+namespace twin::validation {
+
+// The options of the paper's four method combinations: R (RANSAC + point-to-plane ICP), R+Cs
+// (with the orientation constraint), R+Co (with label colours: same-class correspondences and
+// colored ICP), R+Cs+Co (both); with the skull's scales (mm). Throws InputError for another name.
+pipeline::RegistrationOptions MethodOptions(const std::string& name);
+
+struct RegistrationExperimentOptions {
+  std::filesystem::path out_dir;  // CSV, plots, calibration files, frame 0's Cloud B (created)
+  pipeline::SgbmOptions sgbm;
+  int frames = 0;         // 0: the scene's; else at most this many
+  int template_seed = 0;  // the model of the template case
+  double cloud_a_spacing_mm = 0.05;
+
+  // Throws InputError naming the field.
+  void Check() const;
+};
+
+// Per-frame scores of one method in one case; vectors over the frames that registered.
+struct RegistrationTrack {
+  std::vector<double> e_t_mm, e_r_deg, ms, bregma_mm, lambda_mm, rim_mm;  // in lm'
+  std::vector<double> cam_e_t_mm, cam_e_r_deg, cam_rim_mm;  // end to end, left camera frame
+  std::vector<int> frames;                                  // of the successful registrations
+  std::vector<std::string> failures;                        // "frame N: reason"
+  size_t successes() const { return e_t_mm.size(); }
+};
+
+struct RegistrationCaseResult {
+  std::string name;                                 // same_skull, template
+  std::map<std::string, RegistrationTrack> tracks;  // by method or variant name
+  size_t model_points = 0;
+};
+
+struct RegistrationExperimentResult {
+  std::vector<RegistrationCaseResult> cases;  // same_skull, then template
+  int frames = 0, specimen_seed = 0, template_seed = 0;
+  pipeline::LmToCamera lm_to_camera, lm_to_camera_sheared;
+  double pinhole_rms_px = 0;
+  double lm_rigid_fit_rms_mm = 0, lm_desheared_rigid_fit_rms_mm = 0;  // means over the frames
+  nlohmann::json calibration;
+  // Throws std::out_of_range for an unknown case or method.
+  const RegistrationTrack& Track(const std::string& case_name, const std::string& method) const;
+};
+
+// The scene's last object of type skull is the specimen (a procedural skull).
+RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
+                                                       const RegistrationExperimentOptions& o,
+                                                       const Log& log);
+nlohmann::json ToJson(const RegistrationExperimentResult& r);
+
+// The index of the scene's last object of type skull; throws InputError naming the scene if none.
+int SkullIndex(const sim::Scene& scene);
+
+}  // namespace twin::validation

@@ -1,0 +1,46 @@
+// Calibration of the pipeline's models on the twin, from rendered targets only (as a user would
+// calibrate the real microscope): the targets are rendered with the scene's rig, and the images
+// go through pipeline::CalibrateLinear and pipeline::CalibratePinhole, as `calibrate` runs them.
+#pragma once
+
+#include <Eigen/Core>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <string>
+
+#include "pipeline/calibration/linear_calibration.hpp"
+#include "pipeline/calibration/pinhole_calibration.hpp"
+#include "pipeline/stereo/disparity.hpp"
+#include "pipeline/stereo/linear_model.hpp"
+#include "sim/renderer.hpp"
+#include "sim/scene.hpp"
+#include "validation/log.hpp"
+
+namespace twin::validation {
+
+struct Pair {
+  cv::Mat left, right;
+};
+// Renders `frame` of `scene`; the whole frame with ground truth into *gt when given.
+Pair RenderPair(const sim::Scene& scene, int frame, sim::Frame* gt = nullptr);
+
+// A scene with `base`'s rig, render options, lights and seed and the given objects (YAML list).
+sim::Scene WithObjects(const sim::Scene& base, const std::string& objects_yaml);
+
+// A 120 x 80 mm speckled plate facing the rig at rig z = z_mm (a YAML list entry).
+std::string PlateYaml(double z_mm);
+
+// Frame indices key the noise: calibration captures never share noise with measurements.
+inline constexpr int kCalibrationFrameBase = 100000;
+
+struct Calibrations {
+  pipeline::LinearModel linear;
+  pipeline::PinholeStereo pinhole;
+  nlohmann::json report;  // {"linear": CalibrationReport, "pinhole": {...}}
+};
+// Writes calib_linear.yaml (and calib_pinhole.yaml) into out_dir.
+Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm,
+                       const std::filesystem::path& out_dir, bool with_pinhole, const Log& log);
+
+}  // namespace twin::validation

@@ -1,0 +1,55 @@
+// Exact geometry of rendered frames: the ground truth that estimates are scored against
+// (DESIGN.md rule 2: ground truth meets estimates only in validation). Frames: rig, cam_left,
+// skull (bregma origin), lm and lm' (the linear model's, desheared); mm.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <opencv2/core.hpp>
+#include <vector>
+
+#include "pipeline/io/ply.hpp"
+#include "pipeline/stereo/linear_model.hpp"
+#include "sim/renderer.hpp"
+#include "sim/rig.hpp"
+#include "sim/skull.hpp"
+
+namespace twin::validation {
+
+// Rig z (mm) of every left pixel's surface point, from the exact left depth map; NaN where
+// nothing was hit. CV_64F.
+cv::Mat RigDepthOfLeftPixels(const sim::StereoRig& rig, const cv::Mat& depth_left_mm);
+
+// Where the calibrated linear model puts a left-camera point, given its exact projections in both
+// cameras (the exact disparity): lm, or lm' when `deshear`.
+struct LmMapper {
+  const sim::StereoRig& rig;
+  const pipeline::LinearModel& m;
+  bool deshear = false;
+  // False when the point does not project into both cameras.
+  bool Map(const Eigen::Vector3d& p_in_left, Eigen::Vector3d* p_in_lm) const;
+};
+
+// The best rigid lm_from_skull for the exact mapping of every 7th model point; *rms (mm) says how
+// far the lm frame is from rigid over the skull.
+Eigen::Isometry3d TruthInLm(const LmMapper& map, const Eigen::Isometry3d& cam_left_from_skull,
+                            const io::ColoredCloud& model, double* rms);
+
+// The paper's pre-operative Cloud A of a skull: points every `spacing_mm` on the outer surface
+// (skull frame), each in its class's label colour (assets/labels.json) and with its label.
+io::ColoredCloud CloudA(const sim::SkullModel& skull, double spacing_mm);
+
+// A circular craniotomy planned on the skull (skull frame: bregma origin, +x right, +y rostral).
+// `mscs-twin skull` writes it to plan.json; the registration experiment scores the rim with it.
+struct CraniotomyPlan {
+  Eigen::Vector2d center_mm = Eigen::Vector2d(2, -2);  // x, y from bregma
+  double radius_mm = 1.5;
+  int rim_points = 72;  // evenly spaced from +x, counter-clockwise seen from dorsal
+
+  // Throws InputError naming the field.
+  void Check() const;
+  // The rim's angle (deg) and point on the outer surface of `skull`, in the skull frame.
+  double RimAngleDeg(int k) const { return 360.0 * k / rim_points; }
+  std::vector<Eigen::Vector3d> Rim(const sim::SkullModel& skull) const;
+};
+
+}  // namespace twin::validation

@@ -1,0 +1,13 @@
+// CSV tables of the reports (one header row, already formatted cells), written atomically.
+#pragma once
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace twin::validation::report {
+
+void WriteCsv(const std::filesystem::path& path, const std::vector<std::string>& header,
+              const std::vector<std::vector<std::string>>& rows);
+
+}  // namespace twin::validation::report
