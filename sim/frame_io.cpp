@@ -2,17 +2,12 @@
 
 #include <cmath>
 
+#include "pipeline/geometry/geometry.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
 #include "pipeline/io/ply.hpp"
 
 namespace twin::sim {
-
-nlohmann::json MatrixJson(const Eigen::Matrix4d& m) {
-  nlohmann::json rows = nlohmann::json::array();
-  for (int r = 0; r < 4; ++r) rows.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
-  return rows;
-}
 
 nlohmann::json CamerasJson(const StereoRig& rig) {
   nlohmann::json j;
@@ -28,8 +23,8 @@ nlohmann::json CamerasJson(const StereoRig& rig) {
                    {"width", in.width_px},
                    {"height", in.height_px}};
   }
-  j["right_from_left"] = MatrixJson(rig.right_from_left().matrix());
-  j["left_from_rig"] = MatrixJson(rig.rig_from_cam(Side::kLeft).inverse().matrix());
+  j["right_from_left"] = geom::MatrixJson(rig.right_from_left().matrix());
+  j["left_from_rig"] = geom::MatrixJson(rig.rig_from_cam(Side::kLeft).inverse().matrix());
   j["units"] = "mm";
   j["baseline_mm"] = rig.baseline_mm();
   j["convergence_half_angle_deg"] = rig.options().convergence_half_angle_deg;
@@ -42,7 +37,7 @@ nlohmann::json PosesJson(const Scene& scene, const Frame& frame) {
   nlohmann::json j;
   for (size_t i = 0; i < scene.objects.size(); ++i) {
     j["cam_left_from_" + scene.objects[i].name] =
-        MatrixJson(frame.cam_left_from_object[i].matrix());
+        geom::MatrixJson(frame.cam_left_from_object[i].matrix());
   }
   j["frame"] = frame.index;
   return j;

@@ -22,6 +22,4 @@ nlohmann::json PosesJson(const Scene& scene, const Frame& frame);
 void WriteFrame(const std::filesystem::path& dir, const Scene& scene, const StereoRig& rig,
                 const Frame& frame);
 
-nlohmann::json MatrixJson(const Eigen::Matrix4d& m);
-
 }  // namespace twin::sim

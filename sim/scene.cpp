@@ -8,6 +8,7 @@
 
 #include "fmt/format.h"
 #include "fmt/ranges.h"
+#include "pipeline/geometry/geometry.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "sim/objects.hpp"
@@ -17,8 +18,6 @@
 
 namespace twin::sim {
 namespace {
-
-constexpr double kDegToRad = std::numbers::pi / 180.0;
 
 Eigen::Vector3f ReadColor(const Params& p, const std::string& key, const Eigen::Vector3f& def) {
   const Eigen::Vector3d c = p.GetVec3(key, def.cast<double>());
@@ -78,13 +77,8 @@ std::vector<std::vector<double>> ReadPoints(const Params& p, const std::string& 
 
 Eigen::Isometry3d ReadPose(const Params& p) {
   const Eigen::Vector3d t = p.GetVec3("translation_mm", Eigen::Vector3d::Zero());
-  const Eigen::Vector3d r = p.GetVec3("rotation_deg", Eigen::Vector3d::Zero()) * kDegToRad;
   Eigen::Isometry3d pose = Eigen::Isometry3d::Identity();
-  // Extrinsic x, then y, then z.
-  pose.linear() = (Eigen::AngleAxisd(r.z(), Eigen::Vector3d::UnitZ()) *
-                   Eigen::AngleAxisd(r.y(), Eigen::Vector3d::UnitY()) *
-                   Eigen::AngleAxisd(r.x(), Eigen::Vector3d::UnitX()))
-                      .toRotationMatrix();
+  pose.linear() = geom::RotationXyzDeg(p.GetVec3("rotation_deg", Eigen::Vector3d::Zero()));
   pose.translation() = t;
   return pose;
 }

@@ -80,7 +80,8 @@ Skull GenerateSkull(uint64_t seed, int grid = 160, int texture_rows = 1024);
 void TextureFromLandmarks(TriangleMesh* mesh, double bregma_lambda_mm, int texture_rows);
 
 // The paper's pre-operative model, "Cloud A": points on the outer surface every `spacing_mm`
-// in x and y, each painted with its class colour (assets/labels.json).
+// in x and y (skull frame, mm), each with its class label; validation::CloudA adds the label
+// colours of assets/labels.json.
 struct LabeledCloud {
   std::vector<Eigen::Vector3f> points_mm;
   std::vector<uint8_t> labels;

@@ -13,7 +13,7 @@ target_link_libraries(twin_pipeline_tests PRIVATE twin::pipeline GTest::gtest_ma
 gtest_discover_tests(twin_pipeline_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
 # Registration, pipeline only as well.
-add_executable(twin_registration_tests test_registration.cpp test_icp.cpp)
+add_executable(twin_registration_tests test_registration.cpp test_icp.cpp test_register_generality.cpp)
 target_link_libraries(twin_registration_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock)
 gtest_discover_tests(twin_registration_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 

@@ -11,21 +11,27 @@
 #include <cstdio>
 #include <cstring>
 
+#include "pipeline/geometry/geometry.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/ply.hpp"
 #include "pipeline/registration/icp.hpp"
+#include "pose_matchers.hpp"
 
 namespace twin::pipeline {
 namespace {
 
 using ::testing::HasSubstr;
+using ::testing::Not;
+using twin::testing::PoseNear;
 
 // Noise-free data stored as float: 10 mm coordinates round at ~1e-6 mm, so a converged fit is
 // three orders better than these.
 constexpr double kExactMm = 1e-3;
 constexpr double kExactDeg = 0.01;
-// Colored ICP where only step edges of colour constrain the plane: a fifth of the 0.1 mm spacing.
+// Colored ICP where only step edges of colour constrain the plane: a fifth of the 0.1 mm spacing,
+// and the turn that moves the patch's edge (4 mm out) by that much.
 constexpr double kColoredMm = 0.02;
+constexpr double kColoredDeg = 0.3;
 // A failed in-plane fit keeps (nearly) all of the initial error.
 constexpr double kFailureFraction = 0.9;
 // Normals of a flat plane are exact up to float rounding of the samples.
@@ -34,8 +40,11 @@ constexpr double kNormalTolerance = 1e-6;
 // (1e-6 relative) perturbs its fitted slope.
 constexpr double kGradientTolerance = 1e-4;
 // A source sampled between the target's samples, with 0.01 mm noise: not exact, but far below
-// the 0.36 mm initial error.
+// the 0.36 mm and 2 deg initial error.
 constexpr double kResampledMm = 0.05;
+constexpr double kResampledDeg = 0.5;
+// Any rotation: assertions about translation alone.
+constexpr double kAnyDeg = 180;
 constexpr double kPi = 3.14159265358979323846;
 
 using HeightFn = double (*)(double x, double y);
@@ -107,10 +116,6 @@ double MaxErrorMm(const io::ColoredCloud& source, const Eigen::Isometry3d& estim
   return worst;
 }
 
-double AngleErrorDeg(const Eigen::Isometry3d& estimate, const Eigen::Isometry3d& truth) {
-  return Eigen::AngleAxisd(estimate.linear().transpose() * truth.linear()).angle() * 180 / kPi;
-}
-
 const Eigen::Isometry3d kIdentity = Eigen::Isometry3d::Identity();
 
 TEST(IcpTarget, FlatPlaneNormalsAndRampGradient) {
@@ -145,12 +150,11 @@ TEST(Icp, PointToPlaneRecoversSmallRigidTransform) {
   o.colored = false;
   const IcpResult r = RunIcp(source, target, kIdentity, o);
   const double err = MaxErrorMm(source, r.target_from_source, truth);
-  const double ang = AngleErrorDeg(r.target_from_source, truth);
+  const double ang = geom::RotationErrorDeg(r.target_from_source.linear(), truth.linear());
   std::printf("point-to-plane: init %.3f mm -> %.3g mm, %.3g deg, %d iterations, fitness %.4f\n",
               MaxErrorMm(source, kIdentity, truth), err, ang, r.iterations, r.fitness);
   EXPECT_TRUE(r.converged);
-  EXPECT_LT(err, kExactMm);
-  EXPECT_LT(ang, kExactDeg);
+  EXPECT_THAT(r.target_from_source, PoseNear(truth, kExactDeg, kExactMm));
   EXPECT_DOUBLE_EQ(r.fitness, 1.0);
   EXPECT_LT(r.inlier_rmse_mm, kExactMm);
 }
@@ -173,10 +177,46 @@ TEST(Icp, ColoredRecoversInPlaneShiftOnFlatPlane) {
       "point-to-plane %.3f mm (%d it, converged %d)\n",
       init_err, colored_err, colored.iterations, colored.converged, plane_err, plane.iterations,
       plane.converged);
-  EXPECT_LT(colored_err, kColoredMm);
+  EXPECT_THAT(colored.target_from_source, PoseNear(truth, kColoredDeg, kColoredMm));
+  EXPECT_THAT(plane.target_from_source, Not(PoseNear(truth, kAnyDeg, 10 * kColoredMm)));
   EXPECT_GT(plane_err, 10 * colored_err);
   // Geometry alone does not constrain in-plane motion: the normal equations are singular.
   EXPECT_FALSE(plane.converged);
+}
+
+// Park et al.'s objective adds mm^2 to intensity^2: the same plane 1000x larger, measured in mm,
+// loses its photometric term. With the geometric residuals in units of the size
+// (geometric_scale_mm) the fit is the small one's, scaled.
+TEST(Icp, ColoredBalanceFollowsTheGeometricScale) {
+  constexpr double kScale = 1000;
+  const io::ColoredCloud small = Patch(Flat, kGreys);
+  io::ColoredCloud large = small;
+  for (Eigen::Vector3f& p : large.points_mm) p *= static_cast<float>(kScale);
+  const Eigen::Isometry3d truth = Pose(1, {0, 0, 1}, {0.23, -0.17, 0});
+  Eigen::Isometry3d truth_large = truth;
+  truth_large.translation() *= kScale;
+  IcpOptions o;
+  o.max_iterations = 100;
+  const IcpResult a =
+      RunIcp(Source(small, 4, truth.inverse()), IcpTarget(small, 0.5), kIdentity, o);
+  const IcpTarget target_large(large, 0.5 * kScale);
+  const io::ColoredCloud source_large = Source(large, 4 * kScale, truth_large.inverse());
+  o.max_correspondence_mm *= kScale;
+  const IcpResult in_mm = RunIcp(source_large, target_large, kIdentity, o);
+  o.geometric_scale_mm = kScale;
+  const IcpResult scaled = RunIcp(source_large, target_large, kIdentity, o);
+  std::printf(
+      "plane x%g: colored in mm %.3g mm off (converged %d); with geometric_scale_mm %g: "
+      "%.3g mm off (converged %d)\n",
+      kScale, (in_mm.target_from_source.translation() - truth_large.translation()).norm(),
+      in_mm.converged, kScale,
+      (scaled.target_from_source.translation() - truth_large.translation()).norm(),
+      scaled.converged);
+  EXPECT_THAT(a.target_from_source, PoseNear(truth, kColoredDeg, kColoredMm));
+  EXPECT_THAT(scaled.target_from_source, PoseNear(truth_large, kColoredDeg, kScale * kColoredMm));
+  EXPECT_THAT(
+      in_mm.target_from_source,
+      Not(PoseNear(truth_large, kAnyDeg, kFailureFraction * truth_large.translation().norm())));
 }
 
 TEST(Icp, IsoluminantLabelsHideThePatternFromTheColoredTerm) {
@@ -196,11 +236,15 @@ TEST(Icp, IsoluminantLabelsHideThePatternFromTheColoredTerm) {
       "flat plane, isoluminant labels: init %.3f mm; colored %.3f mm (converged %d); "
       "colored + same_class %.3f mm (converged %d)\n",
       init_err, colored_err, colored.converged, class_err, by_class.converged);
+  const double init_t = truth.translation().norm();  // the start is the identity
+  EXPECT_THAT(colored.target_from_source, Not(PoseNear(truth, kAnyDeg, kFailureFraction * init_t)));
   EXPECT_GT(colored_err, kFailureFraction * init_err);
   EXPECT_FALSE(colored.converged);
   // Restricting matches to a class does not help here either: both residuals measure only
   // along the normal or the intensity gradient, and on a plane of one intensity both are blind
   // to in-plane motion whatever the correspondences.
+  EXPECT_THAT(by_class.target_from_source,
+              Not(PoseNear(truth, kAnyDeg, kFailureFraction * init_t)));
   EXPECT_GT(class_err, kFailureFraction * init_err);
   EXPECT_FALSE(by_class.converged);
 }
@@ -237,7 +281,8 @@ TEST(Icp, SameClassKeepsCloseLayersApart) {
   std::printf("two layers %.1f mm apart: init %.3f mm; any class %.3f mm; same_class %.3g mm\n",
               kGapMm, MaxErrorMm(source, kIdentity, truth), mixed_err, class_err);
   EXPECT_GT(mixed_err, 0.5 * kGapMm);  // it snaps onto the lower layer
-  EXPECT_LT(class_err, kExactMm);
+  EXPECT_THAT(mixed.target_from_source, Not(PoseNear(truth, kAnyDeg, 0.5 * kGapMm)));
+  EXPECT_THAT(by_class.target_from_source, PoseNear(truth, kExactDeg, kExactMm));
   EXPECT_TRUE(by_class.converged);
 }
 
@@ -258,7 +303,7 @@ TEST(Icp, SourceClassAbsentFromTargetHasNoCorrespondence) {
   const IcpResult r = RunIcp(source, target, kIdentity, o);
   EXPECT_DOUBLE_EQ(r.fitness, 1.0 - absent / double(source.labels.size()));
   EXPECT_TRUE(r.converged);  // at the truth already: an RMSE of zero must not stall convergence
-  EXPECT_LT(MaxErrorMm(source, r.target_from_source, kIdentity), kExactMm);
+  EXPECT_THAT(r.target_from_source, PoseNear(kIdentity, kExactDeg, kExactMm));
   o.same_class = false;
   EXPECT_DOUBLE_EQ(RunIcp(source, target, kIdentity, o).fitness, 1.0);
 }
@@ -281,6 +326,33 @@ TEST(Icp, SmallEmptyOrDistantSourceFailsQuietly) {
   expect_failure(two, init, "two points");
   const io::ColoredCloud far = Source(Patch(Curved, kGreys), 4, Pose(0, {0, 0, 1}, {0, 0, 100}));
   expect_failure(far, init, "far away");
+}
+
+// Bad options are errors naming the field, not a quiet failure or a clamp.
+TEST(Icp, BadOptionsAreErrors) {
+  const IcpTarget target(Patch(Curved, kGreys), 0.3);
+  const io::ColoredCloud source = Source(Patch(Curved, kGreys), 4, kIdentity);
+  auto expect_error = [&](const IcpOptions& o, const char* field) {
+    try {
+      RunIcp(source, target, kIdentity, o);
+      ADD_FAILURE() << field << ": no error";
+    } catch (const InputError& e) {
+      EXPECT_THAT(e.what(), HasSubstr(field));
+    }
+  };
+  IcpOptions o;
+  o.lambda_geometric = -0.1;
+  expect_error(o, "IcpOptions.lambda_geometric");
+  o = IcpOptions{};
+  o.max_correspondence_mm = 0;
+  expect_error(o, "IcpOptions.max_correspondence_mm");
+  o = IcpOptions{};
+  o.max_iterations = -1;
+  expect_error(o, "IcpOptions.max_iterations");
+  o = IcpOptions{};
+  o.relative_rmse = NAN;
+  expect_error(o, "IcpOptions.relative_rmse");
+  EXPECT_THROW(RunIcpStages(source, target, kIdentity, IcpOptions{}, {0.5, -1}), InputError);
 }
 
 TEST(IcpTarget, RejectsTinyOrNonFiniteClouds) {
@@ -349,7 +421,7 @@ TEST(Icp, Timing15kSourceOn25kTarget) {
       MaxErrorMm(source, kIdentity, truth), err, r.inlier_rmse_mm, r.fitness);
   EXPECT_EQ(r.iterations, 30);
   EXPECT_GT(r.fitness, 0.99);
-  EXPECT_LT(err, kResampledMm);
+  EXPECT_THAT(r.target_from_source, PoseNear(truth, kResampledDeg, kResampledMm));
 }
 
 }  // namespace

@@ -8,18 +8,21 @@
 #include <numbers>
 #include <random>
 
+#include "pipeline/calibration/lm_to_camera.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/labels.hpp"
-#include "pipeline/registration/frames.hpp"
 #include "pipeline/registration/masked_cloud.hpp"
 #include "pipeline/registration/register.hpp"
+#include "pose_matchers.hpp"
 #include "test_util.hpp"
 
 namespace twin::pipeline {
 namespace {
 
 using ::testing::HasSubstr;
+using ::testing::Not;
+using twin::testing::PoseNear;
 using twin::testing::TempDir;
 using twin::testing::WriteText;
 
@@ -76,16 +79,31 @@ io::ColoredCloud View(const io::ColoredCloud& model, const Eigen::Isometry3d& ta
   return v;
 }
 
-double AngleDeg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
-  return Eigen::AngleAxisd(a * b.transpose()).angle() / kDeg;
+// The skull's settings (validation's method presets), given explicitly: the Vault is sampled
+// like Cloud A, 0.05 mm apart.
+RegistrationOptions SkullSettings() {
+  RegistrationOptions o;
+  o.model = {.descriptor = Descriptor::kLabelContext,
+             .voxel_mm = 0.2,
+             .normal_radius_mm = 0.6,
+             .feature_radius_mm = 1.5,
+             .icp_voxel_mm = 0.1,
+             .icp_normal_radius_mm = 0.4,
+             .fpfh_colour_weight = 0};
+  o.ransac.inlier_mm = 0.3;
+  o.icp_max_correspondence_mm = {0.8, 0.3, 0.15};
+  o.icp_geometric_scale_mm = 1;
+  o.min_fitness = 0.3;
+  o.icp_classes = ClassRule::kOn;
+  o.target_viewpoint = Eigen::Vector3d(0, 0, -1e6);
+  return o;
 }
 
 RegistrationOptions Scheme() {
-  RegistrationOptions o;
-  o.ransac.same_class = true;
+  RegistrationOptions o = SkullSettings();
   o.icp.colored = true;
-  o.ransac.constraint.enabled = true;
-  o.ransac.constraint.nominal = Pose(0, 0, Eigen::Vector3d::Zero()).linear();
+  o.constraint.enabled = true;
+  o.constraint.nominal = Pose(0, 0, Eigen::Vector3d::Zero()).linear();
   return o;
 }
 
@@ -114,8 +132,7 @@ TEST(Registration, RecoversAKnownPoseFromAPartialNoisyView) {
   const PreparedModel prepared(model, o);
   const RegistrationResult r = Register(prepared, view, o);
   ASSERT_TRUE(r.success) << r.reason;
-  EXPECT_LT((r.target_from_source.translation() - truth.translation()).norm(), kPoseTolMm);
-  EXPECT_LT(AngleDeg(r.target_from_source.linear(), truth.linear()), kPoseTolDeg);
+  EXPECT_THAT(r.target_from_source, PoseNear(truth, kPoseTolDeg, kPoseTolMm));
   EXPECT_GT(r.fitness, 0.95);
   EXPECT_LT(r.inlier_rmse_mm, 0.05);
   std::printf("RANSAC %.1f ms (%d inliers of %d), ICP %.1f ms (%d iterations), total %.1f ms\n",
@@ -136,26 +153,32 @@ TEST(Registration, LabelsMakeTheStartGeometryAloneDoesNot) {
   double labelled_error = 0;
   for (int variant = 3; variant >= 0; --variant) {  // labelled first, as the reference
     RegistrationOptions o = Scheme();
-    o.ransac.constraint.enabled = variant & 1;
+    o.constraint.enabled = variant & 1;
     const bool labels = variant & 2;
-    o.ransac.same_class = o.icp.colored = o.icp.same_class = labels;
+    o.icp.colored = labels;
+    o.model.descriptor = labels ? Descriptor::kLabelContext : Descriptor::kFpfh;
+    o.icp_classes = labels ? ClassRule::kOn : ClassRule::kOff;
     if (!labels) {  // the wide FPFH settings of the R methods
-      o.ransac.feature_radius_mm = 2.5;
+      o.model.feature_radius_mm = 2.5;
       o.ransac.inlier_mm = 0.5;
       o.ransac.iterations = 50000;
     }
     const PreparedModel prepared(model, o);
     const RegistrationResult r = Register(prepared, view, o);
     const double e_t = (r.target_from_source.translation() - truth.translation()).norm();
-    std::printf("variant labels=%d constraint=%d: success %d e_t %.4f mm (%s)\n", labels,
-                variant & 1, r.success, e_t, r.reason.c_str());
+    std::printf("variant labels=%d constraint=%d: success %d e_t %.4f mm (%s; second opinion %s)\n",
+                labels, variant & 1, r.success, e_t, r.reason.c_str(),
+                SecondOpinionName(r.second_opinion));
+    EXPECT_EQ(r.used.descriptor, o.model.descriptor) << variant;
+    EXPECT_EQ(r.used.icp_same_class, labels) << variant;
     if (labels) {
       ASSERT_TRUE(r.success) << variant << ": " << r.reason;
-      EXPECT_LT(e_t, kPoseTolMm) << variant;
+      EXPECT_THAT(r.target_from_source, PoseNear(truth, kPoseTolDeg, kPoseTolMm)) << variant;
       labelled_error = std::max(labelled_error, e_t);
-    } else {
+    } else if (r.success) {
       // Point-to-plane ICP slides along the smooth vault (measured: 24x the labelled error).
-      EXPECT_TRUE(!r.success || e_t > 10 * labelled_error) << variant;
+      EXPECT_THAT(r.target_from_source, Not(PoseNear(truth, 180.0, 10 * labelled_error)))
+          << variant;
     }
   }
 }
@@ -190,15 +213,173 @@ TEST(Registration, SmallEmptyAndHopelessTargetsAreResultsNotCrashes) {
   EXPECT_TRUE(hopeless.reason.rfind("no consensus", 0) == 0 ||
               hopeless.reason.rfind("divergence", 0) == 0)
       << hopeless.reason;
-  // Options other than those the model was prepared with are refused, not misread.
-  RegistrationOptions other = o;
-  other.ransac.same_class = false;
-  EXPECT_THROW(Register(prepared, plane, other), InputError);
+  // Set on failure too: the starts ICP refined (none when RANSAC found no hypothesis).
+  EXPECT_LE(hopeless.starts_tried, o.max_starts);
+  if (hopeless.reason.rfind("divergence", 0) == 0) {
+    EXPECT_GE(hopeless.starts_tried, 1);
+  }
   // Non-finite points and tiny models are input errors.
   io::ColoredCloud bad = tiny;
   bad.points_mm[0].x() = NAN;
   EXPECT_THROW(Register(prepared, bad, o), InputError);
   EXPECT_THROW(PreparedModel(tiny, o), InputError);
+}
+
+// A wrong value is an error naming its field, at the boundary, never a "failure" or a clamp.
+TEST(Registration, OptionsAreCheckedAtTheBoundary) {
+  const io::ColoredCloud model = Vault();
+  const RegistrationOptions good = Scheme();
+  const PreparedModel prepared(model, good);
+  const io::ColoredCloud view = View(model, Pose(5, 3, {0.5, 0.5, 1}), 0.01, 3);
+  auto expect_error = [&](const RegistrationOptions& o, const std::string& field) {
+    try {
+      Register(prepared, view, o);
+      ADD_FAILURE() << field << ": no error";
+    } catch (const InputError& e) {
+      EXPECT_THAT(e.what(), HasSubstr(field));
+    }
+  };
+  RegistrationOptions o = good;
+  o.ransac.iterations = 0;
+  expect_error(o, "RansacOptions.iterations");
+  o = good;
+  o.ransac.inlier_mm = -1;
+  expect_error(o, "RansacOptions.inlier_mm must be >= 0 (0: derived), got -1");
+  o = good;
+  o.ransac.shortlist = 0;
+  expect_error(o, "RansacOptions.shortlist");
+  o = good;
+  o.icp.lambda_geometric = 1.5;
+  expect_error(o, "IcpOptions.lambda_geometric");
+  o = good;
+  o.icp_max_correspondence_mm = {0.8, 0};
+  expect_error(o, "RegistrationOptions.icp_max_correspondence_mm");
+  o = good;
+  o.min_fitness = 2;
+  expect_error(o, "RegistrationOptions.min_fitness");
+  o = good;
+  o.max_starts = 0;
+  expect_error(o, "RegistrationOptions.max_starts");
+  o = good;
+  o.constraint.max_tilt_deg = -5;
+  expect_error(o, "OrientationConstraint.max_tilt_deg");
+  o = good;
+  o.constraint.nominal *= 2;
+  expect_error(o, "OrientationConstraint.nominal");
+  o = good;
+  o.model.voxel_mm = -1;
+  expect_error(o, "ModelOptions.voxel_mm");  // checked even though Register does not use it
+  try {
+    PreparedModel(model, o);
+    ADD_FAILURE() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("ModelOptions.voxel_mm must be >= 0 (0: derived), got -1"));
+  }
+  // Label context needs labels on both clouds.
+  io::ColoredCloud plain = view;
+  plain.labels.clear();
+  EXPECT_THROW(Register(prepared, plain, good), InputError);
+  io::ColoredCloud plain_model = model;
+  std::fill(plain_model.labels.begin(), plain_model.labels.end(), 0);
+  EXPECT_THROW(PreparedModel(plain_model, good), InputError);
+  // The model keeps what it was prepared with: Register cannot disagree with it.
+  RegistrationOptions other = good;
+  other.model.voxel_mm = 0.5;
+  other.model.descriptor = Descriptor::kFpfh;
+  const RegistrationResult a = Register(prepared, view, good), b = Register(prepared, view, other);
+  ASSERT_TRUE(a.success) << a.reason;
+  EXPECT_EQ(a.target_from_source.matrix(), b.target_from_source.matrix());
+  EXPECT_EQ(b.used.voxel_mm, 0.2);
+  EXPECT_EQ(prepared.options().voxel_mm, 0.2);
+}
+
+// Lengths derived from the model (nothing given): the labelled Vault registers as with the
+// skull's settings, and the derived values are reported.
+TEST(Registration, DerivesItsScaleFromTheModel) {
+  const io::ColoredCloud model = Vault();
+  const Eigen::Isometry3d truth = Pose(12, 6, {1.5, -2.0, 3.0});
+  const io::ColoredCloud view = View(model, truth, 0.01, 1);
+  const PreparedModel prepared(model, ModelOptions{});
+  EXPECT_EQ(prepared.options().descriptor, Descriptor::kAuto);  // both kinds prepared
+  const RegistrationResult r = Register(prepared, view, RegistrationOptions{});
+  ASSERT_TRUE(r.success) << r.reason;
+  EXPECT_THAT(r.target_from_source, PoseNear(truth, kPoseTolDeg, kPoseTolMm));
+  EXPECT_EQ(r.used.descriptor, Descriptor::kLabelContext);  // both clouds carry labels
+  EXPECT_TRUE(r.used.icp_same_class);
+  EXPECT_NEAR(r.used.model_spacing_mm, 0.05, 1e-3);
+  EXPECT_GT(r.used.voxel_mm, 0);
+  EXPECT_DOUBLE_EQ(r.used.feature_radius_mm, 5 * r.used.voxel_mm);
+  ASSERT_EQ(r.used.icp_max_correspondence_mm.size(), 3u);
+  EXPECT_DOUBLE_EQ(r.used.icp_max_correspondence_mm.back(), 0.75 * r.used.voxel_mm);
+  std::printf("derived: extent %.2f mm, spacing %.3f mm, voxel %.3f mm; second opinion %s\n",
+              r.used.model_extent_mm, r.used.model_spacing_mm, r.used.voxel_mm,
+              SecondOpinionName(r.second_opinion));
+  // Without labels on the target the same model takes the label-free path by itself.
+  io::ColoredCloud plain = view;
+  std::fill(plain.labels.begin(), plain.labels.end(), 0);
+  const RegistrationResult f = Register(prepared, plain, RegistrationOptions{});
+  EXPECT_EQ(f.used.descriptor, Descriptor::kFpfh);
+  EXPECT_FALSE(f.used.icp_same_class);
+}
+
+// The constraint bounds the final pose, not only the start: a truth just outside the bounds is
+// never reported as a success outside them.
+TEST(Registration, ConstraintBoundsTheFinalPose) {
+  const io::ColoredCloud model = Vault();
+  for (const double tilt_deg : {20.5, 24.0}) {
+    const Eigen::Isometry3d truth = Pose(5, tilt_deg, {0.5, -1.0, 2.0});
+    const io::ColoredCloud view = View(model, truth, 0.01, 4);
+    RegistrationOptions o = Scheme();
+    o.constraint.max_tilt_deg = 20;
+    const PreparedModel prepared(model, o);
+    const RegistrationResult r = Register(prepared, view, o);
+    std::printf("truth tilted %.1f deg, bound 20: success %d (%s)\n", tilt_deg, r.success,
+                r.reason.c_str());
+    EXPECT_TRUE(!r.success || o.constraint.Allows(r.target_from_source.linear())) << tilt_deg;
+    o.constraint.max_tilt_deg = 30;  // within the bounds now
+    const RegistrationResult in = Register(prepared, view, o);
+    ASSERT_TRUE(in.success) << in.reason;
+    EXPECT_THAT(in.target_from_source, PoseNear(truth, kPoseTolDeg, kPoseTolMm));
+  }
+}
+
+// A two-fold symmetric object seen through a symmetric window: two poses fit equally well. The
+// second opinion finds the other one and reports the pose as ambiguous instead of guessing.
+TEST(Registration, SymmetricObjectIsAmbiguousNotASuccess) {
+  io::ColoredCloud model;
+  for (double y = -6; y <= 6; y += 0.05) {
+    for (double x = -6; x <= 6; x += 0.05) {
+      // Invariant under (x, y) -> (-x, -y): bumps at +-(2, 1) and +-(-1, 3).
+      auto bump = [&](double cx, double cy) {
+        return 0.6 * std::exp(-((x - cx) * (x - cx) + (y - cy) * (y - cy)) / 1.5);
+      };
+      const double z = 0.02 * x * x - 0.05 * y * y + 0.03 * x * y + bump(2, 1) + bump(-2, -1) +
+                       bump(-1, 3) + bump(1, -3);
+      model.points_mm.emplace_back(x, y, z);
+      model.rgb.emplace_back(128, 128, 128);
+    }
+  }
+  Eigen::Isometry3d truth = Eigen::Isometry3d::Identity();
+  truth.linear() = Eigen::AngleAxisd(10 * kDeg, Eigen::Vector3d(1, 2, 3).normalized()).matrix();
+  truth.translation() = Eigen::Vector3d(0.3, -0.2, 0.4);
+  io::ColoredCloud view;
+  for (size_t i = 0; i < model.points_mm.size(); ++i) {
+    const Eigen::Vector3f& p = model.points_mm[i];
+    if (std::abs(p.x()) > 4 || std::abs(p.y()) > 4.5) continue;  // symmetric too
+    view.points_mm.push_back((truth * p.cast<double>()).cast<float>());
+    view.rgb.push_back(model.rgb[i]);
+  }
+  const PreparedModel prepared(model, ModelOptions{});
+  const RegistrationResult r = Register(prepared, view, RegistrationOptions{});
+  std::printf("symmetric: success %d, %s (second opinion %s, fitness %.3f / %.3f)\n", r.success,
+              r.reason.c_str(), SecondOpinionName(r.second_opinion), r.fitness, r.second_fitness);
+  EXPECT_FALSE(r.success);
+  EXPECT_EQ(r.second_opinion, SecondOpinion::kAmbiguous);
+  EXPECT_THAT(r.reason, HasSubstr("ambiguous"));
+  // Without the second opinion it would have been a guess.
+  RegistrationOptions o;
+  o.second_opinion = false;
+  EXPECT_TRUE(Register(prepared, view, o).success);
 }
 
 TEST(Registration, VoxelDownsampleAveragesAndVotes) {

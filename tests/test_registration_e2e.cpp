@@ -112,6 +112,14 @@ TEST(RegisterCli, RegistersTheModelToAMovedViewOfItself) {
             2);
   EXPECT_THAT(err, HasSubstr("nope.ply"));
   EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
+  // A model too small to prepare is bad input (the pipeline's minimum), named by its file.
+  EXPECT_EQ(RunCli("register --cloud '" + (dir / "b.ply").string() + "' --model '" +
+                       (dir / "tiny.ply").string() + "'",
+                   &out, &err, dir),
+            2);
+  EXPECT_THAT(err, HasSubstr("tiny.ply"));
+  EXPECT_THAT(err, HasSubstr("at least 10"));
+  EXPECT_EQ(std::count(err.begin(), err.end(), '\n'), 1) << err;
 }
 
 // With labels (R+Co, R+Cs+Co) both cases register every frame; a failure of any method carries

@@ -8,6 +8,7 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <limits>
 #include <nanoflann.hpp>
 #include <string>
@@ -136,7 +137,37 @@ IcpResult Failure(const Eigen::Isometry3d& init) {
   return r;
 }
 
+std::string Num(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%g", v);
+  return buf;
+}
+
 }  // namespace
+
+void IcpOptions::Check() const {
+  if (!(lambda_geometric >= 0 && lambda_geometric <= 1)) {
+    throw InputError("IcpOptions.lambda_geometric must be in [0, 1], got " + Num(lambda_geometric));
+  }
+  if (!(geometric_scale_mm > 0) || !std::isfinite(geometric_scale_mm)) {
+    throw InputError("IcpOptions.geometric_scale_mm must be > 0 and finite, got " +
+                     Num(geometric_scale_mm));
+  }
+  if (!(max_correspondence_mm > 0) || !std::isfinite(max_correspondence_mm)) {
+    throw InputError("IcpOptions.max_correspondence_mm must be > 0 and finite, got " +
+                     Num(max_correspondence_mm));
+  }
+  if (max_iterations < 0) {
+    throw InputError("IcpOptions.max_iterations must be >= 0, got " +
+                     std::to_string(max_iterations));
+  }
+  if (!std::isfinite(relative_rmse)) {
+    throw InputError("IcpOptions.relative_rmse must be finite, got " + Num(relative_rmse));
+  }
+  if (!std::isfinite(relative_fitness)) {
+    throw InputError("IcpOptions.relative_fitness must be finite, got " + Num(relative_fitness));
+  }
+}
 
 struct IcpTarget::Impl {
   std::vector<Eigen::Vector3d> normals;    // input order, for the accessors
@@ -261,18 +292,19 @@ const std::vector<Eigen::Vector3d>& IcpTarget::gradients() const { return impl_-
 
 IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
                  const Eigen::Isometry3d& init, const IcpOptions& options) {
+  options.Check();
   const size_t n = source.points_mm.size();
   const double max_d2 = options.max_correspondence_mm * options.max_correspondence_mm;
-  // Malformed input is reported as a failed registration, never as an exception.
-  if (n < 3 || !(max_d2 > 0) || !std::isfinite(max_d2) || !init.matrix().allFinite() ||
-      (options.colored && source.rgb.size() != n) ||
+  // A malformed source is reported as a failed registration, never as an exception.
+  if (n < 3 || !init.matrix().allFinite() || (options.colored && source.rgb.size() != n) ||
       (!source.labels.empty() && source.labels.size() != n)) {
     return Failure(init);
   }
   const IcpTarget::Impl& tgt = target.impl();
   const bool by_class = options.same_class && tgt.has_labels && !source.labels.empty();
-  const double lambda = options.colored ? std::clamp(options.lambda_geometric, 0.0, 1.0) : 1.0;
-  const double sqrt_geo = std::sqrt(lambda);
+  const double lambda = options.colored ? options.lambda_geometric : 1.0;
+  // Geometric residuals in units of geometric_scale_mm (exactly Park et al.'s at 1).
+  const double sqrt_geo = std::sqrt(lambda) / options.geometric_scale_mm;
   const double sqrt_photo = std::sqrt(1.0 - lambda);
   const bool photometric = sqrt_photo > 0;
 
@@ -424,6 +456,10 @@ IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
 IcpResult RunIcpStages(const io::ColoredCloud& source, const IcpTarget& target,
                        const Eigen::Isometry3d& init, IcpOptions options,
                        const std::vector<double>& reaches_mm) {
+  for (double reach : reaches_mm) {
+    if (!(reach > 0) || !std::isfinite(reach))
+      throw InputError("ICP reach must be > 0 and finite, got " + Num(reach) + " mm");
+  }
   IcpResult out;
   out.target_from_source = init;
   int iterations = 0;

@@ -13,14 +13,23 @@ namespace twin::pipeline {
 
 struct IcpOptions {
   bool colored = true;              // joint geometric + photometric term; false: point-to-plane
-  double lambda_geometric = 0.968;  // weight of the geometric term (Park et al., Open3D default)
-  // Correspondences only between points of equal label (both clouds must carry labels). With
-  // label colours of equal intensity the photometric term alone cannot tell classes apart.
+  double lambda_geometric = 0.968;  // weight of the geometric term, [0, 1] (Park et al., Open3D)
+  // The geometric residual is measured in units of this length (> 0): Park et al.'s objective
+  // adds squared distances (mm^2 here) to squared intensity differences (unitless), so the
+  // balance lambda_geometric sets depends on the length unit. 1: their objective in mm, as the
+  // skull's settings were chosen; a cloud 1000x larger keeps the balance with 1000x this.
+  double geometric_scale_mm = 1;
+  // Correspondences only between points of equal label (when both clouds have labels; else
+  // ignored). With label colours of equal intensity the photometric term alone cannot tell
+  // classes apart.
   bool same_class = false;
-  double max_correspondence_mm = 0.5;  // pairs farther apart are not used
-  int max_iterations = 30;
-  // Stop when both the inlier RMSE and the fitness change by less than these (relative).
+  double max_correspondence_mm = 0.5;  // pairs farther apart are not used; > 0
+  int max_iterations = 30;             // >= 0
+  // Stop when both the inlier RMSE and the fitness change by less than these (relative; finite,
+  // negative: never stop early).
   double relative_rmse = 1e-6, relative_fitness = 1e-6;
+
+  void Check() const;  // throws InputError naming the field
 };
 
 // The fixed cloud of an ICP, prepared once and reused for many sources (e.g. the pre-operative
@@ -55,15 +64,16 @@ struct IcpResult {
   bool converged = false;
 };
 
-// Moves `source` onto `target` starting from `init` (target_from_source). Deterministic; never
-// throws on small or empty input: fitness 0 and converged false instead.
+// Moves `source` onto `target` starting from `init` (target_from_source). Deterministic. Throws
+// InputError for bad options (IcpOptions::Check); never throws on small, empty or malformed
+// source clouds or a non-finite `init`: fitness 0 and converged false instead.
 IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
                  const Eigen::Isometry3d& init, const IcpOptions& options);
 
 // Coarse to fine: RunIcp at each correspondence reach in turn (options.max_correspondence_mm is
 // replaced), each stage starting where the last ended, stopping at a stage without any
 // correspondence. The pose is the last one found; fitness and RMSE are the last stage's;
-// iterations are summed over the stages.
+// iterations are summed over the stages. Throws InputError for a reach that is not > 0.
 IcpResult RunIcpStages(const io::ColoredCloud& source, const IcpTarget& target,
                        const Eigen::Isometry3d& init, IcpOptions options,
                        const std::vector<double>& reaches_mm);

@@ -2,7 +2,6 @@
 #include "pipeline/registration/register.hpp"
 
 #include <pcl/PCLPointCloud2.h>
-#include <pcl/console/print.h>
 #include <pcl/features/fpfh.h>
 #include <pcl/features/normal_3d.h>
 #include <pcl/io/ply_io.h>
@@ -15,6 +14,8 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <fstream>
+#include <limits>
 #include <map>
 #include <nanoflann.hpp>
 #include <numbers>
@@ -27,6 +28,21 @@ namespace twin::pipeline {
 namespace {
 
 constexpr double kRadToDeg = 180.0 / std::numbers::pi;
+
+// Derived lengths (register.hpp, "Scale"): the RANSAC grid v from the model, the rest multiples
+// of v, most in the ratios of the skull's settings (v = 0.2 mm; its values in the comments), the
+// feature radius and the geometric scale chosen on the generality test's objects
+// (test_register_generality.cpp).
+constexpr double kVoxelsAcross = 70;                  // v >= extent / this
+constexpr double kVoxelsPerSpacing = 2;               // v >= this x median point spacing
+constexpr double kNormalRadiusVoxels = 3;             // 0.6 mm
+constexpr double kFeatureRadiusVoxels = 5;            // the skull's 1.5 mm is 7.5 v
+constexpr double kIcpVoxelVoxels = 0.35;              // the skull's 0.1 mm is 0.5 v
+constexpr double kIcpNormalRadiusVoxels = 2;          // 0.4 mm
+constexpr double kIcpReachVoxels[] = {4, 1.5, 0.75};  // 0.8, 0.3, 0.15 mm
+constexpr double kInlierVoxels = 1.5;                 // 0.3 mm
+constexpr double kGeometricScaleVoxels = 15;          // the skull's 1 mm is 5 v
+constexpr size_t kProbes = 16;  // target points that tell the RANSAC modes apart
 
 double Ms(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
@@ -74,9 +90,15 @@ struct Descriptors {
   RowMatrixXf rows;          // one descriptor per kept point
 };
 
-// FPFH (PCL) on normals towards `viewpoint`: geometry alone.
-Descriptors Fpfh(const io::ColoredCloud& c, const RansacOptions& o,
-                 const Eigen::Vector3d& viewpoint) {
+constexpr int kFpfhBins = 33;
+constexpr int kColourShells = 3;  // a quarter, half and all of the feature radius
+// Geometry: FPFH (PCL) on normals towards `viewpoint`. Colour (colour_weight > 0): the mean R, G,
+// B of the neighbours in three shells, like the label context, 0..100 x colour_weight (FPFH's
+// three histograms sum to 100 each): holes and paint on a plane leave FPFH blind.
+Descriptors Fpfh(const io::ColoredCloud& c, double normal_radius_mm, double feature_radius_mm,
+                 const Eigen::Vector3d& viewpoint, double colour_weight) {
+  Descriptors d;
+  if (c.points_mm.size() < 3) return d;
   pcl::PointCloud<pcl::PointXYZ>::Ptr xyz(new pcl::PointCloud<pcl::PointXYZ>);
   xyz->reserve(c.points_mm.size());
   for (const Eigen::Vector3f& p : c.points_mm) xyz->emplace_back(p.x(), p.y(), p.z());
@@ -85,7 +107,7 @@ Descriptors Fpfh(const io::ColoredCloud& c, const RansacOptions& o,
   pcl::NormalEstimation<pcl::PointXYZ, pcl::Normal> ne;
   ne.setInputCloud(xyz);
   ne.setSearchMethod(tree);
-  ne.setRadiusSearch(o.normal_radius_mm);
+  ne.setRadiusSearch(normal_radius_mm);
   ne.setViewPoint(static_cast<float>(viewpoint.x()), static_cast<float>(viewpoint.y()),
                   static_cast<float>(viewpoint.z()));
   ne.compute(*normals);
@@ -101,13 +123,12 @@ Descriptors Fpfh(const io::ColoredCloud& c, const RansacOptions& o,
       idx.push_back(i);
     }
   }
-  Descriptors d;
   if (good->size() < 3) return d;
   pcl::FPFHEstimation<pcl::PointXYZ, pcl::Normal, pcl::FPFHSignature33> fe;
   fe.setInputCloud(good);
   fe.setInputNormals(good_n);
   fe.setSearchMethod(std::make_shared<pcl::search::KdTree<pcl::PointXYZ>>());
-  fe.setRadiusSearch(o.feature_radius_mm);
+  fe.setRadiusSearch(feature_radius_mm);
   pcl::PointCloud<pcl::FPFHSignature33> all;
   fe.compute(all);
   std::vector<size_t> ok;
@@ -115,10 +136,47 @@ Descriptors Fpfh(const io::ColoredCloud& c, const RansacOptions& o,
     const float* h = all[i].histogram;
     if (std::all_of(h, h + 33, [](float v) { return std::isfinite(v); })) ok.push_back(i);
   }
-  d.rows.resize(static_cast<Eigen::Index>(ok.size()), 33);
+  const int colour_cols = colour_weight > 0 ? 3 * kColourShells : 0;
+  d.rows.resize(static_cast<Eigen::Index>(ok.size()), kFpfhBins + colour_cols);
   for (size_t k = 0; k < ok.size(); ++k) {
     d.kept.push_back(idx[ok[k]]);
-    for (int j = 0; j < 33; ++j) d.rows(static_cast<Eigen::Index>(k), j) = all[ok[k]].histogram[j];
+    for (int j = 0; j < kFpfhBins; ++j) {
+      d.rows(static_cast<Eigen::Index>(k), j) = all[ok[k]].histogram[j];
+    }
+  }
+  if (colour_cols == 0) return d;
+  IndexedSet pts;
+  pts.rows.resize(static_cast<Eigen::Index>(c.points_mm.size()), 3);
+  for (size_t i = 0; i < c.points_mm.size(); ++i) {
+    pts.rows.row(static_cast<Eigen::Index>(i)) = c.points_mm[i].transpose();
+    pts.ids.push_back(i);
+  }
+  pts.Build();
+  const float r = static_cast<float>(feature_radius_mm);
+  const float shell2[kColourShells] = {r * r / 16, r * r / 4, r * r};
+  const float scale = static_cast<float>(100 * colour_weight / 255);
+  std::vector<std::pair<Eigen::Index, float>> hits;
+  for (size_t k = 0; k < d.kept.size(); ++k) {
+    hits.clear();
+    pts.tree->index->radiusSearch(c.points_mm[d.kept[k]].data(), shell2[kColourShells - 1], hits,
+                                  nanoflann::SearchParams(32, 0, false));
+    Eigen::Vector3f sum[kColourShells] = {Eigen::Vector3f::Zero(), Eigen::Vector3f::Zero(),
+                                          Eigen::Vector3f::Zero()};
+    int count[kColourShells] = {};
+    for (const auto& [j, dist2] : hits) {
+      const Eigen::Vector3f rgb = c.rgb[static_cast<size_t>(j)].cast<float>();
+      for (int s = 0; s < kColourShells; ++s) {
+        if (dist2 <= shell2[s]) {
+          sum[s] += rgb;
+          ++count[s];
+        }
+      }
+    }
+    for (int s = 0; s < kColourShells; ++s) {
+      const Eigen::Vector3f mean = count[s] > 0 ? Eigen::Vector3f(sum[s] / count[s]) : sum[s];
+      d.rows.block<1, 3>(static_cast<Eigen::Index>(k), kFpfhBins + 3 * s) =
+          scale * mean.transpose();
+    }
   }
   return d;
 }
@@ -128,7 +186,9 @@ Descriptors Fpfh(const io::ColoredCloud& c, const RansacOptions& o,
 // other place has, which geometry on a smooth vault cannot give.
 constexpr int kContextClasses = 8;  // ids >= 7 share the last bin
 constexpr int kShells = 3;
-Descriptors LabelContext(const io::ColoredCloud& c, const RansacOptions& o) {
+Descriptors LabelContext(const io::ColoredCloud& c, double feature_radius_mm) {
+  Descriptors d;
+  if (c.points_mm.empty()) return d;
   IndexedSet pts;
   pts.rows.resize(static_cast<Eigen::Index>(c.points_mm.size()), 3);
   for (size_t i = 0; i < c.points_mm.size(); ++i) {
@@ -136,9 +196,8 @@ Descriptors LabelContext(const io::ColoredCloud& c, const RansacOptions& o) {
     pts.ids.push_back(i);
   }
   pts.Build();
-  const float r = static_cast<float>(o.feature_radius_mm);
+  const float r = static_cast<float>(feature_radius_mm);
   const float shell2[kShells] = {r * r / 16, r * r / 4, r * r};
-  Descriptors d;
   d.rows.setZero(static_cast<Eigen::Index>(c.points_mm.size()), kShells * kContextClasses);
   std::vector<std::pair<Eigen::Index, float>> hits;
   for (size_t i = 0; i < c.points_mm.size(); ++i) {
@@ -168,18 +227,171 @@ Descriptors LabelContext(const io::ColoredCloud& c, const RansacOptions& o) {
   return d;
 }
 
-Descriptors Describe(const io::ColoredCloud& c, const RansacOptions& o,
-                     const Eigen::Vector3d& viewpoint) {
-  return o.same_class ? LabelContext(c, o) : Fpfh(c, o, viewpoint);
-}
-
 Eigen::Isometry3d Kabsch(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst) {
   Eigen::Isometry3d t = Eigen::Isometry3d::Identity();
   t.matrix() = Eigen::umeyama(src, dst, false);
   return t;
 }
 
+// The descriptors of one kind for the model, per class (one class 0 when class-blind), and the
+// model's thinned points per class likewise (the hypotheses' check). Filled in place: the trees
+// refer to their matrices.
+struct DescriptorSet {
+  std::map<uint8_t, IndexedSet> features;
+  std::map<uint8_t, IndexedSet> positions;
+};
+
+void BuildSet(const io::ColoredCloud& thin, const Descriptors& d, bool by_class,
+              DescriptorSet* set) {
+  std::map<uint8_t, std::vector<size_t>> rows_of;  // class -> rows of d
+  for (size_t k = 0; k < d.kept.size(); ++k) {
+    rows_of[by_class ? LabelOf(thin, d.kept[k]) : 0].push_back(k);
+  }
+  for (const auto& [label, rows] : rows_of) {
+    IndexedSet& f = set->features[label];
+    f.rows.resize(static_cast<Eigen::Index>(rows.size()), d.rows.cols());
+    for (size_t k = 0; k < rows.size(); ++k) {
+      f.rows.row(static_cast<Eigen::Index>(k)) = d.rows.row(static_cast<Eigen::Index>(rows[k]));
+      f.ids.push_back(d.kept[rows[k]]);
+    }
+    f.Build();
+  }
+  std::map<uint8_t, std::vector<size_t>> members;
+  for (size_t i = 0; i < thin.points_mm.size(); ++i) {
+    members[by_class ? LabelOf(thin, i) : 0].push_back(i);
+  }
+  for (const auto& [label, ids] : members) {
+    IndexedSet& p = set->positions[label];
+    p.rows.resize(static_cast<Eigen::Index>(ids.size()), 3);
+    for (size_t k = 0; k < ids.size(); ++k) {
+      p.rows.row(static_cast<Eigen::Index>(k)) = thin.points_mm[ids[k]].transpose();
+    }
+    p.ids = ids;
+    p.Build();
+  }
+}
+
+// Diagonal of the box from the 1st to the 99th percentile of the coordinates on each axis.
+double Extent(const io::ColoredCloud& c) {
+  const size_t n = c.points_mm.size();
+  Eigen::Vector3d size = Eigen::Vector3d::Zero();
+  std::vector<float> v(n);
+  const size_t lo = n / 100, hi = n - 1 - n / 100;
+  for (int a = 0; a < 3; ++a) {
+    for (size_t i = 0; i < n; ++i) v[i] = c.points_mm[i][a];
+    std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(lo), v.end());
+    const float low = v[lo];
+    std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(hi), v.end());
+    size[a] = static_cast<double>(v[hi]) - low;
+  }
+  return size.norm();
+}
+
+// Median distance from a point to its nearest other point, over up to 2000 evenly strided ones.
+double MedianSpacing(const io::ColoredCloud& c) {
+  IndexedSet pts;
+  pts.rows.resize(static_cast<Eigen::Index>(c.points_mm.size()), 3);
+  for (size_t i = 0; i < c.points_mm.size(); ++i) {
+    pts.rows.row(static_cast<Eigen::Index>(i)) = c.points_mm[i].transpose();
+  }
+  pts.Build();
+  const size_t stride = std::max<size_t>(1, c.points_mm.size() / 2000);
+  std::vector<double> d;
+  for (size_t i = 0; i < c.points_mm.size(); i += stride) {
+    size_t idx[2];
+    float d2[2];
+    nanoflann::KNNResultSet<float> rs(2);
+    rs.init(idx, d2);
+    pts.tree->index->findNeighbors(rs, c.points_mm[i].data(), nanoflann::SearchParams(32));
+    if (rs.size() == 2) d.push_back(std::sqrt(static_cast<double>(d2[1])));
+  }
+  if (d.empty()) return 0;
+  std::nth_element(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(d.size() / 2), d.end());
+  return d[d.size() / 2];
+}
+
+// RMS distance between where two poses put the target's points (strided, up to 1000), mm.
+double RmsApart(const Eigen::Isometry3d& a_target_from_source,
+                const Eigen::Isometry3d& b_target_from_source, const io::ColoredCloud& target) {
+  const Eigen::Isometry3d a = a_target_from_source.inverse(), b = b_target_from_source.inverse();
+  const size_t stride = std::max<size_t>(1, target.points_mm.size() / 1000);
+  double sum = 0;
+  size_t n = 0;
+  for (size_t i = 0; i < target.points_mm.size(); i += stride, ++n) {
+    const Eigen::Vector3d p = target.points_mm[i].cast<double>();
+    sum += (a * p - b * p).squaredNorm();
+  }
+  return n ? std::sqrt(sum / static_cast<double>(n)) : 0;
+}
+
+void CheckLength(double v, const char* field, bool zero_derives) {
+  if (zero_derives ? !(v >= 0) : !(v > 0)) {
+    throw InputError(
+        fmt::format("{} must be {}, got {}", field, zero_derives ? ">= 0 (0: derived)" : "> 0", v));
+  }
+  if (!std::isfinite(v)) throw InputError(fmt::format("{} must be finite, got {}", field, v));
+}
+
+void CheckInRange(double v, double lo, double hi, const char* field) {
+  if (!(v >= lo && v <= hi))
+    throw InputError(fmt::format("{} must be in [{}, {}], got {}", field, lo, hi, v));
+}
+
+void CheckReaches(const std::vector<double>& reaches, const char* field) {
+  for (double r : reaches) {
+    if (!(r > 0) || !std::isfinite(r))
+      throw InputError(fmt::format("{} must hold values > 0 and finite, got {}", field, r));
+  }
+}
+
 }  // namespace
+
+const char* DescriptorName(Descriptor d) {
+  switch (d) {
+    case Descriptor::kAuto:
+      return "auto";
+    case Descriptor::kLabelContext:
+      return "label context";
+    case Descriptor::kFpfh:
+      return "FPFH";
+  }
+  return "?";
+}
+
+const char* SecondOpinionName(SecondOpinion s) {
+  switch (s) {
+    case SecondOpinion::kNotRun:
+      return "not run";
+    case SecondOpinion::kNone:
+      return "none";
+    case SecondOpinion::kRejected:
+      return "rejected";
+    case SecondOpinion::kAgrees:
+      return "agrees";
+    case SecondOpinion::kWorse:
+      return "worse";
+    case SecondOpinion::kBetter:
+      return "better";
+    case SecondOpinion::kAmbiguous:
+      return "ambiguous";
+  }
+  return "?";
+}
+
+bool CarriesLabels(const io::ColoredCloud& c) {
+  return c.labels.size() == c.points_mm.size() &&
+         std::any_of(c.labels.begin(), c.labels.end(), [](uint8_t l) { return l != 0; });
+}
+
+void OrientationConstraint::Check() const {
+  if (!nominal.allFinite() ||
+      (nominal.transpose() * nominal - Eigen::Matrix3d::Identity()).norm() > 1e-6 ||
+      !(nominal.determinant() > 0)) {
+    throw InputError("OrientationConstraint.nominal must be a rotation matrix");
+  }
+  CheckInRange(max_twist_deg, 0, 180, "OrientationConstraint.max_twist_deg");
+  CheckInRange(max_tilt_deg, 0, 180, "OrientationConstraint.max_tilt_deg");
+}
 
 bool OrientationConstraint::Allows(const Eigen::Matrix3d& target_from_source) const {
   if (!enabled) return true;
@@ -196,6 +408,80 @@ void OrientationConstraint::Decompose(const Eigen::Matrix3d& d, double* twist_de
   if (*twist_deg > 180) *twist_deg -= 360;
   if (*twist_deg < -180) *twist_deg += 360;
   *tilt_deg = std::acos(std::clamp(d(2, 2), -1.0, 1.0)) * kRadToDeg;
+}
+
+void ModelOptions::Check() const {
+  if (descriptor != Descriptor::kAuto && descriptor != Descriptor::kLabelContext &&
+      descriptor != Descriptor::kFpfh) {
+    throw InputError(fmt::format("ModelOptions.descriptor is not a Descriptor: {}",
+                                 static_cast<int>(descriptor)));
+  }
+  CheckLength(voxel_mm, "ModelOptions.voxel_mm", true);
+  CheckLength(normal_radius_mm, "ModelOptions.normal_radius_mm", true);
+  CheckLength(feature_radius_mm, "ModelOptions.feature_radius_mm", true);
+  CheckLength(icp_voxel_mm, "ModelOptions.icp_voxel_mm", true);
+  CheckLength(icp_normal_radius_mm, "ModelOptions.icp_normal_radius_mm", true);
+  if (!(fpfh_colour_weight >= 0) || !std::isfinite(fpfh_colour_weight)) {
+    throw InputError(fmt::format("ModelOptions.fpfh_colour_weight must be >= 0 and finite, got {}",
+                                 fpfh_colour_weight));
+  }
+  if (!viewpoint.allFinite()) throw InputError("ModelOptions.viewpoint must be finite");
+}
+
+void RansacOptions::Check() const {
+  if (iterations < 1)
+    throw InputError(fmt::format("RansacOptions.iterations must be >= 1, got {}", iterations));
+  CheckLength(inlier_mm, "RansacOptions.inlier_mm", true);
+  if (!(edge_similarity > 0 && edge_similarity <= 1)) {
+    throw InputError(
+        fmt::format("RansacOptions.edge_similarity must be in (0, 1], got {}", edge_similarity));
+  }
+  if (shortlist < 1)
+    throw InputError(fmt::format("RansacOptions.shortlist must be >= 1, got {}", shortlist));
+  if (verify_samples < 1) {
+    throw InputError(
+        fmt::format("RansacOptions.verify_samples must be >= 1, got {}", verify_samples));
+  }
+  CheckLength(verify_reach_mm, "RansacOptions.verify_reach_mm", true);
+}
+
+void RegistrationOptions::Check() const {
+  model.Check();
+  ransac.Check();
+  constraint.Check();
+  icp.Check();
+  if (icp_classes != ClassRule::kAuto && icp_classes != ClassRule::kOn &&
+      icp_classes != ClassRule::kOff) {
+    throw InputError(fmt::format("RegistrationOptions.icp_classes is not a ClassRule: {}",
+                                 static_cast<int>(icp_classes)));
+  }
+  CheckReaches(icp_max_correspondence_mm, "RegistrationOptions.icp_max_correspondence_mm");
+  CheckReaches(roi_max_correspondence_mm, "RegistrationOptions.roi_max_correspondence_mm");
+  if (!roi_center_mm.allFinite())
+    throw InputError("RegistrationOptions.roi_center_mm must be finite");
+  CheckLength(roi_radius_mm, "RegistrationOptions.roi_radius_mm", true);
+  CheckInRange(roi_lambda_geometric, 0, 1, "RegistrationOptions.roi_lambda_geometric");
+  if (!(max_icp_turn_deg > 0 && max_icp_turn_deg <= 180)) {
+    throw InputError(fmt::format("RegistrationOptions.max_icp_turn_deg must be in (0, 180], got {}",
+                                 max_icp_turn_deg));
+  }
+  if (max_starts < 1)
+    throw InputError(
+        fmt::format("RegistrationOptions.max_starts must be >= 1, got {}", max_starts));
+  if (min_points < 3)
+    throw InputError(
+        fmt::format("RegistrationOptions.min_points must be >= 3, got {}", min_points));
+  CheckInRange(min_fitness, 0, 1, "RegistrationOptions.min_fitness");
+  if (!(max_rmse_fraction > 0)) {
+    throw InputError(fmt::format("RegistrationOptions.max_rmse_fraction must be > 0, got {}",
+                                 max_rmse_fraction));
+  }
+  CheckLength(agreement_mm, "RegistrationOptions.agreement_mm", true);
+  CheckLength(icp_geometric_scale_mm, "RegistrationOptions.icp_geometric_scale_mm", true);
+  CheckInRange(ambiguity_fitness, 0, 1, "RegistrationOptions.ambiguity_fitness");
+  CheckInRange(second_opinion_score, 0, 1, "RegistrationOptions.second_opinion_score");
+  if (target_viewpoint && !target_viewpoint->allFinite())
+    throw InputError("RegistrationOptions.target_viewpoint must be finite");
 }
 
 io::ColoredCloud VoxelDownsample(const io::ColoredCloud& c, double voxel_mm) {
@@ -241,75 +527,118 @@ io::ColoredCloud VoxelDownsample(const io::ColoredCloud& c, double voxel_mm) {
 }
 
 struct PreparedModel::Impl {
-  io::ColoredCloud thin;                    // RANSAC grid
-  std::map<uint8_t, IndexedSet> features;   // per class (one class 0 without same_class)
-  std::map<uint8_t, IndexedSet> positions;  // 3-D, per class likewise: hypothesis checks
+  ModelOptions options;  // derived lengths filled in
+  double extent_mm = 0, spacing_mm = 0;
+  bool labels = false;                     // the model carries labels
+  io::ColoredCloud thin;                   // RANSAC grid
+  std::unique_ptr<DescriptorSet> context;  // label context per class; null: not prepared
+  std::unique_ptr<DescriptorSet> fpfh;     // FPFH, class-blind; null: not prepared
   std::unique_ptr<IcpTarget> icp;
-  RegistrationOptions options;  // what the structures above were built with
 };
 
-PreparedModel::PreparedModel(const io::ColoredCloud& source, const RegistrationOptions& o)
+PreparedModel::PreparedModel(const io::ColoredCloud& source, const ModelOptions& given)
     : impl_(std::make_unique<Impl>()) {
+  given.Check();
   CheckFinite(source, "model cloud");
   if (source.points_mm.size() < 10)
     throw InputError(
         fmt::format("model cloud has {} points; need at least 10", source.points_mm.size()));
-  pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);  // library code does not print
   Impl& m = *impl_;
-  m.options = o;
-  m.thin = VoxelDownsample(source, o.ransac.voxel_mm);
-  const Descriptors d = Describe(m.thin, o.ransac, o.source_viewpoint);
-  std::map<uint8_t, std::vector<size_t>> rows_of;  // class -> rows of d
-  for (size_t k = 0; k < d.kept.size(); ++k) {
-    rows_of[o.ransac.same_class ? LabelOf(m.thin, d.kept[k]) : 0].push_back(k);
+  m.labels = CarriesLabels(source);
+  if (given.descriptor == Descriptor::kLabelContext && !m.labels) {
+    throw InputError(
+        "model cloud carries no labels (none, or all 0): label-context descriptors need them "
+        "(use Descriptor::kAuto or kFpfh)");
   }
-  for (const auto& [label, rows] : rows_of) {
-    IndexedSet& f = m.features[label];
-    f.rows.resize(static_cast<Eigen::Index>(rows.size()), d.rows.cols());
-    for (size_t k = 0; k < rows.size(); ++k) {
-      f.rows.row(static_cast<Eigen::Index>(k)) = d.rows.row(static_cast<Eigen::Index>(rows[k]));
-      f.ids.push_back(d.kept[rows[k]]);
-    }
-    f.Build();
+  m.extent_mm = Extent(source);
+  ModelOptions& o = m.options;
+  o = given;
+  if (o.voxel_mm == 0) {
+    m.spacing_mm = MedianSpacing(source);
+    o.voxel_mm = std::max(m.extent_mm / kVoxelsAcross, kVoxelsPerSpacing * m.spacing_mm);
+    if (!(o.voxel_mm > 0) || !std::isfinite(o.voxel_mm))
+      throw InputError("model cloud: its points span no extent to derive a scale from");
   }
-  std::map<uint8_t, std::vector<size_t>> members;
-  for (size_t i = 0; i < m.thin.points_mm.size(); ++i) {
-    members[o.ransac.same_class ? LabelOf(m.thin, i) : 0].push_back(i);
+  const double v = o.voxel_mm;
+  if (o.normal_radius_mm == 0) o.normal_radius_mm = kNormalRadiusVoxels * v;
+  if (o.feature_radius_mm == 0) o.feature_radius_mm = kFeatureRadiusVoxels * v;
+  if (o.icp_voxel_mm == 0) o.icp_voxel_mm = kIcpVoxelVoxels * v;
+  if (o.icp_normal_radius_mm == 0) o.icp_normal_radius_mm = kIcpNormalRadiusVoxels * v;
+
+  m.thin = VoxelDownsample(source, v);
+  const bool context =
+      o.descriptor == Descriptor::kLabelContext || (o.descriptor == Descriptor::kAuto && m.labels);
+  const bool fpfh = o.descriptor != Descriptor::kLabelContext;
+  if (context) {
+    m.context = std::make_unique<DescriptorSet>();
+    BuildSet(m.thin, LabelContext(m.thin, o.feature_radius_mm), true, m.context.get());
   }
-  for (const auto& [label, ids] : members) {
-    IndexedSet& p = m.positions[label];
-    p.rows.resize(static_cast<Eigen::Index>(ids.size()), 3);
-    for (size_t k = 0; k < ids.size(); ++k) {
-      p.rows.row(static_cast<Eigen::Index>(k)) = m.thin.points_mm[ids[k]].transpose();
-    }
-    p.ids = ids;
-    p.Build();
+  if (fpfh) {
+    m.fpfh = std::make_unique<DescriptorSet>();
+    BuildSet(
+        m.thin,
+        Fpfh(m.thin, o.normal_radius_mm, o.feature_radius_mm, o.viewpoint, o.fpfh_colour_weight),
+        false, m.fpfh.get());
   }
+  if (!context) o.descriptor = Descriptor::kFpfh;
   const io::ColoredCloud fine = VoxelDownsample(source, o.icp_voxel_mm);
-  m.icp = std::make_unique<IcpTarget>(fine, o.icp_normal_radius_mm, o.source_viewpoint);
+  m.icp = std::make_unique<IcpTarget>(fine, o.icp_normal_radius_mm, o.viewpoint);
 }
 
 PreparedModel::~PreparedModel() = default;
 PreparedModel::PreparedModel(PreparedModel&&) noexcept = default;
+const ModelOptions& PreparedModel::options() const { return impl_->options; }
+double PreparedModel::extent_mm() const { return impl_->extent_mm; }
+double PreparedModel::spacing_mm() const { return impl_->spacing_mm; }
+bool PreparedModel::carries_labels() const { return impl_->labels; }
 
 RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& target,
                             const RegistrationOptions& o) {
   const auto t0 = std::chrono::steady_clock::now();
+  o.Check();
   CheckFinite(target, "target cloud");
   const PreparedModel::Impl& m = model.impl();
-  // The model's descriptors, trees and grids follow the options it was prepared with.
-  const RegistrationOptions& p = m.options;
-  if (p.ransac.same_class != o.ransac.same_class || p.ransac.voxel_mm != o.ransac.voxel_mm ||
-      p.ransac.feature_radius_mm != o.ransac.feature_radius_mm ||
-      p.ransac.normal_radius_mm != o.ransac.normal_radius_mm || p.icp_voxel_mm != o.icp_voxel_mm ||
-      p.icp_normal_radius_mm != o.icp_normal_radius_mm || p.icp.same_class != o.icp.same_class ||
-      p.source_viewpoint != o.source_viewpoint) {
-    throw InputError("registration options differ from those the model was prepared with");
-  }
+  const ModelOptions& mo = m.options;  // the model's own, never o.model
   RegistrationResult r;
+  UsedSettings& u = r.used;
+  const double v = mo.voxel_mm;
+  u.voxel_mm = v;
+  u.normal_radius_mm = mo.normal_radius_mm;
+  u.feature_radius_mm = mo.feature_radius_mm;
+  u.icp_voxel_mm = mo.icp_voxel_mm;
+  u.icp_normal_radius_mm = mo.icp_normal_radius_mm;
+  u.inlier_mm = o.ransac.inlier_mm > 0 ? o.ransac.inlier_mm : kInlierVoxels * v;
+  u.verify_reach_mm = o.ransac.verify_reach_mm > 0 ? o.ransac.verify_reach_mm : 2 * u.inlier_mm;
+  u.icp_max_correspondence_mm = o.icp_max_correspondence_mm;
+  if (u.icp_max_correspondence_mm.empty()) {
+    for (double k : kIcpReachVoxels) u.icp_max_correspondence_mm.push_back(k * v);
+  }
+  const std::vector<double>& reaches = u.icp_max_correspondence_mm;
+  u.roi_max_correspondence_mm = o.roi_max_correspondence_mm;
+  if (u.roi_max_correspondence_mm.empty()) {
+    u.roi_max_correspondence_mm.assign(reaches.end() - std::min<std::ptrdiff_t>(2, reaches.size()),
+                                       reaches.end());
+  }
+  u.agreement_mm = o.agreement_mm > 0 ? o.agreement_mm : reaches.back();
+  u.max_rmse_mm = o.max_rmse_fraction * reaches.back();
+  u.icp_geometric_scale_mm =
+      o.icp_geometric_scale_mm > 0 ? o.icp_geometric_scale_mm : kGeometricScaleVoxels * v;
+  u.target_viewpoint = o.target_viewpoint     ? *o.target_viewpoint
+                       : o.constraint.enabled ? Eigen::Vector3d(o.constraint.nominal * mo.viewpoint)
+                                              : mo.viewpoint;
+  u.model_extent_mm = m.extent_mm;
+  u.model_spacing_mm = m.spacing_mm;
+  const bool target_labels = CarriesLabels(target);
+  // A model prepared with kAuto carries labels and has both kinds (PreparedModel).
+  u.descriptor = mo.descriptor == Descriptor::kAuto
+                     ? (m.labels && target_labels ? Descriptor::kLabelContext : Descriptor::kFpfh)
+                     : mo.descriptor;
+  u.icp_same_class = o.icp_classes == ClassRule::kOn ||
+                     (o.icp_classes == ClassRule::kAuto && m.labels && target_labels);
+
   r.source_points = m.thin.points_mm.size();
   const io::ColoredCloud thin =
-      target.points_mm.empty() ? io::ColoredCloud{} : VoxelDownsample(target, o.ransac.voxel_mm);
+      target.points_mm.empty() ? io::ColoredCloud{} : VoxelDownsample(target, v);
   r.target_points = thin.points_mm.size();
   auto fail = [&](std::string why) {
     r.success = false;
@@ -319,20 +648,35 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   };
   if (thin.points_mm.size() < o.min_points) {
     return fail(fmt::format("too few points: {} after thinning to {} mm, need {}",
-                            thin.points_mm.size(), o.ransac.voxel_mm, o.min_points));
+                            thin.points_mm.size(), v, o.min_points));
   }
+  if (u.descriptor == Descriptor::kLabelContext && !target_labels) {
+    throw InputError(
+        "target cloud carries no labels (none, or all 0) but the model was prepared for "
+        "label-context descriptors only (use Descriptor::kAuto or kFpfh)");
+  }
+  if (o.icp_classes == ClassRule::kOn && !(m.labels && target_labels)) {
+    throw InputError(
+        fmt::format("RegistrationOptions.icp_classes is kOn but the {} cloud carries no labels "
+                    "(none, or all 0)",
+                    m.labels ? "target" : "model"));
+  }
+  const bool same_class = u.descriptor == Descriptor::kLabelContext;
+  const DescriptorSet& set = same_class ? *m.context : *m.fpfh;
   // Correspondences: each target point to its nearest model point in descriptor space, within
   // its class.
-  const Descriptors td = Describe(thin, o.ransac, o.target_viewpoint);
+  const Descriptors td = same_class ? LabelContext(thin, mo.feature_radius_mm)
+                                    : Fpfh(thin, mo.normal_radius_mm, mo.feature_radius_mm,
+                                           u.target_viewpoint, mo.fpfh_colour_weight);
   std::vector<Eigen::Vector3d> cs, ct;  // model and target ends
   cs.reserve(td.kept.size());
   ct.reserve(td.kept.size());
   for (size_t k = 0; k < td.kept.size(); ++k) {
-    const uint8_t label = o.ransac.same_class ? LabelOf(thin, td.kept[k]) : 0;
-    const auto f = m.features.find(label);
+    const uint8_t label = same_class ? LabelOf(thin, td.kept[k]) : 0;
+    const auto f = set.features.find(label);
     size_t model_index = 0;
     float d2 = 0;
-    if (f == m.features.end() ||
+    if (f == set.features.end() ||
         !f->second.Nearest(td.rows.row(static_cast<Eigen::Index>(k)).data(), &model_index, &d2))
       continue;
     cs.push_back(m.thin.points_mm[model_index].cast<double>());
@@ -348,10 +692,45 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   // true pose from one that slides along a suture.
   std::mt19937_64 rng(o.ransac.seed);
   std::uniform_int_distribution<size_t> pick(0, cs.size() - 1);
-  const double inlier2 = o.ransac.inlier_mm * o.ransac.inlier_mm;
-  const double min_edge = 2 * o.ransac.voxel_mm;
-  constexpr size_t kShortlist = 16;
+  const double inlier2 = u.inlier_mm * u.inlier_mm;
+  const double min_edge = 2 * v;
+  const size_t shortlist_size = static_cast<size_t>(o.ransac.shortlist);
   std::vector<std::pair<int, Eigen::Isometry3d>> shortlist;  // (inliers, hypothesis)
+  // For the second opinion: as many distinct hypotheses (modes), the best of each cluster, where
+  // hypotheses that put a few probe points of the target within the first ICP reach (RMS) of
+  // each other share a cluster. Kept apart from the shortlist, which they do not change.
+  struct Mode {
+    int inliers;
+    Eigen::Isometry3d h;
+    std::vector<Eigen::Vector3d> probes;  // the probe points in the model frame
+  };
+  std::vector<Mode> modes;  // best first
+  std::vector<Eigen::Vector3d> probes;
+  {
+    const size_t step = std::max<size_t>(1, thin.points_mm.size() / kProbes);
+    for (size_t i = 0; i < thin.points_mm.size(); i += step) {
+      probes.push_back(thin.points_mm[i].cast<double>());
+    }
+  }
+  const double cluster2 = reaches.front() * reaches.front() * static_cast<double>(probes.size());
+  auto add_mode = [&](int inliers, const Eigen::Isometry3d& h) {
+    if (modes.size() == shortlist_size && inliers <= modes.back().inliers) return;
+    const Eigen::Isometry3d model_from_target = h.inverse();
+    std::vector<Eigen::Vector3d> q(probes.size());
+    for (size_t i = 0; i < probes.size(); ++i) q[i] = model_from_target * probes[i];
+    for (size_t k = 0; k < modes.size(); ++k) {
+      double sum = 0;
+      for (size_t i = 0; i < q.size(); ++i) sum += (q[i] - modes[k].probes[i]).squaredNorm();
+      if (sum > cluster2) continue;
+      if (inliers <= modes[k].inliers) return;  // its cluster has a better one
+      modes.erase(modes.begin() + static_cast<std::ptrdiff_t>(k));
+      break;
+    }
+    if (modes.size() == shortlist_size) modes.pop_back();
+    const auto at = std::upper_bound(modes.begin(), modes.end(), inliers,
+                                     [](int v, const Mode& e) { return v > e.inliers; });
+    modes.insert(at, Mode{inliers, h, std::move(q)});
+  };
   Eigen::Matrix3Xd s3(3, 3), t3(3, 3);
   for (int it = 0; it < o.ransac.iterations; ++it) {
     const size_t a = pick(rng), b = pick(rng), c = pick(rng);
@@ -370,13 +749,14 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
       t3.col(k) = ct[ids[k]];
     }
     const Eigen::Isometry3d h = Kabsch(s3, t3);
-    if (!h.matrix().allFinite() || !o.ransac.constraint.Allows(h.linear())) continue;
+    if (!h.matrix().allFinite() || !o.constraint.Allows(h.linear())) continue;
     ++r.ransac_iterations;
     int inliers = 0;
     for (size_t i = 0; i < cs.size(); ++i) inliers += (h * cs[i] - ct[i]).squaredNorm() < inlier2;
     if (inliers < 3) continue;
-    if (shortlist.size() < kShortlist || inliers > shortlist.back().first) {
-      if (shortlist.size() == kShortlist) shortlist.pop_back();
+    if (o.second_opinion) add_mode(inliers, h);
+    if (shortlist.size() < shortlist_size || inliers > shortlist.back().first) {
+      if (shortlist.size() == shortlist_size) shortlist.pop_back();
       const auto at = std::upper_bound(shortlist.begin(), shortlist.end(), inliers,
                                        [](int v, const auto& e) { return v > e.first; });
       shortlist.insert(at, {inliers, h});
@@ -385,45 +765,76 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   if (shortlist.empty()) {
     return fail(fmt::format("no consensus: no hypothesis of {} draws{} kept 3 correspondences",
                             o.ransac.iterations,
-                            o.ransac.constraint.enabled ? " within the orientation bounds" : ""));
+                            o.constraint.enabled ? " within the orientation bounds" : ""));
   }
-  const size_t stride = std::max<size_t>(1, thin.points_mm.size() / 400);
-  const float reach2 = static_cast<float>(4 * inlier2);
-  // Verified order: the best first; the next ones are fallbacks if ICP rejects a start.
-  std::vector<std::pair<int, size_t>> ranked;  // (-score, shortlist index)
-  for (size_t k = 0; k < shortlist.size(); ++k) {
-    const Eigen::Isometry3d model_from_target = shortlist[k].second.inverse();
+  const size_t stride =
+      std::max<size_t>(1, thin.points_mm.size() / static_cast<size_t>(o.ransac.verify_samples));
+  const float reach2 = static_cast<float>(u.verify_reach_mm * u.verify_reach_mm);
+  auto check = [&](const Eigen::Isometry3d& h) {
+    const Eigen::Isometry3d model_from_target = h.inverse();
     int score = 0;
     for (size_t i = 0; i < thin.points_mm.size(); i += stride) {
-      const auto p = m.positions.find(o.ransac.same_class ? LabelOf(thin, i) : 0);
-      if (p == m.positions.end()) continue;
+      const auto p = set.positions.find(same_class ? LabelOf(thin, i) : 0);
+      if (p == set.positions.end()) continue;
       const Eigen::Vector3f q =
           (model_from_target * thin.points_mm[i].cast<double>()).cast<float>();
       size_t id = 0;
       float d2 = 0;
       score += p->second.Nearest(q.data(), &id, &d2) && d2 < reach2;
     }
-    ranked.emplace_back(-score, k);
-  }
+    return score;
+  };
+  // Checked order: the best first; the next ones are fallbacks if ICP rejects a start.
+  std::vector<std::pair<int, size_t>> ranked;  // (-score, shortlist index)
+  for (size_t k = 0; k < shortlist.size(); ++k) ranked.emplace_back(-check(shortlist[k].second), k);
   std::stable_sort(ranked.begin(), ranked.end());
   const auto t1 = std::chrono::steady_clock::now();
   r.ransac_ms = Ms(t0, t1);
 
-  // Colored ICP moves the (partial) reconstruction onto the (whole) model, coarse to fine. A
-  // start that ICP turns far away, or out of bounds, or that ends below the fitness, was wrong:
-  // the next verified hypothesis is tried, up to kStarts.
-  constexpr size_t kStarts = 3;
-  const io::ColoredCloud fine = VoxelDownsample(target, o.icp_voxel_mm);
-  std::string why;
-  bool accepted = false;
-  for (size_t attempt = 0; attempt < std::min(kStarts, ranked.size()) && !accepted; ++attempt) {
-    const Eigen::Isometry3d best = shortlist[ranked[attempt].second].second;
-    r.ransac_inliers = shortlist[ranked[attempt].second].first;
-    r.initial_target_from_source = best;
-    const IcpResult icp =
-        RunIcpStages(fine, *m.icp, best.inverse(), o.icp, o.icp_max_correspondence_mm);
+  // Colored ICP moves the (partial) target onto the (whole) model, coarse to fine, then the
+  // region's ICP. A start that ICP turns far away, or out of bounds, or that ends below the
+  // fitness or above the RMSE, was wrong: the next checked hypothesis is tried, up to max_starts.
+  const io::ColoredCloud fine = VoxelDownsample(target, mo.icp_voxel_mm);
+  IcpOptions icp_options = o.icp;
+  icp_options.same_class = u.icp_same_class;
+  icp_options.geometric_scale_mm = u.icp_geometric_scale_mm;
+  struct Refined {
+    Eigen::Isometry3d target_from_source = Eigen::Isometry3d::Identity();
+    double fitness = 0, rmse_mm = 0;
+    std::string rejection;  // empty: it passed every gate
+    bool joined = false;    // it came within agreement_mm of `near` after a stage (and stopped)
+  };
+  // `near` (the second opinion): stop after the stage that brings the pose within agreement_mm
+  // of it; the stages are those of RunIcpStages.
+  auto refine = [&](const Eigen::Isometry3d& start, const Eigen::Isometry3d* near) {
+    Refined out;
+    IcpResult icp;
+    if (near == nullptr) {
+      icp = RunIcpStages(fine, *m.icp, start.inverse(), icp_options, reaches);
+    } else {
+      icp.target_from_source = start.inverse();
+      for (double reach : reaches) {
+        const IcpResult stage = RunIcpStages(fine, *m.icp, icp.target_from_source, icp_options,
+                                             std::vector<double>{reach});
+        icp.iterations += stage.iterations;
+        icp.fitness = stage.fitness;
+        icp.inlier_rmse_mm = stage.inlier_rmse_mm;
+        if (stage.fitness == 0) break;
+        icp.target_from_source = stage.target_from_source;
+        if (RmsApart(icp.target_from_source.inverse(), *near, fine) <= u.agreement_mm) {
+          out.joined = true;
+          break;
+        }
+      }
+    }
     r.icp_iterations += icp.iterations;
     Eigen::Isometry3d model_from_target = icp.target_from_source;
+    if (out.joined) {
+      out.target_from_source = model_from_target.inverse();
+      out.fitness = icp.fitness;
+      out.rmse_mm = icp.inlier_rmse_mm;
+      return out;
+    }
     if (o.roi_radius_mm > 0 && icp.fitness > 0) {
       io::ColoredCloud local;
       const double r2 = o.roi_radius_mm * o.roi_radius_mm;
@@ -436,40 +847,104 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
         if (!fine.labels.empty()) local.labels.push_back(fine.labels[i]);
       }
       if (local.points_mm.size() >= o.min_points) {
-        IcpOptions io = o.icp;
+        IcpOptions io = icp_options;
         io.lambda_geometric = o.roi_lambda_geometric;
-        const IcpResult l = RunIcpStages(local, *m.icp, model_from_target, io, {0.3, 0.15});
+        const IcpResult l =
+            RunIcpStages(local, *m.icp, model_from_target, io, u.roi_max_correspondence_mm);
         r.icp_iterations += l.iterations;
         model_from_target = l.target_from_source;
       }
     }
-    r.target_from_source = model_from_target.inverse();
-    r.fitness = icp.fitness;
-    r.inlier_rmse_mm = icp.inlier_rmse_mm;
-    if (!r.target_from_source.matrix().allFinite()) {
-      why = "divergence: ICP gave a non-finite pose";
-      continue;
+    out.target_from_source = model_from_target.inverse();
+    out.fitness = icp.fitness;
+    out.rmse_mm = icp.inlier_rmse_mm;
+    if (!out.target_from_source.matrix().allFinite()) {
+      out.rejection = "divergence: ICP gave a non-finite pose";
+      return out;
     }
-    const Eigen::Isometry3d step = r.target_from_source * best.inverse();
+    const Eigen::Isometry3d step = out.target_from_source * start.inverse();
     const double moved_deg = Eigen::AngleAxisd(step.linear()).angle() * kRadToDeg;
-    if (moved_deg > o.max_icp_turn_deg ||
-        !o.ransac.constraint.Allows(r.target_from_source.linear())) {
-      why = fmt::format("divergence: ICP turned {:.1f} deg away from the RANSAC start{}", moved_deg,
-                        o.ransac.constraint.enabled ? " or out of the orientation bounds" : "");
-      continue;
+    if (moved_deg > o.max_icp_turn_deg || !o.constraint.Allows(out.target_from_source.linear())) {
+      out.rejection =
+          fmt::format("divergence: ICP turned {:.1f} deg away from the RANSAC start{}", moved_deg,
+                      o.constraint.enabled ? " or out of the orientation bounds" : "");
+    } else if (out.fitness < o.min_fitness) {
+      out.rejection = fmt::format("no consensus: fitness {:.3f} after ICP, need {:.3f}",
+                                  out.fitness, o.min_fitness);
+    } else if (out.rmse_mm > u.max_rmse_mm) {
+      out.rejection = fmt::format("no consensus: inlier RMSE {:.4g} mm after ICP, need <= {:.4g}",
+                                  out.rmse_mm, u.max_rmse_mm);
     }
-    if (r.fitness < o.min_fitness) {
-      why = fmt::format("no consensus: fitness {:.3f} after ICP, need {:.3f}", r.fitness,
-                        o.min_fitness);
-      continue;
-    }
+    return out;
+  };
+  const size_t starts = std::min(static_cast<size_t>(o.max_starts), ranked.size());
+  std::string why;
+  size_t accepted = ranked.size();  // index into ranked
+  Refined best;
+  for (size_t attempt = 0; attempt < starts && accepted == ranked.size(); ++attempt) {
+    const auto& [inliers, start] = shortlist[ranked[attempt].second];
+    r.ransac_inliers = inliers;
+    r.initial_target_from_source = start;
     r.starts_tried = static_cast<int>(attempt + 1);
-    accepted = true;
+    best = refine(start, nullptr);
+    r.target_from_source = best.target_from_source;
+    r.fitness = best.fitness;
+    r.inlier_rmse_mm = best.rmse_mm;
+    if (best.rejection.empty()) {
+      accepted = attempt;
+    } else {
+      why = best.rejection;
+    }
+  }
+  if (accepted == ranked.size()) {
+    r.icp_ms = Ms(t1, std::chrono::steady_clock::now());
+    return fail(fmt::format("{} (best {} RANSAC starts tried)", why, starts));
+  }
+
+  // The second opinion: the best checked mode apart from the accepted pose, if it explains
+  // enough of the target.
+  if (o.second_opinion) {
+    r.second_opinion = SecondOpinion::kNone;
+    std::vector<std::pair<int, size_t>> by_score;  // (-score, mode)
+    for (size_t k = 0; k < modes.size(); ++k) by_score.emplace_back(-check(modes[k].h), k);
+    std::stable_sort(by_score.begin(), by_score.end());
+    const double accepted_score = -ranked[accepted].first;
+    for (const auto& [minus_score, k] : by_score) {
+      if (-minus_score < o.second_opinion_score * accepted_score) break;
+      const Eigen::Isometry3d& start = modes[k].h;
+      const int inliers = modes[k].inliers;
+      if (RmsApart(start, best.target_from_source, fine) <= reaches.front()) continue;
+      const Refined other = refine(start, &best.target_from_source);
+      r.second_fitness = other.fitness;
+      r.second_inlier_rmse_mm = other.rmse_mm;
+      r.second_distance_mm = RmsApart(other.target_from_source, best.target_from_source, fine);
+      if (other.joined) {
+        r.second_opinion = SecondOpinion::kAgrees;
+      } else if (!other.rejection.empty()) {
+        r.second_opinion = SecondOpinion::kRejected;
+      } else if (r.second_distance_mm <= u.agreement_mm) {
+        r.second_opinion = SecondOpinion::kAgrees;
+      } else if (other.fitness < best.fitness - o.ambiguity_fitness) {
+        r.second_opinion = SecondOpinion::kWorse;
+      } else if (other.fitness > best.fitness + o.ambiguity_fitness) {
+        r.second_opinion = SecondOpinion::kBetter;
+        r.ransac_inliers = inliers;
+        r.initial_target_from_source = start;
+        r.target_from_source = other.target_from_source;
+        r.fitness = other.fitness;
+        r.inlier_rmse_mm = other.rmse_mm;
+      } else {
+        r.second_opinion = SecondOpinion::kAmbiguous;
+      }
+      break;
+    }
   }
   r.icp_ms = Ms(t1, std::chrono::steady_clock::now());
-  if (!accepted) {
-    return fail(
-        fmt::format("{} (best {} RANSAC starts tried)", why, std::min(kStarts, ranked.size())));
+  if (r.second_opinion == SecondOpinion::kAmbiguous) {
+    return fail(fmt::format(
+        "ambiguous: two RANSAC starts converged {:.4g} mm apart (RMS) with fitness {:.3f} and "
+        "{:.3f}",
+        r.second_distance_mm, r.fitness, r.second_fitness));
   }
   r.success = true;
   r.total_ms = Ms(t0, std::chrono::steady_clock::now());
@@ -480,7 +955,24 @@ io::ColoredCloud ReadPly(const std::filesystem::path& path) {
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec))
     throw InputError(fmt::format("'{}': no such file", path.string()));
-  pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
+  // PCL prints its own complaints about files it cannot parse (library code must not change its
+  // global verbosity to hide them): the header is checked here first, so that a file that is no
+  // PLY at all is refused without a word from PCL.
+  {
+    std::ifstream in(path, std::ios::binary);
+    std::string header(65536, '\0');
+    in.read(header.data(), static_cast<std::streamsize>(header.size()));
+    header.resize(static_cast<size_t>(in.gcount()));
+    if (header.rfind("ply\n", 0) != 0 && header.rfind("ply\r\n", 0) != 0)
+      throw InputError(fmt::format("'{}': not a PLY file (no 'ply' line first)", path.string()));
+    if (header.find("element vertex") == std::string::npos ||
+        header.find("end_header") == std::string::npos) {
+      throw InputError(
+          fmt::format("'{}': not a readable PLY point cloud (no vertex element or "
+                      "end_header in the first 64 KiB)",
+                      path.string()));
+    }
+  }
   pcl::PCLPointCloud2 blob;
   pcl::PLYReader reader;
   if (reader.read(path.string(), blob) < 0 || (blob.data.empty() && blob.width * blob.height > 0))

@@ -64,12 +64,13 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
   // and gradients are prepared outside the timing for both (ours once per model).
   pipeline::RegistrationOptions blind = o;
   blind.icp.same_class = false;
-  const io::ColoredCloud fine_b = pipeline::VoxelDownsample(b, o.icp_voxel_mm);
-  const io::ColoredCloud fine_a = pipeline::VoxelDownsample(model, o.icp_voxel_mm);
+  blind.icp.geometric_scale_mm = o.icp_geometric_scale_mm;
+  const io::ColoredCloud fine_b = pipeline::VoxelDownsample(b, o.model.icp_voxel_mm);
+  const io::ColoredCloud fine_a = pipeline::VoxelDownsample(model, o.model.icp_voxel_mm);
   std::unique_ptr<pipeline::IcpTarget> target_holder;
   const double target_prep_ms = 1e3 * Seconds([&] {
                                   target_holder = std::make_unique<pipeline::IcpTarget>(
-                                      fine_a, o.icp_normal_radius_mm, o.source_viewpoint);
+                                      fine_a, o.model.icp_normal_radius_mm, o.model.viewpoint);
                                 });
   const pipeline::IcpTarget& icp_target = *target_holder;
   const Eigen::Isometry3d start = r.initial_target_from_source.inverse();  // model_from_cloud
@@ -87,7 +88,7 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
   for (int i = 0; i < a.repeats; ++i) {
     o3d = Open3dColoredIcp(fine_b, fine_a, start, blind.icp_max_correspondence_mm,
                            blind.icp.max_iterations, blind.icp.lambda_geometric,
-                           o.icp_normal_radius_mm, o.source_viewpoint);
+                           o.model.icp_normal_radius_mm, o.model.viewpoint);
     if (!o3d.available) break;
     o3d_ms.push_back(o3d.ms);
   }
@@ -103,6 +104,7 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
                    {"icp_ms", Median(icp)},
                    {"model_prepare_ms", prep_s * 1e3},
                    {"success", r.success},
+                   {"second_opinion", pipeline::SecondOpinionName(r.second_opinion)},
                    {"e_t_mm", (r.target_from_source.translation() - gt.translation()).norm()},
                    {"e_r_deg", geom::RotationErrorDeg(r.target_from_source.linear(), gt.linear())},
                    {"cloud_points", b.points_mm.size()},
