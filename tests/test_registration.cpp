@@ -2,6 +2,7 @@
 // colored ICP, masked clouds and PLY reading, on synthetic clouds with exactly known poses.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <pcl/console/print.h>
 
 #include <Eigen/Geometry>
 #include <cmath>
@@ -396,6 +397,25 @@ TEST(Registration, VoxelDownsampleAveragesAndVotes) {
   EXPECT_EQ(d.labels[0], 3);
   EXPECT_EQ(d.labels[1], 4);
   EXPECT_THROW(VoxelDownsample(c, 0), InputError);
+}
+
+// Library code leaves global state alone (DESIGN.md): reading clouds and registering them once
+// set PCL's console verbosity for the whole process.
+TEST(Registration, LeavesPclsGlobalVerbosityAlone) {
+  const pcl::console::VERBOSITY_LEVEL before = pcl::console::getVerbosityLevel();
+  pcl::console::setVerbosityLevel(pcl::console::L_DEBUG);
+  TempDir dir;
+  const io::ColoredCloud model = Vault(3, 3);
+  io::WritePly(dir / "a.ply", model);
+  const io::ColoredCloud back = ReadPly(dir / "a.ply");
+  WriteText(dir / "not.ply", "not a ply file\n");
+  EXPECT_THROW(ReadPly(dir / "not.ply"), InputError);
+  RegistrationOptions o;
+  o.model.descriptor = Descriptor::kFpfh;  // through PCL's normals and FPFH
+  const PreparedModel prepared(back, o);
+  Register(prepared, View(back, Pose(10, 5, {0.2, 0.1, 0}), 0.0, 1), o);
+  EXPECT_EQ(pcl::console::getVerbosityLevel(), pcl::console::L_DEBUG);
+  pcl::console::setVerbosityLevel(before);
 }
 
 TEST(Ply, ReadsWhatWeWriteAndOtherLayouts) {
