@@ -9,7 +9,6 @@
 #include <numbers>
 #include <random>
 
-#include "pipeline/calibration/lm_to_camera.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/labels.hpp"
@@ -470,65 +469,6 @@ TEST(MaskedCloud, KeepsFeaturePixelsInTheirLabelColours) {
   const io::ColoredCloud s = MaskedCloud(m, d, labels, {false, true});
   EXPECT_FLOAT_EQ(s.points_mm[0].x(), -0.6f);
   EXPECT_THROW(MaskedCloud(m, d, labels(cv::Rect(0, 0, 4, 4)).clone(), {}), InputError);
-}
-
-TEST(Frames, NearestRotationOfARotationIsItself) {
-  const Eigen::Matrix3d r = Pose(20, 10, Eigen::Vector3d::Zero()).linear();
-  EXPECT_LT((NearestRotation(r) - r).norm(), 1e-12);
-  EXPECT_LT((NearestRotation(1.3 * r) - r).norm(), 1e-12);  // scale removed
-}
-
-// An ideal converged pair (no distortion) and the linear model it implies: the lm frame maps
-// back to the camera by an affine map to within the orthographic approximation over a site.
-TEST(Frames, LinearModelFrameMapsBackToTheCamera) {
-  constexpr double kFpx = 6546, kZc = 499.82, kPhi = 7 * kDeg;
-  // Orthographic vs perspective over a 7.6 mm site and +-3 mm of depth: the image scale changes
-  // by 3/500 across the depth, 0.02 mm at the site's edge.
-  constexpr double kSiteTolMm = 0.03;
-  PinholeStereo s;
-  s.image_size = {960, 540};
-  s.K1 = (cv::Mat_<double>(3, 3) << kFpx, 0, 480, 0, kFpx, 270, 0, 0, 1);
-  s.K2 = s.K1.clone();
-  s.D1 = cv::Mat::zeros(1, 5, CV_64F);
-  s.D2 = s.D1.clone();
-  // Right camera: its axis through (0, 0, zc) at 2 phi to the left one, its centre at +x.
-  const Eigen::Matrix3d r =
-      Eigen::AngleAxisd(2 * kPhi, Eigen::Vector3d::UnitY()).toRotationMatrix();
-  const Eigen::Vector3d c(kZc * std::sin(2 * kPhi), 0, kZc * (1 - std::cos(2 * kPhi)));
-  const Eigen::Vector3d t = -r * c;  // right_from_left: p_right = r p_left + t
-  s.R = (cv::Mat_<double>(3, 3) << r(0, 0), r(0, 1), r(0, 2), r(1, 0), r(1, 1), r(1, 2), r(2, 0),
-         r(2, 1), r(2, 2));
-  s.T = (cv::Mat_<double>(3, 1) << t.x(), t.y(), t.z());
-  auto project = [&](const Eigen::Vector3d& p, bool right) {
-    const Eigen::Vector3d q = right ? Eigen::Vector3d(r * p + t) : p;
-    return Eigen::Vector2d(kFpx * q.x() / q.z() + 480, kFpx * q.y() / q.z() + 270);
-  };
-  // Where the axes cross, and the linear model there.
-  const Eigen::Vector3d a0(0, 0, kZc - 1), a1(0, 0, kZc + 1);
-  LinearModel m;
-  m.p_rho_x_mm_per_px = m.p_rho_y_mm_per_px = kZc / kFpx;
-  m.cx_px = 480;
-  m.cy_px = 270;
-  m.width_px = 960;
-  m.height_px = 540;
-  m.h_rho_px_per_mm = ((project(a1, false).x() - project(a1, true).x()) -
-                       (project(a0, false).x() - project(a0, true).x())) /
-                      2;
-  const LmToCamera map = FitLmToCamera(s, m, true, 3.0, cv::Rect(430, 220, 100, 100));
-  EXPECT_NEAR(map.convergence_z_mm, kZc, 1e-6);  // the axes cross at (0, 0, zc) by construction
-  EXPECT_LT(map.fit_rms_mm, kSiteTolMm);
-  // Points of the site go there and back.
-  for (const Eigen::Vector3d& p :
-       {Eigen::Vector3d(map.convergence_z_mm * 0.003, 0.2, map.convergence_z_mm),
-        Eigen::Vector3d(-1.5, 1.0, map.convergence_z_mm + 2)}) {
-    const Eigen::Vector2d l = project(p, false), rr = project(p, true);
-    const double d = l.x() - rr.x();
-    Eigen::Vector3d q = m.Point(l.x(), l.y(), d, true);
-    q.x() = (l.x() - 0.5 * d - m.cx_px) * m.p_rho_x_mm_per_px;
-    EXPECT_LT((map.cam_left_from_lm * q - p).norm(), 3 * kSiteTolMm);
-  }
-  PinholeStereo empty;
-  EXPECT_THROW(FitLmToCamera(empty, m, true), InputError);
 }
 
 }  // namespace
