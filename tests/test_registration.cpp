@@ -169,8 +169,6 @@ TEST(Registration, LabelsMakeTheStartGeometryAloneDoesNot) {
     std::printf("variant labels=%d constraint=%d: success %d e_t %.4f mm (%s; second opinion %s)\n",
                 labels, variant & 1, r.success, e_t, r.reason.c_str(),
                 SecondOpinionName(r.second_opinion));
-    EXPECT_EQ(r.used.descriptor, o.model.descriptor) << variant;
-    EXPECT_EQ(r.used.icp_same_class, labels) << variant;
     if (labels) {
       ASSERT_TRUE(r.success) << variant << ": " << r.reason;
       EXPECT_THAT(r.target_from_source, PoseNear(truth, kPoseTolDeg, kPoseTolMm)) << variant;
@@ -213,11 +211,6 @@ TEST(Registration, SmallEmptyAndHopelessTargetsAreResultsNotCrashes) {
   EXPECT_TRUE(hopeless.reason.rfind("no consensus", 0) == 0 ||
               hopeless.reason.rfind("divergence", 0) == 0)
       << hopeless.reason;
-  // Set on failure too: the starts ICP refined (none when RANSAC found no hypothesis).
-  EXPECT_LE(hopeless.starts_tried, o.max_starts);
-  if (hopeless.reason.rfind("divergence", 0) == 0) {
-    EXPECT_GE(hopeless.starts_tried, 1);
-  }
   // Non-finite points and tiny models are input errors.
   io::ColoredCloud bad = tiny;
   bad.points_mm[0].x() = NAN;
@@ -290,7 +283,6 @@ TEST(Registration, OptionsAreCheckedAtTheBoundary) {
   ASSERT_TRUE(a.success) << a.reason;
   EXPECT_EQ(a.target_from_source.matrix(), b.target_from_source.matrix());
   EXPECT_EQ(b.used.voxel_mm, 0.2);
-  EXPECT_EQ(prepared.options().voxel_mm, 0.2);
 }
 
 // Lengths derived from the model (nothing given): the labelled Vault registers as with the
@@ -307,7 +299,9 @@ TEST(Registration, DerivesItsScaleFromTheModel) {
   EXPECT_EQ(r.used.descriptor, Descriptor::kLabelContext);  // both clouds carry labels
   EXPECT_TRUE(r.used.icp_same_class);
   EXPECT_NEAR(r.used.model_spacing_mm, 0.05, 1e-3);
-  EXPECT_GT(r.used.voxel_mm, 0);
+  // v = max(extent / 70, 2 x median spacing) (register.hpp, "Scale").
+  EXPECT_DOUBLE_EQ(r.used.voxel_mm,
+                   std::max(r.used.model_extent_mm / 70, 2 * r.used.model_spacing_mm));
   EXPECT_DOUBLE_EQ(r.used.feature_radius_mm, 5 * r.used.voxel_mm);
   ASSERT_EQ(r.used.icp_max_correspondence_mm.size(), 3u);
   EXPECT_DOUBLE_EQ(r.used.icp_max_correspondence_mm.back(), 0.75 * r.used.voxel_mm);

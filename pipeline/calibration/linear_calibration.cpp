@@ -162,10 +162,7 @@ CompensationMap FitCompensation(const cv::Mat& z, int degree, double cx, double 
   c.cx_px = cx;
   c.cy_px = cy;
   c.scale_px = std::max(z.cols, z.rows) / 2.0;
-  if (degree < 2 || degree > CompensationMap::kMaxDegree) {
-    throw InputError(fmt::format("compensation degree must be in [2, {}], got {}",
-                                 CompensationMap::kMaxDegree, degree));
-  }
+  CompensationMap::CheckDegree(degree, 2, "compensation degree");
   const int terms = CompensationMap::TermCount(degree);
   std::vector<Eigen::Vector3d> samples;  // (u, v, z)
   for (int y = 0; y < z.rows; y += 4) {
@@ -217,10 +214,7 @@ std::vector<double> FitPolynomial(const std::vector<Eigen::Vector3d>& samples, i
 }  // namespace
 
 CompensationMap FitVerticalParallax(const cv::Mat& left, const cv::Mat& right, int degree) {
-  if (degree < 1 || degree > CompensationMap::kMaxDegree) {
-    throw InputError(fmt::format("vertical parallax degree must be in [1, {}], got {}",
-                                 CompensationMap::kMaxDegree, degree));
-  }
+  CompensationMap::CheckDegree(degree, 1, "vertical parallax degree");
   if (left.size() != right.size())
     throw InputError("vertical parallax: left and right images differ in size");
   const cv::Mat l = ToGray8(left, "left image"), r = ToGray8(right, "right image");
@@ -273,16 +267,9 @@ CompensationMap FitVerticalParallax(const cv::Mat& left, const cv::Mat& right, i
   return c;
 }
 void LinearCalibrationOptions::Check() const {
-  if (compensation_degree < 2 || compensation_degree > CompensationMap::kMaxDegree) {
-    throw InputError(
-        fmt::format("LinearCalibrationOptions.compensation_degree must be in [2, {}], got {}",
-                    CompensationMap::kMaxDegree, compensation_degree));
-  }
-  if (parallax_degree < 1 || parallax_degree > CompensationMap::kMaxDegree) {
-    throw InputError(
-        fmt::format("LinearCalibrationOptions.parallax_degree must be in [1, {}], got {}",
-                    CompensationMap::kMaxDegree, parallax_degree));
-  }
+  CompensationMap::CheckDegree(compensation_degree, 2,
+                               "LinearCalibrationOptions.compensation_degree");
+  CompensationMap::CheckDegree(parallax_degree, 1, "LinearCalibrationOptions.parallax_degree");
   if (!std::isfinite(d_e_mm))
     throw InputError(fmt::format("LinearCalibrationOptions.d_e_mm must be finite, got {}", d_e_mm));
   sgbm.Check();

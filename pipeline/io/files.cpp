@@ -57,6 +57,15 @@ void WriteJsonAtomic(const std::filesystem::path& path, const nlohmann::json& va
   WriteFileAtomic(path, value.dump(2) + "\n");
 }
 
+void CreateOutputFolder(const std::filesystem::path& dir) {
+  std::error_code ec;
+  std::filesystem::create_directories(dir, ec);
+  if (ec) {
+    throw InputError(
+        fmt::format("cannot create output folder '{}': {}", dir.string(), ec.message()));
+  }
+}
+
 std::string ReadFile(const std::filesystem::path& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in)

@@ -16,6 +16,10 @@ void WriteFileAtomic(const std::filesystem::path& path, std::string_view bytes);
 // Pretty-printed JSON, written atomically.
 void WriteJsonAtomic(const std::filesystem::path& path, const nlohmann::json& value);
 
+// Creates `dir` and its parents if missing; throws InputError "cannot create output folder" naming
+// it when that fails (a file in the way, no permission).
+void CreateOutputFolder(const std::filesystem::path& dir);
+
 // Reads a whole file; throws InputError naming `path` if it cannot be read.
 std::string ReadFile(const std::filesystem::path& path);
 

@@ -8,12 +8,12 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
-#include <cstdio>
 #include <limits>
 #include <nanoflann.hpp>
 #include <string>
 #include <utility>
 
+#include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
 
 namespace twin::pipeline {
@@ -137,11 +137,7 @@ IcpResult Failure(const Eigen::Isometry3d& init) {
   return r;
 }
 
-std::string Num(double v) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%g", v);
-  return buf;
-}
+std::string Num(double v) { return fmt::format("{:g}", v); }
 
 }  // namespace
 

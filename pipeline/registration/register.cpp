@@ -22,12 +22,13 @@
 #include <random>
 
 #include "fmt/format.h"
+#include "pipeline/geometry/geometry.hpp"
 #include "pipeline/io/errors.hpp"
 
 namespace twin::pipeline {
 namespace {
 
-constexpr double kRadToDeg = 180.0 / std::numbers::pi;
+using geom::kRadToDeg;
 
 // Derived lengths (register.hpp, "Scale"): the RANSAC grid v from the model, the rest multiples
 // of v, most in the ratios of the skull's settings (v = 0.2 mm; its values in the comments), the
@@ -42,7 +43,8 @@ constexpr double kIcpNormalRadiusVoxels = 2;          // 0.4 mm
 constexpr double kIcpReachVoxels[] = {4, 1.5, 0.75};  // 0.8, 0.3, 0.15 mm
 constexpr double kInlierVoxels = 1.5;                 // 0.3 mm
 constexpr double kGeometricScaleVoxels = 15;          // the skull's 1 mm is 5 v
-constexpr size_t kProbes = 16;  // target points that tell the RANSAC modes apart
+// Target points that tell the RANSAC modes apart: every (n / kProbes)-th, so 16 to 31 of them.
+constexpr size_t kProbes = 16;
 
 double Ms(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
@@ -71,6 +73,16 @@ struct IndexedSet {
     tree = std::make_unique<Tree>(rows.cols(), std::cref(rows), 10);
     tree->index->buildIndex();
   }
+  // Every point of `c`, row i standing for point i. In place: the tree refers to `rows`.
+  void BuildOverPoints(const io::ColoredCloud& c) {
+    rows.resize(static_cast<Eigen::Index>(c.points_mm.size()), 3);
+    ids.resize(c.points_mm.size());
+    for (size_t i = 0; i < c.points_mm.size(); ++i) {
+      rows.row(static_cast<Eigen::Index>(i)) = c.points_mm[i].transpose();
+      ids[i] = i;
+    }
+    Build();
+  }
   // Nearest row; false when empty.
   bool Nearest(const float* q, size_t* id, float* d2) const {
     if (ids.empty()) return false;
@@ -91,7 +103,10 @@ struct Descriptors {
 };
 
 constexpr int kFpfhBins = 33;
-constexpr int kColourShells = 3;  // a quarter, half and all of the feature radius
+// Context shells of the colour and label descriptors: a quarter, half and all of the feature
+// radius.
+constexpr int kShells = 3;
+std::array<float, kShells> Shells2(float r) { return {r * r / 16, r * r / 4, r * r}; }
 // Geometry: FPFH (PCL) on normals towards `viewpoint`. Colour (colour_weight > 0): the mean R, G,
 // B of the neighbours in three shells, like the label context, 0..100 x colour_weight (FPFH's
 // three histograms sum to 100 each): holes and paint on a plane leave FPFH blind.
@@ -134,9 +149,9 @@ Descriptors Fpfh(const io::ColoredCloud& c, double normal_radius_mm, double feat
   std::vector<size_t> ok;
   for (size_t i = 0; i < all.size(); ++i) {
     const float* h = all[i].histogram;
-    if (std::all_of(h, h + 33, [](float v) { return std::isfinite(v); })) ok.push_back(i);
+    if (std::all_of(h, h + kFpfhBins, [](float v) { return std::isfinite(v); })) ok.push_back(i);
   }
-  const int colour_cols = colour_weight > 0 ? 3 * kColourShells : 0;
+  const int colour_cols = colour_weight > 0 ? 3 * kShells : 0;
   d.rows.resize(static_cast<Eigen::Index>(ok.size()), kFpfhBins + colour_cols);
   for (size_t k = 0; k < ok.size(); ++k) {
     d.kept.push_back(idx[ok[k]]);
@@ -146,33 +161,28 @@ Descriptors Fpfh(const io::ColoredCloud& c, double normal_radius_mm, double feat
   }
   if (colour_cols == 0) return d;
   IndexedSet pts;
-  pts.rows.resize(static_cast<Eigen::Index>(c.points_mm.size()), 3);
-  for (size_t i = 0; i < c.points_mm.size(); ++i) {
-    pts.rows.row(static_cast<Eigen::Index>(i)) = c.points_mm[i].transpose();
-    pts.ids.push_back(i);
-  }
-  pts.Build();
+  pts.BuildOverPoints(c);
   const float r = static_cast<float>(feature_radius_mm);
-  const float shell2[kColourShells] = {r * r / 16, r * r / 4, r * r};
+  const std::array<float, kShells> shell2 = Shells2(r);
   const float scale = static_cast<float>(100 * colour_weight / 255);
   std::vector<std::pair<Eigen::Index, float>> hits;
   for (size_t k = 0; k < d.kept.size(); ++k) {
     hits.clear();
-    pts.tree->index->radiusSearch(c.points_mm[d.kept[k]].data(), shell2[kColourShells - 1], hits,
+    pts.tree->index->radiusSearch(c.points_mm[d.kept[k]].data(), shell2[kShells - 1], hits,
                                   nanoflann::SearchParams(32, 0, false));
-    Eigen::Vector3f sum[kColourShells] = {Eigen::Vector3f::Zero(), Eigen::Vector3f::Zero(),
-                                          Eigen::Vector3f::Zero()};
-    int count[kColourShells] = {};
+    Eigen::Vector3f sum[kShells] = {Eigen::Vector3f::Zero(), Eigen::Vector3f::Zero(),
+                                    Eigen::Vector3f::Zero()};
+    int count[kShells] = {};
     for (const auto& [j, dist2] : hits) {
       const Eigen::Vector3f rgb = c.rgb[static_cast<size_t>(j)].cast<float>();
-      for (int s = 0; s < kColourShells; ++s) {
+      for (int s = 0; s < kShells; ++s) {
         if (dist2 <= shell2[s]) {
           sum[s] += rgb;
           ++count[s];
         }
       }
     }
-    for (int s = 0; s < kColourShells; ++s) {
+    for (int s = 0; s < kShells; ++s) {
       const Eigen::Vector3f mean = count[s] > 0 ? Eigen::Vector3f(sum[s] / count[s]) : sum[s];
       d.rows.block<1, 3>(static_cast<Eigen::Index>(k), kFpfhBins + 3 * s) =
           scale * mean.transpose();
@@ -185,19 +195,13 @@ Descriptors Fpfh(const io::ColoredCloud& c, double normal_radius_mm, double feat
 // and all of the feature radius). Suture crossings such as bregma and lambda get descriptors no
 // other place has, which geometry on a smooth vault cannot give.
 constexpr int kContextClasses = 8;  // ids >= 7 share the last bin
-constexpr int kShells = 3;
 Descriptors LabelContext(const io::ColoredCloud& c, double feature_radius_mm) {
   Descriptors d;
   if (c.points_mm.empty()) return d;
   IndexedSet pts;
-  pts.rows.resize(static_cast<Eigen::Index>(c.points_mm.size()), 3);
-  for (size_t i = 0; i < c.points_mm.size(); ++i) {
-    pts.rows.row(static_cast<Eigen::Index>(i)) = c.points_mm[i].transpose();
-    pts.ids.push_back(i);
-  }
-  pts.Build();
+  pts.BuildOverPoints(c);
   const float r = static_cast<float>(feature_radius_mm);
-  const float shell2[kShells] = {r * r / 16, r * r / 4, r * r};
+  const std::array<float, kShells> shell2 = Shells2(r);
   d.rows.setZero(static_cast<Eigen::Index>(c.points_mm.size()), kShells * kContextClasses);
   std::vector<std::pair<Eigen::Index, float>> hits;
   for (size_t i = 0; i < c.points_mm.size(); ++i) {
@@ -290,11 +294,7 @@ double Extent(const io::ColoredCloud& c) {
 // Median distance from a point to its nearest other point, over up to 2000 evenly strided ones.
 double MedianSpacing(const io::ColoredCloud& c) {
   IndexedSet pts;
-  pts.rows.resize(static_cast<Eigen::Index>(c.points_mm.size()), 3);
-  for (size_t i = 0; i < c.points_mm.size(); ++i) {
-    pts.rows.row(static_cast<Eigen::Index>(i)) = c.points_mm[i].transpose();
-  }
-  pts.Build();
+  pts.BuildOverPoints(c);
   const size_t stride = std::max<size_t>(1, c.points_mm.size() / 2000);
   std::vector<double> d;
   for (size_t i = 0; i < c.points_mm.size(); i += stride) {
@@ -588,9 +588,6 @@ PreparedModel::PreparedModel(const io::ColoredCloud& source, const ModelOptions&
 PreparedModel::~PreparedModel() = default;
 PreparedModel::PreparedModel(PreparedModel&&) noexcept = default;
 const ModelOptions& PreparedModel::options() const { return impl_->options; }
-double PreparedModel::extent_mm() const { return impl_->extent_mm; }
-double PreparedModel::spacing_mm() const { return impl_->spacing_mm; }
-bool PreparedModel::carries_labels() const { return impl_->labels; }
 
 RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& target,
                             const RegistrationOptions& o) {
@@ -713,10 +710,10 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     }
   }
   const double cluster2 = reaches.front() * reaches.front() * static_cast<double>(probes.size());
+  std::vector<Eigen::Vector3d> q(probes.size());  // scratch: no allocation per hypothesis
   auto add_mode = [&](int inliers, const Eigen::Isometry3d& h) {
     if (modes.size() == shortlist_size && inliers <= modes.back().inliers) return;
     const Eigen::Isometry3d model_from_target = h.inverse();
-    std::vector<Eigen::Vector3d> q(probes.size());
     for (size_t i = 0; i < probes.size(); ++i) q[i] = model_from_target * probes[i];
     for (size_t k = 0; k < modes.size(); ++k) {
       double sum = 0;
@@ -729,7 +726,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     if (modes.size() == shortlist_size) modes.pop_back();
     const auto at = std::upper_bound(modes.begin(), modes.end(), inliers,
                                      [](int v, const Mode& e) { return v > e.inliers; });
-    modes.insert(at, Mode{inliers, h, std::move(q)});
+    modes.insert(at, Mode{inliers, h, q});
   };
   Eigen::Matrix3Xd s3(3, 3), t3(3, 3);
   for (int it = 0; it < o.ransac.iterations; ++it) {
@@ -847,10 +844,10 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
         if (!fine.labels.empty()) local.labels.push_back(fine.labels[i]);
       }
       if (local.points_mm.size() >= o.min_points) {
-        IcpOptions io = icp_options;
-        io.lambda_geometric = o.roi_lambda_geometric;
+        IcpOptions roi_icp = icp_options;
+        roi_icp.lambda_geometric = o.roi_lambda_geometric;
         const IcpResult l =
-            RunIcpStages(local, *m.icp, model_from_target, io, u.roi_max_correspondence_mm);
+            RunIcpStages(local, *m.icp, model_from_target, roi_icp, u.roi_max_correspondence_mm);
         r.icp_iterations += l.iterations;
         model_from_target = l.target_from_source;
       }

@@ -186,9 +186,6 @@ class PreparedModel {
   // What it was prepared with, every derived length filled in; descriptor: kLabelContext or kFpfh
   // when only that one was prepared, kAuto when both were.
   const ModelOptions& options() const;
-  double extent_mm() const;   // diagonal of the 1st to 99th percentile box
-  double spacing_mm() const;  // median nearest-neighbour distance; 0 when not needed (not derived)
-  bool carries_labels() const;
 
   struct Impl;
   const Impl& impl() const { return *impl_; }

@@ -31,11 +31,14 @@ double CompensationMap::At(double x_px, double y_px) const {
   return r;
 }
 
-void CompensationMap::Check(const char* what) const {
-  if (degree < 0 || degree > kMaxDegree) {
-    throw InputError(
-        fmt::format("linear model: {} degree {} is not in [0, {}]", what, degree, kMaxDegree));
+void CompensationMap::CheckDegree(int degree, int min_degree, const std::string& what) {
+  if (degree < min_degree || degree > kMaxDegree) {
+    throw InputError(fmt::format("{} {} is not in [{}, {}]", what, degree, min_degree, kMaxDegree));
   }
+}
+
+void CompensationMap::Check(const char* what) const {
+  CheckDegree(degree, 0, fmt::format("linear model: {} degree", what));
   if (!empty() && static_cast<int>(coeffs.size()) != TermCount(degree)) {
     throw InputError(fmt::format("linear model: {} has {} coefficients, a degree-{} map has {}",
                                  what, coeffs.size(), degree, TermCount(degree)));

@@ -12,6 +12,7 @@
 
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
+#include <string>
 #include <vector>
 
 #include "pipeline/io/ply.hpp"
@@ -30,6 +31,9 @@ struct CompensationMap {
   // Throws InputError naming `what` when the degree is out of [0, kMaxDegree], the coefficient
   // count does not match it, or a number is not finite.
   void Check(const char* what) const;
+  // Throws InputError "`what` D is not in [min_degree, kMaxDegree]" for a degree out of range:
+  // the one bound of the maps, their fits and the calibration options.
+  static void CheckDegree(int degree, int min_degree, const std::string& what);
   double At(double x_px, double y_px) const;
   // Monomials u^i v^j for i + j <= degree, graded order: 1, u, v, u^2, uv, v^2, ...
   static void Terms(int degree, double u, double v, double* out);

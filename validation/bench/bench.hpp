@@ -21,7 +21,7 @@ struct BenchOptions {
 
 // Stereo pairs per second with all ground truth, against bare Embree streams of the same
 // primary rays, at 1 sample per pixel.
-void RunBenchRender(sim::Scene scene, const BenchOptions& o, const Log& log);
+void RunBenchRender(const sim::Scene& scene, const BenchOptions& o, const Log& log);
 
 // Row alignment + SGBM + linear model + compensation to a coloured cloud, against a bare
 // cv::StereoSGBM::compute of the same options on the same rendered pair.

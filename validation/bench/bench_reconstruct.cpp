@@ -1,5 +1,4 @@
 // The reconstruction benchmark: the pipeline's per-frame work against bare SGBM.
-#include <unistd.h>
 
 #include <nlohmann/json.hpp>
 #include <opencv2/calib3d.hpp>
@@ -13,7 +12,6 @@
 #include "validation/report/stats.hpp"
 
 namespace twin::validation {
-namespace fs = std::filesystem;
 using report::Median;
 using report::Seconds;
 
@@ -21,10 +19,7 @@ void RunBenchReconstruct(const sim::Scene& base, const BenchOptions& a, const Lo
   a.Check();
   pipeline::SgbmOptions o;  // defaults: 48 disparities from -24
   o.refine = false;         // the paper's pipeline; the refined figure is reported beside it
-  const fs::path tmp = fs::temp_directory_path() / fmt::format("mscs_bench_{}", ::getpid());
-  fs::create_directories(tmp);
-  const Calibrations cal = Calibrate(base, o, tmp, false, [](const std::string&) {});
-  fs::remove_all(tmp);
+  const Calibrations cal = Calibrate(base, o, {}, false, [](const std::string&) {});
   const Pair p = RenderPair(base, 0);
   const cv::Mat gl = pipeline::ToGray8(p.left, "left"), gr = pipeline::ToGray8(p.right, "right");
   const cv::Ptr<cv::StereoSGBM> bare = pipeline::MakeSgbm(o);  // the same SGBM, bare

@@ -1,6 +1,5 @@
 // The registration benchmark: one frame of the skull sequence, the model prepared once; and ICP
 // alone against Open3D's colored ICP at equal, class-blind settings.
-#include <unistd.h>
 
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -19,18 +18,14 @@
 #include "validation/report/stats.hpp"
 
 namespace twin::validation {
-namespace fs = std::filesystem;
 using report::Median;
 using report::Seconds;
 
 void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log& log) {
   a.Check();
   const int skull_index = SkullIndex(scene);
-  const fs::path tmp = fs::temp_directory_path() / fmt::format("mscs_bench_reg_{}", ::getpid());
-  fs::create_directories(tmp);
   pipeline::SgbmOptions sgbm;
-  const Calibrations cal = Calibrate(scene, sgbm, tmp, false, [](const std::string&) {});
-  fs::remove_all(tmp);
+  const Calibrations cal = Calibrate(scene, sgbm, {}, false, [](const std::string&) {});
   sim::Frame frame;
   RenderPair(scene, 0, &frame);
   const cv::Mat d = pipeline::ComputeDisparity(
@@ -92,12 +87,12 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
     if (!o3d.available) break;
     o3d_ms.push_back(o3d.ms);
   }
+  // Errors of a model_from_cloud pose against the truth (lm'_from_skull).
   auto pose_errors = [&](const Eigen::Isometry3d& model_from_cloud) {
-    const Eigen::Isometry3d est = model_from_cloud.inverse();
-    return std::make_pair((est.translation() - gt.translation()).norm(),
-                          geom::RotationErrorDeg(est.linear(), gt.linear()));
+    return geom::PoseErrorOf(model_from_cloud.inverse(), gt);
   };
   const auto [ours_t, ours_r] = pose_errors(ours);
+  const geom::PoseError full = geom::PoseErrorOf(r.target_from_source, gt);
   nlohmann::json j;
   j["register"] = {{"ms", Median(total)},
                    {"ransac_ms", Median(ransac)},
@@ -105,8 +100,8 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
                    {"model_prepare_ms", prep_s * 1e3},
                    {"success", r.success},
                    {"second_opinion", pipeline::SecondOpinionName(r.second_opinion)},
-                   {"e_t_mm", (r.target_from_source.translation() - gt.translation()).norm()},
-                   {"e_r_deg", geom::RotationErrorDeg(r.target_from_source.linear(), gt.linear())},
+                   {"e_t_mm", full.t_mm},
+                   {"e_r_deg", full.r_deg},
                    {"cloud_points", b.points_mm.size()},
                    {"model_points", model.points_mm.size()},
                    {"repeats", a.repeats},
@@ -139,8 +134,7 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
   log(
       fmt::format("register: {:.1f} ms median (RANSAC {:.1f}, ICP {:.1f}); model prepared once in "
                   "{:.0f} ms; e_t {:.3f} mm, e_r {:.2f} deg",
-                  Median(total), Median(ransac), Median(icp), prep_s * 1e3,
-                  j["register"]["e_t_mm"].get<double>(), j["register"]["e_r_deg"].get<double>()));
+                  Median(total), Median(ransac), Median(icp), prep_s * 1e3, full.t_mm, full.r_deg));
 }
 
 }  // namespace twin::validation

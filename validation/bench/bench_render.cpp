@@ -24,8 +24,9 @@ void BenchOptions::Check() const {
     throw InputError(fmt::format("BenchOptions.threads must be >= 0, got {}", *threads));
 }
 
-void RunBenchRender(sim::Scene scene, const BenchOptions& args, const Log& log) {
+void RunBenchRender(const sim::Scene& base, const BenchOptions& args, const Log& log) {
   args.Check();
+  sim::Scene scene = base;
   scene.render.samples_per_pixel = 1;  // the benchmark's definition
   if (args.threads) scene.render.threads = *args.threads;
   auto renderer = sim::MakeEmbreeRenderer(scene);

@@ -1,7 +1,7 @@
 // `mscs-twin experiment NAME`: the paper's experiments, each a subcommand with only the flags it
 // reads; the typed result is written as JSON.
-#include "fmt/format.h"
-#include "pipeline/io/errors.hpp"
+#include <functional>
+
 #include "pipeline/io/files.hpp"
 #include "validation/cli/cli.hpp"
 #include "validation/experiments/experiments.hpp"
@@ -10,32 +10,30 @@
 namespace twin::validation::cli {
 namespace {
 
+template <typename Options>
 struct ExperimentCli {
   SceneArgs scene;
-  ExperimentOptions options;
+  Options options;
   std::filesystem::path json;
 };
 
-CLI::App* AddCommon(CLI::App* parent, const char* name, const char* what, ExperimentCli* a,
-                    bool captures) {
+// One experiment subcommand: the scene (loaded by `load`), --out, --json, the SGBM options and
+// what `flags` adds; the options are checked before the scene is loaded.
+template <typename Options, typename Run>
+void Add(CLI::App* parent, const Sinks& sinks, Commands* out, const char* name, const char* what,
+         sim::Scene (*load)(const SceneArgs&), Run run,
+         const std::function<void(CLI::App*, Options*)>& flags) {
+  auto a = std::make_shared<ExperimentCli<Options>>();
   CLI::App* cmd = parent->add_subcommand(name, what);
   AddSceneOptions(cmd, &a->scene, false);
   cmd->add_option("--out", a->options.out_dir, "Output folder (plots, tables, calibrations)")
       ->required();
   cmd->add_option("--json", a->json, "Figures as JSON")->required();
-  if (captures) cmd->add_option("--captures", a->options.captures, "Noisy captures per step");
+  flags(cmd, &a->options);
   AddSgbmOptions(cmd, &a->options.sgbm);
-  return cmd;
-}
-
-template <typename Run>
-void Add(CLI::App* parent, const Sinks& sinks, Commands* out, const char* name, const char* what,
-         bool captures, Run run) {
-  auto a = std::make_shared<ExperimentCli>();
-  CLI::App* cmd = AddCommon(parent, name, what, a.get(), captures);
-  out->push_back({cmd, [a, sinks, run] {
-                    a->options.Check();  // before the scene is rendered
-                    const sim::Scene scene = LoadSceneArgs(a->scene);
+  out->push_back({cmd, [a, sinks, load, run] {
+                    a->options.Check();
+                    const sim::Scene scene = load(a->scene);
                     for (const std::string& w : scene.warnings) sinks.log("warning: " + w);
                     io::WriteJsonAtomic(a->json, ToJson(run(scene, a->options, sinks.log)));
                   }});
@@ -46,35 +44,25 @@ void Add(CLI::App* parent, const Sinks& sinks, Commands* out, const char* name, 
 void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   CLI::App* experiment = app.add_subcommand("experiment", "The paper's experiments on the twin");
   experiment->require_subcommand(1);
-  Add(experiment, sinks, out, "step-height", "21 steps of 0.5 mm, both models", true,
-      RunStepHeight);
-  Add(experiment, sinks, out, "resolution", "21 steps of 0.05 mm, linear model", true,
-      RunResolution);
-  Add(experiment, sinks, out, "depth-map", "Per-pixel depth error of a whole frame", false,
-      RunDepthMap);
-
-  struct RegistrationCli {
-    SceneArgs scene;
-    RegistrationExperimentOptions options;
-    std::filesystem::path json;
+  const std::function<void(CLI::App*, ExperimentOptions*)> captures = [](CLI::App* cmd,
+                                                                         ExperimentOptions* o) {
+    cmd->add_option("--captures", o->captures, "Noisy captures per step");
   };
-  auto r = std::make_shared<RegistrationCli>();
-  CLI::App* reg = experiment->add_subcommand(
-      "registration", "The registration scheme over a rendered sequence (default: built in)");
-  AddSceneOptions(reg, &r->scene, false);
-  reg->add_option("--out", r->options.out_dir, "Output folder (plots, tables, calibrations)")
-      ->required();
-  reg->add_option("--json", r->json, "Figures as JSON")->required();
-  reg->add_option("--frames", r->options.frames, "Frames of the sequence to use (default: all)");
-  reg->add_option("--template-seed", r->options.template_seed, "The template model's seed (0)");
-  AddSgbmOptions(reg, &r->options.sgbm);
-  out->push_back({reg, [r, sinks] {
-                    r->options.Check();
-                    const sim::Scene scene = LoadSequenceArgs(r->scene);
-                    for (const std::string& w : scene.warnings) sinks.log("warning: " + w);
-                    io::WriteJsonAtomic(
-                        r->json, ToJson(RunRegistrationExperiment(scene, r->options, sinks.log)));
-                  }});
+  const std::function<void(CLI::App*, ExperimentOptions*)> none = [](CLI::App*,
+                                                                     ExperimentOptions*) {};
+  Add(experiment, sinks, out, "step-height", "21 steps of 0.5 mm, both models", &LoadSceneArgs,
+      RunStepHeight, captures);
+  Add(experiment, sinks, out, "resolution", "21 steps of 0.05 mm, linear model", &LoadSceneArgs,
+      RunResolution, captures);
+  Add(experiment, sinks, out, "depth-map", "Per-pixel depth error of a whole frame", &LoadSceneArgs,
+      RunDepthMap, none);
+  Add<RegistrationExperimentOptions>(
+      experiment, sinks, out, "registration",
+      "The registration scheme over a rendered sequence (default: built in)", &LoadSequenceArgs,
+      RunRegistrationExperiment, [](CLI::App* cmd, RegistrationExperimentOptions* o) {
+        cmd->add_option("--frames", o->frames, "Frames of the sequence to use (default: all)");
+        cmd->add_option("--template-seed", o->template_seed, "The template model's seed (0)");
+      });
 }
 
 }  // namespace twin::validation::cli

@@ -38,13 +38,6 @@ std::pair<cv::Mat, cv::Mat> ReadPair(const fs::path& l, const fs::path& r) {
   return {left, right};
 }
 
-void EnsureDir(const fs::path& d) {
-  std::error_code ec;
-  fs::create_directories(d, ec);
-  if (ec)
-    throw InputError(fmt::format("cannot create output folder '{}': {}", d.string(), ec.message()));
-}
-
 }  // namespace
 
 void RunDisparity(const DisparityArgs& a, const Log& log) {
@@ -101,7 +94,7 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
     disparity = depth.disparity;
     cloud = pipeline::PinholeCloud(depth);
   }
-  EnsureDir(a.out_dir);
+  io::CreateOutputFolder(a.out_dir);
   io::WriteFloatTiff(a.out_dir / "disparity.tiff", disparity);
   io::WritePly(a.out_dir / "cloud.ply", cloud);
   if (!a.labels.empty()) {

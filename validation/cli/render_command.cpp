@@ -34,11 +34,7 @@ int RunRender(const RenderArgs& args, const Log& log) {
   }
   auto renderer = sim::MakeEmbreeRenderer(scene);
   if (args.out_dir.empty()) throw InputError("--out is required");
-  std::error_code ec;
-  fs::create_directories(args.out_dir, ec);
-  if (ec)
-    throw InputError(
-        fmt::format("cannot create output folder '{}': {}", args.out_dir.string(), ec.message()));
+  io::CreateOutputFolder(args.out_dir);
 
   nlohmann::json run = {{"scene", scene.source},
                         {"overrides", args.scene.overrides},

@@ -30,11 +30,7 @@ void RunSkull(const SkullArgs& a, const Log& log) {
   const sim::Skull skull =
       sim::GenerateSkull(static_cast<uint64_t>(a.seed), a.grid, a.texture_rows);
   const sim::SkullModel model(skull.params);
-  std::error_code ec;
-  fs::create_directories(a.out_dir, ec);
-  if (ec)
-    throw InputError(
-        fmt::format("cannot create output folder '{}': {}", a.out_dir.string(), ec.message()));
+  io::CreateOutputFolder(a.out_dir);
   const fs::path tmp = a.out_dir / fmt::format(".skull.partial.{}", static_cast<long>(::getpid()));
   fs::remove_all(tmp);
   fs::create_directory(tmp);

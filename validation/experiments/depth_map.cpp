@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "fmt/format.h"
+#include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
 #include "sim/rig.hpp"
 #include "validation/experiments/experiments.hpp"
@@ -85,6 +86,7 @@ double DisparityRms(const cv::Mat& est, const cv::Mat& truth) {
 
 DepthMapResult RunDepthMap(const sim::Scene& base, const ExperimentOptions& a, const Log& log) {
   a.Check();
+  io::CreateOutputFolder(a.out_dir);
   const Calibrations cal = Calibrate(base, a.sgbm, a.out_dir, false, log);
   sim::Frame gt;
   const Pair p = RenderPair(base, 0, &gt);

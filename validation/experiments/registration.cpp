@@ -35,11 +35,12 @@ nlohmann::json ToJson(const Summary& s) {
 struct Case {
   std::string name;
   io::ColoredCloud model;
+  // Per method or variant: the options and the model prepared with them.
+  std::map<std::string, pipeline::RegistrationOptions> options;
   std::map<std::string, std::unique_ptr<pipeline::PreparedModel>> prepared;
   std::map<std::string, RegistrationTrack> tracks;
   std::vector<Eigen::Vector3d> rim_model;  // the plan on the model, skull frame
   Eigen::Vector3d lambda_model;
-  std::unique_ptr<sim::SkullModel> surface;  // the model's analytic surface (for the plan)
 };
 
 const char* const kMethods[] = {"R", "R+Cs", "R+Co", "R+Cs+Co"};
@@ -120,12 +121,6 @@ void RegistrationExperimentOptions::Check() const {
   if (!(cloud_a_spacing_mm >= 0.01))
     throw InputError("RegistrationExperimentOptions.cloud_a_spacing_mm must be >= 0.01");
   if (out_dir.empty()) throw InputError("RegistrationExperimentOptions.out_dir is empty");
-  std::error_code ec;
-  fs::create_directories(out_dir, ec);
-  if (ec) {
-    throw InputError(
-        fmt::format("cannot create output folder '{}': {}", out_dir.string(), ec.message()));
-  }
 }
 
 const RegistrationTrack& RegistrationExperimentResult::Track(const std::string& case_name,
@@ -192,10 +187,12 @@ pipeline::RegistrationOptions MethodOptions(const std::string& name) {
 }
 
 namespace {
+// The variants are R+Cs+Co on the sheared lm frame (same options, another cloud) and with
+// class-blind ICP correspondences.
 pipeline::RegistrationOptions VariantOptions(const std::string& name) {
-  pipeline::RegistrationOptions o = MethodOptions("R+Cs+Co");
+  if (name == "R+Cs+Co sheared") return MethodOptions("R+Cs+Co");
+  pipeline::RegistrationOptions o = MethodOptions(name == "R+Cs+Co any-class" ? "R+Cs+Co" : name);
   if (name == "R+Cs+Co any-class") o.icp_classes = pipeline::ClassRule::kOff;
-  if (name != "R+Cs+Co any-class" && name != "R+Cs+Co sheared") return MethodOptions(name);
   return o;
 }
 // The template case registers another individual's model: refined last around the planned site.
@@ -221,11 +218,11 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
                                                        const RegistrationExperimentOptions& a,
                                                        const Log& log) {
   a.Check();
-  for (const std::string& w : scene.warnings) log("warning: " + w);
   const int skull_index = SkullIndex(scene);
   const int specimen = scene.objects[skull_index].specimen_seed;
   const int frames = a.frames > 0 ? std::min(a.frames, scene.frames) : scene.frames;
 
+  io::CreateOutputFolder(a.out_dir);
   const Calibrations cal = Calibrate(scene, a.sgbm, a.out_dir, true, log);
   const pipeline::LinearModel& lm = cal.linear;
   // The calibrated way back to the left camera, for the end-to-end errors (b): fitted over the
@@ -245,19 +242,16 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
     const int seed = c == 0 ? specimen : a.template_seed;
     Case& k = cases[c];
     k.name = c == 0 ? "same_skull" : "template";
-    k.surface = std::make_unique<sim::SkullModel>(sim::SkullParams::FromSeed(seed));
-    const sim::SkullModel& sm = *k.surface;
+    const sim::SkullModel sm(sim::SkullParams::FromSeed(seed));  // its surface, for the plan
     k.model = CloudA(sm, a.cloud_a_spacing_mm);
     k.rim_model = plan.Rim(sm);
     k.lambda_model = sm.Lambda() - sm.Bregma();
-    for (const char* m : kMethods) {
-      k.prepared[m] =
-          std::make_unique<pipeline::PreparedModel>(k.model, CaseOptions(m, c == 1, sm, plan));
-    }
-    for (const char* v : kVariants) {
-      k.prepared[v] =
-          std::make_unique<pipeline::PreparedModel>(k.model, CaseOptions(v, c == 1, sm, plan));
-    }
+    auto prepare = [&](const char* m) {
+      k.options[m] = CaseOptions(m, c == 1, sm, plan);
+      k.prepared[m] = std::make_unique<pipeline::PreparedModel>(k.model, k.options[m]);
+    };
+    for (const char* m : kMethods) prepare(m);
+    for (const char* v : kVariants) prepare(v);
   }
   log(fmt::format("registration: {} frames, specimen seed {}, template seed {}", frames, specimen,
                   a.template_seed));
@@ -293,8 +287,7 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
       for (const auto& [name, prepared] : k.prepared) {
         const bool desheared = name != "R+Cs+Co sheared";
         const pipeline::RegistrationResult r =
-            pipeline::Register(*prepared, desheared ? cloud_b_d : cloud_b,
-                               CaseOptions(name, k.name == "template", *k.surface, plan));
+            pipeline::Register(*prepared, desheared ? cloud_b_d : cloud_b, k.options.at(name));
         RegistrationTrack& t = k.tracks[name];
         const LmMapper& map = desheared ? to_lm_desheared : to_lm;
         const Eigen::Isometry3d& gt = desheared ? truth_d : truth;
@@ -305,8 +298,7 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
           continue;
         }
         const Eigen::Isometry3d& est = r.target_from_source;
-        const double e_t = (est.translation() - gt.translation()).norm();
-        const double e_r = geom::RotationErrorDeg(est.linear(), gt.linear());
+        const auto [e_t, e_r] = geom::PoseErrorOf(est, gt);
         // Landmark errors against the exact lm position of the specimen's own points.
         // Every point the scene puts in front of the cameras maps; NaN marks one that did not.
         Eigen::Vector3d q;

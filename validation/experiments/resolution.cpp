@@ -4,6 +4,7 @@
 #include <nlohmann/json.hpp>
 
 #include "fmt/format.h"
+#include "pipeline/io/files.hpp"
 #include "validation/experiments/experiments.hpp"
 #include "validation/experiments/stepped_plate.hpp"
 #include "validation/report/csv.hpp"
@@ -13,6 +14,7 @@ namespace twin::validation {
 
 ResolutionResult RunResolution(const sim::Scene& base, const ExperimentOptions& o, const Log& log) {
   o.Check();
+  io::CreateOutputFolder(o.out_dir);
   const Calibrations cal = Calibrate(base, o.sgbm, o.out_dir, false, log);
   const std::vector<double> heights = Range(0, 0.05, 21);
   const StepRun run = RunSteps(base, cal, o.sgbm, heights, 0.5, o.captures, false, log);

@@ -18,21 +18,9 @@ nlohmann::json FitJson(const HeightFit& f) {
 
 }  // namespace
 
-void ExperimentOptions::Check() const {
-  sgbm.Check();
-  if (captures < 2)
-    throw InputError(fmt::format("ExperimentOptions.captures must be >= 2, got {}", captures));
-  if (out_dir.empty()) throw InputError("ExperimentOptions.out_dir is empty");
-  std::error_code ec;
-  std::filesystem::create_directories(out_dir, ec);
-  if (ec) {
-    throw InputError(
-        fmt::format("cannot create output folder '{}': {}", out_dir.string(), ec.message()));
-  }
-}
-
 StepHeightResult RunStepHeight(const sim::Scene& base, const ExperimentOptions& o, const Log& log) {
   o.Check();
+  io::CreateOutputFolder(o.out_dir);
   const Calibrations cal = Calibrate(base, o.sgbm, o.out_dir, true, log);
   const std::vector<double> heights = Range(0, 0.5, 21);
   const StepRun run = RunSteps(base, cal, o.sgbm, heights, 5.0, o.captures, true, log);

@@ -101,7 +101,7 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
   const pipeline::LinearCalibration lc = pipeline::CalibrateLinear(in, options);
   c.linear = lc.model;
   const pipeline::LinearModel& m = c.linear;
-  pipeline::WriteLinearModel(out_dir / "calib_linear.yaml", m);
+  if (!out_dir.empty()) pipeline::WriteLinearModel(out_dir / "calib_linear.yaml", m);
   c.report["linear"] = pipeline::CalibrationReport(lc);
   log(fmt::format("calibrated linear model: P_rho = ({:.6f}, {:.6f}) mm/px, h_rho = {:.4f} px/mm",
                   m.p_rho_x_mm_per_px, m.p_rho_y_mm_per_px, m.h_rho_px_per_mm));
@@ -123,7 +123,7 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
     c.pinhole = pipeline::CalibratePinhole(
         left, right, pair_names,
         pipeline::BoardSpec{{kWideCols - 1, kWideRows - 1}, kWideSquareMm});
-    pipeline::WritePinholeStereo(out_dir / "calib_pinhole.yaml", c.pinhole);
+    if (!out_dir.empty()) pipeline::WritePinholeStereo(out_dir / "calib_pinhole.yaml", c.pinhole);
     c.report["pinhole"] = {
         {"rms_px", c.pinhole.rms},
         {"pairs_used", c.pinhole.used.size()},

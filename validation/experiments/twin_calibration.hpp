@@ -39,7 +39,8 @@ struct Calibrations {
   pipeline::PinholeStereo pinhole;
   nlohmann::json report;  // {"linear": CalibrationReport, "pinhole": {...}}
 };
-// Writes calib_linear.yaml (and calib_pinhole.yaml) into out_dir.
+// Writes calib_linear.yaml (and calib_pinhole.yaml) into out_dir (an existing folder; empty:
+// nothing is written).
 Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm,
                        const std::filesystem::path& out_dir, bool with_pinhole, const Log& log);
 
