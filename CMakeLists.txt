@@ -38,6 +38,9 @@ find_package(TBB REQUIRED)
 # PCL 1.13 loads VTK, whose Debian targets name MPI::MPI_C without finding MPI themselves.
 find_package(MPI QUIET COMPONENTS C)
 find_package(PCL 1.13 REQUIRED COMPONENTS common io features kdtree search)
+# CT volumes and their bone isosurface (sim/ct_volume.cpp only).
+find_package(VTK 9.1 REQUIRED COMPONENTS CommonCore CommonDataModel CommonExecutionModel IOImage
+             FiltersCore)
 find_package(nanoflann REQUIRED)
 # Optional: Open3D's colored ICP as the benchmark's reference (here, so that its targets are seen
 # by every directory that links twin_validation).

@@ -14,12 +14,20 @@ add_library(twin_sim
   objects.cpp
   random.cpp
   skull.cpp
+  ray_caster.cpp
+  dorsal_map.cpp
+  specimen.cpp
   embree_renderer.cpp
   frame_io.cpp
+  ct_volume.cpp
+  landmarks.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp
 )
 add_library(twin::sim ALIAS twin_sim)
 target_include_directories(twin_sim PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(twin_sim
   PUBLIC twin::io Eigen3::Eigen opencv_core yaml-cpp
-  PRIVATE embree assimp::assimp TBB::tbb fmt::fmt opencv_imgcodecs)
+  PRIVATE embree assimp::assimp TBB::tbb fmt::fmt opencv_imgcodecs opencv_imgproc)
+# VTK stays private: only ct_volume.cpp includes it.
+target_link_libraries(twin_sim PRIVATE VTK::CommonCore VTK::CommonDataModel VTK::CommonExecutionModel
+                                       VTK::IOImage VTK::FiltersCore)

@@ -40,8 +40,14 @@ struct Material {
   // Planar mapping: image and label_image are sampled at (x, y) over this rectangle of the
   // object frame instead of at the mesh's UVs (textures made from landmarks).
   bool planar = false;
-  Eigen::Vector2d planar_min_mm{0, 0},
-      planar_max_mm{1, 1};  // MakeDome's suture layout, darker along the sutures
+  Eigen::Vector2d planar_min_mm{0, 0}, planar_max_mm{1, 1};
+  // With planar mapping, the surface the images belong to (a real skull's dorsal surface): its
+  // height over a grid (CV_32F, NaN where there is none); points more than the tolerance below
+  // it (the inner tables, the base, the side walls) get `albedo` with a bone grain and label 0.
+  cv::Mat planar_surface_mm;
+  Eigen::Vector2d planar_surface_origin_mm{0, 0};
+  double planar_surface_spacing_mm = 0.05;
+  double planar_surface_tolerance_mm = 0.1;
 };
 
 struct TriangleMesh {

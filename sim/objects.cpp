@@ -309,6 +309,19 @@ float SpeckleNoise(double x, double y, double size_mm, uint64_t seed) {
 
 namespace {
 
+// Whether a planar-mapped point lies off the surface its images were made for.
+bool OffPlanarSurface(const Material& m, const Eigen::Vector3d& p) {
+  if (!m.planar || m.planar_surface_mm.empty()) return false;
+  const cv::Mat& h = m.planar_surface_mm;
+  const int c = static_cast<int>(
+      std::lround((p.x() - m.planar_surface_origin_mm.x()) / m.planar_surface_spacing_mm));
+  const int r = static_cast<int>(
+      std::lround((p.y() - m.planar_surface_origin_mm.y()) / m.planar_surface_spacing_mm));
+  if (c < 0 || r < 0 || c >= h.cols || r >= h.rows) return true;
+  const float z = h.at<float>(r, c);
+  return !(p.z() >= z - m.planar_surface_tolerance_mm);  // NaN: off
+}
+
 Eigen::Vector2f TextureUv(const Material& m, const Eigen::Vector3d& p, const Eigen::Vector2f& uv) {
   if (!m.planar) return uv;
   const Eigen::Vector2d span = m.planar_max_mm - m.planar_min_mm;
@@ -344,7 +357,11 @@ Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p, const Ei
       break;
     }
     case TextureKind::kImage:
-      c = SampleBilinear(m.image, TextureUv(m, p, uv));
+      if (OffPlanarSurface(m, p)) {
+        c = m.albedo * (0.72f + 0.28f * SpeckleNoise(p.x(), p.y(), 0.1, m.texture_seed));
+      } else {
+        c = SampleBilinear(m.image, TextureUv(m, p, uv));
+      }
       break;
   }
   if (m.skull_standin_labels) {
@@ -356,7 +373,9 @@ Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p, const Ei
 
 uint8_t EvalLabel(const Material& m, const Eigen::Vector3d& p, const Eigen::Vector2f& uv,
                   int face_label) {
-  if (!m.label_image.empty()) return SampleNearest<uint8_t>(m.label_image, TextureUv(m, p, uv));
+  if (!m.label_image.empty()) {
+    return OffPlanarSurface(m, p) ? 0 : SampleNearest<uint8_t>(m.label_image, TextureUv(m, p, uv));
+  }
   if (face_label >= 0) return static_cast<uint8_t>(face_label);
   if (m.skull_standin_labels) return SkullStandInLabel(p.x(), p.y());
   return m.label;

@@ -15,6 +15,7 @@
 #include "sim/params.hpp"
 #include "sim/random.hpp"
 #include "sim/skull.hpp"
+#include "sim/specimen.hpp"
 
 namespace twin::sim {
 namespace {
@@ -230,16 +231,60 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     o.mesh.material.specular = 0.3;
   } else if (type == "skull") {
     o.kind = ObjectKind::kSkull;
-    const int seed = p.GetInt("seed", 0);
-    p.CheckRange("seed", seed, 0, 2147483647);
-    const int grid = p.GetInt("grid", 160);
-    p.CheckRange("grid", grid, 8, 2048);
-    const int texture_rows = p.GetInt("texture_rows", 1024);
-    p.CheckRange("texture_rows", texture_rows, 16, 8192);
-    Skull skull = GenerateSkull(static_cast<uint64_t>(seed), grid, texture_rows);
-    o.mesh = std::move(skull.mesh);
-    o.landmarks = std::move(skull.landmarks);
-    o.specimen_seed = seed;
+    SpecimenOptions so;
+    so.grid = p.GetInt("grid", 160);
+    p.CheckRange("grid", so.grid, 8, 2048);
+    so.texture_rows = p.GetInt("texture_rows", 1024);
+    p.CheckRange("texture_rows", so.texture_rows, 16, 8192);
+    // One source: a procedural individual (seed), a micro-CT volume, a skull mesh, or a folder
+    // written by `mscs-twin skull`.
+    const int sources = p.Has("seed") + p.Has("ct") + p.Has("mesh") + p.Has("folder");
+    if (sources > 1) p.Fail("seed", "give one of seed, ct, mesh, folder");
+    auto resolve = [&](const Params& q, const std::string& key) {
+      std::filesystem::path f = q.RequireString(key);
+      return f.is_relative() ? base / f : f;
+    };
+    SkullSpecimen spec;
+    try {
+      if (p.Has("ct")) {
+        const Params ct = p.Child("ct");
+        CtSpecimenInput in;
+        in.volume = resolve(ct, "volume");
+        in.landmarks = resolve(ct, "landmarks");
+        in.bregma_id = ct.RequireString("bregma");
+        in.lambda_id = ct.RequireString("lambda");
+        in.threshold = ct.GetDouble("threshold", in.threshold);
+        in.triangles = ct.GetInt("triangles", in.triangles);
+        ct.CheckRange("triangles", in.triangles, 1000, 20000000);
+        spec = CtSpecimen(in, so);
+      } else if (p.Has("mesh")) {
+        const Params m = p.Child("mesh");
+        LandmarkedMesh in;
+        const std::filesystem::path path = resolve(m, "path");
+        const double scale = UnitsToMm(m);
+        in.source = path.string();
+        in.mesh = LoadMesh(path, scale);
+        ValidateMesh(&in.mesh, path.string());
+        in.bregma = m.GetVec3("bregma", {}) * scale;
+        in.lambda = m.GetVec3("lambda", {}) * scale;
+        if (!m.Has("bregma") || !m.Has("lambda")) m.Fail("bregma", "needs bregma and lambda");
+        if (m.Has("dorsal")) in.dorsal = m.GetVec3("dorsal", {});
+        spec = MeshSpecimen(std::move(in), so);
+      } else if (p.Has("folder")) {
+        spec = FolderSpecimen(resolve(p, "folder"), so);
+      } else {
+        const int seed = p.GetInt("seed", 0);
+        p.CheckRange("seed", seed, 0, 2147483647);
+        spec = ProceduralSpecimen(static_cast<uint64_t>(seed), so);
+      }
+    } catch (const InputError& e) {
+      p.Fail("type", std::string("skull: ") + e.what());
+    }
+    o.mesh = std::move(spec.mesh);
+    spec.mesh = TriangleMesh();
+    o.landmarks = spec.landmarks;
+    o.specimen_seed = spec.seed;
+    o.specimen = std::make_shared<const SkullSpecimen>(std::move(spec));
   } else if (type == "box") {
     o.kind = ObjectKind::kBox;
     const Eigen::Vector3d size = p.GetVec3("size_mm", {4, 20, 4});

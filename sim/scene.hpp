@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <map>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -21,6 +22,8 @@ struct PointLight {
   double intensity = 1.0;
   double reference_distance_mm = 500.0;
 };
+
+struct SkullSpecimen;  // sim/specimen.hpp
 
 enum class ObjectKind { kMesh, kCheckerboard, kPlate, kDome, kSkull, kBox, kFlap, kDrill };
 
@@ -39,7 +42,9 @@ struct SceneObject {
   int board_cols = 0, board_rows = 0;  // squares
   double board_square_mm = 0;
   std::map<std::string, Eigen::Vector3d> landmarks;  // object frame (skull: bregma, lambda)
-  int specimen_seed = -1;                            // type skull: the individual's seed
+  int specimen_seed = -1;  // type skull: the procedural individual's seed, else -1
+  // Type skull: the specimen (its surface, landmarks, thickness); its mesh is `mesh` above.
+  std::shared_ptr<const SkullSpecimen> specimen;
 };
 
 struct RenderOptions {

@@ -94,7 +94,7 @@ SkullModel::SkullModel(const SkullParams& p) : p_(p) {
   knots_ = {{p.y_min_mm, caudal(p.y_min_mm)},
             {caudal_at, -p.caudal_drop_mm},
             {l, 0.0},
-            {l / 2, 0.05},
+            {l / 2, p.bulge_mm},
             {0.0, 0.0},
             {rostral_at / 2, rostral(rostral_at / 2)},
             {rostral_at, -p.rostral_drop_mm},
@@ -127,6 +127,10 @@ double SkullModel::HalfWidth(double y) const {
   const double yw = -3 * p_.scale;
   const double t = y > yw ? (y - yw) / (p_.y_max_mm - yw) : (y - yw) / (p_.y_min_mm - yw);
   return p_.half_width_mm * (1 - (y > yw ? 0.35 : 0.2) * t * t);
+}
+
+bool SkullModel::Contains(double x, double y) const {
+  return y >= p_.y_min_mm && y <= p_.y_max_mm && std::abs(x) <= HalfWidth(y);
 }
 
 double SkullModel::Midline(double y) const { return HermiteProfile(knots_, y); }
@@ -164,7 +168,9 @@ uint8_t SkullModel::Label(double x, double y) const {
 }
 
 double SkullModel::OuterHeight(double x, double y) const {
-  const double q = 0.04 * p_.lateral_drop_mm, r = 0.36 * p_.lateral_drop_mm / 256;
+  // q 4^2 + r 4^4 = the lateral drop at 4 mm.
+  const double q = (1 - p_.lateral_quartic) * p_.lateral_drop_mm / 16,
+               r = p_.lateral_quartic * p_.lateral_drop_mm / 256;
   const double x2 = x * x;
   const double sigma = p_.suture_half_width_mm;
   const double d = SutureDistance(x, y);
@@ -187,9 +193,12 @@ Eigen::Vector3d SkullModel::OuterNormal(double x, double y) const {
   return Eigen::Vector3d(-dx, -dy, 1).normalized();
 }
 
+Eigen::Vector3f SkullModel::BoneAlbedo(double x, double y) const {
+  return p_.bone_color * (0.72f + 0.28f * SpeckleNoise(x, y, 0.1, p_.texture_seed ^ 0x77ull));
+}
+
 Eigen::Vector3f SkullModel::Albedo(double x, double y) const {
-  const float grain = SpeckleNoise(x, y, 0.1, p_.texture_seed ^ 0x77ull);
-  Eigen::Vector3f c = p_.bone_color * (0.72f + 0.28f * grain);
+  Eigen::Vector3f c = BoneAlbedo(x, y);
   const double d = SutureDistance(x, y), s = p_.suture_half_width_mm;
   c *= static_cast<float>(1 - 0.5 * std::exp(-(d * d) / (s * s)));
   double dv = 1e9;
@@ -324,15 +333,19 @@ void TextureFromLandmarks(TriangleMesh* mesh, double bregma_lambda_mm, int textu
   m.planar_max_mm = hi;
 }
 
-LabeledCloud SampleCloudA(const SkullModel& model, double spacing_mm) {
+LabeledCloud SampleCloudA(const SkullSurface& s, double spacing_mm) {
   LabeledCloud cloud;
-  const SkullParams& p = model.params();
-  for (double y = p.y_min_mm; y <= p.y_max_mm; y += spacing_mm) {
-    const double w = model.HalfWidth(y);
-    for (double x = -w; x <= w; x += spacing_mm) {
+  const Eigen::Vector2d lo = s.ExtentMin(), hi = s.ExtentMax();
+  const auto cols = static_cast<int>(std::floor((hi.x() - lo.x()) / spacing_mm + 1e-9)),
+             rows = static_cast<int>(std::floor((hi.y() - lo.y()) / spacing_mm + 1e-9));
+  for (int j = 0; j <= rows; ++j) {
+    const double y = lo.y() + j * spacing_mm;
+    for (int i = 0; i <= cols; ++i) {
+      const double x = lo.x() + i * spacing_mm;
+      if (!s.Contains(x, y)) continue;
       cloud.points_mm.emplace_back(static_cast<float>(x), static_cast<float>(y),
-                                   static_cast<float>(model.OuterHeight(x, y)));
-      cloud.labels.push_back(model.Label(x, y));
+                                   static_cast<float>(s.OuterHeight(x, y)));
+      cloud.labels.push_back(s.Label(x, y));
     }
   }
   return cloud;

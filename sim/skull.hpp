@@ -20,6 +20,8 @@ struct SkullParams {
   double rostral_drop_mm = 1.3;              // below bregma at 8 mm rostral
   double caudal_drop_mm = 0.8;               // below lambda-level at 7 mm caudal
   double lateral_drop_mm = 1.0;              // below bregma at 4 mm lateral
+  double lateral_quartic = 0.36;             // share of the lateral drop in x^4 (the rest: x^2)
+  double bulge_mm = 0.05;                    // above bregma level midway to lambda
   double half_width_mm = 5.6;                // widest, at the parietals
   double y_min_mm = -10.0, y_max_mm = 13.0;  // caudal and rostral ends of the vault patch
   double suture_half_width_mm = 0.09;
@@ -38,17 +40,38 @@ struct SkullParams {
   static SkullParams FromSeed(uint64_t seed);
 };
 
+// A skull's dorsal vault as the microscope sees it, over (x, y) of the skull frame (mm): the
+// procedural model, or a map measured on a real skull's mesh (sim/dorsal_map.hpp). Cloud A, the
+// craniotomy plan and the registration experiment's ground truth read skulls through it.
+class SkullSurface {
+ public:
+  virtual ~SkullSurface() = default;
+  // Whether (x, y) is on the dorsal vault (the part Cloud A samples and the sutures texture).
+  virtual bool Contains(double x, double y) const = 0;
+  virtual double OuterHeight(double x, double y) const = 0;  // dorsal surface z, mm
+  // Bone thickness from the outer to the inner table along the outer normal, mm; NaN: unknown.
+  virtual double Thickness(double x, double y) const = 0;
+  virtual uint8_t Label(double x, double y) const = 0;  // class of DESIGN.md; 0 off the vault
+  // The (x, y) rectangle that holds the vault.
+  virtual Eigen::Vector2d ExtentMin() const = 0;
+  virtual Eigen::Vector2d ExtentMax() const = 0;
+};
+
 // The analytic surface the mesh samples; every query is in the skull frame.
-class SkullModel {
+class SkullModel final : public SkullSurface {
  public:
   explicit SkullModel(const SkullParams& p);
   const SkullParams& params() const { return p_; }
-  double HalfWidth(double y) const;                  // footprint half-width at y
-  double OuterHeight(double x, double y) const;      // dorsal surface z, grooves included
-  double Thickness(double x, double y) const;        // along the outer normal
-  double SutureDistance(double x, double y) const;   // to the nearest suture line
-  uint8_t Label(double x, double y) const;           // class of DESIGN.md
-  Eigen::Vector3f Albedo(double x, double y) const;  // bone, sutures, vessels
+  double HalfWidth(double y) const;                       // footprint half-width at y
+  bool Contains(double x, double y) const override;       // inside the footprint
+  double OuterHeight(double x, double y) const override;  // grooves included
+  double Thickness(double x, double y) const override;    // along the outer normal
+  double SutureDistance(double x, double y) const;        // to the nearest suture line
+  uint8_t Label(double x, double y) const override;       // class of DESIGN.md
+  Eigen::Vector2d ExtentMin() const override { return {-p_.half_width_mm, p_.y_min_mm}; }
+  Eigen::Vector2d ExtentMax() const override { return {p_.half_width_mm, p_.y_max_mm}; }
+  Eigen::Vector3f Albedo(double x, double y) const;      // bone, sutures, vessels
+  Eigen::Vector3f BoneAlbedo(double x, double y) const;  // bone grain alone
   Eigen::Vector3d OuterNormal(double x, double y) const;
   Eigen::Vector3d Bregma() const;
   Eigen::Vector3d Lambda() const;
@@ -79,13 +102,13 @@ Skull GenerateSkull(uint64_t seed, int grid = 160, int texture_rows = 1024);
 // the mesh's (x, y) extent. `texture_rows` over the mesh's length.
 void TextureFromLandmarks(TriangleMesh* mesh, double bregma_lambda_mm, int texture_rows);
 
-// The paper's pre-operative model, "Cloud A": points on the outer surface every `spacing_mm`
-// in x and y (skull frame, mm), each with its class label; validation::CloudA adds the label
-// colours of assets/labels.json.
+// The paper's pre-operative model, "Cloud A": points on the vault's outer surface on a grid of
+// `spacing_mm` in x and y (skull frame, mm; the grid through ExtentMin), each with its class
+// label; validation::CloudA adds the label colours of assets/labels.json.
 struct LabeledCloud {
   std::vector<Eigen::Vector3f> points_mm;
   std::vector<uint8_t> labels;
 };
-LabeledCloud SampleCloudA(const SkullModel& model, double spacing_mm);
+LabeledCloud SampleCloudA(const SkullSurface& surface, double spacing_mm);
 
 }  // namespace twin::sim

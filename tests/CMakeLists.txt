@@ -3,8 +3,10 @@ add_executable(twin_unit_tests
   test_camera.cpp
   test_scene.cpp
   test_skull.cpp
+  test_ct.cpp
 )
 target_link_libraries(twin_unit_tests PRIVATE twin::sim GTest::gtest_main GTest::gmock opencv_calib3d opencv_imgproc)
+target_compile_definitions(twin_unit_tests PRIVATE TWIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 gtest_discover_tests(twin_unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
 # The pipeline's tests link the pipeline alone: they cannot see the twin (DESIGN.md rule 1).

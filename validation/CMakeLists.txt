@@ -16,6 +16,7 @@ add_library(twin_validation
   experiments/resolution.cpp
   experiments/depth_map.cpp
   experiments/registration.cpp
+  experiments/fidelity.cpp
   bench/bench_render.cpp
   bench/bench_reconstruct.cpp
   bench/bench_register.cpp

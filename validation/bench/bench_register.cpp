@@ -10,6 +10,7 @@
 #include "pipeline/registration/masked_cloud.hpp"
 #include "pipeline/registration/register.hpp"
 #include "sim/skull.hpp"
+#include "sim/specimen.hpp"
 #include "validation/bench/bench.hpp"
 #include "validation/bench/open3d_reference.hpp"
 #include "validation/experiments/registration.hpp"
@@ -34,8 +35,7 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
       sgbm);
   const io::ColoredCloud b =
       pipeline::MaskedCloud(cal.linear, d, frame.left().labels, {true, true});
-  const io::ColoredCloud model = CloudA(
-      sim::SkullModel(sim::SkullParams::FromSeed(scene.objects[skull_index].specimen_seed)), 0.05);
+  const io::ColoredCloud model = CloudA(*scene.objects[skull_index].specimen->surface, 0.05);
   const pipeline::RegistrationOptions o = MethodOptions("R+Cs+Co");
   std::unique_ptr<pipeline::PreparedModel> prepared;
   const double prep_s =

@@ -5,6 +5,7 @@
 #include "pipeline/io/files.hpp"
 #include "validation/cli/cli.hpp"
 #include "validation/experiments/experiments.hpp"
+#include "validation/experiments/fidelity.hpp"
 #include "validation/experiments/registration.hpp"
 
 namespace twin::validation::cli {
@@ -61,8 +62,26 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       "The registration scheme over a rendered sequence (default: built in)", &LoadSequenceArgs,
       RunRegistrationExperiment, [](CLI::App* cmd, RegistrationExperimentOptions* o) {
         cmd->add_option("--frames", o->frames, "Frames of the sequence to use (default: all)");
-        cmd->add_option("--template-seed", o->template_seed, "The template model's seed (0)");
+        cmd->add_option("--template-seed", o->template_seed,
+                        "The template case's model: a procedural individual (0)");
+        cmd->add_option("--template", o->template_dir,
+                        "The template case's model: a folder written by `mscs-twin skull` "
+                        "(another individual, a population template)");
       });
+  // Fidelity reads skull folders, not a scene.
+  auto fo = std::make_shared<FidelityOptions>();
+  auto json = std::make_shared<std::filesystem::path>();
+  CLI::App* fid = experiment->add_subcommand(
+      "fidelity", "The procedural skull against real vaults (folders written by `skull --ct`)");
+  fid->add_option("--skulls", fo->skulls, "Skull folders (written by `mscs-twin skull`)")
+      ->required()
+      ->expected(1, -1);
+  fid->add_option("--out", fo->out_dir, "Output folder (CSV, profiles)")->required();
+  fid->add_option("--json", *json, "Figures as JSON")->required();
+  fid->add_option("--template-seed", fo->template_seed, "The procedural skull compared (0)");
+  out->push_back({fid, [fo, json, sinks] {
+                    io::WriteJsonAtomic(*json, ToJson(RunFidelity(*fo, sinks.log)));
+                  }});
 }
 
 }  // namespace twin::validation::cli

@@ -2,34 +2,71 @@
 
 #include <unistd.h>
 
+#include <chrono>
 #include <cmath>
 #include <nlohmann/json.hpp>
-#include <numbers>
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
-#include "pipeline/io/labels.hpp"
 #include "pipeline/io/ply.hpp"
-#include "sim/skull.hpp"
+#include "sim/specimen.hpp"
 #include "validation/cli/cli.hpp"
 
 namespace twin::validation {
 namespace fs = std::filesystem;
 
-void RunSkull(const SkullArgs& a, const Log& log) {
-  if (a.seed < 0) throw InputError(fmt::format("--seed must be >= 0, got {}", a.seed));
-  if (a.grid < 8 || a.grid > 2048)
-    throw InputError(fmt::format("--grid must be in [8, 2048], got {}", a.grid));
-  if (a.texture_rows < 16 || a.texture_rows > 8192) {
-    throw InputError(fmt::format("--texture-rows must be in [16, 8192], got {}", a.texture_rows));
+namespace {
+
+double UnitsToMm(const std::string& u) {
+  if (u == "mm") return 1.0;
+  if (u == "um") return 1e-3;
+  if (u == "cm") return 10.0;
+  if (u == "m") return 1000.0;
+  throw InputError("--units must be one of um, mm, cm, m; got '" + u + "'");
+}
+
+sim::SkullSpecimen MakeSpecimen(const SkullArgs& a) {
+  sim::SpecimenOptions so;
+  so.grid = a.grid;
+  so.texture_rows = a.texture_rows;
+  const int sources = !a.ct.empty() + !a.mesh.empty();
+  if (sources > 1) throw InputError("give one of --seed, --ct, --mesh");
+  if (!a.ct.empty()) {
+    if (a.landmarks.empty() || a.bregma_id.empty() || a.lambda_id.empty())
+      throw InputError("--ct needs --landmarks FILE, --bregma ID and --lambda ID");
+    if (a.triangles < 1000 || a.triangles > 20000000)
+      throw InputError(fmt::format("--triangles must be in [1000, 2e7], got {}", a.triangles));
+    return sim::CtSpecimen({a.ct, a.landmarks, a.bregma_id, a.lambda_id, a.threshold, a.triangles},
+                           so);
   }
+  if (!a.mesh.empty()) {
+    if (!a.bregma || !a.lambda) throw InputError("--mesh needs --bregma X Y Z and --lambda X Y Z");
+    const double scale = UnitsToMm(a.units);
+    sim::LandmarkedMesh in;
+    in.source = a.mesh.string();
+    in.mesh = sim::LoadMesh(a.mesh, scale);
+    sim::ValidateMesh(&in.mesh, a.mesh.string());
+    in.bregma = *a.bregma * scale;
+    in.lambda = *a.lambda * scale;
+    in.dorsal = a.dorsal;
+    return sim::MeshSpecimen(std::move(in), so);
+  }
+  if (a.seed < 0) throw InputError(fmt::format("--seed must be >= 0, got {}", a.seed));
+  return sim::ProceduralSpecimen(static_cast<uint64_t>(a.seed), so);
+}
+
+}  // namespace
+
+void RunSkull(const SkullArgs& a, const Log& log) {
   if (!(a.cloud_spacing_mm >= 0.01)) throw InputError("--cloud-spacing-mm must be >= 0.01");
   a.plan.Check();
-  const sim::Skull skull =
-      sim::GenerateSkull(static_cast<uint64_t>(a.seed), a.grid, a.texture_rows);
-  const sim::SkullModel model(skull.params);
+  const auto t0 = std::chrono::steady_clock::now();
+  const sim::SkullSpecimen skull = MakeSpecimen(a);
+  const sim::SkullSurface& surface = *skull.surface;
+  // The plan first: a rim off the vault is bad input, and nothing is written.
+  const nlohmann::json plan = PlanJson(a.plan, surface);
   io::CreateOutputFolder(a.out_dir);
   const fs::path tmp = a.out_dir / fmt::format(".skull.partial.{}", static_cast<long>(::getpid()));
   fs::remove_all(tmp);
@@ -45,49 +82,47 @@ void RunSkull(const SkullArgs& a, const Log& log) {
   for (const auto& [name, p] : skull.landmarks) landmarks[name] = {p.x(), p.y(), p.z()};
   io::WriteJsonAtomic(tmp / "landmarks.json", landmarks);
 
-  // Cloud A: the outer surface, each point in its class's label colour.
-  const io::ColoredCloud cloud = CloudA(model, a.cloud_spacing_mm);
+  // Cloud A: the vault's outer surface, each point in its class's label colour.
+  const io::ColoredCloud cloud = CloudA(surface, a.cloud_spacing_mm);
   io::WritePly(tmp / "cloud_a.ply", cloud);
+  nlohmann::json p = plan;
+  if (skull.seed >= 0) p["seed"] = skull.seed;
+  io::WriteJsonAtomic(tmp / "plan.json", p);
 
-  // The plan: a circular craniotomy and the bone thickness along its rim.
-  nlohmann::json rim = nlohmann::json::array();
-  double t_min = 1e9, t_max = 0;
-  const std::vector<Eigen::Vector3d> rim_points = a.plan.Rim(model);
-  for (int k = 0; k < a.plan.rim_points; ++k) {
-    const Eigen::Vector3d& p = rim_points[k];
-    if (std::abs(p.x()) > model.HalfWidth(p.y()) || p.y() < skull.params.y_min_mm ||
-        p.y() > skull.params.y_max_mm) {
-      throw InputError(
-          fmt::format("the craniotomy rim leaves the skull at ({:.2f}, {:.2f}) mm", p.x(), p.y()));
-    }
-    const double t = model.Thickness(p.x(), p.y());
-    t_min = std::min(t_min, t);
-    t_max = std::max(t_max, t);
-    rim.push_back({{"angle_deg", a.plan.RimAngleDeg(k)},
-                   {"point_mm", {p.x(), p.y(), p.z()}},
-                   {"thickness_mm", t}});
-  }
-  const nlohmann::json plan = {
+  nlohmann::json offsets;
+  for (const auto& [name, d] : skull.landmark_offsets_mm) offsets[name] = d;
+  const nlohmann::json spec = {
+      {"source", skull.source},
       {"frame", "skull (origin bregma, +x right, +y rostral, +z dorsal), mm"},
-      {"craniotomy",
-       {{"center_mm", {a.plan.center_mm.x(), a.plan.center_mm.y()}},
-        {"radius_mm", a.plan.radius_mm}}},
-      {"rim", rim},
-      {"thickness_min_mm", t_min},
-      {"thickness_max_mm", t_max},
-      {"seed", a.seed}};
-  io::WriteJsonAtomic(tmp / "plan.json", plan);
+      {"mesh",
+       {{"vertices", skull.mesh.vertices_mm.size()},
+        {"faces", skull.mesh.faces.size()},
+        {"boundary_edges", skull.topology.boundary_edges},
+        {"nonmanifold_edges", skull.topology.nonmanifold_edges},
+        {"watertight",
+         skull.topology.boundary_edges == 0 && skull.topology.nonmanifold_edges == 0}}},
+      {"landmark_to_mesh_mm", offsets},
+      {"thickness_map",
+       {{"file", "thickness_mm.tiff"},
+        {"x_range_mm", {skull.thickness_min_mm.x(), skull.thickness_max_mm.x()}},
+        {"y_range_mm", {skull.thickness_min_mm.y(), skull.thickness_max_mm.y()}},
+        {"row0", "rostral end"}}},
+      {"cloud_a_points", cloud.points_mm.size()}};
+  io::WriteJsonAtomic(tmp / "specimen.json", spec);
 
   for (const auto& e : fs::directory_iterator(tmp))
     fs::rename(e.path(), a.out_dir / e.path().filename());
   fs::remove_all(tmp);
-  const Eigen::Vector3d b = skull.landmarks.at("bregma"), l = skull.landmarks.at("lambda");
-  log(
-      fmt::format("skull seed {}: {} vertices, {} faces; bregma ({:.3f}, {:.3f}, {:.3f}), lambda "
-                  "({:.3f}, {:.3f}, "
-                  "{:.3f}) mm; Cloud A {} points -> {}",
-                  a.seed, skull.mesh.vertices_mm.size(), skull.mesh.faces.size(), b.x(), b.y(),
-                  b.z(), l.x(), l.y(), l.z(), cloud.points_mm.size(), a.out_dir.string()));
+  const Eigen::Vector3d l = skull.landmarks.at("lambda");
+  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  log(fmt::format(
+      "skull {}: {} vertices, {} faces ({} boundary, {} non-manifold edges); lambda "
+      "({:.3f}, {:.3f}, {:.3f}) mm; rim thickness {:.3f} to {:.3f} mm; Cloud A {} "
+      "points -> {} ({:.1f} s)",
+      skull.source, skull.mesh.vertices_mm.size(), skull.mesh.faces.size(),
+      skull.topology.boundary_edges, skull.topology.nonmanifold_edges, l.x(), l.y(), l.z(),
+      plan["thickness_min_mm"].get<double>(), plan["thickness_max_mm"].get<double>(),
+      cloud.points_mm.size(), a.out_dir.string(), s));
 }
 
 }  // namespace twin::validation
@@ -97,17 +132,64 @@ namespace twin::validation::cli {
 void AddSkullCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   auto a = std::make_shared<SkullArgs>();
   auto centre = std::make_shared<std::vector<double>>();
-  CLI::App* cmd =
-      app.add_subcommand("skull", "Generate a procedural skull and its pre-operative model");
-  cmd->add_option("--seed", a->seed, "Individual (0: the template)");
+  // --bregma / --lambda: an id with --ct, X Y Z with --mesh; read as words, parsed by the mode.
+  auto bregma = std::make_shared<std::vector<std::string>>();
+  auto lambda = std::make_shared<std::vector<std::string>>();
+  auto dorsal = std::make_shared<std::vector<std::string>>();
+  CLI::App* cmd = app.add_subcommand(
+      "skull",
+      "Make a skull specimen and its pre-operative model: procedural (--seed), from micro-CT "
+      "(--ct) or from a mesh (--mesh)");
+  cmd->add_option("--seed", a->seed, "Procedural individual (0: the template)");
+  cmd->add_option("--ct", a->ct, "Micro-CT volume (.nii, .nii.gz, .nrrd, .nhdr)");
+  cmd->add_option("--landmarks", a->landmarks, "--ct: landmarks (.mrk.json, .fcsv, .csv)");
+  cmd->add_option("--threshold", a->threshold, "--ct: bone threshold (default: Otsu)");
+  cmd->add_option("--triangles", a->triangles, "--ct: triangle budget (400000)");
+  cmd->add_option("--mesh", a->mesh, "A skull mesh (PLY, STL, OBJ, glTF)");
+  cmd->add_option("--bregma", *bregma, "--ct: landmark id; --mesh: X Y Z")->expected(1, 3);
+  cmd->add_option("--lambda", *lambda, "--ct: landmark id; --mesh: X Y Z")->expected(1, 3);
+  cmd->add_option("--dorsal", *dorsal, "--mesh: dorsal direction (default: from symmetry)")
+      ->expected(3);
+  cmd->add_option("--units", a->units, "--mesh: units of the mesh and landmarks (mm)");
   cmd->add_option("--out", a->out_dir, "Output folder")->required();
-  cmd->add_option("--grid", a->grid, "Vertices across each surface");
+  cmd->add_option("--grid", a->grid, "Procedural: vertices across each surface");
   cmd->add_option("--texture-rows", a->texture_rows, "Texture height in pixels");
   cmd->add_option("--cloud-spacing-mm", a->cloud_spacing_mm, "Cloud A point spacing");
   cmd->add_option("--craniotomy-center-mm", *centre, "x y from bregma (2 -2)")->expected(2);
   cmd->add_option("--craniotomy-radius-mm", a->plan.radius_mm, "Craniotomy radius (1.5)");
-  out->push_back({cmd, [a, centre, sinks] {
+  out->push_back({cmd, [a, centre, bregma, lambda, dorsal, sinks] {
                     if (centre->size() == 2) a->plan.center_mm = {(*centre)[0], (*centre)[1]};
+                    auto point = [](const std::vector<std::string>& v, const char* flag) {
+                      Eigen::Vector3d p;
+                      size_t used = 0;
+                      for (size_t k = 0; k < v.size() && k < 3; ++k) {
+                        try {
+                          p[k] = std::stod(v[k], &used);
+                        } catch (const std::exception&) {
+                          used = 0;
+                        }
+                        if (used != v[k].size() || !std::isfinite(p[k])) used = 0;
+                        if (used == 0) break;
+                      }
+                      if (v.size() != 3 || used == 0)
+                        throw InputError(fmt::format("{} needs three numbers X Y Z", flag));
+                      return p;
+                    };
+                    if (!a->ct.empty()) {
+                      auto id = [](const std::vector<std::string>& v, const char* flag) {
+                        if (v.size() != 1)
+                          throw InputError(fmt::format("--ct needs {} ID (one landmark id)", flag));
+                        return v[0];
+                      };
+                      if (!bregma->empty()) a->bregma_id = id(*bregma, "--bregma");
+                      if (!lambda->empty()) a->lambda_id = id(*lambda, "--lambda");
+                    } else if (!a->mesh.empty()) {
+                      if (!bregma->empty()) a->bregma = point(*bregma, "--bregma");
+                      if (!lambda->empty()) a->lambda = point(*lambda, "--lambda");
+                    } else if (!bregma->empty() || !lambda->empty()) {
+                      throw InputError("--bregma and --lambda go with --ct or --mesh");
+                    }
+                    if (!dorsal->empty()) a->dorsal = point(*dorsal, "--dorsal");
                     RunSkull(*a, sinks.log);
                   }});
 }

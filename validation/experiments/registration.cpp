@@ -14,6 +14,7 @@
 #include "pipeline/io/files.hpp"
 #include "pipeline/registration/masked_cloud.hpp"
 #include "sim/skull.hpp"
+#include "sim/specimen.hpp"
 #include "validation/experiments/twin_calibration.hpp"
 #include "validation/ground_truth/ground_truth.hpp"
 #include "validation/report/csv.hpp"
@@ -41,6 +42,7 @@ struct Case {
   std::map<std::string, RegistrationTrack> tracks;
   std::vector<Eigen::Vector3d> rim_model;  // the plan on the model, skull frame
   Eigen::Vector3d lambda_model;
+  std::string source;
 };
 
 const char* const kMethods[] = {"R", "R+Cs", "R+Co", "R+Cs+Co"};
@@ -197,7 +199,7 @@ pipeline::RegistrationOptions VariantOptions(const std::string& name) {
 }
 // The template case registers another individual's model: refined last around the planned site.
 pipeline::RegistrationOptions CaseOptions(const std::string& name, bool template_case,
-                                          const sim::SkullModel& model,
+                                          const sim::SkullSurface& model,
                                           const CraniotomyPlan& plan) {
   pipeline::RegistrationOptions o = VariantOptions(name);
   if (template_case) {
@@ -219,8 +221,27 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
                                                        const Log& log) {
   a.Check();
   const int skull_index = SkullIndex(scene);
-  const int specimen = scene.objects[skull_index].specimen_seed;
+  const sim::SkullSpecimen& specimen = *scene.objects[skull_index].specimen;
   const int frames = a.frames > 0 ? std::min(a.frames, scene.frames) : scene.frames;
+  // The template case's skull: a folder written by `mscs-twin skull`, or a procedural one.
+  std::shared_ptr<const sim::SkullSurface> template_surface;
+  Eigen::Vector3d template_lambda;
+  std::string template_source;
+  if (!a.template_dir.empty()) {
+    sim::SkullSpecimen t = sim::FolderSpecimen(a.template_dir);
+    template_surface = t.surface;
+    template_lambda = t.landmarks.at("lambda") - t.landmarks.at("bregma");
+    template_source = a.template_dir.string();
+  } else {
+    auto m = std::make_shared<sim::SkullModel>(sim::SkullParams::FromSeed(a.template_seed));
+    template_lambda = m->Lambda() - m->Bregma();
+    template_surface = m;
+    template_source = fmt::format("procedural seed {}", a.template_seed);
+  }
+  // The plan must lie on both skulls' vaults (throws InputError otherwise).
+  const CraniotomyPlan plan;  // the default plan of `mscs-twin skull`
+  PlanJson(plan, *specimen.surface);
+  PlanJson(plan, *template_surface);
 
   io::CreateOutputFolder(a.out_dir);
   const Calibrations cal = Calibrate(scene, a.sgbm, a.out_dir, true, log);
@@ -232,20 +253,20 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
   const sim::StereoRig rig(scene.rig);
   const LmMapper to_lm{rig, lm, false}, to_lm_desheared{rig, lm, true};
 
-  // Cases: the specimen's own model, and the template registered to the individual.
-  const sim::SkullModel specimen_model(sim::SkullParams::FromSeed(specimen));
-  const CraniotomyPlan plan;  // the default plan of `mscs-twin skull`
-  const std::vector<Eigen::Vector3d> rim_truth = plan.Rim(specimen_model);
-  const Eigen::Vector3d lambda_truth = specimen_model.Lambda() - specimen_model.Bregma();
+  // Cases: the specimen's own model, and the template registered to the individual. The ground
+  // truth is the specimen's: its surface, landmarks and plan.
+  const std::vector<Eigen::Vector3d> rim_truth = plan.Rim(*specimen.surface);
+  const Eigen::Vector3d lambda_truth =
+      specimen.landmarks.at("lambda") - specimen.landmarks.at("bregma");
   std::vector<Case> cases(2);
   for (int c = 0; c < 2; ++c) {
-    const int seed = c == 0 ? specimen : a.template_seed;
     Case& k = cases[c];
     k.name = c == 0 ? "same_skull" : "template";
-    const sim::SkullModel sm(sim::SkullParams::FromSeed(seed));  // its surface, for the plan
+    const sim::SkullSurface& sm = c == 0 ? *specimen.surface : *template_surface;
+    k.source = c == 0 ? specimen.source : template_source;
     k.model = CloudA(sm, a.cloud_a_spacing_mm);
     k.rim_model = plan.Rim(sm);
-    k.lambda_model = sm.Lambda() - sm.Bregma();
+    k.lambda_model = c == 0 ? lambda_truth : template_lambda;
     auto prepare = [&](const char* m) {
       k.options[m] = CaseOptions(m, c == 1, sm, plan);
       k.prepared[m] = std::make_unique<pipeline::PreparedModel>(k.model, k.options[m]);
@@ -253,8 +274,8 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
     for (const char* m : kMethods) prepare(m);
     for (const char* v : kVariants) prepare(v);
   }
-  log(fmt::format("registration: {} frames, specimen seed {}, template seed {}", frames, specimen,
-                  a.template_seed));
+  log(fmt::format("registration: {} frames, specimen {}, template {}", frames, specimen.source,
+                  template_source));
   std::vector<std::vector<std::string>> rows;
   double fit_rms_sum = 0, fit_rms_desheared_sum = 0;
   auto renderer = sim::MakeEmbreeRenderer(scene);
@@ -352,8 +373,10 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
   RegistrationExperimentResult res;
   for (Case& k : cases) res.cases.push_back({k.name, k.tracks, k.model.points_mm.size()});
   res.frames = frames;
-  res.specimen_seed = specimen;
-  res.template_seed = a.template_seed;
+  res.specimen_seed = specimen.seed;
+  res.template_seed = a.template_dir.empty() ? a.template_seed : -1;
+  res.specimen = specimen.source;
+  res.template_source = template_source;
   res.lm_to_camera = lm_to_cam;
   res.lm_to_camera_sheared = lm_to_cam_sheared;
   res.pinhole_rms_px = cal.pinhole.rms;
@@ -395,7 +418,9 @@ nlohmann::json ToJson(const RegistrationExperimentResult& r) {
     dst["model_points"] = k.model_points;
   }
   j["template"]["seed"] = r.template_seed;
+  j["template"]["source"] = r.template_source;
   j["specimen_seed"] = r.specimen_seed;
+  j["specimen"] = r.specimen;
   j["frames"] = r.frames;
   j["lm_to_camera"] = {
       {"fit_rms_mm", r.lm_to_camera.fit_rms_mm},

@@ -6,6 +6,7 @@
 
 #include <filesystem>
 #include <map>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -26,8 +27,9 @@ pipeline::RegistrationOptions MethodOptions(const std::string& name);
 struct RegistrationExperimentOptions {
   std::filesystem::path out_dir;  // CSV, plots, calibration files, frame 0's Cloud B (created)
   pipeline::SgbmOptions sgbm;
-  int frames = 0;         // 0: the scene's; else at most this many
-  int template_seed = 0;  // the model of the template case
+  int frames = 0;                      // 0: the scene's; else at most this many
+  int template_seed = 0;               // the template case's model: this procedural individual, or
+  std::filesystem::path template_dir;  // a folder written by `mscs-twin skull` (wins)
   double cloud_a_spacing_mm = 0.05;
 
   // Throws InputError naming the field.
@@ -50,8 +52,9 @@ struct RegistrationCaseResult {
 };
 
 struct RegistrationExperimentResult {
-  std::vector<RegistrationCaseResult> cases;  // same_skull, then template
-  int frames = 0, specimen_seed = 0, template_seed = 0;
+  std::vector<RegistrationCaseResult> cases;             // same_skull, then template
+  int frames = 0, specimen_seed = 0, template_seed = 0;  // -1: not procedural
+  std::string specimen, template_source;                 // what each skull is
   pipeline::LmToCamera lm_to_camera, lm_to_camera_sheared;
   double pinhole_rms_px = 0;
   double lm_rigid_fit_rms_mm = 0, lm_desheared_rigid_fit_rms_mm = 0;  // means over the frames
@@ -60,7 +63,7 @@ struct RegistrationExperimentResult {
   const RegistrationTrack& Track(const std::string& case_name, const std::string& method) const;
 };
 
-// The scene's last object of type skull is the specimen (a procedural skull).
+// The scene's last object of type skull is the specimen (procedural, from micro-CT or a mesh).
 RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
                                                        const RegistrationExperimentOptions& o,
                                                        const Log& log);

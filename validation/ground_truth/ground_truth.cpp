@@ -62,7 +62,7 @@ Eigen::Isometry3d TruthInLm(const LmMapper& map, const Eigen::Isometry3d& cam_le
   return t;
 }
 
-io::ColoredCloud CloudA(const sim::SkullModel& skull, double spacing_mm) {
+io::ColoredCloud CloudA(const sim::SkullSurface& skull, double spacing_mm) {
   const sim::LabeledCloud a = sim::SampleCloudA(skull, spacing_mm);
   io::ColoredCloud c;
   c.points_mm = a.points_mm;
@@ -79,7 +79,7 @@ void CraniotomyPlan::Check() const {
     throw InputError(fmt::format("CraniotomyPlan.rim_points must be >= 3, got {}", rim_points));
 }
 
-std::vector<Eigen::Vector3d> CraniotomyPlan::Rim(const sim::SkullModel& s) const {
+std::vector<Eigen::Vector3d> CraniotomyPlan::Rim(const sim::SkullSurface& s) const {
   std::vector<Eigen::Vector3d> rim;
   for (int k = 0; k < rim_points; ++k) {
     const double a = RimAngleDeg(k) * geom::kDegToRad;
@@ -88,6 +88,43 @@ std::vector<Eigen::Vector3d> CraniotomyPlan::Rim(const sim::SkullModel& s) const
     rim.emplace_back(x, y, s.OuterHeight(x, y));
   }
   return rim;
+}
+
+nlohmann::json PlanJson(const CraniotomyPlan& plan, const sim::SkullSurface& skull) {
+  nlohmann::json rim = nlohmann::json::array();
+  double t_min = std::numeric_limits<double>::infinity(), t_max = -t_min, t_sum = 0;
+  int measured = 0;
+  const std::vector<Eigen::Vector3d> points = plan.Rim(skull);
+  for (int k = 0; k < plan.rim_points; ++k) {
+    const Eigen::Vector3d& p = points[k];
+    if (!skull.Contains(p.x(), p.y()) || !std::isfinite(p.z())) {
+      throw InputError(fmt::format(
+          "the craniotomy rim leaves the skull's vault at ({:.2f}, {:.2f}) mm", p.x(), p.y()));
+    }
+    const double t = skull.Thickness(p.x(), p.y());
+    nlohmann::json e = {{"angle_deg", plan.RimAngleDeg(k)}, {"point_mm", {p.x(), p.y(), p.z()}}};
+    if (std::isfinite(t)) {
+      t_min = std::min(t_min, t);
+      t_max = std::max(t_max, t);
+      t_sum += t;
+      ++measured;
+      e["thickness_mm"] = t;
+    } else {
+      e["thickness_mm"] = nullptr;
+    }
+    rim.push_back(e);
+  }
+  if (measured == 0)
+    throw InputError("no bone thickness could be measured along the craniotomy rim");
+  return {
+      {"frame", "skull (origin bregma, +x right, +y rostral, +z dorsal), mm"},
+      {"craniotomy",
+       {{"center_mm", {plan.center_mm.x(), plan.center_mm.y()}}, {"radius_mm", plan.radius_mm}}},
+      {"rim", rim},
+      {"thickness_min_mm", t_min},
+      {"thickness_max_mm", t_max},
+      {"thickness_mean_mm", t_sum / measured},
+      {"thickness_measured", measured}};
 }
 
 }  // namespace twin::validation

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <Eigen/Geometry>
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <vector>
 
@@ -36,7 +37,7 @@ Eigen::Isometry3d TruthInLm(const LmMapper& map, const Eigen::Isometry3d& cam_le
 
 // The paper's pre-operative Cloud A of a skull: points every `spacing_mm` on the outer surface
 // (skull frame), each in its class's label colour (assets/labels.json) and with its label.
-io::ColoredCloud CloudA(const sim::SkullModel& skull, double spacing_mm);
+io::ColoredCloud CloudA(const sim::SkullSurface& skull, double spacing_mm);
 
 // A circular craniotomy planned on the skull (skull frame: bregma origin, +x right, +y rostral).
 // `mscs-twin skull` writes it to plan.json; the registration experiment scores the rim with it.
@@ -49,7 +50,12 @@ struct CraniotomyPlan {
   void Check() const;
   // The rim's angle (deg) and point on the outer surface of `skull`, in the skull frame.
   double RimAngleDeg(int k) const { return 360.0 * k / rim_points; }
-  std::vector<Eigen::Vector3d> Rim(const sim::SkullModel& skull) const;
+  std::vector<Eigen::Vector3d> Rim(const sim::SkullSurface& skull) const;
 };
+
+// plan.json of `mscs-twin skull`: the craniotomy, and its rim with the bone thickness measured
+// on the skull (null where the inner table was not found). Throws InputError when the rim leaves
+// the vault.
+nlohmann::json PlanJson(const CraniotomyPlan& plan, const sim::SkullSurface& skull);
 
 }  // namespace twin::validation

@@ -1,0 +1,300 @@
+#include "sim/specimen.hpp"
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+#include "sim/ct_volume.hpp"
+#include "sim/landmarks.hpp"
+#include "sim/ray_caster.hpp"
+
+namespace twin::sim {
+namespace fs = std::filesystem;
+
+void SpecimenOptions::Check() const {
+  if (grid < 8 || grid > 2048)
+    throw InputError(fmt::format("SpecimenOptions.grid must be in [8, 2048], got {}", grid));
+  if (texture_rows < 16 || texture_rows > 8192) {
+    throw InputError(
+        fmt::format("SpecimenOptions.texture_rows must be in [16, 8192], got {}", texture_rows));
+  }
+  dorsal.Check();
+  if (!(max_landmark_offset_mm > 0))
+    throw InputError("SpecimenOptions.max_landmark_offset_mm must be > 0");
+}
+
+SkullSpecimen ProceduralSpecimen(uint64_t seed, const SpecimenOptions& o) {
+  o.Check();
+  Skull skull = GenerateSkull(seed, o.grid, o.texture_rows);
+  SkullSpecimen s;
+  s.source = fmt::format("procedural seed {}", seed);
+  s.seed = static_cast<int>(seed);
+  s.mesh = std::move(skull.mesh);
+  s.landmarks = skull.landmarks;
+  s.surface = std::make_shared<SkullModel>(skull.params);
+  s.thickness_mm = skull.thickness_mm;
+  s.thickness_min_mm = skull.uv_min_mm;
+  s.thickness_max_mm = skull.uv_max_mm;
+  s.topology = InspectTopology(s.mesh);
+  return s;
+}
+
+Eigen::Isometry3d SkullFrameFromLandmarks(const Eigen::Vector3d& bregma,
+                                          const Eigen::Vector3d& lambda,
+                                          const Eigen::Vector3d& dorsal) {
+  const Eigen::Vector3d y = bregma - lambda;
+  if (!y.allFinite() || !dorsal.allFinite() || y.norm() < 1e-6)
+    throw InputError("bregma and lambda coincide or are not finite");
+  const Eigen::Vector3d yn = y.normalized();
+  const Eigen::Vector3d z = dorsal - dorsal.dot(yn) * yn;
+  if (z.norm() < 1e-6 * std::max(1.0, dorsal.norm()))
+    throw InputError("the dorsal direction is parallel to lambda-bregma");
+  Eigen::Matrix3d source_from_skull;
+  source_from_skull << yn.cross(z.normalized()), yn, z.normalized();
+  Eigen::Isometry3d skull_from_source = Eigen::Isometry3d::Identity();
+  skull_from_source.linear() = source_from_skull.transpose();
+  skull_from_source.translation() = -(source_from_skull.transpose() * bregma);
+  return skull_from_source;
+}
+
+Eigen::Vector3d DorsalDirection(const TriangleMesh& mesh, const Eigen::Vector3d& bregma,
+                                const Eigen::Vector3d& lambda) {
+  // Area-weighted moments of the surface (triangle centroids), so that the mesh's vertex density
+  // does not tilt the axes.
+  double area = 0;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d second = Eigen::Matrix3d::Zero();
+  for (const Eigen::Vector3i& f : mesh.faces) {
+    const Eigen::Vector3d a = mesh.vertices_mm[f[0]].cast<double>(),
+                          b = mesh.vertices_mm[f[1]].cast<double>(),
+                          c = mesh.vertices_mm[f[2]].cast<double>();
+    const double w = 0.5 * (b - a).cross(c - a).norm();
+    const Eigen::Vector3d m = (a + b + c) / 3;
+    area += w;
+    mean += w * m;
+    second += w * m * m.transpose();
+  }
+  if (!(area > 0)) throw InputError("the skull mesh has no area");
+  mean /= area;
+  const Eigen::Matrix3d cov = second / area - mean * mean.transpose();
+  const Eigen::Vector3d y = (bregma - lambda).normalized();
+  // Lateral guess: perpendicular to y and to the way from the centroid up to the vault.
+  const Eigen::Vector3d up_guess = (bregma + lambda) / 2 - mean;
+  Eigen::Vector3d lateral = y.cross(up_guess);
+  if (lateral.norm() < 1e-9) throw InputError("bregma and lambda lie on the mesh's centroid line");
+  lateral.normalize();
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+  int best = 0;
+  for (int k = 1; k < 3; ++k) {
+    if (std::abs(eig.eigenvectors().col(k).dot(lateral)) >
+        std::abs(eig.eigenvectors().col(best).dot(lateral)))
+      best = k;
+  }
+  Eigen::Vector3d x = eig.eigenvectors().col(best);
+  x -= x.dot(y) * y;
+  x.normalize();
+  if (x.dot(lateral) < 0) x = -x;
+  Eigen::Vector3d z = x.cross(y);  // skull frame: x cross y = z
+  if (z.dot(up_guess) < 0) z = -z;
+  return z;
+}
+
+namespace {
+
+// Colour and labels over the mesh's (x, y) box: the layout on the vault, bone elsewhere; row 0 at
+// the rostral end (v = 1).
+void BakeSpecimenTextures(const DorsalMap& map, const SkullModel& albedo_model,
+                          const Eigen::Vector2d& lo, const Eigen::Vector2d& hi, int rows,
+                          Material* m) {
+  const Eigen::Vector2d span = hi - lo;
+  const int cols = std::max(16, static_cast<int>(std::lround(rows * span.x() / span.y())));
+  m->image.create(rows, cols, CV_8UC3);
+  m->label_image.create(rows, cols, CV_8U);
+  for (int r = 0; r < rows; ++r) {
+    const double y = lo.y() + span.y() * (1 - (r + 0.5) / rows);
+    for (int c = 0; c < cols; ++c) {
+      const double x = lo.x() + span.x() * (c + 0.5) / cols;
+      const bool vault = map.Contains(x, y);
+      const Eigen::Vector3f a =
+          (vault ? albedo_model.Albedo(x, y) : albedo_model.BoneAlbedo(x, y)) * 255.0f;
+      m->image.at<cv::Vec3b>(r, c) =
+          cv::Vec3b(cv::saturate_cast<uint8_t>(a.z()), cv::saturate_cast<uint8_t>(a.y()),
+                    cv::saturate_cast<uint8_t>(a.x()));
+      m->label_image.at<uint8_t>(r, c) = vault ? map.Label(x, y) : 0;
+    }
+  }
+}
+
+}  // namespace
+
+SkullSpecimen MeshSpecimen(LandmarkedMesh in, const SpecimenOptions& o) {
+  o.Check();
+  TriangleMesh& mesh = in.mesh;
+  if (mesh.faces.empty()) throw InputError(in.source + ": the skull mesh has no faces");
+  SkullSpecimen s;
+  s.source = in.source;
+  // The landmarks must be on this mesh: a wrong id or frame shows here first.
+  for (const auto& [name, p] : {std::pair{"bregma", in.bregma}, std::pair{"lambda", in.lambda}}) {
+    const double d = MeshRayCaster::Distance(mesh, p);
+    s.landmark_offsets_mm[name] = d;
+    if (d > o.max_landmark_offset_mm) {
+      throw InputError(fmt::format(
+          "{}: landmark {} ({:.3f}, {:.3f}, {:.3f}) is {:.2f} mm from the skull surface (at most "
+          "{} mm): wrong id, units or coordinate system?",
+          in.source, name, p.x(), p.y(), p.z(), d, o.max_landmark_offset_mm));
+    }
+  }
+  const double bregma_lambda = (in.bregma - in.lambda).norm();
+  if (!(bregma_lambda > 0.5 && bregma_lambda < 50)) {
+    throw InputError(fmt::format(
+        "{}: bregma and lambda are {:.3f} mm apart (a mouse's are about 4 mm): wrong ids or units?",
+        in.source, bregma_lambda));
+  }
+  Eigen::Isometry3d skull_from_source = Eigen::Isometry3d::Identity();
+  auto place = [&](const Eigen::Isometry3d& t) {
+    for (Eigen::Vector3f& v : mesh.vertices_mm) v = (t * v.cast<double>()).cast<float>();
+    for (Eigen::Vector3f& n : mesh.normals) n = (t.linear() * n.cast<double>()).cast<float>();
+  };
+  if (!in.in_skull_frame) {
+    const Eigen::Vector3d dorsal =
+        in.dorsal ? *in.dorsal : DorsalDirection(mesh, in.bregma, in.lambda);
+    skull_from_source = SkullFrameFromLandmarks(in.bregma, in.lambda, dorsal);
+    place(skull_from_source);
+    // Bregma onto the dorsal surface: the first surface above or below it, seen from above.
+    const MeshRayCaster caster(mesh);
+    const MeshRayCaster::Hit h = caster.Cast({0, 0, 1e3}, -Eigen::Vector3d::UnitZ());
+    if (!h.hit) throw InputError(in.source + ": nothing of the mesh is above or below bregma");
+    Eigen::Isometry3d shift = Eigen::Isometry3d::Identity();
+    shift.translation() = Eigen::Vector3d(0, 0, -h.point_mm.z());
+    place(shift);
+    skull_from_source = shift * skull_from_source;
+  }
+  const Eigen::Vector3d lambda = skull_from_source * in.lambda;
+  // The suture layout: the template's, scaled to this bregma-lambda distance.
+  SkullParams layout;
+  layout.scale = bregma_lambda / 4.2;
+  layout.lambda_y_mm = lambda.y();
+  auto map = std::make_shared<DorsalMap>(mesh, layout, o.dorsal);
+  // Vessels and blood spots spread over the vault's extent.
+  SkullParams albedo = layout;
+  albedo.half_width_mm = std::max(std::abs(map->ExtentMin().x()), map->ExtentMax().x());
+  albedo.y_min_mm = map->ExtentMin().y();
+  albedo.y_max_mm = map->ExtentMax().y();
+  const SkullModel albedo_model(albedo);
+
+  Eigen::Vector2d lo = Eigen::Vector2d::Constant(1e300), hi = -lo;
+  for (const Eigen::Vector3f& v : mesh.vertices_mm) {
+    lo = lo.cwiseMin(v.head<2>().cast<double>());
+    hi = hi.cwiseMax(v.head<2>().cast<double>());
+  }
+  Material& m = mesh.material;
+  BakeSpecimenTextures(*map, albedo_model, lo, hi, o.texture_rows, &m);
+  m.texture = TextureKind::kImage;
+  m.planar = true;
+  m.planar_min_mm = lo;
+  m.planar_max_mm = hi;
+  m.albedo = layout.bone_color;
+  m.planar_surface_mm = map->top_height_mm();
+  m.planar_surface_origin_mm = map->origin_mm();
+  m.planar_surface_spacing_mm = map->spacing_mm();
+  m.specular = 0.35;
+  m.shininess = 60;
+
+  s.landmarks["bregma"] = Eigen::Vector3d::Zero();
+  const double lz = map->TopHeight(lambda.x(), lambda.y());
+  s.landmarks["lambda"] = {lambda.x(), lambda.y(), std::isfinite(lz) ? lz : lambda.z()};
+  for (const auto& [id, p] : in.others) s.landmarks[id] = skull_from_source * p;
+  // The thickness map over the vault's box, row 0 rostral.
+  const cv::Mat& t = map->thickness_mm();
+  const double sp = map->spacing_mm();
+  const Eigen::Vector2d org = map->origin_mm();
+  const int c0 = static_cast<int>(std::lround((map->ExtentMin().x() - org.x()) / sp)),
+            c1 = static_cast<int>(std::lround((map->ExtentMax().x() - org.x()) / sp)),
+            r0 = static_cast<int>(std::lround((map->ExtentMin().y() - org.y()) / sp)),
+            r1 = static_cast<int>(std::lround((map->ExtentMax().y() - org.y()) / sp));
+  cv::flip(t(cv::Range(r0, r1 + 1), cv::Range(c0, c1 + 1)), s.thickness_mm, 0);
+  s.thickness_min_mm = map->ExtentMin();
+  s.thickness_max_mm = map->ExtentMax();
+  s.surface = std::move(map);
+  s.topology = InspectTopology(mesh);
+  s.mesh = std::move(mesh);
+  return s;
+}
+
+SkullSpecimen CtSpecimen(const CtSpecimenInput& in, const SpecimenOptions& o) {
+  o.Check();
+  const auto landmarks = ReadLandmarks(in.landmarks);
+  for (const std::string* id : {&in.bregma_id, &in.lambda_id}) {
+    if (!landmarks.count(*id)) {
+      std::vector<std::string> ids;
+      for (const auto& [k, v] : landmarks) ids.push_back(k);
+      throw InputError(fmt::format("{}: no landmark '{}' (it has {} landmarks: {})",
+                                   in.landmarks.string(), *id, ids.size(), fmt::join(ids, ", ")));
+    }
+  }
+  CtSurfaceOptions co;
+  co.threshold = in.threshold;
+  co.triangles = in.triangles;
+  CtSurface surface = ExtractCtSurface(in.volume, co);
+  LandmarkedMesh lm;
+  lm.source = in.volume.string();
+  lm.mesh = std::move(surface.mesh);
+  lm.bregma = landmarks.at(in.bregma_id);
+  lm.lambda = landmarks.at(in.lambda_id);
+  for (const auto& [id, p] : landmarks) {
+    if (id != in.bregma_id && id != in.lambda_id) lm.others[id] = p;
+  }
+  SkullSpecimen s = MeshSpecimen(std::move(lm), o);
+  // Every landmark's distance to the isosurface, in the skull frame (a rigid move keeps them).
+  for (const auto& [id, p] : s.landmarks) {
+    if (id != "bregma" && id != "lambda")
+      s.landmark_offsets_mm[id] = MeshRayCaster::Distance(s.mesh, p);
+  }
+  return s;
+}
+
+SkullSpecimen FolderSpecimen(const fs::path& dir, const SpecimenOptions& o) {
+  const fs::path mesh_file = dir / "skull.ply", lm_file = dir / "landmarks.json";
+  for (const fs::path& p : {mesh_file, lm_file}) {
+    if (!fs::exists(p))
+      throw InputError(fmt::format("{}: no {} (is it a folder written by `mscs-twin skull`?)",
+                                   dir.string(), p.filename().string()));
+  }
+  nlohmann::json j;
+  try {
+    std::ifstream f(lm_file);
+    j = nlohmann::json::parse(f);
+  } catch (const std::exception& e) {
+    throw InputError(fmt::format("{}: not valid JSON: {}", lm_file.string(), e.what()));
+  }
+  LandmarkedMesh lm;
+  lm.source = dir.string();
+  lm.mesh = LoadMesh(mesh_file, 1.0);
+  ValidateMesh(&lm.mesh, mesh_file.string());
+  auto read = [&](const std::string& name, const nlohmann::json& v) {
+    if (!v.is_array() || v.size() != 3 || !v[0].is_number() || !v[1].is_number() ||
+        !v[2].is_number())
+      throw InputError(fmt::format("{}: '{}' must be [x, y, z]", lm_file.string(), name));
+    return Eigen::Vector3d(v[0].get<double>(), v[1].get<double>(), v[2].get<double>());
+  };
+  if (!j.is_object() || !j.contains("bregma") || !j.contains("lambda"))
+    throw InputError(lm_file.string() + ": needs bregma and lambda");
+  for (const auto& [k, v] : j.items()) {
+    const Eigen::Vector3d p = read(k, v);
+    if (k == "bregma") {
+      lm.bregma = p;
+    } else if (k == "lambda") {
+      lm.lambda = p;
+    } else {
+      lm.others[k] = p;
+    }
+  }
+  lm.in_skull_frame = true;
+  return MeshSpecimen(std::move(lm), o);
+}
+
+}  // namespace twin::sim
