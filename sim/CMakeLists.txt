@@ -27,7 +27,7 @@ add_library(twin::sim ALIAS twin_sim)
 target_include_directories(twin_sim PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(twin_sim
   PUBLIC twin::io Eigen3::Eigen opencv_core yaml-cpp
-  PRIVATE embree assimp::assimp TBB::tbb fmt::fmt opencv_imgcodecs opencv_imgproc)
+  PRIVATE embree assimp::assimp TBB::tbb fmt::fmt opencv_imgcodecs opencv_imgproc nanoflann::nanoflann)
 # VTK stays private: only ct_volume.cpp includes it.
 target_link_libraries(twin_sim PRIVATE VTK::CommonCore VTK::CommonDataModel VTK::CommonExecutionModel
                                        VTK::IOImage VTK::FiltersCore)

@@ -30,6 +30,11 @@ void DorsalMapOptions::Check() const {
         fmt::format("DorsalMapOptions.max_step_cells must be > 0, got {}", max_step_cells));
   if (!(bridge_mm >= 0.02))
     throw InputError(fmt::format("DorsalMapOptions.bridge_mm must be >= 0.02, got {}", bridge_mm));
+  if (!(max_gap_mm2 >= 0))
+    throw InputError(fmt::format("DorsalMapOptions.max_gap_mm2 must be >= 0, got {}", max_gap_mm2));
+  if (!(seed_radius_mm > 0))
+    throw InputError(
+        fmt::format("DorsalMapOptions.seed_radius_mm must be > 0, got {}", seed_radius_mm));
   if (!(max_thickness_mm > 0))
     throw InputError(
         fmt::format("DorsalMapOptions.max_thickness_mm must be > 0, got {}", max_thickness_mm));
@@ -69,12 +74,32 @@ DorsalMap::DorsalMap(const TriangleMesh& mesh, const SkullParams& layout, const 
   });
   // The vault: flood fill from bregma over up-facing cells without steps.
   vault_ = cv::Mat::zeros(rows, cols, CV_8U);
-  int r0 = 0, c0 = 0;
-  if (!Cell(0, 0, &r0, &c0) || !std::isfinite(top_.at<float>(r0, c0)) ||
-      !(normal_z.at<float>(r0, c0) >= o.min_normal_z)) {
-    throw InputError(
-        "bregma (the skull frame's origin) is not under an up-facing part of the mesh: are the "
-        "landmarks and the dorsal direction right?");
+  // The fill starts at the up-facing cell nearest to bregma at bregma's height (bregma itself may
+  // sit over a gap of the isosurface where the bone is thinner than the CT resolves).
+  int r0 = -1, c0 = -1;
+  {
+    double best = o.seed_radius_mm;
+    const int reach = static_cast<int>(std::ceil(o.seed_radius_mm / s_));
+    int rb = 0, cb = 0;
+    if (Cell(0, 0, &rb, &cb)) {
+      for (int r = std::max(0, rb - reach); r <= std::min(rows - 1, rb + reach); ++r) {
+        for (int c = std::max(0, cb - reach); c <= std::min(cols - 1, cb + reach); ++c) {
+          const double d = std::hypot(origin_.x() + c * s_, origin_.y() + r * s_);
+          if (d <= best && std::abs(top_.at<float>(r, c)) < o.seed_radius_mm &&
+              normal_z.at<float>(r, c) >= o.min_normal_z) {
+            best = d;
+            r0 = r;
+            c0 = c;
+          }
+        }
+      }
+    }
+  }
+  if (r0 < 0) {
+    throw InputError(fmt::format(
+        "no up-facing part of the mesh within {} mm of bregma (the skull frame's origin): are "
+        "the landmarks and the dorsal direction right?",
+        o.seed_radius_mm));
   }
   const double max_step = o.max_step_cells * s_;
   auto open = [&](int r, int c) {
@@ -103,6 +128,47 @@ DorsalMap::DorsalMap(const TriangleMesh& mesh, const SkullParams& layout, const 
   cv::connectedComponents(opened, parts, 4, CV_32S);
   const int keep = parts.at<int>(r0, c0);
   if (keep > 0) vault_ = parts == keep;
+  // Gaps inside the vault (bone thinner than the CT resolves leaves holes in the isosurface):
+  // the outer surface there is interpolated from the gap's rim, by inverse squared distance.
+  outer_ = top_.clone();
+  filled_ = cv::Mat::zeros(rows, cols, CV_8U);
+  {
+    cv::Mat gaps;
+    const int n = cv::connectedComponents(vault_ == 0, gaps, 4, CV_32S);
+    std::vector<char> touches(n, 0);
+    std::vector<std::vector<std::pair<int, int>>> cells(n);
+    for (int r = 0; r < rows; ++r) {
+      for (int c = 0; c < cols; ++c) {
+        const int g = gaps.at<int>(r, c);
+        if (g == 0) continue;
+        cells[g].emplace_back(r, c);
+        if (r == 0 || c == 0 || r == rows - 1 || c == cols - 1) touches[g] = 1;
+      }
+    }
+    const double max_cells = o.max_gap_mm2 / (s_ * s_);
+    for (int g = 1; g < n; ++g) {
+      if (touches[g] || cells[g].size() > max_cells) continue;
+      std::vector<std::pair<int, int>> rim;
+      for (const auto& [r, c] : cells[g]) {
+        for (int k = 0; k < 4; ++k) {
+          const int rn = r + dr[k], cn = c + dc[k];
+          if (vault_.at<uint8_t>(rn, cn)) rim.emplace_back(rn, cn);
+        }
+      }
+      for (const auto& [r, c] : cells[g]) {
+        double w_sum = 0, z_sum = 0;
+        for (const auto& [rr, cc] : rim) {
+          const double w = 1.0 / ((rr - r) * (rr - r) + (cc - c) * (cc - c));
+          w_sum += w;
+          z_sum += w * top_.at<float>(rr, cc);
+        }
+        outer_.at<float>(r, c) = static_cast<float>(z_sum / w_sum);
+        filled_.at<uint8_t>(r, c) = 255;
+        ++filled_cells_;
+      }
+    }
+  }
+  vault_ |= filled_;
   vault_min_ = Eigen::Vector2d::Constant(std::numeric_limits<double>::infinity());
   vault_max_ = -vault_min_;
   for (int r = 0; r < rows; ++r) {
@@ -121,12 +187,12 @@ DorsalMap::DorsalMap(const TriangleMesh& mesh, const SkullParams& layout, const 
   tbb::parallel_for(tbb::blocked_range<int>(0, rows), [&](const tbb::blocked_range<int>& rr) {
     for (int r = rr.begin(); r < rr.end(); ++r) {
       for (int c = 0; c < cols; ++c) {
-        if (vault_.at<uint8_t>(r, c) == 0) continue;
+        if (vault_.at<uint8_t>(r, c) == 0 || filled_.at<uint8_t>(r, c) != 0) continue;
         auto h = [&](int rq, int cq) {
           rq = std::clamp(rq, 0, rows - 1);
           cq = std::clamp(cq, 0, cols - 1);
-          const float v = top_.at<float>(rq, cq);
-          return vault_.at<uint8_t>(rq, cq) ? static_cast<double>(v) : top_.at<float>(r, c);
+          const float v = outer_.at<float>(rq, cq);
+          return vault_.at<uint8_t>(rq, cq) ? static_cast<double>(v) : outer_.at<float>(r, c);
         };
         const double dx = (h(r, c + 2) - h(r, c - 2)) / (4 * s_),
                      dy = (h(r + 2, c) - h(r - 2, c)) / (4 * s_);
@@ -157,27 +223,29 @@ bool DorsalMap::Contains(double x, double y) const {
   return Cell(x, y, &r, &c) && vault_.at<uint8_t>(r, c) != 0;
 }
 
-double DorsalMap::TopHeight(double x, double y) const {
+double DorsalMap::TopHeight(double x, double y) const { return Sample(top_, x, y); }
+
+double DorsalMap::Sample(const cv::Mat& raster, double x, double y) const {
   const double fx = (x - origin_.x()) / s_, fy = (y - origin_.y()) / s_;
   const double x0 = std::floor(fx), y0 = std::floor(fy);
-  if (!(x0 >= 0 && y0 >= 0 && x0 + 1 < top_.cols && y0 + 1 < top_.rows)) {
+  if (!(x0 >= 0 && y0 >= 0 && x0 + 1 < raster.cols && y0 + 1 < raster.rows)) {
     int r = 0, c = 0;
-    return Cell(x, y, &r, &c) ? top_.at<float>(r, c) : kNaN;
+    return Cell(x, y, &r, &c) ? raster.at<float>(r, c) : kNaN;
   }
   const int c = static_cast<int>(x0), r = static_cast<int>(y0);
   const double tx = fx - x0, ty = fy - y0;
-  const float a = top_.at<float>(r, c), b = top_.at<float>(r, c + 1), d = top_.at<float>(r + 1, c),
-              e = top_.at<float>(r + 1, c + 1);
+  const float a = raster.at<float>(r, c), b = raster.at<float>(r, c + 1),
+              d = raster.at<float>(r + 1, c), e = raster.at<float>(r + 1, c + 1);
   // Across an edge of the outline or a step, the nearest cell: no blend of two surfaces.
   const float m = std::max({a, b, d, e}), n = std::min({a, b, d, e});
   if (!std::isfinite(a + b + d + e) || m - n > 3 * s_) {
     int rn = 0, cn = 0;
-    return Cell(x, y, &rn, &cn) ? top_.at<float>(rn, cn) : kNaN;
+    return Cell(x, y, &rn, &cn) ? raster.at<float>(rn, cn) : kNaN;
   }
   return (a + (b - a) * tx) * (1 - ty) + (d + (e - d) * tx) * ty;
 }
 
-double DorsalMap::OuterHeight(double x, double y) const { return TopHeight(x, y); }
+double DorsalMap::OuterHeight(double x, double y) const { return Sample(outer_, x, y); }
 
 double DorsalMap::Thickness(double x, double y) const {
   int r = 0, c = 0;

@@ -55,12 +55,17 @@ SkullParams SkullParams::FromSeed(uint64_t seed) {
   auto u = [&](double lo, double hi) {
     return Lerp(lo, hi, ToUnit(HashKey(seed, 0, Stream::kTexture, k++, 0x5ull)));
   };
-  p.scale = u(0.93, 1.07);
-  p.lambda_y_mm = -u(3.9, 4.5);
-  p.rostral_drop_mm = u(1.15, 1.45);
-  p.caudal_drop_mm = u(0.65, 0.95);
-  p.lateral_drop_mm = u(0.85, 1.15);
-  p.half_width_mm = u(5.0, 6.2);
+  // Uniform draws with the strains' mean and standard deviation (half-range sqrt(3) sd); the
+  // strains' sizes vary dimension by dimension, so `scale` stays 1.
+  p.lambda_y_mm = -u(3.33, 4.81);
+  p.rostral_drop_mm = u(1.29, 4.29);
+  p.caudal_drop_mm = u(0.10, 1.49);
+  p.lateral_drop_mm = u(1.00, 1.36);
+  p.lateral_quartic = u(0.21, 0.63);
+  p.bulge_mm = u(0.27, 0.45);
+  p.half_width_mm = u(4.23, 4.95);
+  p.y_max_mm = u(9.9, 13.9);
+  p.y_min_mm = -u(6.8, 8.5);
   p.suture_half_width_mm = u(0.07, 0.12);
   p.groove_depth_mm = u(0.025, 0.06);
   p.coronal_curvature = u(0.05, 0.09);
@@ -74,11 +79,6 @@ SkullParams SkullParams::FromSeed(uint64_t seed) {
                       static_cast<float>(u(-0.03, 0.03)));
   p.vessels = static_cast<int>(u(3, 8));
   p.blood_spots = static_cast<int>(u(0, 6));
-  // Overall size scales every length of the vault.
-  p.lambda_y_mm *= p.scale;
-  p.half_width_mm *= p.scale;
-  p.y_min_mm *= p.scale;
-  p.y_max_mm *= p.scale;
   return p;
 }
 
@@ -91,14 +91,17 @@ SkullModel::SkullModel(const SkullParams& p) : p_(p) {
     return -p.caudal_drop_mm * std::pow((y - l) / (caudal_at - l), 2);
   };
   auto rostral = [&](double y) { return -p.rostral_drop_mm * std::pow(y / rostral_at, 2); };
-  knots_ = {{p.y_min_mm, caudal(p.y_min_mm)},
+  // End knots beyond the shape knots, so that the knots stay in order for any patch.
+  const double y0 = std::min(p.y_min_mm, caudal_at - 0.5),
+               y1 = std::max(p.y_max_mm, rostral_at + 0.5);
+  knots_ = {{y0, caudal(y0)},
             {caudal_at, -p.caudal_drop_mm},
             {l, 0.0},
             {l / 2, p.bulge_mm},
             {0.0, 0.0},
             {rostral_at / 2, rostral(rostral_at / 2)},
             {rostral_at, -p.rostral_drop_mm},
-            {p.y_max_mm, rostral(p.y_max_mm)}};
+            {y1, rostral(y1)}};
   // Vessels: meandering polylines across the parietal and frontal bones.
   for (int v = 0; v < p.vessels; ++v) {
     auto r = [&](int k) { return ToUnit(HashKey(p.texture_seed, 1, Stream::kTexture, v, k)); };
@@ -124,9 +127,9 @@ SkullModel::SkullModel(const SkullParams& p) : p_(p) {
 }
 
 double SkullModel::HalfWidth(double y) const {
-  const double yw = -3 * p_.scale;
+  const double yw = p_.widest_y_mm * p_.scale;
   const double t = y > yw ? (y - yw) / (p_.y_max_mm - yw) : (y - yw) / (p_.y_min_mm - yw);
-  return p_.half_width_mm * (1 - (y > yw ? 0.35 : 0.2) * t * t);
+  return p_.half_width_mm * (1 - (y > yw ? p_.rostral_taper : p_.caudal_taper) * t * t);
 }
 
 bool SkullModel::Contains(double x, double y) const {

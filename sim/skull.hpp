@@ -14,16 +14,21 @@
 namespace twin::sim {
 
 // Individual variation, drawn from a seed; seed 0 is the template (all at their centre values).
+// The template's shape is fitted to the six strains of the Maga et al. 2017 micro-CT atlas
+// (`mscs-twin experiment fidelity`, README): their mean vault, and their spread for the seeds.
 struct SkullParams {
-  double scale = 1.0;                        // overall size
-  double lambda_y_mm = -4.2;                 // bregma-lambda distance, along -y
-  double rostral_drop_mm = 1.3;              // below bregma at 8 mm rostral
-  double caudal_drop_mm = 0.8;               // below lambda-level at 7 mm caudal
-  double lateral_drop_mm = 1.0;              // below bregma at 4 mm lateral
-  double lateral_quartic = 0.36;             // share of the lateral drop in x^4 (the rest: x^2)
-  double bulge_mm = 0.05;                    // above bregma level midway to lambda
-  double half_width_mm = 5.6;                // widest, at the parietals
-  double y_min_mm = -10.0, y_max_mm = 13.0;  // caudal and rostral ends of the vault patch
+  double scale = 1.0;                         // overall size
+  double lambda_y_mm = -4.07;                 // bregma-lambda distance, along -y
+  double rostral_drop_mm = 2.79;              // below bregma at 8 mm rostral
+  double caudal_drop_mm = 0.62;               // below lambda-level at 7 mm caudal
+  double lateral_drop_mm = 1.18;              // below bregma at 4 mm lateral
+  double lateral_quartic = 0.42;              // share of the lateral drop in x^4 (the rest: x^2)
+  double bulge_mm = 0.36;                     // above bregma level midway to lambda
+  double half_width_mm = 4.59;                // widest, caudal of lambda
+  double widest_y_mm = -4.5;                  // where the vault is widest
+  double rostral_taper = 0.64;                // the width lost from there to the rostral end
+  double caudal_taper = 0.2;                  // and to the caudal end
+  double y_min_mm = -7.66, y_max_mm = 11.93;  // caudal and rostral ends of the vault patch
   double suture_half_width_mm = 0.09;
   double groove_depth_mm = 0.04;
   double coronal_curvature = 0.07;   // coronal suture: y = k x^2 (bends rostrally)

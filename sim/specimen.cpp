@@ -1,9 +1,10 @@
 #include "sim/specimen.hpp"
 
-#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <nanoflann.hpp>
 #include <nlohmann/json.hpp>
 
 #include "fmt/format.h"
@@ -61,45 +62,76 @@ Eigen::Isometry3d SkullFrameFromLandmarks(const Eigen::Vector3d& bregma,
   return skull_from_source;
 }
 
+namespace {
+
+// nanoflann reads the vertices through this.
+struct VertexAdaptor {
+  const std::vector<Eigen::Vector3f>* v;
+  size_t kdtree_get_point_count() const { return v->size(); }
+  float kdtree_get_pt(uint32_t i, size_t d) const { return (*v)[i][d]; }
+  template <class BBox>
+  bool kdtree_get_bbox(BBox&) const {
+    return false;
+  }
+};
+using VertexTree =
+    nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<float, VertexAdaptor>,
+                                        VertexAdaptor, 3, uint32_t>;
+
+}  // namespace
+
 Eigen::Vector3d DorsalDirection(const TriangleMesh& mesh, const Eigen::Vector3d& bregma,
                                 const Eigen::Vector3d& lambda) {
-  // Area-weighted moments of the surface (triangle centroids), so that the mesh's vertex density
-  // does not tilt the axes.
-  double area = 0;
-  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  Eigen::Matrix3d second = Eigen::Matrix3d::Zero();
-  for (const Eigen::Vector3i& f : mesh.faces) {
-    const Eigen::Vector3d a = mesh.vertices_mm[f[0]].cast<double>(),
-                          b = mesh.vertices_mm[f[1]].cast<double>(),
-                          c = mesh.vertices_mm[f[2]].cast<double>();
-    const double w = 0.5 * (b - a).cross(c - a).norm();
-    const Eigen::Vector3d m = (a + b + c) / 3;
-    area += w;
-    mean += w * m;
-    second += w * m * m.transpose();
-  }
-  if (!(area > 0)) throw InputError("the skull mesh has no area");
-  mean /= area;
-  const Eigen::Matrix3d cov = second / area - mean * mean.transpose();
+  if (mesh.vertices_mm.size() < 100) throw InputError("the skull mesh has too few vertices");
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  for (const Eigen::Vector3f& v : mesh.vertices_mm) centroid += v.cast<double>();
+  centroid /= static_cast<double>(mesh.vertices_mm.size());
   const Eigen::Vector3d y = (bregma - lambda).normalized();
-  // Lateral guess: perpendicular to y and to the way from the centroid up to the vault.
-  const Eigen::Vector3d up_guess = (bregma + lambda) / 2 - mean;
-  Eigen::Vector3d lateral = y.cross(up_guess);
-  if (lateral.norm() < 1e-9) throw InputError("bregma and lambda lie on the mesh's centroid line");
-  lateral.normalize();
-  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
-  int best = 0;
-  for (int k = 1; k < 3; ++k) {
-    if (std::abs(eig.eigenvectors().col(k).dot(lateral)) >
-        std::abs(eig.eigenvectors().col(best).dot(lateral)))
-      best = k;
+  // The midsagittal plane holds bregma and lambda: one angle about their line is unknown. It is
+  // the angle whose mirror image of the mesh lies closest to the mesh itself.
+  const Eigen::Vector3d u = y.unitOrthogonal(), w = y.cross(u);
+  const VertexAdaptor adaptor{&mesh.vertices_mm};
+  VertexTree tree(3, adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(16));
+  tree.buildIndex();
+  const size_t step = std::max<size_t>(1, mesh.vertices_mm.size() / 3000);
+  auto cost = [&](double angle) {
+    const Eigen::Vector3d n = std::cos(angle) * u + std::sin(angle) * w;
+    double sum = 0;
+    size_t count = 0;
+    for (size_t i = 0; i < mesh.vertices_mm.size(); i += step) {
+      const Eigen::Vector3d p = mesh.vertices_mm[i].cast<double>();
+      const Eigen::Vector3f q = (p - 2 * (p - bregma).dot(n) * n).cast<float>();
+      uint32_t index = 0;
+      float d2 = 0;
+      nanoflann::KNNResultSet<float, uint32_t> result(1);
+      result.init(&index, &d2);
+      tree.findNeighbors(result, q.data(), nanoflann::SearchParams());
+      sum += std::min<double>(std::sqrt(d2), 1.0);  // mm; far misses count alike
+      ++count;
+    }
+    return sum / count;
+  };
+  constexpr double kPi = 3.14159265358979323846;
+  double best = 0, best_cost = std::numeric_limits<double>::infinity();
+  for (int k = 0; k < 180; ++k) {  // planes repeat after a half turn
+    const double a = k * kPi / 180, c = cost(a);
+    if (c < best_cost) {
+      best_cost = c;
+      best = a;
+    }
   }
-  Eigen::Vector3d x = eig.eigenvectors().col(best);
-  x -= x.dot(y) * y;
-  x.normalize();
-  if (x.dot(lateral) < 0) x = -x;
-  Eigen::Vector3d z = x.cross(y);  // skull frame: x cross y = z
-  if (z.dot(up_guess) < 0) z = -z;
+  for (double span = kPi / 180; span > 1e-4; span /= 4) {  // refine to about 0.005 degrees
+    for (double a = best - span; a <= best + span + 1e-12; a += span / 4) {
+      const double c = cost(a);
+      if (c < best_cost) {
+        best_cost = c;
+        best = a;
+      }
+    }
+  }
+  const Eigen::Vector3d lateral = std::cos(best) * u + std::sin(best) * w;
+  Eigen::Vector3d z = lateral.cross(y).normalized();
+  if (z.dot((bregma + lambda) / 2 - centroid) < 0) z = -z;  // the vault is above the centroid
   return z;
 }
 
@@ -166,17 +198,27 @@ SkullSpecimen MeshSpecimen(LandmarkedMesh in, const SpecimenOptions& o) {
     place(skull_from_source);
     // Bregma onto the dorsal surface: the first surface above or below it, seen from above.
     const MeshRayCaster caster(mesh);
-    const MeshRayCaster::Hit h = caster.Cast({0, 0, 1e3}, -Eigen::Vector3d::UnitZ());
-    if (!h.hit) throw InputError(in.source + ": nothing of the mesh is above or below bregma");
+    // The median height of the surface within 0.3 mm of bregma, near bregma's own height (a gap
+    // of the isosurface under bregma is looked past).
+    std::vector<double> z;
+    for (double y = -0.3; y <= 0.3 + 1e-9; y += 0.05) {
+      for (double x = -0.3; x <= 0.3 + 1e-9; x += 0.05) {
+        if (std::hypot(x, y) > 0.3 + 1e-9) continue;
+        const MeshRayCaster::Hit h = caster.Cast({x, y, 1e3}, -Eigen::Vector3d::UnitZ());
+        if (h.hit && std::abs(h.point_mm.z()) <= o.max_landmark_offset_mm)
+          z.push_back(h.point_mm.z());
+      }
+    }
+    if (z.empty()) throw InputError(in.source + ": no surface of the mesh above or below bregma");
+    std::nth_element(z.begin(), z.begin() + z.size() / 2, z.end());
     Eigen::Isometry3d shift = Eigen::Isometry3d::Identity();
-    shift.translation() = Eigen::Vector3d(0, 0, -h.point_mm.z());
+    shift.translation() = Eigen::Vector3d(0, 0, -z[z.size() / 2]);
     place(shift);
     skull_from_source = shift * skull_from_source;
   }
   const Eigen::Vector3d lambda = skull_from_source * in.lambda;
   // The suture layout: the template's, scaled to this bregma-lambda distance.
   SkullParams layout;
-  layout.scale = bregma_lambda / 4.2;
   layout.lambda_y_mm = lambda.y();
   auto map = std::make_shared<DorsalMap>(mesh, layout, o.dorsal);
   // Vessels and blood spots spread over the vault's extent.
@@ -198,14 +240,15 @@ SkullSpecimen MeshSpecimen(LandmarkedMesh in, const SpecimenOptions& o) {
   m.planar_min_mm = lo;
   m.planar_max_mm = hi;
   m.albedo = layout.bone_color;
-  m.planar_surface_mm = map->top_height_mm();
+  m.planar_surface_mm = map->outer_height_mm();
   m.planar_surface_origin_mm = map->origin_mm();
   m.planar_surface_spacing_mm = map->spacing_mm();
   m.specular = 0.35;
   m.shininess = 60;
 
   s.landmarks["bregma"] = Eigen::Vector3d::Zero();
-  const double lz = map->TopHeight(lambda.x(), lambda.y());
+  const double lz = map->Contains(lambda.x(), lambda.y()) ? map->OuterHeight(lambda.x(), lambda.y())
+                                                          : map->TopHeight(lambda.x(), lambda.y());
   s.landmarks["lambda"] = {lambda.x(), lambda.y(), std::isfinite(lz) ? lz : lambda.z()};
   for (const auto& [id, p] : in.others) s.landmarks[id] = skull_from_source * p;
   // The thickness map over the vault's box, row 0 rostral.

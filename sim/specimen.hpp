@@ -51,9 +51,9 @@ Eigen::Isometry3d SkullFrameFromLandmarks(const Eigen::Vector3d& bregma,
                                           const Eigen::Vector3d& lambda,
                                           const Eigen::Vector3d& dorsal);
 
-// The dorsal direction of a skull mesh from its mirror symmetry: the surface's covariance axis
-// nearest to left-right is the normal of the midsagittal plane, and dorsal is perpendicular to it
-// and to lambda-bregma, on the side away from the surface's centroid.
+// The dorsal direction of a skull mesh from its mirror symmetry: the midsagittal plane through
+// bregma and lambda is the one whose mirror image of the mesh lies nearest the mesh; dorsal is in
+// it, perpendicular to lambda-bregma, on the side away from the mesh's centroid.
 Eigen::Vector3d DorsalDirection(const TriangleMesh& mesh, const Eigen::Vector3d& bregma,
                                 const Eigen::Vector3d& lambda);
 

@@ -104,7 +104,9 @@ ShapeFit FitShape(const std::vector<double>& heights, const Window& w, double la
 nlohmann::json ToJson(const Outline& o) {
   return {{"width_at_bregma_mm", o.width_at_bregma_mm},
           {"width_at_lambda_mm", o.width_at_lambda_mm},
-          {"length_mm", o.length_mm}};
+          {"length_mm", o.length_mm},
+          {"rostral_mm", o.rostral_mm},
+          {"caudal_mm", o.caudal_mm}};
 }
 
 nlohmann::json ToJson(const ShapeFit& f) {
@@ -139,7 +141,9 @@ Outline MeasureOutline(const sim::SkullSurface& s, double lambda_y_mm, double st
   Outline o;
   o.width_at_bregma_mm = extent(0, 0, 1, 0) + extent(0, 0, -1, 0);
   o.width_at_lambda_mm = extent(0, lambda_y_mm, 1, 0) + extent(0, lambda_y_mm, -1, 0);
-  o.length_mm = extent(0, 0, 0, 1) + extent(0, 0, 0, -1);
+  o.rostral_mm = extent(0, 0, 0, 1);
+  o.caudal_mm = extent(0, 0, 0, -1);
+  o.length_mm = o.rostral_mm + o.caudal_mm;
   return o;
 }
 
@@ -200,11 +204,15 @@ FidelityResult RunFidelity(const FidelityOptions& o, const Log& log) {
   stat([](const FidelitySkull& k) { return k.fit.bregma_lambda_mm; }, &unused,
        &res.std_fit.bregma_lambda_mm);
   stat([](const FidelitySkull& k) { return k.outline.width_at_bregma_mm; },
-       &res.mean_outline.width_at_bregma_mm, &unused);
+       &res.mean_outline.width_at_bregma_mm, &res.std_outline.width_at_bregma_mm);
   stat([](const FidelitySkull& k) { return k.outline.width_at_lambda_mm; },
-       &res.mean_outline.width_at_lambda_mm, &unused);
+       &res.mean_outline.width_at_lambda_mm, &res.std_outline.width_at_lambda_mm);
   stat([](const FidelitySkull& k) { return k.outline.length_mm; }, &res.mean_outline.length_mm,
-       &unused);
+       &res.std_outline.length_mm);
+  stat([](const FidelitySkull& k) { return k.outline.rostral_mm; }, &res.mean_outline.rostral_mm,
+       &res.std_outline.rostral_mm);
+  stat([](const FidelitySkull& k) { return k.outline.caudal_mm; }, &res.mean_outline.caudal_mm,
+       &res.std_outline.caudal_mm);
 
   io::CreateOutputFolder(o.out_dir);
   std::vector<std::vector<std::string>> rows;
@@ -272,14 +280,16 @@ nlohmann::json ToJson(const FidelityResult& r) {
                       {"outline", ToJson(k.outline)},
                       {"fit", ToJson(k.fit)}});
   }
-  return {
-      {"skulls", skulls},
-      {"rms_mean_vs_procedural_mm", r.rms_mean_vs_procedural_mm},
-      {"mean_coverage", r.mean_coverage},
-      {"outline", {{"procedural", ToJson(r.procedural_outline)}, {"mean", ToJson(r.mean_outline)}}},
-      {"fit_to_mean", ToJson(r.mean_fit)},
-      {"fit_std", ToJson(r.std_fit)},
-      {"frame", "skull (origin bregma, +x right, +y rostral, +z dorsal), mm"}};
+  return {{"skulls", skulls},
+          {"rms_mean_vs_procedural_mm", r.rms_mean_vs_procedural_mm},
+          {"mean_coverage", r.mean_coverage},
+          {"outline",
+           {{"procedural", ToJson(r.procedural_outline)},
+            {"mean", ToJson(r.mean_outline)},
+            {"std", ToJson(r.std_outline)}}},
+          {"fit_to_mean", ToJson(r.mean_fit)},
+          {"fit_std", ToJson(r.std_fit)},
+          {"frame", "skull (origin bregma, +x right, +y rostral, +z dorsal), mm"}};
 }
 
 }  // namespace twin::validation

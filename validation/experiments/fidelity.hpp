@@ -28,6 +28,7 @@ struct FidelityOptions {
 // The vault's outline along the axes through bregma, from where the surface says it ends.
 struct Outline {
   double width_at_bregma_mm = 0, width_at_lambda_mm = 0, length_mm = 0;
+  double rostral_mm = 0, caudal_mm = 0;  // the length's parts, from bregma
 };
 
 // The procedural model's shape parameters fitted to one vault by linear least squares over the
@@ -49,7 +50,7 @@ struct FidelitySkull {
 
 struct FidelityResult {
   std::vector<FidelitySkull> skulls;
-  Outline procedural_outline, mean_outline;
+  Outline procedural_outline, mean_outline, std_outline;
   double rms_mean_vs_procedural_mm = 0;  // against the mean of the skulls' heights
   double mean_coverage = 0;              // share of the window on every vault and the model
   ShapeFit mean_fit, std_fit;            // over the skulls
