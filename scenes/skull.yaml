@@ -32,5 +32,5 @@ objects:
   - name: plate
     type: plate
     size_mm: [90, 60]
-    pose: {translation_mm: [0, 0, 502.5], rotation_deg: [180, 0, 0]}
+    pose: {translation_mm: [0, 0, 507.5], rotation_deg: [180, 0, 0]}
     material: {texture: speckle, speckle_size_mm: 0.2, albedo: [0.55, 0.6, 0.65], albedo_dark: [0.1, 0.12, 0.14]}

@@ -15,9 +15,11 @@ render:
 lights:
   - {type: ring, count: 8, radius_mm: 70, z_mm: 0, intensity: 0.8}
 objects:
+  # The individual: seed 5, the median of seeds 0-6 in same-skull error (README) under the
+  # strain-fitted variation.
   - name: skull
     type: skull
-    seed: 1
+    seed: 5
     pose: {translation_mm: [0, 0, 498.82], rotation_deg: [180, 0, 0]}
   # Skin flaps over the lateral edges of the vault (object +z faces the rig).
   - name: flap_left
@@ -25,13 +27,13 @@ objects:
     size_mm: [5, 20]
     thickness_mm: 0.8
     bend_radius_mm: 6
-    pose: {translation_mm: [-6.6, 0, 499.6], rotation_deg: [180, 0, 0]}
+    pose: {translation_mm: [-7.0, 0, 499.6], rotation_deg: [180, 0, 0]}
   - name: flap_right
     type: flap
     size_mm: [5, 20]
     thickness_mm: 0.8
     bend_radius_mm: 6
-    pose: {translation_mm: [6.6, 0, 499.6], rotation_deg: [180, 0, 0]}
+    pose: {translation_mm: [7.0, 0, 499.6], rotation_deg: [180, 0, 0]}
   # Head holder: ear bars either side and a nose clamp.
   - {name: ear_bar_left, type: box, size_mm: [10, 3, 3], pose: {translation_mm: [-13, 4, 500.5]}}
   - {name: ear_bar_right, type: box, size_mm: [10, 3, 3], pose: {translation_mm: [13, 4, 500.5]}}
@@ -46,5 +48,5 @@ objects:
   - name: plate
     type: plate
     size_mm: [90, 60]
-    pose: {translation_mm: [0, 0, 502.5], rotation_deg: [180, 0, 0]}
+    pose: {translation_mm: [0, 0, 507.5], rotation_deg: [180, 0, 0]}
     material: {texture: speckle, speckle_size_mm: 0.2, albedo: [0.55, 0.6, 0.65], albedo_dark: [0.1, 0.12, 0.14]}

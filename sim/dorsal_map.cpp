@@ -180,8 +180,10 @@ DorsalMap::DorsalMap(const TriangleMesh& mesh, const SkullParams& layout, const 
       vault_max_ = vault_max_.cwiseMax(p);
     }
   }
-  // Thickness: from the outer surface along the inward normal (from the height map's gradient
-  // over +-2 cells, smoother than the faces') to where the ray leaves the bone.
+  // Thickness: from the outer surface along the inward normal of the bone plate (the height map's
+  // gradient over +-0.25 mm, wider than a suture's groove, whose walls would turn it) to where
+  // the ray leaves the bone.
+  const int g = std::max(1, static_cast<int>(std::lround(0.25 / s_)));
   thick_ = cv::Mat(rows, cols, CV_32F, cv::Scalar(kNaN));
   std::vector<size_t> found(rows, 0);
   tbb::parallel_for(tbb::blocked_range<int>(0, rows), [&](const tbb::blocked_range<int>& rr) {
@@ -194,8 +196,8 @@ DorsalMap::DorsalMap(const TriangleMesh& mesh, const SkullParams& layout, const 
           const float v = outer_.at<float>(rq, cq);
           return vault_.at<uint8_t>(rq, cq) ? static_cast<double>(v) : outer_.at<float>(r, c);
         };
-        const double dx = (h(r, c + 2) - h(r, c - 2)) / (4 * s_),
-                     dy = (h(r + 2, c) - h(r - 2, c)) / (4 * s_);
+        const double dx = (h(r, c + g) - h(r, c - g)) / (2 * g * s_),
+                     dy = (h(r + g, c) - h(r - g, c)) / (2 * g * s_);
         const Eigen::Vector3d n = Eigen::Vector3d(-dx, -dy, 1).normalized();
         const Eigen::Vector3d p(origin_.x() + c * s_, origin_.y() + r * s_, top_.at<float>(r, c));
         const MeshRayCaster::Hit hit = caster.Cast(p, -n, 1e-3, o.max_thickness_mm);

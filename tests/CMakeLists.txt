@@ -4,6 +4,7 @@ add_executable(twin_unit_tests
   test_scene.cpp
   test_skull.cpp
   test_ct.cpp
+  test_specimen.cpp
 )
 target_link_libraries(twin_unit_tests PRIVATE twin::sim GTest::gtest_main GTest::gmock opencv_calib3d opencv_imgproc)
 target_compile_definitions(twin_unit_tests PRIVATE TWIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
@@ -34,6 +35,7 @@ add_executable(twin_e2e_tests
   test_external_mesh.cpp
   test_sequence.cpp
   test_registration_e2e.cpp
+  test_real_skull.cpp
 )
 target_link_libraries(twin_e2e_tests PRIVATE twin::validation GTest::gtest_main GTest::gmock opencv_calib3d opencv_imgproc opencv_imgcodecs fmt::fmt)
 target_compile_definitions(twin_e2e_tests PRIVATE TWIN_CLI_PATH="$<TARGET_FILE:mscs-twin>"

@@ -7,47 +7,19 @@
 #include <fstream>
 #include <sstream>
 
+#include "cli_runner.hpp"
 #include "test_util.hpp"
 
 namespace twin {
 namespace {
 
+using testing::ExpectCleanFailure;
 using ::testing::HasSubstr;
+using testing::Result;
+using testing::RunCli;
+using testing::Slurp;
 using testing::TempDir;
 using testing::WriteText;
-
-struct Result {
-  int exit_code = -1;
-  std::string out, err;
-};
-
-std::string Slurp(const std::filesystem::path& p) {
-  std::ifstream in(p);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-Result RunCli(const TempDir& dir, const std::string& args) {
-  const std::string cmd = std::string("'") + TWIN_CLI_PATH + "' " + args + " >'" +
-                          (dir / "stdout").string() + "' 2>'" + (dir / "stderr").string() + "'";
-  const int status = std::system(cmd.c_str());
-  Result r;
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-  r.out = Slurp(dir / "stdout");
-  r.err = Slurp(dir / "stderr");
-  return r;
-}
-
-// One line, naming what was wrong, and nothing written.
-void ExpectCleanFailure(const TempDir& dir, const std::string& args, const std::string& names) {
-  const Result r = RunCli(dir, args + " --out '" + (dir / "out").string() + "'");
-  EXPECT_NE(r.exit_code, 0) << args;
-  EXPECT_LT(r.exit_code, 128) << "crashed: " << args;
-  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
-  EXPECT_THAT(r.err, HasSubstr(names)) << args;
-  EXPECT_FALSE(std::filesystem::exists(dir / "out")) << "partial output for " << args;
-}
 
 constexpr char kPlateScene[] =
     "rig: {baseline_mm: 120}\nobjects:\n  - {type: plate, pose: {translation_mm: [0, 0, 490]}}\n";

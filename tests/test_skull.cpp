@@ -72,20 +72,23 @@ TEST(Skull, LandmarksLieOnTheSurface) {
   }
 }
 
+// The template is the mean vault of the six strains of the Maga et al. 2017 micro-CT atlas
+// (`experiment fidelity`, README; their midline drops more steeply rostrally than the stereotaxic
+// figures of DESIGN.md, 2.8 mm rather than 1.3 mm at 8 mm).
 TEST(Skull, DorsalProfileMatchesTheAnatomyOfTheTemplate) {
   const SkullModel m(SkullParams::FromSeed(0));
   const double b = m.Bregma().z();
-  EXPECT_NEAR(m.Lambda().z() - b, 0.0, kAnatomyTolMm);        // bregma-lambda level
-  EXPECT_NEAR(m.Lambda().y(), -4.2, kAnatomyTolMm);           // bregma-lambda distance
-  EXPECT_NEAR(m.OuterHeight(4, 0) - b, -1.0, kAnatomyTolMm);  // 4 mm lateral
-  EXPECT_NEAR(m.OuterHeight(-4, 0) - b, -1.0, kAnatomyTolMm);
-  EXPECT_NEAR(m.OuterHeight(0, 8) - b, -1.3, kAnatomyTolMm);   // 8 mm rostral
-  EXPECT_NEAR(m.OuterHeight(0, -7) - b, -0.8, kAnatomyTolMm);  // 7 mm caudal
+  EXPECT_NEAR(m.Lambda().z() - b, 0.0, kAnatomyTolMm);         // bregma-lambda level
+  EXPECT_NEAR(m.Lambda().y(), -4.07, kAnatomyTolMm);           // bregma-lambda distance
+  EXPECT_NEAR(m.OuterHeight(4, 0) - b, -1.18, kAnatomyTolMm);  // 4 mm lateral
+  EXPECT_NEAR(m.OuterHeight(-4, 0) - b, -1.18, kAnatomyTolMm);
+  EXPECT_NEAR(m.OuterHeight(0, 8) - b, -2.79, kAnatomyTolMm);   // 8 mm rostral
+  EXPECT_NEAR(m.OuterHeight(0, -7) - b, -0.62, kAnatomyTolMm);  // 7 mm caudal
+  EXPECT_NEAR(m.OuterHeight(0, -2) - b, 0.36, kAnatomyTolMm);   // the parietal bulge
   const SkullParams& p = m.params();
-  EXPECT_NEAR(p.y_max_mm - p.y_min_mm, 23, 1.0);  // length
-  const double width = 2 * m.HalfWidth(-3);
-  EXPECT_GE(width, 10);
-  EXPECT_LE(width, 12.5);
+  EXPECT_NEAR(p.y_max_mm - p.y_min_mm, 19.6, 0.5);  // the vault's length and widths
+  EXPECT_NEAR(2 * m.HalfWidth(0), 8.74, 0.3);
+  EXPECT_NEAR(2 * m.HalfWidth(m.Lambda().y()), 9.18, 0.3);
 }
 
 TEST(Skull, DeterministicPerSeedAndVariesBetweenSeeds) {
@@ -96,11 +99,14 @@ TEST(Skull, DeterministicPerSeedAndVariesBetweenSeeds) {
   EXPECT_EQ(cv::norm(a.mesh.material.image, b.mesh.material.image, cv::NORM_INF), 0);
   EXPECT_NE(a.mesh.vertices_mm, c.mesh.vertices_mm);
   EXPECT_NE(a.params.lambda_y_mm, c.params.lambda_y_mm);
-  // The individuals stay anatomical: width 10-12.5 mm, bregma-lambda 3.9-4.5 mm (times scale).
+  // The individuals stay within the strains' spread: the vault 8-10.5 mm wide, bregma-lambda
+  // 3.3-4.9 mm.
   for (uint64_t seed = 1; seed < 20; ++seed) {
     const SkullModel m(SkullParams::FromSeed(seed));
-    EXPECT_GT(2 * m.HalfWidth(-3 * m.params().scale), 9.0) << seed;
-    EXPECT_LT(2 * m.HalfWidth(-3 * m.params().scale), 13.5) << seed;
+    EXPECT_GT(2 * m.HalfWidth(m.params().widest_y_mm), 8.0) << seed;
+    EXPECT_LT(2 * m.HalfWidth(m.params().widest_y_mm), 10.5) << seed;
+    EXPECT_GT(-m.Lambda().y(), 3.3) << seed;
+    EXPECT_LT(-m.Lambda().y(), 4.9) << seed;
     EXPECT_LT(std::abs(m.Lambda().z() - m.Bregma().z()), 0.1) << seed;
   }
 }

@@ -64,6 +64,10 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
         cmd->add_option("--frames", o->frames, "Frames of the sequence to use (default: all)");
         cmd->add_option("--template-seed", o->template_seed,
                         "The template case's model: a procedural individual (0)");
+        cmd->add_option("--methods", o->methods,
+                        "Methods to run (default: all): R R+Cs R+Co R+Cs+Co "
+                        "'R+Cs+Co sheared' 'R+Cs+Co any-class'")
+            ->expected(1, -1);
         cmd->add_option("--template", o->template_dir,
                         "The template case's model: a folder written by `mscs-twin skull` "
                         "(another individual, a population template)");

@@ -157,12 +157,14 @@ FidelityResult RunFidelity(const FidelityOptions& o, const Log& log) {
   res.procedural_outline = MeasureOutline(proc, res.procedural.lambda_y_mm);
   std::vector<std::vector<double>> heights;
   std::vector<double> lambda_ys;
+  std::vector<std::shared_ptr<const sim::SkullSurface>> surfaces;
   for (const std::filesystem::path& dir : o.skulls) {
     const sim::SkullSpecimen s = sim::FolderSpecimen(dir);
     FidelitySkull k;
     k.name =
         dir.filename().empty() ? dir.parent_path().filename().string() : dir.filename().string();
     const double lambda_y = s.landmarks.at("lambda").y();
+    surfaces.push_back(s.surface);
     heights.push_back(Heights(*s.surface, w));
     lambda_ys.push_back(lambda_y);
     k.outline = MeasureOutline(*s.surface, lambda_y);
@@ -238,7 +240,7 @@ FidelityResult RunFidelity(const FidelityOptions& o, const Log& log) {
                        "x from the midline, right + (mm)",
                        "z (mm)",
                        {}};
-  auto profiles = [&](const std::string& name, const sim::SkullSurface& s, bool thick) {
+  auto profiles = [&](const std::string& name, const sim::SkullSurface& s) {
     report::Series a{name, {}, {}, report::Series::Style::kLines},
         b{name, {}, {}, report::Series::Style::kLines};
     for (double y = -o.caudal_mm; y <= o.rostral_mm; y += 0.05) {
@@ -249,15 +251,11 @@ FidelityResult RunFidelity(const FidelityOptions& o, const Log& log) {
       b.x.push_back(x);
       b.y.push_back(s.Contains(x, lambda_mean / 2) ? s.OuterHeight(x, lambda_mean / 2) : kNaN);
     }
-    (void)thick;
     mid.series.push_back(a);
     lat.series.push_back(b);
   };
-  for (size_t i = 0; i < o.skulls.size(); ++i) {
-    const sim::SkullSpecimen s = sim::FolderSpecimen(o.skulls[i]);
-    profiles(res.skulls[i].name, *s.surface, false);
-  }
-  profiles(fmt::format("procedural seed {}", o.template_seed), proc, true);
+  for (size_t i = 0; i < surfaces.size(); ++i) profiles(res.skulls[i].name, *surfaces[i]);
+  profiles(fmt::format("procedural seed {}", o.template_seed), proc);
   report::WriteLinePlot(o.out_dir / "fidelity_midline.png", mid);
   report::WriteLinePlot(o.out_dir / "fidelity_lateral.png", lat);
   log(fmt::format(

@@ -4,6 +4,7 @@
 #include "validation/experiments/registration.hpp"
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <opencv2/imgproc.hpp>
@@ -90,6 +91,7 @@ void WritePlots(const RegistrationExperimentResult& res, const fs::path& dir) {
     report::LinePlot pf{
         fmt::format("Translational error per frame, {}", k.name), "frame", "e_t (mm)", {}};
     for (const char* m : kMethods) {
+      if (!k.tracks.count(m)) continue;
       const RegistrationTrack& t = k.tracks.at(m);
       bt.groups.push_back({m, t.e_t_mm});
       br.groups.push_back({m, t.e_r_deg});
@@ -123,6 +125,20 @@ void RegistrationExperimentOptions::Check() const {
   if (!(cloud_a_spacing_mm >= 0.01))
     throw InputError("RegistrationExperimentOptions.cloud_a_spacing_mm must be >= 0.01");
   if (out_dir.empty()) throw InputError("RegistrationExperimentOptions.out_dir is empty");
+  for (const std::string& m : methods) {
+    bool known = false;
+    for (const char* k : kMethods) known |= m == k;
+    for (const char* k : kVariants) known |= m == k;
+    if (!known) {
+      throw InputError(fmt::format(
+          "unknown method '{}': R, R+Cs, R+Co, R+Cs+Co, 'R+Cs+Co sheared', 'R+Cs+Co any-class'",
+          m));
+    }
+  }
+}
+
+bool RegistrationExperimentOptions::Runs(const std::string& method) const {
+  return methods.empty() || std::find(methods.begin(), methods.end(), method) != methods.end();
 }
 
 const RegistrationTrack& RegistrationExperimentResult::Track(const std::string& case_name,
@@ -271,8 +287,12 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
       k.options[m] = CaseOptions(m, c == 1, sm, plan);
       k.prepared[m] = std::make_unique<pipeline::PreparedModel>(k.model, k.options[m]);
     };
-    for (const char* m : kMethods) prepare(m);
-    for (const char* v : kVariants) prepare(v);
+    for (const char* m : kMethods) {
+      if (a.Runs(m)) prepare(m);
+    }
+    for (const char* v : kVariants) {
+      if (a.Runs(v)) prepare(v);
+    }
   }
   log(fmt::format("registration: {} frames, specimen {}, template {}", frames, specimen.source,
                   template_source));
@@ -393,6 +413,7 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
     log(fmt::format("  {:<18} {:>17} {:>17} {:>9} {:>8} {:>14}", "method", "e_t mm (mean±std)",
                     "e_r deg (mean±std)", "ms/frame", "success", "camera e_t mm"));
     for (const char* m : {"R", "R+Cs", "R+Co", "R+Cs+Co", "R+Cs+Co sheared", "R+Cs+Co any-class"}) {
+      if (!k.tracks.count(m)) continue;
       const RegistrationTrack& t = k.tracks.at(m);
       const Summary st = Summarise(t.e_t_mm), sr = Summarise(t.e_r_deg), sm = Summarise(t.ms);
       log(fmt::format(
@@ -412,9 +433,13 @@ nlohmann::json ToJson(const RegistrationExperimentResult& r) {
   nlohmann::json j;
   for (const RegistrationCaseResult& k : r.cases) {
     nlohmann::json& dst = k.name == "same_skull" ? j : j["template"];
-    for (const char* m : kMethods) dst["methods"][m] = TrackJson(k.tracks.at(m), r.frames);
-    dst["sheared"]["R+Cs+Co"] = TrackJson(k.tracks.at("R+Cs+Co sheared"), r.frames);
-    dst["any_class_icp"]["R+Cs+Co"] = TrackJson(k.tracks.at("R+Cs+Co any-class"), r.frames);
+    for (const char* m : kMethods) {
+      if (k.tracks.count(m)) dst["methods"][m] = TrackJson(k.tracks.at(m), r.frames);
+    }
+    if (k.tracks.count("R+Cs+Co sheared"))
+      dst["sheared"]["R+Cs+Co"] = TrackJson(k.tracks.at("R+Cs+Co sheared"), r.frames);
+    if (k.tracks.count("R+Cs+Co any-class"))
+      dst["any_class_icp"]["R+Cs+Co"] = TrackJson(k.tracks.at("R+Cs+Co any-class"), r.frames);
     dst["model_points"] = k.model_points;
   }
   j["template"]["seed"] = r.template_seed;

@@ -31,9 +31,13 @@ struct RegistrationExperimentOptions {
   int template_seed = 0;               // the template case's model: this procedural individual, or
   std::filesystem::path template_dir;  // a folder written by `mscs-twin skull` (wins)
   double cloud_a_spacing_mm = 0.05;
+  // The methods and variants to run (empty: all): R, R+Cs, R+Co, R+Cs+Co, "R+Cs+Co sheared",
+  // "R+Cs+Co any-class".
+  std::vector<std::string> methods;
 
   // Throws InputError naming the field.
   void Check() const;
+  bool Runs(const std::string& method) const;
 };
 
 // Per-frame scores of one method in one case; vectors over the frames that registered.

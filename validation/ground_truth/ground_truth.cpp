@@ -41,7 +41,15 @@ bool LmMapper::Map(const Eigen::Vector3d& p_in_left, Eigen::Vector3d* out) const
 Eigen::Isometry3d TruthInLm(const LmMapper& map, const Eigen::Isometry3d& cam_left_from_skull,
                             const io::ColoredCloud& model, double* rms) {
   std::vector<Eigen::Vector3d> src, dst;
-  for (size_t i = 0; i < model.points_mm.size(); i += 7) {
+  // Over the labelled classes when there are enough: Cloud B holds those alone, so the pose is
+  // fitted where registration sees the skull (the lm frame is not rigid over a deep vault).
+  size_t labelled = 0;
+  for (uint8_t l : model.labels) labelled += l > 0;
+  const bool by_label = labelled >= 500;
+  const size_t step = by_label ? std::max<size_t>(1, labelled / 20000) : 7;
+  size_t seen = 0;
+  for (size_t i = 0; i < model.points_mm.size(); ++i) {
+    if (by_label ? model.labels[i] == 0 || seen++ % step != 0 : i % step != 0) continue;
     const Eigen::Vector3d p = model.points_mm[i].cast<double>();
     Eigen::Vector3d q;
     if (map.Map(cam_left_from_skull * p, &q)) {
@@ -93,6 +101,7 @@ std::vector<Eigen::Vector3d> CraniotomyPlan::Rim(const sim::SkullSurface& s) con
 nlohmann::json PlanJson(const CraniotomyPlan& plan, const sim::SkullSurface& skull) {
   nlohmann::json rim = nlohmann::json::array();
   double t_min = std::numeric_limits<double>::infinity(), t_max = -t_min, t_sum = 0;
+  std::vector<double> measured_t;
   int measured = 0;
   const std::vector<Eigen::Vector3d> points = plan.Rim(skull);
   for (int k = 0; k < plan.rim_points; ++k) {
@@ -108,6 +117,7 @@ nlohmann::json PlanJson(const CraniotomyPlan& plan, const sim::SkullSurface& sku
       t_max = std::max(t_max, t);
       t_sum += t;
       ++measured;
+      measured_t.push_back(t);
       e["thickness_mm"] = t;
     } else {
       e["thickness_mm"] = nullptr;

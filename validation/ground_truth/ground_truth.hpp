@@ -30,8 +30,9 @@ struct LmMapper {
   bool Map(const Eigen::Vector3d& p_in_left, Eigen::Vector3d* p_in_lm) const;
 };
 
-// The best rigid lm_from_skull for the exact mapping of every 7th model point; *rms (mm) says how
-// far the lm frame is from rigid over the skull.
+// The best rigid lm_from_skull for the exact mapping of the model's labelled points (the classes
+// Cloud B holds; every 7th point when the model has no labels); *rms (mm) says how far the lm
+// frame is from rigid over them.
 Eigen::Isometry3d TruthInLm(const LmMapper& map, const Eigen::Isometry3d& cam_left_from_skull,
                             const io::ColoredCloud& model, double* rms);
 

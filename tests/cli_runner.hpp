@@ -1,0 +1,53 @@
+// Runs the mscs-twin command line from the end-to-end tests (TWIN_CLI_PATH).
+#pragma once
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+#include "test_util.hpp"
+
+namespace twin::testing {
+
+struct Result {
+  int exit_code = -1;
+  std::string out, err;
+};
+
+inline std::string Slurp(const std::filesystem::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// stdout and stderr go through files in `dir`.
+inline Result RunCli(const TempDir& dir, const std::string& args) {
+  const std::string cmd = std::string("'") + TWIN_CLI_PATH + "' " + args + " >'" +
+                          (dir / "stdout").string() + "' 2>'" + (dir / "stderr").string() + "'";
+  const int status = std::system(cmd.c_str());
+  Result r;
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  r.out = Slurp(dir / "stdout");
+  r.err = Slurp(dir / "stderr");
+  return r;
+}
+
+// One line, naming what was wrong, and nothing written.
+inline void ExpectCleanFailure(const TempDir& dir, const std::string& args,
+                               const std::string& names) {
+  const Result r = RunCli(dir, args + " --out '" + (dir / "out").string() + "'");
+  EXPECT_NE(r.exit_code, 0) << args;
+  EXPECT_LT(r.exit_code, 128) << "crashed: " << args;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_THAT(r.err, ::testing::HasSubstr(names)) << args;
+  EXPECT_FALSE(std::filesystem::exists(dir / "out")) << "partial output for " << args;
+}
+
+}  // namespace twin::testing

@@ -1,0 +1,205 @@
+// Real skulls end to end: `skull --ct` on the six strains of the Maga et al. 2017 micro-CT atlas
+// (assets/mouse_ct), `skull --mesh` on a mesh in a foreign frame, the fidelity of the procedural
+// template against the strains, and bad input.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <fstream>
+#include <memory>
+#include <nlohmann/json.hpp>
+
+#include "cli_runner.hpp"
+#include "pipeline/io/ply.hpp"
+#include "pipeline/registration/register.hpp"
+#include "sim/mesh.hpp"
+#include "test_util.hpp"
+
+namespace twin {
+namespace {
+
+using testing::ExpectCleanFailure;
+using testing::Result;
+using testing::RunCli;
+using testing::TempDir;
+using testing::WriteText;
+
+const char* const kStrains[] = {"A_J_", "BALB_CJ_", "C3H_HEJ_", "C57BL6_J_", "DBA_2J_", "FVB_NJ_"};
+constexpr double kLandmarkOnMeshMm = 0.1;       // the isosurface accuracy (median)
+constexpr double kProceduralVaultRmsMm = 0.20;  // the procedural template vs the strain mean
+constexpr double kFrameMatchMm = 0.01;          // the same mesh placed from two frames
+
+std::string Strain(const std::string& s, const std::string& ext) {
+  return std::string(TWIN_SOURCE_DIR) + "/assets/mouse_ct/strains/" + s + ext;
+}
+
+nlohmann::json ReadJson(const std::filesystem::path& p) {
+  std::ifstream f(p);
+  return nlohmann::json::parse(f);
+}
+
+// The six strains' specimen folders, made once by `skull --ct`.
+class RealSkulls : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = std::make_unique<TempDir>();
+    for (const char* s : kStrains) {
+      const Result r =
+          RunCli(*dir_, "skull --ct '" + Strain(s, ".nii.gz") + "' --landmarks '" +
+                            Strain(s, ".mrk.json") + "' --bregma 13 --lambda 16 --out '" +
+                            (*dir_ / s).string() + "'");
+      ASSERT_EQ(r.exit_code, 0) << s << ": " << r.err;
+    }
+  }
+  static void TearDownTestSuite() { dir_.reset(); }
+  static std::unique_ptr<TempDir> dir_;
+};
+std::unique_ptr<TempDir> RealSkulls::dir_;
+
+TEST_F(RealSkulls, IsosurfaceHoldsTheMidlineLandmarksAndIsWatertight) {
+  for (const char* s : kStrains) {
+    const auto spec = ReadJson(*dir_ / s / "specimen.json");
+    // Dorsal midline landmarks: bregma (13), lambda (16), and 51 and 19 on the same line.
+    std::vector<double> d;
+    for (const char* id : {"bregma", "lambda", "51", "19"}) {
+      ASSERT_TRUE(spec["landmark_to_mesh_mm"].contains(id)) << s << " " << id;
+      d.push_back(spec["landmark_to_mesh_mm"][id].get<double>());
+    }
+    std::sort(d.begin(), d.end());
+    EXPECT_LE((d[1] + d[2]) / 2, kLandmarkOnMeshMm) << s;
+    // Watertight, or the holes are reported: here the isosurface closes.
+    EXPECT_TRUE(spec["mesh"]["watertight"].get<bool>()) << s;
+    EXPECT_EQ(spec["mesh"]["boundary_edges"].get<int>(), 0) << s;
+  }
+}
+
+TEST_F(RealSkulls, FolderHoldsTheModelInTheSkullFrame) {
+  for (const char* s : kStrains) {
+    const std::filesystem::path f = *dir_ / s;
+    for (const char* file : {"skull.ply", "skull.gltf", "skull_color.png", "skull_labels.png",
+                             "thickness_mm.tiff", "cloud_a.ply", "plan.json"})
+      EXPECT_TRUE(std::filesystem::exists(f / file)) << s << " " << file;
+    const auto lm = ReadJson(f / "landmarks.json");
+    EXPECT_EQ(lm["bregma"], nlohmann::json({0.0, 0.0, 0.0})) << s;
+    // Lambda on -y (the frame's definition), 3.3 to 4.7 mm caudal, level with bregma.
+    EXPECT_NEAR(lm["lambda"][0].get<double>(), 0, 1e-9) << s;
+    EXPECT_GT(-lm["lambda"][1].get<double>(), 3.3) << s;
+    EXPECT_LT(-lm["lambda"][1].get<double>(), 4.7) << s;
+    EXPECT_LT(std::abs(lm["lambda"][2].get<double>()), 0.15) << s;
+    // Cloud A: the dorsal vault only, every point above the base and within the vault's width.
+    const io::ColoredCloud a = pipeline::ReadPly(f / "cloud_a.ply");
+    ASSERT_GT(a.points_mm.size(), 30000u) << s;
+    int parietal = 0;
+    for (size_t i = 0; i < a.points_mm.size(); ++i) {
+      EXPECT_GT(a.points_mm[i].z(), -6.0) << s;
+      EXPECT_LT(std::abs(a.points_mm[i].x()), 6.5) << s;
+      parietal += a.labels[i] == 5 || a.labels[i] == 6;
+    }
+    EXPECT_GT(parietal, 5000) << s;
+    // The plan's rim: bone thickness measured along most of it, within the CT's range.
+    const auto plan = ReadJson(f / "plan.json");
+    EXPECT_GE(plan["thickness_measured"].get<int>(), 54) << s;  // of 72
+    EXPECT_GT(plan["thickness_mean_mm"].get<double>(), 0.15) << s;
+    EXPECT_LT(plan["thickness_mean_mm"].get<double>(), 0.5) << s;
+  }
+}
+
+TEST_F(RealSkulls, ProceduralTemplateIsWithinTheStrainsVault) {
+  std::string skulls;
+  for (const char* s : kStrains) skulls += " '" + (*dir_ / s).string() + "'";
+  TempDir out;
+  const Result r =
+      RunCli(out, "experiment fidelity --skulls" + skulls + " --out '" + (out / "fid").string() +
+                      "' --json '" + (out / "fid.json").string() + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = ReadJson(out / "fid.json");
+  EXPECT_LE(j["rms_mean_vs_procedural_mm"].get<double>(), kProceduralVaultRmsMm);
+  EXPECT_GT(j["mean_coverage"].get<double>(), 0.7);
+  // The outline: the template's within one strain standard deviation of the strains' mean.
+  for (const char* k : {"width_at_bregma_mm", "width_at_lambda_mm", "length_mm"}) {
+    EXPECT_NEAR(j["outline"]["procedural"][k].get<double>(), j["outline"]["mean"][k].get<double>(),
+                j["outline"]["std"][k].get<double>())
+        << k;
+  }
+  EXPECT_TRUE(std::filesystem::exists(out / "fid" / "fidelity_midline.png"));
+}
+
+// The same skull mesh moved into micrometres and a foreign frame: `skull --mesh` finds the same
+// skull frame from bregma, lambda and the mesh's symmetry (no --dorsal).
+TEST_F(RealSkulls, MeshInAnyFrameLandsInTheSameSkullFrame) {
+  const std::filesystem::path f = *dir_ / "C57BL6_J_";
+  sim::TriangleMesh mesh = sim::LoadMesh(f / "skull.ply", 1.0);
+  Eigen::Isometry3d foreign = Eigen::Isometry3d::Identity();
+  foreign.linear() = (Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, 3).normalized()) *
+                      Eigen::AngleAxisd(2.1, Eigen::Vector3d::UnitX()))
+                         .toRotationMatrix();
+  foreign.translation() = Eigen::Vector3d(12.5, -40, 7);
+  for (Eigen::Vector3f& v : mesh.vertices_mm) v = (foreign * v.cast<double>() * 1000).cast<float>();
+  mesh.normals.clear();
+  TempDir dir;
+  sim::ExportMesh(mesh, dir / "foreign.ply", "plyb");
+  const auto lm = ReadJson(f / "landmarks.json");
+  auto um = [&](const char* name) {
+    const Eigen::Vector3d p(lm[name][0].get<double>(), lm[name][1].get<double>(),
+                            lm[name][2].get<double>());
+    const Eigen::Vector3d q = foreign * p * 1000;
+    return std::to_string(q.x()) + " " + std::to_string(q.y()) + " " + std::to_string(q.z());
+  };
+  const Result r = RunCli(dir, "skull --mesh '" + (dir / "foreign.ply").string() + "' --units um" +
+                                   " --bregma " + um("bregma") + " --lambda " + um("lambda") +
+                                   " --out '" + (dir / "out").string() + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto again = ReadJson(dir / "out" / "landmarks.json");
+  for (const char* id : {"lambda"}) {
+    for (int k = 0; k < 3; ++k)
+      EXPECT_NEAR(again[id][k].get<double>(), lm[id][k].get<double>(), kFrameMatchMm) << id;
+  }
+  // The vault maps agree: the plan's rim points where they were.
+  const auto p0 = ReadJson(f / "plan.json"), p1 = ReadJson(dir / "out" / "plan.json");
+  for (size_t i = 0; i < p0["rim"].size(); i += 9) {
+    for (int k = 0; k < 3; ++k) {
+      EXPECT_NEAR(p1["rim"][i]["point_mm"][k].get<double>(),
+                  p0["rim"][i]["point_mm"][k].get<double>(), kFrameMatchMm)
+          << i;
+    }
+  }
+}
+
+TEST(RealSkullInput, BadInputFailsWithOneLine) {
+  TempDir dir;
+  const std::string volume = Strain("C57BL6_J_", ".nii.gz"),
+                    marks = Strain("C57BL6_J_", ".mrk.json");
+  WriteText(dir / "fake.nii.gz", "not a volume\n");
+  ExpectCleanFailure(dir,
+                     "skull --ct '" + (dir / "fake.nii.gz").string() + "' --landmarks '" + marks +
+                         "' --bregma 13 --lambda 16",
+                     "fake.nii.gz");
+  ExpectCleanFailure(
+      dir, "skull --ct '" + volume + "' --landmarks '" + marks + "' --bregma 99 --lambda 16",
+      "no landmark '99'");
+  ExpectCleanFailure(dir,
+                     "skull --ct '" + volume + "' --landmarks '" + marks +
+                         "' --bregma 13 --lambda 16 --threshold 1e6",
+                     "C57BL6_J_.nii.gz");
+  // Bregma moved 2 mm off the bone.
+  auto lm = ReadJson(marks);
+  for (auto& p : lm["markups"][0]["controlPoints"]) {
+    if (p["label"] == "13") p["position"][2] = p["position"][2].get<double>() + 2.0;
+  }
+  std::ofstream(dir / "off.mrk.json") << lm.dump();
+  ExpectCleanFailure(dir,
+                     "skull --ct '" + volume + "' --landmarks '" + (dir / "off.mrk.json").string() +
+                         "' --bregma 13 --lambda 16",
+                     "landmark bregma");
+  ExpectCleanFailure(dir, "skull --ct '" + volume + "' --bregma 13 --lambda 16", "--landmarks");
+  ExpectCleanFailure(
+      dir, "skull --mesh '" + (dir / "none.ply").string() + "' --bregma 0 0 0 --lambda 0 -4 0",
+      "none.ply");
+  ExpectCleanFailure(
+      dir, "skull --mesh '" + (dir / "none.ply").string() + "' --bregma 0 x 0 --lambda 0 -4 0",
+      "--bregma needs three numbers");
+}
+
+}  // namespace
+}  // namespace twin
