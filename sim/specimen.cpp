@@ -262,6 +262,8 @@ SkullSpecimen MeshSpecimen(LandmarkedMesh in, const SpecimenOptions& o) {
   cv::flip(t(cv::Range(r0, r1 + 1), cv::Range(c0, c1 + 1)), s.thickness_mm, 0);
   s.thickness_min_mm = map->ExtentMin();
   s.thickness_max_mm = map->ExtentMax();
+  s.vault_cells = map->vault_cells();
+  s.gap_cells = map->gap_cells();
   s.surface = std::move(map);
   s.topology = InspectTopology(mesh);
   s.mesh = std::move(mesh);

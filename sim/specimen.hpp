@@ -29,6 +29,8 @@ struct SkullSpecimen {
   Eigen::Vector2d thickness_min_mm = Eigen::Vector2d::Zero(),
                   thickness_max_mm = Eigen::Vector2d::Zero();
   MeshTopology topology;  // of the mesh
+  // A mesh's vault map: its cells, and those of them bridged over gaps of the isosurface.
+  size_t vault_cells = 0, gap_cells = 0;
   // Distances (mm) of the input landmarks to the mesh, before they were put on the surface.
   std::map<std::string, double> landmark_offsets_mm;
 };

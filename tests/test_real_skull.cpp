@@ -14,6 +14,7 @@
 #include "pipeline/io/ply.hpp"
 #include "pipeline/registration/register.hpp"
 #include "sim/mesh.hpp"
+#include "sim/ray_caster.hpp"
 #include "test_util.hpp"
 
 namespace twin {
@@ -29,6 +30,7 @@ const char* const kStrains[] = {"A_J_", "BALB_CJ_", "C3H_HEJ_", "C57BL6_J_", "DB
 constexpr double kLandmarkOnMeshMm = 0.1;       // the issue's isosurface accuracy (median)
 constexpr double kProceduralVaultRmsMm = 0.20;  // the procedural template vs the strain mean
 constexpr double kFrameMatchMm = 0.01;          // the same mesh placed from two frames
+constexpr double kOnTopMm = 0.01;               // a Cloud A point is the surface seen from above
 
 std::string Strain(const std::string& s, const std::string& ext) {
   return std::string(TWIN_SOURCE_DIR) + "/assets/mouse_ct/strains/" + s + ext;
@@ -87,15 +89,26 @@ TEST_F(RealSkulls, FolderHoldsTheModelInTheSkullFrame) {
     EXPECT_GT(-lm["lambda"][1].get<double>(), 3.3) << s;
     EXPECT_LT(-lm["lambda"][1].get<double>(), 4.7) << s;
     EXPECT_LT(std::abs(lm["lambda"][2].get<double>()), 0.15) << s;
-    // Cloud A: the dorsal vault only, every point above the base and within the vault's width.
+    // Cloud A: the dorsal vault only: every point on the mesh and the first surface seen from
+    // above there (no inner table, endocast or base), within the vault's width.
     const io::ColoredCloud a = pipeline::ReadPly(f / "cloud_a.ply");
     ASSERT_GT(a.points_mm.size(), 30000u) << s;
-    int parietal = 0;
+    const sim::TriangleMesh mesh = sim::LoadMesh(f / "skull.ply", 1.0);
+    const sim::MeshRayCaster caster(mesh);
+    int parietal = 0, hidden = 0, checked = 0;
     for (size_t i = 0; i < a.points_mm.size(); ++i) {
-      EXPECT_GT(a.points_mm[i].z(), -6.0) << s;
       EXPECT_LT(std::abs(a.points_mm[i].x()), 6.5) << s;
       parietal += a.labels[i] == 5 || a.labels[i] == 6;
+      if (i % 97 != 0) continue;
+      const Eigen::Vector3d p = a.points_mm[i].cast<double>();
+      const auto hit = caster.Cast(p + Eigen::Vector3d(0, 0, 50), -Eigen::Vector3d::UnitZ());
+      ++checked;
+      hidden += !hit.hit || std::abs(hit.point_mm.z() - p.z()) > kOnTopMm;
     }
+    // Bridged gaps (where the bone is thinner than the CT resolves) are the exception, as many
+    // as specimen.json reports (within the sample's spread).
+    const double bridged = ReadJson(f / "specimen.json")["vault"]["bridged_fraction"].get<double>();
+    EXPECT_LE(hidden, (bridged + 0.01) * checked) << s;
     EXPECT_GT(parietal, 5000) << s;
     // The plan's rim: bone thickness measured along most of it, within the CT's range.
     const auto plan = ReadJson(f / "plan.json");
