@@ -33,6 +33,7 @@
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
+#include "sim/text.hpp"
 
 namespace twin::sim {
 namespace {
@@ -77,16 +78,8 @@ void Run(vtkAlgorithm* algorithm, VtkMessages* messages, const std::filesystem::
   }
 }
 
-std::string Lower(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
-
-std::string Trim(const std::string& s) {
-  const size_t a = s.find_first_not_of(" \t\r\n");
-  if (a == std::string::npos) return "";
-  return s.substr(a, s.find_last_not_of(" \t\r\n") - a + 1);
-}
+using text::Lower;
+using text::Trim;
 
 // A voxel volume in file order (x fastest), as floats after the header's rescaling.
 struct Volume {

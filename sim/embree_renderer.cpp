@@ -16,6 +16,7 @@
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
+#include "sim/embree_ray.hpp"
 #include "sim/objects.hpp"
 #include "sim/random.hpp"
 #include "sim/renderer.hpp"
@@ -215,22 +216,7 @@ class EmbreeRenderer final : public Renderer {
   }
 
   static RTCRayHit MakeRay(const Eigen::Vector3d& o, const Eigen::Vector3d& d) {
-    RTCRayHit rh;
-    rh.ray.org_x = static_cast<float>(o.x());
-    rh.ray.org_y = static_cast<float>(o.y());
-    rh.ray.org_z = static_cast<float>(o.z());
-    rh.ray.dir_x = static_cast<float>(d.x());
-    rh.ray.dir_y = static_cast<float>(d.y());
-    rh.ray.dir_z = static_cast<float>(d.z());
-    rh.ray.tnear = 0;
-    rh.ray.tfar = std::numeric_limits<float>::infinity();
-    rh.ray.time = 0;
-    rh.ray.mask = 0xFFFFFFFFu;
-    rh.ray.id = 0;
-    rh.ray.flags = 0;
-    rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-    rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
-    return rh;
+    return MakeEmbreeRay(o, d);
   }
 
   // Embree skips rays whose tfar < tnear; the stream keeps its shape.

@@ -11,20 +11,13 @@
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
+#include "sim/text.hpp"
 
 namespace twin::sim {
 namespace {
 
-std::string Lower(std::string s) {
-  for (char& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
-
-std::string Trim(const std::string& s) {
-  const size_t a = s.find_first_not_of(" \t\r\n");
-  if (a == std::string::npos) return "";
-  return s.substr(a, s.find_last_not_of(" \t\r\n") - a + 1);
-}
+using text::Lower;
+using text::Trim;
 
 // A field without surrounding blanks and quotes ("x" -> x).
 std::string Field(const std::string& s) {

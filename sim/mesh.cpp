@@ -208,4 +208,12 @@ TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm) {
   return mesh;
 }
 
+double UnitScaleToMm(const std::string& u) {
+  if (u == "mm") return 1.0;
+  if (u == "um") return 1e-3;
+  if (u == "cm") return 10.0;
+  if (u == "m") return 1000.0;
+  return 0;
+}
+
 }  // namespace twin::sim

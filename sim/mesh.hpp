@@ -83,6 +83,9 @@ MeshTopology InspectTopology(const TriangleMesh& mesh);
 void ExportMesh(const TriangleMesh& mesh, const std::filesystem::path& path,
                 const std::string& format_id, const std::string& texture_file = "");
 
+// Millimetres per unit for "um", "mm", "cm", "m"; 0 for anything else.
+double UnitScaleToMm(const std::string& units);
+
 // Loads PLY/STL/OBJ/glTF with assimp, merged into one mesh, scaled by `scale_to_mm`.
 TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm);
 

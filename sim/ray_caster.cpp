@@ -12,6 +12,7 @@
 #include <string>
 
 #include "fmt/format.h"
+#include "sim/embree_ray.hpp"
 
 namespace twin::sim {
 
@@ -61,21 +62,8 @@ MeshRayCaster::Hit MeshRayCaster::Cast(const Eigen::Vector3d& o, const Eigen::Ve
   Hit out;
   if (!(len > 0)) return out;
   const Eigen::Vector3d d = dir / len;
-  RTCRayHit rh;
-  rh.ray.org_x = static_cast<float>(o.x());
-  rh.ray.org_y = static_cast<float>(o.y());
-  rh.ray.org_z = static_cast<float>(o.z());
-  rh.ray.dir_x = static_cast<float>(d.x());
-  rh.ray.dir_y = static_cast<float>(d.y());
-  rh.ray.dir_z = static_cast<float>(d.z());
-  rh.ray.tnear = static_cast<float>(t_min);
-  rh.ray.tfar = static_cast<float>(std::min(t_max, 1e30));
-  rh.ray.time = 0;
-  rh.ray.mask = 0xFFFFFFFFu;
-  rh.ray.id = 0;
-  rh.ray.flags = 0;
-  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-  rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+  RTCRayHit rh =
+      MakeEmbreeRay(o, d, static_cast<float>(t_min), static_cast<float>(std::min(t_max, 1e30)));
   RTCIntersectContext ctx;
   rtcInitIntersectContext(&ctx);
   rtcIntersect1(impl_->scene.get(), &ctx, &rh);

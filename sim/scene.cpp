@@ -153,10 +153,7 @@ void ReadLabelsByMaterial(const Params& p, TriangleMesh* mesh) {
 
 double UnitsToMm(const Params& p) {
   const std::string u = p.GetString("units", "mm");
-  if (u == "mm") return 1.0;
-  if (u == "um") return 1e-3;
-  if (u == "cm") return 10.0;
-  if (u == "m") return 1000.0;
+  if (const double s = UnitScaleToMm(u); s > 0) return s;
   p.Fail("units", "must be one of um, mm, cm, m; got '" + u + "'");
 }
 

@@ -20,10 +20,7 @@ namespace fs = std::filesystem;
 namespace {
 
 double UnitsToMm(const std::string& u) {
-  if (u == "mm") return 1.0;
-  if (u == "um") return 1e-3;
-  if (u == "cm") return 10.0;
-  if (u == "m") return 1000.0;
+  if (const double s = sim::UnitScaleToMm(u); s > 0) return s;
   throw InputError("--units must be one of um, mm, cm, m; got '" + u + "'");
 }
 
