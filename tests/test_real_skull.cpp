@@ -29,8 +29,10 @@ using testing::WriteText;
 const char* const kStrains[] = {"A_J_", "BALB_CJ_", "C3H_HEJ_", "C57BL6_J_", "DBA_2J_", "FVB_NJ_"};
 constexpr double kLandmarkOnMeshMm = 0.1;       // the issue's isosurface accuracy (median)
 constexpr double kProceduralVaultRmsMm = 0.20;  // the procedural template vs the strain mean
-constexpr double kFrameMatchMm = 0.01;          // the same mesh placed from two frames
-constexpr double kOnTopMm = 0.01;               // a Cloud A point is the surface seen from above
+constexpr double kSameSkullETMm = 0.10, kSameSkullERDeg = 0.5;  // the issue's minimums
+constexpr double kTemplateBregmaMm = 0.30;                      // the template at bregma
+constexpr double kFrameMatchMm = 0.01;  // the same mesh placed from two frames
+constexpr double kOnTopMm = 0.01;       // a Cloud A point is the surface seen from above
 
 std::string Strain(const std::string& s, const std::string& ext) {
   return std::string(TWIN_SOURCE_DIR) + "/assets/mouse_ct/strains/" + s + ext;
@@ -55,6 +57,19 @@ class RealSkulls : public ::testing::Test {
     }
   }
   static void TearDownTestSuite() { dir_.reset(); }
+  // The Maga population template's model, made once by the first test that needs it.
+  static std::filesystem::path Template() {
+    const std::filesystem::path t = *dir_ / "template";
+    if (!std::filesystem::exists(t / "landmarks.json")) {
+      const std::string base = std::string(TWIN_SOURCE_DIR) + "/assets/mouse_ct/template/";
+      const Result r =
+          RunCli(*dir_, "skull --ct '" + base + "low_res_skull_only.nii.gz' --landmarks '" + base +
+                            "low_res_skull_only_LM_LPS.csv' --bregma 13 --lambda 16 --out '" +
+                            t.string() + "'");
+      EXPECT_EQ(r.exit_code, 0) << r.err;
+    }
+    return t;
+  }
   static std::unique_ptr<TempDir> dir_;
 };
 std::unique_ptr<TempDir> RealSkulls::dir_;
@@ -177,6 +192,29 @@ TEST_F(RealSkulls, MeshInAnyFrameLandsInTheSameSkullFrame) {
           << i;
     }
   }
+}
+
+// The registration experiment on the C57BL/6J CT sequence: the same skull's model, and the
+// population template's, on the first frames (the README has all 105 on the six strains).
+TEST_F(RealSkulls, RegistrationOnTheCtSequence) {
+  TempDir out;
+  const Result r = RunCli(out, "experiment registration --scene '" TWIN_SOURCE_DIR
+                               "/scenes/ct_skull_sequence.yaml' --frames 3 --methods R+Cs+Co "
+                               "--template '" +
+                                   Template().string() + "' --out '" + (out / "reg").string() +
+                                   "' --json '" + (out / "reg.json").string() + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = ReadJson(out / "reg.json");
+  const auto& same = j["methods"]["R+Cs+Co"];
+  EXPECT_EQ(same["successes"].get<int>(), 3) << same.dump();
+  EXPECT_LE(same["e_t_mm"]["mean"].get<double>(), kSameSkullETMm) << same.dump();
+  EXPECT_LE(same["e_r_deg"]["mean"].get<double>(), kSameSkullERDeg) << same.dump();
+  const auto& tmpl = j["template"]["methods"]["R+Cs+Co"];
+  EXPECT_EQ(tmpl["successes"].get<int>(), 3) << tmpl.dump();
+  EXPECT_LE(tmpl["bregma_mm"]["max"].get<double>(), kTemplateBregmaMm) << tmpl.dump();
+  EXPECT_THAT(j["specimen"].get<std::string>(), ::testing::HasSubstr("C57BL6_J_.nii.gz"));
+  EXPECT_EQ(j["template"]["source"].get<std::string>(), Template().string());
+  EXPECT_FALSE(j["methods"].contains("R"));  // --methods ran R+Cs+Co alone
 }
 
 TEST(RealSkullInput, BadInputFailsWithOneLine) {
