@@ -208,33 +208,6 @@ TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm) {
   return mesh;
 }
 
-void SmoothNormals(TriangleMesh* mesh, int iterations) {
-  const size_t n = mesh->vertices_mm.size();
-  std::vector<Eigen::Vector3f>& normals = mesh->normals;
-  if (normals.size() != n) {
-    normals.assign(n, Eigen::Vector3f::Zero());
-    for (const Eigen::Vector3i& f : mesh->faces) {
-      const Eigen::Vector3f& a = mesh->vertices_mm[f[0]];
-      const Eigen::Vector3f w = (mesh->vertices_mm[f[1]] - a).cross(mesh->vertices_mm[f[2]] - a);
-      for (int k = 0; k < 3; ++k) normals[f[k]] += w;
-    }
-  }
-  std::vector<Eigen::Vector3f> next(n);
-  for (int it = 0; it < iterations; ++it) {
-    next = normals;  // each vertex itself, then its neighbours along every face edge
-    for (const Eigen::Vector3i& f : mesh->faces) {
-      for (int k = 0; k < 3; ++k) {
-        next[f[k]] += normals[f[(k + 1) % 3]];
-        next[f[k]] += normals[f[(k + 2) % 3]];
-      }
-    }
-    for (size_t i = 0; i < n; ++i) {
-      const float len = next[i].norm();
-      normals[i] = len > 0 ? Eigen::Vector3f(next[i] / len) : normals[i];
-    }
-  }
-}
-
 double UnitScaleToMm(const std::string& u) {
   if (u == "mm") return 1.0;
   if (u == "um") return 1e-3;

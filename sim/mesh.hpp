@@ -83,11 +83,6 @@ MeshTopology InspectTopology(const TriangleMesh& mesh);
 void ExportMesh(const TriangleMesh& mesh, const std::filesystem::path& path,
                 const std::string& format_id, const std::string& texture_file = "");
 
-// Averages each vertex normal with its neighbours' (over the faces), `iterations` times, and
-// renormalises: shading normals without the facets of an isosurface, the geometry unchanged.
-// Makes area-weighted face normals first when the mesh has none.
-void SmoothNormals(TriangleMesh* mesh, int iterations);
-
 // Millimetres per unit for "um", "mm", "cm", "m"; 0 for anything else.
 double UnitScaleToMm(const std::string& units);
 

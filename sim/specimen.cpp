@@ -270,10 +270,6 @@ SkullSpecimen MeshSpecimen(LandmarkedMesh in, const SpecimenOptions& o) {
   return s;
 }
 
-namespace {
-constexpr int kShadingNormalIterations = 12;  // one-ring averaging passes
-}  // namespace
-
 SkullSpecimen CtSpecimen(const CtSpecimenInput& in, const SpecimenOptions& o) {
   o.Check();
   const auto landmarks = ReadLandmarks(in.landmarks);
@@ -289,13 +285,6 @@ SkullSpecimen CtSpecimen(const CtSpecimenInput& in, const SpecimenOptions& o) {
   co.threshold = in.threshold;
   co.triangles = in.triangles;
   CtSurface surface = ExtractCtSurface(in.volume, co);
-  // The isosurface's normals carry the voxels' facets (0.14 mm): under the specular term they
-  // sparkle differently in the two views, which smooth wet bone does not, and bias stereo
-  // matching (measured on C3H/HeJ, 6 frames, same skull: e_r 1.47 degrees with the isosurface's
-  // normals, 0.94 with these, 0.42 with no specular term at all). Shade with normals averaged
-  // over about 0.35 mm (12 one-ring passes over 0.1 mm edges); the geometry stays the
-  // isosurface.
-  SmoothNormals(&surface.mesh, kShadingNormalIterations);
   LandmarkedMesh lm;
   lm.source = in.volume.string();
   lm.mesh = std::move(surface.mesh);
