@@ -39,6 +39,7 @@ add_executable(twin_e2e_tests
 )
 target_link_libraries(twin_e2e_tests PRIVATE twin::validation GTest::gtest_main GTest::gmock opencv_calib3d opencv_imgproc opencv_imgcodecs fmt::fmt)
 target_compile_definitions(twin_e2e_tests PRIVATE TWIN_CLI_PATH="$<TARGET_FILE:mscs-twin>"
-                                                  TWIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+                                                  TWIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                                                  TWIN_TEST_CACHE_DIR="${CMAKE_CURRENT_BINARY_DIR}/cache")
 add_dependencies(twin_e2e_tests mscs-twin)
 gtest_discover_tests(twin_e2e_tests PROPERTIES LABELS e2e DISCOVERY_TIMEOUT 60)

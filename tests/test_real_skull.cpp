@@ -7,6 +7,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <fstream>
+#include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
 
@@ -44,39 +45,47 @@ nlohmann::json ReadJson(const std::filesystem::path& p) {
 }
 
 // The six strains' specimen folders, made once by `skull --ct`.
+// Specimen folders written by `skull --ct` into the build tree's test cache, remade whenever the
+// CLI is newer than them: ctest runs each test in its own process, and the six strains take a
+// minute to extract. A marker written after the command returned says a folder is complete
+// (parallel tests may make the same folder at once; the outputs are identical).
+std::filesystem::path CachedSkull(const std::string& name, const std::string& args) {
+  namespace fs = std::filesystem;
+  const fs::path root = TWIN_TEST_CACHE_DIR, dir = root / name, done = root / (name + ".complete");
+  fs::create_directories(root);
+  std::error_code ec;
+  if (fs::exists(done) && fs::last_write_time(done, ec) > fs::last_write_time(TWIN_CLI_PATH, ec))
+    return dir;
+  TempDir log;
+  const Result r = RunCli(log, "skull " + args + " --out '" + dir.string() + "'");
+  EXPECT_EQ(r.exit_code, 0) << name << ": " << r.err;
+  if (r.exit_code == 0) WriteText(done, "ok\n");
+  return dir;
+}
+
 class RealSkulls : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    dir_ = std::make_unique<TempDir>();
     for (const char* s : kStrains) {
-      const Result r =
-          RunCli(*dir_, "skull --ct '" + Strain(s, ".nii.gz") + "' --landmarks '" +
-                            Strain(s, ".mrk.json") + "' --bregma 13 --lambda 16 --out '" +
-                            (*dir_ / s).string() + "'");
-      ASSERT_EQ(r.exit_code, 0) << s << ": " << r.err;
+      dirs_[s] = CachedSkull(s, "--ct '" + Strain(s, ".nii.gz") + "' --landmarks '" +
+                                    Strain(s, ".mrk.json") + "' --bregma 13 --lambda 16");
     }
   }
-  static void TearDownTestSuite() { dir_.reset(); }
-  // The Maga population template's model, made once by the first test that needs it.
+  static const std::filesystem::path& Dir(const std::string& strain) { return dirs_.at(strain); }
+  // The Maga population template's model.
   static std::filesystem::path Template() {
-    const std::filesystem::path t = *dir_ / "template";
-    if (!std::filesystem::exists(t / "landmarks.json")) {
-      const std::string base = std::string(TWIN_SOURCE_DIR) + "/assets/mouse_ct/template/";
-      const Result r =
-          RunCli(*dir_, "skull --ct '" + base + "low_res_skull_only.nii.gz' --landmarks '" + base +
-                            "low_res_skull_only_LM_LPS.csv' --bregma 13 --lambda 16 --out '" +
-                            t.string() + "'");
-      EXPECT_EQ(r.exit_code, 0) << r.err;
-    }
-    return t;
+    const std::string base = std::string(TWIN_SOURCE_DIR) + "/assets/mouse_ct/template/";
+    return CachedSkull("template", "--ct '" + base + "low_res_skull_only.nii.gz' --landmarks '" +
+                                       base +
+                                       "low_res_skull_only_LM_LPS.csv' --bregma 13 --lambda 16");
   }
-  static std::unique_ptr<TempDir> dir_;
+  static std::map<std::string, std::filesystem::path> dirs_;
 };
-std::unique_ptr<TempDir> RealSkulls::dir_;
+std::map<std::string, std::filesystem::path> RealSkulls::dirs_;
 
 TEST_F(RealSkulls, IsosurfaceHoldsTheMidlineLandmarksAndIsWatertight) {
   for (const char* s : kStrains) {
-    const auto spec = ReadJson(*dir_ / s / "specimen.json");
+    const auto spec = ReadJson(Dir(s) / "specimen.json");
     // Dorsal midline landmarks: bregma (13), lambda (16), and 51 and 19 on the same line.
     std::vector<double> d;
     for (const char* id : {"bregma", "lambda", "51", "19"}) {
@@ -93,7 +102,7 @@ TEST_F(RealSkulls, IsosurfaceHoldsTheMidlineLandmarksAndIsWatertight) {
 
 TEST_F(RealSkulls, FolderHoldsTheModelInTheSkullFrame) {
   for (const char* s : kStrains) {
-    const std::filesystem::path f = *dir_ / s;
+    const std::filesystem::path f = Dir(s);
     for (const char* file : {"skull.ply", "skull.gltf", "skull_color.png", "skull_labels.png",
                              "thickness_mm.tiff", "cloud_a.ply", "plan.json"})
       EXPECT_TRUE(std::filesystem::exists(f / file)) << s << " " << file;
@@ -135,7 +144,7 @@ TEST_F(RealSkulls, FolderHoldsTheModelInTheSkullFrame) {
 
 TEST_F(RealSkulls, ProceduralTemplateIsWithinTheStrainsVault) {
   std::string skulls;
-  for (const char* s : kStrains) skulls += " '" + (*dir_ / s).string() + "'";
+  for (const char* s : kStrains) skulls += " '" + Dir(s).string() + "'";
   TempDir out;
   const Result r =
       RunCli(out, "experiment fidelity --skulls" + skulls + " --out '" + (out / "fid").string() +
@@ -156,7 +165,7 @@ TEST_F(RealSkulls, ProceduralTemplateIsWithinTheStrainsVault) {
 // The same skull mesh moved into micrometres and a foreign frame: `skull --mesh` finds the same
 // skull frame from bregma, lambda and the mesh's symmetry (no --dorsal).
 TEST_F(RealSkulls, MeshInAnyFrameLandsInTheSameSkullFrame) {
-  const std::filesystem::path f = *dir_ / "C57BL6_J_";
+  const std::filesystem::path f = Dir("C57BL6_J_");
   sim::TriangleMesh mesh = sim::LoadMesh(f / "skull.ply", 1.0);
   Eigen::Isometry3d foreign = Eigen::Isometry3d::Identity();
   foreign.linear() = (Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, 3).normalized()) *
