@@ -253,6 +253,7 @@ TEST(RealSkullInput, BadInputFailsWithOneLine) {
                          "' --bregma 13 --lambda 16",
                      "landmark bregma");
   ExpectCleanFailure(dir, "skull --ct '" + volume + "' --bregma 13 --lambda 16", "--landmarks");
+  ExpectCleanFailure(dir, "skull --seed 2 --ct '" + volume + "'", "--seed excludes --ct");
   ExpectCleanFailure(
       dir, "skull --mesh '" + (dir / "none.ply").string() + "' --bregma 0 0 0 --lambda 0 -4 0",
       "none.ply");

@@ -142,12 +142,14 @@ void AddSkullCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
       "skull",
       "Make a skull specimen and its pre-operative model: procedural (--seed), from micro-CT "
       "(--ct) or from a mesh (--mesh)");
-  cmd->add_option("--seed", a->seed, "Procedural individual (0: the template)");
-  cmd->add_option("--ct", a->ct, "Micro-CT volume (.nii, .nii.gz, .nrrd, .nhdr)");
+  CLI::Option* seed = cmd->add_option("--seed", a->seed, "Procedural individual (0: the template)");
+  CLI::Option* ct = cmd->add_option("--ct", a->ct, "Micro-CT volume (.nii, .nii.gz, .nrrd, .nhdr)");
   cmd->add_option("--landmarks", a->landmarks, "--ct: landmarks (.mrk.json, .fcsv, .csv)");
   cmd->add_option("--threshold", a->threshold, "--ct: bone threshold (default: Otsu)");
   cmd->add_option("--triangles", a->triangles, "--ct: triangle budget (400000)");
-  cmd->add_option("--mesh", a->mesh, "A skull mesh (PLY, STL, OBJ, glTF)");
+  CLI::Option* mesh = cmd->add_option("--mesh", a->mesh, "A skull mesh (PLY, STL, OBJ, glTF)");
+  seed->excludes(ct)->excludes(mesh);
+  ct->excludes(mesh);
   cmd->add_option("--bregma", *bregma, "--ct: landmark id; --mesh: X Y Z")->expected(1, 3);
   cmd->add_option("--lambda", *lambda, "--ct: landmark id; --mesh: X Y Z")->expected(1, 3);
   cmd->add_option("--dorsal", *dorsal, "--mesh: dorsal direction (default: from symmetry)")
