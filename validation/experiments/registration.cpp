@@ -154,7 +154,12 @@ int SkullIndex(const sim::Scene& scene) {
   for (size_t i = 0; i < scene.objects.size(); ++i) {
     if (scene.objects[i].kind == sim::ObjectKind::kSkull) index = static_cast<int>(i);
   }
-  if (index < 0) throw InputError(fmt::format("{}: no object of type skull", scene.source));
+  if (index < 0) {
+    throw InputError(fmt::format(
+        "{}: no object of type skull (a skull mesh with landmarks: type skull with mesh: {{path, "
+        "bregma, lambda}}, ct: or folder:)",
+        scene.source));
+  }
   return index;
 }
 
