@@ -166,20 +166,19 @@ void PlaceInSkullFrame(const Params& p, double scale, SceneObject* o) {
   const Eigen::Vector3d bregma = lm.GetVec3("bregma", {}) * scale,
                         lambda = lm.GetVec3("lambda", {}) * scale;
   const Eigen::Vector3d dorsal = p.GetVec3("dorsal", Eigen::Vector3d::UnitZ());
-  const Eigen::Vector3d y = bregma - lambda;
-  if (y.norm() < 1e-6) p.Fail("landmarks", "bregma and lambda coincide");
-  const Eigen::Vector3d yn = y.normalized();
-  Eigen::Vector3d z = dorsal - dorsal.dot(yn) * yn;
-  if (z.norm() < 1e-6) p.Fail("dorsal", "is parallel to the bregma-lambda line");
-  z.normalize();
-  Eigen::Matrix3d mesh_from_skull;
-  mesh_from_skull << yn.cross(z), yn, z;
-  const Eigen::Matrix3d r = mesh_from_skull.transpose();  // skull_from_mesh
+  if ((bregma - lambda).norm() < 1e-6) p.Fail("landmarks", "bregma and lambda coincide");
+  Eigen::Isometry3d skull_from_mesh;
+  try {
+    skull_from_mesh = SkullFrameFromLandmarks(bregma, lambda, dorsal);
+  } catch (const InputError&) {
+    p.Fail("dorsal", "is parallel to the bregma-lambda line");
+  }
   for (Eigen::Vector3f& v : o->mesh.vertices_mm)
-    v = (r * (v.cast<double>() - bregma)).cast<float>();
-  for (Eigen::Vector3f& n : o->mesh.normals) n = (r * n.cast<double>()).cast<float>();
+    v = (skull_from_mesh * v.cast<double>()).cast<float>();
+  for (Eigen::Vector3f& n : o->mesh.normals)
+    n = (skull_from_mesh.linear() * n.cast<double>()).cast<float>();
   o->landmarks["bregma"] = Eigen::Vector3d::Zero();
-  o->landmarks["lambda"] = r * (lambda - bregma);
+  o->landmarks["lambda"] = skull_from_mesh * lambda;
 }
 
 SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::path& base,
@@ -280,7 +279,6 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     o.mesh = std::move(spec.mesh);
     spec.mesh = TriangleMesh();
     o.landmarks = spec.landmarks;
-    o.specimen_seed = spec.seed;
     o.specimen = std::make_shared<const SkullSpecimen>(std::move(spec));
   } else if (type == "box") {
     o.kind = ObjectKind::kBox;

@@ -42,7 +42,6 @@ struct SceneObject {
   int board_cols = 0, board_rows = 0;  // squares
   double board_square_mm = 0;
   std::map<std::string, Eigen::Vector3d> landmarks;  // object frame (skull: bregma, lambda)
-  int specimen_seed = -1;  // type skull: the procedural individual's seed, else -1
   // Type skull: the specimen (its surface, landmarks, thickness); its mesh is `mesh` above.
   std::shared_ptr<const SkullSpecimen> specimen;
 };

@@ -43,10 +43,6 @@ double SegmentDistance(const Eigen::Vector2d& p, const Eigen::Vector2d& a,
 
 }  // namespace
 
-// Defined below the model: colour and label images of a model over a rectangle.
-void BakeTextures(const SkullModel& model, const Eigen::Vector2d& lo, const Eigen::Vector2d& hi,
-                  int rows, cv::Mat* color, cv::Mat* labels, cv::Mat* thickness);
-
 SkullParams SkullParams::FromSeed(uint64_t seed) {
   SkullParams p;
   p.texture_seed = Mix64(seed + 0x51ull);
@@ -292,9 +288,9 @@ Skull GenerateSkull(uint64_t seed, int grid, int texture_rows) {
   return skull;
 }
 
-// Colour and label images of `model` over [lo, hi] in (x, y); row 0 at hi.y (v = 1).
 void BakeTextures(const SkullModel& model, const Eigen::Vector2d& lo, const Eigen::Vector2d& hi,
-                  int rows, cv::Mat* color, cv::Mat* labels, cv::Mat* thickness) {
+                  int rows, cv::Mat* color, cv::Mat* labels, cv::Mat* thickness,
+                  const SkullSurface* vault) {
   const Eigen::Vector2d span = hi - lo;
   const int cols = std::max(16, static_cast<int>(std::lround(rows * span.x() / span.y())));
   color->create(rows, cols, CV_8UC3);
@@ -304,11 +300,13 @@ void BakeTextures(const SkullModel& model, const Eigen::Vector2d& lo, const Eige
     const double y = lo.y() + span.y() * (1 - (r + 0.5) / rows);
     for (int c = 0; c < cols; ++c) {
       const double x = lo.x() + span.x() * (c + 0.5) / cols;
-      const Eigen::Vector3f a = model.Albedo(x, y) * 255.0f;
+      const bool on_vault = vault == nullptr || vault->Contains(x, y);
+      const Eigen::Vector3f a = (on_vault ? model.Albedo(x, y) : model.BoneAlbedo(x, y)) * 255.0f;
       color->at<cv::Vec3b>(r, c) =
           cv::Vec3b(cv::saturate_cast<uint8_t>(a.z()), cv::saturate_cast<uint8_t>(a.y()),
                     cv::saturate_cast<uint8_t>(a.x()));
-      labels->at<uint8_t>(r, c) = model.Label(x, y);
+      labels->at<uint8_t>(r, c) =
+          vault == nullptr ? model.Label(x, y) : (on_vault ? vault->Label(x, y) : 0);
       if (thickness != nullptr)
         thickness->at<float>(r, c) = static_cast<float>(model.Thickness(x, y));
     }

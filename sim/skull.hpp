@@ -102,6 +102,13 @@ struct Skull {
 // grid: vertices across each surface (u and v); texture_rows: texture height in pixels.
 Skull GenerateSkull(uint64_t seed, int grid = 160, int texture_rows = 1024);
 
+// Colour and label images (and, when given, the thickness) of `model` over [lo, hi] in (x, y),
+// `rows` high, row 0 at hi.y (v = 1). With `vault`, only its part gets the sutures, vessels and
+// labels (its own); the rest is bone with label 0.
+void BakeTextures(const SkullModel& model, const Eigen::Vector2d& lo, const Eigen::Vector2d& hi,
+                  int rows, cv::Mat* color, cv::Mat* labels, cv::Mat* thickness,
+                  const SkullSurface* vault = nullptr);
+
 // Textures an external skull mesh already in the skull frame: the template's sutures, bone,
 // vessels and labels laid out from its bregma-lambda distance and baked onto planar images over
 // the mesh's (x, y) extent. `texture_rows` over the mesh's length.

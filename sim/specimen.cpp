@@ -3,12 +3,12 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
-#include <fstream>
 #include <nanoflann.hpp>
 #include <nlohmann/json.hpp>
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
 #include "sim/ct_volume.hpp"
 #include "sim/landmarks.hpp"
 #include "sim/ray_caster.hpp"
@@ -135,34 +135,6 @@ Eigen::Vector3d DorsalDirection(const TriangleMesh& mesh, const Eigen::Vector3d&
   return z;
 }
 
-namespace {
-
-// Colour and labels over the mesh's (x, y) box: the layout on the vault, bone elsewhere; row 0 at
-// the rostral end (v = 1).
-void BakeSpecimenTextures(const DorsalMap& map, const SkullModel& albedo_model,
-                          const Eigen::Vector2d& lo, const Eigen::Vector2d& hi, int rows,
-                          Material* m) {
-  const Eigen::Vector2d span = hi - lo;
-  const int cols = std::max(16, static_cast<int>(std::lround(rows * span.x() / span.y())));
-  m->image.create(rows, cols, CV_8UC3);
-  m->label_image.create(rows, cols, CV_8U);
-  for (int r = 0; r < rows; ++r) {
-    const double y = lo.y() + span.y() * (1 - (r + 0.5) / rows);
-    for (int c = 0; c < cols; ++c) {
-      const double x = lo.x() + span.x() * (c + 0.5) / cols;
-      const bool vault = map.Contains(x, y);
-      const Eigen::Vector3f a =
-          (vault ? albedo_model.Albedo(x, y) : albedo_model.BoneAlbedo(x, y)) * 255.0f;
-      m->image.at<cv::Vec3b>(r, c) =
-          cv::Vec3b(cv::saturate_cast<uint8_t>(a.z()), cv::saturate_cast<uint8_t>(a.y()),
-                    cv::saturate_cast<uint8_t>(a.x()));
-      m->label_image.at<uint8_t>(r, c) = vault ? map.Label(x, y) : 0;
-    }
-  }
-}
-
-}  // namespace
-
 SkullSpecimen MeshSpecimen(LandmarkedMesh in, const SpecimenOptions& o) {
   o.Check();
   TriangleMesh& mesh = in.mesh;
@@ -234,7 +206,7 @@ SkullSpecimen MeshSpecimen(LandmarkedMesh in, const SpecimenOptions& o) {
     hi = hi.cwiseMax(v.head<2>().cast<double>());
   }
   Material& m = mesh.material;
-  BakeSpecimenTextures(*map, albedo_model, lo, hi, o.texture_rows, &m);
+  BakeTextures(albedo_model, lo, hi, o.texture_rows, &m.image, &m.label_image, nullptr, map.get());
   m.texture = TextureKind::kImage;
   m.planar = true;
   m.planar_min_mm = lo;
@@ -309,13 +281,7 @@ SkullSpecimen FolderSpecimen(const fs::path& dir, const SpecimenOptions& o) {
       throw InputError(fmt::format("{}: no {} (is it a folder written by `mscs-twin skull`?)",
                                    dir.string(), p.filename().string()));
   }
-  nlohmann::json j;
-  try {
-    std::ifstream f(lm_file);
-    j = nlohmann::json::parse(f);
-  } catch (const std::exception& e) {
-    throw InputError(fmt::format("{}: not valid JSON: {}", lm_file.string(), e.what()));
-  }
+  const nlohmann::json j = io::ReadJson(lm_file);
   LandmarkedMesh lm;
   lm.source = dir.string();
   lm.mesh = LoadMesh(mesh_file, 1.0);
