@@ -255,12 +255,8 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
         spec = CtSpecimen(in, so);
       } else if (p.Has("mesh")) {
         const Params m = p.Child("mesh");
-        LandmarkedMesh in;
-        const std::filesystem::path path = resolve(m, "path");
         const double scale = UnitsToMm(m);
-        in.source = path.string();
-        in.mesh = LoadMesh(path, scale);
-        ValidateMesh(&in.mesh, path.string());
+        LandmarkedMesh in = LoadSkullMesh(resolve(m, "path"), scale);
         in.bregma = m.GetVec3("bregma", {}) * scale;
         in.lambda = m.GetVec3("lambda", {}) * scale;
         if (!m.Has("bregma") || !m.Has("lambda")) m.Fail("bregma", "needs bregma and lambda");

@@ -242,6 +242,14 @@ SkullSpecimen MeshSpecimen(LandmarkedMesh in, const SpecimenOptions& o) {
   return s;
 }
 
+LandmarkedMesh LoadSkullMesh(const fs::path& file, double scale_to_mm) {
+  LandmarkedMesh in;
+  in.source = file.string();
+  in.mesh = LoadMesh(file, scale_to_mm);
+  ValidateMesh(&in.mesh, file.string());
+  return in;
+}
+
 SkullSpecimen CtSpecimen(const CtSpecimenInput& in, const SpecimenOptions& o) {
   o.Check();
   const auto landmarks = ReadLandmarks(in.landmarks);
@@ -282,10 +290,8 @@ SkullSpecimen FolderSpecimen(const fs::path& dir, const SpecimenOptions& o) {
                                    dir.string(), p.filename().string()));
   }
   const nlohmann::json j = io::ReadJson(lm_file);
-  LandmarkedMesh lm;
+  LandmarkedMesh lm = LoadSkullMesh(mesh_file, 1.0);
   lm.source = dir.string();
-  lm.mesh = LoadMesh(mesh_file, 1.0);
-  ValidateMesh(&lm.mesh, mesh_file.string());
   auto read = [&](const std::string& name, const nlohmann::json& v) {
     if (!v.is_array() || v.size() != 3 || !v[0].is_number() || !v[1].is_number() ||
         !v[2].is_number())

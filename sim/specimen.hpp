@@ -70,6 +70,9 @@ struct LandmarkedMesh {
   bool in_skull_frame = false;  // already placed (a folder written by `mscs-twin skull`)
 };
 
+// A skull mesh file (assimp) scaled to mm and validated (ValidateMesh), its landmarks unset.
+LandmarkedMesh LoadSkullMesh(const std::filesystem::path& file, double scale_to_mm);
+
 // Puts the mesh in the skull frame (bregma moved along z onto the dorsal surface), measures its
 // vault and bone thickness, and textures it: the suture layout fitted to bregma and lambda on the
 // vault, bone everywhere else. Throws InputError naming the source for degenerate input.

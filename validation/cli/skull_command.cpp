@@ -41,10 +41,7 @@ sim::SkullSpecimen MakeSpecimen(const SkullArgs& a) {
   if (!a.mesh.empty()) {
     if (!a.bregma || !a.lambda) throw InputError("--mesh needs --bregma X Y Z and --lambda X Y Z");
     const double scale = UnitsToMm(a.units);
-    sim::LandmarkedMesh in;
-    in.source = a.mesh.string();
-    in.mesh = sim::LoadMesh(a.mesh, scale);
-    sim::ValidateMesh(&in.mesh, a.mesh.string());
+    sim::LandmarkedMesh in = sim::LoadSkullMesh(a.mesh, scale);
     in.bregma = *a.bregma * scale;
     in.lambda = *a.lambda * scale;
     in.dorsal = a.dorsal;
