@@ -17,6 +17,7 @@ add_library(twin_sim
   ray_caster.cpp
   dorsal_map.cpp
   specimen.cpp
+  dataset.cpp
   embree_renderer.cpp
   frame_io.cpp
   ct_volume.cpp

@@ -468,8 +468,9 @@ class EmbreeRenderer final : public Renderer {
     const uint64_t noise_base = HashKey(scene_.seed, static_cast<uint64_t>(frame_index),
                                         Stream::kShotNoise, static_cast<uint64_t>(c), 0);
     auto* rgb = img.rgb.ptr<cv::Vec3b>(y);
+    const Eigen::Vector3f gain = scene_.render.white_balance * exposure;
     for (int x = 0; x < w; ++x)
-      ToDigital(sc->radiance[x] * exposure, Mix64(noise_base ^ (row + x)), &rgb[x]);
+      ToDigital(sc->radiance[x].cwiseProduct(gain), Mix64(noise_base ^ (row + x)), &rgb[x]);
   }
 
   // For each left pixel of row y with a surface point: its exact projections into both cameras,

@@ -13,7 +13,8 @@ namespace twin::sim {
 
 // How the albedo is made. Procedural textures are functions of the object-frame point (x, y) in
 // mm, so they need no UVs and have exact edges; kImage samples `image` bilinearly at the UVs.
-enum class TextureKind { kConstant, kChecker, kSpeckle, kImage };
+// kSkin: kSpeckle's skin tones with hair near one edge; kMuscle: albedo with fibres and fascia.
+enum class TextureKind { kConstant, kChecker, kSpeckle, kImage, kSkin, kMuscle };
 
 struct Material {
   TextureKind texture = TextureKind::kConstant;
@@ -23,6 +24,12 @@ struct Material {
   Eigen::Vector2d checker_origin_mm{0, 0};  // a corner of the square grid
   Eigen::Vector2d checker_extent_mm{0, 0};  // half-size of the checkered area; outside: albedo
   double speckle_size_mm = 0.25;            // finest feature of the speckle
+  // kSkin: hair within hair_band_mm of the edge at x = hair_edge_x_mm (object frame) on the side
+  // hair_side (+1: +x, -1: -x, 0: no hair), lying along hair_angle_deg from +x. kMuscle: fibres
+  // along fiber_angle_deg from +x.
+  int hair_side = 0;
+  double hair_band_mm = 1.5, hair_edge_x_mm = 0, hair_angle_deg = 0;
+  double fiber_angle_deg = 90;
   // The speckle baked onto a grid over the mesh's (x, y) extent (BakeSpeckle), sampled
   // bilinearly; empty: evaluated procedurally.
   cv::Mat speckle_grid;  // CV_32F

@@ -356,6 +356,38 @@ Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p, const Ei
       c = m.albedo_dark + t * (m.albedo - m.albedo_dark);
       break;
     }
+    case TextureKind::kSkin: {
+      const float n = SpeckleNoise(p.x(), p.y(), m.speckle_size_mm, m.texture_seed);
+      const float t = std::clamp((n - 0.5f) * 2.2f + 0.5f, 0.0f, 1.0f);
+      c = m.albedo_dark + t * (m.albedo - m.albedo_dark);
+      const double inside = (m.hair_edge_x_mm - p.x()) * m.hair_side;  // from the edge inwards
+      if (m.hair_side != 0 && inside < m.hair_band_mm) {
+        // Strands: noise stretched eightfold along the hair, which bends slowly over the skin;
+        // denser towards the edge.
+        const double bend =
+            0.6 * (SpeckleNoise(p.x(), p.y(), 2.0, m.texture_seed ^ 0x4a1full) - 0.5);
+        const double a = m.hair_angle_deg * std::numbers::pi / 180 + bend;
+        const double u = std::cos(a) * p.x() + std::sin(a) * p.y(),
+                     v = -std::sin(a) * p.x() + std::cos(a) * p.y();
+        const float h = SpeckleNoise(u / 8, v, 0.035, m.texture_seed ^ 0x4a12ull);
+        const auto density = static_cast<float>(1 - std::max(0.0, inside) / m.hair_band_mm);
+        const float hair = std::clamp((h - (0.68f - 0.22f * density)) * 10.0f, 0.0f, 1.0f);
+        c += hair * (Eigen::Vector3f(0.035f, 0.028f, 0.022f) - c);
+      }
+      break;
+    }
+    case TextureKind::kMuscle: {
+      const double a = m.fiber_angle_deg * std::numbers::pi / 180;
+      const double u = std::cos(a) * p.x() + std::sin(a) * p.y(),
+                   v = -std::sin(a) * p.x() + std::cos(a) * p.y();
+      const float fibre = SpeckleNoise(u / 10, v, 0.05, m.texture_seed);
+      c = m.albedo * (0.75f + 0.5f * fibre);
+      // Fascia: whitish connective tissue in patches.
+      const float f = SpeckleNoise(p.x(), p.y(), 1.2, m.texture_seed ^ 0xfa5cull);
+      const float fascia = std::clamp((f - 0.58f) * 4.0f, 0.0f, 0.65f);
+      c += fascia * (Eigen::Vector3f(0.75f, 0.62f, 0.58f) - c);
+      break;
+    }
     case TextureKind::kImage:
       if (OffPlanarSurface(m, p)) {
         c = m.albedo * (0.72f + 0.28f * SpeckleNoise(p.x(), p.y(), 0.1, m.texture_seed));

@@ -94,6 +94,18 @@ std::string Params::RequireString(const std::string& key) const {
   return GetString(key, "");
 }
 
+std::vector<std::string> Params::GetStrings(const std::string& key) const {
+  const YAML::Node n = Read(key);
+  std::vector<std::string> out;
+  if (!n.IsDefined() || n.IsNull()) return out;
+  if (!n.IsSequence()) Fail(key, "must be a list of strings, got " + Describe(n));
+  for (size_t i = 0; i < n.size(); ++i) {
+    if (!n[i].IsScalar()) Fail(key, "must be a list of strings, got " + Describe(n[i]));
+    out.push_back(n[i].Scalar());
+  }
+  return out;
+}
+
 std::vector<double> Params::GetDoubles(const std::string& key, const std::vector<double>& def,
                                        size_t expected_size) const {
   const YAML::Node n = Read(key);

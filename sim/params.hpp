@@ -30,6 +30,7 @@ class Params {
   bool GetBool(const std::string& key, bool def) const;
   std::string GetString(const std::string& key, const std::string& def) const;
   std::string RequireString(const std::string& key) const;
+  std::vector<std::string> GetStrings(const std::string& key) const;  // empty when absent
   std::vector<double> GetDoubles(const std::string& key, const std::vector<double>& def,
                                  size_t expected_size) const;  // expected_size 0: any length
   Eigen::Vector3d GetVec3(const std::string& key, const Eigen::Vector3d& def) const;

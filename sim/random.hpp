@@ -25,6 +25,7 @@ enum class Stream : uint64_t {
   kReadNoise = 4,
   kTexture = 5,
   kLightFlicker = 6,
+  kDataset = 7,
 };
 
 constexpr uint64_t HashKey(uint64_t seed, uint64_t frame, Stream stream, uint64_t index,

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <numbers>
 #include <opencv2/imgcodecs.hpp>
+#include <optional>
 #include <set>
 
 #include "fmt/format.h"
@@ -106,15 +107,29 @@ void ReadMaterial(const Params& p, const std::filesystem::path& base, Material* 
     m->texture = TextureKind::kSpeckle;
   } else if (tex == "image") {
     m->texture = TextureKind::kImage;
+  } else if (tex == "skin") {
+    m->texture = TextureKind::kSkin;
+  } else if (tex == "muscle") {
+    m->texture = TextureKind::kMuscle;
   } else if (tex == "skull") {
     // Made by ReadObject from the mesh's landmarks.
   } else if (!tex.empty()) {
-    p.Fail("texture", "must be one of constant, checker, speckle, image, skull; got '" + tex + "'");
+    p.Fail(
+        "texture",
+        "must be one of constant, checker, speckle, image, skin, muscle, skull; got '" + tex + "'");
   }
   m->albedo = ReadColor(p, "albedo", m->albedo);
   m->albedo_dark = ReadColor(p, "albedo_dark", m->albedo_dark);
   m->speckle_size_mm = p.GetDouble("speckle_size_mm", m->speckle_size_mm);
   p.CheckRange("speckle_size_mm", m->speckle_size_mm, 1e-4, 1e4);
+  m->hair_side = p.GetInt("hair_side", m->hair_side);
+  p.CheckRange("hair_side", m->hair_side, -1, 1);
+  m->hair_band_mm = p.GetDouble("hair_band_mm", m->hair_band_mm);
+  p.CheckRange("hair_band_mm", m->hair_band_mm, 1e-3, 1e3);
+  m->hair_angle_deg = p.GetDouble("hair_angle_deg", m->hair_angle_deg);
+  p.CheckRange("hair_angle_deg", m->hair_angle_deg, -360, 360);
+  m->fiber_angle_deg = p.GetDouble("fiber_angle_deg", m->fiber_angle_deg);
+  p.CheckRange("fiber_angle_deg", m->fiber_angle_deg, -360, 360);
   m->specular = p.GetDouble("specular", m->specular);
   p.CheckRange("specular", m->specular, 0, 10);
   m->shininess = p.GetDouble("shininess", m->shininess);
@@ -232,6 +247,29 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     p.CheckRange("grid", so.grid, 8, 2048);
     so.texture_rows = p.GetInt("texture_rows", 1024);
     p.CheckRange("texture_rows", so.texture_rows, 16, 8192);
+    // The bone's look, for datasets: unset keys keep the specimen's own.
+    const Params look = p.Child("appearance");
+    auto look_double = [&](const char* key, double lo, double hi) -> std::optional<double> {
+      if (!look.Has(key)) return std::nullopt;
+      const double v = look.GetDouble(key, 0);
+      look.CheckRange(key, v, lo, hi);
+      return v;
+    };
+    auto look_int = [&](const char* key, int lo, int hi) -> std::optional<int> {
+      if (!look.Has(key)) return std::nullopt;
+      const int v = look.GetInt(key, 0);
+      look.CheckRange(key, v, lo, hi);
+      return v;
+    };
+    SkullAppearance& a = so.appearance;
+    a.pinkness = look_double("pinkness", 0, 1);
+    a.mottle = look_double("mottle", 0, 1);
+    a.suture_contrast = look_double("suture_contrast", 0, 1);
+    a.suture_half_width_mm = look_double("suture_half_width_mm", 0.01, 1);
+    a.vessels = look_int("vessels", 0, 100);
+    a.blood_spots = look_int("blood_spots", 0, 100);
+    if (const std::optional<int> t = look_int("texture_seed", 0, 2147483647))
+      a.texture_seed = static_cast<uint64_t>(*t);
     // One source: a procedural individual (seed), a micro-CT volume, a skull mesh, or a folder
     // written by `mscs-twin skull`.
     const int sources = p.Has("seed") + p.Has("ct") + p.Has("mesh") + p.Has("folder");
@@ -334,6 +372,13 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
   o.mesh.material.texture_seed = Mix64(seed ^ Mix64(index + 1));
   ReadMaterial(p.Child("material"), base, &o.mesh.material);
   if (o.kind == ObjectKind::kMesh) ReadLabelsByMaterial(p.Child("material"), &o.mesh);
+  if (o.mesh.material.texture == TextureKind::kSkin && o.mesh.material.hair_side != 0) {
+    // The hair's edge: the mesh's extreme x on that side.
+    float edge = 0;
+    for (const Eigen::Vector3f& v : o.mesh.vertices_mm)
+      edge = o.mesh.material.hair_side > 0 ? std::max(edge, v.x()) : std::min(edge, v.x());
+    o.mesh.material.hair_edge_x_mm = edge;
+  }
   if (p.Child("material").GetString("texture", "") == "skull") {
     if (o.kind != ObjectKind::kMesh || !o.landmarks.count("bregma")) {
       p.Fail("material.texture", "'skull' needs a mesh with landmarks (bregma, lambda)");
@@ -453,6 +498,11 @@ Scene ParseScene(const std::string& text, const std::string& source,
   s.render.shadows = render.GetBool("shadows", s.render.shadows);
   s.render.exposure = render.GetDouble("exposure", s.render.exposure);
   render.CheckRange("exposure", s.render.exposure, 0, 1e6);
+  const std::vector<double> wb = render.GetDoubles("white_balance", {1, 1, 1}, 3);
+  for (int i = 0; i < 3; ++i) {
+    render.CheckRange("white_balance", wb[i], 0, 100);
+    s.render.white_balance[i] = static_cast<float>(wb[i]);
+  }
   ReadLights(root, &s);
   const std::vector<Params> objects = root.List("objects");
   std::set<std::string> names;

@@ -52,6 +52,9 @@ struct RenderOptions {
   double ambient = 0.05;      // fraction of albedo lit by an ambient term
   bool shadows = false;       // shadow rays towards each light
   double exposure = 1.0;      // scales radiance before the sensor model
+  // Per-channel gains (R, G, B) on the radiance before the sensor model: the camera's white
+  // balance.
+  Eigen::Vector3f white_balance{1, 1, 1};
 };
 
 struct Scene {

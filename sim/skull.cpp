@@ -192,14 +192,41 @@ Eigen::Vector3d SkullModel::OuterNormal(double x, double y) const {
   return Eigen::Vector3d(-dx, -dy, 1).normalized();
 }
 
+Eigen::Vector3f BoneColor(const SkullParams& p) {
+  // Fresh bone: pale red where the blood in it and the vessels beneath show through the thin,
+  // wet bone.
+  const Eigen::Vector3f fresh(0.80f, 0.42f, 0.38f);
+  Eigen::Vector3f c = p.bone_color;
+  if (p.pinkness > 0) c += static_cast<float>(p.pinkness) * (fresh - c);
+  return c;
+}
+
 Eigen::Vector3f SkullModel::BoneAlbedo(double x, double y) const {
-  return p_.bone_color * (0.72f + 0.28f * SpeckleNoise(x, y, 0.1, p_.texture_seed ^ 0x77ull));
+  Eigen::Vector3f c = BoneColor(p_);
+  // Unevenly: a redder or paler patch every millimetre or two.
+  if (p_.mottle > 0) {
+    const double n = SpeckleNoise(x, y, 1.5, p_.texture_seed ^ 0x5151ull);
+    const auto red = static_cast<float>(std::clamp(p_.mottle * (2 * n - 1) * 2.2, -0.6, 0.6));
+    c.y() *= 1 - red;
+    c.z() *= 1 - red;
+  }
+  return c * (0.72f + 0.28f * SpeckleNoise(x, y, 0.1, p_.texture_seed ^ 0x77ull));
+}
+
+void SkullAppearance::ApplyTo(SkullParams* p) const {
+  if (pinkness) p->pinkness = *pinkness;
+  if (mottle) p->mottle = *mottle;
+  if (suture_contrast) p->suture_contrast = *suture_contrast;
+  if (suture_half_width_mm) p->suture_half_width_mm = *suture_half_width_mm;
+  if (vessels) p->vessels = *vessels;
+  if (blood_spots) p->blood_spots = *blood_spots;
+  if (texture_seed) p->texture_seed = *texture_seed;
 }
 
 Eigen::Vector3f SkullModel::Albedo(double x, double y) const {
   Eigen::Vector3f c = BoneAlbedo(x, y);
   const double d = SutureDistance(x, y), s = p_.suture_half_width_mm;
-  c *= static_cast<float>(1 - 0.5 * std::exp(-(d * d) / (s * s)));
+  c *= static_cast<float>(1 - p_.suture_contrast * std::exp(-(d * d) / (s * s)));
   double dv = 1e9;
   for (const auto& line : vessels_) {
     for (size_t i = 0; i + 1 < line.size(); ++i)
@@ -223,8 +250,12 @@ Eigen::Vector3d SkullModel::Lambda() const {
 }
 
 Skull GenerateSkull(uint64_t seed, int grid, int texture_rows) {
+  return GenerateSkull(SkullParams::FromSeed(seed), grid, texture_rows);
+}
+
+Skull GenerateSkull(const SkullParams& params, int grid, int texture_rows) {
   Skull skull;
-  skull.params = SkullParams::FromSeed(seed);
+  skull.params = params;
   const SkullModel model(skull.params);
   const SkullParams& p = skull.params;
   const int g = std::max(grid, 8);

@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <map>
 #include <opencv2/core.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -41,8 +42,25 @@ struct SkullParams {
   int vessels = 5;
   int blood_spots = 3;  // dried blood on the bone, 0.1-0.35 mm across
   uint64_t texture_seed = 0;
+  // Appearance only (the shape ignores them); the defaults are the dry, ivory bone of the
+  // registration experiments, the dataset draws them.
+  double pinkness = 0.0;         // 0: dry ivory bone; 1: fresh bone, the blood showing through
+  double mottle = 0.0;           // relative redness varying across the bone over about 1.5 mm
+  double suture_contrast = 0.5;  // how much a suture's centre darkens the bone, 0..1
 
   static SkullParams FromSeed(uint64_t seed);
+};
+
+// The bone's mean colour (linear RGB): bone_color moved towards fresh bone by pinkness.
+Eigen::Vector3f BoneColor(const SkullParams& p);
+
+// What a scene or a dataset sets of a specimen's look (`appearance:` of a skull object); unset
+// fields keep the specimen's own.
+struct SkullAppearance {
+  std::optional<double> pinkness, mottle, suture_contrast, suture_half_width_mm;
+  std::optional<int> vessels, blood_spots;
+  std::optional<uint64_t> texture_seed;
+  void ApplyTo(SkullParams* p) const;
 };
 
 // A skull's dorsal vault as the microscope sees it, over (x, y) of the skull frame (mm): the
@@ -101,6 +119,8 @@ struct Skull {
 
 // grid: vertices across each surface (u and v); texture_rows: texture height in pixels.
 Skull GenerateSkull(uint64_t seed, int grid = 160, int texture_rows = 1024);
+// The same from given parameters (a seed's with a scene's appearance, say).
+Skull GenerateSkull(const SkullParams& params, int grid = 160, int texture_rows = 1024);
 
 // Colour and label images (and, when given, the thickness) of `model` over [lo, hi] in (x, y),
 // `rows` high, row 0 at hi.y (v = 1). With `vault`, only its part gets the sutures, vessels and

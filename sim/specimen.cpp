@@ -30,7 +30,9 @@ void SpecimenOptions::Check() const {
 
 SkullSpecimen ProceduralSpecimen(uint64_t seed, const SpecimenOptions& o) {
   o.Check();
-  Skull skull = GenerateSkull(seed, o.grid, o.texture_rows);
+  SkullParams params = SkullParams::FromSeed(seed);
+  o.appearance.ApplyTo(&params);
+  Skull skull = GenerateSkull(params, o.grid, o.texture_rows);
   SkullSpecimen s;
   s.source = fmt::format("procedural seed {}", seed);
   s.seed = static_cast<int>(seed);
@@ -192,6 +194,7 @@ SkullSpecimen MeshSpecimen(LandmarkedMesh in, const SpecimenOptions& o) {
   // The suture layout: the template's, scaled to this bregma-lambda distance.
   SkullParams layout;
   layout.lambda_y_mm = lambda.y();
+  o.appearance.ApplyTo(&layout);
   auto map = std::make_shared<DorsalMap>(mesh, layout, o.dorsal);
   // Vessels and blood spots spread over the vault's extent.
   SkullParams albedo = layout;
@@ -211,7 +214,7 @@ SkullSpecimen MeshSpecimen(LandmarkedMesh in, const SpecimenOptions& o) {
   m.planar = true;
   m.planar_min_mm = lo;
   m.planar_max_mm = hi;
-  m.albedo = layout.bone_color;
+  m.albedo = BoneColor(layout);
   m.planar_surface_mm = map->outer_height_mm();
   m.planar_surface_origin_mm = map->origin_mm();
   m.planar_surface_spacing_mm = map->spacing_mm();

@@ -40,6 +40,7 @@ struct SpecimenOptions {
   int texture_rows = 1024;              // over the skull's length
   DorsalMapOptions dorsal;              // a mesh's vault
   double max_landmark_offset_mm = 1.0;  // bregma and lambda this far from the mesh at most
+  SkullAppearance appearance;           // the bone's look (the shape is the specimen's)
   // Throws InputError naming the field.
   void Check() const;
 };

@@ -225,6 +225,48 @@ TEST(Disparity, RecoversAKnownSubPixelShiftAndRefinementHelps) {
   EXPECT_LT(e_refined, e_plain);
 }
 
+// A sheen that differs between the views: the right image brighter by a ramp across x (up to
+// 40 grey levels). The plain refinement follows the ramp; fitting an offset per window (and the
+// high-pass before SGBM) does not.
+TEST(Disparity, OffsetRefinementAndHighPassResistABrightnessRampBetweenViews) {
+  const cv::Mat left = Texture({320, 200}, 7);
+  const double d = 3.3;
+  cv::Mat right = Warp(
+      left, [&](int, int) { return d; }, [](int, int) { return 0.0; });
+  for (int y = 0; y < right.rows; ++y) {
+    for (int x = 0; x < right.cols; ++x) {
+      uint8_t& v = right.at<uint8_t>(y, x);
+      v = cv::saturate_cast<uint8_t>(v + 40.0 * x / right.cols);
+    }
+  }
+  auto rms = [&](const cv::Mat& m) {
+    double s2 = 0;
+    int n = 0;
+    for (int y = 20; y < m.rows - 20; ++y) {
+      for (int x = 40; x < m.cols - 20; ++x) {
+        if (!std::isfinite(m.at<float>(y, x))) continue;
+        s2 += (m.at<float>(y, x) - d) * (m.at<float>(y, x) - d);
+        ++n;
+      }
+    }
+    EXPECT_GT(n, 0.8 * (m.rows - 40) * (m.cols - 60));
+    return std::sqrt(s2 / n);
+  };
+  SgbmOptions o;
+  const double plain = rms(ComputeDisparity(left, right, o));
+  o.refine_offset = true;
+  const double offset = rms(ComputeDisparity(left, right, o));
+  o.highpass_sigma_px = 5;
+  const double both = rms(ComputeDisparity(left, right, o));
+  RecordProperty("rms_plain_px", std::to_string(plain));
+  RecordProperty("rms_offset_px", std::to_string(offset));
+  RecordProperty("rms_offset_highpass_px", std::to_string(both));
+  constexpr double kRampHurtsPx = 0.15, kResistsPx = 0.05;
+  EXPECT_GT(plain, kRampHurtsPx);  // the case is worth testing
+  EXPECT_LT(offset, kResistsPx);
+  EXPECT_LT(both, kResistsPx);
+}
+
 TEST(Disparity, BadInputIsAnError) {
   const cv::Mat a = Texture({64, 48}, 1), b = Texture({60, 48}, 2);
   EXPECT_THROW(ComputeDisparity(a, b, SgbmOptions{}), InputError);
@@ -233,6 +275,9 @@ TEST(Disparity, BadInputIsAnError) {
   EXPECT_THROW(o.Check(), InputError);
   o = SgbmOptions{};
   o.block_size = 4;
+  EXPECT_THROW(o.Check(), InputError);
+  o = SgbmOptions{};
+  o.highpass_sigma_px = -1;
   EXPECT_THROW(o.Check(), InputError);
   EXPECT_THROW(ParseBoard("9by6", 1), InputError);
   EXPECT_THROW(ParseBoard("9x6", -1), InputError);

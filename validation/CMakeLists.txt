@@ -8,6 +8,7 @@ add_library(twin_validation
   cli/skull_command.cpp
   cli/experiment_commands.cpp
   cli/bench_commands.cpp
+  cli/dataset_command.cpp
   ground_truth/ground_truth.cpp
   experiments/experiment_options.cpp
   experiments/twin_calibration.cpp

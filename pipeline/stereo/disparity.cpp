@@ -21,6 +21,13 @@ int SgbmMode(const std::string& mode) {
 
 }  // namespace
 
+cv::Mat HighPass(const cv::Mat& gray, double sigma_px) {
+  cv::Mat blurred, out;
+  cv::GaussianBlur(gray, blurred, cv::Size(), sigma_px, sigma_px, cv::BORDER_REPLICATE);
+  cv::addWeighted(gray, 1.0, blurred, -1.0, 128.0, out, CV_8U);
+  return out;
+}
+
 void SgbmOptions::Check() const {
   if (num_disparities <= 0 || num_disparities % 16 != 0) {
     throw InputError(fmt::format("--num-disparities must be a positive multiple of 16, got {}",
@@ -38,6 +45,10 @@ void SgbmOptions::Check() const {
   if (speckle_window < 0 || speckle_range < 0)
     throw InputError("speckle window and range must be >= 0");
   SgbmMode(mode);
+  if (!(highpass_sigma_px >= 0 && highpass_sigma_px <= 100)) {
+    throw InputError(
+        fmt::format("--highpass must be in [0, 100] px (0: off), got {}", highpass_sigma_px));
+  }
   if (refine && (refine_window < 3 || refine_window % 2 == 0 || refine_iterations < 1)) {
     throw InputError(
         fmt::format("refinement needs an odd window >= 3 and >= 1 iteration, got {} and {}",
@@ -78,7 +89,11 @@ cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOp
     throw InputError(fmt::format("left and right images differ in size: {}x{} vs {}x{}", left.cols,
                                  left.rows, right.cols, right.rows));
   }
-  const cv::Mat l = ToGray8(left, "left image"), r = ToGray8(right, "right image");
+  cv::Mat l = ToGray8(left, "left image"), r = ToGray8(right, "right image");
+  if (o.highpass_sigma_px > 0) {
+    l = HighPass(l, o.highpass_sigma_px);
+    r = HighPass(r, o.highpass_sigma_px);
+  }
   const cv::Ptr<cv::StereoSGBM> sgbm = MakeSgbm(o);
   cv::Mat fixed;
   sgbm->compute(l, r, fixed);  // CV_16S, 1/16 px; invalid = (min_disparity - 1) * 16
@@ -92,18 +107,23 @@ cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOp
       for (int x = 0; x < fixed.cols; ++x) out[x] = in[x] <= invalid ? kNaN : in[x] * (1.0f / 16);
     }
   });
-  if (o.refine) RefineDisparity(l, r, o.refine_window, o.refine_iterations, &disparity);
+  if (o.refine) {
+    RefineDisparity(l, r, o.refine_window, o.refine_iterations, &disparity, o.refine_offset);
+  }
   return disparity;
 }
 
 void RefineDisparity(const cv::Mat& left_gray, const cv::Mat& right_gray, int window,
-                     int iterations, cv::Mat* disparity) {
+                     int iterations, cv::Mat* disparity, bool offset) {
   // Each window pixel i is warped by its own disparity d_i (so one remap serves all windows) and
   // its residual moved to the centre's disparity d by the first-order term:
   //   e_i(d) = e_i(d_i) + (d - d_i) g_i,  e = left - right(x - d),  g = d right / dx.
   // The Gauss-Newton step of sum_i e_i(d + delta)^2 then gives the new disparity in closed form,
   //   d + delta = (sum d_i g_i^2 - sum e_i(d_i) g_i) / sum g_i^2,
-  // three box filters per iteration, stable because it averages the window.
+  // three box filters per iteration, stable because it averages the window. With `offset`, the
+  // views may differ by a brightness c per window (a sheen that moves with the viewpoint):
+  // least squares of sum_i (e_i(d) - c)^2 over (d, c), with E = sum (e_i - d_i g_i), G = sum g_i
+  // and n valid pixels, adds E G / n above and subtracts G^2 / n below; three more box filters.
   cv::Mat lf, rf, grad;
   left_gray.convertTo(lf, CV_32F);
   right_gray.convertTo(rf, CV_32F);
@@ -112,6 +132,12 @@ void RefineDisparity(const cv::Mat& left_gray, const cv::Mat& right_gray, int wi
   cv::Mat map_x(size, CV_32F), map_y(size, CV_32F);
   cv::Mat warped, gwarped, eg(size, CV_32F), gg(size, CV_32F), dgg(size, CV_32F), sum_eg, sum_gg,
       sum_dgg;
+  cv::Mat ones, g1, e1, sum_ones, sum_g, sum_e;
+  if (offset) {
+    ones.create(size, CV_32F);
+    g1.create(size, CV_32F);
+    e1.create(size, CV_32F);
+  }
   cv::Mat& d = *disparity;
   const cv::Size box(window, window);
   for (int it = 0; it < iterations; ++it) {
@@ -141,18 +167,44 @@ void RefineDisparity(const cv::Mat& left_gray, const cv::Mat& right_gray, int wi
         b[x] = gx * gx;
         c[x] = valid ? dp[x] * gx * gx : 0.0f;
       }
+      if (offset) {
+        float* n = ones.ptr<float>(y);
+        float* gs = g1.ptr<float>(y);
+        float* es = e1.ptr<float>(y);
+        for (int x = 0; x < size.width; ++x) {
+          const bool valid = std::isfinite(dp[x]);
+          n[x] = valid ? 1.0f : 0.0f;
+          gs[x] = valid ? g[x] : 0.0f;
+          es[x] = valid ? l[x] - w[x] - dp[x] * g[x] : 0.0f;
+        }
+      }
     }
     cv::boxFilter(eg, sum_eg, CV_32F, box, cv::Point(-1, -1), false);
     cv::boxFilter(gg, sum_gg, CV_32F, box, cv::Point(-1, -1), false);
     cv::boxFilter(dgg, sum_dgg, CV_32F, box, cv::Point(-1, -1), false);
+    if (offset) {
+      cv::boxFilter(ones, sum_ones, CV_32F, box, cv::Point(-1, -1), false);
+      cv::boxFilter(g1, sum_g, CV_32F, box, cv::Point(-1, -1), false);
+      cv::boxFilter(e1, sum_e, CV_32F, box, cv::Point(-1, -1), false);
+    }
     for (int y = 0; y < size.height; ++y) {
       float* dp = d.ptr<float>(y);
       const float* a = sum_eg.ptr<float>(y);
       const float* b = sum_gg.ptr<float>(y);
       const float* c = sum_dgg.ptr<float>(y);
+      const float* n = offset ? sum_ones.ptr<float>(y) : nullptr;
+      const float* gs = offset ? sum_g.ptr<float>(y) : nullptr;
+      const float* es = offset ? sum_e.ptr<float>(y) : nullptr;
       for (int x = 0; x < size.width; ++x) {
-        if (!std::isfinite(dp[x]) || b[x] < 1e-3f * window * window) continue;
-        const float refined = (c[x] - a[x]) / b[x];
+        if (!std::isfinite(dp[x])) continue;
+        float num = c[x] - a[x], den = b[x];
+        if (offset) {
+          if (n[x] < 3) continue;
+          num += es[x] * gs[x] / n[x];
+          den -= gs[x] * gs[x] / n[x];
+        }
+        if (den < 1e-3f * window * window) continue;
+        const float refined = num / den;
         if (std::abs(refined - dp[x]) < 1.0f) dp[x] = refined;
       }
     }

@@ -21,11 +21,17 @@ struct SgbmOptions {
   int speckle_range = 1;      // px
   int disp12_max_diff = 1;    // left-right check in pixels; < 0 disables it
   std::string mode = "3way";  // sgbm, 3way, hh, hh4 (cv::StereoSGBM modes)
+  // Both views minus their Gaussian blur of this sigma before matching: brightness that changes
+  // between the views more slowly than the texture (a specular sheen that moves with the
+  // viewpoint, vignetting) then no longer pulls the match. 0: off.
+  double highpass_sigma_px = 0.0;
   // Gradient-based (Lucas-Kanade) refinement of the parabola-fitted disparity, which removes
   // most of SGBM's sub-pixel "pixel-locking" bias.
   bool refine = true;
   int refine_window = 9;  // odd, pixels
   int refine_iterations = 2;
+  // Fit a brightness offset per refinement window alongside the disparity (see RefineDisparity).
+  bool refine_offset = false;
 
   // Throws InputError naming the option.
   void Check() const;
@@ -42,9 +48,13 @@ cv::Ptr<cv::StereoSGBM> MakeSgbm(const SgbmOptions& options);
 // InputError if the images differ in size or type.
 cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOptions& options);
 
-// Refines `disparity` in place so that left(x) ~ right(x - d): per pixel, Gauss-Newton steps on
-// the windowed squared difference, the window's pixels each warped by its own disparity.
+// The grey image minus its Gaussian blur (sigma in pixels), offset to 128 and saturated to 8 bits.
+cv::Mat HighPass(const cv::Mat& gray, double sigma_px);
+
+// Refines `disparity` in place so that left(x) ~ right(x - d) (+ c with `offset`): per pixel,
+// Gauss-Newton steps on the windowed squared difference, the window's pixels each warped by its
+// own disparity, with a brightness offset c per window fitted alongside when asked.
 void RefineDisparity(const cv::Mat& left_gray, const cv::Mat& right_gray, int window,
-                     int iterations, cv::Mat* disparity);
+                     int iterations, cv::Mat* disparity, bool offset = false);
 
 }  // namespace twin::pipeline

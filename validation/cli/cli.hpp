@@ -31,6 +31,7 @@ void AddRegisterCommand(CLI::App& app, const Sinks& sinks, Commands* out);     /
 void AddSkullCommand(CLI::App& app, const Sinks& sinks, Commands* out);        // skull
 void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out);  // experiment ...
 void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out);       // bench ...
+void AddDatasetCommand(CLI::App& app, const Sinks& sinks, Commands* out);      // dataset
 
 // Shared flags.
 void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional);

@@ -50,6 +50,7 @@ int main(int argc, char** argv) {
   cli::AddSkullCommand(app, sinks, &commands);
   cli::AddExperimentCommands(app, sinks, &commands);
   cli::AddBenchCommands(app, sinks, &commands);
+  cli::AddDatasetCommand(app, sinks, &commands);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -21,7 +21,11 @@ void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o) {
   cmd->add_option("--speckle-range", o->speckle_range, "Speckle filter range");
   cmd->add_option("--disp12-max-diff", o->disp12_max_diff, "Left-right check (px, <0: off)");
   cmd->add_option("--sgbm-mode", o->mode, "sgbm, 3way, hh or hh4");
+  cmd->add_option("--highpass", o->highpass_sigma_px,
+                  "Subtract each view's Gaussian blur of this sigma before matching (px, 0: off)");
   cmd->add_flag("!--no-refine", o->refine, "Skip the sub-pixel refinement after SGBM");
+  cmd->add_flag("--refine-offset", o->refine_offset,
+                "Fit a brightness offset per refinement window (sheen that moves between views)");
 }
 
 }  // namespace twin::validation::cli

@@ -1,0 +1,267 @@
+#include "sim/dataset.hpp"
+
+#include <yaml-cpp/yaml.h>
+
+#include <algorithm>
+#include <cmath>
+#include <set>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+#include "sim/params.hpp"
+#include "sim/random.hpp"
+
+namespace twin::sim {
+namespace fs = std::filesystem;
+namespace {
+
+Range ReadRange(const Params& p, const std::string& key, const Range& def, double lo, double hi) {
+  const std::vector<double> v = p.GetDoubles(key, {def.lo, def.hi}, 2);
+  p.CheckRange(key, v[0], lo, hi);
+  p.CheckRange(key, v[1], lo, hi);
+  if (v[0] > v[1]) p.Fail(key, fmt::format("must be [low, high], got [{}, {}]", v[0], v[1]));
+  return {v[0], v[1]};
+}
+
+DatasetSplit ReadSplit(const Params& p) {
+  DatasetSplit s;
+  const std::vector<double> seeds = p.GetDoubles("seeds", {}, 2);
+  if (seeds.empty()) p.Fail("seeds", "is required: [first, end) of the procedural seeds");
+  for (double v : seeds) p.CheckRange("seeds", v, 0, 2147483647);
+  if (seeds[0] != std::floor(seeds[0]) || seeds[1] != std::floor(seeds[1]) || seeds[0] >= seeds[1])
+    p.Fail("seeds", "must be two integers [first, end) with first < end");
+  s.seed_lo = static_cast<int64_t>(seeds[0]);
+  s.seed_hi = static_cast<int64_t>(seeds[1]);
+  s.strains = p.GetStrings("strains");
+  return s;
+}
+
+YAML::Node Seq(std::initializer_list<double> v) {
+  YAML::Node n(YAML::NodeType::Sequence);
+  for (double x : v) n.push_back(x);
+  n.SetStyle(YAML::EmitterStyle::Flow);
+  return n;
+}
+
+}  // namespace
+
+DatasetConfig LoadDatasetConfig(const fs::path& path) {
+  if (!fs::is_regular_file(path))
+    throw InputError(fmt::format("dataset config '{}' does not exist", path.string()));
+  const YAML::Node doc = ParseYaml(io::ReadFile(path), path.string());
+  const Params p(doc, path.string());
+  const fs::path base = path.parent_path();
+  auto resolve = [&](const Params& q, const std::string& key) {
+    fs::path f = q.RequireString(key);
+    return f.is_relative() ? base / f : f;
+  };
+  DatasetConfig c;
+  c.source = path.string();
+  const int seed = p.GetInt("seed", 1);
+  p.CheckRange("seed", seed, 0, 2147483647);
+  c.seed = static_cast<uint64_t>(seed);
+  c.base_scene = resolve(p, "base_scene");
+  if (!fs::is_regular_file(c.base_scene))
+    p.Fail("base_scene", fmt::format("names '{}', which does not exist", c.base_scene.string()));
+  c.view = p.GetString("view", c.view);
+  if (c.view != "left" && c.view != "right" && c.view != "both")
+    p.Fail("view", "must be left, right or both; got '" + c.view + "'");
+  c.image_format = p.GetString("image_format", c.image_format);
+  if (c.image_format != "png" && c.image_format != "jpeg")
+    p.Fail("image_format", "must be png or jpeg; got '" + c.image_format + "'");
+  c.test_fraction = p.GetDouble("test_fraction", c.test_fraction);
+  p.CheckRange("test_fraction", c.test_fraction, 0, 1);
+
+  const Params sp = p.Child("specimens");
+  c.ct_fraction = sp.GetDouble("ct_fraction", c.ct_fraction);
+  sp.CheckRange("ct_fraction", c.ct_fraction, 0, 1);
+  if (sp.Has("ct_dir")) c.ct_dir = resolve(sp, "ct_dir");
+  c.bregma_id = sp.GetString("bregma", c.bregma_id);
+  c.lambda_id = sp.GetString("lambda", c.lambda_id);
+  c.train = ReadSplit(sp.Child("train"));
+  c.test = ReadSplit(sp.Child("test"));
+  // The test split is for specimens the network never saw.
+  if (c.train.seed_lo < c.test.seed_hi && c.test.seed_lo < c.train.seed_hi)
+    sp.Fail("test.seeds", "overlaps train.seeds: test specimens must be unseen in training");
+  for (const std::string& s : c.test.strains) {
+    if (std::find(c.train.strains.begin(), c.train.strains.end(), s) != c.train.strains.end())
+      sp.Fail("test.strains", "'" + s + "' is in train.strains too");
+  }
+  for (const DatasetSplit* split : {&c.train, &c.test}) {
+    for (const std::string& s : split->strains) {
+      if (c.ct_dir.empty()) sp.Fail("ct_dir", "is required when a split names strains");
+      for (const char* ext : {".nii.gz", ".mrk.json"}) {
+        const fs::path f = c.ct_dir / (s + ext);
+        if (!fs::is_regular_file(f))
+          sp.Fail("ct_dir", fmt::format("has no '{}' for strain '{}'", f.string(), s));
+      }
+    }
+  }
+
+  const Params pose = p.Child("pose");
+  const std::vector<double> shift = pose.GetDoubles("shift_mm", {1.5, 1.5, 1.0}, 3);
+  const std::vector<double> rot = pose.GetDoubles("rotation_deg", {6, 6, 25}, 3);
+  for (int i = 0; i < 3; ++i) {
+    pose.CheckRange("shift_mm", shift[i], 0, 20);
+    pose.CheckRange("rotation_deg", rot[i], 0, 180);
+    c.shift_mm[i] = shift[i];
+    c.rotation_deg[i] = rot[i];
+  }
+  const Params bone = p.Child("bone");
+  c.pinkness = ReadRange(bone, "pinkness", c.pinkness, 0, 1);
+  c.mottle = ReadRange(bone, "mottle", c.mottle, 0, 1);
+  c.suture_contrast = ReadRange(bone, "suture_contrast", c.suture_contrast, 0, 1);
+  c.suture_half_width_mm = ReadRange(bone, "suture_half_width_mm", c.suture_half_width_mm, 0.01, 1);
+  c.vessels = ReadRange(bone, "vessels", c.vessels, 0, 100);
+  c.blood_spots = ReadRange(bone, "blood_spots", c.blood_spots, 0, 100);
+  c.specular = ReadRange(bone, "specular", c.specular, 0, 10);
+  c.shininess = ReadRange(bone, "shininess", c.shininess, 1, 1e5);
+  const Params field = p.Child("field");
+  c.flap_x_mm = ReadRange(field, "flap_x_mm", c.flap_x_mm, 0, 50);
+  c.drill_probability = field.GetDouble("drill_probability", c.drill_probability);
+  field.CheckRange("drill_probability", c.drill_probability, 0, 1);
+  c.drill_x_mm = ReadRange(field, "drill_x_mm", c.drill_x_mm, -50, 50);
+  c.drill_y_mm = ReadRange(field, "drill_y_mm", c.drill_y_mm, -50, 50);
+  c.drill_height_mm = ReadRange(field, "drill_height_mm", c.drill_height_mm, 0, 50);
+  const Params cam = p.Child("camera");
+  c.light_intensity = ReadRange(cam, "light_intensity", c.light_intensity, 0, 100);
+  c.ambient = ReadRange(cam, "ambient", c.ambient, 0, 1);
+  c.exposure = ReadRange(cam, "exposure", c.exposure, 0, 100);
+  c.white_balance = ReadRange(cam, "white_balance", c.white_balance, 0, 10);
+  c.f_number = ReadRange(cam, "f_number", c.f_number, 0.5, 64);
+  c.read_noise_e = ReadRange(cam, "read_noise_e", c.read_noise_e, 0, 1e4);
+  c.jpeg_quality = ReadRange(cam, "jpeg_quality", c.jpeg_quality, 1, 100);
+  c.defocus_probability = cam.GetDouble("defocus_probability", c.defocus_probability);
+  cam.CheckRange("defocus_probability", c.defocus_probability, 0, 1);
+  p.CheckAllKeysUsed();
+  return c;
+}
+
+DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
+                                const std::function<fs::path(const std::string&)>& strain_folder) {
+  if (index < 0) throw InputError(fmt::format("dataset sample index must be >= 0, got {}", index));
+  // Draw k of this sample: one stream per sample, so that any shard draws it alike.
+  auto u = [&](uint64_t k) {
+    return ToUnit(HashKey(c.seed, static_cast<uint64_t>(index), Stream::kDataset, k, 0));
+  };
+  auto sym = [&](uint64_t k, double half) { return (2 * u(k) - 1) * half; };
+  DatasetSample s;
+  s.index = index;
+  s.test = u(0) < c.test_fraction;
+  const DatasetSplit& split = s.test ? c.test : c.train;
+  if (!split.strains.empty() && u(1) < c.ct_fraction) {
+    const auto i =
+        std::min(static_cast<size_t>(u(2) * split.strains.size()), split.strains.size() - 1);
+    s.strain = split.strains[i];
+    s.specimen = s.strain;
+  } else {
+    const auto span = static_cast<double>(split.seed_hi - split.seed_lo);
+    s.procedural_seed = static_cast<int>(
+        std::min(split.seed_lo + static_cast<int64_t>(u(3) * span), split.seed_hi - 1));
+    s.specimen = fmt::format("procedural seed {}", s.procedural_seed);
+  }
+  s.scene_seed = HashKey(c.seed, static_cast<uint64_t>(index), Stream::kDataset, 4, 0) >> 33;
+  s.jpeg_quality = static_cast<int>(std::lround(c.jpeg_quality.At(u(5))));
+
+  YAML::Node doc = ParseYaml(io::ReadFile(c.base_scene), c.base_scene.string());
+  if (!doc.IsMap()) throw InputError(c.base_scene.string() + ": not a scene (a YAML map)");
+  doc["seed"] = s.scene_seed;
+  doc.remove("sequence");
+  // Lights and camera.
+  const double light = c.light_intensity.At(u(10));
+  if (doc["lights"] && doc["lights"].IsSequence()) {
+    for (YAML::Node l : doc["lights"]) {
+      const double i = l["intensity"] ? l["intensity"].as<double>() : 1.0;
+      l["intensity"] = i * light;
+    }
+  }
+  YAML::Node render = doc["render"];
+  render["ambient"] = c.ambient.At(u(11));
+  render["exposure"] = c.exposure.At(u(12));
+  render["white_balance"] = Seq({c.white_balance.At(u(13)), 1.0, c.white_balance.At(u(14))});
+  YAML::Node rig = doc["rig"];
+  rig["lens"]["f_number"] = c.f_number.At(u(15));
+  rig["noise"]["read_noise_e"] = c.read_noise_e.At(u(16));
+  const bool defocus = u(17) < c.defocus_probability;
+  rig["defocus"]["enabled"] = defocus;
+  render["samples_per_pixel"] = defocus ? 4 : 1;
+
+  // Objects: the skull replaced and posed, the flaps placed and haired, the drill placed.
+  YAML::Node objects = doc["objects"];
+  if (!objects || !objects.IsSequence())
+    throw InputError(c.base_scene.string() + ": needs a list of objects");
+  YAML::Node kept(YAML::NodeType::Sequence);
+  bool has_skull = false;
+  double skull_z = 0;
+  for (YAML::Node o : objects) {
+    const std::string name = o["name"] ? o["name"].as<std::string>() : "";
+    if (name == "skull") {
+      has_skull = true;
+      for (const char* k : {"seed", "ct", "mesh", "folder"}) o.remove(k);
+      if (s.strain.empty()) {
+        o["seed"] = s.procedural_seed;
+      } else {
+        o["folder"] = fs::absolute(strain_folder(s.strain)).string();
+      }
+      YAML::Node look = o["appearance"];
+      look["pinkness"] = c.pinkness.At(u(20));
+      look["mottle"] = c.mottle.At(u(21));
+      look["suture_contrast"] = c.suture_contrast.At(u(22));
+      look["suture_half_width_mm"] = c.suture_half_width_mm.At(u(23));
+      look["vessels"] = static_cast<int>(std::lround(c.vessels.At(u(24))));
+      look["blood_spots"] = static_cast<int>(std::lround(c.blood_spots.At(u(25))));
+      look["texture_seed"] = static_cast<int>(s.scene_seed & 0x7fffffff);
+      o["material"]["specular"] = c.specular.At(u(26));
+      o["material"]["shininess"] = c.shininess.At(u(27));
+      YAML::Node pose = o["pose"];
+      std::vector<double> t = pose["translation_mm"]
+                                  ? pose["translation_mm"].as<std::vector<double>>()
+                                  : std::vector<double>{0, 0, 0};
+      std::vector<double> r = pose["rotation_deg"] ? pose["rotation_deg"].as<std::vector<double>>()
+                                                   : std::vector<double>{0, 0, 0};
+      if (t.size() != 3 || r.size() != 3)
+        throw InputError(c.base_scene.string() + ": the skull's pose needs 3-vectors");
+      for (int i = 0; i < 3; ++i) {
+        t[i] += sym(30 + i, c.shift_mm[i]);
+        r[i] += sym(33 + i, c.rotation_deg[i]);
+      }
+      skull_z = t[2];
+      pose["translation_mm"] = Seq({t[0], t[1], t[2]});
+      pose["rotation_deg"] = Seq({r[0], r[1], r[2]});
+    } else if (name == "flap_left" || name == "flap_right") {
+      const double side = name == "flap_left" ? -1 : 1;
+      YAML::Node pose = o["pose"];
+      std::vector<double> t = pose["translation_mm"].as<std::vector<double>>();
+      t[0] = side * c.flap_x_mm.At(u(side < 0 ? 40 : 41));
+      pose["translation_mm"] = Seq({t[0], t[1], t[2]});
+      YAML::Node m = o["material"];
+      m["texture"] = "skin";
+      m["hair_side"] = static_cast<int>(side);  // hair on the edge away from the midline
+      m["hair_angle_deg"] = sym(side < 0 ? 42 : 43, 40.0) + (side < 0 ? 180 : 0);
+    } else if (name == "drill") {
+      if (u(50) >= c.drill_probability) continue;
+      o.remove("motion");
+      o["pose"]["translation_mm"] =
+          Seq({c.drill_x_mm.At(u(51)), c.drill_y_mm.At(u(52)), 0.0});  // z: below, from the skull
+    }
+    kept.push_back(o);
+  }
+  if (!has_skull)
+    throw InputError(c.base_scene.string() + ": needs an object named 'skull' (the specimen)");
+  for (YAML::Node o : kept) {
+    if (o["name"] && o["name"].as<std::string>() == "drill") {
+      std::vector<double> t = o["pose"]["translation_mm"].as<std::vector<double>>();
+      t[2] = skull_z - c.drill_height_mm.At(u(53));  // the rig's z grows away from the cameras
+      o["pose"]["translation_mm"] = Seq({t[0], t[1], t[2]});
+    }
+  }
+  doc["objects"] = kept;
+  YAML::Emitter out;
+  out.SetDoublePrecision(17);
+  out << doc;
+  s.scene_yaml = out.c_str();
+  return s;
+}
+
+}  // namespace twin::sim

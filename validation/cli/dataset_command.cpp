@@ -1,0 +1,249 @@
+#include "validation/cli/dataset_command.hpp"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <iostream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "fmt/format.h"
+#include "pipeline/geometry/geometry.hpp"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/io/images.hpp"
+#include "pipeline/io/labels.hpp"
+#include "sim/dataset.hpp"
+#include "sim/frame_io.hpp"
+#include "sim/renderer.hpp"
+#include "sim/rig.hpp"
+#include "sim/scene.hpp"
+#include "validation/cli/cli.hpp"
+#include "validation/cli/skull_command.hpp"
+
+namespace twin::validation {
+namespace fs = std::filesystem;
+namespace {
+
+std::pair<int, int> ParseShard(const std::string& s) {
+  int i = -1, n = -1;
+  char slash = 0;
+  std::istringstream in(s);
+  if (!(in >> i >> slash >> n) || slash != '/' || !in.eof() || n < 1 || i < 0 || i >= n)
+    throw InputError(fmt::format("--shard must be i/n with 0 <= i < n, got '{}'", s));
+  return {i, n};
+}
+
+std::string Duration(double s) {
+  if (!(s >= 0) || s > 1e7) return "?";
+  const int t = static_cast<int>(s + 0.5);
+  return t >= 3600 ? fmt::format("{}h{:02d}m", t / 3600, t / 60 % 60)
+                   : fmt::format("{}m{:02d}s", t / 60, t % 60);
+}
+
+// The JPEG round trip a camera or a frame grabber applies; PNG keeps its result losslessly.
+std::string JpegBytes(const cv::Mat& bgr, int quality) {
+  std::vector<uchar> buf;
+  cv::imencode(".jpg", bgr, buf, {cv::IMWRITE_JPEG_QUALITY, quality});
+  return std::string(buf.begin(), buf.end());
+}
+
+nlohmann::json ClassTable() {
+  nlohmann::json classes = nlohmann::json::array();
+  for (const io::LabelClass& c : io::LabelTable()) {
+    const auto rgb = io::LabelColor8(c.id);
+    classes.push_back({{"id", c.id}, {"name", c.name}, {"color_rgb8", {rgb[0], rgb[1], rgb[2]}}});
+  }
+  return classes;
+}
+
+// dataset.json over every finished sample in the folder (its own and other shards').
+size_t WriteIndex(const fs::path& dir, const sim::DatasetConfig& c, int count) {
+  std::map<std::string, nlohmann::json> samples;
+  if (fs::is_directory(dir / "meta")) {
+    for (const fs::directory_entry& e : fs::directory_iterator(dir / "meta")) {
+      if (e.path().extension() == ".json" && e.path().filename().string()[0] != '.')
+        samples[e.path().stem().string()] = io::ReadJson(e.path());
+    }
+  }
+  nlohmann::json j;
+  j["config"] = fs::path(c.source).filename().string();
+  j["seed"] = c.seed;
+  j["count"] = count;
+  j["present"] = samples.size();
+  j["layout"] =
+      "keras image-segmentation: images_prepped_<split>/<stem>.png|jpg with "
+      "annotations_prepped_<split>/<stem>.png (class ids); <stem>_depth.tiff beside each "
+      "image: float32 z in that camera's frame, mm, NaN where no surface";
+  j["classes"] = ClassTable();
+  nlohmann::json list = nlohmann::json::array();
+  for (auto& [stem, s] : samples) list.push_back(std::move(s));
+  j["samples"] = std::move(list);
+  io::WriteJsonAtomic(dir / "dataset.json", j);
+  return samples.size();
+}
+
+}  // namespace
+
+int RunDataset(const DatasetArgs& a, const Log& log) {
+  const sim::DatasetConfig c = sim::LoadDatasetConfig(a.config);
+  if (a.count < 1) throw InputError(fmt::format("--count must be >= 1, got {}", a.count));
+  const auto [shard, shards] = ParseShard(a.shard);
+  if (a.threads && *a.threads < 0) throw InputError("--threads must be >= 0");
+  if (a.out_dir.empty()) throw InputError("--out is required");
+  if (!a.resume && fs::is_directory(a.out_dir / "meta") && !fs::is_empty(a.out_dir / "meta")) {
+    throw InputError(
+        fmt::format("{} holds a dataset already: --resume continues it, or give another --out",
+                    a.out_dir.string()));
+  }
+  io::CreateOutputFolder(a.out_dir);
+  const char* splits[2] = {"train", "test"};
+  for (const char* s : splits) {
+    for (const char* kind : {"images_prepped_", "annotations_prepped_"})
+      fs::create_directories(a.out_dir / (std::string(kind) + s));
+  }
+  fs::create_directories(a.out_dir / "meta");
+  if (a.resume) {
+    // A killed run may leave the temporary files of its atomic writes: never samples, only junk.
+    for (const fs::directory_entry& d : fs::directory_iterator(a.out_dir)) {
+      if (!d.is_directory()) continue;
+      for (const fs::directory_entry& e : fs::directory_iterator(d.path())) {
+        if (e.is_regular_file() && e.path().filename().string().find(".tmp.") != std::string::npos)
+          fs::remove(e.path());
+      }
+    }
+  }
+
+  // The strains' specimens, made once per folder (as `mscs-twin skull --ct` makes them).
+  auto strain_folder = [&](const std::string& strain) {
+    const fs::path dir = a.out_dir / "specimens" / strain;
+    if (!fs::exists(dir / "specimen.json")) {
+      log(fmt::format("dataset: making the {} specimen from its micro-CT", strain));
+      SkullArgs s;
+      s.out_dir = dir;
+      s.ct = c.ct_dir / (strain + ".nii.gz");
+      s.landmarks = c.ct_dir / (strain + ".mrk.json");
+      s.bregma_id = c.bregma_id;
+      s.lambda_id = c.lambda_id;
+      RunSkull(s, [](const std::string&) {});
+    }
+    return dir;
+  };
+
+  std::vector<int> todo;
+  int kept = 0;
+  for (int i = shard; i < a.count; i += shards) {
+    const std::string stem = fmt::format("{:06d}", i);
+    if (fs::exists(a.out_dir / "meta" / (stem + ".json"))) {
+      ++kept;
+    } else {
+      todo.push_back(i);
+    }
+  }
+  if (kept) log(fmt::format("dataset: {} samples kept from an earlier run", kept));
+  const auto t0 = std::chrono::steady_clock::now();
+  auto last_line = t0;
+  int made = 0;
+  const char* views[2] = {"left", "right"};
+  for (int index : todo) {
+    const sim::DatasetSample s = sim::DrawDatasetSample(c, index, strain_folder);
+    sim::Scene scene = sim::ParseScene(s.scene_yaml, fmt::format("{} (sample {})", c.source, index),
+                                       c.base_scene.parent_path(), {});
+    if (a.threads) scene.render.threads = *a.threads;
+    auto renderer = sim::MakeEmbreeRenderer(scene);
+    const sim::Frame frame = renderer->Render(0);
+    const sim::StereoRig& rig = renderer->rig();
+    const nlohmann::json cameras = sim::CamerasJson(rig);
+    size_t skull = 0;
+    while (scene.objects[skull].name != "skull") ++skull;
+    const std::string split = s.test ? "test" : "train";
+    const fs::path images = a.out_dir / ("images_prepped_" + split),
+                   labels = a.out_dir / ("annotations_prepped_" + split);
+    nlohmann::json meta_views = nlohmann::json::array();
+    const std::string stem = fmt::format("{:06d}", index);
+    for (int v = 0; v < 2; ++v) {
+      if (c.view != "both" && c.view != views[v]) continue;
+      const std::string name = c.view == "both" ? stem + (v == 0 ? "_l" : "_r") : stem;
+      const sim::CameraImages& im = frame.camera[v];
+      const std::string jpeg = JpegBytes(im.rgb, s.jpeg_quality);
+      const std::string image_file = name + (c.image_format == "jpeg" ? ".jpg" : ".png");
+      if (c.image_format == "jpeg") {
+        io::WriteFileAtomic(images / image_file, jpeg);
+      } else {
+        const cv::Mat decoded = cv::imdecode(
+            cv::Mat(1, static_cast<int>(jpeg.size()), CV_8U, const_cast<char*>(jpeg.data())),
+            cv::IMREAD_COLOR);
+        io::WritePng(images / image_file, decoded);
+      }
+      io::WritePng(labels / (name + ".png"), im.labels);
+      io::WriteFloatTiff(images / (name + "_depth.tiff"), im.depth_mm);
+      const Eigen::Isometry3d cam_from_left =
+          v == 0 ? Eigen::Isometry3d::Identity() : rig.right_from_left();
+      meta_views.push_back(
+          {{"view", views[v]},
+           {"image", image_file},
+           {"annotation", name + ".png"},
+           {"depth", name + "_depth.tiff"},
+           {"camera", cameras[views[v]]},
+           {"cam_from_skull",
+            geom::MatrixJson((cam_from_left * frame.cam_left_from_object[skull]).matrix())}});
+    }
+    nlohmann::json meta = {{"stem", stem},
+                           {"index", index},
+                           {"split", split},
+                           {"specimen", s.specimen},
+                           {"scene_seed", s.scene_seed},
+                           {"jpeg_quality", s.jpeg_quality},
+                           {"views", meta_views}};
+    if (s.procedural_seed >= 0) meta["procedural_seed"] = s.procedural_seed;
+    if (!s.strain.empty()) meta["strain"] = s.strain;
+    io::WriteJsonAtomic(a.out_dir / "meta" / (stem + ".json"), meta);
+    ++made;
+
+    const auto now = std::chrono::steady_clock::now();
+    const double elapsed = std::chrono::duration<double>(now - t0).count();
+    const double per = elapsed / made;
+    const int total = static_cast<int>(todo.size());
+    const std::string eta = Duration(per * (total - made));
+    if (a.progress_bar) {
+      const int width = 30, filled = width * made / total;
+      std::cerr << fmt::format("\rdataset [{}{}] {}/{} {:.2f} s/sample, {} left ",
+                               std::string(filled, '#'), std::string(width - filled, '.'), made,
+                               total, per, eta)
+                << (made == total ? "\n" : "") << std::flush;
+    } else if (made == total || std::chrono::duration<double>(now - last_line).count() >= 30 ||
+               made % std::max(1, total / 20) == 0) {
+      last_line = now;
+      log(fmt::format("dataset: {}/{} samples ({:.2f} s each, {} left)", made, total, per, eta));
+    }
+  }
+  const size_t present = WriteIndex(a.out_dir, c, a.count);
+  log(fmt::format("dataset: {} made, {} of {} samples in {} (dataset.json)", made, present, a.count,
+                  a.out_dir.string()));
+  return made;
+}
+
+}  // namespace twin::validation
+
+namespace twin::validation::cli {
+
+void AddDatasetCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
+  auto a = std::make_shared<DatasetArgs>();
+  CLI::App* cmd = app.add_subcommand(
+      "dataset", "Synthetic segmentation data with exact labels (keras image-segmentation layout)");
+  cmd->add_option("--config", a->config, "Dataset YAML (scenes/dataset.yaml)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  cmd->add_option("--count", a->count, "Samples over all shards")->required();
+  cmd->add_option("--out", a->out_dir, "Output folder")->required();
+  cmd->add_option("--shard", a->shard, "i/n: make the samples whose index is i modulo n");
+  cmd->add_flag("--resume", a->resume, "Keep the samples an interrupted run finished");
+  cmd->add_option("--threads", a->threads, "Render threads, 0 = all cores");
+  out->push_back({cmd, [a, sinks] {
+                    a->progress_bar = ::isatty(STDERR_FILENO) != 0;
+                    RunDataset(*a, sinks.log);
+                  }});
+}
+
+}  // namespace twin::validation::cli
