@@ -42,6 +42,8 @@ find_package(PCL 1.13 REQUIRED COMPONENTS common io features kdtree search)
 find_package(VTK 9.1 REQUIRED COMPONENTS CommonCore CommonDataModel CommonExecutionModel IOImage
              FiltersCore)
 find_package(nanoflann REQUIRED)
+# The segmenter (pipeline/segmentation/segmenter.cpp only): Debian's libtorch-dev, CPU.
+find_package(Torch REQUIRED)
 # Optional: Open3D's colored ICP as the benchmark's reference (here, so that its targets are seen
 # by every directory that links twin_validation).
 find_package(Open3D QUIET)

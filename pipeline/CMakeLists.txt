@@ -27,6 +27,7 @@ add_library(twin_pipeline
   registration/icp.cpp
   registration/masked_cloud.cpp
   registration/register.cpp
+  segmentation/segmenter.cpp
 )
 add_library(twin::pipeline ALIAS twin_pipeline)
 target_include_directories(twin_pipeline PUBLIC ${PROJECT_SOURCE_DIR})
@@ -35,3 +36,5 @@ target_link_libraries(twin_pipeline PUBLIC twin::io opencv_core opencv_imgproc o
 # PCL (normals, FPFH, PLY reading) only inside registration/register.cpp.
 target_include_directories(twin_pipeline SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_link_libraries(twin_pipeline PRIVATE ${PCL_LIBRARIES} nanoflann::nanoflann)
+# libtorch only inside segmentation/segmenter.cpp.
+target_link_libraries(twin_pipeline PRIVATE torch)

@@ -27,7 +27,7 @@ bone:
   specular: [0.1, 0.8]          # wet bone and saline: from a dull to a sharp sheen
   shininess: [20, 150]
 field:
-  flap_x_mm: [5.2, 8.0]         # each skin flap's distance from the midline
+  flap_x_mm: [6.3, 8.5]         # each skin flap's centre from the midline (5 mm wide)
   drill_probability: 0.6
   drill_x_mm: [-4, 4]
   drill_y_mm: [-5, 5]

@@ -47,7 +47,7 @@ struct DatasetConfig {
       suture_half_width_mm{0.05, 0.12}, vessels{2, 10}, blood_spots{0, 8};
   Range specular{0.1, 0.8}, shininess{20, 150};  // wet bone and saline: sharper highlights
   // The field: each flap's distance from the midline, the drill's presence and place.
-  Range flap_x_mm{5.2, 8.0};
+  Range flap_x_mm{6.3, 8.5};
   double drill_probability = 0.6;
   Range drill_x_mm{-4, 4}, drill_y_mm{-5, 5}, drill_height_mm{0.2, 3.0};
   // Light and camera.

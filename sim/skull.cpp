@@ -207,8 +207,12 @@ Eigen::Vector3f SkullModel::BoneAlbedo(double x, double y) const {
   if (p_.mottle > 0) {
     const double n = SpeckleNoise(x, y, 1.5, p_.texture_seed ^ 0x5151ull);
     const auto red = static_cast<float>(std::clamp(p_.mottle * (2 * n - 1) * 2.2, -0.6, 0.6));
-    c.y() *= 1 - red;
-    c.z() *= 1 - red;
+    if (red > 0) {  // redder: less green and blue
+      c.y() *= 1 - red;
+      c.z() *= 1 - red;
+    } else {  // paler: back towards the dry bone's colour
+      c += -red * (p_.bone_color - c);
+    }
   }
   return c * (0.72f + 0.28f * SpeckleNoise(x, y, 0.1, p_.texture_seed ^ 0x77ull));
 }

@@ -15,6 +15,11 @@ add_executable(twin_pipeline_tests test_pipeline.cpp)
 target_link_libraries(twin_pipeline_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock)
 gtest_discover_tests(twin_pipeline_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
+# The segmenter, pipeline only as well (libtorch stays inside the pipeline's segmenter.cpp).
+add_executable(twin_segmenter_tests test_segmenter.cpp)
+target_link_libraries(twin_segmenter_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock opencv_imgcodecs opencv_imgproc)
+gtest_discover_tests(twin_segmenter_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+
 # Registration, pipeline only as well.
 add_executable(twin_registration_tests test_registration.cpp test_icp.cpp test_register_generality.cpp)
 target_link_libraries(twin_registration_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock)

@@ -9,6 +9,7 @@ add_library(twin_validation
   cli/experiment_commands.cpp
   cli/bench_commands.cpp
   cli/dataset_command.cpp
+  cli/segment_commands.cpp
   ground_truth/ground_truth.cpp
   experiments/experiment_options.cpp
   experiments/twin_calibration.cpp

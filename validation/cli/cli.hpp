@@ -32,6 +32,7 @@ void AddSkullCommand(CLI::App& app, const Sinks& sinks, Commands* out);        /
 void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out);  // experiment ...
 void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out);       // bench ...
 void AddDatasetCommand(CLI::App& app, const Sinks& sinks, Commands* out);      // dataset
+void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out);     // train-seg, segment
 
 // Shared flags.
 void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional);

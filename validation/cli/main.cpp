@@ -51,6 +51,7 @@ int main(int argc, char** argv) {
   cli::AddExperimentCommands(app, sinks, &commands);
   cli::AddBenchCommands(app, sinks, &commands);
   cli::AddDatasetCommand(app, sinks, &commands);
+  cli::AddSegmentCommands(app, sinks, &commands);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

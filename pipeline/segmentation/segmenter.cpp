@@ -1,0 +1,481 @@
+// The only file of the project that includes libtorch.
+#include "pipeline/segmentation/segmenter.hpp"
+
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <random>
+#include <sstream>
+#include <thread>
+
+#include "fmt/format.h"
+#include "fmt/ranges.h"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+
+namespace twin::pipeline {
+namespace fs = std::filesystem;
+namespace {
+
+// Two 3x3 convolutions with batch norm and ReLU: a VGG block.
+struct BlockImpl : torch::nn::Module {
+  BlockImpl(int in, int out)
+      : c1(torch::nn::Conv2dOptions(in, out, 3).padding(1).bias(false)),
+        b1(out),
+        c2(torch::nn::Conv2dOptions(out, out, 3).padding(1).bias(false)),
+        b2(out) {
+    register_module("c1", c1);
+    register_module("b1", b1);
+    register_module("c2", c2);
+    register_module("b2", b2);
+  }
+  torch::Tensor forward(torch::Tensor x) {
+    x = torch::relu(b1(c1(x)));
+    return torch::relu(b2(c2(x)));
+  }
+  torch::nn::Conv2d c1;
+  torch::nn::BatchNorm2d b1;
+  torch::nn::Conv2d c2;
+  torch::nn::BatchNorm2d b2;
+};
+TORCH_MODULE(Block);
+
+struct UNetImpl : torch::nn::Module {
+  explicit UNetImpl(const UNetConfig& c)
+      : head(torch::nn::Conv2dOptions(c.base_channels, c.classes, 1)) {
+    int ch = c.base_channels, in = 3;
+    for (int l = 0; l <= c.levels; ++l) {
+      down.push_back(register_module(fmt::format("down{}", l), Block(in, ch)));
+      in = ch;
+      ch *= 2;
+    }
+    // Up: from level l+1 (2^(l+1) C channels, upsampled) concatenated with level l (2^l C).
+    for (int l = c.levels - 1; l >= 0; --l) {
+      const int skip = c.base_channels << l;
+      up.push_back(register_module(fmt::format("up{}", l), Block(skip * 3, skip)));
+    }
+    register_module("head", head);
+  }
+  torch::Tensor forward(torch::Tensor x) {
+    std::vector<torch::Tensor> skips;
+    for (size_t l = 0; l < down.size(); ++l) {
+      if (l > 0) x = torch::max_pool2d(x, 2);
+      x = down[l]->forward(x);
+      skips.push_back(x);
+    }
+    for (size_t i = 0; i < up.size(); ++i) {
+      const torch::Tensor& skip = skips[skips.size() - 2 - i];
+      x = torch::nn::functional::interpolate(
+          x, torch::nn::functional::InterpolateFuncOptions()
+                 .size(std::vector<int64_t>{skip.size(2), skip.size(3)})
+                 .mode(torch::kBilinear)
+                 .align_corners(false));
+      x = up[i]->forward(torch::cat({x, skip}, 1));
+    }
+    return head(x);
+  }
+  std::vector<Block> down, up;
+  torch::nn::Conv2d head;
+};
+TORCH_MODULE(UNet);
+
+nlohmann::json ConfigJson(const UNetConfig& c) {
+  return {{"architecture", "unet-vgg"},
+          {"classes", c.classes},
+          {"base_channels", c.base_channels},
+          {"levels", c.levels},
+          {"input", "BGR 8-bit, RGB/255 - 0.5, padded to a multiple of 2^levels"}};
+}
+
+UNetConfig ConfigFromJson(const nlohmann::json& j, const std::string& file) {
+  UNetConfig c;
+  try {
+    if (j.at("architecture").get<std::string>() != "unet-vgg")
+      throw InputError(file + ": architecture is not unet-vgg");
+    c.classes = j.at("classes").get<int>();
+    c.base_channels = j.at("base_channels").get<int>();
+    c.levels = j.at("levels").get<int>();
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(fmt::format("{}: not a segmenter sidecar ({})", file, e.what()));
+  }
+  c.Check();
+  return c;
+}
+
+fs::path Sidecar(const fs::path& model) { return fs::path(model.string() + ".json"); }
+
+void SetThreads(int threads) {
+  at::init_num_threads();
+  torch::set_num_threads(threads > 0 ? threads
+                                     : static_cast<int>(std::thread::hardware_concurrency()));
+}
+
+// BGR 8-bit image to a 1x3xHxW float tensor in RGB, centred.
+torch::Tensor ToTensor(const cv::Mat& bgr) {
+  cv::Mat rgb;
+  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  rgb.convertTo(rgb, CV_32FC3, 1.0 / 255, -0.5);
+  return torch::from_blob(rgb.data, {1, rgb.rows, rgb.cols, 3}, torch::kFloat32)
+      .permute({0, 3, 1, 2})
+      .contiguous();
+}
+
+std::string SaveToString(const std::function<void(std::ostream&)>& save) {
+  std::ostringstream s;
+  save(s);
+  return s.str();
+}
+
+struct Sample {
+  cv::Mat image, labels;
+  std::vector<cv::Point> labelled;  // pixels with a class other than 0, subsampled
+};
+
+std::vector<Sample> ReadSplit(const fs::path& data, const std::string& split, int limit) {
+  const fs::path images = data / ("images_prepped_" + split),
+                 labels = data / ("annotations_prepped_" + split);
+  if (!fs::is_directory(images) || !fs::is_directory(labels))
+    throw InputError(fmt::format("{}: no {} or {} (a folder written by `mscs-twin dataset`?)",
+                                 data.string(), images.filename().string(),
+                                 labels.filename().string()));
+  std::vector<fs::path> files;
+  for (const fs::directory_entry& e : fs::directory_iterator(images)) {
+    const std::string ext = e.path().extension().string();
+    if ((ext == ".png" || ext == ".jpg") && e.path().filename().string()[0] != '.')
+      files.push_back(e.path());
+  }
+  std::sort(files.begin(), files.end());
+  if (limit >= 0 && static_cast<int>(files.size()) > limit) files.resize(limit);
+  std::vector<Sample> out;
+  for (const fs::path& f : files) {
+    Sample s;
+    s.image = cv::imread(f.string(), cv::IMREAD_COLOR);
+    const fs::path l = labels / (f.stem().string() + ".png");
+    s.labels = cv::imread(l.string(), cv::IMREAD_UNCHANGED);
+    if (s.image.empty()) throw InputError(f.string() + ": not a readable image");
+    if (s.labels.empty() || s.labels.type() != CV_8UC1)
+      throw InputError(l.string() + ": missing or not an 8-bit class-id image");
+    if (s.labels.size() != s.image.size())
+      throw InputError(fmt::format("{}: {}x{} but its image is {}x{}", l.string(), s.labels.cols,
+                                   s.labels.rows, s.image.cols, s.image.rows));
+    for (int y = 0; y < s.labels.rows; y += 4) {
+      const uint8_t* r = s.labels.ptr<uint8_t>(y);
+      for (int x = 0; x < s.labels.cols; x += 4)
+        if (r[x]) s.labelled.emplace_back(x, y);
+    }
+    out.push_back(std::move(s));
+  }
+  return out;
+}
+
+}  // namespace
+
+void UNetConfig::Check() const {
+  if (classes < 2 || classes > 255)
+    throw InputError(fmt::format("segmenter classes must be in [2, 255], got {}", classes));
+  if (base_channels < 1 || base_channels > 256)
+    throw InputError(
+        fmt::format("segmenter base channels must be in [1, 256], got {}", base_channels));
+  if (levels < 1 || levels > 6)
+    throw InputError(fmt::format("segmenter levels must be in [1, 6], got {}", levels));
+}
+
+void SegmenterTrainOptions::Check() const {
+  net.Check();
+  if (epochs < 1) throw InputError(fmt::format("--epochs must be >= 1, got {}", epochs));
+  if (iterations_per_epoch < 1)
+    throw InputError(fmt::format("--iterations must be >= 1, got {}", iterations_per_epoch));
+  if (batch < 1) throw InputError(fmt::format("--batch must be >= 1, got {}", batch));
+  if (crop < 16 || crop % (1 << net.levels) != 0)
+    throw InputError(
+        fmt::format("--crop must be >= 16 and a multiple of {}, got {}", 1 << net.levels, crop));
+  if (!(learning_rate > 0 && learning_rate < 1))
+    throw InputError(fmt::format("--learning-rate must be in (0, 1), got {}", learning_rate));
+  if (threads < 0) throw InputError("--threads must be >= 0");
+  if (eval_images < 0) throw InputError("--eval-images must be >= 0");
+  if (out.empty()) throw InputError("--out is required");
+}
+
+void SegmentationScores::Add(const cv::Mat& truth, const cv::Mat& predicted) {
+  if (truth.size() != predicted.size() || truth.type() != CV_8UC1 || predicted.type() != CV_8UC1)
+    throw InputError("segmentation scores: label images differ in size or are not 8-bit ids");
+  for (int y = 0; y < truth.rows; ++y) {
+    const uint8_t* t = truth.ptr<uint8_t>(y);
+    const uint8_t* p = predicted.ptr<uint8_t>(y);
+    for (int x = 0; x < truth.cols; ++x) {
+      if (t[x] >= classes || p[x] >= classes)
+        throw InputError(
+            fmt::format("segmentation scores: class id {} out of range", std::max(t[x], p[x])));
+      ++confusion[static_cast<size_t>(t[x]) * classes + p[x]];
+    }
+  }
+}
+
+double SegmentationScores::Iou(int c) const {
+  int64_t tp = confusion[static_cast<size_t>(c) * classes + c], fp = 0, fn = 0;
+  for (int k = 0; k < classes; ++k) {
+    if (k == c) continue;
+    fn += confusion[static_cast<size_t>(c) * classes + k];
+    fp += confusion[static_cast<size_t>(k) * classes + c];
+  }
+  const int64_t u = tp + fp + fn;
+  return u ? static_cast<double>(tp) / u : std::numeric_limits<double>::quiet_NaN();
+}
+
+double SegmentationScores::MeanIou() const {
+  double s = 0;
+  int n = 0;
+  for (int c = 0; c < classes; ++c) {
+    const double v = Iou(c);
+    if (std::isfinite(v)) {
+      s += v;
+      ++n;
+    }
+  }
+  return n ? s / n : std::numeric_limits<double>::quiet_NaN();
+}
+
+struct Segmenter::Impl {
+  UNetConfig config;
+  UNet net{nullptr};
+};
+
+Segmenter::Segmenter(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+Segmenter::~Segmenter() = default;
+Segmenter::Segmenter(Segmenter&&) noexcept = default;
+Segmenter& Segmenter::operator=(Segmenter&&) noexcept = default;
+const UNetConfig& Segmenter::config() const { return impl_->config; }
+
+Segmenter Segmenter::Load(const fs::path& model, int threads) {
+  if (!fs::is_regular_file(model))
+    throw InputError(fmt::format("segmenter model '{}' does not exist", model.string()));
+  const fs::path side = Sidecar(model);
+  if (!fs::is_regular_file(side))
+    throw InputError(fmt::format("segmenter model '{}' has no {} beside it (its architecture)",
+                                 model.string(), side.filename().string()));
+  auto impl = std::make_unique<Impl>();
+  impl->config = ConfigFromJson(io::ReadJson(side), side.string());
+  SetThreads(threads);
+  impl->net = UNet(impl->config);
+  try {
+    std::istringstream in(io::ReadFile(model));
+    torch::load(impl->net, in);
+  } catch (const c10::Error& e) {
+    throw InputError(fmt::format("{}: not weights of this network ({})", model.string(),
+                                 std::string(e.what_without_backtrace()).substr(0, 200)));
+  }
+  impl->net->eval();
+  return Segmenter(std::move(impl));
+}
+
+cv::Mat Segmenter::Segment(const cv::Mat& bgr) const {
+  if (bgr.empty() || bgr.type() != CV_8UC3)
+    throw InputError("segment: the image must be 8-bit with 3 channels");
+  const int m = 1 << impl_->config.levels;
+  cv::Mat padded;
+  const int pad_x = (m - bgr.cols % m) % m, pad_y = (m - bgr.rows % m) % m;
+  cv::copyMakeBorder(bgr, padded, 0, pad_y, 0, pad_x, cv::BORDER_REFLECT_101);
+  torch::NoGradGuard no_grad;
+  const torch::Tensor logits = impl_->net->forward(ToTensor(padded));
+  const torch::Tensor ids = logits.argmax(1).squeeze(0).to(torch::kUInt8).contiguous();
+  cv::Mat out(padded.rows, padded.cols, CV_8U);
+  std::memcpy(out.data, ids.data_ptr<uint8_t>(), out.total());
+  return out(cv::Rect(0, 0, bgr.cols, bgr.rows)).clone();
+}
+
+void TrainSegmenter(const SegmenterTrainOptions& o,
+                    const std::function<void(const std::vector<SegmenterEpoch>&)>& on_epoch,
+                    const std::function<void(const std::string&)>& log) {
+  o.Check();
+  const std::vector<Sample> train = ReadSplit(o.data_dir, "train", -1);
+  if (train.empty()) throw InputError(o.data_dir.string() + ": no training images");
+  const std::vector<Sample> eval =
+      o.eval_images ? ReadSplit(o.data_dir, "test", o.eval_images) : std::vector<Sample>{};
+  for (const Sample& s : train) {
+    if (s.image.cols < o.crop || s.image.rows < o.crop)
+      throw InputError(fmt::format("--crop {} is larger than a training image ({}x{})", o.crop,
+                                   s.image.cols, s.image.rows));
+  }
+  SetThreads(o.threads);
+  torch::manual_seed(o.seed);
+  UNet net(o.net);
+  torch::optim::Adam opt(net->parameters(), torch::optim::AdamOptions(o.learning_rate));
+
+  // Class weights of ENet (Paszke et al. 2016), 1 / ln(1.02 + p_c) of the class frequency p_c:
+  // thin sutures weigh up to 50 times the background, which still counts.
+  std::vector<double> freq(o.net.classes, 0);
+  double total = 0;
+  for (const Sample& s : train) {
+    for (int y = 0; y < s.labels.rows; y += 2) {
+      const uint8_t* r = s.labels.ptr<uint8_t>(y);
+      for (int x = 0; x < s.labels.cols; x += 2) {
+        if (r[x] >= o.net.classes)
+          throw InputError(fmt::format("{}: class id {} >= {} classes", o.data_dir.string(), r[x],
+                                       o.net.classes));
+        freq[r[x]] += 1;
+        total += 1;
+      }
+    }
+  }
+  std::vector<float> weights(o.net.classes);
+  for (int c = 0; c < o.net.classes; ++c)
+    weights[c] = static_cast<float>(1 / std::log(1.02 + freq[c] / total));
+  const torch::Tensor class_weights = torch::tensor(weights);
+  log(fmt::format("train-seg: {} training images, {} eval images, class weights {:.2f}",
+                  train.size(), eval.size(), fmt::join(weights, " ")));
+
+  const fs::path checkpoint = o.out.string() + ".checkpoint";
+  int first_epoch = 0;
+  std::vector<SegmenterEpoch> history;
+  if (o.resume && fs::is_regular_file(checkpoint / "state.json")) {
+    const nlohmann::json st = io::ReadJson(checkpoint / "state.json");
+    if (ConfigFromJson(st, (checkpoint / "state.json").string()).base_channels !=
+            o.net.base_channels ||
+        st.at("levels").get<int>() != o.net.levels)
+      throw InputError(checkpoint.string() + ": a checkpoint of another network shape");
+    first_epoch = st.at("epoch").get<int>();
+    for (const nlohmann::json& h : st.at("history")) {
+      SegmenterEpoch e;
+      e.epoch = h.at("epoch").get<int>();
+      e.loss = h.at("loss").get<double>();
+      e.seconds = h.at("seconds").get<double>();
+      e.miou = h.at("miou").is_number() ? h.at("miou").get<double>() : NAN;
+      for (const nlohmann::json& v : h.at("iou"))
+        e.iou.push_back(v.is_number() ? v.get<double>() : NAN);
+      history.push_back(e);
+    }
+    std::istringstream w(io::ReadFile(checkpoint / "model.pt")),
+        a(io::ReadFile(checkpoint / "optimizer.pt"));
+    torch::load(net, w);
+    torch::load(opt, a);
+    log(fmt::format("train-seg: resumed after epoch {}", first_epoch));
+  }
+
+  const int n = o.crop;
+  for (int epoch = first_epoch; epoch < o.epochs; ++epoch) {
+    const auto t0 = std::chrono::steady_clock::now();
+    // Cosine decay of the learning rate to 5%.
+    const double lr =
+        o.learning_rate * (0.05 + 0.95 * 0.5 * (1 + std::cos(M_PI * epoch / o.epochs)));
+    for (auto& g : opt.param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
+    net->train();
+    double loss_sum = 0;
+    for (int it = 0; it < o.iterations_per_epoch; ++it) {
+      // Seeded by (seed, epoch, iteration): a resumed run draws what the whole run would.
+      std::mt19937_64 rng(o.seed * 1000003ull + static_cast<uint64_t>(epoch) * 100000ull + it);
+      std::uniform_real_distribution<double> u(0, 1);
+      torch::Tensor images = torch::empty({o.batch, 3, n, n}),
+                    labels = torch::empty({o.batch, n, n}, torch::kLong);
+      for (int b = 0; b < o.batch; ++b) {
+        const Sample& s = train[static_cast<size_t>(u(rng) * train.size()) % train.size()];
+        // Most crops around a labelled pixel, the rest anywhere.
+        int cx, cy;
+        if (!s.labelled.empty() && u(rng) < 0.85) {
+          const cv::Point p =
+              s.labelled[static_cast<size_t>(u(rng) * s.labelled.size()) % s.labelled.size()];
+          cx = p.x + static_cast<int>((u(rng) - 0.5) * n * 0.8);
+          cy = p.y + static_cast<int>((u(rng) - 0.5) * n * 0.8);
+        } else {
+          cx = static_cast<int>(u(rng) * s.image.cols);
+          cy = static_cast<int>(u(rng) * s.image.rows);
+        }
+        const int x0 = std::clamp(cx - n / 2, 0, s.image.cols - n),
+                  y0 = std::clamp(cy - n / 2, 0, s.image.rows - n);
+        cv::Mat img = s.image(cv::Rect(x0, y0, n, n)).clone(),
+                lab = s.labels(cv::Rect(x0, y0, n, n)).clone();
+        if (u(rng) < 0.5) {
+          // A mirror image swaps the animal's left and right parietals.
+          cv::flip(img, img, 1);
+          cv::flip(lab, lab, 1);
+          for (int y = 0; y < n; ++y) {
+            uint8_t* r = lab.ptr<uint8_t>(y);
+            for (int x = 0; x < n; ++x) r[x] = r[x] == 5 ? 6 : r[x] == 6 ? 5 : r[x];
+          }
+        }
+        // Colour jitter: gain per channel, contrast, brightness.
+        cv::Mat f;
+        img.convertTo(f, CV_32FC3);
+        const double contrast = 0.8 + 0.4 * u(rng), bright = (u(rng) - 0.5) * 40;
+        const cv::Scalar gain(0.9 + 0.2 * u(rng), 0.9 + 0.2 * u(rng), 0.9 + 0.2 * u(rng));
+        f = f.mul(cv::Scalar::all(contrast).mul(gain)) + cv::Scalar::all(bright);
+        f.convertTo(img, CV_8UC3);
+        images[b] = ToTensor(img)[0];
+        cv::Mat lab64;
+        lab.convertTo(lab64, CV_32S);
+        labels[b] = torch::from_blob(lab64.data, {n, n}, torch::kInt32).to(torch::kLong);
+      }
+      opt.zero_grad();
+      const torch::Tensor logits = net->forward(images);
+      const torch::Tensor loss = torch::nn::functional::cross_entropy(
+          logits, labels, torch::nn::functional::CrossEntropyFuncOptions().weight(class_weights));
+      loss.backward();
+      opt.step();
+      loss_sum += loss.item<double>();
+      if ((it + 1) % 50 == 0)
+        log(fmt::format("train-seg: epoch {} iteration {}/{} loss {:.4f}", epoch + 1, it + 1,
+                        o.iterations_per_epoch, loss_sum / (it + 1)));
+    }
+    SegmenterEpoch e;
+    e.epoch = epoch + 1;
+    e.loss = loss_sum / o.iterations_per_epoch;
+    // Scores on the eval images, whole frames as `segment` sees them.
+    net->eval();
+    SegmentationScores scores(o.net.classes);
+    {
+      torch::NoGradGuard no_grad;
+      const int m = 1 << o.net.levels;
+      for (const Sample& s : eval) {
+        cv::Mat padded;
+        cv::copyMakeBorder(s.image, padded, 0, (m - s.image.rows % m) % m, 0,
+                           (m - s.image.cols % m) % m, cv::BORDER_REFLECT_101);
+        const torch::Tensor ids =
+            net->forward(ToTensor(padded)).argmax(1).squeeze(0).to(torch::kUInt8).contiguous();
+        cv::Mat pred(padded.rows, padded.cols, CV_8U);
+        std::memcpy(pred.data, ids.data_ptr<uint8_t>(), pred.total());
+        scores.Add(s.labels, pred(cv::Rect(0, 0, s.image.cols, s.image.rows)));
+      }
+    }
+    for (int c = 0; c < o.net.classes; ++c) e.iou.push_back(scores.Iou(c));
+    e.miou = scores.MeanIou();
+    e.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+
+    // Checkpoint: weights, optimiser state and epoch, each file atomic, the state last.
+    fs::create_directories(checkpoint);
+    io::WriteFileAtomic(checkpoint / "model.pt",
+                        SaveToString([&](std::ostream& s) { torch::save(net, s); }));
+    io::WriteFileAtomic(checkpoint / "optimizer.pt",
+                        SaveToString([&](std::ostream& s) { torch::save(opt, s); }));
+    history.push_back(e);
+    nlohmann::json st = ConfigJson(o.net);
+    st["epoch"] = e.epoch;
+    st["seed"] = o.seed;
+    nlohmann::json hist = nlohmann::json::array();
+    auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
+    for (const SegmenterEpoch& h : history) {
+      nlohmann::json iou = nlohmann::json::array();
+      for (double v : h.iou) iou.push_back(num(v));
+      hist.push_back({{"epoch", h.epoch},
+                      {"loss", h.loss},
+                      {"seconds", h.seconds},
+                      {"miou", num(h.miou)},
+                      {"iou", iou}});
+    }
+    st["history"] = hist;
+    io::WriteJsonAtomic(checkpoint / "state.json", st);
+    // The model so far, with its sidecar: usable at any time.
+    io::WriteJsonAtomic(Sidecar(o.out), ConfigJson(o.net));
+    io::WriteFileAtomic(o.out, SaveToString([&](std::ostream& s) { torch::save(net, s); }));
+    log(fmt::format("train-seg: epoch {}/{} loss {:.4f} mIoU {:.3f} ({:.0f} s)", e.epoch, o.epochs,
+                    e.loss, e.miou, e.seconds));
+    on_epoch(history);
+  }
+}
+
+}  // namespace twin::pipeline

@@ -1,0 +1,84 @@
+// The cranial-feature segmenter: a U-Net with a VGG-style encoder (the paper's "VGG U-Net") in
+// libtorch on the CPU, 7 classes (assets/labels.json). libtorch stays inside segmenter.cpp.
+// Images: 8-bit BGR (OpenCV order) of any size; labels: CV_8U class ids of the same size.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+namespace twin::pipeline {
+
+// The network's shape; saved beside the weights (`<model>.json`) so that a loader builds the same
+// network (torch::save of a C++ module stores parameters only).
+struct UNetConfig {
+  int classes = 7;
+  int base_channels = 8;  // of the first level; each level below doubles it
+  int levels = 4;         // pooling steps; the input is padded to a multiple of 2^levels
+  void Check() const;     // throws InputError naming the field
+};
+
+class Segmenter {
+ public:
+  // Reads `model` (weights) and `model`.json (UNetConfig); throws InputError naming the file.
+  static Segmenter Load(const std::filesystem::path& model, int threads = 0);
+  ~Segmenter();
+  Segmenter(Segmenter&&) noexcept;
+  Segmenter& operator=(Segmenter&&) noexcept;
+
+  // Class ids per pixel. Throws InputError when the image is not 8-bit with 3 channels.
+  cv::Mat Segment(const cv::Mat& bgr) const;
+  const UNetConfig& config() const;
+
+ private:
+  struct Impl;
+  explicit Segmenter(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+// Per-class intersection over union from a confusion matrix of (truth, prediction) counts.
+struct SegmentationScores {
+  std::vector<int64_t> confusion;  // classes x classes, row = truth
+  int classes = 0;
+  explicit SegmentationScores(int n = 7) : confusion(static_cast<size_t>(n) * n, 0), classes(n) {}
+  // Adds an image pair; throws InputError if sizes differ or a class id is out of range.
+  void Add(const cv::Mat& truth, const cv::Mat& predicted);
+  double Iou(int c) const;  // NaN when the class is in neither
+  double MeanIou() const;   // over the classes with a defined IoU
+};
+
+struct SegmenterTrainOptions {
+  std::filesystem::path data_dir;  // keras layout (images_prepped_train/, annotations_..., test)
+  std::filesystem::path out;       // the model file; checkpoints and the sidecar beside it
+  UNetConfig net;
+  int epochs = 20;
+  int iterations_per_epoch = 250;
+  int batch = 8;
+  int crop = 256;               // training crops, pixels (a multiple of 2^levels)
+  double learning_rate = 2e-3;  // Adam; cosine decay to 5% over the epochs
+  uint64_t seed = 1;            // crops, flips and colour jitter; the initial weights
+  int threads = 0;              // 0: all cores
+  bool resume = false;          // continue from the checkpoint beside `out`
+  int eval_images = 40;         // test-split images scored after each epoch (0: none)
+  void Check() const;
+};
+
+struct SegmenterEpoch {
+  int epoch = 0;
+  double loss = 0, seconds = 0;
+  std::vector<double> iou;  // per class on the eval images (NaN: class absent)
+  double miou = 0;
+};
+
+// Trains and writes `out` (+ .json); after every epoch a checkpoint (`out`.checkpoint/: weights,
+// optimiser state, epochs so far), each file atomic, and a call of `on_epoch` with every epoch so
+// far (a resumed run's included). Progress lines go to `log`.
+void TrainSegmenter(const SegmenterTrainOptions& o,
+                    const std::function<void(const std::vector<SegmenterEpoch>&)>& on_epoch,
+                    const std::function<void(const std::string&)>& log);
+
+}  // namespace twin::pipeline

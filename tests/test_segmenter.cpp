@@ -1,0 +1,126 @@
+// The segmenter (pipeline only, rule 1): exact IoU arithmetic; training on a small keras-layout
+// folder learns a task a network must get right, saves what a loader rebuilds, and resumes.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "pipeline/io/errors.hpp"
+#include "pipeline/segmentation/segmenter.hpp"
+#include "test_util.hpp"
+
+namespace twin::pipeline {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::TempDir;
+
+TEST(SegmentationScores, IouFromTheConfusionMatrix) {
+  cv::Mat truth(4, 4, CV_8U, cv::Scalar(0)), pred(4, 4, CV_8U, cv::Scalar(0));
+  truth(cv::Rect(0, 0, 2, 4)).setTo(1);  // 8 pixels of class 1
+  pred(cv::Rect(0, 0, 3, 4)).setTo(1);   // 12 predicted: 8 right, 4 wrong
+  SegmentationScores s(3);
+  s.Add(truth, pred);
+  EXPECT_DOUBLE_EQ(s.Iou(1), 8.0 / 12);
+  EXPECT_DOUBLE_EQ(s.Iou(0), 4.0 / 8);
+  EXPECT_TRUE(std::isnan(s.Iou(2)));  // in neither: left out of the mean
+  EXPECT_DOUBLE_EQ(s.MeanIou(), (8.0 / 12 + 4.0 / 8) / 2);
+  EXPECT_THROW(s.Add(truth, cv::Mat(3, 4, CV_8U, cv::Scalar(0))), InputError);
+  EXPECT_THROW(s.Add(truth, cv::Mat(4, 4, CV_8U, cv::Scalar(7))), InputError);
+}
+
+// Images of a bright disc (class 1) and a dark bar (class 2) on a textured background.
+void WriteToyDataset(const fs::path& dir, int train, int test) {
+  cv::RNG rng(5);
+  for (const auto& [split, n] : {std::pair<std::string, int>{"train", train}, {"test", test}}) {
+    fs::create_directories(dir / ("images_prepped_" + split));
+    fs::create_directories(dir / ("annotations_prepped_" + split));
+    for (int i = 0; i < n; ++i) {
+      cv::Mat img(64, 96, CV_8UC3), lab(64, 96, CV_8U, cv::Scalar(0));
+      rng.fill(img, cv::RNG::UNIFORM, 90, 140);
+      const cv::Point c(rng.uniform(16, 80), rng.uniform(16, 48));
+      cv::circle(img, c, 10, cv::Scalar(230, 230, 230), -1);
+      cv::circle(lab, c, 10, cv::Scalar(1), -1);
+      const int x = rng.uniform(4, 88);
+      cv::rectangle(img, cv::Rect(x, 0, 4, 64), cv::Scalar(20, 20, 20), -1);
+      cv::rectangle(lab, cv::Rect(x, 0, 4, 64), cv::Scalar(2), -1);
+      const std::string stem = cv::format("%04d", i);
+      cv::imwrite((dir / ("images_prepped_" + split) / (stem + ".png")).string(), img);
+      cv::imwrite((dir / ("annotations_prepped_" + split) / (stem + ".png")).string(), lab);
+    }
+  }
+}
+
+SegmenterTrainOptions ToyOptions(const TempDir& dir) {
+  SegmenterTrainOptions o;
+  o.data_dir = dir / "data";
+  o.out = dir / "model.pt";
+  o.net.classes = 3;
+  o.net.base_channels = 8;
+  o.net.levels = 2;
+  o.epochs = 3;
+  o.iterations_per_epoch = 40;
+  o.batch = 4;
+  o.crop = 48;
+  o.learning_rate = 1e-2;
+  o.threads = 1;
+  o.eval_images = 4;
+  return o;
+}
+
+TEST(Segmenter, LearnsAToyTaskSavesWhatALoaderRebuildsAndResumes) {
+  TempDir dir;
+  WriteToyDataset(dir / "data", 12, 4);
+  SegmenterTrainOptions o = ToyOptions(dir);
+  o.epochs = 2;
+  std::vector<SegmenterEpoch> seen;
+  auto record = [&](const std::vector<SegmenterEpoch>& h) { seen = h; };
+  TrainSegmenter(o, record, [](const std::string&) {});
+  ASSERT_EQ(seen.size(), 2u);
+  // Resumed to the third epoch: the first two come from the checkpoint.
+  o.epochs = 3;
+  o.resume = true;
+  const std::vector<SegmenterEpoch> before = seen;
+  TrainSegmenter(o, record, [](const std::string&) {});
+  ASSERT_EQ(seen.size(), 3u);
+  EXPECT_DOUBLE_EQ(seen[1].loss, before[1].loss);
+  constexpr double kToyMinIou = 0.8;  // disc and bar are a few pixels of contrast each
+  EXPECT_GT(seen.back().miou, kToyMinIou);
+  EXPECT_LT(seen.back().loss, seen.front().loss);
+
+  // The saved model scores the eval images exactly as training's last evaluation did.
+  const Segmenter m = Segmenter::Load(o.out, 1);
+  EXPECT_EQ(m.config().levels, 2);
+  SegmentationScores s(3);
+  for (int i = 0; i < 4; ++i) {
+    const std::string stem = cv::format("%04d", i);
+    const cv::Mat img = cv::imread((dir / "data/images_prepped_test" / (stem + ".png")).string());
+    const cv::Mat lab = cv::imread(
+        (dir / "data/annotations_prepped_test" / (stem + ".png")).string(), cv::IMREAD_UNCHANGED);
+    const cv::Mat pred = m.Segment(img);
+    ASSERT_EQ(pred.size(), img.size());
+    s.Add(lab, pred);
+  }
+  EXPECT_NEAR(s.MeanIou(), seen.back().miou, 1e-12);
+  EXPECT_THROW(m.Segment(cv::Mat(8, 8, CV_8U)), InputError);
+}
+
+TEST(Segmenter, BadInputIsAnError) {
+  TempDir dir;
+  EXPECT_THROW(Segmenter::Load(dir / "none.pt"), InputError);
+  std::ofstream(dir / "w.pt") << "not weights";
+  EXPECT_THROW(Segmenter::Load(dir / "w.pt"), InputError);  // no sidecar
+  std::ofstream(dir / "w.pt.json") << R"({"architecture": "unet-vgg", "classes": 7,
+                                        "base_channels": 8, "levels": 4})";
+  EXPECT_THROW(Segmenter::Load(dir / "w.pt"), InputError);  // not torch weights
+  SegmenterTrainOptions o = ToyOptions(dir);
+  o.crop = 50;  // not a multiple of 4
+  EXPECT_THROW(o.Check(), InputError);
+  o = ToyOptions(dir);
+  EXPECT_THROW(TrainSegmenter(o, {}, {}), InputError);  // no data folder
+}
+
+}  // namespace
+}  // namespace twin::pipeline
