@@ -196,7 +196,7 @@ TEST(Commands, ClearErrors) {
   EXPECT_THAT(error_of([&] { validation::RunDisparity(d, kQuiet); }), HasSubstr("missing.png"));
   testing::WriteText(dir / "calib.yaml", "%YAML:1.0\n---\nmodel: pinhole\nK1: 1\n");
   validation::ReconstructArgs r{
-      dir / "a.png", dir / "a.png", dir / "calib.yaml", dir / "out", {}, true, {}};
+      dir / "a.png", dir / "a.png", dir / "calib.yaml", dir / "out", {}, true, {}, {}};
   EXPECT_THAT(error_of([&] { validation::RunReconstruct(r, kQuiet); }), HasSubstr("calib.yaml"));
   validation::CalibratePinholeArgs p{{dir / "a.png", dir / "a.png", dir / "a.png"},
                                      {dir / "a.png", dir / "a.png", dir / "a.png"},

@@ -19,9 +19,11 @@ add_library(twin_validation
   experiments/depth_map.cpp
   experiments/registration.cpp
   experiments/fidelity.cpp
+  experiments/segmentation.cpp
   bench/bench_render.cpp
   bench/bench_reconstruct.cpp
   bench/bench_register.cpp
+  bench/bench_segment.cpp
   bench/open3d_reference.cpp
   report/csv.cpp
   report/plot.cpp

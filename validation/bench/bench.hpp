@@ -31,4 +31,9 @@ void RunBenchReconstruct(const sim::Scene& scene, const BenchOptions& o, const L
 // alone, class-blind, against Open3D's colored ICP when it is built in.
 void RunBenchRegister(const sim::Scene& sequence, const BenchOptions& o, const Log& log);
 
+// The segmenter on frame 0's left image of a skull sequence (segment.ms), and the whole chain
+// per frame with its labels (scheme.ms: stereo + segment + Cloud B + register).
+void RunBenchSegment(const sim::Scene& sequence, const std::filesystem::path& model,
+                     const BenchOptions& o, const Log& log);
+
 }  // namespace twin::validation

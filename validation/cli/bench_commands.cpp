@@ -39,6 +39,25 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
            &LoadSceneArgs, &RunBenchReconstruct);
   AddBench(bench, sinks, out, "register", "Registration time per frame (RANSAC + colored ICP)", 15,
            false, &LoadSequenceArgs, &RunBenchRegister);
+  // The segmenter's needs a model beside the usual flags.
+  struct SegmentCli {
+    SceneArgs scene;
+    BenchOptions options;
+    std::filesystem::path model = "assets/segmenter/model.pt";
+  };
+  auto s = std::make_shared<SegmentCli>();
+  s->options.repeats = 15;
+  CLI::App* cmd =
+      bench->add_subcommand("segment", "Segmenter ms per frame, and the whole chain per frame");
+  AddSceneOptions(cmd, &s->scene, false);
+  cmd->add_option("--json", s->options.json, "Write the figures here")->required();
+  cmd->add_option("--repeats", s->options.repeats, "Timed repetitions");
+  cmd->add_option("--threads", s->options.threads, "Threads, 0 = all cores");
+  cmd->add_option("--model", s->model, "Model file (default: assets/segmenter/model.pt)");
+  out->push_back({cmd, [s, sinks] {
+                    s->options.Check();
+                    RunBenchSegment(LoadSequenceArgs(s->scene), s->model, s->options, sinks.print);
+                  }});
 }
 
 }  // namespace twin::validation::cli

@@ -7,6 +7,7 @@
 #include "validation/experiments/experiments.hpp"
 #include "validation/experiments/fidelity.hpp"
 #include "validation/experiments/registration.hpp"
+#include "validation/experiments/segmentation.hpp"
 
 namespace twin::validation::cli {
 namespace {
@@ -71,6 +72,9 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
         cmd->add_option("--template", o->template_dir,
                         "The template case's model: a folder written by `mscs-twin skull` "
                         "(another individual, a population template)");
+        cmd->add_option("--segment-model", o->segment_model,
+                        "Cloud B from this segmenter's labels (train-seg) instead of the rendered "
+                        "ones");
       });
   // Fidelity reads skull folders, not a scene.
   auto fo = std::make_shared<FidelityOptions>();
@@ -85,6 +89,20 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   fid->add_option("--template-seed", fo->template_seed, "The procedural skull compared (0)");
   out->push_back({fid, [fo, json, sinks] {
                     io::WriteJsonAtomic(*json, ToJson(RunFidelity(*fo, sinks.log)));
+                  }});
+  // Segmentation reads a model and a dataset folder, not a scene.
+  auto so = std::make_shared<SegmentationExperimentOptions>();
+  auto sjson = std::make_shared<std::filesystem::path>();
+  CLI::App* seg = experiment->add_subcommand(
+      "segmentation", "The segmenter's per-class IoU on a dataset's test split (exact labels)");
+  seg->add_option("--model", so->model, "Model file written by train-seg")->required();
+  seg->add_option("--data", so->data_dir, "Folder written by `mscs-twin dataset`")->required();
+  seg->add_option("--json", *sjson, "Figures as JSON")->required();
+  seg->add_option("--split", so->split, "train or test (default)");
+  seg->add_option("--limit", so->limit, "Images scored (default: all)");
+  seg->add_option("--threads", so->threads, "Threads, 0 = all cores");
+  out->push_back({seg, [so, sjson, sinks] {
+                    io::WriteJsonAtomic(*sjson, ToJson(RunSegmentationExperiment(*so, sinks.log)));
                   }});
 }
 

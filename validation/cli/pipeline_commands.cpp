@@ -14,6 +14,7 @@
 #include "pipeline/io/images.hpp"
 #include "pipeline/io/ply.hpp"
 #include "pipeline/registration/masked_cloud.hpp"
+#include "pipeline/segmentation/segmenter.hpp"
 #include "pipeline/stereo/linear_model.hpp"
 #include "validation/cli/cli.hpp"
 
@@ -66,7 +67,13 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
         pipeline::ToGray8(left, a.left.string()),
         pipeline::MakeRowAlignment(m).Apply(pipeline::ToGray8(right, a.right.string())), a.sgbm);
     cloud = pipeline::ReconstructCloud(m, disparity, left, a.compensate);
-    if (!a.labels.empty()) {
+    if (!a.segment_model.empty()) {
+      const pipeline::Segmenter seg = pipeline::Segmenter::Load(a.segment_model);
+      const cv::Mat labels = seg.Segment(left);
+      io::CreateOutputFolder(a.out_dir);
+      io::WritePng(a.out_dir / "labels.png", labels);
+      cloud_b = pipeline::MaskedCloud(m, disparity, labels, {a.compensate, true});
+    } else if (!a.labels.empty()) {
       cv::Mat labels = io::ReadImage(a.labels);
       if (labels.type() != CV_8UC1) {
         throw InputError(fmt::format("label image '{}' is not 8-bit single-channel class ids",
@@ -80,8 +87,9 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
       cloud_b = pipeline::MaskedCloud(m, disparity, labels, {a.compensate, true});
     }
   } else {
-    if (!a.labels.empty()) {
-      throw InputError("--labels needs a linear-model calibration (Cloud B is in its frame)");
+    if (!a.labels.empty() || !a.segment_model.empty()) {
+      throw InputError(
+          "--labels and --segment-model need a linear-model calibration (Cloud B is in its frame)");
     }
     const pipeline::PinholeStereo s = pipeline::ReadPinholeStereo(a.calib);
     if (s.image_size != left.size()) {
@@ -97,7 +105,7 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
   io::CreateOutputFolder(a.out_dir);
   io::WriteFloatTiff(a.out_dir / "disparity.tiff", disparity);
   io::WritePly(a.out_dir / "cloud.ply", cloud);
-  if (!a.labels.empty()) {
+  if (!a.labels.empty() || !a.segment_model.empty()) {
     io::WritePly(a.out_dir / "cloud_b.ply", cloud_b);
     log(fmt::format("Cloud B (desheared lm frame): {} feature points -> {}",
                     cloud_b.points_mm.size(), (a.out_dir / "cloud_b.ply").string()));
@@ -198,6 +206,10 @@ void AddPipelineCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   reconstruct->add_option("--out", r->out_dir, "Output folder")->required();
   reconstruct->add_option("--labels", r->labels,
                           "Class-label image of the left view: also write cloud_b.ply");
+  reconstruct
+      ->add_option("--segment-model", r->segment_model,
+                   "Segmenter model (train-seg): its labels of the left view make cloud_b.ply")
+      ->excludes("--labels");
   reconstruct->add_flag("!--no-compensation", r->compensate, "Skip the distortion compensation");
   AddSgbmOptions(reconstruct, &r->sgbm);
   out->push_back({reconstruct, [r, sinks] { RunReconstruct(*r, sinks.log); }});

@@ -23,6 +23,8 @@ struct ReconstructArgs {
   // Optional class-label image of the left view: also writes cloud_b.ply, the feature pixels in
   // their label colours, in the desheared lm frame (x from the mean of the two columns).
   std::filesystem::path labels;
+  // Or a segmenter model (train-seg) whose labels of the left image make Cloud B.
+  std::filesystem::path segment_model;
 };
 // Linear model: SGBM on the raw pair, then the linear model with compensation. Pinhole model:
 // rectify, SGBM, reprojectImageTo3D (frame: rectified left camera). Writes cloud.ply and

@@ -8,12 +8,16 @@
 #include <cmath>
 #include <memory>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 
 #include "fmt/format.h"
 #include "pipeline/geometry/geometry.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
+#include "pipeline/io/images.hpp"
+#include "pipeline/io/labels.hpp"
 #include "pipeline/registration/masked_cloud.hpp"
+#include "pipeline/segmentation/segmenter.hpp"
 #include "sim/skull.hpp"
 #include "sim/specimen.hpp"
 #include "validation/experiments/twin_calibration.hpp"
@@ -304,8 +308,18 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
   std::vector<std::vector<std::string>> rows;
   double fit_rms_sum = 0, fit_rms_desheared_sum = 0;
   auto renderer = sim::MakeEmbreeRenderer(scene);
+  std::optional<pipeline::Segmenter> segmenter;
+  if (!a.segment_model.empty()) segmenter = pipeline::Segmenter::Load(a.segment_model);
+  pipeline::SegmentationScores seg_scores;
   for (int f = 0; f < frames; ++f) {
     const sim::Frame frame = renderer->Render(f);
+    // Cloud B's labels: the segmenter's, scored against the rendered ones, or the rendered ones.
+    cv::Mat labels = frame.left().labels;
+    if (segmenter) {
+      labels = segmenter->Segment(frame.left().rgb);
+      seg_scores.Add(frame.left().labels, labels);
+      if (f == 0) io::WritePng(a.out_dir / "segmented_labels_frame0.png", labels);
+    }
     if (f == 0) {
       const cv::Rect site = cv::boundingRect(frame.left().labels > 0);
       lm_to_cam = pipeline::FitLmToCamera(cal.pinhole, lm, true, 3.0, site);
@@ -323,10 +337,8 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
         TruthInLm(to_lm_desheared, cam_left_from_skull, cases[0].model, &rms_d);
     fit_rms_sum += rms;
     fit_rms_desheared_sum += rms_d;
-    const io::ColoredCloud cloud_b =
-        pipeline::MaskedCloud(lm, d, frame.left().labels, {true, false});
-    const io::ColoredCloud cloud_b_d =
-        pipeline::MaskedCloud(lm, d, frame.left().labels, {true, true});
+    const io::ColoredCloud cloud_b = pipeline::MaskedCloud(lm, d, labels, {true, false});
+    const io::ColoredCloud cloud_b_d = pipeline::MaskedCloud(lm, d, labels, {true, true});
     if (f == 0) io::WritePly(a.out_dir / "cloud_b_frame0.ply", cloud_b_d);
     std::string line = fmt::format("frame {}/{}:", f + 1, frames);
     for (Case& k : cases) {
@@ -408,6 +420,12 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
   res.lm_rigid_fit_rms_mm = fit_rms_sum / frames;
   res.lm_desheared_rigid_fit_rms_mm = fit_rms_desheared_sum / frames;
   res.calibration = cal.report;
+  if (segmenter) {
+    res.segmented = true;
+    res.segmentation_miou = seg_scores.MeanIou();
+    for (int c = 0; c < seg_scores.classes; ++c) res.segmentation_iou.push_back(seg_scores.Iou(c));
+    log(fmt::format("segmenter on the sequence's left images: mIoU {:.3f}", res.segmentation_miou));
+  }
   report::WriteCsv(a.out_dir / "registration.csv",
                    {"frame", "case", "method", "success", "e_t_mm", "e_r_deg", "bregma_mm",
                     "lambda_mm", "rim_mm", "ms", "bregma_dx_mm", "bregma_dy_mm", "bregma_dz_mm"},
@@ -446,6 +464,14 @@ nlohmann::json ToJson(const RegistrationExperimentResult& r) {
     if (k.tracks.count("R+Cs+Co any-class"))
       dst["any_class_icp"]["R+Cs+Co"] = TrackJson(k.tracks.at("R+Cs+Co any-class"), r.frames);
     dst["model_points"] = k.model_points;
+  }
+  if (r.segmented) {
+    nlohmann::json iou;
+    for (size_t c = 0; c < r.segmentation_iou.size() && c < io::LabelTable().size(); ++c) {
+      const double v = r.segmentation_iou[c];
+      iou[io::LabelTable()[c].name] = std::isfinite(v) ? nlohmann::json(v) : nlohmann::json();
+    }
+    j["segmentation"] = {{"miou", r.segmentation_miou}, {"iou", iou}};
   }
   j["template"]["seed"] = r.template_seed;
   j["template"]["source"] = r.template_source;

@@ -34,6 +34,9 @@ struct RegistrationExperimentOptions {
   // The methods and variants to run (empty: all): R, R+Cs, R+Co, R+Cs+Co, "R+Cs+Co sheared",
   // "R+Cs+Co any-class".
   std::vector<std::string> methods;
+  // A segmenter model (train-seg): Cloud B from its labels of each left image instead of the
+  // rendered ones (the paper's scheme end to end).
+  std::filesystem::path segment_model;
 
   // Throws InputError naming the field.
   void Check() const;
@@ -63,6 +66,10 @@ struct RegistrationExperimentResult {
   double pinhole_rms_px = 0;
   double lm_rigid_fit_rms_mm = 0, lm_desheared_rigid_fit_rms_mm = 0;  // means over the frames
   nlohmann::json calibration;
+  // With a segmenter: its mean IoU and per-class IoU against the rendered labels over the frames.
+  bool segmented = false;
+  double segmentation_miou = 0;
+  std::vector<double> segmentation_iou;
   // Throws std::out_of_range for an unknown case or method.
   const RegistrationTrack& Track(const std::string& case_name, const std::string& method) const;
 };
