@@ -42,6 +42,7 @@ add_executable(twin_e2e_tests
   test_registration_e2e.cpp
   test_real_skull.cpp
   test_dataset.cpp
+  test_segmentation_e2e.cpp
 )
 target_link_libraries(twin_e2e_tests PRIVATE twin::validation GTest::gtest_main GTest::gmock opencv_calib3d opencv_imgproc opencv_imgcodecs fmt::fmt)
 target_compile_definitions(twin_e2e_tests PRIVATE TWIN_CLI_PATH="$<TARGET_FILE:mscs-twin>"

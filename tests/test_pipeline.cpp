@@ -194,6 +194,21 @@ TEST(Compensation, RecoversABowlOnATiltedPlane) {
   EXPECT_LT(worst, 1e-5);  // float input
 }
 
+// RMS of a disparity map against a constant shift over its interior, whose valid share it checks.
+double RmsAgainst(const cv::Mat& m, double d, double min_valid) {
+  double s2 = 0;
+  int n = 0;
+  for (int y = 20; y < m.rows - 20; ++y) {
+    for (int x = 40; x < m.cols - 20; ++x) {
+      if (!std::isfinite(m.at<float>(y, x))) continue;
+      s2 += (m.at<float>(y, x) - d) * (m.at<float>(y, x) - d);
+      ++n;
+    }
+  }
+  EXPECT_GT(n, min_valid * (m.rows - 40) * (m.cols - 60));
+  return std::sqrt(s2 / n);
+}
+
 TEST(Disparity, RecoversAKnownSubPixelShiftAndRefinementHelps) {
   const cv::Mat left = Texture({320, 200}, 7);
   // right(x) = left(x + d): a point at left x appears at right x - d, so disparity = d.
@@ -205,19 +220,7 @@ TEST(Disparity, RecoversAKnownSubPixelShiftAndRefinementHelps) {
   const cv::Mat plain = ComputeDisparity(left, right, o);
   o.refine = true;
   const cv::Mat refined = ComputeDisparity(left, right, o);
-  auto rms = [&](const cv::Mat& m) {
-    double s2 = 0;
-    int n = 0;
-    for (int y = 20; y < m.rows - 20; ++y) {
-      for (int x = 40; x < m.cols - 20; ++x) {
-        if (!std::isfinite(m.at<float>(y, x))) continue;
-        s2 += (m.at<float>(y, x) - d) * (m.at<float>(y, x) - d);
-        ++n;
-      }
-    }
-    EXPECT_GT(n, 0.9 * (m.rows - 40) * (m.cols - 60));
-    return std::sqrt(s2 / n);
-  };
+  auto rms = [&](const cv::Mat& m) { return RmsAgainst(m, d, 0.9); };
   const double e_plain = rms(plain), e_refined = rms(refined);
   RecordProperty("rms_plain_px", std::to_string(e_plain));
   RecordProperty("rms_refined_px", std::to_string(e_refined));
@@ -239,19 +242,7 @@ TEST(Disparity, OffsetRefinementAndHighPassResistABrightnessRampBetweenViews) {
       v = cv::saturate_cast<uint8_t>(v + 40.0 * x / right.cols);
     }
   }
-  auto rms = [&](const cv::Mat& m) {
-    double s2 = 0;
-    int n = 0;
-    for (int y = 20; y < m.rows - 20; ++y) {
-      for (int x = 40; x < m.cols - 20; ++x) {
-        if (!std::isfinite(m.at<float>(y, x))) continue;
-        s2 += (m.at<float>(y, x) - d) * (m.at<float>(y, x) - d);
-        ++n;
-      }
-    }
-    EXPECT_GT(n, 0.8 * (m.rows - 40) * (m.cols - 60));
-    return std::sqrt(s2 / n);
-  };
+  auto rms = [&](const cv::Mat& m) { return RmsAgainst(m, d, 0.8); };
   SgbmOptions o;
   const double plain = rms(ComputeDisparity(left, right, o));
   o.refine_offset = true;

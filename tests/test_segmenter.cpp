@@ -107,6 +107,29 @@ TEST(Segmenter, LearnsAToyTaskSavesWhatALoaderRebuildsAndResumes) {
   EXPECT_THROW(m.Segment(cv::Mat(8, 8, CV_8U)), InputError);
 }
 
+// The half-resolution network (strided stem, one full-resolution block) learns the same task.
+TEST(Segmenter, HalfResolutionNetworkLearnsTheToyTaskToo) {
+  TempDir dir;
+  WriteToyDataset(dir / "data", 12, 4);
+  SegmenterTrainOptions o = ToyOptions(dir);
+  o.net.half_resolution = true;
+  o.net.max_channels = 16;
+  EXPECT_EQ(o.net.Multiple(), 8);
+  o.crop = 48;
+  std::vector<SegmenterEpoch> seen;
+  TrainSegmenter(
+      o, [&](const std::vector<SegmenterEpoch>& h) { seen = h; }, [](const std::string&) {});
+  ASSERT_EQ(seen.size(), 3u);
+  constexpr double kToyMinIou = 0.8;
+  EXPECT_GT(seen.back().miou, kToyMinIou);
+  const Segmenter m = Segmenter::Load(o.out, 1);
+  EXPECT_TRUE(m.config().half_resolution);
+  EXPECT_EQ(m.config().Width(3), 16);  // 8 << 3 capped
+  // An odd size is padded and cropped back.
+  EXPECT_EQ(m.Segment(cv::Mat(37, 53, CV_8UC3, cv::Scalar(100, 100, 100))).size(),
+            cv::Size(53, 37));
+}
+
 TEST(Segmenter, BadInputIsAnError) {
   TempDir dir;
   EXPECT_THROW(Segmenter::Load(dir / "none.pt"), InputError);
@@ -117,6 +140,9 @@ TEST(Segmenter, BadInputIsAnError) {
   EXPECT_THROW(Segmenter::Load(dir / "w.pt"), InputError);  // not torch weights
   SegmenterTrainOptions o = ToyOptions(dir);
   o.crop = 50;  // not a multiple of 4
+  EXPECT_THROW(o.Check(), InputError);
+  o = ToyOptions(dir);
+  o.net.max_channels = 4;  // below the base channels
   EXPECT_THROW(o.Check(), InputError);
   o = ToyOptions(dir);
   EXPECT_THROW(TrainSegmenter(o, {}, {}), InputError);  // no data folder

@@ -24,46 +24,63 @@ namespace twin::pipeline {
 namespace fs = std::filesystem;
 namespace {
 
-// Two 3x3 convolutions with batch norm and ReLU: a VGG block.
+// One or two 3x3 convolutions with batch norm and ReLU: a VGG block.
 struct BlockImpl : torch::nn::Module {
-  BlockImpl(int in, int out)
-      : c1(torch::nn::Conv2dOptions(in, out, 3).padding(1).bias(false)),
-        b1(out),
-        c2(torch::nn::Conv2dOptions(out, out, 3).padding(1).bias(false)),
-        b2(out) {
+  BlockImpl(int in, int out, int convs)
+      : c1(torch::nn::Conv2dOptions(in, out, 3).padding(1).bias(false)), b1(out) {
     register_module("c1", c1);
     register_module("b1", b1);
-    register_module("c2", c2);
-    register_module("b2", b2);
+    if (convs > 1) {
+      c2 = register_module(
+          "c2", torch::nn::Conv2d(torch::nn::Conv2dOptions(out, out, 3).padding(1).bias(false)));
+      b2 = register_module("b2", torch::nn::BatchNorm2d(out));
+    }
   }
   torch::Tensor forward(torch::Tensor x) {
     x = torch::relu(b1(c1(x)));
-    return torch::relu(b2(c2(x)));
+    return c2 ? torch::relu(b2(c2(x))) : x;
   }
   torch::nn::Conv2d c1;
   torch::nn::BatchNorm2d b1;
-  torch::nn::Conv2d c2;
-  torch::nn::BatchNorm2d b2;
+  torch::nn::Conv2d c2{nullptr};
+  torch::nn::BatchNorm2d b2{nullptr};
 };
 TORCH_MODULE(Block);
 
 struct UNetImpl : torch::nn::Module {
   explicit UNetImpl(const UNetConfig& c)
-      : head(torch::nn::Conv2dOptions(c.base_channels, c.classes, 1)) {
-    int ch = c.base_channels, in = 3;
-    for (int l = 0; l <= c.levels; ++l) {
-      down.push_back(register_module(fmt::format("down{}", l), Block(in, ch)));
-      in = ch;
-      ch *= 2;
+      : half(c.half_resolution), head(torch::nn::Conv2dOptions(c.Width(0), c.classes, 1)) {
+    int in = 3;
+    if (half) {
+      // A strided stem sees every pixel; the U-Net runs at half resolution, and a last block at
+      // full resolution on its upsampled features and the image puts thin sutures back in place.
+      stem = register_module(
+          "stem", torch::nn::Conv2d(
+                      torch::nn::Conv2dOptions(3, c.Width(0), 3).stride(2).padding(1).bias(false)));
+      stem_bn = register_module("stem_bn", torch::nn::BatchNorm2d(c.Width(0)));
+      in = c.Width(0);
+      full = register_module("full", Block(c.Width(0) + 3, c.Width(0), 1));
     }
-    // Up: from level l+1 (2^(l+1) C channels, upsampled) concatenated with level l (2^l C).
+    for (int l = 0; l <= c.levels; ++l) {
+      down.push_back(register_module(fmt::format("down{}", l), Block(in, c.Width(l), c.Convs(l))));
+      in = c.Width(l);
+    }
+    // Up: level l+1 upsampled and concatenated with level l.
     for (int l = c.levels - 1; l >= 0; --l) {
-      const int skip = c.base_channels << l;
-      up.push_back(register_module(fmt::format("up{}", l), Block(skip * 3, skip)));
+      up.push_back(register_module(fmt::format("up{}", l),
+                                   Block(c.Width(l + 1) + c.Width(l), c.Width(l), c.Convs(l))));
     }
     register_module("head", head);
   }
-  torch::Tensor forward(torch::Tensor x) {
+  static torch::Tensor Resize(const torch::Tensor& x, const torch::Tensor& like) {
+    return torch::nn::functional::interpolate(
+        x, torch::nn::functional::InterpolateFuncOptions()
+               .size(std::vector<int64_t>{like.size(2), like.size(3)})
+               .mode(torch::kBilinear)
+               .align_corners(false));
+  }
+  torch::Tensor forward(torch::Tensor image) {
+    torch::Tensor x = half ? torch::relu(stem_bn(stem(image))) : image;
     std::vector<torch::Tensor> skips;
     for (size_t l = 0; l < down.size(); ++l) {
       if (l > 0) x = torch::max_pool2d(x, 2);
@@ -72,15 +89,15 @@ struct UNetImpl : torch::nn::Module {
     }
     for (size_t i = 0; i < up.size(); ++i) {
       const torch::Tensor& skip = skips[skips.size() - 2 - i];
-      x = torch::nn::functional::interpolate(
-          x, torch::nn::functional::InterpolateFuncOptions()
-                 .size(std::vector<int64_t>{skip.size(2), skip.size(3)})
-                 .mode(torch::kBilinear)
-                 .align_corners(false));
-      x = up[i]->forward(torch::cat({x, skip}, 1));
+      x = up[i]->forward(torch::cat({Resize(x, skip), skip}, 1));
     }
+    if (half) x = full->forward(torch::cat({Resize(x, image), image}, 1));
     return head(x);
   }
+  bool half;
+  torch::nn::Conv2d stem{nullptr};
+  torch::nn::BatchNorm2d stem_bn{nullptr};
+  Block full{nullptr};
   std::vector<Block> down, up;
   torch::nn::Conv2d head;
 };
@@ -91,6 +108,9 @@ nlohmann::json ConfigJson(const UNetConfig& c) {
           {"classes", c.classes},
           {"base_channels", c.base_channels},
           {"levels", c.levels},
+          {"max_channels", c.max_channels},
+          {"first_level_convs", c.first_level_convs},
+          {"half_resolution", c.half_resolution},
           {"input", "BGR 8-bit, RGB/255 - 0.5, padded to a multiple of 2^levels"}};
 }
 
@@ -102,6 +122,9 @@ UNetConfig ConfigFromJson(const nlohmann::json& j, const std::string& file) {
     c.classes = j.at("classes").get<int>();
     c.base_channels = j.at("base_channels").get<int>();
     c.levels = j.at("levels").get<int>();
+    c.max_channels = j.value("max_channels", 0);
+    c.first_level_convs = j.value("first_level_convs", 2);
+    c.half_resolution = j.value("half_resolution", false);
   } catch (const nlohmann::json::exception& e) {
     throw InputError(fmt::format("{}: not a segmenter sidecar ({})", file, e.what()));
   }
@@ -125,6 +148,20 @@ torch::Tensor ToTensor(const cv::Mat& bgr) {
   return torch::from_blob(rgb.data, {1, rgb.rows, rgb.cols, 3}, torch::kFloat32)
       .permute({0, 3, 1, 2})
       .contiguous();
+}
+
+// Class ids of a BGR image: padded to the network's multiple, argmax of the logits, cropped back.
+cv::Mat Predict(UNet& net, const UNetConfig& c, const cv::Mat& bgr) {
+  const int m = c.Multiple();
+  cv::Mat padded;
+  cv::copyMakeBorder(bgr, padded, 0, (m - bgr.rows % m) % m, 0, (m - bgr.cols % m) % m,
+                     cv::BORDER_REFLECT_101);
+  torch::NoGradGuard no_grad;
+  const torch::Tensor ids =
+      net->forward(ToTensor(padded)).argmax(1).squeeze(0).to(torch::kUInt8).contiguous();
+  cv::Mat out(padded.rows, padded.cols, CV_8U);
+  std::memcpy(out.data, ids.data_ptr<uint8_t>(), out.total());
+  return out(cv::Rect(0, 0, bgr.cols, bgr.rows)).clone();
 }
 
 std::string SaveToString(const std::function<void(std::ostream&)>& save) {
@@ -185,6 +222,17 @@ void UNetConfig::Check() const {
         fmt::format("segmenter base channels must be in [1, 256], got {}", base_channels));
   if (levels < 1 || levels > 6)
     throw InputError(fmt::format("segmenter levels must be in [1, 6], got {}", levels));
+  if (max_channels < 0 || (max_channels > 0 && max_channels < base_channels))
+    throw InputError(fmt::format("segmenter max channels must be 0 or >= the base channels, got {}",
+                                 max_channels));
+  if (first_level_convs < 1 || first_level_convs > 2)
+    throw InputError(fmt::format("segmenter first-level convolutions must be 1 or 2, got {}",
+                                 first_level_convs));
+}
+
+int UNetConfig::Width(int level) const {
+  const int w = base_channels << level;
+  return max_channels > 0 ? std::min(w, max_channels) : w;
 }
 
 void SegmenterTrainOptions::Check() const {
@@ -193,9 +241,9 @@ void SegmenterTrainOptions::Check() const {
   if (iterations_per_epoch < 1)
     throw InputError(fmt::format("--iterations must be >= 1, got {}", iterations_per_epoch));
   if (batch < 1) throw InputError(fmt::format("--batch must be >= 1, got {}", batch));
-  if (crop < 16 || crop % (1 << net.levels) != 0)
+  if (crop < 16 || crop % net.Multiple() != 0)
     throw InputError(
-        fmt::format("--crop must be >= 16 and a multiple of {}, got {}", 1 << net.levels, crop));
+        fmt::format("--crop must be >= 16 and a multiple of {}, got {}", net.Multiple(), crop));
   if (!(learning_rate > 0 && learning_rate < 1))
     throw InputError(fmt::format("--learning-rate must be in (0, 1), got {}", learning_rate));
   if (threads < 0) throw InputError("--threads must be >= 0");
@@ -244,7 +292,7 @@ double SegmentationScores::MeanIou() const {
 
 struct Segmenter::Impl {
   UNetConfig config;
-  UNet net{nullptr};
+  mutable UNet net{nullptr};  // forward() is not const in libtorch; inference changes nothing
 };
 
 Segmenter::Segmenter(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -278,16 +326,7 @@ Segmenter Segmenter::Load(const fs::path& model, int threads) {
 cv::Mat Segmenter::Segment(const cv::Mat& bgr) const {
   if (bgr.empty() || bgr.type() != CV_8UC3)
     throw InputError("segment: the image must be 8-bit with 3 channels");
-  const int m = 1 << impl_->config.levels;
-  cv::Mat padded;
-  const int pad_x = (m - bgr.cols % m) % m, pad_y = (m - bgr.rows % m) % m;
-  cv::copyMakeBorder(bgr, padded, 0, pad_y, 0, pad_x, cv::BORDER_REFLECT_101);
-  torch::NoGradGuard no_grad;
-  const torch::Tensor logits = impl_->net->forward(ToTensor(padded));
-  const torch::Tensor ids = logits.argmax(1).squeeze(0).to(torch::kUInt8).contiguous();
-  cv::Mat out(padded.rows, padded.cols, CV_8U);
-  std::memcpy(out.data, ids.data_ptr<uint8_t>(), out.total());
-  return out(cv::Rect(0, 0, bgr.cols, bgr.rows)).clone();
+  return Predict(impl_->net, impl_->config, bgr);
 }
 
 void TrainSegmenter(const SegmenterTrainOptions& o,
@@ -336,9 +375,11 @@ void TrainSegmenter(const SegmenterTrainOptions& o,
   std::vector<SegmenterEpoch> history;
   if (o.resume && fs::is_regular_file(checkpoint / "state.json")) {
     const nlohmann::json st = io::ReadJson(checkpoint / "state.json");
-    if (ConfigFromJson(st, (checkpoint / "state.json").string()).base_channels !=
-            o.net.base_channels ||
-        st.at("levels").get<int>() != o.net.levels)
+    const UNetConfig saved = ConfigFromJson(st, (checkpoint / "state.json").string());
+    if (saved.base_channels != o.net.base_channels || saved.levels != o.net.levels ||
+        saved.max_channels != o.net.max_channels ||
+        saved.first_level_convs != o.net.first_level_convs ||
+        saved.half_resolution != o.net.half_resolution)
       throw InputError(checkpoint.string() + ": a checkpoint of another network shape");
     first_epoch = st.at("epoch").get<int>();
     for (const nlohmann::json& h : st.at("history")) {
@@ -428,20 +469,7 @@ void TrainSegmenter(const SegmenterTrainOptions& o,
     // Scores on the eval images, whole frames as `segment` sees them.
     net->eval();
     SegmentationScores scores(o.net.classes);
-    {
-      torch::NoGradGuard no_grad;
-      const int m = 1 << o.net.levels;
-      for (const Sample& s : eval) {
-        cv::Mat padded;
-        cv::copyMakeBorder(s.image, padded, 0, (m - s.image.rows % m) % m, 0,
-                           (m - s.image.cols % m) % m, cv::BORDER_REFLECT_101);
-        const torch::Tensor ids =
-            net->forward(ToTensor(padded)).argmax(1).squeeze(0).to(torch::kUInt8).contiguous();
-        cv::Mat pred(padded.rows, padded.cols, CV_8U);
-        std::memcpy(pred.data, ids.data_ptr<uint8_t>(), pred.total());
-        scores.Add(s.labels, pred(cv::Rect(0, 0, s.image.cols, s.image.rows)));
-      }
-    }
+    for (const Sample& s : eval) scores.Add(s.labels, Predict(net, o.net, s.image));
     for (int c = 0; c < o.net.classes; ++c) e.iou.push_back(scores.Iou(c));
     e.miou = scores.MeanIou();
     e.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();

@@ -17,9 +17,17 @@ namespace twin::pipeline {
 // network (torch::save of a C++ module stores parameters only).
 struct UNetConfig {
   int classes = 7;
-  int base_channels = 8;  // of the first level; each level below doubles it
-  int levels = 4;         // pooling steps; the input is padded to a multiple of 2^levels
-  void Check() const;     // throws InputError naming the field
+  int base_channels = 8;      // of the first level; each level below doubles it
+  int levels = 4;             // pooling steps; the input is padded to a multiple of 2^levels
+  int max_channels = 0;       // cap on a level's channels (0: none): deep levels cost less
+  int first_level_convs = 2;  // at the top level, where most of the time goes (1 or 2)
+  // A strided stem, the U-Net at half resolution, one block at full resolution on its upsampled
+  // features and the image: about a third of the time.
+  bool half_resolution = false;
+  void Check() const;          // throws InputError naming the field
+  int Width(int level) const;  // channels of a level
+  int Convs(int level) const { return level == 0 ? first_level_convs : 2; }
+  int Multiple() const { return 1 << (levels + (half_resolution ? 1 : 0)); }  // input sizes
 };
 
 class Segmenter {

@@ -70,6 +70,11 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   train->add_option("--threads", t->threads, "Threads, 0 = all cores");
   train->add_option("--base-channels", t->net.base_channels, "Channels of the first level");
   train->add_option("--levels", t->net.levels, "Pooling levels");
+  train->add_option("--max-channels", t->net.max_channels, "Cap on a level's channels (0: none)");
+  train->add_flag("--half-resolution", t->net.half_resolution,
+                  "Strided stem, U-Net at half resolution, one full-resolution block");
+  train->add_option("--first-level-convs", t->net.first_level_convs,
+                    "Convolutions per block at full resolution (1 or 2)");
   train->add_option("--eval-images", t->eval_images, "Test-split images scored per epoch");
   train->add_flag("--resume", t->resume, "Continue from the checkpoint beside --out");
   out->push_back({train, [t, sinks] {
