@@ -176,20 +176,11 @@ struct Sample {
 };
 
 std::vector<Sample> ReadSplit(const fs::path& data, const std::string& split, int limit) {
-  const fs::path images = data / ("images_prepped_" + split),
-                 labels = data / ("annotations_prepped_" + split);
-  if (!fs::is_directory(images) || !fs::is_directory(labels))
-    throw InputError(fmt::format("{}: no {} or {} (a folder written by `mscs-twin dataset`?)",
-                                 data.string(), images.filename().string(),
-                                 labels.filename().string()));
-  std::vector<fs::path> files;
-  for (const fs::directory_entry& e : fs::directory_iterator(images)) {
-    const std::string ext = e.path().extension().string();
-    if ((ext == ".png" || ext == ".jpg") && e.path().filename().string()[0] != '.')
-      files.push_back(e.path());
-  }
-  std::sort(files.begin(), files.end());
-  if (limit >= 0 && static_cast<int>(files.size()) > limit) files.resize(limit);
+  const fs::path labels = data / ("annotations_prepped_" + split);
+  const std::vector<fs::path> files = SplitImages(data, split, limit);
+  if (!fs::is_directory(labels))
+    throw InputError(fmt::format("{}: no {} (a folder written by `mscs-twin dataset`?)",
+                                 data.string(), labels.filename().string()));
   std::vector<Sample> out;
   for (const fs::path& f : files) {
     Sample s;
@@ -213,6 +204,22 @@ std::vector<Sample> ReadSplit(const fs::path& data, const std::string& split, in
 }
 
 }  // namespace
+
+std::vector<fs::path> SplitImages(const fs::path& data, const std::string& split, int limit) {
+  const fs::path images = data / ("images_prepped_" + split);
+  if (!fs::is_directory(images))
+    throw InputError(fmt::format("{}: no {} (a folder written by `mscs-twin dataset`?)",
+                                 data.string(), images.filename().string()));
+  std::vector<fs::path> files;
+  for (const fs::directory_entry& e : fs::directory_iterator(images)) {
+    const std::string ext = e.path().extension().string();
+    if ((ext == ".png" || ext == ".jpg") && e.path().filename().string()[0] != '.')
+      files.push_back(e.path());
+  }
+  std::sort(files.begin(), files.end());
+  if (limit >= 0 && static_cast<int>(files.size()) > limit) files.resize(limit);
+  return files;
+}
 
 void UNetConfig::Check() const {
   if (classes < 2 || classes > 255)

@@ -48,6 +48,11 @@ class Segmenter {
   std::unique_ptr<Impl> impl_;
 };
 
+// The images of a dataset folder's split (images_prepped_<split>/*.png|jpg, sorted by name, at
+// most `limit` when >= 0); throws InputError naming the folder when it is missing.
+std::vector<std::filesystem::path> SplitImages(const std::filesystem::path& data,
+                                               const std::string& split, int limit = -1);
+
 // Per-class intersection over union from a confusion matrix of (truth, prediction) counts.
 struct SegmentationScores {
   std::vector<int64_t> confusion;  // classes x classes, row = truth

@@ -40,15 +40,7 @@ SegmentationExperimentResult RunSegmentationExperiment(const SegmentationExperim
     for (const nlohmann::json& s : j.at("samples"))
       specimen[s.at("stem").get<std::string>()] = s.at("specimen").get<std::string>();
   }
-  std::vector<fs::path> files;
-  for (const fs::directory_entry& e :
-       fs::directory_iterator(o.data_dir / ("images_prepped_" + o.split))) {
-    const std::string ext = e.path().extension().string();
-    if ((ext == ".png" || ext == ".jpg") && e.path().filename().string()[0] != '.')
-      files.push_back(e.path());
-  }
-  std::sort(files.begin(), files.end());
-  if (o.limit >= 0 && static_cast<int>(files.size()) > o.limit) files.resize(o.limit);
+  const std::vector<fs::path> files = pipeline::SplitImages(o.data_dir, o.split, o.limit);
   if (files.empty())
     throw InputError(o.data_dir.string() + ": no images in the " + o.split + " split");
   pipeline::SegmentationScores scores(classes);
