@@ -1,12 +1,12 @@
 // The only file of the project that includes libtorch.
 #include "pipeline/segmentation/segmenter.hpp"
 
+#include <malloc.h>
 #include <torch/torch.h>
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <cstring>
 #include <limits>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -134,7 +134,22 @@ UNetConfig ConfigFromJson(const nlohmann::json& j, const std::string& file) {
 
 fs::path Sidecar(const fs::path& model) { return fs::path(model.string() + ".json"); }
 
+// libtorch's CPU allocator has no cache: every activation is a fresh malloc, and glibc serves the
+// large ones (16-23 MB at 960x540) with mmap and gives them back at free, so each forward pass
+// page-faults its whole working set again (measured: 190-380 ms per frame instead of 61 ms).
+// Keeping freed blocks in the heap is a process-wide setting of glibc's allocator; it costs the
+// peak working set of the largest pass staying mapped.
+void KeepFreedMemory() {
+  static const bool once = [] {
+    mallopt(M_MMAP_THRESHOLD, 32 << 20);  // glibc's upper limit on 64-bit
+    mallopt(M_TRIM_THRESHOLD, 1 << 30);
+    return true;
+  }();
+  (void)once;
+}
+
 void SetThreads(int threads) {
+  KeepFreedMemory();
   at::init_num_threads();
   torch::set_num_threads(threads > 0 ? threads
                                      : static_cast<int>(std::thread::hardware_concurrency()));
@@ -157,10 +172,24 @@ cv::Mat Predict(UNet& net, const UNetConfig& c, const cv::Mat& bgr) {
   cv::copyMakeBorder(bgr, padded, 0, (m - bgr.rows % m) % m, 0, (m - bgr.cols % m) % m,
                      cv::BORDER_REFLECT_101);
   torch::NoGradGuard no_grad;
-  const torch::Tensor ids =
-      net->forward(ToTensor(padded)).argmax(1).squeeze(0).to(torch::kUInt8).contiguous();
+  const torch::Tensor logits = net->forward(ToTensor(padded)).contiguous();
+  // By hand: this build's argmax over the class dimension (strided) took 108 ms of 170 per frame.
+  const auto classes = static_cast<int>(logits.size(1));
+  const int64_t n = static_cast<int64_t>(padded.rows) * padded.cols;
+  const float* p = logits.data_ptr<float>();
   cv::Mat out(padded.rows, padded.cols, CV_8U);
-  std::memcpy(out.data, ids.data_ptr<uint8_t>(), out.total());
+  uint8_t* ids = out.ptr<uint8_t>();
+  for (int64_t i = 0; i < n; ++i) {
+    int best = 0;
+    float v = p[i];
+    for (int c = 1; c < classes; ++c) {
+      if (p[c * n + i] > v) {  // the first of equal maxima, as argmax
+        v = p[c * n + i];
+        best = c;
+      }
+    }
+    ids[i] = static_cast<uint8_t>(best);
+  }
   return out(cv::Rect(0, 0, bgr.cols, bgr.rows)).clone();
 }
 
