@@ -20,6 +20,8 @@ add_library(twin_validation
   experiments/registration.cpp
   experiments/fidelity.cpp
   experiments/segmentation.cpp
+  score/score.cpp
+  cli/score_commands.cpp
   bench/bench_render.cpp
   bench/bench_reconstruct.cpp
   bench/bench_register.cpp

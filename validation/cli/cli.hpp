@@ -33,6 +33,7 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out);  /
 void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out);       // bench ...
 void AddDatasetCommand(CLI::App& app, const Sinks& sinks, Commands* out);      // dataset
 void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out);     // train-seg, segment
+void AddScoreCommands(CLI::App& app, const Sinks& sinks, Commands* out);       // score ...
 
 // Shared flags.
 void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional);

@@ -52,6 +52,7 @@ int main(int argc, char** argv) {
   cli::AddBenchCommands(app, sinks, &commands);
   cli::AddDatasetCommand(app, sinks, &commands);
   cli::AddSegmentCommands(app, sinks, &commands);
+  cli::AddScoreCommands(app, sinks, &commands);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -25,6 +25,7 @@
 #include "validation/report/csv.hpp"
 #include "validation/report/plot.hpp"
 #include "validation/report/stats.hpp"
+#include "validation/score/score.hpp"
 
 namespace twin::validation {
 namespace {
@@ -45,6 +46,7 @@ struct Case {
   std::map<std::string, pipeline::RegistrationOptions> options;
   std::map<std::string, std::unique_ptr<pipeline::PreparedModel>> prepared;
   std::map<std::string, RegistrationTrack> tracks;
+  std::map<std::string, std::map<int, std::optional<Eigen::Isometry3d>>> estimates;  // lm' or lm
   std::vector<Eigen::Vector3d> rim_model;  // the plan on the model, skull frame
   Eigen::Vector3d lambda_model;
   std::string source;
@@ -276,7 +278,8 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
   pipeline::LmToCamera lm_to_cam, lm_to_cam_sheared;
   const pipeline::RowAlignment align = pipeline::MakeRowAlignment(lm);
   const sim::StereoRig rig(scene.rig);
-  const LmMapper to_lm{rig, lm, false}, to_lm_desheared{rig, lm, true};
+  const LmMapper to_lm{RigCameras::Of(rig), lm, false},
+      to_lm_desheared{RigCameras::Of(rig), lm, true};
 
   // Cases: the specimen's own model, and the template registered to the individual. The ground
   // truth is the specimen's: its surface, landmarks and plan.
@@ -350,30 +353,22 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
         const LmMapper& map = desheared ? to_lm_desheared : to_lm;
         const Eigen::Isometry3d& gt = desheared ? truth_d : truth;
         if (!r.success) {
+          k.estimates[name][f] = std::nullopt;
           t.failures.push_back(fmt::format("frame {}: {}", f, r.reason));
           rows.push_back({fmt::format("{}", f), k.name, name, "0", "", "", "", "", "",
                           fmt::format("{:.2f}", r.total_ms), "", "", ""});
           continue;
         }
         const Eigen::Isometry3d& est = r.target_from_source;
-        const auto [e_t, e_r] = geom::PoseErrorOf(est, gt);
-        // Landmark errors against the exact lm position of the specimen's own points.
-        // Every point the scene puts in front of the cameras maps; NaN marks one that did not.
-        Eigen::Vector3d q;
-        auto map_or_nan = [&](const Eigen::Vector3d& p_in_left) {
-          if (!map.Map(p_in_left, &q)) q = Eigen::Vector3d::Constant(NAN);
-        };
-        map_or_nan(cam_left_from_skull * Eigen::Vector3d::Zero());
-        // The bregma error along the skull's axes (x right, y rostral, z dorsal).
-        const Eigen::Vector3d d_b = gt.linear().transpose() * (est * Eigen::Vector3d::Zero() - q);
-        const double e_b = d_b.norm();
-        map_or_nan(cam_left_from_skull * lambda_truth);
-        const double e_l = (est * k.lambda_model - q).norm();
-        double e_rim = 0;
-        for (size_t i = 0; i < rim_truth.size(); ++i) {
-          map_or_nan(cam_left_from_skull * rim_truth[i]);
-          e_rim += (est * k.rim_model[i] - q).norm() / rim_truth.size();
-        }
+        // Scored as `score registration` scores an estimate: against the exact lm position of
+        // the specimen's own landmarks and rim (every point the scene puts in front of the
+        // cameras maps; NaN marks one that did not).
+        const PoseTruth pt = LmTruth(map, gt, cam_left_from_skull, lambda_truth, rim_truth);
+        const PoseScore ps = ScorePose(est, pt, {k.lambda_model, k.rim_model});
+        const double e_t = ps.e_t_mm, e_r = ps.e_r_deg, e_b = ps.bregma_mm, e_l = ps.lambda_mm,
+                     e_rim = ps.rim_mm;
+        const Eigen::Vector3d& d_b = ps.bregma_d_mm;
+        k.estimates[name][f] = est;
         // (b) End to end: the pose through the calibrated lm-to-camera map, against the exact
         // cam_left_from_skull.
         const Eigen::Affine3d& a_cam = (desheared ? lm_to_cam : lm_to_cam_sheared).cam_left_from_lm;
@@ -431,6 +426,17 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
                     "lambda_mm", "rim_mm", "ms", "bregma_dx_mm", "bregma_dy_mm", "bregma_dz_mm"},
                    rows);
   WritePlots(res, a.out_dir);
+  // Every method's poses, for `score registration --frame-of lm --calib calib_linear.yaml`
+  // (lm_desheared except the sheared variant).
+  fs::create_directories(a.out_dir / "estimates");
+  for (const Case& k : cases) {
+    for (const auto& [name, poses] : k.estimates) {
+      std::string file = k.name + "_" + name;
+      std::replace(file.begin(), file.end(), ' ', '_');
+      WritePoseEstimates(a.out_dir / "estimates" / (file + ".json"), poses,
+                         name == "R+Cs+Co sheared" ? "lm" : "lm_desheared");
+    }
+  }
   for (const RegistrationCaseResult& k : res.cases) {
     log(fmt::format("{}:", k.name));
     log(fmt::format("  {:<18} {:>17} {:>17} {:>9} {:>8} {:>14}", "method", "e_t mm (mean±std)",

@@ -10,18 +10,76 @@
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/labels.hpp"
 #include "sim/camera.hpp"
+#include "sim/frame_io.hpp"
 
 namespace twin::validation {
 
-cv::Mat RigDepthOfLeftPixels(const sim::StereoRig& rig, const cv::Mat& depth_left_mm) {
-  const sim::Intrinsics& in = rig.intrinsics(sim::Side::kLeft);
+RigCameras RigCameras::Of(const sim::StereoRig& rig) {
+  return FromJson(sim::CamerasJson(rig), "the rig");
+}
+
+namespace {
+Eigen::Isometry3d IsometryFromJson(const nlohmann::json& rows) {
+  Eigen::Matrix4d m;
+  if (!rows.is_array() || rows.size() != 4) throw std::invalid_argument("not 4 rows");
+  for (int r = 0; r < 4; ++r) {
+    if (!rows[r].is_array() || rows[r].size() != 4) throw std::invalid_argument("not 4 columns");
+    for (int c = 0; c < 4; ++c) m(r, c) = rows[r][c].get<double>();
+  }
+  if (!m.allFinite() || m.row(3) != Eigen::RowVector4d(0, 0, 0, 1))
+    throw std::invalid_argument("not a rigid transform");
+  Eigen::Isometry3d t;
+  t.matrix() = m;
+  return t;
+}
+
+sim::Intrinsics IntrinsicsFromJson(const nlohmann::json& j) {
+  sim::Intrinsics in;
+  const nlohmann::json& k = j.at("K");
+  in.fx_px = k.at(0).at(0).get<double>();
+  in.fy_px = k.at(1).at(1).get<double>();
+  in.cx_px = k.at(0).at(2).get<double>();
+  in.cy_px = k.at(1).at(2).get<double>();
+  const nlohmann::json& d = j.at("dist");  // OpenCV order k1 k2 p1 p2 k3
+  in.distortion = {d.at(0).get<double>(), d.at(1).get<double>(), d.at(4).get<double>(),
+                   d.at(2).get<double>(), d.at(3).get<double>()};
+  in.width_px = j.at("width").get<int>();
+  in.height_px = j.at("height").get<int>();
+  if (!(in.fx_px > 0 && in.fy_px > 0 && in.width_px > 0 && in.height_px > 0))
+    throw std::invalid_argument("focal lengths and size must be > 0");
+  return in;
+}
+}  // namespace
+
+RigCameras RigCameras::FromJson(const nlohmann::json& j, const std::string& source) {
+  RigCameras c;
+  const char* key = "left";
+  try {
+    c.left = IntrinsicsFromJson(j.at(key));
+    key = "right";
+    c.right = IntrinsicsFromJson(j.at(key));
+    key = "right_from_left";
+    c.right_from_left = IsometryFromJson(j.at(key));
+    key = "left_from_rig";
+    c.rig_from_left = IsometryFromJson(j.at(key)).inverse();
+    key = "convergence_distance_mm";
+    c.convergence_distance_mm = j.at(key).get<double>();
+  } catch (const std::exception& e) {
+    throw InputError(fmt::format("{}: cameras entry '{}' is missing or malformed ({})", source,
+                                 key, e.what()));
+  }
+  return c;
+}
+
+cv::Mat RigDepthOfLeftPixels(const RigCameras& rig, const cv::Mat& depth_left_mm) {
+  const sim::Intrinsics& in = rig.left;
   cv::Mat rig_z(depth_left_mm.size(), CV_64F, cv::Scalar(std::numeric_limits<double>::quiet_NaN()));
   for (int y = 0; y < rig_z.rows; ++y) {
     for (int x = 0; x < rig_z.cols; ++x) {
       const float z = depth_left_mm.at<float>(y, x);
       Eigen::Vector3d ray;
       if (std::isfinite(z) && sim::PixelToRay(in, {x, y}, &ray)) {
-        rig_z.at<double>(y, x) = (rig.rig_from_cam(sim::Side::kLeft) * (ray * z)).z();
+        rig_z.at<double>(y, x) = (rig.rig_from_left * (ray * z)).z();
       }
     }
   }
@@ -30,10 +88,8 @@ cv::Mat RigDepthOfLeftPixels(const sim::StereoRig& rig, const cv::Mat& depth_lef
 
 bool LmMapper::Map(const Eigen::Vector3d& p_in_left, Eigen::Vector3d* out) const {
   Eigen::Vector2d l, r;
-  if (!sim::ProjectToPixel(rig.intrinsics(sim::Side::kLeft), p_in_left, &l)) return false;
-  if (!sim::ProjectToPixel(rig.intrinsics(sim::Side::kRight), rig.right_from_left() * p_in_left,
-                           &r))
-    return false;
+  if (!sim::ProjectToPixel(rig.left, p_in_left, &l)) return false;
+  if (!sim::ProjectToPixel(rig.right, rig.right_from_left * p_in_left, &r)) return false;
   *out = pipeline::LmPoint(m, l.x(), l.y(), l.x() - r.x(), {true, deshear});
   return true;
 }

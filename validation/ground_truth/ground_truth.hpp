@@ -16,14 +16,27 @@
 
 namespace twin::validation {
 
+// The two cameras as a frame's cameras.json gives them. Of(rig) goes through the same JSON, so
+// scores computed in memory and from the files use identical numbers.
+struct RigCameras {
+  sim::Intrinsics left, right;
+  Eigen::Isometry3d right_from_left = Eigen::Isometry3d::Identity();
+  Eigen::Isometry3d rig_from_left = Eigen::Isometry3d::Identity();
+  double convergence_distance_mm = 0;  // d_c: where the optical axes cross, along rig z
+
+  static RigCameras Of(const sim::StereoRig& rig);
+  // Throws InputError naming `source` for a missing or malformed entry.
+  static RigCameras FromJson(const nlohmann::json& cameras, const std::string& source);
+};
+
 // Rig z (mm) of every left pixel's surface point, from the exact left depth map; NaN where
 // nothing was hit. CV_64F.
-cv::Mat RigDepthOfLeftPixels(const sim::StereoRig& rig, const cv::Mat& depth_left_mm);
+cv::Mat RigDepthOfLeftPixels(const RigCameras& rig, const cv::Mat& depth_left_mm);
 
 // Where the calibrated linear model puts a left-camera point, given its exact projections in both
 // cameras (the exact disparity): lm, or lm' when `deshear`.
 struct LmMapper {
-  const sim::StereoRig& rig;
+  RigCameras rig;
   const pipeline::LinearModel& m;
   bool deshear = false;
   // False when the point does not project into both cameras.
