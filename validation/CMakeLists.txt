@@ -22,6 +22,8 @@ add_library(twin_validation
   experiments/segmentation.cpp
   score/score.cpp
   cli/score_commands.cpp
+  cli/ci_command.cpp
+  ci/ci_runner.cpp
   bench/bench_render.cpp
   bench/bench_reconstruct.cpp
   bench/bench_register.cpp

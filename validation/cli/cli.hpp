@@ -34,6 +34,7 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out);       /
 void AddDatasetCommand(CLI::App& app, const Sinks& sinks, Commands* out);      // dataset
 void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out);     // train-seg, segment
 void AddScoreCommands(CLI::App& app, const Sinks& sinks, Commands* out);       // score ...
+void AddCiCommand(CLI::App& app, const Sinks& sinks, Commands* out);           // ci
 
 // Shared flags.
 void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional);

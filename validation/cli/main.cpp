@@ -53,6 +53,7 @@ int main(int argc, char** argv) {
   cli::AddDatasetCommand(app, sinks, &commands);
   cli::AddSegmentCommands(app, sinks, &commands);
   cli::AddScoreCommands(app, sinks, &commands);
+  cli::AddCiCommand(app, sinks, &commands);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -55,7 +55,7 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
   const std::string kind = pipeline::CalibrationKind(a.calib);
   const auto [left, right] = ReadPair(a.left, a.right);
   io::ColoredCloud cloud, cloud_b;
-  cv::Mat disparity;
+  cv::Mat disparity, depth_lm;
   if (kind == "linear") {
     const pipeline::LinearModel m = pipeline::ReadLinearModel(a.calib);
     if (m.width_px != left.cols || m.height_px != left.rows) {
@@ -67,6 +67,7 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
         pipeline::ToGray8(left, a.left.string()),
         pipeline::MakeRowAlignment(m).Apply(pipeline::ToGray8(right, a.right.string())), a.sgbm);
     cloud = pipeline::ReconstructCloud(m, disparity, left, a.compensate);
+    depth_lm = pipeline::DepthMap(m, disparity, a.compensate);
     if (!a.segment_model.empty()) {
       const pipeline::Segmenter seg = pipeline::Segmenter::Load(a.segment_model);
       const cv::Mat labels = seg.Segment(left);
@@ -104,6 +105,7 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
   }
   io::CreateOutputFolder(a.out_dir);
   io::WriteFloatTiff(a.out_dir / "disparity.tiff", disparity);
+  if (!depth_lm.empty()) io::WriteFloatTiff(a.out_dir / "depth_lm.tiff", depth_lm);
   io::WritePly(a.out_dir / "cloud.ply", cloud);
   if (!a.labels.empty() || !a.segment_model.empty()) {
     io::WritePly(a.out_dir / "cloud_b.ply", cloud_b);

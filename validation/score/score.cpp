@@ -147,7 +147,8 @@ nlohmann::json ToJson(const ErrorStats& s) {
                       {"rmse", num(s.rmse)},       {"mean", num(s.mean)},
                       {"median_abs", num(s.median_abs)},    {"p95_abs", num(s.p95_abs)}};
   for (const BadFraction& b : s.bad) {
-    const std::string k = fmt::format("bad_{}", b.threshold);
+    std::string k = fmt::format("bad_{}", b.threshold);  // bad_0_5: dots would split a metric path
+    std::replace(k.begin(), k.end(), '.', '_');
     j[k] = {{"of_all", num(b.of_all)}, {"of_valid", num(b.of_valid)}};
   }
   return j;
