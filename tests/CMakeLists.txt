@@ -43,10 +43,16 @@ add_executable(twin_e2e_tests
   test_real_skull.cpp
   test_dataset.cpp
   test_segmentation_e2e.cpp
+  test_score_ci.cpp
 )
-target_link_libraries(twin_e2e_tests PRIVATE twin::validation GTest::gtest_main GTest::gmock opencv_calib3d opencv_imgproc opencv_imgcodecs fmt::fmt)
+# A stand-in for a lab's programs with known bugs, for the CI runner's tests.
+add_executable(twin_fake_lab fake_lab.cpp)
+target_link_libraries(twin_fake_lab PRIVATE opencv_core opencv_imgcodecs)
+find_package(EXPAT REQUIRED)
+target_link_libraries(twin_e2e_tests PRIVATE twin::validation GTest::gtest_main GTest::gmock opencv_calib3d opencv_imgproc opencv_imgcodecs fmt::fmt EXPAT::EXPAT)
 target_compile_definitions(twin_e2e_tests PRIVATE TWIN_CLI_PATH="$<TARGET_FILE:mscs-twin>"
                                                   TWIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                                                  TWIN_FAKE_LAB_PATH="$<TARGET_FILE:twin_fake_lab>"
                                                   TWIN_TEST_CACHE_DIR="${CMAKE_CURRENT_BINARY_DIR}/cache")
-add_dependencies(twin_e2e_tests mscs-twin)
+add_dependencies(twin_e2e_tests mscs-twin twin_fake_lab)
 gtest_discover_tests(twin_e2e_tests PROPERTIES LABELS e2e DISCOVERY_TIMEOUT 60)

@@ -9,8 +9,8 @@
 #include <cmath>
 #include <limits>
 #include <map>
-#include <set>
 #include <nlohmann/json.hpp>
+#include <set>
 #include <thread>
 
 #include "fmt/format.h"
@@ -113,11 +113,21 @@ std::string XmlEscape(const std::string& s) {
   std::string out;
   for (char c : s) {
     switch (c) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      case '\'': out += "&apos;"; break;
+      case '&':
+        out += "&amp;";
+        break;
+      case '<':
+        out += "&lt;";
+        break;
+      case '>':
+        out += "&gt;";
+        break;
+      case '"':
+        out += "&quot;";
+        break;
+      case '\'':
+        out += "&apos;";
+        break;
       default:
         // XML 1.0 allows no control characters other than tab, newline and return.
         if (static_cast<unsigned char>(c) >= 0x20 || c == '\t' || c == '\n' || c == '\r') out += c;
@@ -222,8 +232,8 @@ nlohmann::json RunScenario(const CiScenario& s, const Rendered& r, const fs::pat
       last_failure = rc < 0 ? fmt::format("timed out after {} s", s.timeout_s)
                             : fmt::format("exited with status {}", rc);
       if (!s.per_frame || s.score != "registration")
-        throw std::runtime_error(fmt::format("the command {} (log: {})", last_failure,
-                                             log_file.string()));
+        throw std::runtime_error(
+            fmt::format("the command {} (log: {})", last_failure, log_file.string()));
     }
     estimates.push_back(Substitute(s.estimate, vars));
   }
@@ -310,8 +320,8 @@ CiSuite LoadCiSuite(const fs::path& file) {
     s.score = sc.RequireString("type");
     if (s.score != "disparity" && s.score != "depth" && s.score != "registration" &&
         s.score != "segmentation")
-      sc.Fail("type", "must be disparity, depth, registration or segmentation; got '" + s.score +
-                          "'");
+      sc.Fail("type",
+              "must be disparity, depth, registration or segmentation; got '" + s.score + "'");
     s.estimate = sc.RequireString("estimate");
     s.frame = sc.GetInt("frame", 0);
     sc.CheckRange("frame", s.frame, 0, s.frames - 1);
@@ -356,9 +366,9 @@ std::vector<CiCheck> RunCiSuite(const CiSuite& suite, const CiOptions& o, const 
     nlohmann::json score;
     std::string error;
     try {
-      const bool calibrate = s.command.find("{calib") != std::string::npos ||
-                             (s.score == "registration" && !s.frame_of.empty() &&
-                              s.frame_of != "cam_left");
+      const bool calibrate =
+          s.command.find("{calib") != std::string::npos ||
+          (s.score == "registration" && !s.frame_of.empty() && s.frame_of != "cam_left");
       if (s.score == "registration" && !s.skull_seed && s.skull_folder.empty())
         throw InputError("a registration scenario needs skull_seed or skull_folder");
       const Rendered r = RenderScenario(s, cache, calibrate, log);
@@ -382,8 +392,8 @@ std::vector<CiCheck> RunCiSuite(const CiSuite& suite, const CiOptions& o, const 
       if (!error.empty()) {
         c.message = fmt::format("{}: {}: not measured: {}", s.name, t.metric, error);
       } else if (!std::isfinite(c.value)) {
-        c.message = fmt::format("{}: {}: no such finite figure in the score ({})", s.name,
-                                t.metric, (out / "score.json").string());
+        c.message = fmt::format("{}: {}: no such finite figure in the score ({})", s.name, t.metric,
+                                (out / "score.json").string());
       } else {
         c.passed = (!t.min || c.value >= *t.min) && (!t.max || c.value <= *t.max);
         c.message = fmt::format("{}: {} = {:.6g}, threshold {}: {}", s.name, t.metric, c.value,
@@ -412,8 +422,9 @@ std::string JunitXml(const std::vector<CiCheck>& checks, const std::string& suit
     if (!c.passed) (std::isfinite(c.value) ? failures : errors)++;
   }
   std::string x = "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n";
-  x += fmt::format("<testsuites name=\"{}\" tests=\"{}\" failures=\"{}\" errors=\"{}\" time=\"{:.3f}\">\n",
-                   XmlEscape("mscs-twin ci " + suite_name), checks.size(), failures, errors, total);
+  x += fmt::format(
+      "<testsuites name=\"{}\" tests=\"{}\" failures=\"{}\" errors=\"{}\" time=\"{:.3f}\">\n",
+      XmlEscape("mscs-twin ci " + suite_name), checks.size(), failures, errors, total);
   for (const std::string& name : order) {
     const auto& cs = by[name];
     size_t f = 0, e = 0;
@@ -426,15 +437,16 @@ std::string JunitXml(const std::vector<CiCheck>& checks, const std::string& suit
         "  <testsuite name=\"{}\" tests=\"{}\" failures=\"{}\" errors=\"{}\" time=\"{:.3f}\">\n",
         XmlEscape(name), cs.size(), f, e, t);
     for (const CiCheck* c : cs) {
-      x += fmt::format("    <testcase classname=\"{}\" name=\"{}\" time=\"{:.3f}\"", XmlEscape(name),
-                       XmlEscape(c->metric), c->seconds);
+      x += fmt::format("    <testcase classname=\"{}\" name=\"{}\" time=\"{:.3f}\"",
+                       XmlEscape(name), XmlEscape(c->metric), c->seconds);
       if (c->passed) {
         x += fmt::format(">\n      <system-out>{}</system-out>\n    </testcase>\n",
                          XmlEscape(c->message));
       } else {
         const char* tag = std::isfinite(c->value) ? "failure" : "error";
-        x += fmt::format(">\n      <{} message=\"{}\" type=\"threshold\">{}</{}>\n    </testcase>\n",
-                         tag, XmlEscape(c->message), XmlEscape(c->message), tag);
+        x +=
+            fmt::format(">\n      <{} message=\"{}\" type=\"threshold\">{}</{}>\n    </testcase>\n",
+                        tag, XmlEscape(c->message), XmlEscape(c->message), tag);
       }
     }
     x += "  </testsuite>\n";

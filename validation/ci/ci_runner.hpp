@@ -22,7 +22,7 @@ struct CiScenario {
   std::filesystem::path scene;  // empty: the built-in default scene
   std::vector<std::string> overrides;
   int frames = 1;
-  std::optional<int> skull_seed;  // writes the specimen's model folder, {model}
+  std::optional<int> skull_seed;       // writes the specimen's model folder, {model}
   std::filesystem::path skull_folder;  // or the scene's skull is this `mscs-twin skull` folder
   // Placeholders: {left} {right} {labels} {frame} (a frame folder), {calib} (the bench's linear
   // calibration of the rig), {calib_pinhole}, {model} (the skull folder), {out}, {index},
@@ -61,8 +61,8 @@ struct CiCheck {
 struct CiOptions {
   std::filesystem::path out_dir;  // per-scenario outputs (kept for inspection)
   std::filesystem::path junit, markdown;
-  std::filesystem::path cache_dir;        // empty: the suite's
-  std::vector<std::string> only;          // scenario names (empty: all)
+  std::filesystem::path cache_dir;  // empty: the suite's
+  std::vector<std::string> only;    // scenario names (empty: all)
 };
 
 // Runs every scenario; returns the checks (one per scenario and metric). Never throws for a

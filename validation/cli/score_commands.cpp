@@ -1,5 +1,7 @@
 // `mscs-twin score disparity|depth|registration|segmentation`: an estimate that any program wrote,
 // against the exact ground truth of rendered frames (validation/score, as the experiments score).
+#include "validation/cli/score_commands.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <memory>
@@ -13,7 +15,6 @@
 #include "pipeline/registration/register.hpp"
 #include "sim/specimen.hpp"
 #include "validation/cli/cli.hpp"
-#include "validation/cli/score_commands.hpp"
 #include "validation/report/stats.hpp"
 #include "validation/score/score.hpp"
 
@@ -33,8 +34,8 @@ void Finish(const fs::path& json_file, const nlohmann::json& j) {
 nlohmann::json SummaryJson(const std::vector<double>& v) {
   const report::Summary s = report::Summarise(v);
   auto num = [](double x) { return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json(); };
-  return {{"mean", num(s.mean)}, {"std", num(s.std)}, {"median", num(s.median)},
-          {"max", num(s.max)}};
+  return {
+      {"mean", num(s.mean)}, {"std", num(s.std)}, {"median", num(s.median)}, {"max", num(s.max)}};
 }
 
 }  // namespace
@@ -92,10 +93,10 @@ nlohmann::json RunScoreDepth(const ScoreImageArgs& a, const Log& print) {
   } catch (const InputError& e) {
     throw InputError(fmt::format("{}: {}", a.estimate.string(), e.what()));
   }
-  nlohmann::json j = {{"depth", ToJson(s)},         {"frame", a.frame.string()},
-                      {"estimate", a.estimate.string()}, {"frame_of", a.frame_of},
-                      {"offset_removed", offset},     {"over", kind},
-                      {"units", "mm"}};
+  nlohmann::json j = {
+      {"depth", ToJson(s)},     {"frame", a.frame.string()}, {"estimate", a.estimate.string()},
+      {"frame_of", a.frame_of}, {"offset_removed", offset},  {"over", kind},
+      {"units", "mm"}};
   print(fmt::format(
       "score depth ({}, {}): RMSE {} mm, median |e| {} mm, p95 {} mm after offset {} mm; bad-0.1 "
       "{} (invalid counted); valid {:.1f}%",
@@ -115,12 +116,12 @@ nlohmann::json RunScoreSegmentation(const ScoreImageArgs& a, const Log& print) {
   } catch (const InputError& e) {
     throw InputError(fmt::format("{}: {}", a.estimate.string(), e.what()));
   }
-  nlohmann::json j = {{"segmentation", ToJson(s)},
-                      {"frame", a.frame.string()},
-                      {"estimate", a.estimate.string()}};
+  nlohmann::json j = {
+      {"segmentation", ToJson(s)}, {"frame", a.frame.string()}, {"estimate", a.estimate.string()}};
   std::string per_class;
   for (auto it = j["segmentation"]["iou"].begin(); it != j["segmentation"]["iou"].end(); ++it)
-    per_class += fmt::format(" {} {}", it.key(), it->is_null() ? "n/a" : Num(it->get<double>(), "{:.3f}"));
+    per_class +=
+        fmt::format(" {} {}", it.key(), it->is_null() ? "n/a" : Num(it->get<double>(), "{:.3f}"));
   print(fmt::format("score segmentation: mIoU {};{}", Num(s.MeanIou()), per_class));
   Finish(a.json, j);
   return j;
@@ -132,7 +133,8 @@ nlohmann::json RunScoreRegistration(const ScoreRegistrationArgs& a, const Log& p
         fmt::format("--frame-of: unknown '{}' (cam_left, lm, lm_desheared)", a.frame_of));
   const bool in_lm = a.frame_of != "cam_left";
   if (in_lm && a.calib.empty())
-    throw InputError(fmt::format("--frame-of {} needs --calib (the linear model's file)", a.frame_of));
+    throw InputError(
+        fmt::format("--frame-of {} needs --calib (the linear model's file)", a.frame_of));
   if (!in_lm && !a.calib.empty())
     throw InputError("--calib is for --frame-of lm or lm_desheared only");
   if (!fs::is_directory(a.sequence))
@@ -146,12 +148,13 @@ nlohmann::json RunScoreRegistration(const ScoreRegistrationArgs& a, const Log& p
     if (e.is_directory() && std::regex_match(n, m, frame_re)) frames[std::stoi(m[1])] = e.path();
   }
   if (frames.empty())
-    throw InputError(fmt::format("{}: no frame_NNNN folders (a `render` output)", a.sequence.string()));
+    throw InputError(
+        fmt::format("{}: no frame_NNNN folders (a `render` output)", a.sequence.string()));
   const auto estimates = ReadPoseEstimates(a.estimates);
   for (const auto& [f, pose] : estimates) {
     if (!frames.count(f))
-      throw InputError(fmt::format("{}: frame {} is not in {}", a.estimates.string(), f,
-                                   a.sequence.string()));
+      throw InputError(
+          fmt::format("{}: frame {} is not in {}", a.estimates.string(), f, a.sequence.string()));
   }
   // The model that was registered, and the specimen whose truth it is scored against.
   const sim::SkullSpecimen model = sim::FolderSpecimen(a.model_dir);
@@ -255,7 +258,8 @@ void AddScoreCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
     out->push_back({cmd, [a = a, sinks] { RunScoreDisparity(*a, sinks.print); }});
   }
   {
-    auto [cmd, a] = image_command("depth", "Depth map (TIFF, PNG, .npy) or cloud (PLY): errors, mm");
+    auto [cmd, a] =
+        image_command("depth", "Depth map (TIFF, PNG, .npy) or cloud (PLY): errors, mm");
     cmd->add_option("--frame-of", a->frame_of, "cam_left (z in the left camera, default) or lm");
     cmd->add_option("--offset", a->offset,
                     "none or median: remove a constant first (default: median for lm)");

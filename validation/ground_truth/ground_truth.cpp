@@ -65,8 +65,8 @@ RigCameras RigCameras::FromJson(const nlohmann::json& j, const std::string& sour
     key = "convergence_distance_mm";
     c.convergence_distance_mm = j.at(key).get<double>();
   } catch (const std::exception& e) {
-    throw InputError(fmt::format("{}: cameras entry '{}' is missing or malformed ({})", source,
-                                 key, e.what()));
+    throw InputError(
+        fmt::format("{}: cameras entry '{}' is missing or malformed ({})", source, key, e.what()));
   }
   return c;
 }

@@ -27,7 +27,8 @@ constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 cv::Mat ReadAs(const fs::path& f, int type, const char* what) {
   const cv::Mat m = io::ReadImage(f);
   if (m.type() != type) {
-    throw InputError(fmt::format("{}: not a {} image (OpenCV type {})", f.string(), what, m.type()));
+    throw InputError(
+        fmt::format("{}: not a {} image (OpenCV type {})", f.string(), what, m.type()));
   }
   return m;
 }
@@ -70,8 +71,8 @@ FrameTruth FrameTruth::Load(const fs::path& dir) {
   if (t.depth_left.size() != t.disparity_left.size() ||
       t.labels_left.size() != t.disparity_left.size())
     throw InputError(fmt::format("{}: the ground-truth images differ in size", dir.string()));
-  t.cameras = RigCameras::FromJson(io::ReadJson(dir / "cameras.json"),
-                                   (dir / "cameras.json").string());
+  t.cameras =
+      RigCameras::FromJson(io::ReadJson(dir / "cameras.json"), (dir / "cameras.json").string());
   const nlohmann::json poses = io::ReadJson(dir / "poses.json");
   for (auto it = poses.begin(); it != poses.end(); ++it) {
     const std::string prefix = "cam_left_from_";
@@ -79,9 +80,8 @@ FrameTruth FrameTruth::Load(const fs::path& dir) {
     try {
       t.cam_left_from[it.key().substr(prefix.size())] = PoseFromRows(it.value());
     } catch (const std::exception& e) {
-      throw InputError(
-          fmt::format("{}: '{}' is malformed ({})", (dir / "poses.json").string(), it.key(),
-                      e.what()));
+      throw InputError(fmt::format("{}: '{}' is malformed ({})", (dir / "poses.json").string(),
+                                   it.key(), e.what()));
     }
   }
   return t;
@@ -142,10 +142,14 @@ ErrorStats Statistics(std::vector<double> errors, size_t truth, bool remove_medi
 
 nlohmann::json ToJson(const ErrorStats& s) {
   auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
-  nlohmann::json j = {{"truth", s.truth},         {"estimated", s.estimated},
-                      {"valid_fraction", s.valid_fraction}, {"offset", s.offset},
-                      {"rmse", num(s.rmse)},       {"mean", num(s.mean)},
-                      {"median_abs", num(s.median_abs)},    {"p95_abs", num(s.p95_abs)}};
+  nlohmann::json j = {{"truth", s.truth},
+                      {"estimated", s.estimated},
+                      {"valid_fraction", s.valid_fraction},
+                      {"offset", s.offset},
+                      {"rmse", num(s.rmse)},
+                      {"mean", num(s.mean)},
+                      {"median_abs", num(s.median_abs)},
+                      {"p95_abs", num(s.p95_abs)}};
   for (const BadFraction& b : s.bad) {
     std::string k = fmt::format("bad_{}", b.threshold);  // bad_0_5: dots would split a metric path
     std::replace(k.begin(), k.end(), '.', '_');
@@ -267,7 +271,8 @@ PoseScore ScorePose(const Eigen::Isometry3d& est, const PoseTruth& t, const Mode
   s.e_t_mm = e.t_mm;
   s.e_r_deg = e.r_deg;
   // The bregma error along the skull's axes (x right, y rostral, z dorsal).
-  s.bregma_d_mm = t.frame_from_model.linear().transpose() * (est * Eigen::Vector3d::Zero() - t.bregma);
+  s.bregma_d_mm =
+      t.frame_from_model.linear().transpose() * (est * Eigen::Vector3d::Zero() - t.bregma);
   s.bregma_mm = s.bregma_d_mm.norm();
   s.lambda_mm = (est * model.lambda - t.lambda).norm();
   if (model.rim.size() != t.rim.size())
@@ -364,8 +369,9 @@ std::map<int, std::optional<Eigen::Isometry3d>> ReadPoseEstimates(const fs::path
         const bool failed = (e.contains("success") && !e.at("success").get<bool>()) ||
                             !e.contains("target_from_source") ||
                             e.at("target_from_source").is_null();
-        add(frame, failed ? std::nullopt
-                          : std::optional<Eigen::Isometry3d>(PoseFromRows(e["target_from_source"])));
+        add(frame, failed
+                       ? std::nullopt
+                       : std::optional<Eigen::Isometry3d>(PoseFromRows(e["target_from_source"])));
       } catch (const InputError&) {
         throw;
       } catch (const std::exception& ex) {
@@ -382,12 +388,12 @@ void WritePoseEstimates(const fs::path& f,
                         const std::string& frame_name) {
   nlohmann::json list = nlohmann::json::array();
   for (const auto& [frame, pose] : poses) {
-    list.push_back({{"frame", frame},
-                    {"target_from_source",
-                     pose ? geom::MatrixJson(*pose) : nlohmann::json(nullptr)}});
+    list.push_back(
+        {{"frame", frame},
+         {"target_from_source", pose ? geom::MatrixJson(*pose) : nlohmann::json(nullptr)}});
   }
-  io::WriteJsonAtomic(f, {{"frame", frame_name + "_from_model, mm; null: the frame failed"},
-                          {"poses", list}});
+  io::WriteJsonAtomic(
+      f, {{"frame", frame_name + "_from_model, mm; null: the frame failed"}, {"poses", list}});
 }
 
 namespace {
@@ -406,16 +412,19 @@ cv::Mat ReadNpy(const fs::path& f) {
     start = 10;
   } else if (major == 2 || major == 3) {
     if (bytes.size() < 12) throw InputError(fmt::format("{}: truncated .npy header", name));
-    for (int i = 3; i >= 0; --i) header_len = (header_len << 8) | static_cast<unsigned char>(bytes[8 + i]);
+    for (int i = 3; i >= 0; --i)
+      header_len = (header_len << 8) | static_cast<unsigned char>(bytes[8 + i]);
     start = 12;
   } else {
     throw InputError(fmt::format("{}: .npy version {} is not supported", name, major));
   }
-  if (start + header_len > bytes.size()) throw InputError(fmt::format("{}: truncated .npy header", name));
+  if (start + header_len > bytes.size())
+    throw InputError(fmt::format("{}: truncated .npy header", name));
   const std::string h = bytes.substr(start, header_len);
   auto value_of = [&](const std::string& key) {
     const size_t k = h.find("'" + key + "'");
-    if (k == std::string::npos) throw InputError(fmt::format("{}: .npy header has no {}", name, key));
+    if (k == std::string::npos)
+      throw InputError(fmt::format("{}: .npy header has no {}", name, key));
     size_t v = h.find(':', k);
     if (v == std::string::npos) throw InputError(fmt::format("{}: bad .npy header", name));
     ++v;
@@ -438,7 +447,8 @@ cv::Mat ReadNpy(const fs::path& f) {
                                  descr.substr(0, descr.find(','))));
   int rows = 0, cols = 0;
   if (std::sscanf(shape.c_str(), "(%d, %d)", &rows, &cols) != 2 || rows <= 0 || cols <= 0)
-    throw InputError(fmt::format("{}: .npy shape {} is not 2-D", name, shape.substr(0, shape.find(')') + 1)));
+    throw InputError(
+        fmt::format("{}: .npy shape {} is not 2-D", name, shape.substr(0, shape.find(')') + 1)));
   const size_t data = start + header_len, need = static_cast<size_t>(rows) * cols * elem;
   if (bytes.size() - data != need)
     throw InputError(fmt::format("{}: .npy holds {} data bytes, its shape needs {}", name,
@@ -462,8 +472,8 @@ cv::Mat ReadFloatEstimate(const fs::path& f, double png_scale) {
   cv::Mat out;
   if (m.depth() == CV_16U || m.depth() == CV_16S || m.depth() == CV_8U) {
     if (!(png_scale > 0))
-      throw InputError(fmt::format("{}: an integer image needs --scale (value = pixel / scale)",
-                                   f.string()));
+      throw InputError(
+          fmt::format("{}: an integer image needs --scale (value = pixel / scale)", f.string()));
     m.convertTo(out, CV_32F, 1.0 / png_scale);
     out.setTo(std::numeric_limits<float>::quiet_NaN(), m == 0);  // 0: no estimate
   } else if (m.depth() == CV_32F || m.depth() == CV_64F) {
