@@ -48,6 +48,7 @@ find_package(Torch REQUIRED)
 # by every directory that links twin_validation).
 find_package(Open3D QUIET)
 
+include(GNUInstallDirs)  # before the libraries: their install include path
 add_subdirectory(pipeline)
 add_subdirectory(sim)
 add_subdirectory(validation)
@@ -57,3 +58,25 @@ if(TWIN_BUILD_TESTS)
   find_package(GTest REQUIRED)
   add_subdirectory(tests)
 endif()
+
+# `cmake --install`: the program, headers, static libraries and an exported CMake package
+# (find_package(MscsTwin CONFIG) gives MscsTwin::io, ::sim, ::pipeline, ::validation).
+include(CMakePackageConfigHelpers)
+set_target_properties(twin_io PROPERTIES EXPORT_NAME io)
+set_target_properties(twin_sim PROPERTIES EXPORT_NAME sim)
+set_target_properties(twin_pipeline PROPERTIES EXPORT_NAME pipeline)
+set_target_properties(twin_validation PROPERTIES EXPORT_NAME validation)
+install(TARGETS twin_io twin_sim twin_pipeline twin_validation mscs-twin EXPORT MscsTwinTargets
+        ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+        RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(DIRECTORY pipeline sim validation DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin
+        FILES_MATCHING PATTERN "*.hpp")
+install(EXPORT MscsTwinTargets NAMESPACE MscsTwin:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/MscsTwin)
+configure_package_config_file(cmake/MscsTwinConfig.cmake.in
+                              ${CMAKE_CURRENT_BINARY_DIR}/MscsTwinConfig.cmake
+                              INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/MscsTwin)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/MscsTwinConfigVersion.cmake
+                                 COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/MscsTwinConfig.cmake
+              ${CMAKE_CURRENT_BINARY_DIR}/MscsTwinConfigVersion.cmake
+        DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/MscsTwin)

@@ -10,7 +10,7 @@ add_library(twin_io
   ${CMAKE_CURRENT_BINARY_DIR}/labels.cpp
 )
 add_library(twin::io ALIAS twin_io)
-target_include_directories(twin_io PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(twin_io PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin>)
 target_link_libraries(twin_io PUBLIC opencv_core opencv_imgcodecs Eigen3::Eigen nlohmann_json::nlohmann_json
                               PRIVATE fmt::fmt)
 
@@ -30,7 +30,7 @@ add_library(twin_pipeline
   segmentation/segmenter.cpp
 )
 add_library(twin::pipeline ALIAS twin_pipeline)
-target_include_directories(twin_pipeline PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(twin_pipeline PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin>)
 target_link_libraries(twin_pipeline PUBLIC twin::io opencv_core opencv_imgproc opencv_calib3d opencv_video Eigen3::Eigen
                                     PRIVATE fmt::fmt)
 # PCL (normals, FPFH, PLY reading) only inside registration/register.cpp.

@@ -25,7 +25,7 @@ add_library(twin_sim
   ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp
 )
 add_library(twin::sim ALIAS twin_sim)
-target_include_directories(twin_sim PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(twin_sim PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin>)
 target_link_libraries(twin_sim
   PUBLIC twin::io Eigen3::Eigen opencv_core yaml-cpp
   PRIVATE embree assimp::assimp TBB::tbb fmt::fmt opencv_imgcodecs opencv_imgproc nanoflann::nanoflann)

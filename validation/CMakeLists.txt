@@ -21,6 +21,7 @@ add_library(twin_validation
   experiments/fidelity.cpp
   experiments/segmentation.cpp
   score/score.cpp
+  api/bench.cpp
   cli/score_commands.cpp
   cli/ci_command.cpp
   ci/ci_runner.cpp
@@ -33,7 +34,7 @@ add_library(twin_validation
   report/plot.cpp
 )
 add_library(twin::validation ALIAS twin_validation)
-target_include_directories(twin_validation PUBLIC ${PROJECT_SOURCE_DIR})
+target_include_directories(twin_validation PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin>)
 target_link_libraries(twin_validation PUBLIC twin::sim twin::pipeline twin::io CLI11::CLI11
                                       PRIVATE fmt::fmt opencv_imgcodecs)
 # Optional reference for `bench register`: Open3D's colored ICP (Debian's libopen3d-dev).
