@@ -18,21 +18,25 @@ RigCameras RigCameras::Of(const sim::StereoRig& rig) {
   return FromJson(sim::CamerasJson(rig), "the rig");
 }
 
-namespace {
-Eigen::Isometry3d IsometryFromJson(const nlohmann::json& rows) {
+Eigen::Isometry3d RigidFromJson(const nlohmann::json& rows) {
   Eigen::Matrix4d m;
-  if (!rows.is_array() || rows.size() != 4) throw std::invalid_argument("not 4 rows");
+  if (!rows.is_array() || rows.size() != 4) throw std::invalid_argument("not 4 rows of 4 numbers");
   for (int r = 0; r < 4; ++r) {
-    if (!rows[r].is_array() || rows[r].size() != 4) throw std::invalid_argument("not 4 columns");
+    if (!rows[r].is_array() || rows[r].size() != 4)
+      throw std::invalid_argument("not 4 rows of 4 numbers");
     for (int c = 0; c < 4; ++c) m(r, c) = rows[r][c].get<double>();
   }
-  if (!m.allFinite() || m.row(3) != Eigen::RowVector4d(0, 0, 0, 1))
-    throw std::invalid_argument("not a rigid transform");
+  if (!m.allFinite() || (m.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > 1e-9)
+    throw std::invalid_argument("not finite, or the last row is not 0 0 0 1");
+  const Eigen::Matrix3d r = m.topLeftCorner<3, 3>();
+  if ((r.transpose() * r - Eigen::Matrix3d::Identity()).norm() > 1e-6 || r.determinant() < 0)
+    throw std::invalid_argument("the rotation part is not a rotation");
   Eigen::Isometry3d t;
   t.matrix() = m;
   return t;
 }
 
+namespace {
 sim::Intrinsics IntrinsicsFromJson(const nlohmann::json& j) {
   sim::Intrinsics in;
   const nlohmann::json& k = j.at("K");
@@ -59,9 +63,9 @@ RigCameras RigCameras::FromJson(const nlohmann::json& j, const std::string& sour
     key = "right";
     c.right = IntrinsicsFromJson(j.at(key));
     key = "right_from_left";
-    c.right_from_left = IsometryFromJson(j.at(key));
+    c.right_from_left = RigidFromJson(j.at(key));
     key = "left_from_rig";
-    c.rig_from_left = IsometryFromJson(j.at(key)).inverse();
+    c.rig_from_left = RigidFromJson(j.at(key)).inverse();
     key = "convergence_distance_mm";
     c.convergence_distance_mm = j.at(key).get<double>();
   } catch (const std::exception& e) {

@@ -16,6 +16,10 @@
 
 namespace twin::validation {
 
+// A rigid transform from the project's JSON form (4 rows of 4 numbers, row-major); throws
+// std::invalid_argument saying what is wrong (shape, last row, not a rotation).
+Eigen::Isometry3d RigidFromJson(const nlohmann::json& rows);
+
 // The two cameras as a frame's cameras.json gives them. Of(rig) goes through the same JSON, so
 // scores computed in memory and from the files use identical numbers.
 struct RigCameras {

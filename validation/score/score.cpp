@@ -40,22 +40,18 @@ void SameSize(const cv::Mat& estimate, const cv::Mat& truth, const std::string& 
   }
 }
 
-Eigen::Isometry3d PoseFromRows(const nlohmann::json& rows) {
-  Eigen::Matrix4d m;
-  if (!rows.is_array() || rows.size() != 4) throw std::invalid_argument("not 4 rows of 4 numbers");
-  for (int r = 0; r < 4; ++r) {
-    if (!rows[r].is_array() || rows[r].size() != 4)
-      throw std::invalid_argument("not 4 rows of 4 numbers");
-    for (int c = 0; c < 4; ++c) m(r, c) = rows[r][c].get<double>();
+// cam_left_from_<object> entries of poses.json. An object that is not rigid (none the scenes
+// make) is an error only when it is asked for.
+void ReadPoses(const nlohmann::json& poses, FrameTruth* t) {
+  const std::string prefix = "cam_left_from_";
+  for (auto it = poses.begin(); it != poses.end(); ++it) {
+    if (it.key().rfind(prefix, 0) != 0) continue;
+    try {
+      t->cam_left_from[it.key().substr(prefix.size())] = RigidFromJson(it.value());
+    } catch (const std::exception& e) {
+      t->unusable_poses[it.key().substr(prefix.size())] = e.what();
+    }
   }
-  if (!m.allFinite() || (m.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > 1e-9)
-    throw std::invalid_argument("not finite, or the last row is not 0 0 0 1");
-  const Eigen::Matrix3d r = m.topLeftCorner<3, 3>();
-  if ((r.transpose() * r - Eigen::Matrix3d::Identity()).norm() > 1e-6 || r.determinant() < 0)
-    throw std::invalid_argument("the rotation part is not a rotation");
-  Eigen::Isometry3d t;
-  t.matrix() = m;
-  return t;
 }
 
 }  // namespace
@@ -74,16 +70,9 @@ FrameTruth FrameTruth::Load(const fs::path& dir) {
   t.cameras =
       RigCameras::FromJson(io::ReadJson(dir / "cameras.json"), (dir / "cameras.json").string());
   const nlohmann::json poses = io::ReadJson(dir / "poses.json");
-  for (auto it = poses.begin(); it != poses.end(); ++it) {
-    const std::string prefix = "cam_left_from_";
-    if (it.key().rfind(prefix, 0) != 0) continue;
-    try {
-      t.cam_left_from[it.key().substr(prefix.size())] = PoseFromRows(it.value());
-    } catch (const std::exception& e) {
-      throw InputError(fmt::format("{}: '{}' is malformed ({})", (dir / "poses.json").string(),
-                                   it.key(), e.what()));
-    }
-  }
+  if (!poses.is_object())
+    throw InputError(fmt::format("{}: not an object of poses", (dir / "poses.json").string()));
+  ReadPoses(poses, &t);
   return t;
 }
 
@@ -95,16 +84,15 @@ FrameTruth FrameTruth::Of(const sim::Scene& scene, const sim::StereoRig& rig,
   t.depth_left = frame.left().depth_mm;
   t.labels_left = frame.left().labels;
   t.cameras = RigCameras::Of(rig);
-  const nlohmann::json poses = sim::PosesJson(scene, frame);
-  for (auto it = poses.begin(); it != poses.end(); ++it) {
-    const std::string prefix = "cam_left_from_";
-    if (it.key().rfind(prefix, 0) == 0)
-      t.cam_left_from[it.key().substr(prefix.size())] = PoseFromRows(it.value());
-  }
+  ReadPoses(sim::PosesJson(scene, frame), &t);
   return t;
 }
 
 const Eigen::Isometry3d& FrameTruth::CamLeftFrom(const std::string& object) const {
+  const auto bad = unusable_poses.find(object);
+  if (bad != unusable_poses.end())
+    throw InputError(fmt::format("{}: poses.json's 'cam_left_from_{}' is malformed ({})", source,
+                                 object, bad->second));
   const auto it = cam_left_from.find(object);
   if (it == cam_left_from.end())
     throw InputError(fmt::format("{}: no object '{}' in poses.json", source, object));
@@ -350,7 +338,7 @@ std::map<int, std::optional<Eigen::Isometry3d>> ReadPoseEstimates(const fs::path
           }
           rows.push_back(row);
         }
-        add(frame, PoseFromRows(rows));
+        add(frame, RigidFromJson(rows));
       } catch (const InputError&) {
         throw;
       } catch (const std::exception& e) {
@@ -371,7 +359,7 @@ std::map<int, std::optional<Eigen::Isometry3d>> ReadPoseEstimates(const fs::path
                             e.at("target_from_source").is_null();
         add(frame, failed
                        ? std::nullopt
-                       : std::optional<Eigen::Isometry3d>(PoseFromRows(e["target_from_source"])));
+                       : std::optional<Eigen::Isometry3d>(RigidFromJson(e["target_from_source"])));
       } catch (const InputError&) {
         throw;
       } catch (const std::exception& ex) {

@@ -30,6 +30,7 @@ struct FrameTruth {
   cv::Mat labels_left;                 // CV_8U
   RigCameras cameras;
   std::map<std::string, Eigen::Isometry3d> cam_left_from;  // by object name
+  std::map<std::string, std::string> unusable_poses;       // not rigid: why
   std::string source;                                      // the folder, for messages
 
   // Throws InputError naming the missing or malformed file.
