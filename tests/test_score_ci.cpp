@@ -4,15 +4,19 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <set>
 
 #include "cli_runner.hpp"
+#include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
+#include "validation/ci/ci_runner.hpp"
+#include "validation/score/score.hpp"
 
 namespace twin {
 namespace {
@@ -247,6 +251,84 @@ TEST(Ci, SuiteIsReadStrictly) {
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
   EXPECT_THAT(r.err, HasSubstr("suite.yaml"));
+}
+
+}  // namespace
+}  // namespace twin
+
+namespace twin {
+namespace {
+
+// A NumPy .npy file (version 1.0) of a little-endian float32 rows x cols array.
+void WriteNpy(const std::filesystem::path& f, const std::string& shape,
+              const std::vector<float>& v) {
+  std::string header = "{'descr': '<f4', 'fortran_order': False, 'shape': " + shape + ", }";
+  while ((10 + header.size() + 1) % 64 != 0) header += ' ';
+  header += '\n';
+  std::ofstream out(f, std::ios::binary);
+  out.write("\x93NUMPY\x01\x00", 8);
+  const auto len = static_cast<uint16_t>(header.size());
+  out.put(static_cast<char>(len & 0xff));
+  out.put(static_cast<char>(len >> 8));
+  out << header;
+  out.write(reinterpret_cast<const char*>(v.data()), static_cast<std::streamsize>(4 * v.size()));
+}
+
+TEST(ScoreInputs, NpyCsvAndPngEstimatesAreReadOrRejectedByName) {
+  TempDir dir;
+  WriteNpy(dir / "a.npy", "(2, 3)", {1, 2, 3, 4, 5, NAN});
+  const cv::Mat a = validation::ReadFloatEstimate(dir / "a.npy", 0);
+  ASSERT_EQ(a.rows, 2);
+  ASSERT_EQ(a.cols, 3);
+  EXPECT_EQ(a.at<float>(1, 1), 5.0f);
+  EXPECT_TRUE(std::isnan(a.at<float>(1, 2)));
+  // A 3-D array, a shape too big for its data, and a truncated file are errors naming the file.
+  WriteNpy(dir / "b.npy", "(2, 3, 1)", {1, 2, 3, 4, 5, 6});
+  WriteNpy(dir / "c.npy", "(4000000000, 4000000000)", {1, 2});
+  WriteNpy(dir / "d.npy", "(2, 3)", {1, 2});
+  for (const char* f : {"b.npy", "c.npy", "d.npy"}) {
+    try {
+      validation::ReadFloatEstimate(dir / f, 0);
+      ADD_FAILURE() << f << " was read";
+    } catch (const InputError& e) {
+      EXPECT_THAT(e.what(), HasSubstr(f));
+    }
+  }
+  // 16-bit PNG with a scale: 0 is no estimate (KITTI's convention).
+  cv::Mat png(1, 2, CV_16U);
+  png.at<uint16_t>(0, 0) = 0;
+  png.at<uint16_t>(0, 1) = 512;
+  cv::imwrite((dir / "p.png").string(), png);
+  const cv::Mat p = validation::ReadFloatEstimate(dir / "p.png", 256);
+  EXPECT_TRUE(std::isnan(p.at<float>(0, 0)));
+  EXPECT_EQ(p.at<float>(0, 1), 2.0f);
+  EXPECT_THROW(validation::ReadFloatEstimate(dir / "p.png", 0), InputError);
+  // Poses: a CSV with a failed frame, and one whose rotation is not a rotation.
+  std::ofstream(dir / "p.csv") << "frame,m00,m01,m02,m03,m10,m11,m12,m13,m20,m21,m22,m23,m30,m31,"
+                                  "m32,m33\n0,1,0,0,5,0,1,0,0,0,0,1,0,0,0,0,1\n1,,,,,,,,,,,,,,,,\n";
+  const auto poses = validation::ReadPoseEstimates(dir / "p.csv");
+  ASSERT_EQ(poses.size(), 2u);
+  ASSERT_TRUE(poses.at(0).has_value());
+  EXPECT_EQ(poses.at(0)->translation().x(), 5.0);
+  EXPECT_FALSE(poses.at(1).has_value());
+  std::ofstream(dir / "q.csv") << "0,2,0,0,5,0,1,0,0,0,0,1,0,0,0,0,1\n";
+  try {
+    validation::ReadPoseEstimates(dir / "q.csv");
+    ADD_FAILURE() << "a scaled pose was read";
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("q.csv: line 1"));
+  }
+}
+
+TEST(CiReport, JunitStaysWellFormedWithMarkupAndInvalidUtf8InMessages) {
+  validation::CiCheck c;
+  c.scenario = "a<b>&\"c\"";
+  c.metric = "disparity.rmse";
+  c.value = NAN;
+  c.message = "parse error at '\xff\xfe' <tag> & more";
+  const Junit j = ParseJunit(validation::JunitXml({c}, "suite 'x'"));
+  EXPECT_EQ(j.testcases, 1);
+  EXPECT_EQ(j.errors, 1);
 }
 
 }  // namespace

@@ -134,22 +134,7 @@ UNetConfig ConfigFromJson(const nlohmann::json& j, const std::string& file) {
 
 fs::path Sidecar(const fs::path& model) { return fs::path(model.string() + ".json"); }
 
-// libtorch's CPU allocator has no cache: every activation is a fresh malloc, and glibc serves the
-// large ones (16-23 MB at 960x540) with mmap and gives them back at free, so each forward pass
-// page-faults its whole working set again (measured: 190-380 ms per frame instead of 61 ms).
-// Keeping freed blocks in the heap is a process-wide setting of glibc's allocator; it costs the
-// peak working set of the largest pass staying mapped.
-void KeepFreedMemory() {
-  static const bool once = [] {
-    mallopt(M_MMAP_THRESHOLD, 32 << 20);  // glibc's upper limit on 64-bit
-    mallopt(M_TRIM_THRESHOLD, 1 << 30);
-    return true;
-  }();
-  (void)once;
-}
-
 void SetThreads(int threads) {
-  KeepFreedMemory();
   at::init_num_threads();
   torch::set_num_threads(threads > 0 ? threads
                                      : static_cast<int>(std::thread::hardware_concurrency()));
@@ -324,6 +309,15 @@ double SegmentationScores::MeanIou() const {
     }
   }
   return n ? s / n : std::numeric_limits<double>::quiet_NaN();
+}
+
+void KeepFreedMemoryForTorch() {
+  static const bool once = [] {
+    mallopt(M_MMAP_THRESHOLD, 32 << 20);  // glibc's upper limit on 64-bit
+    mallopt(M_TRIM_THRESHOLD, 1 << 30);
+    return true;
+  }();
+  (void)once;
 }
 
 struct Segmenter::Impl {

@@ -30,6 +30,13 @@ struct UNetConfig {
   int Multiple() const { return 1 << (levels + (half_resolution ? 1 : 0)); }  // input sizes
 };
 
+// libtorch's CPU allocator has no cache: every activation is a fresh malloc, and glibc serves the
+// large ones (16-23 MB at 960x540) with mmap and unmaps them at free, so each pass page-faults its
+// whole working set again (measured: 190-380 ms per frame instead of 61 ms). This keeps freed
+// blocks in the heap (glibc's M_MMAP_THRESHOLD 32 MB, M_TRIM_THRESHOLD 1 GB): a process-wide
+// allocator setting, so the program calls it (mscs-twin's main does), not the library.
+void KeepFreedMemoryForTorch();
+
 class Segmenter {
  public:
   // Reads `model` (weights) and `model`.json (UNetConfig); throws InputError naming the file.

@@ -24,6 +24,7 @@ sim::Frame Bench::Render(int i) const {
   if (i < 0 || i >= scene_->frames)
     throw InputError(fmt::format("frame {} is not in the scene's 0..{}", i, scene_->frames - 1));
   sim::Frame f;
+  const std::lock_guard<std::mutex> lock(*mutex_);
   renderer_->Render(i, &f);
   return f;
 }

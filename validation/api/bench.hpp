@@ -6,6 +6,7 @@
 
 #include <filesystem>
 #include <memory>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -30,7 +31,7 @@ class Bench {
   const sim::StereoRig& rig() const { return renderer_->rig(); }
   int frames() const { return scene_->frames; }
   // Frame i (0 <= i < frames()): both views and their exact ground truth. Byte-identical for
-  // any thread count.
+  // any thread count. Calls are serialised (the renderer is shared by copies of a Bench).
   sim::Frame Render(int i) const;
   // The ground truth the scores use, the same numbers as `render` writes to files.
   validation::FrameTruth Truth(const sim::Frame& frame) const;
@@ -39,6 +40,7 @@ class Bench {
   explicit Bench(sim::Scene scene);
   std::shared_ptr<const sim::Scene> scene_;
   std::shared_ptr<sim::Renderer> renderer_;
+  std::shared_ptr<std::mutex> mutex_ = std::make_shared<std::mutex>();
 };
 
 }  // namespace twin::bench

@@ -5,8 +5,10 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -68,6 +70,11 @@ int RunShell(const std::string& command, const fs::path& log_file, double timeou
   if (pid < 0) throw std::runtime_error("fork failed");
   if (pid == 0) {
     setpgid(0, 0);
+    const int in = open("/dev/null", O_RDONLY);  // a command that reads stdin must not hang
+    if (in >= 0) {
+      dup2(in, 0);
+      close(in);
+    }
     const int fd = open(log_file.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
     if (fd >= 0) {
       dup2(fd, 1);
@@ -83,13 +90,19 @@ int RunShell(const std::string& command, const fs::path& log_file, double timeou
   while (true) {
     const pid_t r = waitpid(pid, &status, WNOHANG);
     if (r == pid) break;
+    if (r < 0 && errno != EINTR) {
+      kill(-pid, SIGKILL);
+      throw std::runtime_error(fmt::format("waitpid failed ({})", std::strerror(errno)));
+    }
     if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > timeout_s) {
       kill(-pid, SIGKILL);
-      waitpid(pid, &status, 0);
+      while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+      }
       return -1;
     }
     std::this_thread::sleep_for(std::chrono::milliseconds(20));
   }
+  kill(-pid, SIGKILL);  // what the command left running in the background goes with it
   if (WIFEXITED(status)) return WEXITSTATUS(status);
   return 128 + (WIFSIGNALED(status) ? WTERMSIG(status) : 0);
 }
@@ -109,9 +122,29 @@ double Lookup(const nlohmann::json& j, const std::string& path) {
   return node->is_number() ? node->get<double>() : kNan;
 }
 
-std::string XmlEscape(const std::string& s) {
+// Invalid UTF-8 (a path or a parser's message quoting raw bytes) becomes '?', so the report stays
+// well-formed under its UTF-8 declaration.
+std::string ValidUtf8(const std::string& s) {
   std::string out;
-  for (char c : s) {
+  for (size_t i = 0; i < s.size();) {
+    const auto c = static_cast<unsigned char>(s[i]);
+    const size_t n = c < 0x80 ? 1 : (c >> 5) == 6 ? 2 : (c >> 4) == 14 ? 3 : (c >> 3) == 30 ? 4 : 0;
+    bool ok = n > 0 && i + n <= s.size() && !(n == 2 && c < 0xc2);
+    for (size_t k = 1; ok && k < n; ++k) ok = (static_cast<unsigned char>(s[i + k]) >> 6) == 2;
+    if (ok) {
+      out.append(s, i, n);
+      i += n;
+    } else {
+      out += '?';
+      ++i;
+    }
+  }
+  return out;
+}
+
+std::string XmlEscape(const std::string& text) {
+  std::string out;
+  for (char c : ValidUtf8(text)) {
     switch (c) {
       case '&':
         out += "&amp;";
@@ -147,12 +180,22 @@ struct Rendered {
   fs::path dir, sequence, calib, calib_pinhole, model;
 };
 
+void FillCache(const CiScenario& s, const fs::path& tmp, bool calibrate);
+
 Rendered RenderScenario(const CiScenario& s, const fs::path& cache, bool calibrate,
                         const Log& log) {
-  std::string key = s.scene.empty() ? std::string("built-in default") : io::ReadFile(s.scene);
+  // The scene text (the built-in one's too), its variants, and this program: another build may
+  // render differently. Files a scene names (meshes, CT volumes, skull folders) are not hashed:
+  // their paths are, and `--cache` with a fresh folder renders anew.
+  std::string key = s.scene.empty() ? std::string(sim::DefaultSceneText()) : io::ReadFile(s.scene);
   for (const std::string& o : s.overrides) key += "\n--set " + o;
-  key += fmt::format("\nframes {}\nskull {}\ncalibrate {}\nformat 1", s.frames,
-                     s.skull_seed ? fmt::format("{}", *s.skull_seed) : "none", calibrate);
+  std::error_code ec;
+  const fs::path self = fs::read_symlink("/proc/self/exe", ec);
+  const auto exe_size = ec ? 0 : fs::file_size(self, ec);
+  const auto exe_time = ec ? 0 : fs::last_write_time(self, ec).time_since_epoch().count();
+  key += fmt::format("\nframes {}\nskull {} {}\ncalibrate {}\nprogram {} {}\nformat 1", s.frames,
+                     s.skull_seed ? fmt::format("{}", *s.skull_seed) : "none",
+                     s.skull_folder.string(), calibrate, exe_size, exe_time);
   const std::string hash = fmt::format("{:016x}", Fnv1a(key));
   Rendered r;
   r.dir = cache / hash;
@@ -167,6 +210,25 @@ Rendered RenderScenario(const CiScenario& s, const fs::path& cache, bool calibra
   const fs::path tmp = cache / fmt::format(".{}.partial.{}", hash, static_cast<long>(getpid()));
   fs::remove_all(tmp);
   fs::create_directories(tmp / "frames");
+  try {
+    FillCache(s, tmp, calibrate);
+  } catch (...) {
+    fs::remove_all(tmp, ec);
+    throw;
+  }
+  // Another runner may have filled the same entry meanwhile: then its frames are used.
+  fs::rename(tmp, r.dir, ec);
+  if (ec) {
+    fs::remove_all(tmp);
+    if (!fs::is_regular_file(r.dir / "complete.json"))
+      throw std::runtime_error(fmt::format("cannot fill the cache entry {}", r.dir.string()));
+  }
+  log(fmt::format("ci: {}: rendered {} frame(s) into the cache ({})", s.name, s.frames,
+                  r.dir.string()));
+  return r;
+}
+
+void FillCache(const CiScenario& s, const fs::path& tmp, bool calibrate) {
   SceneArgs args;
   if (!s.scene.empty()) args.scene = s.scene;
   args.overrides = s.overrides;
@@ -184,31 +246,41 @@ Rendered RenderScenario(const CiScenario& s, const fs::path& cache, bool calibra
     k.out_dir = tmp / "model";
     RunSkull(k, [](const std::string&) {});
   }
-  io::WriteJsonAtomic(tmp / "complete.json", {{"key", key}, {"frames", s.frames}});
-  fs::remove_all(r.dir);
-  fs::rename(tmp, r.dir);
-  log(fmt::format("ci: {}: rendered {} frame(s) into the cache ({})", s.name, s.frames,
-                  r.dir.string()));
-  return r;
+  io::WriteJsonAtomic(tmp / "complete.json", {{"frames", s.frames}, {"scenario", s.name}});
 }
 
+// A value as one shell word: single-quoted, with ' as '\''.
+std::string ShellQuote(const std::string& v) {
+  std::string q = "'";
+  for (char c : v) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return q + "'";
+}
+
+// The placeholders' values, absolute; `quoted` for a shell command line ({out}/x.tiff stays one
+// word: '/abs/out'/x.tiff).
 std::map<std::string, std::string> Vars(const Rendered& r, const fs::path& out, int i,
-                                        const fs::path& suite_dir) {
-  const fs::path f = r.sequence / fmt::format("frame_{:04d}", i);
+                                        const fs::path& suite_dir, bool quoted) {
+  const fs::path f = fs::absolute(r.sequence / fmt::format("frame_{:04d}", i));
   std::error_code ec;
   fs::path self = fs::read_symlink("/proc/self/exe", ec);
-  return {{"left", (f / "left.png").string()},
-          {"right", (f / "right.png").string()},
-          {"labels", (f / "labels_left.png").string()},
-          {"frame", f.string()},
-          {"calib", r.calib.string()},
-          {"calib_pinhole", r.calib_pinhole.string()},
-          {"model", r.model.string()},
-          {"sequence", r.sequence.string()},
-          {"out", out.string()},
-          {"index", fmt::format("{}", i)},
-          {"suite_dir", suite_dir.string()},
-          {"mscs_twin", ec ? std::string("mscs-twin") : self.string()}};
+  auto abs = [](const fs::path& p) { return p.empty() ? std::string() : fs::absolute(p).string(); };
+  std::map<std::string, std::string> v = {
+      {"left", (f / "left.png").string()},
+      {"right", (f / "right.png").string()},
+      {"labels", (f / "labels_left.png").string()},
+      {"frame", f.string()},
+      {"calib", abs(r.calib)},
+      {"calib_pinhole", abs(r.calib_pinhole)},
+      {"model", abs(r.model)},
+      {"sequence", abs(r.sequence)},
+      {"out", abs(out)},
+      {"suite_dir", abs(suite_dir)},
+      {"mscs_twin", ec ? std::string("mscs-twin") : self.string()}};
+  if (quoted) {
+    for (auto& [k, value] : v) value = ShellQuote(value);
+  }
+  v["index"] = fmt::format("{}", i);
+  return v;
 }
 
 // Runs the scenario's command(s) and score; returns the score's JSON. Throws std::runtime_error
@@ -218,13 +290,14 @@ nlohmann::json RunScenario(const CiScenario& s, const Rendered& r, const fs::pat
   const fs::path log_file = out / "command.log";
   const int runs = s.per_frame ? s.frames : 1;
   std::vector<fs::path> estimates;
+  std::vector<bool> run_ok;
   int failed_runs = 0;
   std::string last_failure;
   for (int i = 0; i < runs; ++i) {
     const fs::path o = s.per_frame ? out / fmt::format("frame_{:04d}", i) : out;
     fs::create_directories(o);
-    const auto vars = Vars(r, o, s.per_frame ? i : s.frame, suite_dir);
-    const std::string cmd = Substitute(s.command, vars);
+    const int index = s.per_frame ? i : s.frame;
+    const std::string cmd = Substitute(s.command, Vars(r, o, index, suite_dir, true));
     io::WriteFileAtomic(o / "command.sh", cmd + "\n");
     const int rc = RunShell(cmd, log_file, s.timeout_s);
     if (rc != 0) {
@@ -235,7 +308,8 @@ nlohmann::json RunScenario(const CiScenario& s, const Rendered& r, const fs::pat
         throw std::runtime_error(
             fmt::format("the command {} (log: {})", last_failure, log_file.string()));
     }
-    estimates.push_back(Substitute(s.estimate, vars));
+    run_ok.push_back(rc == 0);
+    estimates.push_back(Substitute(s.estimate, Vars(r, o, index, suite_dir, false)));
   }
   if (s.per_frame && failed_runs > 0)
     log(fmt::format("ci: {}: {} of {} runs failed ({})", s.name, failed_runs, runs, last_failure));
@@ -244,7 +318,7 @@ nlohmann::json RunScenario(const CiScenario& s, const Rendered& r, const fs::pat
     nlohmann::json list = nlohmann::json::array();
     for (int i = 0; i < runs; ++i) {
       nlohmann::json e = {{"frame", s.per_frame ? i : s.frame}, {"target_from_source", nullptr}};
-      if (fs::is_regular_file(estimates[i])) {
+      if (run_ok[i] && fs::is_regular_file(estimates[i])) {  // a failed run's pose is not used
         const nlohmann::json j = io::ReadJson(estimates[i]);
         if (j.contains("poses")) {
           list = j["poses"];  // one file for the whole sequence
@@ -267,7 +341,7 @@ nlohmann::json RunScenario(const CiScenario& s, const Rendered& r, const fs::pat
   }
   ScoreImageArgs a;
   a.frame = r.sequence / fmt::format("frame_{:04d}", s.frame);
-  a.estimate = estimates.front();
+  a.estimate = estimates[s.per_frame ? s.frame : 0];
   a.json = out / "score.json";
   a.sign = s.sign;
   if (!s.frame_of.empty()) a.frame_of = s.frame_of;
@@ -296,8 +370,11 @@ CiSuite LoadCiSuite(const fs::path& file) {
   for (const sim::Params& q : p.List("scenarios")) {
     CiScenario s;
     s.name = q.RequireString("name");
-    if (s.name.empty() || s.name.find_first_of("/\\ \t") != std::string::npos)
-      q.Fail("name", "must be a non-empty word (it names a folder)");
+    if (s.name.empty() || s.name[0] == '.' ||
+        s.name.find_first_not_of(
+            "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-.") !=
+            std::string::npos)
+      q.Fail("name", "must be letters, digits, _ - and . not first (it names a folder)");
     if (!names.insert(s.name).second) q.Fail("name", "'" + s.name + "' is used twice");
     if (q.Has("scene")) {
       s.scene = Resolve(base, q.RequireString("scene"));

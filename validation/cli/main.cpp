@@ -3,6 +3,7 @@
 #include <iostream>
 
 #include "pipeline/io/errors.hpp"
+#include "pipeline/segmentation/segmenter.hpp"
 #include "validation/cli/cli.hpp"
 
 namespace cli = twin::validation::cli;
@@ -39,6 +40,7 @@ std::string SubcommandError(CLI::App& app, int argc, char** argv) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  twin::pipeline::KeepFreedMemoryForTorch();  // the segmenter's speed (segmenter.hpp)
   CLI::App app{"mscs-twin: a digital twin of a microscopic stereo camera system"};
   app.require_subcommand(1);
   const cli::Sinks sinks{[](const std::string& line) { std::cerr << line << std::endl; },

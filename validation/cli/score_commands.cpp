@@ -145,7 +145,8 @@ nlohmann::json RunScoreRegistration(const ScoreRegistrationArgs& a, const Log& p
   for (const auto& e : fs::directory_iterator(a.sequence)) {
     std::smatch m;
     const std::string n = e.path().filename().string();
-    if (e.is_directory() && std::regex_match(n, m, frame_re)) frames[std::stoi(m[1])] = e.path();
+    if (e.is_directory() && std::regex_match(n, m, frame_re) && m[1].length() <= 9)
+      frames[std::stoi(m[1])] = e.path();
   }
   if (frames.empty())
     throw InputError(

@@ -29,10 +29,17 @@ Eigen::Isometry3d RigidFromJson(const nlohmann::json& rows) {
   if (!m.allFinite() || (m.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > 1e-9)
     throw std::invalid_argument("not finite, or the last row is not 0 0 0 1");
   const Eigen::Matrix3d r = m.topLeftCorner<3, 3>();
-  if ((r.transpose() * r - Eigen::Matrix3d::Identity()).norm() > 1e-6 || r.determinant() < 0)
+  const double off = (r.transpose() * r - Eigen::Matrix3d::Identity()).norm();
+  // 1e-4 admits a pose printed with 6 significant digits; such a one is made exactly orthonormal
+  // (the nearest rotation), one written at full precision is kept as it is.
+  if (off > 1e-4 || r.determinant() < 0)
     throw std::invalid_argument("the rotation part is not a rotation");
   Eigen::Isometry3d t;
   t.matrix() = m;
+  if (off > 1e-12) {
+    const Eigen::JacobiSVD<Eigen::Matrix3d> svd(r, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    t.linear() = svd.matrixU() * svd.matrixV().transpose();
+  }
   return t;
 }
 

@@ -69,6 +69,10 @@ FrameTruth FrameTruth::Load(const fs::path& dir) {
     throw InputError(fmt::format("{}: the ground-truth images differ in size", dir.string()));
   t.cameras =
       RigCameras::FromJson(io::ReadJson(dir / "cameras.json"), (dir / "cameras.json").string());
+  if (t.cameras.left.width_px != t.depth_left.cols || t.cameras.left.height_px != t.depth_left.rows)
+    throw InputError(fmt::format("{}: cameras.json is for {}x{} images, the frame's are {}x{}",
+                                 dir.string(), t.cameras.left.width_px, t.cameras.left.height_px,
+                                 t.depth_left.cols, t.depth_left.rows));
   const nlohmann::json poses = io::ReadJson(dir / "poses.json");
   if (!poses.is_object())
     throw InputError(fmt::format("{}: not an object of poses", (dir / "poses.json").string()));
@@ -80,9 +84,10 @@ FrameTruth FrameTruth::Of(const sim::Scene& scene, const sim::StereoRig& rig,
                           const sim::Frame& frame) {
   FrameTruth t;
   t.source = "the rendered frame";
-  t.disparity_left = frame.disparity_left;
-  t.depth_left = frame.left().depth_mm;
-  t.labels_left = frame.left().labels;
+  // Copies: a renderer may reuse the frame's buffers for the next one.
+  t.disparity_left = frame.disparity_left.clone();
+  t.depth_left = frame.left().depth_mm.clone();
+  t.labels_left = frame.left().labels.clone();
   t.cameras = RigCameras::Of(rig);
   ReadPoses(sim::PosesJson(scene, frame), &t);
   return t;
@@ -184,7 +189,10 @@ ErrorStats ScoreDepthMap(const FrameTruth& t, const cv::Mat& estimate, DepthFram
   size_t n = 0;
   for (int y = 0; y < estimate.rows; ++y) {
     for (int x = 0; x < estimate.cols; ++x) {
-      if (!std::isfinite(t.disparity_left.at<float>(y, x))) continue;
+      // Truth: both cameras see the point and its depth is known in the estimate's frame.
+      if (!std::isfinite(t.disparity_left.at<float>(y, x)) ||
+          !std::isfinite(truth.at<double>(y, x)))
+        continue;
       ++n;
       const float z = estimate.at<float>(y, x);
       if (std::isfinite(z)) err.push_back(z - truth.at<double>(y, x));
@@ -196,7 +204,8 @@ ErrorStats ScoreDepthMap(const FrameTruth& t, const cv::Mat& estimate, DepthFram
     for (int y = 0; y < estimate.rows; ++y) {
       for (int x = 0; x < estimate.cols; ++x) {
         const float z = estimate.at<float>(y, x);
-        if (std::isfinite(z) && std::isfinite(t.disparity_left.at<float>(y, x)))
+        if (std::isfinite(z) && std::isfinite(t.disparity_left.at<float>(y, x)) &&
+            std::isfinite(truth.at<double>(y, x)))
           error_map->at<float>(y, x) = static_cast<float>(z - truth.at<double>(y, x) - s.offset);
       }
     }
@@ -207,14 +216,20 @@ ErrorStats ScoreDepthMap(const FrameTruth& t, const cv::Mat& estimate, DepthFram
 ErrorStats ScoreDepthCloud(const FrameTruth& t, const io::ColoredCloud& cloud, bool remove_offset) {
   if (cloud.points_mm.empty()) throw InputError("the cloud to score is empty");
   const cv::Mat& d = t.depth_left;
+  size_t surface = 0;  // pixels both cameras see: what a complete cloud covers
+  for (int y = 0; y < d.rows; ++y) {
+    for (int x = 0; x < d.cols; ++x)
+      surface +=
+          std::isfinite(d.at<float>(y, x)) && std::isfinite(t.disparity_left.at<float>(y, x));
+  }
   std::vector<double> err;
-  size_t truth = 0;
+  cv::Mat hit(d.size(), CV_8U, cv::Scalar(0));
   for (const Eigen::Vector3f& pf : cloud.points_mm) {
     const Eigen::Vector3d p = pf.cast<double>();
     Eigen::Vector2d px;
     if (!p.allFinite() || !sim::ProjectToPixel(t.cameras.left, p, &px)) continue;
+    if (!(px.x() >= 0 && px.y() >= 0 && px.x() < d.cols - 1 && px.y() < d.rows - 1)) continue;
     const int x0 = static_cast<int>(std::floor(px.x())), y0 = static_cast<int>(std::floor(px.y()));
-    if (x0 < 0 || y0 < 0 || x0 + 1 >= d.cols || y0 + 1 >= d.rows) continue;
     // Bilinear over the four pixel centres around the projection, all on surface both see.
     const double fx = px.x() - x0, fy = px.y() - y0;
     double z = 0;
@@ -226,10 +241,16 @@ ErrorStats ScoreDepthCloud(const FrameTruth& t, const io::ColoredCloud& cloud, b
       z += (dx ? fx : 1 - fx) * (dy ? fy : 1 - fy) * zk;
     }
     if (!ok) continue;
-    ++truth;
     err.push_back(p.z() - z);
+    hit.at<uint8_t>(static_cast<int>(std::lround(px.y())), static_cast<int>(std::lround(px.x()))) =
+        1;
   }
-  return Statistics(std::move(err), truth, remove_offset, {0.05, 0.1, 0.2});
+  const size_t given = cloud.points_mm.size();
+  ErrorStats s = Statistics(std::move(err), given, remove_offset, {0.05, 0.1, 0.2});
+  // For a cloud: truth = the points given, estimated = those on the seen surface; the valid
+  // fraction is the coverage of that surface (a one-point cloud scores its point, not 100 %).
+  s.valid_fraction = surface ? static_cast<double>(cv::countNonZero(hit)) / surface : 0;
+  return s;
 }
 
 pipeline::SegmentationScores ScoreSegmentation(const FrameTruth& t, const cv::Mat& labels) {
@@ -433,15 +454,20 @@ cv::Mat ReadNpy(const fs::path& f) {
   if (type < 0)
     throw InputError(fmt::format("{}: .npy dtype {} is not supported (<f4, <f8, <u2, <i2)", name,
                                  descr.substr(0, descr.find(','))));
-  int rows = 0, cols = 0;
-  if (std::sscanf(shape.c_str(), "(%d, %d)", &rows, &cols) != 2 || rows <= 0 || cols <= 0)
-    throw InputError(
-        fmt::format("{}: .npy shape {} is not 2-D", name, shape.substr(0, shape.find(')') + 1)));
-  const size_t data = start + header_len, need = static_cast<size_t>(rows) * cols * elem;
+  // "(rows, cols)" and nothing else; each dimension below 2^20 (a frame, not a volume).
+  long long rows = 0, cols = 0;
+  int used = 0;
+  const std::string dims = shape.substr(0, shape.find(')') + 1);
+  if (std::sscanf(dims.c_str(), "(%7lld, %7lld)%n", &rows, &cols, &used) != 2 ||
+      used != static_cast<int>(dims.size()) || rows <= 0 || cols <= 0 || rows >= (1 << 20) ||
+      cols >= (1 << 20))
+    throw InputError(fmt::format("{}: .npy shape {} is not a 2-D image", name, dims));
+  const size_t data = start + header_len,
+               need = static_cast<size_t>(rows) * static_cast<size_t>(cols) * elem;
   if (bytes.size() - data != need)
     throw InputError(fmt::format("{}: .npy holds {} data bytes, its shape needs {}", name,
                                  bytes.size() - data, need));
-  cv::Mat m(rows, cols, type);
+  cv::Mat m(static_cast<int>(rows), static_cast<int>(cols), type);
   std::memcpy(m.data, bytes.data() + data, need);
   return m;
 }
@@ -463,7 +489,8 @@ cv::Mat ReadFloatEstimate(const fs::path& f, double png_scale) {
       throw InputError(
           fmt::format("{}: an integer image needs --scale (value = pixel / scale)", f.string()));
     m.convertTo(out, CV_32F, 1.0 / png_scale);
-    out.setTo(std::numeric_limits<float>::quiet_NaN(), m == 0);  // 0: no estimate
+    // Unsigned images mark "no estimate" with 0 (KITTI); a signed one can hold a real 0.
+    if (m.depth() != CV_16S) out.setTo(std::numeric_limits<float>::quiet_NaN(), m == 0);
   } else if (m.depth() == CV_32F || m.depth() == CV_64F) {
     m.convertTo(out, CV_32F);
   } else {
