@@ -35,6 +35,29 @@ scenarios:
     score: {type: disparity, estimate: "{out}/disparity.tiff"}
     thresholds:
       - {metric: disparity.rmse, max: 0.35}
+  # The step-height plate, 1 mm up the z-stage (frame 2): the linear model's depth over the plate.
+  - name: step_plate_depth
+    scene: step_plate.yaml
+    frames: 3
+    command: "{mscs_twin} reconstruct --left {left} --right {right} --calib {calib} --out {out}"
+    score: {type: depth, estimate: "{out}/depth_lm.tiff", frame_of: lm, frame: 2}
+    thresholds:
+      - {metric: depth.rmse, max: 0.06}
+      - {metric: depth.valid_fraction, min: 0.9}
+  # A real skull: the C57BL/6J micro-CT specimen (assets/mouse_ct) in depth, over the whole frame:
+  # the plate lies 8.7 mm below bregma, so the search range is widened (the default's 48 px reach
+  # about 4 mm: 2.44 mm RMSE, 45 % valid). Measured: 0.175 mm RMSE, 89 % valid; the skull's steep
+  # sides and the far plate, outside the calibrated steps, dominate the error.
+  - name: ct_skull_depth
+    scene: ct_skull.yaml
+    command: >-
+      {mscs_twin} reconstruct --left {left} --right {right} --calib {calib} --out {out}
+      --min-disparity -64 --num-disparities 128
+    score: {type: depth, estimate: "{out}/depth_lm.tiff", frame_of: lm}
+    thresholds:
+      - {metric: depth.rmse, max: 0.25}
+      - {metric: depth.median_abs, max: 0.10}
+      - {metric: depth.valid_fraction, min: 0.85}
   # The skull sequence: Cloud B from the rendered labels and R+Cs+Co per frame.
   - name: skull_registration
     scene: skull_sequence.yaml
