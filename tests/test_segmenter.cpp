@@ -70,6 +70,32 @@ SegmenterTrainOptions ToyOptions(const TempDir& dir) {
   return o;
 }
 
+// A segmenter that paints a 2 px line 8 px wide (as the class-balanced loss does to sutures):
+// the line's logit beats the background's by 1 on the band and by 3 on the line itself.
+TEST(LogitBias, FittedBiasTrimsAnOverWideThinClassBackToItsTruth) {
+  cv::Mat truth(40, 40, CV_8U, cv::Scalar(0));
+  truth.colRange(19, 21).setTo(1);
+  std::vector<cv::Mat> logits(2, cv::Mat(40, 40, CV_32F, cv::Scalar(0)));
+  logits[1] = cv::Mat(40, 40, CV_32F, cv::Scalar(-5));
+  logits[1].colRange(16, 24).setTo(1);
+  logits[1].colRange(19, 21).setTo(3);
+  SegmentationScores plain(2);
+  plain.Add(truth, ArgmaxWithBias(logits, {}));
+  EXPECT_NEAR(plain.Iou(1), 2.0 / 8, 1e-12);
+  double before = 0, after = 0;
+  const std::vector<double> bias = FitLogitBias({logits}, {truth}, &before, &after);
+  ASSERT_EQ(bias.size(), 2u);
+  EXPECT_EQ(bias[0], 0.0);   // the background stays the reference
+  EXPECT_LE(bias[1], -1.0);  // the band's margin or below (a tie goes to the background)...
+  EXPECT_GT(bias[1], -3.0);  // ...above the line's
+  EXPECT_EQ(before, plain.MeanIou());
+  EXPECT_EQ(after, 1.0);
+  SegmentationScores tuned(2);
+  tuned.Add(truth, ArgmaxWithBias(logits, bias));
+  EXPECT_EQ(tuned.MeanIou(), 1.0);
+  EXPECT_THROW(FitLogitBias({}, {}, nullptr, nullptr), InputError);
+}
+
 TEST(Segmenter, LearnsAToyTaskSavesWhatALoaderRebuildsAndResumes) {
   TempDir dir;
   WriteToyDataset(dir / "data", 12, 4);

@@ -111,6 +111,7 @@ nlohmann::json ConfigJson(const UNetConfig& c) {
           {"max_channels", c.max_channels},
           {"first_level_convs", c.first_level_convs},
           {"half_resolution", c.half_resolution},
+          {"logit_bias", c.logit_bias},
           {"input", "BGR 8-bit, RGB/255 - 0.5, padded to a multiple of 2^levels"}};
 }
 
@@ -125,6 +126,7 @@ UNetConfig ConfigFromJson(const nlohmann::json& j, const std::string& file) {
     c.max_channels = j.value("max_channels", 0);
     c.first_level_convs = j.value("first_level_convs", 2);
     c.half_resolution = j.value("half_resolution", false);
+    c.logit_bias = j.value("logit_bias", std::vector<double>{});
   } catch (const nlohmann::json::exception& e) {
     throw InputError(fmt::format("{}: not a segmenter sidecar ({})", file, e.what()));
   }
@@ -150,32 +152,28 @@ torch::Tensor ToTensor(const cv::Mat& bgr) {
       .contiguous();
 }
 
-// Class ids of a BGR image: padded to the network's multiple, argmax of the logits, cropped back.
-cv::Mat Predict(UNet& net, const UNetConfig& c, const cv::Mat& bgr) {
+// The logits of a BGR image, one plane per class: padded to the network's multiple, cropped back.
+std::vector<cv::Mat> LogitPlanes(UNet& net, const UNetConfig& c, const cv::Mat& bgr) {
   const int m = c.Multiple();
   cv::Mat padded;
   cv::copyMakeBorder(bgr, padded, 0, (m - bgr.rows % m) % m, 0, (m - bgr.cols % m) % m,
                      cv::BORDER_REFLECT_101);
   torch::NoGradGuard no_grad;
   const torch::Tensor logits = net->forward(ToTensor(padded)).contiguous();
-  // By hand: this build's argmax over the class dimension (strided) took 108 ms of 170 per frame.
   const auto classes = static_cast<int>(logits.size(1));
-  const int64_t n = static_cast<int64_t>(padded.rows) * padded.cols;
-  const float* p = logits.data_ptr<float>();
-  cv::Mat out(padded.rows, padded.cols, CV_8U);
-  uint8_t* ids = out.ptr<uint8_t>();
-  for (int64_t i = 0; i < n; ++i) {
-    int best = 0;
-    float v = p[i];
-    for (int c = 1; c < classes; ++c) {
-      if (p[c * n + i] > v) {  // the first of equal maxima, as argmax
-        v = p[c * n + i];
-        best = c;
-      }
-    }
-    ids[i] = static_cast<uint8_t>(best);
+  std::vector<cv::Mat> planes;
+  for (int k = 0; k < classes; ++k) {
+    const cv::Mat plane(padded.rows, padded.cols, CV_32F,
+                        logits.data_ptr<float>() + static_cast<int64_t>(k) * padded.total());
+    planes.push_back(plane(cv::Rect(0, 0, bgr.cols, bgr.rows)).clone());
   }
-  return out(cv::Rect(0, 0, bgr.cols, bgr.rows)).clone();
+  return planes;
+}
+
+// Class ids of a BGR image with the model's logit bias. The argmax is by hand: this build's
+// argmax over the class dimension (strided) took 108 ms of 170 per frame.
+cv::Mat Predict(UNet& net, const UNetConfig& c, const cv::Mat& bgr) {
+  return ArgmaxWithBias(LogitPlanes(net, c, bgr), c.logit_bias);
 }
 
 std::string SaveToString(const std::function<void(std::ostream&)>& save) {
@@ -249,6 +247,12 @@ void UNetConfig::Check() const {
   if (first_level_convs < 1 || first_level_convs > 2)
     throw InputError(fmt::format("segmenter first-level convolutions must be 1 or 2, got {}",
                                  first_level_convs));
+  if (!logit_bias.empty() && static_cast<int>(logit_bias.size()) != classes)
+    throw InputError(fmt::format("segmenter logit_bias has {} values for {} classes",
+                                 logit_bias.size(), classes));
+  for (double b : logit_bias) {
+    if (!std::isfinite(b)) throw InputError("segmenter logit_bias values must be finite");
+  }
 }
 
 int UNetConfig::Width(int level) const {
@@ -357,6 +361,81 @@ cv::Mat Segmenter::Segment(const cv::Mat& bgr) const {
   if (bgr.empty() || bgr.type() != CV_8UC3)
     throw InputError("segment: the image must be 8-bit with 3 channels");
   return Predict(impl_->net, impl_->config, bgr);
+}
+
+std::vector<cv::Mat> Segmenter::Logits(const cv::Mat& bgr) const {
+  if (bgr.empty() || bgr.type() != CV_8UC3)
+    throw InputError("segment: the image must be 8-bit with 3 channels");
+  return LogitPlanes(impl_->net, impl_->config, bgr);
+}
+
+cv::Mat ArgmaxWithBias(const std::vector<cv::Mat>& logits, const std::vector<double>& bias) {
+  if (logits.empty()) throw InputError("no logits");
+  const auto classes = static_cast<int>(logits.size());
+  std::vector<float> b(classes, 0.0f);
+  for (int k = 0; k < classes && k < static_cast<int>(bias.size()); ++k)
+    b[k] = static_cast<float>(bias[k]);
+  cv::Mat out(logits[0].size(), CV_8U);
+  const auto n = static_cast<int64_t>(out.total());
+  std::vector<const float*> p(classes);
+  for (int k = 0; k < classes; ++k) {
+    if (logits[k].size() != out.size() || logits[k].type() != CV_32F || !logits[k].isContinuous())
+      throw InputError("logit planes differ in size or type");
+    p[k] = logits[k].ptr<float>();
+  }
+  uint8_t* ids = out.ptr<uint8_t>();
+  for (int64_t i = 0; i < n; ++i) {
+    int best = 0;
+    float v = p[0][i] + b[0];
+    for (int k = 1; k < classes; ++k) {
+      const float q = p[k][i] + b[k];
+      if (q > v) {
+        v = q;
+        best = k;
+      }
+    }
+    ids[i] = static_cast<uint8_t>(best);
+  }
+  return out;
+}
+
+std::vector<double> FitLogitBias(const std::vector<std::vector<cv::Mat>>& logits,
+                                 const std::vector<cv::Mat>& truth, double* miou_before,
+                                 double* miou_after) {
+  if (logits.empty() || logits.size() != truth.size())
+    throw InputError("FitLogitBias: as many logit sets as label images, at least one");
+  const auto classes = static_cast<int>(logits[0].size());
+  auto score = [&](const std::vector<double>& bias) {
+    SegmentationScores s(classes);
+    for (size_t i = 0; i < logits.size(); ++i) s.Add(truth[i], ArgmaxWithBias(logits[i], bias));
+    return s.MeanIou();
+  };
+  std::vector<double> bias(classes, 0.0);
+  double best = score(bias);
+  if (miou_before != nullptr) *miou_before = best;
+  // Each class in turn over the whole grid (a plateau does not stop the search), the best value
+  // kept (the one nearest 0 among equals); rounds until none changes.
+  for (bool changed = true; changed;) {
+    changed = false;
+    for (int k = 1; k < classes; ++k) {
+      std::vector<double> trial = bias;
+      for (int g = -16; g <= 8; ++g) {
+        trial[k] = 0.25 * g;
+        if (trial[k] == bias[k]) continue;
+        const double m = score(trial);
+        const bool better = m > best + 1e-9;
+        const bool tie_nearer =
+            std::abs(m - best) <= 1e-9 && std::abs(trial[k]) < std::abs(bias[k]);
+        if (better || tie_nearer) {
+          best = std::max(best, m);
+          bias[k] = trial[k];
+          changed = true;
+        }
+      }
+    }
+  }
+  if (miou_after != nullptr) *miou_after = best;
+  return bias;
 }
 
 void TrainSegmenter(const SegmenterTrainOptions& o,

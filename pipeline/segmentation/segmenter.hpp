@@ -24,6 +24,10 @@ struct UNetConfig {
   // A strided stem, the U-Net at half resolution, one block at full resolution on its upsampled
   // features and the image: about a third of the time.
   bool half_resolution = false;
+  // Added to each class's logit before the argmax (empty: none). The class-balanced loss makes
+  // thin classes win too often (sutures: recall 0.9-0.99 at precision 0.5-0.6); a negative bias,
+  // fitted on images outside the test split (FitLogitBias, `tune-seg`), trades that back.
+  std::vector<double> logit_bias;
   void Check() const;          // throws InputError naming the field
   int Width(int level) const;  // channels of a level
   int Convs(int level) const { return level == 0 ? first_level_convs : 2; }
@@ -47,6 +51,8 @@ class Segmenter {
 
   // Class ids per pixel. Throws InputError when the image is not 8-bit with 3 channels.
   cv::Mat Segment(const cv::Mat& bgr) const;
+  // The raw logits (before the bias), one CV_32F plane per class, the image's size.
+  std::vector<cv::Mat> Logits(const cv::Mat& bgr) const;
   const UNetConfig& config() const;
 
  private:
@@ -54,6 +60,17 @@ class Segmenter {
   explicit Segmenter(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };
+
+// Class ids from logits planes plus a bias per class (argmax; the first of equal maxima).
+cv::Mat ArgmaxWithBias(const std::vector<cv::Mat>& logits, const std::vector<double>& bias);
+
+// The per-class logit bias that maximises the mean IoU over `truth`: each class in turn over the
+// grid [-4, 2] in steps of 0.25 (background fixed at 0; among equal scores the value nearest 0),
+// in rounds until none changes. Throws InputError when
+// the inputs are empty or their sizes differ.
+std::vector<double> FitLogitBias(const std::vector<std::vector<cv::Mat>>& logits,
+                                 const std::vector<cv::Mat>& truth, double* miou_before,
+                                 double* miou_after);
 
 // The images of a dataset folder's split (images_prepped_<split>/*.png|jpg, sorted by name, at
 // most `limit` when >= 0); throws InputError naming the folder when it is missing.

@@ -1,9 +1,11 @@
 // `mscs-twin train-seg` and `mscs-twin segment`: the cranial-feature segmenter's training on a
 // dataset folder and its use on one image.
 #include <cmath>
+#include <nlohmann/json.hpp>
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
 #include "pipeline/io/labels.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
@@ -48,6 +50,46 @@ void WriteTrainingRecord(const fs::path& model, const std::vector<pipeline::Segm
   fs::path png = model;
   png.replace_extension();
   report::WriteLinePlot(fs::path(png.string() + "_training.png"), plot);
+}
+
+struct TuneArgs {
+  fs::path model, data;
+  std::string split = "train";
+  int images = 40, threads = 0;
+};
+
+// Fits the logit bias on a split's images and writes it into the model's sidecar (atomically);
+// the weights are untouched.
+void RunTune(const TuneArgs& a, const Log& log) {
+  if (a.images < 1) throw InputError("--images must be >= 1");
+  if (a.threads < 0) throw InputError("--threads must be >= 0");
+  pipeline::Segmenter m = pipeline::Segmenter::Load(a.model, a.threads);
+  std::vector<std::vector<cv::Mat>> logits;
+  std::vector<cv::Mat> truth;
+  for (const fs::path& f : pipeline::SplitImages(a.data, a.split, a.images)) {
+    const cv::Mat image = io::ReadImage(f);
+    const fs::path l = a.data / ("annotations_prepped_" + a.split) / (f.stem().string() + ".png");
+    truth.push_back(io::ReadImage(l));
+    if (image.type() != CV_8UC3 || truth.back().type() != CV_8UC1 ||
+        truth.back().size() != image.size())
+      throw InputError(f.string() + ": not an 8-bit colour image with same-size class ids");
+    logits.push_back(m.Logits(image));
+  }
+  if (logits.empty())
+    throw InputError(a.data.string() + ": no images in the " + a.split + " split");
+  double before = 0, after = 0;
+  const std::vector<double> bias = pipeline::FitLogitBias(logits, truth, &before, &after);
+  const fs::path side = fs::path(a.model.string() + ".json");
+  nlohmann::json j = io::ReadJson(side);
+  j["logit_bias"] = bias;
+  j["logit_bias_fit"] = {{"data", a.data.string()},
+                         {"split", a.split},
+                         {"images", logits.size()},
+                         {"miou_without", before},
+                         {"miou_with", after}};
+  io::WriteJsonAtomic(side, j);
+  log(fmt::format("tune-seg: logit bias [{:.2f}] on {} {} images: mIoU {:.4f} -> {:.4f} ({})",
+                  fmt::join(bias, ", "), logits.size(), a.split, before, after, side.string()));
 }
 
 }  // namespace
@@ -101,6 +143,18 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
                     io::WritePng(s->out, m.Segment(image));
                     sinks.log(fmt::format("segment: {} -> {}", s->image.string(), s->out.string()));
                   }});
+
+  auto u = std::make_shared<TuneArgs>();
+  CLI::App* tune = app.add_subcommand(
+      "tune-seg", "Fit the segmenter's per-class logit bias on a dataset split (not the test one)");
+  tune->add_option("--model", u->model, "Model file written by train-seg")->required();
+  tune->add_option("--data", u->data, "Folder written by `mscs-twin dataset`")
+      ->required()
+      ->check(CLI::ExistingDirectory);
+  tune->add_option("--split", u->split, "train (default) or test");
+  tune->add_option("--images", u->images, "Images to fit on (40)");
+  tune->add_option("--threads", u->threads, "Threads, 0 = all cores");
+  out->push_back({tune, [u, sinks] { RunTune(*u, sinks.log); }});
 }
 
 }  // namespace twin::validation::cli
