@@ -134,6 +134,38 @@ TEST(Segmenter, LearnsAToyTaskSavesWhatALoaderRebuildsAndResumes) {
 }
 
 // The half-resolution network (strided stem, one full-resolution block) learns the same task.
+// Fine-tuning: one epoch from a trained model's weights starts where that model ended, far below
+// one epoch from scratch; a model of another shape is refused by name.
+TEST(Segmenter, InitStartsFromAModelsWeights) {
+  TempDir dir;
+  WriteToyDataset(dir / "data", 12, 4);
+  SegmenterTrainOptions o = ToyOptions(dir);
+  std::vector<SegmenterEpoch> trained, scratch, tuned;
+  TrainSegmenter(
+      o, [&](const std::vector<SegmenterEpoch>& h) { trained = h; }, [](const std::string&) {});
+  SegmenterTrainOptions f = o;
+  f.out = dir / "scratch.pt";
+  f.epochs = 1;
+  TrainSegmenter(
+      f, [&](const std::vector<SegmenterEpoch>& h) { scratch = h; }, [](const std::string&) {});
+  f.out = dir / "tuned.pt";
+  f.init = o.out;
+  TrainSegmenter(
+      f, [&](const std::vector<SegmenterEpoch>& h) { tuned = h; }, [](const std::string&) {});
+  ASSERT_EQ(tuned.size(), 1u);
+  EXPECT_LT(tuned[0].loss, 0.5 * scratch[0].loss);
+  EXPECT_GT(tuned[0].miou, 0.8);
+  f.out = dir / "other.pt";
+  f.net.base_channels = 4;
+  try {
+    TrainSegmenter(
+        f, [](const std::vector<SegmenterEpoch>&) {}, [](const std::string&) {});
+    ADD_FAILURE() << "a model of another shape was loaded";
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), ::testing::HasSubstr("model.pt"));
+  }
+}
+
 TEST(Segmenter, HalfResolutionNetworkLearnsTheToyTaskToo) {
   TempDir dir;
   WriteToyDataset(dir / "data", 12, 4);

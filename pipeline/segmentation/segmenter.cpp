@@ -506,6 +506,25 @@ void TrainSegmenter(const SegmenterTrainOptions& o,
     torch::load(net, w);
     torch::load(opt, a);
     log(fmt::format("train-seg: resumed after epoch {}", first_epoch));
+  } else if (!o.init.empty()) {
+    // Fine-tuning: the weights of a model of the same shape; a fresh optimiser and schedule.
+    const fs::path side = Sidecar(o.init);
+    if (!fs::is_regular_file(o.init) || !fs::is_regular_file(side))
+      throw InputError(fmt::format("--init '{}': no such model with its .json", o.init.string()));
+    const UNetConfig c = ConfigFromJson(io::ReadJson(side), side.string());
+    if (c.base_channels != o.net.base_channels || c.levels != o.net.levels ||
+        c.max_channels != o.net.max_channels || c.first_level_convs != o.net.first_level_convs ||
+        c.half_resolution != o.net.half_resolution || c.classes != o.net.classes)
+      throw InputError(fmt::format("--init '{}': a model of another network shape than asked for",
+                                   o.init.string()));
+    try {
+      std::istringstream w(io::ReadFile(o.init));
+      torch::load(net, w);
+    } catch (const c10::Error& e) {
+      throw InputError(fmt::format("--init '{}': not weights of this network ({})", o.init.string(),
+                                   std::string(e.what_without_backtrace()).substr(0, 200)));
+    }
+    log(fmt::format("train-seg: starting from the weights of {}", o.init.string()));
   }
 
   const int n = o.crop;

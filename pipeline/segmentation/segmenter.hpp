@@ -100,6 +100,7 @@ struct SegmenterTrainOptions {
   uint64_t seed = 1;            // crops, flips and colour jitter; the initial weights
   int threads = 0;              // 0: all cores
   bool resume = false;          // continue from the checkpoint beside `out`
+  std::filesystem::path init;   // start from this model's weights (same shape): fine-tuning
   int eval_images = 40;         // test-split images scored after each epoch (0: none)
   void Check() const;
 };

@@ -119,6 +119,8 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
                     "Convolutions per block at full resolution (1 or 2)");
   train->add_option("--eval-images", t->eval_images, "Test-split images scored per epoch");
   train->add_flag("--resume", t->resume, "Continue from the checkpoint beside --out");
+  train->add_option("--init", t->init,
+                    "Start from this model's weights (same shape; a fresh optimiser): fine-tuning");
   out->push_back({train, [t, sinks] {
                     pipeline::TrainSegmenter(
                         *t,
