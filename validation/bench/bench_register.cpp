@@ -51,8 +51,8 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
   }
   const sim::StereoRig rig(scene.rig);
   double rms = 0;
-  const Eigen::Isometry3d gt =
-      TruthInLm({RigCameras::Of(rig), cal.linear, true}, frame.cam_left_from_object[skull_index], model, &rms);
+  const Eigen::Isometry3d gt = TruthInLm({RigCameras::Of(rig), cal.linear, true},
+                                         frame.cam_left_from_object[skull_index], model, &rms);
 
   // ICP alone, ours and Open3D's, on the same thinned clouds from the same RANSAC start: both
   // class-blind (Open3D has no class rule), same lambda, stages and iterations. Target normals

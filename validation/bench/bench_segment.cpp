@@ -66,8 +66,8 @@ void RunBenchSegment(const sim::Scene& scene, const std::filesystem::path& model
   }
   const sim::StereoRig rig(scene.rig);
   double rms = 0;
-  const Eigen::Isometry3d gt =
-      TruthInLm({RigCameras::Of(rig), cal.linear, true}, frame.cam_left_from_object[skull_index], model, &rms);
+  const Eigen::Isometry3d gt = TruthInLm({RigCameras::Of(rig), cal.linear, true},
+                                         frame.cam_left_from_object[skull_index], model, &rms);
   const geom::PoseError e = geom::PoseErrorOf(r.target_from_source, gt);
   nlohmann::json j;
   j["segment"] = {{"ms", Median(seg_ms)},

@@ -31,13 +31,6 @@ void Finish(const fs::path& json_file, const nlohmann::json& j) {
   if (!json_file.empty()) io::WriteJsonAtomic(json_file, j);
 }
 
-nlohmann::json SummaryJson(const std::vector<double>& v) {
-  const report::Summary s = report::Summarise(v);
-  auto num = [](double x) { return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json(); };
-  return {
-      {"mean", num(s.mean)}, {"std", num(s.std)}, {"median", num(s.median)}, {"max", num(s.max)}};
-}
-
 }  // namespace
 
 nlohmann::json RunScoreDisparity(const ScoreImageArgs& a, const Log& print) {
@@ -209,11 +202,11 @@ nlohmann::json RunScoreRegistration(const ScoreRegistrationArgs& a, const Log& p
                          {"rim_mm", s.rim_mm}});
   }
   nlohmann::json j = {{"registration",
-                       {{"e_t_mm", SummaryJson(e_t)},
-                        {"e_r_deg", SummaryJson(e_r)},
-                        {"bregma_mm", SummaryJson(bregma)},
-                        {"lambda_mm", SummaryJson(lambda)},
-                        {"rim_mm", SummaryJson(rim)},
+                       {{"e_t_mm", report::ToJson(report::Summarise(e_t))},
+                        {"e_r_deg", report::ToJson(report::Summarise(e_r))},
+                        {"bregma_mm", report::ToJson(report::Summarise(bregma))},
+                        {"lambda_mm", report::ToJson(report::Summarise(lambda))},
+                        {"rim_mm", report::ToJson(report::Summarise(rim))},
                         {"frames", frames.size()},
                         {"successes", e_t.size()},
                         {"success_fraction", static_cast<double>(e_t.size()) / frames.size()},

@@ -33,10 +33,7 @@ namespace fs = std::filesystem;
 using report::Percentile;
 using report::Summarise;
 using report::Summary;
-
-nlohmann::json ToJson(const Summary& s) {
-  return {{"mean", s.mean}, {"std", s.std}, {"median", s.median}, {"max", s.max}};
-}
+using report::ToJson;
 
 // One model registered over the sequence: the specimen's own (same_skull) or the template's.
 struct Case {

@@ -5,6 +5,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <nlohmann/json.hpp>
 #include <vector>
 
 namespace twin::validation::report {
@@ -41,6 +42,11 @@ inline Summary Summarise(const std::vector<double>& v) {
   s.median = Median(v);
   s.max = *std::max_element(v.begin(), v.end());
   return s;
+}
+
+// {mean, std, median, max}; NaN is written as null.
+inline nlohmann::json ToJson(const Summary& s) {
+  return {{"mean", s.mean}, {"std", s.std}, {"median", s.median}, {"max", s.max}};
 }
 
 // Wall-clock seconds of one call.
