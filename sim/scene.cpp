@@ -463,8 +463,10 @@ Eigen::Isometry3d Scene::RigFromObject(const SceneObject& o, int frame) const {
   return pose;
 }
 
-Scene ParseScene(const std::string& text, const std::string& source,
-                 const std::filesystem::path& base_dir, const std::vector<std::string>& overrides) {
+namespace {
+
+YAML::Node ParseWithOverrides(const std::string& text, const std::string& source,
+                              const std::vector<std::string>& overrides) {
   YAML::Node doc = ParseYaml(text, source);
   if (doc.IsNull() || !doc.IsDefined()) doc = YAML::Node(YAML::NodeType::Map);
   for (const std::string& o : overrides) {
@@ -481,7 +483,29 @@ Scene ParseScene(const std::string& text, const std::string& source,
       throw InputError(fmt::format("{}: {}", source, e.what()));
     }
   }
-  const Params root(doc, source);
+  return doc;
+}
+
+}  // namespace
+
+SceneHead ParseSceneHead(const std::string& text, const std::string& source,
+                         const std::vector<std::string>& overrides) {
+  const Params root(ParseWithOverrides(text, source, overrides), source);
+  SceneHead h;
+  h.rig = ReadRig(root.Child("rig"));
+  h.exposure = root.Child("render").GetDouble("exposure", 1.0);
+  h.has_offset = root.Has("offset_mm");
+  try {
+    h.rig.Check();
+  } catch (const InputError& e) {
+    throw InputError(fmt::format("{}: {}", source, e.what()));
+  }
+  return h;
+}
+
+Scene ParseScene(const std::string& text, const std::string& source,
+                 const std::filesystem::path& base_dir, const std::vector<std::string>& overrides) {
+  const Params root(ParseWithOverrides(text, source, overrides), source);
   Scene s;
   s.source = source;
   const int seed = root.GetInt("seed", 1);
@@ -520,6 +544,10 @@ Scene ParseScene(const std::string& text, const std::string& source,
   }
   if (s.objects.empty())
     throw InputError(fmt::format("{}: key 'objects' must list at least one object", source));
+  // Moves every object together (rig frame, mm): a sweep puts the specimen where a rig converges.
+  const Eigen::Vector3d offset = root.GetVec3("offset_mm", Eigen::Vector3d::Zero());
+  for (int i = 0; i < 3; ++i) root.CheckRange("offset_mm", offset[i], -1e5, 1e5);
+  for (SceneObject& o : s.objects) o.rig_from_object.pretranslate(offset);
   const Params sequence = root.Child("sequence");
   s.frames = sequence.GetInt(
       "frames", root.GetInt("frames", static_cast<int>(std::max<size_t>(max_heights, 1))));

@@ -90,4 +90,14 @@ const char* SequenceSceneText();
 Scene ParseScene(const std::string& text, const std::string& source,
                  const std::filesystem::path& base_dir, const std::vector<std::string>& overrides);
 
+// What a scene says of its rig and exposure, read without building its objects (cheap: a sweep
+// derives each cell's settings from it). The rig is checked; other keys are not.
+struct SceneHead {
+  RigOptions rig;
+  double exposure = 1.0;
+  bool has_offset = false;  // the file (or an override) gives offset_mm
+};
+SceneHead ParseSceneHead(const std::string& text, const std::string& source,
+                         const std::vector<std::string>& overrides);
+
 }  // namespace twin::sim

@@ -32,6 +32,11 @@ add_library(twin_validation
   bench/open3d_reference.cpp
   report/csv.cpp
   report/plot.cpp
+  report/report.cpp
+  sweep/figures.cpp
+  sweep/sweep.cpp
+  sweep/slurm.cpp
+  cli/sweep_commands.cpp
 )
 add_library(twin::validation ALIAS twin_validation)
 target_include_directories(twin_validation PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin>)

@@ -35,6 +35,7 @@ void AddDatasetCommand(CLI::App& app, const Sinks& sinks, Commands* out);      /
 void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out);     // train-seg, segment
 void AddScoreCommands(CLI::App& app, const Sinks& sinks, Commands* out);       // score ...
 void AddCiCommand(CLI::App& app, const Sinks& sinks, Commands* out);           // ci
+void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out);       // sweep, report
 
 // Shared flags.
 void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional);

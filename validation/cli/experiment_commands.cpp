@@ -37,7 +37,10 @@ void Add(CLI::App* parent, const Sinks& sinks, Commands* out, const char* name, 
                     a->options.Check();
                     const sim::Scene scene = load(a->scene);
                     for (const std::string& w : scene.warnings) sinks.log("warning: " + w);
-                    io::WriteJsonAtomic(a->json, ToJson(run(scene, a->options, sinks.log)));
+                    const nlohmann::json result = ToJson(run(scene, a->options, sinks.log));
+                    io::WriteJsonAtomic(a->json, result);
+                    // Beside the plots too, for `mscs-twin report`.
+                    io::WriteJsonAtomic(a->options.out_dir / "result.json", result);
                   }});
 }
 

@@ -56,6 +56,7 @@ int main(int argc, char** argv) {
   cli::AddSegmentCommands(app, sinks, &commands);
   cli::AddScoreCommands(app, sinks, &commands);
   cli::AddCiCommand(app, sinks, &commands);
+  cli::AddSweepCommands(app, sinks, &commands);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

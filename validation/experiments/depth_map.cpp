@@ -24,7 +24,8 @@ namespace fs = std::filesystem;
 DepthMapResult RunDepthMap(const sim::Scene& base, const ExperimentOptions& a, const Log& log) {
   a.Check();
   io::CreateOutputFolder(a.out_dir);
-  const Calibrations cal = Calibrate(base, a.sgbm, a.out_dir, false, log);
+  const Calibrations cal =
+      a.calibration ? *a.calibration : Calibrate(base, a.sgbm, a.out_dir, false, log);
   sim::Frame gt;
   const Pair p = RenderPair(base, 0, &gt);
   const sim::StereoRig rig(base.rig);

@@ -7,6 +7,7 @@
 
 #include <cstddef>
 #include <filesystem>
+#include <memory>
 #include <nlohmann/json.hpp>
 
 #include "pipeline/stereo/disparity.hpp"
@@ -15,10 +16,15 @@
 
 namespace twin::validation {
 
+struct Calibrations;  // twin_calibration.hpp
+
 struct ExperimentOptions {
   std::filesystem::path out_dir;  // plots, tables, calibration files (created)
   pipeline::SgbmOptions sgbm;
   int captures = 10;  // noisy captures per step (step-height, resolution), >= 2
+  // Given: used instead of calibrating anew (a sweep cell calibrates once for its experiments);
+  // it must come from Calibrate on the same scene and SGBM options to give the same figures.
+  std::shared_ptr<const Calibrations> calibration;
 
   // Throws InputError naming the field.
   void Check() const;

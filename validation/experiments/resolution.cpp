@@ -6,6 +6,7 @@
 #include "fmt/format.h"
 #include "pipeline/io/files.hpp"
 #include "validation/experiments/experiments.hpp"
+#include "validation/experiments/twin_calibration.hpp"
 #include "validation/experiments/stepped_plate.hpp"
 #include "validation/report/csv.hpp"
 #include "validation/report/plot.hpp"
@@ -15,7 +16,8 @@ namespace twin::validation {
 ResolutionResult RunResolution(const sim::Scene& base, const ExperimentOptions& o, const Log& log) {
   o.Check();
   io::CreateOutputFolder(o.out_dir);
-  const Calibrations cal = Calibrate(base, o.sgbm, o.out_dir, false, log);
+  const Calibrations cal =
+      o.calibration ? *o.calibration : Calibrate(base, o.sgbm, o.out_dir, false, log);
   const std::vector<double> heights = Range(0, 0.05, 21);
   const StepRun run = RunSteps(base, cal, o.sgbm, heights, 0.5, o.captures, false, log);
   ResolutionResult r;

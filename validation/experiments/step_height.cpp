@@ -5,6 +5,7 @@
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "validation/experiments/experiments.hpp"
+#include "validation/experiments/twin_calibration.hpp"
 #include "validation/experiments/stepped_plate.hpp"
 #include "validation/report/csv.hpp"
 #include "validation/report/plot.hpp"
@@ -21,7 +22,8 @@ nlohmann::json FitJson(const HeightFit& f) {
 StepHeightResult RunStepHeight(const sim::Scene& base, const ExperimentOptions& o, const Log& log) {
   o.Check();
   io::CreateOutputFolder(o.out_dir);
-  const Calibrations cal = Calibrate(base, o.sgbm, o.out_dir, true, log);
+  const Calibrations cal =
+      o.calibration ? *o.calibration : Calibrate(base, o.sgbm, o.out_dir, true, log);
   const std::vector<double> heights = Range(0, 0.5, 21);
   const StepRun run = RunSteps(base, cal, o.sgbm, heights, 5.0, o.captures, true, log);
   StepHeightResult r;

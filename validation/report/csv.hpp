@@ -1,4 +1,5 @@
-// CSV tables of the reports (one header row, already formatted cells), written atomically.
+// CSV tables of the reports (one header row, already formatted cells; RFC 4180 quoting), written
+// atomically.
 #pragma once
 
 #include <filesystem>

@@ -383,4 +383,82 @@ void WriteBoxPlot(const fs::path& png, const BoxPlot& plot) {
   RunGnuplot(gnuplot, f);
 }
 
+void WriteHeatmap(const fs::path& png, const Heatmap& m) {
+  const Files f = FilesFor(png);
+  RequireAxisLabels(f, m.x_label, m.y_label);
+  const size_t nx = m.x_ticks.size(), ny = m.y_ticks.size();
+  if (m.values.size() != ny || (!m.mark.empty() && m.mark.size() != ny))
+    throw std::invalid_argument(fmt::format("heatmap '{}': {} rows for {} y ticks", f.png.string(),
+                                            m.values.size(), ny));
+  for (size_t y = 0; y < ny; ++y)
+    if (m.values[y].size() != nx || (!m.mark.empty() && m.mark[y].size() != nx))
+      throw std::invalid_argument(
+          fmt::format("heatmap '{}': row {} has not {} values", f.png.string(), y, nx));
+  const fs::path gnuplot = FindGnuplot();
+  // Index 0: x y value (finite cells); 1: the grey n/a cells; 2: the marked cells.
+  std::string cells, missing, marked;
+  double lo = INFINITY, hi = -INFINITY;
+  for (size_t y = 0; y < ny; ++y) {
+    for (size_t x = 0; x < nx; ++x) {
+      const double v = m.values[y][x];
+      if (std::isfinite(v)) {
+        cells += fmt::format("{} {} {} \"{:.{}f}\"\n", x, y, Num(v), v, m.decimals);
+        lo = std::min(lo, v);
+        hi = std::max(hi, v);
+      } else {
+        missing += fmt::format("{} {}\n", x, y);
+      }
+      if (!m.mark.empty() && m.mark[y][x]) marked += fmt::format("{} {}\n", x, y);
+    }
+  }
+  const std::string dat = fmt::format(
+      "# {}: data of {}; x and y are the categories' positions (ticks in the script).\n"
+      "# index 0: x y value label\n{}\n\n# index 1: cells without a value: x y\n{}"
+      "\n\n# index 2: marked cells: x y\n{}",
+      f.dat_name, f.png_name, BlockBody(cells, 4), BlockBody(missing, 2), BlockBody(marked, 2));
+  std::string gp = Preamble(f, m.title, m.x_label, m.y_label, "cells, missing cells, marks");
+  auto tics = [](const std::vector<std::string>& t) {
+    std::string s;
+    for (size_t i = 0; i < t.size(); ++i) s += fmt::format("{}{} {}", i ? ", " : "", GnuplotQuote(t[i]), i);
+    return s;
+  };
+  gp += fmt::format(
+      "unset grid\nset offsets 0, 0, 0, 0\nset xrange [-0.5:{}.5]\nset yrange [-0.5:{}.5]\n"
+      "set xtics ({}) nomirror\nset ytics ({}) nomirror\nunset mxtics\nunset mytics\n"
+      "set cblabel {}\nset palette defined (0 '#FDE725', 0.5 '#21918C', 1 '#440154')\n"
+      "set key above horizontal\n",
+      std::max<size_t>(nx, 1) - 1, std::max<size_t>(ny, 1) - 1, tics(m.x_ticks), tics(m.y_ticks),
+      GnuplotQuote(m.value_label));
+  if (std::isfinite(lo)) {
+    gp += fmt::format("set cbrange [{}:{}]\n", Num(lo), Num(hi > lo ? hi : lo + 1e-9));
+  } else {
+    gp += "set cbrange [0:1]\n";
+  }
+  std::vector<std::string> clauses;
+  if (!cells.empty()) {
+    clauses.push_back("data index 0 using 1:2:3 with image notitle");
+    // Dark text on the light end of the palette, light text on the dark end.
+    clauses.push_back(fmt::format(
+        "data index 0 using 1:2:4:($3 > {} ? 0xFFFFFF : 0x000000) with labels tc rgb variable "
+        "font ',11' notitle",
+        std::isfinite(lo) ? Num((lo + hi) / 2) : "0"));
+  }
+  if (!missing.empty()) {
+    clauses.push_back(
+        "data index 1 using 1:2:(0.5):(0.5) with boxxyerror fs solid 0.4 lc rgb '#BBBBBB' "
+        "title 'no value'");
+    clauses.push_back("data index 1 using 1:2:('n/a') with labels font ',11' notitle");
+  }
+  if (!marked.empty()) {
+    clauses.push_back(fmt::format(
+        "data index 2 using 1:2:(0.47):(0.47) with boxxyerror fs empty border lc rgb '#D55E00' "
+        "lw 4 title {}",
+        GnuplotQuote(m.mark_label.empty() ? "marked" : m.mark_label)));
+  }
+  gp += PlotCommand(clauses);
+  io::WriteFileAtomic(f.dat, dat);
+  io::WriteFileAtomic(f.gp, gp);
+  RunGnuplot(gnuplot, f);
+}
+
 }  // namespace twin::validation::report

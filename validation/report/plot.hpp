@@ -45,6 +45,21 @@ struct BoxPlot {
 // (index 1) and every value (index 2), each at its group's position.
 void WriteBoxPlot(const std::filesystem::path& png, const BoxPlot& plot);
 
+// A value over two categorical axes (e.g. baseline x half-angle): one coloured cell per (x, y)
+// with its value printed in it, and the cells marked `mark` outlined (the region that meets every
+// requirement, say). Non-finite values are drawn grey with "n/a".
+struct Heatmap {
+  std::string title, x_label, y_label, value_label;
+  std::vector<std::string> x_ticks, y_ticks;  // category names, left to right, bottom to top
+  std::vector<std::vector<double>> values;     // [y][x]
+  std::vector<std::vector<bool>> mark;         // [y][x]; empty: none
+  std::string mark_label;                      // legend entry of the outline
+  int decimals = 3;                            // of the printed values
+};
+
+// Files and errors as WriteLinePlot; throws std::invalid_argument for a ragged grid.
+void WriteHeatmap(const std::filesystem::path& png, const Heatmap& map);
+
 // The single-quoted gnuplot string literal of `text`: no escapes or backquote commands are
 // interpreted, and control characters become spaces so the script stays one statement a line.
 std::string GnuplotQuote(const std::string& text);

@@ -1,0 +1,126 @@
+// `mscs-twin sweep` (run, merge, on Slurm) and `mscs-twin report`.
+#include <unistd.h>
+
+#include <memory>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+#include "validation/cli/cli.hpp"
+#include "validation/report/report.hpp"
+#include "validation/sweep/slurm.hpp"
+#include "validation/sweep/sweep.hpp"
+
+namespace twin::validation::cli {
+namespace fs = std::filesystem;
+namespace {
+
+struct SweepArgs {
+  sweep::SweepOptions run;
+  std::string shard;
+  bool slurm = false;
+  slurm::SlurmOptions slurm_options;
+};
+
+void AddSlurmOptions(CLI::App* cmd, bool* on, slurm::SlurmOptions* o) {
+  cmd->add_flag("--slurm", *on, "Submit a Slurm job array (one task per shard) and a merge job");
+  cmd->add_option("--partition", o->partition, "Slurm partition (default: the cluster's)");
+  cmd->add_option("--array-size", o->array_size, "Slurm array tasks, one shard each (4)");
+  cmd->add_option("--cpus-per-task", o->cpus_per_task, "CPUs per Slurm task (1)");
+  cmd->add_option("--time", o->time_limit, "Slurm time limit per task (sbatch --time)");
+  cmd->add_flag("--dry-run", o->dry_run, "With --slurm: write the scripts, submit nothing");
+}
+
+void RunSweepCommand(const SweepArgs& a, const Sinks& sinks) {
+  sweep::SweepOptions o = a.run;
+  if (o.config.empty()) throw InputError("sweep: --config is required");
+  if (o.out_dir.empty()) throw InputError("sweep: --out is required");
+  if (!a.shard.empty()) sweep::ParseShard(a.shard, &o.shard, &o.shards);
+  o.self = slurm::SelfPath();
+  if (a.slurm) {
+    if (!a.shard.empty()) throw InputError("sweep: --slurm makes its own shards; drop --shard");
+    // Everything a task needs is checked here, before anything is submitted.
+    const sweep::SweepConfig c = sweep::LoadSweepConfig(o.config);
+    sweep::CheckCells(c, sweep::ExpandCells(c));
+    slurm::SlurmJob j;
+    j.name = "mscs-sweep";
+    const fs::path out = fs::absolute(o.out_dir);
+    j.dir = out / "slurm";
+    j.options = a.slurm_options;
+    j.task_command = {o.self.string(), "sweep",   "--config", fs::absolute(o.config).string(),
+                      "--out",         (out / "shards" / "{task}").string(),
+                      "--shard",       "{task}/{tasks}", "--jobs", "1", "--threads", "{cpus}"};
+    if (o.retry_failed) j.task_command.push_back("--retry-failed");
+    j.merge_command = {o.self.string(), "sweep", "merge"};
+    for (int i = 0; i < j.options.array_size; ++i)
+      j.merge_command.push_back((out / "shards" / std::to_string(i)).string());
+    j.merge_command.insert(j.merge_command.end(), {"--out", out.string()});
+    slurm::SubmitSlurm(j, sinks.log);
+    return;
+  }
+  const int failed = sweep::RunSweep(o, sinks.log);
+  if (failed > 0)
+    sinks.log(fmt::format("sweep: {} cell(s) failed; their records hold the errors, and "
+                          "--retry-failed runs them again",
+                          failed));
+}
+
+}  // namespace
+
+void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
+  auto a = std::make_shared<SweepArgs>();
+  CLI::App* sw = app.add_subcommand(
+      "sweep", "Sweep rig and scene parameters over a grid; each cell runs the experiments");
+  sw->add_option("--config", a->run.config, "Sweep YAML (scenes/sweep_baseline_angle.yaml)");
+  sw->add_option("--out", a->run.out_dir, "Output folder (a record per cell; resumable)");
+  sw->add_option("--jobs", a->run.jobs, "Cells run at once, each in its own process (1)");
+  sw->add_option("--threads", a->run.threads, "Threads per cell (default: cores / jobs)");
+  sw->add_option("--shard", a->shard, "i/n: run the cells whose index is i modulo n");
+  sw->add_flag("--retry-failed", a->run.retry_failed, "Run failed cells again");
+  AddSlurmOptions(sw, &a->slurm, &a->slurm_options);
+  // merge
+  auto dirs = std::make_shared<std::vector<fs::path>>();
+  auto merged = std::make_shared<fs::path>();
+  auto without_timings = std::make_shared<bool>(false);
+  CLI::App* merge = sw->add_subcommand("merge", "Join sweep folders (shards) into results.csv/json");
+  merge->add_option("dirs", *dirs, "Sweep folders")->required()->expected(1, -1);
+  merge->add_option("--out", *merged, "Output folder")->required();
+  merge->add_flag("--without-timings", *without_timings,
+                  "Leave out the clock's columns (cell time, frames/s): bytes depend on the "
+                  "parameters only");
+  out->push_back({merge, [dirs, merged, without_timings, sinks] {
+                    sweep::MergeSweep(*dirs, *merged, !*without_timings, sinks.log);
+                  }});
+  // cell (run by the sweep for each cell; hidden)
+  struct CellArgs {
+    fs::path config, out;
+    std::string hash;
+    int threads = 0;
+  };
+  auto c = std::make_shared<CellArgs>();
+  CLI::App* cell = sw->add_subcommand("cell", "One cell (the sweep runs it)");
+  cell->group("");  // hidden from --help
+  cell->add_option("--config", c->config)->required();
+  cell->add_option("--out", c->out)->required();
+  cell->add_option("--cell", c->hash)->required();
+  cell->add_option("--threads", c->threads);
+  out->push_back({cell, [c, sinks] {
+                    if (sweep::RunCellCommand(c->config, c->out, c->hash, c->threads, sinks.log))
+                      std::exit(1);
+                  }});
+  out->push_back({sw, [a, sinks] {
+                    a->run.progress_bar = isatty(2) != 0;
+                    RunSweepCommand(*a, sinks);
+                  }});
+  // report
+  auto in = std::make_shared<fs::path>();
+  auto report_dir = std::make_shared<fs::path>();
+  CLI::App* rep = app.add_subcommand(
+      "report", "Markdown report with gnuplot figures of an experiment or sweep folder");
+  rep->add_option("dir", *in, "Experiment output folder (--out) or sweep folder")->required();
+  rep->add_option("--out", *report_dir, "Report folder (report.md, figures)")->required();
+  out->push_back({rep, [in, report_dir, sinks] {
+                    report::WriteReport(*in, *report_dir, sinks.log);
+                  }});
+}
+
+}  // namespace twin::validation::cli
