@@ -44,6 +44,7 @@ add_executable(twin_e2e_tests
   test_dataset.cpp
   test_segmentation_e2e.cpp
   test_score_ci.cpp
+  test_sweep.cpp
 )
 # A stand-in for a lab's programs with known bugs, for the CI runner's tests.
 add_executable(twin_fake_lab fake_lab.cpp)
@@ -56,3 +57,11 @@ target_compile_definitions(twin_e2e_tests PRIVATE TWIN_CLI_PATH="$<TARGET_FILE:m
                                                   TWIN_TEST_CACHE_DIR="${CMAKE_CURRENT_BINARY_DIR}/cache")
 add_dependencies(twin_e2e_tests mscs-twin twin_fake_lab)
 gtest_discover_tests(twin_e2e_tests PROPERTIES LABELS e2e DISCOVERY_TIMEOUT 60)
+
+# A real single-node Slurm cluster (tests/slurm/cluster.sh) runs a 4-task sweep; skipped (77)
+# without Slurm unless TWIN_REQUIRE_SLURM=1, as ci/test sets.
+add_test(NAME slurm_sweep
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/slurm/test_slurm_sweep.sh $<TARGET_FILE:mscs-twin>
+                 ${CMAKE_CURRENT_SOURCE_DIR}/data/sweep_small.yaml)
+set_tests_properties(slurm_sweep PROPERTIES LABELS slurm SKIP_RETURN_CODE 77 TIMEOUT 1200
+                                            RUN_SERIAL TRUE)

@@ -3,6 +3,7 @@
 #include "validation/experiments/twin_calibration.hpp"
 
 #include <algorithm>
+#include <cmath>
 
 #include "fmt/format.h"
 #include "pipeline/calibration/calibration_io.hpp"
@@ -30,11 +31,20 @@ sim::Scene WithObjects(const sim::Scene& base, const std::string& objects_yaml) 
   return s;
 }
 
-std::string PlateYaml(double z_mm) {
+std::string PlateYaml(double z_mm, double scale) {
+  const double size = std::max(1.0, scale);  // large enough to fill a wider field, never smaller
   return fmt::format(
-      "  - {{name: plate, type: plate, size_mm: [120, 80], pose: {{translation_mm: [0, 0, {:.6f}], "
-      "rotation_deg: [180, 0, 0]}}, material: {{texture: speckle, speckle_size_mm: 0.2}}}}\n",
-      z_mm);
+      "  - {{name: plate, type: plate, size_mm: [{}, {}], pose: {{translation_mm: [0, 0, {:.6f}], "
+      "rotation_deg: [180, 0, 0]}}, material: {{texture: speckle, speckle_size_mm: {}}}}}\n",
+      120 * size, 80 * size, z_mm, 0.2 * scale);
+}
+
+double TargetScale(const sim::StereoRig& rig) {
+  const sim::Intrinsics& in = rig.intrinsics(sim::Side::kLeft);
+  const double fov_mm =
+      in.width_px / in.fx_px * rig.convergence_distance_mm() / std::cos(rig.phi_rad());
+  // Powers of two, rounded down with 3.5% to spare: the paper's field gives exactly 1.
+  return std::exp2(std::floor(std::log2(fov_mm / kPaperFieldOfViewMm) + 0.05));
 }
 
 namespace {
@@ -68,7 +78,8 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
                        const fs::path& out_dir, bool with_pinhole, const Log& log) {
   const sim::StereoRig rig(base.rig);
   const double zc = rig.convergence_distance_mm();
-  const pipeline::BoardSpec board{{kBoardCols - 1, kBoardRows - 1}, kBoardSquareMm};
+  const double k = TargetScale(rig);
+  const pipeline::BoardSpec board{{kBoardCols - 1, kBoardRows - 1}, kBoardSquareMm * k};
   sim::Scene board_base = base;
   board_base.render.samples_per_pixel = std::max(board_base.render.samples_per_pixel, 4);
   Calibrations c;
@@ -77,7 +88,9 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
   std::vector<std::string> names;
   for (int i = 0; i < 3; ++i) {
     const sim::Scene s =
-        WithObjects(board_base, BoardYaml({2.0 * i - 2, 1.0 - i, zc}, {180, 0, 6.0 * i - 6}));
+        WithObjects(board_base, BoardYaml({(2.0 * i - 2) * k, (1.0 - i) * k, zc},
+                                          {180, 0, 6.0 * i - 6}, kBoardCols, kBoardRows,
+                                          kBoardSquareMm * k));
     boards.push_back(RenderPair(s, kCalibrationFrameBase + i).left);
     names.push_back(fmt::format("board_{}", i));
   }
@@ -85,13 +98,13 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
   in.board = board;
   for (size_t i = 0; i < boards.size(); ++i) in.boards.push_back({boards[i], names[i]});
   // Vertical parallax and compensation: a flat textured plate in the convergence plane.
-  const Pair flat = RenderPair(WithObjects(base, PlateYaml(zc)), kCalibrationFrameBase + 30);
+  const Pair flat = RenderPair(WithObjects(base, PlateYaml(zc, k)), kCalibrationFrameBase + 30);
   in.flat_left = {flat.left, "flat_left"};
   in.flat_right = {flat.right, "flat_right"};
   // h_rho: the plate on the stage, 0..10 mm in 1 mm steps around the convergence plane.
   for (int i = 0; i <= 10; ++i) {
     const Pair p =
-        RenderPair(WithObjects(base, PlateYaml(zc + 5 - i)), kCalibrationFrameBase + 10 + i);
+        RenderPair(WithObjects(base, PlateYaml(zc + 5 - i, k)), kCalibrationFrameBase + 10 + i);
     in.step_left.push_back({p.left, fmt::format("step_{}_left", i)});
     in.step_right.push_back({p.right, fmt::format("step_{}_right", i)});
     in.heights_mm.push_back(i);
@@ -108,21 +121,22 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
   if (with_pinhole) {
     std::vector<cv::Mat> left, right;
     std::vector<std::string> pair_names;
-    int k = 0;
+    int n = 0;
     for (double rx : {-15.0, 0.0, 15.0}) {
       for (double ry : {-15.0, 0.0, 15.0}) {
         const sim::Scene s = WithObjects(
-            board_base, BoardYaml({0.3 * k - 1.2, 0.2 * k - 0.8, zc + (k % 3) - 1},
-                                  {180 + rx, ry, k - 4.0}, kWideCols, kWideRows, kWideSquareMm));
-        const Pair p = RenderPair(s, kCalibrationFrameBase + 40 + k);
+            board_base,
+            BoardYaml({(0.3 * n - 1.2) * k, (0.2 * n - 0.8) * k, zc + (n % 3) - 1},
+                      {180 + rx, ry, n - 4.0}, kWideCols, kWideRows, kWideSquareMm * k));
+        const Pair p = RenderPair(s, kCalibrationFrameBase + 40 + n);
         left.push_back(p.left);
         right.push_back(p.right);
-        pair_names.push_back(fmt::format("tilted_board_{}", k++));
+        pair_names.push_back(fmt::format("tilted_board_{}", n++));
       }
     }
     c.pinhole = pipeline::CalibratePinhole(
         left, right, pair_names,
-        pipeline::BoardSpec{{kWideCols - 1, kWideRows - 1}, kWideSquareMm});
+        pipeline::BoardSpec{{kWideCols - 1, kWideRows - 1}, kWideSquareMm * k});
     if (!out_dir.empty()) pipeline::WritePinholeStereo(out_dir / "calib_pinhole.yaml", c.pinhole);
     c.report["pinhole"] = {
         {"rms_px", c.pinhole.rms},

@@ -14,6 +14,7 @@
 #include "pipeline/stereo/disparity.hpp"
 #include "pipeline/stereo/linear_model.hpp"
 #include "sim/renderer.hpp"
+#include "sim/rig.hpp"
 #include "sim/scene.hpp"
 #include "validation/log.hpp"
 
@@ -28,8 +29,17 @@ Pair RenderPair(const sim::Scene& scene, int frame, sim::Frame* gt = nullptr);
 // A scene with `base`'s rig, render options, lights and seed and the given objects (YAML list).
 sim::Scene WithObjects(const sim::Scene& base, const std::string& objects_yaml);
 
-// A 120 x 80 mm speckled plate facing the rig at rig z = z_mm (a YAML list entry).
-std::string PlateYaml(double z_mm);
+// The field of view of the paper's rig at its working distance (mm, 960 px at m = 0.175).
+inline constexpr double kPaperFieldOfViewMm = 73.85;
+
+// The size of the calibration targets relative to the paper's rig, as a user picks boards to
+// fit the field: a power of two at most the field's width over the paper's (1 for it; 0.5 for a
+// field of 37-74 mm). Boards, their offsets and the plates' speckle scale with it.
+double TargetScale(const sim::StereoRig& rig);
+
+// A 120 x 80 mm speckled plate (0.2 mm speckle) facing the rig at rig z = z_mm (a YAML list
+// entry); `scale` (TargetScale) scales the speckle, and the plate when above 1.
+std::string PlateYaml(double z_mm, double scale = 1);
 
 // Frame indices key the noise: calibration captures never share noise with measurements.
 inline constexpr int kCalibrationFrameBase = 100000;

@@ -436,7 +436,10 @@ void WriteHeatmap(const fs::path& png, const Heatmap& m) {
   }
   std::vector<std::string> clauses;
   if (!cells.empty()) {
-    clauses.push_back("data index 0 using 1:2:3 with image notitle");
+    // Boxes, not `with image`: a grid with holes would be resampled into a skewed picture.
+    clauses.push_back(
+        "data index 0 using 1:2:(0.5):(0.5):3 with boxxyerror fs solid 1.0 noborder lc palette "
+        "notitle");
     // Dark text on the light end of the palette, light text on the dark end.
     clauses.push_back(fmt::format(
         "data index 0 using 1:2:4:($3 > {} ? 0xFFFFFF : 0x000000) with labels tc rgb variable "
