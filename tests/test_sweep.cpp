@@ -1,13 +1,12 @@
 // Sweeps: strict configs checked before any cell starts, canonical cell keys, resume after
 // SIGKILL, reruns of changed cells only, shards that merge to the unsharded result, a cell that
 // equals the single experiments, thread-count independence, and the report.
+#include <fcntl.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
-
-#include <fcntl.h>
 
 #include <chrono>
 #include <cmath>
@@ -76,7 +75,7 @@ TEST(Sweep, MalformedConfigIsOneClearErrorBeforeAnyCell) {
     const fs::path cfg = Write(dir, "bad.yaml", edited);
     testing::ExpectCleanFailure(dir, "sweep --config " + Quoted(cfg), says);
   };
-  fails(Replaced(text, "grid:", "gird:"), "gird");                        // unknown key
+  fails(Replaced(text, "grid:", "gird:"), "gird");                         // unknown key
   fails(Replaced(text, "values: [6, 8]", "values: []"), "has no values");  // empty axis
   fails(Replaced(text, "values: [6, 8]", "values: [6, 80]"),               // out of range
         "convergence_half_angle_deg=80");
@@ -96,8 +95,8 @@ TEST(Sweep, CellKeysAreCanonical) {
   const std::string text = Slurp(kSmall);
   auto hashes = [&](const std::string& t) {
     std::vector<std::string> h;
-    for (const validation::sweep::Cell& c :
-         validation::sweep::ExpandCells(validation::sweep::LoadSweepConfig(Write(dir, "c.yaml", t))))
+    for (const validation::sweep::Cell& c : validation::sweep::ExpandCells(
+             validation::sweep::LoadSweepConfig(Write(dir, "c.yaml", t))))
       h.push_back(c.hash);
     return h;
   };
@@ -113,7 +112,8 @@ TEST(Sweep, CellKeysAreCanonical) {
   EXPECT_NE(moved[2], base[2]);
   EXPECT_NE(moved[3], base[3]);
   // What every cell runs changes every key.
-  const std::vector<std::string> all = hashes(text + "  captures: 4\n");
+  const std::vector<std::string> all = hashes(Replaced(
+      text, "  experiments: [depth_map]\n", "  experiments: [depth_map]\n  captures: 4\n"));
   for (size_t i = 0; i < 4; ++i) EXPECT_NE(all[i], base[i]);
 }
 
@@ -194,22 +194,24 @@ TEST(Sweep, ResumeShardsAndChangedConfigGiveTheUninterruptedResult) {
   const std::string md = Slurp(dir / "report" / "report.md");
   EXPECT_THAT(md, HasSubstr("cells meet every requirement"));
   EXPECT_THAT(md, HasSubstr("heatmap_depth_map_rmse_mm_0_1.png"));
-  EXPECT_TRUE(fs::is_regular_file(dir / "report" / "figures" / "heatmap_depth_map_rmse_mm_0_1.png"));
+  EXPECT_TRUE(
+      fs::is_regular_file(dir / "report" / "figures" / "heatmap_depth_map_rmse_mm_0_1.png"));
   EXPECT_TRUE(fs::is_regular_file(dir / "report" / "figures" / "heatmap_depth_map_rmse_mm_0_1.gp"));
 }
 
 // The requirement count in the report agrees with the figures in results.json.
 TEST(Sweep, ReportCountsTheCellsThatMeetTheRequirements) {
   TempDir dir;
-  ASSERT_EQ(RunCli(dir, "sweep --config " + Quoted(kSmall) + " --out " + Quoted(dir / "s")).exit_code,
-            0);
-  ASSERT_EQ(RunCli(dir, "sweep merge " + Quoted(dir / "s") + " --out " + Quoted(dir / "s")).exit_code,
-            0);
+  ASSERT_EQ(
+      RunCli(dir, "sweep --config " + Quoted(kSmall) + " --out " + Quoted(dir / "s")).exit_code, 0);
+  ASSERT_EQ(
+      RunCli(dir, "sweep merge " + Quoted(dir / "s") + " --out " + Quoted(dir / "s")).exit_code, 0);
   const json r = json::parse(Slurp(dir / "s" / "results.json"));
   int meeting = 0;
   for (const json& c : r["cells"]) {
-    const double wd = c["figures"]["geometry.working_distance_mm"];
-    const double rmse = c["figures"]["depth_map.rmse_mm"];
+    ASSERT_EQ(c["status"], "ok") << c.dump();
+    const double wd = c["figures"].at("geometry.working_distance_mm").get<double>();
+    const double rmse = c["figures"].at("depth_map.rmse_mm").get<double>();
     meeting += wd >= 300 && wd <= 600 && rmse <= 0.5;
   }
   validation::report::WriteReport(dir / "s", dir / "rep", kQuiet);

@@ -18,12 +18,14 @@ if ! command -v slurmctld >/dev/null || ! command -v munged >/dev/null ||
   exit 77
 fi
 work=$(mktemp -d /tmp/twslurm.XXXXXX)  # short: the daemons' socket paths live under it
+chmod 755 "$work"                       # munged wants its socket's folders searchable by all
 cleanup() {
   "$here/cluster.sh" stop "$work/c" >/dev/null 2>&1 || true
   rm -rf "$work"
 }
 trap cleanup EXIT
-eval "$("$here/cluster.sh" start "$work/c")"
+conf=$("$here/cluster.sh" start "$work/c")  # a failed start ends the test here (set -e)
+eval "$conf"
 cd "$work"
 "$mscs" sweep --config "$config" --out "$work/slurm" --slurm --array-size 4 --partition debug
 # The array, then the merge job that depends on it; a failed task leaves the merge pending with

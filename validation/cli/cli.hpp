@@ -11,6 +11,7 @@
 #include "pipeline/stereo/disparity.hpp"
 #include "validation/cli/scene_args.hpp"
 #include "validation/log.hpp"
+#include "validation/sweep/slurm.hpp"
 
 namespace twin::validation::cli {
 
@@ -39,6 +40,8 @@ void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out);       /
 
 // Shared flags.
 void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional);
+// --slurm, --partition, --array-size, --cpus-per-task, --time, --dry-run.
+void AddSlurmOptions(CLI::App* cmd, bool* on, slurm::SlurmOptions* o);
 void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o);
 
 }  // namespace twin::validation::cli

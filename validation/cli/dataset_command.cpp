@@ -7,6 +7,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <set>
 
 #include "fmt/format.h"
 #include "pipeline/geometry/geometry.hpp"
@@ -21,6 +22,7 @@
 #include "sim/scene.hpp"
 #include "validation/cli/cli.hpp"
 #include "validation/cli/skull_command.hpp"
+#include "validation/sweep/slurm.hpp"
 
 namespace twin::validation {
 namespace fs = std::filesystem;
@@ -84,7 +86,53 @@ size_t WriteIndex(const fs::path& dir, const sim::DatasetConfig& c, int count) {
   return samples.size();
 }
 
+// The strains' specimens, made once per folder (as `mscs-twin skull --ct` makes them).
+fs::path StrainFolder(const DatasetArgs& a, const sim::DatasetConfig& c, const std::string& strain,
+                      const Log& log) {
+  const fs::path dir = a.out_dir / "specimens" / strain;
+  if (!fs::exists(dir / "specimen.json")) {
+    log(fmt::format("dataset: making the {} specimen from its micro-CT", strain));
+    SkullArgs s;
+    s.out_dir = dir;
+    s.ct = c.ct_dir / (strain + ".nii.gz");
+    s.landmarks = c.ct_dir / (strain + ".mrk.json");
+    s.bregma_id = c.bregma_id;
+    s.lambda_id = c.lambda_id;
+    RunSkull(s, [](const std::string&) {});
+  }
+  return dir;
+}
+
 }  // namespace
+
+void SubmitDatasetSlurm(const DatasetArgs& a, const slurm::SlurmOptions& so, const Log& log) {
+  const sim::DatasetConfig c = sim::LoadDatasetConfig(a.config);
+  if (a.count < 1) throw InputError(fmt::format("--count must be >= 1, got {}", a.count));
+  if (a.shard != "0/1") throw InputError("dataset: --slurm makes its own shards; drop --shard");
+  if (a.out_dir.empty()) throw InputError("--out is required");
+  slurm::CheckSlurmOptions(so);
+  io::CreateOutputFolder(a.out_dir);
+  // The specimens before the array: its tasks share the folder and must not race to make them.
+  if (c.ct_fraction > 0) {
+    std::set<std::string> strains(c.train.strains.begin(), c.train.strains.end());
+    strains.insert(c.test.strains.begin(), c.test.strains.end());
+    for (const std::string& s : strains) StrainFolder(a, c, s, log);
+  }
+  const fs::path out = fs::absolute(a.out_dir);
+  const std::string self = slurm::SelfPath().string(), config = fs::absolute(a.config).string(),
+                    count = std::to_string(a.count);
+  slurm::SlurmJob j;
+  j.name = "mscs-dataset";
+  j.dir = out / "slurm";
+  j.options = so;
+  j.task_command = {self,       "dataset",   "--config",   config,    "--count",
+                    count,      "--out",     out.string(), "--shard", "{task}/{tasks}",
+                    "--resume", "--threads", "{cpus}"};
+  // Unsharded and resuming: makes what a task left undone, cleans up, writes dataset.json.
+  j.merge_command = {self,  "dataset", "--config",   config,    "--count",
+                     count, "--out",   out.string(), "--resume"};
+  slurm::SubmitSlurm(j, log);
+}
 
 int RunDataset(const DatasetArgs& a, const Log& log) {
   const sim::DatasetConfig c = sim::LoadDatasetConfig(a.config);
@@ -104,8 +152,10 @@ int RunDataset(const DatasetArgs& a, const Log& log) {
       fs::create_directories(a.out_dir / (std::string(kind) + s));
   }
   fs::create_directories(a.out_dir / "meta");
-  if (a.resume) {
+  if (a.resume && shards == 1) {
     // A killed run may leave the temporary files of its atomic writes: never samples, only junk.
+    // Shards may be writing into this folder at once (a Slurm array): only an unsharded run,
+    // such as the merge job, cleans up.
     for (const fs::directory_entry& d : fs::directory_iterator(a.out_dir)) {
       if (!d.is_directory()) continue;
       for (const fs::directory_entry& e : fs::directory_iterator(d.path())) {
@@ -115,21 +165,7 @@ int RunDataset(const DatasetArgs& a, const Log& log) {
     }
   }
 
-  // The strains' specimens, made once per folder (as `mscs-twin skull --ct` makes them).
-  auto strain_folder = [&](const std::string& strain) {
-    const fs::path dir = a.out_dir / "specimens" / strain;
-    if (!fs::exists(dir / "specimen.json")) {
-      log(fmt::format("dataset: making the {} specimen from its micro-CT", strain));
-      SkullArgs s;
-      s.out_dir = dir;
-      s.ct = c.ct_dir / (strain + ".nii.gz");
-      s.landmarks = c.ct_dir / (strain + ".mrk.json");
-      s.bregma_id = c.bregma_id;
-      s.lambda_id = c.lambda_id;
-      RunSkull(s, [](const std::string&) {});
-    }
-    return dir;
-  };
+  auto strain_folder = [&](const std::string& strain) { return StrainFolder(a, c, strain, log); };
 
   std::vector<int> todo;
   int kept = 0;
@@ -240,7 +276,14 @@ void AddDatasetCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   cmd->add_option("--shard", a->shard, "i/n: make the samples whose index is i modulo n");
   cmd->add_flag("--resume", a->resume, "Keep the samples an interrupted run finished");
   cmd->add_option("--threads", a->threads, "Render threads, 0 = all cores");
-  out->push_back({cmd, [a, sinks] {
+  auto slurm_on = std::make_shared<bool>(false);
+  auto so = std::make_shared<slurm::SlurmOptions>();
+  AddSlurmOptions(cmd, slurm_on.get(), so.get());
+  out->push_back({cmd, [a, sinks, slurm_on, so] {
+                    if (*slurm_on) {
+                      SubmitDatasetSlurm(*a, *so, sinks.log);
+                      return;
+                    }
                     a->progress_bar = ::isatty(STDERR_FILENO) != 0;
                     RunDataset(*a, sinks.log);
                   }});

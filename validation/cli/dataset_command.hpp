@@ -7,6 +7,7 @@
 #include <string>
 
 #include "validation/log.hpp"
+#include "validation/sweep/slurm.hpp"
 
 namespace twin::validation {
 
@@ -27,5 +28,10 @@ struct DatasetArgs {
 // Every file is written atomically; the same config, seed and index give the same bytes.
 // Returns the number of samples made by this run.
 int RunDataset(const DatasetArgs& args, const Log& log);
+
+// `dataset --slurm`: makes the folder and the strains' specimens here, then submits a job array
+// (each task a shard, writing into the same folder) and an unsharded --resume job after it that
+// finishes anything left and writes dataset.json.
+void SubmitDatasetSlurm(const DatasetArgs& args, const slurm::SlurmOptions& slurm, const Log& log);
 
 }  // namespace twin::validation

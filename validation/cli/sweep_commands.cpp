@@ -21,6 +21,8 @@ struct SweepArgs {
   slurm::SlurmOptions slurm_options;
 };
 
+}  // namespace
+
 void AddSlurmOptions(CLI::App* cmd, bool* on, slurm::SlurmOptions* o) {
   cmd->add_flag("--slurm", *on, "Submit a Slurm job array (one task per shard) and a merge job");
   cmd->add_option("--partition", o->partition, "Slurm partition (default: the cluster's)");
@@ -29,6 +31,8 @@ void AddSlurmOptions(CLI::App* cmd, bool* on, slurm::SlurmOptions* o) {
   cmd->add_option("--time", o->time_limit, "Slurm time limit per task (sbatch --time)");
   cmd->add_flag("--dry-run", o->dry_run, "With --slurm: write the scripts, submit nothing");
 }
+
+namespace {
 
 void RunSweepCommand(const SweepArgs& a, const Sinks& sinks) {
   sweep::SweepOptions o = a.run;
@@ -46,9 +50,12 @@ void RunSweepCommand(const SweepArgs& a, const Sinks& sinks) {
     const fs::path out = fs::absolute(o.out_dir);
     j.dir = out / "slurm";
     j.options = a.slurm_options;
-    j.task_command = {o.self.string(), "sweep",   "--config", fs::absolute(o.config).string(),
+    j.task_command = {o.self.string(), "sweep",
+                      "--config",      fs::absolute(o.config).string(),
                       "--out",         (out / "shards" / "{task}").string(),
-                      "--shard",       "{task}/{tasks}", "--jobs", "1", "--threads", "{cpus}"};
+                      "--shard",       "{task}/{tasks}",
+                      "--jobs",        "1",
+                      "--threads",     "{cpus}"};
     if (o.retry_failed) j.task_command.push_back("--retry-failed");
     j.merge_command = {o.self.string(), "sweep", "merge"};
     for (int i = 0; i < j.options.array_size; ++i)
@@ -59,9 +66,10 @@ void RunSweepCommand(const SweepArgs& a, const Sinks& sinks) {
   }
   const int failed = sweep::RunSweep(o, sinks.log);
   if (failed > 0)
-    sinks.log(fmt::format("sweep: {} cell(s) failed; their records hold the errors, and "
-                          "--retry-failed runs them again",
-                          failed));
+    sinks.log(
+        fmt::format("sweep: {} cell(s) failed; their records hold the errors, and "
+                    "--retry-failed runs them again",
+                    failed));
 }
 
 }  // namespace
@@ -81,7 +89,8 @@ void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   auto dirs = std::make_shared<std::vector<fs::path>>();
   auto merged = std::make_shared<fs::path>();
   auto without_timings = std::make_shared<bool>(false);
-  CLI::App* merge = sw->add_subcommand("merge", "Join sweep folders (shards) into results.csv/json");
+  CLI::App* merge =
+      sw->add_subcommand("merge", "Join sweep folders (shards) into results.csv/json");
   merge->add_option("dirs", *dirs, "Sweep folders")->required()->expected(1, -1);
   merge->add_option("--out", *merged, "Output folder")->required();
   merge->add_flag("--without-timings", *without_timings,
@@ -118,9 +127,8 @@ void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       "report", "Markdown report with gnuplot figures of an experiment or sweep folder");
   rep->add_option("dir", *in, "Experiment output folder (--out) or sweep folder")->required();
   rep->add_option("--out", *report_dir, "Report folder (report.md, figures)")->required();
-  out->push_back({rep, [in, report_dir, sinks] {
-                    report::WriteReport(*in, *report_dir, sinks.log);
-                  }});
+  out->push_back(
+      {rep, [in, report_dir, sinks] { report::WriteReport(*in, *report_dir, sinks.log); }});
 }
 
 }  // namespace twin::validation::cli

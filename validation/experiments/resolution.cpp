@@ -6,8 +6,8 @@
 #include "fmt/format.h"
 #include "pipeline/io/files.hpp"
 #include "validation/experiments/experiments.hpp"
-#include "validation/experiments/twin_calibration.hpp"
 #include "validation/experiments/stepped_plate.hpp"
+#include "validation/experiments/twin_calibration.hpp"
 #include "validation/report/csv.hpp"
 #include "validation/report/plot.hpp"
 

@@ -5,8 +5,8 @@
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "validation/experiments/experiments.hpp"
-#include "validation/experiments/twin_calibration.hpp"
 #include "validation/experiments/stepped_plate.hpp"
+#include "validation/experiments/twin_calibration.hpp"
 #include "validation/report/csv.hpp"
 #include "validation/report/plot.hpp"
 

@@ -74,8 +74,8 @@ StepRun RunSteps(const sim::Scene& base, const Calibrations& cal, const pipeline
   cv::Vec3d normal(0, 0, -1);
   std::vector<cv::Vec3d> pm_ref(np, cv::Vec3d(0, 0, 0));
   for (size_t s = 0; s < heights.size(); ++s) {
-    const sim::Scene scene =
-        WithObjects(base, PlateYaml(zc + start_offset_mm - heights[s], TargetScale(rig)));
+    const sim::Scene scene = WithObjects(
+        base, PlateYaml(zc + start_offset_mm - heights[s], TargetScale(rig, kWideFill)));
     auto renderer = sim::MakeEmbreeRenderer(scene);
     for (int c = 0; c < captures; ++c) {
       const sim::Frame f = renderer->Render(static_cast<int>(s) * captures + c);

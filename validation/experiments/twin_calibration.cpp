@@ -39,12 +39,14 @@ std::string PlateYaml(double z_mm, double scale) {
       120 * size, 80 * size, z_mm, 0.2 * scale);
 }
 
-double TargetScale(const sim::StereoRig& rig) {
+double TargetScale(const sim::StereoRig& rig, double fill) {
   const sim::Intrinsics& in = rig.intrinsics(sim::Side::kLeft);
   const double fov_mm =
       in.width_px / in.fx_px * rig.convergence_distance_mm() / std::cos(rig.phi_rad());
-  // Powers of two, rounded down with 3.5% to spare: the paper's field gives exactly 1.
-  return std::exp2(std::floor(std::log2(fov_mm / kPaperFieldOfViewMm) + 0.05));
+  // Powers of two, never larger relative to the field than the paper's targets; smaller only
+  // where they stop fitting, so the paper's rig keeps exactly 1.
+  const double ratio = fov_mm / kPaperFieldOfViewMm;
+  return std::exp2(std::floor(std::log2(ratio >= 1 ? ratio : ratio / fill)));
 }
 
 namespace {
@@ -78,8 +80,10 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
                        const fs::path& out_dir, bool with_pinhole, const Log& log) {
   const sim::StereoRig rig(base.rig);
   const double zc = rig.convergence_distance_mm();
-  const double k = TargetScale(rig);
-  const pipeline::BoardSpec board{{kBoardCols - 1, kBoardRows - 1}, kBoardSquareMm * k};
+  // The P_rho board (30 x 22.5 mm) fits fields down to 60% of the paper's; the tilted pinhole
+  // boards (60 x 32 mm) and the plates' speckle down to 85%.
+  const double kb = TargetScale(rig, 0.6), k = TargetScale(rig, kWideFill);
+  const pipeline::BoardSpec board{{kBoardCols - 1, kBoardRows - 1}, kBoardSquareMm * kb};
   sim::Scene board_base = base;
   board_base.render.samples_per_pixel = std::max(board_base.render.samples_per_pixel, 4);
   Calibrations c;
@@ -87,10 +91,9 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
   std::vector<cv::Mat> boards;
   std::vector<std::string> names;
   for (int i = 0; i < 3; ++i) {
-    const sim::Scene s =
-        WithObjects(board_base, BoardYaml({(2.0 * i - 2) * k, (1.0 - i) * k, zc},
-                                          {180, 0, 6.0 * i - 6}, kBoardCols, kBoardRows,
-                                          kBoardSquareMm * k));
+    const sim::Scene s = WithObjects(
+        board_base, BoardYaml({(2.0 * i - 2) * kb, (1.0 - i) * kb, zc}, {180, 0, 6.0 * i - 6},
+                              kBoardCols, kBoardRows, kBoardSquareMm * kb));
     boards.push_back(RenderPair(s, kCalibrationFrameBase + i).left);
     names.push_back(fmt::format("board_{}", i));
   }

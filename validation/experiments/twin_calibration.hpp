@@ -32,10 +32,13 @@ sim::Scene WithObjects(const sim::Scene& base, const std::string& objects_yaml);
 // The field of view of the paper's rig at its working distance (mm, 960 px at m = 0.175).
 inline constexpr double kPaperFieldOfViewMm = 73.85;
 
-// The size of the calibration targets relative to the paper's rig, as a user picks boards to
-// fit the field: a power of two at most the field's width over the paper's (1 for it; 0.5 for a
-// field of 37-74 mm). Boards, their offsets and the plates' speckle scale with it.
-double TargetScale(const sim::StereoRig& rig);
+// The size of a calibration target relative to the paper's rig, as a user picks one that fits
+// the field: a power of two, 1 for the paper's rig; above 1 for wider fields (2 from twice the
+// paper's), below 1 only where the field is narrower than `fill` of the paper's (the fraction
+// at which the paper-sized target stops fitting). Boards, their offsets and the plates' speckle
+// scale with it.
+inline constexpr double kWideFill = 0.85;  // the tilted pinhole boards, 60 x 32 mm
+double TargetScale(const sim::StereoRig& rig, double fill);
 
 // A 120 x 80 mm speckled plate (0.2 mm speckle) facing the rig at rig z = z_mm (a YAML list
 // entry); `scale` (TargetScale) scales the speckle, and the plate when above 1.

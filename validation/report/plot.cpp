@@ -388,8 +388,8 @@ void WriteHeatmap(const fs::path& png, const Heatmap& m) {
   RequireAxisLabels(f, m.x_label, m.y_label);
   const size_t nx = m.x_ticks.size(), ny = m.y_ticks.size();
   if (m.values.size() != ny || (!m.mark.empty() && m.mark.size() != ny))
-    throw std::invalid_argument(fmt::format("heatmap '{}': {} rows for {} y ticks", f.png.string(),
-                                            m.values.size(), ny));
+    throw std::invalid_argument(
+        fmt::format("heatmap '{}': {} rows for {} y ticks", f.png.string(), m.values.size(), ny));
   for (size_t y = 0; y < ny; ++y)
     if (m.values[y].size() != nx || (!m.mark.empty() && m.mark[y].size() != nx))
       throw std::invalid_argument(
@@ -419,7 +419,8 @@ void WriteHeatmap(const fs::path& png, const Heatmap& m) {
   std::string gp = Preamble(f, m.title, m.x_label, m.y_label, "cells, missing cells, marks");
   auto tics = [](const std::vector<std::string>& t) {
     std::string s;
-    for (size_t i = 0; i < t.size(); ++i) s += fmt::format("{}{} {}", i ? ", " : "", GnuplotQuote(t[i]), i);
+    for (size_t i = 0; i < t.size(); ++i)
+      s += fmt::format("{}{} {}", i ? ", " : "", GnuplotQuote(t[i]), i);
     return s;
   };
   gp += fmt::format(

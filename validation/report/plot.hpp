@@ -51,10 +51,10 @@ void WriteBoxPlot(const std::filesystem::path& png, const BoxPlot& plot);
 struct Heatmap {
   std::string title, x_label, y_label, value_label;
   std::vector<std::string> x_ticks, y_ticks;  // category names, left to right, bottom to top
-  std::vector<std::vector<double>> values;     // [y][x]
-  std::vector<std::vector<bool>> mark;         // [y][x]; empty: none
-  std::string mark_label;                      // legend entry of the outline
-  int decimals = 3;                            // of the printed values
+  std::vector<std::vector<double>> values;    // [y][x]
+  std::vector<std::vector<bool>> mark;        // [y][x]; empty: none
+  std::string mark_label;                     // legend entry of the outline
+  int decimals = 3;                           // of the printed values
 };
 
 // Files and errors as WriteLinePlot; throws std::invalid_argument for a ragged grid.

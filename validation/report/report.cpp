@@ -53,7 +53,8 @@ bool IsExperimentFolder(const fs::path& d) {
 
 // Numeric leaves of an experiment's result, by key path; matrices and the calibration reports
 // (their own files) are left out.
-void Flatten(const json& j, const std::string& path, std::vector<std::pair<std::string, std::string>>* out) {
+void Flatten(const json& j, const std::string& path,
+             std::vector<std::pair<std::string, std::string>>* out) {
   if (path == "calibration" || path == "lm_to_camera" || path == "lm_to_camera_sheared") return;
   if (j.is_object()) {
     for (const auto& [k, v] : j.items()) Flatten(v, path.empty() ? k : path + "." + k, out);
@@ -106,8 +107,7 @@ void ExperimentReport(const fs::path& dir, const fs::path& out, const Log& log) 
         dir.string()));
   std::string md = fmt::format("# Report: {}\n\n", dir.string());
   for (size_t i = 0; i < folders.size(); ++i)
-    md += ExperimentSection(folders[i].first, folders[i].second, out,
-                            fmt::format("figures_{}", i));
+    md += ExperimentSection(folders[i].first, folders[i].second, out, fmt::format("figures_{}", i));
   io::WriteFileAtomic(out / "report.md", md);
   log(fmt::format("report: {} section(s) in {}", folders.size(), (out / "report.md").string()));
 }
@@ -178,18 +178,17 @@ const Metric kHeatmaps[] = {
     {"parallax.corner_max_px", "vertical parallax at the corners (px)", 2},
     {"speed.reconstruct_fps", "reconstruction (frames/s)", 1}};
 
-const Metric kTableColumns[] = {
-    {"geometry.working_distance_mm", "WD (mm)", 0},
-    {"geometry.fov_width_mm", "FOV w (mm)", 1},
-    {"geometry.fov_height_mm", "FOV h (mm)", 1},
-    {"geometry.depth_per_px_mm", "mm / px disparity", 3},
-    {"step_height.linear.rmse_mm", "step RMSE L.M. (mm)", 3},
-    {"step_height.linear.r2", "R² L.M.", 5},
-    {"resolution.rmse_mm", "0.05 mm RMSE", 3},
-    {"depth_map.rmse_mm", "depth RMSE (mm)", 3},
-    {"registration.same_skull.e_t_mm", "e_t (mm)", 3},
-    {"registration.same_skull.e_r_deg", "e_r (deg)", 2},
-    {"speed.reconstruct_fps", "fps", 1}};
+const Metric kTableColumns[] = {{"geometry.working_distance_mm", "WD (mm)", 0},
+                                {"geometry.fov_width_mm", "FOV w (mm)", 1},
+                                {"geometry.fov_height_mm", "FOV h (mm)", 1},
+                                {"geometry.depth_per_px_mm", "mm / px disparity", 3},
+                                {"step_height.linear.rmse_mm", "step RMSE L.M. (mm)", 3},
+                                {"step_height.linear.r2", "R² L.M.", 5},
+                                {"resolution.rmse_mm", "0.05 mm RMSE", 3},
+                                {"depth_map.rmse_mm", "depth RMSE (mm)", 3},
+                                {"registration.same_skull.e_t_mm", "e_t (mm)", 3},
+                                {"registration.same_skull.e_r_deg", "e_r (deg)", 2},
+                                {"speed.reconstruct_fps", "fps", 1}};
 
 void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
   const sweep::Collected col = sweep::CollectSweep({dir}, true);
@@ -272,9 +271,10 @@ void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
   const int meeting = static_cast<int>(std::count(meets.begin(), meets.end(), true));
   md += fmt::format("\n**{} of {} cells meet every requirement.**", meeting, n);
   if (best >= 0) {
-    md += fmt::format(" The best by the criterion is cell {} ({}): `{}` = {:.4g}, margin {:+.0f}%.\n\n",
-                      col.rows[best]["index"].get<int>(), params_text(col.rows[best]), best_metric,
-                      Value(col.rows[best], best_metric), 100 * margin[best]);
+    md += fmt::format(
+        " The best by the criterion is cell {} ({}): `{}` = {:.4g}, margin {:+.0f}%.\n\n",
+        col.rows[best]["index"].get<int>(), params_text(col.rows[best]), best_metric,
+        Value(col.rows[best], best_metric), 100 * margin[best]);
   } else {
     md += " No cell meets them all, so none is named best.\n\n";
   }
@@ -286,10 +286,12 @@ void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
   md += "\n";
   for (size_t i = 0; i < n; ++i) {
     const json& r = col.rows[i];
-    md += fmt::format("| {}{} |", r["index"].get<int>(), static_cast<int>(i) == best ? " (best)" : "");
+    md += fmt::format("| {}{} |", r["index"].get<int>(),
+                      static_cast<int>(i) == best ? " (best)" : "");
     for (const std::string& a : axes)
       md += fmt::format(" {} |", r["params"].contains(a) ? ParamText(r["params"][a]) : "");
-    for (const Metric& m : kTableColumns) md += fmt::format(" {} |", Fmt(Value(r, m.name), m.decimals));
+    for (const Metric& m : kTableColumns)
+      md += fmt::format(" {} |", Fmt(Value(r, m.name), m.decimals));
     md += meets[i] ? fmt::format(" yes | {:+.0f}% |\n", 100 * margin[i])
                    : fmt::format(" no | {} |\n", fails[i]);
   }
@@ -297,7 +299,8 @@ void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
   int maps = 0;
   if (axes.size() >= 2) md += "\n## Heatmaps\n\n";
   if (axes.size() >= 2)
-    md += "The outlined cells meet every requirement (all cells there, with more than two axes).\n\n";
+    md +=
+        "The outlined cells meet every requirement (all cells there, with more than two axes).\n\n";
   for (size_t ax = 0; ax < axes.size(); ++ax) {
     for (size_t ay = ax + 1; ay < axes.size(); ++ay) {
       std::vector<std::string> xs, ys;
@@ -305,8 +308,9 @@ void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
       for (const json& v : snap["axes"][ay]["values"]) ys.push_back(v);
       for (const Metric& m : kHeatmaps) {
         Heatmap h;
-        h.title = fmt::format("{} over {} and {}{}", m.label, AxisLabel(axes[ax]),
-                              AxisLabel(axes[ay]), axes.size() > 2 ? " (mean over other axes)" : "");
+        h.title =
+            fmt::format("{} over {} and {}{}", m.label, AxisLabel(axes[ax]), AxisLabel(axes[ay]),
+                        axes.size() > 2 ? " (mean over other axes)" : "");
         h.x_label = AxisLabel(axes[ax]);
         h.y_label = AxisLabel(axes[ay]);
         h.value_label = m.label;
@@ -325,8 +329,7 @@ void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
             for (size_t i = 0; i < n; ++i) {
               const json& p = col.rows[i]["params"];
               if (!p.contains(axes[ax]) || !p.contains(axes[ay])) continue;
-              if (ParamText(p[axes[ax]]) != xs[x] || ParamText(p[axes[ay]]) != ys[y])
-                continue;
+              if (ParamText(p[axes[ax]]) != xs[x] || ParamText(p[axes[ay]]) != ys[y]) continue;
               ++cells;
               all = all && meets[i];
               const double v = Value(col.rows[i], m.name);
@@ -354,12 +357,15 @@ void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
   // The best cell's own plots.
   if (best >= 0 && !col.from[best].empty()) {
     const fs::path cell = col.from[best] / "cells" / col.rows[best]["hash"].get<std::string>();
-    md += fmt::format("## The best cell's experiments (cell {})\n\n", col.rows[best]["index"].get<int>());
-    md += fmt::format("Overrides that reproduce it with the single experiments (`--set`): `{}`\n\n",
-                      col.rows[best].value("overrides", json::object()).value("scene", json::array()).dump());
-    for (const char* f : {"step_height/step_height.png", "resolution/resolution.png",
-                          "depth_map/depth_map.png", "registration/registration_frames_same_skull.png",
-                          "registration/registration_box_e_t_same_skull.png"}) {
+    md += fmt::format("## The best cell's experiments (cell {})\n\n",
+                      col.rows[best]["index"].get<int>());
+    md += fmt::format(
+        "Overrides that reproduce it with the single experiments (`--set`): `{}`\n\n",
+        col.rows[best].value("overrides", json::object()).value("scene", json::array()).dump());
+    for (const char* f :
+         {"step_height/step_height.png", "resolution/resolution.png", "depth_map/depth_map.png",
+          "registration/registration_frames_same_skull.png",
+          "registration/registration_box_e_t_same_skull.png"}) {
       const fs::path png = cell / f;
       if (!fs::is_regular_file(png)) continue;
       const std::string name = CopyFigure(png, out / "figures", "best_");

@@ -8,38 +8,37 @@
 namespace twin::validation::sweep {
 
 const std::vector<std::string>& FigureNames() {
-  static const std::vector<std::string> names = {
-      "geometry.baseline_mm",
-      "geometry.half_angle_deg",
-      "geometry.convergence_distance_mm",
-      "geometry.working_distance_mm",
-      "geometry.magnification",
-      "geometry.fov_width_mm",
-      "geometry.fov_height_mm",
-      "geometry.pixel_mm",
-      "geometry.depth_per_px_mm",
-      "parallax.corner_max_px",
-      "calibration.h_rho_px_per_mm",
-      "calibration.step_fit_rmse_mm",
-      "calibration.pinhole_rms_px",
-      "step_height.linear.r2",
-      "step_height.linear.rmse_mm",
-      "step_height.linear.mae_mm",
-      "step_height.pinhole.r2",
-      "step_height.pinhole.rmse_mm",
-      "step_height.pinhole.mae_mm",
-      "resolution.r2",
-      "resolution.rmse_mm",
-      "resolution.distinguished_fraction",
-      "depth_map.rmse_mm",
-      "depth_map.p95_abs_mm",
-      "depth_map.valid_fraction",
-      "registration.same_skull.e_t_mm",
-      "registration.same_skull.e_r_deg",
-      "registration.same_skull.registered_fraction",
-      "registration.template.e_t_mm",
-      "registration.template.e_r_deg",
-      "registration.template.registered_fraction"};
+  static const std::vector<std::string> names = {"geometry.baseline_mm",
+                                                 "geometry.half_angle_deg",
+                                                 "geometry.convergence_distance_mm",
+                                                 "geometry.working_distance_mm",
+                                                 "geometry.magnification",
+                                                 "geometry.fov_width_mm",
+                                                 "geometry.fov_height_mm",
+                                                 "geometry.pixel_mm",
+                                                 "geometry.depth_per_px_mm",
+                                                 "parallax.corner_max_px",
+                                                 "calibration.h_rho_px_per_mm",
+                                                 "calibration.step_fit_rmse_mm",
+                                                 "calibration.pinhole_rms_px",
+                                                 "step_height.linear.r2",
+                                                 "step_height.linear.rmse_mm",
+                                                 "step_height.linear.mae_mm",
+                                                 "step_height.pinhole.r2",
+                                                 "step_height.pinhole.rmse_mm",
+                                                 "step_height.pinhole.mae_mm",
+                                                 "resolution.r2",
+                                                 "resolution.rmse_mm",
+                                                 "resolution.distinguished_fraction",
+                                                 "depth_map.rmse_mm",
+                                                 "depth_map.p95_abs_mm",
+                                                 "depth_map.valid_fraction",
+                                                 "registration.same_skull.e_t_mm",
+                                                 "registration.same_skull.e_r_deg",
+                                                 "registration.same_skull.registered_fraction",
+                                                 "registration.template.e_t_mm",
+                                                 "registration.template.e_r_deg",
+                                                 "registration.template.registered_fraction"};
   return names;
 }
 
@@ -100,7 +99,7 @@ RigGeometry MeasureRig(const sim::StereoRig& rig) {
   // On the axis, one mm of depth shifts the disparity by 2 f_px sin(phi) / d_w (README).
   g.depth_per_px_mm = g.working_distance_mm / (2 * l.fx_px * std::sin(rig.phi_rad()));
   for (const Eigen::Vector2d& c : {Eigen::Vector2d(0, 0), Eigen::Vector2d(w, 0),
-                                  Eigen::Vector2d(0, h), Eigen::Vector2d(w, h)}) {
+                                   Eigen::Vector2d(0, h), Eigen::Vector2d(w, h)}) {
     Eigen::Vector2d px;
     if (sim::ProjectToPixel(r, right_from_rig * on_plane(c.x(), c.y()), &px))
       g.corner_parallax_px = std::max(g.corner_parallax_px, std::abs(px.y() - c.y()));

@@ -184,7 +184,8 @@ void SubmitSlurm(const SlurmJob& j, const Log& log) {
   const std::string id = JobId(Run({"sbatch", "--parsable", a.string()}));
   const std::string mid =
       JobId(Run({"sbatch", "--parsable", "--dependency=afterok:" + id, m.string()}));
-  log(fmt::format("slurm: submitted array job {} ({} tasks) and merge job {} (after it succeeds); "
+  log(
+      fmt::format("slurm: submitted array job {} ({} tasks) and merge job {} (after it succeeds); "
                   "logs in {}",
                   id, o.array_size, mid, (j.dir / "logs").string()));
 }

@@ -11,16 +11,16 @@
 namespace twin::validation::slurm {
 
 struct SlurmOptions {
-  std::string partition;    // empty: the cluster's default
-  int array_size = 4;       // tasks (shards)
+  std::string partition;  // empty: the cluster's default
+  int array_size = 4;     // tasks (shards)
   int cpus_per_task = 1;
-  std::string time_limit;   // sbatch --time, empty: the partition's default
-  bool dry_run = false;     // write the scripts, submit nothing
+  std::string time_limit;  // sbatch --time, empty: the partition's default
+  bool dry_run = false;    // write the scripts, submit nothing
 };
 
 struct SlurmJob {
-  std::string name;                  // job name
-  std::filesystem::path dir;         // scripts and the tasks' logs go here (created)
+  std::string name;           // job name
+  std::filesystem::path dir;  // scripts and the tasks' logs go here (created)
   // The array task's command; "{task}" and "{tasks}" become $SLURM_ARRAY_TASK_ID and the array
   // size, "{cpus}" the CPUs per task.
   std::vector<std::string> task_command;

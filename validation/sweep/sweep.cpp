@@ -5,6 +5,7 @@
 #include <sys/file.h>
 #include <sys/prctl.h>
 #include <sys/wait.h>
+#include <tbb/global_control.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -17,7 +18,6 @@
 #include <opencv2/core.hpp>
 #include <random>
 #include <set>
-#include <tbb/global_control.h>
 #include <thread>
 
 #include "fmt/format.h"
@@ -39,7 +39,7 @@ namespace {
 
 constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 // Bumped when a cell's figures change meaning, so that old records are not reused.
-constexpr int kCellVersion = 1;
+constexpr int kCellVersion = 3;
 const std::vector<std::string> kExperiments = {"step_height", "resolution", "depth_map",
                                                "registration", "speed"};
 
@@ -151,8 +151,8 @@ bool Requirement::Met(double v) const {
 }
 
 bool SweepConfig::Runs(const std::string& e) const {
-  return experiments.empty() || std::find(experiments.begin(), experiments.end(), e) !=
-                                    experiments.end();
+  return experiments.empty() ||
+         std::find(experiments.begin(), experiments.end(), e) != experiments.end();
 }
 
 std::string NormaliseValue(const std::string& text) {
@@ -173,8 +173,8 @@ SweepConfig LoadSweepConfig(const fs::path& file) {
   for (const char* k : {"scene", "sequence"}) {
     if (!p.Has(k)) continue;
     const fs::path f = Resolve(base, p.RequireString(k));
-    if (!fs::is_regular_file(f)) p.Fail(k, fmt::format("names '{}', which does not exist",
-                                                       f.string()));
+    if (!fs::is_regular_file(f))
+      p.Fail(k, fmt::format("names '{}', which does not exist", f.string()));
     (std::string(k) == "scene" ? c.scene : c.sequence) = f;
   }
   c.set = p.GetStrings("set");
@@ -182,8 +182,8 @@ SweepConfig LoadSweepConfig(const fs::path& file) {
     if (s.find('=') == std::string::npos) p.Fail("set", "'" + s + "' is not key=value");
   std::set<std::string> keys;
   auto check_key = [&](const sim::Params& q, const std::string& key) {
-    if (key.empty() || key.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_.[]") !=
-                           std::string::npos)
+    if (key.empty() ||
+        key.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_.[]") != std::string::npos)
       q.Fail("key", "'" + key + "' is not a scene key path (like rig.baseline_mm)");
   };
   for (const sim::Params& q : p.List("grid")) {
@@ -194,8 +194,7 @@ SweepConfig LoadSweepConfig(const fs::path& file) {
     std::set<std::string> seen;
     for (const std::string& v : q.GetStrings("values")) {
       a.values.push_back(NormaliseValue(v));
-      if (!seen.insert(a.values.back()).second)
-        q.Fail("values", "'" + v + "' is given twice");
+      if (!seen.insert(a.values.back()).second) q.Fail("values", "'" + v + "' is given twice");
     }
     if (a.values.empty()) q.Fail("values", "axis '" + a.key + "' has no values");
     c.grid.push_back(a);
@@ -221,8 +220,6 @@ SweepConfig LoadSweepConfig(const fs::path& file) {
   }
   if (c.random_count > 0 && c.random.empty())
     r.Fail("ranges", "random.count > 0 needs at least one range");
-  if (c.grid.empty() && c.random_count == 0)
-    p.Fail("grid", "the sweep has no cells: give grid axes or random.count > 0");
   const sim::Params f = p.Child("follow");
   c.follow_specimen = f.GetBool("specimen", c.follow_specimen);
   c.follow_focus = f.GetBool("focus", c.follow_focus);
@@ -272,6 +269,8 @@ SweepConfig LoadSweepConfig(const fs::path& file) {
   if (goal != "min" && goal != "max") best.Fail("goal", "must be min or max; got '" + goal + "'");
   c.best_minimise = goal == "min";
   p.CheckAllKeysUsed();
+  if (c.grid.empty() && c.random_count == 0)
+    p.Fail("grid", "the sweep has no cells: give grid axes or random.count > 0");
   // What every cell's figures depend on besides its own parameters; the requirements and the
   // criterion only read the figures, so editing them reruns nothing.
   nlohmann::json settings = {
@@ -293,7 +292,8 @@ std::vector<Cell> ExpandCells(const SweepConfig& c) {
   std::vector<Cell> cells;
   size_t n = c.grid.empty() ? 0 : 1;
   for (const Axis& a : c.grid) n *= a.values.size();
-  if (n > 1000000) throw InputError(fmt::format("{}: the grid has {} cells (limit 1e6)", c.source, n));
+  if (n > 1000000)
+    throw InputError(fmt::format("{}: the grid has {} cells (limit 1e6)", c.source, n));
   for (size_t i = 0; i < n; ++i) {
     Cell cell;
     size_t rest = i;
@@ -338,8 +338,8 @@ std::vector<std::string> CellOverrides(const SweepConfig& c, const Cell& cell, b
   if (!c.follow_specimen && !c.follow_focus && !c.follow_exposure) return out;
   const fs::path& file = sequence ? c.sequence : c.scene;
   const std::string text = SceneText(file, sequence);
-  const std::string source = file.empty() ? (sequence ? "built-in sequence" : "built-in scene")
-                                          : file.string();
+  const std::string source =
+      file.empty() ? (sequence ? "built-in sequence" : "built-in scene") : file.string();
   const sim::SceneHead h0 = sim::ParseSceneHead(text, source, base);
   const sim::SceneHead h1 = sim::ParseSceneHead(text, source, out);
   const sim::StereoRig r0(h0.rig), r1(h1.rig);
@@ -348,8 +348,8 @@ std::vector<std::string> CellOverrides(const SweepConfig& c, const Cell& cell, b
   const std::string cell_name = fmt::format("cell {}", cell.index);
   if (c.follow_specimen) {
     if (h0.has_offset)
-      throw InputError(fmt::format("{}: {} gives offset_mm, which follow.specimen replaces",
-                                   c.source, source));
+      throw InputError(
+          fmt::format("{}: {} gives offset_mm, which follow.specimen replaces", c.source, source));
     out.push_back(fmt::format("offset_mm=[0, 0, {:.17g}]",
                               r1.convergence_distance_mm() - r0.convergence_distance_mm()));
   }
@@ -393,9 +393,8 @@ void CheckCells(const SweepConfig& c, const std::vector<Cell>& cells) {
         // The rig, exposure and offset are what cells change; the head reads them strictly
         // without building the skull. The base scene is read in full (it is cheap).
         if (seq)
-          (void)sim::ParseSceneHead(SceneText(file, true), file.empty() ? "built-in sequence"
-                                                                        : file.string(),
-                                    ov);
+          (void)sim::ParseSceneHead(SceneText(file, true),
+                                    file.empty() ? "built-in sequence" : file.string(), ov);
         else
           (void)LoadCellScene(c, cell, false);
       } catch (const InputError& e) {
@@ -435,15 +434,15 @@ nlohmann::json RunCell(const SweepConfig& c, const Cell& cell, const fs::path& d
     sgbm.num_disparities = needed;
     sgbm.min_disparity = -needed / 2;
   }
-  log(fmt::format("{}: baseline {:.2f} mm, half-angle {:.2f} deg, converging at {:.1f} mm, m "
+  log(
+      fmt::format("{}: baseline {:.2f} mm, half-angle {:.2f} deg, converging at {:.1f} mm, m "
                   "{:.4f}, {:.4f} mm/px of disparity; SGBM {} disparities from {}",
                   CellLabel(cell), g.baseline_mm, g.half_angle_deg, g.convergence_distance_mm,
                   g.magnification, g.depth_per_px_mm, sgbm.num_disparities, sgbm.min_disparity));
-  auto cal = std::make_shared<Calibrations>(
-      Calibrate(base, sgbm, dir, c.Runs("step_height"), quiet));
+  auto cal =
+      std::make_shared<Calibrations>(Calibrate(base, sgbm, dir, c.Runs("step_height"), quiet));
   fig.Set("calibration.h_rho_px_per_mm", cal->linear.h_rho_px_per_mm);
-  fig.Set("calibration.step_fit_rmse_mm",
-          cal->report["linear"]["step_fit"].value("rmse_mm", kNan));
+  fig.Set("calibration.step_fit_rmse_mm", cal->report["linear"]["step_fit"].value("rmse_mm", kNan));
   if (cal->report.contains("pinhole"))
     fig.Set("calibration.pinhole_rms_px", cal->report["pinhole"].value("rms_px", kNan));
   nlohmann::json errors = nlohmann::json::object();
@@ -532,26 +531,26 @@ nlohmann::json RunCell(const SweepConfig& c, const Cell& cell, const fs::path& d
   timings["cell_s"] = seconds;
   nlohmann::json params = nlohmann::json::object();
   for (const auto& [k, v] : cell.params) params[k] = ParamValue(v);
-  return {{"hash", cell.hash},
-          {"index", cell.index},
-          {"params", params},
-          {"status", errors.empty() ? "ok" : "partial"},
-          {"figures", fig.ToJson()},
-          {"timings", timings},
-          {"errors", errors},
-          {"overrides",
-           {{"scene", CellOverrides(c, cell, false)}, {"sequence", CellOverrides(c, cell, true)}}},
-          {"sgbm", {{"min_disparity", sgbm.min_disparity},
-                    {"num_disparities", sgbm.num_disparities}}},
-          {"threads", n}};
+  return {
+      {"hash", cell.hash},
+      {"index", cell.index},
+      {"params", params},
+      {"status", errors.empty() ? "ok" : "partial"},
+      {"figures", fig.ToJson()},
+      {"timings", timings},
+      {"errors", errors},
+      {"overrides",
+       {{"scene", CellOverrides(c, cell, false)}, {"sequence", CellOverrides(c, cell, true)}}},
+      {"sgbm", {{"min_disparity", sgbm.min_disparity}, {"num_disparities", sgbm.num_disparities}}},
+      {"threads", n}};
 }
 
 void ParseShard(const std::string& text, int* shard, int* shards) {
   const size_t slash = text.find('/');
   double i = 0, n = 0;
   if (slash == std::string::npos || !IsNumber(text.substr(0, slash), &i) ||
-      !IsNumber(text.substr(slash + 1), &n) || i != std::floor(i) || n != std::floor(n) ||
-      n < 1 || i < 0 || i >= n || n > 100000)
+      !IsNumber(text.substr(slash + 1), &n) || i != std::floor(i) || n != std::floor(n) || n < 1 ||
+      i < 0 || i >= n || n > 100000)
     throw InputError(fmt::format("--shard must be i/n with 0 <= i < n, got '{}'", text));
   *shard = static_cast<int>(i);
   *shards = static_cast<int>(n);
@@ -581,8 +580,8 @@ pid_t StartCell(const SweepOptions& o, const Cell& cell, int threads, const fs::
       dup2(fd, 1);
       dup2(fd, 2);
     }
-    std::vector<std::string> args = {self,  "sweep", "cell",      "--config", config, "--out",
-                                     out,   "--cell", cell.hash,  "--threads", t};
+    std::vector<std::string> args = {self, "sweep",  "cell",    "--config",  config, "--out",
+                                     out,  "--cell", cell.hash, "--threads", t};
     std::vector<char*> argv;
     for (std::string& a : args) argv.push_back(a.data());
     argv.push_back(nullptr);
@@ -617,8 +616,8 @@ int LockFolder(const fs::path& out) {
 }  // namespace
 
 int RunSweep(const SweepOptions& o, const Log& log) {
-  if (o.jobs < 1 || o.jobs > 256) throw InputError(fmt::format("--jobs must be 1..256, got {}",
-                                                               o.jobs));
+  if (o.jobs < 1 || o.jobs > 256)
+    throw InputError(fmt::format("--jobs must be 1..256, got {}", o.jobs));
   if (o.threads < 0) throw InputError("--threads must be >= 0");
   const SweepConfig c = LoadSweepConfig(o.config);
   const std::vector<Cell> cells = ExpandCells(c);
@@ -650,17 +649,18 @@ int RunSweep(const SweepOptions& o, const Log& log) {
   }
   const int cores = std::max(1u, std::thread::hardware_concurrency());
   const int threads = o.threads > 0 ? o.threads : std::max(1, cores / o.jobs);
-  log(fmt::format("sweep: {} cells{}, {} of them done ({} failed, {}), {} to run, {} at a time "
-                  "with {} thread(s) each",
-                  mine, o.shards > 1 ? fmt::format(" in shard {}/{}", o.shard, o.shards) : "",
-                  done_before, failed_before,
-                  o.retry_failed ? "retried" : "kept; --retry-failed reruns them", todo.size(),
-                  o.jobs, threads));
+  log(fmt::format(
+      "sweep: {} cells{}, {} of them done ({} failed, {}), {} to run, {} at a time "
+      "with {} thread(s) each",
+      mine, o.shards > 1 ? fmt::format(" in shard {}/{}", o.shard, o.shards) : "", done_before,
+      failed_before, o.retry_failed ? "retried" : "kept; --retry-failed reruns them", todo.size(),
+      o.jobs, threads));
   g_interrupted = false;
   struct sigaction sa {};
   sa.sa_handler = OnSignal;
   sigemptyset(&sa.sa_mask);
-  struct sigaction old_int {}, old_term {};
+  struct sigaction old_int {
+  }, old_term{};
   sigaction(SIGINT, &sa, &old_int);
   sigaction(SIGTERM, &sa, &old_term);
   std::vector<Running> running;
@@ -691,7 +691,8 @@ int RunSweep(const SweepOptions& o, const Log& log) {
   while ((next < todo.size() || !running.empty()) && !g_interrupted) {
     while (running.size() < static_cast<size_t>(o.jobs) && next < todo.size()) {
       const Cell& cell = todo[next++];
-      running.push_back({cell, StartCell(o, cell, threads, o.out_dir / "logs" / (cell.hash + ".log")),
+      running.push_back({cell,
+                         StartCell(o, cell, threads, o.out_dir / "logs" / (cell.hash + ".log")),
                          std::chrono::steady_clock::now()});
     }
     int status = 0;
@@ -716,10 +717,9 @@ int RunSweep(const SweepOptions& o, const Log& log) {
     nlohmann::json rec = ReadRecord(RecordPath(o.out_dir, r.cell.hash));
     if (rec.is_null()) {
       const std::string why =
-          signalled ? fmt::format("killed by signal {}{}", sig,
-                                  sig == SIGKILL ? " (out of memory?)" : "")
-                    : fmt::format("exited with status {}: {}", WEXITSTATUS(status),
-                                  LastLine(log_file));
+          signalled
+              ? fmt::format("killed by signal {}{}", sig, sig == SIGKILL ? " (out of memory?)" : "")
+              : fmt::format("exited with status {}: {}", WEXITSTATUS(status), LastLine(log_file));
       WriteFailure(o.out_dir, r.cell, why);
       rec = ReadRecord(RecordPath(o.out_dir, r.cell.hash));
     }
@@ -730,7 +730,8 @@ int RunSweep(const SweepOptions& o, const Log& log) {
     if (o.progress_bar) std::fprintf(stderr, "\r%*s\r", 100, "");
     std::string why;
     if (st != "ok")
-      for (const auto& [k, v] : rec["errors"].items()) why += fmt::format("; {}: {}", k, v.get<std::string>());
+      for (const auto& [k, v] : rec["errors"].items())
+        why += fmt::format("; {}: {}", k, v.get<std::string>());
     log(fmt::format("sweep: {} {} in {:.1f} s ({}/{}, {} left){}", CellLabel(r.cell), st,
                     elapsed(r.start), finished, todo.size(), eta(), why));
   }
@@ -749,8 +750,8 @@ int RunSweep(const SweepOptions& o, const Log& log) {
   if (o.progress_bar) std::fprintf(stderr, "\n");
   log(fmt::format("sweep: {} cells run in {} ({:.2f} cells/min), {} failed; {} of {} in '{}'",
                   finished, Duration(elapsed(t0)),
-                  finished > 0 ? finished / (elapsed(t0) / 60) : 0.0, failed, done_before + finished,
-                  mine, o.out_dir.string()));
+                  finished > 0 ? finished / (elapsed(t0) / 60) : 0.0, failed,
+                  done_before + finished, mine, o.out_dir.string()));
   return failed + failed_before;
 }
 
@@ -797,8 +798,9 @@ Collected CollectSweep(const std::vector<fs::path>& dirs, bool with_timings) {
     if (snapshot.is_null()) {
       snapshot = s;
     } else if (s["cells"] != snapshot["cells"]) {
-      throw InputError(fmt::format("'{}' is a shard of another sweep than '{}' (their cells differ)",
-                                   d.string(), dirs[0].string()));
+      throw InputError(
+          fmt::format("'{}' is a shard of another sweep than '{}' (their cells differ)", d.string(),
+                      dirs[0].string()));
     }
   }
   std::vector<nlohmann::json> rows;
@@ -894,7 +896,8 @@ int MergeSweep(const std::vector<fs::path>& dirs, const fs::path& out, bool with
   report::WriteCsv(out / "results.csv", header, table);
   snapshot.erase("cells");
   io::WriteJsonAtomic(out / "results.json", {{"sweep", snapshot}, {"cells", rows}});
-  log(fmt::format("merge: {} cells ({} missing) from {} folder(s) into {}/results.csv and "
+  log(
+      fmt::format("merge: {} cells ({} missing) from {} folder(s) into {}/results.csv and "
                   "results.json",
                   rows.size(), all.missing, dirs.size(), out.string()));
   return static_cast<int>(rows.size());

@@ -38,12 +38,12 @@ struct Requirement {
 };
 
 struct SweepConfig {
-  std::string source;                    // the file, for messages
-  std::filesystem::path scene;           // depth-map and calibration scene (empty: built in)
-  std::filesystem::path sequence;        // registration sequence (empty: built in)
-  std::vector<std::string> set;          // overrides of both scenes in every cell
-  std::vector<Axis> grid;                // the full factorial grid, in file order
-  int random_count = 0;                  // extra cells drawn at random
+  std::string source;              // the file, for messages
+  std::filesystem::path scene;     // depth-map and calibration scene (empty: built in)
+  std::filesystem::path sequence;  // registration sequence (empty: built in)
+  std::vector<std::string> set;    // overrides of both scenes in every cell
+  std::vector<Axis> grid;          // the full factorial grid, in file order
+  int random_count = 0;            // extra cells drawn at random
   uint64_t random_seed = 1;
   std::vector<RandomRange> random;
   // Keep the specimen at the rig's convergence point (every object moved along rig z by the
@@ -53,11 +53,11 @@ struct SweepConfig {
   // What a cell runs (all by default): step_height, resolution, depth_map, registration, speed;
   // the rig's geometry, its calibration and the corner parallax are always measured.
   std::vector<std::string> experiments;
-  int captures = 3;                 // per step (step-height, resolution)
-  int registration_frames = 3;      // first frames of the sequence
+  int captures = 3;             // per step (step-height, resolution)
+  int registration_frames = 3;  // first frames of the sequence
   std::string registration_method = "R+Cs+Co";
   int speed_repeats = 5;
-  pipeline::SgbmOptions sgbm;       // the search range widens per cell to cover the stage
+  pipeline::SgbmOptions sgbm;  // the search range widens per cell to cover the stage
   std::vector<Requirement> requirements;
   std::string best_metric = "registration.same_skull.e_t_mm";
   bool best_minimise = true;
@@ -99,8 +99,8 @@ struct SweepOptions {
   int jobs = 1;
   int shard = 0, shards = 1;  // this process runs cells with index % shards == shard
   bool retry_failed = false;
-  int threads = 0;            // per cell; 0: cores / jobs
-  bool progress_bar = false;  // a terminal: one redrawn line
+  int threads = 0;             // per cell; 0: cores / jobs
+  bool progress_bar = false;   // a terminal: one redrawn line
   std::filesystem::path self;  // this program, run as `sweep cell` per cell
 };
 
@@ -115,8 +115,8 @@ int RunSweep(const SweepOptions& o, const Log& log);
 // a failed one, then the first folder): one row per cell, in cell order. Throws InputError for a
 // folder that is not a sweep folder or belongs to another sweep.
 struct Collected {
-  nlohmann::json snapshot;             // sweep.json of the first folder
-  std::vector<nlohmann::json> rows;    // records; status "missing" where no folder has one
+  nlohmann::json snapshot;                  // sweep.json of the first folder
+  std::vector<nlohmann::json> rows;         // records; status "missing" where no folder has one
   std::vector<std::filesystem::path> from;  // the folder of each row's record (empty: missing)
   int missing = 0;
 };
