@@ -22,23 +22,33 @@ std::string Substitute(std::string s, const SlurmOptions& o) {
       s.replace(i, from.size(), to);
   };
   replace("{task}", "${SLURM_ARRAY_TASK_ID}");
-  replace("{tasks}", std::to_string(o.array_size));
+  replace("{tasks}", "${SLURM_ARRAY_TASK_COUNT}");
   replace("{cpus}", std::to_string(o.cpus_per_task));
   return s;
 }
 
-// Quoted, except the ${...} that Substitute put in, which bash has to expand.
+// Quoted, except the ${SLURM_...} that Substitute put in, which bash has to expand.
 std::string Word(const std::string& w, const SlurmOptions& o) {
   const std::string s = Substitute(w, o);
+  const std::string vars[2] = {"${SLURM_ARRAY_TASK_ID}", "${SLURM_ARRAY_TASK_COUNT}"};
   std::string out;
   size_t i = 0;
   while (i < s.size()) {
-    const size_t j = s.find("${SLURM_ARRAY_TASK_ID}", i);
+    size_t j = std::string::npos, len = 0;
+    for (const std::string& v : vars) {
+      const size_t k = s.find(v, i);
+      if (k < j) {
+        j = k;
+        len = v.size();
+      }
+    }
     const std::string lit = s.substr(i, j == std::string::npos ? std::string::npos : j - i);
     if (!lit.empty()) out += ShellQuote(lit);
     if (j == std::string::npos) break;
-    out += "\"${SLURM_ARRAY_TASK_ID}\"";
-    i = j + std::strlen("${SLURM_ARRAY_TASK_ID}");
+    out.push_back('"');
+    out += s.substr(j, len);
+    out.push_back('"');
+    i = j + len;
   }
   return out.empty() ? "''" : out;
 }
