@@ -300,3 +300,54 @@ TEST(Sweep, CellFiguresDoNotDependOnThreads) {
 
 }  // namespace
 }  // namespace twin
+
+namespace twin {
+namespace {
+
+// --slurm --dry-run: the array (one shard per task) and the merge job, for sweeps and datasets.
+TEST(Slurm, DryRunWritesTheArrayAndTheMergeJob) {
+  TempDir dir;
+  const testing::Result r =
+      RunCli(dir, "sweep --config " + Quoted(kSmall) + " --out " + Quoted(dir / "sw") +
+                      " --slurm --dry-run --array-size 3 --partition debug --cpus-per-task 2");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::string array = Slurp(dir / "sw" / "slurm" / "array.sbatch");
+  EXPECT_THAT(array, HasSubstr("#SBATCH --array=0-2"));
+  EXPECT_THAT(array, HasSubstr("#SBATCH --partition=debug"));
+  EXPECT_THAT(array, HasSubstr("#SBATCH --cpus-per-task=2"));
+  EXPECT_THAT(array, HasSubstr("--shard \"${SLURM_ARRAY_TASK_ID}\"/\"${SLURM_ARRAY_TASK_COUNT}\""));
+  EXPECT_THAT(array, HasSubstr("--threads 2"));
+  const std::string merge = Slurp(dir / "sw" / "slurm" / "merge.sbatch");
+  EXPECT_THAT(merge, HasSubstr("sweep merge"));
+  EXPECT_THAT(merge, HasSubstr((dir / "sw" / "shards" / "2").string()));
+  EXPECT_THAT(r.err, HasSubstr("--dependency=afterok"));
+  EXPECT_FALSE(fs::exists(dir / "sw" / "cells")) << "a dry run runs no cell";
+
+  const fs::path ds = fs::path(TWIN_SOURCE_DIR) / "scenes" / "dataset.yaml";
+  std::string text = Replaced(Slurp(ds), "ct_fraction: 0.4", "ct_fraction: 0.0");
+  for (const std::string key : {"base_scene: ", "ct_dir: "})  // paths relative to scenes/
+    text = Replaced(text, key, key + ds.parent_path().string() + "/");
+  const fs::path cfg = Write(dir, "dataset.yaml", text);
+  const testing::Result d = RunCli(dir, "dataset --config " + Quoted(cfg) + " --count 8 --out " +
+                                            Quoted(dir / "ds") + " --slurm --dry-run");
+  ASSERT_EQ(d.exit_code, 0) << d.err;
+  EXPECT_THAT(
+      Slurp(dir / "ds" / "slurm" / "array.sbatch"),
+      HasSubstr("--shard \"${SLURM_ARRAY_TASK_ID}\"/\"${SLURM_ARRAY_TASK_COUNT}\" --resume"));
+  const std::string dmerge = Slurp(dir / "ds" / "slurm" / "merge.sbatch");
+  EXPECT_THAT(dmerge, HasSubstr("--count 8"));
+  EXPECT_THAT(dmerge, HasSubstr("--resume"));
+  EXPECT_THAT(dmerge, ::testing::Not(HasSubstr("--shard")));
+
+  // Without sbatch on PATH, submitting is one clear error.
+  const std::string cmd =
+      fmt::format("env PATH=/nonexistent '{}' sweep --config {} --out {} --slurm 2>{}",
+                  TWIN_CLI_PATH, Quoted(kSmall), Quoted(dir / "sw2"), Quoted(dir / "err"));
+  const int status = std::system(cmd.c_str());
+  EXPECT_EQ(WEXITSTATUS(status), 2);
+  EXPECT_THAT(Slurp(dir / "err"), HasSubstr("sbatch not found"));
+  EXPECT_FALSE(fs::exists(dir / "sw2" / "slurm")) << "nothing written when nothing is submitted";
+}
+
+}  // namespace
+}  // namespace twin

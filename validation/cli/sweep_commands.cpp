@@ -43,6 +43,7 @@ void RunSweepCommand(const SweepArgs& a, const Sinks& sinks) {
   if (a.slurm) {
     if (!a.shard.empty()) throw InputError("sweep: --slurm makes its own shards; drop --shard");
     // Everything a task needs is checked here, before anything is submitted.
+    slurm::CheckSlurmOptions(a.slurm_options);
     const sweep::SweepConfig c = sweep::LoadSweepConfig(o.config);
     sweep::CheckCells(c, sweep::ExpandCells(c));
     slurm::SlurmJob j;

@@ -26,17 +26,16 @@ std::string Fmt(double v, int decimals) {
   return std::isfinite(v) ? fmt::format("{:.{}f}", v, decimals) : "–";
 }
 
-// Copies a figure (PNG, and its .dat and .gp when there) into `dir`; returns its file name.
-std::string CopyFigure(const fs::path& png, const fs::path& dir, const std::string& prefix) {
+// Copies a figure (PNG, and its .dat and .gp when there) into `dir` under its own names, which
+// its script reads; returns the PNG's file name.
+std::string CopyFigure(const fs::path& png, const fs::path& dir) {
   fs::create_directories(dir);
-  const std::string name = prefix + png.filename().string();
   for (const char* ext : {".png", ".dat", ".gp"}) {
     const fs::path src = fs::path(png).replace_extension(ext);
     if (fs::is_regular_file(src))
-      fs::copy_file(src, dir / (prefix + src.filename().string()),
-                    fs::copy_options::overwrite_existing);
+      fs::copy_file(src, dir / src.filename(), fs::copy_options::overwrite_existing);
   }
-  return name;
+  return png.filename().string();
 }
 
 std::vector<fs::path> Pngs(const fs::path& dir) {
@@ -86,7 +85,7 @@ std::string ExperimentSection(const fs::path& d, const std::string& title, const
     }
   }
   for (const fs::path& png : Pngs(d)) {
-    const std::string name = CopyFigure(png, out / sub, "");
+    const std::string name = CopyFigure(png, out / sub);
     md += fmt::format("![{}]({}/{})\n\n", png.stem().string(), sub, name);
   }
   return md;
@@ -368,8 +367,9 @@ void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
           "registration/registration_box_e_t_same_skull.png"}) {
       const fs::path png = cell / f;
       if (!fs::is_regular_file(png)) continue;
-      const std::string name = CopyFigure(png, out / "figures", "best_");
-      md += fmt::format("![{}](figures/{})\n\n", png.stem().string(), name);
+      // Under their own names: each .gp reads its .dat by name.
+      const std::string name = CopyFigure(png, out / "figures" / "best");
+      md += fmt::format("![{}](figures/best/{})\n\n", png.stem().string(), name);
     }
   }
   io::WriteFileAtomic(out / "report.md", md);

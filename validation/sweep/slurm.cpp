@@ -156,6 +156,9 @@ void CheckSlurmOptions(const SlurmOptions& o) {
   for (const std::string* s : {&o.partition, &o.time_limit})
     if (s->find_first_of(" \t\n'\"\\$`;") != std::string::npos)
       throw InputError(fmt::format("Slurm option '{}' has characters sbatch does not take", *s));
+  if (!o.dry_run && !OnPath("sbatch"))
+    throw InputError(
+        "sbatch not found on PATH (not a Slurm login node?); --dry-run writes the scripts only");
 }
 
 void SubmitSlurm(const SlurmJob& j, const Log& log) {
@@ -188,9 +191,6 @@ void SubmitSlurm(const SlurmJob& j, const Log& log) {
                     a.string(), m.string()));
     return;
   }
-  if (!OnPath("sbatch"))
-    throw InputError(
-        "sbatch not found on PATH (not a Slurm login node?); --dry-run writes the scripts only");
   const std::string id = JobId(Run({"sbatch", "--parsable", a.string()}));
   const std::string mid =
       JobId(Run({"sbatch", "--parsable", "--dependency=afterok:" + id, m.string()}));

@@ -28,7 +28,8 @@ struct SlurmJob {
   SlurmOptions options;
 };
 
-// Throws InputError naming the option.
+// Throws InputError naming the option, or when sbatch is not on PATH (unless dry_run): callers
+// check before they write anything.
 void CheckSlurmOptions(const SlurmOptions& o);
 
 // Writes DIR/array.sbatch and DIR/merge.sbatch and, unless dry_run, submits both with sbatch
