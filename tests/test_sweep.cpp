@@ -111,6 +111,21 @@ TEST(Sweep, CellKeysAreCanonical) {
   EXPECT_EQ(moved[1], base[1]);
   EXPECT_NE(moved[2], base[2]);
   EXPECT_NE(moved[3], base[3]);
+  // Seeded random cells after the grid: within their ranges, the same for the same seed.
+  const std::string with_random =
+      text +
+      "random: {count: 3, seed: 7, ranges: [{key: rig.noise.read_noise_e, min: 2, max: 20}]}\n";
+  const auto drawn = validation::sweep::ExpandCells(
+      validation::sweep::LoadSweepConfig(Write(dir, "r.yaml", with_random)));
+  ASSERT_EQ(drawn.size(), 7u);
+  for (size_t i = 4; i < 7; ++i) {
+    ASSERT_EQ(drawn[i].params.size(), 1u);
+    const double v = std::stod(drawn[i].params[0].second);
+    EXPECT_GE(v, 2);
+    EXPECT_LE(v, 20);
+  }
+  EXPECT_EQ(hashes(with_random), hashes(with_random));
+  EXPECT_NE(hashes(with_random), hashes(Replaced(with_random, "seed: 7", "seed: 8")));
   // What every cell runs changes every key.
   const std::vector<std::string> all = hashes(Replaced(
       text, "  experiments: [depth_map]\n", "  experiments: [depth_map]\n  captures: 4\n"));

@@ -25,6 +25,7 @@
 #include "validation/cli/score_commands.hpp"
 #include "validation/cli/skull_command.hpp"
 #include "validation/experiments/twin_calibration.hpp"
+#include "validation/hash.hpp"
 
 namespace twin::validation {
 namespace fs = std::filesystem;
@@ -33,16 +34,6 @@ namespace {
 constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 
 fs::path Resolve(const fs::path& base, const fs::path& p) { return p.is_relative() ? base / p : p; }
-
-// FNV-1a, 64 bits: a stable key for the render cache (std::hash is not stable across builds).
-uint64_t Fnv1a(const std::string& s) {
-  uint64_t h = 1469598103934665603ull;
-  for (unsigned char c : s) {
-    h ^= c;
-    h *= 1099511628211ull;
-  }
-  return h;
-}
 
 std::string Substitute(std::string s, const std::map<std::string, std::string>& vars) {
   std::string out;

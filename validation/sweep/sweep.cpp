@@ -29,6 +29,7 @@
 #include "validation/experiments/experiments.hpp"
 #include "validation/experiments/registration.hpp"
 #include "validation/experiments/twin_calibration.hpp"
+#include "validation/hash.hpp"
 #include "validation/report/csv.hpp"
 #include "validation/report/stats.hpp"
 #include "validation/sweep/figures.hpp"
@@ -42,15 +43,6 @@ constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 constexpr int kCellVersion = 3;
 const std::vector<std::string> kExperiments = {"step_height", "resolution", "depth_map",
                                                "registration", "speed"};
-
-uint64_t Fnv1a(const std::string& s) {
-  uint64_t h = 1469598103934665603ull;
-  for (unsigned char c : s) {
-    h ^= c;
-    h *= 1099511628211ull;
-  }
-  return h;
-}
 
 fs::path Resolve(const fs::path& base, const fs::path& p) { return p.is_relative() ? base / p : p; }
 
