@@ -16,6 +16,7 @@
 #include "sim/scene.hpp"
 #include "test_util.hpp"
 #include "validation/cli/pipeline_commands.hpp"
+#include "validation/bench/bench.hpp"
 #include "validation/experiments/experiments.hpp"
 
 namespace twin {
@@ -206,6 +207,40 @@ TEST(Commands, ClearErrors) {
   EXPECT_THAT(error_of([&] { validation::RunCalibratePinhole(p, kQuiet); }), HasSubstr("a.png"));
   EXPECT_FALSE(std::filesystem::exists(dir / "d.tiff"));
   EXPECT_FALSE(std::filesystem::exists(dir / "p.yaml"));
+}
+
+}  // namespace
+}  // namespace twin
+
+namespace twin {
+namespace {
+
+// The real Aloe pair (assets/stereo_aloe): bare SGBM gives the figures the data's README states
+// (median 0.25 px on the known pixels, about 32% wrong by more than 2 px or invalid), so the
+// benchmark scores as the world does; the pipeline's own figures are reported beside them.
+TEST(StereoPair, AloeBareSgbmMatchesTheDatasFigures) {
+  namespace fs = std::filesystem;
+  testing::TempDir dir;
+  validation::StereoPairOptions o;
+  const fs::path assets = fs::path(TWIN_SOURCE_DIR) / "assets" / "stereo_aloe";
+  o.left = assets / "aloeL.jpg";
+  o.right = assets / "aloeR.jpg";
+  o.truth = assets / "aloeGT.png";
+  o.json = dir / "pair.json";
+  o.repeats = 1;
+  o.sgbm.min_disparity = 0;
+  o.sgbm.num_disparities = 256;
+  o.sgbm.block_size = 5;
+  validation::RunBenchStereoPair(o, [](const std::string&) {});
+  const nlohmann::json j = io::ReadJson(o.json).at("stereo_pair");
+  constexpr double kMedianTolPx = 0.05, kBadTol = 0.04;  // the README's rounding and JPEG decoding
+  EXPECT_NEAR(j.at("bare_median_abs_px").get<double>(), 0.25, kMedianTolPx);
+  EXPECT_NEAR(j.at("bare_bad2").get<double>(), 0.32, kBadTol);
+  EXPECT_TRUE(std::isfinite(j.at("bad2").get<double>()));
+  EXPECT_GT(j.at("ms").get<double>(), 0);
+  // Mismatched sizes are one clear error.
+  o.truth = assets / "aloeL.jpg";
+  EXPECT_THROW(validation::RunBenchStereoPair(o, [](const std::string&) {}), InputError);
 }
 
 }  // namespace

@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <optional>
 
+#include "pipeline/stereo/disparity.hpp"
 #include "sim/scene.hpp"
 #include "validation/log.hpp"
 
@@ -35,5 +36,20 @@ void RunBenchRegister(const sim::Scene& sequence, const BenchOptions& o, const L
 // per frame with its labels (scheme.ms: stereo + segment + Cloud B + register).
 void RunBenchSegment(const sim::Scene& sequence, const std::filesystem::path& model,
                      const BenchOptions& o, const Log& log);
+
+// A real rectified pair with ground truth (Middlebury layout: 8-bit disparity of the left view,
+// 0 = unknown, divided by truth_scale): ComputeDisparity (the pipeline's, with refinement) against
+// bare cv::StereoSGBM of the same options on the same grey pair; the share of known pixels wrong by
+// more than 2 px or invalid, the median error and the median time of each.
+struct StereoPairOptions {
+  std::filesystem::path left = "assets/stereo_aloe/aloeL.jpg",
+                        right = "assets/stereo_aloe/aloeR.jpg",
+                        truth = "assets/stereo_aloe/aloeGT.png", json;
+  double truth_scale = 1;
+  int repeats = 5;
+  pipeline::SgbmOptions sgbm;  // the command sets 0..256, block 5 (the data's reference)
+  void Check() const;
+};
+void RunBenchStereoPair(const StereoPairOptions& o, const Log& log);
 
 }  // namespace twin::validation

@@ -39,6 +39,21 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
            &LoadSceneArgs, &RunBenchReconstruct);
   AddBench(bench, sinks, out, "register", "Registration time per frame (RANSAC + colored ICP)", 15,
            false, &LoadSequenceArgs, &RunBenchRegister);
+  // A real pair with ground truth, no scene.
+  auto p = std::make_shared<StereoPairOptions>();
+  p->sgbm.min_disparity = 0;
+  p->sgbm.num_disparities = 256;
+  p->sgbm.block_size = 5;
+  CLI::App* sp = bench->add_subcommand(
+      "stereo-pair", "Disparity on a real pair with ground truth (Aloe) vs bare SGBM");
+  sp->add_option("--left", p->left, "Left image (default: assets/stereo_aloe/aloeL.jpg)");
+  sp->add_option("--right", p->right, "Right image");
+  sp->add_option("--truth", p->truth, "Ground-truth disparity, 8-bit, 0 = unknown");
+  sp->add_option("--truth-scale", p->truth_scale, "Ground truth = value / scale (1)");
+  sp->add_option("--json", p->json, "Write the figures here")->required();
+  sp->add_option("--repeats", p->repeats, "Timed repetitions (5)");
+  AddSgbmOptions(sp, &p->sgbm);
+  out->push_back({sp, [p, sinks] { RunBenchStereoPair(*p, sinks.print); }});
   // The segmenter's needs a model beside the usual flags.
   struct SegmentCli {
     SceneArgs scene;
