@@ -330,7 +330,7 @@ TEST(Slurm, DryRunWritesTheArrayAndTheMergeJob) {
   EXPECT_THAT(array, HasSubstr("#SBATCH --array=0-2"));
   EXPECT_THAT(array, HasSubstr("#SBATCH --partition=debug"));
   EXPECT_THAT(array, HasSubstr("#SBATCH --cpus-per-task=2"));
-  EXPECT_THAT(array, HasSubstr("--shard \"${SLURM_ARRAY_TASK_ID}\"/\"${SLURM_ARRAY_TASK_COUNT}\""));
+  EXPECT_THAT(array, HasSubstr("--shard \"${SLURM_ARRAY_TASK_ID}\"/3"));  // the array's size, fixed
   EXPECT_THAT(array, HasSubstr("--threads 2"));
   const std::string merge = Slurp(dir / "sw" / "slurm" / "merge.sbatch");
   EXPECT_THAT(merge, HasSubstr("sweep merge"));
@@ -346,9 +346,8 @@ TEST(Slurm, DryRunWritesTheArrayAndTheMergeJob) {
   const testing::Result d = RunCli(dir, "dataset --config " + Quoted(cfg) + " --count 8 --out " +
                                             Quoted(dir / "ds") + " --slurm --dry-run");
   ASSERT_EQ(d.exit_code, 0) << d.err;
-  EXPECT_THAT(
-      Slurp(dir / "ds" / "slurm" / "array.sbatch"),
-      HasSubstr("--shard \"${SLURM_ARRAY_TASK_ID}\"/\"${SLURM_ARRAY_TASK_COUNT}\" --resume"));
+  EXPECT_THAT(Slurp(dir / "ds" / "slurm" / "array.sbatch"),
+              HasSubstr("--shard \"${SLURM_ARRAY_TASK_ID}\"/4 --resume"));
   const std::string dmerge = Slurp(dir / "ds" / "slurm" / "merge.sbatch");
   EXPECT_THAT(dmerge, HasSubstr("--count 8"));
   EXPECT_THAT(dmerge, HasSubstr("--resume"));

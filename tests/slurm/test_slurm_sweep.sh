@@ -31,8 +31,10 @@ cd "$work"
 # The array, then the merge job that depends on it; a failed task leaves the merge pending with
 # DependencyNeverSatisfied, which ends the wait at once.
 deadline=$((SECONDS + 900))
-while [[ -n $(squeue -h -o '%i') ]]; do
-  if squeue -h -o '%r' | grep -q DependencyNeverSatisfied; then
+while true; do
+  queue=$(squeue -h -o '%i %r') || { echo "slurm test: squeue failed" >&2; exit 1; }
+  [[ -n $queue ]] || break
+  if grep -q DependencyNeverSatisfied <<< "$queue"; then
     echo "slurm test: an array task failed" >&2
     tail -n 5 "$work"/slurm/slurm/logs/* >&2 || true
     exit 1
@@ -50,7 +52,7 @@ if [[ ! -f $work/slurm/results.csv ]]; then
   exit 1
 fi
 # The same sweep run here (2 threads a cell, where the tasks had 1).
-"$mscs" sweep --config "$config" --out "$work/local" --jobs 1
+"$mscs" sweep --config "$config" --out "$work/local" --jobs 1 --threads 2
 "$mscs" sweep merge "$work/local" --out "$work/local_merged" --without-timings
 "$mscs" sweep merge "$work/slurm" --out "$work/slurm_merged" --without-timings
 cmp "$work/local_merged/results.csv" "$work/slurm_merged/results.csv"

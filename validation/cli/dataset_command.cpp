@@ -111,6 +111,10 @@ void SubmitDatasetSlurm(const DatasetArgs& a, const slurm::SlurmOptions& so, con
   if (a.shard != "0/1") throw InputError("dataset: --slurm makes its own shards; drop --shard");
   if (a.out_dir.empty()) throw InputError("--out is required");
   slurm::CheckSlurmOptions(so);
+  if (!a.resume && fs::is_directory(a.out_dir / "meta") && !fs::is_empty(a.out_dir / "meta"))
+    throw InputError(
+        fmt::format("{} holds a dataset already: --resume continues it, or give another --out",
+                    a.out_dir.string()));
   io::CreateOutputFolder(a.out_dir);
   // The specimens before the array: its tasks share the folder and must not race to make them.
   if (c.ct_fraction > 0) {
@@ -129,8 +133,8 @@ void SubmitDatasetSlurm(const DatasetArgs& a, const slurm::SlurmOptions& so, con
                     count,      "--out",     out.string(), "--shard", "{task}/{tasks}",
                     "--resume", "--threads", "{cpus}"};
   // Unsharded and resuming: makes what a task left undone, cleans up, writes dataset.json.
-  j.merge_command = {self,  "dataset", "--config",   config,    "--count",
-                     count, "--out",   out.string(), "--resume"};
+  j.merge_command = {self,    "dataset",    "--config", config,      "--count", count,
+                     "--out", out.string(), "--resume", "--threads", "{cpus}"};
   slurm::SubmitSlurm(j, log);
 }
 

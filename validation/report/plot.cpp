@@ -431,7 +431,10 @@ void WriteHeatmap(const fs::path& png, const Heatmap& m) {
       std::max<size_t>(nx, 1) - 1, std::max<size_t>(ny, 1) - 1, tics(m.x_ticks), tics(m.y_ticks),
       GnuplotQuote(m.value_label));
   if (std::isfinite(lo)) {
-    gp += fmt::format("set cbrange [{}:{}]\n", Num(lo), Num(hi > lo ? hi : lo + 1e-9));
+    // One value everywhere: a range around it (gnuplot refuses an empty one).
+    const double pad =
+        hi - lo > 1e-9 * std::max(1.0, std::abs(lo)) ? 0 : 0.5 * std::max(1.0, std::abs(lo));
+    gp += fmt::format("set cbrange [{}:{}]\n", Num(lo - pad), Num(hi + pad));
   } else {
     gp += "set cbrange [0:1]\n";
   }

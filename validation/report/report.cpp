@@ -65,7 +65,8 @@ void Flatten(const json& j, const std::string& path,
     out->push_back({path, j.get<bool>() ? "yes" : "no"});
   } else if (j.is_string() && j.get<std::string>().size() < 80) {
     out->push_back({path, j.get<std::string>()});
-  } else if (j.is_array() && !j.empty() && j.size() <= 8 && j[0].is_number()) {
+  } else if (j.is_array() && !j.empty() && j.size() <= 8 &&
+             std::all_of(j.begin(), j.end(), [](const json& v) { return v.is_number(); })) {
     std::string s;
     for (const json& v : j) s += (s.empty() ? "" : ", ") + fmt::format("{:.4g}", v.get<double>());
     out->push_back({path, s});
@@ -77,7 +78,13 @@ std::string ExperimentSection(const fs::path& d, const std::string& title, const
   std::string md = fmt::format("## {}\n\nFrom `{}`.\n\n", title, d.string());
   if (fs::is_regular_file(d / "result.json")) {
     std::vector<std::pair<std::string, std::string>> rows;
-    Flatten(json::parse(io::ReadFile(d / "result.json")), "", &rows);
+    json result;
+    try {
+      result = json::parse(io::ReadFile(d / "result.json"));
+    } catch (const json::exception& e) {
+      throw InputError(fmt::format("{}: not JSON: {}", (d / "result.json").string(), e.what()));
+    }
+    Flatten(result, "", &rows);
     if (!rows.empty()) {
       md += "| figure | value |\n|---|---|\n";
       for (const auto& [k, v] : rows) md += fmt::format("| `{}` | {} |\n", k, v);
@@ -291,7 +298,8 @@ void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
       md += fmt::format(" {} |", r["params"].contains(a) ? ParamText(r["params"][a]) : "");
     for (const Metric& m : kTableColumns)
       md += fmt::format(" {} |", Fmt(Value(r, m.name), m.decimals));
-    md += meets[i] ? fmt::format(" yes | {:+.0f}% |\n", 100 * margin[i])
+    md += meets[i] ? (std::isfinite(margin[i]) ? fmt::format(" yes | {:+.0f}% |\n", 100 * margin[i])
+                                               : std::string(" yes | – |\n"))
                    : fmt::format(" no | {} |\n", fails[i]);
   }
   // Heatmaps over every pair of grid axes (the other axes averaged).

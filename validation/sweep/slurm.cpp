@@ -22,7 +22,9 @@ std::string Substitute(std::string s, const SlurmOptions& o) {
       s.replace(i, from.size(), to);
   };
   replace("{task}", "${SLURM_ARRAY_TASK_ID}");
-  replace("{tasks}", "${SLURM_ARRAY_TASK_COUNT}");
+  // The array's size, not $SLURM_ARRAY_TASK_COUNT: a task resubmitted alone (--array=3) must
+  // still run its own shard of the same n.
+  replace("{tasks}", std::to_string(o.array_size));
   replace("{cpus}", std::to_string(o.cpus_per_task));
   return s;
 }
@@ -163,6 +165,11 @@ void CheckSlurmOptions(const SlurmOptions& o) {
 
 void SubmitSlurm(const SlurmJob& j, const Log& log) {
   CheckSlurmOptions(j.options);
+  // #SBATCH lines take no quoting, and sbatch expands % in --output.
+  for (const fs::path& p : {j.dir, fs::current_path()})
+    if (p.string().find_first_of(" \t\n%'\"\\$`") != std::string::npos)
+      throw InputError(fmt::format(
+          "Slurm: '{}' has a space, %, quote or $ that #SBATCH lines cannot carry", p.string()));
   fs::create_directories(j.dir / "logs");
   const SlurmOptions& o = j.options;
   std::string array = Header(j, j.name, j.name + "_%a.out");

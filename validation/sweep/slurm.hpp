@@ -21,8 +21,8 @@ struct SlurmOptions {
 struct SlurmJob {
   std::string name;           // job name
   std::filesystem::path dir;  // scripts and the tasks' logs go here (created)
-  // The array task's command; "{task}" and "{tasks}" become $SLURM_ARRAY_TASK_ID and
-  // $SLURM_ARRAY_TASK_COUNT, "{cpus}" the CPUs per task.
+  // The array task's command; "{task}" becomes $SLURM_ARRAY_TASK_ID, "{tasks}" the array size
+  // and "{cpus}" the CPUs per task.
   std::vector<std::string> task_command;
   std::vector<std::string> merge_command;  // run once after every task succeeded
   SlurmOptions options;

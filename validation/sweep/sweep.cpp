@@ -10,9 +10,11 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <fstream>
 #include <map>
 #include <opencv2/core.hpp>
@@ -72,6 +74,18 @@ std::string Assignment(const std::string& key, const std::string& value) {
 }
 
 fs::path CellsDir(const fs::path& out) { return out / "cells"; }
+
+// An error as one line, without the cell's temporary folder (its pid would make merged bytes
+// differ from run to run).
+std::string OneLine(std::string s, const fs::path& dir = {}) {
+  if (!dir.empty())
+    for (size_t i = s.find(dir.string()); i != std::string::npos; i = s.find(dir.string(), i))
+      s.replace(i, dir.string().size(), "<cell>");
+  for (char& ch : s)
+    if (ch == '\n' || ch == '\r') ch = ' ';
+  while (!s.empty() && s.back() == ' ') s.pop_back();
+  return s;
+}
 fs::path RecordPath(const fs::path& out, const std::string& hash) {
   return CellsDir(out) / (hash + ".json");
 }
@@ -81,7 +95,18 @@ nlohmann::json ReadRecord(const fs::path& file) {
   if (!fs::is_regular_file(file)) return nullptr;
   try {
     nlohmann::json j = nlohmann::json::parse(io::ReadFile(file));
-    if (j.is_object() && j.contains("status") && j.contains("hash")) return j;
+    // Every field the merge and the report read, of its type, and the hash the name says.
+    const bool whole = j.is_object() && j.value("hash", "") == file.stem().string() &&
+                       j.contains("status") && j["status"].is_string() && j.contains("index") &&
+                       j["index"].is_number_integer() && j.contains("params") &&
+                       j["params"].is_object() && j.contains("figures") &&
+                       j["figures"].is_object() && j.contains("errors") && j["errors"].is_object();
+    if (!whole) return nullptr;
+    if (!j.contains("timings") || !j["timings"].is_object())
+      j["timings"] = nlohmann::json::object();
+    for (const auto& [k, v] : j["errors"].items())
+      if (!v.is_string()) return nullptr;
+    return j;
   } catch (const std::exception&) {
   }
   return nullptr;
@@ -283,9 +308,11 @@ SweepConfig LoadSweepConfig(const fs::path& file) {
 std::vector<Cell> ExpandCells(const SweepConfig& c) {
   std::vector<Cell> cells;
   size_t n = c.grid.empty() ? 0 : 1;
-  for (const Axis& a : c.grid) n *= a.values.size();
-  if (n > 1000000)
-    throw InputError(fmt::format("{}: the grid has {} cells (limit 1e6)", c.source, n));
+  for (const Axis& a : c.grid) {
+    if (n > 1000000 / a.values.size())
+      throw InputError(fmt::format("{}: the grid has more than 1e6 cells", c.source));
+    n *= a.values.size();
+  }
   for (size_t i = 0; i < n; ++i) {
     Cell cell;
     size_t rest = i;
@@ -298,12 +325,24 @@ std::vector<Cell> ExpandCells(const SweepConfig& c) {
     cells.push_back(cell);
   }
   std::mt19937_64 gen(c.random_seed);
+  std::set<std::vector<std::pair<std::string, std::string>>> drawn;
+  for (const Cell& g : cells) drawn.insert(g.params);
   for (int i = 0; i < c.random_count; ++i) {
     Cell cell;
-    for (const RandomRange& r : c.random) {
-      const double u = static_cast<double>(gen() >> 11) * 0x1.0p-53;  // portable, unlike <random>
-      cell.params.push_back(
-          {r.key, NormaliseValue(fmt::format("{:.6g}", r.min + u * (r.max - r.min)))});
+    // Rounded draws can repeat (a narrow range, many draws): draw again, a bounded number of times.
+    for (int attempt = 0;; ++attempt) {
+      cell.params.clear();
+      for (const RandomRange& r : c.random) {
+        const double u = static_cast<double>(gen() >> 11) * 0x1.0p-53;  // portable, unlike <random>
+        const double v =
+            std::clamp(std::stod(fmt::format("{:.6g}", r.min + u * (r.max - r.min))), r.min, r.max);
+        cell.params.push_back({r.key, NormaliseValue(fmt::format("{:.6g}", v))});
+      }
+      if (drawn.insert(cell.params).second) break;
+      if (attempt == 999)
+        throw InputError(
+            fmt::format("{}: random.count {} is more than the ranges hold at 6 significant digits",
+                        c.source, c.random_count));
     }
     cells.push_back(cell);
   }
@@ -444,7 +483,7 @@ nlohmann::json RunCell(const SweepConfig& c, const Cell& cell, const fs::path& d
     try {
       f();
     } catch (const std::exception& e) {
-      errors[name] = e.what();
+      errors[name] = OneLine(e.what(), dir);
       log(fmt::format("{}: {} failed: {}", CellLabel(cell), name, e.what()));
     }
   };
@@ -532,7 +571,9 @@ nlohmann::json RunCell(const SweepConfig& c, const Cell& cell, const fs::path& d
       {"timings", timings},
       {"errors", errors},
       {"overrides",
-       {{"scene", CellOverrides(c, cell, false)}, {"sequence", CellOverrides(c, cell, true)}}},
+       {{"scene", CellOverrides(c, cell, false)},
+        {"sequence", c.Runs("registration") ? nlohmann::json(CellOverrides(c, cell, true))
+                                            : nlohmann::json::array()}}},
       {"sgbm", {{"min_disparity", sgbm.min_disparity}, {"num_disparities", sgbm.num_disparities}}},
       {"threads", n}};
 }
@@ -557,14 +598,20 @@ struct Running {
 };
 
 pid_t StartCell(const SweepOptions& o, const Cell& cell, int threads, const fs::path& log_file) {
-  const std::string self = o.self.string(), config = o.config.string(), out = o.out_dir.string(),
-                    t = std::to_string(threads);
+  // The running binary itself (even if rebuilt or deleted since), and no allocation after fork.
+  std::vector<std::string> args = {
+      o.self.string(),    "sweep",  "cell",    "--config",  o.config.string(),      "--out",
+      o.out_dir.string(), "--cell", cell.hash, "--threads", std::to_string(threads)};
+  std::vector<char*> argv;
+  for (std::string& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  const pid_t parent = getpid();
   const pid_t pid = fork();
   if (pid < 0) throw std::runtime_error("fork failed");
   if (pid == 0) {
     // A cell dies with the sweep: a killed sweep leaves no cell running on to race its restart.
     prctl(PR_SET_PDEATHSIG, SIGKILL);
-    if (getppid() == 1) _exit(127);
+    if (getppid() != parent) _exit(127);
     const int in = open("/dev/null", O_RDONLY);
     if (in >= 0) dup2(in, 0);
     const int fd = open(log_file.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
@@ -572,12 +619,7 @@ pid_t StartCell(const SweepOptions& o, const Cell& cell, int threads, const fs::
       dup2(fd, 1);
       dup2(fd, 2);
     }
-    std::vector<std::string> args = {self, "sweep",  "cell",    "--config",  config, "--out",
-                                     out,  "--cell", cell.hash, "--threads", t};
-    std::vector<char*> argv;
-    for (std::string& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    execv(self.c_str(), argv.data());
+    execv("/proc/self/exe", argv.data());
     _exit(127);
   }
   return pid;
@@ -598,10 +640,14 @@ void WriteFailure(const fs::path& out, const Cell& cell, const std::string& erro
 // An exclusive lock on the folder for this process's life (released by the kernel on any exit).
 int LockFolder(const fs::path& out) {
   const fs::path lock = out / ".lock";
-  const int fd = open(lock.c_str(), O_RDWR | O_CREAT, 0644);
+  // Close-on-exec: a cell or its gnuplot must not keep the lock of a killed sweep.
+  const int fd = open(lock.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0) throw InputError(fmt::format("cannot create '{}'", lock.string()));
-  if (flock(fd, LOCK_EX | LOCK_NB) != 0)
-    throw InputError(fmt::format("another sweep is running in '{}'", out.string()));
+  if (flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    if (errno == EWOULDBLOCK)
+      throw InputError(fmt::format("another sweep is running in '{}'", out.string()));
+    throw InputError(fmt::format("cannot lock '{}': {}", lock.string(), std::strerror(errno)));
+  }
   return fd;
 }
 
@@ -637,6 +683,8 @@ int RunSweep(const SweepOptions& o, const Log& log) {
       failed_before += r["status"] != "ok";
       continue;
     }
+    // A retried cell's old record goes first: a rerun that dies must not leave it standing.
+    if (!r.is_null()) fs::remove(RecordPath(o.out_dir, cell.hash));
     todo.push_back(cell);
   }
   const int cores = std::max(1u, std::thread::hardware_concurrency());
@@ -707,11 +755,21 @@ int RunSweep(const SweepOptions& o, const Log& log) {
     }
     const fs::path log_file = o.out_dir / "logs" / (r.cell.hash + ".log");
     nlohmann::json rec = ReadRecord(RecordPath(o.out_dir, r.cell.hash));
+    if (rec.is_null() && !signalled && (WEXITSTATUS(status) == 127 || WEXITSTATUS(status) == 2)) {
+      // The cell could not start (the program is gone, the config changed): no failure to keep.
+      for (const Running& other : running) kill(other.pid, SIGTERM);
+      for (const Running& other : running) waitpid(other.pid, nullptr, 0);
+      sigaction(SIGINT, &old_int, nullptr);
+      sigaction(SIGTERM, &old_term, nullptr);
+      throw InputError(fmt::format("sweep stopped: {} did not start: {}", CellLabel(r.cell),
+                                   OneLine(LastLine(log_file))));
+    }
     if (rec.is_null()) {
       const std::string why =
           signalled
               ? fmt::format("killed by signal {}{}", sig, sig == SIGKILL ? " (out of memory?)" : "")
-              : fmt::format("exited with status {}: {}", WEXITSTATUS(status), LastLine(log_file));
+              : fmt::format("exited with status {}: {}", WEXITSTATUS(status),
+                            OneLine(LastLine(log_file)));
       WriteFailure(o.out_dir, r.cell, why);
       rec = ReadRecord(RecordPath(o.out_dir, r.cell.hash));
     }
@@ -764,8 +822,8 @@ int RunCellCommand(const fs::path& config, const fs::path& out, const std::strin
     rec = RunCell(c, *it, tmp, threads, log);
   } catch (const std::exception& e) {
     fs::remove_all(tmp);
-    WriteFailure(out, *it, e.what());
-    log(fmt::format("cell {} failed: {}", it->index, e.what()));
+    WriteFailure(out, *it, OneLine(e.what(), tmp));
+    log(fmt::format("cell {} failed: {}", it->index, OneLine(e.what(), tmp)));
     return 1;
   }
   fs::remove_all(final_dir);
@@ -785,8 +843,33 @@ Collected CollectSweep(const std::vector<fs::path>& dirs, bool with_timings) {
     try {
       s = nlohmann::json::parse(io::ReadFile(f));
     } catch (const std::exception& e) {
-      throw InputError(fmt::format("{}: not JSON: {}", f.string(), e.what()));
+      throw InputError(fmt::format("{}: not JSON: {}", f.string(), OneLine(e.what())));
     }
+    // What merge and report read, of its type: a damaged file is an error, not a crash.
+    auto array = [&](const char* k) { return s.is_object() && s.contains(k) && s[k].is_array(); };
+    bool ok = array("cells") && array("axes") && array("random") && array("requirements") &&
+              s.contains("best") && s["best"].is_object();
+    if (ok) {
+      for (const nlohmann::json& cell : s["cells"])
+        ok = ok && cell.is_object() && cell.contains("hash") && cell["hash"].is_string() &&
+             cell.contains("index") && cell["index"].is_number_integer() &&
+             cell.contains("params") && cell["params"].is_object();
+      for (const nlohmann::json& a : s["axes"])
+        ok = ok && a.is_object() && a.contains("key") && a["key"].is_string() &&
+             a.contains("values") && a["values"].is_array();
+      for (const nlohmann::json& a : s["axes"])
+        for (const nlohmann::json& v : ok ? a["values"] : nlohmann::json::array())
+          ok = ok && v.is_string();
+      for (const nlohmann::json& a : s["random"])
+        ok = ok && a.is_object() && a.contains("key") && a["key"].is_string();
+      for (const nlohmann::json& q : s["requirements"])
+        ok = ok && q.is_object() && q.contains("metric") && q["metric"].is_string() &&
+             (!q.contains("name") || q["name"].is_string()) &&
+             (!q.contains("min") || q["min"].is_number()) &&
+             (!q.contains("max") || q["max"].is_number());
+    }
+    if (!ok)
+      throw InputError(fmt::format("{}: not a sweep.json written by mscs-twin sweep", f.string()));
     if (snapshot.is_null()) {
       snapshot = s;
     } else if (s["cells"] != snapshot["cells"]) {
@@ -840,12 +923,10 @@ int MergeSweep(const std::vector<fs::path>& dirs, const fs::path& out, bool with
   for (size_t i = 0; i < rows.size(); ++i) {
     if (from[i].empty() || fs::equivalent(from[i], out)) continue;
     const std::string hash = rows[i]["hash"];
-    io::WriteFileAtomic(RecordPath(out, hash), io::ReadFile(RecordPath(from[i], hash)));
     const fs::path src = CellsDir(from[i]) / hash, dst = CellsDir(out) / hash;
-    if (fs::is_directory(src)) {
-      fs::remove_all(dst);
-      fs::copy(src, dst, fs::copy_options::recursive);
-    }
+    fs::remove_all(dst);  // plots first, the record last: a record means a whole cell here too
+    if (fs::is_directory(src)) fs::copy(src, dst, fs::copy_options::recursive);
+    io::WriteFileAtomic(RecordPath(out, hash), io::ReadFile(RecordPath(from[i], hash)));
   }
   if (dirs.size() > 1 || !fs::equivalent(dirs[0], out))
     io::WriteJsonAtomic(out / "sweep.json", snapshot);
