@@ -75,7 +75,8 @@ StepRun RunSteps(const sim::Scene& base, const Calibrations& cal, const pipeline
   std::vector<cv::Vec3d> pm_ref(np, cv::Vec3d(0, 0, 0));
   for (size_t s = 0; s < heights.size(); ++s) {
     const sim::Scene scene = WithObjects(
-        base, PlateYaml(zc + start_offset_mm - heights[s], TargetScale(rig, kWideFill)));
+        base,
+        PlateYaml(zc + start_offset_mm - heights[s], TargetScale(rig, kWideFill), PlateSize(rig)));
     auto renderer = sim::MakeEmbreeRenderer(scene);
     for (int c = 0; c < captures; ++c) {
       const sim::Frame f = renderer->Render(static_cast<int>(s) * captures + c);

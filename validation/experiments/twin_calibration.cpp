@@ -31,21 +31,29 @@ sim::Scene WithObjects(const sim::Scene& base, const std::string& objects_yaml) 
   return s;
 }
 
-std::string PlateYaml(double z_mm, double scale) {
-  const double size = std::max(1.0, scale);  // large enough to fill a wider field, never smaller
+std::string PlateYaml(double z_mm, double scale, double size) {
   return fmt::format(
       "  - {{name: plate, type: plate, size_mm: [{}, {}], pose: {{translation_mm: [0, 0, {:.6f}], "
       "rotation_deg: [180, 0, 0]}}, material: {{texture: speckle, speckle_size_mm: {}}}}}\n",
       120 * size, 80 * size, z_mm, 0.2 * scale);
 }
 
-double TargetScale(const sim::StereoRig& rig, double fill) {
+double FieldRatio(const sim::StereoRig& rig) {
   const sim::Intrinsics& in = rig.intrinsics(sim::Side::kLeft);
-  const double fov_mm =
-      in.width_px / in.fx_px * rig.convergence_distance_mm() / std::cos(rig.phi_rad());
+  return in.width_px / in.fx_px * rig.convergence_distance_mm() / std::cos(rig.phi_rad()) /
+         kPaperFieldOfViewMm;
+}
+
+double PlateSize(const sim::StereoRig& rig) {
+  // The 120 mm plate covers the paper's 74 mm field with room; grown only where a field (with 5%
+  // to spare) is wider than it, so the paper's rig keeps it as it is.
+  return std::max(1.0, FieldRatio(rig) * kPaperFieldOfViewMm * 1.05 / 120);
+}
+
+double TargetScale(const sim::StereoRig& rig, double fill) {
   // Powers of two, never larger relative to the field than the paper's targets; smaller only
   // where they stop fitting, so the paper's rig keeps exactly 1.
-  const double ratio = fov_mm / kPaperFieldOfViewMm;
+  const double ratio = FieldRatio(rig);
   return std::exp2(std::floor(std::log2(ratio >= 1 ? ratio : ratio / fill)));
 }
 
@@ -101,13 +109,14 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
   in.board = board;
   for (size_t i = 0; i < boards.size(); ++i) in.boards.push_back({boards[i], names[i]});
   // Vertical parallax and compensation: a flat textured plate in the convergence plane.
-  const Pair flat = RenderPair(WithObjects(base, PlateYaml(zc, k)), kCalibrationFrameBase + 30);
+  const Pair flat =
+      RenderPair(WithObjects(base, PlateYaml(zc, k, PlateSize(rig))), kCalibrationFrameBase + 30);
   in.flat_left = {flat.left, "flat_left"};
   in.flat_right = {flat.right, "flat_right"};
   // h_rho: the plate on the stage, 0..10 mm in 1 mm steps around the convergence plane.
   for (int i = 0; i <= 10; ++i) {
-    const Pair p =
-        RenderPair(WithObjects(base, PlateYaml(zc + 5 - i, k)), kCalibrationFrameBase + 10 + i);
+    const Pair p = RenderPair(WithObjects(base, PlateYaml(zc + 5 - i, k, PlateSize(rig))),
+                              kCalibrationFrameBase + 10 + i);
     in.step_left.push_back({p.left, fmt::format("step_{}_left", i)});
     in.step_right.push_back({p.right, fmt::format("step_{}_right", i)});
     in.heights_mm.push_back(i);

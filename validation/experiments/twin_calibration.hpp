@@ -40,9 +40,14 @@ inline constexpr double kPaperFieldOfViewMm = 73.85;
 inline constexpr double kWideFill = 0.85;  // the tilted pinhole boards, 60 x 32 mm
 double TargetScale(const sim::StereoRig& rig, double fill);
 
+// The field of view at the working distance over the paper's.
+double FieldRatio(const sim::StereoRig& rig);
+// How much the plates grow to fill a field wider than 120 mm (1 below).
+double PlateSize(const sim::StereoRig& rig);
+
 // A 120 x 80 mm speckled plate (0.2 mm speckle) facing the rig at rig z = z_mm (a YAML list
-// entry); `scale` (TargetScale) scales the speckle, and the plate when above 1.
-std::string PlateYaml(double z_mm, double scale = 1);
+// entry); `scale` (TargetScale) scales the speckle, `size` (PlateSize) the plate.
+std::string PlateYaml(double z_mm, double scale = 1, double size = 1);
 
 // Frame indices key the noise: calibration captures never share noise with measurements.
 inline constexpr int kCalibrationFrameBase = 100000;

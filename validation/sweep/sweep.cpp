@@ -42,7 +42,7 @@ namespace {
 
 constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 // Bumped when a cell's figures change meaning, so that old records are not reused.
-constexpr int kCellVersion = 3;
+constexpr int kCellVersion = 4;
 const std::vector<std::string> kExperiments = {"step_height", "resolution", "depth_map",
                                                "registration", "speed"};
 
