@@ -15,8 +15,8 @@
 #include "sim/renderer.hpp"
 #include "sim/scene.hpp"
 #include "test_util.hpp"
-#include "validation/cli/pipeline_commands.hpp"
 #include "validation/bench/bench.hpp"
+#include "validation/cli/pipeline_commands.hpp"
 #include "validation/experiments/experiments.hpp"
 
 namespace twin {

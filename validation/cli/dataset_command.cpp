@@ -23,26 +23,11 @@
 #include "validation/cli/cli.hpp"
 #include "validation/cli/skull_command.hpp"
 #include "validation/sweep/slurm.hpp"
+#include "validation/sweep/sweep.hpp"
 
 namespace twin::validation {
 namespace fs = std::filesystem;
 namespace {
-
-std::pair<int, int> ParseShard(const std::string& s) {
-  int i = -1, n = -1;
-  char slash = 0;
-  std::istringstream in(s);
-  if (!(in >> i >> slash >> n) || slash != '/' || !in.eof() || n < 1 || i < 0 || i >= n)
-    throw InputError(fmt::format("--shard must be i/n with 0 <= i < n, got '{}'", s));
-  return {i, n};
-}
-
-std::string Duration(double s) {
-  if (!(s >= 0) || s > 1e7) return "?";
-  const int t = static_cast<int>(s + 0.5);
-  return t >= 3600 ? fmt::format("{}h{:02d}m", t / 3600, t / 60 % 60)
-                   : fmt::format("{}m{:02d}s", t / 60, t % 60);
-}
 
 // The JPEG round trip a camera or a frame grabber applies; PNG keeps its result losslessly.
 std::string JpegBytes(const cv::Mat& bgr, int quality) {
@@ -141,7 +126,8 @@ void SubmitDatasetSlurm(const DatasetArgs& a, const slurm::SlurmOptions& so, con
 int RunDataset(const DatasetArgs& a, const Log& log) {
   const sim::DatasetConfig c = sim::LoadDatasetConfig(a.config);
   if (a.count < 1) throw InputError(fmt::format("--count must be >= 1, got {}", a.count));
-  const auto [shard, shards] = ParseShard(a.shard);
+  int shard = 0, shards = 1;
+  sweep::ParseShard(a.shard, &shard, &shards);
   if (a.threads && *a.threads < 0) throw InputError("--threads must be >= 0");
   if (a.out_dir.empty()) throw InputError("--out is required");
   if (!a.resume && fs::is_directory(a.out_dir / "meta") && !fs::is_empty(a.out_dir / "meta")) {

@@ -154,13 +154,6 @@ std::string LastLine(const fs::path& log) {
   return last;
 }
 
-std::string Duration(double s) {
-  if (!std::isfinite(s) || s < 0) return "?";
-  const int t = static_cast<int>(std::lround(s));
-  return t >= 3600 ? fmt::format("{}h{:02d}m", t / 3600, t / 60 % 60)
-                   : fmt::format("{}m{:02d}s", t / 60, t % 60);
-}
-
 }  // namespace
 
 bool Requirement::Met(double v) const {
