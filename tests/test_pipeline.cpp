@@ -258,6 +258,60 @@ TEST(Disparity, OffsetRefinementAndHighPassResistABrightnessRampBetweenViews) {
   EXPECT_LT(both, kResistsPx);
 }
 
+// A highlight that only one view has (a Gaussian bump of 30 grey levels, sigma 8 px, on the
+// right view): the consistency check invalidates the disparity under it and keeps the rest.
+TEST(Disparity, ConsistencyCheckInvalidatesAHighlightOnlyOneViewHas) {
+  const cv::Mat left = Texture({320, 200}, 7);
+  const double d = 3.3;
+  cv::Mat right = Warp(
+      left, [&](int, int) { return d; }, [](int, int) { return 0.0; });
+  const cv::Point2d c(200, 100);
+  constexpr double kSigma = 8, kPeak = 30;
+  auto bump = [&](int x, int y) {
+    return kPeak *
+           std::exp(-((x - c.x) * (x - c.x) + (y - c.y) * (y - c.y)) / (2 * kSigma * kSigma));
+  };
+  for (int y = 0; y < right.rows; ++y) {
+    for (int x = 0; x < right.cols; ++x) {
+      uint8_t& v = right.at<uint8_t>(y, x);
+      v = cv::saturate_cast<uint8_t>(v + bump(x, y));
+    }
+  }
+  SgbmOptions o;
+  o.consistency_max_dn = 3;
+  const cv::Mat m = ComputeDisparity(left, right, o);
+  // In the left view the bump sits at c + d. Inside 1 sigma it is over 18 levels: all gone.
+  // Beyond 4 sigma it is under 0.01 level: kept as without the check.
+  o.consistency_max_dn = 0;
+  const cv::Mat plain = ComputeDisparity(left, right, o);
+  int inside = 0, inside_valid = 0, outside = 0, outside_kept = 0;
+  double s2 = 0;
+  for (int y = 20; y < m.rows - 20; ++y) {
+    for (int x = 40; x < m.cols - 20; ++x) {
+      const double r = std::hypot(x - d - c.x, y - c.y);
+      if (r < kSigma) {
+        ++inside;
+        inside_valid += std::isfinite(m.at<float>(y, x));
+      } else if (r > 4 * kSigma && std::isfinite(plain.at<float>(y, x))) {
+        ++outside;
+        if (std::isfinite(m.at<float>(y, x))) {
+          ++outside_kept;
+          s2 += (m.at<float>(y, x) - d) * (m.at<float>(y, x) - d);
+        }
+      }
+    }
+  }
+  RecordProperty("outside_kept", std::to_string(static_cast<double>(outside_kept) / outside));
+  EXPECT_EQ(inside_valid, 0) << "of " << inside;
+  EXPECT_GT(outside_kept, 0.99 * outside);
+  EXPECT_LT(std::sqrt(s2 / outside_kept), 0.05);
+  o.consistency_max_dn = -1;
+  EXPECT_THROW(o.Check(), InputError);
+  o.consistency_max_dn = 3;
+  o.consistency_sigma_px = 0;
+  EXPECT_THROW(o.Check(), InputError);
+}
+
 TEST(Disparity, BadInputIsAnError) {
   const cv::Mat a = Texture({64, 48}, 1), b = Texture({60, 48}, 2);
   EXPECT_THROW(ComputeDisparity(a, b, SgbmOptions{}), InputError);

@@ -49,6 +49,14 @@ void SgbmOptions::Check() const {
     throw InputError(
         fmt::format("--highpass must be in [0, 100] px (0: off), got {}", highpass_sigma_px));
   }
+  if (!(consistency_max_dn >= 0 && consistency_max_dn <= 255)) {
+    throw InputError(fmt::format("--consistency must be in [0, 255] grey levels (0: off), got {}",
+                                 consistency_max_dn));
+  }
+  if (consistency_max_dn > 0 && !(consistency_sigma_px > 0 && consistency_sigma_px <= 50)) {
+    throw InputError(
+        fmt::format("the consistency sigma must be in (0, 50] px, got {}", consistency_sigma_px));
+  }
   if (refine && (refine_window < 3 || refine_window % 2 == 0 || refine_iterations < 1)) {
     throw InputError(
         fmt::format("refinement needs an odd window >= 3 and >= 1 iteration, got {} and {}",
@@ -90,6 +98,7 @@ cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOp
                                  left.rows, right.cols, right.rows));
   }
   cv::Mat l = ToGray8(left, "left image"), r = ToGray8(right, "right image");
+  const cv::Mat l_plain = l, r_plain = r;
   if (o.highpass_sigma_px > 0) {
     l = HighPass(l, o.highpass_sigma_px);
     r = HighPass(r, o.highpass_sigma_px);
@@ -110,7 +119,53 @@ cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOp
   if (o.refine) {
     RefineDisparity(l, r, o.refine_window, o.refine_iterations, &disparity, o.refine_offset);
   }
+  // On the images as taken: the high-pass removes the broad part of a sheen from what is matched,
+  // not from what the surface did.
+  if (o.consistency_max_dn > 0) {
+    InvalidateInconsistent(l_plain, r_plain, o.consistency_sigma_px, o.consistency_max_dn,
+                           &disparity);
+  }
   return disparity;
+}
+
+void InvalidateInconsistent(const cv::Mat& left_gray, const cv::Mat& right_gray, double sigma_px,
+                            double max_dn, cv::Mat* disparity) {
+  const cv::Size size = disparity->size();
+  if (disparity->type() != CV_32F || left_gray.size() != size || right_gray.size() != size)
+    throw InputError("consistency check: expected a float disparity the size of both images");
+  cv::Mat lf, rf;
+  left_gray.convertTo(lf, CV_32F);
+  right_gray.convertTo(rf, CV_32F);
+  cv::Mat map_x(size, CV_32F), map_y(size, CV_32F), valid(size, CV_32F);
+  for (int y = 0; y < size.height; ++y) {
+    const float* d = disparity->ptr<float>(y);
+    auto* mx = map_x.ptr<float>(y);
+    auto* my = map_y.ptr<float>(y);
+    auto* v = valid.ptr<float>(y);
+    for (int x = 0; x < size.width; ++x) {
+      const bool ok = std::isfinite(d[x]) && x - d[x] >= 0 && x - d[x] <= size.width - 1;
+      mx[x] = ok ? x - d[x] : 0;
+      my[x] = static_cast<float>(y);
+      v[x] = ok ? 1 : 0;
+    }
+  }
+  cv::Mat warped;
+  cv::remap(rf, warped, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+  // The mean residual over the pixels with a disparity: sum(v e) / sum(v) under the Gaussian.
+  cv::Mat residual = (lf - warped).mul(valid), sum_e, sum_v;
+  cv::GaussianBlur(residual, sum_e, cv::Size(), sigma_px, sigma_px, cv::BORDER_CONSTANT);
+  cv::GaussianBlur(valid, sum_v, cv::Size(), sigma_px, sigma_px, cv::BORDER_CONSTANT);
+  constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+  const auto limit = static_cast<float>(max_dn);
+  for (int y = 0; y < size.height; ++y) {
+    float* d = disparity->ptr<float>(y);
+    const float* e = sum_e.ptr<float>(y);
+    const float* w = sum_v.ptr<float>(y);
+    const float* v = valid.ptr<float>(y);
+    for (int x = 0; x < size.width; ++x) {
+      if (v[x] > 0 && std::abs(e[x]) > limit * w[x]) d[x] = kNaN;
+    }
+  }
 }
 
 void RefineDisparity(const cv::Mat& left_gray, const cv::Mat& right_gray, int window,

@@ -32,6 +32,13 @@ struct SgbmOptions {
   int refine_iterations = 2;
   // Fit a brightness offset per refinement window alongside the disparity (see RefineDisparity).
   bool refine_offset = false;
+  // Left-right photometric consistency: after matching, pixels where the left view and the right
+  // view warped by the disparity differ, averaged over a Gaussian of consistency_sigma_px, by
+  // more than this many grey levels are invalidated. A Lambertian surface matched right differs
+  // only by noise; a view-dependent highlight (wet bone) does not, and its disparity is biased.
+  // 0: off.
+  double consistency_max_dn = 0.0;
+  double consistency_sigma_px = 2.0;
 
   // Throws InputError naming the option.
   void Check() const;
@@ -50,6 +57,11 @@ cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOp
 
 // The grey image minus its Gaussian blur (sigma in pixels), offset to 128 and saturated to 8 bits.
 cv::Mat HighPass(const cv::Mat& gray, double sigma_px);
+
+// Invalidates (NaN) the pixels of `disparity` where left(x) and right(x - d) differ, averaged over
+// a Gaussian of sigma_px (over the pixels with a disparity), by more than max_dn grey levels.
+void InvalidateInconsistent(const cv::Mat& left_gray, const cv::Mat& right_gray, double sigma_px,
+                            double max_dn, cv::Mat* disparity);
 
 // Refines `disparity` in place so that left(x) ~ right(x - d) (+ c with `offset`): per pixel,
 // Gauss-Newton steps on the windowed squared difference, the window's pixels each warped by its

@@ -26,6 +26,11 @@ void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o) {
   cmd->add_flag("!--no-refine", o->refine, "Skip the sub-pixel refinement after SGBM");
   cmd->add_flag("--refine-offset", o->refine_offset,
                 "Fit a brightness offset per refinement window (sheen that moves between views)");
+  cmd->add_option("--consistency", o->consistency_max_dn,
+                  "Invalidate pixels whose views differ after matching by more than this mean "
+                  "(grey levels, over a Gaussian of --consistency-sigma; 0: off)");
+  cmd->add_option("--consistency-sigma", o->consistency_sigma_px,
+                  "The consistency check's Gaussian (px)");
 }
 
 }  // namespace twin::validation::cli

@@ -5,6 +5,7 @@
 #include <cstring>
 #include <fstream>
 #include <limits>
+#include <numbers>
 #include <opencv2/imgcodecs.hpp>
 #include <sstream>
 
@@ -283,6 +284,8 @@ PoseScore ScorePose(const Eigen::Isometry3d& est, const PoseTruth& t, const Mode
   s.bregma_d_mm =
       t.frame_from_model.linear().transpose() * (est * Eigen::Vector3d::Zero() - t.bregma);
   s.bregma_mm = s.bregma_d_mm.norm();
+  const Eigen::AngleAxisd aa(t.frame_from_model.linear().transpose() * est.linear());
+  s.r_axes_deg = aa.axis() * aa.angle() * 180.0 / std::numbers::pi;
   s.lambda_mm = (est * model.lambda - t.lambda).norm();
   if (model.rim.size() != t.rim.size())
     throw std::logic_error("ScorePose: the model's and the truth's rims differ in size");

@@ -97,6 +97,9 @@ struct ModelPoints {
 struct PoseScore {
   double e_t_mm = 0, e_r_deg = 0, bregma_mm = 0, lambda_mm = 0, rim_mm = 0;
   Eigen::Vector3d bregma_d_mm = Eigen::Vector3d::Zero();  // along the skull's axes
+  // The rotation error as a rotation vector about the model's axes (deg): x pitch, y roll, z yaw
+  // for a skull.
+  Eigen::Vector3d r_axes_deg = Eigen::Vector3d::Zero();
 };
 PoseScore ScorePose(const Eigen::Isometry3d& frame_from_model, const PoseTruth& truth,
                     const ModelPoints& model);
