@@ -226,6 +226,31 @@ TEST_F(RealSkulls, RegistrationOnTheCtSequence) {
   EXPECT_FALSE(j["methods"].contains("R"));  // --methods ran R+Cs+Co alone
 }
 
+// C3H/HeJ, whose wet vault's highlights bias the disparity most: the same skull misses the
+// rotation minimum with the sheen options alone and meets it with the left-right consistency
+// check (the README's table has all 105 frames of the six strains).
+TEST_F(RealSkulls, ConsistencyCheckBringsTheShiniestStrainWithinTheRotationMinimum) {
+  TempDir out;
+  auto run = [&](const std::string& name, const std::string& flags) {
+    const Result r =
+        RunCli(out, "experiment registration --scene '" TWIN_SOURCE_DIR
+                    "/scenes/ct_skull_sequence.yaml' --frames 3 --methods R+Cs+Co --set "
+                    "objects.0.ct.volume='" +
+                        Strain("C3H_HEJ_", ".nii.gz") + "' --set objects.0.ct.landmarks='" +
+                        Strain("C3H_HEJ_", ".mrk.json") + "' --highpass 5 --refine-offset " +
+                        flags + " --out '" + (out / name).string() + "' --json '" +
+                        (out / (name + ".json")).string() + "'");
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    return ReadJson(out / (name + ".json"))["methods"]["R+Cs+Co"];
+  };
+  const auto plain = run("plain", "");
+  const auto checked = run("checked", "--consistency 3");
+  EXPECT_GT(plain["e_r_deg"]["mean"].get<double>(), kSameSkullERDeg) << plain.dump();  // worth it
+  EXPECT_EQ(checked["successes"].get<int>(), 3) << checked.dump();
+  EXPECT_LE(checked["e_t_mm"]["mean"].get<double>(), kSameSkullETMm) << checked.dump();
+  EXPECT_LE(checked["e_r_deg"]["mean"].get<double>(), kSameSkullERDeg) << checked.dump();
+}
+
 TEST(RealSkullInput, BadInputFailsWithOneLine) {
   TempDir dir;
   const std::string volume = Strain("C57BL6_J_", ".nii.gz"),
