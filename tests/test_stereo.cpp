@@ -18,6 +18,7 @@
 #include "validation/bench/bench.hpp"
 #include "validation/cli/pipeline_commands.hpp"
 #include "validation/experiments/experiments.hpp"
+#include "validation/experiments/specular.hpp"
 
 namespace twin {
 namespace {
@@ -75,6 +76,44 @@ TEST(Experiments, DepthMapWithCompensationAndRefinement) {
   EXPECT_LT(r.disparity_rmse_px, r.disparity_rmse_px_without_refinement);
   EXPECT_TRUE(std::filesystem::exists(dir / "depth_map.png"));
   EXPECT_TRUE(std::filesystem::exists(dir / "depth_error_mm.tiff"));
+}
+
+// Wet bone (the specimen's specular weight 0.8, the dataset's wettest): plain matching breaks
+// (issue 14's reflections), the sheen options with the left-right consistency check hold the
+// depth RMSE within 0.06 mm at 85% valid pixels or more. Dry bone (0) is the reference.
+TEST(Experiments, SpecularSweepWetBoneWithTheConsistencyCheck) {
+  constexpr double kWetRmseMm = 0.06, kWetValid = 0.85;
+  TempDir plain_dir, checked_dir;
+  validation::SpecularOptions o;
+  o.specular = {0, 0.8};
+  o.shininess = {60};
+  o.out_dir = plain_dir.path();
+  const validation::SpecularResult plain =
+      validation::RunSpecularSweep(sim::LoadDefaultScene({}), o, kQuiet);
+  o.out_dir = checked_dir.path();
+  o.sgbm.highpass_sigma_px = 5;
+  o.sgbm.refine_offset = true;
+  o.sgbm.consistency_max_dn = 3;
+  const validation::SpecularResult checked =
+      validation::RunSpecularSweep(sim::LoadDefaultScene({}), o, kQuiet);
+  std::printf("specular: plain %s\nchecked %s\n", validation::ToJson(plain)["cells"].dump().c_str(),
+              validation::ToJson(checked)["cells"].dump().c_str());
+  ASSERT_EQ(plain.cells.size(), 2u);
+  ASSERT_EQ(checked.cells.size(), 2u);
+  EXPECT_EQ(checked.wettest.specular, 0.8);
+  EXPECT_GT(plain.wettest.rmse_mm, kWetRmseMm);  // the case is worth testing
+  EXPECT_LE(checked.wettest.rmse_mm, kWetRmseMm);
+  EXPECT_GE(checked.wettest.valid_fraction, kWetValid);
+  EXPECT_LE(checked.cells[0].rmse_mm, kWetRmseMm);  // and dry bone stays fine
+  for (const char* f : {"specular.csv", "specular_rmse.png", "specular_valid.png",
+                        "cells/s0.8_n60/depth_map.png"}) {
+    EXPECT_TRUE(std::filesystem::exists(checked_dir / f)) << f;
+  }
+  o.shininess = {};
+  EXPECT_THROW(validation::RunSpecularSweep(sim::LoadDefaultScene({}), o, kQuiet), InputError);
+  o.shininess = {60};
+  o.object = 7;
+  EXPECT_THROW(validation::RunSpecularSweep(sim::LoadDefaultScene({}), o, kQuiet), InputError);
 }
 
 // Renders the left and right images of a scene made of `objects_yaml` to dir/name_{left,right}.png.

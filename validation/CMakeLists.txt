@@ -17,6 +17,7 @@ add_library(twin_validation
   experiments/step_height.cpp
   experiments/resolution.cpp
   experiments/depth_map.cpp
+  experiments/specular.cpp
   experiments/registration.cpp
   experiments/fidelity.cpp
   experiments/segmentation.cpp

@@ -8,6 +8,7 @@
 #include "validation/experiments/fidelity.hpp"
 #include "validation/experiments/registration.hpp"
 #include "validation/experiments/segmentation.hpp"
+#include "validation/experiments/specular.hpp"
 
 namespace twin::validation::cli {
 namespace {
@@ -61,6 +62,15 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       RunResolution, captures);
   Add(experiment, sinks, out, "depth-map", "Per-pixel depth error of a whole frame", &LoadSceneArgs,
       RunDepthMap, none);
+  Add<SpecularOptions>(
+      experiment, sinks, out, "specular",
+      "The depth map over the specimen's specular weight and shininess (dry to wet bone)",
+      &LoadSceneArgs, RunSpecularSweep, [](CLI::App* cmd, SpecularOptions* o) {
+        cmd->add_option("--specular", o->specular, "Specular weights (Blinn-Phong)")
+            ->expected(1, -1);
+        cmd->add_option("--shininess", o->shininess, "Blinn-Phong exponents")->expected(1, -1);
+        cmd->add_option("--object", o->object, "The specimen's index in the scene's objects");
+      });
   Add<RegistrationExperimentOptions>(
       experiment, sinks, out, "registration",
       "The registration scheme over a rendered sequence (default: built in)", &LoadSequenceArgs,
