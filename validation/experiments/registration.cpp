@@ -353,7 +353,7 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
           k.estimates[name][f] = std::nullopt;
           t.failures.push_back(fmt::format("frame {}: {}", f, r.reason));
           rows.push_back({fmt::format("{}", f), k.name, name, "0", "", "", "", "", "",
-                          fmt::format("{:.2f}", r.total_ms), "", "", ""});
+                          fmt::format("{:.2f}", r.total_ms), "", "", "", "", "", ""});
           continue;
         }
         const Eigen::Isometry3d& est = r.target_from_source;
@@ -386,11 +386,13 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
         t.lambda_mm.push_back(e_l);
         t.rim_mm.push_back(e_rim);
         t.frames.push_back(f);
-        rows.push_back({fmt::format("{}", f), k.name, name, "1", fmt::format("{:.5f}", e_t),
-                        fmt::format("{:.4f}", e_r), fmt::format("{:.5f}", e_b),
-                        fmt::format("{:.5f}", e_l), fmt::format("{:.5f}", e_rim),
-                        fmt::format("{:.2f}", r.total_ms), fmt::format("{:.5f}", d_b.x()),
-                        fmt::format("{:.5f}", d_b.y()), fmt::format("{:.5f}", d_b.z())});
+        rows.push_back(
+            {fmt::format("{}", f), k.name, name, "1", fmt::format("{:.5f}", e_t),
+             fmt::format("{:.4f}", e_r), fmt::format("{:.5f}", e_b), fmt::format("{:.5f}", e_l),
+             fmt::format("{:.5f}", e_rim), fmt::format("{:.2f}", r.total_ms),
+             fmt::format("{:.5f}", d_b.x()), fmt::format("{:.5f}", d_b.y()),
+             fmt::format("{:.5f}", d_b.z()), fmt::format("{:.4f}", ps.r_axes_deg.x()),
+             fmt::format("{:.4f}", ps.r_axes_deg.y()), fmt::format("{:.4f}", ps.r_axes_deg.z())});
         if (name == std::string("R+Cs+Co")) {
           line += fmt::format(" {} e_t {:.3f} mm e_r {:.2f} deg ({:.0f} ms);", k.name, e_t, e_r,
                               r.total_ms);
@@ -420,7 +422,8 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
   }
   report::WriteCsv(a.out_dir / "registration.csv",
                    {"frame", "case", "method", "success", "e_t_mm", "e_r_deg", "bregma_mm",
-                    "lambda_mm", "rim_mm", "ms", "bregma_dx_mm", "bregma_dy_mm", "bregma_dz_mm"},
+                    "lambda_mm", "rim_mm", "ms", "bregma_dx_mm", "bregma_dy_mm", "bregma_dz_mm",
+                    "r_x_deg", "r_y_deg", "r_z_deg"},
                    rows);
   WritePlots(res, a.out_dir);
   // Every method's poses, for `score registration --frame-of lm --calib calib_linear.yaml`
