@@ -42,6 +42,10 @@ find_package(PCL 1.13 REQUIRED COMPONENTS common io features kdtree search)
 find_package(VTK 9.1 REQUIRED COMPONENTS CommonCore CommonDataModel CommonExecutionModel IOImage
              FiltersCore)
 find_package(nanoflann REQUIRED)
+# The OpenGL renderer (sim/gl_renderer.cpp only): EGL (glvnd + Mesa) and OSMesa, both headless.
+find_package(OpenGL REQUIRED COMPONENTS OpenGL EGL)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET GLOBAL osmesa)
 # The segmenter (pipeline/segmentation/segmenter.cpp only): Debian's libtorch-dev, CPU.
 find_package(Torch REQUIRED)
 # Optional: Open3D's colored ICP as the benchmark's reference (here, so that its targets are seen

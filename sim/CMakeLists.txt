@@ -1,4 +1,4 @@
-# The twin: rig and camera models, scenes, procedural objects, the Embree renderer.
+# The twin: rig and camera models, scenes, procedural objects, the Embree and OpenGL renderers.
 file(READ ${PROJECT_SOURCE_DIR}/scenes/default.yaml TWIN_DEFAULT_SCENE_TEXT)
 file(READ ${PROJECT_SOURCE_DIR}/scenes/skull_sequence.yaml TWIN_SEQUENCE_SCENE_TEXT)
 configure_file(default_scene.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp @ONLY)
@@ -19,6 +19,9 @@ add_library(twin_sim
   specimen.cpp
   dataset.cpp
   embree_renderer.cpp
+  shading.cpp
+  gl_renderer.cpp
+  renderer.cpp
   frame_io.cpp
   ct_volume.cpp
   landmarks.cpp
@@ -29,6 +32,9 @@ target_include_directories(twin_sim PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DI
 target_link_libraries(twin_sim
   PUBLIC twin::io Eigen3::Eigen opencv_core yaml-cpp
   PRIVATE embree assimp::assimp TBB::tbb fmt::fmt opencv_imgcodecs opencv_imgproc nanoflann::nanoflann)
+# EGL/OSMesa stay private: only gl_renderer.cpp includes them. It calls GL only through pointers
+# from the current context's GetProcAddress (OpenGL::EGL brings libOpenGL along, unused).
+target_link_libraries(twin_sim PRIVATE OpenGL::EGL PkgConfig::OSMESA)
 # VTK stays private: only ct_volume.cpp includes it.
 target_link_libraries(twin_sim PRIVATE VTK::CommonCore VTK::CommonDataModel VTK::CommonExecutionModel
                                        VTK::IOImage VTK::FiltersCore)

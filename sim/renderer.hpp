@@ -53,4 +53,15 @@ class Renderer {
 // The default renderer: Embree ray casting through the exact distorted camera model.
 std::unique_ptr<Renderer> MakeEmbreeRenderer(const Scene& scene);
 
+// OpenGL 3.3 core in a headless context (scene.render.gl_context: EGL on Mesa's surfaceless
+// platform, or OSMesa) rasterises each camera as an oversampled undistorted pinhole view of object
+// and face ids; every pixel's exact ray (the same camera model and sample rays as Embree's) is
+// then intersected in double precision with the face found there, and shaded like Embree's.
+// Refuses (InputError) defocus and render.shadows; throws std::runtime_error when no context can
+// be made.
+std::unique_ptr<Renderer> MakeGlRenderer(const Scene& scene);
+
+// The renderer that scene.render.backend names.
+std::unique_ptr<Renderer> MakeRenderer(const Scene& scene);
+
 }  // namespace twin::sim

@@ -513,6 +513,24 @@ Scene ParseScene(const std::string& text, const std::string& source,
   s.seed = static_cast<uint64_t>(seed);
   s.rig = ReadRig(root.Child("rig"));
   const Params render = root.Child("render");
+  const std::string backend = render.GetString("backend", "embree");
+  if (backend == "embree") {
+    s.render.backend = RenderBackend::kEmbree;
+  } else if (backend == "gl") {
+    s.render.backend = RenderBackend::kGl;
+  } else {
+    render.Fail("backend", fmt::format("must be embree or gl; got '{}'", backend));
+  }
+  const std::string context = render.GetString("gl_context", "egl");
+  if (context == "egl") {
+    s.render.gl_context = GlContext::kEgl;
+  } else if (context == "osmesa") {
+    s.render.gl_context = GlContext::kOsMesa;
+  } else {
+    render.Fail("gl_context", fmt::format("must be egl or osmesa; got '{}'", context));
+  }
+  s.render.gl_oversample = render.GetInt("gl_oversample", s.render.gl_oversample);
+  render.CheckRange("gl_oversample", s.render.gl_oversample, 1, 8);
   s.render.samples_per_pixel = render.GetInt("samples_per_pixel", 1);
   render.CheckRange("samples_per_pixel", s.render.samples_per_pixel, 1, 4096);
   s.render.threads = render.GetInt("threads", 0);
@@ -555,6 +573,13 @@ Scene ParseScene(const std::string& text, const std::string& source,
   s.light_flicker = sequence.GetDouble("light_flicker", 0.0);
   sequence.CheckRange("light_flicker", s.light_flicker, 0, 0.5);
   root.CheckAllKeysUsed();
+  // What the OpenGL backend cannot render (sim/gl_renderer.cpp says why), refused here so that
+  // the message names the file.
+  if (s.render.backend == RenderBackend::kGl) {
+    if (s.rig.defocus.enabled)
+      root.Child("rig").Child("defocus").Fail("enabled", "must be false with render.backend gl");
+    if (s.render.shadows) render.Fail("shadows", "must be false with render.backend gl");
+  }
   try {
     s.rig.Check();
   } catch (const InputError& e) {

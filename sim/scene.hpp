@@ -46,7 +46,15 @@ struct SceneObject {
   std::shared_ptr<const SkullSpecimen> specimen;
 };
 
+// Which Renderer MakeRenderer builds (sim/renderer.hpp) and, for OpenGL, its headless context.
+enum class RenderBackend { kEmbree, kGl };
+enum class GlContext { kEgl, kOsMesa };  // EGL on Mesa's surfaceless platform, or OSMesa
+
 struct RenderOptions {
+  RenderBackend backend = RenderBackend::kEmbree;
+  GlContext gl_context = GlContext::kEgl;
+  // gl: the rasterised pinhole views' texels per output pixel along each axis (1..8).
+  int gl_oversample = 2;
   int samples_per_pixel = 1;  // >1: stratified jitter inside the pixel (antialiasing, defocus)
   int threads = 0;            // 0: all cores; the images do not depend on it
   double ambient = 0.05;      // fraction of albedo lit by an ambient term

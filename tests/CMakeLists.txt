@@ -5,6 +5,7 @@ add_executable(twin_unit_tests
   test_skull.cpp
   test_ct.cpp
   test_specimen.cpp
+  test_gl_render.cpp
 )
 target_link_libraries(twin_unit_tests PRIVATE twin::sim GTest::gtest_main GTest::gmock opencv_calib3d opencv_imgproc)
 target_compile_definitions(twin_unit_tests PRIVATE TWIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
@@ -45,6 +46,7 @@ add_executable(twin_e2e_tests
   test_segmentation_e2e.cpp
   test_score_ci.cpp
   test_sweep.cpp
+  test_view.cpp
 )
 # A stand-in for a lab's programs with known bugs, for the CI runner's tests.
 add_executable(twin_fake_lab fake_lab.cpp)

@@ -53,5 +53,28 @@ else()
   message(STATUS "Open3D not found: bench register runs without its reference")
 endif()
 
+# `mscs-twin view`: VTK's rendering modules stay in this library, which only the program links,
+# so the installed twin_validation package needs none of them. Debian's VTK 9.1 renders through
+# GLX only: Xlib opens the display, or an Xvfb the command starts.
+find_package(VTK 9.1 REQUIRED COMPONENTS RenderingCore RenderingOpenGL2 InteractionStyle
+             RenderingFreeType FiltersPoints)
+find_package(X11 REQUIRED)
+add_library(twin_view STATIC
+  view/view_scene.cpp
+  view/x_server.cpp
+  view/viewer.cpp
+  cli/view_command.cpp
+)
+target_link_libraries(twin_view PUBLIC twin::validation CLI11::CLI11
+                                PRIVATE fmt::fmt opencv_imgproc X11::X11 VTK::CommonCore
+                                        VTK::CommonDataModel VTK::RenderingCore
+                                        VTK::RenderingOpenGL2 VTK::InteractionStyle
+                                        VTK::RenderingFreeType VTK::FiltersPoints)
+# One light PCL header: the command quiets PCL's own messages about a broken PLY.
+target_include_directories(twin_view SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
+target_link_libraries(twin_view PRIVATE pcl_common)
+vtk_module_autoinit(TARGETS twin_view
+                    MODULES VTK::RenderingOpenGL2 VTK::InteractionStyle VTK::RenderingFreeType)
+
 add_executable(mscs-twin cli/main.cpp)
-target_link_libraries(mscs-twin PRIVATE twin::validation CLI11::CLI11 fmt::fmt)
+target_link_libraries(mscs-twin PRIVATE twin::validation twin_view CLI11::CLI11 fmt::fmt)

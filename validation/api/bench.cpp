@@ -7,7 +7,7 @@ namespace twin::bench {
 
 Bench::Bench(sim::Scene scene)
     : scene_(std::make_shared<const sim::Scene>(std::move(scene))),
-      renderer_(sim::MakeEmbreeRenderer(*scene_)) {}
+      renderer_(sim::MakeRenderer(*scene_)) {}
 
 Bench Bench::FromFile(const std::filesystem::path& scene, const std::vector<std::string>& o) {
   return Bench(sim::LoadScene(scene, o));

@@ -20,8 +20,9 @@ struct BenchOptions {
   void Check() const;
 };
 
-// Stereo pairs per second with all ground truth, against bare Embree streams of the same
-// primary rays, at 1 sample per pixel.
+// Stereo pairs per second with all ground truth, against the backend's bare primary visibility
+// (Embree: streams of the same primary rays; gl: both views rasterised and read back), at 1
+// sample per pixel; scene.render.backend chooses the renderer.
 void RunBenchRender(const sim::Scene& scene, const BenchOptions& o, const Log& log);
 
 // Row alignment + SGBM + linear model + compensation to a coloured cloud, against a bare

@@ -29,7 +29,7 @@ void RunBenchRender(const sim::Scene& base, const BenchOptions& args, const Log&
   sim::Scene scene = base;
   scene.render.samples_per_pixel = 1;  // the benchmark's definition
   if (args.threads) scene.render.threads = *args.threads;
-  auto renderer = sim::MakeEmbreeRenderer(scene);
+  auto renderer = sim::MakeRenderer(scene);
   const sim::Intrinsics& in = renderer->rig().intrinsics(sim::Side::kLeft);
   const double rays = 2.0 * in.width_px * in.height_px;
   // Warm-up: BVH build, page faults, caches.
@@ -44,8 +44,14 @@ void RunBenchRender(const sim::Scene& base, const BenchOptions& args, const Log&
     raw.push_back(Seconds([&] { hits = renderer->TraceRawPrimaryRays(0); }));
   }
   const double full_s = Median(full), raw_s = Median(raw);
+  const bool gl = scene.render.backend == sim::RenderBackend::kGl;
+  const std::string backend =
+      gl ? fmt::format("gl ({})",
+                       scene.render.gl_context == sim::GlContext::kEgl ? "egl" : "osmesa")
+         : "embree";
   nlohmann::json j;
-  j["render"] = {{"pairs_per_s", 1.0 / full_s},
+  j["render"] = {{"backend", backend},
+                 {"pairs_per_s", 1.0 / full_s},
                  {"raw_rays_per_s", rays / raw_s},
                  {"ratio_to_raw", full_s / raw_s},
                  {"median_ms", full_s * 1e3},
@@ -57,10 +63,12 @@ void RunBenchRender(const sim::Scene& base, const BenchOptions& args, const Log&
                  {"hit_fraction", hits / rays},
                  {"scene", scene.source}};
   io::WriteJsonAtomic(args.json, j);
+  // For gl, "raw" is both views rasterised, finished and read back (rays: their pixels).
   log(fmt::format(
-      "render: {:.1f} pairs/s ({:.1f} ms median of {}), raw rays {:.2f} M/s ({:.1f} ms), ratio "
-      "{:.2f}",
-      1.0 / full_s, full_s * 1e3, args.repeats, rays / raw_s / 1e6, raw_s * 1e3, full_s / raw_s));
+      "render [{}]: {:.1f} pairs/s ({:.1f} ms median of {}), raw {} {:.2f} M/s ({:.1f} ms), "
+      "ratio {:.2f}",
+      backend, 1.0 / full_s, full_s * 1e3, args.repeats, gl ? "raster" : "rays", rays / raw_s / 1e6,
+      raw_s * 1e3, full_s / raw_s));
 }
 
 }  // namespace twin::validation

@@ -224,7 +224,7 @@ void FillCache(const CiScenario& s, const fs::path& tmp, bool calibrate) {
   if (!s.scene.empty()) args.scene = s.scene;
   args.overrides = s.overrides;
   const sim::Scene scene = LoadSceneArgs(args);
-  auto renderer = sim::MakeEmbreeRenderer(scene);
+  auto renderer = sim::MakeRenderer(scene);
   for (int i = 0; i < s.frames; ++i) {
     const fs::path d = tmp / "frames" / fmt::format("frame_{:04d}", i);
     fs::create_directory(d);

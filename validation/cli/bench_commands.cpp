@@ -1,6 +1,7 @@
 // `mscs-twin bench render|reconstruct|register`: benchmarks that print and record figures.
 #include "validation/bench/bench.hpp"
 #include "validation/cli/cli.hpp"
+#include "validation/cli/render_command.hpp"
 #include "validation/experiments/registration.hpp"
 
 namespace twin::validation::cli {
@@ -8,12 +9,14 @@ namespace {
 
 // One benchmark subcommand: the scene (loaded by `load`), --json, --repeats (default
 // `repeats`) and --threads when `threads`; the options are checked before the scene is loaded.
+// `threads` also adds --backend and --gl-context (the render benchmark's).
 void AddBench(CLI::App* bench, const Sinks& sinks, Commands* out, const char* name,
               const char* what, int repeats, bool threads, sim::Scene (*load)(const SceneArgs&),
               void (*run)(const sim::Scene&, const BenchOptions&, const Log&)) {
   struct BenchCli {
     SceneArgs scene;
     BenchOptions options;
+    std::optional<std::string> backend, gl_context;
   };
   auto a = std::make_shared<BenchCli>();
   a->options.repeats = repeats;
@@ -21,10 +24,14 @@ void AddBench(CLI::App* bench, const Sinks& sinks, Commands* out, const char* na
   AddSceneOptions(cmd, &a->scene, false);
   cmd->add_option("--json", a->options.json, "Write the figures here")->required();
   cmd->add_option("--repeats", a->options.repeats, "Timed repetitions");
-  if (threads) cmd->add_option("--threads", a->options.threads, "Worker threads, 0 = all");
+  if (threads) {
+    cmd->add_option("--threads", a->options.threads, "Worker threads, 0 = all");
+    AddBackendOptions(cmd, &a->backend, &a->gl_context);
+  }
   out->push_back({cmd, [a, sinks, load, run] {
                     a->options.Check();
-                    run(load(a->scene), a->options, sinks.print);
+                    run(load(WithBackend(a->scene, a->backend, a->gl_context)), a->options,
+                        sinks.print);
                   }});
 }
 
@@ -33,7 +40,8 @@ void AddBench(CLI::App* bench, const Sinks& sinks, Commands* out, const char* na
 void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   CLI::App* bench = app.add_subcommand("bench", "Benchmarks that print and record figures");
   bench->require_subcommand(1);
-  AddBench(bench, sinks, out, "render", "Stereo pairs per second vs bare Embree rays", 15, true,
+  AddBench(bench, sinks, out, "render",
+           "Stereo pairs per second vs the backend's bare primary visibility", 15, true,
            &LoadSceneArgs, &RunBenchRender);
   AddBench(bench, sinks, out, "reconstruct", "Reconstruction fps vs bare SGBM", 21, false,
            &LoadSceneArgs, &RunBenchReconstruct);

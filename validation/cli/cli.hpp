@@ -37,6 +37,8 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out);     /
 void AddScoreCommands(CLI::App& app, const Sinks& sinks, Commands* out);       // score ...
 void AddCiCommand(CLI::App& app, const Sinks& sinks, Commands* out);           // ci
 void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out);       // sweep, report
+// view (VTK rendering: in the library twin_view, which only the program links).
+void AddViewCommand(CLI::App& app, const Sinks& sinks, Commands* out);
 
 // Shared flags.
 void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional);

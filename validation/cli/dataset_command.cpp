@@ -177,7 +177,7 @@ int RunDataset(const DatasetArgs& a, const Log& log) {
     sim::Scene scene = sim::ParseScene(s.scene_yaml, fmt::format("{} (sample {})", c.source, index),
                                        c.base_scene.parent_path(), {});
     if (a.threads) scene.render.threads = *a.threads;
-    auto renderer = sim::MakeEmbreeRenderer(scene);
+    auto renderer = sim::MakeRenderer(scene);
     const sim::Frame frame = renderer->Render(0);
     const sim::StereoRig& rig = renderer->rig();
     const nlohmann::json cameras = sim::CamerasJson(rig);

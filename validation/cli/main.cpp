@@ -57,6 +57,7 @@ int main(int argc, char** argv) {
   cli::AddScoreCommands(app, sinks, &commands);
   cli::AddCiCommand(app, sinks, &commands);
   cli::AddSweepCommands(app, sinks, &commands);
+  cli::AddViewCommand(app, sinks, &commands);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -16,8 +16,16 @@
 namespace twin::validation {
 namespace fs = std::filesystem;
 
+SceneArgs WithBackend(SceneArgs scene, const std::optional<std::string>& backend,
+                      const std::optional<std::string>& gl_context) {
+  if (backend) scene.overrides.push_back(fmt::format("render.backend={}", *backend));
+  if (gl_context) scene.overrides.push_back(fmt::format("render.gl_context={}", *gl_context));
+  return scene;
+}
+
 int RunRender(const RenderArgs& args, const Log& log) {
-  sim::Scene scene = LoadSceneArgs(args.scene);
+  const SceneArgs scene_args = WithBackend(args.scene, args.backend, args.gl_context);
+  sim::Scene scene = LoadSceneArgs(scene_args);
   for (const std::string& w : scene.warnings) log("warning: " + w);
   if (args.threads) {
     if (*args.threads < 0) throw InputError("--threads must be >= 0");
@@ -32,12 +40,12 @@ int RunRender(const RenderArgs& args, const Log& log) {
                       scene.source, o.name, o.stage_heights_mm.size(), frames));
     }
   }
-  auto renderer = sim::MakeEmbreeRenderer(scene);
+  auto renderer = sim::MakeRenderer(scene);
   if (args.out_dir.empty()) throw InputError("--out is required");
   io::CreateOutputFolder(args.out_dir);
 
   nlohmann::json run = {{"scene", scene.source},
-                        {"overrides", args.scene.overrides},
+                        {"overrides", scene_args.overrides},
                         {"frames", frames},
                         {"seed", scene.seed}};
   io::WriteJsonAtomic(args.out_dir / "run.json", run);
@@ -68,6 +76,15 @@ int RunRender(const RenderArgs& args, const Log& log) {
 
 namespace twin::validation::cli {
 
+void AddBackendOptions(CLI::App* cmd, std::optional<std::string>* backend,
+                       std::optional<std::string>* gl_context) {
+  cmd->add_option("--backend", *backend, "Renderer: embree (default) or gl (render.backend)")
+      ->check(CLI::IsMember({"embree", "gl"}));
+  cmd->add_option("--gl-context", *gl_context,
+                  "gl's headless context: egl (default) or osmesa (render.gl_context)")
+      ->check(CLI::IsMember({"egl", "osmesa"}));
+}
+
 void AddRenderCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   auto a = std::make_shared<RenderArgs>();
   CLI::App* cmd = app.add_subcommand("render", "Render stereo frames with exact ground truth");
@@ -76,6 +93,7 @@ void AddRenderCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   cmd->add_option("--frames", a->frames, "Number of frames (default: the scene's)");
   cmd->add_option("--threads", a->threads, "Worker threads, 0 = all cores");
   cmd->add_flag("--resume", a->resume, "Keep frames an interrupted run already finished");
+  AddBackendOptions(cmd, &a->backend, &a->gl_context);
   out->push_back({cmd, [a, sinks] { RunRender(*a, sinks.log); }});
 }
 

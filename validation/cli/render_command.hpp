@@ -3,6 +3,7 @@
 
 #include <filesystem>
 #include <optional>
+#include <string>
 
 #include "validation/cli/scene_args.hpp"
 #include "validation/log.hpp"
@@ -15,7 +16,14 @@ struct RenderArgs {
   std::optional<int> frames;  // default: the scene's frame count
   std::optional<int> threads;
   bool resume = false;  // keep finished frames of an interrupted run
+  // --backend embree|gl and --gl-context egl|osmesa: shorthands for --set render.backend=...
+  // and --set render.gl_context=... (appended to the overrides, so they win).
+  std::optional<std::string> backend, gl_context;
 };
+
+// `scene` with the backend options appended to its overrides.
+SceneArgs WithBackend(SceneArgs scene, const std::optional<std::string>& backend,
+                      const std::optional<std::string>& gl_context);
 
 // Renders every frame into out_dir/frame_NNNN/, each frame folder made atomically (written
 // under a temporary name, then renamed). All input is checked before anything is written.
@@ -23,3 +31,15 @@ struct RenderArgs {
 int RunRender(const RenderArgs& args, const Log& log);
 
 }  // namespace twin::validation
+
+namespace CLI {
+class App;
+}
+
+namespace twin::validation::cli {
+
+// --backend and --gl-context (render, bench render).
+void AddBackendOptions(CLI::App* cmd, std::optional<std::string>* backend,
+                       std::optional<std::string>* gl_context);
+
+}  // namespace twin::validation::cli

@@ -302,12 +302,15 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
     for (const char* v : kVariants) {
       if (a.Runs(v)) prepare(v);
     }
+    // The model each case's estimates place, for `mscs-twin view` and other programs.
+    io::WritePly(a.out_dir / fmt::format("cloud_a_{}.ply", k.name), k.model);
   }
   log(fmt::format("registration: {} frames, specimen {}, template {}", frames, specimen.source,
                   template_source));
   std::vector<std::vector<std::string>> rows;
   double fit_rms_sum = 0, fit_rms_desheared_sum = 0;
-  auto renderer = sim::MakeEmbreeRenderer(scene);
+  nlohmann::json truth_poses = nlohmann::json::array();  // lm'_from_specimen per frame
+  auto renderer = sim::MakeRenderer(scene);
   std::optional<pipeline::Segmenter> segmenter;
   if (!a.segment_model.empty()) segmenter = pipeline::Segmenter::Load(a.segment_model);
   pipeline::SegmentationScores seg_scores;
@@ -337,6 +340,7 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
         TruthInLm(to_lm_desheared, cam_left_from_skull, cases[0].model, &rms_d);
     fit_rms_sum += rms;
     fit_rms_desheared_sum += rms_d;
+    truth_poses.push_back({{"frame", f}, {"target_from_source", geom::MatrixJson(truth_d)}});
     const io::ColoredCloud cloud_b = pipeline::MaskedCloud(lm, d, labels, {true, false});
     const io::ColoredCloud cloud_b_d = pipeline::MaskedCloud(lm, d, labels, {true, true});
     if (f == 0) io::WritePly(a.out_dir / "cloud_b_frame0.ply", cloud_b_d);
@@ -437,6 +441,12 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
                          name == "R+Cs+Co sheared" ? "lm" : "lm_desheared");
     }
   }
+  // The exact pose in the frame of the estimates (ReadPoseEstimates reads it like one).
+  io::WriteJsonAtomic(a.out_dir / "truth.json",
+                      {{"frame",
+                        "lm_desheared_from_model, mm: the specimen's exact pose (cloud_a_same_skull"
+                        ".ply) in lm', the rigid fit over its labelled classes"},
+                       {"poses", truth_poses}});
   for (const RegistrationCaseResult& k : res.cases) {
     log(fmt::format("{}:", k.name));
     log(fmt::format("  {:<18} {:>17} {:>17} {:>9} {:>8} {:>14}", "method", "e_t mm (mean±std)",

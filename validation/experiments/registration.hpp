@@ -25,7 +25,9 @@ namespace twin::validation {
 pipeline::RegistrationOptions MethodOptions(const std::string& name);
 
 struct RegistrationExperimentOptions {
-  std::filesystem::path out_dir;  // CSV, plots, calibration files, frame 0's Cloud B (created)
+  // CSV, plots, calibration files, frame 0's Cloud B, each case's Cloud A (cloud_a_<case>.ply,
+  // skull frame), its estimates and the exact poses (truth.json, lm'); created.
+  std::filesystem::path out_dir;
   pipeline::SgbmOptions sgbm;
   int frames = 0;                      // 0: the scene's; else at most this many
   int template_seed = 0;               // the template case's model: this procedural individual, or

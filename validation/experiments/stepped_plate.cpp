@@ -77,7 +77,7 @@ StepRun RunSteps(const sim::Scene& base, const Calibrations& cal, const pipeline
     const sim::Scene scene = WithObjects(
         base,
         PlateYaml(zc + start_offset_mm - heights[s], TargetScale(rig, kWideFill), PlateSize(rig)));
-    auto renderer = sim::MakeEmbreeRenderer(scene);
+    auto renderer = sim::MakeRenderer(scene);
     for (int c = 0; c < captures; ++c) {
       const sim::Frame f = renderer->Render(static_cast<int>(s) * captures + c);
       const cv::Mat d = pipeline::ComputeDisparity(f.left().rgb, align.Apply(f.right().rgb), sgbm);

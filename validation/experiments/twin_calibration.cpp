@@ -75,7 +75,7 @@ constexpr double kWideSquareMm = 4.0;
 }  // namespace
 
 Pair RenderPair(const sim::Scene& scene, int frame, sim::Frame* gt) {
-  auto renderer = sim::MakeEmbreeRenderer(scene);
+  auto renderer = sim::MakeRenderer(scene);
   sim::Frame f = renderer->Render(frame);
   Pair p{f.left().rgb, f.right().rgb};
   if (gt != nullptr) *gt = std::move(f);

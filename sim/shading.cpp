@@ -1,0 +1,187 @@
+#include "sim/shading.hpp"
+
+#include <numbers>
+
+namespace twin::sim {
+
+void PlacedMesh::Place(const Eigen::Isometry3d& pose) {
+  rig_from_object = pose;
+  object_from_rig = pose.inverse();
+  const std::vector<Eigen::Vector3f>& src = object->mesh.vertices_mm;
+  vertices_in_rig.resize(src.size());
+  for (size_t i = 0; i < src.size(); ++i) vertices_in_rig[i] = pose * src[i].cast<double>();
+}
+
+void ResolveOnFace(const std::vector<PlacedMesh>& meshes, int object, int face, float u, float v,
+                   double t_fallback, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
+                   Hit* out) {
+  Hit& h = *out;
+  const PlacedMesh& g = meshes[object];
+  const TriangleMesh& m = g.object->mesh;
+  const Eigen::Vector3i& f = m.faces[face];
+  const Eigen::Vector3d& v0 = g.vertices_in_rig[f[0]];
+  const Eigen::Vector3d ng = (g.vertices_in_rig[f[1]] - v0).cross(g.vertices_in_rig[f[2]] - v0);
+  const double denom = d.dot(ng);
+  double t = t_fallback;
+  if (denom * denom > 1e-24 * ng.squaredNorm() * d.squaredNorm()) t = (v0 - o).dot(ng) / denom;
+  h.valid = true;
+  h.object = object;
+  h.face = face;
+  h.p_in_rig = o + t * d;
+  h.p_in_object = g.object_from_rig * h.p_in_rig;
+  const float w = 1 - u - v;
+  Eigen::Vector3d n = ng;
+  if (!m.normals.empty()) {
+    const Eigen::Vector3f ns = w * m.normals[f[0]] + u * m.normals[f[1]] + v * m.normals[f[2]];
+    if (ns.allFinite() && ns.squaredNorm() > 0) n = g.rig_from_object.linear() * ns.cast<double>();
+  }
+  n.normalize();
+  // Two-sided: face the ray. The geometric normal decides the side.
+  if (denom > 0) n = -n;
+  if (n.dot(d) > 0) n = ng.normalized() * (denom > 0 ? -1.0 : 1.0);
+  h.n_in_rig = n;
+  if (!m.uvs.empty()) h.uv = w * m.uvs[f[0]] + u * m.uvs[f[1]] + v * m.uvs[f[2]];
+}
+
+LightArrays::LightArrays(const std::vector<PointLight>& lights) {
+  for (const PointLight& l : lights) {
+    x.push_back(static_cast<float>(l.position_in_rig_mm.x()));
+    y.push_back(static_cast<float>(l.position_in_rig_mm.y()));
+    z.push_back(static_cast<float>(l.position_in_rig_mm.z()));
+    e0.push_back(
+        static_cast<float>(l.intensity * l.reference_distance_mm * l.reference_distance_mm));
+    r.push_back(l.color.x());
+    g.push_back(l.color.y());
+    b.push_back(l.color.z());
+  }
+}
+
+void SampleRay(const Scene& scene, const StereoRig& rig, Side side, int frame, size_t pixel, int s,
+               int x, int y, Eigen::Vector3d* o_cam, Eigen::Vector3d* d_cam, bool* ok) {
+  const int spp = scene.render.samples_per_pixel;
+  const uint64_t key = HashKey(scene.seed, static_cast<uint64_t>(frame), Stream::kPixelJitter,
+                               pixel * 2 + static_cast<uint64_t>(side), static_cast<uint64_t>(s));
+  const double r1 = ToUnit(Mix64(key)), r2 = ToUnit(Mix64(key ^ 0xabcdefULL));
+  const int m = static_cast<int>(std::lround(std::sqrt(spp)));
+  double jx, jy;
+  if (m * m == spp) {  // stratified
+    jx = ((s % m) + r1) / m - 0.5;
+    jy = ((s / m) + r2) / m - 0.5;
+  } else {
+    jx = r1 - 0.5;
+    jy = r2 - 0.5;
+  }
+  *ok = PixelToRay(rig.intrinsics(side), {x + jx, y + jy}, d_cam);
+  *o_cam = Eigen::Vector3d::Zero();
+  if (*ok && rig.options().defocus.enabled) {
+    const uint64_t lk = HashKey(scene.seed, static_cast<uint64_t>(frame), Stream::kLensSample,
+                                pixel * 2 + static_cast<uint64_t>(side), static_cast<uint64_t>(s));
+    // Uniform point on the aperture disk (polar map), aimed at the focus plane.
+    const double rad = rig.aperture_radius_mm() * std::sqrt(ToUnit(Mix64(lk)));
+    const double phi = 2 * std::numbers::pi * ToUnit(Mix64(lk ^ 0x1234567ULL));
+    const Eigen::Vector3d focus_point = *d_cam * rig.focus_distance_mm();  // d_cam.z == 1
+    *o_cam = Eigen::Vector3d(rad * std::cos(phi), rad * std::sin(phi), 0);
+    *d_cam = focus_point - *o_cam;
+  }
+}
+
+std::vector<Eigen::Vector3f> ChiefRays(const Intrinsics& in) {
+  std::vector<Eigen::Vector3f> dirs(static_cast<size_t>(in.width_px) * in.height_px);
+  for (int y = 0; y < in.height_px; ++y) {
+    for (int x = 0; x < in.width_px; ++x) {
+      Eigen::Vector3d d;
+      dirs[static_cast<size_t>(y) * in.width_px + x] =
+          PixelToRay(in, {x, y}, &d) ? Eigen::Vector3f(d.normalized().cast<float>())
+                                     : Eigen::Vector3f::Constant(kNaN);
+    }
+  }
+  return dirs;
+}
+
+void PrepareFrame(const StereoRig& rig, const std::vector<PlacedMesh>& meshes, int index,
+                  Frame* frame) {
+  frame->index = index;
+  const Eigen::Isometry3d left_from_rig = rig.rig_from_cam(Side::kLeft).inverse();
+  frame->cam_left_from_object.clear();
+  for (const PlacedMesh& g : meshes)
+    frame->cam_left_from_object.push_back(left_from_rig * g.rig_from_object);
+  for (int c = 0; c < 2; ++c) {
+    const Intrinsics& in = rig.intrinsics(static_cast<Side>(c));
+    CameraImages& img = frame->camera[c];
+    img.rgb.create(in.height_px, in.width_px, CV_8UC3);
+    img.depth_mm.create(in.height_px, in.width_px, CV_32F);
+    img.labels.create(in.height_px, in.width_px, CV_8U);
+    // Normals are ground truth of the left view only (the right one is not written).
+    if (c == 0) img.normals.create(in.height_px, in.width_px, CV_32FC3);
+  }
+  const Intrinsics& left = rig.intrinsics(Side::kLeft);
+  frame->disparity_left.create(left.height_px, left.width_px, CV_32F);
+  frame->vparallax_left.create(left.height_px, left.width_px, CV_32F);
+}
+
+void WritePixelTruth(const Scene& scene, const Hit& h, const Eigen::Matrix3d& cam_from_rig_r,
+                     const Eigen::Vector3d& origin, float* depth, cv::Vec3f* normal,
+                     uint8_t* label) {
+  if (!h.valid) {
+    *depth = kNaN;
+    if (normal != nullptr) *normal = cv::Vec3f(kNaN, kNaN, kNaN);
+    *label = 0;
+    return;
+  }
+  *depth = static_cast<float>((cam_from_rig_r * (h.p_in_rig - origin)).z());
+  if (normal != nullptr) {
+    const Eigen::Vector3f n_cam = (cam_from_rig_r * h.n_in_rig).cast<float>();
+    *normal = cv::Vec3f(n_cam.x(), n_cam.y(), n_cam.z());
+  }
+  const TriangleMesh& m = scene.objects[h.object].mesh;
+  *label = EvalLabel(m.material, h.p_in_object, h.uv,
+                     m.face_labels.empty() ? -1 : m.face_labels[h.face]);
+}
+
+StereoProjector::StereoProjector(const StereoRig& rig)
+    : left_(rig.intrinsics(Side::kLeft)),
+      right_(rig.intrinsics(Side::kRight)),
+      left_from_rig_(rig.rig_from_cam(Side::kLeft).inverse()),
+      right_from_rig_(rig.rig_from_cam(Side::kRight).inverse()) {}
+
+bool StereoProjector::Project(const Eigen::Vector3d& p_in_rig, Eigen::Vector2d* dv) const {
+  Eigen::Vector2d pl, pr;
+  if (!ProjectToPixel(left_, left_from_rig_ * p_in_rig, &pl) ||
+      !ProjectToPixel(right_, right_from_rig_ * p_in_rig, &pr) || pr.x() < -0.5 ||
+      pr.x() >= right_.width_px - 0.5 || pr.y() < -0.5 || pr.y() >= right_.height_px - 0.5) {
+    return false;
+  }
+  *dv = Eigen::Vector2d(pl.x() - pr.x(), pr.y() - pl.y());
+  return true;
+}
+
+void DigitiseRow(const Scene& scene, const StereoRig& rig, int frame, int camera, int y,
+                 const std::vector<Eigen::Vector3f>& radiance, cv::Vec3b* bgr) {
+  const NoiseOptions& n = rig.options().noise;
+  const NormalTable& normals = NormalTable::Get();
+  const size_t row = static_cast<size_t>(y) * radiance.size();
+  // Keyed by (seed, frame, camera) here and by the pixel below: one mix per pixel.
+  const uint64_t noise_base = HashKey(scene.seed, static_cast<uint64_t>(frame), Stream::kShotNoise,
+                                      static_cast<uint64_t>(camera), 0);
+  const Eigen::Vector3f gain =
+      scene.render.white_balance * static_cast<float>(scene.render.exposure);
+  const auto full_well = static_cast<float>(n.full_well_e);
+  const auto read2 = static_cast<float>(n.read_noise_e * n.read_noise_e);
+  for (size_t x = 0; x < radiance.size(); ++x) {
+    // Shot (Poisson, Gaussian limit) and read noise are independent, so one Gaussian of the
+    // summed variance has the same distribution.
+    const Eigen::Vector3f value = radiance[x].cwiseProduct(gain);
+    float g[3] = {0, 0, 0};
+    if (n.enabled) normals.Three(Mix64(noise_base ^ (row + x)), g);
+    for (int ch = 0; ch < 3; ++ch) {
+      float dn = value[ch] * 255.0f;
+      if (n.enabled) {
+        const float e = std::max(0.0f, value[ch] * full_well);
+        dn = (e + std::sqrt(e + read2) * g[ch]) * (255.0f / full_well);
+      }
+      bgr[x][2 - ch] = static_cast<uint8_t>(std::clamp(dn, 0.0f, 255.0f) + 0.5f);
+    }
+  }
+}
+
+}  // namespace twin::sim

@@ -1,0 +1,157 @@
+// What the renderers share so that their images agree to the bit wherever they find the same
+// surface: the surface point of a ray on a chosen triangle, the jittered sample rays, Blinn-Phong
+// shading, the sensor model and the ground truth written per pixel. Internal to sim/.
+// Frames: rig (poses, lights, hits), cam_left / cam_right (ray directions, outputs), object
+// (textures); millimetres and pixels.
+#pragma once
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <opencv2/core.hpp>
+#include <vector>
+
+#include "sim/objects.hpp"
+#include "sim/random.hpp"
+#include "sim/renderer.hpp"
+#include "sim/rig.hpp"
+#include "sim/scene.hpp"
+
+namespace twin::sim {
+
+inline constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+// Occlusion tests stop this short of their target, so that the target's own surface (float
+// precision, about 3e-5 mm at 500 mm) is not taken for an occluder.
+inline constexpr double kOcclusionMarginMm = 1e-3;
+
+// A scene object with its vertices moved to the pose of the frame being rendered.
+struct PlacedMesh {
+  const SceneObject* object = nullptr;
+  std::vector<Eigen::Vector3d> vertices_in_rig;  // double, for exact hit refinement
+  Eigen::Isometry3d rig_from_object = Eigen::Isometry3d::Identity();
+  Eigen::Isometry3d object_from_rig = Eigen::Isometry3d::Identity();
+
+  // Moves the vertices to `pose` (rig_from_object).
+  void Place(const Eigen::Isometry3d& pose);
+};
+
+struct Hit {
+  bool valid = false;
+  int object = -1;
+  int face = -1;
+  Eigen::Vector3d p_in_rig = Eigen::Vector3d::Zero();
+  Eigen::Vector3d n_in_rig = Eigen::Vector3d::Zero();  // shading normal, facing the ray
+  Eigen::Vector3d p_in_object = Eigen::Vector3d::Zero();
+  Eigen::Vector2f uv{0, 0};
+};
+
+// The surface point of ray (o, d) (rig frame; d need not be normalised) on face `face` of
+// `meshes[object]`, refined on the triangle's plane in double precision; (u, v) are the
+// barycentric weights of the face's second and third vertices, `t_fallback` the ray parameter
+// used when the ray grazes the plane.
+void ResolveOnFace(const std::vector<PlacedMesh>& meshes, int object, int face, float u, float v,
+                   double t_fallback, const Eigen::Vector3d& o, const Eigen::Vector3d& d, Hit* h);
+
+// The lights as float arrays (rig frame, mm; e0 = intensity * reference distance^2): the
+// shading's hot loop vectorises over them.
+struct LightArrays {
+  std::vector<float> x, y, z, e0;
+  std::vector<float> r, g, b;
+  explicit LightArrays(const std::vector<PointLight>& lights);
+};
+
+// Linear radiance (1 = full scale before exposure) leaving the hit towards -d: ambient plus
+// Blinn-Phong over the point lights. `occluded(light, point)` (rig frame) is asked only when
+// render.shadows is on. Float: the shading needs no more precision, and it is the hot loop.
+template <class Occluded>
+Eigen::Vector3f Shade(const Scene& scene, const LightArrays& lights, const Hit& h,
+                      const Eigen::Vector3d& d, float light_gain, const Occluded& occluded) {
+  const Material& mat = scene.objects[h.object].mesh.material;
+  const Eigen::Vector3f albedo = EvalAlbedo(mat, h.p_in_object, h.uv);
+  const Eigen::Vector3f n = h.n_in_rig.cast<float>();
+  const Eigen::Vector3f view = -d.normalized().cast<float>();
+  const Eigen::Vector3f p = h.p_in_rig.cast<float>();
+  const auto specular = static_cast<float>(mat.specular),
+             shininess = static_cast<float>(mat.shininess);
+  const bool shadows = scene.render.shadows;
+  const size_t count = lights.x.size();
+  Eigen::Vector3f diffuse = Eigen::Vector3f::Zero(), spec_sum = Eigen::Vector3f::Zero();
+  if (!shadows) {
+    // Branch-free over the light arrays so that the compiler vectorises it.
+    float dr = 0, dg = 0, db = 0;
+    for (size_t i = 0; i < count; ++i) {
+      const float lx = lights.x[i] - p.x(), ly = lights.y[i] - p.y(), lz = lights.z[i] - p.z();
+      const float r2 = lx * lx + ly * ly + lz * lz;
+      const float ndl = std::max(0.0f, (n.x() * lx + n.y() * ly + n.z() * lz) / std::sqrt(r2));
+      const float e = lights.e0[i] / r2 * ndl;
+      dr += e * lights.r[i];
+      dg += e * lights.g[i];
+      db += e * lights.b[i];
+    }
+    diffuse = {dr, dg, db};
+  }
+  for (size_t i = 0; i < count && (specular > 0 || shadows); ++i) {
+    const float lx = lights.x[i] - p.x(), ly = lights.y[i] - p.y(), lz = lights.z[i] - p.z();
+    const float r2 = lx * lx + ly * ly + lz * lz;
+    const float inv_r = 1.0f / std::sqrt(r2);
+    const float ndl = (n.x() * lx + n.y() * ly + n.z() * lz) * inv_r;
+    if (ndl <= 0) continue;
+    if (shadows && occluded(scene.lights[i].position_in_rig_mm, h.p_in_rig)) continue;
+    const float e = lights.e0[i] / r2;
+    const Eigen::Vector3f& color = scene.lights[i].color;
+    if (shadows) diffuse += (e * ndl) * color;
+    if (specular > 0) {
+      const Eigen::Vector3f half = Eigen::Vector3f(lx * inv_r, ly * inv_r, lz * inv_r) + view;
+      const float ndh = n.dot(half) / half.norm();
+      if (ndh > 0) spec_sum += (e * specular * std::pow(ndh, shininess)) * color;
+    }
+  }
+  return static_cast<float>(scene.render.ambient) * albedo +
+         light_gain * (albedo.cwiseProduct(diffuse) + spec_sum);
+}
+
+// Jittered sample `s` inside pixel (x, y) (`pixel` = y * width + x) and, with defocus, a point
+// on the lens: origin and direction in the camera frame (without defocus the origin is the
+// centre and d_cam.z = 1). `ok` is false where the distortion is not invertible.
+void SampleRay(const Scene& scene, const StereoRig& rig, Side side, int frame, size_t pixel, int s,
+               int x, int y, Eigen::Vector3d* o_cam, Eigen::Vector3d* d_cam, bool* ok);
+
+// Sets the frame's index and poses (cam_left_from_object, one per placed mesh) and gives every
+// image its size for `rig` (reusing buffers that fit): RGB, depth and labels of both cameras,
+// normals of the left, disparity and vertical parallax.
+void PrepareFrame(const StereoRig& rig, const std::vector<PlacedMesh>& meshes, int index,
+                  Frame* frame);
+
+// The unit chief-ray direction of every pixel (row-major) in the camera frame, NaN where the
+// distortion is not invertible.
+std::vector<Eigen::Vector3f> ChiefRays(const Intrinsics& in);
+
+// Depth, normal (when `normal` is not null) and label of a pixel's chief-ray hit, or their
+// no-hit values. `cam_from_rig_r` and `origin` (rig) describe the camera.
+void WritePixelTruth(const Scene& scene, const Hit& h, const Eigen::Matrix3d& cam_from_rig_r,
+                     const Eigen::Vector3d& origin, float* depth, cv::Vec3f* normal,
+                     uint8_t* label);
+
+// A left surface point's exact projections into both cameras: (x_left - x_right,
+// y_right - y_left) px; false where either projection fails or the right one is outside the
+// right image.
+class StereoProjector {
+ public:
+  explicit StereoProjector(const StereoRig& rig);
+  bool Project(const Eigen::Vector3d& p_in_rig, Eigen::Vector2d* disparity_vparallax) const;
+
+ private:
+  const Intrinsics& left_;
+  const Intrinsics& right_;
+  Eigen::Isometry3d left_from_rig_, right_from_rig_;
+};
+
+// Sensor model on one row of camera `camera`: radiance times white balance and exposure, then
+// photo-electrons with shot and read noise (keyed by seed, frame, camera and pixel), quantised
+// to 8 bits BGR.
+void DigitiseRow(const Scene& scene, const StereoRig& rig, int frame, int camera, int y,
+                 const std::vector<Eigen::Vector3f>& radiance, cv::Vec3b* bgr);
+
+}  // namespace twin::sim

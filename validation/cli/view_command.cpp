@@ -1,0 +1,198 @@
+// `mscs-twin view DIR`: a run folder in a VTK window, or rendered off-screen to a PNG. The
+// window needs the user's X display; a snapshot uses it when it can be opened and otherwise
+// starts its own Xvfb (Debian's VTK renders through GLX only).
+#include <pcl/console/print.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <memory>
+#include <regex>
+#include <sstream>
+#include <thread>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+#include "validation/cli/cli.hpp"
+#include "validation/view/view_scene.hpp"
+#include "validation/view/viewer.hpp"
+#include "validation/view/x_server.hpp"
+
+namespace twin::validation {
+namespace {
+namespace fs = std::filesystem;
+
+struct ViewArgs {
+  view::ViewInputs in;
+  fs::path snapshot;
+  std::string camera, size, layers;
+  double point_size_px = 0;
+  bool legend = false;
+};
+
+// "WxH" in pixels.
+std::pair<int, int> ParseSize(const std::string& s) {
+  static const std::regex re(R"(([0-9]{1,5})x([0-9]{1,5}))");
+  std::smatch m;
+  if (!std::regex_match(s, m, re))
+    throw InputError(fmt::format("--size '{}': expected WIDTHxHEIGHT in pixels, e.g. 960x540", s));
+  return {std::stoi(m[1]), std::stoi(m[2])};
+}
+
+// --layers rgb,cloud_b,estimate,truth: the layers shown at the start.
+void ParseLayers(const std::string& list, bool shown[view::kLayerKinds]) {
+  for (int k = 0; k < view::kLayerKinds; ++k) shown[k] = false;
+  std::stringstream ss(list);
+  for (std::string word; std::getline(ss, word, ',');) {
+    bool known = false;
+    for (int k = 0; k < view::kLayerKinds; ++k) {
+      if (word == view::LayerName(static_cast<view::LayerKind>(k))) shown[k] = known = true;
+    }
+    if (!known) {
+      throw InputError(
+          fmt::format("--layers: unknown layer '{}' (rgb, cloud_b, estimate, truth)", word));
+    }
+  }
+}
+
+void RunView(const ViewArgs& a, const Log& log, const Log& print) {
+  // PCL (the PLY reader) prints its own lines about a broken file before the reader's error
+  // names it: one line is the CLI's rule, and this process reads nothing else with PCL.
+  pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);
+  view::RenderOptions o;
+  o.camera = a.camera;
+  if (!a.size.empty()) std::tie(o.width, o.height) = ParseSize(a.size);
+  if (!a.layers.empty()) ParseLayers(a.layers, o.shown);
+  o.point_size_px = a.point_size_px;
+  if (!(o.point_size_px >= 0 && o.point_size_px <= 64))
+    throw InputError(fmt::format("--point-size {} is not in [0, 64]", o.point_size_px));
+  o.legend = a.legend;
+  if (!a.snapshot.empty()) {
+    if (a.snapshot.extension() != ".png")
+      throw InputError(
+          fmt::format("--snapshot '{}': the file must end in .png", a.snapshot.string()));
+    const fs::path parent = a.snapshot.has_parent_path() ? a.snapshot.parent_path() : ".";
+    std::error_code ec;
+    if (!fs::is_directory(parent, ec))
+      throw InputError(
+          fmt::format("--snapshot '{}': no folder '{}'", a.snapshot.string(), parent.string()));
+  }
+  const view::ViewScene s = view::LoadViewScene(a.in);
+  o.Check(s);
+  const int width = o.width > 0 ? o.width : (s.left ? s.left->width : 960);
+  const int height = o.height > 0 ? o.height : (s.left ? s.left->height : 540);
+  // The display, before anything is printed: a failure is one line. A snapshot uses the user's
+  // display when it opens, else an Xvfb of its own, stopped on the way out (declared first, so
+  // that the connection to it closes before it stops).
+  const char* env = std::getenv("DISPLAY");
+  const std::string display = env ? env : "";
+  std::unique_ptr<view::Xvfb> xvfb;
+  std::unique_ptr<view::XConnection> x;
+  if (!display.empty()) x = view::XConnection::Open(display);
+  if (a.snapshot.empty() && !x) {
+    throw InputError(fmt::format(
+        "view: {}: the window needs an X display (--snapshot FILE.png renders off-screen "
+        "without one)",
+        display.empty() ? "DISPLAY is unset"
+                        : fmt::format("cannot open the X display '{}'", display)));
+  }
+  if (!x) view::FindXvfb();  // throws when it is not installed
+
+  for (const view::Layer& l : s.layers) {
+    const int k = static_cast<int>(l.kind);
+    log(fmt::format("view: {} {} ({} points{}): {}", k + 1, view::LayerTitle(l.kind),
+                    l.cloud.points_mm.size(), o.shown[k] ? "" : ", hidden", l.source));
+  }
+  for (const std::string& n : s.notes) log("view: note: " + n);
+  const std::string camera = o.camera.empty() ? (s.left ? "left" : "top") : o.camera;
+  if (s.left) {
+    log(
+        fmt::format("view: left camera {}x{}, f = ({:.1f}, {:.1f}) px, principal point ({:.1f}, "
+                    "{:.1f}) px, from {}",
+                    s.left->width, s.left->height, s.left->fx, s.left->fy, s.left->cx, s.left->cy,
+                    s.left->source));
+  } else if (o.camera.empty()) {
+    log("view: no left camera calibration (calib_pinhole.yaml with result.json or "
+        "calib_linear.yaml): a fitted view from the cameras' side");
+  }
+  if (a.snapshot.empty()) {
+    view::RunWindow(s, o, x->display(), print);
+    return;
+  }
+  if (!x) {
+    xvfb = view::Xvfb::Start(width, height);
+    log(fmt::format(
+        "view: {}: started Xvfb {} (pid {})",
+        display.empty() ? "DISPLAY unset" : fmt::format("cannot open the X display '{}'", display),
+        xvfb->name(), static_cast<long>(xvfb->pid())));
+    // The socket exists; the server may take a moment more to accept.
+    for (int i = 0; i < 100 && !x; ++i) {
+      x = view::XConnection::Open(xvfb->name());
+      if (!x) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    if (!x) throw std::runtime_error(fmt::format("cannot connect to Xvfb {}", xvfb->name()));
+  }
+  const auto t0 = std::chrono::steady_clock::now();
+  view::WriteSnapshot(s, o, x->display(), a.snapshot);
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  log(fmt::format("view: snapshot {} ({}x{}, camera {}, {:.2f} s)", a.snapshot.string(), width,
+                  height, camera, secs));
+}
+
+std::string Footer() {
+  std::string keys;
+  for (const std::string& k : view::KeyHelp()) keys += "  " + k + "\n";
+  return "Files read from DIR (a layer whose files are absent is not shown):\n"
+         "  1 RGB cloud     cloud.ply (reconstruct); desheared into Cloud B's frame lm' when\n"
+         "                  disparity.tiff and calib_linear.yaml (DIR or --calib) are there\n"
+         "  2 Cloud B       cloud_b.ply (reconstruct --labels) or cloud_b_frame0.ply (experiment\n"
+         "                  registration), in the label colours of assets/labels.json\n"
+         "  3 estimate      the model placed by the estimated pose, in white: register.json or "
+         "the\n"
+         "                  one *.json holding target_from_source (register --json), else\n"
+         "                  estimates/same_skull_<method>.json (experiment, frame 0); the model\n"
+         "                  is --model, the \"model\" the register result names, "
+         "cloud_a_<case>.ply\n"
+         "                  (experiment) or cloud_a.ply\n"
+         "  4 truth         cloud_a_same_skull.ply placed by truth.json (experiment, frame 0), "
+         "yellow\n"
+         "  left camera     calib_pinhole.yaml (K1) and result.json's lm_to_camera (experiment),\n"
+         "                  or calib_pinhole.yaml with calib_linear.yaml (fitted); in DIR or "
+         "--calib\n"
+         "Cameras: left (the left microscope camera: a snapshot looks like its image; the default\n"
+         "when calibrated), top (fitted, from the cameras' side; the default otherwise), oblique,\n"
+         "side. A snapshot uses $DISPLAY when it opens, else starts Xvfb (Debian package xvfb).\n"
+         "Keys in the window:\n" +
+         keys;
+}
+
+}  // namespace
+}  // namespace twin::validation
+
+namespace twin::validation::cli {
+
+void AddViewCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
+  auto a = std::make_shared<ViewArgs>();
+  CLI::App* cmd = app.add_subcommand(
+      "view", "Show a run folder's clouds and registered model in a VTK window, or a snapshot");
+  cmd->add_option("DIR", a->in.dir,
+                  "Folder written by reconstruct, register --json or experiment registration")
+      ->required();
+  cmd->add_option("--snapshot", a->snapshot,
+                  "Render off-screen to this PNG (written atomically) instead of a window");
+  cmd->add_option("--camera", a->camera,
+                  "left, top, oblique or side (default: left when calibrated, else top)");
+  cmd->add_option("--size", a->size, "WIDTHxHEIGHT in px (default: the left camera's, or 960x540)");
+  cmd->add_option("--layers", a->layers,
+                  "Layers shown at the start, comma-separated: rgb,cloud_b,estimate,truth (all)");
+  cmd->add_option("--calib", a->in.calib_dir,
+                  "Folder with calib_pinhole.yaml, calib_linear.yaml, result.json (default: DIR)");
+  cmd->add_option("--pose", a->in.pose, "The estimated pose (register --json, or estimates file)");
+  cmd->add_option("--model", a->in.model, "The model cloud (PLY) the pose places");
+  cmd->add_option("--point-size", a->point_size_px,
+                  "Point size in px (default: from the point spacing on screen)");
+  cmd->add_flag("--legend", a->legend, "Draw the layer legend in the snapshot too");
+  cmd->footer(Footer());
+  out->push_back({cmd, [a, sinks] { RunView(*a, sinks.log, sinks.print); }});
+}
+
+}  // namespace twin::validation::cli

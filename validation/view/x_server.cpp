@@ -1,0 +1,184 @@
+#include "validation/view/x_server.hpp"
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <chrono>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <stdexcept>
+#include <thread>
+#include <vector>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+
+// Last: Xlib defines macros (None, Status, Bool, Success) that other headers use as names.
+#include <X11/Xlib.h>
+
+namespace twin::validation::view {
+namespace fs = std::filesystem;
+
+namespace {
+
+bool Exists(const std::string& p) {
+  struct stat st;
+  return ::stat(p.c_str(), &st) == 0;
+}
+
+std::string ReadSmallFile(const std::string& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// The last non-empty line Xvfb wrote, for the error message.
+std::string LastLine(const std::string& text) {
+  std::string last;
+  std::istringstream in(text);
+  for (std::string line; std::getline(in, line);) {
+    line.erase(0, line.find_first_not_of(" \t\r"));
+    line.erase(line.find_last_not_of(" \t\r") + 1);
+    if (!line.empty()) last = line;
+  }
+  return last.empty() ? "no message" : last;
+}
+
+// Waits for the child up to `timeout_s`; true when it was reaped.
+bool WaitExit(pid_t pid, double timeout_s, int* status) {
+  const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  for (;;) {
+    const pid_t r = ::waitpid(pid, status, WNOHANG);
+    if (r == pid || (r < 0 && errno == ECHILD)) return true;
+    if (std::chrono::steady_clock::now() > end) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+}
+
+void Stop(pid_t pid) {
+  int status = 0;
+  ::kill(pid, SIGTERM);
+  if (!WaitExit(pid, 3.0, &status)) {
+    ::kill(pid, SIGKILL);
+    WaitExit(pid, 3.0, &status);
+  }
+}
+
+}  // namespace
+
+std::unique_ptr<XConnection> XConnection::Open(const std::string& name) {
+  Display* d = XOpenDisplay(name.empty() ? nullptr : name.c_str());
+  if (d == nullptr) return nullptr;
+  const char* env = std::getenv("DISPLAY");
+  return std::unique_ptr<XConnection>(new XConnection(d, name.empty() ? (env ? env : "") : name));
+}
+
+XConnection::~XConnection() { XCloseDisplay(static_cast<Display*>(display_)); }
+
+std::string FindXvfb() {
+  const char* path = std::getenv("PATH");
+  std::istringstream dirs(path ? path : "/usr/bin:/bin");
+  for (std::string dir; std::getline(dirs, dir, ':');) {
+    if (dir.empty()) continue;
+    const std::string candidate = dir + "/Xvfb";
+    if (::access(candidate.c_str(), X_OK) == 0) return candidate;
+  }
+  throw InputError(
+      "Xvfb not found on PATH: an off-screen snapshot needs an X server (Debian's VTK renders "
+      "through GLX only); install the Debian package xvfb, or set DISPLAY to a running one");
+}
+
+std::unique_ptr<Xvfb> Xvfb::Start(int width, int height, double timeout_s) {
+  const std::string exe = FindXvfb();
+  std::string last_error;
+  // 99 is xvfb-run's default; a number whose socket or lock file exists is someone else's.
+  for (int number = 99, tries = 0; number < 99 + 200 && tries < 8; ++number) {
+    if (Exists(fmt::format("/tmp/.X11-unix/X{}", number)) ||
+        Exists(fmt::format("/tmp/.X{}-lock", number)))
+      continue;
+    ++tries;
+    char log_name[] = "/tmp/mscs-twin-xvfb-XXXXXX";
+    const int log_fd = ::mkstemp(log_name);
+    if (log_fd < 0)
+      throw std::runtime_error(
+          fmt::format("cannot create a log file for Xvfb: {}", std::strerror(errno)));
+    // Everything the child needs is built before fork: it only calls async-signal-safe functions.
+    std::vector<std::string> args = {exe,
+                                     fmt::format(":{}", number),
+                                     "-screen",
+                                     "0",
+                                     fmt::format("{}x{}x24", width, height),
+                                     "-nolisten",
+                                     "tcp"};
+    std::vector<char*> argv;
+    for (std::string& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    const pid_t parent = ::getpid();
+    const pid_t pid = ::fork();
+    if (pid < 0) {
+      ::close(log_fd);
+      ::unlink(log_name);
+      throw std::runtime_error(fmt::format("cannot start Xvfb: fork: {}", std::strerror(errno)));
+    }
+    if (pid == 0) {
+      ::prctl(PR_SET_PDEATHSIG, SIGTERM);
+      if (::getppid() != parent) ::_exit(126);  // the parent died before prctl
+      const int null_fd = ::open("/dev/null", O_RDWR);
+      ::dup2(null_fd, 0);
+      ::dup2(null_fd, 1);
+      ::dup2(log_fd, 2);
+      // Its own process group: a Ctrl-C meant for the viewer reaches it only through the parent.
+      ::setpgid(0, 0);
+      ::execv(argv[0], argv.data());
+      ::_exit(127);
+    }
+    ::close(log_fd);
+    const std::string socket = fmt::format("/tmp/.X11-unix/X{}", number);
+    const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+    bool exited = false, up = false;
+    int status = 0;
+    while (!exited && !up) {
+      if (::waitpid(pid, &status, WNOHANG) == pid) {
+        exited = true;
+      } else if (Exists(socket)) {
+        up = true;
+      } else if (std::chrono::steady_clock::now() > end) {
+        Stop(pid);
+        ::unlink(log_name);
+        throw std::runtime_error(
+            fmt::format("Xvfb :{} did not come up within {} s (no {})", number, timeout_s, socket));
+      } else {
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      }
+    }
+    if (up) return std::unique_ptr<Xvfb>(new Xvfb(pid, number, log_name));
+    const std::string log = ReadSmallFile(log_name);
+    ::unlink(log_name);
+    last_error = fmt::format("Xvfb :{} exited ({}): {}", number,
+                             WIFEXITED(status) ? fmt::format("status {}", WEXITSTATUS(status))
+                                               : fmt::format("signal {}", WTERMSIG(status)),
+                             LastLine(log));
+    // Another server took the number between the check and the start: try the next one.
+    if (log.find("already active") == std::string::npos &&
+        log.find("Could not create lock file") == std::string::npos)
+      break;
+  }
+  throw std::runtime_error(last_error.empty() ? "no free X display number from :99 to :298"
+                                              : last_error);
+}
+
+Xvfb::~Xvfb() {
+  Stop(pid_);
+  ::unlink(log_.c_str());
+}
+
+}  // namespace twin::validation::view

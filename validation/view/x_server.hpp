@@ -1,0 +1,57 @@
+// X displays for the viewer. Debian's VTK 9.1 renders only through GLX (no EGL, no OSMesa), so
+// even an off-screen snapshot needs an X server: the user's, or an Xvfb this process starts.
+// Xlib stays inside x_server.cpp (its macros clash with other headers).
+#pragma once
+
+#include <sys/types.h>
+
+#include <memory>
+#include <string>
+
+namespace twin::validation::view {
+
+// An open connection to an X display; closed when destroyed (after every VTK window on it).
+class XConnection {
+ public:
+  // nullptr when the display cannot be opened. `name`: ":N", or empty for $DISPLAY.
+  static std::unique_ptr<XConnection> Open(const std::string& name);
+  ~XConnection();
+  XConnection(const XConnection&) = delete;
+  XConnection& operator=(const XConnection&) = delete;
+  void* display() const { return display_; }  // Xlib's Display*
+  const std::string& name() const { return name_; }
+
+ private:
+  XConnection(void* display, std::string name) : display_(display), name_(std::move(name)) {}
+  void* display_;
+  std::string name_;
+};
+
+// An Xvfb server started by this process on a free display number: `Xvfb :N -screen 0 WxHx24
+// -nolisten tcp`, ready once its socket /tmp/.X11-unix/XN exists. Destroying it stops it (SIGTERM,
+// then SIGKILL after 3 s) and waits for it; it also dies with this process (PR_SET_PDEATHSIG),
+// so a crash or a kill leaves no server behind.
+class Xvfb {
+ public:
+  // Throws InputError when Xvfb is not on PATH (Debian package xvfb), std::runtime_error when
+  // it exits or does not come up within `timeout_s`. A display number taken by another server
+  // at the same moment is retried with the next one.
+  static std::unique_ptr<Xvfb> Start(int width, int height, double timeout_s = 10);
+  ~Xvfb();
+  Xvfb(const Xvfb&) = delete;
+  Xvfb& operator=(const Xvfb&) = delete;
+  int number() const { return number_; }
+  std::string name() const { return ":" + std::to_string(number_); }
+  pid_t pid() const { return pid_; }
+
+ private:
+  Xvfb(pid_t pid, int number, std::string log) : pid_(pid), number_(number), log_(std::move(log)) {}
+  pid_t pid_;
+  int number_;
+  std::string log_;  // its stderr
+};
+
+// The Xvfb executable on PATH; throws InputError, naming the Debian package, when there is none.
+std::string FindXvfb();
+
+}  // namespace twin::validation::view
