@@ -312,6 +312,29 @@ TEST(Disparity, ConsistencyCheckInvalidatesAHighlightOnlyOneViewHas) {
   EXPECT_THROW(o.Check(), InputError);
 }
 
+// Occlusion filling: a gap takes the farther (smaller) disparity of its two ends, a gap at the
+// border its one end's, and a row with no disparity stays empty.
+TEST(Disparity, FillingTakesTheFartherNeighbourAlongTheRow) {
+  const float n = std::numeric_limits<float>::quiet_NaN();
+  cv::Mat d = (cv::Mat_<float>(3, 6) << n, 5, n, n, 2, n,  //
+               7, n, n, n, 9, 9,                           //
+               n, n, n, n, n, n);
+  FillInvalidAlongRows(&d);
+  const float want[2][6] = {{5, 5, 2, 2, 2, 2}, {7, 7, 7, 7, 9, 9}};
+  for (int y = 0; y < 2; ++y) {
+    for (int x = 0; x < 6; ++x) EXPECT_EQ(d.at<float>(y, x), want[y][x]) << y << "," << x;
+  }
+  for (int x = 0; x < 6; ++x) EXPECT_TRUE(std::isnan(d.at<float>(2, x)));
+  // Through ComputeDisparity: every pixel gets a value.
+  const cv::Mat left = Texture({160, 100}, 3);
+  const cv::Mat right = Warp(
+      left, [](int, int) { return 2.0; }, [](int, int) { return 0.0; });
+  SgbmOptions o;
+  o.fill_invalid = true;
+  EXPECT_EQ(cv::countNonZero(ComputeDisparity(left, right, o) == ComputeDisparity(left, right, o)),
+            160 * 100);  // NaN != NaN: all finite
+}
+
 TEST(Disparity, BadInputIsAnError) {
   const cv::Mat a = Texture({64, 48}, 1), b = Texture({60, 48}, 2);
   EXPECT_THROW(ComputeDisparity(a, b, SgbmOptions{}), InputError);

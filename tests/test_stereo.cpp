@@ -277,6 +277,14 @@ TEST(StereoPair, AloeBareSgbmMatchesTheDatasFigures) {
   EXPECT_NEAR(j.at("bare_bad2").get<double>(), 0.32, kBadTol);
   EXPECT_TRUE(std::isfinite(j.at("bad2").get<double>()));
   EXPECT_GT(j.at("ms").get<double>(), 0);
+  // Dense output (issue 14's real-pair minimum, the accuracy half; the time is the bench's):
+  // filling along rows leaves at most 0.75 of bare SGBM's share wrong or invalid.
+  constexpr double kFilledBadRatio = 0.75;
+  o.sgbm.fill_invalid = true;
+  o.sgbm.refine = false;
+  validation::RunBenchStereoPair(o, [](const std::string&) {});
+  const nlohmann::json f = io::ReadJson(o.json).at("stereo_pair");
+  EXPECT_LE(f.at("bad2").get<double>(), kFilledBadRatio * f.at("bare_bad2").get<double>());
   // Mismatched sizes are one clear error.
   o.truth = assets / "aloeL.jpg";
   EXPECT_THROW(validation::RunBenchStereoPair(o, [](const std::string&) {}), InputError);

@@ -1,5 +1,6 @@
 #include "pipeline/stereo/disparity.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <opencv2/calib3d.hpp>
@@ -125,7 +126,33 @@ cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOp
     InvalidateInconsistent(l_plain, r_plain, o.consistency_sigma_px, o.consistency_max_dn,
                            &disparity);
   }
+  if (o.fill_invalid) FillInvalidAlongRows(&disparity);
   return disparity;
+}
+
+void FillInvalidAlongRows(cv::Mat* disparity) {
+  if (disparity->type() != CV_32F) throw InputError("filling: expected a float disparity");
+  cv::parallel_for_(cv::Range(0, disparity->rows), [&](const cv::Range& rows) {
+    for (int y = rows.start; y < rows.end; ++y) {
+      float* d = disparity->ptr<float>(y);
+      const int w = disparity->cols;
+      for (int x = 0; x < w;) {
+        if (std::isfinite(d[x])) {
+          ++x;
+          continue;
+        }
+        int end = x;
+        while (end < w && !std::isfinite(d[end])) ++end;
+        const bool has_left = x > 0, has_right = end < w;
+        if (has_left || has_right) {
+          const float v =
+              has_left && has_right ? std::min(d[x - 1], d[end]) : (has_left ? d[x - 1] : d[end]);
+          for (int i = x; i < end; ++i) d[i] = v;
+        }
+        x = end;
+      }
+    }
+  });
 }
 
 void InvalidateInconsistent(const cv::Mat& left_gray, const cv::Mat& right_gray, double sigma_px,

@@ -39,6 +39,10 @@ struct SgbmOptions {
   // 0: off.
   double consistency_max_dn = 0.0;
   double consistency_sigma_px = 2.0;
+  // Dense output: every invalid pixel of a row gets the smaller (farther) of the disparities of
+  // the nearest valid pixels on its left and right, as a pixel the other view cannot see is
+  // usually background occluded by a nearer surface; one side only: that side's. Off: NaN stays.
+  bool fill_invalid = false;
 
   // Throws InputError naming the option.
   void Check() const;
@@ -62,6 +66,9 @@ cv::Mat HighPass(const cv::Mat& gray, double sigma_px);
 // a Gaussian of sigma_px (over the pixels with a disparity), by more than max_dn grey levels.
 void InvalidateInconsistent(const cv::Mat& left_gray, const cv::Mat& right_gray, double sigma_px,
                             double max_dn, cv::Mat* disparity);
+
+// Fills the NaN pixels of `disparity` (CV_32F) along rows as SgbmOptions::fill_invalid says.
+void FillInvalidAlongRows(cv::Mat* disparity);
 
 // Refines `disparity` in place so that left(x) ~ right(x - d) (+ c with `offset`): per pixel,
 // Gauss-Newton steps on the windowed squared difference, the window's pixels each warped by its

@@ -31,6 +31,9 @@ void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o) {
                   "(grey levels, over a Gaussian of --consistency-sigma; 0: off)");
   cmd->add_option("--consistency-sigma", o->consistency_sigma_px,
                   "The consistency check's Gaussian (px)");
+  cmd->add_flag("--fill", o->fill_invalid,
+                "Dense output: fill invalid pixels along rows with the farther neighbour's "
+                "disparity");
 }
 
 }  // namespace twin::validation::cli
