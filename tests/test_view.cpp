@@ -174,6 +174,17 @@ TEST(ViewCli, SnapshotsOfARegistrationRunLookLikeTheMicroscopeAndPutTheModelWher
   EXPECT_GT(ForegroundOf(Snapshot(dir, Quote(exp), dir / "exp.png", 960, 540)).share,
             kMinModelShare);
 
+  // The report of the experiment folder shows it as the viewer does, from the left camera.
+  r = RunCli(dir, "report " + Quote(exp) + " --out " + Quote(dir / "report"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::string md = testing::Slurp(dir / "report" / "report.md");
+  EXPECT_THAT(md, HasSubstr("![view](figures_0/view.png)"));
+  EXPECT_THAT(md, HasSubstr("left microscope camera"));
+  const cv::Mat report_png = cv::imread((dir / "report" / "figures_0" / "view.png").string());
+  ASSERT_FALSE(report_png.empty()) << md;
+  EXPECT_EQ(report_png.cols, 960);
+  EXPECT_GT(ForegroundOf(report_png).share, kMinModelShare);
+
   // The model layer alone from the left camera: its pixels' centroid lies where the pinhole
   // equation puts the placed model's centroid.
   const Camera cam = ReadCamera(exp);
@@ -235,6 +246,21 @@ TEST(ViewCli, SnapshotsOfARegistrationRunLookLikeTheMicroscopeAndPutTheModelWher
   std::smatch m;
   ASSERT_TRUE(std::regex_search(r.err, m, std::regex("started Xvfb :([0-9]+)"))) << r.err;
   EXPECT_FALSE(fs::exists("/tmp/.X11-unix/X" + m[1].str())) << r.err;
+}
+
+// A folder without the viewer's files gets its report without a snapshot.
+TEST(ViewCli, ReportOfAFolderWithoutViewerLayersHasNoSnapshot) {
+  ::unsetenv("DISPLAY");
+  TempDir dir;
+  fs::create_directories(dir / "exp");
+  testing::WriteText(dir / "exp" / "result.json", "{\"depth_map\": {\"rmse_mm\": 0.25}}");
+  const Result r = RunCli(dir, "report " + Quote(dir / "exp") + " --out " + Quote(dir / "report"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::string md = testing::Slurp(dir / "report" / "report.md");
+  EXPECT_THAT(md, HasSubstr("depth_map.rmse_mm"));
+  EXPECT_THAT(md, ::testing::Not(HasSubstr("view.png")));
+  EXPECT_THAT(md, ::testing::Not(HasSubstr("snapshot")));
+  EXPECT_FALSE(fs::exists(dir / "report" / "figures_0" / "view.png"));
 }
 
 // One line on stderr naming the input, and a non-zero exit.

@@ -8,11 +8,11 @@
 #include <memory>
 #include <regex>
 #include <sstream>
-#include <thread>
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
 #include "validation/cli/cli.hpp"
+#include "validation/report/report.hpp"
 #include "validation/view/view_scene.hpp"
 #include "validation/view/viewer.hpp"
 #include "validation/view/x_server.hpp"
@@ -80,22 +80,23 @@ void RunView(const ViewArgs& a, const Log& log, const Log& print) {
   o.Check(s);
   const int width = o.width > 0 ? o.width : (s.left ? s.left->width : 960);
   const int height = o.height > 0 ? o.height : (s.left ? s.left->height : 540);
-  // The display, before anything is printed: a failure is one line. A snapshot uses the user's
-  // display when it opens, else an Xvfb of its own, stopped on the way out (declared first, so
-  // that the connection to it closes before it stops).
+  // The display, before anything is printed: a failure is one line. The window needs the
+  // user's; a snapshot uses it when it opens, else an Xvfb of its own, stopped on the way out.
   const char* env = std::getenv("DISPLAY");
   const std::string display = env ? env : "";
-  std::unique_ptr<view::Xvfb> xvfb;
-  std::unique_ptr<view::XConnection> x;
-  if (!display.empty()) x = view::XConnection::Open(display);
-  if (a.snapshot.empty() && !x) {
-    throw InputError(fmt::format(
-        "view: {}: the window needs an X display (--snapshot FILE.png renders off-screen "
-        "without one)",
-        display.empty() ? "DISPLAY is unset"
-                        : fmt::format("cannot open the X display '{}'", display)));
+  view::OffscreenDisplay d;
+  if (a.snapshot.empty()) {
+    if (!display.empty()) d.x = view::XConnection::Open(display);
+    if (!d.x) {
+      throw InputError(fmt::format(
+          "view: {}: the window needs an X display (--snapshot FILE.png renders off-screen "
+          "without one)",
+          display.empty() ? "DISPLAY is unset"
+                          : fmt::format("cannot open the X display '{}'", display)));
+    }
+  } else {
+    d = view::DisplayFor(width, height, log);
   }
-  if (!x) view::FindXvfb();  // throws when it is not installed
 
   for (const view::Layer& l : s.layers) {
     const int k = static_cast<int>(l.kind);
@@ -115,27 +116,39 @@ void RunView(const ViewArgs& a, const Log& log, const Log& print) {
         "calib_linear.yaml): a fitted view from the cameras' side");
   }
   if (a.snapshot.empty()) {
-    view::RunWindow(s, o, x->display(), print);
+    view::RunWindow(s, o, d.display(), print);
     return;
   }
-  if (!x) {
-    xvfb = view::Xvfb::Start(width, height);
-    log(fmt::format(
-        "view: {}: started Xvfb {} (pid {})",
-        display.empty() ? "DISPLAY unset" : fmt::format("cannot open the X display '{}'", display),
-        xvfb->name(), static_cast<long>(xvfb->pid())));
-    // The socket exists; the server may take a moment more to accept.
-    for (int i = 0; i < 100 && !x; ++i) {
-      x = view::XConnection::Open(xvfb->name());
-      if (!x) std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    }
-    if (!x) throw std::runtime_error(fmt::format("cannot connect to Xvfb {}", xvfb->name()));
-  }
   const auto t0 = std::chrono::steady_clock::now();
-  view::WriteSnapshot(s, o, x->display(), a.snapshot);
+  view::WriteSnapshot(s, o, d.display(), a.snapshot);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   log(fmt::format("view: snapshot {} ({}x{}, camera {}, {:.2f} s)", a.snapshot.string(), width,
                   height, camera, secs));
+}
+
+// `mscs-twin report`'s view of an experiment folder: every layer with the legend, from the left
+// microscope camera when calibrated. Returns the caption: the layers and the camera.
+std::string ReportSnapshot(const fs::path& dir, const fs::path& png, const Log& log) {
+  pcl::console::setVerbosityLevel(pcl::console::L_ALWAYS);  // as in RunView
+  view::ViewInputs in;
+  in.dir = dir;
+  const view::ViewScene s = view::LoadViewScene(in);
+  view::RenderOptions o;
+  o.legend = true;
+  o.Check(s);
+  const int width = s.left ? s.left->width : 960;
+  const int height = s.left ? s.left->height : 540;
+  const view::OffscreenDisplay d = view::DisplayFor(width, height, log);
+  view::WriteSnapshot(s, o, d.display(), png);
+  std::string layers;
+  for (const view::Layer& l : s.layers) {
+    layers += fmt::format("{}{} (`{}`)", layers.empty() ? "" : ", ", view::LayerTitle(l.kind),
+                          l.file.filename().string());
+  }
+  log(fmt::format("report: view snapshot {} ({}x{})", png.string(), width, height));
+  return fmt::format("{}; {}", layers,
+                     s.left ? "seen by the left microscope camera"
+                            : "a fitted view from the cameras' side (no left camera calibration)");
 }
 
 std::string Footer() {
@@ -193,6 +206,7 @@ void AddViewCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   cmd->add_flag("--legend", a->legend, "Draw the layer legend in the snapshot too");
   cmd->footer(Footer());
   out->push_back({cmd, [a, sinks] { RunView(*a, sinks.log, sinks.print); }});
+  report::SetSnapshot(ReportSnapshot);  // the report command cannot link the viewer itself
 }
 
 }  // namespace twin::validation::cli

@@ -22,6 +22,27 @@ namespace {
 
 constexpr double kNan = std::numeric_limits<double>::quiet_NaN();
 
+Snapshot& SnapshotHook() {
+  static Snapshot hook;
+  return hook;
+}
+
+// Whether `mscs-twin view` has a layer to draw from the folder: its file names (view_scene.hpp;
+// the register result under another name than register.json is left out, as no experiment writes
+// one). A cheap check, so that folders without layers are not a failed snapshot.
+bool HasViewerLayer(const fs::path& d) {
+  for (const char* f :
+       {"cloud.ply", "cloud_b.ply", "cloud_b_frame0.ply", "register.json", "truth.json"}) {
+    if (fs::is_regular_file(d / f)) return true;
+  }
+  std::error_code ec;
+  for (fs::directory_iterator it(d / "estimates", ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    if (name.rfind("same_skull_", 0) == 0 && it->path().extension() == ".json") return true;
+  }
+  return false;
+}
+
 std::string Fmt(double v, int decimals) {
   return std::isfinite(v) ? fmt::format("{:.{}f}", v, decimals) : "–";
 }
@@ -74,7 +95,7 @@ void Flatten(const json& j, const std::string& path,
 }
 
 std::string ExperimentSection(const fs::path& d, const std::string& title, const fs::path& out,
-                              const std::string& sub) {
+                              const std::string& sub, const Log& log) {
   std::string md = fmt::format("## {}\n\nFrom `{}`.\n\n", title, d.string());
   if (fs::is_regular_file(d / "result.json")) {
     std::vector<std::pair<std::string, std::string>> rows;
@@ -95,6 +116,20 @@ std::string ExperimentSection(const fs::path& d, const std::string& title, const
     const std::string name = CopyFigure(png, out / sub);
     md += fmt::format("![{}]({}/{})\n\n", png.stem().string(), sub, name);
   }
+  if (SnapshotHook() && HasViewerLayer(d)) {
+    // A failed snapshot costs the report one line, not the report.
+    try {
+      fs::create_directories(out / sub);
+      const std::string caption = SnapshotHook()(d, out / sub / "view.png", log);
+      md += fmt::format("The run in the viewer (`mscs-twin view`): {}.\n\n![view]({}/view.png)\n\n",
+                        caption, sub);
+    } catch (const std::exception& e) {
+      std::string why = e.what();  // one line in report.md
+      std::replace(why.begin(), why.end(), '\n', ' ');
+      md += fmt::format("The viewer's snapshot could not be made: {}\n\n", why);
+      log(fmt::format("report: {}: no view snapshot: {}", d.string(), why));
+    }
+  }
   return md;
 }
 
@@ -113,7 +148,8 @@ void ExperimentReport(const fs::path& dir, const fs::path& out, const Log& log) 
         dir.string()));
   std::string md = fmt::format("# Report: {}\n\n", dir.string());
   for (size_t i = 0; i < folders.size(); ++i)
-    md += ExperimentSection(folders[i].first, folders[i].second, out, fmt::format("figures_{}", i));
+    md += ExperimentSection(folders[i].first, folders[i].second, out, fmt::format("figures_{}", i),
+                            log);
   io::WriteFileAtomic(out / "report.md", md);
   log(fmt::format("report: {} section(s) in {}", folders.size(), (out / "report.md").string()));
 }
@@ -386,6 +422,8 @@ void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
 }
 
 }  // namespace
+
+void SetSnapshot(Snapshot snapshot) { SnapshotHook() = std::move(snapshot); }
 
 void WriteReport(const fs::path& dir, const fs::path& out, const Log& log) {
   if (!fs::is_directory(dir)) throw InputError(fmt::format("'{}' is not a folder", dir.string()));

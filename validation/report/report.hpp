@@ -4,6 +4,8 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
+#include <string>
 
 #include "validation/log.hpp"
 
@@ -14,7 +16,17 @@ namespace twin::validation::report {
 // heatmaps of the figures over every pair of grid axes, the cells that meet every requirement
 // outlined; an experiment folder (and each of its subfolders holding one) gives its figures and
 // plots. Throws InputError when DIR holds neither.
+//
+// An experiment folder that `mscs-twin view` can show also gets the viewer's snapshot, through
+// the hook below; a snapshot that fails (no Xvfb, a VTK error) is one line in report.md instead.
 void WriteReport(const std::filesystem::path& dir, const std::filesystem::path& out_dir,
                  const Log& log);
+
+// Renders the viewer's snapshot of experiment folder `dir` to `png` and returns its caption (the
+// layers shown and the camera); throws when it cannot. Set by the program, which links the viewer
+// (this library cannot: the viewer links it); unset, reports have no snapshots.
+using Snapshot = std::function<std::string(const std::filesystem::path& dir,
+                                           const std::filesystem::path& png, const Log& log)>;
+void SetSnapshot(Snapshot snapshot);
 
 }  // namespace twin::validation::report

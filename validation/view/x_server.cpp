@@ -181,4 +181,24 @@ Xvfb::~Xvfb() {
   ::unlink(log_.c_str());
 }
 
+OffscreenDisplay DisplayFor(int width, int height, const Log& log) {
+  const char* env = std::getenv("DISPLAY");
+  const std::string user = env ? env : "";
+  OffscreenDisplay d;
+  if (!user.empty()) d.x = XConnection::Open(user);
+  if (d.x) return d;
+  d.xvfb = Xvfb::Start(width, height);
+  log(fmt::format(
+      "view: {}: started Xvfb {} (pid {})",
+      user.empty() ? "DISPLAY unset" : fmt::format("cannot open the X display '{}'", user),
+      d.xvfb->name(), static_cast<long>(d.xvfb->pid())));
+  // The socket exists; the server may take a moment more to accept.
+  for (int i = 0; i < 100 && !d.x; ++i) {
+    d.x = XConnection::Open(d.xvfb->name());
+    if (!d.x) std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  if (!d.x) throw std::runtime_error(fmt::format("cannot connect to Xvfb {}", d.xvfb->name()));
+  return d;
+}
+
 }  // namespace twin::validation::view

@@ -8,6 +8,9 @@
 #include <memory>
 #include <string>
 
+#include "fmt/format.h"
+#include "validation/log.hpp"
+
 namespace twin::validation::view {
 
 // An open connection to an X display; closed when destroyed (after every VTK window on it).
@@ -41,7 +44,8 @@ class Xvfb {
   Xvfb(const Xvfb&) = delete;
   Xvfb& operator=(const Xvfb&) = delete;
   int number() const { return number_; }
-  std::string name() const { return ":" + std::to_string(number_); }
+  // fmt, not ":" + std::string: GCC 12's -Wrestrict false positive where this is inlined.
+  std::string name() const { return fmt::format(":{}", number_); }
   pid_t pid() const { return pid_; }
 
  private:
@@ -53,5 +57,18 @@ class Xvfb {
 
 // The Xvfb executable on PATH; throws InputError, naming the Debian package, when there is none.
 std::string FindXvfb();
+
+// A display to render off-screen on. The Xvfb is declared first so that the connection to it
+// closes before it stops.
+struct OffscreenDisplay {
+  std::unique_ptr<Xvfb> xvfb;  // null on the user's display
+  std::unique_ptr<XConnection> x;
+  void* display() const { return x->display(); }
+};
+
+// $DISPLAY when it opens, else an Xvfb of width x height started here (logged: "view: ...:
+// started Xvfb :N (pid P)") and connected to. Throws as Xvfb::Start does, and std::runtime_error
+// when the started server does not accept the connection.
+OffscreenDisplay DisplayFor(int width, int height, const Log& log);
 
 }  // namespace twin::validation::view
