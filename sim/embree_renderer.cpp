@@ -76,16 +76,9 @@ class EmbreeRenderer final : public Renderer {
     Prepare(index);
     Frame& frame = *out;
     PrepareFrame(rig_, geometries_, index, &frame);
-    for (int c = 0; c < 2; ++c) {
-      const int h = rig_.intrinsics(static_cast<Side>(c)).height_px;
-      arena_.execute([&] {
-        tbb::parallel_for(tbb::blocked_range<int>(0, h, 2), [&](const tbb::blocked_range<int>& r) {
-          RowScratch scratch;
-          for (int y = r.begin(); y < r.end(); ++y)
-            RenderRow(static_cast<Side>(c), index, y, &frame, &scratch);
-        });
-      });
-    }
+    ForEachRow<RowScratch>(arena_, rig_, [&](Side side, int y, RowScratch* scratch) {
+      RenderRow(side, index, y, &frame, scratch);
+    });
     CheckDevice();
   }
 

@@ -5,6 +5,10 @@
 // (textures); millimetres and pixels.
 #pragma once
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
@@ -123,6 +127,22 @@ void SampleRay(const Scene& scene, const StereoRig& rig, Side side, int frame, s
 // normals of the left, disparity and vertical parallax.
 void PrepareFrame(const StereoRig& rig, const std::vector<PlacedMesh>& meshes, int index,
                   Frame* frame);
+
+// Runs row(side, y, scratch) for every row of both cameras, left first, in parallel blocks of
+// two rows inside `arena`, each task with its own default-constructed Scratch. Rows write
+// disjoint pixels, so the images do not depend on the thread count.
+template <typename Scratch, typename Row>
+void ForEachRow(tbb::task_arena& arena, const StereoRig& rig, const Row& row) {
+  for (int c = 0; c < 2; ++c) {
+    const int h = rig.intrinsics(static_cast<Side>(c)).height_px;
+    arena.execute([&] {
+      tbb::parallel_for(tbb::blocked_range<int>(0, h, 2), [&](const tbb::blocked_range<int>& r) {
+        Scratch scratch;
+        for (int y = r.begin(); y < r.end(); ++y) row(static_cast<Side>(c), y, &scratch);
+      });
+    });
+  }
+}
 
 // The unit chief-ray direction of every pixel (row-major) in the camera frame, NaN where the
 // distortion is not invertible.
