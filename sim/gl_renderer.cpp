@@ -81,9 +81,9 @@ int& EglUsers() {
 
 class EglContext final : public HeadlessContext {
  public:
-  EglContext() {
+  explicit EglContext(bool device) {
     try {
-      Create();
+      Create(device);
     } catch (...) {
       Destroy();
       throw;
@@ -99,12 +99,35 @@ class EglContext final : public HeadlessContext {
   GlProc Proc(const char* name) const override { return eglGetProcAddress(name); }
 
  private:
-  void Create() {
+  // The first device of EGL_EXT_platform_device that is not Mesa's software one, else that one:
+  // a vendor driver (NVIDIA's has no surfaceless platform) drives its GPU this way.
+  static EGLDeviceEXT PickDevice() {
+    auto query_devices =
+        reinterpret_cast<PFNEGLQUERYDEVICESEXTPROC>(eglGetProcAddress("eglQueryDevicesEXT"));
+    auto query_string = reinterpret_cast<PFNEGLQUERYDEVICESTRINGEXTPROC>(
+        eglGetProcAddress("eglQueryDeviceStringEXT"));
+    if (query_devices == nullptr || query_string == nullptr)
+      Fail("EGL: no eglQueryDevicesEXT / eglQueryDeviceStringEXT");
+    EGLDeviceEXT devices[16];
+    EGLint count = 0;
+    if (!query_devices(16, devices, &count) || count < 1) Fail("EGL: no EGL device");
+    for (EGLint i = 0; i < count; ++i) {
+      if (!HasToken(query_string(devices[i], EGL_EXTENSIONS), "EGL_MESA_device_software"))
+        return devices[i];
+    }
+    return devices[0];
+  }
+
+  void Create(bool device) {
     const char* client = eglQueryString(EGL_NO_DISPLAY, EGL_EXTENSIONS);
-    if (!HasToken(client, "EGL_MESA_platform_surfaceless")) {
+    const bool surfaceless = HasToken(client, "EGL_MESA_platform_surfaceless");
+    const bool has_devices = HasToken(client, "EGL_EXT_platform_device") &&
+                             HasToken(client, "EGL_EXT_device_enumeration");
+    device = device || !surfaceless;
+    if (device && !has_devices) {
       Fail(
-          "EGL: no EGL_MESA_platform_surfaceless client extension (Mesa's headless platform); "
-          "try render.gl_context=osmesa");
+          "EGL: neither EGL_MESA_platform_surfaceless nor EGL_EXT_platform_device with "
+          "EGL_EXT_device_enumeration (headless platforms); try render.gl_context=osmesa");
     }
     if (!HasToken(client, "EGL_KHR_client_get_all_proc_addresses"))
       Fail("EGL: no EGL_KHR_client_get_all_proc_addresses (core GL entry points)");
@@ -112,9 +135,12 @@ class EglContext final : public HeadlessContext {
         eglGetProcAddress("eglGetPlatformDisplayEXT"));
     if (get_display == nullptr) Fail("EGL: no eglGetPlatformDisplayEXT");
     std::lock_guard lock(EglMutex());
-    display_ = get_display(EGL_PLATFORM_SURFACELESS_MESA, EGL_DEFAULT_DISPLAY, nullptr);
-    if (display_ == EGL_NO_DISPLAY)
-      Fail(fmt::format("EGL: no surfaceless display (error 0x{:04x})", eglGetError()));
+    display_ = device ? get_display(EGL_PLATFORM_DEVICE_EXT, PickDevice(), nullptr)
+                      : get_display(EGL_PLATFORM_SURFACELESS_MESA, EGL_DEFAULT_DISPLAY, nullptr);
+    if (display_ == EGL_NO_DISPLAY) {
+      Fail(fmt::format("EGL: no {} display (error 0x{:04x})", device ? "device" : "surfaceless",
+                       eglGetError()));
+    }
     EGLint major = 0, minor = 0;
     if (!eglInitialize(display_, &major, &minor))
       Fail(
@@ -419,7 +445,7 @@ class GlRenderer final : public Renderer {
     if (scene_.render.gl_context == GlContext::kOsMesa) {
       context_ = std::make_unique<OsMesaContext>();
     } else {
-      context_ = std::make_unique<EglContext>();
+      context_ = std::make_unique<EglContext>(scene_.render.gl_context == GlContext::kEglDevice);
     }
     meshes_.resize(scene_.objects.size());
     objects_.resize(scene_.objects.size());

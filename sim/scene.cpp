@@ -524,10 +524,12 @@ Scene ParseScene(const std::string& text, const std::string& source,
   const std::string context = render.GetString("gl_context", "egl");
   if (context == "egl") {
     s.render.gl_context = GlContext::kEgl;
+  } else if (context == "egl_device") {
+    s.render.gl_context = GlContext::kEglDevice;
   } else if (context == "osmesa") {
     s.render.gl_context = GlContext::kOsMesa;
   } else {
-    render.Fail("gl_context", fmt::format("must be egl or osmesa; got '{}'", context));
+    render.Fail("gl_context", fmt::format("must be egl, egl_device or osmesa; got '{}'", context));
   }
   s.render.gl_oversample = render.GetInt("gl_oversample", s.render.gl_oversample);
   render.CheckRange("gl_oversample", s.render.gl_oversample, 1, 8);

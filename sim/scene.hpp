@@ -48,7 +48,10 @@ struct SceneObject {
 
 // Which Renderer MakeRenderer builds (sim/renderer.hpp) and, for OpenGL, its headless context.
 enum class RenderBackend { kEmbree, kGl };
-enum class GlContext { kEgl, kOsMesa };  // EGL on Mesa's surfaceless platform, or OSMesa
+// EGL on Mesa's surfaceless platform (else, where it is missing, as kEglDevice), EGL on a device
+// of EGL_EXT_platform_device (a vendor driver's GPU first, Mesa's software device last), or
+// OSMesa.
+enum class GlContext { kEgl, kEglDevice, kOsMesa };
 
 struct RenderOptions {
   RenderBackend backend = RenderBackend::kEmbree;

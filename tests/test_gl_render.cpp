@@ -20,7 +20,9 @@
 
 namespace twin::sim {
 // Names the parameter in test listings (ctest shows it).
-void PrintTo(GlContext c, std::ostream* os) { *os << (c == GlContext::kEgl ? "egl" : "osmesa"); }
+void PrintTo(GlContext c, std::ostream* os) {
+  *os << (c == GlContext::kEgl ? "egl" : (c == GlContext::kEglDevice ? "egl_device" : "osmesa"));
+}
 }  // namespace twin::sim
 
 namespace twin {
@@ -37,7 +39,10 @@ constexpr double kNormalTol = 1e-6;
 constexpr double kSilhouetteJumpMm = 0.3;
 constexpr int kInteriorErodePx = 2;
 
-const char* ContextName(sim::GlContext c) { return c == sim::GlContext::kEgl ? "egl" : "osmesa"; }
+const char* ContextName(sim::GlContext c) {
+  if (c == sim::GlContext::kEgl) return "egl";
+  return c == sim::GlContext::kEglDevice ? "egl_device" : "osmesa";
+}
 
 sim::Scene SceneOf(const std::string& yaml, std::vector<std::string> overrides) {
   return sim::ParseScene(yaml, "test scene", TWIN_SOURCE_DIR, overrides);
@@ -282,7 +287,8 @@ TEST_P(GlVsEmbree, SameImagesForOneAndTwoThreads) {
 }
 
 INSTANTIATE_TEST_SUITE_P(Contexts, GlVsEmbree,
-                         ::testing::Values(sim::GlContext::kEgl, sim::GlContext::kOsMesa),
+                         ::testing::Values(sim::GlContext::kEgl, sim::GlContext::kEglDevice,
+                                           sim::GlContext::kOsMesa),
                          [](const ::testing::TestParamInfo<sim::GlContext>& i) {
                            return std::string(ContextName(i.param));
                          });

@@ -81,8 +81,10 @@ void AddBackendOptions(CLI::App* cmd, std::optional<std::string>* backend,
   cmd->add_option("--backend", *backend, "Renderer: embree (default) or gl (render.backend)")
       ->check(CLI::IsMember({"embree", "gl"}));
   cmd->add_option("--gl-context", *gl_context,
-                  "gl's headless context: egl (default) or osmesa (render.gl_context)")
-      ->check(CLI::IsMember({"egl", "osmesa"}));
+                  "gl's headless context: egl (default: Mesa's surfaceless platform, else an EGL "
+                  "device), egl_device (EGL_EXT_platform_device: a GPU's vendor driver) or osmesa "
+                  "(render.gl_context)")
+      ->check(CLI::IsMember({"egl", "egl_device", "osmesa"}));
 }
 
 void AddRenderCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
