@@ -592,6 +592,12 @@ class GlRenderer final : public Renderer {
     program_ = 0;
   }
 
+  // A GL info log's first line: errors stay one line.
+  static std::string FirstLine(const char* log) {
+    const std::string line(log);
+    return line.substr(0, line.find('\n'));
+  }
+
   GLuint CompileShader(GLenum type, const char* source) const {
     const GLuint s = gl_.CreateShader(type);
     gl_.ShaderSource(s, 1, &source, nullptr);
@@ -602,8 +608,7 @@ class GlRenderer final : public Renderer {
       char log[512] = {0};
       gl_.GetShaderInfoLog(s, sizeof(log), nullptr, log);
       gl_.DeleteShader(s);
-      std::string line(log);
-      Fail(fmt::format("shader does not compile: {}", line.substr(0, line.find('\n'))));
+      Fail(fmt::format("shader does not compile: {}", FirstLine(log)));
     }
     return s;
   }
@@ -629,8 +634,7 @@ class GlRenderer final : public Renderer {
       char log[512] = {0};
       gl_.GetProgramInfoLog(p, sizeof(log), nullptr, log);
       gl_.DeleteProgram(p);
-      std::string line(log);
-      Fail(fmt::format("shaders do not link: {}", line.substr(0, line.find('\n'))));
+      Fail(fmt::format("shaders do not link: {}", FirstLine(log)));
     }
     gl_.Check("building the shaders");
     return p;
