@@ -12,6 +12,7 @@
 #include "pipeline/geometry/geometry.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
+#include "pipeline/io/images.hpp"
 #include "sim/objects.hpp"
 #include "sim/params.hpp"
 #include "sim/random.hpp"
@@ -91,10 +92,12 @@ cv::Mat ReadImageFile(const Params& p, const std::string& key, const std::filesy
   if (path.is_relative()) path = base / path;
   if (!std::filesystem::exists(path))
     p.Fail(key, fmt::format("names '{}', which does not exist", path.string()));
-  cv::Mat img = cv::imread(path.string(), flags);
-  if (img.empty())
-    p.Fail(key, fmt::format("names '{}', which is not a readable image", path.string()));
-  return img;
+  try {
+    return io::ReadImage(path, flags);
+  } catch (const InputError& e) {
+    p.Fail(key, fmt::format("names an image that cannot be used: {}", e.what()));
+  }
+  return {};
 }
 
 void ReadMaterial(const Params& p, const std::filesystem::path& base, Material* m) {

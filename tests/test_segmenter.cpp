@@ -96,6 +96,46 @@ TEST(LogitBias, FittedBiasTrimsAnOverWideThinClassBackToItsTruth) {
   EXPECT_THROW(FitLogitBias({}, {}, nullptr, nullptr), InputError);
 }
 
+// At 0/1 probabilities the Lovász extension is the set function itself: the mean over the
+// classes in the truth of 1 - IoU.
+TEST(Lovasz, HardProbabilitiesGiveOneMinusTheIouOfEachClassPresent) {
+  cv::Mat truth(6, 8, CV_8U, cv::Scalar(0)), pred(6, 8, CV_8U, cv::Scalar(0));
+  truth(cv::Rect(1, 1, 3, 4)).setTo(1);  // 12 pixels
+  truth(cv::Rect(6, 0, 1, 6)).setTo(2);  // a 1 px line, 6 pixels
+  pred(cv::Rect(1, 1, 4, 4)).setTo(1);   // 16: 12 right, 4 wrong
+  pred(cv::Rect(5, 0, 1, 6)).setTo(2);   // the line a pixel off: IoU 0
+  pred.at<uint8_t>(0, 0) = 3;            // a class absent from the truth: left out of the mean
+  std::vector<cv::Mat> probs(4);
+  for (int c = 0; c < 4; ++c) {
+    cv::Mat m = pred == c;
+    m.convertTo(probs[c], CV_32F, 1.0 / 255);
+  }
+  SegmentationScores s(4);
+  s.Add(truth, pred);
+  const double expected = ((1 - s.Iou(0)) + (1 - 12.0 / 16) + 1.0) / 3;
+  EXPECT_NEAR(s.Iou(1), 12.0 / 16, 1e-12);
+  constexpr double kFloatSums = 1e-6;
+  EXPECT_NEAR(LovaszSoftmaxLoss(probs, truth), expected, kFloatSums);
+  // A perfect prediction costs nothing.
+  for (int c = 0; c < 4; ++c) {
+    cv::Mat m = truth == c;
+    m.convertTo(probs[c], CV_32F, 1.0 / 255);
+  }
+  EXPECT_NEAR(LovaszSoftmaxLoss(probs, truth), 0.0, kFloatSums);
+  EXPECT_THROW(LovaszSoftmaxLoss(probs, cv::Mat(5, 8, CV_8U, cv::Scalar(0))), InputError);
+}
+
+// Soft probabilities, worked by hand: truth [1, 0], p_1 = [0.7, 0.4]. Class 1's errors sorted are
+// 0.4 (a false positive) then 0.3 (its own pixel); the Jaccard loss of the first and of both is
+// 1/2 and 1, so they weigh 1/2 each: 0.35. Class 0's first error, 0.4, is its own pixel (a false
+// negative: the loss is 1 at once, the second weighs 0): 0.4. Mean 0.375.
+TEST(Lovasz, SoftProbabilitiesWeighTheSortedErrorsByTheJaccardIncrements) {
+  cv::Mat truth = (cv::Mat_<uint8_t>(1, 2) << 1, 0);
+  std::vector<cv::Mat> probs = {(cv::Mat_<float>(1, 2) << 0.3f, 0.6f),
+                                (cv::Mat_<float>(1, 2) << 0.7f, 0.4f)};
+  EXPECT_NEAR(LovaszSoftmaxLoss(probs, truth), 0.375, 1e-6);
+}
+
 TEST(Segmenter, LearnsAToyTaskSavesWhatALoaderRebuildsAndResumes) {
   TempDir dir;
   WriteToyDataset(dir / "data", 12, 4);
@@ -186,6 +226,21 @@ TEST(Segmenter, HalfResolutionNetworkLearnsTheToyTaskToo) {
   // An odd size is padded and cropped back.
   EXPECT_EQ(m.Segment(cv::Mat(37, 53, CV_8UC3, cv::Scalar(100, 100, 100))).size(),
             cv::Size(53, 37));
+}
+
+TEST(Segmenter, LovaszTermTrainsTheToyTaskToo) {
+  TempDir dir;
+  WriteToyDataset(dir / "data", 12, 4);
+  SegmenterTrainOptions o = ToyOptions(dir);
+  o.lovasz_weight = 1;
+  std::vector<SegmenterEpoch> seen;
+  TrainSegmenter(
+      o, [&](const std::vector<SegmenterEpoch>& h) { seen = h; }, [](const std::string&) {});
+  ASSERT_EQ(seen.size(), 3u);
+  constexpr double kToyMinIou = 0.8;
+  EXPECT_GT(seen.back().miou, kToyMinIou);
+  o.lovasz_weight = -1;
+  EXPECT_THROW(o.Check(), InputError);
 }
 
 TEST(Segmenter, BadInputIsAnError) {

@@ -67,6 +67,9 @@ void CreateOutputFolder(const std::filesystem::path& dir) {
 }
 
 std::string ReadFile(const std::filesystem::path& path) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec))
+    throw InputError(fmt::format("cannot read '{}': it is a folder, not a file", path.string()));
   std::ifstream in(path, std::ios::binary);
   if (!in)
     throw InputError(fmt::format("cannot read '{}': no such file or not readable", path.string()));

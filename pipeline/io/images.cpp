@@ -1,5 +1,6 @@
 #include "pipeline/io/images.hpp"
 
+#include <cstdint>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <string>
@@ -43,14 +44,63 @@ void WriteFloatTiff(const std::filesystem::path& path, const cv::Mat& image) {
   Encode(path, ".tiff", out, {cv::IMWRITE_TIFF_COMPRESSION, 1 /*none*/});
 }
 
-cv::Mat ReadImage(const std::filesystem::path& path) {
-  if (!std::filesystem::exists(path)) {
+namespace {
+
+uint32_t BigEndian32(const std::string& b, size_t at) {
+  return (static_cast<uint32_t>(static_cast<uint8_t>(b[at])) << 24) |
+         (static_cast<uint32_t>(static_cast<uint8_t>(b[at + 1])) << 16) |
+         (static_cast<uint32_t>(static_cast<uint8_t>(b[at + 2])) << 8) |
+         static_cast<uint32_t>(static_cast<uint8_t>(b[at + 3]));
+}
+
+// Why the bytes are not a whole PNG or JPEG file ("" when they look whole). The decoders would
+// print their own lines for these (libpng's "Read Error") before failing or returning half an
+// image; this names the problem in one line first.
+std::string StructureProblem(const std::string& b) {
+  static const std::string kPng("\x89PNG\r\n\x1a\n", 8);
+  if (b.compare(0, kPng.size(), kPng) == 0) {
+    // Chunks: length, type, data, CRC; the file ends with IEND.
+    for (size_t at = kPng.size(); at + 8 <= b.size();) {
+      const uint64_t end = at + 12 + static_cast<uint64_t>(BigEndian32(b, at));
+      if (end > b.size()) return fmt::format("truncated PNG (a chunk runs past byte {})", b.size());
+      if (b.compare(at + 4, 4, "IEND") == 0) return "";
+      at = end;
+    }
+    return "truncated PNG (no IEND chunk)";
+  }
+  if (b.size() >= 2 && static_cast<uint8_t>(b[0]) == 0xFF && static_cast<uint8_t>(b[1]) == 0xD8) {
+    // The end-of-image marker, allowing for padding or an appended trailer after it.
+    const size_t from = b.size() > 4096 ? b.size() - 4096 : 2;
+    for (size_t i = b.size() - 1; i > from; --i) {
+      if (static_cast<uint8_t>(b[i - 1]) == 0xFF && static_cast<uint8_t>(b[i]) == 0xD9) return "";
+    }
+    return "truncated JPEG (no end-of-image marker)";
+  }
+  return "";
+}
+
+}  // namespace
+
+cv::Mat ReadImage(const std::filesystem::path& path, int flags) {
+  std::error_code ec;
+  if (!std::filesystem::exists(path, ec))
     throw InputError(fmt::format("cannot read image '{}': no such file", path.string()));
+  if (std::filesystem::is_directory(path, ec))
+    throw InputError(fmt::format("cannot read image '{}': it is a folder", path.string()));
+  const std::string bytes = ReadFile(path);
+  if (bytes.empty())
+    throw InputError(fmt::format("cannot read image '{}': the file is empty", path.string()));
+  if (const std::string why = StructureProblem(bytes); !why.empty())
+    throw InputError(fmt::format("cannot read image '{}': {}", path.string(), why));
+  cv::Mat image;
+  try {
+    image = cv::imdecode(
+        cv::Mat(1, static_cast<int>(bytes.size()), CV_8U, const_cast<char*>(bytes.data())), flags);
+  } catch (const cv::Exception& e) {
+    throw InputError(fmt::format("cannot read image '{}': {}", path.string(), e.msg));
   }
-  cv::Mat image = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
-  if (image.empty()) {
+  if (image.empty())
     throw InputError(fmt::format("cannot read image '{}': not a readable image", path.string()));
-  }
   return image;
 }
 

@@ -14,7 +14,8 @@ void WritePng(const std::filesystem::path& path, const cv::Mat& image);
 // in-memory channel order is kept in the file (channel 0 is the first sample).
 void WriteFloatTiff(const std::filesystem::path& path, const cv::Mat& image);
 
-// Reads an image as stored (IMREAD_UNCHANGED); throws InputError naming the file if unreadable.
-cv::Mat ReadImage(const std::filesystem::path& path);
+// Reads an image (as stored by default, else cv::imread's `flags`); throws InputError naming the
+// file and why in one line: missing, a folder, empty, a truncated PNG or JPEG, not decodable.
+cv::Mat ReadImage(const std::filesystem::path& path, int flags = -1 /*IMREAD_UNCHANGED*/);
 
 }  // namespace twin::io

@@ -19,6 +19,7 @@
 #include "fmt/ranges.h"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
+#include "pipeline/io/images.hpp"
 
 namespace twin::pipeline {
 namespace fs = std::filesystem;
@@ -176,6 +177,42 @@ cv::Mat Predict(UNet& net, const UNetConfig& c, const cv::Mat& bgr) {
   return ArgmaxWithBias(LogitPlanes(net, c, bgr), c.logit_bias);
 }
 
+// Lovász-softmax (Berman, Rannen Triki and Blaschko, CVPR 2018): for each class present in the
+// batch, the Lovász extension of its Jaccard loss at the pixels' errors |[y = c] - p_c|, averaged
+// over those classes. At hard (0/1) probabilities it is exactly the mean of 1 - IoU_c, so it
+// trains what the mean IoU scores, where a weighted cross-entropy over-predicts thin classes.
+// probs: B x C x H x W softmax outputs; labels: B x H x W class ids.
+// Only errors above kLovaszTail are sorted: they come first in the order, so the weights of the
+// sorted ones are exact, and the rest, weighing at most 1 in all, would add under kLovaszTail.
+// A trained network's pixels are mostly far below it (the sort was 55% of a batch's time).
+constexpr double kLovaszTail = 1e-3;
+torch::Tensor LovaszSoftmax(const torch::Tensor& probs, const torch::Tensor& labels) {
+  const int64_t classes = probs.size(1);
+  const torch::Tensor p = probs.transpose(0, 1).reshape({classes, -1});
+  const torch::Tensor y = labels.reshape({-1});
+  std::vector<torch::Tensor> per_class;
+  for (int64_t c = 0; c < classes; ++c) {
+    const torch::Tensor fg_all = (y == c).to(torch::kFloat32);
+    const double count = fg_all.sum().item<double>();
+    if (count == 0) continue;
+    const torch::Tensor err_all = (fg_all - p[c]).abs();
+    const torch::Tensor kept = (err_all > kLovaszTail).nonzero().reshape({-1});
+    if (kept.numel() == 0) {
+      per_class.push_back(err_all.sum() * 0);  // present and right everywhere: 0, in the mean
+      continue;
+    }
+    const auto [sorted, order] = torch::sort(err_all.index_select(0, kept), 0, true);
+    const torch::Tensor fg_sorted = fg_all.index_select(0, kept).index_select(0, order);
+    // The Jaccard loss of the first k errors, k = 1..n; its increments weigh the sorted errors.
+    const torch::Tensor jaccard =
+        1 - (count - fg_sorted.cumsum(0)) / (count + (1 - fg_sorted).cumsum(0));
+    const torch::Tensor grad =
+        torch::cat({jaccard.slice(0, 0, 1), jaccard.slice(0, 1) - jaccard.slice(0, 0, -1)});
+    per_class.push_back(torch::dot(sorted, grad));
+  }
+  return per_class.empty() ? probs.sum() * 0 : torch::stack(per_class).mean();
+}
+
 std::string SaveToString(const std::function<void(std::ostream&)>& save) {
   std::ostringstream s;
   save(s);
@@ -196,11 +233,12 @@ std::vector<Sample> ReadSplit(const fs::path& data, const std::string& split, in
   std::vector<Sample> out;
   for (const fs::path& f : files) {
     Sample s;
-    s.image = cv::imread(f.string(), cv::IMREAD_COLOR);
+    s.image = io::ReadImage(f, cv::IMREAD_COLOR);
     const fs::path l = labels / (f.stem().string() + ".png");
-    s.labels = cv::imread(l.string(), cv::IMREAD_UNCHANGED);
-    if (s.image.empty()) throw InputError(f.string() + ": not a readable image");
-    if (s.labels.empty() || s.labels.type() != CV_8UC1)
+    if (!fs::exists(l))
+      throw InputError(fmt::format("{}: missing (the labels of {})", l.string(), f.string()));
+    s.labels = io::ReadImage(l);
+    if (s.labels.type() != CV_8UC1)
       throw InputError(l.string() + ": missing or not an 8-bit class-id image");
     if (s.labels.size() != s.image.size())
       throw InputError(fmt::format("{}: {}x{} but its image is {}x{}", l.string(), s.labels.cols,
@@ -273,6 +311,8 @@ void SegmenterTrainOptions::Check() const {
     throw InputError(fmt::format("--learning-rate must be in (0, 1), got {}", learning_rate));
   if (threads < 0) throw InputError("--threads must be >= 0");
   if (eval_images < 0) throw InputError("--eval-images must be >= 0");
+  if (!(lovasz_weight >= 0 && lovasz_weight <= 100))
+    throw InputError(fmt::format("--lovasz must be in [0, 100], got {}", lovasz_weight));
   if (out.empty()) throw InputError("--out is required");
 }
 
@@ -313,6 +353,25 @@ double SegmentationScores::MeanIou() const {
     }
   }
   return n ? s / n : std::numeric_limits<double>::quiet_NaN();
+}
+
+double LovaszSoftmaxLoss(const std::vector<cv::Mat>& probs, const cv::Mat& labels) {
+  if (probs.empty() || labels.type() != CV_8UC1)
+    throw InputError("LovaszSoftmaxLoss: probability planes and an 8-bit label image");
+  const auto classes = static_cast<int64_t>(probs.size());
+  torch::Tensor p = torch::empty({1, classes, labels.rows, labels.cols});
+  for (int64_t c = 0; c < classes; ++c) {
+    if (probs[c].size() != labels.size() || probs[c].type() != CV_32F)
+      throw InputError("LovaszSoftmaxLoss: planes differ from the labels in size or type");
+    const cv::Mat plane = probs[c].clone();
+    p[0][c] = torch::from_blob(const_cast<float*>(plane.ptr<float>()), {labels.rows, labels.cols})
+                  .clone();
+  }
+  cv::Mat ids;
+  labels.convertTo(ids, CV_32S);
+  const torch::Tensor y =
+      torch::from_blob(ids.data, {1, labels.rows, labels.cols}, torch::kInt32).to(torch::kLong);
+  return LovaszSoftmax(p, y).item<double>();
 }
 
 void KeepFreedMemoryForTorch() {
@@ -582,8 +641,10 @@ void TrainSegmenter(const SegmenterTrainOptions& o,
       }
       opt.zero_grad();
       const torch::Tensor logits = net->forward(images);
-      const torch::Tensor loss = torch::nn::functional::cross_entropy(
+      torch::Tensor loss = torch::nn::functional::cross_entropy(
           logits, labels, torch::nn::functional::CrossEntropyFuncOptions().weight(class_weights));
+      if (o.lovasz_weight > 0)
+        loss = loss + o.lovasz_weight * LovaszSoftmax(torch::softmax(logits, 1), labels);
       loss.backward();
       opt.step();
       loss_sum += loss.item<double>();

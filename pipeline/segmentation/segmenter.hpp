@@ -88,6 +88,11 @@ struct SegmentationScores {
   double MeanIou() const;   // over the classes with a defined IoU
 };
 
+// The Lovász-softmax loss that `train-seg --lovasz` adds: mean over the classes present in
+// `labels` of the Lovász extension of the Jaccard loss at the errors |[label = c] - p_c|; for 0/1
+// probabilities exactly the mean of 1 - IoU_c. probs: one CV_32F plane per class, labels CV_8U.
+double LovaszSoftmaxLoss(const std::vector<cv::Mat>& probs, const cv::Mat& labels);
+
 struct SegmenterTrainOptions {
   std::filesystem::path data_dir;  // keras layout (images_prepped_train/, annotations_..., test)
   std::filesystem::path out;       // the model file; checkpoints and the sidecar beside it
@@ -102,6 +107,7 @@ struct SegmenterTrainOptions {
   bool resume = false;          // continue from the checkpoint beside `out`
   std::filesystem::path init;   // start from this model's weights (same shape): fine-tuning
   int eval_images = 40;         // test-split images scored after each epoch (0: none)
+  double lovasz_weight = 0;     // weight of a Lovász-softmax term added to the cross-entropy
   void Check() const;
 };
 

@@ -5,6 +5,7 @@
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
+#include "pipeline/io/images.hpp"
 #include "validation/bench/bench.hpp"
 #include "validation/report/stats.hpp"
 
@@ -15,9 +16,11 @@ namespace {
 cv::Mat Read(const fs::path& p, int flags, const char* what) {
   if (!fs::is_regular_file(p))
     throw InputError(fmt::format("{} '{}' does not exist", what, p.string()));
-  const cv::Mat m = cv::imread(p.string(), flags);
-  if (m.empty()) throw InputError(fmt::format("{} '{}' is not an image", what, p.string()));
-  return m;
+  try {
+    return io::ReadImage(p, flags);
+  } catch (const InputError& e) {
+    throw InputError(fmt::format("{}: {}", what, e.what()));
+  }
 }
 
 struct PairScore {

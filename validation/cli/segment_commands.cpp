@@ -118,6 +118,8 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   train->add_option("--first-level-convs", t->net.first_level_convs,
                     "Convolutions per block at full resolution (1 or 2)");
   train->add_option("--eval-images", t->eval_images, "Test-split images scored per epoch");
+  train->add_option("--lovasz", t->lovasz_weight,
+                    "Weight of a Lovász-softmax (mean IoU) term added to the cross-entropy");
   train->add_flag("--resume", t->resume, "Continue from the checkpoint beside --out");
   train->add_option("--init", t->init,
                     "Start from this model's weights (same shape; a fresh optimiser): fine-tuning");

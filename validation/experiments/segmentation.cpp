@@ -10,6 +10,7 @@
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
+#include "pipeline/io/images.hpp"
 #include "pipeline/io/labels.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
 #include "validation/report/stats.hpp"
@@ -48,12 +49,13 @@ SegmentationExperimentResult RunSegmentationExperiment(const SegmentationExperim
   std::set<std::string> specimens;
   SegmentationExperimentResult r;
   for (const fs::path& f : files) {
-    const cv::Mat image = cv::imread(f.string(), cv::IMREAD_COLOR);
+    const cv::Mat image = io::ReadImage(f, cv::IMREAD_COLOR);
     const fs::path lf =
         o.data_dir / ("annotations_prepped_" + o.split) / (f.stem().string() + ".png");
-    const cv::Mat truth = cv::imread(lf.string(), cv::IMREAD_UNCHANGED);
-    if (image.empty()) throw InputError(f.string() + ": not a readable image");
-    if (truth.empty() || truth.type() != CV_8UC1)
+    if (!fs::exists(lf))
+      throw InputError(fmt::format("{}: missing (the labels of {})", lf.string(), f.string()));
+    const cv::Mat truth = io::ReadImage(lf);
+    if (truth.type() != CV_8UC1)
       throw InputError(lf.string() + ": missing or not an 8-bit class-id image");
     const auto t0 = std::chrono::steady_clock::now();
     const cv::Mat predicted = model.Segment(image);
