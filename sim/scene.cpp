@@ -550,6 +550,20 @@ Scene ParseScene(const std::string& text, const std::string& source,
     render.CheckRange("white_balance", wb[i], 0, 100);
     s.render.white_balance[i] = static_cast<float>(wb[i]);
   }
+  s.render.max_memory_mb = render.GetDouble("max_memory_mb", 0);
+  render.CheckRange("max_memory_mb", s.render.max_memory_mb, 0, 1e9);
+  // Refused before any object is built or output written: a 20000x20000 request would need
+  // tens of GB and fail (or swap) halfway.
+  if (const double need = EstimatedRenderMemoryMb(s.rig, s.render),
+      limit = RenderMemoryLimitMb(s.render);
+      need > limit) {
+    throw InputError(fmt::format(
+        "{}: a {}x{} frame needs about {:.0f} MB to render, above the limit of {:.0f} MB "
+        "(render.max_memory_mb{}); lower the resolution or raise the limit",
+        source, s.rig.sensor.width_px / s.rig.sensor.binning,
+        s.rig.sensor.height_px / s.rig.sensor.binning, need, limit,
+        s.render.max_memory_mb > 0 ? "" : ": 80% of this machine's memory"));
+  }
   ReadLights(root, &s);
   const std::vector<Params> objects = root.List("objects");
   std::set<std::string> names;
@@ -591,6 +605,24 @@ Scene ParseScene(const std::string& text, const std::string& source,
     throw InputError(fmt::format("{}: {}", source, e.what()));
   }
   return s;
+}
+
+double EstimatedRenderMemoryMb(const RigOptions& rig, const RenderOptions& render) {
+  constexpr double kBaseMb = 400, kBytesPerPixel = 100;
+  const double pixels = static_cast<double>(rig.sensor.width_px / std::max(rig.sensor.binning, 1)) *
+                        (rig.sensor.height_px / std::max(rig.sensor.binning, 1));
+  double bytes = kBytesPerPixel * pixels;
+  if (render.backend == RenderBackend::kGl) {
+    // Both views' RG32UI ids and 32-bit depth at oversample^2 texels a pixel, read back.
+    bytes += 2.0 * 12 * render.gl_oversample * render.gl_oversample * pixels;
+  }
+  return kBaseMb + bytes / 1e6;
+}
+
+double RenderMemoryLimitMb(const RenderOptions& render) {
+  if (render.max_memory_mb > 0) return render.max_memory_mb;
+  const double physical = io::PhysicalMemoryMb();
+  return physical > 0 ? 0.8 * physical : 1e9;  // unknown: no limit
 }
 
 Scene LoadScene(const std::filesystem::path& path, const std::vector<std::string>& overrides) {

@@ -66,7 +66,18 @@ struct RenderOptions {
   // Per-channel gains (R, G, B) on the radiance before the sensor model: the camera's white
   // balance.
   Eigen::Vector3f white_balance{1, 1, 1};
+  // Frames whose estimated peak memory (EstimatedRenderMemoryMb) exceeds this are refused when
+  // the scene is read, before any output: MB; 0 means 80% of this machine's physical memory.
+  double max_memory_mb = 0;
 };
+
+// The peak resident memory of rendering one stereo frame at the rig's output size, MB: a base
+// (program, scene, Embree) plus the per-pixel buffers of both views, measured with the default
+// scene at 960x540, 1920x1080 and 3840x2160 (356, 509 and 1028 MB: 83 bytes a pixel) and rounded
+// up; OpenGL adds its oversampled id and depth targets.
+double EstimatedRenderMemoryMb(const RigOptions& rig, const RenderOptions& render);
+// The limit a scene's max_memory_mb stands for (0: 80% of physical memory), MB.
+double RenderMemoryLimitMb(const RenderOptions& render);
 
 struct Scene {
   std::string source;  // file name, for messages

@@ -37,6 +37,8 @@ gtest_discover_tests(twin_report_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 
 add_executable(twin_e2e_tests
   test_render.cpp
   test_cli.cpp
+  test_hostile.cpp
+  test_interrupted.cpp
   test_stereo.cpp
   test_external_mesh.cpp
   test_sequence.cpp

@@ -243,6 +243,51 @@ TEST(Segmenter, LovaszTermTrainsTheToyTaskToo) {
   EXPECT_THROW(o.Check(), InputError);
 }
 
+TEST(Segmenter, TrainingBeyondTheMemoryLimitIsRefusedUpFront) {
+  TempDir dir;
+  WriteToyDataset(dir / "data", 4, 1);
+  SegmenterTrainOptions o = ToyOptions(dir);
+  o.max_memory_mb = 100;  // below the 500 MB base alone
+  try {
+    TrainSegmenter(
+        o, [](const std::vector<SegmenterEpoch>&) {}, [](const std::string&) {});
+    ADD_FAILURE() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), ::testing::HasSubstr("above the limit of 100 MB (--max-memory-mb)"));
+  }
+  EXPECT_FALSE(fs::exists(o.out));
+  EXPECT_FALSE(fs::exists(o.out.string() + ".checkpoint"));
+}
+
+// Mirror averaging: the logits are the mean of the image's and of the mirror image's, mirrored
+// back with the classes permuted (here 1 and 2 swapped).
+TEST(Segmenter, MirrorAveragingIsTheMeanOfBothPasses) {
+  TempDir dir;
+  WriteToyDataset(dir / "data", 4, 1);
+  SegmenterTrainOptions o = ToyOptions(dir);
+  o.epochs = 1;
+  o.iterations_per_epoch = 5;
+  TrainSegmenter(
+      o, [](const std::vector<SegmenterEpoch>&) {}, [](const std::string&) {});
+  Segmenter m = Segmenter::Load(o.out, 1);
+  const cv::Mat image = cv::imread((dir / "data" / "images_prepped_test" / "0000.png").string());
+  cv::Mat mirror;
+  cv::flip(image, mirror, 1);
+  const std::vector<cv::Mat> plain = m.Logits(image), flipped = m.Logits(mirror);
+  m.set_mirror_classes({0, 2, 1});
+  const std::vector<cv::Mat> averaged = m.Logits(image);
+  ASSERT_EQ(averaged.size(), 3u);
+  constexpr float kFloatPasses = 1e-4f;  // one batched pass against two single ones
+  for (int k = 0; k < 3; ++k) {
+    cv::Mat back;
+    cv::flip(flipped[k == 0 ? 0 : 3 - k], back, 1);
+    const cv::Mat expected = (plain[k] + back) * 0.5;
+    EXPECT_LT(cv::norm(averaged[k], expected, cv::NORM_INF), kFloatPasses) << k;
+  }
+  EXPECT_THROW(m.set_mirror_classes({0, 1, 1}), InputError);
+  EXPECT_THROW(m.set_mirror_classes({0, 1}), InputError);
+}
+
 TEST(Segmenter, BadInputIsAnError) {
   TempDir dir;
   EXPECT_THROW(Segmenter::Load(dir / "none.pt"), InputError);

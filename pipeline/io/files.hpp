@@ -20,6 +20,14 @@ void WriteJsonAtomic(const std::filesystem::path& path, const nlohmann::json& va
 // it when that fails (a file in the way, no permission).
 void CreateOutputFolder(const std::filesystem::path& dir);
 
+// Removes the temporary files (`<name>.tmp.<pid>.<n>`) that writers killed before their rename
+// left in `dir` (not its subfolders): those of processes that no longer exist. For resumed runs.
+void RemoveStaleTemporaries(const std::filesystem::path& dir);
+
+// This machine's physical memory, MB (0 when unknown): the default of the memory limits that
+// render and train-seg check up front.
+double PhysicalMemoryMb();
+
 // Reads a whole file; throws InputError naming `path` if it cannot be read.
 std::string ReadFile(const std::filesystem::path& path);
 

@@ -20,6 +20,7 @@
 #include <nanoflann.hpp>
 #include <numbers>
 #include <random>
+#include <sstream>
 
 #include "fmt/format.h"
 #include "pipeline/geometry/geometry.hpp"
@@ -948,6 +949,78 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   return r;
 }
 
+namespace {
+
+// Why the data after a PLY header cannot hold what the header declares ("" if it can, or when
+// the layout has lists and so no fixed size): a truncated file, which PCL would report with a
+// line of its own.
+std::string PlyBodyProblem(const std::filesystem::path& path, const std::string& header) {
+  static const std::map<std::string, int> kSize = {
+      {"char", 1},  {"uchar", 1},   {"int8", 1},   {"uint8", 1},  {"short", 2}, {"ushort", 2},
+      {"int16", 2}, {"uint16", 2},  {"int", 4},    {"uint", 4},   {"int32", 4}, {"uint32", 4},
+      {"float", 4}, {"float32", 4}, {"double", 8}, {"float64", 8}};
+  std::istringstream in(header);
+  std::string line, format;
+  uint64_t bytes = 0, rows = 0, vertices = 0, row = 0, count = 0;
+  size_t header_end = 0;
+  auto close_element = [&] {
+    bytes += count * row;
+    rows += count;
+  };
+  while (std::getline(in, line)) {
+    header_end += line.size() + 1;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    std::istringstream w(line);
+    std::string key;
+    w >> key;
+    if (key == "format") {
+      w >> format;
+    } else if (key == "element") {
+      close_element();
+      std::string name;
+      long long n = -1;
+      w >> name >> n;
+      if (n < 0) return fmt::format("bad PLY header line '{}'", line);
+      count = static_cast<uint64_t>(n);
+      row = 0;
+      if (name == "vertex") vertices = count;
+    } else if (key == "property") {
+      std::string type;
+      w >> type;
+      if (type == "list") return "";  // rows of varying size
+      const auto it = kSize.find(type);
+      if (it == kSize.end()) return fmt::format("unknown PLY property type in '{}'", line);
+      row += static_cast<uint64_t>(it->second);
+    } else if (key == "end_header") {
+      close_element();
+      break;
+    }
+  }
+  std::error_code ec;
+  const uintmax_t size = std::filesystem::file_size(path, ec);
+  if (ec) return "";
+  if (format == "ascii") {
+    std::ifstream f(path, std::ios::binary);
+    f.seekg(static_cast<std::streamoff>(header_end));
+    uint64_t lines = 0;
+    for (std::string l; lines < rows && std::getline(f, l);)
+      if (l.find_first_not_of(" \t\r") != std::string::npos) ++lines;
+    if (lines < rows)
+      return fmt::format(
+          "truncated PLY: the header declares {} rows ({} vertices), the file has {}", rows,
+          vertices, lines);
+    return "";
+  }
+  if (size < header_end + bytes)
+    return fmt::format(
+        "truncated PLY: the header declares {} vertices ({} bytes of data), the file has {} after "
+        "the header",
+        vertices, bytes, size > header_end ? size - header_end : 0);
+  return "";
+}
+
+}  // namespace
+
 io::ColoredCloud ReadPly(const std::filesystem::path& path) {
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec))
@@ -969,6 +1042,8 @@ io::ColoredCloud ReadPly(const std::filesystem::path& path) {
                       "end_header in the first 64 KiB)",
                       path.string()));
     }
+    if (const std::string why = PlyBodyProblem(path, header); !why.empty())
+      throw InputError(fmt::format("'{}': {}", path.string(), why));
   }
   pcl::PCLPointCloud2 blob;
   pcl::PLYReader reader;

@@ -113,6 +113,7 @@ nlohmann::json ConfigJson(const UNetConfig& c) {
           {"first_level_convs", c.first_level_convs},
           {"half_resolution", c.half_resolution},
           {"logit_bias", c.logit_bias},
+          {"mirror_classes", c.mirror_classes},
           {"input", "BGR 8-bit, RGB/255 - 0.5, padded to a multiple of 2^levels"}};
 }
 
@@ -128,6 +129,7 @@ UNetConfig ConfigFromJson(const nlohmann::json& j, const std::string& file) {
     c.first_level_convs = j.value("first_level_convs", 2);
     c.half_resolution = j.value("half_resolution", false);
     c.logit_bias = j.value("logit_bias", std::vector<double>{});
+    c.mirror_classes = j.value("mirror_classes", std::vector<int>{});
   } catch (const nlohmann::json::exception& e) {
     throw InputError(fmt::format("{}: not a segmenter sidecar ({})", file, e.what()));
   }
@@ -160,7 +162,17 @@ std::vector<cv::Mat> LogitPlanes(UNet& net, const UNetConfig& c, const cv::Mat& 
   cv::copyMakeBorder(bgr, padded, 0, (m - bgr.rows % m) % m, 0, (m - bgr.cols % m) % m,
                      cv::BORDER_REFLECT_101);
   torch::NoGradGuard no_grad;
-  const torch::Tensor logits = net->forward(ToTensor(padded)).contiguous();
+  const torch::Tensor x = ToTensor(padded);
+  torch::Tensor logits;
+  if (c.mirror_classes.empty()) {
+    logits = net->forward(x).contiguous();
+  } else {
+    // One pass over the image and its mirror image (a batch of two).
+    const torch::Tensor both = net->forward(torch::cat({x, x.flip({3})}, 0));
+    const torch::Tensor mirrored = both[1].flip({2}).index_select(
+        0, torch::tensor(std::vector<int64_t>(c.mirror_classes.begin(), c.mirror_classes.end())));
+    logits = ((both[0] + mirrored) * 0.5).unsqueeze(0).contiguous();
+  }
   const auto classes = static_cast<int>(logits.size(1));
   std::vector<cv::Mat> planes;
   for (int k = 0; k < classes; ++k) {
@@ -291,6 +303,16 @@ void UNetConfig::Check() const {
   for (double b : logit_bias) {
     if (!std::isfinite(b)) throw InputError("segmenter logit_bias values must be finite");
   }
+  if (!mirror_classes.empty()) {
+    std::vector<int> sorted = mirror_classes;
+    std::sort(sorted.begin(), sorted.end());
+    for (int k = 0; k < static_cast<int>(sorted.size()); ++k) {
+      if (sorted.size() != static_cast<size_t>(classes) || sorted[k] != k)
+        throw InputError(fmt::format(
+            "segmenter mirror_classes must be a permutation of the {} classes; got [{}]", classes,
+            fmt::join(mirror_classes, ", ")));
+    }
+  }
 }
 
 int UNetConfig::Width(int level) const {
@@ -311,6 +333,7 @@ void SegmenterTrainOptions::Check() const {
     throw InputError(fmt::format("--learning-rate must be in (0, 1), got {}", learning_rate));
   if (threads < 0) throw InputError("--threads must be >= 0");
   if (eval_images < 0) throw InputError("--eval-images must be >= 0");
+  if (!(max_memory_mb >= 0)) throw InputError("--max-memory-mb must be >= 0");
   if (!(lovasz_weight >= 0 && lovasz_weight <= 100))
     throw InputError(fmt::format("--lovasz must be in [0, 100], got {}", lovasz_weight));
   if (out.empty()) throw InputError("--out is required");
@@ -393,6 +416,12 @@ Segmenter::~Segmenter() = default;
 Segmenter::Segmenter(Segmenter&&) noexcept = default;
 Segmenter& Segmenter::operator=(Segmenter&&) noexcept = default;
 const UNetConfig& Segmenter::config() const { return impl_->config; }
+void Segmenter::set_mirror_classes(const std::vector<int>& mirror_classes) {
+  UNetConfig c = impl_->config;
+  c.mirror_classes = mirror_classes;
+  c.Check();
+  impl_->config = c;
+}
 
 Segmenter Segmenter::Load(const fs::path& model, int threads) {
   if (!fs::is_regular_file(model))
@@ -501,6 +530,31 @@ void TrainSegmenter(const SegmenterTrainOptions& o,
                     const std::function<void(const std::vector<SegmenterEpoch>&)>& on_epoch,
                     const std::function<void(const std::string&)>& log) {
   o.Check();
+  {
+    // The split is held in memory (RGB and labels) beside the batch's activations and their
+    // gradients: measured 2.96 GB peak for 1020 images of 960x540, batch 8 of 256 px.
+    const std::vector<fs::path> files = SplitImages(o.data_dir, "train", -1);
+    if (!files.empty()) {
+      const cv::Mat first = io::ReadImage(files[0], cv::IMREAD_COLOR);
+      constexpr double kBaseMb = 500, kBytesPerImagePixel = 4, kBytesPerCropPixel = 1500;
+      const double n = static_cast<double>(files.size() + o.eval_images);
+      const double need =
+          kBaseMb + (n * static_cast<double>(first.total()) * kBytesPerImagePixel +
+                     o.batch * static_cast<double>(o.crop) * o.crop * kBytesPerCropPixel) /
+                        1e6;
+      const double physical = io::PhysicalMemoryMb();
+      const double limit = o.max_memory_mb > 0 ? o.max_memory_mb
+                           : physical > 0      ? 0.8 * physical
+                                               : 1e9;
+      if (need > limit)
+        throw InputError(fmt::format(
+            "train-seg: about {:.0f} MB needed ({} images of {}x{} held in memory, batches of {} "
+            "crops of {} px), above the limit of {:.0f} MB (--max-memory-mb{}); use fewer or "
+            "smaller images, or raise the limit",
+            need, files.size(), first.cols, first.rows, o.batch, o.crop, limit,
+            o.max_memory_mb > 0 ? "" : ": 80% of this machine's memory"));
+    }
+  }
   const std::vector<Sample> train = ReadSplit(o.data_dir, "train", -1);
   if (train.empty()) throw InputError(o.data_dir.string() + ": no training images");
   const std::vector<Sample> eval =
@@ -539,6 +593,10 @@ void TrainSegmenter(const SegmenterTrainOptions& o,
                   train.size(), eval.size(), fmt::join(weights, " ")));
 
   const fs::path checkpoint = o.out.string() + ".checkpoint";
+  if (o.resume) {
+    io::RemoveStaleTemporaries(o.out.has_parent_path() ? o.out.parent_path() : ".");
+    io::RemoveStaleTemporaries(checkpoint);
+  }
   int first_epoch = 0;
   std::vector<SegmenterEpoch> history;
   if (o.resume && fs::is_regular_file(checkpoint / "state.json")) {
@@ -560,8 +618,8 @@ void TrainSegmenter(const SegmenterTrainOptions& o,
         e.iou.push_back(v.is_number() ? v.get<double>() : NAN);
       history.push_back(e);
     }
-    std::istringstream w(io::ReadFile(checkpoint / "model.pt")),
-        a(io::ReadFile(checkpoint / "optimizer.pt"));
+    std::istringstream w(io::ReadFile(checkpoint / st.value("weights", "model.pt"))),
+        a(io::ReadFile(checkpoint / st.value("optimizer", "optimizer.pt")));
     torch::load(net, w);
     torch::load(opt, a);
     log(fmt::format("train-seg: resumed after epoch {}", first_epoch));
@@ -663,11 +721,15 @@ void TrainSegmenter(const SegmenterTrainOptions& o,
     e.miou = scores.MeanIou();
     e.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
-    // Checkpoint: weights, optimiser state and epoch, each file atomic, the state last.
+    // Checkpoint: weights and optimiser state under the epoch's names, then the state that names
+    // them (each file atomic), then the older epoch's files removed: a kill at any point leaves a
+    // state whose files are there and of its epoch.
     fs::create_directories(checkpoint);
-    io::WriteFileAtomic(checkpoint / "model.pt",
+    const std::string weights = fmt::format("model_e{:04d}.pt", e.epoch),
+                      optimizer = fmt::format("optimizer_e{:04d}.pt", e.epoch);
+    io::WriteFileAtomic(checkpoint / weights,
                         SaveToString([&](std::ostream& s) { torch::save(net, s); }));
-    io::WriteFileAtomic(checkpoint / "optimizer.pt",
+    io::WriteFileAtomic(checkpoint / optimizer,
                         SaveToString([&](std::ostream& s) { torch::save(opt, s); }));
     history.push_back(e);
     nlohmann::json st = ConfigJson(o.net);
@@ -685,12 +747,24 @@ void TrainSegmenter(const SegmenterTrainOptions& o,
                       {"iou", iou}});
     }
     st["history"] = hist;
+    st["weights"] = weights;
+    st["optimizer"] = optimizer;
     io::WriteJsonAtomic(checkpoint / "state.json", st);
+    for (const fs::directory_entry& f : fs::directory_iterator(checkpoint)) {
+      const std::string name = f.path().filename().string();
+      if (name != weights && name != optimizer && name != "state.json") fs::remove(f.path());
+    }
     // The model so far, with its sidecar: usable at any time.
     io::WriteJsonAtomic(Sidecar(o.out), ConfigJson(o.net));
     io::WriteFileAtomic(o.out, SaveToString([&](std::ostream& s) { torch::save(net, s); }));
     log(fmt::format("train-seg: epoch {}/{} loss {:.4f} mIoU {:.3f} ({:.0f} s)", e.epoch, o.epochs,
                     e.loss, e.miou, e.seconds));
+    on_epoch(history);
+  }
+  if (first_epoch >= o.epochs) {
+    // Resumed after the last epoch's checkpoint: a kill may have come before its model and record.
+    io::WriteJsonAtomic(Sidecar(o.out), ConfigJson(o.net));
+    io::WriteFileAtomic(o.out, SaveToString([&](std::ostream& s) { torch::save(net, s); }));
     on_epoch(history);
   }
 }

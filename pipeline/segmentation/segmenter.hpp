@@ -28,6 +28,10 @@ struct UNetConfig {
   // thin classes win too often (sutures: recall 0.9-0.99 at precision 0.5-0.6); a negative bias,
   // fitted on images outside the test split (FitLogitBias, `tune-seg`), trades that back.
   std::vector<double> logit_bias;
+  // Test-time mirror averaging (empty: off): the logits are the mean of the image's and of its
+  // left-right mirror image's (mirrored back), class k of the first taken with class
+  // mirror_classes[k] of the mirror (the left and right parietals swap). Twice the time.
+  std::vector<int> mirror_classes;
   void Check() const;          // throws InputError naming the field
   int Width(int level) const;  // channels of a level
   int Convs(int level) const { return level == 0 ? first_level_convs : 2; }
@@ -54,6 +58,9 @@ class Segmenter {
   // The raw logits (before the bias), one CV_32F plane per class, the image's size.
   std::vector<cv::Mat> Logits(const cv::Mat& bgr) const;
   const UNetConfig& config() const;
+  // Turns test-time mirror averaging on (a permutation of the classes) or off (empty); throws
+  // InputError if it is not a permutation.
+  void set_mirror_classes(const std::vector<int>& mirror_classes);
 
  private:
   struct Impl;
@@ -108,6 +115,9 @@ struct SegmenterTrainOptions {
   std::filesystem::path init;   // start from this model's weights (same shape): fine-tuning
   int eval_images = 40;         // test-split images scored after each epoch (0: none)
   double lovasz_weight = 0;     // weight of a Lovász-softmax term added to the cross-entropy
+  // Training is refused up front when its estimated peak memory (the images are held in memory)
+  // exceeds this, MB; 0: 80% of this machine's physical memory.
+  double max_memory_mb = 0;
   void Check() const;
 };
 

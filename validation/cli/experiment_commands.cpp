@@ -2,6 +2,8 @@
 // reads; the typed result is written as JSON.
 #include <functional>
 
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "validation/cli/cli.hpp"
 #include "validation/experiments/experiments.hpp"
@@ -18,6 +20,7 @@ struct ExperimentCli {
   SceneArgs scene;
   Options options;
   std::filesystem::path json;
+  bool overwrite = false;
 };
 
 // One experiment subcommand: the scene (loaded by `load`), --out, --json, the SGBM options and
@@ -32,10 +35,17 @@ void Add(CLI::App* parent, const Sinks& sinks, Commands* out, const char* name, 
   cmd->add_option("--out", a->options.out_dir, "Output folder (plots, tables, calibrations)")
       ->required();
   cmd->add_option("--json", a->json, "Figures as JSON")->required();
+  cmd->add_flag("--overwrite", a->overwrite, "Replace the results the --out folder holds");
   flags(cmd, &a->options);
   AddSgbmOptions(cmd, &a->options.sgbm);
   out->push_back({cmd, [a, sinks, load, run] {
                     a->options.Check();
+                    if (!a->overwrite &&
+                        std::filesystem::exists(a->options.out_dir / "result.json"))
+                      throw InputError(fmt::format(
+                          "'{}' holds an experiment's results (result.json): --overwrite "
+                          "replaces them",
+                          a->options.out_dir.string()));
                     const sim::Scene scene = load(a->scene);
                     for (const std::string& w : scene.warnings) sinks.log("warning: " + w);
                     const nlohmann::json result = ToJson(run(scene, a->options, sinks.log));

@@ -42,13 +42,34 @@ int RunRender(const RenderArgs& args, const Log& log) {
   }
   auto renderer = sim::MakeRenderer(scene);
   if (args.out_dir.empty()) throw InputError("--out is required");
-  io::CreateOutputFolder(args.out_dir);
+  if (args.resume && args.overwrite)
+    throw InputError("--resume and --overwrite exclude each other");
 
-  nlohmann::json run = {{"scene", scene.source},
-                        {"overrides", scene_args.overrides},
-                        {"frames", frames},
-                        {"seed", scene.seed}};
-  io::WriteJsonAtomic(args.out_dir / "run.json", run);
+  const nlohmann::json run = {{"scene", scene.source},
+                              {"overrides", scene_args.overrides},
+                              {"frames", frames},
+                              {"seed", scene.seed}};
+  const fs::path run_file = args.out_dir / "run.json";
+  if (fs::exists(run_file)) {
+    if (!args.resume && !args.overwrite)
+      throw InputError(fmt::format(
+          "'{}' holds a render (run.json): --resume finishes it, --overwrite replaces it",
+          args.out_dir.string()));
+    if (args.resume && io::ReadJson(run_file) != run)
+      throw InputError(fmt::format(
+          "'{}' holds a render of other settings (run.json: scene, overrides, frames, seed); "
+          "--resume needs the same ones (--overwrite replaces it)",
+          args.out_dir.string()));
+  }
+  io::CreateOutputFolder(args.out_dir);
+  io::RemoveStaleTemporaries(args.out_dir);
+  // A killed run's half-written frames (temporary folders of other processes).
+  for (const fs::directory_entry& e : fs::directory_iterator(args.out_dir)) {
+    const std::string name = e.path().filename().string();
+    if (name.rfind(".frame_", 0) == 0 && name.find(".partial.") != std::string::npos)
+      fs::remove_all(e.path());
+  }
+  io::WriteJsonAtomic(run_file, run);
   int rendered = 0;
   for (int i = 0; i < frames; ++i) {
     const fs::path final_dir = args.out_dir / fmt::format("frame_{:04d}", i);
@@ -69,6 +90,9 @@ int RunRender(const RenderArgs& args, const Log& log) {
     const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     log(fmt::format("frame {}/{} -> {} ({:.2f} s)", i + 1, frames, final_dir.string(), s));
   }
+  // An overwritten render of more frames: those beyond this one's are not of this run.
+  for (int i = frames; fs::is_directory(args.out_dir / fmt::format("frame_{:04d}", i)); ++i)
+    fs::remove_all(args.out_dir / fmt::format("frame_{:04d}", i));
   return rendered;
 }
 
@@ -94,7 +118,9 @@ void AddRenderCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   cmd->add_option("--out", a->out_dir, "Output folder")->required();
   cmd->add_option("--frames", a->frames, "Number of frames (default: the scene's)");
   cmd->add_option("--threads", a->threads, "Worker threads, 0 = all cores");
-  cmd->add_flag("--resume", a->resume, "Keep frames an interrupted run already finished");
+  cmd->add_flag("--resume", a->resume,
+                "Keep the frames an interrupted run of the same settings finished");
+  cmd->add_flag("--overwrite", a->overwrite, "Replace the render the --out folder holds");
   AddBackendOptions(cmd, &a->backend, &a->gl_context);
   out->push_back({cmd, [a, sinks] { RunRender(*a, sinks.log); }});
 }

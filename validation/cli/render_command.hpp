@@ -15,7 +15,8 @@ struct RenderArgs {
   std::filesystem::path out_dir;
   std::optional<int> frames;  // default: the scene's frame count
   std::optional<int> threads;
-  bool resume = false;  // keep finished frames of an interrupted run
+  bool resume = false;     // keep finished frames of an interrupted run of the same settings
+  bool overwrite = false;  // replace the render a folder holds (else such a folder is refused)
   // --backend embree|gl and --gl-context egl|osmesa: shorthands for --set render.backend=...
   // and --set render.gl_context=... (appended to the overrides, so they win).
   std::optional<std::string> backend, gl_context;
@@ -26,7 +27,10 @@ SceneArgs WithBackend(SceneArgs scene, const std::optional<std::string>& backend
                       const std::optional<std::string>& gl_context);
 
 // Renders every frame into out_dir/frame_NNNN/, each frame folder made atomically (written
-// under a temporary name, then renamed). All input is checked before anything is written.
+// under a temporary name, then renamed). All input is checked before anything is written. A
+// folder that holds a render (run.json) is refused unless `resume` (same scene, overrides, frames
+// and seed: its finished frames are kept, a killed run's partial folders removed) or
+// `overwrite` (its frames replaced, frames beyond the new count removed).
 // Returns the number of frames rendered (skipped ones excluded).
 int RunRender(const RenderArgs& args, const Log& log);
 

@@ -31,7 +31,7 @@ void WriteTrainingRecord(const fs::path& model, const std::vector<pipeline::Segm
   report::LinePlot plot;
   plot.title = "Segmenter training: loss and mean IoU on the eval images per epoch";
   plot.x_label = "epoch";
-  plot.y_label = "loss (weighted cross-entropy) / mIoU";
+  plot.y_label = "training loss / mIoU";
   report::Series loss{"loss", {}, {}, report::Series::Style::kLinesPoints},
       miou{"mIoU", {}, {}, report::Series::Style::kLinesPoints};
   for (const pipeline::SegmenterEpoch& e : h) {
@@ -56,6 +56,7 @@ struct TuneArgs {
   fs::path model, data;
   std::string split = "train";
   int images = 40, threads = 0;
+  bool mirror_average = false;
 };
 
 // Fits the logit bias on a split's images and writes it into the model's sidecar (atomically);
@@ -64,6 +65,8 @@ void RunTune(const TuneArgs& a, const Log& log) {
   if (a.images < 1) throw InputError("--images must be >= 1");
   if (a.threads < 0) throw InputError("--threads must be >= 0");
   pipeline::Segmenter m = pipeline::Segmenter::Load(a.model, a.threads);
+  // The mirror image swaps the animal's left and right parietals (classes 5 and 6, DESIGN.md).
+  if (a.mirror_average) m.set_mirror_classes({0, 1, 2, 3, 4, 6, 5});
   std::vector<std::vector<cv::Mat>> logits;
   std::vector<cv::Mat> truth;
   for (const fs::path& f : pipeline::SplitImages(a.data, a.split, a.images)) {
@@ -82,6 +85,7 @@ void RunTune(const TuneArgs& a, const Log& log) {
   const fs::path side = fs::path(a.model.string() + ".json");
   nlohmann::json j = io::ReadJson(side);
   j["logit_bias"] = bias;
+  j["mirror_classes"] = m.config().mirror_classes;
   j["logit_bias_fit"] = {{"data", a.data.string()},
                          {"split", a.split},
                          {"images", logits.size()},
@@ -120,6 +124,9 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   train->add_option("--eval-images", t->eval_images, "Test-split images scored per epoch");
   train->add_option("--lovasz", t->lovasz_weight,
                     "Weight of a Lovász-softmax (mean IoU) term added to the cross-entropy");
+  train->add_option("--max-memory-mb", t->max_memory_mb,
+                    "Refuse up front when the estimated peak memory exceeds this (MB; 0: 80% of "
+                    "this machine's)");
   train->add_flag("--resume", t->resume, "Continue from the checkpoint beside --out");
   train->add_option("--init", t->init,
                     "Start from this model's weights (same shape; a fresh optimiser): fine-tuning");
@@ -158,6 +165,9 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   tune->add_option("--split", u->split, "train (default) or test");
   tune->add_option("--images", u->images, "Images to fit on (40)");
   tune->add_option("--threads", u->threads, "Threads, 0 = all cores");
+  tune->add_flag("--mirror-average", u->mirror_average,
+                 "Average each image's logits with its mirror image's (twice the time); saved "
+                 "in the sidecar with the bias");
   out->push_back({tune, [u, sinks] { RunTune(*u, sinks.log); }});
 }
 

@@ -1,0 +1,268 @@
+// Hostile and broken input (issue 15; the README's table "Hostile input"): every case gives one
+// line on stderr naming the input, a non-zero exit below 128 (no crash), no hang, no output of
+// the failed command, and earlier results left as they were.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <string>
+
+#include "cli_runner.hpp"
+#include "fmt/format.h"
+#include "test_util.hpp"
+
+namespace twin {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+using testing::Result;
+using testing::RunCli;
+using testing::Slurp;
+using testing::TempDir;
+using testing::WriteText;
+
+std::string Q(const fs::path& p) { return "'" + p.string() + "'"; }
+
+std::string Head(const fs::path& p, size_t bytes) { return Slurp(p).substr(0, bytes); }
+
+// One frame of the default scene and a one-frame registration experiment (calibration files and
+// clouds), made once for the suite.
+class Hostile : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new TempDir;
+    ASSERT_EQ(RunCli(*dir_, "render --frames 1 --out " + Q(Render())).exit_code, 0);
+    const Result r = RunCli(*dir_, "experiment registration --frames 1 --methods R --out " +
+                                       Q(Exp()) + " --json " + Q(*dir_ / "exp.json"));
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+  }
+  static void TearDownTestSuite() {
+    delete dir_;
+    dir_ = nullptr;
+  }
+  static fs::path Render() { return *dir_ / "render"; }
+  static fs::path Frame() { return Render() / "frame_0000"; }
+  static fs::path Exp() { return *dir_ / "exp"; }
+  static fs::path Calib() { return Exp() / "calib_linear.yaml"; }
+
+  // Runs `args` (a command that is given no --out, or whose --out is `out`): one line naming
+  // `names`, a clean non-zero exit, and `out` (when given) not created.
+  void ExpectRefused(const std::string& args, const std::string& names, const fs::path& out = {}) {
+    const Result r = RunCli(tmp_, args);
+    EXPECT_NE(r.exit_code, 0) << args;
+    EXPECT_LT(r.exit_code, 128) << "crashed: " << args;
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << args << "\n" << r.err;
+    EXPECT_THAT(r.err, HasSubstr(names)) << args;
+    if (!out.empty()) {
+      EXPECT_FALSE(fs::exists(out)) << "output written for " << args;
+    }
+  }
+  std::string Pair(const fs::path& left, const fs::path& right) {
+    return "--left " + Q(left) + " --right " + Q(right);
+  }
+
+  TempDir tmp_;
+  static TempDir* dir_;
+};
+TempDir* Hostile::dir_ = nullptr;
+
+TEST_F(Hostile, BrokenImageFilesAreNamedWithWhatIsWrong) {
+  const fs::path left = Frame() / "left.png", out = tmp_ / "d.tiff";
+  WriteText(tmp_ / "zero.png", "");
+  ExpectRefused("disparity " + Pair(tmp_ / "zero.png", left) + " --out " + Q(out),
+                "'" + (tmp_ / "zero.png").string() + "': the file is empty", out);
+  WriteText(tmp_ / "cut.png", Head(left, 3000));
+  ExpectRefused("disparity " + Pair(left, tmp_ / "cut.png") + " --out " + Q(out), "truncated PNG",
+                out);
+  const std::string png = Slurp(left);
+  WriteText(tmp_ / "noend.png", png.substr(0, png.size() - 12));  // all but IEND
+  ExpectRefused("disparity " + Pair(tmp_ / "noend.png", left) + " --out " + Q(out),
+                "truncated PNG (no IEND chunk)", out);
+  WriteText(tmp_ / "text.png", "not an image at all\n");
+  ExpectRefused("disparity " + Pair(tmp_ / "text.png", left) + " --out " + Q(out),
+                "not a readable image", out);
+  ExpectRefused("disparity " + Pair(tmp_.path(), left) + " --out " + Q(out), "it is a folder", out);
+  ExpectRefused("disparity " + Pair(tmp_ / "none.png", left) + " --out " + Q(out),
+                "'" + (tmp_ / "none.png").string() + "': no such file", out);
+  // A truncated JPEG.
+  std::vector<uchar> jpeg;
+  cv::imencode(".jpg", cv::imread(left.string()), jpeg);
+  WriteText(tmp_ / "cut.jpg", std::string(jpeg.begin(), jpeg.begin() + jpeg.size() / 2));
+  ExpectRefused("disparity " + Pair(tmp_ / "cut.jpg", left) + " --out " + Q(out), "truncated JPEG",
+                out);
+}
+
+TEST_F(Hostile, ImagesOfOtherSizesOrDepthsAreRefused) {
+  const fs::path left = Frame() / "left.png", out = tmp_ / "d.tiff";
+  cv::imwrite((tmp_ / "small.png").string(), cv::Mat(480, 640, CV_8UC3, cv::Scalar(90, 90, 90)));
+  ExpectRefused("disparity " + Pair(left, tmp_ / "small.png") + " --out " + Q(out),
+                "is 960x540 but", out);
+  cv::imwrite((tmp_ / "g16.png").string(), cv::Mat(540, 960, CV_16U, cv::Scalar(900)));
+  ExpectRefused("disparity " + Pair(tmp_ / "g16.png", tmp_ / "g16.png") + " --out " + Q(out),
+                "is not 8-bit", out);
+  // A float TIFF where an 8-bit image is expected.
+  ExpectRefused("disparity " + Pair(Frame() / "depth_left.tiff", left) + " --out " + Q(out),
+                "is not 8-bit", out);
+  // The calibration is for another image size.
+  std::string calib = Slurp(Calib());
+  calib.replace(calib.find("width_px: 960"), 13, "width_px: 640");
+  WriteText(tmp_ / "w640.yaml", calib);
+  ExpectRefused("reconstruct " + Pair(left, Frame() / "right.png") + " --calib " +
+                    Q(tmp_ / "w640.yaml") + " --out " + Q(tmp_ / "rec"),
+                "is for 640x540 images", tmp_ / "rec");
+}
+
+TEST_F(Hostile, BrokenDepthTiffsAreRefusedByScore) {
+  const std::string tiff = Slurp(Frame() / "depth_left.tiff");
+  WriteText(tmp_ / "half.tiff", tiff.substr(0, tiff.size() / 2));
+  ExpectRefused("score depth --frame " + Q(Frame()) + " --estimate " + Q(tmp_ / "half.tiff"),
+                "half.tiff");
+  WriteText(tmp_ / "zero.tiff", "");
+  ExpectRefused("score depth --frame " + Q(Frame()) + " --estimate " + Q(tmp_ / "zero.tiff"),
+                "the file is empty");
+}
+
+TEST_F(Hostile, BrokenCalibrationFilesAreRefusedAndEarlierResultsKept) {
+  const std::string calib = Slurp(Calib());
+  const fs::path rec = tmp_ / "rec";
+  fs::create_directories(rec);
+  WriteText(rec / "cloud.ply", "an earlier result\n");
+  const std::string pair = Pair(Frame() / "left.png", Frame() / "right.png");
+  auto refused = [&](const std::string& text, const std::string& names) {
+    WriteText(tmp_ / "calib.yaml", text);
+    ExpectRefused("reconstruct " + pair + " --calib " + Q(tmp_ / "calib.yaml") + " --out " + Q(rec),
+                  names);
+    EXPECT_EQ(Slurp(rec / "cloud.ply"), "an earlier result\n");
+  };
+  refused("", "is not OpenCV YAML");
+  refused(calib.substr(0, 100), "has no field");
+  std::string nan = calib;
+  const size_t h = nan.find("h_rho_px_per_mm:");
+  nan.replace(h, nan.find('\n', h) - h, "h_rho_px_per_mm: .nan");
+  refused(nan, "h_rho is");
+  std::string inf = calib;
+  const size_t p = inf.find("P_rho_x_mm_per_px:");
+  inf.replace(p, inf.find('\n', p) - p, "P_rho_x_mm_per_px: .inf");
+  refused(inf, "P_rho_x is inf");
+}
+
+TEST_F(Hostile, BrokenOrDegenerateCloudsAreRefusedByRegister) {
+  const fs::path cloud = Exp() / "cloud_b_frame0.ply", model = Exp() / "cloud_a_same_skull.ply";
+  const std::string ply = Slurp(model);
+  const size_t body = ply.find("end_header\n") + 11;
+  auto refused = [&](const std::string& text, const std::string& names) {
+    WriteText(tmp_ / "m.ply", text);
+    ExpectRefused("register --cloud " + Q(cloud) + " --model " + Q(tmp_ / "m.ply") + " --json " +
+                      Q(tmp_ / "r.json"),
+                  names, tmp_ / "r.json");
+  };
+  refused("", "not a PLY file");
+  refused(ply.substr(0, body - 20), "no vertex element or end_header");
+  refused(ply.substr(0, body + (ply.size() - body) / 2), "truncated PLY");
+  refused(ply.substr(0, body), "truncated PLY");
+  const std::string ascii =
+      "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\n"
+      "property float z\nend_header\n";
+  refused(fmt::format(fmt::runtime(ascii), 0), "has 0 points");
+  refused(fmt::format(fmt::runtime(ascii), 1) + "0 0 0\n", "has 1 points");
+  refused(fmt::format(fmt::runtime(ascii), 3) + "0 0 0\n1 2\n", "truncated PLY");
+  // NaN and Inf coordinates are no points (PCL's convention): too few are left.
+  refused(fmt::format(fmt::runtime(ascii), 3) + "nan 0 0\n1 inf 0\n0 0 1\n", "has 1 points");
+}
+
+TEST_F(Hostile, BrokenMeshesAndVolumesAreRefused) {
+  auto scene = [](const std::string& mesh) {
+    return "rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: " + mesh + "}]\n";
+  };
+  auto refused = [&](const std::string& name, const std::string& bytes, const std::string& names) {
+    WriteText(tmp_ / name, bytes);
+    WriteText(tmp_ / "s.yaml", scene(name));
+    ExpectRefused("render " + Q(tmp_ / "s.yaml") + " --out " + Q(tmp_ / "out"), names,
+                  tmp_ / "out");
+  };
+  refused("zero.stl", "", "zero.stl");
+  refused("cut.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 ", "cut.obj");
+  refused("nan.obj", "v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "nan.obj");
+  refused("text.ply", "ply\nformat ascii 1.0\nelement vertex 3\nend_header\n", "text.ply");
+  // A micro-CT volume that is empty or cut short.
+  WriteText(tmp_ / "zero.nii.gz", "");
+  const std::string lm = " --landmarks " TWIN_SOURCE_DIR
+                         "/assets/mouse_ct/strains/A_J_.mrk.json --bregma 13 --lambda 16";
+  ExpectRefused("skull --ct " + Q(tmp_ / "zero.nii.gz") + lm + " --out " + Q(tmp_ / "sk"),
+                "zero.nii", tmp_ / "sk");
+  const std::string nii = Slurp(fs::path(TWIN_SOURCE_DIR) / "assets/mouse_ct/strains/A_J_.nii.gz");
+  WriteText(tmp_ / "cut.nii.gz", nii.substr(0, nii.size() / 3));
+  ExpectRefused("skull --ct " + Q(tmp_ / "cut.nii.gz") + lm + " --out " + Q(tmp_ / "sk"), "cut.nii",
+                tmp_ / "sk");
+}
+
+TEST_F(Hostile, HostileYamlIsRefusedQuickly) {
+  // An alias bomb: 2^29 lights if expanded.
+  std::string bomb = "a0: &a0 [{type: ring, count: 8, radius_mm: 70, z_mm: 0}]\n";
+  for (int i = 1; i < 30; ++i) bomb += fmt::format("a{}: &a{} [*a{}, *a{}]\n", i, i, i - 1, i - 1);
+  WriteText(tmp_ / "bomb.yaml",
+            bomb + "rig: {baseline_mm: 120}\nlights: *a29\n" + "objects: [{type: plate}]\n");
+  ExpectRefused("render " + Q(tmp_ / "bomb.yaml") + " --out " + Q(tmp_ / "out"), "bomb.yaml",
+                tmp_ / "out");
+  WriteText(tmp_ / "deep.yaml", "seed: " + std::string(100000, '[') + std::string(100000, ']'));
+  ExpectRefused("render " + Q(tmp_ / "deep.yaml") + " --out " + Q(tmp_ / "out"), "deep.yaml",
+                tmp_ / "out");
+  ExpectRefused("render " + Q(tmp_.path()) + " --out " + Q(tmp_ / "out"), "", tmp_ / "out");
+  ExpectRefused("sweep --config " + Q(tmp_ / "none.yaml") + " --out " + Q(tmp_ / "out"),
+                "none.yaml", tmp_ / "out");
+  std::string dataset = Slurp(fs::path(TWIN_SOURCE_DIR) / "scenes" / "dataset.yaml");
+  dataset.insert(dataset.find("base_scene: ") + 12, TWIN_SOURCE_DIR "/scenes/");
+  dataset.insert(dataset.find("ct_dir: ") + 8, TWIN_SOURCE_DIR "/scenes/");
+  WriteText(tmp_ / "ds.yaml", dataset + "unknown_key: 1\n");
+  ExpectRefused("dataset --config " + Q(tmp_ / "ds.yaml") + " --count 1 --out " + Q(tmp_ / "out"),
+                "unknown_key", tmp_ / "out");
+}
+
+TEST_F(Hostile, AHugeRenderIsRefusedUpFront) {
+  ExpectRefused(
+      "render --set rig.sensor.width_px=20000 --set rig.sensor.height_px=20000 "
+      "--set rig.sensor.binning=1 --out " +
+          Q(tmp_ / "out"),
+      "a 20000x20000 frame needs about", tmp_ / "out");
+  ExpectRefused("render --set render.max_memory_mb=100 --out " + Q(tmp_ / "out"),
+                "above the limit of 100 MB (render.max_memory_mb)", tmp_ / "out");
+}
+
+TEST_F(Hostile, AFolderHoldingARenderOrExperimentIsRefusedUnlessResumedOrOverwritten) {
+  const std::string before = Slurp(Frame() / "left.png");
+  ExpectRefused("render --frames 1 --out " + Q(Render()),
+                "holds a render (run.json): --resume finishes it, --overwrite replaces it");
+  ExpectRefused("render --frames 2 --resume --out " + Q(Render()),
+                "holds a render of other settings");
+  ExpectRefused("render --frames 1 --resume --overwrite --out " + Q(Render()),
+                "exclude each other");
+  EXPECT_EQ(Slurp(Frame() / "left.png"), before);
+  EXPECT_FALSE(fs::exists(Render() / "frame_0001"));
+  const std::string result = Slurp(Exp() / "result.json");
+  ExpectRefused("experiment registration --frames 1 --methods R --out " + Q(Exp()) + " --json " +
+                    Q(tmp_ / "e.json"),
+                "holds an experiment's results (result.json): --overwrite replaces them",
+                tmp_ / "e.json");
+  EXPECT_EQ(Slurp(Exp() / "result.json"), result);
+  // Overwriting a longer render leaves only this run's frames.
+  const fs::path out = tmp_ / "render";
+  ASSERT_EQ(RunCli(tmp_, "render --frames 2 --out " + Q(out)).exit_code, 0);
+  const Result r = RunCli(tmp_, "render --frames 1 --overwrite --out " + Q(out));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(Slurp(out / "frame_0000" / "left.png"), before);
+  EXPECT_FALSE(fs::exists(out / "frame_0001"));
+}
+
+TEST_F(Hostile, OutputsThatCannotBeWrittenAreNamed) {
+  // Under a file: no folder can be made there (root in CI writes anywhere else).
+  ExpectRefused("render --out " + Q(Frame() / "left.png" / "out"), "cannot create output folder");
+  ExpectRefused("reconstruct " + Pair(Frame() / "left.png", Frame() / "right.png") + " --calib " +
+                    Q(Calib()) + " --out " + Q(Frame() / "left.png"),
+                "cannot create output folder");
+}
+
+}  // namespace
+}  // namespace twin
