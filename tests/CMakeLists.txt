@@ -39,6 +39,7 @@ add_executable(twin_e2e_tests
   test_cli.cpp
   test_hostile.cpp
   test_interrupted.cpp
+  test_determinism.cpp
   test_stereo.cpp
   test_external_mesh.cpp
   test_sequence.cpp

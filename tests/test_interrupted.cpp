@@ -57,20 +57,6 @@ pid_t Start(const TempDir& dir, const std::string& args) {
   return pid;
 }
 
-// Every file under `root` (relative path -> bytes), except those `skip` names.
-std::map<std::string, std::string> Files(const fs::path& root,
-                                         const std::vector<std::string>& skip = {}) {
-  std::map<std::string, std::string> out;
-  for (const auto& e : fs::recursive_directory_iterator(root)) {
-    if (!e.is_regular_file()) continue;
-    const std::string rel = fs::relative(e.path(), root).string();
-    bool skipped = false;
-    for (const std::string& s : skip) skipped |= rel.find(s) != std::string::npos;
-    if (!skipped) out[rel] = Slurp(e.path());
-  }
-  return out;
-}
-
 std::vector<std::string> Temporaries(const fs::path& root) {
   std::vector<std::string> out;
   for (const auto& e : fs::recursive_directory_iterator(root)) {
@@ -119,9 +105,9 @@ TEST(Interrupted, KilledRenderSequenceResumesToTheSameFrames) {
   const auto [whole, killed] = WholeAndKilled(
       dir, "render " TWIN_SOURCE_DIR "/scenes/skull_sequence.yaml --frames 6 --threads 2",
       "--resume", 1, "kept from an earlier run");
-  const auto expected = Files(whole);
-  EXPECT_EQ(expected.size(), 6 * Files(whole / "frame_0000").size() + 1);
-  EXPECT_EQ(Files(killed), expected);
+  const auto expected = testing::FilesUnder(whole);
+  EXPECT_EQ(expected.size(), 6 * testing::FilesUnder(whole / "frame_0000").size() + 1);
+  EXPECT_EQ(testing::FilesUnder(killed), expected);
 }
 
 TEST(Interrupted, KilledDatasetResumesToTheSameSamples) {
@@ -134,9 +120,9 @@ TEST(Interrupted, KilledDatasetResumesToTheSameSamples) {
   const auto [whole, killed] = WholeAndKilled(
       dir, "dataset --config " + (dir / "dataset.yaml").string() + " --count 6 --threads 2",
       "--resume", 2, "kept from an earlier run");
-  const auto expected = Files(whole);
+  const auto expected = testing::FilesUnder(whole);
   EXPECT_GE(expected.size(), 6u * 4);  // image, labels, depth, meta per sample
-  EXPECT_EQ(Files(killed), expected);
+  EXPECT_EQ(testing::FilesUnder(killed), expected);
 }
 
 TEST(Interrupted, KilledTrainingResumesToTheSameWeights) {

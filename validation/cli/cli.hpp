@@ -45,5 +45,10 @@ void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional);
 // --slurm, --partition, --array-size, --cpus-per-task, --time, --dry-run.
 void AddSlurmOptions(CLI::App* cmd, bool* on, slurm::SlurmOptions* o);
 void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o);
+// --threads N (0: all cores) of the commands whose libraries run in parallel (OpenCV, TBB), and
+// the limit it sets for the rest of the process. Their results do not depend on it
+// (tests/test_determinism.cpp).
+void AddThreadsOption(CLI::App* cmd, int* threads);
+void LimitThreads(int threads);
 
 }  // namespace twin::validation::cli

@@ -1,6 +1,24 @@
+#include <tbb/global_control.h>
+
+#include <memory>
+#include <opencv2/core/utility.hpp>
+
 #include "validation/cli/cli.hpp"
 
 namespace twin::validation::cli {
+
+void AddThreadsOption(CLI::App* cmd, int* threads) {
+  cmd->add_option("--threads", *threads, "Threads (OpenCV and TBB), 0 = all cores")
+      ->check(CLI::NonNegativeNumber);
+}
+
+void LimitThreads(int threads) {
+  if (threads <= 0) return;
+  cv::setNumThreads(threads);
+  static std::unique_ptr<tbb::global_control> limit;
+  limit = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism,
+                                                static_cast<size_t>(threads));
+}
 
 void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional) {
   auto opt = positional ? cmd->add_option("scene", a->scene, "Scene YAML (default: built in)")

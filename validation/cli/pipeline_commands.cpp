@@ -43,6 +43,7 @@ std::pair<cv::Mat, cv::Mat> ReadPair(const fs::path& l, const fs::path& r) {
 
 void RunDisparity(const DisparityArgs& a, const Log& log) {
   a.sgbm.Check();
+  cli::LimitThreads(a.threads);
   const auto [left, right] = ReadPair(a.left, a.right);
   const cv::Mat d = pipeline::ComputeDisparity(left, right, a.sgbm);
   io::WriteFloatTiff(a.out, d);
@@ -52,6 +53,7 @@ void RunDisparity(const DisparityArgs& a, const Log& log) {
 
 void RunReconstruct(const ReconstructArgs& a, const Log& log) {
   a.sgbm.Check();
+  cli::LimitThreads(a.threads);
   const std::string kind = pipeline::CalibrationKind(a.calib);
   const auto [left, right] = ReadPair(a.left, a.right);
   io::ColoredCloud cloud, cloud_b;
@@ -198,6 +200,7 @@ void AddPipelineCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   disparity->add_option("--right", d->right, "Right image")->required();
   disparity->add_option("--out", d->out, "Output float32 TIFF")->required();
   AddSgbmOptions(disparity, &d->sgbm);
+  AddThreadsOption(disparity, &d->threads);
   out->push_back({disparity, [d, sinks] { RunDisparity(*d, sinks.log); }});
 
   auto r = std::make_shared<ReconstructArgs>();
@@ -214,6 +217,7 @@ void AddPipelineCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       ->excludes("--labels");
   reconstruct->add_flag("!--no-compensation", r->compensate, "Skip the distortion compensation");
   AddSgbmOptions(reconstruct, &r->sgbm);
+  AddThreadsOption(reconstruct, &r->threads);
   out->push_back({reconstruct, [r, sinks] { RunReconstruct(*r, sinks.log); }});
 
   CLI::App* calibrate = app.add_subcommand("calibrate", "Calibrate the linear or pinhole model");

@@ -13,6 +13,7 @@ namespace twin::validation {
 struct DisparityArgs {
   std::filesystem::path left, right, out;
   pipeline::SgbmOptions sgbm;
+  int threads = 0;  // OpenCV's and TBB's; 0: all cores
 };
 void RunDisparity(const DisparityArgs& a, const Log& log);
 
@@ -25,6 +26,7 @@ struct ReconstructArgs {
   std::filesystem::path labels;
   // Or a segmenter model (train-seg) whose labels of the left image make Cloud B.
   std::filesystem::path segment_model;
+  int threads = 0;  // OpenCV's and TBB's; 0: all cores
 };
 // Linear model: SGBM on the raw pair, then the linear model with compensation. Pinhole model:
 // rectify, SGBM, reprojectImageTo3D (frame: rectified left camera). Writes cloud.ply and

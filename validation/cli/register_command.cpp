@@ -17,6 +17,7 @@ struct RegisterArgs {
   std::filesystem::path cloud, model, json;  // cloud: target (B); model: source (A)
   pipeline::RegistrationOptions options;
   std::vector<double> nominal_rotation_deg = {180, 0, 0};  // extrinsic x, y, z
+  int threads = 0;                                         // OpenCV's and TBB's; 0: all cores
 };
 
 nlohmann::json ResultJson(const pipeline::RegistrationResult& r,
@@ -74,6 +75,7 @@ nlohmann::json ResultJson(const pipeline::RegistrationResult& r,
 // Prints the result as JSON and writes it to `json` when given. A failed registration is a
 // result (success false, reason), exit code 0.
 void RunRegister(const RegisterArgs& a, const Log& print) {
+  cli::LimitThreads(a.threads);
   const io::ColoredCloud target = pipeline::ReadPly(a.cloud);
   const io::ColoredCloud source = pipeline::ReadPly(a.model);
   pipeline::RegistrationOptions o = a.options;
@@ -203,6 +205,7 @@ void AddRegisterCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   flag(cmd->add_option("--min-fitness", g.min_fitness,
                        "Share of the cloud's points on the model a success needs (0.5)"),
        [given](auto& o) { o.min_fitness = given->min_fitness; });
+  AddThreadsOption(cmd, &a->threads);
   out->push_back({cmd, [a, method, apply, sinks] {
                     a->options =
                         method->empty() ? pipeline::RegistrationOptions{} : MethodOptions(*method);
