@@ -560,8 +560,8 @@ Scene ParseScene(const std::string& text, const std::string& source,
     throw InputError(fmt::format(
         "{}: a {}x{} frame needs about {:.0f} MB to render, above the limit of {:.0f} MB "
         "(render.max_memory_mb{}); lower the resolution or raise the limit",
-        source, s.rig.sensor.width_px / s.rig.sensor.binning,
-        s.rig.sensor.height_px / s.rig.sensor.binning, need, limit,
+        source, s.rig.sensor.width_px / std::max(s.rig.sensor.binning, 1),
+        s.rig.sensor.height_px / std::max(s.rig.sensor.binning, 1), need, limit,
         s.render.max_memory_mb > 0 ? "" : ": 80% of this machine's memory"));
   }
   ReadLights(root, &s);

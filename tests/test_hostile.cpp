@@ -222,9 +222,10 @@ TEST_F(Hostile, HostileYamlIsRefusedQuickly) {
 }
 
 TEST_F(Hostile, AHugeRenderIsRefusedUpFront) {
+  // The limit given, so that a machine with more than 50 GB refuses it too.
   ExpectRefused(
       "render --set rig.sensor.width_px=20000 --set rig.sensor.height_px=20000 "
-      "--set rig.sensor.binning=1 --out " +
+      "--set rig.sensor.binning=1 --set render.max_memory_mb=16000 --out " +
           Q(tmp_ / "out"),
       "a 20000x20000 frame needs about", tmp_ / "out");
   ExpectRefused("render --set render.max_memory_mb=100 --out " + Q(tmp_ / "out"),

@@ -10,6 +10,7 @@
 
 #include <chrono>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -67,12 +68,29 @@ std::vector<std::string> Temporaries(const fs::path& root) {
   return out;
 }
 
+// Waits until `done()` (some work finished) or the process ended, then a random `extra` time,
+// then kills it with SIGKILL (a no-op if it has ended). So the kill comes after finished work
+// that a restart must keep, at a random moment of what follows, on a loaded machine too.
+void KillAfterFirstWork(pid_t pid, const std::function<bool()>& done, double extra) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::minutes(3);
+  int status = 0;
+  while (!done() && std::chrono::steady_clock::now() < deadline) {
+    if (waitpid(pid, &status, WNOHANG) == pid) return;  // finished before any kill
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  std::this_thread::sleep_for(std::chrono::duration<double>(extra));
+  kill(pid, SIGKILL);
+  waitpid(pid, &status, 0);
+}
+
 // Runs `args` + " --out <whole>" to the end and times it; then `args` + " --out <killed>" killed
-// with SIGKILL twice at moments drawn in (30%, 90%) of that time, each time restarted with
-// `resume`, the last run left to finish. Returns {whole, killed}.
+// with SIGKILL twice, each time after its first finished work (`done`) and a moment drawn in
+// (0, 60%) of the whole run's time, restarted with `resume`, the last run left to finish.
+// Returns {whole, killed}.
 std::pair<fs::path, fs::path> WholeAndKilled(const TempDir& dir, const std::string& args,
                                              const std::string& resume, uint32_t seed,
-                                             const std::string& resumed_says) {
+                                             const std::string& resumed_says,
+                                             const std::function<bool()>& done) {
   const fs::path whole = dir / "whole", killed = dir / "killed";
   const auto t0 = std::chrono::steady_clock::now();
   const Result r = RunCli(dir, args + " --out " + whole.string());
@@ -80,15 +98,11 @@ std::pair<fs::path, fs::path> WholeAndKilled(const TempDir& dir, const std::stri
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::mt19937 rng(seed);
-  std::uniform_real_distribution<double> when(0.3 * seconds, 0.9 * seconds);
+  std::uniform_real_distribution<double> when(0.0, 0.6 * seconds);
   std::string extra, restarted_logs;
   for (int k = 0; k < 2; ++k) {
-    const double at = when(rng);
     const pid_t pid = Start(dir, args + extra + " --out " + killed.string());
-    std::this_thread::sleep_for(std::chrono::duration<double>(at));
-    kill(pid, SIGKILL);
-    int status = 0;
-    waitpid(pid, &status, 0);
+    KillAfterFirstWork(pid, done, when(rng));
     if (k > 0) restarted_logs += Slurp(dir / "killed_stderr");
     extra = " " + resume;
   }
@@ -104,7 +118,8 @@ TEST(Interrupted, KilledRenderSequenceResumesToTheSameFrames) {
   TempDir dir;
   const auto [whole, killed] = WholeAndKilled(
       dir, "render " TWIN_SOURCE_DIR "/scenes/skull_sequence.yaml --frames 6 --threads 2",
-      "--resume", 1, "kept from an earlier run");
+      "--resume", 1, "kept from an earlier run",
+      [&dir] { return fs::is_directory(dir / "killed" / "frame_0000"); });
   const auto expected = testing::FilesUnder(whole);
   EXPECT_EQ(expected.size(), 6 * testing::FilesUnder(whole / "frame_0000").size() + 1);
   EXPECT_EQ(testing::FilesUnder(killed), expected);
@@ -119,7 +134,11 @@ TEST(Interrupted, KilledDatasetResumesToTheSameSamples) {
   WriteText(dir / "dataset.yaml", text);
   const auto [whole, killed] = WholeAndKilled(
       dir, "dataset --config " + (dir / "dataset.yaml").string() + " --count 6 --threads 2",
-      "--resume", 2, "kept from an earlier run");
+      "--resume", 2, "kept from an earlier run", [&dir] {
+        std::error_code ec;
+        return fs::is_directory(dir / "killed" / "meta", ec) &&
+               !fs::is_empty(dir / "killed" / "meta", ec);
+      });
   const auto expected = testing::FilesUnder(whole);
   EXPECT_GE(expected.size(), 6u * 4);  // image, labels, depth, meta per sample
   EXPECT_EQ(testing::FilesUnder(killed), expected);
@@ -154,14 +173,13 @@ TEST(Interrupted, KilledTrainingResumesToTheSameWeights) {
   const double seconds =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::mt19937 gen(4);
-  std::uniform_real_distribution<double> when(0.3 * seconds, 0.9 * seconds);
+  std::uniform_real_distribution<double> when(0.0, 0.6 * seconds);
   std::string restarted_logs;
+  const fs::path state = killed.string() + ".checkpoint/state.json";
   for (int k = 0; k < 2; ++k) {
     const pid_t pid = Start(dir, args + (k ? " --resume" : "") + " --out " + killed.string());
-    const double at = when(gen);
-    std::this_thread::sleep_for(std::chrono::duration<double>(at));
-    kill(pid, SIGKILL);
-    waitpid(pid, nullptr, 0);
+    KillAfterFirstWork(
+        pid, [&] { return fs::exists(state); }, when(gen));
     if (k > 0) restarted_logs += Slurp(dir / "killed_stderr");
   }
   const Result rest = RunCli(dir, args + " --resume --out " + killed.string());

@@ -69,12 +69,13 @@ std::string StructureProblem(const std::string& b) {
     return "truncated PNG (no IEND chunk)";
   }
   if (b.size() >= 2 && static_cast<uint8_t>(b[0]) == 0xFF && static_cast<uint8_t>(b[1]) == 0xD8) {
-    // The end-of-image marker, allowing for padding or an appended trailer after it.
-    const size_t from = b.size() > 4096 ? b.size() - 4096 : 2;
-    for (size_t i = b.size() - 1; i > from; --i) {
-      if (static_cast<uint8_t>(b[i - 1]) == 0xFF && static_cast<uint8_t>(b[i]) == 0xD9) return "";
-    }
-    return "truncated JPEG (no end-of-image marker)";
+    // The end-of-image marker after the last start of scan (entropy-coded data stuffs every 0xFF
+    // byte, so none is a false hit); anything may follow it (padding, an appended trailer).
+    const size_t sos = b.rfind("\xFF\xDA");
+    if (sos == std::string::npos) return "truncated JPEG (no start of scan)";
+    if (b.find("\xFF\xD9", sos + 2) == std::string::npos)
+      return "truncated JPEG (no end-of-image marker)";
+    return "";
   }
   return "";
 }

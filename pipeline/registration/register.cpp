@@ -980,7 +980,8 @@ std::string PlyBodyProblem(const std::filesystem::path& path, const std::string&
       std::string name;
       long long n = -1;
       w >> name >> n;
-      if (n < 0) return fmt::format("bad PLY header line '{}'", line);
+      // A count beyond 2^40 rows is no real cloud (and would overflow the size below).
+      if (!w || n < 0 || n > (1ll << 40)) return fmt::format("bad PLY header line '{}'", line);
       count = static_cast<uint64_t>(n);
       row = 0;
       if (name == "vertex") vertices = count;

@@ -71,7 +71,7 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
     cloud = pipeline::ReconstructCloud(m, disparity, left, a.compensate);
     depth_lm = pipeline::DepthMap(m, disparity, a.compensate);
     if (!a.segment_model.empty()) {
-      const pipeline::Segmenter seg = pipeline::Segmenter::Load(a.segment_model);
+      const pipeline::Segmenter seg = pipeline::Segmenter::Load(a.segment_model, a.threads);
       const cv::Mat labels = seg.Segment(left);
       io::CreateOutputFolder(a.out_dir);
       io::WritePng(a.out_dir / "labels.png", labels);

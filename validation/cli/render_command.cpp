@@ -1,8 +1,11 @@
 #include "validation/cli/render_command.hpp"
 
+#include <signal.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <chrono>
+#include <cstdlib>
 #include <nlohmann/json.hpp>
 
 #include "fmt/format.h"
@@ -63,12 +66,21 @@ int RunRender(const RenderArgs& args, const Log& log) {
   }
   io::CreateOutputFolder(args.out_dir);
   io::RemoveStaleTemporaries(args.out_dir);
-  // A killed run's half-written frames (temporary folders of other processes).
+  // A killed run's half-written frames (temporary folders of processes that are gone) and, when
+  // overwriting, the old render's frames: a kill midway must not leave old frames that a later
+  // --resume of the new run.json would keep.
   for (const fs::directory_entry& e : fs::directory_iterator(args.out_dir)) {
     const std::string name = e.path().filename().string();
-    if (name.rfind(".frame_", 0) == 0 && name.find(".partial.") != std::string::npos)
+    const size_t partial = name.find(".partial.");
+    if (name.rfind(".frame_", 0) == 0 && partial != std::string::npos) {
+      const long pid = std::strtol(name.c_str() + partial + 9, nullptr, 10);
+      if (pid <= 0 || (::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH))
+        fs::remove_all(e.path());
+    } else if (args.overwrite && name.rfind("frame_", 0) == 0 && e.is_directory()) {
       fs::remove_all(e.path());
+    }
   }
+  if (args.overwrite) fs::remove(run_file);
   io::WriteJsonAtomic(run_file, run);
   int rendered = 0;
   for (int i = 0; i < frames; ++i) {

@@ -66,7 +66,12 @@ void RunTune(const TuneArgs& a, const Log& log) {
   if (a.threads < 0) throw InputError("--threads must be >= 0");
   pipeline::Segmenter m = pipeline::Segmenter::Load(a.model, a.threads);
   // The mirror image swaps the animal's left and right parietals (classes 5 and 6, DESIGN.md).
-  if (a.mirror_average) m.set_mirror_classes({0, 1, 2, 3, 4, 6, 5});
+  // The bias is fitted for the mode asked for, and the sidecar records both.
+  if (a.mirror_average && m.config().classes != 7)
+    throw InputError(fmt::format("--mirror-average needs the 7 classes of DESIGN.md; '{}' has {}",
+                                 a.model.string(), m.config().classes));
+  m.set_mirror_classes(a.mirror_average ? std::vector<int>{0, 1, 2, 3, 4, 6, 5}
+                                        : std::vector<int>{});
   std::vector<std::vector<cv::Mat>> logits;
   std::vector<cv::Mat> truth;
   for (const fs::path& f : pipeline::SplitImages(a.data, a.split, a.images)) {
@@ -166,8 +171,8 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   tune->add_option("--images", u->images, "Images to fit on (40)");
   tune->add_option("--threads", u->threads, "Threads, 0 = all cores");
   tune->add_flag("--mirror-average", u->mirror_average,
-                 "Average each image's logits with its mirror image's (twice the time); saved "
-                 "in the sidecar with the bias");
+                 "Average each image's logits with its mirror image's (1.75x the time); saved "
+                 "in the sidecar with the bias (without it, averaging is turned off)");
   out->push_back({tune, [u, sinks] { RunTune(*u, sinks.log); }});
 }
 
