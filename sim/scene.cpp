@@ -555,7 +555,7 @@ Scene ParseScene(const std::string& text, const std::string& source,
   // Refused before any object is built or output written: a 20000x20000 request would need
   // tens of GB and fail (or swap) halfway.
   if (const double need = EstimatedRenderMemoryMb(s.rig, s.render),
-      limit = RenderMemoryLimitMb(s.render);
+      limit = io::MemoryLimitMb(s.render.max_memory_mb);
       need > limit) {
     throw InputError(fmt::format(
         "{}: a {}x{} frame needs about {:.0f} MB to render, above the limit of {:.0f} MB "
@@ -617,12 +617,6 @@ double EstimatedRenderMemoryMb(const RigOptions& rig, const RenderOptions& rende
     bytes += 2.0 * 12 * render.gl_oversample * render.gl_oversample * pixels;
   }
   return kBaseMb + bytes / 1e6;
-}
-
-double RenderMemoryLimitMb(const RenderOptions& render) {
-  if (render.max_memory_mb > 0) return render.max_memory_mb;
-  const double physical = io::PhysicalMemoryMb();
-  return physical > 0 ? 0.8 * physical : 1e9;  // unknown: no limit
 }
 
 Scene LoadScene(const std::filesystem::path& path, const std::vector<std::string>& overrides) {

@@ -76,8 +76,6 @@ struct RenderOptions {
 // scene at 960x540, 1920x1080 and 3840x2160 (356, 509 and 1028 MB: 83 bytes a pixel) and rounded
 // up; OpenGL adds its oversampled id and depth targets.
 double EstimatedRenderMemoryMb(const RigOptions& rig, const RenderOptions& render);
-// The limit a scene's max_memory_mb stands for (0: 80% of physical memory), MB.
-double RenderMemoryLimitMb(const RenderOptions& render);
 
 struct Scene {
   std::string source;  // file name, for messages

@@ -70,6 +70,15 @@ SegmenterTrainOptions ToyOptions(const TempDir& dir) {
   return o;
 }
 
+// Trains without a log; every epoch's record.
+std::vector<SegmenterEpoch> TrainQuietly(const SegmenterTrainOptions& o) {
+  std::vector<SegmenterEpoch> seen;
+  TrainSegmenter(
+      o, [&](const std::vector<SegmenterEpoch>& h) { seen = h; }, [](const std::string&) {});
+  return seen;
+}
+constexpr double kToyMinIou = 0.8;  // the toy task, learnt in 3 short epochs
+
 // A segmenter that paints a 2 px line 8 px wide (as the class-balanced loss does to sutures):
 // the line's logit beats the background's by 1 on the band and by 3 on the line itself.
 TEST(LogitBias, FittedBiasTrimsAnOverWideThinClassBackToItsTruth) {
@@ -152,7 +161,6 @@ TEST(Segmenter, LearnsAToyTaskSavesWhatALoaderRebuildsAndResumes) {
   TrainSegmenter(o, record, [](const std::string&) {});
   ASSERT_EQ(seen.size(), 3u);
   EXPECT_DOUBLE_EQ(seen[1].loss, before[1].loss);
-  constexpr double kToyMinIou = 0.8;  // disc and bar are a few pixels of contrast each
   EXPECT_GT(seen.back().miou, kToyMinIou);
   EXPECT_LT(seen.back().loss, seen.front().loss);
 
@@ -214,11 +222,8 @@ TEST(Segmenter, HalfResolutionNetworkLearnsTheToyTaskToo) {
   o.net.max_channels = 16;
   EXPECT_EQ(o.net.Multiple(), 8);
   o.crop = 48;
-  std::vector<SegmenterEpoch> seen;
-  TrainSegmenter(
-      o, [&](const std::vector<SegmenterEpoch>& h) { seen = h; }, [](const std::string&) {});
+  const std::vector<SegmenterEpoch> seen = TrainQuietly(o);
   ASSERT_EQ(seen.size(), 3u);
-  constexpr double kToyMinIou = 0.8;
   EXPECT_GT(seen.back().miou, kToyMinIou);
   const Segmenter m = Segmenter::Load(o.out, 1);
   EXPECT_TRUE(m.config().half_resolution);
@@ -233,11 +238,8 @@ TEST(Segmenter, LovaszTermTrainsTheToyTaskToo) {
   WriteToyDataset(dir / "data", 12, 4);
   SegmenterTrainOptions o = ToyOptions(dir);
   o.lovasz_weight = 1;
-  std::vector<SegmenterEpoch> seen;
-  TrainSegmenter(
-      o, [&](const std::vector<SegmenterEpoch>& h) { seen = h; }, [](const std::string&) {});
+  const std::vector<SegmenterEpoch> seen = TrainQuietly(o);
   ASSERT_EQ(seen.size(), 3u);
-  constexpr double kToyMinIou = 0.8;
   EXPECT_GT(seen.back().miou, kToyMinIou);
   o.lovasz_weight = -1;
   EXPECT_THROW(o.Check(), InputError);
@@ -249,8 +251,7 @@ TEST(Segmenter, TrainingBeyondTheMemoryLimitIsRefusedUpFront) {
   SegmenterTrainOptions o = ToyOptions(dir);
   o.max_memory_mb = 100;  // below the 500 MB base alone
   try {
-    TrainSegmenter(
-        o, [](const std::vector<SegmenterEpoch>&) {}, [](const std::string&) {});
+    TrainQuietly(o);
     ADD_FAILURE() << "no error";
   } catch (const InputError& e) {
     EXPECT_THAT(e.what(), ::testing::HasSubstr("above the limit of 100 MB (--max-memory-mb)"));
@@ -267,8 +268,7 @@ TEST(Segmenter, MirrorAveragingIsTheMeanOfBothPasses) {
   SegmenterTrainOptions o = ToyOptions(dir);
   o.epochs = 1;
   o.iterations_per_epoch = 5;
-  TrainSegmenter(
-      o, [](const std::vector<SegmenterEpoch>&) {}, [](const std::string&) {});
+  TrainQuietly(o);
   Segmenter m = Segmenter::Load(o.out, 1);
   const cv::Mat image = cv::imread((dir / "data" / "images_prepped_test" / "0000.png").string());
   cv::Mat mirror;

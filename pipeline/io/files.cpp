@@ -68,10 +68,16 @@ void CreateOutputFolder(const std::filesystem::path& dir) {
   }
 }
 
-double PhysicalMemoryMb() {
+double MemoryLimitMb(double given) {
+  if (given > 0) return given;
   const long pages = ::sysconf(_SC_PHYS_PAGES), page = ::sysconf(_SC_PAGE_SIZE);
-  if (pages <= 0 || page <= 0) return 0;
-  return static_cast<double>(pages) * static_cast<double>(page) / 1e6;
+  if (pages <= 0 || page <= 0) return 1e9;
+  return 0.8 * static_cast<double>(pages) * static_cast<double>(page) / 1e6;
+}
+
+bool WriterIsGone(long pid) {
+  return pid > 0 && pid != static_cast<long>(::getpid()) &&
+         ::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH;
 }
 
 void RemoveStaleTemporaries(const std::filesystem::path& dir) {
@@ -84,8 +90,7 @@ void RemoveStaleTemporaries(const std::filesystem::path& dir) {
     const char* p = name.c_str() + at + 5;
     char* end = nullptr;
     const long pid = std::strtol(p, &end, 10);
-    if (end == p || *end != '.' || pid <= 0 || pid == static_cast<long>(::getpid())) continue;
-    if (::kill(static_cast<pid_t>(pid), 0) == 0 || errno != ESRCH) continue;  // still writing
+    if (end == p || *end != '.' || !WriterIsGone(pid)) continue;
     std::filesystem::remove(e.path(), ec);
   }
 }

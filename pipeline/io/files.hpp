@@ -24,9 +24,13 @@ void CreateOutputFolder(const std::filesystem::path& dir);
 // left in `dir` (not its subfolders): those of processes that no longer exist. For resumed runs.
 void RemoveStaleTemporaries(const std::filesystem::path& dir);
 
-// This machine's physical memory, MB (0 when unknown): the default of the memory limits that
-// render and train-seg check up front.
-double PhysicalMemoryMb();
+// The memory limit render and train-seg check up front, MB: `given` when > 0, else 80% of this
+// machine's physical memory (no limit when that is unknown).
+double MemoryLimitMb(double given);
+
+// True when no process `pid` exists: what a temporary file or folder named with its writer's pid
+// needs before it is removed as a killed run's leftover.
+bool WriterIsGone(long pid);
 
 // Reads a whole file; throws InputError naming `path` if it cannot be read.
 std::string ReadFile(const std::filesystem::path& path);

@@ -9,6 +9,7 @@
 #include <cmath>
 #include <limits>
 #include <nlohmann/json.hpp>
+#include <numeric>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
@@ -304,14 +305,13 @@ void UNetConfig::Check() const {
     if (!std::isfinite(b)) throw InputError("segmenter logit_bias values must be finite");
   }
   if (!mirror_classes.empty()) {
-    std::vector<int> sorted = mirror_classes;
+    std::vector<int> sorted = mirror_classes, identity(classes);
     std::sort(sorted.begin(), sorted.end());
-    for (int k = 0; k < static_cast<int>(sorted.size()); ++k) {
-      if (sorted.size() != static_cast<size_t>(classes) || sorted[k] != k)
-        throw InputError(fmt::format(
-            "segmenter mirror_classes must be a permutation of the {} classes; got [{}]", classes,
-            fmt::join(mirror_classes, ", ")));
-    }
+    std::iota(identity.begin(), identity.end(), 0);
+    if (sorted != identity)
+      throw InputError(
+          fmt::format("segmenter mirror_classes must be a permutation of the {} classes; got [{}]",
+                      classes, fmt::join(mirror_classes, ", ")));
   }
 }
 
@@ -386,9 +386,8 @@ double LovaszSoftmaxLoss(const std::vector<cv::Mat>& probs, const cv::Mat& label
   for (int64_t c = 0; c < classes; ++c) {
     if (probs[c].size() != labels.size() || probs[c].type() != CV_32F)
       throw InputError("LovaszSoftmaxLoss: planes differ from the labels in size or type");
-    const cv::Mat plane = probs[c].clone();
-    p[0][c] = torch::from_blob(const_cast<float*>(plane.ptr<float>()), {labels.rows, labels.cols})
-                  .clone();
+    const cv::Mat plane = probs[c].isContinuous() ? probs[c] : probs[c].clone();
+    p[0][c] = torch::from_blob(const_cast<float*>(plane.ptr<float>()), {labels.rows, labels.cols});
   }
   cv::Mat ids;
   labels.convertTo(ids, CV_32S);
@@ -542,10 +541,7 @@ void TrainSegmenter(const SegmenterTrainOptions& o,
           kBaseMb + (n * static_cast<double>(first.total()) * kBytesPerImagePixel +
                      o.batch * static_cast<double>(o.crop) * o.crop * kBytesPerCropPixel) /
                         1e6;
-      const double physical = io::PhysicalMemoryMb();
-      const double limit = o.max_memory_mb > 0 ? o.max_memory_mb
-                           : physical > 0      ? 0.8 * physical
-                                               : 1e9;
+      const double limit = io::MemoryLimitMb(o.max_memory_mb);
       if (need > limit)
         throw InputError(fmt::format(
             "train-seg: about {:.0f} MB needed ({} images of {}x{} held in memory, batches of {} "

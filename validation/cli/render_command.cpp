@@ -1,9 +1,7 @@
 #include "validation/cli/render_command.hpp"
 
-#include <signal.h>
 #include <unistd.h>
 
-#include <cerrno>
 #include <chrono>
 #include <cstdlib>
 #include <nlohmann/json.hpp>
@@ -73,8 +71,7 @@ int RunRender(const RenderArgs& args, const Log& log) {
     const std::string name = e.path().filename().string();
     const size_t partial = name.find(".partial.");
     if (name.rfind(".frame_", 0) == 0 && partial != std::string::npos) {
-      const long pid = std::strtol(name.c_str() + partial + 9, nullptr, 10);
-      if (pid <= 0 || (::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH))
+      if (io::WriterIsGone(std::strtol(name.c_str() + partial + 9, nullptr, 10)))
         fs::remove_all(e.path());
     } else if (args.overwrite && name.rfind("frame_", 0) == 0 && e.is_directory()) {
       fs::remove_all(e.path());
@@ -102,9 +99,6 @@ int RunRender(const RenderArgs& args, const Log& log) {
     const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     log(fmt::format("frame {}/{} -> {} ({:.2f} s)", i + 1, frames, final_dir.string(), s));
   }
-  // An overwritten render of more frames: those beyond this one's are not of this run.
-  for (int i = frames; fs::is_directory(args.out_dir / fmt::format("frame_{:04d}", i)); ++i)
-    fs::remove_all(args.out_dir / fmt::format("frame_{:04d}", i));
   return rendered;
 }
 

@@ -30,7 +30,7 @@ SceneArgs WithBackend(SceneArgs scene, const std::optional<std::string>& backend
 // under a temporary name, then renamed). All input is checked before anything is written. A
 // folder that holds a render (run.json) is refused unless `resume` (same scene, overrides, frames
 // and seed: its finished frames are kept, a killed run's partial folders removed) or
-// `overwrite` (its frames replaced, frames beyond the new count removed).
+// `overwrite` (its frames and run.json removed first, so a kill midway leaves none of them).
 // Returns the number of frames rendered (skipped ones excluded).
 int RunRender(const RenderArgs& args, const Log& log);
 
