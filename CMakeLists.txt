@@ -26,6 +26,23 @@ if(TWIN_WERROR)
   add_compile_options(-Werror)
 endif()
 
+# The sanitizer build (ci/sanitize): AddressSanitizer and UndefinedBehaviorSanitizer, every
+# finding fatal. TWIN_FUZZ (clang only) instruments the code for libFuzzer as well and builds the
+# fuzz programs tests/fuzz/fuzz_<target>; both serve one build.
+option(TWIN_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+option(TWIN_FUZZ "Build the libFuzzer targets (clang)" OFF)
+if(TWIN_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all
+                      -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+if(TWIN_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+    message(FATAL_ERROR "TWIN_FUZZ needs clang (libFuzzer): -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
+
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d video)
 find_package(embree 3 REQUIRED)
@@ -42,6 +59,7 @@ find_package(PCL 1.13 REQUIRED COMPONENTS common io features kdtree search)
 find_package(VTK 9.1 REQUIRED COMPONENTS CommonCore CommonDataModel CommonExecutionModel IOImage
              FiltersCore)
 find_package(nanoflann REQUIRED)
+find_package(ZLIB REQUIRED)  # NIfTI headers, read before VTK (sim/ct_volume.cpp)
 # The OpenGL renderer (sim/gl_renderer.cpp only): EGL (glvnd + Mesa) and OSMesa, both headless.
 find_package(OpenGL REQUIRED COMPONENTS OpenGL EGL)
 find_package(PkgConfig REQUIRED)

@@ -38,3 +38,8 @@ target_include_directories(twin_pipeline SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_link_libraries(twin_pipeline PRIVATE ${PCL_LIBRARIES} nanoflann::nanoflann)
 # libtorch only inside segmentation/segmenter.cpp.
 target_link_libraries(twin_pipeline PRIVATE torch)
+# libtorch 1.13's headers do not compile as C++20 with clang 14 (std::vector of the incomplete
+# c10::IValue in a constexpr destructor); that one file is C++17 under clang (the sanitizer build).
+if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+  set_source_files_properties(segmentation/segmenter.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
+endif()

@@ -35,6 +35,7 @@ target_link_libraries(twin_sim
 # EGL/OSMesa stay private: only gl_renderer.cpp includes them. It calls GL only through pointers
 # from the current context's GetProcAddress (OpenGL::EGL brings libOpenGL along, unused).
 target_link_libraries(twin_sim PRIVATE OpenGL::EGL PkgConfig::OSMESA)
-# VTK stays private: only ct_volume.cpp includes it.
+# VTK stays private: only ct_volume.cpp includes it (and zlib, for NIfTI headers before VTK).
+target_link_libraries(twin_sim PRIVATE ZLIB::ZLIB)
 target_link_libraries(twin_sim PRIVATE VTK::CommonCore VTK::CommonDataModel VTK::CommonExecutionModel
                                        VTK::IOImage VTK::FiltersCore)

@@ -21,6 +21,7 @@
 #include <vtkQuadricDecimation.h>
 #include <vtkSmartPointer.h>
 #include <vtkWindowedSincPolyDataFilter.h>
+#include <zlib.h>
 
 #include <Eigen/Geometry>
 #include <algorithm>
@@ -28,11 +29,14 @@
 #include <cctype>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 #include <fstream>
 #include <sstream>
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
 #include "sim/text.hpp"
 
 namespace twin::sim {
@@ -137,11 +141,88 @@ Eigen::Matrix4d LpsFromRas() {
   return m;
 }
 
+// The data a NIfTI-1 header declares, checked against what the file holds before VTK allocates
+// it (a garbled dim asked for 9.7 GB): the uncompressed size is the file's, or for gzip its
+// trailer's (the size modulo 2^32, so only declarations under 4 GB can be checked against it).
+// The voxels must also fit the memory limit (the reader, the float copy and the padded copy).
+void CheckNiftiHeader(const std::filesystem::path& file) {
+  unsigned char h[352] = {};
+  int got = 0;
+  if (gzFile gz = gzopen(file.c_str(), "rb")) {  // reads plain files as they are, too
+    got = gzread(gz, h, sizeof h);
+    gzclose(gz);
+  }
+  if (got < 348) return;  // VTK refuses it with its own message
+  auto i16 = [&](int at, bool swap) {
+    uint16_t v;
+    std::memcpy(&v, h + at, 2);
+    return static_cast<int16_t>(swap ? static_cast<uint16_t>((v >> 8) | (v << 8)) : v);
+  };
+  int32_t size;
+  std::memcpy(&size, h, 4);
+  const bool swap = size != 348;
+  if (swap && __builtin_bswap32(static_cast<uint32_t>(size)) != 348) return;  // not NIfTI-1
+  const int dims = i16(40, swap);
+  if (dims < 1 || dims > 7) {
+    throw InputError(
+        fmt::format("CT volume '{}': NIfTI dim[0] is {}, not 1 to 7", file.string(), dims));
+  }
+  uint64_t voxels = 1;
+  std::string shape;
+  for (int d = 1; d <= dims; ++d) {
+    const int n = i16(40 + 2 * d, swap);
+    if (n < 1) {
+      throw InputError(fmt::format("CT volume '{}': NIfTI dim[{}] is {}", file.string(), d, n));
+    }
+    voxels *= static_cast<uint64_t>(n);  // at most 32767^7 < 2^105: checked below, in steps
+    if (voxels > (uint64_t{1} << 40))
+      throw InputError(
+          fmt::format("CT volume '{}': the NIfTI header declares over 2^40 voxels", file.string()));
+    shape += (d > 1 ? "x" : "") + std::to_string(n);
+  }
+  const int bitpix = std::max<int>(8, i16(72, swap));
+  uint32_t offset_bits;
+  std::memcpy(&offset_bits, h + 108, 4);
+  if (swap) offset_bits = __builtin_bswap32(offset_bits);
+  float vox_offset;
+  std::memcpy(&vox_offset, &offset_bits, 4);
+  const double need = std::max(352.0, std::isfinite(vox_offset) ? vox_offset : 352.0) +
+                      static_cast<double>(voxels) * (bitpix / 8);
+  std::error_code ec;
+  double have = static_cast<double>(std::filesystem::file_size(file, ec));
+  if (ec) return;
+  const bool gzip = h[0] == 0x1f && h[1] == 0x8b;
+  bool checkable = true;
+  if (gzip) {
+    std::ifstream in(file, std::ios::binary);
+    in.seekg(-4, std::ios::end);
+    uint32_t isize = 0;
+    in.read(reinterpret_cast<char*>(&isize), 4);
+    have = isize;
+    checkable = need < 4294967296.0;
+  }
+  if (checkable && need > have) {
+    throw InputError(fmt::format(
+        "CT volume '{}': the NIfTI header declares {} voxels of {} bits ({:.0f} bytes with the "
+        "header), the file holds {:.0f}",
+        file.string(), shape, bitpix, need, have));
+  }
+  const double mb = static_cast<double>(voxels) * (bitpix / 8 + 8) / 1e6;
+  const double limit = io::MemoryLimitMb(0);
+  if (mb > limit) {
+    throw InputError(fmt::format(
+        "CT volume '{}': {} voxels need about {:.0f} MB to read, above the limit of {:.0f} MB "
+        "(80% of this machine's memory)",
+        file.string(), shape, mb, limit));
+  }
+}
+
 Volume ReadNifti(const std::filesystem::path& file, VtkMessages* messages) {
   vtkNew<vtkNIFTIImageReader> reader;
   if (reader->CanReadFile(file.c_str()) == 0) {
     throw InputError(fmt::format("CT volume '{}' is not a NIfTI file", file.string()));
   }
+  CheckNiftiHeader(file);
   reader->SetFileName(file.c_str());
   Run(reader, messages, file, "reading");
   vtkNIFTIImageHeader* h = reader->GetNIFTIHeader();
@@ -196,9 +277,19 @@ Volume ReadNrrd(const std::filesystem::path& file, VtkMessages* messages) {
   int dimension = 0;
   bool skips = false;
   std::streamoff header_bytes = -1;
-  std::getline(in, line);  // the NRRD000X magic, checked by CanReadFile
-  while (std::getline(in, line)) {
+  std::getline(in, line);  // the NRRD000X magic (CanReadFile looks at its first 6 bytes only)
+  if (!line.empty() && line.back() == '\r') line.pop_back();
+  if (line.size() != 8 || line.rfind("NRRD000", 0) != 0 || line[7] < '1' || line[7] > '5')
+    throw InputError(fmt::format("CT volume '{}' is not a NRRD file (no NRRD0001-5 line first)",
+                                 file.string()));
+  for (int number = 2; std::getline(in, line); ++number) {
     if (!line.empty() && line.back() == '\r') line.pop_back();
+    // The header is text: vtkNrrdReader loops for ever on a NUL byte in it.
+    if (std::any_of(line.begin(), line.end(),
+                    [](char c) { return static_cast<unsigned char>(c) < 0x20 && c != '\t'; })) {
+      throw InputError(
+          fmt::format("CT volume '{}': NRRD header line {} is not text", file.string(), number));
+    }
     if (line.empty()) {  // end of an attached header
       header_bytes = in.tellg();
       break;
@@ -233,6 +324,19 @@ Volume ReadNrrd(const std::filesystem::path& file, VtkMessages* messages) {
   if (*std::min_element(sizes.begin(), sizes.end()) < 2) {
     throw InputError(fmt::format("CT volume '{}' is {}x{}x{} voxels: not a 3-D volume",
                                  file.string(), sizes[0], sizes[1], sizes[2]));
+  }
+  // Before VTK allocates what the header says (gzip data can claim any size).
+  if (*std::max_element(sizes.begin(), sizes.end()) > (1 << 20) ||
+      static_cast<double>(sizes[0]) * sizes[1] * sizes[2] > 1099511627776.0) {
+    throw InputError(fmt::format("CT volume '{}': NRRD sizes {}x{}x{} are beyond any CT volume",
+                                 file.string(), sizes[0], sizes[1], sizes[2]));
+  }
+  const double read_mb = static_cast<double>(sizes[0]) * sizes[1] * sizes[2] * 16 / 1e6;
+  if (read_mb > io::MemoryLimitMb(0)) {
+    throw InputError(fmt::format(
+        "CT volume '{}': {}x{}x{} voxels need about {:.0f} MB to read, above the limit of {:.0f} "
+        "MB (80% of this machine's memory)",
+        file.string(), sizes[0], sizes[1], sizes[2], read_mb, io::MemoryLimitMb(0)));
   }
   // vtkImageReader warns through the global logger, not its observers, when raw data runs short:
   // check the size first so that a truncated file fails here, quietly.

@@ -47,7 +47,7 @@ YAML::Node Seq(std::initializer_list<double> v) {
 }  // namespace
 
 DatasetConfig LoadDatasetConfig(const fs::path& path) {
-  if (!fs::is_regular_file(path))
+  if (!io::IsFile(path))
     throw InputError(fmt::format("dataset config '{}' does not exist", path.string()));
   const YAML::Node doc = ParseYaml(io::ReadFile(path), path.string());
   const Params p(doc, path.string());
@@ -62,7 +62,7 @@ DatasetConfig LoadDatasetConfig(const fs::path& path) {
   p.CheckRange("seed", seed, 0, 2147483647);
   c.seed = static_cast<uint64_t>(seed);
   c.base_scene = resolve(p, "base_scene");
-  if (!fs::is_regular_file(c.base_scene))
+  if (!io::IsFile(c.base_scene))
     p.Fail("base_scene", fmt::format("names '{}', which does not exist", c.base_scene.string()));
   c.view = p.GetString("view", c.view);
   if (c.view != "left" && c.view != "right" && c.view != "both")
@@ -93,7 +93,7 @@ DatasetConfig LoadDatasetConfig(const fs::path& path) {
       if (c.ct_dir.empty()) sp.Fail("ct_dir", "is required when a split names strains");
       for (const char* ext : {".nii.gz", ".mrk.json"}) {
         const fs::path f = c.ct_dir / (s + ext);
-        if (!fs::is_regular_file(f))
+        if (!io::IsFile(f))
           sp.Fail("ct_dir", fmt::format("has no '{}' for strain '{}'", f.string(), s));
       }
     }

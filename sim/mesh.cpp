@@ -7,11 +7,17 @@
 #include <algorithm>
 #include <assimp/Exporter.hpp>
 #include <assimp/Importer.hpp>
+#include <cctype>
 #include <cmath>
+#include <cstring>
+#include <fstream>
+#include <stdexcept>
 #include <tuple>
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/io/ply.hpp"
 
 namespace twin::sim {
 
@@ -143,9 +149,22 @@ void ExportMesh(const TriangleMesh& mesh, const std::filesystem::path& path,
   }
 }
 
-TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm) {
-  if (!std::filesystem::exists(path)) {
-    throw InputError(fmt::format("mesh file '{}' does not exist", path.string()));
+namespace {
+
+TriangleMesh LoadMeshHere(const std::filesystem::path& path, double scale_to_mm) {
+  // assimp's PLY reader loops for ever on some malformed headers: PLY files (by name or by their
+  // first bytes, which assimp also goes by) are checked first.
+  {
+    std::ifstream in(path, std::ios::binary);
+    char magic[3] = {};
+    in.read(magic, 3);
+    std::string ext = path.extension().string();
+    std::transform(ext.begin(), ext.end(), ext.begin(),
+                   [](unsigned char c) { return std::tolower(c); });
+    if (ext == ".ply" || std::string(magic, 3) == "ply") {
+      if (const std::string why = io::PlyProblem(path); !why.empty())
+        throw InputError(fmt::format("cannot load mesh '{}': {}", path.string(), why));
+    }
   }
   Assimp::Importer importer;
   // No normal generation or vertex joining here: NaN checks must see the file's own data.
@@ -206,6 +225,79 @@ TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm) {
     throw InputError(fmt::format("mesh file '{}' has no triangle faces", path.string()));
   }
   return mesh;
+}
+
+// What LoadMeshHere gives, as bytes through a pipe: each array's length and its elements.
+template <typename T>
+void Put(std::string* out, const std::vector<T>& v) {
+  const uint64_t n = v.size();
+  out->append(reinterpret_cast<const char*>(&n), sizeof n);
+  if (n > 0) out->append(reinterpret_cast<const char*>(v.data()), n * sizeof(T));
+}
+
+template <typename T>
+void Take(const std::string& in, size_t* at, std::vector<T>* v) {
+  uint64_t n = 0;
+  if (*at + sizeof n > in.size()) throw std::runtime_error("short");
+  std::memcpy(&n, in.data() + *at, sizeof n);
+  *at += sizeof n;
+  if (n > (in.size() - *at) / sizeof(T)) throw std::runtime_error("short");
+  v->resize(n);
+  if (n > 0) std::memcpy(static_cast<void*>(v->data()), in.data() + *at, n * sizeof(T));
+  *at += n * sizeof(T);
+}
+
+std::string Serialise(const TriangleMesh& m) {
+  std::string out;
+  Put(&out, m.vertices_mm);
+  Put(&out, m.faces);
+  Put(&out, m.normals);
+  Put(&out, m.uvs);
+  Put(&out, m.face_materials);
+  std::vector<char> names;
+  for (const std::string& n : m.material_names)
+    names.insert(names.end(), n.c_str(), n.c_str() + n.size() + 1);
+  Put(&out, names);
+  return out;
+}
+
+TriangleMesh Deserialise(const std::string& in) {
+  TriangleMesh m;
+  size_t at = 0;
+  Take(in, &at, &m.vertices_mm);
+  Take(in, &at, &m.faces);
+  Take(in, &at, &m.normals);
+  Take(in, &at, &m.uvs);
+  Take(in, &at, &m.face_materials);
+  std::vector<char> names;
+  Take(in, &at, &names);
+  for (size_t i = 0; i < names.size();) {
+    const std::string n(names.data() + i);
+    m.material_names.push_back(n);
+    i += n.size() + 1;
+  }
+  return m;
+}
+
+}  // namespace
+
+TriangleMesh LoadMesh(const std::filesystem::path& path, double scale_to_mm) {
+  if (!io::Exists(path)) {
+    throw InputError(fmt::format("mesh file '{}' does not exist", path.string()));
+  }
+  // assimp 5.2 crashes on some malformed files (fuzzing found OFF files that make it read
+  // freed memory): it runs in a child process. Time limit: 60 s and 10 s a MB (real meshes of
+  // 50 MB load in seconds).
+  std::error_code ec;
+  const double size_mb = static_cast<double>(std::filesystem::file_size(path, ec)) / 1e6;
+  const std::string what = fmt::format("cannot load mesh '{}'", path.string());
+  const std::string bytes = io::RunIsolated(
+      [&] { return Serialise(LoadMeshHere(path, scale_to_mm)); }, what, 60 + 10 * size_mb);
+  try {
+    return Deserialise(bytes);
+  } catch (const std::runtime_error&) {
+    throw InputError(what + ": the reader's answer was cut short");
+  }
 }
 
 double UnitScaleToMm(const std::string& u) {

@@ -1,5 +1,7 @@
 #include "sim/params.hpp"
 
+#include <utf8cpp/utf8.h>
+
 #include <cmath>
 #include <functional>
 
@@ -163,7 +165,8 @@ std::vector<std::pair<std::string, int>> Params::GetIntMap(const std::string& ke
   if (!n.IsDefined() || n.IsNull()) return out;
   if (!n.IsMap()) Fail(key, "must be a map of names to integers, got " + Describe(n));
   for (const auto& kv : n) {
-    const std::string name = kv.first.as<std::string>();
+    if (!kv.first.IsScalar()) Fail(key, "has a key that is not a name, " + Describe(kv.first));
+    const std::string name = kv.first.Scalar();
     used_->insert(KeyPath(key) + "." + name);
     int v = 0;
     if (!kv.second.IsScalar() || !YAML::convert<int>::decode(kv.second, v)) {
@@ -206,7 +209,12 @@ void Params::CheckAllKeysUsed() const {
                                                                         const std::string& path) {
     if (n.IsMap()) {
       for (const auto& kv : n) {
-        const std::string key = kv.first.as<std::string>();
+        // A key that is a list or a map ({a: 1}: 2) is no key of ours.
+        if (!kv.first.IsScalar()) {
+          throw InputError(fmt::format("{}: under '{}' a key is {}, not a name", *file_,
+                                       path.empty() ? "the top level" : path, Describe(kv.first)));
+        }
+        const std::string key = kv.first.Scalar();
         const std::string p = path.empty() ? key : path + "." + key;
         if (!used_->count(p)) {
           throw InputError(fmt::format("{}: unknown key '{}'", *file_, p));
@@ -223,7 +231,21 @@ void Params::CheckAllKeysUsed() const {
   walk(node_, path_);
 }
 
+namespace {
+
+// The offset of the first byte of `text` that is not well-formed UTF-8 (utfcpp: no overlong
+// forms, no surrogates), or npos. YAML files are UTF-8, and every string read from them may end
+// up in a JSON file, which must be UTF-8.
+size_t FirstNonUtf8(const std::string& text) {
+  const auto bad = utf8::find_invalid(text.begin(), text.end());
+  return bad == text.end() ? std::string::npos : static_cast<size_t>(bad - text.begin());
+}
+
+}  // namespace
+
 YAML::Node ParseYaml(const std::string& text, const std::string& file) {
+  if (const size_t at = FirstNonUtf8(text); at != std::string::npos)
+    throw InputError(fmt::format("{}: not UTF-8 text (byte {})", file, at));
   try {
     return YAML::Load(text);
   } catch (const YAML::Exception& e) {
@@ -253,6 +275,8 @@ void ApplyOverride(YAML::Node root, const std::string& assignment) {
     tokens.push_back(tok);
     start = dot + 1;
   }
+  if (const size_t at = FirstNonUtf8(assignment); at != std::string::npos)
+    throw InputError(fmt::format("--set: not UTF-8 text (byte {})", at));
   YAML::Node value;
   try {
     value = YAML::Load(value_text);

@@ -90,7 +90,7 @@ cv::Mat ReadImageFile(const Params& p, const std::string& key, const std::filesy
                       int flags) {
   std::filesystem::path path = p.RequireString(key);
   if (path.is_relative()) path = base / path;
-  if (!std::filesystem::exists(path))
+  if (!io::Exists(path))
     p.Fail(key, fmt::format("names '{}', which does not exist", path.string()));
   try {
     return io::ReadImage(path, flags);
@@ -620,7 +620,7 @@ double EstimatedRenderMemoryMb(const RigOptions& rig, const RenderOptions& rende
 }
 
 Scene LoadScene(const std::filesystem::path& path, const std::vector<std::string>& overrides) {
-  if (!std::filesystem::is_regular_file(path)) {
+  if (!io::IsFile(path)) {
     throw InputError(fmt::format("scene file '{}' does not exist", path.string()));
   }
   return ParseScene(io::ReadFile(path), path.string(), path.parent_path(), overrides);

@@ -288,7 +288,7 @@ SkullSpecimen CtSpecimen(const CtSpecimenInput& in, const SpecimenOptions& o) {
 SkullSpecimen FolderSpecimen(const fs::path& dir, const SpecimenOptions& o) {
   const fs::path mesh_file = dir / "skull.ply", lm_file = dir / "landmarks.json";
   for (const fs::path& p : {mesh_file, lm_file}) {
-    if (!fs::exists(p))
+    if (!io::Exists(p))
       throw InputError(fmt::format("{}: no {} (is it a folder written by `mscs-twin skull`?)",
                                    dir.string(), p.filename().string()));
   }

@@ -70,3 +70,4 @@ add_test(NAME slurm_sweep
                  ${CMAKE_CURRENT_SOURCE_DIR}/data/sweep_small.yaml)
 set_tests_properties(slurm_sweep PROPERTIES LABELS slurm SKIP_RETURN_CODE 77 TIMEOUT 1200
                                             RUN_SERIAL TRUE)
+add_subdirectory(fuzz)

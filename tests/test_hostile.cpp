@@ -199,6 +199,48 @@ TEST_F(Hostile, BrokenMeshesAndVolumesAreRefused) {
                 tmp_ / "sk");
 }
 
+// The inputs fuzzing found (tests/fuzz/corpus/*/regress_*), through the commands: files that
+// crashed or hung the third-party readers (assimp, PCL, VTK, OpenCV) or our own code.
+TEST_F(Hostile, FilesFoundByFuzzingAreRefusedWithOneLine) {
+  const fs::path corpus = fs::path(TWIN_SOURCE_DIR) / "tests/fuzz/corpus";
+  // The mesh and volume targets' inputs start with a byte that picks the file's extension.
+  auto body = [&](const std::string& file) { return Slurp(corpus / file).substr(1); };
+  WriteText(tmp_ / "crash.off", body("mesh/regress_assimp_off_segv"));
+  WriteText(tmp_ / "hang.ply", body("mesh/regress_assimp_ply_hang"));
+  for (const std::string mesh : {"crash.off", "hang.ply"}) {
+    WriteText(tmp_ / "s.yaml",
+              "rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: " + mesh + "}]\n");
+    ExpectRefused("render " + Q(tmp_ / "s.yaml") + " --out " + Q(tmp_ / "out"), mesh, tmp_ / "out");
+  }
+  const std::string model =
+      " --model " + Q(Exp() / "cloud_a_same_skull.ply") + " --json " + Q(tmp_ / "r.json");
+  for (const std::string cloud :
+       {"regress_pcl_assert_green_without_red", "regress_pcl_assert_bad_header_line"}) {
+    ExpectRefused("register --cloud " + Q(corpus / "cloud" / cloud) + model, cloud,
+                  tmp_ / "r.json");
+  }
+  const std::string pair = Pair(Frame() / "left.png", Frame() / "right.png");
+  for (const std::string calib : {"regress_root_is_a_list", "regress_opencv_matrix_rows_oom",
+                                  "regress_opencv_length_error"}) {
+    ExpectRefused("reconstruct " + pair + " --calib " + Q(corpus / "calibration" / calib) +
+                      " --out " + Q(tmp_ / "rec"),
+                  calib, tmp_ / "rec");
+  }
+  const std::string lm = " --landmarks " TWIN_SOURCE_DIR
+                         "/assets/mouse_ct/strains/A_J_.mrk.json --bregma 13 --lambda 16";
+  WriteText(tmp_ / "dims.nii", body("volume/regress_nifti_dims_oom"));
+  WriteText(tmp_ / "nul.nrrd", body("volume/regress_vtk_nrrd_nul_hang"));
+  for (const std::string volume : {"dims.nii", "nul.nrrd"}) {
+    ExpectRefused("skull --ct " + Q(tmp_ / volume) + lm + " --out " + Q(tmp_ / "sk"), volume,
+                  tmp_ / "sk");
+  }
+  for (const std::string sweep : {"regress_json_non_utf8", "regress_yaml_map_as_key"}) {
+    ExpectRefused(
+        "sweep --config " + Q(corpus / "sweep_config" / sweep) + " --out " + Q(tmp_ / "sw"), sweep,
+        tmp_ / "sw");
+  }
+}
+
 TEST_F(Hostile, HostileYamlIsRefusedQuickly) {
   // An alias bomb: 2^29 lights if expanded.
   std::string bomb = "a0: &a0 [{type: ring, count: 8, radius_mm: 70, z_mm: 0}]\n";
@@ -255,6 +297,18 @@ TEST_F(Hostile, AFolderHoldingARenderOrExperimentIsRefusedUnlessResumedOrOverwri
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(Slurp(out / "frame_0000" / "left.png"), before);
   EXPECT_FALSE(fs::exists(out / "frame_0001"));
+  // Overwriting an experiment's folder leaves only this run's files (a longer run's frame is
+  // gone) and the same figures.
+  const fs::path exp = tmp_ / "exp";
+  fs::copy(Exp(), exp, fs::copy_options::recursive);
+  WriteText(exp / "cloud_b_frame7.ply", "a longer run's frame");
+  const Result e =
+      RunCli(tmp_, "experiment registration --frames 1 --methods R --overwrite --out " + Q(exp) +
+                       " --json " + Q(tmp_ / "e.json"));
+  ASSERT_EQ(e.exit_code, 0) << e.err;
+  EXPECT_FALSE(fs::exists(exp / "cloud_b_frame7.ply"));
+  EXPECT_EQ(Slurp(exp / "cloud_b_frame0.ply"), Slurp(Exp() / "cloud_b_frame0.ply"));
+  EXPECT_TRUE(fs::exists(exp / "result.json"));
 }
 
 TEST_F(Hostile, OutputsThatCannotBeWrittenAreNamed) {

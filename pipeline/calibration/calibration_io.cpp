@@ -1,7 +1,9 @@
 // Calibration files: OpenCV FileStorage YAML, written atomically, read strictly.
 #include "pipeline/calibration/calibration_io.hpp"
 
+#include <opencv2/core.hpp>
 #include <opencv2/core/persistence.hpp>
+#include <stdexcept>
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
@@ -27,53 +29,97 @@ cv::FileStorage OpenCalibration(const std::filesystem::path& path) {
   cv::FileStorage fs;
   try {
     fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY);
-  } catch (const cv::Exception& e) {
+  } catch (const std::exception&) {  // cv::Exception, or std::length_error on some garbage
     throw InputError(fmt::format("calibration file '{}' is not OpenCV YAML", path.string()));
   }
   if (!fs.isOpened())
     throw InputError(fmt::format("calibration file '{}' cannot be parsed", path.string()));
+  // Fields are looked up by name: any other document (a list, a scalar) has none, and OpenCV
+  // throws on a name looked up in a list.
+  if (!fs.root().isMap())
+    throw InputError(fmt::format("calibration file '{}' is not a map of fields", path.string()));
   return fs;
 }
 
-}  // namespace
+// Runs a reader: OpenCV's own exceptions from a malformed node (a wrong type where the field's
+// lookup did not check) become one line naming the file.
+template <typename F>
+auto Guarded(const std::filesystem::path& path, F&& read) {
+  try {
+    return read();
+  } catch (const cv::Exception& e) {
+    throw InputError(fmt::format("calibration file '{}' is malformed: {}", path.string(), e.err));
+  } catch (const std::length_error&) {  // OpenCV's parser on some garbage
+    throw InputError(fmt::format("calibration file '{}' is malformed", path.string()));
+  }
+}
 
-PinholeStereo ReadPinholeStereo(const std::filesystem::path& path) {
+PinholeStereo ReadPinholeStereoFields(const std::filesystem::path& path) {
   cv::FileStorage fs = OpenCalibration(path);
   PinholeStereo s;
-  auto mat = [&](const char* key) {
+  // Each matrix's shape is checked before OpenCV reads it: it allocates rows x cols as the file
+  // says before it looks at the data (a garbled `rows` asked for 48 GB). D may have 4 to 14
+  // coefficients, as a row or a column.
+  auto mat = [&](const char* key, int rows, int cols) {
+    const cv::FileNode n = fs[key];
+    if (n.empty())
+      throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), key));
+    auto fail = [&](const std::string& why) {
+      return InputError(
+          fmt::format("calibration file '{}': field '{}' {}", path.string(), key, why));
+    };
+    if (!n.isMap() || !n["rows"].isInt() || !n["cols"].isInt() || !n["data"].isSeq())
+      throw fail("is not a matrix (rows, cols, dt, data)");
+    const int r = static_cast<int>(n["rows"]), c = static_cast<int>(n["cols"]);
+    const bool coefficients = rows == 0;  // distortion: 1 x N or N x 1
+    const bool shape = coefficients
+                           ? (r == 1 || c == 1) && r * c >= 4 && r * c <= 14
+                           : (r == rows && c == cols) || (cols == 1 && r == 1 && c == rows);
+    if (r < 1 || c < 1 || !shape) {
+      throw fail(coefficients ? fmt::format("is {}x{}; need 4 to 14 coefficients", r, c)
+                              : fmt::format("is {}x{}; need {}x{}", r, c, rows, cols));
+    }
+    if (n["data"].size() != static_cast<size_t>(r * c))
+      throw fail(fmt::format("has {} values for {}x{}", n["data"].size(), r, c));
     cv::Mat m;
     try {
-      fs[key] >> m;
+      n >> m;
     } catch (const cv::Exception&) {
-      throw InputError(
-          fmt::format("calibration file '{}': field '{}' is not a matrix", path.string(), key));
+      throw fail("is not a matrix");
     }
-    if (m.empty())
-      throw InputError(fmt::format("calibration file '{}' has no field '{}'", path.string(), key));
+    if (m.empty() || m.rows != r || m.cols != c) throw fail("is not a matrix");
+    m.convertTo(m, CV_64F);
+    if (cols == 1) m = m.reshape(1, rows);  // a vector given as a row
+    if (!cv::checkRange(m)) throw fail("has a NaN or infinite value");
     return m;
   };
-  s.K1 = mat("K1");
-  s.D1 = mat("D1");
-  s.K2 = mat("K2");
-  s.D2 = mat("D2");
-  s.R = mat("R");
-  s.T = mat("T");
-  s.R1 = mat("R1");
-  s.R2 = mat("R2");
-  s.P1 = mat("P1");
-  s.P2 = mat("P2");
-  s.Q = mat("Q");
+  s.K1 = mat("K1", 3, 3);
+  s.D1 = mat("D1", 0, 0);
+  s.K2 = mat("K2", 3, 3);
+  s.D2 = mat("D2", 0, 0);
+  s.R = mat("R", 3, 3);
+  s.T = mat("T", 3, 1);
+  s.R1 = mat("R1", 3, 3);
+  s.R2 = mat("R2", 3, 3);
+  s.P1 = mat("P1", 3, 4);
+  s.P2 = mat("P2", 3, 4);
+  s.Q = mat("Q", 4, 4);
   if (fs["image_width"].empty() || fs["image_height"].empty()) {
     throw InputError(fmt::format("calibration file '{}' has no field 'image_width'/'image_height'",
                                  path.string()));
   }
   fs["image_width"] >> s.image_size.width;
   fs["image_height"] >> s.image_size.height;
+  if (s.image_size.width < 1 || s.image_size.height < 1 || s.image_size.width > 65536 ||
+      s.image_size.height > 65536) {
+    throw InputError(fmt::format("calibration file '{}': image size {}x{} is not 1..65536 pixels",
+                                 path.string(), s.image_size.width, s.image_size.height));
+  }
   fs["rms"] >> s.rms;
   return s;
 }
 
-std::string CalibrationKind(const std::filesystem::path& path) {
+std::string CalibrationKindField(const std::filesystem::path& path) {
   cv::FileStorage fs = OpenCalibration(path);
   std::string model;
   if (!fs["model"].empty()) fs["model"] >> model;
@@ -83,6 +129,8 @@ std::string CalibrationKind(const std::filesystem::path& path) {
   throw InputError(fmt::format("calibration file '{}' holds neither a linear nor a pinhole model",
                                path.string()));
 }
+
+}  // namespace
 
 namespace {
 
@@ -126,9 +174,7 @@ T Field(const cv::FileNode& node, const char* key, const std::filesystem::path& 
   return v;
 }
 
-}  // namespace
-
-LinearModel ReadLinearModel(const std::filesystem::path& path) {
+LinearModel ReadLinearModelFields(const std::filesystem::path& path) {
   cv::FileStorage fs = OpenCalibration(path);
   const cv::FileNode root = fs.root();
   if (Field<std::string>(root, "model", path) != "linear") {
@@ -160,6 +206,20 @@ LinearModel ReadLinearModel(const std::filesystem::path& path) {
     throw InputError(fmt::format("calibration file '{}': {}", path.string(), e.what()));
   }
   return m;
+}
+
+}  // namespace
+
+PinholeStereo ReadPinholeStereo(const std::filesystem::path& path) {
+  return Guarded(path, [&] { return ReadPinholeStereoFields(path); });
+}
+
+std::string CalibrationKind(const std::filesystem::path& path) {
+  return Guarded(path, [&] { return CalibrationKindField(path); });
+}
+
+LinearModel ReadLinearModel(const std::filesystem::path& path) {
+  return Guarded(path, [&] { return ReadLinearModelFields(path); });
 }
 
 }  // namespace twin::pipeline

@@ -1,11 +1,14 @@
 #include "pipeline/io/files.hpp"
 
 #include <fcntl.h>
+#include <poll.h>
 #include <signal.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <cerrno>
+#include <chrono>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
@@ -56,7 +59,9 @@ void WriteFileAtomic(const std::filesystem::path& path, std::string_view bytes) 
 }
 
 void WriteJsonAtomic(const std::filesystem::path& path, const nlohmann::json& value) {
-  WriteFileAtomic(path, value.dump(2) + "\n");
+  // Strings come from users (paths, names): a byte that is not UTF-8 is written as U+FFFD rather
+  // than failing the write.
+  WriteFileAtomic(path, value.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
 }
 
 void CreateOutputFolder(const std::filesystem::path& dir) {
@@ -114,6 +119,86 @@ nlohmann::json ReadJson(const std::filesystem::path& path) {
   } catch (const nlohmann::json::exception& e) {
     throw InputError(fmt::format("'{}' is not valid JSON: {}", path.string(), e.what()));
   }
+}
+
+bool IsFile(const std::filesystem::path& path) {
+  std::error_code ec;
+  return std::filesystem::is_regular_file(path, ec);
+}
+
+bool Exists(const std::filesystem::path& path) {
+  std::error_code ec;
+  return std::filesystem::exists(path, ec);
+}
+
+std::string RunIsolated(const std::function<std::string()>& work, const std::string& what,
+                        double seconds) {
+  int fds[2];
+  if (pipe(fds) != 0) throw std::runtime_error(fmt::format("{}: pipe: {}", what, strerror(errno)));
+  const pid_t pid = fork();
+  if (pid < 0) {
+    close(fds[0]);
+    close(fds[1]);
+    throw std::runtime_error(fmt::format("{}: fork: {}", what, strerror(errno)));
+  }
+  if (pid == 0) {
+    close(fds[0]);
+    // A crash ends the child with its signal, for the parent to report: no inherited handler
+    // (a sanitizer's or a fuzzer's) reports it as the parent's own.
+    for (int sig : {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT}) signal(sig, SIG_DFL);
+    std::string out;
+    try {
+      out = work();
+      out.insert(out.begin(), 'R');
+    } catch (const InputError& e) {
+      out = fmt::format("E{}", e.what());
+    } catch (const std::exception& e) {
+      out = fmt::format("X{}", e.what());
+    }
+    for (size_t at = 0; at < out.size();) {
+      const ssize_t n = write(fds[1], out.data() + at, out.size() - at);
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) _exit(3);
+      at += static_cast<size_t>(n);
+    }
+    _exit(0);  // no atexit handlers, no destructors of the parent's state
+  }
+  close(fds[1]);
+  const auto deadline = std::chrono::steady_clock::now() +
+                        std::chrono::milliseconds(static_cast<int64_t>(1000 * seconds));
+  std::string in;
+  bool timed_out = false;
+  for (char buf[65536];;) {
+    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
+        deadline - std::chrono::steady_clock::now());
+    pollfd p{fds[0], POLLIN, 0};
+    const int ready = left.count() > 0 ? poll(&p, 1, static_cast<int>(left.count())) : 0;
+    if (ready < 0 && errno == EINTR) continue;
+    if (ready <= 0) {
+      timed_out = true;
+      kill(pid, SIGKILL);
+      break;
+    }
+    const ssize_t n = read(fds[0], buf, sizeof buf);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) break;
+    in.append(buf, static_cast<size_t>(n));
+  }
+  close(fds[0]);
+  int status = 0;
+  while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  if (timed_out)
+    throw InputError(fmt::format("{}: the reader did not finish in {:.0f} s", what, seconds));
+  if (WIFSIGNALED(status))
+    throw InputError(fmt::format("{}: the reader crashed on it ({}): a malformed file", what,
+                                 strsignal(WTERMSIG(status))));
+  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0 || in.empty())
+    throw InputError(fmt::format("{}: the reader failed on it (exit status {})", what,
+                                 WIFEXITED(status) ? WEXITSTATUS(status) : -1));
+  if (in[0] == 'E') throw InputError(in.substr(1));
+  if (in[0] == 'X') throw InputError(fmt::format("{}: {}", what, in.substr(1)));
+  return in.substr(1);
 }
 
 }  // namespace twin::io

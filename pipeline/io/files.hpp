@@ -3,6 +3,7 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
 #include <nlohmann/json_fwd.hpp>
 #include <string>
 #include <string_view>
@@ -31,6 +32,20 @@ double MemoryLimitMb(double given);
 // True when no process `pid` exists: what a temporary file or folder named with its writer's pid
 // needs before it is removed as a killed run's leftover.
 bool WriterIsGone(long pid);
+
+// Runs `work` in a child process (fork) and returns the bytes it returns: for third-party readers
+// that crash, abort or loop on some malformed files (assimp, PCL; found by fuzzing), so that such
+// a file costs one error line, not the program. `work` may throw InputError (it comes back as
+// itself); any other exception, a signal, or `seconds` passing (the child is killed) becomes an
+// InputError that starts with `what` (e.g. "cannot load mesh 'x.obj'"). `work` must not need
+// the parent's other threads.
+std::string RunIsolated(const std::function<std::string()>& work, const std::string& what,
+                        double seconds);
+
+// Whether `path` is a regular file (IsFile) or exists at all (Exists); false, not an exception,
+// when the system cannot tell (a name too long, a folder without permission): for user paths.
+bool IsFile(const std::filesystem::path& path);
+bool Exists(const std::filesystem::path& path);
 
 // Reads a whole file; throws InputError naming `path` if it cannot be read.
 std::string ReadFile(const std::filesystem::path& path);

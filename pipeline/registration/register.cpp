@@ -25,6 +25,7 @@
 #include "fmt/format.h"
 #include "pipeline/geometry/geometry.hpp"
 #include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
 
 namespace twin::pipeline {
 namespace {
@@ -950,76 +951,8 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
 }
 
 namespace {
-
-// Why the data after a PLY header cannot hold what the header declares ("" if it can, or when
-// the layout has lists and so no fixed size): a truncated file, which PCL would report with a
-// line of its own.
-std::string PlyBodyProblem(const std::filesystem::path& path, const std::string& header) {
-  static const std::map<std::string, int> kSize = {
-      {"char", 1},  {"uchar", 1},   {"int8", 1},   {"uint8", 1},  {"short", 2}, {"ushort", 2},
-      {"int16", 2}, {"uint16", 2},  {"int", 4},    {"uint", 4},   {"int32", 4}, {"uint32", 4},
-      {"float", 4}, {"float32", 4}, {"double", 8}, {"float64", 8}};
-  std::istringstream in(header);
-  std::string line, format;
-  uint64_t bytes = 0, rows = 0, vertices = 0, row = 0, count = 0;
-  size_t header_end = 0;
-  auto close_element = [&] {
-    bytes += count * row;
-    rows += count;
-  };
-  while (std::getline(in, line)) {
-    header_end += line.size() + 1;
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    std::istringstream w(line);
-    std::string key;
-    w >> key;
-    if (key == "format") {
-      w >> format;
-    } else if (key == "element") {
-      close_element();
-      std::string name;
-      long long n = -1;
-      w >> name >> n;
-      // A count beyond 2^40 rows is no real cloud (and would overflow the size below).
-      if (!w || n < 0 || n > (1ll << 40)) return fmt::format("bad PLY header line '{}'", line);
-      count = static_cast<uint64_t>(n);
-      row = 0;
-      if (name == "vertex") vertices = count;
-    } else if (key == "property") {
-      std::string type;
-      w >> type;
-      if (type == "list") return "";  // rows of varying size
-      const auto it = kSize.find(type);
-      if (it == kSize.end()) return fmt::format("unknown PLY property type in '{}'", line);
-      row += static_cast<uint64_t>(it->second);
-    } else if (key == "end_header") {
-      close_element();
-      break;
-    }
-  }
-  std::error_code ec;
-  const uintmax_t size = std::filesystem::file_size(path, ec);
-  if (ec) return "";
-  if (format == "ascii") {
-    std::ifstream f(path, std::ios::binary);
-    f.seekg(static_cast<std::streamoff>(header_end));
-    uint64_t lines = 0;
-    for (std::string l; lines < rows && std::getline(f, l);)
-      if (l.find_first_not_of(" \t\r") != std::string::npos) ++lines;
-    if (lines < rows)
-      return fmt::format(
-          "truncated PLY: the header declares {} rows ({} vertices), the file has {}", rows,
-          vertices, lines);
-    return "";
-  }
-  if (size < header_end + bytes)
-    return fmt::format(
-        "truncated PLY: the header declares {} vertices ({} bytes of data), the file has {} after "
-        "the header",
-        vertices, bytes, size > header_end ? size - header_end : 0);
-  return "";
-}
-
+std::string CloudBytes(const io::ColoredCloud& c);
+io::ColoredCloud ReadPlyHere(const std::filesystem::path& path);
 }  // namespace
 
 io::ColoredCloud ReadPly(const std::filesystem::path& path) {
@@ -1043,9 +976,49 @@ io::ColoredCloud ReadPly(const std::filesystem::path& path) {
                       "end_header in the first 64 KiB)",
                       path.string()));
     }
-    if (const std::string why = PlyBodyProblem(path, header); !why.empty())
+    if (const std::string why = io::PlyProblem(path); !why.empty())
       throw InputError(fmt::format("'{}': {}", path.string(), why));
   }
+  // PCL's PLY parser asserts (aborts the program) on some headers it does not expect (green
+  // without red; found by fuzzing): it runs in a child process. Time limit: 60 s and 2 s a MB.
+  const double size_mb = static_cast<double>(std::filesystem::file_size(path, ec)) / 1e6;
+  const std::string bytes = io::RunIsolated(
+      [&] { return CloudBytes(ReadPlyHere(path)); },
+      fmt::format("'{}': not a readable PLY point cloud", path.string()), 60 + 2 * size_mb);
+  io::ColoredCloud c;
+  const size_t n = bytes.size() / 16;  // 12 bytes of point, 3 of colour, 1 of label
+  if (bytes.size() != 1 + 16 * n && !(bytes.empty() && n == 0))
+    throw InputError(fmt::format("'{}': the reader's answer was cut short", path.string()));
+  if (n == 0) return c;
+  const bool labels = bytes[0] == 'L';
+  c.points_mm.resize(n);
+  c.rgb.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    const char* r = bytes.data() + 1 + 16 * i;
+    std::memcpy(c.points_mm[i].data(), r, 12);
+    std::memcpy(c.rgb[i].data(), r + 12, 3);
+    if (labels) c.labels.push_back(static_cast<uint8_t>(r[15]));
+  }
+  return c;
+}
+
+namespace {
+
+// A cloud as 'L' (labels) or 'N', then 16 bytes a point: x y z (float), r g b, label.
+std::string CloudBytes(const io::ColoredCloud& c) {
+  std::string out(c.points_mm.empty() ? 0 : 1 + 16 * c.points_mm.size(), '\0');
+  if (out.empty()) return out;
+  out[0] = c.labels.empty() ? 'N' : 'L';
+  for (size_t i = 0; i < c.points_mm.size(); ++i) {
+    char* w = out.data() + 1 + 16 * i;
+    std::memcpy(w, c.points_mm[i].data(), 12);
+    std::memcpy(w + 12, c.rgb[i].data(), 3);
+    w[15] = c.labels.empty() ? 0 : static_cast<char>(c.labels[i]);
+  }
+  return out;
+}
+
+io::ColoredCloud ReadPlyHere(const std::filesystem::path& path) {
   pcl::PCLPointCloud2 blob;
   pcl::PLYReader reader;
   if (reader.read(path.string(), blob) < 0 || (blob.data.empty() && blob.width * blob.height > 0))
@@ -1152,5 +1125,7 @@ io::ColoredCloud ReadPly(const std::filesystem::path& path) {
   }
   return c;
 }
+
+}  // namespace
 
 }  // namespace twin::pipeline

@@ -15,6 +15,17 @@
 namespace twin::validation::cli {
 namespace {
 
+// Removes what a folder holds (files and subfolders), keeping the folder.
+void ClearFolder(const std::filesystem::path& dir) {
+  for (const auto& e : std::filesystem::directory_iterator(dir)) {
+    std::error_code ec;
+    std::filesystem::remove_all(e.path(), ec);
+    if (ec)
+      throw InputError(
+          fmt::format("cannot remove '{}' for --overwrite: {}", e.path().string(), ec.message()));
+  }
+}
+
 template <typename Options>
 struct ExperimentCli {
   SceneArgs scene;
@@ -35,7 +46,8 @@ void Add(CLI::App* parent, const Sinks& sinks, Commands* out, const char* name, 
   cmd->add_option("--out", a->options.out_dir, "Output folder (plots, tables, calibrations)")
       ->required();
   cmd->add_option("--json", a->json, "Figures as JSON")->required();
-  cmd->add_flag("--overwrite", a->overwrite, "Replace the results the --out folder holds");
+  cmd->add_flag("--overwrite", a->overwrite,
+                "Replace the results the --out folder holds (its files are removed first)");
   flags(cmd, &a->options);
   AddSgbmOptions(cmd, &a->options.sgbm);
   out->push_back({cmd, [a, sinks, load, run] {
@@ -48,6 +60,11 @@ void Add(CLI::App* parent, const Sinks& sinks, Commands* out, const char* name, 
                           a->options.out_dir.string()));
                     const sim::Scene scene = load(a->scene);
                     for (const std::string& w : scene.warnings) sinks.log("warning: " + w);
+                    // --overwrite of an experiment's folder (it has result.json): its files go
+                    // first, or a shorter run would leave a longer one's (frames, estimates)
+                    // beside its own. Only once the scene and options have been accepted.
+                    if (a->overwrite && std::filesystem::exists(a->options.out_dir / "result.json"))
+                      ClearFolder(a->options.out_dir);
                     const nlohmann::json result = ToJson(run(scene, a->options, sinks.log));
                     io::WriteJsonAtomic(a->json, result);
                     // Beside the plots too, for `mscs-twin report`.

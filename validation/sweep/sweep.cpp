@@ -92,7 +92,7 @@ fs::path RecordPath(const fs::path& out, const std::string& hash) {
 
 // A record, or null when absent or unreadable (a file cut short is rerun, not trusted).
 nlohmann::json ReadRecord(const fs::path& file) {
-  if (!fs::is_regular_file(file)) return nullptr;
+  if (!io::IsFile(file)) return nullptr;
   try {
     nlohmann::json j = nlohmann::json::parse(io::ReadFile(file));
     // Every field the merge and the report read, of its type, and the hash the name says.
@@ -173,7 +173,7 @@ std::string NormaliseValue(const std::string& text) {
 }
 
 SweepConfig LoadSweepConfig(const fs::path& file) {
-  if (!fs::is_regular_file(file))
+  if (!io::IsFile(file))
     throw InputError(fmt::format("sweep config '{}' does not exist", file.string()));
   const std::string text = io::ReadFile(file);
   const sim::Params p(sim::ParseYaml(text, file.string()), file.string());
@@ -183,7 +183,7 @@ SweepConfig LoadSweepConfig(const fs::path& file) {
   for (const char* k : {"scene", "sequence"}) {
     if (!p.Has(k)) continue;
     const fs::path f = Resolve(base, p.RequireString(k));
-    if (!fs::is_regular_file(f))
+    if (!io::IsFile(f))
       p.Fail(k, fmt::format("names '{}', which does not exist", f.string()));
     (std::string(k) == "scene" ? c.scene : c.sequence) = f;
   }
@@ -830,7 +830,7 @@ Collected CollectSweep(const std::vector<fs::path>& dirs, bool with_timings) {
   nlohmann::json snapshot;
   for (const fs::path& d : dirs) {
     const fs::path f = d / "sweep.json";
-    if (!fs::is_regular_file(f))
+    if (!io::IsFile(f))
       throw InputError(fmt::format("'{}' is not a sweep folder (no sweep.json)", d.string()));
     nlohmann::json s;
     try {
