@@ -178,7 +178,7 @@ void CheckNiftiHeader(const std::filesystem::path& file) {
     if (voxels > (uint64_t{1} << 40))
       throw InputError(
           fmt::format("CT volume '{}': the NIfTI header declares over 2^40 voxels", file.string()));
-    shape += (d > 1 ? "x" : "") + std::to_string(n);
+    shape += fmt::format("{}{}", d > 1 ? "x" : "", n);
   }
   const int bitpix = std::max<int>(8, i16(72, swap));
   uint32_t offset_bits;
@@ -191,7 +191,9 @@ void CheckNiftiHeader(const std::filesystem::path& file) {
   std::error_code ec;
   double have = static_cast<double>(std::filesystem::file_size(file, ec));
   if (ec) return;
-  const bool gzip = h[0] == 0x1f && h[1] == 0x8b;
+  unsigned char magic[2] = {};
+  std::ifstream(file, std::ios::binary).read(reinterpret_cast<char*>(magic), 2);
+  const bool gzip = magic[0] == 0x1f && magic[1] == 0x8b;  // h is what gzread decompressed
   bool checkable = true;
   if (gzip) {
     std::ifstream in(file, std::ios::binary);
@@ -280,8 +282,8 @@ Volume ReadNrrd(const std::filesystem::path& file, VtkMessages* messages) {
   std::getline(in, line);  // the NRRD000X magic (CanReadFile looks at its first 6 bytes only)
   if (!line.empty() && line.back() == '\r') line.pop_back();
   if (line.size() != 8 || line.rfind("NRRD000", 0) != 0 || line[7] < '1' || line[7] > '5')
-    throw InputError(fmt::format("CT volume '{}' is not a NRRD file (no NRRD0001-5 line first)",
-                                 file.string()));
+    throw InputError(
+        fmt::format("CT volume '{}' is not a NRRD file (no NRRD0001-5 line first)", file.string()));
   for (int number = 2; std::getline(in, line); ++number) {
     if (!line.empty() && line.back() == '\r') line.pop_back();
     // The header is text: vtkNrrdReader loops for ever on a NUL byte in it.

@@ -149,10 +149,14 @@ Trial RunTrial(const Object& object, double size_mm, const PreparedModel& model,
   std::mt19937_64 rng(1000003 * static_cast<uint64_t>(index) + 17);
   std::uniform_real_distribution<double> u(0, 1);
   std::normal_distribution<double> g(0, 1);
-  Eigen::Vector3d axis(g(rng), g(rng), g(rng));
-  axis.normalize();
-  Eigen::Vector3d dir(g(rng), g(rng), g(rng));
-  dir.normalize();
+  // Each vector drawn z, y, x in statements of their own: the order GCC evaluated a
+  // constructor's three arguments in (which the test was made with); clang's is the reverse.
+  auto draw3 = [&](auto& d) {
+    const double z = d(rng), y = d(rng), x = d(rng);
+    return Eigen::Vector3d(x, y, z);
+  };
+  const Eigen::Vector3d axis = draw3(g).normalized();
+  const Eigen::Vector3d dir = draw3(g).normalized();
   Eigen::Isometry3d truth = Eigen::Isometry3d::Identity();
   truth.linear() = Eigen::AngleAxisd(kMaxTurnDeg * u(rng) * geom::kDegToRad, axis).matrix();
   truth.translation() = dir * (kMaxShiftFraction * size_mm * u(rng));
@@ -164,8 +168,7 @@ Trial RunTrial(const Object& object, double size_mm, const PreparedModel& model,
   });
   std::normal_distribution<double> noise(0, kNoiseFraction * size_mm);
   for (Eigen::Vector3f& p : target.points_mm) {
-    p = (truth * p.cast<double>() + Eigen::Vector3d(noise(rng), noise(rng), noise(rng)))
-            .cast<float>();
+    p = (truth * p.cast<double>() + draw3(noise)).cast<float>();
   }
   const RegistrationResult r = Register(model, target, RegistrationOptions{});
   Trial t;

@@ -70,8 +70,10 @@ io::ColoredCloud View(const io::ColoredCloud& model, const Eigen::Isometry3d& ta
   for (size_t i = 0; i < model.points_mm.size(); ++i) {
     const Eigen::Vector3f& p = model.points_mm[i];
     if (p.x() < -3.5 || p.x() > 4.0 || p.y() < -5 || p.y() > 4) continue;
-    const Eigen::Vector3d q =
-        target_from_source * p.cast<double>() + Eigen::Vector3d(n(rng), n(rng), n(rng));
+    // Drawn z, y, x in statements of their own: the order GCC evaluated the three arguments of
+    // one constructor in (which the test was made with); clang's is the other way round.
+    const double nz = n(rng), ny = n(rng), nx = n(rng);
+    const Eigen::Vector3d q = target_from_source * p.cast<double>() + Eigen::Vector3d(nx, ny, nz);
     v.points_mm.push_back(q.cast<float>());
     v.rgb.push_back(model.rgb[i]);
     v.labels.push_back(model.labels[i]);

@@ -9,6 +9,7 @@
 #include <atomic>
 #include <cerrno>
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
 #include <cstring>
 #include <fstream>
@@ -135,10 +136,14 @@ std::string RunIsolated(const std::function<std::string()>& work, const std::str
                         double seconds) {
   int fds[2];
   if (pipe(fds) != 0) throw std::runtime_error(fmt::format("{}: pipe: {}", what, strerror(errno)));
+  // The child's stderr goes to an unlinked file: passed on when it succeeds, dropped when it
+  // fails (an assertion's text, a sanitizer's report), which the one InputError line replaces.
+  FILE* err = std::tmpfile();
   const pid_t pid = fork();
   if (pid < 0) {
     close(fds[0]);
     close(fds[1]);
+    if (err != nullptr) std::fclose(err);
     throw std::runtime_error(fmt::format("{}: fork: {}", what, strerror(errno)));
   }
   if (pid == 0) {
@@ -146,6 +151,7 @@ std::string RunIsolated(const std::function<std::string()>& work, const std::str
     // A crash ends the child with its signal, for the parent to report: no inherited handler
     // (a sanitizer's or a fuzzer's) reports it as the parent's own.
     for (int sig : {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT}) signal(sig, SIG_DFL);
+    if (err != nullptr) dup2(fileno(err), STDERR_FILENO);
     std::string out;
     try {
       out = work();
@@ -187,6 +193,15 @@ std::string RunIsolated(const std::function<std::string()>& work, const std::str
   close(fds[0]);
   int status = 0;
   while (waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  }
+  const bool ok = !timed_out && WIFEXITED(status) && WEXITSTATUS(status) == 0 && !in.empty();
+  if (err != nullptr) {
+    if (ok) {
+      std::rewind(err);
+      char buf[4096];
+      for (size_t n; (n = std::fread(buf, 1, sizeof buf, err)) > 0;) std::fwrite(buf, 1, n, stderr);
+    }
+    std::fclose(err);
   }
   if (timed_out)
     throw InputError(fmt::format("{}: the reader did not finish in {:.0f} s", what, seconds));
