@@ -183,8 +183,7 @@ SweepConfig LoadSweepConfig(const fs::path& file) {
   for (const char* k : {"scene", "sequence"}) {
     if (!p.Has(k)) continue;
     const fs::path f = Resolve(base, p.RequireString(k));
-    if (!io::IsFile(f))
-      p.Fail(k, fmt::format("names '{}', which does not exist", f.string()));
+    if (!io::IsFile(f)) p.Fail(k, fmt::format("names '{}', which does not exist", f.string()));
     (std::string(k) == "scene" ? c.scene : c.sequence) = f;
   }
   c.set = p.GetStrings("set");
