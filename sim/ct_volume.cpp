@@ -141,6 +141,19 @@ Eigen::Matrix4d LpsFromRas() {
   return m;
 }
 
+// Refuses a volume whose voxels would not fit the memory limit (80% of this machine's memory):
+// `bytes_per_voxel` counts the reader's copy and our float and padded float copies.
+void CheckVoxelMemory(const std::filesystem::path& file, const std::string& shape, double voxels,
+                      double bytes_per_voxel) {
+  const double mb = voxels * bytes_per_voxel / 1e6, limit = io::MemoryLimitMb(0);
+  if (mb > limit) {
+    throw InputError(fmt::format(
+        "CT volume '{}': {} voxels need about {:.0f} MB to read, above the limit of {:.0f} MB "
+        "(80% of this machine's memory)",
+        file.string(), shape, mb, limit));
+  }
+}
+
 // The data a NIfTI-1 header declares, checked against what the file holds before VTK allocates
 // it (a garbled dim asked for 9.7 GB): the uncompressed size is the file's, or for gzip its
 // trailer's (the size modulo 2^32, so only declarations under 4 GB can be checked against it).
@@ -191,12 +204,11 @@ void CheckNiftiHeader(const std::filesystem::path& file) {
   std::error_code ec;
   double have = static_cast<double>(std::filesystem::file_size(file, ec));
   if (ec) return;
+  std::ifstream in(file, std::ios::binary);
   unsigned char magic[2] = {};
-  std::ifstream(file, std::ios::binary).read(reinterpret_cast<char*>(magic), 2);
-  const bool gzip = magic[0] == 0x1f && magic[1] == 0x8b;  // h is what gzread decompressed
+  in.read(reinterpret_cast<char*>(magic), 2);
   bool checkable = true;
-  if (gzip) {
-    std::ifstream in(file, std::ios::binary);
+  if (magic[0] == 0x1f && magic[1] == 0x8b) {  // gzip (h is what gzread decompressed)
     in.seekg(-4, std::ios::end);
     uint32_t isize = 0;
     in.read(reinterpret_cast<char*>(&isize), 4);
@@ -209,14 +221,7 @@ void CheckNiftiHeader(const std::filesystem::path& file) {
         "header), the file holds {:.0f}",
         file.string(), shape, bitpix, need, have));
   }
-  const double mb = static_cast<double>(voxels) * (bitpix / 8 + 8) / 1e6;
-  const double limit = io::MemoryLimitMb(0);
-  if (mb > limit) {
-    throw InputError(fmt::format(
-        "CT volume '{}': {} voxels need about {:.0f} MB to read, above the limit of {:.0f} MB "
-        "(80% of this machine's memory)",
-        file.string(), shape, mb, limit));
-  }
+  CheckVoxelMemory(file, shape, static_cast<double>(voxels), bitpix / 8 + 8);
 }
 
 Volume ReadNifti(const std::filesystem::path& file, VtkMessages* messages) {
@@ -333,13 +338,6 @@ Volume ReadNrrd(const std::filesystem::path& file, VtkMessages* messages) {
     throw InputError(fmt::format("CT volume '{}': NRRD sizes {}x{}x{} are beyond any CT volume",
                                  file.string(), sizes[0], sizes[1], sizes[2]));
   }
-  const double read_mb = static_cast<double>(sizes[0]) * sizes[1] * sizes[2] * 16 / 1e6;
-  if (read_mb > io::MemoryLimitMb(0)) {
-    throw InputError(fmt::format(
-        "CT volume '{}': {}x{}x{} voxels need about {:.0f} MB to read, above the limit of {:.0f} "
-        "MB (80% of this machine's memory)",
-        file.string(), sizes[0], sizes[1], sizes[2], read_mb, io::MemoryLimitMb(0)));
-  }
   // vtkImageReader warns through the global logger, not its observers, when raw data runs short:
   // check the size first so that a truncated file fails here, quietly.
   const int bytes =
@@ -349,6 +347,8 @@ Volume ReadNrrd(const std::filesystem::path& file, VtkMessages* messages) {
               type == "double"
           ? 8
           : 4;
+  CheckVoxelMemory(file, fmt::format("{}x{}x{}", sizes[0], sizes[1], sizes[2]),
+                   static_cast<double>(sizes[0]) * sizes[1] * sizes[2], bytes + 8);
   if (encoding == "raw" && !skips) {
     std::error_code ec;
     std::filesystem::path data = file;

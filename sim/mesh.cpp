@@ -7,17 +7,17 @@
 #include <algorithm>
 #include <assimp/Exporter.hpp>
 #include <assimp/Importer.hpp>
-#include <cctype>
 #include <cmath>
-#include <cstring>
 #include <fstream>
 #include <stdexcept>
 #include <tuple>
 
 #include "fmt/format.h"
+#include "pipeline/io/bytes.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/ply.hpp"
+#include "sim/text.hpp"
 
 namespace twin::sim {
 
@@ -158,10 +158,7 @@ TriangleMesh LoadMeshHere(const std::filesystem::path& path, double scale_to_mm)
     std::ifstream in(path, std::ios::binary);
     char magic[3] = {};
     in.read(magic, 3);
-    std::string ext = path.extension().string();
-    std::transform(ext.begin(), ext.end(), ext.begin(),
-                   [](unsigned char c) { return std::tolower(c); });
-    if (ext == ".ply" || std::string(magic, 3) == "ply") {
+    if (text::Lower(path.extension().string()) == ".ply" || std::string(magic, 3) == "ply") {
       if (const std::string why = io::PlyProblem(path); !why.empty())
         throw InputError(fmt::format("cannot load mesh '{}': {}", path.string(), why));
     }
@@ -227,50 +224,31 @@ TriangleMesh LoadMeshHere(const std::filesystem::path& path, double scale_to_mm)
   return mesh;
 }
 
-// What LoadMeshHere gives, as bytes through a pipe: each array's length and its elements.
-template <typename T>
-void Put(std::string* out, const std::vector<T>& v) {
-  const uint64_t n = v.size();
-  out->append(reinterpret_cast<const char*>(&n), sizeof n);
-  if (n > 0) out->append(reinterpret_cast<const char*>(v.data()), n * sizeof(T));
-}
-
-template <typename T>
-void Take(const std::string& in, size_t* at, std::vector<T>* v) {
-  uint64_t n = 0;
-  if (*at + sizeof n > in.size()) throw std::runtime_error("short");
-  std::memcpy(&n, in.data() + *at, sizeof n);
-  *at += sizeof n;
-  if (n > (in.size() - *at) / sizeof(T)) throw std::runtime_error("short");
-  v->resize(n);
-  if (n > 0) std::memcpy(static_cast<void*>(v->data()), in.data() + *at, n * sizeof(T));
-  *at += n * sizeof(T);
-}
-
+// What LoadMeshHere gives, as bytes through the pipe of io::RunIsolated.
 std::string Serialise(const TriangleMesh& m) {
   std::string out;
-  Put(&out, m.vertices_mm);
-  Put(&out, m.faces);
-  Put(&out, m.normals);
-  Put(&out, m.uvs);
-  Put(&out, m.face_materials);
+  io::PutArray(&out, m.vertices_mm);
+  io::PutArray(&out, m.faces);
+  io::PutArray(&out, m.normals);
+  io::PutArray(&out, m.uvs);
+  io::PutArray(&out, m.face_materials);
   std::vector<char> names;
   for (const std::string& n : m.material_names)
     names.insert(names.end(), n.c_str(), n.c_str() + n.size() + 1);
-  Put(&out, names);
+  io::PutArray(&out, names);
   return out;
 }
 
 TriangleMesh Deserialise(const std::string& in) {
   TriangleMesh m;
   size_t at = 0;
-  Take(in, &at, &m.vertices_mm);
-  Take(in, &at, &m.faces);
-  Take(in, &at, &m.normals);
-  Take(in, &at, &m.uvs);
-  Take(in, &at, &m.face_materials);
+  io::TakeArray(in, &at, &m.vertices_mm);
+  io::TakeArray(in, &at, &m.faces);
+  io::TakeArray(in, &at, &m.normals);
+  io::TakeArray(in, &at, &m.uvs);
+  io::TakeArray(in, &at, &m.face_materials);
   std::vector<char> names;
-  Take(in, &at, &names);
+  io::TakeArray(in, &at, &names);
   for (size_t i = 0; i < names.size();) {
     const std::string n(names.data() + i);
     m.material_names.push_back(n);

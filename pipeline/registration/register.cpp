@@ -24,6 +24,7 @@
 
 #include "fmt/format.h"
 #include "pipeline/geometry/geometry.hpp"
+#include "pipeline/io/bytes.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 
@@ -986,35 +987,25 @@ io::ColoredCloud ReadPly(const std::filesystem::path& path) {
       [&] { return CloudBytes(ReadPlyHere(path)); },
       fmt::format("'{}': not a readable PLY point cloud", path.string()), 60 + 2 * size_mb);
   io::ColoredCloud c;
-  const size_t n = bytes.size() / 16;  // 12 bytes of point, 3 of colour, 1 of label
-  if (bytes.size() != 1 + 16 * n && !(bytes.empty() && n == 0))
+  try {
+    size_t at = 0;
+    io::TakeArray(bytes, &at, &c.points_mm);
+    io::TakeArray(bytes, &at, &c.rgb);
+    io::TakeArray(bytes, &at, &c.labels);
+  } catch (const std::runtime_error&) {
     throw InputError(fmt::format("'{}': the reader's answer was cut short", path.string()));
-  if (n == 0) return c;
-  const bool labels = bytes[0] == 'L';
-  c.points_mm.resize(n);
-  c.rgb.resize(n);
-  for (size_t i = 0; i < n; ++i) {
-    const char* r = bytes.data() + 1 + 16 * i;
-    std::memcpy(c.points_mm[i].data(), r, 12);
-    std::memcpy(c.rgb[i].data(), r + 12, 3);
-    if (labels) c.labels.push_back(static_cast<uint8_t>(r[15]));
   }
   return c;
 }
 
 namespace {
 
-// A cloud as 'L' (labels) or 'N', then 16 bytes a point: x y z (float), r g b, label.
+// A cloud as bytes for the pipe of io::RunIsolated.
 std::string CloudBytes(const io::ColoredCloud& c) {
-  std::string out(c.points_mm.empty() ? 0 : 1 + 16 * c.points_mm.size(), '\0');
-  if (out.empty()) return out;
-  out[0] = c.labels.empty() ? 'N' : 'L';
-  for (size_t i = 0; i < c.points_mm.size(); ++i) {
-    char* w = out.data() + 1 + 16 * i;
-    std::memcpy(w, c.points_mm[i].data(), 12);
-    std::memcpy(w + 12, c.rgb[i].data(), 3);
-    w[15] = c.labels.empty() ? 0 : static_cast<char>(c.labels[i]);
-  }
+  std::string out;
+  io::PutArray(&out, c.points_mm);
+  io::PutArray(&out, c.rgb);
+  io::PutArray(&out, c.labels);
   return out;
 }
 
