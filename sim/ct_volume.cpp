@@ -35,6 +35,7 @@
 #include <sstream>
 
 #include "fmt/format.h"
+#include "pipeline/io/bytes.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "sim/text.hpp"
@@ -142,7 +143,9 @@ Eigen::Matrix4d LpsFromRas() {
 }
 
 // Refuses a volume whose voxels would not fit the memory limit (80% of this machine's memory):
-// `bytes_per_voxel` counts the reader's copy and our float and padded float copies.
+// `bytes_per_voxel` counts the reader's copy and ours: the reader child's float copy and its
+// answer, the parent's received answer, float and padded float copies (4 B each; at most four
+// are alive at once).
 void CheckVoxelMemory(const std::filesystem::path& file, const std::string& shape, double voxels,
                       double bytes_per_voxel) {
   const double mb = voxels * bytes_per_voxel / 1e6, limit = io::MemoryLimitMb(0);
@@ -151,6 +154,28 @@ void CheckVoxelMemory(const std::filesystem::path& file, const std::string& shap
         "CT volume '{}': {} voxels need about {:.0f} MB to read, above the limit of {:.0f} MB "
         "(80% of this machine's memory)",
         file.string(), shape, mb, limit));
+  }
+}
+
+// Bits per voxel of a scalar NIfTI datatype code; 0 for the others (complex, RGB, unknown).
+int NiftiScalarBits(int datatype) {
+  switch (datatype) {
+    case 2:    // uint8
+    case 256:  // int8
+      return 8;
+    case 4:    // int16
+    case 512:  // uint16
+      return 16;
+    case 8:    // int32
+    case 16:   // float32
+    case 768:  // uint32
+      return 32;
+    case 64:    // float64
+    case 1024:  // int64
+    case 1280:  // uint64
+      return 64;
+    default:
+      return 0;
   }
 }
 
@@ -193,7 +218,16 @@ void CheckNiftiHeader(const std::filesystem::path& file) {
           fmt::format("CT volume '{}': the NIfTI header declares over 2^40 voxels", file.string()));
     shape += fmt::format("{}{}", d > 1 ? "x" : "", n);
   }
-  const int bitpix = std::max<int>(8, i16(72, swap));
+  // The voxel type, before VTK sees it: VTK 9.1 sizes its buffer from an unknown datatype code
+  // as garbage (fuzzing: 9.8 GB touched, then a crash). Complex and RGB types are not CT data.
+  const int datatype = i16(70, swap);
+  const int bitpix = NiftiScalarBits(datatype);
+  if (bitpix == 0) {
+    throw InputError(fmt::format(
+        "CT volume '{}': NIfTI datatype {} is not a scalar voxel type (need uint8, int8, int16, "
+        "uint16, int32, uint32, int64, uint64, float32 or float64)",
+        file.string(), datatype));
+  }
   uint32_t offset_bits;
   std::memcpy(&offset_bits, h + 108, 4);
   if (swap) offset_bits = __builtin_bswap32(offset_bits);
@@ -221,15 +255,21 @@ void CheckNiftiHeader(const std::filesystem::path& file) {
         "header), the file holds {:.0f}",
         file.string(), shape, bitpix, need, have));
   }
-  CheckVoxelMemory(file, shape, static_cast<double>(voxels), bitpix / 8 + 8);
+  CheckVoxelMemory(file, shape, static_cast<double>(voxels), bitpix / 8 + 16);
 }
 
-Volume ReadNifti(const std::filesystem::path& file, VtkMessages* messages) {
+// What can be checked before VTK reads the voxels (in this process: cheap, and our own code).
+void CheckNifti(const std::filesystem::path& file) {
   vtkNew<vtkNIFTIImageReader> reader;
   if (reader->CanReadFile(file.c_str()) == 0) {
     throw InputError(fmt::format("CT volume '{}' is not a NIfTI file", file.string()));
   }
   CheckNiftiHeader(file);
+}
+
+// After CheckNifti: VTK reads the file (in the reader child).
+Volume ReadNifti(const std::filesystem::path& file, VtkMessages* messages) {
+  vtkNew<vtkNIFTIImageReader> reader;
   reader->SetFileName(file.c_str());
   Run(reader, messages, file, "reading");
   vtkNIFTIImageHeader* h = reader->GetNIFTIHeader();
@@ -271,9 +311,16 @@ Volume ReadNifti(const std::filesystem::path& file, VtkMessages* messages) {
   return v;
 }
 
+// What a NRRD header gives and ReadNrrd checks the voxels against.
+struct NrrdHeader {
+  Eigen::Vector3i sizes{0, 0, 0};
+  Eigen::Matrix4d lps_from_voxel = Eigen::Matrix4d::Identity();
+};
+
 // NRRD: vtkNrrdReader reads the voxels (raw, ascii, gzip) but takes only the spacing from
-// `space directions`, so the geometry comes from the header text here.
-Volume ReadNrrd(const std::filesystem::path& file, VtkMessages* messages) {
+// `space directions`, so the geometry comes from the header text here, checked in this process
+// before VTK sees the file.
+NrrdHeader CheckNrrd(const std::filesystem::path& file) {
   vtkNew<vtkNrrdReader> reader;
   if (reader->CanReadFile(file.c_str()) == 0) {
     throw InputError(fmt::format("CT volume '{}' is not a NRRD file", file.string()));
@@ -348,7 +395,7 @@ Volume ReadNrrd(const std::filesystem::path& file, VtkMessages* messages) {
           ? 8
           : 4;
   CheckVoxelMemory(file, fmt::format("{}x{}x{}", sizes[0], sizes[1], sizes[2]),
-                   static_cast<double>(sizes[0]) * sizes[1] * sizes[2], bytes + 8);
+                   static_cast<double>(sizes[0]) * sizes[1] * sizes[2], bytes + 16);
   if (encoding == "raw" && !skips) {
     std::error_code ec;
     std::filesystem::path data = file;
@@ -405,17 +452,53 @@ Volume ReadNrrd(const std::filesystem::path& file, VtkMessages* messages) {
         fmt::format("CT volume '{}': NRRD `space directions` are degenerate", file.string()));
   }
 
+  return {Eigen::Vector3i(static_cast<int>(sizes[0]), static_cast<int>(sizes[1]),
+                          static_cast<int>(sizes[2])),
+          frame * space_from_voxel};
+}
+
+// After CheckNrrd: VTK reads the voxels (in the reader child).
+Volume ReadNrrd(const std::filesystem::path& file, const NrrdHeader& header,
+                VtkMessages* messages) {
+  vtkNew<vtkNrrdReader> reader;
   reader->SetFileName(file.c_str());
   Run(reader, messages, file, "reading");
   Volume v;
   TakeScalars(reader->GetOutput(), file, false, 1, 0, &v);
-  if (v.dims != Eigen::Vector3i(static_cast<int>(sizes[0]), static_cast<int>(sizes[1]),
-                                static_cast<int>(sizes[2]))) {
+  if (v.dims != header.sizes) {
     throw InputError(fmt::format("CT volume '{}': read {}x{}x{} voxels, the header says {}x{}x{}",
-                                 file.string(), v.dims.x(), v.dims.y(), v.dims.z(), sizes[0],
-                                 sizes[1], sizes[2]));
+                                 file.string(), v.dims.x(), v.dims.y(), v.dims.z(),
+                                 header.sizes.x(), header.sizes.y(), header.sizes.z()));
   }
-  v.lps_from_voxel = frame * space_from_voxel;
+  v.lps_from_voxel = header.lps_from_voxel;
+  return v;
+}
+
+// A Volume as bytes through the pipe of io::RunIsolated, and back.
+std::string Serialise(const Volume& v) {
+  std::string out;
+  out.reserve(v.values.size() * sizeof(float) + 256);
+  io::PutArray(&out, std::vector<int>{v.dims.x(), v.dims.y(), v.dims.z()});
+  io::PutArray(&out, std::vector<double>(v.lps_from_voxel.data(), v.lps_from_voxel.data() + 16));
+  io::PutArray(&out, v.values);
+  return out;
+}
+
+Volume Deserialise(const std::string& in) {
+  Volume v;
+  size_t at = 0;
+  std::vector<int> dims;
+  std::vector<double> m;
+  io::TakeArray(in, &at, &dims);
+  io::TakeArray(in, &at, &m);
+  io::TakeArray(in, &at, &v.values);
+  if (dims.size() != 3 || m.size() != 16) throw std::runtime_error("short");
+  v.dims = {dims[0], dims[1], dims[2]};
+  v.lps_from_voxel = Eigen::Map<const Eigen::Matrix4d>(m.data());
+  if (static_cast<double>(v.dims.x()) * v.dims.y() * v.dims.z() !=
+      static_cast<double>(v.values.size())) {
+    throw std::runtime_error("short");
+  }
   return v;
 }
 
@@ -483,17 +566,37 @@ CtSurface ExtractCtSurface(const std::filesystem::path& volume, const CtSurfaceO
   }
   const std::string ext = Lower(volume.filename().string());
   CtSurface out;
-  vtkNew<VtkMessages> messages;
-  auto t = Clock::now();
-  Volume v;
-  if (EndsWith(ext, ".nii") || EndsWith(ext, ".nii.gz")) {
-    v = ReadNifti(volume, messages);
-  } else if (EndsWith(ext, ".nrrd") || EndsWith(ext, ".nhdr")) {
-    v = ReadNrrd(volume, messages);
-  } else {
+  const bool nifti = EndsWith(ext, ".nii") || EndsWith(ext, ".nii.gz");
+  if (!nifti && !EndsWith(ext, ".nrrd") && !EndsWith(ext, ".nhdr")) {
     throw InputError(
         fmt::format("CT volume '{}': unknown format (need .nii, .nii.gz, .nrrd or .nhdr)", name));
   }
+  auto t = Clock::now();
+  // VTK 9.1's readers crash on some malformed files (fuzzing found NIfTI files that make
+  // vtkNIFTIImageReader read through a null pointer), so after our header checks they run in a
+  // child process, as assimp and PCL do. Time limit: 60 s and 10 s a MB of file (gzip holds up to
+  // ~1000x).
+  const double size_mb = static_cast<double>(std::filesystem::file_size(volume, ec)) / 1e6;
+  const std::string what = fmt::format("cannot read CT volume '{}'", name);
+  NrrdHeader nrrd;
+  if (nifti) {
+    CheckNifti(volume);
+  } else {
+    nrrd = CheckNrrd(volume);
+  }
+  const std::string bytes = io::RunIsolated(
+      [&] {
+        vtkNew<VtkMessages> messages;
+        return Serialise(nifti ? ReadNifti(volume, messages) : ReadNrrd(volume, nrrd, messages));
+      },
+      what, 60 + 10 * size_mb);
+  Volume v;
+  try {
+    v = Deserialise(bytes);
+  } catch (const std::runtime_error&) {
+    throw InputError(what + ": the reader's answer was cut short");
+  }
+  vtkNew<VtkMessages> messages;  // for the filters below, which run here
   out.dims = v.dims;
   out.lps_from_voxel = v.lps_from_voxel;
   out.spacing_mm = v.lps_from_voxel.topLeftCorner<3, 3>().colwise().norm().transpose();

@@ -230,7 +230,8 @@ TEST_F(Hostile, FilesFoundByFuzzingAreRefusedWithOneLine) {
                          "/assets/mouse_ct/strains/A_J_.mrk.json --bregma 13 --lambda 16";
   WriteText(tmp_ / "dims.nii", body("volume/regress_nifti_dims_oom"));
   WriteText(tmp_ / "nul.nrrd", body("volume/regress_vtk_nrrd_nul_hang"));
-  for (const std::string volume : {"dims.nii", "nul.nrrd"}) {
+  WriteText(tmp_ / "segv.nii", body("volume/regress_vtk_nifti_header_segv"));
+  for (const std::string volume : {"dims.nii", "nul.nrrd", "segv.nii"}) {
     ExpectRefused("skull --ct " + Q(tmp_ / volume) + lm + " --out " + Q(tmp_ / "sk"), volume,
                   tmp_ / "sk");
   }

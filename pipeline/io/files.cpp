@@ -213,7 +213,8 @@ std::string RunIsolated(const std::function<std::string()>& work, const std::str
                                  WIFEXITED(status) ? WEXITSTATUS(status) : -1));
   if (in[0] == 'E') throw InputError(in.substr(1));
   if (in[0] == 'X') throw InputError(fmt::format("{}: {}", what, in.substr(1)));
-  return in.substr(1);
+  in.erase(0, 1);  // in place: a CT volume's answer can be hundreds of MB
+  return in;
 }
 
 }  // namespace twin::io
