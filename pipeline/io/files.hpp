@@ -34,8 +34,8 @@ double MemoryLimitMb(double given);
 bool WriterIsGone(long pid);
 
 // Runs `work` in a child process (fork) and returns the bytes it returns: for third-party readers
-// that crash, abort or loop on some malformed files (assimp, PCL; found by fuzzing), so that such
-// a file costs one error line, not the program. `work` may throw InputError (it comes back as
+// that crash, abort or loop on some malformed files (assimp, PCL, VTK; found by fuzzing), so that
+// such a file costs one error line, not the program. `work` may throw InputError (it comes back as
 // itself); any other exception, a signal, or `seconds` passing (the child is killed) becomes an
 // InputError that starts with `what` (e.g. "cannot load mesh 'x.obj'"). `work` must not need
 // the parent's other threads.
