@@ -143,12 +143,12 @@ Eigen::Matrix4d LpsFromRas() {
 }
 
 // Refuses a volume whose voxels would not fit the memory limit (80% of this machine's memory):
-// `bytes_per_voxel` counts the reader's copy and ours: the reader child's float copy and its
-// answer, the parent's received answer, float and padded float copies (4 B each; at most four
-// are alive at once).
+// VTK's copy (`reader_bytes` a voxel) and ours, 4 B each: the reader child's floats and its
+// answer while the parent receives it (up to twice 4 B as the string grows), then the parent's
+// floats and padded floats; at most 16 B a voxel of ours are alive at once.
 void CheckVoxelMemory(const std::filesystem::path& file, const std::string& shape, double voxels,
-                      double bytes_per_voxel) {
-  const double mb = voxels * bytes_per_voxel / 1e6, limit = io::MemoryLimitMb(0);
+                      double reader_bytes) {
+  const double mb = voxels * (reader_bytes + 16) / 1e6, limit = io::MemoryLimitMb(0);
   if (mb > limit) {
     throw InputError(fmt::format(
         "CT volume '{}': {} voxels need about {:.0f} MB to read, above the limit of {:.0f} MB "
@@ -255,7 +255,7 @@ void CheckNiftiHeader(const std::filesystem::path& file) {
         "header), the file holds {:.0f}",
         file.string(), shape, bitpix, need, have));
   }
-  CheckVoxelMemory(file, shape, static_cast<double>(voxels), bitpix / 8 + 16);
+  CheckVoxelMemory(file, shape, static_cast<double>(voxels), bitpix / 8);
 }
 
 // What can be checked before VTK reads the voxels (in this process: cheap, and our own code).
@@ -395,7 +395,7 @@ NrrdHeader CheckNrrd(const std::filesystem::path& file) {
           ? 8
           : 4;
   CheckVoxelMemory(file, fmt::format("{}x{}x{}", sizes[0], sizes[1], sizes[2]),
-                   static_cast<double>(sizes[0]) * sizes[1] * sizes[2], bytes + 16);
+                   static_cast<double>(sizes[0]) * sizes[1] * sizes[2], bytes);
   if (encoding == "raw" && !skips) {
     std::error_code ec;
     std::filesystem::path data = file;
@@ -584,17 +584,19 @@ CtSurface ExtractCtSurface(const std::filesystem::path& volume, const CtSurfaceO
   } else {
     nrrd = CheckNrrd(volume);
   }
-  const std::string bytes = io::RunIsolated(
-      [&] {
-        vtkNew<VtkMessages> messages;
-        return Serialise(nifti ? ReadNifti(volume, messages) : ReadNrrd(volume, nrrd, messages));
-      },
-      what, 60 + 10 * size_mb);
   Volume v;
-  try {
-    v = Deserialise(bytes);
-  } catch (const std::runtime_error&) {
-    throw InputError(what + ": the reader's answer was cut short");
+  {  // the answer's bytes are freed once decoded, before the padded copy is made
+    const std::string bytes = io::RunIsolated(
+        [&] {
+          vtkNew<VtkMessages> messages;
+          return Serialise(nifti ? ReadNifti(volume, messages) : ReadNrrd(volume, nrrd, messages));
+        },
+        what, 60 + 10 * size_mb);
+    try {
+      v = Deserialise(bytes);
+    } catch (const std::runtime_error&) {
+      throw InputError(what + ": the reader's answer was cut short");
+    }
   }
   vtkNew<VtkMessages> messages;  // for the filters below, which run here
   out.dims = v.dims;
