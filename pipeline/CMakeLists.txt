@@ -35,7 +35,7 @@ target_link_libraries(twin_pipeline PUBLIC twin::io opencv_core opencv_imgproc o
                                     PRIVATE fmt::fmt)
 # PCL (normals, FPFH, PLY reading) only inside registration/register.cpp.
 target_include_directories(twin_pipeline SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
-target_link_libraries(twin_pipeline PRIVATE ${PCL_LIBRARIES} nanoflann::nanoflann)
+target_link_libraries(twin_pipeline PRIVATE ${PCL_LIBRARIES} nanoflann::nanoflann TBB::tbb)
 # libtorch only inside segmentation/segmenter.cpp.
 target_link_libraries(twin_pipeline PRIVATE torch)
 # libtorch 1.13's headers do not compile as C++20 with clang 14 (std::vector of the incomplete

@@ -23,7 +23,7 @@ gtest_discover_tests(twin_segmenter_tests PROPERTIES LABELS unit DISCOVERY_TIMEO
 
 # Registration, pipeline only as well.
 add_executable(twin_registration_tests test_registration.cpp test_icp.cpp test_register_generality.cpp)
-target_link_libraries(twin_registration_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock)
+target_link_libraries(twin_registration_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock TBB::tbb)
 # One light PCL header (console verbosity), to check that the pipeline leaves it alone.
 target_include_directories(twin_registration_tests SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_link_libraries(twin_registration_tests PRIVATE pcl_common)

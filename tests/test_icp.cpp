@@ -2,6 +2,7 @@
 // subset of the target moved by a known transform, so the true pose has zero residual.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <tbb/global_control.h>
 
 #include <algorithm>
 #include <array>
@@ -10,6 +11,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
+#include <vector>
 
 #include "pipeline/geometry/geometry.hpp"
 #include "pipeline/io/errors.hpp"
@@ -329,6 +331,33 @@ TEST(Icp, SmallEmptyOrDistantSourceFailsQuietly) {
 }
 
 // Bad options are errors naming the field, not a quiet failure or a clamp.
+// Coarse stages that stop at a looser relative change take fewer iterations and end where the
+// strict ones do (within kExact): the last stage converges as strictly either way.
+TEST(Icp, CoarseStagesStopEarlierAndEndAlike) {
+  const io::ColoredCloud cloud = Patch(Curved, kGreys);
+  const IcpTarget target(cloud, 0.3);
+  const Eigen::Isometry3d truth = Pose(3, {1, 2, 3}, {0.3, -0.25, 0.1});
+  io::ColoredCloud source = Source(cloud, 4, truth.inverse());
+  uint32_t seed = 7;
+  for (Eigen::Vector3f& p : source.points_mm) {  // +-0.01 mm, deterministic: slow to settle
+    seed = seed * 1664525u + 1013904223u;
+    p.z() += 0.02f * (float(seed >> 8) / float(1 << 24) - 0.5f);
+  }
+  const IcpOptions strict;
+  IcpOptions coarse = strict;
+  coarse.coarse_relative = 1e-2;
+  const std::vector<double> reaches = {0.8, 0.3, 0.15};
+  const IcpResult a = RunIcpStages(source, target, kIdentity, strict, reaches);
+  const IcpResult b = RunIcpStages(source, target, kIdentity, coarse, reaches);
+  std::printf("stages: strict %d iterations, coarse %d\n", a.iterations, b.iterations);
+  EXPECT_LT(b.iterations, a.iterations);
+  EXPECT_THAT(a.target_from_source, PoseNear(truth, kColoredDeg, kColoredMm));
+  EXPECT_THAT(b.target_from_source, PoseNear(a.target_from_source, kExactDeg, kExactMm));
+  // A single stage is the last one: coarse_relative does not apply.
+  EXPECT_EQ(RunIcpStages(source, target, kIdentity, coarse, {0.8}).iterations,
+            RunIcpStages(source, target, kIdentity, strict, {0.8}).iterations);
+}
+
 TEST(Icp, BadOptionsAreErrors) {
   const IcpTarget target(Patch(Curved, kGreys), 0.3);
   const io::ColoredCloud source = Source(Patch(Curved, kGreys), 4, kIdentity);
@@ -352,6 +381,9 @@ TEST(Icp, BadOptionsAreErrors) {
   o = IcpOptions{};
   o.relative_rmse = NAN;
   expect_error(o, "IcpOptions.relative_rmse");
+  o = IcpOptions{};
+  o.coarse_relative = INFINITY;
+  expect_error(o, "IcpOptions.coarse_relative");
   EXPECT_THROW(RunIcpStages(source, target, kIdentity, IcpOptions{}, {0.5, -1}), InputError);
 }
 
@@ -372,18 +404,28 @@ TEST(IcpTarget, RejectsTinyOrNonFiniteClouds) {
   EXPECT_THROW(IcpTarget(bad, 0.3), InputError);
 }
 
-TEST(Icp, RunsAreBitIdentical) {
+// The same result to the bit for any thread count: the evaluation's blocks are summed in a fixed
+// order whichever thread ran them.
+TEST(Icp, RunsAreBitIdenticalForAnyThreadCount) {
   const io::ColoredCloud cloud = Patch(Curved, kGreys);
   const IcpTarget target(cloud, 0.3);
   const io::ColoredCloud source = Source(cloud, 4, Pose(2, {1, 2, 3}, {0.12, -0.1, 0.12}));
-  const IcpResult a = RunIcp(source, target, kIdentity, IcpOptions{});
-  const IcpResult b = RunIcp(source, target, kIdentity, IcpOptions{});
-  EXPECT_EQ(
-      std::memcmp(a.target_from_source.data(), b.target_from_source.data(), sizeof(double) * 16),
-      0);
-  EXPECT_EQ(a.fitness, b.fitness);
-  EXPECT_EQ(a.inlier_rmse_mm, b.inlier_rmse_mm);
-  EXPECT_EQ(a.iterations, b.iterations);
+  ASSERT_GT(source.points_mm.size(), 1000u);  // several blocks of the evaluation
+  auto run = [&](int threads) {
+    tbb::global_control limit(tbb::global_control::max_allowed_parallelism, threads);
+    return RunIcp(source, target, kIdentity, IcpOptions{});
+  };
+  const IcpResult a = run(1);
+  for (int threads : {1, 2, 3}) {
+    const IcpResult b = run(threads);
+    EXPECT_EQ(
+        std::memcmp(a.target_from_source.data(), b.target_from_source.data(), sizeof(double) * 16),
+        0)
+        << threads << " threads";
+    EXPECT_EQ(a.fitness, b.fitness);
+    EXPECT_EQ(a.inlier_rmse_mm, b.inlier_rmse_mm);
+    EXPECT_EQ(a.iterations, b.iterations);
+  }
 }
 
 // 25k target, 15k source, 30 colored iterations: printed, not asserted (machines differ). The

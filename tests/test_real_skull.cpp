@@ -10,6 +10,9 @@
 #include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <sstream>
+#include <string>
+#include <vector>
 
 #include "cli_runner.hpp"
 #include "pipeline/io/ply.hpp"
@@ -32,6 +35,9 @@ constexpr double kLandmarkOnMeshMm = 0.1;       // the issue's isosurface accura
 constexpr double kProceduralVaultRmsMm = 0.20;  // the procedural template vs the strain mean
 constexpr double kSameSkullETMm = 0.10, kSameSkullERDeg = 0.5;  // the issue's minimums
 constexpr double kTemplateBregmaMm = 0.30;                      // the template at bregma
+// The Maga template on C57BL/6J at bregma: 0.04-0.08 mm in every frame; the 0.7 mm local
+// minimum the region's wide start avoids lies far beyond.
+constexpr double kTemplateSiteMm = 0.15;
 constexpr double kFrameMatchMm = 0.01;  // the same mesh placed from two frames
 constexpr double kOnTopMm = 0.01;       // a Cloud A point is the surface seen from above
 
@@ -224,6 +230,42 @@ TEST_F(RealSkulls, RegistrationOnTheCtSequence) {
   EXPECT_THAT(j["specimen"].get<std::string>(), ::testing::HasSubstr("C57BL6_J_.nii.gz"));
   EXPECT_EQ(j["template"]["source"].get<std::string>(), Template().string());
   EXPECT_FALSE(j["methods"].contains("R"));  // --methods ran R+Cs+Co alone
+}
+
+// The population template on C57BL/6J with the default segmenter's labels: its global fit is
+// about 0.9 mm off at bregma, and in frame 3 the region's short reaches alone stopped 0.7 mm off
+// (reported as a success); the region's wide start finds the site in every frame.
+TEST_F(RealSkulls, TemplateRegionFindsTheSiteOnPredictedLabels) {
+  TempDir out;
+  const Result r =
+      RunCli(out, "experiment registration --scene '" TWIN_SOURCE_DIR
+                  "/scenes/ct_skull_sequence.yaml' --frames 4 --methods R+Cs+Co --segment-model "
+                  "'" TWIN_SOURCE_DIR "/assets/segmenter/model.pt' --template '" +
+                      Template().string() + "' --out '" + (out / "reg").string() + "' --json '" +
+                      (out / "reg.json").string() + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto tmpl = ReadJson(out / "reg.json")["template"]["methods"]["R+Cs+Co"];
+  EXPECT_EQ(tmpl["successes"].get<int>(), 4) << tmpl.dump();
+  EXPECT_LE(tmpl["bregma_mm"]["max"].get<double>(), kTemplateSiteMm) << tmpl.dump();
+  // Frame 3 is the one the wide start decides (registration.csv: roi_wide).
+  std::ifstream csv(out / "reg" / "registration.csv");
+  std::string line, header;
+  std::getline(csv, header);
+  std::vector<std::string> names;
+  for (std::stringstream h(header); std::getline(h, line, ',');) names.push_back(line);
+  const auto column = [&](const std::string& n) {
+    return std::find(names.begin(), names.end(), n) - names.begin();
+  };
+  bool seen = false;
+  while (std::getline(csv, line)) {
+    std::vector<std::string> f;
+    for (std::stringstream l(line); std::getline(l, header, ',');) f.push_back(header);
+    if (f[column("frame")] != "3" || f[column("case")] != "template") continue;
+    seen = true;
+    EXPECT_EQ(f[column("roi_wide")], "1") << line;
+    EXPECT_LE(std::stod(f[column("bregma_mm")]), kTemplateSiteMm) << line;
+  }
+  EXPECT_TRUE(seen);
 }
 
 // C3H/HeJ, whose wet vault's highlights bias the disparity most: the same skull misses the

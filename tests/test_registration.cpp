@@ -3,6 +3,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <pcl/console/print.h>
+#include <tbb/global_control.h>
 
 #include <Eigen/Geometry>
 #include <cmath>
@@ -140,9 +141,17 @@ TEST(Registration, RecoversAKnownPoseFromAPartialNoisyView) {
   std::printf("RANSAC %.1f ms (%d inliers of %d), ICP %.1f ms (%d iterations), total %.1f ms\n",
               r.ransac_ms, r.ransac_inliers, r.correspondences, r.icp_ms, r.icp_iterations,
               r.total_ms);
-  // Seeded: the same input gives the same bits.
-  const RegistrationResult again = Register(prepared, view, o);
-  EXPECT_EQ(again.target_from_source.matrix(), r.target_from_source.matrix());
+  // Seeded: the same input gives the same bits, for any thread count (RANSAC's hypotheses and
+  // ICP's blocks run in parallel and are combined in a fixed order).
+  for (int threads : {1, 2, 3}) {
+    tbb::global_control limit(tbb::global_control::max_allowed_parallelism, threads);
+    const RegistrationResult again = Register(prepared, view, o);
+    EXPECT_EQ(again.target_from_source.matrix(), r.target_from_source.matrix())
+        << threads << " threads";
+    EXPECT_EQ(again.ransac_iterations, r.ransac_iterations);
+    EXPECT_EQ(again.icp_iterations, r.icp_iterations);
+    EXPECT_EQ(again.second_distance_mm, r.second_distance_mm);
+  }
 }
 
 // The paper's four combinations: with labels (Co) the start is right with or without the

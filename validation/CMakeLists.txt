@@ -43,7 +43,7 @@ add_library(twin_validation
 add_library(twin::validation ALIAS twin_validation)
 target_include_directories(twin_validation PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin>)
 target_link_libraries(twin_validation PUBLIC twin::sim twin::pipeline twin::io CLI11::CLI11
-                                      PRIVATE fmt::fmt opencv_imgcodecs)
+                                      PRIVATE fmt::fmt opencv_imgcodecs TBB::tbb)
 # Optional reference for `bench register`: Open3D's colored ICP (Debian's libopen3d-dev).
 if(Open3D_FOUND)
   message(STATUS "Open3D ${Open3D_VERSION}: bench register compares with its colored ICP")

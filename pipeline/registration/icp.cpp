@@ -2,6 +2,9 @@
 // TransformationEstimationForColoredICP; point-to-plane ICP is its lambda = 1 case.
 #include "pipeline/registration/icp.hpp"
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <algorithm>
@@ -42,6 +45,10 @@ constexpr double kRmseResolutionMm = 1e-9;
 // Each searchable point knows its nearest kRing neighbours: most queries start next to last
 // iteration's match and are settled by scanning those instead of descending the tree.
 constexpr size_t kRing = 12;
+
+// Source points per block of an ICP evaluation: the unit of work of its threads and of its
+// sums' fixed order.
+constexpr size_t kBlock = 256;
 
 // What the inner loop reads of a target point besides its position.
 struct Surfel {
@@ -162,6 +169,9 @@ void IcpOptions::Check() const {
   }
   if (!std::isfinite(relative_fitness)) {
     throw InputError("IcpOptions.relative_fitness must be finite, got " + Num(relative_fitness));
+  }
+  if (!std::isfinite(coarse_relative)) {
+    throw InputError("IcpOptions.coarse_relative must be finite, got " + Num(coarse_relative));
   }
 }
 
@@ -325,8 +335,12 @@ IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
     double Fitness(size_t n) const { return double(count) / double(n); }
     double Rmse() const { return count ? std::sqrt(sum_d2 / double(count)) : 0.0; }
   };
-  // Correspondences at `pose` and the normal equations of the step from there (one pass).
-  auto evaluate = [&](const Eigen::Isometry3d& pose, Evaluation& e) {
+  // Correspondences at `pose` and the normal equations of the step from there (one pass). The
+  // source is cut into fixed blocks summed in block order, so the result does not depend on how
+  // many threads ran them (tbb's partitioner only decides who runs a block).
+  const size_t blocks = (n + kBlock - 1) / kBlock;
+  std::vector<Evaluation> partial(blocks);
+  auto evaluate_block = [&](const Eigen::Isometry3d& pose, size_t block) {
     // Sums kept local and written back once.
     Matrix6d jtj = Matrix6d::Zero();
     Vector6d jtr = Vector6d::Zero();
@@ -336,7 +350,8 @@ IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
     const Eigen::Vector3d trans = pose.translation();
     uint32_t hint = kNoMatch;
     const Index* hint_index = nullptr;
-    for (size_t i = 0; i < n; ++i) {
+    const size_t end = std::min(n, (block + 1) * kBlock);
+    for (size_t i = block * kBlock; i < end; ++i) {
       const Index* idx = index[i];
       if (idx == nullptr) continue;
       const Eigen::Vector3d q = rot * src[i] + trans;
@@ -396,7 +411,20 @@ IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
       jtr += jp * r_photo;
       jtj.noalias() += jp * jp.transpose();
     }
-    e = {jtj, jtr, count, sum_d2};
+    partial[block] = {jtj, jtr, count, sum_d2};
+  };
+  auto evaluate = [&](const Eigen::Isometry3d& pose, Evaluation& e) {
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, blocks, 1),
+                      [&](const tbb::blocked_range<size_t>& r) {
+                        for (size_t b = r.begin(); b != r.end(); ++b) evaluate_block(pose, b);
+                      });
+    e = {Matrix6d::Zero(), Vector6d::Zero(), 0, 0};
+    for (const Evaluation& p : partial) {
+      e.jtj += p.jtj;
+      e.jtr += p.jtr;
+      e.count += p.count;
+      e.sum_d2 += p.sum_d2;
+    }
   };
 
   IcpResult result;
@@ -459,8 +487,13 @@ IcpResult RunIcpStages(const io::ColoredCloud& source, const IcpTarget& target,
   IcpResult out;
   out.target_from_source = init;
   int iterations = 0;
-  for (double reach : reaches_mm) {
-    options.max_correspondence_mm = reach;
+  const double fine_rmse = options.relative_rmse, fine_fitness = options.relative_fitness;
+  for (size_t k = 0; k < reaches_mm.size(); ++k) {
+    options.max_correspondence_mm = reaches_mm[k];
+    const bool coarse = k + 1 < reaches_mm.size() && options.coarse_relative >= 0;
+    options.relative_rmse = coarse ? std::max(fine_rmse, options.coarse_relative) : fine_rmse;
+    options.relative_fitness =
+        coarse ? std::max(fine_fitness, options.coarse_relative) : fine_fitness;
     const IcpResult stage = RunIcp(source, target, out.target_from_source, options);
     iterations += stage.iterations;
     out.fitness = stage.fitness;

@@ -28,6 +28,9 @@ struct IcpOptions {
   // Stop when both the inlier RMSE and the fitness change by less than these (relative; finite,
   // negative: never stop early).
   double relative_rmse = 1e-6, relative_fitness = 1e-6;
+  // RunIcpStages: the stages before the last stop when both change by less than this instead
+  // (relative; negative: as the last). They only bring the pose within the next, shorter reach.
+  double coarse_relative = -1;
 
   void Check() const;  // throws InputError naming the field
 };

@@ -7,10 +7,13 @@
 #include <pcl/io/ply_io.h>
 #include <pcl/point_types.h>
 #include <pcl/search/kdtree.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
 
 #include <Eigen/Dense>
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -619,6 +622,11 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     u.roi_max_correspondence_mm.assign(reaches.end() - std::min<std::ptrdiff_t>(2, reaches.size()),
                                        reaches.end());
   }
+  if (o.roi_wide_start && u.roi_max_correspondence_mm.front() < reaches.front()) {
+    u.roi_wide_max_correspondence_mm = u.roi_max_correspondence_mm;
+    u.roi_wide_max_correspondence_mm.insert(u.roi_wide_max_correspondence_mm.begin(),
+                                            reaches.front());
+  }
   u.agreement_mm = o.agreement_mm > 0 ? o.agreement_mm : reaches.back();
   u.max_rmse_mm = o.max_rmse_fraction * reaches.back();
   u.icp_geometric_scale_mm =
@@ -731,11 +739,20 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
                                      [](int v, const Mode& e) { return v > e.inliers; });
     modes.insert(at, Mode{inliers, h, q});
   };
-  Eigen::Matrix3Xd s3(3, 3), t3(3, 3);
+  // The draws and their prerejection by edge lengths in draw order (cheap, and the generator's
+  // sequence fixes them); the hypotheses and their inlier counts in parallel; the shortlist and
+  // the modes again in draw order, so the result does not depend on the thread count.
+  struct Draw {
+    std::array<size_t, 3> ids;
+    Eigen::Isometry3d h;
+    int inliers = -1;  // -1: rejected (non-finite, out of bounds or fewer than 3 inliers)
+  };
+  std::vector<Draw> draws;
+  draws.reserve(static_cast<size_t>(o.ransac.iterations));
   for (int it = 0; it < o.ransac.iterations; ++it) {
     const size_t a = pick(rng), b = pick(rng), c = pick(rng);
     if (a == b || b == c || a == c) continue;
-    const size_t ids[3] = {a, b, c};
+    const std::array<size_t, 3> ids = {a, b, c};
     bool ok = true;
     for (int k = 0; k < 3 && ok; ++k) {
       const size_t i = ids[k], j = ids[(k + 1) % 3];
@@ -743,17 +760,33 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
       ok = ds > min_edge && dt > min_edge &&
            std::min(ds, dt) >= o.ransac.edge_similarity * std::max(ds, dt);
     }
-    if (!ok) continue;
-    for (int k = 0; k < 3; ++k) {
-      s3.col(k) = cs[ids[k]];
-      t3.col(k) = ct[ids[k]];
-    }
-    const Eigen::Isometry3d h = Kabsch(s3, t3);
-    if (!h.matrix().allFinite() || !o.constraint.Allows(h.linear())) continue;
-    ++r.ransac_iterations;
-    int inliers = 0;
-    for (size_t i = 0; i < cs.size(); ++i) inliers += (h * cs[i] - ct[i]).squaredNorm() < inlier2;
-    if (inliers < 3) continue;
+    if (ok) draws.push_back({ids, Eigen::Isometry3d::Identity()});
+  }
+  std::atomic<int> allowed{0};
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, draws.size(), 64),
+                    [&](const tbb::blocked_range<size_t>& range) {
+                      Eigen::Matrix3Xd s3(3, 3), t3(3, 3);
+                      for (size_t d = range.begin(); d != range.end(); ++d) {
+                        Draw& w = draws[d];
+                        for (int k = 0; k < 3; ++k) {
+                          s3.col(k) = cs[w.ids[k]];
+                          t3.col(k) = ct[w.ids[k]];
+                        }
+                        w.h = Kabsch(s3, t3);
+                        if (!w.h.matrix().allFinite() || !o.constraint.Allows(w.h.linear()))
+                          continue;
+                        allowed.fetch_add(1, std::memory_order_relaxed);
+                        int inliers = 0;
+                        for (size_t i = 0; i < cs.size(); ++i)
+                          inliers += (w.h * cs[i] - ct[i]).squaredNorm() < inlier2;
+                        if (inliers >= 3) w.inliers = inliers;
+                      }
+                    });
+  r.ransac_iterations = allowed.load();
+  for (const Draw& w : draws) {
+    if (w.inliers < 0) continue;
+    const int inliers = w.inliers;
+    const Eigen::Isometry3d& h = w.h;
     if (o.second_opinion) add_mode(inliers, h);
     if (shortlist.size() < shortlist_size || inliers > shortlist.back().first) {
       if (shortlist.size() == shortlist_size) shortlist.pop_back();
@@ -802,7 +835,10 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     Eigen::Isometry3d target_from_source = Eigen::Isometry3d::Identity();
     double fitness = 0, rmse_mm = 0;
     std::string rejection;  // empty: it passed every gate
-    bool joined = false;    // it came within agreement_mm of `near` after a stage (and stopped)
+    double roi_fitness = -1;
+    size_t roi_points = 0;
+    bool roi_wide = false;
+    bool joined = false;  // it came within agreement_mm of `near` after a stage (and stopped)
   };
   // `near` (the second opinion): stop after the stage that brings the pose within agreement_mm
   // of it; the stages are those of RunIcpStages.
@@ -849,10 +885,22 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
       if (local.points_mm.size() >= o.min_points) {
         IcpOptions roi_icp = icp_options;
         roi_icp.lambda_geometric = o.roi_lambda_geometric;
-        const IcpResult l =
+        IcpResult l =
             RunIcpStages(local, *m.icp, model_from_target, roi_icp, u.roi_max_correspondence_mm);
         r.icp_iterations += l.iterations;
+        if (!u.roi_wide_max_correspondence_mm.empty()) {
+          // The same region from a wider first stage: a start far off along the vault (another
+          // individual's global compromise) can stop short in a local minimum at the region's
+          // own reaches. Both end at the same last reach, so their fitness compares.
+          const IcpResult w = RunIcpStages(local, *m.icp, model_from_target, roi_icp,
+                                           u.roi_wide_max_correspondence_mm);
+          r.icp_iterations += w.iterations;
+          out.roi_wide = w.fitness > l.fitness;
+          if (out.roi_wide) l = w;
+        }
         model_from_target = l.target_from_source;
+        out.roi_fitness = l.fitness;
+        out.roi_points = local.points_mm.size();
       }
     }
     out.target_from_source = model_from_target.inverse();
@@ -889,6 +937,9 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     best = refine(start, nullptr);
     r.target_from_source = best.target_from_source;
     r.fitness = best.fitness;
+    r.roi_fitness = best.roi_fitness;
+    r.roi_points = best.roi_points;
+    r.roi_wide = best.roi_wide;
     r.inlier_rmse_mm = best.rmse_mm;
     if (best.rejection.empty()) {
       accepted = attempt;
@@ -932,6 +983,9 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
         r.initial_target_from_source = start;
         r.target_from_source = other.target_from_source;
         r.fitness = other.fitness;
+        r.roi_fitness = other.roi_fitness;
+        r.roi_points = other.roi_points;
+        r.roi_wide = other.roi_wide;
         r.inlier_rmse_mm = other.rmse_mm;
       } else {
         r.second_opinion = SecondOpinion::kAmbiguous;

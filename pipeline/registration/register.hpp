@@ -118,8 +118,10 @@ struct RegistrationOptions {
   // Colored ICP, the photometric term weighted 0.1: on the twin's skull sequence this beat
   // Open3D's default 0.968 (README, registration). Register sets icp.same_class from
   // icp_classes, icp.geometric_scale_mm from icp_geometric_scale_mm and icp.max_correspondence_mm
-  // from the stages below.
-  IcpOptions icp{.colored = true, .lambda_geometric = 0.9};
+  // from the stages below. The stages before the last stop at a relative change of 1e-3: on the
+  // skull sequence that saves a third of the iterations and moves no pose by more than 0.001 mm
+  // (README, registration).
+  IcpOptions icp{.colored = true, .lambda_geometric = 0.9, .coarse_relative = 1e-3};
   ClassRule icp_classes = ClassRule::kAuto;
   // Sets icp.geometric_scale_mm, the length the colored ICP's geometric residuals are measured
   // in, so that its balance with the photometric term does not depend on the object's size (mm;
@@ -138,6 +140,12 @@ struct RegistrationOptions {
   double roi_lambda_geometric = 0.5;
   // Its reaches (mm; empty: the last two of icp_max_correspondence_mm).
   std::vector<double> roi_max_correspondence_mm;
+  // The region's ICP also runs with the first of icp_max_correspondence_mm before its own
+  // reaches, and the start that ends with the higher fitness at the last reach is kept. The
+  // global fit of another individual can be far off at the site (0.9 mm at bregma on the
+  // micro-CT strains), and from there the region's short reaches alone can stop in a local
+  // minimum (0.7 mm off, 0.05 lower fitness: README, "Registration on real skulls").
+  bool roi_wide_start = true;
   // ICP turning its start by more than this means the start was wrong ("divergence"), deg.
   double max_icp_turn_deg = 45;
   int max_starts = 3;      // checked RANSAC hypotheses ICP refines until one passes the gates
@@ -201,7 +209,9 @@ struct UsedSettings {
   double voxel_mm = 0, normal_radius_mm = 0, feature_radius_mm = 0, icp_voxel_mm = 0,
          icp_normal_radius_mm = 0, inlier_mm = 0, verify_reach_mm = 0, agreement_mm = 0,
          max_rmse_mm = 0, icp_geometric_scale_mm = 0;
-  std::vector<double> icp_max_correspondence_mm, roi_max_correspondence_mm;
+  // roi_wide: the region's reaches with the wide first stage (empty: no such start).
+  std::vector<double> icp_max_correspondence_mm, roi_max_correspondence_mm,
+      roi_wide_max_correspondence_mm;
   Eigen::Vector3d target_viewpoint = Eigen::Vector3d::Zero();
   double model_extent_mm = 0, model_spacing_mm = 0;  // spacing 0: not measured
 };
@@ -233,6 +243,11 @@ struct RegistrationResult {
   Eigen::Isometry3d initial_target_from_source = Eigen::Isometry3d::Identity();  // RANSAC's
   double fitness = 0;         // fraction of target points with a model point within the last reach
   double inlier_rmse_mm = 0;  // of those pairs
+  // The region's ICP (roi_radius_mm > 0): its target points, their fitness at its last reach and
+  // whether the wide start won (-1, 0, false: it did not run). `fitness` stays the global one.
+  double roi_fitness = -1;
+  size_t roi_points = 0;
+  bool roi_wide = false;
   int ransac_inliers = 0, correspondences = 0, ransac_iterations = 0, icp_iterations = 0;
   // RANSAC starts refined by ICP, in checked order, up to max_starts (on failure too), not
   // counting the second opinion's.

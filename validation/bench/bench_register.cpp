@@ -1,6 +1,8 @@
 // The registration benchmark: one frame of the skull sequence, the model prepared once; and ICP
 // alone against Open3D's colored ICP at equal, class-blind settings.
 
+#include <tbb/global_control.h>
+
 #include <memory>
 #include <nlohmann/json.hpp>
 
@@ -49,6 +51,14 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
     ransac.push_back(r.ransac_ms);
     icp.push_back(r.icp_ms);
   }
+  // The same calls on one thread, interleaved with nothing else: RANSAC's hypotheses and ICP's
+  // blocks are what runs in parallel, so this is the baseline of their speed-up.
+  std::vector<double> total_1;
+  {
+    tbb::global_control one(tbb::global_control::max_allowed_parallelism, 1);
+    for (int i = 0; i < a.repeats; ++i)
+      total_1.push_back(pipeline::Register(*prepared, b, o).total_ms);
+  }
   const sim::StereoRig rig(scene.rig);
   double rms = 0;
   const Eigen::Isometry3d gt = TruthInLm({RigCameras::Of(rig), cal.linear, true},
@@ -95,6 +105,9 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
   const geom::PoseError full = geom::PoseErrorOf(r.target_from_source, gt);
   nlohmann::json j;
   j["register"] = {{"ms", Median(total)},
+                   {"ms_one_thread", Median(total_1)},
+                   {"speedup_over_one_thread", Median(total_1) / Median(total)},
+                   {"icp_iterations", r.icp_iterations},
                    {"ransac_ms", Median(ransac)},
                    {"icp_ms", Median(icp)},
                    {"model_prepare_ms", prep_s * 1e3},
@@ -132,9 +145,10 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
   }
   io::WriteJsonAtomic(a.json, j);
   log(
-      fmt::format("register: {:.1f} ms median (RANSAC {:.1f}, ICP {:.1f}); model prepared once in "
-                  "{:.0f} ms; e_t {:.3f} mm, e_r {:.2f} deg",
-                  Median(total), Median(ransac), Median(icp), prep_s * 1e3, full.t_mm, full.r_deg));
+      fmt::format("register: {:.1f} ms median (RANSAC {:.1f}, ICP {:.1f}; one thread {:.1f} ms, "
+                  "{:.2f}x); model prepared once in {:.0f} ms; e_t {:.3f} mm, e_r {:.2f} deg",
+                  Median(total), Median(ransac), Median(icp), Median(total_1),
+                  Median(total_1) / Median(total), prep_s * 1e3, full.t_mm, full.r_deg));
 }
 
 }  // namespace twin::validation

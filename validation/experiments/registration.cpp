@@ -238,6 +238,18 @@ pipeline::RegistrationOptions CaseOptions(const std::string& name, bool template
   return o;
 }
 
+// What the registration checked, for the CSV.
+void AppendChecks(const pipeline::RegistrationResult& r, std::vector<std::string>* row) {
+  row->push_back(fmt::format("{:.4f}", r.fitness));
+  row->push_back(fmt::format("{:.5f}", r.inlier_rmse_mm));
+  row->push_back(fmt::format("{}", r.starts_tried));
+  row->push_back(pipeline::SecondOpinionName(r.second_opinion));
+  row->push_back(r.second_fitness < 0 ? "" : fmt::format("{:.4f}", r.second_fitness));
+  row->push_back(r.second_distance_mm < 0 ? "" : fmt::format("{:.4f}", r.second_distance_mm));
+  row->push_back(r.roi_fitness < 0 ? "" : fmt::format("{:.4f}", r.roi_fitness));
+  row->push_back(r.roi_fitness < 0 ? "" : r.roi_wide ? "1" : "0");
+}
+
 }  // namespace
 
 RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
@@ -356,8 +368,15 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
         if (!r.success) {
           k.estimates[name][f] = std::nullopt;
           t.failures.push_back(fmt::format("frame {}: {}", f, r.reason));
-          rows.push_back({fmt::format("{}", f), k.name, name, "0", "", "", "", "", "",
-                          fmt::format("{:.2f}", r.total_ms), "", "", "", "", "", ""});
+          std::vector<std::string> row(16);  // the error columns stay empty
+          row[0] = fmt::format("{}", f);
+          row[1] = k.name;
+          row[2] = name;
+          row[3] = "0";
+          row[9] = fmt::format("{:.2f}", r.total_ms);
+          AppendChecks(r, &row);
+          row.insert(row.end(), 3, "");  // no camera error
+          rows.push_back(std::move(row));
           continue;
         }
         const Eigen::Isometry3d& est = r.target_from_source;
@@ -375,7 +394,8 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
         const Eigen::Affine3d& a_cam = (desheared ? lm_to_cam : lm_to_cam_sheared).cam_left_from_lm;
         const Eigen::Matrix3d r_cam = pipeline::NearestRotation(a_cam.linear() * est.linear());
         const Eigen::Vector3d t_cam = a_cam * est.translation();
-        t.cam_e_t_mm.push_back((t_cam - cam_left_from_skull.translation()).norm());
+        const Eigen::Vector3d cam_d = t_cam - cam_left_from_skull.translation();
+        t.cam_e_t_mm.push_back(cam_d.norm());
         t.cam_e_r_deg.push_back(geom::RotationErrorDeg(r_cam, cam_left_from_skull.linear()));
         double cam_rim = 0;
         for (size_t i = 0; i < rim_truth.size(); ++i) {
@@ -397,6 +417,8 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
              fmt::format("{:.5f}", d_b.x()), fmt::format("{:.5f}", d_b.y()),
              fmt::format("{:.5f}", d_b.z()), fmt::format("{:.4f}", ps.r_axes_deg.x()),
              fmt::format("{:.4f}", ps.r_axes_deg.y()), fmt::format("{:.4f}", ps.r_axes_deg.z())});
+        AppendChecks(r, &rows.back());
+        for (int i = 0; i < 3; ++i) rows.back().push_back(fmt::format("{:.5f}", cam_d[i]));
         if (name == std::string("R+Cs+Co")) {
           line += fmt::format(" {} e_t {:.3f} mm e_r {:.2f} deg ({:.0f} ms);", k.name, e_t, e_r,
                               r.total_ms);
@@ -424,11 +446,23 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
     for (int c = 0; c < seg_scores.classes; ++c) res.segmentation_iou.push_back(seg_scores.Iou(c));
     log(fmt::format("segmenter on the sequence's left images: mIoU {:.3f}", res.segmentation_miou));
   }
-  report::WriteCsv(a.out_dir / "registration.csv",
-                   {"frame", "case", "method", "success", "e_t_mm", "e_r_deg", "bregma_mm",
-                    "lambda_mm", "rim_mm", "ms", "bregma_dx_mm", "bregma_dy_mm", "bregma_dz_mm",
-                    "r_x_deg", "r_y_deg", "r_z_deg"},
-                   rows);
+  // Per frame: the errors, what the registration checked (a wrong pose that passed shows in
+  // these), and the end-to-end error in the left camera frame by axis.
+  const std::vector<std::string> header = {"frame",          "case",
+                                           "method",         "success",
+                                           "e_t_mm",         "e_r_deg",
+                                           "bregma_mm",      "lambda_mm",
+                                           "rim_mm",         "ms",
+                                           "bregma_dx_mm",   "bregma_dy_mm",
+                                           "bregma_dz_mm",   "r_x_deg",
+                                           "r_y_deg",        "r_z_deg",
+                                           "fitness",        "inlier_rmse_mm",
+                                           "starts_tried",   "second_opinion",
+                                           "second_fitness", "second_distance_mm",
+                                           "roi_fitness",    "roi_wide",
+                                           "cam_dx_mm",      "cam_dy_mm",
+                                           "cam_dz_mm"};
+  report::WriteCsv(a.out_dir / "registration.csv", header, rows);
   WritePlots(res, a.out_dir);
   // Every method's poses, for `score registration --frame-of lm --calib calib_linear.yaml`
   // (lm_desheared except the sheared variant).
