@@ -10,9 +10,7 @@
 #include <map>
 #include <memory>
 #include <nlohmann/json.hpp>
-#include <sstream>
 #include <string>
-#include <vector>
 
 #include "cli_runner.hpp"
 #include "pipeline/io/ply.hpp"
@@ -248,22 +246,12 @@ TEST_F(RealSkulls, TemplateRegionFindsTheSiteOnPredictedLabels) {
   EXPECT_EQ(tmpl["successes"].get<int>(), 4) << tmpl.dump();
   EXPECT_LE(tmpl["bregma_mm"]["max"].get<double>(), kTemplateSiteMm) << tmpl.dump();
   // Frame 3 is the one the wide start decides (registration.csv: roi_wide).
-  std::ifstream csv(out / "reg" / "registration.csv");
-  std::string line, header;
-  std::getline(csv, header);
-  std::vector<std::string> names;
-  for (std::stringstream h(header); std::getline(h, line, ',');) names.push_back(line);
-  const auto column = [&](const std::string& n) {
-    return std::find(names.begin(), names.end(), n) - names.begin();
-  };
   bool seen = false;
-  while (std::getline(csv, line)) {
-    std::vector<std::string> f;
-    for (std::stringstream l(line); std::getline(l, header, ',');) f.push_back(header);
-    if (f[column("frame")] != "3" || f[column("case")] != "template") continue;
+  for (auto& row : testing::ReadCsvRows(out / "reg" / "registration.csv")) {
+    if (row["frame"] != "3" || row["case"] != "template") continue;
     seen = true;
-    EXPECT_EQ(f[column("roi_wide")], "1") << line;
-    EXPECT_LE(std::stod(f[column("bregma_mm")]), kTemplateSiteMm) << line;
+    EXPECT_EQ(row["roi_wide"], "1");
+    EXPECT_LE(std::stod(row["bregma_mm"]), kTemplateSiteMm);
   }
   EXPECT_TRUE(seen);
 }

@@ -13,7 +13,6 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <array>
-#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -745,7 +744,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   struct Draw {
     std::array<size_t, 3> ids;
     Eigen::Isometry3d h;
-    int inliers = -1;  // -1: rejected (non-finite, out of bounds or fewer than 3 inliers)
+    int inliers = -1;  // -1: not a hypothesis (non-finite, or out of the orientation bounds)
   };
   std::vector<Draw> draws;
   draws.reserve(static_cast<size_t>(o.ransac.iterations));
@@ -762,7 +761,6 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     }
     if (ok) draws.push_back({ids, Eigen::Isometry3d::Identity()});
   }
-  std::atomic<int> allowed{0};
   tbb::parallel_for(tbb::blocked_range<size_t>(0, draws.size(), 64),
                     [&](const tbb::blocked_range<size_t>& range) {
                       Eigen::Matrix3Xd s3(3, 3), t3(3, 3);
@@ -775,16 +773,15 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
                         w.h = Kabsch(s3, t3);
                         if (!w.h.matrix().allFinite() || !o.constraint.Allows(w.h.linear()))
                           continue;
-                        allowed.fetch_add(1, std::memory_order_relaxed);
-                        int inliers = 0;
+                        w.inliers = 0;
                         for (size_t i = 0; i < cs.size(); ++i)
-                          inliers += (w.h * cs[i] - ct[i]).squaredNorm() < inlier2;
-                        if (inliers >= 3) w.inliers = inliers;
+                          w.inliers += (w.h * cs[i] - ct[i]).squaredNorm() < inlier2;
                       }
                     });
-  r.ransac_iterations = allowed.load();
   for (const Draw& w : draws) {
     if (w.inliers < 0) continue;
+    ++r.ransac_iterations;
+    if (w.inliers < 3) continue;
     const int inliers = w.inliers;
     const Eigen::Isometry3d& h = w.h;
     if (o.second_opinion) add_mode(inliers, h);
@@ -925,6 +922,15 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     }
     return out;
   };
+  // The result takes a refined start's pose and figures.
+  auto adopt = [&](const Refined& x) {
+    r.target_from_source = x.target_from_source;
+    r.fitness = x.fitness;
+    r.inlier_rmse_mm = x.rmse_mm;
+    r.roi_fitness = x.roi_fitness;
+    r.roi_points = x.roi_points;
+    r.roi_wide = x.roi_wide;
+  };
   const size_t starts = std::min(static_cast<size_t>(o.max_starts), ranked.size());
   std::string why;
   size_t accepted = ranked.size();  // index into ranked
@@ -935,12 +941,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     r.initial_target_from_source = start;
     r.starts_tried = static_cast<int>(attempt + 1);
     best = refine(start, nullptr);
-    r.target_from_source = best.target_from_source;
-    r.fitness = best.fitness;
-    r.roi_fitness = best.roi_fitness;
-    r.roi_points = best.roi_points;
-    r.roi_wide = best.roi_wide;
-    r.inlier_rmse_mm = best.rmse_mm;
+    adopt(best);
     if (best.rejection.empty()) {
       accepted = attempt;
     } else {
@@ -981,12 +982,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
         r.second_opinion = SecondOpinion::kBetter;
         r.ransac_inliers = inliers;
         r.initial_target_from_source = start;
-        r.target_from_source = other.target_from_source;
-        r.fitness = other.fitness;
-        r.roi_fitness = other.roi_fitness;
-        r.roi_points = other.roi_points;
-        r.roi_wide = other.roi_wide;
-        r.inlier_rmse_mm = other.rmse_mm;
+        adopt(other);
       } else {
         r.second_opinion = SecondOpinion::kAmbiguous;
       }

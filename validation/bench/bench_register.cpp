@@ -42,23 +42,25 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
   std::unique_ptr<pipeline::PreparedModel> prepared;
   const double prep_s =
       Seconds([&] { prepared = std::make_unique<pipeline::PreparedModel>(model, o); });
-  std::vector<double> total, ransac, icp;
+  // Each repeat also runs the same call on one TBB thread, interleaved so that both see the same
+  // machine: RANSAC's hypotheses and ICP's blocks are what runs in parallel, so this is the
+  // baseline of their speed-up.
+  std::vector<double> total, ransac, icp, total_1;
   pipeline::RegistrationResult r;
   for (int i = 0; i < a.repeats + 1; ++i) {
     r = pipeline::Register(*prepared, b, o);
+    double one_thread_ms = 0;
+    {
+      tbb::global_control one(tbb::global_control::max_allowed_parallelism, 1);
+      one_thread_ms = pipeline::Register(*prepared, b, o).total_ms;
+    }
     if (i == 0) continue;  // warm-up
     total.push_back(r.total_ms);
     ransac.push_back(r.ransac_ms);
     icp.push_back(r.icp_ms);
+    total_1.push_back(one_thread_ms);
   }
-  // The same calls on one thread, interleaved with nothing else: RANSAC's hypotheses and ICP's
-  // blocks are what runs in parallel, so this is the baseline of their speed-up.
-  std::vector<double> total_1;
-  {
-    tbb::global_control one(tbb::global_control::max_allowed_parallelism, 1);
-    for (int i = 0; i < a.repeats; ++i)
-      total_1.push_back(pipeline::Register(*prepared, b, o).total_ms);
-  }
+  const double speedup = Median(total_1) / Median(total);
   const sim::StereoRig rig(scene.rig);
   double rms = 0;
   const Eigen::Isometry3d gt = TruthInLm({RigCameras::Of(rig), cal.linear, true},
@@ -106,7 +108,7 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
   nlohmann::json j;
   j["register"] = {{"ms", Median(total)},
                    {"ms_one_thread", Median(total_1)},
-                   {"speedup_over_one_thread", Median(total_1) / Median(total)},
+                   {"speedup_over_one_thread", speedup},
                    {"icp_iterations", r.icp_iterations},
                    {"ransac_ms", Median(ransac)},
                    {"icp_ms", Median(icp)},
@@ -147,8 +149,8 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
   log(
       fmt::format("register: {:.1f} ms median (RANSAC {:.1f}, ICP {:.1f}; one thread {:.1f} ms, "
                   "{:.2f}x); model prepared once in {:.0f} ms; e_t {:.3f} mm, e_r {:.2f} deg",
-                  Median(total), Median(ransac), Median(icp), Median(total_1),
-                  Median(total_1) / Median(total), prep_s * 1e3, full.t_mm, full.r_deg));
+                  Median(total), Median(ransac), Median(icp), Median(total_1), speedup,
+                  prep_s * 1e3, full.t_mm, full.r_deg));
 }
 
 }  // namespace twin::validation
