@@ -22,6 +22,7 @@ add_library(twin_pipeline
   calibration/board.cpp
   calibration/linear_calibration.cpp
   calibration/pinhole_calibration.cpp
+  calibration/stage_distance.cpp
   calibration/calibration_io.cpp
   calibration/lm_to_camera.cpp
   registration/icp.cpp

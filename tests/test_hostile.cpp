@@ -220,8 +220,9 @@ TEST_F(Hostile, FilesFoundByFuzzingAreRefusedWithOneLine) {
                   tmp_ / "r.json");
   }
   const std::string pair = Pair(Frame() / "left.png", Frame() / "right.png");
-  for (const std::string calib : {"regress_root_is_a_list", "regress_opencv_matrix_rows_oom",
-                                  "regress_opencv_length_error"}) {
+  for (const std::string calib :
+       {"regress_root_is_a_list", "regress_opencv_matrix_rows_oom", "regress_opencv_length_error",
+        "regress_opencv_yaml_dashes_hang"}) {
     ExpectRefused("reconstruct " + pair + " --calib " + Q(corpus / "calibration" / calib) +
                       " --out " + Q(tmp_ / "rec"),
                   calib, tmp_ / "rec");

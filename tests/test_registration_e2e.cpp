@@ -31,8 +31,8 @@ using testing::TempDir;
 constexpr double kMaxMeanETMm = 0.10;
 constexpr double kMaxMeanERDeg = 0.5;
 constexpr double kMaxTemplateBregmaMm = 0.30;
-constexpr double kMaxCameraETMm = 0.5;  // about twice what the twin measures end to end
-constexpr double kCliPoseTolMm = 0.02;  // a noise-free view of the model itself
+constexpr double kMaxCameraETMm = 0.10;  // issue 14; the pinhole scale from the stage
+constexpr double kCliPoseTolMm = 0.02;   // a noise-free view of the model itself
 constexpr double kCliPoseTolDeg = 0.002 * 180 / std::numbers::pi;
 
 int RunCli(const std::string& args, std::string* out, std::string* err, const TempDir& dir) {
@@ -218,8 +218,9 @@ TEST(RegistrationExperiment, FullSequenceMeetsTheMinimums) {
   EXPECT_LT(r.lm_desheared_rigid_fit_rms_mm, 0.5 * r.lm_rigid_fit_rms_mm);
   EXPECT_LT(validation::report::Summarise(best.e_r_deg).mean,
             validation::report::Summarise(r.Track("same_skull", "R+Cs+Co sheared").e_r_deg).mean);
-  // End to end in the left camera frame, through the calibrated lm-to-camera map (README: 0.26 mm,
-  // a calibration offset; 2.4 mm before the pinhole principal point was fixed).
+  // End to end in the left camera frame, through the calibrated lm-to-camera map (README: 0.26 mm
+  // of depth offset before the pinhole model took its scale from the stage, 2.4 mm before its
+  // principal point was fixed).
   EXPECT_LT(validation::report::Summarise(best.cam_e_t_mm).mean, kMaxCameraETMm);
   CheckMethods(validation::ToJson(r));
 }

@@ -242,8 +242,19 @@ TEST(Commands, ClearErrors) {
                                      {dir / "a.png", dir / "a.png", dir / "a.png"},
                                      "9x6",
                                      1.0,
-                                     dir / "p.yaml"};
+                                     dir / "p.yaml",
+                                     {},
+                                     {},
+                                     {},
+                                     {}};
   EXPECT_THAT(error_of([&] { validation::RunCalibratePinhole(p, kQuiet); }), HasSubstr("a.png"));
+  // Stage images without heights for each pair are refused before anything is read.
+  validation::CalibratePinholeArgs q = p;
+  q.stage_left = {dir / "a.png", dir / "a.png", dir / "a.png"};
+  q.stage_right = q.stage_left;
+  q.heights_mm = {0, 3};
+  EXPECT_THAT(error_of([&] { validation::RunCalibratePinhole(q, kQuiet); }),
+              HasSubstr("3 --stage-left, 3 --stage-right and 2 --heights-mm"));
   EXPECT_FALSE(std::filesystem::exists(dir / "d.tiff"));
   EXPECT_FALSE(std::filesystem::exists(dir / "p.yaml"));
 }

@@ -19,13 +19,14 @@ void WritePinholeStereo(const std::filesystem::path& path, const PinholeStereo& 
   fs << "K1" << s.K1 << "D1" << s.D1 << "K2" << s.K2 << "D2" << s.D2 << "R" << s.R << "T" << s.T;
   fs << "R1" << s.R1 << "R2" << s.R2 << "P1" << s.P1 << "P2" << s.P2 << "Q" << s.Q;
   fs << "rms" << s.rms << "rms_left" << s.rms_left << "rms_right" << s.rms_right;
+  // Provenance of the absolute scale (1: the boards' alone); not read back.
+  fs << "stage_scale" << s.stage_scale;
   io::WriteFileAtomic(path, fs.releaseAndGetString());
 }
 
 namespace {
 
-cv::FileStorage OpenCalibration(const std::filesystem::path& path) {
-  const std::string text = io::ReadFile(path);
+cv::FileStorage ParseCalibration(const std::string& text, const std::filesystem::path& path) {
   cv::FileStorage fs;
   try {
     fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY);
@@ -39,6 +40,21 @@ cv::FileStorage OpenCalibration(const std::filesystem::path& path) {
   if (!fs.root().isMap())
     throw InputError(fmt::format("calibration file '{}' is not a map of fields", path.string()));
   return fs;
+}
+
+cv::FileStorage OpenCalibration(const std::filesystem::path& path) {
+  const std::string text = io::ReadFile(path);
+  // OpenCV 4.6's YAML parser loops forever on some malformed files (a line of five dashes, then
+  // a block sequence; found by fuzzing): it parses the text once in a child process with a time
+  // limit (10 s and 2 s a MB; a calibration file is a few KB), then here, where it will finish.
+  io::RunIsolated(
+      [&] {
+        ParseCalibration(text, path);
+        return std::string("parsed");
+      },
+      fmt::format("calibration file '{}' cannot be parsed", path.string()),
+      10 + 2 * static_cast<double>(text.size()) / 1e6);
+  return ParseCalibration(text, path);
 }
 
 // Runs a reader: OpenCV's own exceptions from a malformed node (a wrong type where the field's

@@ -20,13 +20,37 @@ struct PinholeStereo {
   std::string principal_point_source_left, principal_point_source_right;
   cv::Size image_size;
   std::vector<std::string> used, failed;  // pair names ("left | right")
+  // calibrateCamera's standard deviations: of fx (px) and of each distortion coefficient. Not
+  // in the calibration file.
+  double f_std_left_px = 0, f_std_right_px = 0;
+  std::vector<double> D1_std, D2_std;
+  // With stage images (CalibratePinhole's `stage`): f of both cameras, T and so every distance
+  // were multiplied by stage_scale (1 without), the one direction the boards leave open; the
+  // plate's distance at stage height 0 from each perspective centre (mm) as the stage's
+  // homologies measured it and as the boards' model put it before scaling.
+  double stage_scale = 1;
+  double stage_distance_left_mm = 0, stage_distance_right_mm = 0;
+  double board_distance_left_mm = 0, board_distance_right_mm = 0;
+};
+
+// A textured plate (speckle) on a stage of known travel along the plate's normal, seen by both
+// cameras: heights in mm towards the camera, at least three; one image pair per height.
+struct StageImages {
+  std::vector<cv::Mat> left, right;
+  std::vector<double> heights_mm;
+  SgbmOptions sgbm;  // the boards' model's own view of the plate at the median height
 };
 // The right rectified principal point is shifted so that disparity is zero at the boards' mean
 // depth (P2 and Q agree), keeping disparities small for a converged rig. Throws InputError if
 // the lists differ in length, images differ in size, or fewer than three pairs show the board
 // in both images (the message names the failed ones).
+// With `stage`, the absolute scale comes from the stage (MeasureStageDistance on the undistorted
+// stage images of each camera, against the plate the boards' model reconstructs at the median
+// height); refused when the two disagree by more than 2% (heights in the wrong sense or unit, a
+// stage that does not move along the plate's normal).
 PinholeStereo CalibratePinhole(const std::vector<cv::Mat>& left, const std::vector<cv::Mat>& right,
-                               const std::vector<std::string>& names, const BoardSpec& board);
+                               const std::vector<std::string>& names, const BoardSpec& board,
+                               const StageImages* stage = nullptr);
 
 // Rectification maps for both cameras (CV_32FC1 pairs).
 struct RectifyMaps {

@@ -19,7 +19,7 @@ void RunBenchReconstruct(const sim::Scene& base, const BenchOptions& a, const Lo
   a.Check();
   pipeline::SgbmOptions o;  // defaults: 48 disparities from -24
   o.refine = false;         // the paper's pipeline; the refined figure is reported beside it
-  const Calibrations cal = Calibrate(base, o, {}, false, [](const std::string&) {});
+  const Calibrations cal = Calibrate(base, o, {}, Pinhole::kNone, [](const std::string&) {});
   const Pair p = RenderPair(base, 0);
   const cv::Mat gl = pipeline::ToGray8(p.left, "left"), gr = pipeline::ToGray8(p.right, "right");
   const cv::Ptr<cv::StereoSGBM> bare = pipeline::MakeSgbm(o);  // the same SGBM, bare

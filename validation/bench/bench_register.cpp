@@ -28,7 +28,7 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
   a.Check();
   const int skull_index = SkullIndex(scene);
   pipeline::SgbmOptions sgbm;
-  const Calibrations cal = Calibrate(scene, sgbm, {}, false, [](const std::string&) {});
+  const Calibrations cal = Calibrate(scene, sgbm, {}, Pinhole::kNone, [](const std::string&) {});
   sim::Frame frame;
   RenderPair(scene, 0, &frame);
   const cv::Mat d = pipeline::ComputeDisparity(

@@ -29,7 +29,7 @@ void RunBenchSegment(const sim::Scene& scene, const std::filesystem::path& model
       pipeline::Segmenter::Load(model_file, a.threads.value_or(0));
   const int skull_index = SkullIndex(scene);
   pipeline::SgbmOptions sgbm;
-  const Calibrations cal = Calibrate(scene, sgbm, {}, false, [](const std::string&) {});
+  const Calibrations cal = Calibrate(scene, sgbm, {}, Pinhole::kNone, [](const std::string&) {});
   sim::Frame frame;
   RenderPair(scene, 0, &frame);
   const pipeline::RowAlignment align = pipeline::MakeRowAlignment(cal.linear);

@@ -230,7 +230,7 @@ void FillCache(const CiScenario& s, const fs::path& tmp, bool calibrate) {
     fs::create_directory(d);
     sim::WriteFrame(d, scene, renderer->rig(), renderer->Render(i));
   }
-  if (calibrate) Calibrate(scene, {}, tmp, true, [](const std::string&) {});
+  if (calibrate) Calibrate(scene, {}, tmp, Pinhole::kBoardsAndStage, [](const std::string&) {});
   if (s.skull_seed) {
     SkullArgs k;
     k.seed = *s.skull_seed;

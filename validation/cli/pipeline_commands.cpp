@@ -170,6 +170,12 @@ void RunCalibratePinhole(const CalibratePinholeArgs& a, const Log& log) {
     throw InputError(
         fmt::format("{} left images but {} right images", a.left.size(), a.right.size()));
   }
+  if (a.stage_left.size() != a.stage_right.size() || a.stage_left.size() != a.heights_mm.size()) {
+    throw InputError(
+        fmt::format("{} --stage-left, {} --stage-right and {} --heights-mm: need one "
+                    "pair per height",
+                    a.stage_left.size(), a.stage_right.size(), a.heights_mm.size()));
+  }
   std::vector<cv::Mat> left, right;
   std::vector<std::string> names;
   for (size_t i = 0; i < a.left.size(); ++i) {
@@ -178,14 +184,43 @@ void RunCalibratePinhole(const CalibratePinholeArgs& a, const Log& log) {
     right.push_back(r);
     names.push_back(a.left[i].string() + " | " + a.right[i].string());
   }
-  const pipeline::PinholeStereo s = pipeline::CalibratePinhole(left, right, names, board);
+  pipeline::StageImages stage;
+  for (size_t i = 0; i < a.stage_left.size(); ++i) {
+    const auto [l, r] = ReadPair(a.stage_left[i], a.stage_right[i]);
+    stage.left.push_back(l);
+    stage.right.push_back(r);
+  }
+  stage.heights_mm = a.heights_mm;
+  const pipeline::PinholeStereo s = pipeline::CalibratePinhole(
+      left, right, names, board, a.stage_left.empty() ? nullptr : &stage);
   if (!s.failed.empty())
     log(fmt::format("no checkerboard in both images of: {} (going on with the rest)",
                     fmt::join(s.failed, ", ")));
   pipeline::WritePinholeStereo(a.out, s);
+  if (!a.json.empty()) {
+    io::WriteJsonAtomic(
+        a.json, {{"pairs_used", s.used},
+                 {"pairs_failed", s.failed},
+                 {"rms_px", s.rms},
+                 {"rms_left_px", s.rms_left},
+                 {"rms_right_px", s.rms_right},
+                 {"f_std_px", {s.f_std_left_px, s.f_std_right_px}},
+                 {"stage_scale", s.stage_scale},
+                 {"stage_distance_mm", {s.stage_distance_left_mm, s.stage_distance_right_mm}},
+                 {"board_distance_mm", {s.board_distance_left_mm, s.board_distance_right_mm}}});
+  }
   log(fmt::format(
-      "pinhole model from {} pairs: stereo RMS {:.4f} px (left {:.4f}, right {:.4f}) -> {}",
-      s.used.size(), s.rms, s.rms_left, s.rms_right, a.out.string()));
+      "pinhole model from {} pairs: stereo RMS {:.4f} px (left {:.4f}, right {:.4f}), f {:.2f} "
+      "px +- {:.2f} -> {}",
+      s.used.size(), s.rms, s.rms_left, s.rms_right, s.K1.at<double>(0, 0), s.f_std_left_px,
+      a.out.string()));
+  if (!a.stage_left.empty()) {
+    log(
+        fmt::format("stage: the plate at height 0 is {:.3f} / {:.3f} mm from the cameras (the "
+                    "boards alone: {:.3f} / {:.3f} mm); f and T scaled by {:.6f}",
+                    s.stage_distance_left_mm, s.stage_distance_right_mm, s.board_distance_left_mm,
+                    s.board_distance_right_mm, s.stage_scale));
+  }
 }
 
 }  // namespace twin::validation
@@ -251,6 +286,12 @@ void AddPipelineCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   pin->add_option("--board", p->board, "COLSxROWS inner corners")->required();
   pin->add_option("--square-mm", p->square_mm, "Checkerboard square size (mm)")->required();
   pin->add_option("--out", p->out, "Calibration file (OpenCV YAML)")->required();
+  pin->add_option("--stage-left", p->stage_left,
+                  "Left images of a speckled plate on a stage, one per height (absolute scale)");
+  pin->add_option("--stage-right", p->stage_right, "Right images of the plate, same order");
+  pin->add_option("--heights-mm", p->heights_mm,
+                  "Stage heights of those images (mm, towards the camera; 20-30 mm of travel)");
+  pin->add_option("--json", p->json, "Also write a report here");
   out->push_back({pin, [p, sinks] { RunCalibratePinhole(*p, sinks.log); }});
 }
 

@@ -53,6 +53,10 @@ struct CalibratePinholeArgs {
   std::string board;
   double square_mm = 0;
   std::filesystem::path out;
+  // The absolute scale from a speckled plate on a stage (pipeline::StageImages).
+  std::vector<std::filesystem::path> stage_left, stage_right;
+  std::vector<double> heights_mm;
+  std::filesystem::path json;
 };
 void RunCalibratePinhole(const CalibratePinholeArgs& a, const Log& log);
 

@@ -25,7 +25,7 @@ DepthMapResult RunDepthMap(const sim::Scene& base, const ExperimentOptions& a, c
   a.Check();
   io::CreateOutputFolder(a.out_dir);
   const Calibrations cal =
-      a.calibration ? *a.calibration : Calibrate(base, a.sgbm, a.out_dir, false, log);
+      a.calibration ? *a.calibration : Calibrate(base, a.sgbm, a.out_dir, Pinhole::kNone, log);
   sim::Frame gt;
   const Pair p = RenderPair(base, 0, &gt);
   const sim::StereoRig rig(base.rig);

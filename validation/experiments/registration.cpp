@@ -280,7 +280,7 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
   PlanJson(plan, *template_surface);
 
   io::CreateOutputFolder(a.out_dir);
-  const Calibrations cal = Calibrate(scene, a.sgbm, a.out_dir, true, log);
+  const Calibrations cal = Calibrate(scene, a.sgbm, a.out_dir, Pinhole::kBoardsAndStage, log);
   const pipeline::LinearModel& lm = cal.linear;
   // The calibrated way back to the left camera, for the end-to-end errors (b): fitted over the
   // image region where the first frame's features are, as a user would for the site.

@@ -17,7 +17,7 @@ ResolutionResult RunResolution(const sim::Scene& base, const ExperimentOptions& 
   o.Check();
   io::CreateOutputFolder(o.out_dir);
   const Calibrations cal =
-      o.calibration ? *o.calibration : Calibrate(base, o.sgbm, o.out_dir, false, log);
+      o.calibration ? *o.calibration : Calibrate(base, o.sgbm, o.out_dir, Pinhole::kNone, log);
   const std::vector<double> heights = Range(0, 0.05, 21);
   const StepRun run = RunSteps(base, cal, o.sgbm, heights, 0.5, o.captures, false, log);
   ResolutionResult r;

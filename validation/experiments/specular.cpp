@@ -35,10 +35,9 @@ SpecularResult RunSpecularSweep(const sim::Scene& base, const SpecularOptions& o
   }
   io::CreateOutputFolder(o.out_dir);
   // The targets do not depend on the specimen's material: one calibration serves every cell.
-  auto cal =
-      o.calibration
-          ? o.calibration
-          : std::make_shared<const Calibrations>(Calibrate(base, o.sgbm, o.out_dir, false, log));
+  auto cal = o.calibration ? o.calibration
+                           : std::make_shared<const Calibrations>(
+                                 Calibrate(base, o.sgbm, o.out_dir, Pinhole::kNone, log));
   SpecularResult r;
   r.calibration = cal->report;
   std::vector<std::vector<std::string>> rows;

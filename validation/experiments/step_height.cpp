@@ -23,7 +23,7 @@ StepHeightResult RunStepHeight(const sim::Scene& base, const ExperimentOptions& 
   o.Check();
   io::CreateOutputFolder(o.out_dir);
   const Calibrations cal =
-      o.calibration ? *o.calibration : Calibrate(base, o.sgbm, o.out_dir, true, log);
+      o.calibration ? *o.calibration : Calibrate(base, o.sgbm, o.out_dir, Pinhole::kBoards, log);
   const std::vector<double> heights = Range(0, 0.5, 21);
   const StepRun run = RunSteps(base, cal, o.sgbm, heights, 5.0, o.captures, true, log);
   StepHeightResult r;

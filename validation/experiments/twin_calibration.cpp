@@ -71,6 +71,8 @@ std::string BoardYaml(const Eigen::Vector3d& t, const Eigen::Vector3d& r_deg, in
 // wildly beyond them: 15 x 8 squares of 4 mm (60 x 32 mm of a 74 x 42 mm field).
 constexpr int kWideCols = 15, kWideRows = 8;
 constexpr double kWideSquareMm = 4.0;
+// The stage's steps for the absolute scale: 11 heights, 30 mm of travel.
+constexpr double kStageStepMm = 3.0;
 
 }  // namespace
 
@@ -85,7 +87,7 @@ Pair RenderPair(const sim::Scene& scene, int frame, sim::Frame* gt) {
 // Renders the calibration targets with the scene's rig and calibrates both models from the
 // images alone, as a user would with the real microscope.
 Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm,
-                       const fs::path& out_dir, bool with_pinhole, const Log& log) {
+                       const fs::path& out_dir, Pinhole pinhole, const Log& log) {
   const sim::StereoRig rig(base.rig);
   const double zc = rig.convergence_distance_mm();
   // The P_rho board (30 x 22.5 mm) fits fields down to 60% of the paper's; the tilted pinhole
@@ -130,7 +132,7 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
   c.report["linear"] = pipeline::CalibrationReport(lc);
   log(fmt::format("calibrated linear model: P_rho = ({:.6f}, {:.6f}) mm/px, h_rho = {:.4f} px/mm",
                   m.p_rho_x_mm_per_px, m.p_rho_y_mm_per_px, m.h_rho_px_per_mm));
-  if (with_pinhole) {
+  if (pinhole != Pinhole::kNone) {
     std::vector<cv::Mat> left, right;
     std::vector<std::string> pair_names;
     int n = 0;
@@ -146,17 +148,50 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
         pair_names.push_back(fmt::format("tilted_board_{}", n++));
       }
     }
+    // The absolute scale: the speckled plate on the stage again, over 30 mm (3 mm steps) around
+    // the convergence plane: the distance's error falls with the travel (10 mm gave 0.15-0.24 mm,
+    // 30 mm 0.02-0.03 mm on the plate alone).
+    pipeline::StageImages stage;
+    stage.sgbm = sgbm;
+    for (int i = 0; i <= 10 && pinhole == Pinhole::kBoardsAndStage; ++i) {
+      const double h = kStageStepMm * i * k;
+      const Pair p =
+          RenderPair(WithObjects(base, PlateYaml(zc + 5 * kStageStepMm * k - h, k, PlateSize(rig))),
+                     kCalibrationFrameBase + 60 + i);
+      stage.left.push_back(p.left);
+      stage.right.push_back(p.right);
+      stage.heights_mm.push_back(h);
+    }
     c.pinhole = pipeline::CalibratePinhole(
         left, right, pair_names,
-        pipeline::BoardSpec{{kWideCols - 1, kWideRows - 1}, kWideSquareMm * k});
+        pipeline::BoardSpec{{kWideCols - 1, kWideRows - 1}, kWideSquareMm * k},
+        stage.left.empty() ? nullptr : &stage);
     if (!out_dir.empty()) pipeline::WritePinholeStereo(out_dir / "calib_pinhole.yaml", c.pinhole);
     c.report["pinhole"] = {
         {"rms_px", c.pinhole.rms},
         {"pairs_used", c.pinhole.used.size()},
         {"principal_point_source",
-         {c.pinhole.principal_point_source_left, c.pinhole.principal_point_source_right}}};
-    log(fmt::format("calibrated pinhole model from {} pairs: RMS {:.4f} px", c.pinhole.used.size(),
-                    c.pinhole.rms));
+         {c.pinhole.principal_point_source_left, c.pinhole.principal_point_source_right}},
+        {"f_std_px", {c.pinhole.f_std_left_px, c.pinhole.f_std_right_px}}};
+    log(fmt::format("calibrated pinhole model from {} pairs: RMS {:.4f} px, f {:.2f} +- {:.2f} px",
+                    c.pinhole.used.size(), c.pinhole.rms, c.pinhole.K1.at<double>(0, 0),
+                    c.pinhole.f_std_left_px));
+    if (!stage.left.empty()) {
+      const double truth = zc + 5 * kStageStepMm * k;  // the plate at height 0, from rig z = 0
+      c.report["pinhole"]["stage"] = {
+          {"scale", c.pinhole.stage_scale},
+          {"distance_mm", {c.pinhole.stage_distance_left_mm, c.pinhole.stage_distance_right_mm}},
+          {"board_distance_mm",
+           {c.pinhole.board_distance_left_mm, c.pinhole.board_distance_right_mm}},
+          {"true_distance_mm", truth}};
+      log(fmt::format(
+          "absolute scale from the stage: the plate at height 0 is {:.3f} / {:.3f} mm from the "
+          "cameras (exact {:.3f}; the boards alone put it at {:.3f} / {:.3f}): f and T scaled by "
+          "{:.6f}",
+          c.pinhole.stage_distance_left_mm, c.pinhole.stage_distance_right_mm, truth,
+          c.pinhole.board_distance_left_mm, c.pinhole.board_distance_right_mm,
+          c.pinhole.stage_scale));
+    }
   }
   return c;
 }

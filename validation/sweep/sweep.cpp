@@ -462,8 +462,8 @@ nlohmann::json RunCell(const SweepConfig& c, const Cell& cell, const fs::path& d
                   "{:.4f}, {:.4f} mm/px of disparity; SGBM {} disparities from {}",
                   CellLabel(cell), g.baseline_mm, g.half_angle_deg, g.convergence_distance_mm,
                   g.magnification, g.depth_per_px_mm, sgbm.num_disparities, sgbm.min_disparity));
-  auto cal =
-      std::make_shared<Calibrations>(Calibrate(base, sgbm, dir, c.Runs("step_height"), quiet));
+  auto cal = std::make_shared<Calibrations>(
+      Calibrate(base, sgbm, dir, c.Runs("step_height") ? Pinhole::kBoards : Pinhole::kNone, quiet));
   fig.Set("calibration.h_rho_px_per_mm", cal->linear.h_rho_px_per_mm);
   fig.Set("calibration.step_fit_rmse_mm", cal->report["linear"]["step_fit"].value("rmse_mm", kNan));
   if (cal->report.contains("pinhole"))
