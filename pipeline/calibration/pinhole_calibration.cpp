@@ -1,9 +1,12 @@
 // The conventional pinhole stereo model: OpenCV calibration, rectification, reconstruction.
 #include "pipeline/calibration/pinhole_calibration.hpp"
 
+#include <tbb/parallel_invoke.h>
+
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <exception>
 #include <functional>
 #include <limits>
 #include <opencv2/calib3d.hpp>
@@ -112,8 +115,26 @@ void ScaleToStage(const StageImages& st, const cv::Vec3d& centroid,
     cv::undistort(st.left[i], ul[i], s->K1, Significant(s->D1, s->D1_std));
     cv::undistort(st.right[i], ur[i], s->K2, Significant(s->D2, s->D2_std));
   }
-  const StageDistance dl = MeasureStageDistance(ul, st.heights_mm, {}, "stage images (left)");
-  const StageDistance dr = MeasureStageDistance(ur, st.heights_mm, {}, "stage images (right)");
+  // The two cameras' fits are independent: one a core (each result is the same on any thread).
+  StageDistance dl, dr;
+  std::exception_ptr failed[2];
+  tbb::parallel_invoke(
+      [&] {
+        try {
+          dl = MeasureStageDistance(ul, st.heights_mm, {}, "stage images (left)");
+        } catch (...) {
+          failed[0] = std::current_exception();
+        }
+      },
+      [&] {
+        try {
+          dr = MeasureStageDistance(ur, st.heights_mm, {}, "stage images (right)");
+        } catch (...) {
+          failed[1] = std::current_exception();
+        }
+      });
+  for (const std::exception_ptr& e : failed)
+    if (e) std::rethrow_exception(e);
   const size_t ref = dl.reference;
   const double href = st.heights_mm[ref];
   s->stage_distance_left_mm = dl.distance_mm;
