@@ -1,12 +1,9 @@
 // The conventional pinhole stereo model: OpenCV calibration, rectification, reconstruction.
 #include "pipeline/calibration/pinhole_calibration.hpp"
 
-#include <tbb/parallel_invoke.h>
-
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
-#include <exception>
 #include <functional>
 #include <limits>
 #include <opencv2/calib3d.hpp>
@@ -115,26 +112,10 @@ void ScaleToStage(const StageImages& st, const cv::Vec3d& centroid,
     cv::undistort(st.left[i], ul[i], s->K1, Significant(s->D1, s->D1_std));
     cv::undistort(st.right[i], ur[i], s->K2, Significant(s->D2, s->D2_std));
   }
-  // The two cameras' fits are independent: one a core (each result is the same on any thread).
-  StageDistance dl, dr;
-  std::exception_ptr failed[2];
-  tbb::parallel_invoke(
-      [&] {
-        try {
-          dl = MeasureStageDistance(ul, st.heights_mm, {}, "stage images (left)");
-        } catch (...) {
-          failed[0] = std::current_exception();
-        }
-      },
-      [&] {
-        try {
-          dr = MeasureStageDistance(ur, st.heights_mm, {}, "stage images (right)");
-        } catch (...) {
-          failed[1] = std::current_exception();
-        }
-      });
-  for (const std::exception_ptr& e : failed)
-    if (e) std::rethrow_exception(e);
+  // One camera after the other: OpenCV parallelises ECC's warps itself, and the two fits side by
+  // side took twice as long (33.7 s against 17.2).
+  const StageDistance dl = MeasureStageDistance(ul, st.heights_mm, {}, "stage images (left)");
+  const StageDistance dr = MeasureStageDistance(ur, st.heights_mm, {}, "stage images (right)");
   const size_t ref = dl.reference;
   const double href = st.heights_mm[ref];
   s->stage_distance_left_mm = dl.distance_mm;

@@ -103,7 +103,7 @@ StageDistance MeasureStageDistance(const std::vector<cv::Mat>& images,
     h[i] = w;
   };
   for (int dir : {-1, 1}) {
-    cv::Mat start;
+    cv::Mat start, previous = cv::Mat::eye(3, 3, CV_32F);
     for (int k = static_cast<int>(mid) + dir; k >= 0 && k < static_cast<int>(n); k += dir) {
       const size_t i = order[k];
       if (start.empty()) {
@@ -111,7 +111,15 @@ StageDistance MeasureStageDistance(const std::vector<cv::Mat>& images,
         start = (cv::Mat_<float>(3, 3) << 1, 0, shift.x, 0, 1, shift.y, 0, 0, 1);
       }
       register_one(i, start);
-      start = h[i];
+      // The next start: the last two homographies extrapolated to the next height (steps are
+      // near even), which leaves ECC a fraction of a pixel to go.
+      const size_t next = k + dir >= 0 && k + dir < static_cast<int>(n) ? order[k + dir] : i;
+      const double last =
+          heights_mm[i] -
+          (k - dir == static_cast<int>(mid) ? heights_mm[ref] : heights_mm[order[k - dir]]);
+      const double step = heights_mm[next] - heights_mm[i];
+      start = last != 0 ? h[i] + (h[i] - previous) * (step / last) : h[i].clone();
+      previous = h[i];
     }
   }
 

@@ -62,7 +62,7 @@ struct Calibrations {
 // Which pinhole calibration Calibrate makes beside the linear one: none, from the tilted boards
 // alone (relative geometry: step heights, depth maps), or with its absolute scale from the
 // speckled plate on 30 mm of stage travel (the camera frame a robot acts in; 11 more pairs and
-// about 10 s more).
+// about 20 s more).
 enum class Pinhole { kNone, kBoards, kBoardsAndStage };
 Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm,
                        const std::filesystem::path& out_dir, Pinhole pinhole, const Log& log);
