@@ -96,7 +96,7 @@ cv::Mat Significant(const cv::Mat& d, const std::vector<double>& std_dev) {
 
 // Scales f, T and with them every distance of the model so that it puts the stage's plate where
 // the stage's homologies measured it (MeasureStageDistance), iterated because the rays' angles
-// change with f too (a second-order effect; two or three rounds).
+// change with f too (a second-order effect; at most four rounds).
 void ScaleToStage(const StageImages& st, const cv::Vec3d& centroid,
                   const std::function<void(const cv::Vec3d&)>& rectify, PinholeStereo* s) {
   if (st.left.size() != st.heights_mm.size() || st.right.size() != st.heights_mm.size()) {
@@ -120,7 +120,7 @@ void ScaleToStage(const StageImages& st, const cv::Vec3d& centroid,
   const double href = st.heights_mm[ref];
   s->stage_distance_left_mm = dl.distance_mm;
   s->stage_distance_right_mm = dr.distance_mm;
-  double scale = 1;
+  double scale = 1, last = 1;
   for (int round = 0; round < 4; ++round) {
     double to_left, to_right;
     PlateDistances(*s, st.left[ref], st.right[ref], st.sgbm, &to_left, &to_right);
@@ -143,8 +143,15 @@ void ScaleToStage(const StageImages& st, const cv::Vec3d& centroid,
     }
     s->T *= k;
     scale *= k;
+    last = k;
     rectify(centroid * scale);
     if (std::abs(k - 1) < 1e-6) break;
+  }
+  // The last round's change is what the result may still be off by: a scale that has not settled
+  // is not reported as a calibration.
+  if (!(std::abs(last - 1) < 1e-4)) {
+    throw InputError(fmt::format(
+        "stage images: the pinhole model's scale did not settle (last change {:.2e})", last - 1));
   }
   s->stage_scale = scale;
 }
