@@ -13,12 +13,14 @@
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "sim/renderer.hpp"
+#include "sim/rig.hpp"
 #include "sim/scene.hpp"
 #include "test_util.hpp"
 #include "validation/bench/bench.hpp"
 #include "validation/cli/pipeline_commands.hpp"
 #include "validation/experiments/experiments.hpp"
 #include "validation/experiments/specular.hpp"
+#include "validation/experiments/twin_calibration.hpp"
 
 namespace twin {
 namespace {
@@ -257,6 +259,71 @@ TEST(Commands, ClearErrors) {
               HasSubstr("3 --stage-left, 3 --stage-right and 2 --heights-mm"));
   EXPECT_FALSE(std::filesystem::exists(dir / "d.tiff"));
   EXPECT_FALSE(std::filesystem::exists(dir / "p.yaml"));
+}
+
+// `calibrate pinhole` with stage images, from image files as a user gives them: the boards and
+// the speckled plate rendered with the sequence's rig, the plate on 30 mm of travel. The plate's
+// distance from the perspective centres at height 0 is exact (rig z of the plate: the
+// perspective centres lie at rig z = 0).
+TEST(Commands, CalibratePinholeTakesItsScaleFromTheStage) {
+  constexpr double kStageDistanceTolMm = 0.10;  // issue 14's end-to-end minimum
+  constexpr double kFocalTol = 2e-4;            // the same 0.1 mm at 500 mm, relative
+  TempDir dir;
+  const sim::Scene base = sim::LoadSequenceScene({});
+  const double zc = sim::StereoRig(base.rig).convergence_distance_mm();
+  sim::Scene boards = base;
+  boards.render.samples_per_pixel = 4;
+  validation::CalibratePinholeArgs a;
+  auto write = [&](const validation::Pair& p, const std::string& name) {
+    const std::filesystem::path l = dir / (name + "_L.png"), r = dir / (name + "_R.png");
+    cv::imwrite(l.string(), p.left);
+    cv::imwrite(r.string(), p.right);
+    return std::pair{l, r};
+  };
+  int n = 0;
+  for (double rx : {-15.0, 0.0, 15.0}) {
+    for (double ry : {-15.0, 0.0, 15.0}) {
+      const std::string yaml = fmt::format(
+          "  - {{name: board, type: checkerboard, squares: [15, 8], square_mm: 4, margin_mm: 4, "
+          "pose: {{translation_mm: [{}, {}, {}], rotation_deg: [{}, {}, {}]}}}}\n",
+          0.3 * n - 1.2, 0.2 * n - 0.8, zc + (n % 3) - 1, 180 + rx, ry, n - 4.0);
+      const auto [l, r] =
+          write(validation::RenderPair(validation::WithObjects(boards, yaml), 100040 + n),
+                fmt::format("board{}", n));
+      a.left.push_back(l);
+      a.right.push_back(r);
+      ++n;
+    }
+  }
+  for (int i = 0; i <= 10; ++i) {
+    const auto [l, r] = write(
+        validation::RenderPair(
+            validation::WithObjects(base, validation::PlateYaml(zc + 15 - 3 * i)), 100060 + i),
+        fmt::format("plate{}", i));
+    a.stage_left.push_back(l);
+    a.stage_right.push_back(r);
+    a.heights_mm.push_back(3 * i);
+  }
+  a.board = "14x7";
+  a.square_mm = 4;
+  a.out = dir / "pinhole.yaml";
+  a.json = dir / "pinhole.json";
+  validation::RunCalibratePinhole(a, kQuiet);
+  const nlohmann::json j = io::ReadJson(a.json);
+  for (int side = 0; side < 2; ++side) {
+    EXPECT_NEAR(j.at("stage_distance_mm").at(side).get<double>(), zc + 15, kStageDistanceTolMm);
+  }
+  // With the distance right, the focal length is too (the boards fix f/Z): the renderer's
+  // f (1 + m) / pitch, which the boards alone missed by 0.06% (README).
+  const double f_true = sim::StereoRig(base.rig).intrinsics(sim::Side::kLeft).fx_px;
+  const pipeline::PinholeStereo s = pipeline::ReadPinholeStereo(a.out);
+  std::printf("stage: %.4f / %.4f mm (exact %.4f), f %.3f / %.3f px (exact %.3f), scale %.6f\n",
+              j.at("stage_distance_mm").at(0).get<double>(),
+              j.at("stage_distance_mm").at(1).get<double>(), zc + 15, s.K1.at<double>(0, 0),
+              s.K2.at<double>(0, 0), f_true, j.at("stage_scale").get<double>());
+  EXPECT_NEAR(s.K1.at<double>(0, 0) / f_true, 1, kFocalTol);
+  EXPECT_NEAR(s.K2.at<double>(0, 0) / f_true, 1, kFocalTol);
+  EXPECT_THAT(io::ReadFile(a.out), HasSubstr("stage_scale"));
 }
 
 }  // namespace
