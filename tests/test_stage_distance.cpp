@@ -57,9 +57,10 @@ Views MakeViews(double distance_mm, const std::vector<double>& heights_mm, doubl
     cv::Mat mcv, img;
     cv::eigen2cv(m, mcv);
     cv::warpPerspective(texture, img, mcv, size, cv::INTER_LINEAR);
-    cv::Mat n(size, CV_32F);
+    cv::Mat n(size, CV_32F), grey;
     rng.fill(n, cv::RNG::NORMAL, 0.0, noise);
-    v.images.push_back(img + n);
+    cv::Mat(img + n).convertTo(grey, CV_8U, 255);  // what a camera gives
+    v.images.push_back(grey);
     v.heights_mm.push_back(h);
   }
   const Eigen::Vector3d vp = k * r * Eigen::Vector3d::UnitZ();
@@ -113,12 +114,15 @@ TEST(StageDistance, RefusesInputThatCannotGiveADistance) {
   refused(v.images, {0, 3, 6}, "4 images but 3 heights");
   refused(v.images, {2, 2, 2, 2}, "three or more heights");
   std::vector<cv::Mat> other = v.images;
-  other[1] = cv::Mat(v.images[0].size(), CV_32F);
-  cv::randu(other[1], 0.0, 1.0);  // another plate entirely
+  other[1] = cv::Mat(v.images[0].size(), CV_8U);
+  cv::randu(other[1], 0, 256);  // another plate entirely
   refused(other, v.heights_mm, "does not register");
   other = v.images;
-  other[2] = cv::Mat(270, 480, CV_32F, cv::Scalar(0.5));
+  other[2] = cv::Mat(270, 480, CV_8U, cv::Scalar(128));
   refused(other, v.heights_mm, "of another size");
+  other = v.images;
+  other[0] = cv::Mat(v.images[0].size(), CV_32F, cv::Scalar(0.5));
+  refused(other, v.heights_mm, "expected an 8-bit image");
 }
 
 }  // namespace

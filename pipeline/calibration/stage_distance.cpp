@@ -13,17 +13,10 @@
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
+#include "pipeline/stereo/disparity.hpp"
 
 namespace twin::pipeline {
 namespace {
-
-cv::Mat GreyFloat(const cv::Mat& image) {
-  cv::Mat g = image, f;
-  if (image.channels() == 3) cv::cvtColor(image, g, cv::COLOR_BGR2GRAY);
-  if (image.channels() == 4) cv::cvtColor(image, g, cv::COLOR_BGRA2GRAY);
-  g.convertTo(f, CV_32F, g.depth() == CV_16U ? 1.0 / 65535 : g.depth() == CV_8U ? 1.0 / 255 : 1.0);
-  return f;
-}
 
 // The homology's two eigenvalues: `ratio` of the repeated one (points on its axis) over the
 // distinct one (its vertex), and the vertex.
@@ -72,7 +65,8 @@ StageDistance MeasureStageDistance(const std::vector<cv::Mat>& images,
     throw InputError(
         fmt::format("{}: images of {}x{} px are too small", what, size.width, size.height));
   std::vector<cv::Mat> grey(n);
-  for (size_t i = 0; i < n; ++i) grey[i] = GreyFloat(images[i]);
+  for (size_t i = 0; i < n; ++i)
+    ToGray8(images[i], fmt::format("{}: image {}", what, i)).convertTo(grey[i], CV_32F, 1.0 / 255);
   cv::Mat mask = cv::Mat::zeros(size, CV_8U);
   mask(cv::Rect(b, b, size.width - 2 * b, size.height - 2 * b)) = 255;
 

@@ -32,7 +32,7 @@ struct StageDistance {
   size_t reference = 0;             // the image the others were registered to (median height)
 };
 
-// `images`: undistorted grey or BGR images of a textured plate (speckle) at `heights_mm` (at
+// `images`: undistorted 8-bit grey, BGR or BGRA images of a textured plate (speckle) at `heights_mm` (at
 // least three different heights; images of one size). Every image is registered to the
 // median-height one by ECC (homography, chained outwards from the reference), then one homology
 // model with a common vertex and vanishing line and the ratios (D - h_i) / (D - h_ref) is fitted

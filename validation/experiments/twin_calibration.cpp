@@ -149,18 +149,21 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
       }
     }
     // The absolute scale: the speckled plate on the stage again, over 30 mm (3 mm steps) around
-    // the convergence plane: the distance's error falls with the travel (10 mm gave 0.15-0.24 mm,
-    // 30 mm 0.02-0.03 mm on the plate alone).
+    // the convergence plane: the distance's error falls with the travel (20 mm gave 0.15-0.24
+    // mm, 30 mm 0.01-0.05 mm on the plate alone; README, "Absolute depth"). The plate at height
+    // 0 is stage_z0 from the perspective centres (rig z = 0).
     pipeline::StageImages stage;
     stage.sgbm = sgbm;
-    for (int i = 0; i <= 10 && pinhole == Pinhole::kBoardsAndStage; ++i) {
-      const double h = kStageStepMm * i * k;
-      const Pair p =
-          RenderPair(WithObjects(base, PlateYaml(zc + 5 * kStageStepMm * k - h, k, PlateSize(rig))),
-                     kCalibrationFrameBase + 60 + i);
-      stage.left.push_back(p.left);
-      stage.right.push_back(p.right);
-      stage.heights_mm.push_back(h);
+    const double stage_z0 = zc + 5 * kStageStepMm * k;
+    if (pinhole == Pinhole::kBoardsAndStage) {
+      for (int i = 0; i <= 10; ++i) {
+        const double h = kStageStepMm * i * k;
+        const Pair p = RenderPair(WithObjects(base, PlateYaml(stage_z0 - h, k, PlateSize(rig))),
+                                  kCalibrationFrameBase + 60 + i);
+        stage.left.push_back(p.left);
+        stage.right.push_back(p.right);
+        stage.heights_mm.push_back(h);
+      }
     }
     c.pinhole = pipeline::CalibratePinhole(
         left, right, pair_names,
@@ -177,18 +180,17 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
                     c.pinhole.used.size(), c.pinhole.rms, c.pinhole.K1.at<double>(0, 0),
                     c.pinhole.f_std_left_px));
     if (!stage.left.empty()) {
-      const double truth = zc + 5 * kStageStepMm * k;  // the plate at height 0, from rig z = 0
       c.report["pinhole"]["stage"] = {
           {"scale", c.pinhole.stage_scale},
           {"distance_mm", {c.pinhole.stage_distance_left_mm, c.pinhole.stage_distance_right_mm}},
           {"board_distance_mm",
            {c.pinhole.board_distance_left_mm, c.pinhole.board_distance_right_mm}},
-          {"true_distance_mm", truth}};
+          {"true_distance_mm", stage_z0}};
       log(fmt::format(
           "absolute scale from the stage: the plate at height 0 is {:.3f} / {:.3f} mm from the "
           "cameras (exact {:.3f}; the boards alone put it at {:.3f} / {:.3f}): f and T scaled by "
           "{:.6f}",
-          c.pinhole.stage_distance_left_mm, c.pinhole.stage_distance_right_mm, truth,
+          c.pinhole.stage_distance_left_mm, c.pinhole.stage_distance_right_mm, stage_z0,
           c.pinhole.board_distance_left_mm, c.pinhole.board_distance_right_mm,
           c.pinhole.stage_scale));
     }
