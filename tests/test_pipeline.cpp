@@ -335,6 +335,46 @@ TEST(Disparity, FillingTakesTheFartherNeighbourAlongTheRow) {
             160 * 100);  // NaN != NaN: all finite
 }
 
+// The border columns SGBM leaves out: over 0..64 the left 64 columns, over -32..16 the right 32.
+// With full_width the pixels there whose match lies inside the other view get the disparity, as
+// accurate as the rest; without, none.
+TEST(Disparity, FullWidthMatchesTheBorderColumnsSgbmLeavesOut) {
+  const cv::Mat left = Texture({320, 200}, 5);
+  struct Case {
+    int min_disparity, num_disparities;
+    double d;
+    int x0, x1;  // the band the plain SGBM leaves out, less the pixels without a match
+  };
+  constexpr double kBandValid = 0.95, kBandRmsPx = 0.05;
+  for (const Case c : {Case{0, 64, 20.4, 20 + 6, 64}, Case{-32, 48, -5.6, 320 - 32, 320 - 6 - 6}}) {
+    SCOPED_TRACE(c.min_disparity);
+    const cv::Mat right = Warp(
+        left, [&](int, int) { return c.d; }, [](int, int) { return 0.0; });
+    SgbmOptions o;
+    o.min_disparity = c.min_disparity;
+    o.num_disparities = c.num_disparities;
+    const cv::Mat plain = ComputeDisparity(left, right, o);
+    o.full_width = true;
+    const cv::Mat wide = ComputeDisparity(left, right, o);
+    int n = 0, plain_valid = 0, wide_valid = 0;
+    double s2 = 0;
+    for (int y = 10; y < left.rows - 10; ++y) {
+      for (int x = c.x0; x < c.x1; ++x) {
+        ++n;
+        plain_valid += std::isfinite(plain.at<float>(y, x));
+        const float v = wide.at<float>(y, x);
+        if (!std::isfinite(v)) continue;
+        ++wide_valid;
+        s2 += (v - c.d) * (v - c.d);
+      }
+    }
+    EXPECT_EQ(plain_valid, 0);
+    EXPECT_GT(wide_valid, kBandValid * n);
+    EXPECT_LT(std::sqrt(s2 / std::max(wide_valid, 1)), kBandRmsPx);
+    EXPECT_LT(RmsAgainst(wide, c.d, 0.9), kBandRmsPx);  // and the rest as good
+  }
+}
+
 TEST(Disparity, BadInputIsAnError) {
   const cv::Mat a = Texture({64, 48}, 1), b = Texture({60, 48}, 2);
   EXPECT_THROW(ComputeDisparity(a, b, SgbmOptions{}), InputError);

@@ -363,6 +363,14 @@ TEST(StereoPair, AloeBareSgbmMatchesTheDatasFigures) {
   validation::RunBenchStereoPair(o, [](const std::string&) {});
   const nlohmann::json f = io::ReadJson(o.json).at("stereo_pair");
   EXPECT_LE(f.at("bad2").get<double>(), kFilledBadRatio * f.at("bare_bad2").get<double>());
+  // Matching the border columns SGBM leaves out (0.21 of bare SGBM's share measured): a fifth of
+  // this image is the band the 0..256 search leaves out.
+  constexpr double kFullWidthBadRatio = 0.30;
+  o.sgbm.full_width = true;
+  validation::RunBenchStereoPair(o, [](const std::string&) {});
+  const nlohmann::json w = io::ReadJson(o.json).at("stereo_pair");
+  EXPECT_LE(w.at("bad2").get<double>(), kFullWidthBadRatio * w.at("bare_bad2").get<double>());
+  EXPECT_TRUE(w.at("full_width").get<bool>());
   // Mismatched sizes are one clear error.
   o.truth = assets / "aloeL.jpg";
   EXPECT_THROW(validation::RunBenchStereoPair(o, [](const std::string&) {}), InputError);

@@ -106,7 +106,17 @@ cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOp
   }
   const cv::Ptr<cv::StereoSGBM> sgbm = MakeSgbm(o);
   cv::Mat fixed;
-  sgbm->compute(l, r, fixed);  // CV_16S, 1/16 px; invalid = (min_disparity - 1) * 16
+  if (o.full_width) {
+    const int pad_left = std::max(0, o.min_disparity + o.num_disparities);
+    const int pad_right = std::max(0, -o.min_disparity);
+    cv::Mat lw, rw, wide;
+    cv::copyMakeBorder(l, lw, 0, 0, pad_left, pad_right, cv::BORDER_REPLICATE);
+    cv::copyMakeBorder(r, rw, 0, 0, pad_left, pad_right, cv::BORDER_REPLICATE);
+    sgbm->compute(lw, rw, wide);
+    fixed = wide(cv::Rect(pad_left, 0, l.cols, l.rows));
+  } else {
+    sgbm->compute(l, r, fixed);  // CV_16S, 1/16 px; invalid = (min_disparity - 1) * 16
+  }
   cv::Mat disparity(fixed.size(), CV_32F);
   const short invalid = static_cast<short>((o.min_disparity - 1) * 16);
   constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();

@@ -43,6 +43,14 @@ struct SgbmOptions {
   // the nearest valid pixels on its left and right, as a pixel the other view cannot see is
   // usually background occluded by a nearer surface; one side only: that side's. Off: NaN stays.
   bool fill_invalid = false;
+  // cv::StereoSGBM leaves the columns where the full range cannot be searched invalid: the left
+  // min_disparity + num_disparities and, for a negative min_disparity, the right |min_disparity|
+  // (on a 1282 px wide pair searched over 0..256, a fifth of the image). With full_width both
+  // views are widened there by repeating their edge column before matching, so those pixels are
+  // matched too (a pixel whose match lies outside the other view gets what the repeated edge
+  // gives, and the uniqueness, left-right and speckle checks as anywhere else); costs that share
+  // of SGBM's time.
+  bool full_width = false;
 
   // Throws InputError naming the option.
   void Check() const;

@@ -109,6 +109,8 @@ void RunBenchStereoPair(const StereoPairOptions& o, const Log& log) {
                               {"block_size", o.sgbm.block_size},
                               {"mode", o.sgbm.mode},
                               {"refine", o.sgbm.refine},
+                              {"fill", o.sgbm.fill_invalid},
+                              {"full_width", o.sgbm.full_width},
                               {"repeats", o.repeats}}}};
   io::WriteJsonAtomic(o.json, j);
   log(fmt::format(

@@ -52,6 +52,9 @@ void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o) {
   cmd->add_flag("--fill", o->fill_invalid,
                 "Dense output: fill invalid pixels along rows with the farther neighbour's "
                 "disparity");
+  cmd->add_flag("--full-width", o->full_width,
+                "Match the border columns SGBM leaves out (the left min+num disparities, the right "
+                "-min) by widening both views with their edge column");
 }
 
 }  // namespace twin::validation::cli
