@@ -143,6 +143,41 @@ TEST(IcpTarget, FlatPlaneNormalsAndRampGradient) {
   EXPECT_LT(grad_err, kGradientTolerance * kSlope);
 }
 
+// An intensity step between x = 0 and x = 0.1 on a plane sampled every 0.1 mm: over the nearest
+// 9 points (the point, its 4 neighbours at 0.1 mm and 4 at 0.14 mm) the gradient is confined to
+// the two columns beside the edge, and exactly the least-squares slope of those 9; over the whole
+// 0.5 mm radius it spreads 0.4 mm either side.
+TEST(IcpTarget, GradientFromTheNearestNeighboursStaysNearTheEdge) {
+  io::ColoredCloud c = Patch(Flat, kGreys);
+  constexpr uint8_t kDark = 40, kBright = 220;
+  for (size_t i = 0; i < c.points_mm.size(); ++i) {
+    const uint8_t v = c.points_mm[i].x() < 0.05f ? kDark : kBright;
+    c.rgb[i] = Rgb(v, v, v);
+  }
+  const IcpTarget wide(c, 0.5), near(c, 0.5, Eigen::Vector3d(0, 0, 1e6), 9);
+  // At (0, 0): 3 of the 6 neighbours offset by 0.1 mm in x are bright, so the slope is
+  // sum(dx dI) / sum(dx^2) = 3 * 0.1 * 180 / 255 / (6 * 0.01) = 900 / 255 per mm, 0 in y.
+  const double want = 5.0 * (kBright - kDark) / 255;
+  size_t checked = 0, wide_spread = 0;
+  for (size_t i = 0; i < c.points_mm.size(); ++i) {
+    const Eigen::Vector3f& p = c.points_mm[i];
+    if (std::abs(p.y()) > 4) continue;  // away from the patch's border
+    const double from_edge = std::abs(p.x() - 0.05);
+    if (std::abs(p.x()) < 1e-6f) {
+      EXPECT_NEAR(near.gradients()[i].x(), want, kGradientTolerance * want) << p.transpose();
+      EXPECT_NEAR(near.gradients()[i].y(), 0, kGradientTolerance * want);
+      ++checked;
+    }
+    if (from_edge > 0.2) {
+      EXPECT_EQ(near.gradients()[i].norm(), 0) << p.transpose();
+      wide_spread += from_edge < 0.4 && wide.gradients()[i].x() > 0.1 * want;
+    }
+  }
+  EXPECT_EQ(checked, 81u);
+  EXPECT_GT(wide_spread, 0u);  // the radius alone reaches farther: the case is worth testing
+  EXPECT_THROW(IcpTarget(c, 0.5, Eigen::Vector3d(0, 0, 1e6), 3), InputError);
+}
+
 TEST(Icp, PointToPlaneRecoversSmallRigidTransform) {
   const io::ColoredCloud cloud = Patch(Curved, kGreys);
   const IcpTarget target(cloud, 0.3);

@@ -279,6 +279,12 @@ TEST(Registration, OptionsAreCheckedAtTheBoundary) {
   } catch (const InputError& e) {
     EXPECT_THAT(e.what(), HasSubstr("ModelOptions.voxel_mm must be >= 0 (0: derived), got -1"));
   }
+  for (int bad : {-2, 1, 3}) {
+    o = good;
+    o.model.icp_gradient_neighbours = bad;
+    expect_error(o, "ModelOptions.icp_gradient_neighbours must be -1 (all), 0 (derived) or >= 4");
+  }
+  EXPECT_EQ(Register(prepared, view, good).used.icp_gradient_neighbours, 16);
   // Label context needs labels on both clouds.
   io::ColoredCloud plain = view;
   plain.labels.clear();

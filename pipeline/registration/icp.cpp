@@ -184,7 +184,7 @@ struct IcpTarget::Impl {
 };
 
 IcpTarget::IcpTarget(const io::ColoredCloud& cloud, double normal_radius_mm,
-                     const Eigen::Vector3d& viewpoint)
+                     const Eigen::Vector3d& viewpoint, size_t gradient_neighbours)
     : impl_(std::make_unique<Impl>()) {
   const size_t n = cloud.points_mm.size();
   if (n >= kNoMatch) throw InputError("ICP target has too many points: " + std::to_string(n));
@@ -203,6 +203,10 @@ IcpTarget::IcpTarget(const io::ColoredCloud& cloud, double normal_radius_mm,
   if (!(normal_radius_mm > 0) || !std::isfinite(normal_radius_mm)) {
     throw InputError("ICP normal radius must be positive and finite, got " +
                      std::to_string(normal_radius_mm) + " mm");
+  }
+  if (gradient_neighbours != 0 && gradient_neighbours < kMinGradientNeighbours) {
+    throw InputError(fmt::format("ICP gradient neighbours must be 0 (all) or at least {}, got {}",
+                                 kMinGradientNeighbours, gradient_neighbours));
   }
   std::vector<Eigen::Vector3d> points(n);
   std::vector<Surfel> surfels(n);
@@ -254,6 +258,15 @@ IcpTarget::IcpTarget(const io::ColoredCloud& cloud, double normal_radius_mm,
 
     // Gradient (Park et al. eq. 10, as Open3D): the intensity change to each radius neighbour
     // projected into the tangent plane, plus the row (nn - 1) * n^T d = 0 that keeps d tangent.
+    // Over the nearest ones only when asked: the gradient is a derivative, and the normal's wider
+    // neighbourhood smooths it (Open3D also caps it, at 30).
+    if (gradient_neighbours != 0 && in_radius.size() > gradient_neighbours) {
+      std::partial_sort(in_radius.begin(), in_radius.begin() + gradient_neighbours, in_radius.end(),
+                        [](const auto& a, const auto& b) {
+                          return a.second < b.second || (a.second == b.second && a.first < b.first);
+                        });
+      in_radius.resize(gradient_neighbours);
+    }
     const size_t nn = in_radius.size();
     if (nn < kMinGradientNeighbours) continue;
     Eigen::Matrix3d ata = Eigen::Matrix3d::Zero();

@@ -40,10 +40,13 @@ struct IcpOptions {
 // point in its tangent plane. Intensity is the mean of R, G and B in [0, 1].
 class IcpTarget {
  public:
-  // normal_radius_mm: neighbourhood for normals and gradients. Throws InputError when the cloud
-  // has fewer than 10 points. Normals are oriented towards `viewpoint`.
+  // normal_radius_mm: neighbourhood for normals and gradients; the gradient uses only the
+  // nearest gradient_neighbours points of it (the point itself included; 0: all). Throws
+  // InputError when the cloud has fewer than 10 points or gradient_neighbours is 1 to 3. Normals
+  // are oriented towards `viewpoint`.
   IcpTarget(const io::ColoredCloud& cloud, double normal_radius_mm,
-            const Eigen::Vector3d& viewpoint = Eigen::Vector3d(0, 0, 1e6));
+            const Eigen::Vector3d& viewpoint = Eigen::Vector3d(0, 0, 1e6),
+            size_t gradient_neighbours = 0);
   ~IcpTarget();
   IcpTarget(IcpTarget&&) noexcept;
   IcpTarget& operator=(IcpTarget&&) noexcept;

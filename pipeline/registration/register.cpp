@@ -45,6 +45,7 @@ constexpr double kNormalRadiusVoxels = 3;             // 0.6 mm
 constexpr double kFeatureRadiusVoxels = 5;            // the skull's 1.5 mm is 7.5 v
 constexpr double kIcpVoxelVoxels = 0.35;              // the skull's 0.1 mm is 0.5 v
 constexpr double kIcpNormalRadiusVoxels = 2;          // 0.4 mm
+constexpr int kIcpGradientNeighbours = 16;            // nearest points of a colour gradient
 constexpr double kIcpReachVoxels[] = {4, 1.5, 0.75};  // 0.8, 0.3, 0.15 mm
 constexpr double kInlierVoxels = 1.5;                 // 0.3 mm
 constexpr double kGeometricScaleVoxels = 15;          // the skull's 1 mm is 5 v
@@ -351,6 +352,11 @@ void CheckReaches(const std::vector<double>& reaches, const char* field) {
 
 }  // namespace
 
+size_t IcpGradientNeighbours(const ModelOptions& o) {
+  if (o.icp_gradient_neighbours == 0) return kIcpGradientNeighbours;
+  return o.icp_gradient_neighbours < 0 ? 0 : static_cast<size_t>(o.icp_gradient_neighbours);
+}
+
 const char* DescriptorName(Descriptor d) {
   switch (d) {
     case Descriptor::kAuto:
@@ -426,6 +432,12 @@ void ModelOptions::Check() const {
   CheckLength(feature_radius_mm, "ModelOptions.feature_radius_mm", true);
   CheckLength(icp_voxel_mm, "ModelOptions.icp_voxel_mm", true);
   CheckLength(icp_normal_radius_mm, "ModelOptions.icp_normal_radius_mm", true);
+  if (icp_gradient_neighbours < -1 ||
+      (icp_gradient_neighbours > 0 && icp_gradient_neighbours < 4)) {
+    throw InputError(fmt::format(
+        "ModelOptions.icp_gradient_neighbours must be -1 (all), 0 (derived) or >= 4, got {}",
+        icp_gradient_neighbours));
+  }
   if (!(fpfh_colour_weight >= 0) || !std::isfinite(fpfh_colour_weight)) {
     throw InputError(fmt::format("ModelOptions.fpfh_colour_weight must be >= 0 and finite, got {}",
                                  fpfh_colour_weight));
@@ -569,6 +581,7 @@ PreparedModel::PreparedModel(const io::ColoredCloud& source, const ModelOptions&
   if (o.feature_radius_mm == 0) o.feature_radius_mm = kFeatureRadiusVoxels * v;
   if (o.icp_voxel_mm == 0) o.icp_voxel_mm = kIcpVoxelVoxels * v;
   if (o.icp_normal_radius_mm == 0) o.icp_normal_radius_mm = kIcpNormalRadiusVoxels * v;
+  if (o.icp_gradient_neighbours == 0) o.icp_gradient_neighbours = kIcpGradientNeighbours;
 
   m.thin = VoxelDownsample(source, v);
   const bool context =
@@ -587,7 +600,8 @@ PreparedModel::PreparedModel(const io::ColoredCloud& source, const ModelOptions&
   }
   if (!context) o.descriptor = Descriptor::kFpfh;
   const io::ColoredCloud fine = VoxelDownsample(source, o.icp_voxel_mm);
-  m.icp = std::make_unique<IcpTarget>(fine, o.icp_normal_radius_mm, o.viewpoint);
+  m.icp = std::make_unique<IcpTarget>(fine, o.icp_normal_radius_mm, o.viewpoint,
+                                      IcpGradientNeighbours(o));
 }
 
 PreparedModel::~PreparedModel() = default;
@@ -609,6 +623,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   u.feature_radius_mm = mo.feature_radius_mm;
   u.icp_voxel_mm = mo.icp_voxel_mm;
   u.icp_normal_radius_mm = mo.icp_normal_radius_mm;
+  u.icp_gradient_neighbours = static_cast<int>(IcpGradientNeighbours(mo));
   u.inlier_mm = o.ransac.inlier_mm > 0 ? o.ransac.inlier_mm : kInlierVoxels * v;
   u.verify_reach_mm = o.ransac.verify_reach_mm > 0 ? o.ransac.verify_reach_mm : 2 * u.inlier_mm;
   u.icp_max_correspondence_mm = o.icp_max_correspondence_mm;

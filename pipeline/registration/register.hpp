@@ -82,6 +82,9 @@ struct ModelOptions {
   double feature_radius_mm = 0;     // descriptor support; 0: 5 v
   double icp_voxel_mm = 0;          // grid of the clouds ICP works on; 0: 0.35 v
   double icp_normal_radius_mm = 0;  // neighbourhood of the ICP normals and gradients; 0: 2 v
+  // The ICP target's intensity gradients from only the nearest this many points of that
+  // neighbourhood (the point included); 0: 16 (README, registration); -1: all of them.
+  int icp_gradient_neighbours = 0;
   // Weight of the colour context appended to FPFH (the mean colour of the neighbours in the
   // label context's three shells): holes and paint on a plane are invisible to FPFH. 0: geometry
   // alone (the skull's R methods).
@@ -92,6 +95,9 @@ struct ModelOptions {
 
   void Check() const;  // throws InputError naming the field
 };
+
+// What IcpTarget's gradient_neighbours gets from these options (0 derived to 16, -1 to 0: all).
+size_t IcpGradientNeighbours(const ModelOptions& o);
 
 struct RansacOptions {
   int iterations = 5000;  // hypotheses drawn (3 correspondences each), >= 1
@@ -209,6 +215,7 @@ struct UsedSettings {
   double voxel_mm = 0, normal_radius_mm = 0, feature_radius_mm = 0, icp_voxel_mm = 0,
          icp_normal_radius_mm = 0, inlier_mm = 0, verify_reach_mm = 0, agreement_mm = 0,
          max_rmse_mm = 0, icp_geometric_scale_mm = 0;
+  int icp_gradient_neighbours = 0;  // 0: all within icp_normal_radius_mm
   // roi_wide: the region's reaches with the wide first stage (empty: no such start).
   std::vector<double> icp_max_correspondence_mm, roi_max_correspondence_mm,
       roi_wide_max_correspondence_mm;

@@ -77,7 +77,8 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
   std::unique_ptr<pipeline::IcpTarget> target_holder;
   const double target_prep_ms = 1e3 * Seconds([&] {
                                   target_holder = std::make_unique<pipeline::IcpTarget>(
-                                      fine_a, o.model.icp_normal_radius_mm, o.model.viewpoint);
+                                      fine_a, o.model.icp_normal_radius_mm, o.model.viewpoint,
+                                      pipeline::IcpGradientNeighbours(o.model));
                                 });
   const pipeline::IcpTarget& icp_target = *target_holder;
   const Eigen::Isometry3d start = r.initial_target_from_source.inverse();  // model_from_cloud

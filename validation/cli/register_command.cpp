@@ -62,6 +62,7 @@ nlohmann::json ResultJson(const pipeline::RegistrationResult& r,
             {"feature_radius_mm", u.feature_radius_mm},
             {"icp_voxel_mm", u.icp_voxel_mm},
             {"icp_normal_radius_mm", u.icp_normal_radius_mm},
+            {"icp_gradient_neighbours", u.icp_gradient_neighbours},
             {"inlier_mm", u.inlier_mm},
             {"verify_reach_mm", u.verify_reach_mm},
             {"icp_max_correspondence_mm", u.icp_max_correspondence_mm},
@@ -195,6 +196,11 @@ void AddRegisterCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
        [given](auto& o) { o.model.normal_radius_mm = given->model.normal_radius_mm; });
   flag(cmd->add_option("--icp-voxel-mm", g.model.icp_voxel_mm, "ICP grid (mm; default: derived)"),
        [given](auto& o) { o.model.icp_voxel_mm = given->model.icp_voxel_mm; });
+  flag(
+      cmd->add_option("--icp-gradient-neighbours", g.model.icp_gradient_neighbours,
+                      "Colour gradients of the ICP target from this many nearest points (0: 16, "
+                      "-1: all within the normal radius)"),
+      [given](auto& o) { o.model.icp_gradient_neighbours = given->model.icp_gradient_neighbours; });
   flag(cmd->add_option("--inlier-mm", g.ransac.inlier_mm,
                        "RANSAC inlier distance (mm; default: derived)"),
        [given](auto& o) { o.ransac.inlier_mm = given->ransac.inlier_mm; });
