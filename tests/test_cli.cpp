@@ -106,6 +106,8 @@ TEST(Cli, FlagsTheChosenCommandDoesNotReadAreErrors) {
   ExpectCleanFailure(dir, "experiment depth-map --captures 4" + json, "--captures");
   ExpectCleanFailure(dir, "experiment no-such-thing" + json, "no-such-thing");
   ExpectCleanFailure(dir, "experiment step-height --captures 1" + json, "captures");
+  ExpectCleanFailure(dir, "experiment registration --icp-gradient-neighbours 2" + json,
+                     "--icp-gradient-neighbours must be -1 (all), 0 (the default) or >= 4, got 2");
   EXPECT_FALSE(std::filesystem::exists(dir / "r.json"));
 }
 

@@ -115,6 +115,9 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
         cmd->add_option("--segment-model", o->segment_model,
                         "Cloud B from this segmenter's labels (train-seg) instead of the rendered "
                         "ones");
+        cmd->add_option("--icp-gradient-neighbours", o->icp_gradient_neighbours,
+                        "Colour gradients of the ICP target from this many nearest points (0: "
+                        "16, -1: all within the normal radius)");
       });
   // Fidelity reads skull folders, not a scene.
   auto fo = std::make_shared<FidelityOptions>();

@@ -128,6 +128,12 @@ void RegistrationExperimentOptions::Check() const {
   if (!(cloud_a_spacing_mm >= 0.01))
     throw InputError("RegistrationExperimentOptions.cloud_a_spacing_mm must be >= 0.01");
   if (out_dir.empty()) throw InputError("RegistrationExperimentOptions.out_dir is empty");
+  if (icp_gradient_neighbours < -1 ||
+      (icp_gradient_neighbours > 0 && icp_gradient_neighbours < 4)) {
+    throw InputError(
+        fmt::format("--icp-gradient-neighbours must be -1 (all), 0 (the default) or >= 4, got {}",
+                    icp_gradient_neighbours));
+  }
   for (const std::string& m : methods) {
     bool known = false;
     for (const char* k : kMethods) known |= m == k;
@@ -306,6 +312,7 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
     k.lambda_model = c == 0 ? lambda_truth : template_lambda;
     auto prepare = [&](const char* m) {
       k.options[m] = CaseOptions(m, c == 1, sm, plan);
+      k.options[m].model.icp_gradient_neighbours = a.icp_gradient_neighbours;
       k.prepared[m] = std::make_unique<pipeline::PreparedModel>(k.model, k.options[m]);
     };
     for (const char* m : kMethods) {

@@ -39,6 +39,9 @@ struct RegistrationExperimentOptions {
   // A segmenter model (train-seg): Cloud B from its labels of each left image instead of the
   // rendered ones (the paper's scheme end to end).
   std::filesystem::path segment_model;
+  // The ICP target's colour gradients from this many nearest points (ModelOptions; 0: the
+  // default, -1: all within the normal radius).
+  int icp_gradient_neighbours = 0;
 
   // Throws InputError naming the field.
   void Check() const;
