@@ -256,10 +256,13 @@ TEST_F(RealSkulls, TemplateRegionFindsTheSiteOnPredictedLabels) {
   EXPECT_TRUE(seen);
 }
 
-// C3H/HeJ, whose wet vault's highlights bias the disparity most: the same skull misses the
-// rotation minimum with the sheen options alone and meets it with the left-right consistency
+// C3H/HeJ, whose wet vault's highlights bias the disparity most: with the ICP target's colour
+// gradients over the whole normal neighbourhood (the previous default) the same skull misses the
+// rotation minimum (1.31 deg over 105 frames); with the local gradients it meets issue 14's
+// tighter one (0.19 deg), and so it does with the sheen options and the left-right consistency
 // check (the README's table has all 105 frames of the six strains).
-TEST_F(RealSkulls, ConsistencyCheckBringsTheShiniestStrainWithinTheRotationMinimum) {
+TEST_F(RealSkulls, LocalGradientsBringTheShiniestStrainWithinTheRotationMinimum) {
+  constexpr double kIssue14ETMm = 0.05, kIssue14ERDeg = 0.25;
   TempDir out;
   auto run = [&](const std::string& name, const std::string& flags) {
     const Result r =
@@ -267,18 +270,21 @@ TEST_F(RealSkulls, ConsistencyCheckBringsTheShiniestStrainWithinTheRotationMinim
                     "/scenes/ct_skull_sequence.yaml' --frames 3 --methods R+Cs+Co --set "
                     "objects.0.ct.volume='" +
                         Strain("C3H_HEJ_", ".nii.gz") + "' --set objects.0.ct.landmarks='" +
-                        Strain("C3H_HEJ_", ".mrk.json") + "' --highpass 5 --refine-offset " +
-                        flags + " --out '" + (out / name).string() + "' --json '" +
-                        (out / (name + ".json")).string() + "'");
+                        Strain("C3H_HEJ_", ".mrk.json") + "' " + flags + " --out '" +
+                        (out / name).string() + "' --json '" + (out / (name + ".json")).string() +
+                        "'");
     EXPECT_EQ(r.exit_code, 0) << r.err;
     return ReadJson(out / (name + ".json"))["methods"]["R+Cs+Co"];
   };
-  const auto plain = run("plain", "");
-  const auto checked = run("checked", "--consistency 3");
-  EXPECT_GT(plain["e_r_deg"]["mean"].get<double>(), kSameSkullERDeg) << plain.dump();  // worth it
-  EXPECT_EQ(checked["successes"].get<int>(), 3) << checked.dump();
-  EXPECT_LE(checked["e_t_mm"]["mean"].get<double>(), kSameSkullETMm) << checked.dump();
-  EXPECT_LE(checked["e_r_deg"]["mean"].get<double>(), kSameSkullERDeg) << checked.dump();
+  const auto wide = run("wide", "--icp-gradient-neighbours -1");
+  EXPECT_GT(wide["e_r_deg"]["mean"].get<double>(), kSameSkullERDeg) << wide.dump();  // worth it
+  for (const char* flags : {"", "--highpass 5 --refine-offset --consistency 3"}) {
+    SCOPED_TRACE(flags);
+    const auto local = run(*flags ? "checked" : "local", flags);
+    EXPECT_EQ(local["successes"].get<int>(), 3) << local.dump();
+    EXPECT_LE(local["e_t_mm"]["mean"].get<double>(), kIssue14ETMm) << local.dump();
+    EXPECT_LE(local["e_r_deg"]["mean"].get<double>(), kIssue14ERDeg) << local.dump();
+  }
 }
 
 TEST(RealSkullInput, BadInputFailsWithOneLine) {

@@ -32,6 +32,9 @@ constexpr double kMaxMeanETMm = 0.10;
 constexpr double kMaxMeanERDeg = 0.5;
 constexpr double kMaxTemplateBregmaMm = 0.30;
 constexpr double kMaxCameraETMm = 0.10;  // issue 14; the pinhole scale from the stage
+// Issue 14's same-skull minimums over the sequence (0.035 mm / 0.24 deg with the ICP target's
+// local colour gradients; 0.074 / 0.43 with gradients over the whole normal neighbourhood).
+constexpr double kIssue14ETMm = 0.05, kIssue14ERDeg = 0.25;
 constexpr double kCliPoseTolMm = 0.02;   // a noise-free view of the model itself
 constexpr double kCliPoseTolDeg = 0.002 * 180 / std::numbers::pi;
 
@@ -211,6 +214,8 @@ TEST(RegistrationExperiment, FullSequenceMeetsTheMinimums) {
   EXPECT_EQ(best.successes(), 105u) << ::testing::PrintToString(best.failures);
   EXPECT_LE(validation::report::Summarise(best.e_t_mm).mean, kMaxMeanETMm);
   EXPECT_LE(validation::report::Summarise(best.e_r_deg).mean, kMaxMeanERDeg);
+  EXPECT_LE(validation::report::Summarise(best.e_t_mm).mean, kIssue14ETMm);
+  EXPECT_LE(validation::report::Summarise(best.e_r_deg).mean, kIssue14ERDeg);
   const validation::RegistrationTrack& templ = r.Track("template", "R+Cs+Co");
   EXPECT_EQ(templ.successes(), 105u) << ::testing::PrintToString(templ.failures);
   EXPECT_LE(validation::report::Summarise(templ.bregma_mm).mean, kMaxTemplateBregmaMm);
