@@ -231,29 +231,35 @@ TEST_F(RealSkulls, RegistrationOnTheCtSequence) {
 }
 
 // The population template on C57BL/6J with the default segmenter's labels: its global fit is
-// about 0.9 mm off at bregma, and in frame 3 the region's short reaches alone stopped 0.7 mm off
-// (reported as a success); the region's wide start finds the site in every frame.
+// about 0.9 mm off at bregma, and with the ICP's previous colour gradients (over the whole normal
+// neighbourhood) the region's short reaches alone stopped 0.7 mm off in frame 3 (reported as a
+// success); the region's wide start finds the site there. With the local gradients (the
+// default) the short reaches find it themselves; every frame is within the site's tolerance
+// either way.
 TEST_F(RealSkulls, TemplateRegionFindsTheSiteOnPredictedLabels) {
   TempDir out;
-  const Result r =
-      RunCli(out, "experiment registration --scene '" TWIN_SOURCE_DIR
-                  "/scenes/ct_skull_sequence.yaml' --frames 4 --methods R+Cs+Co --segment-model "
-                  "'" TWIN_SOURCE_DIR "/assets/segmenter/model.pt' --template '" +
-                      Template().string() + "' --out '" + (out / "reg").string() + "' --json '" +
-                      (out / "reg.json").string() + "'");
-  ASSERT_EQ(r.exit_code, 0) << r.err;
-  const auto tmpl = ReadJson(out / "reg.json")["template"]["methods"]["R+Cs+Co"];
-  EXPECT_EQ(tmpl["successes"].get<int>(), 4) << tmpl.dump();
-  EXPECT_LE(tmpl["bregma_mm"]["max"].get<double>(), kTemplateSiteMm) << tmpl.dump();
-  // Frame 3 is the one the wide start decides (registration.csv: roi_wide).
-  bool seen = false;
-  for (auto& row : testing::ReadCsvRows(out / "reg" / "registration.csv")) {
-    if (row["frame"] != "3" || row["case"] != "template") continue;
-    seen = true;
-    EXPECT_EQ(row["roi_wide"], "1");
-    EXPECT_LE(std::stod(row["bregma_mm"]), kTemplateSiteMm);
-  }
-  EXPECT_TRUE(seen);
+  auto run = [&](const std::string& name, const std::string& flags) {
+    const Result r =
+        RunCli(out, "experiment registration --scene '" TWIN_SOURCE_DIR
+                    "/scenes/ct_skull_sequence.yaml' --frames 4 --methods R+Cs+Co --segment-model "
+                    "'" TWIN_SOURCE_DIR "/assets/segmenter/model.pt' --template '" +
+                        Template().string() + "' " + flags + " --out '" + (out / name).string() +
+                        "' --json '" + (out / (name + ".json")).string() + "'");
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    const auto tmpl = ReadJson(out / (name + ".json"))["template"]["methods"]["R+Cs+Co"];
+    EXPECT_EQ(tmpl["successes"].get<int>(), 4) << tmpl.dump();
+    EXPECT_LE(tmpl["bregma_mm"]["max"].get<double>(), kTemplateSiteMm) << tmpl.dump();
+    // Frame 3 is the one the wide start decides (registration.csv: roi_wide).
+    std::string wide_start;
+    for (auto& row : testing::ReadCsvRows(out / name / "registration.csv")) {
+      if (row["frame"] != "3" || row["case"] != "template") continue;
+      wide_start = row["roi_wide"];
+      EXPECT_LE(std::stod(row["bregma_mm"]), kTemplateSiteMm);
+    }
+    return wide_start;
+  };
+  EXPECT_EQ(run("wide_gradients", "--icp-gradient-neighbours -1"), "1");
+  EXPECT_EQ(run("local_gradients", ""), "0");
 }
 
 // C3H/HeJ, whose wet vault's highlights bias the disparity most: with the ICP target's colour
