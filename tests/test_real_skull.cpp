@@ -271,14 +271,13 @@ TEST_F(RealSkulls, LocalGradientsBringTheShiniestStrainWithinTheRotationMinimum)
   constexpr double kIssue14ETMm = 0.05, kIssue14ERDeg = 0.25;
   TempDir out;
   auto run = [&](const std::string& name, const std::string& flags) {
-    const Result r =
-        RunCli(out, "experiment registration --scene '" TWIN_SOURCE_DIR
-                    "/scenes/ct_skull_sequence.yaml' --frames 3 --methods R+Cs+Co --set "
-                    "objects.0.ct.volume='" +
-                        Strain("C3H_HEJ_", ".nii.gz") + "' --set objects.0.ct.landmarks='" +
-                        Strain("C3H_HEJ_", ".mrk.json") + "' " + flags + " --out '" +
-                        (out / name).string() + "' --json '" + (out / (name + ".json")).string() +
-                        "'");
+    const Result r = RunCli(
+        out, "experiment registration --scene '" TWIN_SOURCE_DIR
+             "/scenes/ct_skull_sequence.yaml' --frames 3 --methods R+Cs+Co --set "
+             "objects.0.ct.volume='" +
+                 Strain("C3H_HEJ_", ".nii.gz") + "' --set objects.0.ct.landmarks='" +
+                 Strain("C3H_HEJ_", ".mrk.json") + "' " + flags + " --out '" +
+                 (out / name).string() + "' --json '" + (out / (name + ".json")).string() + "'");
     EXPECT_EQ(r.exit_code, 0) << r.err;
     return ReadJson(out / (name + ".json"))["methods"]["R+Cs+Co"];
   };
