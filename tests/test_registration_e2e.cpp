@@ -35,7 +35,7 @@ constexpr double kMaxCameraETMm = 0.10;  // issue 14; the pinhole scale from the
 // Issue 14's same-skull minimums over the sequence (0.035 mm / 0.24 deg with the ICP target's
 // local colour gradients; 0.074 / 0.43 with gradients over the whole normal neighbourhood).
 constexpr double kIssue14ETMm = 0.05, kIssue14ERDeg = 0.25;
-constexpr double kCliPoseTolMm = 0.02;   // a noise-free view of the model itself
+constexpr double kCliPoseTolMm = 0.02;  // a noise-free view of the model itself
 constexpr double kCliPoseTolDeg = 0.002 * 180 / std::numbers::pi;
 
 int RunCli(const std::string& args, std::string* out, std::string* err, const TempDir& dir) {
