@@ -32,9 +32,9 @@ struct StageDistance {
   size_t reference = 0;             // the image the others were registered to (median height)
 };
 
-// `images`: undistorted 8-bit grey, BGR or BGRA images of a textured plate (speckle) at `heights_mm` (at
-// least three different heights; images of one size). Every image is registered to the
-// median-height one by ECC (homography, chained outwards from the reference), then one homology
+// `images`: undistorted 8-bit grey, BGR or BGRA images of a textured plate (speckle) at
+// `heights_mm` (at least three different heights; images of one size). Every image is registered to
+// the median-height one by ECC (homography, chained outwards from the reference), then one homology
 // model with a common vertex and vanishing line and the ratios (D - h_i) / (D - h_ref) is fitted
 // to all of them. Throws InputError naming `what` when the images cannot be registered or the
 // fit is not consistent (rms above the option's limit, a distance that is not beyond the travel).
