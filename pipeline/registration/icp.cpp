@@ -30,8 +30,6 @@ constexpr size_t kMinTargetPoints = 10;
 // Fewer radius neighbours than this make the PCA plane unreliable; then the 10 nearest are used.
 constexpr size_t kMinNormalNeighbours = 5;
 constexpr size_t kFallbackNeighbours = 10;
-// Open3D's threshold: the gradient needs the point and at least 3 neighbours.
-constexpr size_t kMinGradientNeighbours = 4;
 // Small leaves suit the 1-nearest queries that dominate the run time.
 constexpr size_t kLeafSize = 8;
 // LDLT pivots below this fraction of the largest mean a direction the data does not constrain
@@ -204,9 +202,9 @@ IcpTarget::IcpTarget(const io::ColoredCloud& cloud, double normal_radius_mm,
     throw InputError("ICP normal radius must be positive and finite, got " +
                      std::to_string(normal_radius_mm) + " mm");
   }
-  if (gradient_neighbours != 0 && gradient_neighbours < kMinGradientNeighbours) {
+  if (gradient_neighbours != 0 && gradient_neighbours < kMinIcpGradientNeighbours) {
     throw InputError(fmt::format("ICP gradient neighbours must be 0 (all) or at least {}, got {}",
-                                 kMinGradientNeighbours, gradient_neighbours));
+                                 kMinIcpGradientNeighbours, gradient_neighbours));
   }
   std::vector<Eigen::Vector3d> points(n);
   std::vector<Surfel> surfels(n);
@@ -268,7 +266,7 @@ IcpTarget::IcpTarget(const io::ColoredCloud& cloud, double normal_radius_mm,
       in_radius.resize(gradient_neighbours);
     }
     const size_t nn = in_radius.size();
-    if (nn < kMinGradientNeighbours) continue;
+    if (nn < kMinIcpGradientNeighbours) continue;
     Eigen::Matrix3d ata = Eigen::Matrix3d::Zero();
     Eigen::Vector3d atb = Eigen::Vector3d::Zero();
     for (const auto& [j, d2] : in_radius) {

@@ -35,6 +35,9 @@ struct IcpOptions {
   void Check() const;  // throws InputError naming the field
 };
 
+// Open3D's threshold: a colour gradient needs the point and at least 3 neighbours.
+inline constexpr size_t kMinIcpGradientNeighbours = 4;
+
 // The fixed cloud of an ICP, prepared once and reused for many sources (e.g. the pre-operative
 // model over a sequence): a k-d tree (per class too), normals and the intensity gradient of every
 // point in its tangent plane. Intensity is the mean of R, G and B in [0, 1].

@@ -433,10 +433,11 @@ void ModelOptions::Check() const {
   CheckLength(icp_voxel_mm, "ModelOptions.icp_voxel_mm", true);
   CheckLength(icp_normal_radius_mm, "ModelOptions.icp_normal_radius_mm", true);
   if (icp_gradient_neighbours < -1 ||
-      (icp_gradient_neighbours > 0 && icp_gradient_neighbours < 4)) {
+      (icp_gradient_neighbours > 0 &&
+       static_cast<size_t>(icp_gradient_neighbours) < kMinIcpGradientNeighbours)) {
     throw InputError(fmt::format(
-        "ModelOptions.icp_gradient_neighbours must be -1 (all), 0 (derived) or >= 4, got {}",
-        icp_gradient_neighbours));
+        "ModelOptions.icp_gradient_neighbours must be -1 (all), 0 (derived) or >= {}, got {}",
+        kMinIcpGradientNeighbours, icp_gradient_neighbours));
   }
   if (!(fpfh_colour_weight >= 0) || !std::isfinite(fpfh_colour_weight)) {
     throw InputError(fmt::format("ModelOptions.fpfh_colour_weight must be >= 0 and finite, got {}",

@@ -129,10 +129,11 @@ void RegistrationExperimentOptions::Check() const {
     throw InputError("RegistrationExperimentOptions.cloud_a_spacing_mm must be >= 0.01");
   if (out_dir.empty()) throw InputError("RegistrationExperimentOptions.out_dir is empty");
   if (icp_gradient_neighbours < -1 ||
-      (icp_gradient_neighbours > 0 && icp_gradient_neighbours < 4)) {
+      (icp_gradient_neighbours > 0 &&
+       static_cast<size_t>(icp_gradient_neighbours) < pipeline::kMinIcpGradientNeighbours)) {
     throw InputError(
-        fmt::format("--icp-gradient-neighbours must be -1 (all), 0 (the default) or >= 4, got {}",
-                    icp_gradient_neighbours));
+        fmt::format("--icp-gradient-neighbours must be -1 (all), 0 (the default) or >= {}, got {}",
+                    pipeline::kMinIcpGradientNeighbours, icp_gradient_neighbours));
   }
   for (const std::string& m : methods) {
     bool known = false;
