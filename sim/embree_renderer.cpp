@@ -174,13 +174,6 @@ class EmbreeRenderer final : public Renderer {
     return ray.tfar < 0;  // Embree sets tfar to -inf on a hit
   }
 
-  Eigen::Vector3f Shade(RTCIntersectContext* ctx, const Hit& h, const Eigen::Vector3d& d,
-                        float light_gain) const {
-    return sim::Shade(scene_, lights_, h, d, light_gain,
-                      [&](const Eigen::Vector3d& from, const Eigen::Vector3d& to) {
-                        return Occluded(ctx, from, to);
-                      });
-  }
 
   // Per-task scratch for one row's ray streams (Embree packetises coherent streams itself).
   struct RowScratch {
@@ -192,7 +185,21 @@ class EmbreeRenderer final : public Renderer {
     std::vector<Eigen::Vector2d> disparity;
     std::vector<Eigen::Vector3f> radiance;
     std::vector<Eigen::Vector3d> sample_origins, sample_dirs;
+    std::vector<Hit> sample_hits;
+    ShadeScratch shade;
   };
+
+  // radiance[x] = (or +=, when `accumulate`) the shading of hits[x] seen along dirs[x].
+  void ShadeRow(RTCIntersectContext* ctx, const std::vector<Hit>& hits,
+                const std::vector<Eigen::Vector3d>& dirs, float light_gain, bool accumulate,
+                RowScratch* sc) const {
+    sim::ShadeRow(
+        scene_, lights_, hits.data(), dirs.data(), hits.size(), light_gain, accumulate,
+        [&](const Eigen::Vector3d& from, const Eigen::Vector3d& to) {
+          return Occluded(ctx, from, to);
+        },
+        &sc->shade, sc->radiance.data());
+  }
 
   void RenderRow(Side side, int frame_index, int y, Frame* frame, RowScratch* sc) const {
     const int c = static_cast<int>(side);
@@ -235,14 +242,14 @@ class EmbreeRenderer final : public Renderer {
     if (side == Side::kLeft) DisparityRow(y, &ctx, sc, frame);
 
     if (single) {
-      for (int x = 0; x < w; ++x) {
-        if (sc->hits[x].valid) sc->radiance[x] = Shade(&ctx, sc->hits[x], sc->dirs[x], light_gain);
-      }
+      ShadeRow(&ctx, sc->hits, sc->dirs, light_gain, false, sc);
     } else {
       std::vector<Eigen::Vector3d>& o_rig = sc->sample_origins;
       std::vector<Eigen::Vector3d>& d_rig = sc->sample_dirs;
+      std::vector<Hit>& hs = sc->sample_hits;
       o_rig.resize(w);
       d_rig.resize(w);
+      hs.resize(w);
       for (int s = 0; s < spp; ++s) {
         for (int x = 0; x < w; ++x) {
           Eigen::Vector3d o_cam, d_cam;
@@ -254,11 +261,10 @@ class EmbreeRenderer final : public Renderer {
         }
         rtcIntersect1M(rtc_scene_, &ctx, sc->rays.data(), w, sizeof(RTCRayHit));
         for (int x = 0; x < w; ++x) {
-          if (sc->rays[x].ray.tfar < 0) continue;
-          Hit hs;
-          Resolve(sc->rays[x], o_rig[x], d_rig[x], &hs);
-          if (hs.valid) sc->radiance[x] += Shade(&ctx, hs, d_rig[x], light_gain);
+          hs[x].valid = false;
+          if (sc->rays[x].ray.tfar >= 0) Resolve(sc->rays[x], o_rig[x], d_rig[x], &hs[x]);
         }
+        ShadeRow(&ctx, hs, d_rig, light_gain, true, sc);
       }
       for (int x = 0; x < w; ++x) sc->radiance[x] /= static_cast<float>(spp);
     }

@@ -878,9 +878,10 @@ class GlRenderer final : public Renderer {
   }
 
   struct RowScratch {
-    std::vector<Eigen::Vector3d> dirs;
-    std::vector<Hit> hits;
+    std::vector<Eigen::Vector3d> dirs, sample_dirs;
+    std::vector<Hit> hits, sample_hits;
     std::vector<Eigen::Vector3f> radiance;
+    ShadeScratch shade;
   };
 
   void RenderRow(Side side, int frame_index, int y, Frame* frame, RowScratch* sc) const {
@@ -916,25 +917,25 @@ class GlRenderer final : public Renderer {
     if (side == Side::kLeft) DisparityRow(y, sc, frame);
 
     if (spp == 1) {
-      for (int x = 0; x < w; ++x) {
-        if (sc->hits[x].valid)
-          sc->radiance[x] =
-              Shade(scene_, lights_, sc->hits[x], sc->dirs[x], light_gain, no_shadows);
-      }
+      ShadeRow(scene_, lights_, sc->hits.data(), sc->dirs.data(), w, light_gain, false, no_shadows,
+               &sc->shade, sc->radiance.data());
     } else {
+      sc->sample_hits.resize(w);
+      sc->sample_dirs.resize(w);
       for (int s = 0; s < spp; ++s) {
         for (int x = 0; x < w; ++x) {
+          Hit& hs = sc->sample_hits[x];
+          hs.valid = false;
           Eigen::Vector3d o_cam, d_cam;
           bool ok = false;
           SampleRay(scene_, rig_, side, frame_index, row + x, s, x, y, &o_cam, &d_cam, &ok);
           if (!ok) continue;
           const Eigen::Vector3d o_rig = rig_from_cam * o_cam;  // the centre: no defocus here
-          const Eigen::Vector3d d_rig = rig_from_cam.linear() * d_cam;
-          Hit hs;
+          const Eigen::Vector3d& d_rig = sc->sample_dirs[x] = rig_from_cam.linear() * d_cam;
           Trace(c, d_cam.x() / d_cam.z(), d_cam.y() / d_cam.z(), o_rig, d_rig, &hs);
-          if (hs.valid)
-            sc->radiance[x] += Shade(scene_, lights_, hs, d_rig, light_gain, no_shadows);
         }
+        ShadeRow(scene_, lights_, sc->sample_hits.data(), sc->sample_dirs.data(), w, light_gain,
+                 true, no_shadows, &sc->shade, sc->radiance.data());
       }
       for (int x = 0; x < w; ++x) sc->radiance[x] /= static_cast<float>(spp);
     }

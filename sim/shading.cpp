@@ -2,6 +2,17 @@
 
 #include <numbers>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
+// Kernels cloned for AVX-512 and AVX2 beside the baseline, picked at load time (GCC's ifunc).
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#define TWIN_SIMD_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define TWIN_SIMD_CLONES
+#endif
+
 namespace twin::sim {
 
 void PlacedMesh::Place(const Eigen::Isometry3d& pose) {
@@ -54,6 +65,138 @@ LightArrays::LightArrays(const std::vector<PointLight>& lights) {
     g.push_back(l.color.y());
     b.push_back(l.color.z());
   }
+}
+
+namespace {
+
+// Shade's diffuse sums without shadows, light by light over n hits (structure of arrays): plain
+// loops that the compiler vectorises, cloned for wider vector units. Only IEEE-exact operations
+// (add, mul, div, sqrt, max) in Shade's order, so every width gives the scalar loop's bits.
+TWIN_SIMD_CLONES void DiffuseSums(const LightArrays& lights, const float* __restrict px,
+                                  const float* __restrict py, const float* __restrict pz,
+                                  const float* __restrict nx, const float* __restrict ny,
+                                  const float* __restrict nz, size_t n, float* __restrict dr,
+                                  float* __restrict dg, float* __restrict db) {
+  for (size_t i = 0; i < lights.x.size(); ++i) {
+    const float lxi = lights.x[i], lyi = lights.y[i], lzi = lights.z[i], e0 = lights.e0[i];
+    const float cr = lights.r[i], cg = lights.g[i], cb = lights.b[i];
+    for (size_t k = 0; k < n; ++k) {
+      const float lx = lxi - px[k], ly = lyi - py[k], lz = lzi - pz[k];
+      const float r2 = lx * lx + ly * ly + lz * lz;
+      const float ndl = std::max(0.0f, (nx[k] * lx + ny[k] * ly + nz[k] * lz) / std::sqrt(r2));
+      const float e = e0 / r2 * ndl;
+      dr[k] += e * cr;
+      dg[k] += e * cg;
+      db[k] += e * cb;
+    }
+  }
+}
+
+}  // namespace
+
+void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit* hits,
+                        const Eigen::Vector3d* dirs, size_t n, float light_gain, bool accumulate,
+                        ShadeScratch* sc, Eigen::Vector3f* out) {
+#if defined(__SSE2__)
+  // Pack the valid hits: what Shade computes before its light loops, in the same expressions.
+  sc->index.clear();
+  for (size_t i = 0; i < n; ++i) {
+    if (hits[i].valid) sc->index.push_back(static_cast<int>(i));
+  }
+  const size_t count = sc->index.size();
+  const size_t padded = (count + 3) / 4 * 4;
+  for (std::vector<float>* a : {&sc->px, &sc->py, &sc->pz, &sc->nx, &sc->ny, &sc->nz, &sc->vx,
+                                &sc->vy, &sc->vz, &sc->specular, &sc->shininess, &sc->ar, &sc->ag,
+                                &sc->ab}) {
+    a->assign(padded, 0.0f);
+  }
+  for (size_t k = 0; k < count; ++k) {
+    const Hit& h = hits[sc->index[k]];
+    const Material& mat = scene.objects[h.object].mesh.material;
+    const Eigen::Vector3f albedo = EvalAlbedo(mat, h.p_in_object, h.uv);
+    const Eigen::Vector3f nf = h.n_in_rig.cast<float>();
+    const Eigen::Vector3f view = -dirs[sc->index[k]].normalized().cast<float>();
+    const Eigen::Vector3f p = h.p_in_rig.cast<float>();
+    sc->px[k] = p.x(), sc->py[k] = p.y(), sc->pz[k] = p.z();
+    sc->nx[k] = nf.x(), sc->ny[k] = nf.y(), sc->nz[k] = nf.z();
+    sc->vx[k] = view.x(), sc->vy[k] = view.y(), sc->vz[k] = view.z();
+    sc->specular[k] = static_cast<float>(mat.specular);
+    sc->shininess[k] = static_cast<float>(mat.shininess);
+    sc->ar[k] = albedo.x(), sc->ag[k] = albedo.y(), sc->ab[k] = albedo.z();
+  }
+  const size_t lights_n = lights.x.size();
+  const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.0f);
+  for (std::vector<float>* a : {&sc->dr, &sc->dg, &sc->db, &sc->sr, &sc->sg, &sc->sb})
+    a->assign(padded, 0.0f);
+  DiffuseSums(lights, sc->px.data(), sc->py.data(), sc->pz.data(), sc->nx.data(), sc->ny.data(),
+              sc->nz.data(), count, sc->dr.data(), sc->dg.data(), sc->db.data());
+  // Specular: the same over the specular hits only (packed again), powf per lit lane.
+  std::vector<int>& shiny = sc->shiny;
+  shiny.clear();
+  for (size_t k = 0; k < count; ++k) {
+    if (sc->specular[k] > 0) shiny.push_back(static_cast<int>(k));
+  }
+  const size_t shiny_n = shiny.size(), shiny_padded = (shiny_n + 3) / 4 * 4;
+  for (size_t j = shiny_n; j < shiny_padded; ++j) shiny.push_back(static_cast<int>(padded - 1));
+  for (size_t i = 0; i < lights_n && shiny_n > 0; ++i) {
+    const __m128 lxi = _mm_set1_ps(lights.x[i]), lyi = _mm_set1_ps(lights.y[i]),
+                 lzi = _mm_set1_ps(lights.z[i]);
+    for (size_t j = 0; j < shiny_padded; j += 4) {
+      const int* q = &shiny[j];
+      const auto load = [q](const std::vector<float>& a) {
+        return _mm_setr_ps(a[q[0]], a[q[1]], a[q[2]], a[q[3]]);
+      };
+      const __m128 lx = _mm_sub_ps(lxi, load(sc->px)), ly = _mm_sub_ps(lyi, load(sc->py)),
+                   lz = _mm_sub_ps(lzi, load(sc->pz));
+      const __m128 nx = load(sc->nx), ny = load(sc->ny), nz = load(sc->nz);
+      const __m128 r2 =
+          _mm_add_ps(_mm_add_ps(_mm_mul_ps(lx, lx), _mm_mul_ps(ly, ly)), _mm_mul_ps(lz, lz));
+      const __m128 inv_r = _mm_div_ps(one, _mm_sqrt_ps(r2));
+      const __m128 ndl = _mm_mul_ps(
+          _mm_add_ps(_mm_add_ps(_mm_mul_ps(nx, lx), _mm_mul_ps(ny, ly)), _mm_mul_ps(nz, lz)),
+          inv_r);
+      const __m128 hx = _mm_add_ps(_mm_mul_ps(lx, inv_r), load(sc->vx)),
+                   hy = _mm_add_ps(_mm_mul_ps(ly, inv_r), load(sc->vy)),
+                   hz = _mm_add_ps(_mm_mul_ps(lz, inv_r), load(sc->vz));
+      // Eigen's fixed-size sums of three pair the last two first: a0 + (a1 + a2).
+      const __m128 hn = _mm_sqrt_ps(
+          _mm_add_ps(_mm_mul_ps(hx, hx), _mm_add_ps(_mm_mul_ps(hy, hy), _mm_mul_ps(hz, hz))));
+      const __m128 ndh = _mm_div_ps(
+          _mm_add_ps(_mm_mul_ps(nx, hx), _mm_add_ps(_mm_mul_ps(ny, hy), _mm_mul_ps(nz, hz))), hn);
+      // Shade skips a light where ndl <= 0 (not where it is NaN) and adds where ndh > 0.
+      int lit = _mm_movemask_ps(_mm_and_ps(_mm_cmpnle_ps(ndl, zero), _mm_cmpgt_ps(ndh, zero)));
+      if (shiny_n - j < 4) lit &= (1 << (shiny_n - j)) - 1;  // padding
+      if (lit == 0) continue;
+      alignas(16) float ndh_l[4], e_l[4];
+      _mm_store_ps(ndh_l, ndh);
+      _mm_store_ps(e_l, _mm_div_ps(_mm_set1_ps(lights.e0[i]), r2));
+      for (int l = 0; l < 4; ++l) {
+        if (!(lit & (1 << l))) continue;
+        const int k = q[l];
+        const float s = e_l[l] * sc->specular[k] * std::pow(ndh_l[l], sc->shininess[k]);
+        sc->sr[k] += s * lights.r[i];
+        sc->sg[k] += s * lights.g[i];
+        sc->sb[k] += s * lights.b[i];
+      }
+    }
+  }
+  const auto ambient = static_cast<float>(scene.render.ambient);
+  for (size_t k = 0; k < count; ++k) {
+    const Eigen::Vector3f v(ambient * sc->ar[k] + light_gain * (sc->ar[k] * sc->dr[k] + sc->sr[k]),
+                            ambient * sc->ag[k] + light_gain * (sc->ag[k] * sc->dg[k] + sc->sg[k]),
+                            ambient * sc->ab[k] + light_gain * (sc->ab[k] * sc->db[k] + sc->sb[k]));
+    Eigen::Vector3f& o = out[sc->index[k]];
+    o = accumulate ? Eigen::Vector3f(o + v) : v;
+  }
+#else
+  const auto none = [](const Eigen::Vector3d&, const Eigen::Vector3d&) { return false; };
+  for (size_t i = 0; i < n; ++i) {
+    if (!hits[i].valid) continue;
+    const Eigen::Vector3f v = Shade(scene, lights, hits[i], dirs[i], light_gain, none);
+    out[i] = accumulate ? Eigen::Vector3f(out[i] + v) : v;
+  }
+  (void)sc;
+#endif
 }
 
 void SampleRay(const Scene& scene, const StereoRig& rig, Side side, int frame, size_t pixel, int s,

@@ -116,6 +116,37 @@ Eigen::Vector3f Shade(const Scene& scene, const LightArrays& lights, const Hit& 
          light_gain * (albedo.cwiseProduct(diffuse) + spec_sum);
 }
 
+// Scratch of ShadeRow: the row's valid hits as a structure of arrays, padded to whole lanes.
+struct ShadeScratch {
+  std::vector<int> index;  // pixel of each packed hit
+  std::vector<int> shiny;  // packed hits with a specular term
+  std::vector<float> px, py, pz, nx, ny, nz, vx, vy, vz, specular, shininess, ar, ag, ab;
+  std::vector<float> dr, dg, db, sr, sg, sb;  // diffuse and specular sums
+};
+
+// Without shadows: out[i] = Shade(hits[i], dirs[i]) (or out[i] += it when `accumulate`) for every
+// valid hit of a row, with the lights looped across four pixels at a time; the same bits as
+// Shade, each pixel's sums taken over the lights in the same order. Invalid hits leave out[i].
+void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit* hits,
+                        const Eigen::Vector3d* dirs, size_t n, float light_gain, bool accumulate,
+                        ShadeScratch* scratch, Eigen::Vector3f* out);
+
+// Shade over a row of hits (see ShadeRowUnshadowed); with shadows, pixel by pixel.
+template <class Occluded>
+void ShadeRow(const Scene& scene, const LightArrays& lights, const Hit* hits,
+              const Eigen::Vector3d* dirs, size_t n, float light_gain, bool accumulate,
+              const Occluded& occluded, ShadeScratch* scratch, Eigen::Vector3f* out) {
+  if (!scene.render.shadows) {
+    ShadeRowUnshadowed(scene, lights, hits, dirs, n, light_gain, accumulate, scratch, out);
+    return;
+  }
+  for (size_t i = 0; i < n; ++i) {
+    if (!hits[i].valid) continue;
+    const Eigen::Vector3f v = Shade(scene, lights, hits[i], dirs[i], light_gain, occluded);
+    out[i] = accumulate ? Eigen::Vector3f(out[i] + v) : v;
+  }
+}
+
 // Jittered sample `s` inside pixel (x, y) (`pixel` = y * width + x) and, with defocus, a point
 // on the lens: origin and direction in the camera frame (without defocus the origin is the
 // centre and d_cam.z = 1). `ok` is false where the distortion is not invertible.
