@@ -41,4 +41,4 @@ target_link_libraries(twin_sim PRIVATE VTK::CommonCore VTK::CommonDataModel VTK:
                                        VTK::IOImage VTK::FiltersCore)
 # The render's kernels are cloned for AVX2 and AVX-512 (shading.cpp): no fused multiply-adds, so
 # that every clone, and every machine, gives the baseline's bits.
-set_source_files_properties(shading.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
+set_source_files_properties(shading.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off;-fno-trapping-math")

@@ -153,16 +153,6 @@ class EmbreeRenderer final : public Renderer {
     return rh;
   }
 
-  // The surface point of a traced ray (o, d as given to MakeRay; d need not be normalised),
-  // refined on the triangle's plane in double precision.
-  void Resolve(const RTCRayHit& rh, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
-               Hit* out) const {
-    out->valid = false;
-    if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return;
-    ResolveOnFace(geometries_, static_cast<int>(rh.hit.geomID), static_cast<int>(rh.hit.primID),
-                  rh.hit.u, rh.hit.v, rh.ray.tfar, o, d, out);
-  }
-
   bool Occluded(RTCIntersectContext* ctx, const Eigen::Vector3d& from,
                 const Eigen::Vector3d& to) const {
     const Eigen::Vector3d d = to - from;
@@ -186,8 +176,31 @@ class EmbreeRenderer final : public Renderer {
     std::vector<Eigen::Vector3f> radiance;
     std::vector<Eigen::Vector3d> sample_origins, sample_dirs;
     std::vector<Hit> sample_hits;
+    std::vector<SurfaceQuery> queries;
     ShadeScratch shade;
   };
+
+  // The surface points of traced rays (origin(x), dirs[x] as given to MakeRay; the directions
+  // need not be normalised), refined on their triangles' planes in double precision.
+  template <class Origin>
+  void ResolveRays(const std::vector<RTCRayHit>& rays, const Origin& origin,
+                   const std::vector<Eigen::Vector3d>& dirs, RowScratch* sc,
+                   std::vector<Hit>* hits) const {
+    sc->queries.resize(rays.size());
+    for (size_t x = 0; x < rays.size(); ++x) {
+      const RTCRayHit& rh = rays[x];
+      SurfaceQuery& q = sc->queries[x];
+      const bool hit = rh.ray.tfar >= 0 && rh.hit.geomID != RTC_INVALID_GEOMETRY_ID;
+      q.object = hit ? static_cast<int>(rh.hit.geomID) : -1;
+      q.face = static_cast<int>(rh.hit.primID);
+      q.u = rh.hit.u;
+      q.v = rh.hit.v;
+      q.t_fallback = rh.ray.tfar;
+      q.o = origin(static_cast<int>(x));
+      q.d = &dirs[x];
+    }
+    ResolveRow(geometries_, sc->queries.data(), rays.size(), hits->data());
+  }
 
   // radiance[x] = (or +=, when `accumulate`) the shading of hits[x] seen along dirs[x].
   void ShadeRow(RTCIntersectContext* ctx, const std::vector<Hit>& hits,
@@ -231,11 +244,9 @@ class EmbreeRenderer final : public Renderer {
     auto* depth = img.depth_mm.ptr<float>(y);
     auto* labels = img.labels.ptr<uint8_t>(y);
     auto* normals = img.normals.empty() ? nullptr : img.normals.ptr<cv::Vec3f>(y);
+    ResolveRays(sc->rays, [&](int) { return &origin; }, sc->dirs, sc, &sc->hits);
     for (int x = 0; x < w; ++x) {
-      Hit& h = sc->hits[x];
-      h.valid = false;
-      if (sc->rays[x].ray.tfar >= 0) Resolve(sc->rays[x], origin, sc->dirs[x], &h);
-      WritePixelTruth(scene_, h, cam_from_rig_r, origin, &depth[x],
+      WritePixelTruth(scene_, sc->hits[x], cam_from_rig_r, origin, &depth[x],
                       normals != nullptr ? &normals[x] : nullptr, &labels[x]);
     }
 
@@ -260,10 +271,7 @@ class EmbreeRenderer final : public Renderer {
           sc->rays[x] = ok ? MakeRay(o_rig[x], d_rig[x]) : InactiveRay();
         }
         rtcIntersect1M(rtc_scene_, &ctx, sc->rays.data(), w, sizeof(RTCRayHit));
-        for (int x = 0; x < w; ++x) {
-          hs[x].valid = false;
-          if (sc->rays[x].ray.tfar >= 0) Resolve(sc->rays[x], o_rig[x], d_rig[x], &hs[x]);
-        }
+        ResolveRays(sc->rays, [&](int x) { return &o_rig[x]; }, d_rig, sc, &hs);
         ShadeRow(&ctx, hs, d_rig, light_gain, true, sc);
       }
       for (int x = 0; x < w; ++x) sc->radiance[x] /= static_cast<float>(spp);

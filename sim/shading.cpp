@@ -23,35 +23,183 @@ void PlacedMesh::Place(const Eigen::Isometry3d& pose) {
   for (size_t i = 0; i < src.size(); ++i) vertices_in_rig[i] = pose * src[i].cast<double>();
 }
 
+namespace {
+
+// A block of rays on one object's faces, as a structure of arrays (rig frame, mm).
+constexpr int kResolveLanes = 32;
+struct ResolveLanes {
+  // In: the face's first vertex and its two edges, the ray, the weights, the vertex normals and
+  // uvs (when the mesh has them).
+  double v0[3][kResolveLanes], e1[3][kResolveLanes], e2[3][kResolveLanes];
+  double o[3][kResolveLanes], d[3][kResolveLanes], t_fallback[kResolveLanes];
+  float u[kResolveLanes], v[kResolveLanes];
+  float n0[3][kResolveLanes], n1[3][kResolveLanes], n2[3][kResolveLanes];
+  float uv0[2][kResolveLanes], uv1[2][kResolveLanes], uv2[2][kResolveLanes];
+  // Out.
+  double p[3][kResolveLanes], p_object[3][kResolveLanes], n[3][kResolveLanes];
+  float uv[2][kResolveLanes];
+};
+
+// The pose of the block's object: object_from_rig (rotation, translation), rig_from_object's
+// rotation; row-major.
+struct ResolvePose {
+  double r_or[3][3], t_or[3], r_ro[3][3];
+};
+
+// ResolveOnFace's arithmetic lane by lane, every branch a select. Eigen's orders are kept:
+// double dot products and Isometry3d products sum left to right ((a0 + a1) + a2), the third
+// row of a Matrix3d product and float sums of three right first (a0 + (a1 + a2)); normalize
+// divides each component by the root, and only a nonzero vector.
+template <bool kNormals, bool kUvs>
+[[gnu::always_inline]] inline void ResolveLoop(const ResolvePose& f, int count, ResolveLanes* __restrict b) {
+  for (int i = 0; i < count; ++i) {
+    const double e1x = b->e1[0][i], e1y = b->e1[1][i], e1z = b->e1[2][i];
+    const double e2x = b->e2[0][i], e2y = b->e2[1][i], e2z = b->e2[2][i];
+    const double ngx = e1y * e2z - e1z * e2y, ngy = e1z * e2x - e1x * e2z,
+                 ngz = e1x * e2y - e1y * e2x;
+    const double dx = b->d[0][i], dy = b->d[1][i], dz = b->d[2][i];
+    const double ox = b->o[0][i], oy = b->o[1][i], oz = b->o[2][i];
+    const double denom = (dx * ngx + dy * ngy) + dz * ngz;
+    const double ng2 = (ngx * ngx + ngy * ngy) + ngz * ngz;
+    const double d2 = (dx * dx + dy * dy) + dz * dz;
+    const double wx = b->v0[0][i] - ox, wy = b->v0[1][i] - oy, wz = b->v0[2][i] - oz;
+    const double t_plane = ((wx * ngx + wy * ngy) + wz * ngz) / denom;
+    const double t = denom * denom > 1e-24 * ng2 * d2 ? t_plane : b->t_fallback[i];
+    const double px = ox + t * dx, py = oy + t * dy, pz = oz + t * dz;
+    b->p[0][i] = px, b->p[1][i] = py, b->p[2][i] = pz;
+    b->p_object[0][i] = ((f.r_or[0][0] * px + f.r_or[0][1] * py) + f.r_or[0][2] * pz) + f.t_or[0];
+    b->p_object[1][i] = ((f.r_or[1][0] * px + f.r_or[1][1] * py) + f.r_or[1][2] * pz) + f.t_or[1];
+    b->p_object[2][i] = ((f.r_or[2][0] * px + f.r_or[2][1] * py) + f.r_or[2][2] * pz) + f.t_or[2];
+    const float u = b->u[i], v = b->v[i];
+    const float w = 1 - u - v;
+    double nx = ngx, ny = ngy, nz = ngz;
+    if constexpr (kNormals) {
+      const float sx = (w * b->n0[0][i] + u * b->n1[0][i]) + v * b->n2[0][i];
+      const float sy = (w * b->n0[1][i] + u * b->n1[1][i]) + v * b->n2[1][i];
+      const float sz = (w * b->n0[2][i] + u * b->n1[2][i]) + v * b->n2[2][i];
+      // Eigen's allFinite: x - x is 0 for every finite x (NaN otherwise). Bitwise &: no branches.
+      const bool finite = (sx - sx == 0) & (sy - sy == 0) & (sz - sz == 0);
+      const bool use = finite & (sx * sx + (sy * sy + sz * sz) > 0);
+      const double dsx = sx, dsy = sy, dsz = sz;
+      const double rx = (f.r_ro[0][0] * dsx + f.r_ro[0][1] * dsy) + f.r_ro[0][2] * dsz;
+      const double ry = (f.r_ro[1][0] * dsx + f.r_ro[1][1] * dsy) + f.r_ro[1][2] * dsz;
+      const double rz = f.r_ro[2][0] * dsx + (f.r_ro[2][1] * dsy + f.r_ro[2][2] * dsz);
+      nx = use ? rx : nx;
+      ny = use ? ry : ny;
+      nz = use ? rz : nz;
+    }
+    const double n2 = (nx * nx + ny * ny) + nz * nz;
+    const double len = std::sqrt(n2);
+    nx = n2 > 0 ? nx / len : nx;
+    ny = n2 > 0 ? ny / len : ny;
+    nz = n2 > 0 ? nz / len : nz;
+    // Two-sided: face the ray. The geometric normal decides the side.
+    const bool back = denom > 0;
+    nx = back ? -nx : nx;
+    ny = back ? -ny : ny;
+    nz = back ? -nz : nz;
+    const bool away = (nx * dx + ny * dy) + nz * dz > 0;
+    const double glen = std::sqrt(ng2);
+    const double sign = back ? -1.0 : 1.0;
+    const double gx = (ng2 > 0 ? ngx / glen : ngx) * sign, gy = (ng2 > 0 ? ngy / glen : ngy) * sign,
+                 gz = (ng2 > 0 ? ngz / glen : ngz) * sign;
+    b->n[0][i] = away ? gx : nx;
+    b->n[1][i] = away ? gy : ny;
+    b->n[2][i] = away ? gz : nz;
+    if constexpr (kUvs) {
+      b->uv[0][i] = (w * b->uv0[0][i] + u * b->uv1[0][i]) + v * b->uv2[0][i];
+      b->uv[1][i] = (w * b->uv0[1][i] + u * b->uv1[1][i]) + v * b->uv2[1][i];
+    }
+  }
+}
+
+TWIN_SIMD_CLONES void ResolveKernel(const ResolvePose& f, bool normals, bool uvs, int count,
+                                    ResolveLanes* __restrict b) {
+  if (normals && uvs) {
+    ResolveLoop<true, true>(f, count, b);
+  } else if (normals) {
+    ResolveLoop<true, false>(f, count, b);
+  } else if (uvs) {
+    ResolveLoop<false, true>(f, count, b);
+  } else {
+    ResolveLoop<false, false>(f, count, b);
+  }
+}
+
+}  // namespace
+
+void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n, Hit* out) {
+  for (size_t i = 0; i < n; ++i) out[i].valid = false;
+  ResolveLanes b;
+  int lane_of[kResolveLanes];
+  for (size_t object = 0; object < meshes.size(); ++object) {
+    const PlacedMesh& g = meshes[object];
+    const TriangleMesh& m = g.object->mesh;
+    ResolvePose pose;
+    for (int r = 0; r < 3; ++r) {
+      pose.t_or[r] = g.object_from_rig.translation()[r];
+      for (int c = 0; c < 3; ++c) {
+        pose.r_or[r][c] = g.object_from_rig.linear()(r, c);
+        pose.r_ro[r][c] = g.rig_from_object.linear()(r, c);
+      }
+    }
+    const bool normals = !m.normals.empty(), uvs = !m.uvs.empty();
+    int count = 0;
+    const auto flush = [&] {
+      ResolveKernel(pose, normals, uvs, count, &b);
+      for (int l = 0; l < count; ++l) {
+        Hit& h = out[lane_of[l]];
+        h.valid = true;
+        h.object = static_cast<int>(object);
+        h.face = q[lane_of[l]].face;
+        h.p_in_rig = {b.p[0][l], b.p[1][l], b.p[2][l]};
+        h.p_in_object = {b.p_object[0][l], b.p_object[1][l], b.p_object[2][l]};
+        h.n_in_rig = {b.n[0][l], b.n[1][l], b.n[2][l]};
+        if (uvs) h.uv = {b.uv[0][l], b.uv[1][l]};
+      }
+      count = 0;
+    };
+    for (size_t i = 0; i < n; ++i) {
+      const SurfaceQuery& s = q[i];
+      if (s.object != static_cast<int>(object)) continue;
+      const Eigen::Vector3i& f = m.faces[s.face];
+      const Eigen::Vector3d& v0 = g.vertices_in_rig[f[0]];
+      const Eigen::Vector3d& v1 = g.vertices_in_rig[f[1]];
+      const Eigen::Vector3d& v2 = g.vertices_in_rig[f[2]];
+      for (int k = 0; k < 3; ++k) {
+        b.v0[k][count] = v0[k];
+        b.e1[k][count] = v1[k] - v0[k];
+        b.e2[k][count] = v2[k] - v0[k];
+        b.o[k][count] = (*s.o)[k];
+        b.d[k][count] = (*s.d)[k];
+        if (normals) {
+          b.n0[k][count] = m.normals[f[0]][k];
+          b.n1[k][count] = m.normals[f[1]][k];
+          b.n2[k][count] = m.normals[f[2]][k];
+        }
+      }
+      if (uvs) {
+        for (int k = 0; k < 2; ++k) {
+          b.uv0[k][count] = m.uvs[f[0]][k];
+          b.uv1[k][count] = m.uvs[f[1]][k];
+          b.uv2[k][count] = m.uvs[f[2]][k];
+        }
+      }
+      b.u[count] = s.u;
+      b.v[count] = s.v;
+      b.t_fallback[count] = s.t_fallback;
+      lane_of[count] = static_cast<int>(i);
+      if (++count == kResolveLanes) flush();
+    }
+    if (count > 0) flush();
+  }
+}
+
 void ResolveOnFace(const std::vector<PlacedMesh>& meshes, int object, int face, float u, float v,
                    double t_fallback, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
                    Hit* out) {
-  Hit& h = *out;
-  const PlacedMesh& g = meshes[object];
-  const TriangleMesh& m = g.object->mesh;
-  const Eigen::Vector3i& f = m.faces[face];
-  const Eigen::Vector3d& v0 = g.vertices_in_rig[f[0]];
-  const Eigen::Vector3d ng = (g.vertices_in_rig[f[1]] - v0).cross(g.vertices_in_rig[f[2]] - v0);
-  const double denom = d.dot(ng);
-  double t = t_fallback;
-  if (denom * denom > 1e-24 * ng.squaredNorm() * d.squaredNorm()) t = (v0 - o).dot(ng) / denom;
-  h.valid = true;
-  h.object = object;
-  h.face = face;
-  h.p_in_rig = o + t * d;
-  h.p_in_object = g.object_from_rig * h.p_in_rig;
-  const float w = 1 - u - v;
-  Eigen::Vector3d n = ng;
-  if (!m.normals.empty()) {
-    const Eigen::Vector3f ns = w * m.normals[f[0]] + u * m.normals[f[1]] + v * m.normals[f[2]];
-    if (ns.allFinite() && ns.squaredNorm() > 0) n = g.rig_from_object.linear() * ns.cast<double>();
-  }
-  n.normalize();
-  // Two-sided: face the ray. The geometric normal decides the side.
-  if (denom > 0) n = -n;
-  if (n.dot(d) > 0) n = ng.normalized() * (denom > 0 ? -1.0 : 1.0);
-  h.n_in_rig = n;
-  if (!m.uvs.empty()) h.uv = w * m.uvs[f[0]] + u * m.uvs[f[1]] + v * m.uvs[f[2]];
+  const SurfaceQuery q{object, face, u, v, t_fallback, &o, &d};
+  ResolveRow(meshes, &q, 1, out);
 }
 
 LightArrays::LightArrays(const std::vector<PointLight>& lights) {

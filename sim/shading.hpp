@@ -58,6 +58,19 @@ struct Hit {
 void ResolveOnFace(const std::vector<PlacedMesh>& meshes, int object, int face, float u, float v,
                    double t_fallback, const Eigen::Vector3d& o, const Eigen::Vector3d& d, Hit* h);
 
+// One ray's face for ResolveRow (object < 0: no surface); o and d are read through the pointers.
+struct SurfaceQuery {
+  int object = -1, face = -1;
+  float u = 0, v = 0;
+  double t_fallback = 0;
+  const Eigen::Vector3d* o = nullptr;
+  const Eigen::Vector3d* d = nullptr;
+};
+
+// ResolveOnFace for n queries (out[i].valid false where q[i].object < 0), in blocks across rays
+// that the compiler vectorises; the same bits as ResolveOnFace, which is this with n = 1.
+void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n, Hit* out);
+
 // The lights as float arrays (rig frame, mm; e0 = intensity * reference distance^2): the
 // shading's hot loop vectorises over them.
 struct LightArrays {
