@@ -169,13 +169,13 @@ class EmbreeRenderer final : public Renderer {
   struct RowScratch {
     std::vector<RTCRayHit> rays;
     std::vector<Eigen::Vector3d> dirs;
-    std::vector<Hit> hits;
+    HitRow hits, sample_hits;
     std::vector<RTCRay> occlusion;
     std::vector<int> occlusion_x;
-    std::vector<Eigen::Vector2d> disparity;
+    std::vector<double> disparity, vparallax;
+    std::vector<uint8_t> projected;
     std::vector<Eigen::Vector3f> radiance;
     std::vector<Eigen::Vector3d> sample_origins, sample_dirs;
-    std::vector<Hit> sample_hits;
     std::vector<SurfaceQuery> queries;
     ShadeScratch shade;
   };
@@ -185,7 +185,7 @@ class EmbreeRenderer final : public Renderer {
   template <class Origin>
   void ResolveRays(const std::vector<RTCRayHit>& rays, const Origin& origin,
                    const std::vector<Eigen::Vector3d>& dirs, RowScratch* sc,
-                   std::vector<Hit>* hits) const {
+                   HitRow* hits) const {
     sc->queries.resize(rays.size());
     for (size_t x = 0; x < rays.size(); ++x) {
       const RTCRayHit& rh = rays[x];
@@ -199,15 +199,15 @@ class EmbreeRenderer final : public Renderer {
       q.o = origin(static_cast<int>(x));
       q.d = &dirs[x];
     }
-    ResolveRow(geometries_, sc->queries.data(), rays.size(), hits->data());
+    ResolveRow(geometries_, sc->queries.data(), rays.size(), hits);
   }
 
   // radiance[x] = (or +=, when `accumulate`) the shading of hits[x] seen along dirs[x].
-  void ShadeRow(RTCIntersectContext* ctx, const std::vector<Hit>& hits,
+  void ShadeRow(RTCIntersectContext* ctx, const HitRow& hits,
                 const std::vector<Eigen::Vector3d>& dirs, float light_gain, bool accumulate,
                 RowScratch* sc) const {
     sim::ShadeRow(
-        scene_, lights_, hits.data(), dirs.data(), hits.size(), light_gain, accumulate,
+        scene_, lights_, hits, dirs.data(), light_gain, accumulate,
         [&](const Eigen::Vector3d& from, const Eigen::Vector3d& to) {
           return Occluded(ctx, from, to);
         },
@@ -226,7 +226,7 @@ class EmbreeRenderer final : public Renderer {
     const auto light_gain = static_cast<float>(scene_.LightGain(frame_index));
     sc->rays.resize(w);
     sc->dirs.resize(w);
-    sc->hits.resize(w);
+    sc->hits.Resize(w);
     sc->radiance.assign(w, Eigen::Vector3f::Zero());
     RTCIntersectContext ctx;
     rtcInitIntersectContext(&ctx);
@@ -245,10 +245,7 @@ class EmbreeRenderer final : public Renderer {
     auto* labels = img.labels.ptr<uint8_t>(y);
     auto* normals = img.normals.empty() ? nullptr : img.normals.ptr<cv::Vec3f>(y);
     ResolveRays(sc->rays, [&](int) { return &origin; }, sc->dirs, sc, &sc->hits);
-    for (int x = 0; x < w; ++x) {
-      WritePixelTruth(scene_, sc->hits[x], cam_from_rig_r, origin, &depth[x],
-                      normals != nullptr ? &normals[x] : nullptr, &labels[x]);
-    }
+    WriteTruthRow(scene_, sc->hits, cam_from_rig_r, origin, depth, normals, labels);
 
     if (side == Side::kLeft) DisparityRow(y, &ctx, sc, frame);
 
@@ -257,10 +254,10 @@ class EmbreeRenderer final : public Renderer {
     } else {
       std::vector<Eigen::Vector3d>& o_rig = sc->sample_origins;
       std::vector<Eigen::Vector3d>& d_rig = sc->sample_dirs;
-      std::vector<Hit>& hs = sc->sample_hits;
+      HitRow& hs = sc->sample_hits;
       o_rig.resize(w);
       d_rig.resize(w);
-      hs.resize(w);
+      hs.Resize(w);
       for (int s = 0; s < spp; ++s) {
         for (int x = 0; x < w; ++x) {
           Eigen::Vector3d o_cam, d_cam;
@@ -288,21 +285,19 @@ class EmbreeRenderer final : public Renderer {
     const Eigen::Vector3d right_centre = rig_.rig_from_cam(Side::kRight).translation();
     float* disp = frame->disparity_left.ptr<float>(y);
     float* vpar = frame->vparallax_left.ptr<float>(y);
+    projector.ProjectRow(sc->hits, &sc->disparity, &sc->vparallax, &sc->projected);
     sc->occlusion.clear();
     sc->occlusion_x.clear();
-    sc->disparity.clear();
     for (int x = 0; x < in.width_px; ++x) {
       disp[x] = vpar[x] = kNaN;
-      const Hit& h = sc->hits[x];
-      Eigen::Vector2d dv;
-      if (!h.valid || !projector.Project(h.p_in_rig, &dv)) continue;
-      const Eigen::Vector3d d = h.p_in_rig - right_centre;
+      if (!sc->projected[x]) continue;
+      const Eigen::Vector3d d =
+          Eigen::Vector3d(sc->hits.p[0][x], sc->hits.p[1][x], sc->hits.p[2][x]) - right_centre;
       const double dist = d.norm();
       RTCRay ray = MakeRay(right_centre, d / dist).ray;
       ray.tfar = static_cast<float>(dist - kOcclusionMarginMm);
       sc->occlusion.push_back(ray);
       sc->occlusion_x.push_back(x);
-      sc->disparity.push_back(dv);
     }
     rtcOccluded1M(rtc_scene_, ctx, sc->occlusion.data(),
                   static_cast<unsigned>(sc->occlusion.size()), sizeof(RTCRay));
@@ -310,8 +305,8 @@ class EmbreeRenderer final : public Renderer {
       if (sc->occlusion[i].tfar < 0)
         continue;  // Embree sets tfar to -inf when something is in the way
       const int x = sc->occlusion_x[i];
-      disp[x] = static_cast<float>(sc->disparity[i].x());
-      vpar[x] = static_cast<float>(sc->disparity[i].y());
+      disp[x] = static_cast<float>(sc->disparity[x]);
+      vpar[x] = static_cast<float>(sc->vparallax[x]);
     }
   }
 

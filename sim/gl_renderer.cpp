@@ -879,7 +879,9 @@ class GlRenderer final : public Renderer {
 
   struct RowScratch {
     std::vector<Eigen::Vector3d> dirs, sample_dirs;
-    std::vector<Hit> hits, sample_hits;
+    HitRow hits, sample_hits;
+    std::vector<double> disparity, vparallax;
+    std::vector<uint8_t> projected;
     std::vector<Eigen::Vector3f> radiance;
     ShadeScratch shade;
   };
@@ -895,7 +897,7 @@ class GlRenderer final : public Renderer {
     const auto light_gain = static_cast<float>(scene_.LightGain(frame_index));
     const auto no_shadows = [](const Eigen::Vector3d&, const Eigen::Vector3d&) { return false; };
     sc->dirs.resize(w);
-    sc->hits.assign(w, Hit{});
+    sc->hits.Resize(w);
     sc->radiance.assign(w, Eigen::Vector3f::Zero());
 
     // Chief rays: the ground truth.
@@ -908,34 +910,35 @@ class GlRenderer final : public Renderer {
       const Eigen::Vector3f& dc = chief_dirs_[c][row + x];
       sc->dirs[x] = rig_from_cam.linear() * dc.cast<double>();  // NaN where not invertible
       const int32_t t = views_[c].chief_texels[row + x];
-      if (t >= 0)
-        TraceTexel(c, t % views_[c].width, t / views_[c].width, origin, sc->dirs[x], &sc->hits[x]);
-      WritePixelTruth(scene_, sc->hits[x], cam_from_rig_r, origin, &depth[x],
-                      normals != nullptr ? &normals[x] : nullptr, &labels[x]);
+      Hit h;
+      if (t >= 0) TraceTexel(c, t % views_[c].width, t / views_[c].width, origin, sc->dirs[x], &h);
+      sc->hits.Set(x, h);
     }
+    WriteTruthRow(scene_, sc->hits, cam_from_rig_r, origin, depth, normals, labels);
 
     if (side == Side::kLeft) DisparityRow(y, sc, frame);
 
     if (spp == 1) {
-      ShadeRow(scene_, lights_, sc->hits.data(), sc->dirs.data(), w, light_gain, false, no_shadows,
+      ShadeRow(scene_, lights_, sc->hits, sc->dirs.data(), light_gain, false, no_shadows,
                &sc->shade, sc->radiance.data());
     } else {
-      sc->sample_hits.resize(w);
+      sc->sample_hits.Resize(w);
       sc->sample_dirs.resize(w);
       for (int s = 0; s < spp; ++s) {
         for (int x = 0; x < w; ++x) {
-          Hit& hs = sc->sample_hits[x];
-          hs.valid = false;
+          Hit hs;
           Eigen::Vector3d o_cam, d_cam;
           bool ok = false;
           SampleRay(scene_, rig_, side, frame_index, row + x, s, x, y, &o_cam, &d_cam, &ok);
-          if (!ok) continue;
-          const Eigen::Vector3d o_rig = rig_from_cam * o_cam;  // the centre: no defocus here
-          const Eigen::Vector3d& d_rig = sc->sample_dirs[x] = rig_from_cam.linear() * d_cam;
-          Trace(c, d_cam.x() / d_cam.z(), d_cam.y() / d_cam.z(), o_rig, d_rig, &hs);
+          if (ok) {
+            const Eigen::Vector3d o_rig = rig_from_cam * o_cam;  // the centre: no defocus here
+            const Eigen::Vector3d& d_rig = sc->sample_dirs[x] = rig_from_cam.linear() * d_cam;
+            Trace(c, d_cam.x() / d_cam.z(), d_cam.y() / d_cam.z(), o_rig, d_rig, &hs);
+          }
+          sc->sample_hits.Set(x, hs);
         }
-        ShadeRow(scene_, lights_, sc->sample_hits.data(), sc->sample_dirs.data(), w, light_gain,
-                 true, no_shadows, &sc->shade, sc->radiance.data());
+        ShadeRow(scene_, lights_, sc->sample_hits, sc->sample_dirs.data(), light_gain, true,
+                 no_shadows, &sc->shade, sc->radiance.data());
       }
       for (int x = 0; x < w; ++x) sc->radiance[x] /= static_cast<float>(spp);
     }
@@ -952,11 +955,11 @@ class GlRenderer final : public Renderer {
     const Eigen::Vector3d right_centre = rig_from_right.translation();
     float* disp = frame->disparity_left.ptr<float>(y);
     float* vpar = frame->vparallax_left.ptr<float>(y);
+    projector.ProjectRow(sc->hits, &sc->disparity, &sc->vparallax, &sc->projected);
     for (int x = 0; x < w; ++x) {
       disp[x] = vpar[x] = kNaN;
-      const Hit& h = sc->hits[x];
-      Eigen::Vector2d dv;
-      if (!h.valid || !projector.Project(h.p_in_rig, &dv)) continue;
+      if (!sc->projected[x]) continue;
+      const Hit h = sc->hits.Get(x);
       const Eigen::Vector3d q = right_from_rig * h.p_in_rig;
       int i = 0, j = 0;
       if (!views_[1].Texel(q.x() / q.z(), q.y() / q.z(), &i, &j)) continue;
@@ -970,8 +973,8 @@ class GlRenderer final : public Renderer {
           fh.t < dist - kOcclusionMarginMm) {
         continue;  // something is in the way
       }
-      disp[x] = static_cast<float>(dv.x());
-      vpar[x] = static_cast<float>(dv.y());
+      disp[x] = static_cast<float>(sc->disparity[x]);
+      vpar[x] = static_cast<float>(sc->vparallax[x]);
     }
   }
 

@@ -126,42 +126,39 @@ TWIN_SIMD_CLONES void ResolveKernel(const ResolvePose& f, bool normals, bool uvs
   }
 }
 
-}  // namespace
-
-void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n, Hit* out) {
-  for (size_t i = 0; i < n; ++i) out[i].valid = false;
+// Resolves the queries object by object in blocks of kResolveLanes; sink(i, lanes, lane) takes
+// query i's answer (the ones with a surface only).
+template <class Sink>
+void ResolveBlocks(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n,
+                   const Sink& sink) {
   ResolveLanes b;
   int lane_of[kResolveLanes];
   for (size_t object = 0; object < meshes.size(); ++object) {
     const PlacedMesh& g = meshes[object];
     const TriangleMesh& m = g.object->mesh;
     ResolvePose pose;
-    for (int r = 0; r < 3; ++r) {
-      pose.t_or[r] = g.object_from_rig.translation()[r];
-      for (int c = 0; c < 3; ++c) {
-        pose.r_or[r][c] = g.object_from_rig.linear()(r, c);
-        pose.r_ro[r][c] = g.rig_from_object.linear()(r, c);
-      }
-    }
     const bool normals = !m.normals.empty(), uvs = !m.uvs.empty();
+    bool posed = false;
     int count = 0;
     const auto flush = [&] {
       ResolveKernel(pose, normals, uvs, count, &b);
-      for (int l = 0; l < count; ++l) {
-        Hit& h = out[lane_of[l]];
-        h.valid = true;
-        h.object = static_cast<int>(object);
-        h.face = q[lane_of[l]].face;
-        h.p_in_rig = {b.p[0][l], b.p[1][l], b.p[2][l]};
-        h.p_in_object = {b.p_object[0][l], b.p_object[1][l], b.p_object[2][l]};
-        h.n_in_rig = {b.n[0][l], b.n[1][l], b.n[2][l]};
-        if (uvs) h.uv = {b.uv[0][l], b.uv[1][l]};
-      }
+      for (int l = 0; l < count; ++l) sink(lane_of[l], b, l);
       count = 0;
     };
     for (size_t i = 0; i < n; ++i) {
       const SurfaceQuery& s = q[i];
       if (s.object != static_cast<int>(object)) continue;
+      if (!posed) {  // only for objects a query hits
+        for (int r = 0; r < 3; ++r) {
+          pose.t_or[r] = g.object_from_rig.translation()[r];
+          for (int c = 0; c < 3; ++c) {
+            pose.r_or[r][c] = g.object_from_rig.linear()(r, c);
+            pose.r_ro[r][c] = g.rig_from_object.linear()(r, c);
+          }
+        }
+        if (!uvs) std::fill(&b.uv[0][0], &b.uv[0][0] + 2 * kResolveLanes, 0.0f);
+        posed = true;
+      }
       const Eigen::Vector3i& f = m.faces[s.face];
       const Eigen::Vector3d& v0 = g.vertices_in_rig[f[0]];
       const Eigen::Vector3d& v1 = g.vertices_in_rig[f[1]];
@@ -195,11 +192,72 @@ void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, si
   }
 }
 
+}  // namespace
+
+void HitRow::Resize(size_t size) {
+  object.resize(size);
+  face.resize(size);
+  for (int k = 0; k < 3; ++k) {
+    p[k].resize(size);
+    n[k].resize(size);
+    p_object[k].resize(size);
+  }
+  for (int k = 0; k < 2; ++k) uv[k].resize(size);
+}
+
+Hit HitRow::Get(size_t i) const {
+  Hit h;
+  h.valid = valid(i);
+  h.object = object[i];
+  h.face = face[i];
+  h.p_in_rig = {p[0][i], p[1][i], p[2][i]};
+  h.n_in_rig = {n[0][i], n[1][i], n[2][i]};
+  h.p_in_object = {p_object[0][i], p_object[1][i], p_object[2][i]};
+  h.uv = {uv[0][i], uv[1][i]};
+  return h;
+}
+
+void HitRow::Set(size_t i, const Hit& h) {
+  object[i] = h.valid ? h.object : -1;
+  face[i] = h.face;
+  for (int k = 0; k < 3; ++k) {
+    p[k][i] = h.p_in_rig[k];
+    n[k][i] = h.n_in_rig[k];
+    p_object[k][i] = h.p_in_object[k];
+  }
+  for (int k = 0; k < 2; ++k) uv[k][i] = h.uv[k];
+}
+
+void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n,
+                HitRow* out) {
+  for (size_t i = 0; i < n; ++i) out->object[i] = -1;
+  ResolveBlocks(meshes, q, n, [&](int i, const ResolveLanes& b, int l) {
+    out->object[i] = q[i].object;
+    out->face[i] = q[i].face;
+    for (int k = 0; k < 3; ++k) {
+      out->p[k][i] = b.p[k][l];
+      out->n[k][i] = b.n[k][l];
+      out->p_object[k][i] = b.p_object[k][l];
+    }
+    out->uv[0][i] = b.uv[0][l];
+    out->uv[1][i] = b.uv[1][l];
+  });
+}
+
 void ResolveOnFace(const std::vector<PlacedMesh>& meshes, int object, int face, float u, float v,
                    double t_fallback, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
                    Hit* out) {
   const SurfaceQuery q{object, face, u, v, t_fallback, &o, &d};
-  ResolveRow(meshes, &q, 1, out);
+  out->valid = false;
+  ResolveBlocks(meshes, &q, 1, [&](int, const ResolveLanes& b, int l) {
+    out->valid = true;
+    out->object = object;
+    out->face = face;
+    out->p_in_rig = {b.p[0][l], b.p[1][l], b.p[2][l]};
+    out->p_in_object = {b.p_object[0][l], b.p_object[1][l], b.p_object[2][l]};
+    out->n_in_rig = {b.n[0][l], b.n[1][l], b.n[2][l]};
+    out->uv = {b.uv[0][l], b.uv[1][l]};
+  });
 }
 
 LightArrays::LightArrays(const std::vector<PointLight>& lights) {
@@ -242,14 +300,15 @@ TWIN_SIMD_CLONES void DiffuseSums(const LightArrays& lights, const float* __rest
 
 }  // namespace
 
-void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit* hits,
-                        const Eigen::Vector3d* dirs, size_t n, float light_gain, bool accumulate,
+void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const HitRow& hits,
+                        const Eigen::Vector3d* dirs, float light_gain, bool accumulate,
                         ShadeScratch* sc, Eigen::Vector3f* out) {
+  const size_t n = hits.size();
 #if defined(__SSE2__)
   // Pack the valid hits: what Shade computes before its light loops, in the same expressions.
   sc->index.clear();
   for (size_t i = 0; i < n; ++i) {
-    if (hits[i].valid) sc->index.push_back(static_cast<int>(i));
+    if (hits.valid(i)) sc->index.push_back(static_cast<int>(i));
   }
   const size_t count = sc->index.size();
   const size_t padded = (count + 3) / 4 * 4;
@@ -259,14 +318,16 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
     a->assign(padded, 0.0f);
   }
   for (size_t k = 0; k < count; ++k) {
-    const Hit& h = hits[sc->index[k]];
-    const Material& mat = scene.objects[h.object].mesh.material;
-    const Eigen::Vector3f albedo = EvalAlbedo(mat, h.p_in_object, h.uv);
-    const Eigen::Vector3f nf = h.n_in_rig.cast<float>();
-    const Eigen::Vector3f view = -dirs[sc->index[k]].normalized().cast<float>();
-    const Eigen::Vector3f p = h.p_in_rig.cast<float>();
-    sc->px[k] = p.x(), sc->py[k] = p.y(), sc->pz[k] = p.z();
-    sc->nx[k] = nf.x(), sc->ny[k] = nf.y(), sc->nz[k] = nf.z();
+    const size_t i = sc->index[k];
+    const Material& mat = scene.objects[hits.object[i]].mesh.material;
+    const Eigen::Vector3f albedo =
+        EvalAlbedo(mat, {hits.p_object[0][i], hits.p_object[1][i], hits.p_object[2][i]},
+                   {hits.uv[0][i], hits.uv[1][i]});
+    const Eigen::Vector3f view = -dirs[i].normalized().cast<float>();
+    sc->px[k] = static_cast<float>(hits.p[0][i]), sc->py[k] = static_cast<float>(hits.p[1][i]),
+    sc->pz[k] = static_cast<float>(hits.p[2][i]);
+    sc->nx[k] = static_cast<float>(hits.n[0][i]), sc->ny[k] = static_cast<float>(hits.n[1][i]),
+    sc->nz[k] = static_cast<float>(hits.n[2][i]);
     sc->vx[k] = view.x(), sc->vy[k] = view.y(), sc->vz[k] = view.z();
     sc->specular[k] = static_cast<float>(mat.specular);
     sc->shininess[k] = static_cast<float>(mat.shininess);
@@ -339,8 +400,8 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
 #else
   const auto none = [](const Eigen::Vector3d&, const Eigen::Vector3d&) { return false; };
   for (size_t i = 0; i < n; ++i) {
-    if (!hits[i].valid) continue;
-    const Eigen::Vector3f v = Shade(scene, lights, hits[i], dirs[i], light_gain, none);
+    if (!hits.valid(i)) continue;
+    const Eigen::Vector3f v = Shade(scene, lights, hits.Get(i), dirs[i], light_gain, none);
     out[i] = accumulate ? Eigen::Vector3f(out[i] + v) : v;
   }
   (void)sc;
@@ -410,23 +471,52 @@ void PrepareFrame(const StereoRig& rig, const std::vector<PlacedMesh>& meshes, i
   frame->vparallax_left.create(left.height_px, left.width_px, CV_32F);
 }
 
-void WritePixelTruth(const Scene& scene, const Hit& h, const Eigen::Matrix3d& cam_from_rig_r,
-                     const Eigen::Vector3d& origin, float* depth, cv::Vec3f* normal,
-                     uint8_t* label) {
-  if (!h.valid) {
-    *depth = kNaN;
-    if (normal != nullptr) *normal = cv::Vec3f(kNaN, kNaN, kNaN);
-    *label = 0;
-    return;
+namespace {
+
+// The depth and normal of WriteTruthRow across the row: Eigen's Matrix3d * Vector3d sums rows 0
+// and 1 left to right, row 2 right first.
+TWIN_SIMD_CLONES void TruthKernel(const double (&c)[3][3], const double (&origin)[3],
+                                  const int* __restrict object, const double* __restrict px,
+                                  const double* __restrict py, const double* __restrict pz,
+                                  const double* __restrict nx, const double* __restrict ny,
+                                  const double* __restrict nz, size_t n, float* __restrict depth,
+                                  float* __restrict normals) {
+  for (size_t i = 0; i < n; ++i) {
+    const bool valid = object[i] >= 0;
+    const double qx = px[i] - origin[0], qy = py[i] - origin[1], qz = pz[i] - origin[2];
+    const auto z = static_cast<float>(c[2][0] * qx + (c[2][1] * qy + c[2][2] * qz));
+    depth[i] = valid ? z : kNaN;
+    if (normals == nullptr) continue;
+    const auto n0 = static_cast<float>((c[0][0] * nx[i] + c[0][1] * ny[i]) + c[0][2] * nz[i]);
+    const auto n1 = static_cast<float>((c[1][0] * nx[i] + c[1][1] * ny[i]) + c[1][2] * nz[i]);
+    const auto n2 = static_cast<float>(c[2][0] * nx[i] + (c[2][1] * ny[i] + c[2][2] * nz[i]));
+    normals[3 * i] = valid ? n0 : kNaN;
+    normals[3 * i + 1] = valid ? n1 : kNaN;
+    normals[3 * i + 2] = valid ? n2 : kNaN;
   }
-  *depth = static_cast<float>((cam_from_rig_r * (h.p_in_rig - origin)).z());
-  if (normal != nullptr) {
-    const Eigen::Vector3f n_cam = (cam_from_rig_r * h.n_in_rig).cast<float>();
-    *normal = cv::Vec3f(n_cam.x(), n_cam.y(), n_cam.z());
+}
+
+}  // namespace
+
+void WriteTruthRow(const Scene& scene, const HitRow& hits, const Eigen::Matrix3d& cam_from_rig_r,
+                   const Eigen::Vector3d& origin, float* depth, cv::Vec3f* normals,
+                   uint8_t* labels) {
+  double c[3][3], o[3];
+  for (int r = 0; r < 3; ++r) {
+    o[r] = origin[r];
+    for (int k = 0; k < 3; ++k) c[r][k] = cam_from_rig_r(r, k);
   }
-  const TriangleMesh& m = scene.objects[h.object].mesh;
-  *label = EvalLabel(m.material, h.p_in_object, h.uv,
-                     m.face_labels.empty() ? -1 : m.face_labels[h.face]);
+  TruthKernel(c, o, hits.object.data(), hits.p[0].data(), hits.p[1].data(), hits.p[2].data(),
+              hits.n[0].data(), hits.n[1].data(), hits.n[2].data(), hits.size(), depth,
+              normals != nullptr ? normals[0].val : nullptr);
+  for (size_t i = 0; i < hits.size(); ++i) {
+    labels[i] = 0;
+    if (!hits.valid(i)) continue;
+    const TriangleMesh& m = scene.objects[hits.object[i]].mesh;
+    labels[i] = EvalLabel(m.material, {hits.p_object[0][i], hits.p_object[1][i], hits.p_object[2][i]},
+                          {hits.uv[0][i], hits.uv[1][i]},
+                          m.face_labels.empty() ? -1 : m.face_labels[hits.face[i]]);
+  }
 }
 
 StereoProjector::StereoProjector(const StereoRig& rig)
@@ -444,6 +534,78 @@ bool StereoProjector::Project(const Eigen::Vector3d& p_in_rig, Eigen::Vector2d* 
   }
   *dv = Eigen::Vector2d(pl.x() - pr.x(), pr.y() - pl.y());
   return true;
+}
+
+namespace {
+
+// One camera of ProjectRow: cam_from_rig and the intrinsics with distortion.
+struct ProjectCamera {
+  double r[3][3], t[3];
+  double fx, fy, cx, cy, k1, k2, k3, p1, p2;
+  explicit ProjectCamera(const Intrinsics& in, const Eigen::Isometry3d& cam_from_rig)
+      : fx(in.fx_px),
+        fy(in.fy_px),
+        cx(in.cx_px),
+        cy(in.cy_px),
+        k1(in.distortion.k1),
+        k2(in.distortion.k2),
+        k3(in.distortion.k3),
+        p1(in.distortion.p1),
+        p2(in.distortion.p2) {
+    for (int i = 0; i < 3; ++i) {
+      t[i] = cam_from_rig.translation()[i];
+      for (int k = 0; k < 3; ++k) r[i][k] = cam_from_rig.linear()(i, k);
+    }
+  }
+};
+
+// ProjectToPixel's arithmetic (Isometry3d product left to right, then Distort as written).
+[[gnu::always_inline]] inline bool ProjectLane(const ProjectCamera& c, double px, double py,
+                                               double pz, double* u, double* v) {
+  const double x = ((c.r[0][0] * px + c.r[0][1] * py) + c.r[0][2] * pz) + c.t[0];
+  const double y = ((c.r[1][0] * px + c.r[1][1] * py) + c.r[1][2] * pz) + c.t[1];
+  const double z = ((c.r[2][0] * px + c.r[2][1] * py) + c.r[2][2] * pz) + c.t[2];
+  const double xn = x / z, yn = y / z;
+  const double r2 = xn * xn + yn * yn;
+  const double radial = 1 + r2 * (c.k1 + r2 * (c.k2 + r2 * c.k3));
+  const double xd = xn * radial + 2 * c.p1 * xn * yn + c.p2 * (r2 + 2 * xn * xn);
+  const double yd = yn * radial + c.p1 * (r2 + 2 * yn * yn) + 2 * c.p2 * xn * yn;
+  *u = c.fx * xd + c.cx;
+  *v = c.fy * yd + c.cy;
+  return z > 0;
+}
+
+TWIN_SIMD_CLONES void ProjectKernel(const ProjectCamera& left, const ProjectCamera& right,
+                                    double right_width, double right_height,
+                                    const int* __restrict object, const double* __restrict px,
+                                    const double* __restrict py, const double* __restrict pz,
+                                    size_t n, double* __restrict disparity,
+                                    double* __restrict vparallax, uint8_t* __restrict ok) {
+  for (size_t i = 0; i < n; ++i) {
+    double lu, lv, ru, rv;
+    const bool l = ProjectLane(left, px[i], py[i], pz[i], &lu, &lv);
+    const bool r = ProjectLane(right, px[i], py[i], pz[i], &ru, &rv);
+    // Project's test, NaN included: a NaN coordinate fails none of the comparisons.
+    const bool inside = !(ru < -0.5) & !(ru >= right_width - 0.5) & !(rv < -0.5) &
+                        !(rv >= right_height - 0.5);
+    ok[i] = (object[i] >= 0) & l & r & inside;
+    disparity[i] = lu - ru;
+    vparallax[i] = rv - lv;
+  }
+}
+
+}  // namespace
+
+void StereoProjector::ProjectRow(const HitRow& hits, std::vector<double>* disparity,
+                                 std::vector<double>* vparallax, std::vector<uint8_t>* ok) const {
+  const size_t n = hits.size();
+  disparity->resize(n);
+  vparallax->resize(n);
+  ok->resize(n);
+  const ProjectCamera left(left_, left_from_rig_), right(right_, right_from_rig_);
+  ProjectKernel(left, right, right_.width_px, right_.height_px, hits.object.data(),
+                hits.p[0].data(), hits.p[1].data(), hits.p[2].data(), n, disparity->data(),
+                vparallax->data(), ok->data());
 }
 
 void DigitiseRow(const Scene& scene, const StereoRig& rig, int frame, int camera, int y,

@@ -51,6 +51,20 @@ struct Hit {
   Eigen::Vector2f uv{0, 0};
 };
 
+// A row of surface points, one entry per pixel, as a structure of arrays: what the row stages
+// below read and vectorise over. Rig frame unless named; object -1: no surface.
+struct HitRow {
+  std::vector<int> object, face;
+  std::vector<double> p[3], n[3], p_object[3];  // n: the shading normal, facing the ray
+  std::vector<float> uv[2];
+
+  void Resize(size_t size);
+  size_t size() const { return object.size(); }
+  bool valid(size_t i) const { return object[i] >= 0; }
+  Hit Get(size_t i) const;
+  void Set(size_t i, const Hit& h);
+};
+
 // The surface point of ray (o, d) (rig frame; d need not be normalised) on face `face` of
 // `meshes[object]`, refined on the triangle's plane in double precision; (u, v) are the
 // barycentric weights of the face's second and third vertices, `t_fallback` the ray parameter
@@ -67,9 +81,11 @@ struct SurfaceQuery {
   const Eigen::Vector3d* d = nullptr;
 };
 
-// ResolveOnFace for n queries (out[i].valid false where q[i].object < 0), in blocks across rays
-// that the compiler vectorises; the same bits as ResolveOnFace, which is this with n = 1.
-void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n, Hit* out);
+// ResolveOnFace for n queries into out[0, n) (no surface where q[i].object < 0), in blocks across
+// rays that the compiler vectorises: the same bits as ResolveOnFace, and the same code. A mesh
+// without uvs gives uv (0, 0).
+void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n,
+                HitRow* out);
 
 // The lights as float arrays (rig frame, mm; e0 = intensity * reference distance^2): the
 // shading's hot loop vectorises over them.
@@ -138,24 +154,24 @@ struct ShadeScratch {
 };
 
 // Without shadows: out[i] = Shade(hits[i], dirs[i]) (or out[i] += it when `accumulate`) for every
-// valid hit of a row, with the lights looped across four pixels at a time; the same bits as
-// Shade, each pixel's sums taken over the lights in the same order. Invalid hits leave out[i].
-void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit* hits,
-                        const Eigen::Vector3d* dirs, size_t n, float light_gain, bool accumulate,
+// surface point of a row, with the lights looped across the pixels; the same bits as Shade, each
+// pixel's sums taken over the lights in the same order. Pixels without a surface keep out[i].
+void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const HitRow& hits,
+                        const Eigen::Vector3d* dirs, float light_gain, bool accumulate,
                         ShadeScratch* scratch, Eigen::Vector3f* out);
 
 // Shade over a row of hits (see ShadeRowUnshadowed); with shadows, pixel by pixel.
 template <class Occluded>
-void ShadeRow(const Scene& scene, const LightArrays& lights, const Hit* hits,
-              const Eigen::Vector3d* dirs, size_t n, float light_gain, bool accumulate,
+void ShadeRow(const Scene& scene, const LightArrays& lights, const HitRow& hits,
+              const Eigen::Vector3d* dirs, float light_gain, bool accumulate,
               const Occluded& occluded, ShadeScratch* scratch, Eigen::Vector3f* out) {
   if (!scene.render.shadows) {
-    ShadeRowUnshadowed(scene, lights, hits, dirs, n, light_gain, accumulate, scratch, out);
+    ShadeRowUnshadowed(scene, lights, hits, dirs, light_gain, accumulate, scratch, out);
     return;
   }
-  for (size_t i = 0; i < n; ++i) {
-    if (!hits[i].valid) continue;
-    const Eigen::Vector3f v = Shade(scene, lights, hits[i], dirs[i], light_gain, occluded);
+  for (size_t i = 0; i < hits.size(); ++i) {
+    if (!hits.valid(i)) continue;
+    const Eigen::Vector3f v = Shade(scene, lights, hits.Get(i), dirs[i], light_gain, occluded);
     out[i] = accumulate ? Eigen::Vector3f(out[i] + v) : v;
   }
 }
@@ -192,11 +208,12 @@ void ForEachRow(tbb::task_arena& arena, const StereoRig& rig, const Row& row) {
 // distortion is not invertible.
 std::vector<Eigen::Vector3f> ChiefRays(const Intrinsics& in);
 
-// Depth, normal (when `normal` is not null) and label of a pixel's chief-ray hit, or their
-// no-hit values. `cam_from_rig_r` and `origin` (rig) describe the camera.
-void WritePixelTruth(const Scene& scene, const Hit& h, const Eigen::Matrix3d& cam_from_rig_r,
-                     const Eigen::Vector3d& origin, float* depth, cv::Vec3f* normal,
-                     uint8_t* label);
+// Depth (mm, along the camera's z), normal (camera frame; when `normals` is not null) and label of
+// each pixel's chief-ray hit in a row, or their no-hit values (NaN, NaN, 0). `cam_from_rig_r`
+// and `origin` (rig) describe the camera.
+void WriteTruthRow(const Scene& scene, const HitRow& hits, const Eigen::Matrix3d& cam_from_rig_r,
+                   const Eigen::Vector3d& origin, float* depth, cv::Vec3f* normals,
+                   uint8_t* labels);
 
 // A left surface point's exact projections into both cameras: (x_left - x_right,
 // y_right - y_left) px; false where either projection fails or the right one is outside the
@@ -205,6 +222,10 @@ class StereoProjector {
  public:
   explicit StereoProjector(const StereoRig& rig);
   bool Project(const Eigen::Vector3d& p_in_rig, Eigen::Vector2d* disparity_vparallax) const;
+  // Project for every surface point of a row: ok[i] = 0 where there is none or it fails. The
+  // same bits as Project, across the row.
+  void ProjectRow(const HitRow& hits, std::vector<double>* disparity,
+                  std::vector<double>* vparallax, std::vector<uint8_t>* ok) const;
 
  private:
   const Intrinsics& left_;
