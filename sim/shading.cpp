@@ -275,6 +275,30 @@ LightArrays::LightArrays(const std::vector<PointLight>& lights) {
 
 namespace {
 
+// Shade's inputs as floats: the point, the normal and the view -d.normalized() (Eigen's
+// normalized: the squared norm summed left to right, unchanged when zero).
+TWIN_SIMD_CLONES void ShadeInputs(const double* __restrict px, const double* __restrict py,
+                                  const double* __restrict pz, const double* __restrict nx,
+                                  const double* __restrict ny, const double* __restrict nz,
+                                  const double* __restrict d, size_t n, float* __restrict fpx,
+                                  float* __restrict fpy, float* __restrict fpz,
+                                  float* __restrict fnx, float* __restrict fny,
+                                  float* __restrict fnz, float* __restrict vx,
+                                  float* __restrict vy, float* __restrict vz) {
+  for (size_t i = 0; i < n; ++i) {
+    fpx[i] = static_cast<float>(px[i]), fpy[i] = static_cast<float>(py[i]);
+    fpz[i] = static_cast<float>(pz[i]);
+    fnx[i] = static_cast<float>(nx[i]), fny[i] = static_cast<float>(ny[i]);
+    fnz[i] = static_cast<float>(nz[i]);
+    const double dx = d[3 * i], dy = d[3 * i + 1], dz = d[3 * i + 2];
+    const double z = (dx * dx + dy * dy) + dz * dz;
+    const double len = std::sqrt(z);
+    vx[i] = -static_cast<float>(z > 0 ? dx / len : dx);
+    vy[i] = -static_cast<float>(z > 0 ? dy / len : dy);
+    vz[i] = -static_cast<float>(z > 0 ? dz / len : dz);
+  }
+}
+
 // Shade's diffuse sums without shadows, light by light over n hits (structure of arrays): plain
 // loops that the compiler vectorises, cloned for wider vector units. Only IEEE-exact operations
 // (add, mul, div, sqrt, max) in Shade's order, so every width gives the scalar loop's bits.
@@ -305,48 +329,45 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
                         ShadeScratch* sc, Eigen::Vector3f* out) {
   const size_t n = hits.size();
 #if defined(__SSE2__)
-  // Pack the valid hits: what Shade computes before its light loops, in the same expressions.
-  sc->index.clear();
-  for (size_t i = 0; i < n; ++i) {
-    if (hits.valid(i)) sc->index.push_back(static_cast<int>(i));
-  }
-  const size_t count = sc->index.size();
-  const size_t padded = (count + 3) / 4 * 4;
+  // What Shade computes before its light loops, in the same expressions, across the whole row
+  // (pixels without a surface give values nobody reads).
   for (std::vector<float>* a : {&sc->px, &sc->py, &sc->pz, &sc->nx, &sc->ny, &sc->nz, &sc->vx,
                                 &sc->vy, &sc->vz, &sc->specular, &sc->shininess, &sc->ar, &sc->ag,
-                                &sc->ab}) {
-    a->assign(padded, 0.0f);
+                                &sc->ab, &sc->dr, &sc->dg, &sc->db, &sc->sr, &sc->sg, &sc->sb}) {
+    a->resize(n);
   }
-  for (size_t k = 0; k < count; ++k) {
-    const size_t i = sc->index[k];
+  static_assert(sizeof(Eigen::Vector3d) == 3 * sizeof(double));
+  ShadeInputs(hits.p[0].data(), hits.p[1].data(), hits.p[2].data(), hits.n[0].data(),
+              hits.n[1].data(), hits.n[2].data(), dirs[0].data(), n, sc->px.data(), sc->py.data(),
+              sc->pz.data(), sc->nx.data(), sc->ny.data(), sc->nz.data(), sc->vx.data(),
+              sc->vy.data(), sc->vz.data());
+  sc->index.clear();
+  for (size_t i = 0; i < n; ++i) {
+    if (!hits.valid(i)) continue;
+    sc->index.push_back(static_cast<int>(i));
     const Material& mat = scene.objects[hits.object[i]].mesh.material;
     const Eigen::Vector3f albedo =
         EvalAlbedo(mat, {hits.p_object[0][i], hits.p_object[1][i], hits.p_object[2][i]},
                    {hits.uv[0][i], hits.uv[1][i]});
-    const Eigen::Vector3f view = -dirs[i].normalized().cast<float>();
-    sc->px[k] = static_cast<float>(hits.p[0][i]), sc->py[k] = static_cast<float>(hits.p[1][i]),
-    sc->pz[k] = static_cast<float>(hits.p[2][i]);
-    sc->nx[k] = static_cast<float>(hits.n[0][i]), sc->ny[k] = static_cast<float>(hits.n[1][i]),
-    sc->nz[k] = static_cast<float>(hits.n[2][i]);
-    sc->vx[k] = view.x(), sc->vy[k] = view.y(), sc->vz[k] = view.z();
-    sc->specular[k] = static_cast<float>(mat.specular);
-    sc->shininess[k] = static_cast<float>(mat.shininess);
-    sc->ar[k] = albedo.x(), sc->ag[k] = albedo.y(), sc->ab[k] = albedo.z();
+    sc->specular[i] = static_cast<float>(mat.specular);
+    sc->shininess[i] = static_cast<float>(mat.shininess);
+    sc->ar[i] = albedo.x(), sc->ag[i] = albedo.y(), sc->ab[i] = albedo.z();
   }
+  const size_t count = sc->index.size();
   const size_t lights_n = lights.x.size();
   const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.0f);
   for (std::vector<float>* a : {&sc->dr, &sc->dg, &sc->db, &sc->sr, &sc->sg, &sc->sb})
-    a->assign(padded, 0.0f);
+    std::fill(a->begin(), a->end(), 0.0f);
   DiffuseSums(lights, sc->px.data(), sc->py.data(), sc->pz.data(), sc->nx.data(), sc->ny.data(),
-              sc->nz.data(), count, sc->dr.data(), sc->dg.data(), sc->db.data());
+              sc->nz.data(), n, sc->dr.data(), sc->dg.data(), sc->db.data());
   // Specular: the same over the specular hits only (packed again), powf per lit lane.
   std::vector<int>& shiny = sc->shiny;
   shiny.clear();
-  for (size_t k = 0; k < count; ++k) {
-    if (sc->specular[k] > 0) shiny.push_back(static_cast<int>(k));
+  for (const int i : sc->index) {
+    if (sc->specular[i] > 0) shiny.push_back(i);
   }
   const size_t shiny_n = shiny.size(), shiny_padded = (shiny_n + 3) / 4 * 4;
-  for (size_t j = shiny_n; j < shiny_padded; ++j) shiny.push_back(static_cast<int>(padded - 1));
+  for (size_t j = shiny_n; j < shiny_padded; ++j) shiny.push_back(shiny[0]);
   for (size_t i = 0; i < lights_n && shiny_n > 0; ++i) {
     const __m128 lxi = _mm_set1_ps(lights.x[i]), lyi = _mm_set1_ps(lights.y[i]),
                  lzi = _mm_set1_ps(lights.z[i]);
@@ -390,11 +411,12 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
     }
   }
   const auto ambient = static_cast<float>(scene.render.ambient);
-  for (size_t k = 0; k < count; ++k) {
+  for (size_t j = 0; j < count; ++j) {
+    const int k = sc->index[j];
     const Eigen::Vector3f v(ambient * sc->ar[k] + light_gain * (sc->ar[k] * sc->dr[k] + sc->sr[k]),
                             ambient * sc->ag[k] + light_gain * (sc->ag[k] * sc->dg[k] + sc->sg[k]),
                             ambient * sc->ab[k] + light_gain * (sc->ab[k] * sc->db[k] + sc->sb[k]));
-    Eigen::Vector3f& o = out[sc->index[k]];
+    Eigen::Vector3f& o = out[k];
     o = accumulate ? Eigen::Vector3f(o + v) : v;
   }
 #else
@@ -486,7 +508,10 @@ TWIN_SIMD_CLONES void TruthKernel(const double (&c)[3][3], const double (&origin
     const double qx = px[i] - origin[0], qy = py[i] - origin[1], qz = pz[i] - origin[2];
     const auto z = static_cast<float>(c[2][0] * qx + (c[2][1] * qy + c[2][2] * qz));
     depth[i] = valid ? z : kNaN;
-    if (normals == nullptr) continue;
+  }
+  if (normals == nullptr) return;
+  for (size_t i = 0; i < n; ++i) {
+    const bool valid = object[i] >= 0;
     const auto n0 = static_cast<float>((c[0][0] * nx[i] + c[0][1] * ny[i]) + c[0][2] * nz[i]);
     const auto n1 = static_cast<float>((c[1][0] * nx[i] + c[1][1] * ny[i]) + c[1][2] * nz[i]);
     const auto n2 = static_cast<float>(c[2][0] * nx[i] + (c[2][1] * ny[i] + c[2][2] * nz[i]));
