@@ -633,11 +633,58 @@ void StereoProjector::ProjectRow(const HitRow& hits, std::vector<double>* dispar
                 vparallax->data(), ok->data());
 }
 
+namespace {
+
+// DigitiseRow's noise draws: one mix per pixel, three 16-bit table indices from it.
+TWIN_SIMD_CLONES void NoiseHashes(uint64_t base, size_t row, size_t n, uint64_t* __restrict h) {
+  for (size_t x = 0; x < n; ++x) h[x] = Mix64(base ^ (row + x));
+}
+
+// DigitiseRow's sensor arithmetic for one channel across the row (radiance and bgr interleaved
+// by pixel: stride 3).
+[[gnu::always_inline]] inline uint8_t Digitise(float value, bool noise, float full_well,
+                                               float read2, float g) {
+  float dn = value * 255.0f;
+  if (noise) {
+    const float e = std::max(0.0f, value * full_well);
+    dn = (e + std::sqrt(e + read2) * g) * (255.0f / full_well);
+  }
+  return static_cast<uint8_t>(std::clamp(dn, 0.0f, 255.0f) + 0.5f);
+}
+
+template <bool kNoise>
+[[gnu::always_inline]] inline void DigitiseLoop(const float* __restrict radiance,
+                                                const float (&gain)[3], float full_well,
+                                                float read2, const float* __restrict g, size_t n,
+                                                uint8_t* __restrict bgr) {
+  for (size_t x = 0; x < n; ++x) {
+    bgr[3 * x + 2] = Digitise(radiance[3 * x] * gain[0], kNoise, full_well, read2, g[3 * x]);
+    bgr[3 * x + 1] =
+        Digitise(radiance[3 * x + 1] * gain[1], kNoise, full_well, read2, g[3 * x + 1]);
+    bgr[3 * x] = Digitise(radiance[3 * x + 2] * gain[2], kNoise, full_well, read2, g[3 * x + 2]);
+  }
+}
+
+TWIN_SIMD_CLONES void DigitiseKernel(const float* __restrict radiance, float gain_r, float gain_g,
+                                     float gain_b, bool noise, float full_well, float read2,
+                                     const float* __restrict g, size_t n,
+                                     uint8_t* __restrict bgr) {
+  const float gain[3] = {gain_r, gain_g, gain_b};
+  if (noise) {
+    DigitiseLoop<true>(radiance, gain, full_well, read2, g, n, bgr);
+  } else {
+    DigitiseLoop<false>(radiance, gain, full_well, read2, g, n, bgr);
+  }
+}
+
+}  // namespace
+
 void DigitiseRow(const Scene& scene, const StereoRig& rig, int frame, int camera, int y,
                  const std::vector<Eigen::Vector3f>& radiance, cv::Vec3b* bgr) {
   const NoiseOptions& n = rig.options().noise;
   const NormalTable& normals = NormalTable::Get();
-  const size_t row = static_cast<size_t>(y) * radiance.size();
+  const size_t w = radiance.size();
+  const size_t row = static_cast<size_t>(y) * w;
   // Keyed by (seed, frame, camera) here and by the pixel below: one mix per pixel.
   const uint64_t noise_base = HashKey(scene.seed, static_cast<uint64_t>(frame), Stream::kShotNoise,
                                       static_cast<uint64_t>(camera), 0);
@@ -645,21 +692,19 @@ void DigitiseRow(const Scene& scene, const StereoRig& rig, int frame, int camera
       scene.render.white_balance * static_cast<float>(scene.render.exposure);
   const auto full_well = static_cast<float>(n.full_well_e);
   const auto read2 = static_cast<float>(n.read_noise_e * n.read_noise_e);
-  for (size_t x = 0; x < radiance.size(); ++x) {
-    // Shot (Poisson, Gaussian limit) and read noise are independent, so one Gaussian of the
-    // summed variance has the same distribution.
-    const Eigen::Vector3f value = radiance[x].cwiseProduct(gain);
-    float g[3] = {0, 0, 0};
-    if (n.enabled) normals.Three(Mix64(noise_base ^ (row + x)), g);
-    for (int ch = 0; ch < 3; ++ch) {
-      float dn = value[ch] * 255.0f;
-      if (n.enabled) {
-        const float e = std::max(0.0f, value[ch] * full_well);
-        dn = (e + std::sqrt(e + read2) * g[ch]) * (255.0f / full_well);
-      }
-      bgr[x][2 - ch] = static_cast<uint8_t>(std::clamp(dn, 0.0f, 255.0f) + 0.5f);
-    }
+  // Shot (Poisson, Gaussian limit) and read noise are independent, so one Gaussian of the
+  // summed variance has the same distribution.
+  thread_local std::vector<uint64_t> hashes;
+  thread_local std::vector<float> g;
+  g.assign(3 * w, 0.0f);
+  if (n.enabled) {
+    hashes.resize(w);
+    NoiseHashes(noise_base, row, w, hashes.data());
+    for (size_t x = 0; x < w; ++x) normals.Three(hashes[x], &g[3 * x]);
   }
+  static_assert(sizeof(Eigen::Vector3f) == 3 * sizeof(float) && sizeof(cv::Vec3b) == 3);
+  DigitiseKernel(radiance[0].data(), gain.x(), gain.y(), gain.z(), n.enabled, full_well, read2,
+                 g.data(), w, bgr[0].val);
 }
 
 }  // namespace twin::sim
