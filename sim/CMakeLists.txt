@@ -39,6 +39,8 @@ target_link_libraries(twin_sim PRIVATE OpenGL::EGL PkgConfig::OSMESA)
 target_link_libraries(twin_sim PRIVATE ZLIB::ZLIB)
 target_link_libraries(twin_sim PRIVATE VTK::CommonCore VTK::CommonDataModel VTK::CommonExecutionModel
                                        VTK::IOImage VTK::FiltersCore)
-# The render's kernels are cloned for AVX2 and AVX-512 (shading.cpp): no fused multiply-adds, so
-# that every clone, and every machine, gives the baseline's bits.
-set_source_files_properties(shading.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=off;-fno-trapping-math")
+# The render's kernels are cloned for AVX2 and AVX-512 (sim/simd.hpp): no fused multiply-adds, so
+# that every clone, and every machine, gives the baseline's bits; no trapping math, so that the
+# vectoriser may turn branches into selects.
+set_source_files_properties(shading.cpp objects.cpp PROPERTIES COMPILE_OPTIONS
+                            "-ffp-contract=off;-fno-trapping-math")

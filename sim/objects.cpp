@@ -6,6 +6,7 @@
 #include <numbers>
 
 #include "sim/random.hpp"
+#include "sim/simd.hpp"
 
 namespace twin::sim {
 namespace {
@@ -401,6 +402,71 @@ Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p, const Ei
     if (l >= kInterfrontal && l <= kLambdoid) c *= 0.55f;  // sutures: darker grooves
   }
   return c;
+}
+
+namespace {
+
+// EvalAlbedo's kSpeckle case on a baked grid (SampleGrid, the stretch, the blend) and the
+// stand-in's darker sutures, across n points; the label test is SkullStandInLabel's, as selects.
+// std::clamp by value: the vectoriser cannot follow std::clamp's references.
+template <class T>
+inline T ClampValue(T v, T lo, T hi) {
+  return v < lo ? lo : (hi < v ? hi : v);
+}
+
+TWIN_SIMD_CLONES void SpeckleGridAlbedo(const float* __restrict grid, int step, int cols,
+                                        int rows, double origin_x, double origin_y, double texel,
+                                        const float (&dark)[3], const float (&light)[3],
+                                        bool sutures, const double* __restrict px,
+                                        const double* __restrict py, size_t n,
+                                        float* __restrict r, float* __restrict g,
+                                        float* __restrict b) {
+  for (size_t i = 0; i < n; ++i) {
+    // SampleGrid, with its texel indices as offsets (gathers).
+    const double x = ClampValue((px[i] - origin_x) / texel, 0.0, cols - 1.0);
+    const double y = ClampValue((py[i] - origin_y) / texel, 0.0, rows - 1.0);
+    const int xi = static_cast<int>(x), yi = static_cast<int>(y);
+    const int x0 = cols - 2 < xi ? cols - 2 : xi, y0 = rows - 2 < yi ? rows - 2 : yi;
+    const auto tx = static_cast<float>(x - x0), ty = static_cast<float>(y - y0);
+    const int k = y0 * step + x0;
+    const float t00 = grid[k], t01 = grid[k + 1], t10 = grid[k + step], t11 = grid[k + step + 1];
+    const float noise = (t00 + (t01 - t00) * tx) * (1 - ty) + (t10 + (t11 - t10) * tx) * ty;
+    const float t = ClampValue((noise - 0.5f) * 2.2f + 0.5f, 0.0f, 1.0f);
+    float c0 = dark[0] + t * (light[0] - dark[0]), c1 = dark[1] + t * (light[1] - dark[1]),
+          c2 = dark[2] + t * (light[2] - dark[2]);
+    if (sutures) {
+      // SkullStandInLabel(x, y) in [kInterfrontal, kLambdoid].
+      const double sx = px[i], sy = py[i];
+      const double w = kSutureHalfWidthMm, coronal = CoronalY(sx), lambdoid = LambdoidY(sx);
+      const bool suture = (std::abs(sy - coronal) < w) | (std::abs(sy - lambdoid) < w) |
+                          ((std::abs(sx) < w) & ((sy > coronal) | (sy > lambdoid)));
+      c0 = suture ? c0 * 0.55f : c0;
+      c1 = suture ? c1 * 0.55f : c1;
+      c2 = suture ? c2 * 0.55f : c2;
+    }
+    r[i] = c0, g[i] = c1, b[i] = c2;
+  }
+}
+
+}  // namespace
+
+void EvalAlbedoRow(const Material& m, const double* x, const double* y, const double* z,
+                   const float* u, const float* v, size_t n, float* r, float* g, float* b) {
+  if (m.texture == TextureKind::kSpeckle && !m.speckle_grid.empty()) {
+    const cv::Mat& grid = m.speckle_grid;
+    const float dark[3] = {m.albedo_dark.x(), m.albedo_dark.y(), m.albedo_dark.z()};
+    const float light[3] = {m.albedo.x(), m.albedo.y(), m.albedo.z()};
+    // Fits int: BakeSpeckle bakes at most 2^24 texels.
+    SpeckleGridAlbedo(grid.ptr<float>(0), static_cast<int>(grid.step1()), grid.cols, grid.rows,
+                      m.speckle_grid_origin_mm.x(), m.speckle_grid_origin_mm.y(),
+                      m.speckle_grid_texel_mm, dark, light, m.skull_standin_labels, x, y, n, r, g,
+                      b);
+    return;
+  }
+  for (size_t i = 0; i < n; ++i) {
+    const Eigen::Vector3f c = EvalAlbedo(m, {x[i], y[i], z[i]}, {u[i], v[i]});
+    r[i] = c.x(), g[i] = c.y(), b[i] = c.z();
+  }
 }
 
 uint8_t EvalLabel(const Material& m, const Eigen::Vector3d& p, const Eigen::Vector2f& uv,

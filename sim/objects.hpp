@@ -43,6 +43,11 @@ TriangleMesh MakeDrill(double radius_mm, double length_mm, double tip_length_mm)
 Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p_in_object,
                            const Eigen::Vector2f& uv);
 
+// EvalAlbedo at n points (object frame, mm) with their UVs, as arrays: the same bits, speckle on
+// a baked grid (and the stand-in's sutures) vectorised across the points.
+void EvalAlbedoRow(const Material& m, const double* x, const double* y, const double* z,
+                   const float* u, const float* v, size_t n, float* r, float* g, float* b);
+
 // Class label; `face_label` is the mesh's per-face label or -1 when it has none.
 uint8_t EvalLabel(const Material& m, const Eigen::Vector3d& p_in_object, const Eigen::Vector2f& uv,
                   int face_label);

@@ -2,16 +2,12 @@
 
 #include <numbers>
 
+#include "sim/simd.hpp"
+
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
 
-// Kernels cloned for AVX-512 and AVX2 beside the baseline, picked at load time (GCC's ifunc).
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
-#define TWIN_SIMD_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
-#else
-#define TWIN_SIMD_CLONES
-#endif
 
 namespace twin::sim {
 
@@ -342,16 +338,22 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
               sc->pz.data(), sc->nx.data(), sc->ny.data(), sc->nz.data(), sc->vx.data(),
               sc->vy.data(), sc->vz.data());
   sc->index.clear();
-  for (size_t i = 0; i < n; ++i) {
-    if (!hits.valid(i)) continue;
-    sc->index.push_back(static_cast<int>(i));
+  for (size_t i = 0; i < n;) {
+    if (!hits.valid(i)) {
+      ++i;
+      continue;
+    }
+    // A run of pixels on one object: its albedo in one call.
+    size_t end = i + 1;
+    while (end < n && hits.object[end] == hits.object[i]) ++end;
     const Material& mat = scene.objects[hits.object[i]].mesh.material;
-    const Eigen::Vector3f albedo =
-        EvalAlbedo(mat, {hits.p_object[0][i], hits.p_object[1][i], hits.p_object[2][i]},
-                   {hits.uv[0][i], hits.uv[1][i]});
-    sc->specular[i] = static_cast<float>(mat.specular);
-    sc->shininess[i] = static_cast<float>(mat.shininess);
-    sc->ar[i] = albedo.x(), sc->ag[i] = albedo.y(), sc->ab[i] = albedo.z();
+    EvalAlbedoRow(mat, &hits.p_object[0][i], &hits.p_object[1][i], &hits.p_object[2][i],
+                  &hits.uv[0][i], &hits.uv[1][i], end - i, &sc->ar[i], &sc->ag[i], &sc->ab[i]);
+    for (; i < end; ++i) {
+      sc->index.push_back(static_cast<int>(i));
+      sc->specular[i] = static_cast<float>(mat.specular);
+      sc->shininess[i] = static_cast<float>(mat.shininess);
+    }
   }
   const size_t count = sc->index.size();
   const size_t lights_n = lights.x.size();
