@@ -122,39 +122,39 @@ TWIN_SIMD_CLONES void ResolveKernel(const ResolvePose& f, bool normals, bool uvs
   }
 }
 
-// Resolves the queries object by object in blocks of kResolveLanes; sink(i, lanes, lane) takes
-// query i's answer (the ones with a surface only).
+// Resolves the queries in order, in blocks of up to kResolveLanes consecutive queries on one
+// object; sink(first, count, lanes) takes queries [first, first + count). Queries without a
+// surface are skipped.
 template <class Sink>
-void ResolveBlocks(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n,
-                   const Sink& sink) {
+void ResolveSpans(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n,
+                  const Sink& sink) {
   ResolveLanes b;
-  int lane_of[kResolveLanes];
-  for (size_t object = 0; object < meshes.size(); ++object) {
+  ResolvePose pose;
+  int posed = -1;  // the object `pose` holds
+  size_t i = 0;
+  while (i < n) {
+    const int object = q[i].object;
+    if (object < 0) {
+      ++i;
+      continue;
+    }
     const PlacedMesh& g = meshes[object];
     const TriangleMesh& m = g.object->mesh;
-    ResolvePose pose;
     const bool normals = !m.normals.empty(), uvs = !m.uvs.empty();
-    bool posed = false;
-    int count = 0;
-    const auto flush = [&] {
-      ResolveKernel(pose, normals, uvs, count, &b);
-      for (int l = 0; l < count; ++l) sink(lane_of[l], b, l);
-      count = 0;
-    };
-    for (size_t i = 0; i < n; ++i) {
-      const SurfaceQuery& s = q[i];
-      if (s.object != static_cast<int>(object)) continue;
-      if (!posed) {  // only for objects a query hits
-        for (int r = 0; r < 3; ++r) {
-          pose.t_or[r] = g.object_from_rig.translation()[r];
-          for (int c = 0; c < 3; ++c) {
-            pose.r_or[r][c] = g.object_from_rig.linear()(r, c);
-            pose.r_ro[r][c] = g.rig_from_object.linear()(r, c);
-          }
+    if (posed != object) {
+      for (int r = 0; r < 3; ++r) {
+        pose.t_or[r] = g.object_from_rig.translation()[r];
+        for (int c = 0; c < 3; ++c) {
+          pose.r_or[r][c] = g.object_from_rig.linear()(r, c);
+          pose.r_ro[r][c] = g.rig_from_object.linear()(r, c);
         }
-        if (!uvs) std::fill(&b.uv[0][0], &b.uv[0][0] + 2 * kResolveLanes, 0.0f);
-        posed = true;
       }
+      posed = object;
+    }
+    const size_t first = i;
+    int count = 0;
+    for (; i < n && count < kResolveLanes && q[i].object == object; ++i, ++count) {
+      const SurfaceQuery& s = q[i];
       const Eigen::Vector3i& f = m.faces[s.face];
       const Eigen::Vector3d& v0 = g.vertices_in_rig[f[0]];
       const Eigen::Vector3d& v1 = g.vertices_in_rig[f[1]];
@@ -165,7 +165,9 @@ void ResolveBlocks(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q,
         b.e2[k][count] = v2[k] - v0[k];
         b.o[k][count] = (*s.o)[k];
         b.d[k][count] = (*s.d)[k];
-        if (normals) {
+      }
+      if (normals) {
+        for (int k = 0; k < 3; ++k) {
           b.n0[k][count] = m.normals[f[0]][k];
           b.n1[k][count] = m.normals[f[1]][k];
           b.n2[k][count] = m.normals[f[2]][k];
@@ -181,10 +183,10 @@ void ResolveBlocks(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q,
       b.u[count] = s.u;
       b.v[count] = s.v;
       b.t_fallback[count] = s.t_fallback;
-      lane_of[count] = static_cast<int>(i);
-      if (++count == kResolveLanes) flush();
     }
-    if (count > 0) flush();
+    ResolveKernel(pose, normals, uvs, count, &b);
+    if (!uvs) std::fill(&b.uv[0][0], &b.uv[0][0] + 2 * kResolveLanes, 0.0f);
+    sink(first, count, b);
   }
 }
 
@@ -227,16 +229,17 @@ void HitRow::Set(size_t i, const Hit& h) {
 void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n,
                 HitRow* out) {
   for (size_t i = 0; i < n; ++i) out->object[i] = -1;
-  ResolveBlocks(meshes, q, n, [&](int i, const ResolveLanes& b, int l) {
-    out->object[i] = q[i].object;
-    out->face[i] = q[i].face;
-    for (int k = 0; k < 3; ++k) {
-      out->p[k][i] = b.p[k][l];
-      out->n[k][i] = b.n[k][l];
-      out->p_object[k][i] = b.p_object[k][l];
+  ResolveSpans(meshes, q, n, [&](size_t first, int count, const ResolveLanes& b) {
+    for (int l = 0; l < count; ++l) {
+      out->object[first + l] = q[first + l].object;
+      out->face[first + l] = q[first + l].face;
     }
-    out->uv[0][i] = b.uv[0][l];
-    out->uv[1][i] = b.uv[1][l];
+    for (int k = 0; k < 3; ++k) {
+      std::copy(b.p[k], b.p[k] + count, &out->p[k][first]);
+      std::copy(b.n[k], b.n[k] + count, &out->n[k][first]);
+      std::copy(b.p_object[k], b.p_object[k] + count, &out->p_object[k][first]);
+    }
+    for (int k = 0; k < 2; ++k) std::copy(b.uv[k], b.uv[k] + count, &out->uv[k][first]);
   });
 }
 
@@ -245,14 +248,14 @@ void ResolveOnFace(const std::vector<PlacedMesh>& meshes, int object, int face, 
                    Hit* out) {
   const SurfaceQuery q{object, face, u, v, t_fallback, &o, &d};
   out->valid = false;
-  ResolveBlocks(meshes, &q, 1, [&](int, const ResolveLanes& b, int l) {
+  ResolveSpans(meshes, &q, 1, [&](size_t, int, const ResolveLanes& b) {
     out->valid = true;
     out->object = object;
     out->face = face;
-    out->p_in_rig = {b.p[0][l], b.p[1][l], b.p[2][l]};
-    out->p_in_object = {b.p_object[0][l], b.p_object[1][l], b.p_object[2][l]};
-    out->n_in_rig = {b.n[0][l], b.n[1][l], b.n[2][l]};
-    out->uv = {b.uv[0][l], b.uv[1][l]};
+    out->p_in_rig = {b.p[0][0], b.p[1][0], b.p[2][0]};
+    out->p_in_object = {b.p_object[0][0], b.p_object[1][0], b.p_object[2][0]};
+    out->n_in_rig = {b.n[0][0], b.n[1][0], b.n[2][0]};
+    out->uv = {b.uv[0][0], b.uv[1][0]};
   });
 }
 
