@@ -6,6 +6,7 @@ add_executable(twin_unit_tests
   test_ct.cpp
   test_specimen.cpp
   test_gl_render.cpp
+  test_shading.cpp
 )
 target_link_libraries(twin_unit_tests PRIVATE twin::sim GTest::gtest_main GTest::gmock opencv_calib3d opencv_imgproc)
 target_compile_definitions(twin_unit_tests PRIVATE TWIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}")

@@ -1,0 +1,366 @@
+// The render's row kernels (sim/shading.hpp) against the plain per-pixel arithmetic they replace:
+// bit for bit, on rays and points that take every branch (grazing rays, back faces, normals
+// that face away, vertex normals that are zero or NaN, meshes without normals or uvs, points
+// off the texture grid, behind the cameras or outside the right image). Whichever clone the
+// machine runs (AVX-512, AVX2 or the baseline; sim/simd.hpp), the bits must be the same.
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <random>
+#include <vector>
+
+#include "sim/objects.hpp"
+#include "sim/random.hpp"
+#include "sim/scene.hpp"
+#include "sim/shading.hpp"
+
+namespace twin::sim {
+namespace {
+
+constexpr int kRays = 20000;  // per test: enough to take each branch many times
+
+bool SameBits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+bool SameBits(float a, float b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+
+// ResolveOnFace as written before the row kernels, in plain Eigen: the reference.
+Hit ReferenceResolve(const std::vector<PlacedMesh>& meshes, int object, int face, float u,
+                     float v, double t_fallback, const Eigen::Vector3d& o,
+                     const Eigen::Vector3d& d) {
+  Hit h;
+  const PlacedMesh& g = meshes[object];
+  const TriangleMesh& m = g.object->mesh;
+  const Eigen::Vector3i& f = m.faces[face];
+  const Eigen::Vector3d& v0 = g.vertices_in_rig[f[0]];
+  const Eigen::Vector3d ng = (g.vertices_in_rig[f[1]] - v0).cross(g.vertices_in_rig[f[2]] - v0);
+  const double denom = d.dot(ng);
+  double t = t_fallback;
+  if (denom * denom > 1e-24 * ng.squaredNorm() * d.squaredNorm()) t = (v0 - o).dot(ng) / denom;
+  h.valid = true;
+  h.object = object;
+  h.face = face;
+  h.p_in_rig = o + t * d;
+  h.p_in_object = g.object_from_rig * h.p_in_rig;
+  const float w = 1 - u - v;
+  Eigen::Vector3d n = ng;
+  if (!m.normals.empty()) {
+    const Eigen::Vector3f ns = w * m.normals[f[0]] + u * m.normals[f[1]] + v * m.normals[f[2]];
+    if (ns.allFinite() && ns.squaredNorm() > 0) n = g.rig_from_object.linear() * ns.cast<double>();
+  }
+  n.normalize();
+  if (denom > 0) n = -n;
+  if (n.dot(d) > 0) n = ng.normalized() * (denom > 0 ? -1.0 : 1.0);
+  h.n_in_rig = n;
+  if (!m.uvs.empty()) h.uv = w * m.uvs[f[0]] + u * m.uvs[f[1]] + v * m.uvs[f[2]];
+  return h;
+}
+
+// The default scene's dome and plate, and a bumpy patch whose vertex normals are partly zero,
+// NaN or tilted away, once with and once without normals and uvs; placed for frame 0.
+struct Fixture {
+  Scene scene = LoadDefaultScene();
+  std::vector<PlacedMesh> meshes;
+
+  Fixture() {
+    SceneObject patch;
+    patch.name = "patch";
+    patch.rig_from_object.translation() = Eigen::Vector3d(3, -2, 499);
+    patch.rig_from_object.linear() =
+        Eigen::AngleAxisd(2.6, Eigen::Vector3d(0.3, 1, 0.2).normalized()).toRotationMatrix();
+    TriangleMesh& m = patch.mesh;
+    const int k = 12;
+    for (int j = 0; j <= k; ++j) {
+      for (int i = 0; i <= k; ++i) {
+        const float x = i - k / 2.0f, y = j - k / 2.0f;
+        m.vertices_mm.emplace_back(x, y, 0.3f * std::sin(x) * std::cos(y));
+        Eigen::Vector3f n(std::sin(1.7f * x), std::cos(1.3f * y), 0.4f);
+        if ((i + j) % 7 == 0) n.setZero();
+        if ((i * j) % 11 == 5) n = Eigen::Vector3f::Constant(std::nanf(""));
+        m.normals.push_back(n);
+        m.uvs.emplace_back(i / float(k), j / float(k));
+      }
+    }
+    for (int j = 0; j < k; ++j) {
+      for (int i = 0; i < k; ++i) {
+        const int a = j * (k + 1) + i;
+        m.faces.emplace_back(a, a + 1, a + k + 2);
+        m.faces.emplace_back(a, a + k + 2, a + k + 1);
+      }
+    }
+    m.material.specular = 0.8;
+    m.material.shininess = 90;
+    scene.objects.push_back(patch);
+    patch.name = "bare patch";
+    patch.mesh.normals.clear();
+    patch.mesh.uvs.clear();
+    patch.rig_from_object.translation() += Eigen::Vector3d(-4, 3, 0.5);
+    scene.objects.push_back(patch);
+    meshes.resize(scene.objects.size());
+    for (size_t i = 0; i < meshes.size(); ++i) {
+      meshes[i].object = &scene.objects[i];
+      meshes[i].Place(scene.RigFromObject(scene.objects[i], 0));
+    }
+  }
+
+  // Rays at random points of random faces (and some at none): from near the rig's origin, from
+  // behind the surface, and grazing it (along an edge); directions not normalised.
+  void Rays(uint64_t seed, std::vector<SurfaceQuery>* q, std::vector<Eigen::Vector3d>* o,
+            std::vector<Eigen::Vector3d>* d) const {
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> unit(0, 1);
+    q->resize(kRays);
+    o->resize(kRays);
+    d->resize(kRays);
+    for (int r = 0; r < kRays; ++r) {
+      SurfaceQuery& s = (*q)[r];
+      s.object = static_cast<int>(rng() % (meshes.size() + 1)) - 1;  // -1: no surface
+      const int object = s.object < 0 ? 0 : s.object;
+      const TriangleMesh& m = meshes[object].object->mesh;
+      s.face = static_cast<int>(rng() % m.faces.size());
+      double a = unit(rng), b = unit(rng);
+      if (a + b > 1) a = 1 - a, b = 1 - b;
+      s.u = static_cast<float>(a);
+      s.v = static_cast<float>(b);
+      const Eigen::Vector3i& f = m.faces[s.face];
+      const std::vector<Eigen::Vector3d>& vr = meshes[object].vertices_in_rig;
+      const Eigen::Vector3d x = (1 - a - b) * vr[f[0]] + a * vr[f[1]] + b * vr[f[2]];
+      const int kind = static_cast<int>(rng() % 4);
+      Eigen::Vector3d from(60 * (unit(rng) - 0.5), 10 * (unit(rng) - 0.5), 0);
+      if (kind == 1) from.z() = 1000;  // from behind
+      (*o)[r] = from;
+      (*d)[r] = (x - from) * (0.5 + 1.5 * unit(rng));
+      if (kind == 2) {  // grazing: along the face's edge, from a point on it
+        (*o)[r] = x - (vr[f[1]] - vr[f[0]]);
+        (*d)[r] = vr[f[1]] - vr[f[0]];
+      }
+      s.t_fallback = 1 / (0.5 + unit(rng));
+      s.o = &(*o)[r];
+      s.d = &(*d)[r];
+    }
+  }
+};
+
+void ExpectSameHit(const Hit& want, const HitRow& got, size_t i) {
+  ASSERT_TRUE(got.valid(i));
+  EXPECT_EQ(got.object[i], want.object);
+  EXPECT_EQ(got.face[i], want.face);
+  for (int k = 0; k < 3; ++k) {
+    ASSERT_TRUE(SameBits(got.p[k][i], want.p_in_rig[k])) << "ray " << i << " p" << k;
+    ASSERT_TRUE(SameBits(got.n[k][i], want.n_in_rig[k])) << "ray " << i << " n" << k;
+    ASSERT_TRUE(SameBits(got.p_object[k][i], want.p_in_object[k])) << "ray " << i << " q" << k;
+  }
+  for (int k = 0; k < 2; ++k) ASSERT_TRUE(SameBits(got.uv[k][i], want.uv[k])) << "ray " << i;
+}
+
+TEST(RowKernels, ResolveRowGivesThePlainEigenBits) {
+  const Fixture fx;
+  std::vector<SurfaceQuery> q;
+  std::vector<Eigen::Vector3d> o, d;
+  fx.Rays(1, &q, &o, &d);
+  HitRow row;
+  row.Resize(q.size());
+  ResolveRow(fx.meshes, q.data(), q.size(), &row);
+  int grazing = 0, geometric = 0;
+  for (size_t i = 0; i < q.size(); ++i) {
+    if (q[i].object < 0) {
+      EXPECT_FALSE(row.valid(i));
+      continue;
+    }
+    const Hit want =
+        ReferenceResolve(fx.meshes, q[i].object, q[i].face, q[i].u, q[i].v, q[i].t_fallback,
+                         o[i], d[i]);
+    ExpectSameHit(want, row, i);
+    Hit one;
+    ResolveOnFace(fx.meshes, q[i].object, q[i].face, q[i].u, q[i].v, q[i].t_fallback, o[i], d[i],
+                  &one);
+    ASSERT_TRUE(SameBits(one.p_in_rig.x(), want.p_in_rig.x()) &&
+                SameBits(one.n_in_rig.z(), want.n_in_rig.z()));
+    const Eigen::Vector3i& f = fx.meshes[q[i].object].object->mesh.faces[q[i].face];
+    const std::vector<Eigen::Vector3d>& vr = fx.meshes[q[i].object].vertices_in_rig;
+    const Eigen::Vector3d ng = (vr[f[1]] - vr[f[0]]).cross(vr[f[2]] - vr[f[0]]);
+    grazing += std::abs(d[i].normalized().dot(ng.normalized())) < 1e-9;
+    // The geometric normal: no usable vertex normals, or they face away from the ray.
+    geometric += !fx.meshes[q[i].object].object->mesh.normals.empty() &&
+                 std::abs(want.n_in_rig.dot(ng.normalized())) > 1 - 1e-12;
+  }
+  // The branches were taken (the precondition of the comparison above).
+  EXPECT_GT(grazing, 100);
+  EXPECT_GT(geometric, 100);
+}
+
+TEST(RowKernels, ShadeRowGivesShadesBits) {
+  const Fixture fx;
+  ASSERT_FALSE(fx.scene.render.shadows);
+  std::vector<SurfaceQuery> q;
+  std::vector<Eigen::Vector3d> o, d;
+  fx.Rays(2, &q, &o, &d);
+  HitRow row;
+  row.Resize(q.size());
+  ResolveRow(fx.meshes, q.data(), q.size(), &row);
+  const LightArrays lights(fx.scene.lights);
+  const auto none = [](const Eigen::Vector3d&, const Eigen::Vector3d&) { return false; };
+  const float gain = 1.07f;
+  ShadeScratch scratch;
+  std::vector<Eigen::Vector3f> out(q.size(), Eigen::Vector3f::Constant(-1));
+  ShadeRow(fx.scene, lights, row, d.data(), gain, false, none, &scratch, out.data());
+  std::vector<Eigen::Vector3f> sum = out;
+  ShadeRow(fx.scene, lights, row, d.data(), gain, true, none, &scratch, sum.data());
+  int specular = 0;
+  for (size_t i = 0; i < q.size(); ++i) {
+    if (!row.valid(i)) {
+      EXPECT_EQ(out[i], Eigen::Vector3f::Constant(-1));  // left alone
+      continue;
+    }
+    const Hit h = row.Get(i);
+    const Eigen::Vector3f want = Shade(fx.scene, lights, h, d[i], gain, none);
+    for (int k = 0; k < 3; ++k) {
+      ASSERT_TRUE(SameBits(out[i][k], want[k])) << "pixel " << i << " channel " << k;
+      ASSERT_TRUE(SameBits(sum[i][k], want[k] + want[k])) << "pixel " << i;
+    }
+    specular += fx.scene.objects[h.object].mesh.material.specular > 0;
+  }
+  EXPECT_GT(specular, 1000);
+}
+
+TEST(RowKernels, ProjectRowGivesProjectsBits) {
+  const Scene scene = LoadDefaultScene({"rig.distortion.k1=-0.2", "rig.distortion.k2=0.05",
+                                        "rig.distortion.p1=0.001", "rig.distortion.p2=-0.002"});
+  const StereoRig rig(scene.rig);
+  const StereoProjector projector(rig);
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> unit(0, 1);
+  HitRow row;
+  row.Resize(kRays);
+  for (int i = 0; i < kRays; ++i) {
+    // The working volume and beyond: off the right image, behind the cameras, NaN.
+    row.object[i] = i % 9 == 0 ? -1 : 0;
+    row.p[0][i] = 120 * (unit(rng) - 0.5);
+    row.p[1][i] = 80 * (unit(rng) - 0.5);
+    row.p[2][i] = i % 13 == 0 ? -50 * unit(rng) : 495 + 10 * unit(rng);
+    if (i % 101 == 0) row.p[1][i] = std::nan("");
+  }
+  std::vector<double> disparity, vparallax;
+  std::vector<uint8_t> ok;
+  projector.ProjectRow(row, &disparity, &vparallax, &ok);
+  int projected = 0, refused = 0;
+  for (int i = 0; i < kRays; ++i) {
+    Eigen::Vector2d want;
+    const bool want_ok = row.valid(i) && projector.Project(
+                                             {row.p[0][i], row.p[1][i], row.p[2][i]}, &want);
+    ASSERT_EQ(ok[i] != 0, want_ok) << "point " << i;
+    if (!want_ok) {
+      ++refused;
+      continue;
+    }
+    ++projected;
+    ASSERT_TRUE(SameBits(disparity[i], want.x()) && SameBits(vparallax[i], want.y())) << i;
+  }
+  EXPECT_GT(projected, kRays / 4);
+  EXPECT_GT(refused, kRays / 10);
+}
+
+TEST(RowKernels, AlbedoRowGivesEvalAlbedosBits) {
+  const Fixture fx;
+  std::mt19937_64 rng(4);
+  std::uniform_real_distribution<double> unit(0, 1);
+  int grids = 0;
+  for (const SceneObject& object : fx.scene.objects) {
+    const Material& m = object.mesh.material;
+    grids += !m.speckle_grid.empty();
+    std::vector<double> x(kRays), y(kRays), z(kRays);
+    std::vector<float> u(kRays), v(kRays), r(kRays), g(kRays), b(kRays);
+    for (int i = 0; i < kRays; ++i) {
+      // Beyond the mesh's extent too (the grid clamps); the stand-in's sutures lie within.
+      x[i] = 60 * (unit(rng) - 0.5);
+      y[i] = 40 * (unit(rng) - 0.5);
+      if (i % 2 == 0) x[i] *= 0.2, y[i] *= 0.4;
+      z[i] = unit(rng);
+      u[i] = static_cast<float>(unit(rng));
+      v[i] = static_cast<float>(unit(rng));
+    }
+    EvalAlbedoRow(m, x.data(), y.data(), z.data(), u.data(), v.data(), kRays, r.data(), g.data(),
+                  b.data());
+    for (int i = 0; i < kRays; ++i) {
+      const Eigen::Vector3f want = EvalAlbedo(m, {x[i], y[i], z[i]}, {u[i], v[i]});
+      ASSERT_TRUE(SameBits(r[i], want.x()) && SameBits(g[i], want.y()) &&
+                  SameBits(b[i], want.z()))
+          << object.name << " point " << i;
+    }
+  }
+  EXPECT_EQ(grids, 2);  // the dome and the plate take the vectorised path
+}
+
+TEST(RowKernels, TruthRowGivesThePlainEigenBits) {
+  const Fixture fx;
+  std::vector<SurfaceQuery> q;
+  std::vector<Eigen::Vector3d> o, d;
+  fx.Rays(5, &q, &o, &d);
+  HitRow row;
+  row.Resize(q.size());
+  ResolveRow(fx.meshes, q.data(), q.size(), &row);
+  const StereoRig rig(fx.scene.rig);
+  const Eigen::Isometry3d& rig_from_cam = rig.rig_from_cam(Side::kRight);
+  const Eigen::Matrix3d cam_from_rig_r = rig_from_cam.linear().transpose();
+  const Eigen::Vector3d origin = rig_from_cam.translation();
+  std::vector<float> depth(q.size());
+  std::vector<cv::Vec3f> normals(q.size());
+  std::vector<uint8_t> labels(q.size());
+  WriteTruthRow(fx.scene, row, cam_from_rig_r, origin, depth.data(), normals.data(),
+                labels.data());
+  for (size_t i = 0; i < q.size(); ++i) {
+    if (!row.valid(i)) {
+      EXPECT_TRUE(std::isnan(depth[i]) && std::isnan(normals[i][0]) && labels[i] == 0);
+      continue;
+    }
+    const Hit h = row.Get(i);
+    const auto want_depth = static_cast<float>((cam_from_rig_r * (h.p_in_rig - origin)).z());
+    const Eigen::Vector3f want_n = (cam_from_rig_r * h.n_in_rig).cast<float>();
+    ASSERT_TRUE(SameBits(depth[i], want_depth)) << i;
+    for (int k = 0; k < 3; ++k) ASSERT_TRUE(SameBits(normals[i][k], want_n[k])) << i;
+    const TriangleMesh& m = fx.scene.objects[h.object].mesh;
+    EXPECT_EQ(labels[i], EvalLabel(m.material, h.p_in_object, h.uv,
+                                   m.face_labels.empty() ? -1 : m.face_labels[h.face]));
+  }
+}
+
+TEST(RowKernels, DigitiseRowGivesThePlainSensorBits) {
+  for (const bool noise : {true, false}) {
+    const Scene scene = LoadDefaultScene({noise ? "rig.noise.enabled=true"
+                                                : "rig.noise.enabled=false",
+                                          "render.exposure=1.3"});
+    std::mt19937_64 rng(6);
+    std::uniform_real_distribution<float> unit(-0.1f, 1.2f);  // below black and above white
+    const StereoRig rig(scene.rig);
+    const int w = rig.intrinsics(Side::kLeft).width_px, y = 17, frame = 3, camera = 1;
+    std::vector<Eigen::Vector3f> radiance(w);
+    for (Eigen::Vector3f& r : radiance) r = {unit(rng), unit(rng), unit(rng)};
+    std::vector<cv::Vec3b> bgr(w);
+    DigitiseRow(scene, rig, frame, camera, y, radiance, bgr.data());
+    // The sensor model as written per pixel before the row kernels.
+    const NoiseOptions& n = rig.options().noise;
+    const uint64_t base = HashKey(scene.seed, frame, Stream::kShotNoise, camera, 0);
+    const Eigen::Vector3f gain =
+        scene.render.white_balance * static_cast<float>(scene.render.exposure);
+    const auto full_well = static_cast<float>(n.full_well_e);
+    const auto read2 = static_cast<float>(n.read_noise_e * n.read_noise_e);
+    for (int x = 0; x < w; ++x) {
+      const Eigen::Vector3f value = radiance[x].cwiseProduct(gain);
+      float g[3] = {0, 0, 0};
+      if (n.enabled) NormalTable::Get().Three(Mix64(base ^ (static_cast<size_t>(y) * w + x)), g);
+      for (int ch = 0; ch < 3; ++ch) {
+        float dn = value[ch] * 255.0f;
+        if (n.enabled) {
+          const float e = std::max(0.0f, value[ch] * full_well);
+          dn = (e + std::sqrt(e + read2) * g[ch]) * (255.0f / full_well);
+        }
+        ASSERT_EQ(bgr[x][2 - ch], static_cast<uint8_t>(std::clamp(dn, 0.0f, 255.0f) + 0.5f))
+            << "pixel " << x << " channel " << ch << (noise ? " with noise" : "");
+      }
+    }
+  }
+}
+
+}  // namespace
+}  // namespace twin::sim
