@@ -438,8 +438,10 @@ TWIN_SIMD_CLONES void SpeckleGridAlbedo(const float* __restrict grid, int step, 
       // SkullStandInLabel(x, y) in [kInterfrontal, kLambdoid].
       const double sx = px[i], sy = py[i];
       const double w = kSutureHalfWidthMm, coronal = CoronalY(sx), lambdoid = LambdoidY(sx);
-      const bool suture = (std::abs(sy - coronal) < w) | (std::abs(sy - lambdoid) < w) |
-                          ((std::abs(sx) < w) & ((sy > coronal) | (sy > lambdoid)));
+      // Bitwise on ints, not || and &&: no branches in the loop.
+      const int on_coronal = std::abs(sy - coronal) < w, on_lambdoid = std::abs(sy - lambdoid) < w;
+      const int midline = std::abs(sx) < w, rostral = sy > coronal, above = sy > lambdoid;
+      const bool suture = (on_coronal | on_lambdoid | (midline & (rostral | above))) != 0;
       c0 = suture ? c0 * 0.55f : c0;
       c1 = suture ? c1 * 0.55f : c1;
       c2 = suture ? c2 * 0.55f : c2;
