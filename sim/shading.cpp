@@ -185,7 +185,9 @@ void ResolveSpans(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, 
       b.t_fallback[count] = s.t_fallback;
     }
     ResolveKernel(pose, normals, uvs, count, &b);
-    if (!uvs) std::fill(&b.uv[0][0], &b.uv[0][0] + 2 * kResolveLanes, 0.0f);
+    if (!uvs) {
+      for (float* uv : b.uv) std::fill(uv, uv + kResolveLanes, 0.0f);
+    }
     sink(first, count, b);
   }
 }
@@ -372,7 +374,10 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
     if (sc->specular[i] > 0) shiny.push_back(i);
   }
   const size_t shiny_n = shiny.size(), shiny_padded = (shiny_n + 3) / 4 * 4;
-  for (size_t j = shiny_n; j < shiny_padded; ++j) shiny.push_back(shiny[0]);
+  if (shiny_n > 0) {
+    const int pad = shiny[0];  // padding lanes: nobody reads them
+    shiny.resize(shiny_padded, pad);
+  }
   for (size_t i = 0; i < lights_n && shiny_n > 0; ++i) {
     const __m128 lxi = _mm_set1_ps(lights.x[i]), lyi = _mm_set1_ps(lights.y[i]),
                  lzi = _mm_set1_ps(lights.z[i]);
