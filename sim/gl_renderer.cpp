@@ -857,28 +857,23 @@ class GlRenderer final : public Renderer {
     return found;
   }
 
-  // The hit of ray (o, d) (rig frame) whose direction in the camera frame is (xn, yn, 1) times a
-  // positive factor.
-  void Trace(int c, double xn, double yn, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
-             Hit* h) const {
-    h->valid = false;
-    int i = 0, j = 0;
-    if (!views_[c].Texel(xn, yn, &i, &j)) return;
-    TraceTexel(c, i, j, o, d, h);
-  }
-
-  void TraceTexel(int c, int i, int j, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
-                  Hit* h) const {
-    h->valid = false;
+  // The face texel (i, j) of camera c's view shows along ray (o, d), as a query for ResolveRow
+  // (which reads o and d through the pointers set here); false (q->object -1) where none.
+  bool FindTexel(int c, int i, int j, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
+                 SurfaceQuery* q) const {
+    q->object = -1;
+    q->o = &o;
+    q->d = &d;
     Candidate best{-1, -1};
     FaceHit fh;
-    if (!NearestHit(views_[c], i, j, nullptr, o, d, &best, &fh)) return;
-    ResolveOnFace(meshes_, best.object, best.face, static_cast<float>(fh.u),
-                  static_cast<float>(fh.v), fh.t, o, d, h);
+    if (!NearestHit(views_[c], i, j, nullptr, o, d, &best, &fh)) return false;
+    *q = {best.object, best.face, static_cast<float>(fh.u), static_cast<float>(fh.v), fh.t, &o, &d};
+    return true;
   }
 
   struct RowScratch {
-    std::vector<Eigen::Vector3d> dirs, sample_dirs;
+    std::vector<Eigen::Vector3d> dirs, sample_dirs, sample_origins;
+    std::vector<SurfaceQuery> queries;
     HitRow hits, sample_hits;
     std::vector<double> disparity, vparallax;
     std::vector<uint8_t> projected;
@@ -906,14 +901,16 @@ class GlRenderer final : public Renderer {
     auto* depth = img.depth_mm.ptr<float>(y);
     auto* labels = img.labels.ptr<uint8_t>(y);
     auto* normals = img.normals.empty() ? nullptr : img.normals.ptr<cv::Vec3f>(y);
+    sc->queries.resize(w);
     for (int x = 0; x < w; ++x) {
       const Eigen::Vector3f& dc = chief_dirs_[c][row + x];
       sc->dirs[x] = rig_from_cam.linear() * dc.cast<double>();  // NaN where not invertible
       const int32_t t = views_[c].chief_texels[row + x];
-      Hit h;
-      if (t >= 0) TraceTexel(c, t % views_[c].width, t / views_[c].width, origin, sc->dirs[x], &h);
-      sc->hits.Set(x, h);
+      sc->queries[x].object = -1;
+      if (t >= 0)
+        FindTexel(c, t % views_[c].width, t / views_[c].width, origin, sc->dirs[x], &sc->queries[x]);
     }
+    ResolveRow(meshes_, sc->queries.data(), w, &sc->hits);
     WriteTruthRow(scene_, sc->hits, cam_from_rig_r, origin, depth, normals, labels);
 
     if (side == Side::kLeft) DisparityRow(y, sc, frame);
@@ -924,19 +921,23 @@ class GlRenderer final : public Renderer {
     } else {
       sc->sample_hits.Resize(w);
       sc->sample_dirs.resize(w);
+      sc->sample_origins.resize(w);
       for (int s = 0; s < spp; ++s) {
         for (int x = 0; x < w; ++x) {
-          Hit hs;
+          SurfaceQuery& q = sc->queries[x];
+          q.object = -1;
           Eigen::Vector3d o_cam, d_cam;
           bool ok = false;
           SampleRay(scene_, rig_, side, frame_index, row + x, s, x, y, &o_cam, &d_cam, &ok);
-          if (ok) {
-            const Eigen::Vector3d o_rig = rig_from_cam * o_cam;  // the centre: no defocus here
-            const Eigen::Vector3d& d_rig = sc->sample_dirs[x] = rig_from_cam.linear() * d_cam;
-            Trace(c, d_cam.x() / d_cam.z(), d_cam.y() / d_cam.z(), o_rig, d_rig, &hs);
-          }
-          sc->sample_hits.Set(x, hs);
+          if (!ok) continue;
+          // The centre: no defocus here.
+          const Eigen::Vector3d& o_rig = sc->sample_origins[x] = rig_from_cam * o_cam;
+          const Eigen::Vector3d& d_rig = sc->sample_dirs[x] = rig_from_cam.linear() * d_cam;
+          int i = 0, j = 0;
+          if (views_[c].Texel(d_cam.x() / d_cam.z(), d_cam.y() / d_cam.z(), &i, &j))
+            FindTexel(c, i, j, o_rig, d_rig, &q);
         }
+        ResolveRow(meshes_, sc->queries.data(), w, &sc->sample_hits);
         ShadeRow(scene_, lights_, sc->sample_hits, sc->sample_dirs.data(), light_gain, true,
                  no_shadows, &sc->shade, sc->radiance.data());
       }
