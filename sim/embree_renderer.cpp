@@ -164,7 +164,6 @@ class EmbreeRenderer final : public Renderer {
     return ray.tfar < 0;  // Embree sets tfar to -inf on a hit
   }
 
-
   // Per-task scratch for one row's ray streams (Embree packetises coherent streams itself).
   struct RowScratch {
     std::vector<RTCRayHit> rays;
@@ -184,8 +183,7 @@ class EmbreeRenderer final : public Renderer {
   // need not be normalised), refined on their triangles' planes in double precision.
   template <class Origin>
   void ResolveRays(const std::vector<RTCRayHit>& rays, const Origin& origin,
-                   const std::vector<Eigen::Vector3d>& dirs, RowScratch* sc,
-                   HitRow* hits) const {
+                   const std::vector<Eigen::Vector3d>& dirs, RowScratch* sc, HitRow* hits) const {
     sc->queries.resize(rays.size());
     for (size_t x = 0; x < rays.size(); ++x) {
       const RTCRayHit& rh = rays[x];
@@ -244,7 +242,8 @@ class EmbreeRenderer final : public Renderer {
     auto* depth = img.depth_mm.ptr<float>(y);
     auto* labels = img.labels.ptr<uint8_t>(y);
     auto* normals = img.normals.empty() ? nullptr : img.normals.ptr<cv::Vec3f>(y);
-    ResolveRays(sc->rays, [&](int) { return &origin; }, sc->dirs, sc, &sc->hits);
+    ResolveRays(
+        sc->rays, [&](int) { return &origin; }, sc->dirs, sc, &sc->hits);
     WriteTruthRow(scene_, sc->hits, cam_from_rig_r, origin, depth, normals, labels);
 
     if (side == Side::kLeft) DisparityRow(y, &ctx, sc, frame);
@@ -268,7 +267,8 @@ class EmbreeRenderer final : public Renderer {
           sc->rays[x] = ok ? MakeRay(o_rig[x], d_rig[x]) : InactiveRay();
         }
         rtcIntersect1M(rtc_scene_, &ctx, sc->rays.data(), w, sizeof(RTCRayHit));
-        ResolveRays(sc->rays, [&](int x) { return &o_rig[x]; }, d_rig, sc, &hs);
+        ResolveRays(
+            sc->rays, [&](int x) { return &o_rig[x]; }, d_rig, sc, &hs);
         ShadeRow(&ctx, hs, d_rig, light_gain, true, sc);
       }
       for (int x = 0; x < w; ++x) sc->radiance[x] /= static_cast<float>(spp);

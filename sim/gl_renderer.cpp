@@ -908,7 +908,8 @@ class GlRenderer final : public Renderer {
       const int32_t t = views_[c].chief_texels[row + x];
       sc->queries[x].object = -1;
       if (t >= 0)
-        FindTexel(c, t % views_[c].width, t / views_[c].width, origin, sc->dirs[x], &sc->queries[x]);
+        FindTexel(c, t % views_[c].width, t / views_[c].width, origin, sc->dirs[x],
+                  &sc->queries[x]);
     }
     ResolveRow(meshes_, sc->queries.data(), w, &sc->hits);
     WriteTruthRow(scene_, sc->hits, cam_from_rig_r, origin, depth, normals, labels);

@@ -414,13 +414,12 @@ inline T ClampValue(T v, T lo, T hi) {
   return v < lo ? lo : (hi < v ? hi : v);
 }
 
-TWIN_SIMD_CLONES void SpeckleGridAlbedo(const float* __restrict grid, int step, int cols,
-                                        int rows, double origin_x, double origin_y, double texel,
+TWIN_SIMD_CLONES void SpeckleGridAlbedo(const float* __restrict grid, int step, int cols, int rows,
+                                        double origin_x, double origin_y, double texel,
                                         const float (&dark)[3], const float (&light)[3],
                                         bool sutures, const double* __restrict px,
-                                        const double* __restrict py, size_t n,
-                                        float* __restrict r, float* __restrict g,
-                                        float* __restrict b) {
+                                        const double* __restrict py, size_t n, float* __restrict r,
+                                        float* __restrict g, float* __restrict b) {
   for (size_t i = 0; i < n; ++i) {
     // SampleGrid, with its texel indices as offsets (gathers).
     const double x = ClampValue((px[i] - origin_x) / texel, 0.0, cols - 1.0);
@@ -440,7 +439,7 @@ TWIN_SIMD_CLONES void SpeckleGridAlbedo(const float* __restrict grid, int step, 
       const double w = kSutureHalfWidthMm, coronal = CoronalY(sx), lambdoid = LambdoidY(sx);
       // Bitwise on ints, not || and &&: no branches in the loop.
       const int on_coronal = std::abs(sy - coronal) < w, on_lambdoid = std::abs(sy - lambdoid) < w;
-      const int midline = std::abs(sx) < w, rostral = sy > coronal, above = sy > lambdoid;
+      const int midline = std::abs(sx)<w, rostral = sy> coronal, above = sy > lambdoid;
       const bool suture = (on_coronal | on_lambdoid | (midline & (rostral | above))) != 0;
       c0 = suture ? c0 * 0.55f : c0;
       c1 = suture ? c1 * 0.55f : c1;
@@ -468,6 +467,44 @@ void EvalAlbedoRow(const Material& m, const double* x, const double* y, const do
   for (size_t i = 0; i < n; ++i) {
     const Eigen::Vector3f c = EvalAlbedo(m, {x[i], y[i], z[i]}, {u[i], v[i]});
     r[i] = c.x(), g[i] = c.y(), b[i] = c.z();
+  }
+}
+
+namespace {
+
+// SkullStandInLabel across n points, its branches as selects.
+TWIN_SIMD_CLONES void StandInLabels(const double* __restrict px, const double* __restrict py,
+                                    size_t n, uint8_t* __restrict out) {
+  for (size_t i = 0; i < n; ++i) {
+    const double x = px[i], y = py[i];
+    const double w = kSutureHalfWidthMm, coronal = CoronalY(x), lambdoid = LambdoidY(x);
+    const uint8_t side = x < 0 ? kLeftParietal : kRightParietal;
+    const uint8_t midline = y > coronal ? kInterfrontal : (y > lambdoid ? kSagittal : kUndefined);
+    const uint8_t parietal = (static_cast<int>(y < coronal) & static_cast<int>(y > lambdoid))
+                                 ? side
+                                 : uint8_t{kUndefined};
+    const uint8_t off_sutures = std::abs(x) < w ? midline : parietal;
+    const uint8_t lambdoid_or = std::abs(y - lambdoid) < w ? uint8_t{kLambdoid} : off_sutures;
+    out[i] = std::abs(y - coronal) < w ? uint8_t{kCoronal} : lambdoid_or;
+  }
+}
+
+}  // namespace
+
+void EvalLabelRow(const Material& m, const std::vector<uint8_t>& face_labels, const int* face,
+                  const double* x, const double* y, const double* z, const float* u, const float* v,
+                  size_t n, uint8_t* out) {
+  if (m.label_image.empty() && face_labels.empty()) {
+    if (m.skull_standin_labels) {
+      StandInLabels(x, y, n, out);
+    } else {
+      std::fill(out, out + n, m.label);
+    }
+    return;
+  }
+  for (size_t i = 0; i < n; ++i) {
+    out[i] = EvalLabel(m, {x[i], y[i], z[i]}, {u[i], v[i]},
+                       face_labels.empty() ? -1 : face_labels[face[i]]);
   }
 }
 

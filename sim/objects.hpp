@@ -48,6 +48,13 @@ Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p_in_object
 void EvalAlbedoRow(const Material& m, const double* x, const double* y, const double* z,
                    const float* u, const float* v, size_t n, float* r, float* g, float* b);
 
+// EvalLabel at n points of one mesh's material (object frame, mm), their UVs and faces (indices
+// into `face_labels`, the mesh's per-face labels or empty): the same labels, the stand-in's
+// computed across the points.
+void EvalLabelRow(const Material& m, const std::vector<uint8_t>& face_labels, const int* face,
+                  const double* x, const double* y, const double* z, const float* u, const float* v,
+                  size_t n, uint8_t* out);
+
 // Class label; `face_label` is the mesh's per-face label or -1 when it has none.
 uint8_t EvalLabel(const Material& m, const Eigen::Vector3d& p_in_object, const Eigen::Vector2f& uv,
                   int face_label);

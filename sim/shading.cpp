@@ -8,7 +8,6 @@
 #include <emmintrin.h>
 #endif
 
-
 namespace twin::sim {
 
 void PlacedMesh::Place(const Eigen::Isometry3d& pose) {
@@ -47,7 +46,8 @@ struct ResolvePose {
 // row of a Matrix3d product and float sums of three right first (a0 + (a1 + a2)); normalize
 // divides each component by the root, and only a nonzero vector.
 template <bool kNormals, bool kUvs>
-[[gnu::always_inline]] inline void ResolveLoop(const ResolvePose& f, int count, ResolveLanes* __restrict b) {
+[[gnu::always_inline]] inline void ResolveLoop(const ResolvePose& f, int count,
+                                               ResolveLanes* __restrict b) {
   for (int i = 0; i < count; ++i) {
     const double e1x = b->e1[0][i], e1y = b->e1[1][i], e1z = b->e1[2][i];
     const double e2x = b->e2[0][i], e2y = b->e2[1][i], e2z = b->e2[2][i];
@@ -284,8 +284,8 @@ TWIN_SIMD_CLONES void ShadeInputs(const double* __restrict px, const double* __r
                                   const double* __restrict d, size_t n, float* __restrict fpx,
                                   float* __restrict fpy, float* __restrict fpz,
                                   float* __restrict fnx, float* __restrict fny,
-                                  float* __restrict fnz, float* __restrict vx,
-                                  float* __restrict vy, float* __restrict vz) {
+                                  float* __restrict fnz, float* __restrict vx, float* __restrict vy,
+                                  float* __restrict vz) {
   for (size_t i = 0; i < n; ++i) {
     fpx[i] = static_cast<float>(px[i]), fpy[i] = static_cast<float>(py[i]);
     fpz[i] = static_cast<float>(pz[i]);
@@ -332,9 +332,10 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
 #if defined(__SSE2__)
   // What Shade computes before its light loops, in the same expressions, across the whole row
   // (pixels without a surface give values nobody reads).
-  for (std::vector<float>* a : {&sc->px, &sc->py, &sc->pz, &sc->nx, &sc->ny, &sc->nz, &sc->vx,
-                                &sc->vy, &sc->vz, &sc->specular, &sc->shininess, &sc->ar, &sc->ag,
-                                &sc->ab, &sc->dr, &sc->dg, &sc->db, &sc->sr, &sc->sg, &sc->sb}) {
+  for (std::vector<float>* a :
+       {&sc->px, &sc->py, &sc->pz,       &sc->nx,        &sc->ny, &sc->nz, &sc->vx,
+        &sc->vy, &sc->vz, &sc->specular, &sc->shininess, &sc->ar, &sc->ag, &sc->ab,
+        &sc->dr, &sc->dg, &sc->db,       &sc->sr,        &sc->sg, &sc->sb}) {
     a->resize(n);
   }
   static_assert(sizeof(Eigen::Vector3d) == 3 * sizeof(double));
@@ -544,13 +545,19 @@ void WriteTruthRow(const Scene& scene, const HitRow& hits, const Eigen::Matrix3d
   TruthKernel(c, o, hits.object.data(), hits.p[0].data(), hits.p[1].data(), hits.p[2].data(),
               hits.n[0].data(), hits.n[1].data(), hits.n[2].data(), hits.size(), depth,
               normals != nullptr ? normals[0].val : nullptr);
-  for (size_t i = 0; i < hits.size(); ++i) {
-    labels[i] = 0;
-    if (!hits.valid(i)) continue;
+  // Labels by runs of one object.
+  for (size_t i = 0; i < hits.size();) {
+    if (!hits.valid(i)) {
+      labels[i++] = 0;
+      continue;
+    }
+    size_t end = i + 1;
+    while (end < hits.size() && hits.object[end] == hits.object[i]) ++end;
     const TriangleMesh& m = scene.objects[hits.object[i]].mesh;
-    labels[i] = EvalLabel(m.material, {hits.p_object[0][i], hits.p_object[1][i], hits.p_object[2][i]},
-                          {hits.uv[0][i], hits.uv[1][i]},
-                          m.face_labels.empty() ? -1 : m.face_labels[hits.face[i]]);
+    EvalLabelRow(m.material, m.face_labels, &hits.face[i], &hits.p_object[0][i],
+                 &hits.p_object[1][i], &hits.p_object[2][i], &hits.uv[0][i], &hits.uv[1][i],
+                 end - i, &labels[i]);
+    i = end;
   }
 }
 
@@ -621,8 +628,8 @@ TWIN_SIMD_CLONES void ProjectKernel(const ProjectCamera& left, const ProjectCame
     const bool l = ProjectLane(left, px[i], py[i], pz[i], &lu, &lv);
     const bool r = ProjectLane(right, px[i], py[i], pz[i], &ru, &rv);
     // Project's test, NaN included: a NaN coordinate fails none of the comparisons.
-    const bool inside = !(ru < -0.5) & !(ru >= right_width - 0.5) & !(rv < -0.5) &
-                        !(rv >= right_height - 0.5);
+    const bool inside =
+        !(ru < -0.5) & !(ru >= right_width - 0.5) & !(rv < -0.5) & !(rv >= right_height - 0.5);
     ok[i] = (object[i] >= 0) & l & r & inside;
     disparity[i] = lu - ru;
     vparallax[i] = rv - lv;
@@ -677,8 +684,7 @@ template <bool kNoise>
 
 TWIN_SIMD_CLONES void DigitiseKernel(const float* __restrict radiance, float gain_r, float gain_g,
                                      float gain_b, bool noise, float full_well, float read2,
-                                     const float* __restrict g, size_t n,
-                                     uint8_t* __restrict bgr) {
+                                     const float* __restrict g, size_t n, uint8_t* __restrict bgr) {
   const float gain[3] = {gain_r, gain_g, gain_b};
   if (noise) {
     DigitiseLoop<true>(radiance, gain, full_well, read2, g, n, bgr);

@@ -26,9 +26,8 @@ bool SameBits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 bool SameBits(float a, float b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 
 // ResolveOnFace as written before the row kernels, in plain Eigen: the reference.
-Hit ReferenceResolve(const std::vector<PlacedMesh>& meshes, int object, int face, float u,
-                     float v, double t_fallback, const Eigen::Vector3d& o,
-                     const Eigen::Vector3d& d) {
+Hit ReferenceResolve(const std::vector<PlacedMesh>& meshes, int object, int face, float u, float v,
+                     double t_fallback, const Eigen::Vector3d& o, const Eigen::Vector3d& d) {
   Hit h;
   const PlacedMesh& g = meshes[object];
   const TriangleMesh& m = g.object->mesh;
@@ -168,9 +167,8 @@ TEST(RowKernels, ResolveRowGivesThePlainEigenBits) {
       EXPECT_FALSE(row.valid(i));
       continue;
     }
-    const Hit want =
-        ReferenceResolve(fx.meshes, q[i].object, q[i].face, q[i].u, q[i].v, q[i].t_fallback,
-                         o[i], d[i]);
+    const Hit want = ReferenceResolve(fx.meshes, q[i].object, q[i].face, q[i].u, q[i].v,
+                                      q[i].t_fallback, o[i], d[i]);
     ExpectSameHit(want, row, i);
     Hit one;
     ResolveOnFace(fx.meshes, q[i].object, q[i].face, q[i].u, q[i].v, q[i].t_fallback, o[i], d[i],
@@ -247,8 +245,8 @@ TEST(RowKernels, ProjectRowGivesProjectsBits) {
   int projected = 0, refused = 0;
   for (int i = 0; i < kRays; ++i) {
     Eigen::Vector2d want;
-    const bool want_ok = row.valid(i) && projector.Project(
-                                             {row.p[0][i], row.p[1][i], row.p[2][i]}, &want);
+    const bool want_ok =
+        row.valid(i) && projector.Project({row.p[0][i], row.p[1][i], row.p[2][i]}, &want);
     ASSERT_EQ(ok[i] != 0, want_ok) << "point " << i;
     if (!want_ok) {
       ++refused;
@@ -284,12 +282,44 @@ TEST(RowKernels, AlbedoRowGivesEvalAlbedosBits) {
                   b.data());
     for (int i = 0; i < kRays; ++i) {
       const Eigen::Vector3f want = EvalAlbedo(m, {x[i], y[i], z[i]}, {u[i], v[i]});
-      ASSERT_TRUE(SameBits(r[i], want.x()) && SameBits(g[i], want.y()) &&
-                  SameBits(b[i], want.z()))
+      ASSERT_TRUE(SameBits(r[i], want.x()) && SameBits(g[i], want.y()) && SameBits(b[i], want.z()))
           << object.name << " point " << i;
     }
   }
   EXPECT_EQ(grids, 2);  // the dome and the plate take the vectorised path
+}
+
+TEST(RowKernels, LabelRowGivesEvalLabels) {
+  const Fixture fx;
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<double> unit(0, 1);
+  std::vector<double> x(kRays), y(kRays), z(kRays, 0.5);
+  std::vector<float> u(kRays), v(kRays);
+  std::vector<int> face(kRays);
+  for (int i = 0; i < kRays; ++i) {
+    // The stand-in's field, denser near the midline and the sutures.
+    x[i] = 12 * (unit(rng) - 0.5) * (i % 3 == 0 ? 0.03 : 1);
+    y[i] = 16 * (unit(rng) - 0.7);
+    u[i] = static_cast<float>(unit(rng));
+    v[i] = static_cast<float>(unit(rng));
+    face[i] = i % 5;
+  }
+  const std::vector<uint8_t> per_face = {3, 1, 4, 1, 5};
+  int labels_seen[256] = {};
+  for (const SceneObject& object : fx.scene.objects) {
+    for (const std::vector<uint8_t>* faces : {&object.mesh.face_labels, &per_face}) {
+      std::vector<uint8_t> got(kRays);
+      EvalLabelRow(object.mesh.material, *faces, face.data(), x.data(), y.data(), z.data(),
+                   u.data(), v.data(), kRays, got.data());
+      for (int i = 0; i < kRays; ++i) {
+        const uint8_t want = EvalLabel(object.mesh.material, {x[i], y[i], z[i]}, {u[i], v[i]},
+                                       faces->empty() ? -1 : (*faces)[face[i]]);
+        ASSERT_EQ(got[i], want) << object.name << " point " << i;
+        ++labels_seen[want];
+      }
+    }
+  }
+  for (int label = 0; label <= 6; ++label) EXPECT_GT(labels_seen[label], 10) << label;
 }
 
 TEST(RowKernels, TruthRowGivesThePlainEigenBits) {
@@ -307,8 +337,7 @@ TEST(RowKernels, TruthRowGivesThePlainEigenBits) {
   std::vector<float> depth(q.size());
   std::vector<cv::Vec3f> normals(q.size());
   std::vector<uint8_t> labels(q.size());
-  WriteTruthRow(fx.scene, row, cam_from_rig_r, origin, depth.data(), normals.data(),
-                labels.data());
+  WriteTruthRow(fx.scene, row, cam_from_rig_r, origin, depth.data(), normals.data(), labels.data());
   for (size_t i = 0; i < q.size(); ++i) {
     if (!row.valid(i)) {
       EXPECT_TRUE(std::isnan(depth[i]) && std::isnan(normals[i][0]) && labels[i] == 0);
@@ -327,9 +356,8 @@ TEST(RowKernels, TruthRowGivesThePlainEigenBits) {
 
 TEST(RowKernels, DigitiseRowGivesThePlainSensorBits) {
   for (const bool noise : {true, false}) {
-    const Scene scene = LoadDefaultScene({noise ? "rig.noise.enabled=true"
-                                                : "rig.noise.enabled=false",
-                                          "render.exposure=1.3"});
+    const Scene scene = LoadDefaultScene(
+        {noise ? "rig.noise.enabled=true" : "rig.noise.enabled=false", "render.exposure=1.3"});
     std::mt19937_64 rng(6);
     std::uniform_real_distribution<float> unit(-0.1f, 1.2f);  // below black and above white
     const StereoRig rig(scene.rig);
