@@ -300,6 +300,27 @@ TWIN_SIMD_CLONES void ShadeInputs(const double* __restrict px, const double* __r
   }
 }
 
+// Shade's last line across the row: ambient plus the light's diffuse and specular sums, into
+// (or onto, when `accumulate`) out (interleaved by pixel); pixels without a surface keep theirs.
+TWIN_SIMD_CLONES void ShadeCombine(float ambient, float light_gain, bool accumulate,
+                                   const int* __restrict object, const float* __restrict ar,
+                                   const float* __restrict ag, const float* __restrict ab,
+                                   const float* __restrict dr, const float* __restrict dg,
+                                   const float* __restrict db, const float* __restrict sr,
+                                   const float* __restrict sg, const float* __restrict sb, size_t n,
+                                   float* __restrict out) {
+  for (size_t i = 0; i < n; ++i) {
+    const bool valid = object[i] >= 0;
+    const float v0 = ambient * ar[i] + light_gain * (ar[i] * dr[i] + sr[i]);
+    const float v1 = ambient * ag[i] + light_gain * (ag[i] * dg[i] + sg[i]);
+    const float v2 = ambient * ab[i] + light_gain * (ab[i] * db[i] + sb[i]);
+    const float o0 = out[3 * i], o1 = out[3 * i + 1], o2 = out[3 * i + 2];
+    out[3 * i] = valid ? (accumulate ? o0 + v0 : v0) : o0;
+    out[3 * i + 1] = valid ? (accumulate ? o1 + v1 : v1) : o1;
+    out[3 * i + 2] = valid ? (accumulate ? o2 + v2 : v2) : o2;
+  }
+}
+
 // Shade's diffuse sums without shadows, light by light over n hits (structure of arrays): plain
 // loops that the compiler vectorises, cloned for wider vector units. Only IEEE-exact operations
 // (add, mul, div, sqrt, max) in Shade's order, so every width gives the scalar loop's bits.
@@ -343,7 +364,8 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
               hits.n[1].data(), hits.n[2].data(), dirs[0].data(), n, sc->px.data(), sc->py.data(),
               sc->pz.data(), sc->nx.data(), sc->ny.data(), sc->nz.data(), sc->vx.data(),
               sc->vy.data(), sc->vz.data());
-  sc->index.clear();
+  std::vector<int>& shiny = sc->shiny;  // the pixels with a specular term
+  shiny.clear();
   for (size_t i = 0; i < n;) {
     if (!hits.valid(i)) {
       ++i;
@@ -355,13 +377,13 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
     const Material& mat = scene.objects[hits.object[i]].mesh.material;
     EvalAlbedoRow(mat, &hits.p_object[0][i], &hits.p_object[1][i], &hits.p_object[2][i],
                   &hits.uv[0][i], &hits.uv[1][i], end - i, &sc->ar[i], &sc->ag[i], &sc->ab[i]);
-    for (; i < end; ++i) {
-      sc->index.push_back(static_cast<int>(i));
-      sc->specular[i] = static_cast<float>(mat.specular);
-      sc->shininess[i] = static_cast<float>(mat.shininess);
+    std::fill(&sc->specular[i], &sc->specular[0] + end, static_cast<float>(mat.specular));
+    std::fill(&sc->shininess[i], &sc->shininess[0] + end, static_cast<float>(mat.shininess));
+    if (static_cast<float>(mat.specular) > 0) {
+      for (size_t k = i; k < end; ++k) shiny.push_back(static_cast<int>(k));
     }
+    i = end;
   }
-  const size_t count = sc->index.size();
   const size_t lights_n = lights.x.size();
   const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.0f);
   for (std::vector<float>* a : {&sc->dr, &sc->dg, &sc->db, &sc->sr, &sc->sg, &sc->sb})
@@ -369,11 +391,6 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
   DiffuseSums(lights, sc->px.data(), sc->py.data(), sc->pz.data(), sc->nx.data(), sc->ny.data(),
               sc->nz.data(), n, sc->dr.data(), sc->dg.data(), sc->db.data());
   // Specular: the same over the specular hits only (packed again), powf per lit lane.
-  std::vector<int>& shiny = sc->shiny;
-  shiny.clear();
-  for (const int i : sc->index) {
-    if (sc->specular[i] > 0) shiny.push_back(i);
-  }
   const size_t shiny_n = shiny.size(), shiny_padded = (shiny_n + 3) / 4 * 4;
   if (shiny_n > 0) {
     const int pad = shiny[0];  // padding lanes: nobody reads them
@@ -421,15 +438,10 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
       }
     }
   }
-  const auto ambient = static_cast<float>(scene.render.ambient);
-  for (size_t j = 0; j < count; ++j) {
-    const int k = sc->index[j];
-    const Eigen::Vector3f v(ambient * sc->ar[k] + light_gain * (sc->ar[k] * sc->dr[k] + sc->sr[k]),
-                            ambient * sc->ag[k] + light_gain * (sc->ag[k] * sc->dg[k] + sc->sg[k]),
-                            ambient * sc->ab[k] + light_gain * (sc->ab[k] * sc->db[k] + sc->sb[k]));
-    Eigen::Vector3f& o = out[k];
-    o = accumulate ? Eigen::Vector3f(o + v) : v;
-  }
+  static_assert(sizeof(Eigen::Vector3f) == 3 * sizeof(float));
+  ShadeCombine(static_cast<float>(scene.render.ambient), light_gain, accumulate, hits.object.data(),
+               sc->ar.data(), sc->ag.data(), sc->ab.data(), sc->dr.data(), sc->dg.data(),
+               sc->db.data(), sc->sr.data(), sc->sg.data(), sc->sb.data(), n, out[0].data());
 #else
   const auto none = [](const Eigen::Vector3d&, const Eigen::Vector3d&) { return false; };
   for (size_t i = 0; i < n; ++i) {

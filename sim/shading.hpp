@@ -145,10 +145,9 @@ Eigen::Vector3f Shade(const Scene& scene, const LightArrays& lights, const Hit& 
          light_gain * (albedo.cwiseProduct(diffuse) + spec_sum);
 }
 
-// Scratch of ShadeRow: the row's valid hits as a structure of arrays, padded to whole lanes.
+// Scratch of ShadeRow: the row's shading inputs and sums as a structure of arrays.
 struct ShadeScratch {
-  std::vector<int> index;  // pixel of each packed hit
-  std::vector<int> shiny;  // packed hits with a specular term
+  std::vector<int> shiny;  // pixels with a specular term
   std::vector<float> px, py, pz, nx, ny, nz, vx, vy, vz, specular, shininess, ar, ag, ab;
   std::vector<float> dr, dg, db, sr, sg, sb;  // diffuse and specular sums
 };
