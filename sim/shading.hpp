@@ -88,7 +88,7 @@ void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, si
                 HitRow* out);
 
 // The lights as float arrays (rig frame, mm; e0 = intensity * reference distance^2): the
-// shading's hot loop vectorises over them.
+// row kernels read them light by light.
 struct LightArrays {
   std::vector<float> x, y, z, e0;
   std::vector<float> r, g, b;
