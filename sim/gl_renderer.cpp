@@ -335,7 +335,7 @@ bool PlaneHit(const PlacedMesh& g, int face, const Eigen::Vector3d& o, const Eig
   const Eigen::Vector3d e1 = g.vertices_in_rig[f[1]] - v0, e2 = g.vertices_in_rig[f[2]] - v0;
   const Eigen::Vector3d ng = e1.cross(e2);
   const double denom = d.dot(ng), nn = ng.squaredNorm();
-  // The grazing limit of ResolveOnFace: such a ray does not hit the face.
+  // The grazing limit of ResolveRow: such a ray does not hit the face.
   if (!(denom * denom > 1e-24 * nn * d.squaredNorm())) return false;
   h->t = (v0 - o).dot(ng) / denom;
   const Eigen::Vector3d w = o + h->t * d - v0;

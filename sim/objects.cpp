@@ -41,6 +41,28 @@ uint8_t SkullStandInLabel(double x, double y) {
   return kUndefined;
 }
 
+// SkullStandInLabel with its branches as selects, for the row kernels to vectorise (the tests
+// compare the two).
+[[gnu::always_inline]] inline uint8_t StandInLabelSelects(double x, double y) {
+  const double w = kSutureHalfWidthMm, coronal = CoronalY(x), lambdoid = LambdoidY(x);
+  const uint8_t side = x < 0 ? kLeftParietal : kRightParietal;
+  const uint8_t midline = y > coronal ? kInterfrontal : (y > lambdoid ? kSagittal : kUndefined);
+  const uint8_t parietal =
+      (static_cast<int>(y < coronal) & static_cast<int>(y > lambdoid)) ? side : uint8_t{kUndefined};
+  const uint8_t off_sutures = std::abs(x) < w ? midline : parietal;
+  const uint8_t lambdoid_or = std::abs(y - lambdoid) < w ? uint8_t{kLambdoid} : off_sutures;
+  return std::abs(y - coronal) < w ? uint8_t{kCoronal} : lambdoid_or;
+}
+
+// SkullStandInLabel(x, y) in [kInterfrontal, kLambdoid] (the darker grooves), with no branches:
+// three tests where the full label needs eight selects.
+[[gnu::always_inline]] inline bool OnStandInSuture(double x, double y) {
+  const double w = kSutureHalfWidthMm, coronal = CoronalY(x), lambdoid = LambdoidY(x);
+  const int on_coronal = (std::abs(y - coronal) < w), on_lambdoid = (std::abs(y - lambdoid) < w);
+  const int midline = (std::abs(x) < w), rostral = (y > coronal), above = (y > lambdoid);
+  return (on_coronal | on_lambdoid | (midline & (rostral | above))) != 0;
+}
+
 double Smooth(double t) { return t * t * (3 - 2 * t); }
 
 // A cheap integer hash (lowbias32): the texture needs spatial decorrelation, not the
@@ -406,13 +428,14 @@ Eigen::Vector3f EvalAlbedo(const Material& m, const Eigen::Vector3d& p, const Ei
 
 namespace {
 
-// EvalAlbedo's kSpeckle case on a baked grid (SampleGrid, the stretch, the blend) and the
-// stand-in's darker sutures, across n points; the label test is SkullStandInLabel's, as selects.
 // std::clamp by value: the vectoriser cannot follow std::clamp's references.
 template <class T>
 inline T ClampValue(T v, T lo, T hi) {
   return v < lo ? lo : (hi < v ? hi : v);
 }
+
+// EvalAlbedo's kSpeckle case on a baked grid (SampleGrid, the stretch, the blend) and the
+// stand-in's darker sutures, across n points.
 
 TWIN_SIMD_CLONES void SpeckleGridAlbedo(const float* __restrict grid, int step, int cols, int rows,
                                         double origin_x, double origin_y, double texel,
@@ -434,13 +457,7 @@ TWIN_SIMD_CLONES void SpeckleGridAlbedo(const float* __restrict grid, int step, 
     float c0 = dark[0] + t * (light[0] - dark[0]), c1 = dark[1] + t * (light[1] - dark[1]),
           c2 = dark[2] + t * (light[2] - dark[2]);
     if (sutures) {
-      // SkullStandInLabel(x, y) in [kInterfrontal, kLambdoid].
-      const double sx = px[i], sy = py[i];
-      const double w = kSutureHalfWidthMm, coronal = CoronalY(sx), lambdoid = LambdoidY(sx);
-      // Bitwise on ints, not || and &&: no branches in the loop.
-      const int on_coronal = std::abs(sy - coronal) < w, on_lambdoid = std::abs(sy - lambdoid) < w;
-      const int midline = std::abs(sx)<w, rostral = sy> coronal, above = sy > lambdoid;
-      const bool suture = (on_coronal | on_lambdoid | (midline & (rostral | above))) != 0;
+      const bool suture = OnStandInSuture(px[i], py[i]);
       c0 = suture ? c0 * 0.55f : c0;
       c1 = suture ? c1 * 0.55f : c1;
       c2 = suture ? c2 * 0.55f : c2;
@@ -472,21 +489,10 @@ void EvalAlbedoRow(const Material& m, const double* x, const double* y, const do
 
 namespace {
 
-// SkullStandInLabel across n points, its branches as selects.
+// SkullStandInLabel across n points.
 TWIN_SIMD_CLONES void StandInLabels(const double* __restrict px, const double* __restrict py,
                                     size_t n, uint8_t* __restrict out) {
-  for (size_t i = 0; i < n; ++i) {
-    const double x = px[i], y = py[i];
-    const double w = kSutureHalfWidthMm, coronal = CoronalY(x), lambdoid = LambdoidY(x);
-    const uint8_t side = x < 0 ? kLeftParietal : kRightParietal;
-    const uint8_t midline = y > coronal ? kInterfrontal : (y > lambdoid ? kSagittal : kUndefined);
-    const uint8_t parietal = (static_cast<int>(y < coronal) & static_cast<int>(y > lambdoid))
-                                 ? side
-                                 : uint8_t{kUndefined};
-    const uint8_t off_sutures = std::abs(x) < w ? midline : parietal;
-    const uint8_t lambdoid_or = std::abs(y - lambdoid) < w ? uint8_t{kLambdoid} : off_sutures;
-    out[i] = std::abs(y - coronal) < w ? uint8_t{kCoronal} : lambdoid_or;
-  }
+  for (size_t i = 0; i < n; ++i) out[i] = StandInLabelSelects(px[i], py[i]);
 }
 
 }  // namespace

@@ -4,10 +4,6 @@
 
 #include "sim/simd.hpp"
 
-#if defined(__SSE2__)
-#include <emmintrin.h>
-#endif
-
 namespace twin::sim {
 
 void PlacedMesh::Place(const Eigen::Isometry3d& pose) {
@@ -41,7 +37,8 @@ struct ResolvePose {
   double r_or[3][3], t_or[3], r_ro[3][3];
 };
 
-// ResolveOnFace's arithmetic lane by lane, every branch a select. Eigen's orders are kept:
+// The resolve's arithmetic lane by lane (as written in plain Eigen before the row kernels; the
+// tests keep that version), every branch a select. Eigen's orders are kept:
 // double dot products and Isometry3d products sum left to right ((a0 + a1) + a2), the third
 // row of a Matrix3d product and float sums of three right first (a0 + (a1 + a2)); normalize
 // divides each component by the root, and only a nonzero vector.
@@ -122,12 +119,35 @@ TWIN_SIMD_CLONES void ResolveKernel(const ResolvePose& f, bool normals, bool uvs
   }
 }
 
-// Resolves the queries in order, in blocks of up to kResolveLanes consecutive queries on one
-// object; sink(first, count, lanes) takes queries [first, first + count). Queries without a
-// surface are skipped.
-template <class Sink>
-void ResolveSpans(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n,
-                  const Sink& sink) {
+}  // namespace
+
+void HitRow::Resize(size_t size) {
+  object.resize(size);
+  face.resize(size);
+  for (int k = 0; k < 3; ++k) {
+    p[k].resize(size);
+    n[k].resize(size);
+    p_object[k].resize(size);
+  }
+  for (int k = 0; k < 2; ++k) uv[k].resize(size);
+}
+
+Hit HitRow::Get(size_t i) const {
+  Hit h;
+  h.valid = valid(i);
+  h.object = object[i];
+  h.face = face[i];
+  h.p_in_rig = {p[0][i], p[1][i], p[2][i]};
+  h.n_in_rig = {n[0][i], n[1][i], n[2][i]};
+  h.p_in_object = {p_object[0][i], p_object[1][i], p_object[2][i]};
+  h.uv = {uv[0][i], uv[1][i]};
+  return h;
+}
+
+void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n,
+                HitRow* out) {
+  for (size_t i = 0; i < n; ++i) out->object[i] = -1;
+  // In order, in blocks of up to kResolveLanes consecutive queries on one object.
   ResolveLanes b;
   ResolvePose pose;
   int posed = -1;  // the object `pose` holds
@@ -185,55 +205,9 @@ void ResolveSpans(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, 
       b.t_fallback[count] = s.t_fallback;
     }
     ResolveKernel(pose, normals, uvs, count, &b);
-    if (!uvs) {
-      for (float* uv : b.uv) std::fill(uv, uv + kResolveLanes, 0.0f);
-    }
-    sink(first, count, b);
-  }
-}
-
-}  // namespace
-
-void HitRow::Resize(size_t size) {
-  object.resize(size);
-  face.resize(size);
-  for (int k = 0; k < 3; ++k) {
-    p[k].resize(size);
-    n[k].resize(size);
-    p_object[k].resize(size);
-  }
-  for (int k = 0; k < 2; ++k) uv[k].resize(size);
-}
-
-Hit HitRow::Get(size_t i) const {
-  Hit h;
-  h.valid = valid(i);
-  h.object = object[i];
-  h.face = face[i];
-  h.p_in_rig = {p[0][i], p[1][i], p[2][i]};
-  h.n_in_rig = {n[0][i], n[1][i], n[2][i]};
-  h.p_in_object = {p_object[0][i], p_object[1][i], p_object[2][i]};
-  h.uv = {uv[0][i], uv[1][i]};
-  return h;
-}
-
-void HitRow::Set(size_t i, const Hit& h) {
-  object[i] = h.valid ? h.object : -1;
-  face[i] = h.face;
-  for (int k = 0; k < 3; ++k) {
-    p[k][i] = h.p_in_rig[k];
-    n[k][i] = h.n_in_rig[k];
-    p_object[k][i] = h.p_in_object[k];
-  }
-  for (int k = 0; k < 2; ++k) uv[k][i] = h.uv[k];
-}
-
-void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n,
-                HitRow* out) {
-  for (size_t i = 0; i < n; ++i) out->object[i] = -1;
-  ResolveSpans(meshes, q, n, [&](size_t first, int count, const ResolveLanes& b) {
+    // The block's answers into out[first, first + count).
     for (int l = 0; l < count; ++l) {
-      out->object[first + l] = q[first + l].object;
+      out->object[first + l] = object;
       out->face[first + l] = q[first + l].face;
     }
     for (int k = 0; k < 3; ++k) {
@@ -241,24 +215,15 @@ void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, si
       std::copy(b.n[k], b.n[k] + count, &out->n[k][first]);
       std::copy(b.p_object[k], b.p_object[k] + count, &out->p_object[k][first]);
     }
-    for (int k = 0; k < 2; ++k) std::copy(b.uv[k], b.uv[k] + count, &out->uv[k][first]);
-  });
-}
-
-void ResolveOnFace(const std::vector<PlacedMesh>& meshes, int object, int face, float u, float v,
-                   double t_fallback, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
-                   Hit* out) {
-  const SurfaceQuery q{object, face, u, v, t_fallback, &o, &d};
-  out->valid = false;
-  ResolveSpans(meshes, &q, 1, [&](size_t, int, const ResolveLanes& b) {
-    out->valid = true;
-    out->object = object;
-    out->face = face;
-    out->p_in_rig = {b.p[0][0], b.p[1][0], b.p[2][0]};
-    out->p_in_object = {b.p_object[0][0], b.p_object[1][0], b.p_object[2][0]};
-    out->n_in_rig = {b.n[0][0], b.n[1][0], b.n[2][0]};
-    out->uv = {b.uv[0][0], b.uv[1][0]};
-  });
+    for (int k = 0; k < 2; ++k) {
+      float* to = &out->uv[k][first];
+      if (uvs) {
+        std::copy(b.uv[k], b.uv[k] + count, to);
+      } else {
+        std::fill(to, to + count, 0.0f);
+      }
+    }
+  }
 }
 
 LightArrays::LightArrays(const std::vector<PointLight>& lights) {
@@ -321,6 +286,31 @@ TWIN_SIMD_CLONES void ShadeCombine(float ambient, float light_gain, bool accumul
   }
 }
 
+// Shade's specular test for light (lx, ly, lz, e0) over m consecutive pixels: lit[j] where Shade
+// adds the light's highlight, with its n.h and e0 / r^2.
+TWIN_SIMD_CLONES void SpecularLight(float lxi, float lyi, float lzi, float e0, size_t m,
+                                    const float* __restrict px, const float* __restrict py,
+                                    const float* __restrict pz, const float* __restrict nx,
+                                    const float* __restrict ny, const float* __restrict nz,
+                                    const float* __restrict vx, const float* __restrict vy,
+                                    const float* __restrict vz, float* __restrict ndh_out,
+                                    float* __restrict e_out, int* __restrict lit) {
+  for (size_t j = 0; j < m; ++j) {
+    const float lx = lxi - px[j], ly = lyi - py[j], lz = lzi - pz[j];
+    const float r2 = lx * lx + ly * ly + lz * lz;
+    const float inv_r = 1.0f / std::sqrt(r2);
+    const float ndl = (nx[j] * lx + ny[j] * ly + nz[j] * lz) * inv_r;
+    const float hx = lx * inv_r + vx[j], hy = ly * inv_r + vy[j], hz = lz * inv_r + vz[j];
+    // Eigen's fixed-size sums of three (n.dot(half), half.norm()) pair the last two first.
+    const float ndh =
+        (nx[j] * hx + (ny[j] * hy + nz[j] * hz)) / std::sqrt(hx * hx + (hy * hy + hz * hz));
+    // Shade skips a light where ndl <= 0 (not where it is NaN) and adds where ndh > 0.
+    lit[j] = static_cast<int>(!(ndl <= 0)) & static_cast<int>(ndh > 0);
+    ndh_out[j] = ndh;
+    e_out[j] = e0 / r2;
+  }
+}
+
 // Shade's diffuse sums without shadows, light by light over n hits (structure of arrays): plain
 // loops that the compiler vectorises, cloned for wider vector units. Only IEEE-exact operations
 // (add, mul, div, sqrt, max) in Shade's order, so every width gives the scalar loop's bits.
@@ -350,7 +340,6 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
                         const Eigen::Vector3d* dirs, float light_gain, bool accumulate,
                         ShadeScratch* sc, Eigen::Vector3f* out) {
   const size_t n = hits.size();
-#if defined(__SSE2__)
   // What Shade computes before its light loops, in the same expressions, across the whole row
   // (pixels without a surface give values nobody reads).
   for (std::vector<float>* a :
@@ -364,7 +353,7 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
               hits.n[1].data(), hits.n[2].data(), dirs[0].data(), n, sc->px.data(), sc->py.data(),
               sc->pz.data(), sc->nx.data(), sc->ny.data(), sc->nz.data(), sc->vx.data(),
               sc->vy.data(), sc->vz.data());
-  std::vector<int>& shiny = sc->shiny;  // the pixels with a specular term
+  std::vector<std::pair<size_t, size_t>>& shiny = sc->shiny;  // runs with a specular term
   shiny.clear();
   for (size_t i = 0; i < n;) {
     if (!hits.valid(i)) {
@@ -379,59 +368,28 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
                   &hits.uv[0][i], &hits.uv[1][i], end - i, &sc->ar[i], &sc->ag[i], &sc->ab[i]);
     std::fill(&sc->specular[i], &sc->specular[0] + end, static_cast<float>(mat.specular));
     std::fill(&sc->shininess[i], &sc->shininess[0] + end, static_cast<float>(mat.shininess));
-    if (static_cast<float>(mat.specular) > 0) {
-      for (size_t k = i; k < end; ++k) shiny.push_back(static_cast<int>(k));
-    }
+    if (static_cast<float>(mat.specular) > 0) shiny.emplace_back(i, end);
     i = end;
   }
-  const size_t lights_n = lights.x.size();
-  const __m128 zero = _mm_setzero_ps(), one = _mm_set1_ps(1.0f);
   for (std::vector<float>* a : {&sc->dr, &sc->dg, &sc->db, &sc->sr, &sc->sg, &sc->sb})
     std::fill(a->begin(), a->end(), 0.0f);
   DiffuseSums(lights, sc->px.data(), sc->py.data(), sc->pz.data(), sc->nx.data(), sc->ny.data(),
               sc->nz.data(), n, sc->dr.data(), sc->dg.data(), sc->db.data());
-  // Specular: the same over the specular hits only (packed again), powf per lit lane.
-  const size_t shiny_n = shiny.size(), shiny_padded = (shiny_n + 3) / 4 * 4;
-  if (shiny_n > 0) {
-    const int pad = shiny[0];  // padding lanes: nobody reads them
-    shiny.resize(shiny_padded, pad);
-  }
-  for (size_t i = 0; i < lights_n && shiny_n > 0; ++i) {
-    const __m128 lxi = _mm_set1_ps(lights.x[i]), lyi = _mm_set1_ps(lights.y[i]),
-                 lzi = _mm_set1_ps(lights.z[i]);
-    for (size_t j = 0; j < shiny_padded; j += 4) {
-      const int* q = &shiny[j];
-      const auto load = [q](const std::vector<float>& a) {
-        return _mm_setr_ps(a[q[0]], a[q[1]], a[q[2]], a[q[3]]);
-      };
-      const __m128 lx = _mm_sub_ps(lxi, load(sc->px)), ly = _mm_sub_ps(lyi, load(sc->py)),
-                   lz = _mm_sub_ps(lzi, load(sc->pz));
-      const __m128 nx = load(sc->nx), ny = load(sc->ny), nz = load(sc->nz);
-      const __m128 r2 =
-          _mm_add_ps(_mm_add_ps(_mm_mul_ps(lx, lx), _mm_mul_ps(ly, ly)), _mm_mul_ps(lz, lz));
-      const __m128 inv_r = _mm_div_ps(one, _mm_sqrt_ps(r2));
-      const __m128 ndl = _mm_mul_ps(
-          _mm_add_ps(_mm_add_ps(_mm_mul_ps(nx, lx), _mm_mul_ps(ny, ly)), _mm_mul_ps(nz, lz)),
-          inv_r);
-      const __m128 hx = _mm_add_ps(_mm_mul_ps(lx, inv_r), load(sc->vx)),
-                   hy = _mm_add_ps(_mm_mul_ps(ly, inv_r), load(sc->vy)),
-                   hz = _mm_add_ps(_mm_mul_ps(lz, inv_r), load(sc->vz));
-      // Eigen's fixed-size sums of three pair the last two first: a0 + (a1 + a2).
-      const __m128 hn = _mm_sqrt_ps(
-          _mm_add_ps(_mm_mul_ps(hx, hx), _mm_add_ps(_mm_mul_ps(hy, hy), _mm_mul_ps(hz, hz))));
-      const __m128 ndh = _mm_div_ps(
-          _mm_add_ps(_mm_mul_ps(nx, hx), _mm_add_ps(_mm_mul_ps(ny, hy), _mm_mul_ps(nz, hz))), hn);
-      // Shade skips a light where ndl <= 0 (not where it is NaN) and adds where ndh > 0.
-      int lit = _mm_movemask_ps(_mm_and_ps(_mm_cmpnle_ps(ndl, zero), _mm_cmpgt_ps(ndh, zero)));
-      if (shiny_n - j < 4) lit &= (1 << (shiny_n - j)) - 1;  // padding
-      if (lit == 0) continue;
-      alignas(16) float ndh_l[4], e_l[4];
-      _mm_store_ps(ndh_l, ndh);
-      _mm_store_ps(e_l, _mm_div_ps(_mm_set1_ps(lights.e0[i]), r2));
-      for (int l = 0; l < 4; ++l) {
-        if (!(lit & (1 << l))) continue;
-        const int k = q[l];
-        const float s = e_l[l] * sc->specular[k] * std::pow(ndh_l[l], sc->shininess[k]);
+  // Specular: light by light over the runs of specular pixels, powf per lit pixel.
+  for (const auto& [first, last] : shiny) {
+    const size_t m = last - first;
+    sc->ndh.resize(m);
+    sc->e.resize(m);
+    sc->lit.resize(m);
+    for (size_t i = 0; i < lights.x.size(); ++i) {
+      SpecularLight(lights.x[i], lights.y[i], lights.z[i], lights.e0[i], m, &sc->px[first],
+                    &sc->py[first], &sc->pz[first], &sc->nx[first], &sc->ny[first], &sc->nz[first],
+                    &sc->vx[first], &sc->vy[first], &sc->vz[first], sc->ndh.data(), sc->e.data(),
+                    sc->lit.data());
+      for (size_t j = 0; j < m; ++j) {
+        if (!sc->lit[j]) continue;
+        const size_t k = first + j;
+        const float s = sc->e[j] * sc->specular[k] * std::pow(sc->ndh[j], sc->shininess[k]);
         sc->sr[k] += s * lights.r[i];
         sc->sg[k] += s * lights.g[i];
         sc->sb[k] += s * lights.b[i];
@@ -442,15 +400,6 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
   ShadeCombine(static_cast<float>(scene.render.ambient), light_gain, accumulate, hits.object.data(),
                sc->ar.data(), sc->ag.data(), sc->ab.data(), sc->dr.data(), sc->dg.data(),
                sc->db.data(), sc->sr.data(), sc->sg.data(), sc->sb.data(), n, out[0].data());
-#else
-  const auto none = [](const Eigen::Vector3d&, const Eigen::Vector3d&) { return false; };
-  for (size_t i = 0; i < n; ++i) {
-    if (!hits.valid(i)) continue;
-    const Eigen::Vector3f v = Shade(scene, lights, hits.Get(i), dirs[i], light_gain, none);
-    out[i] = accumulate ? Eigen::Vector3f(out[i] + v) : v;
-  }
-  (void)sc;
-#endif
 }
 
 void SampleRay(const Scene& scene, const StereoRig& rig, Side side, int frame, size_t pixel, int s,
@@ -579,17 +528,6 @@ StereoProjector::StereoProjector(const StereoRig& rig)
       left_from_rig_(rig.rig_from_cam(Side::kLeft).inverse()),
       right_from_rig_(rig.rig_from_cam(Side::kRight).inverse()) {}
 
-bool StereoProjector::Project(const Eigen::Vector3d& p_in_rig, Eigen::Vector2d* dv) const {
-  Eigen::Vector2d pl, pr;
-  if (!ProjectToPixel(left_, left_from_rig_ * p_in_rig, &pl) ||
-      !ProjectToPixel(right_, right_from_rig_ * p_in_rig, &pr) || pr.x() < -0.5 ||
-      pr.x() >= right_.width_px - 0.5 || pr.y() < -0.5 || pr.y() >= right_.height_px - 0.5) {
-    return false;
-  }
-  *dv = Eigen::Vector2d(pl.x() - pr.x(), pr.y() - pl.y());
-  return true;
-}
-
 namespace {
 
 // One camera of ProjectRow: cam_from_rig and the intrinsics with distortion.
@@ -687,10 +625,13 @@ template <bool kNoise>
                                                 float read2, const float* __restrict g, size_t n,
                                                 uint8_t* __restrict bgr) {
   for (size_t x = 0; x < n; ++x) {
-    bgr[3 * x + 2] = Digitise(radiance[3 * x] * gain[0], kNoise, full_well, read2, g[3 * x]);
-    bgr[3 * x + 1] =
-        Digitise(radiance[3 * x + 1] * gain[1], kNoise, full_well, read2, g[3 * x + 1]);
-    bgr[3 * x] = Digitise(radiance[3 * x + 2] * gain[2], kNoise, full_well, read2, g[3 * x + 2]);
+    float g0 = 0, g1 = 0, g2 = 0;
+    if constexpr (kNoise) {  // g is not read without noise (it may be empty then)
+      g0 = g[3 * x], g1 = g[3 * x + 1], g2 = g[3 * x + 2];
+    }
+    bgr[3 * x + 2] = Digitise(radiance[3 * x] * gain[0], kNoise, full_well, read2, g0);
+    bgr[3 * x + 1] = Digitise(radiance[3 * x + 1] * gain[1], kNoise, full_well, read2, g1);
+    bgr[3 * x] = Digitise(radiance[3 * x + 2] * gain[2], kNoise, full_well, read2, g2);
   }
 }
 
@@ -723,9 +664,9 @@ void DigitiseRow(const Scene& scene, const StereoRig& rig, int frame, int camera
   // Shot (Poisson, Gaussian limit) and read noise are independent, so one Gaussian of the
   // summed variance has the same distribution.
   thread_local std::vector<uint64_t> hashes;
-  thread_local std::vector<float> g;
-  g.assign(3 * w, 0.0f);
+  thread_local std::vector<float> g;  // three standard normals a pixel; unread without noise
   if (n.enabled) {
+    g.resize(3 * w);
     hashes.resize(w);
     NoiseHashes(noise_base, row, w, hashes.data());
     for (size_t x = 0; x < w; ++x) normals.Three(hashes[x], &g[3 * x]);

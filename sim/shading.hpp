@@ -15,6 +15,7 @@
 #include <cstdint>
 #include <limits>
 #include <opencv2/core.hpp>
+#include <utility>
 #include <vector>
 
 #include "sim/objects.hpp"
@@ -62,17 +63,11 @@ struct HitRow {
   size_t size() const { return object.size(); }
   bool valid(size_t i) const { return object[i] >= 0; }
   Hit Get(size_t i) const;
-  void Set(size_t i, const Hit& h);
 };
 
-// The surface point of ray (o, d) (rig frame; d need not be normalised) on face `face` of
-// `meshes[object]`, refined on the triangle's plane in double precision; (u, v) are the
-// barycentric weights of the face's second and third vertices, `t_fallback` the ray parameter
-// used when the ray grazes the plane.
-void ResolveOnFace(const std::vector<PlacedMesh>& meshes, int object, int face, float u, float v,
-                   double t_fallback, const Eigen::Vector3d& o, const Eigen::Vector3d& d, Hit* h);
-
-// One ray's face for ResolveRow (object < 0: no surface); o and d are read through the pointers.
+// One ray (o, d: rig frame, d need not be normalised, read through the pointers) on face `face`
+// of `meshes[object]` (object < 0: no surface); (u, v) are the barycentric weights of the face's
+// second and third vertices, `t_fallback` the ray parameter used when the ray grazes the plane.
 struct SurfaceQuery {
   int object = -1, face = -1;
   float u = 0, v = 0;
@@ -81,9 +76,9 @@ struct SurfaceQuery {
   const Eigen::Vector3d* d = nullptr;
 };
 
-// ResolveOnFace for n queries into out[0, n) (no surface where q[i].object < 0), in blocks across
-// rays that the compiler vectorises: the same bits as ResolveOnFace, and the same code. A mesh
-// without uvs gives uv (0, 0).
+// The surface points of n queries into out[0, n) (no surface where q[i].object < 0), refined on
+// the triangles' planes in double precision, in blocks across rays that the compiler vectorises.
+// A mesh without uvs gives uv (0, 0).
 void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n,
                 HitRow* out);
 
@@ -147,9 +142,11 @@ Eigen::Vector3f Shade(const Scene& scene, const LightArrays& lights, const Hit& 
 
 // Scratch of ShadeRow: the row's shading inputs and sums as a structure of arrays.
 struct ShadeScratch {
-  std::vector<int> shiny;  // pixels with a specular term
+  std::vector<std::pair<size_t, size_t>> shiny;  // runs [first, last) with a specular term
   std::vector<float> px, py, pz, nx, ny, nz, vx, vy, vz, specular, shininess, ar, ag, ab;
   std::vector<float> dr, dg, db, sr, sg, sb;  // diffuse and specular sums
+  std::vector<float> ndh, e;  // one light's n.h and e0 / r^2 over a run of specular pixels
+  std::vector<int> lit;       // ... and whether it adds a highlight there
 };
 
 // Without shadows: out[i] = Shade(hits[i], dirs[i]) (or out[i] += it when `accumulate`) for every
@@ -214,15 +211,13 @@ void WriteTruthRow(const Scene& scene, const HitRow& hits, const Eigen::Matrix3d
                    const Eigen::Vector3d& origin, float* depth, cv::Vec3f* normals,
                    uint8_t* labels);
 
-// A left surface point's exact projections into both cameras: (x_left - x_right,
-// y_right - y_left) px; false where either projection fails or the right one is outside the
-// right image.
+// Left surface points' exact projections into both cameras (ProjectToPixel's arithmetic).
 class StereoProjector {
  public:
   explicit StereoProjector(const StereoRig& rig);
-  bool Project(const Eigen::Vector3d& p_in_rig, Eigen::Vector2d* disparity_vparallax) const;
-  // Project for every surface point of a row: ok[i] = 0 where there is none or it fails. The
-  // same bits as Project, across the row.
+  // For every surface point of a row: disparity x_left - x_right and vertical parallax
+  // y_right - y_left (px); ok[i] = 0 where there is no point, either projection fails or the
+  // right one falls outside the right image.
   void ProjectRow(const HitRow& hits, std::vector<double>* disparity,
                   std::vector<double>* vparallax, std::vector<uint8_t>* ok) const;
 

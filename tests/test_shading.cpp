@@ -12,6 +12,7 @@
 #include <random>
 #include <vector>
 
+#include "sim/camera.hpp"
 #include "sim/objects.hpp"
 #include "sim/random.hpp"
 #include "sim/scene.hpp"
@@ -25,7 +26,7 @@ constexpr int kRays = 20000;  // per test: enough to take each branch many times
 bool SameBits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 bool SameBits(float a, float b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 
-// ResolveOnFace as written before the row kernels, in plain Eigen: the reference.
+// The resolve as written per ray before the row kernels, in plain Eigen: the reference.
 Hit ReferenceResolve(const std::vector<PlacedMesh>& meshes, int object, int face, float u, float v,
                      double t_fallback, const Eigen::Vector3d& o, const Eigen::Vector3d& d) {
   Hit h;
@@ -54,6 +55,21 @@ Hit ReferenceResolve(const std::vector<PlacedMesh>& meshes, int object, int face
   h.n_in_rig = n;
   if (!m.uvs.empty()) h.uv = w * m.uvs[f[0]] + u * m.uvs[f[1]] + v * m.uvs[f[2]];
   return h;
+}
+
+// StereoProjector's test as written per point before the row kernels: the reference.
+bool ReferenceProject(const StereoRig& rig, const Eigen::Vector3d& p_in_rig, Eigen::Vector2d* dv) {
+  const Intrinsics& left = rig.intrinsics(Side::kLeft);
+  const Intrinsics& right = rig.intrinsics(Side::kRight);
+  Eigen::Vector2d pl, pr;
+  if (!ProjectToPixel(left, rig.rig_from_cam(Side::kLeft).inverse() * p_in_rig, &pl) ||
+      !ProjectToPixel(right, rig.rig_from_cam(Side::kRight).inverse() * p_in_rig, &pr) ||
+      pr.x() < -0.5 || pr.x() >= right.width_px - 0.5 || pr.y() < -0.5 ||
+      pr.y() >= right.height_px - 0.5) {
+    return false;
+  }
+  *dv = Eigen::Vector2d(pl.x() - pr.x(), pr.y() - pl.y());
+  return true;
 }
 
 // The default scene's dome and plate, and a bumpy patch whose vertex normals are partly zero,
@@ -141,6 +157,20 @@ struct Fixture {
   }
 };
 
+// Fixture::Rays(seed) resolved by ResolveRow.
+struct Traced {
+  std::vector<SurfaceQuery> q;  // points into o and d
+  std::vector<Eigen::Vector3d> o, d;
+  HitRow row;
+
+  Traced(const Fixture& fx, uint64_t seed) {
+    fx.Rays(seed, &q, &o, &d);
+    row.Resize(q.size());
+    ResolveRow(fx.meshes, q.data(), q.size(), &row);
+  }
+  Traced(const Traced&) = delete;
+};
+
 void ExpectSameHit(const Hit& want, const HitRow& got, size_t i) {
   ASSERT_TRUE(got.valid(i));
   EXPECT_EQ(got.object[i], want.object);
@@ -155,12 +185,8 @@ void ExpectSameHit(const Hit& want, const HitRow& got, size_t i) {
 
 TEST(RowKernels, ResolveRowGivesThePlainEigenBits) {
   const Fixture fx;
-  std::vector<SurfaceQuery> q;
-  std::vector<Eigen::Vector3d> o, d;
-  fx.Rays(1, &q, &o, &d);
-  HitRow row;
-  row.Resize(q.size());
-  ResolveRow(fx.meshes, q.data(), q.size(), &row);
+  const Traced traced(fx, 1);
+  const auto& [q, o, d, row] = traced;
   int grazing = 0, geometric = 0;
   for (size_t i = 0; i < q.size(); ++i) {
     if (q[i].object < 0) {
@@ -169,12 +195,7 @@ TEST(RowKernels, ResolveRowGivesThePlainEigenBits) {
     }
     const Hit want = ReferenceResolve(fx.meshes, q[i].object, q[i].face, q[i].u, q[i].v,
                                       q[i].t_fallback, o[i], d[i]);
-    ExpectSameHit(want, row, i);
-    Hit one;
-    ResolveOnFace(fx.meshes, q[i].object, q[i].face, q[i].u, q[i].v, q[i].t_fallback, o[i], d[i],
-                  &one);
-    ASSERT_TRUE(SameBits(one.p_in_rig.x(), want.p_in_rig.x()) &&
-                SameBits(one.n_in_rig.z(), want.n_in_rig.z()));
+    ASSERT_NO_FATAL_FAILURE(ExpectSameHit(want, row, i));
     const Eigen::Vector3i& f = fx.meshes[q[i].object].object->mesh.faces[q[i].face];
     const std::vector<Eigen::Vector3d>& vr = fx.meshes[q[i].object].vertices_in_rig;
     const Eigen::Vector3d ng = (vr[f[1]] - vr[f[0]]).cross(vr[f[2]] - vr[f[0]]);
@@ -191,12 +212,8 @@ TEST(RowKernels, ResolveRowGivesThePlainEigenBits) {
 TEST(RowKernels, ShadeRowGivesShadesBits) {
   const Fixture fx;
   ASSERT_FALSE(fx.scene.render.shadows);
-  std::vector<SurfaceQuery> q;
-  std::vector<Eigen::Vector3d> o, d;
-  fx.Rays(2, &q, &o, &d);
-  HitRow row;
-  row.Resize(q.size());
-  ResolveRow(fx.meshes, q.data(), q.size(), &row);
+  const Traced traced(fx, 2);
+  const auto& [q, o, d, row] = traced;
   const LightArrays lights(fx.scene.lights);
   const auto none = [](const Eigen::Vector3d&, const Eigen::Vector3d&) { return false; };
   const float gain = 1.07f;
@@ -222,7 +239,7 @@ TEST(RowKernels, ShadeRowGivesShadesBits) {
   EXPECT_GT(specular, 1000);
 }
 
-TEST(RowKernels, ProjectRowGivesProjectsBits) {
+TEST(RowKernels, ProjectRowGivesThePlainProjectionBits) {
   const Scene scene = LoadDefaultScene({"rig.distortion.k1=-0.2", "rig.distortion.k2=0.05",
                                         "rig.distortion.p1=0.001", "rig.distortion.p2=-0.002"});
   const StereoRig rig(scene.rig);
@@ -246,7 +263,7 @@ TEST(RowKernels, ProjectRowGivesProjectsBits) {
   for (int i = 0; i < kRays; ++i) {
     Eigen::Vector2d want;
     const bool want_ok =
-        row.valid(i) && projector.Project({row.p[0][i], row.p[1][i], row.p[2][i]}, &want);
+        row.valid(i) && ReferenceProject(rig, {row.p[0][i], row.p[1][i], row.p[2][i]}, &want);
     ASSERT_EQ(ok[i] != 0, want_ok) << "point " << i;
     if (!want_ok) {
       ++refused;
@@ -324,12 +341,8 @@ TEST(RowKernels, LabelRowGivesEvalLabels) {
 
 TEST(RowKernels, TruthRowGivesThePlainEigenBits) {
   const Fixture fx;
-  std::vector<SurfaceQuery> q;
-  std::vector<Eigen::Vector3d> o, d;
-  fx.Rays(5, &q, &o, &d);
-  HitRow row;
-  row.Resize(q.size());
-  ResolveRow(fx.meshes, q.data(), q.size(), &row);
+  const Traced traced(fx, 5);
+  const auto& [q, o, d, row] = traced;
   const StereoRig rig(fx.scene.rig);
   const Eigen::Isometry3d& rig_from_cam = rig.rig_from_cam(Side::kRight);
   const Eigen::Matrix3d cam_from_rig_r = rig_from_cam.linear().transpose();
