@@ -146,13 +146,6 @@ class EmbreeRenderer final : public Renderer {
     return MakeEmbreeRay(o, d);
   }
 
-  // Embree skips rays whose tfar < tnear; the stream keeps its shape.
-  static RTCRayHit InactiveRay() {
-    RTCRayHit rh = MakeRay(Eigen::Vector3d::Zero(), Eigen::Vector3d::UnitZ());
-    rh.ray.tfar = -1;
-    return rh;
-  }
-
   bool Occluded(RTCIntersectContext* ctx, const Eigen::Vector3d& from,
                 const Eigen::Vector3d& to) const {
     const Eigen::Vector3d d = to - from;
@@ -166,46 +159,42 @@ class EmbreeRenderer final : public Renderer {
 
   // Per-task scratch for one row's ray streams (Embree packetises coherent streams itself).
   struct RowScratch {
-    std::vector<RTCRayHit> rays;
-    std::vector<Eigen::Vector3d> dirs;
+    EmbreeRayStream stream, occlusion;
+    RayRow rays, sample_rays;
+    std::vector<double> t_fallback;
     HitRow hits, sample_hits;
-    std::vector<RTCRay> occlusion;
-    std::vector<int> occlusion_x;
     std::vector<double> disparity, vparallax;
     std::vector<uint8_t> projected;
     std::vector<Eigen::Vector3f> radiance;
-    std::vector<Eigen::Vector3d> sample_origins, sample_dirs;
-    std::vector<SurfaceQuery> queries;
     ShadeScratch shade;
   };
 
-  // The surface points of traced rays (origin(x), dirs[x] as given to MakeRay; the directions
-  // need not be normalised), refined on their triangles' planes in double precision.
-  template <class Origin>
-  void ResolveRays(const std::vector<RTCRayHit>& rays, const Origin& origin,
-                   const std::vector<Eigen::Vector3d>& dirs, RowScratch* sc, HitRow* hits) const {
-    sc->queries.resize(rays.size());
-    for (size_t x = 0; x < rays.size(); ++x) {
-      const RTCRayHit& rh = rays[x];
-      SurfaceQuery& q = sc->queries[x];
-      const bool hit = rh.ray.tfar >= 0 && rh.hit.geomID != RTC_INVALID_GEOMETRY_ID;
-      q.object = hit ? static_cast<int>(rh.hit.geomID) : -1;
-      q.face = static_cast<int>(rh.hit.primID);
-      q.u = rh.hit.u;
-      q.v = rh.hit.v;
-      q.t_fallback = rh.ray.tfar;
-      q.o = origin(static_cast<int>(x));
-      q.d = &dirs[x];
-    }
-    ResolveRow(geometries_, sc->queries.data(), rays.size(), hits);
+  static FloatRayStream Floats(EmbreeRayStream* s) {
+    return {s->org[0].data(), s->org[1].data(), s->org[2].data(),
+            s->dir[0].data(), s->dir[1].data(), s->dir[2].data(),
+            s->tfar.data(),   s->geom.data(),   RTC_INVALID_GEOMETRY_ID};
   }
 
-  // radiance[x] = (or +=, when `accumulate`) the shading of hits[x] seen along dirs[x].
-  void ShadeRow(RTCIntersectContext* ctx, const HitRow& hits,
-                const std::vector<Eigen::Vector3d>& dirs, float light_gain, bool accumulate,
-                RowScratch* sc) const {
+  // The surface points of the traced stream (of `rays`, whose directions need not be
+  // normalised), refined on their triangles' planes in double precision. Embree writes geomID
+  // only on a hit, and RTC_INVALID_GEOMETRY_ID read as an int is -1: no surface.
+  void ResolveStream(const EmbreeRayStream& s, const RayRow& rays, RowScratch* sc,
+                     HitRow* hits) const {
+    const size_t n = rays.size();
+    sc->t_fallback.resize(n);
+    std::copy(s.tfar.begin(), s.tfar.begin() + n, sc->t_fallback.begin());
+    static_assert(static_cast<int>(RTC_INVALID_GEOMETRY_ID) == -1);
+    const QueryView q{reinterpret_cast<const int*>(s.geom.data()),
+                      reinterpret_cast<const int*>(s.prim.data()), s.u.data(), s.v.data(),
+                      sc->t_fallback.data()};
+    ResolveRow(geometries_, q, rays, hits);
+  }
+
+  // radiance[x] = (or +=, when `accumulate`) the shading of hits[x] seen along rays.d[x].
+  void ShadeRow(RTCIntersectContext* ctx, const HitRow& hits, const RayRow& rays, float light_gain,
+                bool accumulate, RowScratch* sc) const {
     sim::ShadeRow(
-        scene_, lights_, hits, dirs.data(), light_gain, accumulate,
+        scene_, lights_, hits, rays, light_gain, accumulate,
         [&](const Eigen::Vector3d& from, const Eigen::Vector3d& to) {
           return Occluded(ctx, from, to);
         },
@@ -222,8 +211,7 @@ class EmbreeRenderer final : public Renderer {
     const int spp = scene_.render.samples_per_pixel;
     const bool single = spp == 1 && !rig_.options().defocus.enabled;
     const auto light_gain = static_cast<float>(scene_.LightGain(frame_index));
-    sc->rays.resize(w);
-    sc->dirs.resize(w);
+    sc->stream.Resize(w);
     sc->hits.Resize(w);
     sc->radiance.assign(w, Eigen::Vector3f::Zero());
     RTCIntersectContext ctx;
@@ -232,44 +220,46 @@ class EmbreeRenderer final : public Renderer {
 
     // Chief rays: the ground truth.
     const size_t row = static_cast<size_t>(y) * w;
-    for (int x = 0; x < w; ++x) {
-      const Eigen::Vector3f& dc = chief_dirs_[c][row + x];
-      sc->dirs[x] = rig_from_cam.linear() * dc.cast<double>();  // NaN where not invertible
-      sc->rays[x] = dc.allFinite() ? MakeRay(origin, sc->dirs[x]) : InactiveRay();
-    }
-    rtcIntersect1M(rtc_scene_, &ctx, sc->rays.data(), w, sizeof(RTCRayHit));
+    ChiefRayRow(rig_from_cam.linear(), origin, &chief_dirs_[c][row], w, &sc->rays,
+                Floats(&sc->stream));
+    rtcIntersectNp(rtc_scene_, &ctx, sc->stream.rayhits(), w);
     CameraImages& img = frame->camera[c];
     auto* depth = img.depth_mm.ptr<float>(y);
     auto* labels = img.labels.ptr<uint8_t>(y);
     auto* normals = img.normals.empty() ? nullptr : img.normals.ptr<cv::Vec3f>(y);
-    ResolveRays(
-        sc->rays, [&](int) { return &origin; }, sc->dirs, sc, &sc->hits);
+    ResolveStream(sc->stream, sc->rays, sc, &sc->hits);
     WriteTruthRow(scene_, sc->hits, cam_from_rig_r, origin, depth, normals, labels);
 
     if (side == Side::kLeft) DisparityRow(y, &ctx, sc, frame);
 
     if (single) {
-      ShadeRow(&ctx, sc->hits, sc->dirs, light_gain, false, sc);
+      ShadeRow(&ctx, sc->hits, sc->rays, light_gain, false, sc);
     } else {
-      std::vector<Eigen::Vector3d>& o_rig = sc->sample_origins;
-      std::vector<Eigen::Vector3d>& d_rig = sc->sample_dirs;
+      RayRow& rays = sc->sample_rays;
       HitRow& hs = sc->sample_hits;
-      o_rig.resize(w);
-      d_rig.resize(w);
+      rays.Resize(w, false);
       hs.Resize(w);
+      EmbreeRayStream& st = sc->stream;
       for (int s = 0; s < spp; ++s) {
         for (int x = 0; x < w; ++x) {
-          Eigen::Vector3d o_cam, d_cam;
+          Eigen::Vector3d o_cam = Eigen::Vector3d::Zero(), d_cam = Eigen::Vector3d::UnitZ();
           bool ok = false;
           SampleRay(scene_, rig_, side, frame_index, row + x, s, x, y, &o_cam, &d_cam, &ok);
-          o_rig[x] = rig_from_cam * o_cam;
-          d_rig[x] = rig_from_cam.linear() * d_cam;
-          sc->rays[x] = ok ? MakeRay(o_rig[x], d_rig[x]) : InactiveRay();
+          const Eigen::Vector3d o = rig_from_cam * o_cam;
+          const Eigen::Vector3d d = rig_from_cam.linear() * d_cam;
+          for (int k = 0; k < 3; ++k) {
+            rays.o[k][x] = o[k];
+            rays.d[k][x] = d[k];
+            // Inactive where the distortion is not invertible: origin 0, direction +z.
+            st.org[k][x] = ok ? static_cast<float>(o[k]) : 0.0f;
+            st.dir[k][x] = ok ? static_cast<float>(d[k]) : (k == 2 ? 1.0f : 0.0f);
+          }
+          st.tfar[x] = ok ? std::numeric_limits<float>::infinity() : -1.0f;
+          st.geom[x] = RTC_INVALID_GEOMETRY_ID;
         }
-        rtcIntersect1M(rtc_scene_, &ctx, sc->rays.data(), w, sizeof(RTCRayHit));
-        ResolveRays(
-            sc->rays, [&](int x) { return &o_rig[x]; }, d_rig, sc, &hs);
-        ShadeRow(&ctx, hs, d_rig, light_gain, true, sc);
+        rtcIntersectNp(rtc_scene_, &ctx, st.rayhits(), w);
+        ResolveStream(st, rays, sc, &hs);
+        ShadeRow(&ctx, hs, rays, light_gain, true, sc);
       }
       for (int x = 0; x < w; ++x) sc->radiance[x] /= static_cast<float>(spp);
     }
@@ -286,27 +276,15 @@ class EmbreeRenderer final : public Renderer {
     float* disp = frame->disparity_left.ptr<float>(y);
     float* vpar = frame->vparallax_left.ptr<float>(y);
     projector.ProjectRow(sc->hits, &sc->disparity, &sc->vparallax, &sc->projected);
-    sc->occlusion.clear();
-    sc->occlusion_x.clear();
+    EmbreeRayStream& occ = sc->occlusion;
+    occ.Resize(in.width_px);
+    OcclusionRayRow(sc->hits, sc->projected.data(), right_centre, Floats(&occ));
+    rtcOccludedNp(rtc_scene_, ctx, occ.rays(), static_cast<unsigned>(in.width_px));
     for (int x = 0; x < in.width_px; ++x) {
-      disp[x] = vpar[x] = kNaN;
-      if (!sc->projected[x]) continue;
-      const Eigen::Vector3d d =
-          Eigen::Vector3d(sc->hits.p[0][x], sc->hits.p[1][x], sc->hits.p[2][x]) - right_centre;
-      const double dist = d.norm();
-      RTCRay ray = MakeRay(right_centre, d / dist).ray;
-      ray.tfar = static_cast<float>(dist - kOcclusionMarginMm);
-      sc->occlusion.push_back(ray);
-      sc->occlusion_x.push_back(x);
-    }
-    rtcOccluded1M(rtc_scene_, ctx, sc->occlusion.data(),
-                  static_cast<unsigned>(sc->occlusion.size()), sizeof(RTCRay));
-    for (size_t i = 0; i < sc->occlusion.size(); ++i) {
-      if (sc->occlusion[i].tfar < 0)
-        continue;  // Embree sets tfar to -inf when something is in the way
-      const int x = sc->occlusion_x[i];
-      disp[x] = static_cast<float>(sc->disparity[x]);
-      vpar[x] = static_cast<float>(sc->vparallax[x]);
+      // Embree sets tfar to -inf when something is in the way.
+      const bool seen = sc->projected[x] && !(occ.tfar[x] < 0);
+      disp[x] = seen ? static_cast<float>(sc->disparity[x]) : kNaN;
+      vpar[x] = seen ? static_cast<float>(sc->vparallax[x]) : kNaN;
     }
   }
 

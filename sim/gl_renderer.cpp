@@ -857,23 +857,25 @@ class GlRenderer final : public Renderer {
     return found;
   }
 
-  // The face texel (i, j) of camera c's view shows along ray (o, d), as a query for ResolveRow
-  // (which reads o and d through the pointers set here); false (q->object -1) where none.
+  // The face texel (i, j) of camera c's view shows along ray (o, d), as query x for ResolveRow;
+  // false (object -1) where none.
   bool FindTexel(int c, int i, int j, const Eigen::Vector3d& o, const Eigen::Vector3d& d,
-                 SurfaceQuery* q) const {
-    q->object = -1;
-    q->o = &o;
-    q->d = &d;
+                 RowQueries* q, int x) const {
+    q->object[x] = -1;
     Candidate best{-1, -1};
     FaceHit fh;
     if (!NearestHit(views_[c], i, j, nullptr, o, d, &best, &fh)) return false;
-    *q = {best.object, best.face, static_cast<float>(fh.u), static_cast<float>(fh.v), fh.t, &o, &d};
+    q->object[x] = best.object;
+    q->face[x] = best.face;
+    q->u[x] = static_cast<float>(fh.u);
+    q->v[x] = static_cast<float>(fh.v);
+    q->t_fallback[x] = fh.t;
     return true;
   }
 
   struct RowScratch {
-    std::vector<Eigen::Vector3d> dirs, sample_dirs, sample_origins;
-    std::vector<SurfaceQuery> queries;
+    RayRow rays, sample_rays;
+    RowQueries queries;
     HitRow hits, sample_hits;
     std::vector<double> disparity, vparallax;
     std::vector<uint8_t> projected;
@@ -891,8 +893,8 @@ class GlRenderer final : public Renderer {
     const int spp = scene_.render.samples_per_pixel;
     const auto light_gain = static_cast<float>(scene_.LightGain(frame_index));
     const auto no_shadows = [](const Eigen::Vector3d&, const Eigen::Vector3d&) { return false; };
-    sc->dirs.resize(w);
     sc->hits.Resize(w);
+    sc->queries.Resize(w);
     sc->radiance.assign(w, Eigen::Vector3f::Zero());
 
     // Chief rays: the ground truth.
@@ -901,46 +903,52 @@ class GlRenderer final : public Renderer {
     auto* depth = img.depth_mm.ptr<float>(y);
     auto* labels = img.labels.ptr<uint8_t>(y);
     auto* normals = img.normals.empty() ? nullptr : img.normals.ptr<cv::Vec3f>(y);
-    sc->queries.resize(w);
+    RayRow& rays = sc->rays;
+    rays.Resize(w, true);
+    for (int k = 0; k < 3; ++k) rays.o[k][0] = origin[k];
     for (int x = 0; x < w; ++x) {
       const Eigen::Vector3f& dc = chief_dirs_[c][row + x];
-      sc->dirs[x] = rig_from_cam.linear() * dc.cast<double>();  // NaN where not invertible
+      // NaN where not invertible.
+      const Eigen::Vector3d d = rig_from_cam.linear() * dc.cast<double>();
+      for (int k = 0; k < 3; ++k) rays.d[k][x] = d[k];
       const int32_t t = views_[c].chief_texels[row + x];
-      sc->queries[x].object = -1;
+      sc->queries.object[x] = -1;
       if (t >= 0)
-        FindTexel(c, t % views_[c].width, t / views_[c].width, origin, sc->dirs[x],
-                  &sc->queries[x]);
+        FindTexel(c, t % views_[c].width, t / views_[c].width, origin, d, &sc->queries, x);
     }
-    ResolveRow(meshes_, sc->queries.data(), w, &sc->hits);
+    ResolveRow(meshes_, sc->queries.View(), rays, &sc->hits);
     WriteTruthRow(scene_, sc->hits, cam_from_rig_r, origin, depth, normals, labels);
 
     if (side == Side::kLeft) DisparityRow(y, sc, frame);
 
     if (spp == 1) {
-      ShadeRow(scene_, lights_, sc->hits, sc->dirs.data(), light_gain, false, no_shadows,
-               &sc->shade, sc->radiance.data());
+      ShadeRow(scene_, lights_, sc->hits, rays, light_gain, false, no_shadows, &sc->shade,
+               sc->radiance.data());
     } else {
+      RayRow& samples = sc->sample_rays;
       sc->sample_hits.Resize(w);
-      sc->sample_dirs.resize(w);
-      sc->sample_origins.resize(w);
+      samples.Resize(w, false);
       for (int s = 0; s < spp; ++s) {
         for (int x = 0; x < w; ++x) {
-          SurfaceQuery& q = sc->queries[x];
-          q.object = -1;
-          Eigen::Vector3d o_cam, d_cam;
+          sc->queries.object[x] = -1;
+          Eigen::Vector3d o_cam = Eigen::Vector3d::Zero(), d_cam = Eigen::Vector3d::UnitZ();
           bool ok = false;
           SampleRay(scene_, rig_, side, frame_index, row + x, s, x, y, &o_cam, &d_cam, &ok);
           if (!ok) continue;
           // The centre: no defocus here.
-          const Eigen::Vector3d& o_rig = sc->sample_origins[x] = rig_from_cam * o_cam;
-          const Eigen::Vector3d& d_rig = sc->sample_dirs[x] = rig_from_cam.linear() * d_cam;
+          const Eigen::Vector3d o_rig = rig_from_cam * o_cam;
+          const Eigen::Vector3d d_rig = rig_from_cam.linear() * d_cam;
+          for (int k = 0; k < 3; ++k) {
+            samples.o[k][x] = o_rig[k];
+            samples.d[k][x] = d_rig[k];
+          }
           int i = 0, j = 0;
           if (views_[c].Texel(d_cam.x() / d_cam.z(), d_cam.y() / d_cam.z(), &i, &j))
-            FindTexel(c, i, j, o_rig, d_rig, &q);
+            FindTexel(c, i, j, o_rig, d_rig, &sc->queries, x);
         }
-        ResolveRow(meshes_, sc->queries.data(), w, &sc->sample_hits);
-        ShadeRow(scene_, lights_, sc->sample_hits, sc->sample_dirs.data(), light_gain, true,
-                 no_shadows, &sc->shade, sc->radiance.data());
+        ResolveRow(meshes_, sc->queries.View(), samples, &sc->sample_hits);
+        ShadeRow(scene_, lights_, sc->sample_hits, samples, light_gain, true, no_shadows,
+                 &sc->shade, sc->radiance.data());
       }
       for (int x = 0; x < w; ++x) sc->radiance[x] /= static_cast<float>(spp);
     }

@@ -16,19 +16,25 @@ void PlacedMesh::Place(const Eigen::Isometry3d& pose) {
 
 namespace {
 
-// A block of rays on one object's faces, as a structure of arrays (rig frame, mm).
-constexpr int kResolveLanes = 32;
-struct ResolveLanes {
-  // In: the face's first vertex and its two edges, the ray, the weights, the vertex normals and
-  // uvs (when the mesh has them).
-  double v0[3][kResolveLanes], e1[3][kResolveLanes], e2[3][kResolveLanes];
-  double o[3][kResolveLanes], d[3][kResolveLanes], t_fallback[kResolveLanes];
-  float u[kResolveLanes], v[kResolveLanes];
-  float n0[3][kResolveLanes], n1[3][kResolveLanes], n2[3][kResolveLanes];
-  float uv0[2][kResolveLanes], uv1[2][kResolveLanes], uv2[2][kResolveLanes];
-  // Out.
-  double p[3][kResolveLanes], p_object[3][kResolveLanes], n[3][kResolveLanes];
-  float uv[2][kResolveLanes];
+// Faces of one object gathered lane by lane as a structure of arrays (rig frame, mm): each
+// lane's face's first vertex and two edges, vertex normals and uvs (when the mesh has them).
+// A block of rays on one face reads lane 0 only.
+constexpr int kResolveLanes = 32;  // rays per gathered block (a few more: runs are not split)
+constexpr int kUniformRun = 4;     // this many consecutive rays on one face: resolved as a run
+constexpr int kLaneCapacity = kResolveLanes + kUniformRun;
+struct FaceLanes {
+  double v0[3][kLaneCapacity], e1[3][kLaneCapacity], e2[3][kLaneCapacity];
+  float n0[3][kLaneCapacity], n1[3][kLaneCapacity], n2[3][kLaneCapacity];
+  float uv0[2][kLaneCapacity], uv1[2][kLaneCapacity], uv2[2][kLaneCapacity];
+};
+
+// The rays and answers of a block, offset to its first ray: the rays' origins (index 0 only
+// when shared), directions and queries; the hits' points (rig and object frame), normals, uvs.
+struct ResolveIo {
+  const double *ox, *oy, *oz, *dx, *dy, *dz, *t_fallback;
+  const float *u, *v;
+  double *px, *py, *pz, *qx, *qy, *qz, *nx, *ny, *nz;
+  float *uvx, *uvy;
 };
 
 // The pose of the block's object: object_from_rig (rotation, translation), rig_from_object's
@@ -41,45 +47,58 @@ struct ResolvePose {
 // tests keep that version), every branch a select. Eigen's orders are kept:
 // double dot products and Isometry3d products sum left to right ((a0 + a1) + a2), the third
 // row of a Matrix3d product and float sums of three right first (a0 + (a1 + a2)); normalize
-// divides each component by the root, and only a nonzero vector.
-template <bool kNormals, bool kUvs>
+// divides each component by the root, and only a nonzero vector. kOneFace: every ray on the
+// face of lane 0 (the same operations on the same values, so the same bits, with the face's
+// part computed once).
+template <bool kNormals, bool kUvs, bool kSharedOrigin, bool kOneFace>
 [[gnu::always_inline]] inline void ResolveLoop(const ResolvePose& f, int count,
-                                               ResolveLanes* __restrict b) {
+                                               const FaceLanes* __restrict b, const ResolveIo& io) {
+  const double *const ox = io.ox, *const oy = io.oy, *const oz = io.oz;
+  const double *const dxs = io.dx, *const dys = io.dy, *const dzs = io.dz;
+  const double* const tf = io.t_fallback;
+  const float *const us = io.u, *const vs = io.v;
+  double *const px_out = io.px, *const py_out = io.py, *const pz_out = io.pz;
+  double *const qx_out = io.qx, *const qy_out = io.qy, *const qz_out = io.qz;
+  double *const nx_out = io.nx, *const ny_out = io.ny, *const nz_out = io.nz;
+  float *const uvx_out = io.uvx, *const uvy_out = io.uvy;
+  TWIN_IVDEP
   for (int i = 0; i < count; ++i) {
-    const double e1x = b->e1[0][i], e1y = b->e1[1][i], e1z = b->e1[2][i];
-    const double e2x = b->e2[0][i], e2y = b->e2[1][i], e2z = b->e2[2][i];
+    const int l = kOneFace ? 0 : i;       // the lane of the ray's face
+    const int o = kSharedOrigin ? 0 : i;  // the ray's origin
+    const double e1x = b->e1[0][l], e1y = b->e1[1][l], e1z = b->e1[2][l];
+    const double e2x = b->e2[0][l], e2y = b->e2[1][l], e2z = b->e2[2][l];
     const double ngx = e1y * e2z - e1z * e2y, ngy = e1z * e2x - e1x * e2z,
                  ngz = e1x * e2y - e1y * e2x;
-    const double dx = b->d[0][i], dy = b->d[1][i], dz = b->d[2][i];
-    const double ox = b->o[0][i], oy = b->o[1][i], oz = b->o[2][i];
+    const double dx = dxs[i], dy = dys[i], dz = dzs[i];
+    const double rx = ox[o], ry = oy[o], rz = oz[o];
     const double denom = (dx * ngx + dy * ngy) + dz * ngz;
     const double ng2 = (ngx * ngx + ngy * ngy) + ngz * ngz;
     const double d2 = (dx * dx + dy * dy) + dz * dz;
-    const double wx = b->v0[0][i] - ox, wy = b->v0[1][i] - oy, wz = b->v0[2][i] - oz;
+    const double wx = b->v0[0][l] - rx, wy = b->v0[1][l] - ry, wz = b->v0[2][l] - rz;
     const double t_plane = ((wx * ngx + wy * ngy) + wz * ngz) / denom;
-    const double t = denom * denom > 1e-24 * ng2 * d2 ? t_plane : b->t_fallback[i];
-    const double px = ox + t * dx, py = oy + t * dy, pz = oz + t * dz;
-    b->p[0][i] = px, b->p[1][i] = py, b->p[2][i] = pz;
-    b->p_object[0][i] = ((f.r_or[0][0] * px + f.r_or[0][1] * py) + f.r_or[0][2] * pz) + f.t_or[0];
-    b->p_object[1][i] = ((f.r_or[1][0] * px + f.r_or[1][1] * py) + f.r_or[1][2] * pz) + f.t_or[1];
-    b->p_object[2][i] = ((f.r_or[2][0] * px + f.r_or[2][1] * py) + f.r_or[2][2] * pz) + f.t_or[2];
-    const float u = b->u[i], v = b->v[i];
+    const double t = denom * denom > 1e-24 * ng2 * d2 ? t_plane : tf[i];
+    const double px = rx + t * dx, py = ry + t * dy, pz = rz + t * dz;
+    px_out[i] = px, py_out[i] = py, pz_out[i] = pz;
+    qx_out[i] = ((f.r_or[0][0] * px + f.r_or[0][1] * py) + f.r_or[0][2] * pz) + f.t_or[0];
+    qy_out[i] = ((f.r_or[1][0] * px + f.r_or[1][1] * py) + f.r_or[1][2] * pz) + f.t_or[1];
+    qz_out[i] = ((f.r_or[2][0] * px + f.r_or[2][1] * py) + f.r_or[2][2] * pz) + f.t_or[2];
+    const float u = us[i], v = vs[i];
     const float w = 1 - u - v;
     double nx = ngx, ny = ngy, nz = ngz;
     if constexpr (kNormals) {
-      const float sx = (w * b->n0[0][i] + u * b->n1[0][i]) + v * b->n2[0][i];
-      const float sy = (w * b->n0[1][i] + u * b->n1[1][i]) + v * b->n2[1][i];
-      const float sz = (w * b->n0[2][i] + u * b->n1[2][i]) + v * b->n2[2][i];
+      const float sx = (w * b->n0[0][l] + u * b->n1[0][l]) + v * b->n2[0][l];
+      const float sy = (w * b->n0[1][l] + u * b->n1[1][l]) + v * b->n2[1][l];
+      const float sz = (w * b->n0[2][l] + u * b->n1[2][l]) + v * b->n2[2][l];
       // Eigen's allFinite: x - x is 0 for every finite x (NaN otherwise). Bitwise &: no branches.
       const bool finite = (sx - sx == 0) & (sy - sy == 0) & (sz - sz == 0);
       const bool use = finite & (sx * sx + (sy * sy + sz * sz) > 0);
       const double dsx = sx, dsy = sy, dsz = sz;
-      const double rx = (f.r_ro[0][0] * dsx + f.r_ro[0][1] * dsy) + f.r_ro[0][2] * dsz;
-      const double ry = (f.r_ro[1][0] * dsx + f.r_ro[1][1] * dsy) + f.r_ro[1][2] * dsz;
-      const double rz = f.r_ro[2][0] * dsx + (f.r_ro[2][1] * dsy + f.r_ro[2][2] * dsz);
-      nx = use ? rx : nx;
-      ny = use ? ry : ny;
-      nz = use ? rz : nz;
+      const double mx = (f.r_ro[0][0] * dsx + f.r_ro[0][1] * dsy) + f.r_ro[0][2] * dsz;
+      const double my = (f.r_ro[1][0] * dsx + f.r_ro[1][1] * dsy) + f.r_ro[1][2] * dsz;
+      const double mz = f.r_ro[2][0] * dsx + (f.r_ro[2][1] * dsy + f.r_ro[2][2] * dsz);
+      nx = use ? mx : nx;
+      ny = use ? my : ny;
+      nz = use ? mz : nz;
     }
     const double n2 = (nx * nx + ny * ny) + nz * nz;
     const double len = std::sqrt(n2);
@@ -96,26 +115,75 @@ template <bool kNormals, bool kUvs>
     const double sign = back ? -1.0 : 1.0;
     const double gx = (ng2 > 0 ? ngx / glen : ngx) * sign, gy = (ng2 > 0 ? ngy / glen : ngy) * sign,
                  gz = (ng2 > 0 ? ngz / glen : ngz) * sign;
-    b->n[0][i] = away ? gx : nx;
-    b->n[1][i] = away ? gy : ny;
-    b->n[2][i] = away ? gz : nz;
+    nx_out[i] = away ? gx : nx;
+    ny_out[i] = away ? gy : ny;
+    nz_out[i] = away ? gz : nz;
     if constexpr (kUvs) {
-      b->uv[0][i] = (w * b->uv0[0][i] + u * b->uv1[0][i]) + v * b->uv2[0][i];
-      b->uv[1][i] = (w * b->uv0[1][i] + u * b->uv1[1][i]) + v * b->uv2[1][i];
+      uvx_out[i] = (w * b->uv0[0][l] + u * b->uv1[0][l]) + v * b->uv2[0][l];
+      uvy_out[i] = (w * b->uv0[1][l] + u * b->uv1[1][l]) + v * b->uv2[1][l];
+    } else {
+      uvx_out[i] = 0;
+      uvy_out[i] = 0;
     }
   }
 }
 
-TWIN_SIMD_CLONES void ResolveKernel(const ResolvePose& f, bool normals, bool uvs, int count,
-                                    ResolveLanes* __restrict b) {
+template <bool kSharedOrigin, bool kOneFace>
+[[gnu::always_inline]] inline void ResolveBy(const ResolvePose& f, bool normals, bool uvs,
+                                             int count, const FaceLanes* __restrict b,
+                                             const ResolveIo& io) {
   if (normals && uvs) {
-    ResolveLoop<true, true>(f, count, b);
+    ResolveLoop<true, true, kSharedOrigin, kOneFace>(f, count, b, io);
   } else if (normals) {
-    ResolveLoop<true, false>(f, count, b);
+    ResolveLoop<true, false, kSharedOrigin, kOneFace>(f, count, b, io);
   } else if (uvs) {
-    ResolveLoop<false, true>(f, count, b);
+    ResolveLoop<false, true, kSharedOrigin, kOneFace>(f, count, b, io);
   } else {
-    ResolveLoop<false, false>(f, count, b);
+    ResolveLoop<false, false, kSharedOrigin, kOneFace>(f, count, b, io);
+  }
+}
+
+TWIN_SIMD_CLONES void ResolveKernel(const ResolvePose& f, bool normals, bool uvs,
+                                    bool shared_origin, bool one_face, int count,
+                                    const FaceLanes* __restrict b, const ResolveIo& io) {
+  if (shared_origin) {
+    if (one_face) {
+      ResolveBy<true, true>(f, normals, uvs, count, b, io);
+    } else {
+      ResolveBy<true, false>(f, normals, uvs, count, b, io);
+    }
+  } else if (one_face) {
+    ResolveBy<false, true>(f, normals, uvs, count, b, io);
+  } else {
+    ResolveBy<false, false>(f, normals, uvs, count, b, io);
+  }
+}
+
+// Face `face` of mesh (g, m) into lane l.
+void GatherFace(const PlacedMesh& g, const TriangleMesh& m, bool normals, bool uvs, int face, int l,
+                FaceLanes* b) {
+  const Eigen::Vector3i& f = m.faces[face];
+  const Eigen::Vector3d& v0 = g.vertices_in_rig[f[0]];
+  const Eigen::Vector3d& v1 = g.vertices_in_rig[f[1]];
+  const Eigen::Vector3d& v2 = g.vertices_in_rig[f[2]];
+  for (int k = 0; k < 3; ++k) {
+    b->v0[k][l] = v0[k];
+    b->e1[k][l] = v1[k] - v0[k];
+    b->e2[k][l] = v2[k] - v0[k];
+  }
+  if (normals) {
+    for (int k = 0; k < 3; ++k) {
+      b->n0[k][l] = m.normals[f[0]][k];
+      b->n1[k][l] = m.normals[f[1]][k];
+      b->n2[k][l] = m.normals[f[2]][k];
+    }
+  }
+  if (uvs) {
+    for (int k = 0; k < 2; ++k) {
+      b->uv0[k][l] = m.uvs[f[0]][k];
+      b->uv1[k][l] = m.uvs[f[1]][k];
+      b->uv2[k][l] = m.uvs[f[2]][k];
+    }
   }
 }
 
@@ -144,16 +212,45 @@ Hit HitRow::Get(size_t i) const {
   return h;
 }
 
-void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n,
+void RayRow::Resize(size_t n, bool shared) {
+  shared_origin = shared;
+  for (int k = 0; k < 3; ++k) {
+    o[k].resize(shared ? 1 : n);
+    d[k].resize(n);
+  }
+}
+
+Eigen::Vector3d RayRow::Origin(size_t i) const {
+  const size_t j = shared_origin ? 0 : i;
+  return {o[0][j], o[1][j], o[2][j]};
+}
+
+void RowQueries::Resize(size_t n) {
+  object.resize(n);
+  face.resize(n);
+  u.resize(n);
+  v.resize(n);
+  t_fallback.resize(n);
+}
+
+void ResolveRow(const std::vector<PlacedMesh>& meshes, const QueryView& q, const RayRow& rays,
                 HitRow* out) {
-  for (size_t i = 0; i < n; ++i) out->object[i] = -1;
-  // In order, in blocks of up to kResolveLanes consecutive queries on one object.
-  ResolveLanes b;
+  const size_t n = rays.size();
+  // Every query with a surface gets one (object and face as asked).
+  std::copy(q.object, q.object + n, out->object.begin());
+  std::copy(q.face, q.face + n, out->face.begin());
+  // The length of the run of rays on the face of ray j, counted up to `cap`.
+  const auto run_at = [&](size_t j, size_t cap) {
+    size_t e = j + 1;
+    while (e < n && e - j < cap && q.object[e] == q.object[j] && q.face[e] == q.face[j]) ++e;
+    return e - j;
+  };
+  FaceLanes b;
   ResolvePose pose;
   int posed = -1;  // the object `pose` holds
   size_t i = 0;
   while (i < n) {
-    const int object = q[i].object;
+    const int object = q.object[i];
     if (object < 0) {
       ++i;
       continue;
@@ -172,58 +269,90 @@ void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, si
       posed = object;
     }
     const size_t first = i;
-    int count = 0;
-    for (; i < n && count < kResolveLanes && q[i].object == object; ++i, ++count) {
-      const SurfaceQuery& s = q[i];
-      const Eigen::Vector3i& f = m.faces[s.face];
-      const Eigen::Vector3d& v0 = g.vertices_in_rig[f[0]];
-      const Eigen::Vector3d& v1 = g.vertices_in_rig[f[1]];
-      const Eigen::Vector3d& v2 = g.vertices_in_rig[f[2]];
-      for (int k = 0; k < 3; ++k) {
-        b.v0[k][count] = v0[k];
-        b.e1[k][count] = v1[k] - v0[k];
-        b.e2[k][count] = v2[k] - v0[k];
-        b.o[k][count] = (*s.o)[k];
-        b.d[k][count] = (*s.d)[k];
-      }
-      if (normals) {
-        for (int k = 0; k < 3; ++k) {
-          b.n0[k][count] = m.normals[f[0]][k];
-          b.n1[k][count] = m.normals[f[1]][k];
-          b.n2[k][count] = m.normals[f[2]][k];
-        }
-      }
-      if (uvs) {
-        for (int k = 0; k < 2; ++k) {
-          b.uv0[k][count] = m.uvs[f[0]][k];
-          b.uv1[k][count] = m.uvs[f[1]][k];
-          b.uv2[k][count] = m.uvs[f[2]][k];
-        }
-      }
-      b.u[count] = s.u;
-      b.v[count] = s.v;
-      b.t_fallback[count] = s.t_fallback;
-    }
-    ResolveKernel(pose, normals, uvs, count, &b);
-    // The block's answers into out[first, first + count).
-    for (int l = 0; l < count; ++l) {
-      out->object[first + l] = object;
-      out->face[first + l] = q[first + l].face;
-    }
-    for (int k = 0; k < 3; ++k) {
-      std::copy(b.p[k], b.p[k] + count, &out->p[k][first]);
-      std::copy(b.n[k], b.n[k] + count, &out->n[k][first]);
-      std::copy(b.p_object[k], b.p_object[k] + count, &out->p_object[k][first]);
-    }
-    for (int k = 0; k < 2; ++k) {
-      float* to = &out->uv[k][first];
-      if (uvs) {
-        std::copy(b.uv[k], b.uv[k] + count, to);
-      } else {
-        std::fill(to, to + count, 0.0f);
+    size_t count = run_at(i, n);
+    const bool one_face = count >= kUniformRun;
+    if (one_face) {
+      GatherFace(g, m, normals, uvs, q.face[i], 0, &b);
+      i += count;
+    } else {
+      // Short runs on this object, gathered lane by lane up to a block.
+      count = 0;
+      while (i < n && count < kResolveLanes && q.object[i] == object) {
+        const size_t r = run_at(i, kUniformRun);
+        if (r >= kUniformRun) break;
+        for (size_t k = 0; k < r; ++k) GatherFace(g, m, normals, uvs, q.face[i], count++, &b);
+        i += r;
       }
     }
+    const size_t o = rays.shared_origin ? 0 : first;
+    const ResolveIo io{&rays.o[0][o],
+                       &rays.o[1][o],
+                       &rays.o[2][o],
+                       &rays.d[0][first],
+                       &rays.d[1][first],
+                       &rays.d[2][first],
+                       &q.t_fallback[first],
+                       &q.u[first],
+                       &q.v[first],
+                       &out->p[0][first],
+                       &out->p[1][first],
+                       &out->p[2][first],
+                       &out->p_object[0][first],
+                       &out->p_object[1][first],
+                       &out->p_object[2][first],
+                       &out->n[0][first],
+                       &out->n[1][first],
+                       &out->n[2][first],
+                       &out->uv[0][first],
+                       &out->uv[1][first]};
+    ResolveKernel(pose, normals, uvs, rays.shared_origin, one_face, static_cast<int>(count), &b,
+                  io);
   }
+}
+
+// Rows 0 and 1 of Eigen's Matrix3d * Vector3d sum left to right, row 2 the last two first.
+TWIN_SIMD_CLONES void ChiefRayKernel(const double (&r)[3][3], const float (&o)[3],
+                                     const float* __restrict dirs_cam, size_t n,
+                                     double* __restrict dx, double* __restrict dy,
+                                     double* __restrict dz, const FloatRayStream& s) {
+  float *const ox = s.ox, *const oy = s.oy, *const oz = s.oz;
+  float *const fx = s.dx, *const fy = s.dy, *const fz = s.dz, *const tfar = s.tfar;
+  unsigned* const geom = s.geom;
+  const unsigned invalid = s.invalid;
+  TWIN_IVDEP
+  for (size_t i = 0; i < n; ++i) {
+    const float cx = dirs_cam[3 * i], cy = dirs_cam[3 * i + 1], cz = dirs_cam[3 * i + 2];
+    const bool finite = (cx - cx == 0) & (cy - cy == 0) & (cz - cz == 0);
+    const double a = cx, b = cy, c = cz;
+    const double x = (r[0][0] * a + r[0][1] * b) + r[0][2] * c;
+    const double y = (r[1][0] * a + r[1][1] * b) + r[1][2] * c;
+    const double z = r[2][0] * a + (r[2][1] * b + r[2][2] * c);
+    dx[i] = x, dy[i] = y, dz[i] = z;
+    ox[i] = finite ? o[0] : 0.0f;
+    oy[i] = finite ? o[1] : 0.0f;
+    oz[i] = finite ? o[2] : 0.0f;
+    fx[i] = finite ? static_cast<float>(x) : 0.0f;
+    fy[i] = finite ? static_cast<float>(y) : 0.0f;
+    fz[i] = finite ? static_cast<float>(z) : 1.0f;
+    tfar[i] = finite ? std::numeric_limits<float>::infinity() : -1.0f;
+    geom[i] = invalid;
+  }
+}
+
+void ChiefRayRow(const Eigen::Matrix3d& rig_from_cam_r, const Eigen::Vector3d& origin,
+                 const Eigen::Vector3f* dirs_cam, size_t n, RayRow* rays,
+                 const FloatRayStream& stream) {
+  rays->Resize(n, true);
+  double r[3][3];
+  float o[3];
+  for (int i = 0; i < 3; ++i) {
+    rays->o[i][0] = origin[i];
+    o[i] = static_cast<float>(origin[i]);
+    for (int k = 0; k < 3; ++k) r[i][k] = rig_from_cam_r(i, k);
+  }
+  static_assert(sizeof(Eigen::Vector3f) == 3 * sizeof(float));
+  ChiefRayKernel(r, o, dirs_cam[0].data(), n, rays->d[0].data(), rays->d[1].data(),
+                 rays->d[2].data(), stream);
 }
 
 LightArrays::LightArrays(const std::vector<PointLight>& lights) {
@@ -241,12 +370,35 @@ LightArrays::LightArrays(const std::vector<PointLight>& lights) {
 
 namespace {
 
+// Eigen's Vector3d norm sums the squares left to right.
+TWIN_SIMD_CLONES void OcclusionKernel(const double (&from)[3], const double* __restrict px,
+                                      const double* __restrict py, const double* __restrict pz,
+                                      const uint8_t* __restrict active, size_t n,
+                                      const FloatRayStream& s) {
+  float *const ox = s.ox, *const oy = s.oy, *const oz = s.oz;
+  float *const fx = s.dx, *const fy = s.dy, *const fz = s.dz, *const tfar = s.tfar;
+  const auto fox = static_cast<float>(from[0]), foy = static_cast<float>(from[1]),
+             foz = static_cast<float>(from[2]);
+  TWIN_IVDEP
+  for (size_t i = 0; i < n; ++i) {
+    const double dx = px[i] - from[0], dy = py[i] - from[1], dz = pz[i] - from[2];
+    const double dist = std::sqrt((dx * dx + dy * dy) + dz * dz);
+    const bool on = active[i] != 0;
+    ox[i] = fox, oy[i] = foy, oz[i] = foz;
+    fx[i] = on ? static_cast<float>(dx / dist) : 0.0f;
+    fy[i] = on ? static_cast<float>(dy / dist) : 0.0f;
+    fz[i] = on ? static_cast<float>(dz / dist) : 1.0f;
+    tfar[i] = on ? static_cast<float>(dist - kOcclusionMarginMm) : -1.0f;
+  }
+}
+
 // Shade's inputs as floats: the point, the normal and the view -d.normalized() (Eigen's
 // normalized: the squared norm summed left to right, unchanged when zero).
 TWIN_SIMD_CLONES void ShadeInputs(const double* __restrict px, const double* __restrict py,
                                   const double* __restrict pz, const double* __restrict nx,
                                   const double* __restrict ny, const double* __restrict nz,
-                                  const double* __restrict d, size_t n, float* __restrict fpx,
+                                  const double* __restrict ddx, const double* __restrict ddy,
+                                  const double* __restrict ddz, size_t n, float* __restrict fpx,
                                   float* __restrict fpy, float* __restrict fpz,
                                   float* __restrict fnx, float* __restrict fny,
                                   float* __restrict fnz, float* __restrict vx, float* __restrict vy,
@@ -256,7 +408,7 @@ TWIN_SIMD_CLONES void ShadeInputs(const double* __restrict px, const double* __r
     fpz[i] = static_cast<float>(pz[i]);
     fnx[i] = static_cast<float>(nx[i]), fny[i] = static_cast<float>(ny[i]);
     fnz[i] = static_cast<float>(nz[i]);
-    const double dx = d[3 * i], dy = d[3 * i + 1], dz = d[3 * i + 2];
+    const double dx = ddx[i], dy = ddy[i], dz = ddz[i];
     const double z = (dx * dx + dy * dy) + dz * dz;
     const double len = std::sqrt(z);
     vx[i] = -static_cast<float>(z > 0 ? dx / len : dx);
@@ -336,9 +488,16 @@ TWIN_SIMD_CLONES void DiffuseSums(const LightArrays& lights, const float* __rest
 
 }  // namespace
 
+void OcclusionRayRow(const HitRow& hits, const uint8_t* active, const Eigen::Vector3d& from,
+                     const FloatRayStream& stream) {
+  const double f[3] = {from.x(), from.y(), from.z()};
+  OcclusionKernel(f, hits.p[0].data(), hits.p[1].data(), hits.p[2].data(), active, hits.size(),
+                  stream);
+}
+
 void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const HitRow& hits,
-                        const Eigen::Vector3d* dirs, float light_gain, bool accumulate,
-                        ShadeScratch* sc, Eigen::Vector3f* out) {
+                        const RayRow& rays, float light_gain, bool accumulate, ShadeScratch* sc,
+                        Eigen::Vector3f* out) {
   const size_t n = hits.size();
   // What Shade computes before its light loops, in the same expressions, across the whole row
   // (pixels without a surface give values nobody reads).
@@ -348,11 +507,10 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
         &sc->dr, &sc->dg, &sc->db,       &sc->sr,        &sc->sg, &sc->sb}) {
     a->resize(n);
   }
-  static_assert(sizeof(Eigen::Vector3d) == 3 * sizeof(double));
   ShadeInputs(hits.p[0].data(), hits.p[1].data(), hits.p[2].data(), hits.n[0].data(),
-              hits.n[1].data(), hits.n[2].data(), dirs[0].data(), n, sc->px.data(), sc->py.data(),
-              sc->pz.data(), sc->nx.data(), sc->ny.data(), sc->nz.data(), sc->vx.data(),
-              sc->vy.data(), sc->vz.data());
+              hits.n[1].data(), hits.n[2].data(), rays.d[0].data(), rays.d[1].data(),
+              rays.d[2].data(), n, sc->px.data(), sc->py.data(), sc->pz.data(), sc->nx.data(),
+              sc->ny.data(), sc->nz.data(), sc->vx.data(), sc->vy.data(), sc->vz.data());
   std::vector<std::pair<size_t, size_t>>& shiny = sc->shiny;  // runs with a specular term
   shiny.clear();
   for (size_t i = 0; i < n;) {

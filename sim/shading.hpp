@@ -65,22 +65,67 @@ struct HitRow {
   Hit Get(size_t i) const;
 };
 
-// One ray (o, d: rig frame, d need not be normalised, read through the pointers) on face `face`
-// of `meshes[object]` (object < 0: no surface); (u, v) are the barycentric weights of the face's
-// second and third vertices, `t_fallback` the ray parameter used when the ray grazes the plane.
-struct SurfaceQuery {
-  int object = -1, face = -1;
-  float u = 0, v = 0;
-  double t_fallback = 0;
-  const Eigen::Vector3d* o = nullptr;
-  const Eigen::Vector3d* d = nullptr;
+// A row of rays as a structure of arrays (rig frame, mm; d need not be normalised): one origin
+// shared by every ray (o[k] holds one value) or one per ray.
+struct RayRow {
+  std::vector<double> o[3], d[3];
+  bool shared_origin = true;
+
+  // n rays; with a shared origin o[k] has one entry.
+  void Resize(size_t n, bool shared);
+  size_t size() const { return d[0].size(); }
+  Eigen::Vector3d Origin(size_t i) const;
+  Eigen::Vector3d Dir(size_t i) const { return {d[0][i], d[1][i], d[2][i]}; }
 };
 
-// The surface points of n queries into out[0, n) (no surface where q[i].object < 0), refined on
-// the triangles' planes in double precision, in blocks across rays that the compiler vectorises.
-// A mesh without uvs gives uv (0, 0).
-void ResolveRow(const std::vector<PlacedMesh>& meshes, const SurfaceQuery* q, size_t n,
+// What ResolveRow refines, one entry per ray, as views of arrays (Embree's hit stream or
+// RowQueries): face `face` of meshes[object] (object < 0: no surface), (u, v) the barycentric
+// weights of the face's second and third vertices, `t_fallback` the ray parameter used where the
+// ray grazes the face's plane.
+struct QueryView {
+  const int* object = nullptr;
+  const int* face = nullptr;
+  const float* u = nullptr;
+  const float* v = nullptr;
+  const double* t_fallback = nullptr;
+};
+
+// Owned query arrays (for renderers whose hits do not come as arrays).
+struct RowQueries {
+  std::vector<int> object, face;
+  std::vector<float> u, v;
+  std::vector<double> t_fallback;
+
+  void Resize(size_t n);
+  QueryView View() const {
+    return {object.data(), face.data(), u.data(), v.data(), t_fallback.data()};
+  }
+};
+
+// The surface points of the rays' queries into out[0, rays.size()) (no surface where
+// q.object[i] < 0), refined on the triangles' planes in double precision. Consecutive rays on
+// one face are resolved together with the face's data loaded once, others in blocks gathered
+// across faces; the compiler vectorises both. A mesh without uvs gives uv (0, 0).
+void ResolveRow(const std::vector<PlacedMesh>& meshes, const QueryView& q, const RayRow& rays,
                 HitRow* out);
+
+// Chief rays of a row: d = rig_from_cam_r * dirs_cam[i] (Eigen's Matrix3d product order) in
+// double for the resolve, and the same rays from `origin` in float as an Embree stream (SoA). A
+// ray whose direction is not finite is inactive there: origin 0, direction +z, tfar -1.
+struct FloatRayStream {
+  float *ox, *oy, *oz, *dx, *dy, *dz, *tfar;
+  unsigned* geom;  // set to `invalid` (Embree writes hits only)
+  unsigned invalid;
+};
+void ChiefRayRow(const Eigen::Matrix3d& rig_from_cam_r, const Eigen::Vector3d& origin,
+                 const Eigen::Vector3f* dirs_cam, size_t n, RayRow* rays,
+                 const FloatRayStream& stream);
+
+// Occlusion rays (as a float stream) from `from` (rig) towards each surface point of a row,
+// stopping kOcclusionMarginMm short: direction (p - from) / |p - from|, tfar |p - from| - margin
+// (the Eigen expressions' bits); inactive (tfar -1) where !active[i].
+void OcclusionRayRow(const HitRow& hits, const uint8_t* active, const Eigen::Vector3d& from,
+                     const FloatRayStream& stream);
 
 // The lights as float arrays (rig frame, mm; e0 = intensity * reference distance^2): the
 // row kernels read them light by light.
@@ -149,25 +194,26 @@ struct ShadeScratch {
   std::vector<int> lit;       // ... and whether it adds a highlight there
 };
 
-// Without shadows: out[i] = Shade(hits[i], dirs[i]) (or out[i] += it when `accumulate`) for every
+// Without shadows: out[i] = Shade(hits[i], rays.d[i]) (or out[i] += it when `accumulate`) for every
 // surface point of a row, with the lights looped across the pixels; the same bits as Shade, each
 // pixel's sums taken over the lights in the same order. Pixels without a surface keep out[i].
 void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const HitRow& hits,
-                        const Eigen::Vector3d* dirs, float light_gain, bool accumulate,
+                        const RayRow& rays, float light_gain, bool accumulate,
                         ShadeScratch* scratch, Eigen::Vector3f* out);
 
-// Shade over a row of hits (see ShadeRowUnshadowed); with shadows, pixel by pixel.
+// Shade over a row of hits seen along rays.d (see ShadeRowUnshadowed); with shadows, pixel by
+// pixel.
 template <class Occluded>
-void ShadeRow(const Scene& scene, const LightArrays& lights, const HitRow& hits,
-              const Eigen::Vector3d* dirs, float light_gain, bool accumulate,
-              const Occluded& occluded, ShadeScratch* scratch, Eigen::Vector3f* out) {
+void ShadeRow(const Scene& scene, const LightArrays& lights, const HitRow& hits, const RayRow& rays,
+              float light_gain, bool accumulate, const Occluded& occluded, ShadeScratch* scratch,
+              Eigen::Vector3f* out) {
   if (!scene.render.shadows) {
-    ShadeRowUnshadowed(scene, lights, hits, dirs, light_gain, accumulate, scratch, out);
+    ShadeRowUnshadowed(scene, lights, hits, rays, light_gain, accumulate, scratch, out);
     return;
   }
   for (size_t i = 0; i < hits.size(); ++i) {
     if (!hits.valid(i)) continue;
-    const Eigen::Vector3f v = Shade(scene, lights, hits.Get(i), dirs[i], light_gain, occluded);
+    const Eigen::Vector3f v = Shade(scene, lights, hits.Get(i), rays.Dir(i), light_gain, occluded);
     out[i] = accumulate ? Eigen::Vector3f(out[i] + v) : v;
   }
 }

@@ -10,3 +10,11 @@
 #else
 #define TWIN_SIMD_CLONES
 #endif
+
+// Before a loop whose arrays do not overlap (a kernel's inputs and outputs): lets GCC vectorise
+// it without run-time alias checks, which it gives up on beyond a few pointers.
+#if defined(__GNUC__) && !defined(__clang__)
+#define TWIN_IVDEP _Pragma("GCC ivdep")
+#else
+#define TWIN_IVDEP
+#endif

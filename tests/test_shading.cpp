@@ -119,54 +119,61 @@ struct Fixture {
     }
   }
 
-  // Rays at random points of random faces (and some at none): from near the rig's origin, from
-  // behind the surface, and grazing it (along an edge); directions not normalised.
-  void Rays(uint64_t seed, std::vector<SurfaceQuery>* q, std::vector<Eigen::Vector3d>* o,
-            std::vector<Eigen::Vector3d>* d) const {
+  // Rays at random points of random faces (and some at none), in runs of up to 40 rays on one
+  // face as a row of pixels gives them: from near the rig's origin, from behind the surface, and
+  // grazing it (along an edge); directions not normalised. With `shared_origin` every ray starts
+  // at one point, as the chief rays do.
+  void Rays(uint64_t seed, bool shared_origin, RowQueries* q, RayRow* rays) const {
     std::mt19937_64 rng(seed);
     std::uniform_real_distribution<double> unit(0, 1);
-    q->resize(kRays);
-    o->resize(kRays);
-    d->resize(kRays);
+    q->Resize(kRays);
+    rays->Resize(kRays, shared_origin);
+    const Eigen::Vector3d shared(7, -3, 2);
+    for (int k = 0; k < 3; ++k) rays->o[k][0] = shared[k];
+    int object = -1, face = 0, left = 0;  // the current run and how many rays it has left
     for (int r = 0; r < kRays; ++r) {
-      SurfaceQuery& s = (*q)[r];
-      s.object = static_cast<int>(rng() % (meshes.size() + 1)) - 1;  // -1: no surface
-      const int object = s.object < 0 ? 0 : s.object;
-      const TriangleMesh& m = meshes[object].object->mesh;
-      s.face = static_cast<int>(rng() % m.faces.size());
+      if (left-- <= 0) {
+        object = static_cast<int>(rng() % (meshes.size() + 1)) - 1;  // -1: no surface
+        face = static_cast<int>(rng() % meshes[std::max(object, 0)].object->mesh.faces.size());
+        left = rng() % 2 == 0 ? 0 : static_cast<int>(rng() % 40);
+      }
+      q->object[r] = object;
+      q->face[r] = face;
+      const std::vector<Eigen::Vector3d>& vr = meshes[std::max(object, 0)].vertices_in_rig;
+      const Eigen::Vector3i& f = meshes[std::max(object, 0)].object->mesh.faces[face];
       double a = unit(rng), b = unit(rng);
       if (a + b > 1) a = 1 - a, b = 1 - b;
-      s.u = static_cast<float>(a);
-      s.v = static_cast<float>(b);
-      const Eigen::Vector3i& f = m.faces[s.face];
-      const std::vector<Eigen::Vector3d>& vr = meshes[object].vertices_in_rig;
+      q->u[r] = static_cast<float>(a);
+      q->v[r] = static_cast<float>(b);
       const Eigen::Vector3d x = (1 - a - b) * vr[f[0]] + a * vr[f[1]] + b * vr[f[2]];
       const int kind = static_cast<int>(rng() % 4);
       Eigen::Vector3d from(60 * (unit(rng) - 0.5), 10 * (unit(rng) - 0.5), 0);
       if (kind == 1) from.z() = 1000;  // from behind
-      (*o)[r] = from;
-      (*d)[r] = (x - from) * (0.5 + 1.5 * unit(rng));
-      if (kind == 2) {  // grazing: along the face's edge, from a point on it
-        (*o)[r] = x - (vr[f[1]] - vr[f[0]]);
-        (*d)[r] = vr[f[1]] - vr[f[0]];
+      if (shared_origin) from = shared;
+      Eigen::Vector3d d = (x - from) * (0.5 + 1.5 * unit(rng));
+      if (kind == 2) {  // grazing: along the face's edge (from a point on it, where free)
+        from = shared_origin ? shared : Eigen::Vector3d(x - (vr[f[1]] - vr[f[0]]));
+        d = vr[f[1]] - vr[f[0]];
       }
-      s.t_fallback = 1 / (0.5 + unit(rng));
-      s.o = &(*o)[r];
-      s.d = &(*d)[r];
+      for (int k = 0; k < 3; ++k) {
+        if (!shared_origin) rays->o[k][r] = from[k];
+        rays->d[k][r] = d[k];
+      }
+      q->t_fallback[r] = 1 / (0.5 + unit(rng));
     }
   }
 };
 
-// Fixture::Rays(seed) resolved by ResolveRow.
+// Fixture::Rays(seed, shared_origin) resolved by ResolveRow.
 struct Traced {
-  std::vector<SurfaceQuery> q;  // points into o and d
-  std::vector<Eigen::Vector3d> o, d;
+  RowQueries q;
+  RayRow rays;
   HitRow row;
 
-  Traced(const Fixture& fx, uint64_t seed) {
-    fx.Rays(seed, &q, &o, &d);
-    row.Resize(q.size());
-    ResolveRow(fx.meshes, q.data(), q.size(), &row);
+  Traced(const Fixture& fx, uint64_t seed, bool shared_origin = false) {
+    fx.Rays(seed, shared_origin, &q, &rays);
+    row.Resize(kRays);
+    ResolveRow(fx.meshes, q.View(), rays, &row);
   }
   Traced(const Traced&) = delete;
 };
@@ -185,51 +192,123 @@ void ExpectSameHit(const Hit& want, const HitRow& got, size_t i) {
 
 TEST(RowKernels, ResolveRowGivesThePlainEigenBits) {
   const Fixture fx;
-  const Traced traced(fx, 1);
-  const auto& [q, o, d, row] = traced;
-  int grazing = 0, geometric = 0;
-  for (size_t i = 0; i < q.size(); ++i) {
-    if (q[i].object < 0) {
-      EXPECT_FALSE(row.valid(i));
+  for (const bool shared_origin : {false, true}) {
+    SCOPED_TRACE(shared_origin ? "one origin" : "an origin per ray");
+    const Traced traced(fx, 1, shared_origin);
+    const auto& [q, rays, row] = traced;
+    int grazing = 0, geometric = 0, in_runs = 0;
+    for (int i = 0; i < kRays; ++i) {
+      if (q.object[i] < 0) {
+        EXPECT_FALSE(row.valid(i));
+        continue;
+      }
+      const Eigen::Vector3d o = rays.Origin(i), d = rays.Dir(i);
+      const Hit want = ReferenceResolve(fx.meshes, q.object[i], q.face[i], q.u[i], q.v[i],
+                                        q.t_fallback[i], o, d);
+      ASSERT_NO_FATAL_FAILURE(ExpectSameHit(want, row, i));
+      const Eigen::Vector3i& f = fx.meshes[q.object[i]].object->mesh.faces[q.face[i]];
+      const std::vector<Eigen::Vector3d>& vr = fx.meshes[q.object[i]].vertices_in_rig;
+      const Eigen::Vector3d ng = (vr[f[1]] - vr[f[0]]).cross(vr[f[2]] - vr[f[0]]);
+      grazing += std::abs(d.normalized().dot(ng.normalized())) < 1e-9;
+      // The geometric normal: no usable vertex normals, or they face away from the ray.
+      geometric += !fx.meshes[q.object[i]].object->mesh.normals.empty() &&
+                   std::abs(want.n_in_rig.dot(ng.normalized())) > 1 - 1e-12;
+      // Rays with at least 4 neighbours on the same face take the one-face path.
+      int same = 0;
+      for (int j = std::max(0, i - 4); j < std::min(kRays, i + 5); ++j)
+        same += q.object[j] == q.object[i] && q.face[j] == q.face[i];
+      in_runs += same >= 5;
+    }
+    // The branches were taken (the precondition of the comparison above).
+    EXPECT_GT(grazing, 100);
+    EXPECT_GT(geometric, 100);
+    EXPECT_GT(in_runs, kRays / 4);
+  }
+}
+
+TEST(RowKernels, ChiefAndOcclusionRaysGiveTheEigenBits) {
+  const Scene scene = LoadDefaultScene({"rig.distortion.k1=0.8"});
+  const StereoRig rig(scene.rig);
+  const Intrinsics& in = rig.intrinsics(Side::kRight);
+  const std::vector<Eigen::Vector3f> all = ChiefRays(in);
+  std::vector<Eigen::Vector3f> dirs(all.begin(), all.begin() + in.width_px);
+  for (size_t i = 0; i < dirs.size(); i += 7) dirs[i] = Eigen::Vector3f::Constant(kNaN);
+  const size_t n = dirs.size();
+  const Eigen::Isometry3d& rig_from_cam = rig.rig_from_cam(Side::kRight);
+  RayRow rays;
+  std::vector<float> f[7];
+  for (std::vector<float>& a : f) a.assign(n, 5.0f);
+  std::vector<unsigned> geom(n, 3u);
+  const FloatRayStream stream{f[0].data(), f[1].data(), f[2].data(), f[3].data(), f[4].data(),
+                              f[5].data(), f[6].data(), geom.data(), 99u};
+  ChiefRayRow(rig_from_cam.linear(), rig_from_cam.translation(), dirs.data(), n, &rays, stream);
+  ASSERT_TRUE(rays.shared_origin);
+  int inactive = 0;
+  for (size_t i = 0; i < n; ++i) {
+    // As the renderer wrote it per pixel before.
+    const Eigen::Vector3d want = rig_from_cam.linear() * dirs[i].cast<double>();
+    const bool active = dirs[i].allFinite();
+    inactive += !active;
+    const Eigen::Vector3f o = active ? Eigen::Vector3f(rig_from_cam.translation().cast<float>())
+                                     : Eigen::Vector3f::Zero();
+    const Eigen::Vector3f d =
+        active ? Eigen::Vector3f(want.cast<float>()) : Eigen::Vector3f::UnitZ();
+    for (int k = 0; k < 3; ++k) {
+      ASSERT_TRUE(SameBits(rays.d[k][i], want[k])) << "ray " << i;
+      ASSERT_TRUE(SameBits(f[k][i], o[k]) && SameBits(f[3 + k][i], d[k])) << "ray " << i;
+    }
+    EXPECT_EQ(f[6][i], active ? std::numeric_limits<float>::infinity() : -1.0f);
+    EXPECT_EQ(geom[i], 99u);
+  }
+  EXPECT_GT(inactive, 10);
+
+  // Occlusion rays from the right centre towards the left surface points.
+  const Fixture fx;
+  const Traced traced(fx, 8);
+  const HitRow& row = traced.row;
+  std::vector<uint8_t> active(kRays);
+  for (int i = 0; i < kRays; ++i) active[i] = row.valid(i) && i % 5 != 0;
+  for (std::vector<float>& a : f) a.assign(kRays, 5.0f);
+  const FloatRayStream occ{f[0].data(), f[1].data(), f[2].data(), f[3].data(), f[4].data(),
+                           f[5].data(), f[6].data(), nullptr,     0u};
+  const Eigen::Vector3d from = rig_from_cam.translation();
+  OcclusionRayRow(row, active.data(), from, occ);
+  for (int i = 0; i < kRays; ++i) {
+    for (int k = 0; k < 3; ++k) ASSERT_TRUE(SameBits(f[k][i], static_cast<float>(from[k])));
+    if (!active[i]) {
+      EXPECT_EQ(f[6][i], -1.0f) << "ray " << i;
       continue;
     }
-    const Hit want = ReferenceResolve(fx.meshes, q[i].object, q[i].face, q[i].u, q[i].v,
-                                      q[i].t_fallback, o[i], d[i]);
-    ASSERT_NO_FATAL_FAILURE(ExpectSameHit(want, row, i));
-    const Eigen::Vector3i& f = fx.meshes[q[i].object].object->mesh.faces[q[i].face];
-    const std::vector<Eigen::Vector3d>& vr = fx.meshes[q[i].object].vertices_in_rig;
-    const Eigen::Vector3d ng = (vr[f[1]] - vr[f[0]]).cross(vr[f[2]] - vr[f[0]]);
-    grazing += std::abs(d[i].normalized().dot(ng.normalized())) < 1e-9;
-    // The geometric normal: no usable vertex normals, or they face away from the ray.
-    geometric += !fx.meshes[q[i].object].object->mesh.normals.empty() &&
-                 std::abs(want.n_in_rig.dot(ng.normalized())) > 1 - 1e-12;
+    // As DisparityRow wrote it per point before.
+    const Eigen::Vector3d d = row.Get(i).p_in_rig - from;
+    const double dist = d.norm();
+    const Eigen::Vector3f dir = (d / dist).cast<float>();
+    for (int k = 0; k < 3; ++k) ASSERT_TRUE(SameBits(f[3 + k][i], dir[k])) << "ray " << i;
+    ASSERT_TRUE(SameBits(f[6][i], static_cast<float>(dist - kOcclusionMarginMm))) << "ray " << i;
   }
-  // The branches were taken (the precondition of the comparison above).
-  EXPECT_GT(grazing, 100);
-  EXPECT_GT(geometric, 100);
 }
 
 TEST(RowKernels, ShadeRowGivesShadesBits) {
   const Fixture fx;
   ASSERT_FALSE(fx.scene.render.shadows);
   const Traced traced(fx, 2);
-  const auto& [q, o, d, row] = traced;
+  const auto& [q, rays, row] = traced;
   const LightArrays lights(fx.scene.lights);
   const auto none = [](const Eigen::Vector3d&, const Eigen::Vector3d&) { return false; };
   const float gain = 1.07f;
   ShadeScratch scratch;
-  std::vector<Eigen::Vector3f> out(q.size(), Eigen::Vector3f::Constant(-1));
-  ShadeRow(fx.scene, lights, row, d.data(), gain, false, none, &scratch, out.data());
+  std::vector<Eigen::Vector3f> out(kRays, Eigen::Vector3f::Constant(-1));
+  ShadeRow(fx.scene, lights, row, rays, gain, false, none, &scratch, out.data());
   std::vector<Eigen::Vector3f> sum = out;
-  ShadeRow(fx.scene, lights, row, d.data(), gain, true, none, &scratch, sum.data());
+  ShadeRow(fx.scene, lights, row, rays, gain, true, none, &scratch, sum.data());
   int specular = 0;
-  for (size_t i = 0; i < q.size(); ++i) {
+  for (int i = 0; i < kRays; ++i) {
     if (!row.valid(i)) {
       EXPECT_EQ(out[i], Eigen::Vector3f::Constant(-1));  // left alone
       continue;
     }
     const Hit h = row.Get(i);
-    const Eigen::Vector3f want = Shade(fx.scene, lights, h, d[i], gain, none);
+    const Eigen::Vector3f want = Shade(fx.scene, lights, h, rays.Dir(i), gain, none);
     for (int k = 0; k < 3; ++k) {
       ASSERT_TRUE(SameBits(out[i][k], want[k])) << "pixel " << i << " channel " << k;
       ASSERT_TRUE(SameBits(sum[i][k], want[k] + want[k])) << "pixel " << i;
@@ -342,16 +421,16 @@ TEST(RowKernels, LabelRowGivesEvalLabels) {
 TEST(RowKernels, TruthRowGivesThePlainEigenBits) {
   const Fixture fx;
   const Traced traced(fx, 5);
-  const auto& [q, o, d, row] = traced;
+  const HitRow& row = traced.row;
   const StereoRig rig(fx.scene.rig);
   const Eigen::Isometry3d& rig_from_cam = rig.rig_from_cam(Side::kRight);
   const Eigen::Matrix3d cam_from_rig_r = rig_from_cam.linear().transpose();
   const Eigen::Vector3d origin = rig_from_cam.translation();
-  std::vector<float> depth(q.size());
-  std::vector<cv::Vec3f> normals(q.size());
-  std::vector<uint8_t> labels(q.size());
+  std::vector<float> depth(kRays);
+  std::vector<cv::Vec3f> normals(kRays);
+  std::vector<uint8_t> labels(kRays);
   WriteTruthRow(fx.scene, row, cam_from_rig_r, origin, depth.data(), normals.data(), labels.data());
-  for (size_t i = 0; i < q.size(); ++i) {
+  for (int i = 0; i < kRays; ++i) {
     if (!row.valid(i)) {
       EXPECT_TRUE(std::isnan(depth[i]) && std::isnan(normals[i][0]) && labels[i] == 0);
       continue;
