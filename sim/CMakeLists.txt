@@ -44,3 +44,8 @@ target_link_libraries(twin_sim PRIVATE VTK::CommonCore VTK::CommonDataModel VTK:
 # vectoriser may turn branches into selects.
 set_source_files_properties(shading.cpp objects.cpp PROPERTIES COMPILE_OPTIONS
                             "-ffp-contract=off;-fno-trapping-math")
+# GCC's code sinking moves loads that only one arm of a select needs into a branch, which it then
+# cannot turn back into a select (the load might trap): the resolve loop stayed scalar.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  set_property(SOURCE shading.cpp APPEND PROPERTY COMPILE_OPTIONS "-fno-tree-sink")
+endif()

@@ -61,6 +61,14 @@ template <bool kNormals, bool kUvs, bool kSharedOrigin, bool kOneFace>
   double *const qx_out = io.qx, *const qy_out = io.qy, *const qz_out = io.qz;
   double *const nx_out = io.nx, *const ny_out = io.ny, *const nz_out = io.nz;
   float *const uvx_out = io.uvx, *const uvy_out = io.uvy;
+  // The pose in locals: read through `f` inside the loop, GCC sinks the normal's loads into a
+  // branch that it then cannot turn into a select.
+  const double a00 = f.r_or[0][0], a01 = f.r_or[0][1], a02 = f.r_or[0][2], at0 = f.t_or[0];
+  const double a10 = f.r_or[1][0], a11 = f.r_or[1][1], a12 = f.r_or[1][2], at1 = f.t_or[1];
+  const double a20 = f.r_or[2][0], a21 = f.r_or[2][1], a22 = f.r_or[2][2], at2 = f.t_or[2];
+  const double b00 = f.r_ro[0][0], b01 = f.r_ro[0][1], b02 = f.r_ro[0][2];
+  const double b10 = f.r_ro[1][0], b11 = f.r_ro[1][1], b12 = f.r_ro[1][2];
+  const double b20 = f.r_ro[2][0], b21 = f.r_ro[2][1], b22 = f.r_ro[2][2];
   TWIN_IVDEP
   for (int i = 0; i < count; ++i) {
     const int l = kOneFace ? 0 : i;       // the lane of the ray's face
@@ -76,12 +84,13 @@ template <bool kNormals, bool kUvs, bool kSharedOrigin, bool kOneFace>
     const double d2 = (dx * dx + dy * dy) + dz * dz;
     const double wx = b->v0[0][l] - rx, wy = b->v0[1][l] - ry, wz = b->v0[2][l] - rz;
     const double t_plane = ((wx * ngx + wy * ngy) + wz * ngz) / denom;
-    const double t = denom * denom > 1e-24 * ng2 * d2 ? t_plane : tf[i];
+    const double t_fallback = tf[i];  // loaded either way: a select, not a branch
+    const double t = denom * denom > 1e-24 * ng2 * d2 ? t_plane : t_fallback;
     const double px = rx + t * dx, py = ry + t * dy, pz = rz + t * dz;
     px_out[i] = px, py_out[i] = py, pz_out[i] = pz;
-    qx_out[i] = ((f.r_or[0][0] * px + f.r_or[0][1] * py) + f.r_or[0][2] * pz) + f.t_or[0];
-    qy_out[i] = ((f.r_or[1][0] * px + f.r_or[1][1] * py) + f.r_or[1][2] * pz) + f.t_or[1];
-    qz_out[i] = ((f.r_or[2][0] * px + f.r_or[2][1] * py) + f.r_or[2][2] * pz) + f.t_or[2];
+    qx_out[i] = ((a00 * px + a01 * py) + a02 * pz) + at0;
+    qy_out[i] = ((a10 * px + a11 * py) + a12 * pz) + at1;
+    qz_out[i] = ((a20 * px + a21 * py) + a22 * pz) + at2;
     const float u = us[i], v = vs[i];
     const float w = 1 - u - v;
     double nx = ngx, ny = ngy, nz = ngz;
@@ -93,9 +102,9 @@ template <bool kNormals, bool kUvs, bool kSharedOrigin, bool kOneFace>
       const bool finite = (sx - sx == 0) & (sy - sy == 0) & (sz - sz == 0);
       const bool use = finite & (sx * sx + (sy * sy + sz * sz) > 0);
       const double dsx = sx, dsy = sy, dsz = sz;
-      const double mx = (f.r_ro[0][0] * dsx + f.r_ro[0][1] * dsy) + f.r_ro[0][2] * dsz;
-      const double my = (f.r_ro[1][0] * dsx + f.r_ro[1][1] * dsy) + f.r_ro[1][2] * dsz;
-      const double mz = f.r_ro[2][0] * dsx + (f.r_ro[2][1] * dsy + f.r_ro[2][2] * dsz);
+      const double mx = (b00 * dsx + b01 * dsy) + b02 * dsz;
+      const double my = (b10 * dsx + b11 * dsy) + b12 * dsz;
+      const double mz = b20 * dsx + (b21 * dsy + b22 * dsz);
       nx = use ? mx : nx;
       ny = use ? my : ny;
       nz = use ? mz : nz;
