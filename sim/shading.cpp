@@ -1,5 +1,6 @@
 #include "sim/shading.hpp"
 
+#include <bit>
 #include <numbers>
 
 #include "sim/simd.hpp"
@@ -328,6 +329,7 @@ TWIN_SIMD_CLONES void ChiefRayKernel(const double (&r)[3][3], const float (&o)[3
   float *const fx = s.dx, *const fy = s.dy, *const fz = s.dz, *const tfar = s.tfar;
   unsigned* const geom = s.geom;
   const unsigned invalid = s.invalid;
+  const float o0 = o[0], o1 = o[1], o2 = o[2];  // in locals, so that the selects stay selects
   TWIN_IVDEP
   for (size_t i = 0; i < n; ++i) {
     const float cx = dirs_cam[3 * i], cy = dirs_cam[3 * i + 1], cz = dirs_cam[3 * i + 2];
@@ -337,9 +339,9 @@ TWIN_SIMD_CLONES void ChiefRayKernel(const double (&r)[3][3], const float (&o)[3
     const double y = (r[1][0] * a + r[1][1] * b) + r[1][2] * c;
     const double z = r[2][0] * a + (r[2][1] * b + r[2][2] * c);
     dx[i] = x, dy[i] = y, dz[i] = z;
-    ox[i] = finite ? o[0] : 0.0f;
-    oy[i] = finite ? o[1] : 0.0f;
-    oz[i] = finite ? o[2] : 0.0f;
+    ox[i] = finite ? o0 : 0.0f;
+    oy[i] = finite ? o1 : 0.0f;
+    oz[i] = finite ? o2 : 0.0f;
     fx[i] = finite ? static_cast<float>(x) : 0.0f;
     fy[i] = finite ? static_cast<float>(y) : 0.0f;
     fz[i] = finite ? static_cast<float>(z) : 1.0f;
@@ -427,7 +429,35 @@ TWIN_SIMD_CLONES void ShadeInputs(const double* __restrict px, const double* __r
 }
 
 // Shade's last line across the row: ambient plus the light's diffuse and specular sums, into
-// (or onto, when `accumulate`) out (interleaved by pixel); pixels without a surface keep theirs.
+// (or onto, when kAccumulate) out (interleaved by pixel); pixels without a surface keep theirs.
+// b where the bits of `keep` are set, else a.
+[[gnu::always_inline]] inline float Blend(float a, float b, uint32_t keep) {
+  const uint32_t r = (std::bit_cast<uint32_t>(a) & ~keep) | (std::bit_cast<uint32_t>(b) & keep);
+  return std::bit_cast<float>(r);
+}
+
+template <bool kAccumulate>
+[[gnu::always_inline]] inline void CombineLoop(
+    float ambient, float light_gain, const int* __restrict object, const float* __restrict ar,
+    const float* __restrict ag, const float* __restrict ab, const float* __restrict dr,
+    const float* __restrict dg, const float* __restrict db, const float* __restrict sr,
+    const float* __restrict sg, const float* __restrict sb, size_t n, float* __restrict out) {
+  for (size_t i = 0; i < n; ++i) {
+    const bool valid = object[i] >= 0;
+    const float v0 = ambient * ar[i] + light_gain * (ar[i] * dr[i] + sr[i]);
+    const float v1 = ambient * ag[i] + light_gain * (ag[i] * dg[i] + sg[i]);
+    const float v2 = ambient * ab[i] + light_gain * (ab[i] * db[i] + sb[i]);
+    const float o0 = out[3 * i], o1 = out[3 * i + 1], o2 = out[3 * i + 2];
+    const float n0 = kAccumulate ? o0 + v0 : v0, n1 = kAccumulate ? o1 + v1 : v1,
+                n2 = kAccumulate ? o2 + v2 : v2;
+    // A bitwise blend: written as a select, GCC makes it a conditional store (no vectors).
+    const uint32_t keep = 0u - static_cast<uint32_t>(!valid);
+    out[3 * i] = Blend(n0, o0, keep);
+    out[3 * i + 1] = Blend(n1, o1, keep);
+    out[3 * i + 2] = Blend(n2, o2, keep);
+  }
+}
+
 TWIN_SIMD_CLONES void ShadeCombine(float ambient, float light_gain, bool accumulate,
                                    const int* __restrict object, const float* __restrict ar,
                                    const float* __restrict ag, const float* __restrict ab,
@@ -435,15 +465,10 @@ TWIN_SIMD_CLONES void ShadeCombine(float ambient, float light_gain, bool accumul
                                    const float* __restrict db, const float* __restrict sr,
                                    const float* __restrict sg, const float* __restrict sb, size_t n,
                                    float* __restrict out) {
-  for (size_t i = 0; i < n; ++i) {
-    const bool valid = object[i] >= 0;
-    const float v0 = ambient * ar[i] + light_gain * (ar[i] * dr[i] + sr[i]);
-    const float v1 = ambient * ag[i] + light_gain * (ag[i] * dg[i] + sg[i]);
-    const float v2 = ambient * ab[i] + light_gain * (ab[i] * db[i] + sb[i]);
-    const float o0 = out[3 * i], o1 = out[3 * i + 1], o2 = out[3 * i + 2];
-    out[3 * i] = valid ? (accumulate ? o0 + v0 : v0) : o0;
-    out[3 * i + 1] = valid ? (accumulate ? o1 + v1 : v1) : o1;
-    out[3 * i + 2] = valid ? (accumulate ? o2 + v2 : v2) : o2;
+  if (accumulate) {
+    CombineLoop<true>(ambient, light_gain, object, ar, ag, ab, dr, dg, db, sr, sg, sb, n, out);
+  } else {
+    CombineLoop<false>(ambient, light_gain, object, ar, ag, ab, dr, dg, db, sr, sg, sb, n, out);
   }
 }
 
