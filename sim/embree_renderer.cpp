@@ -76,7 +76,7 @@ class EmbreeRenderer final : public Renderer {
     Prepare(index);
     Frame& frame = *out;
     PrepareFrame(rig_, geometries_, index, &frame);
-    ForEachRow<RowScratch>(arena_, rig_, [&](Side side, int y, RowScratch* scratch) {
+    ForEachRow<RowScratch>(arena_, scratch_, rig_, [&](Side side, int y, RowScratch* scratch) {
       RenderRow(side, index, y, &frame, scratch);
     });
     CheckDevice();
@@ -292,6 +292,7 @@ class EmbreeRenderer final : public Renderer {
   StereoRig rig_;
   LightArrays lights_;
   mutable tbb::task_arena arena_;
+  tbb::enumerable_thread_specific<RowScratch> scratch_;  // per worker, reused across frames
   std::string device_error_;  // before the device: its error callback writes here
   // Owners of the Embree handles, destroyed in reverse: geometries, scene, device.
   struct EmbreeRelease {

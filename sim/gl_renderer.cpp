@@ -488,7 +488,7 @@ class GlRenderer final : public Renderer {
     }
     Frame& frame = *out;
     PrepareFrame(rig_, meshes_, index, &frame);
-    ForEachRow<RowScratch>(arena_, rig_, [&](Side side, int y, RowScratch* scratch) {
+    ForEachRow<RowScratch>(arena_, scratch_, rig_, [&](Side side, int y, RowScratch* scratch) {
       RenderRow(side, index, y, &frame, scratch);
     });
   }
@@ -992,6 +992,7 @@ class GlRenderer final : public Renderer {
   StereoRig rig_;
   LightArrays lights_;
   mutable tbb::task_arena arena_;
+  tbb::enumerable_thread_specific<RowScratch> scratch_;  // per worker, reused across frames
   std::unique_ptr<HeadlessContext> context_;
   Gl gl_;
   GLuint program_ = 0;

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
@@ -231,16 +232,18 @@ void PrepareFrame(const StereoRig& rig, const std::vector<PlacedMesh>& meshes, i
                   Frame* frame);
 
 // Runs row(side, y, scratch) for every row of both cameras, left first, in parallel blocks of
-// two rows inside `arena`, each task with its own default-constructed Scratch. Rows write
-// disjoint pixels, so the images do not depend on the thread count.
+// two rows inside `arena`. Each worker thread reuses its own Scratch from `scratch` (kept by the
+// renderer across frames, so that rows do not allocate); a row must not read what an earlier row
+// left there. Rows write disjoint pixels, so the images do not depend on the thread count.
 template <typename Scratch, typename Row>
-void ForEachRow(tbb::task_arena& arena, const StereoRig& rig, const Row& row) {
+void ForEachRow(tbb::task_arena& arena, tbb::enumerable_thread_specific<Scratch>& scratch,
+                const StereoRig& rig, const Row& row) {
   for (int c = 0; c < 2; ++c) {
     const int h = rig.intrinsics(static_cast<Side>(c)).height_px;
     arena.execute([&] {
       tbb::parallel_for(tbb::blocked_range<int>(0, h, 2), [&](const tbb::blocked_range<int>& r) {
-        Scratch scratch;
-        for (int y = r.begin(); y < r.end(); ++y) row(static_cast<Side>(c), y, &scratch);
+        Scratch& mine = scratch.local();
+        for (int y = r.begin(); y < r.end(); ++y) row(static_cast<Side>(c), y, &mine);
       });
     });
   }
