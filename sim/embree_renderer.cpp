@@ -114,6 +114,44 @@ class EmbreeRenderer final : public Renderer {
     return hits;
   }
 
+  std::optional<size_t> TraceRawPrimaryRaysSoa(int index) override {
+    Prepare(index);
+    std::atomic<size_t> hits{0};
+    for (int c = 0; c < 2; ++c) {
+      const Intrinsics& in = rig_.intrinsics(static_cast<Side>(c));
+      const Eigen::Isometry3d& rig_from_cam = rig_.rig_from_cam(static_cast<Side>(c));
+      const Eigen::Matrix3d r = rig_from_cam.linear();
+      const Eigen::Vector3f o = rig_from_cam.translation().cast<float>();
+      const size_t w = in.width_px;
+      arena_.execute([&] {
+        tbb::parallel_for(
+            tbb::blocked_range<int>(0, in.height_px, 2), [&](const tbb::blocked_range<int>& rows) {
+              size_t local = 0;
+              RTCIntersectContext ctx;
+              rtcInitIntersectContext(&ctx);
+              ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+              EmbreeRayStream s;
+              s.Resize(w);
+              for (int y = rows.begin(); y < rows.end(); ++y) {
+                for (size_t x = 0; x < w; ++x) {
+                  const Eigen::Vector3d d = r * chief_dirs_[c][y * w + x].cast<double>();
+                  for (int k = 0; k < 3; ++k) {
+                    s.org[k][x] = o[k];
+                    s.dir[k][x] = static_cast<float>(d[k]);
+                  }
+                  s.tfar[x] = std::numeric_limits<float>::infinity();
+                  s.geom[x] = RTC_INVALID_GEOMETRY_ID;
+                }
+                rtcIntersectNp(rtc_scene_, &ctx, s.rayhits(), static_cast<unsigned>(w));
+                for (size_t x = 0; x < w; ++x) local += s.geom[x] != RTC_INVALID_GEOMETRY_ID;
+              }
+              hits += local;
+            });
+      });
+    }
+    return hits.load();
+  }
+
  private:
   void CheckDevice() {
     if (!device_error_.empty()) throw std::runtime_error(device_error_);

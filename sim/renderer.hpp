@@ -5,6 +5,7 @@
 #include <Eigen/Geometry>
 #include <memory>
 #include <opencv2/core.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -47,6 +48,12 @@ class Renderer {
   // The bench's floor: casts exactly the primary rays of one stereo pair at 1 sample per pixel
   // and does nothing with the hits. Returns the number of hits (so the loop is not elided).
   virtual size_t TraceRawPrimaryRays(int index) = 0;
+  // The same floor with the rays as one stream of separate arrays (Embree's rtcIntersectNp, the
+  // layout Render traces); std::nullopt for a backend that casts no rays.
+  virtual std::optional<size_t> TraceRawPrimaryRaysSoa(int index) {
+    (void)index;
+    return std::nullopt;
+  }
   virtual const StereoRig& rig() const = 0;
 };
 

@@ -36,12 +36,14 @@ void RunBenchRender(const sim::Scene& base, const BenchOptions& args, const Log&
   sim::Frame frame;
   renderer->Render(0, &frame);
   renderer->TraceRawPrimaryRays(0);
-  std::vector<double> full, raw;
+  const bool soa = renderer->TraceRawPrimaryRaysSoa(0).has_value();
+  std::vector<double> full, raw, raw_soa;
   size_t hits = 0;
-  // Interleaved so that machine noise hits both alike.
+  // Interleaved so that machine noise hits all alike.
   for (int i = 0; i < args.repeats; ++i) {
     full.push_back(Seconds([&] { renderer->Render(0, &frame); }));
     raw.push_back(Seconds([&] { hits = renderer->TraceRawPrimaryRays(0); }));
+    if (soa) raw_soa.push_back(Seconds([&] { hits = *renderer->TraceRawPrimaryRaysSoa(0); }));
   }
   const double full_s = Median(full), raw_s = Median(raw);
   const bool gl = scene.render.backend == sim::RenderBackend::kGl;
@@ -62,6 +64,12 @@ void RunBenchRender(const sim::Scene& base, const BenchOptions& args, const Log&
                  {"threads", scene.render.threads},
                  {"hit_fraction", hits / rays},
                  {"scene", scene.source}};
+  if (soa) {
+    // The same rays as separate arrays (the layout the render traces): a second, lower floor.
+    const double soa_s = Median(raw_soa);
+    j["render"]["raw_soa_median_ms"] = soa_s * 1e3;
+    j["render"]["ratio_to_raw_soa"] = full_s / soa_s;
+  }
   io::WriteJsonAtomic(args.json, j);
   // For gl, "raw" is both views rasterised, finished and read back (rays: their pixels).
   log(fmt::format(
@@ -69,6 +77,10 @@ void RunBenchRender(const sim::Scene& base, const BenchOptions& args, const Log&
       "ratio {:.2f}",
       backend, 1.0 / full_s, full_s * 1e3, args.repeats, gl ? "raster" : "rays", rays / raw_s / 1e6,
       raw_s * 1e3, full_s / raw_s));
+  if (soa) {
+    log(fmt::format("render [{}]: raw rays as separate arrays {:.1f} ms, ratio {:.2f}", backend,
+                    Median(raw_soa) * 1e3, full_s / Median(raw_soa)));
+  }
 }
 
 }  // namespace twin::validation
