@@ -497,6 +497,23 @@ TWIN_SIMD_CLONES void SpecularLight(float lxi, float lyi, float lzi, float e0, s
   }
 }
 
+// Shade's highlight of one light (colour cr, cg, cb) onto the sums of m consecutive pixels of one
+// material, where lit[j]: s = e * specular * pow, then s times the colour. The sums start at +0
+// and only grow by products of non-negative factors (never -0), so adding +0 where a pixel is
+// not lit leaves its bits.
+TWIN_SIMD_CLONES void SpecularAdd(float specular, float cr, float cg, float cb, size_t m,
+                                  const float* __restrict e, const float* __restrict pw,
+                                  const int* __restrict lit, float* __restrict sr,
+                                  float* __restrict sg, float* __restrict sb) {
+  for (size_t j = 0; j < m; ++j) {
+    const float s = e[j] * specular * pw[j];
+    const bool on = lit[j] != 0;
+    sr[j] += on ? s * cr : 0.0f;
+    sg[j] += on ? s * cg : 0.0f;
+    sb[j] += on ? s * cb : 0.0f;
+  }
+}
+
 // Shade's diffuse sums without shadows, light by light over n hits (structure of arrays): plain
 // loops that the compiler vectorises, cloned for wider vector units. Only IEEE-exact operations
 // (add, mul, div, sqrt, max) in Shade's order, so every width gives the scalar loop's bits.
@@ -536,16 +553,15 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
   // What Shade computes before its light loops, in the same expressions, across the whole row
   // (pixels without a surface give values nobody reads).
   for (std::vector<float>* a :
-       {&sc->px, &sc->py, &sc->pz,       &sc->nx,        &sc->ny, &sc->nz, &sc->vx,
-        &sc->vy, &sc->vz, &sc->specular, &sc->shininess, &sc->ar, &sc->ag, &sc->ab,
-        &sc->dr, &sc->dg, &sc->db,       &sc->sr,        &sc->sg, &sc->sb}) {
+       {&sc->px, &sc->py, &sc->pz, &sc->nx, &sc->ny, &sc->nz, &sc->vx, &sc->vy, &sc->vz, &sc->ar,
+        &sc->ag, &sc->ab, &sc->dr, &sc->dg, &sc->db, &sc->sr, &sc->sg, &sc->sb}) {
     a->resize(n);
   }
   ShadeInputs(hits.p[0].data(), hits.p[1].data(), hits.p[2].data(), hits.n[0].data(),
               hits.n[1].data(), hits.n[2].data(), rays.d[0].data(), rays.d[1].data(),
               rays.d[2].data(), n, sc->px.data(), sc->py.data(), sc->pz.data(), sc->nx.data(),
               sc->ny.data(), sc->nz.data(), sc->vx.data(), sc->vy.data(), sc->vz.data());
-  std::vector<std::pair<size_t, size_t>>& shiny = sc->shiny;  // runs with a specular term
+  std::vector<ShadeScratch::ShinyRun>& shiny = sc->shiny;
   shiny.clear();
   for (size_t i = 0; i < n;) {
     if (!hits.valid(i)) {
@@ -558,9 +574,8 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
     const Material& mat = scene.objects[hits.object[i]].mesh.material;
     EvalAlbedoRow(mat, &hits.p_object[0][i], &hits.p_object[1][i], &hits.p_object[2][i],
                   &hits.uv[0][i], &hits.uv[1][i], end - i, &sc->ar[i], &sc->ag[i], &sc->ab[i]);
-    std::fill(&sc->specular[i], &sc->specular[0] + end, static_cast<float>(mat.specular));
-    std::fill(&sc->shininess[i], &sc->shininess[0] + end, static_cast<float>(mat.shininess));
-    if (static_cast<float>(mat.specular) > 0) shiny.emplace_back(i, end);
+    const auto specular = static_cast<float>(mat.specular);
+    if (specular > 0) shiny.push_back({i, end, specular, static_cast<float>(mat.shininess)});
     i = end;
   }
   for (std::vector<float>* a : {&sc->dr, &sc->dg, &sc->db, &sc->sr, &sc->sg, &sc->sb})
@@ -568,24 +583,21 @@ void ShadeRowUnshadowed(const Scene& scene, const LightArrays& lights, const Hit
   DiffuseSums(lights, sc->px.data(), sc->py.data(), sc->pz.data(), sc->nx.data(), sc->ny.data(),
               sc->nz.data(), n, sc->dr.data(), sc->dg.data(), sc->db.data());
   // Specular: light by light over the runs of specular pixels, powf per lit pixel.
-  for (const auto& [first, last] : shiny) {
-    const size_t m = last - first;
+  for (const ShadeScratch::ShinyRun& run : shiny) {
+    const size_t first = run.first, m = run.last - run.first;
     sc->ndh.resize(m);
     sc->e.resize(m);
+    sc->pw.resize(m);
     sc->lit.resize(m);
     for (size_t i = 0; i < lights.x.size(); ++i) {
       SpecularLight(lights.x[i], lights.y[i], lights.z[i], lights.e0[i], m, &sc->px[first],
                     &sc->py[first], &sc->pz[first], &sc->nx[first], &sc->ny[first], &sc->nz[first],
                     &sc->vx[first], &sc->vy[first], &sc->vz[first], sc->ndh.data(), sc->e.data(),
                     sc->lit.data());
-      for (size_t j = 0; j < m; ++j) {
-        if (!sc->lit[j]) continue;
-        const size_t k = first + j;
-        const float s = sc->e[j] * sc->specular[k] * std::pow(sc->ndh[j], sc->shininess[k]);
-        sc->sr[k] += s * lights.r[i];
-        sc->sg[k] += s * lights.g[i];
-        sc->sb[k] += s * lights.b[i];
-      }
+      for (size_t j = 0; j < m; ++j)
+        sc->pw[j] = sc->lit[j] ? std::pow(sc->ndh[j], run.shininess) : 0.0f;
+      SpecularAdd(run.specular, lights.r[i], lights.g[i], lights.b[i], m, sc->e.data(),
+                  sc->pw.data(), sc->lit.data(), &sc->sr[first], &sc->sg[first], &sc->sb[first]);
     }
   }
   static_assert(sizeof(Eigen::Vector3f) == 3 * sizeof(float));

@@ -188,11 +188,16 @@ Eigen::Vector3f Shade(const Scene& scene, const LightArrays& lights, const Hit& 
 
 // Scratch of ShadeRow: the row's shading inputs and sums as a structure of arrays.
 struct ShadeScratch {
-  std::vector<std::pair<size_t, size_t>> shiny;  // runs [first, last) with a specular term
-  std::vector<float> px, py, pz, nx, ny, nz, vx, vy, vz, specular, shininess, ar, ag, ab;
+  struct ShinyRun {  // pixels [first, last) on one object with a specular term
+    size_t first, last;
+    float specular, shininess;
+  };
+  std::vector<ShinyRun> shiny;
+  std::vector<float> px, py, pz, nx, ny, nz, vx, vy, vz, ar, ag, ab;
   std::vector<float> dr, dg, db, sr, sg, sb;  // diffuse and specular sums
-  std::vector<float> ndh, e;  // one light's n.h and e0 / r^2 over a run of specular pixels
-  std::vector<int> lit;       // ... and whether it adds a highlight there
+  // One light over a run of specular pixels: n.h, e0 / r^2 and pow(n.h, shininess).
+  std::vector<float> ndh, e, pw;
+  std::vector<int> lit;  // ... and whether it adds a highlight there
 };
 
 // Without shadows: out[i] = Shade(hits[i], rays.d[i]) (or out[i] += it when `accumulate`) for every
