@@ -95,7 +95,8 @@ class EmbreeRenderer final : public Renderer {
               RTCIntersectContext ctx;
               rtcInitIntersectContext(&ctx);
               ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-              std::vector<RTCRayHit> rays(in.width_px);
+              std::vector<RTCRayHit>& rays = raw_scratch_.local().rays;
+              rays.resize(in.width_px);
               for (int y = r.begin(); y < r.end(); ++y) {
                 for (int x = 0; x < in.width_px; ++x) {
                   const Eigen::Vector3f& d =
@@ -130,7 +131,7 @@ class EmbreeRenderer final : public Renderer {
               RTCIntersectContext ctx;
               rtcInitIntersectContext(&ctx);
               ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-              EmbreeRayStream s;
+              EmbreeRayStream& s = raw_scratch_.local().stream;
               s.Resize(w);
               for (int y = rows.begin(); y < rows.end(); ++y) {
                 for (size_t x = 0; x < w; ++x) {
@@ -331,6 +332,13 @@ class EmbreeRenderer final : public Renderer {
   LightArrays lights_;
   mutable tbb::task_arena arena_;
   tbb::enumerable_thread_specific<RowScratch> scratch_;  // per worker, reused across frames
+  // The raw floors' rays, per worker and kept, as the render's are: the floors time Embree and
+  // the rays' construction, not allocation.
+  struct RawScratch {
+    std::vector<RTCRayHit> rays;
+    EmbreeRayStream stream;
+  };
+  tbb::enumerable_thread_specific<RawScratch> raw_scratch_;
   std::string device_error_;  // before the device: its error callback writes here
   // Owners of the Embree handles, destroyed in reverse: geometries, scene, device.
   struct EmbreeRelease {

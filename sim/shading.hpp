@@ -110,14 +110,17 @@ struct RowQueries {
 void ResolveRow(const std::vector<PlacedMesh>& meshes, const QueryView& q, const RayRow& rays,
                 HitRow* out);
 
-// Chief rays of a row: d = rig_from_cam_r * dirs_cam[i] (Eigen's Matrix3d product order) in
-// double for the resolve, and the same rays from `origin` in float as an Embree stream (SoA). A
-// ray whose direction is not finite is inactive there: origin 0, direction +z, tfar -1.
+// Where a row kernel writes rays for Embree: its stream arrays (rtcIntersectNp's layout; the
+// renderer owns them). Rig frame, mm, float.
 struct FloatRayStream {
   float *ox, *oy, *oz, *dx, *dy, *dz, *tfar;
-  unsigned* geom;  // set to `invalid` (Embree writes hits only)
+  unsigned* geom;  // set to `invalid` where given (Embree writes hits only)
   unsigned invalid;
 };
+
+// Chief rays of a row: d = rig_from_cam_r * dirs_cam[i] (Eigen's Matrix3d product order) in
+// double for the resolve, and the same rays from `origin` in float into `stream`. A ray whose
+// direction is not finite is inactive there: origin 0, direction +z, tfar -1.
 void ChiefRayRow(const Eigen::Matrix3d& rig_from_cam_r, const Eigen::Vector3d& origin,
                  const Eigen::Vector3f* dirs_cam, size_t n, RayRow* rays,
                  const FloatRayStream& stream);
