@@ -10,6 +10,7 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 
 #include "fmt/format.h"
 #include "pipeline/io/files.hpp"
@@ -336,6 +337,31 @@ TEST(Determinism, SameImagesForOneAndTwoThreads) {
     const sim::Frame c = sim::MakeEmbreeRenderer(sim::LoadDefaultScene(two))->Render(1);
     EXPECT_FALSE(SameBytes(a.left().rgb, c.left().rgb));
   }
+}
+
+// The bench's floors cast exactly the render's chief rays: a ray hits in a floor where the
+// render has a depth, in both layouts. A small plate and distortion, so that some rays miss and
+// some are not invertible.
+TEST(RawFloor, CastsTheChiefRaysOfTheRender) {
+  const sim::Scene scene =
+      sim::LoadDefaultScene({"objects.1.size_mm=[30, 20]", "rig.distortion.k1=0.8"});
+  auto renderer = sim::MakeEmbreeRenderer(scene);
+  sim::Frame frame;
+  renderer->Render(0, &frame);
+  size_t with_depth = 0, pixels = 0;
+  for (const sim::CameraImages* view : {&frame.left(), &frame.right()}) {
+    const cv::Mat& depth = view->depth_mm;
+    pixels += depth.total();
+    for (int y = 0; y < depth.rows; ++y) {
+      for (int x = 0; x < depth.cols; ++x) with_depth += std::isfinite(depth.at<float>(y, x));
+    }
+  }
+  ASSERT_GT(with_depth, pixels / 20);
+  ASSERT_LT(with_depth, pixels - pixels / 20);  // the precondition: hits and misses
+  EXPECT_EQ(renderer->TraceRawPrimaryRays(0), with_depth);
+  const std::optional<size_t> soa = renderer->TraceRawPrimaryRaysSoa(0);
+  ASSERT_TRUE(soa.has_value());
+  EXPECT_EQ(*soa, with_depth);
 }
 
 // DESIGN.md's numbers from first principles, measured on the ground truth.
