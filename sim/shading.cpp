@@ -498,9 +498,9 @@ TWIN_SIMD_CLONES void SpecularLight(float lxi, float lyi, float lzi, float e0, s
 }
 
 // Shade's highlight of one light (colour cr, cg, cb) onto the sums of m consecutive pixels of one
-// material, where lit[j]: s = e * specular * pow, then s times the colour. The sums start at +0
-// and only grow by products of non-negative factors (never -0), so adding +0 where a pixel is
-// not lit leaves its bits.
+// material, where lit[j]: s = e * specular * pow, then s times the colour. Where a pixel is not
+// lit the sum gets +0, which leaves its bits: the sums start at +0, and a round-to-nearest sum is
+// -0 only when both terms are, so they never hold -0 (and x + 0 is x for every other x).
 TWIN_SIMD_CLONES void SpecularAdd(float specular, float cr, float cg, float cb, size_t m,
                                   const float* __restrict e, const float* __restrict pw,
                                   const int* __restrict lit, float* __restrict sr,

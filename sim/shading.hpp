@@ -114,7 +114,7 @@ void ResolveRow(const std::vector<PlacedMesh>& meshes, const QueryView& q, const
 // renderer owns them). Rig frame, mm, float.
 struct FloatRayStream {
   float *ox, *oy, *oz, *dx, *dy, *dz, *tfar;
-  unsigned* geom;  // set to `invalid` where given (Embree writes hits only)
+  unsigned* geom;  // ChiefRayRow sets it to `invalid` (Embree writes hits only); occlusion: unused
   unsigned invalid;
 };
 
@@ -241,8 +241,9 @@ void PrepareFrame(const StereoRig& rig, const std::vector<PlacedMesh>& meshes, i
 
 // Runs row(side, y, scratch) for every row of both cameras, left first, in parallel blocks of
 // two rows inside `arena`. Each worker thread reuses its own Scratch from `scratch` (kept by the
-// renderer across frames, so that rows do not allocate); a row must not read what an earlier row
-// left there. Rows write disjoint pixels, so the images do not depend on the thread count.
+// renderer across frames, so that rows do not allocate once it has grown): what an earlier row
+// left there (say, the hit arrays of pixels without a surface) may be computed on but must never
+// reach an output. Rows write disjoint pixels, so the images do not depend on the thread count.
 template <typename Scratch, typename Row>
 void ForEachRow(tbb::task_arena& arena, tbb::enumerable_thread_specific<Scratch>& scratch,
                 const StereoRig& rig, const Row& row) {

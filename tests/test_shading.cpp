@@ -171,8 +171,11 @@ struct Traced {
   HitRow row;
 
   Traced(const Fixture& fx, uint64_t seed, bool shared_origin = false) {
-    fx.Rays(seed, shared_origin, &q, &rays);
+    // Into a row that holds another set's hits first: the renderers reuse their rows.
+    fx.Rays(seed + 1000, !shared_origin, &q, &rays);
     row.Resize(kRays);
+    ResolveRow(fx.meshes, q.View(), rays, &row);
+    fx.Rays(seed, shared_origin, &q, &rays);
     ResolveRow(fx.meshes, q.View(), rays, &row);
   }
   Traced(const Traced&) = delete;
