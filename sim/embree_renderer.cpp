@@ -83,74 +83,49 @@ class EmbreeRenderer final : public Renderer {
   }
 
   size_t TraceRawPrimaryRays(int index) override {
-    Prepare(index);
-    std::atomic<size_t> hits{0};
-    for (int c = 0; c < 2; ++c) {
-      const Intrinsics& in = rig_.intrinsics(static_cast<Side>(c));
+    return TraceRawRows(index, [&](int c, int y, RTCIntersectContext* ctx, RawScratch* raw) {
+      const size_t w = rig_.intrinsics(static_cast<Side>(c)).width_px;
       const Eigen::Isometry3d& rig_from_cam = rig_.rig_from_cam(static_cast<Side>(c));
-      arena_.execute([&] {
-        tbb::parallel_for(
-            tbb::blocked_range<int>(0, in.height_px, 2), [&](const tbb::blocked_range<int>& r) {
-              size_t local = 0;
-              RTCIntersectContext ctx;
-              rtcInitIntersectContext(&ctx);
-              ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-              std::vector<RTCRayHit>& rays = raw_scratch_.local().rays;
-              rays.resize(in.width_px);
-              for (int y = r.begin(); y < r.end(); ++y) {
-                for (int x = 0; x < in.width_px; ++x) {
-                  const Eigen::Vector3f& d =
-                      chief_dirs_[c][static_cast<size_t>(y) * in.width_px + x];
-                  rays[x] =
-                      MakeRay(rig_from_cam.translation(), rig_from_cam.linear() * d.cast<double>());
-                }
-                rtcIntersect1M(rtc_scene_, &ctx, rays.data(), in.width_px, sizeof(RTCRayHit));
-                for (int x = 0; x < in.width_px; ++x)
-                  local += rays[x].hit.geomID != RTC_INVALID_GEOMETRY_ID;
-              }
-              hits += local;
-            });
-      });
-    }
-    return hits;
+      const Eigen::Vector3f* dirs = &chief_dirs_[c][y * w];
+      std::vector<RTCRayHit>& rays = raw->rays;
+      rays.resize(w);
+      for (size_t x = 0; x < w; ++x) {
+        rays[x] =
+            MakeRay(rig_from_cam.translation(), rig_from_cam.linear() * dirs[x].cast<double>());
+      }
+      rtcIntersect1M(rtc_scene_, ctx, rays.data(), static_cast<unsigned>(w), sizeof(RTCRayHit));
+      // Counted with a branch: GCC vectorised the branch-free sum over the 80-byte structs, and
+      // the floor was 4% slower.
+      size_t hits = 0;
+      for (size_t x = 0; x < w; ++x) {
+        if (rays[x].hit.geomID != RTC_INVALID_GEOMETRY_ID) ++hits;
+      }
+      return hits;
+    });
   }
 
   std::optional<size_t> TraceRawPrimaryRaysSoa(int index) override {
-    Prepare(index);
-    std::atomic<size_t> hits{0};
-    for (int c = 0; c < 2; ++c) {
-      const Intrinsics& in = rig_.intrinsics(static_cast<Side>(c));
+    return TraceRawRows(index, [&](int c, int y, RTCIntersectContext* ctx, RawScratch* raw) {
+      const size_t w = rig_.intrinsics(static_cast<Side>(c)).width_px;
       const Eigen::Isometry3d& rig_from_cam = rig_.rig_from_cam(static_cast<Side>(c));
-      const Eigen::Matrix3d r = rig_from_cam.linear();
       const Eigen::Vector3f o = rig_from_cam.translation().cast<float>();
-      const size_t w = in.width_px;
-      arena_.execute([&] {
-        tbb::parallel_for(
-            tbb::blocked_range<int>(0, in.height_px, 2), [&](const tbb::blocked_range<int>& rows) {
-              size_t local = 0;
-              RTCIntersectContext ctx;
-              rtcInitIntersectContext(&ctx);
-              ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
-              EmbreeRayStream& s = raw_scratch_.local().stream;
-              s.Resize(w);
-              for (int y = rows.begin(); y < rows.end(); ++y) {
-                for (size_t x = 0; x < w; ++x) {
-                  const Eigen::Vector3d d = r * chief_dirs_[c][y * w + x].cast<double>();
-                  for (int k = 0; k < 3; ++k) {
-                    s.org[k][x] = o[k];
-                    s.dir[k][x] = static_cast<float>(d[k]);
-                  }
-                  s.tfar[x] = std::numeric_limits<float>::infinity();
-                  s.geom[x] = RTC_INVALID_GEOMETRY_ID;
-                }
-                rtcIntersectNp(rtc_scene_, &ctx, s.rayhits(), static_cast<unsigned>(w));
-                for (size_t x = 0; x < w; ++x) local += s.geom[x] != RTC_INVALID_GEOMETRY_ID;
-              }
-              hits += local;
-            });
-      });
-    }
-    return hits.load();
+      const Eigen::Vector3f* dirs = &chief_dirs_[c][y * w];
+      EmbreeRayStream& s = raw->stream;
+      s.Resize(w);
+      for (size_t x = 0; x < w; ++x) {
+        const Eigen::Vector3d d = rig_from_cam.linear() * dirs[x].cast<double>();
+        for (int k = 0; k < 3; ++k) {
+          s.org[k][x] = o[k];
+          s.dir[k][x] = static_cast<float>(d[k]);
+        }
+        s.tfar[x] = std::numeric_limits<float>::infinity();
+        s.geom[x] = RTC_INVALID_GEOMETRY_ID;
+      }
+      rtcIntersectNp(rtc_scene_, ctx, s.rayhits(), static_cast<unsigned>(w));
+      size_t hits = 0;
+      for (size_t x = 0; x < w; ++x) hits += s.geom[x] != RTC_INVALID_GEOMETRY_ID;
+      return hits;
+    });
   }
 
  private:
@@ -179,6 +154,36 @@ class EmbreeRenderer final : public Renderer {
     if (changed || !committed_) rtcCommitScene(rtc_scene_);
     committed_ = true;
     CheckDevice();
+  }
+
+  // The raw floors' rays, per worker and kept, as the render's are: the floors time Embree and
+  // the rays' construction, not allocation.
+  struct RawScratch {
+    std::vector<RTCRayHit> rays;
+    EmbreeRayStream stream;
+  };
+
+  // The floors' harness: trace_row(camera, y, context, scratch) casts row y's chief rays and
+  // returns its hits; every row of both cameras, in parallel blocks of two rows.
+  template <class TraceRow>
+  size_t TraceRawRows(int index, const TraceRow& trace_row) {
+    Prepare(index);
+    std::atomic<size_t> hits{0};
+    for (int c = 0; c < 2; ++c) {
+      const int h = rig_.intrinsics(static_cast<Side>(c)).height_px;
+      arena_.execute([&] {
+        tbb::parallel_for(tbb::blocked_range<int>(0, h, 2), [&](const tbb::blocked_range<int>& r) {
+          RTCIntersectContext ctx;
+          rtcInitIntersectContext(&ctx);
+          ctx.flags = RTC_INTERSECT_CONTEXT_FLAG_COHERENT;
+          RawScratch& raw = raw_scratch_.local();
+          size_t local = 0;
+          for (int y = r.begin(); y < r.end(); ++y) local += trace_row(c, y, &ctx, &raw);
+          hits += local;
+        });
+      });
+    }
+    return hits.load();
   }
 
   static RTCRayHit MakeRay(const Eigen::Vector3d& o, const Eigen::Vector3d& d) {
@@ -259,8 +264,8 @@ class EmbreeRenderer final : public Renderer {
 
     // Chief rays: the ground truth.
     const size_t row = static_cast<size_t>(y) * w;
-    ChiefRayRow(rig_from_cam.linear(), origin, &chief_dirs_[c][row], w, &sc->rays,
-                Floats(&sc->stream));
+    const FloatRayStream chief = Floats(&sc->stream);
+    ChiefRayRow(rig_from_cam.linear(), origin, &chief_dirs_[c][row], w, &sc->rays, &chief);
     rtcIntersectNp(rtc_scene_, &ctx, sc->stream.rayhits(), w);
     CameraImages& img = frame->camera[c];
     auto* depth = img.depth_mm.ptr<float>(y);
@@ -331,14 +336,8 @@ class EmbreeRenderer final : public Renderer {
   StereoRig rig_;
   LightArrays lights_;
   mutable tbb::task_arena arena_;
-  tbb::enumerable_thread_specific<RowScratch> scratch_;  // per worker, reused across frames
-  // The raw floors' rays, per worker and kept, as the render's are: the floors time Embree and
-  // the rays' construction, not allocation.
-  struct RawScratch {
-    std::vector<RTCRayHit> rays;
-    EmbreeRayStream stream;
-  };
-  tbb::enumerable_thread_specific<RawScratch> raw_scratch_;
+  tbb::enumerable_thread_specific<RowScratch> scratch_;      // per worker, reused across frames
+  tbb::enumerable_thread_specific<RawScratch> raw_scratch_;  // the floors' rays
   std::string device_error_;  // before the device: its error callback writes here
   // Owners of the Embree handles, destroyed in reverse: geometries, scene, device.
   struct EmbreeRelease {

@@ -904,17 +904,13 @@ class GlRenderer final : public Renderer {
     auto* labels = img.labels.ptr<uint8_t>(y);
     auto* normals = img.normals.empty() ? nullptr : img.normals.ptr<cv::Vec3f>(y);
     RayRow& rays = sc->rays;
-    rays.Resize(w, true);
-    for (int k = 0; k < 3; ++k) rays.o[k][0] = origin[k];
+    ChiefRayRow(rig_from_cam.linear(), origin, &chief_dirs_[c][row], w, &rays, nullptr);
     for (int x = 0; x < w; ++x) {
-      const Eigen::Vector3f& dc = chief_dirs_[c][row + x];
-      // NaN where not invertible.
-      const Eigen::Vector3d d = rig_from_cam.linear() * dc.cast<double>();
-      for (int k = 0; k < 3; ++k) rays.d[k][x] = d[k];
       const int32_t t = views_[c].chief_texels[row + x];
       sc->queries.object[x] = -1;
       if (t >= 0)
-        FindTexel(c, t % views_[c].width, t / views_[c].width, origin, d, &sc->queries, x);
+        FindTexel(c, t % views_[c].width, t / views_[c].width, origin, rays.Dir(x), &sc->queries,
+                  x);
     }
     ResolveRow(meshes_, sc->queries.View(), rays, &sc->hits);
     WriteTruthRow(scene_, sc->hits, cam_from_rig_r, origin, depth, normals, labels);

@@ -320,11 +320,14 @@ void ResolveRow(const std::vector<PlacedMesh>& meshes, const QueryView& q, const
   }
 }
 
+namespace {
+
 // Rows 0 and 1 of Eigen's Matrix3d * Vector3d sum left to right, row 2 the last two first.
-TWIN_SIMD_CLONES void ChiefRayKernel(const double (&r)[3][3], const float (&o)[3],
-                                     const float* __restrict dirs_cam, size_t n,
-                                     double* __restrict dx, double* __restrict dy,
-                                     double* __restrict dz, const FloatRayStream& s) {
+template <bool kStream>
+[[gnu::always_inline]] inline void ChiefRayLoop(const double (&r)[3][3], const float (&o)[3],
+                                                const float* __restrict dirs_cam, size_t n,
+                                                double* __restrict dx, double* __restrict dy,
+                                                double* __restrict dz, const FloatRayStream& s) {
   float *const ox = s.ox, *const oy = s.oy, *const oz = s.oz;
   float *const fx = s.dx, *const fy = s.dy, *const fz = s.dz, *const tfar = s.tfar;
   unsigned* const geom = s.geom;
@@ -333,26 +336,41 @@ TWIN_SIMD_CLONES void ChiefRayKernel(const double (&r)[3][3], const float (&o)[3
   TWIN_IVDEP
   for (size_t i = 0; i < n; ++i) {
     const float cx = dirs_cam[3 * i], cy = dirs_cam[3 * i + 1], cz = dirs_cam[3 * i + 2];
-    const bool finite = (cx - cx == 0) & (cy - cy == 0) & (cz - cz == 0);
     const double a = cx, b = cy, c = cz;
     const double x = (r[0][0] * a + r[0][1] * b) + r[0][2] * c;
     const double y = (r[1][0] * a + r[1][1] * b) + r[1][2] * c;
     const double z = r[2][0] * a + (r[2][1] * b + r[2][2] * c);
     dx[i] = x, dy[i] = y, dz[i] = z;
-    ox[i] = finite ? o0 : 0.0f;
-    oy[i] = finite ? o1 : 0.0f;
-    oz[i] = finite ? o2 : 0.0f;
-    fx[i] = finite ? static_cast<float>(x) : 0.0f;
-    fy[i] = finite ? static_cast<float>(y) : 0.0f;
-    fz[i] = finite ? static_cast<float>(z) : 1.0f;
-    tfar[i] = finite ? std::numeric_limits<float>::infinity() : -1.0f;
-    geom[i] = invalid;
+    if constexpr (kStream) {
+      const bool finite = (cx - cx == 0) & (cy - cy == 0) & (cz - cz == 0);
+      ox[i] = finite ? o0 : 0.0f;
+      oy[i] = finite ? o1 : 0.0f;
+      oz[i] = finite ? o2 : 0.0f;
+      fx[i] = finite ? static_cast<float>(x) : 0.0f;
+      fy[i] = finite ? static_cast<float>(y) : 0.0f;
+      fz[i] = finite ? static_cast<float>(z) : 1.0f;
+      tfar[i] = finite ? std::numeric_limits<float>::infinity() : -1.0f;
+      geom[i] = invalid;
+    }
   }
 }
 
+TWIN_SIMD_CLONES void ChiefRayKernel(const double (&r)[3][3], const float (&o)[3],
+                                     const float* __restrict dirs_cam, size_t n,
+                                     double* __restrict dx, double* __restrict dy,
+                                     double* __restrict dz, const FloatRayStream* s) {
+  if (s != nullptr) {
+    ChiefRayLoop<true>(r, o, dirs_cam, n, dx, dy, dz, *s);
+  } else {
+    ChiefRayLoop<false>(r, o, dirs_cam, n, dx, dy, dz, FloatRayStream{});
+  }
+}
+
+}  // namespace
+
 void ChiefRayRow(const Eigen::Matrix3d& rig_from_cam_r, const Eigen::Vector3d& origin,
                  const Eigen::Vector3f* dirs_cam, size_t n, RayRow* rays,
-                 const FloatRayStream& stream) {
+                 const FloatRayStream* stream) {
   rays->Resize(n, true);
   double r[3][3];
   float o[3];
@@ -428,14 +446,14 @@ TWIN_SIMD_CLONES void ShadeInputs(const double* __restrict px, const double* __r
   }
 }
 
-// Shade's last line across the row: ambient plus the light's diffuse and specular sums, into
-// (or onto, when kAccumulate) out (interleaved by pixel); pixels without a surface keep theirs.
 // b where the bits of `keep` are set, else a.
 [[gnu::always_inline]] inline float Blend(float a, float b, uint32_t keep) {
   const uint32_t r = (std::bit_cast<uint32_t>(a) & ~keep) | (std::bit_cast<uint32_t>(b) & keep);
   return std::bit_cast<float>(r);
 }
 
+// Shade's last line across the row: ambient plus the light's diffuse and specular sums, into
+// (or onto, when kAccumulate) out (interleaved by pixel); pixels without a surface keep theirs.
 template <bool kAccumulate>
 [[gnu::always_inline]] inline void CombineLoop(
     float ambient, float light_gain, const int* __restrict object, const float* __restrict ar,

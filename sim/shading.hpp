@@ -113,17 +113,19 @@ void ResolveRow(const std::vector<PlacedMesh>& meshes, const QueryView& q, const
 // Where a row kernel writes rays for Embree: its stream arrays (rtcIntersectNp's layout; the
 // renderer owns them). Rig frame, mm, float.
 struct FloatRayStream {
-  float *ox, *oy, *oz, *dx, *dy, *dz, *tfar;
-  unsigned* geom;  // ChiefRayRow sets it to `invalid` (Embree writes hits only); occlusion: unused
-  unsigned invalid;
+  float *ox = nullptr, *oy = nullptr, *oz = nullptr, *dx = nullptr, *dy = nullptr, *dz = nullptr,
+        *tfar = nullptr;
+  unsigned* geom =
+      nullptr;  // ChiefRayRow sets it to `invalid` (Embree writes hits only); occlusion: unused
+  unsigned invalid = 0;
 };
 
-// Chief rays of a row: d = rig_from_cam_r * dirs_cam[i] (Eigen's Matrix3d product order) in
-// double for the resolve, and the same rays from `origin` in float into `stream`. A ray whose
-// direction is not finite is inactive there: origin 0, direction +z, tfar -1.
+// Chief rays of a row from `origin`: d = rig_from_cam_r * dirs_cam[i] (Eigen's Matrix3d product
+// order) in double for the resolve and, unless `stream` is null, the same rays in float for
+// Embree. A ray whose direction is not finite is inactive there: origin 0, direction +z, tfar -1.
 void ChiefRayRow(const Eigen::Matrix3d& rig_from_cam_r, const Eigen::Vector3d& origin,
                  const Eigen::Vector3f* dirs_cam, size_t n, RayRow* rays,
-                 const FloatRayStream& stream);
+                 const FloatRayStream* stream);
 
 // Occlusion rays (as a float stream) from `from` (rig) towards each surface point of a row,
 // stopping kOcclusionMarginMm short: direction (p - from) / |p - from|, tfar |p - from| - margin

@@ -244,7 +244,7 @@ TEST(RowKernels, ChiefAndOcclusionRaysGiveTheEigenBits) {
   std::vector<unsigned> geom(n, 3u);
   const FloatRayStream stream{f[0].data(), f[1].data(), f[2].data(), f[3].data(), f[4].data(),
                               f[5].data(), f[6].data(), geom.data(), 99u};
-  ChiefRayRow(rig_from_cam.linear(), rig_from_cam.translation(), dirs.data(), n, &rays, stream);
+  ChiefRayRow(rig_from_cam.linear(), rig_from_cam.translation(), dirs.data(), n, &rays, &stream);
   ASSERT_TRUE(rays.shared_origin);
   int inactive = 0;
   for (size_t i = 0; i < n; ++i) {
@@ -264,6 +264,13 @@ TEST(RowKernels, ChiefAndOcclusionRaysGiveTheEigenBits) {
     EXPECT_EQ(geom[i], 99u);
   }
   EXPECT_GT(inactive, 10);
+  // Without a stream (the GL backend): the same double rays.
+  RayRow bare;
+  ChiefRayRow(rig_from_cam.linear(), rig_from_cam.translation(), dirs.data(), n, &bare, nullptr);
+  for (size_t i = 0; i < n; ++i) {
+    for (int k = 0; k < 3; ++k) ASSERT_TRUE(SameBits(bare.d[k][i], rays.d[k][i])) << "ray " << i;
+  }
+  EXPECT_EQ(bare.Origin(0), rays.Origin(0));
 
   // Occlusion rays from the right centre towards the left surface points.
   const Fixture fx;

@@ -64,9 +64,9 @@ void RunBenchRender(const sim::Scene& base, const BenchOptions& args, const Log&
                  {"threads", scene.render.threads},
                  {"hit_fraction", hits / rays},
                  {"scene", scene.source}};
+  // The same rays as separate arrays (the layout the render traces): a second, lower floor.
+  const double soa_s = soa ? Median(raw_soa) : 0;
   if (soa) {
-    // The same rays as separate arrays (the layout the render traces): a second, lower floor.
-    const double soa_s = Median(raw_soa);
     j["render"]["raw_soa_median_ms"] = soa_s * 1e3;
     j["render"]["ratio_to_raw_soa"] = full_s / soa_s;
   }
@@ -79,7 +79,7 @@ void RunBenchRender(const sim::Scene& base, const BenchOptions& args, const Log&
       raw_s * 1e3, full_s / raw_s));
   if (soa) {
     log(fmt::format("render [{}]: raw rays as separate arrays {:.1f} ms, ratio {:.2f}", backend,
-                    Median(raw_soa) * 1e3, full_s / Median(raw_soa)));
+                    soa_s * 1e3, full_s / soa_s));
   }
 }
 
