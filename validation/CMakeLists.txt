@@ -21,6 +21,7 @@ add_library(twin_validation
   experiments/registration.cpp
   experiments/fidelity.cpp
   experiments/segmentation.cpp
+  experiments/field_colour.cpp
   score/score.cpp
   api/bench.cpp
   cli/score_commands.cpp

@@ -7,6 +7,7 @@
 #include "pipeline/io/files.hpp"
 #include "validation/cli/cli.hpp"
 #include "validation/experiments/experiments.hpp"
+#include "validation/experiments/field_colour.hpp"
 #include "validation/experiments/fidelity.hpp"
 #include "validation/experiments/registration.hpp"
 #include "validation/experiments/segmentation.hpp"
@@ -146,6 +147,28 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   seg->add_option("--threads", so->threads, "Threads, 0 = all cores");
   out->push_back({seg, [so, sjson, sinks] {
                     io::WriteJsonAtomic(*sjson, ToJson(RunSegmentationExperiment(*so, sinks.log)));
+                  }});
+  // Colour reads photographs or a dataset folder, not a scene.
+  auto co = std::make_shared<ColourOptions>();
+  auto cjson = std::make_shared<std::filesystem::path>();
+  CLI::App* col = experiment->add_subcommand(
+      "colour",
+      "CIELAB of bone, suture and fur in photographs (a truth CSV) or a dataset's images, "
+      "regions laid out from bregma and lambda");
+  col->add_option("--truth", co->truth,
+                  "Truth CSV of photographs (image,bregma_x,bregma_y,lambda_x,lambda_y,pixel_um)");
+  col->add_option("--fur-points", co->fur_points,
+                  "With --truth: a point on the coat per photograph (image,fur_x,fur_y)");
+  col->add_option("--data", co->data_dir, "Or a folder written by `mscs-twin dataset`");
+  col->add_option("--split", co->split, "The dataset's split: train or test (default)");
+  col->add_option("--limit", co->limit, "Dataset images measured (default: all)");
+  col->add_option("--reference", co->reference,
+                  "Another run's --json (the photographs'): ΔE of each region and the a* spread");
+  col->add_option("--out", co->out_dir, "Output folder (colour.csv, regions/ overlays)")
+      ->required();
+  col->add_option("--json", *cjson, "Figures as JSON")->required();
+  out->push_back({col, [co, cjson, sinks] {
+                    io::WriteJsonAtomic(*cjson, ToJson(RunColourExperiment(*co, sinks.log)));
                   }});
 }
 
