@@ -1,9 +1,12 @@
-# Synthetic segmentation data (`mscs-twin dataset --config scenes/dataset.yaml --count N --out DIR`):
-# every sample is scenes/dataset_field.yaml with the specimen, its pose and look, the field, the
-# light and the camera drawn from the ranges below (uniform; [low, high]), keyed by (seed, index).
+# Synthetic segmentation and landmark data (`mscs-twin dataset --config scenes/dataset.yaml --count
+# N --out DIR`): every sample is scenes/surgical_field.yaml (a skull in the opened head of a mouse)
+# with the specimen, its pose and look, the head, the field, the light and the camera drawn from
+# the ranges below (uniform; [low, high]; the pixel size log-uniform), keyed by (seed, index).
+# The ranges are wide enough to cover real cameras: phones and stereo microscopes from 15 to 80 µm
+# a pixel at the skull, the head pointing any way, any white balance, exposure, blur and JPEG.
 # The test split's specimens are never in training: other procedural seeds and other strains.
 seed: 1
-base_scene: dataset_field.yaml
+base_scene: surgical_field.yaml
 view: left            # left, right or both
 image_format: png     # png (after the JPEG round trip) or jpeg
 test_fraction: 0.15
@@ -16,28 +19,46 @@ specimens:
   test: {seeds: [1000000, 2000000], strains: [C57BL6_J_, FVB_NJ_]}
 pose:                  # about the base scene's skull pose, uniform in [-v, v]
   shift_mm: [1.5, 1.5, 1.0]
-  rotation_deg: [6, 6, 25]
+  rotation_deg: [6, 6, 10]
 bone:
-  pinkness: [0.1, 1.0]          # 0 dry ivory bone, 1 fresh bone with the blood showing through
-  mottle: [0.0, 0.35]
-  suture_contrast: [0.2, 0.7]
+  pinkness: [0.6, 1.0]          # 0 dry ivory bone, 1 fresh bone with the blood showing through
+  mottle: [0.15, 0.4]
+  suture_contrast: [0.1, 0.5]
   suture_half_width_mm: [0.05, 0.12]
-  vessels: [2, 10]
-  blood_spots: [0, 8]
-  specular: [0.1, 0.8]          # wet bone and saline: from a dull to a sharp sheen
-  shininess: [20, 150]
+  vessels: [0, 6]
+  blood_spots: [0, 6]
+  specular: [0.15, 0.6]         # wet periosteum and saline: from a dull to a sharp sheen
+  shininess: [30, 200]
+  translucency: [0.5, 1.0]      # the brain's red-purple and vessels through the bone
+  brain_vessels: [4, 18]
+  suture_blood: [0.2, 1.0]
+  dry_patches: [0.0, 0.15]
+  blood_pools: [0, 4]
 field:
-  flap_x_mm: [6.3, 8.5]         # each skin flap's centre from the midline (5 mm wide)
-  drill_probability: 0.6
+  drill_probability: 0.25
   drill_x_mm: [-4, 4]
   drill_y_mm: [-5, 5]
   drill_height_mm: [0.2, 3.0]   # tip above bregma's height
+  in_plane_deg: [-180, 180]     # the whole field turned about the camera axis
+  holder_probability: 0.3       # ear bars and nose clamp
+  background: [0.35, 0.95]      # the bench's grey level
+  head:
+    coats: [0.55, 0.35, 0.04, 0.06]  # weights of black, agouti, white, grey
+    opening_x_mm: [3.8, 6.5]    # semi-axes of the scalp's opening
+    opening_y_mm: [5.5, 9.5]
+    opening_center_y_mm: [-3.5, 0.0]
+    hair_angle_deg: [-25, 25]
+    hair_length_mm: [1.5, 3.5]
+    skin_edge_mm: [0.15, 0.8]
+    whiskers: [0, 30]
 camera:
-  light_intensity: [0.5, 1.1]
-  ambient: [0.03, 0.12]
-  exposure: [0.75, 1.3]
-  white_balance: [0.88, 1.12]   # red and blue gains
+  pixel_um: [15, 80]            # at the skull, log-uniform
+  light_intensity: [0.6, 1.0]
+  ambient: [0.03, 0.10]
+  exposure: [0.7, 1.15]
+  white_balance: [0.93, 1.07]   # red and blue gains: colour temperature and tint
   f_number: [8, 14]
-  read_noise_e: [2, 12]
-  jpeg_quality: [60, 98]
-  defocus_probability: 0.3
+  read_noise_e: [2, 20]
+  jpeg_quality: [50, 98]
+  defocus_probability: 0.15
+  blur_px: [0.0, 2.0]

@@ -12,6 +12,7 @@ add_library(twin_sim
   scene.cpp
   mesh.cpp
   objects.cpp
+  head.cpp
   random.cpp
   skull.cpp
   ray_caster.cpp

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 #include <set>
 
 #include "fmt/format.h"
@@ -115,6 +116,11 @@ DatasetConfig LoadDatasetConfig(const fs::path& path) {
   c.suture_half_width_mm = ReadRange(bone, "suture_half_width_mm", c.suture_half_width_mm, 0.01, 1);
   c.vessels = ReadRange(bone, "vessels", c.vessels, 0, 100);
   c.blood_spots = ReadRange(bone, "blood_spots", c.blood_spots, 0, 100);
+  c.translucency = ReadRange(bone, "translucency", c.translucency, 0, 1);
+  c.brain_vessels = ReadRange(bone, "brain_vessels", c.brain_vessels, 0, 100);
+  c.suture_blood = ReadRange(bone, "suture_blood", c.suture_blood, 0, 1);
+  c.dry_patches = ReadRange(bone, "dry_patches", c.dry_patches, 0, 1);
+  c.blood_pools = ReadRange(bone, "blood_pools", c.blood_pools, 0, 100);
   c.specular = ReadRange(bone, "specular", c.specular, 0, 10);
   c.shininess = ReadRange(bone, "shininess", c.shininess, 1, 1e5);
   const Params field = p.Child("field");
@@ -124,6 +130,28 @@ DatasetConfig LoadDatasetConfig(const fs::path& path) {
   c.drill_x_mm = ReadRange(field, "drill_x_mm", c.drill_x_mm, -50, 50);
   c.drill_y_mm = ReadRange(field, "drill_y_mm", c.drill_y_mm, -50, 50);
   c.drill_height_mm = ReadRange(field, "drill_height_mm", c.drill_height_mm, 0, 50);
+  c.in_plane_deg = ReadRange(field, "in_plane_deg", c.in_plane_deg, -180, 180);
+  c.holder_probability = field.GetDouble("holder_probability", c.holder_probability);
+  field.CheckRange("holder_probability", c.holder_probability, 0, 1);
+  c.background = ReadRange(field, "background", c.background, 0, 1);
+  const Params head = field.Child("head");
+  const std::vector<double> coats =
+      head.GetDoubles("coats", {c.coat_weights[0], c.coat_weights[1], c.coat_weights[2],
+                                c.coat_weights[3]}, 4);
+  double coat_sum = 0;
+  for (int i = 0; i < 4; ++i) {
+    head.CheckRange("coats", coats[i], 0, 1e6);
+    c.coat_weights[i] = coats[i];
+    coat_sum += coats[i];
+  }
+  if (!(coat_sum > 0)) head.Fail("coats", "needs a weight above 0 (black, agouti, white, grey)");
+  c.opening_x_mm = ReadRange(head, "opening_x_mm", c.opening_x_mm, 1, 15);
+  c.opening_y_mm = ReadRange(head, "opening_y_mm", c.opening_y_mm, 1, 15);
+  c.opening_center_y_mm = ReadRange(head, "opening_center_y_mm", c.opening_center_y_mm, -10, 10);
+  c.hair_angle_deg = ReadRange(head, "hair_angle_deg", c.hair_angle_deg, -180, 180);
+  c.hair_length_mm = ReadRange(head, "hair_length_mm", c.hair_length_mm, 0.1, 10);
+  c.skin_edge_mm = ReadRange(head, "skin_edge_mm", c.skin_edge_mm, 0, 3);
+  c.whiskers = ReadRange(head, "whiskers", c.whiskers, 0, 200);
   const Params cam = p.Child("camera");
   c.light_intensity = ReadRange(cam, "light_intensity", c.light_intensity, 0, 100);
   c.ambient = ReadRange(cam, "ambient", c.ambient, 0, 1);
@@ -134,6 +162,8 @@ DatasetConfig LoadDatasetConfig(const fs::path& path) {
   c.jpeg_quality = ReadRange(cam, "jpeg_quality", c.jpeg_quality, 1, 100);
   c.defocus_probability = cam.GetDouble("defocus_probability", c.defocus_probability);
   cam.CheckRange("defocus_probability", c.defocus_probability, 0, 1);
+  if (cam.Has("pixel_um")) c.pixel_um = ReadRange(cam, "pixel_um", c.pixel_um, 1, 1000);
+  c.blur_px = ReadRange(cam, "blur_px", c.blur_px, 0, 20);
   p.CheckAllKeysUsed();
   return c;
 }
@@ -183,6 +213,21 @@ DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
   YAML::Node rig = doc["rig"];
   rig["lens"]["f_number"] = c.f_number.At(u(15));
   rig["noise"]["read_noise_e"] = c.read_noise_e.At(u(16));
+  if (c.pixel_um.hi > 0) {
+    // Magnification for the pixel size drawn, the focal length that keeps the working distance.
+    YAML::Node lens = rig["lens"], sensor = rig["sensor"];
+    const double f = lens["focal_length_mm"] ? lens["focal_length_mm"].as<double>() : 75.0;
+    const double m = lens["magnification"] ? lens["magnification"].as<double>() : 0.175;
+    const double pitch = sensor["pixel_pitch_um"] ? sensor["pixel_pitch_um"].as<double>() : 6.7313;
+    const double binning = sensor["binning"] ? sensor["binning"].as<double>() : 2;
+    const double working = f * (1 + 1 / m);
+    const double px =
+        std::exp(std::log(c.pixel_um.lo) + (std::log(c.pixel_um.hi) - std::log(c.pixel_um.lo)) * u(18));
+    const double m2 = pitch * binning / px;
+    lens["magnification"] = m2;
+    lens["focal_length_mm"] = working * m2 / (1 + m2);
+  }
+  s.blur_px = c.blur_px.At(u(19));
   const bool defocus = u(17) < c.defocus_probability;
   rig["defocus"]["enabled"] = defocus;
   render["samples_per_pixel"] = defocus ? 4 : 1;
@@ -212,6 +257,11 @@ DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
       look["vessels"] = static_cast<int>(std::lround(c.vessels.At(u(24))));
       look["blood_spots"] = static_cast<int>(std::lround(c.blood_spots.At(u(25))));
       look["texture_seed"] = static_cast<int>(s.scene_seed & 0x7fffffff);
+      look["translucency"] = c.translucency.At(u(60));
+      look["brain_vessels"] = static_cast<int>(std::lround(c.brain_vessels.At(u(61))));
+      look["suture_blood"] = c.suture_blood.At(u(62));
+      look["dry_patches"] = c.dry_patches.At(u(63));
+      look["blood_pools"] = static_cast<int>(std::lround(c.blood_pools.At(u(64))));
       o["material"]["specular"] = c.specular.At(u(26));
       o["material"]["shininess"] = c.shininess.At(u(27));
       YAML::Node pose = o["pose"];
@@ -239,6 +289,27 @@ DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
       m["texture"] = "skin";
       m["hair_side"] = static_cast<int>(side);  // hair on the edge away from the midline
       m["hair_angle_deg"] = sym(side < 0 ? 42 : 43, 40.0) + (side < 0 ? 180 : 0);
+    } else if (name == "head") {
+      const char* coats[4] = {"black", "agouti", "white", "grey"};
+      const double sum = c.coat_weights[0] + c.coat_weights[1] + c.coat_weights[2] + c.coat_weights[3];
+      double pick = u(70) * sum;
+      int coat = 0;
+      while (coat < 3 && pick >= c.coat_weights[coat]) pick -= c.coat_weights[coat++];
+      o["coat"] = coats[coat];
+      o["opening_mm"] = Seq({c.opening_x_mm.At(u(71)), c.opening_y_mm.At(u(72))});
+      o["opening_center_mm"] = Seq({0.0, c.opening_center_y_mm.At(u(73))});
+      o["hair_angle_deg"] = c.hair_angle_deg.At(u(74));
+      o["hair_length_mm"] = c.hair_length_mm.At(u(75));
+      o["skin_edge_mm"] = c.skin_edge_mm.At(u(76));
+      o["whiskers"] = static_cast<int>(std::lround(c.whiskers.At(u(77))));
+      o["seed"] = static_cast<int>((s.scene_seed >> 3) & 0x7fffffff) | 1;
+    } else if (name == "ear_bar_left" || name == "ear_bar_right" || name == "nose_clamp") {
+      if (u(80) >= c.holder_probability) continue;
+    } else if (name == "plate" && c.background.hi > 0) {
+      const double g = c.background.At(u(81));
+      YAML::Node m = o["material"];
+      m["albedo"] = Seq({g, g * (0.97 + 0.05 * u(82)), g * (0.92 + 0.08 * u(83))});
+      m["albedo_dark"] = Seq({0.6 * g, 0.6 * g, 0.6 * g});
     } else if (name == "drill") {
       if (u(50) >= c.drill_probability) continue;
       o.remove("motion");
@@ -249,6 +320,34 @@ DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
   }
   if (!has_skull)
     throw InputError(c.base_scene.string() + ": needs an object named 'skull' (the specimen)");
+  // The head goes where the skull went; then the field turns in the image's plane about the
+  // rig's z through the skull: extrinsic rotations end with z, so adding to the z angle turns
+  // the object about the rig's z.
+  YAML::Node skull_pose;
+  for (YAML::Node o : kept) {
+    if (o["name"] && o["name"].as<std::string>() == "skull") skull_pose = YAML::Clone(o["pose"]);
+  }
+  for (YAML::Node o : kept) {
+    if (o["name"] && o["name"].as<std::string>() == "head") o["pose"] = YAML::Clone(skull_pose);
+  }
+  const double turn = c.in_plane_deg.At(u(84));
+  if (turn != 0) {
+    const std::vector<double> centre = skull_pose["translation_mm"].as<std::vector<double>>();
+    const double a = turn * std::numbers::pi / 180, ca = std::cos(a), sa = std::sin(a);
+    for (YAML::Node o : kept) {
+      YAML::Node pose = o["pose"];
+      std::vector<double> t = pose["translation_mm"] ? pose["translation_mm"].as<std::vector<double>>()
+                                                      : std::vector<double>{0, 0, 0};
+      std::vector<double> r = pose["rotation_deg"] ? pose["rotation_deg"].as<std::vector<double>>()
+                                                   : std::vector<double>{0, 0, 0};
+      const double dx = t[0] - centre[0], dy = t[1] - centre[1];
+      t[0] = centre[0] + ca * dx - sa * dy;
+      t[1] = centre[1] + sa * dx + ca * dy;
+      r[2] += turn;
+      pose["translation_mm"] = Seq({t[0], t[1], t[2]});
+      pose["rotation_deg"] = Seq({r[0], r[1], r[2]});
+    }
+  }
   for (YAML::Node o : kept) {
     if (o["name"] && o["name"].as<std::string>() == "drill") {
       std::vector<double> t = o["pose"]["translation_mm"].as<std::vector<double>>();

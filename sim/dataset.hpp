@@ -50,10 +50,30 @@ struct DatasetConfig {
   Range flap_x_mm{6.3, 8.5};
   double drill_probability = 0.6;
   Range drill_x_mm{-4, 4}, drill_y_mm{-5, 5}, drill_height_mm{0.2, 3.0};
+  // The head around the skull (an object named "head" in the base scene, posed with the skull):
+  // its coat by weight (black, agouti, white, grey), the opening, the hair.
+  double coat_weights[4] = {0.5, 0.3, 0.1, 0.1};
+  Range opening_x_mm{3.8, 6.5}, opening_y_mm{5.5, 9.5}, opening_center_y_mm{-3.5, 0.0},
+      hair_angle_deg{-25, 25}, hair_length_mm{1.5, 3.5}, skin_edge_mm{0.15, 0.8}, whiskers{0, 30};
+  // Living bone (SkullAppearance).
+  Range translucency{0, 0}, brain_vessels{0, 0}, suture_blood{0, 0}, dry_patches{0, 0},
+      blood_pools{0, 0};
+  // The whole field turned about the rig's z through the skull (the head points any way in the
+  // image), and the head holder's presence.
+  Range in_plane_deg{0, 0};
+  double holder_probability = 1.0;
+  // The background plate's albedo (a grey level with its speckle's dark end at 0.6 of it).
+  Range background{0, 0};
   // Light and camera.
   Range light_intensity{0.5, 1.1}, ambient{0.03, 0.12}, exposure{0.75, 1.3},
       white_balance{0.88, 1.12}, f_number{8, 14}, read_noise_e{2, 12}, jpeg_quality{60, 98};
   double defocus_probability = 0.3;  // defocus needs 4 samples per pixel: slower
+  // The pixel's size at the skull, µm, drawn log-uniformly (lens magnification and focal length
+  // changed together, the working distance kept); {0, 0}: the base scene's.
+  Range pixel_um{0, 0};
+  // Gaussian blur of the image (sigma, px) after rendering and before the JPEG round trip (a
+  // shaken or focused-off photograph); the labels stay exact.
+  Range blur_px{0, 0};
 };
 
 // Reads a dataset YAML strictly (an unknown key is an InputError naming file and key); relative
@@ -69,6 +89,7 @@ struct DatasetSample {
   std::string strain;  // empty: procedural
   uint64_t scene_seed = 0;
   int jpeg_quality = 95;
+  double blur_px = 0;  // the image's Gaussian blur, sigma in px (0: none)
   std::string scene_yaml;  // the whole scene, as ParseScene reads it
 };
 

@@ -13,6 +13,7 @@
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
+#include "sim/head.hpp"
 #include "sim/objects.hpp"
 #include "sim/params.hpp"
 #include "sim/random.hpp"
@@ -271,6 +272,11 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     a.suture_half_width_mm = look_double("suture_half_width_mm", 0.01, 1);
     a.vessels = look_int("vessels", 0, 100);
     a.blood_spots = look_int("blood_spots", 0, 100);
+    a.translucency = look_double("translucency", 0, 1);
+    a.brain_vessels = look_int("brain_vessels", 0, 100);
+    a.suture_blood = look_double("suture_blood", 0, 1);
+    a.dry_patches = look_double("dry_patches", 0, 1);
+    a.blood_pools = look_int("blood_pools", 0, 100);
     if (const std::optional<int> t = look_int("texture_seed", 0, 2147483647))
       a.texture_seed = static_cast<uint64_t>(*t);
     // One source: a procedural individual (seed), a micro-CT volume, a skull mesh, or a folder
@@ -334,6 +340,42 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     if (bend > 0 && bend < size[0] / 2)
       p.Fail("bend_radius_mm", "must be 0 or at least half the flap's width");
     o.mesh = MakeFlap(size[0], size[1], t, bend);
+  } else if (type == "head") {
+    o.kind = ObjectKind::kHead;
+    HeadParams h;
+    const std::string coat = p.GetString("coat", "black");
+    if (!ParseCoat(coat, &h.coat))
+      p.Fail("coat", "must be one of black, agouti, white, grey; got '" + coat + "'");
+    const std::vector<double> centre = p.GetDoubles("opening_center_mm", {0, -2.0}, 2);
+    const std::vector<double> axes = p.GetDoubles("opening_mm", {5.5, 8.0}, 2);
+    for (int i = 0; i < 2; ++i) {
+      p.CheckRange("opening_center_mm", centre[i], -10, 10);
+      p.CheckRange("opening_mm", axes[i], 1, 15);
+    }
+    h.opening_center_mm = {centre[0], centre[1]};
+    h.opening_mm = {axes[0], axes[1]};
+    h.skin_lift_mm = p.GetDouble("skin_lift_mm", h.skin_lift_mm);
+    p.CheckRange("skin_lift_mm", h.skin_lift_mm, 0, 5);
+    h.skin_edge_mm = p.GetDouble("skin_edge_mm", h.skin_edge_mm);
+    p.CheckRange("skin_edge_mm", h.skin_edge_mm, 0, 3);
+    h.hair_length_mm = p.GetDouble("hair_length_mm", h.hair_length_mm);
+    p.CheckRange("hair_length_mm", h.hair_length_mm, 0.1, 10);
+    h.hair_angle_deg = p.GetDouble("hair_angle_deg", h.hair_angle_deg);
+    p.CheckRange("hair_angle_deg", h.hair_angle_deg, -180, 180);
+    h.hair_density = p.GetDouble("hair_density", h.hair_density);
+    p.CheckRange("hair_density", h.hair_density, 0, 4);
+    h.ears = p.GetBool("ears", h.ears);
+    h.eyes = p.GetBool("eyes", h.eyes);
+    h.whiskers = p.GetInt("whiskers", h.whiskers);
+    p.CheckRange("whiskers", h.whiskers, 0, 200);
+    h.texel_mm = p.GetDouble("texel_mm", h.texel_mm);
+    p.CheckRange("texel_mm", h.texel_mm, 0.01, 0.5);
+    const int head_seed = p.GetInt("seed", 0);
+    p.CheckRange("seed", head_seed, 0, 2147483647);
+    h.seed = head_seed ? static_cast<uint64_t>(head_seed) : Mix64(seed ^ Mix64(index + 1));
+    Eigen::Vector3d fur;
+    o.mesh = MakeHead(h, &fur);
+    o.landmarks["fur"] = fur;
   } else if (type == "drill") {
     o.kind = ObjectKind::kDrill;
     const double r = p.GetDouble("radius_mm", 0.25), len = p.GetDouble("length_mm", 12),
@@ -369,7 +411,7 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     if (p.Has("landmarks")) PlaceInSkullFrame(p, scale, &o);
   } else {
     p.Fail("type",
-           "must be one of checkerboard, plate, dome, skull, box, flap, drill, mesh; got '" + type +
+           "must be one of checkerboard, plate, dome, skull, box, flap, drill, head, mesh; got '" + type +
                "'");
   }
   o.mesh.material.texture_seed = Mix64(seed ^ Mix64(index + 1));

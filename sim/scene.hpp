@@ -25,7 +25,7 @@ struct PointLight {
 
 struct SkullSpecimen;  // sim/specimen.hpp
 
-enum class ObjectKind { kMesh, kCheckerboard, kPlate, kDome, kSkull, kBox, kFlap, kDrill };
+enum class ObjectKind { kMesh, kCheckerboard, kPlate, kDome, kSkull, kBox, kFlap, kDrill, kHead };
 
 struct SceneObject {
   std::string name;  // poses.json key: cam_left_from_<name>

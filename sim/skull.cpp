@@ -2,7 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <numbers>
+#include <opencv2/imgproc.hpp>
 
 #include "sim/objects.hpp"
 #include "sim/random.hpp"
@@ -225,6 +227,11 @@ void SkullAppearance::ApplyTo(SkullParams* p) const {
   if (vessels) p->vessels = *vessels;
   if (blood_spots) p->blood_spots = *blood_spots;
   if (texture_seed) p->texture_seed = *texture_seed;
+  if (translucency) p->translucency = *translucency;
+  if (brain_vessels) p->brain_vessels = *brain_vessels;
+  if (suture_blood) p->suture_blood = *suture_blood;
+  if (dry_patches) p->dry_patches = *dry_patches;
+  if (blood_pools) p->blood_pools = *blood_pools;
 }
 
 Eigen::Vector3f SkullModel::Albedo(double x, double y) const {
@@ -323,6 +330,127 @@ Skull GenerateSkull(const SkullParams& params, int grid, int texture_rows) {
   return skull;
 }
 
+namespace {
+
+// Living bone over a baked colour image (linear RGB as CV_32FC3, rows from hi.y down), where
+// `vault` is set: the brain and its vessels through the bone, blood in the sutures, dry patches,
+// pools and smears of blood. Vessel and pool shapes are drawn at the texture's resolution.
+void ApplyLivingBone(const SkullModel& model, const Eigen::Vector2d& lo, const Eigen::Vector2d& hi,
+                     const cv::Mat& vault, cv::Mat* rgb) {
+  const SkullParams& p = model.params();
+  const int rows = rgb->rows, cols = rgb->cols;
+  const Eigen::Vector2d span = hi - lo;
+  const double px_mm = span.y() / rows;
+  auto to_px = [&](const Eigen::Vector2d& q) {
+    return cv::Point2d((q.x() - lo.x()) / span.x() * cols - 0.5,
+                       (1 - (q.y() - lo.y()) / span.y()) * rows - 0.5);
+  };
+  auto r = [&](uint64_t stream, uint64_t i, uint64_t k) {
+    return ToUnit(HashKey(p.texture_seed, 100 + stream, Stream::kTexture, i, k));
+  };
+  // Surface veins of the brain, drawn as a tree from the sagittal sinus outwards: each vein
+  // wanders laterally and branches once or twice, thinner at every level.
+  cv::Mat veins(rows, cols, CV_32F, cv::Scalar(0));
+  auto thick = [&](double mm) { return std::max(1, static_cast<int>(std::lround(mm / px_mm))); };
+  std::function<void(Eigen::Vector2d, double, double, double, int, uint64_t)> grow =
+      [&](Eigen::Vector2d q, double heading, double width, double length, int level, uint64_t id) {
+        const int segs = std::max(3, static_cast<int>(length / 0.25));
+        for (int i = 0; i < segs; ++i) {
+          heading += (r(1, id, i) - 0.5) * 0.7;
+          const Eigen::Vector2d next = q + (length / segs) * Eigen::Vector2d(std::cos(heading),
+                                                                            std::sin(heading));
+          cv::line(veins, to_px(q), to_px(next), cv::Scalar(1.0), thick(width), cv::LINE_AA);
+          if (level < 2 && r(2, id, i) < 0.12) {
+            const double side = r(3, id, i) < 0.5 ? -1 : 1;
+            grow(next, heading + side * (0.5 + 0.6 * r(4, id, i)), width * 0.6, length * 0.55,
+                 level + 1, id * 31 + i + 1);
+          }
+          q = next;
+        }
+      };
+  const double yl = p.lambda_y_mm;
+  for (int v = 0; v < p.brain_vessels; ++v) {
+    const double side = v % 2 == 0 ? -1 : 1;
+    const double y0 = yl + 0.3 + (p.y_max_mm * 0.45 - yl) * r(0, v, 0);
+    const double heading = side > 0 ? (-0.5 + 1.3 * r(0, v, 1)) : (kPi + 0.5 - 1.3 * r(0, v, 1));
+    grow({model.SagittalX(y0), y0}, heading, 0.035 + 0.045 * r(0, v, 2), 2.0 + 3 * r(0, v, 3), 0,
+         static_cast<uint64_t>(v + 1) * 1000003);
+  }
+  cv::GaussianBlur(veins, veins, cv::Size(), std::max(0.5, 0.045 / px_mm));
+  // Dry patches: value noise over 1.2 mm above a threshold that gives the share asked for.
+  const double dry_cut = 1 - p.dry_patches;
+  // Pools and smears: elongated blobs with a ragged edge.
+  struct Pool {
+    Eigen::Vector2d c, axis;
+    double len, wid;
+  };
+  std::vector<Pool> pools;
+  for (int b = 0; b < p.blood_pools; ++b) {
+    const double y = Lerp(p.y_min_mm * 0.8, p.y_max_mm * 0.6, r(5, b, 0));
+    const double a = 2 * kPi * r(5, b, 1);
+    pools.push_back({{Lerp(-0.85, 0.85, r(5, b, 2)) * model.HalfWidth(y), y},
+                     {std::cos(a), std::sin(a)},
+                     0.15 + 1.2 * r(5, b, 3) * r(5, b, 3),
+                     0.08 + 0.25 * r(5, b, 4)});
+  }
+  const Eigen::Vector3f brain(0.60f, 0.38f, 0.44f), vein(0.45f, 0.10f, 0.16f),
+      suture_red(0.40f, 0.10f, 0.14f), dry(0.86f, 0.80f, 0.80f), blood(0.30f, 0.03f, 0.05f);
+  const double sw = p.suture_half_width_mm;
+  for (int row = 0; row < rows; ++row) {
+    const double y = lo.y() + span.y() * (1 - (row + 0.5) / rows);
+    cv::Vec3f* out = rgb->ptr<cv::Vec3f>(row);
+    const uint8_t* on = vault.ptr<uint8_t>(row);
+    const float* vn = veins.ptr<float>(row);
+    for (int col = 0; col < cols; ++col) {
+      if (!on[col]) continue;
+      const double x = lo.x() + span.x() * (col + 0.5) / cols;
+      Eigen::Vector3f c(out[col][0], out[col][1], out[col][2]);
+      if (p.translucency > 0) {
+        // Thinner bone shows more of the brain; the sinuses under the sagittal and lambdoid
+        // sutures and the veins show as darker, blurred red-purple.
+        const double th = model.Thickness(x, y);
+        const auto w =
+            static_cast<float>(p.translucency * std::clamp(1.25 - (th - 0.27) / 0.35, 0.2, 1.0));
+        c += 0.8f * w * (brain - c);
+        const double dm = std::abs(x - model.SagittalX(y));
+        const double dl = std::abs(y - (yl + p.lambdoid_curvature * x * x));
+        float sinus = 0;
+        if (y > yl - 0.2) sinus = std::max(sinus, static_cast<float>(std::exp(-dm * dm / 0.018)));
+        if (std::abs(x) < 4.5) sinus = std::max(sinus, static_cast<float>(std::exp(-dl * dl / 0.02)));
+        const float vw = std::min(1.0f, 0.45f * sinus + 0.8f * vn[col]);
+        c += static_cast<float>(p.translucency) * 0.8f * vw * (vein - c);
+      }
+      if (p.suture_blood > 0) {
+        const double d = model.SutureDistance(x, y);
+        const auto w = static_cast<float>(p.suture_blood * std::exp(-(d * d) / (2.2 * sw * sw)));
+        c += 0.85f * w * (suture_red - c);
+      }
+      if (p.dry_patches > 0) {
+        const float n = SpeckleNoise(x, y, 1.2, p.texture_seed ^ 0xd171ull);
+        const float w = std::clamp((n - static_cast<float>(dry_cut)) * 8.0f, 0.0f, 1.0f);
+        c += 0.8f * w * (dry - c);
+      }
+      for (const Pool& pl : pools) {
+        const Eigen::Vector2d d(x - pl.c.x(), y - pl.c.y());
+        const double u = d.dot(pl.axis) / pl.len, v = (d.x() * -pl.axis.y() + d.y() * pl.axis.x()) / pl.wid;
+        const double q2 = u * u + v * v;
+        if (q2 > 4) continue;
+        const double ragged = 0.75 + 0.5 * SpeckleNoise(x, y, 0.08, p.texture_seed ^ 0xb100ull);
+        const float w = std::clamp(static_cast<float>((ragged - q2) * 3), 0.0f, 1.0f);
+        c += 0.9f * w * (blood * (0.8f + 0.4f * static_cast<float>(std::min(1.0, q2))) - c);
+      }
+      out[col] = {c.x(), c.y(), c.z()};
+    }
+  }
+}
+
+bool LivingBone(const SkullParams& p) {
+  return p.translucency > 0 || p.brain_vessels > 0 || p.suture_blood > 0 || p.dry_patches > 0 ||
+         p.blood_pools > 0;
+}
+
+}  // namespace
+
 void BakeTextures(const SkullModel& model, const Eigen::Vector2d& lo, const Eigen::Vector2d& hi,
                   int rows, cv::Mat* color, cv::Mat* labels, cv::Mat* thickness,
                   const SkullSurface* vault) {
@@ -331,12 +459,22 @@ void BakeTextures(const SkullModel& model, const Eigen::Vector2d& lo, const Eige
   color->create(rows, cols, CV_8UC3);
   labels->create(rows, cols, CV_8U);
   if (thickness != nullptr) thickness->create(rows, cols, CV_32F);
+  const bool living = LivingBone(model.params());
+  cv::Mat rgb, vault_mask;
+  if (living) {
+    rgb.create(rows, cols, CV_32FC3);
+    vault_mask.create(rows, cols, CV_8U);
+  }
   for (int r = 0; r < rows; ++r) {
     const double y = lo.y() + span.y() * (1 - (r + 0.5) / rows);
     for (int c = 0; c < cols; ++c) {
       const double x = lo.x() + span.x() * (c + 0.5) / cols;
       const bool on_vault = vault == nullptr || vault->Contains(x, y);
       const Eigen::Vector3f a = (on_vault ? model.Albedo(x, y) : model.BoneAlbedo(x, y)) * 255.0f;
+      if (living) {
+        rgb.at<cv::Vec3f>(r, c) = {a.x() / 255.0f, a.y() / 255.0f, a.z() / 255.0f};
+        vault_mask.at<uint8_t>(r, c) = on_vault ? 255 : 0;
+      }
       color->at<cv::Vec3b>(r, c) =
           cv::Vec3b(cv::saturate_cast<uint8_t>(a.z()), cv::saturate_cast<uint8_t>(a.y()),
                     cv::saturate_cast<uint8_t>(a.x()));
@@ -344,6 +482,17 @@ void BakeTextures(const SkullModel& model, const Eigen::Vector2d& lo, const Eige
           vault == nullptr ? model.Label(x, y) : (on_vault ? vault->Label(x, y) : 0);
       if (thickness != nullptr)
         thickness->at<float>(r, c) = static_cast<float>(model.Thickness(x, y));
+    }
+  }
+  if (living) {
+    ApplyLivingBone(model, lo, hi, vault_mask, &rgb);
+    for (int r = 0; r < rows; ++r) {
+      for (int c = 0; c < cols; ++c) {
+        const cv::Vec3f& a = rgb.at<cv::Vec3f>(r, c);
+        color->at<cv::Vec3b>(r, c) = cv::Vec3b(cv::saturate_cast<uint8_t>(a[2] * 255.0f),
+                                               cv::saturate_cast<uint8_t>(a[1] * 255.0f),
+                                               cv::saturate_cast<uint8_t>(a[0] * 255.0f));
+      }
     }
   }
 }

@@ -47,6 +47,16 @@ struct SkullParams {
   double pinkness = 0.0;         // 0: dry ivory bone; 1: fresh bone, the blood showing through
   double mottle = 0.0;           // relative redness varying across the bone over about 1.5 mm
   double suture_contrast = 0.5;  // how much a suture's centre darkens the bone, 0..1
+  // Living bone (all 0: the dry bone above). translucency: how much of the brain's red-purple
+  // and its surface vessels (brain_vessels veins either side, and the sinuses under the sagittal
+  // and lambdoid sutures) shows through the thin bone, 0..1; suture_blood: the sutures' blood,
+  // 0..1; dry_patches: the share of the vault in white, dried patches, 0..1; blood_pools: pools
+  // and smears of blood on the bone.
+  double translucency = 0.0;
+  int brain_vessels = 0;
+  double suture_blood = 0.0;
+  double dry_patches = 0.0;
+  int blood_pools = 0;
 
   static SkullParams FromSeed(uint64_t seed);
 };
@@ -59,6 +69,8 @@ Eigen::Vector3f BoneColor(const SkullParams& p);
 struct SkullAppearance {
   std::optional<double> pinkness, mottle, suture_contrast, suture_half_width_mm;
   std::optional<int> vessels, blood_spots;
+  std::optional<double> translucency, suture_blood, dry_patches;
+  std::optional<int> brain_vessels, blood_pools;
   std::optional<uint64_t> texture_seed;
   void ApplyTo(SkullParams* p) const;
 };
@@ -98,10 +110,10 @@ class SkullModel final : public SkullSurface {
   Eigen::Vector3d OuterNormal(double x, double y) const;
   Eigen::Vector3d Bregma() const;
   Eigen::Vector3d Lambda() const;
+  double SagittalX(double y) const;  // the midline sutures' x at y
 
  private:
   double Midline(double y) const;  // height profile along x = 0 without grooves
-  double SagittalX(double y) const;
   SkullParams p_;
   std::vector<Eigen::Vector2d> knots_;                 // midline (y, z)
   std::vector<std::vector<Eigen::Vector2d>> vessels_;  // polylines (x, y)

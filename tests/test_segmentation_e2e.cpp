@@ -22,10 +22,12 @@ using testing::TempDir;
 namespace fs = std::filesystem;
 
 const fs::path kModel = fs::path(TWIN_SOURCE_DIR) / "assets" / "segmenter" / "model.pt";
+// The dataset config the default model was trained on.
+constexpr const char* kModelConfig = "dataset_bench.yaml";
 
 // A test-split-only copy of scenes/dataset.yaml: seeds and strains never trained on.
 fs::path TestOnlyConfig(const TempDir& dir) {
-  std::string text = Slurp(fs::path(TWIN_SOURCE_DIR) / "scenes" / "dataset.yaml");
+  std::string text = Slurp(fs::path(TWIN_SOURCE_DIR) / "scenes" / kModelConfig);
   auto replace = [&](const std::string& from, const std::string& to) {
     const size_t at = text.find(from);
     ASSERT_NE(at, std::string::npos) << from;

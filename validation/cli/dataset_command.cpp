@@ -7,6 +7,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <set>
 
 #include "fmt/format.h"
@@ -15,6 +16,7 @@
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
 #include "pipeline/io/labels.hpp"
+#include "sim/camera.hpp"
 #include "sim/dataset.hpp"
 #include "sim/frame_io.hpp"
 #include "sim/renderer.hpp"
@@ -43,6 +45,44 @@ nlohmann::json ClassTable() {
     classes.push_back({{"id", c.id}, {"name", c.name}, {"color_rgb8", {rgb[0], rgb[1], rgb[2]}}});
   }
   return classes;
+}
+
+// Whether the surface the camera sees at pixel `px` is the point (camera frame, mm) itself.
+bool SeenAt(const cv::Mat& depth_mm, const Eigen::Vector2d& px, const Eigen::Vector3d& p_in_cam,
+            double tolerance_mm) {
+  const int x = static_cast<int>(std::lround(px.x())), y = static_cast<int>(std::lround(px.y()));
+  if (x < 0 || y < 0 || x >= depth_mm.cols || y >= depth_mm.rows) return false;
+  const float z = depth_mm.at<float>(y, x);
+  return std::isfinite(z) && std::abs(z - p_in_cam.z()) <= tolerance_mm;
+}
+
+// The exact pixels of the specimen's bregma and lambda in one view (distorted, as rendered), the
+// pixel's size at bregma, whether each point is in view and unoccluded, and a point on the
+// head's coat where a head is seen (for `experiment colour`).
+void AddLandmarkPixels(const sim::Scene& scene, const sim::Frame& frame,
+                       const sim::Intrinsics& in, const Eigen::Isometry3d& cam_from_left,
+                       const cv::Mat& depth_mm, nlohmann::json* view) {
+  for (size_t i = 0; i < scene.objects.size(); ++i) {
+    const sim::SceneObject& o = scene.objects[i];
+    const Eigen::Isometry3d cam_from_object = cam_from_left * frame.cam_left_from_object[i];
+    for (const auto& [name, p] : o.landmarks) {
+      const bool skull_point = o.name == "skull" && (name == "bregma" || name == "lambda");
+      const bool fur_point = o.name == "head" && name == "fur";
+      if (!skull_point && !fur_point) continue;
+      const Eigen::Vector3d q = cam_from_object * p;
+      Eigen::Vector2d px;
+      if (!sim::ProjectToPixel(in, q, &px)) continue;
+      // The grooves put bregma and lambda up to a groove's depth below the surface around them.
+      const bool seen = SeenAt(depth_mm, px, q, skull_point ? 0.15 : 0.6);
+      if (fur_point) {
+        if (seen) (*view)["fur_px"] = {px.x(), px.y()};
+        continue;
+      }
+      (*view)[name + "_px"] = {px.x(), px.y()};
+      (*view)[name + "_visible"] = seen;
+      if (name == "bregma") (*view)["pixel_um"] = q.z() / in.fx_px * 1000;
+    }
+  }
 }
 
 // dataset.json over every finished sample in the folder (its own and other shards').
@@ -192,7 +232,9 @@ int RunDataset(const DatasetArgs& a, const Log& log) {
       if (c.view != "both" && c.view != views[v]) continue;
       const std::string name = c.view == "both" ? stem + (v == 0 ? "_l" : "_r") : stem;
       const sim::CameraImages& im = frame.camera[v];
-      const std::string jpeg = JpegBytes(im.rgb, s.jpeg_quality);
+      cv::Mat rgb = im.rgb;
+      if (s.blur_px > 0) cv::GaussianBlur(im.rgb, rgb, cv::Size(), s.blur_px);
+      const std::string jpeg = JpegBytes(rgb, s.jpeg_quality);
       const std::string image_file = name + (c.image_format == "jpeg" ? ".jpg" : ".png");
       if (c.image_format == "jpeg") {
         io::WriteFileAtomic(images / image_file, jpeg);
@@ -206,14 +248,16 @@ int RunDataset(const DatasetArgs& a, const Log& log) {
       io::WriteFloatTiff(images / (name + "_depth.tiff"), im.depth_mm);
       const Eigen::Isometry3d cam_from_left =
           v == 0 ? Eigen::Isometry3d::Identity() : rig.right_from_left();
-      meta_views.push_back(
-          {{"view", views[v]},
-           {"image", image_file},
-           {"annotation", name + ".png"},
-           {"depth", name + "_depth.tiff"},
-           {"camera", cameras[views[v]]},
-           {"cam_from_skull",
-            geom::MatrixJson((cam_from_left * frame.cam_left_from_object[skull]).matrix())}});
+      const Eigen::Isometry3d cam_from_skull = cam_from_left * frame.cam_left_from_object[skull];
+      nlohmann::json view = {{"view", views[v]},
+                             {"image", image_file},
+                             {"annotation", name + ".png"},
+                             {"depth", name + "_depth.tiff"},
+                             {"camera", cameras[views[v]]},
+                             {"cam_from_skull", geom::MatrixJson(cam_from_skull.matrix())}};
+      AddLandmarkPixels(scene, frame, rig.intrinsics(static_cast<sim::Side>(v)), cam_from_left,
+                        im.depth_mm, &view);
+      meta_views.push_back(view);
     }
     nlohmann::json meta = {{"stem", stem},
                            {"index", index},

@@ -1,0 +1,47 @@
+# The surgical field as real ones look (scenes/dataset.yaml draws its samples around it): the rig
+# of skull_sequence.yaml over a skull inside the head of an anaesthetised mouse, the scalp cut and
+# retracted to an elliptical opening (fur, the cut skin's edge, ears, eyes, whiskers), the
+# temporal muscles and fascia beside the vault, living bone (translucent, the brain's vessels
+# showing through, blood in the sutures, dry patches, pools of blood), the head holder, a drill
+# and the bench under it all.
+seed: 7
+rig:
+  convergence_distance_mm: 499.82
+  convergence_half_angle_deg: 7.0
+  lens: {focal_length_mm: 75.0, magnification: 0.175, f_number: 10.0}
+  sensor: {width_px: 1920, height_px: 1080, pixel_pitch_um: 6.7313, binning: 2}
+  noise: {enabled: true, full_well_e: 10000, read_noise_e: 5}
+render:
+  samples_per_pixel: 1
+  ambient: 0.08
+lights:
+  - {type: ring, count: 8, radius_mm: 70, z_mm: 0, intensity: 0.8}
+objects:
+  - name: skull
+    type: skull
+    seed: 0
+    appearance: {pinkness: 0.7, mottle: 0.25, suture_contrast: 0.3, translucency: 0.7,
+                 brain_vessels: 10, suture_blood: 0.6, dry_patches: 0.1, blood_pools: 2}
+    material: {specular: 0.5, shininess: 80}
+    pose: {translation_mm: [0, 0, 498.82], rotation_deg: [180, 0, 0]}
+  # The head, posed like the skull (the dataset moves it with the skull).
+  - name: head
+    type: head
+    coat: black
+    opening_mm: [5.5, 8.0]
+    opening_center_mm: [0, -2.0]
+    pose: {translation_mm: [0, 0, 498.82], rotation_deg: [180, 0, 0]}
+  # Head holder: ear bars either side and a nose clamp.
+  - {name: ear_bar_left, type: box, size_mm: [10, 3, 3], pose: {translation_mm: [-17, 4, 501.5]}}
+  - {name: ear_bar_right, type: box, size_mm: [10, 3, 3], pose: {translation_mm: [17, 4, 501.5]}}
+  - {name: nose_clamp, type: box, size_mm: [8, 4, 2], pose: {translation_mm: [0, -17.5, 500.5]}}
+  - name: drill
+    type: drill
+    radius_mm: 0.25
+    length_mm: 15
+    pose: {translation_mm: [0, 0, 497.0], rotation_deg: [180, 0, 0]}
+  - name: plate
+    type: plate
+    size_mm: [160, 120]
+    pose: {translation_mm: [0, 0, 507.5], rotation_deg: [180, 0, 0]}
+    material: {texture: speckle, speckle_size_mm: 0.3, albedo: [0.78, 0.78, 0.75], albedo_dark: [0.5, 0.5, 0.48]}
