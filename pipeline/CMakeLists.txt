@@ -29,6 +29,7 @@ add_library(twin_pipeline
   registration/masked_cloud.cpp
   registration/register.cpp
   segmentation/segmenter.cpp
+  landmarks/locate.cpp
 )
 add_library(twin::pipeline ALIAS twin_pipeline)
 target_include_directories(twin_pipeline PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin>)

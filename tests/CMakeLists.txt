@@ -13,7 +13,7 @@ target_compile_definitions(twin_unit_tests PRIVATE TWIN_SOURCE_DIR="${PROJECT_SO
 gtest_discover_tests(twin_unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
 # The pipeline's tests link the pipeline alone: they cannot see the twin (DESIGN.md rule 1).
-add_executable(twin_pipeline_tests test_pipeline.cpp test_stage_distance.cpp)
+add_executable(twin_pipeline_tests test_pipeline.cpp test_stage_distance.cpp test_locate.cpp)
 target_link_libraries(twin_pipeline_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock)
 gtest_discover_tests(twin_pipeline_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
@@ -48,6 +48,7 @@ add_executable(twin_e2e_tests
   test_real_skull.cpp
   test_dataset.cpp
   test_segmentation_e2e.cpp
+  test_field.cpp
   test_score_ci.cpp
   test_sweep.cpp
   test_view.cpp

@@ -22,6 +22,7 @@ add_library(twin_validation
   experiments/fidelity.cpp
   experiments/segmentation.cpp
   experiments/field_colour.cpp
+  experiments/landmarks.cpp
   score/score.cpp
   api/bench.cpp
   cli/score_commands.cpp

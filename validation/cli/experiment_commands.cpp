@@ -8,6 +8,7 @@
 #include "validation/cli/cli.hpp"
 #include "validation/experiments/experiments.hpp"
 #include "validation/experiments/field_colour.hpp"
+#include "validation/experiments/landmarks.hpp"
 #include "validation/experiments/fidelity.hpp"
 #include "validation/experiments/registration.hpp"
 #include "validation/experiments/segmentation.hpp"
@@ -147,6 +148,29 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   seg->add_option("--threads", so->threads, "Threads, 0 = all cores");
   out->push_back({seg, [so, sjson, sinks] {
                     io::WriteJsonAtomic(*sjson, ToJson(RunSegmentationExperiment(*so, sinks.log)));
+                  }});
+  // Landmarks reads photographs or a dataset folder, not a scene.
+  auto lo = std::make_shared<LandmarksOptions>();
+  auto ljson = std::make_shared<std::filesystem::path>();
+  CLI::App* lm = experiment->add_subcommand(
+      "landmarks", "Bregma and lambda located (`locate`) against photographs' marks or the twin's "
+                   "exact projections");
+  lm->add_option("--truth", lo->truth,
+                 "Truth CSV of photographs (image,bregma_x,bregma_y,lambda_x,lambda_y,pixel_um)");
+  lm->add_option("--data", lo->data_dir, "Or a folder written by `mscs-twin dataset`");
+  lm->add_option("--split", lo->split, "The dataset's split: train or test (default)");
+  lm->add_option("--limit", lo->limit, "Dataset images used (default: all)");
+  lm->add_option("--model", lo->model, "Segmenter model (default: assets/segmenter/model.pt)");
+  lm->add_flag("--exact-labels", lo->exact_labels,
+               "Dataset only: locate from the rendered labels (the geometry alone)");
+  lm->add_option("--working-pixel-um", lo->working_pixel_um,
+                 "Finer images are shrunk to this scale before segmenting (35)");
+  lm->add_option("--threads", lo->threads, "Threads, 0 = all cores");
+  lm->add_option("--out", lo->out_dir, "Output folder (landmarks.csv, report.md, overlays)")
+      ->required();
+  lm->add_option("--json", *ljson, "Figures as JSON")->required();
+  out->push_back({lm, [lo, ljson, sinks] {
+                    io::WriteJsonAtomic(*ljson, ToJson(RunLandmarksExperiment(*lo, sinks.log)));
                   }});
   // Colour reads photographs or a dataset folder, not a scene.
   auto co = std::make_shared<ColourOptions>();

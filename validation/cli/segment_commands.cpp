@@ -1,6 +1,8 @@
 // `mscs-twin train-seg` and `mscs-twin segment`: the cranial-feature segmenter's training on a
 // dataset folder and its use on one image.
 #include <cmath>
+#include <cstdlib>
+#include <optional>
 #include <nlohmann/json.hpp>
 
 #include "fmt/format.h"
@@ -8,6 +10,7 @@
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
 #include "pipeline/io/labels.hpp"
+#include "pipeline/landmarks/locate.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
 #include "validation/cli/cli.hpp"
 #include "validation/report/csv.hpp"
@@ -158,6 +161,64 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
                     const pipeline::Segmenter m = pipeline::Segmenter::Load(s->model, s->threads);
                     io::WritePng(s->out, m.Segment(image));
                     sinks.log(fmt::format("segment: {} -> {}", s->image.string(), s->out.string()));
+                  }});
+
+  // locate: bregma and lambda from the segmenter's labels; a point not found is never guessed.
+  struct LocateArgs {
+    fs::path image, model, json, overlay;
+    std::optional<double> pixel_um;
+    int threads = 0;
+  };
+  auto l = std::make_shared<LocateArgs>();
+  l->model = "assets/segmenter/model.pt";
+  CLI::App* loc = app.add_subcommand(
+      "locate", "Bregma and lambda in an image of an exposed skull (the segmenter's sutures)");
+  loc->add_option("--image", l->image, "Image (8-bit colour)")->required();
+  loc->add_option("--pixel-um", l->pixel_um,
+                  "The image's scale at the skull, µm per pixel (without it the scale is searched "
+                  "for, assuming an adult's 4.2 mm from bregma to lambda)");
+  loc->add_option("--model", l->model, "Segmenter model (default: assets/segmenter/model.pt)");
+  loc->add_option("--json", l->json, "Result: bregma_px, lambda_px, confidences, sutures")
+      ->required();
+  loc->add_option("--overlay", l->overlay, "The image with the labels and points (PNG)");
+  loc->add_option("--threads", l->threads, "Threads, 0 = all cores");
+  out->push_back({loc, [l, sinks] {
+                    const cv::Mat image = io::ReadImage(l->image, 1 /*IMREAD_COLOR*/);
+                    if (l->threads < 0) throw InputError("--threads must be >= 0");
+                    if (l->pixel_um && !(*l->pixel_um > 0 && *l->pixel_um < 10000))
+                      throw InputError(fmt::format("--pixel-um must be in (0, 10000), got {}",
+                                                   *l->pixel_um));
+                    const pipeline::Segmenter m = pipeline::Segmenter::Load(l->model, l->threads);
+                    const pipeline::LocateResult r =
+                        pipeline::Locate(image, l->pixel_um, m, pipeline::LocateOptions());
+                    nlohmann::json j = {{"image", l->image.string()},
+                                        {"success", r.success},
+                                        {"pixel_um", r.pixel_um},
+                                        {"pixel_um_found", r.scale_found},
+                                        {"midline_pixels", r.midline_pixels}};
+                    nlohmann::json sutures;
+                    for (int c = 1; c <= 4; ++c)
+                      sutures[io::LabelTable()[static_cast<size_t>(c)].name] = r.suture_pixels[c];
+                    j["suture_pixels"] = sutures;
+                    for (const auto& [name, p] :
+                         {std::pair{"bregma", &r.bregma}, std::pair{"lambda", &r.lambda}}) {
+                      j[std::string(name) + "_confidence"] = p->confidence;
+                      j[std::string(name) + "_suture_pixels"] = p->suture_pixels;
+                      if (r.success) j[std::string(name) + "_px"] = {p->px.x(), p->px.y()};
+                    }
+                    if (!r.success) j["reason"] = r.reason;
+                    io::WriteJsonAtomic(l->json, j);
+                    if (!l->overlay.empty()) io::WritePng(l->overlay, pipeline::LocateOverlay(image, r));
+                    if (!r.success) {
+                      sinks.log("mscs-twin: locate: not found: " + r.reason);
+                      std::exit(3);
+                    }
+                    sinks.log(fmt::format(
+                        "locate: bregma ({:.1f}, {:.1f}) lambda ({:.1f}, {:.1f}) px, {:.2f} mm apart "
+                        "at {:.1f} µm a pixel{}",
+                        r.bregma.px.x(), r.bregma.px.y(), r.lambda.px.x(), r.lambda.px.y(),
+                        (r.bregma.px - r.lambda.px).norm() * r.pixel_um / 1000, r.pixel_um,
+                        r.scale_found ? " (found)" : ""));
                   }});
 
   auto u = std::make_shared<TuneArgs>();

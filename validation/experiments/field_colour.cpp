@@ -186,6 +186,8 @@ std::vector<LandmarkedImage> ReadDatasetLandmarks(const fs::path& dir, const std
       im.bregma_px = {v["bregma_px"][0].get<double>(), v["bregma_px"][1].get<double>()};
       im.lambda_px = {v["lambda_px"][0].get<double>(), v["lambda_px"][1].get<double>()};
       im.pixel_um = v["pixel_um"].get<double>();
+      im.visible = v.value("bregma_visible", false) && v.value("lambda_visible", false);
+      im.labels = dir / ("annotations_prepped_" + split) / v.at("annotation").get<std::string>();
       if (v.contains("fur_px") && v["fur_px"].is_array())
         im.fur_px = {v["fur_px"][0].get<double>(), v["fur_px"][1].get<double>()};
       out.push_back(std::move(im));

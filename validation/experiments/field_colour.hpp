@@ -28,6 +28,9 @@ struct LandmarkedImage {
   // A point on the coat (hand-marked on photographs; on the twin a point of the head's fur that
   // the camera sees); NaN: none.
   Eigen::Vector2d fur_px{std::nan(""), std::nan("")};
+  // Dataset images: both points in view and unhidden, and the exact labels' file.
+  bool visible = true;
+  std::filesystem::path labels;
 };
 
 // Reads a truth table in the layout of assets/real_skull_photos/truth.csv (header

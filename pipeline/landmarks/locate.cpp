@@ -1,0 +1,328 @@
+#include "pipeline/landmarks/locate.hpp"
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+#include <vector>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/labels.hpp"
+#include "pipeline/segmentation/segmenter.hpp"
+
+namespace twin::pipeline {
+namespace {
+
+constexpr uint8_t kInterfrontal = 1, kSagittal = 2, kCoronal = 3, kLambdoid = 4;
+constexpr double kAdultBregmaLambdaMm = 4.2;
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return std::nan("");
+  const size_t m = v.size() / 2;
+  std::nth_element(v.begin(), v.begin() + m, v.end());
+  return v[m];
+}
+
+// A line through `p` along the unit `u`, fitted to the midline sutures' pixels by RANSAC (pairs
+// drawn from a fixed-seed generator: the same labels give the same line) and refined by least
+// squares on the inliers.
+struct Line {
+  Eigen::Vector2d p{0, 0}, u{0, 1};
+  int inliers = 0;
+};
+
+Line FitMidline(const std::vector<Eigen::Vector2d>& pts, double tol_px) {
+  Line best;
+  if (pts.size() < 2) return best;
+  cv::RNG rng(0x5eed);
+  const int n = static_cast<int>(pts.size());
+  for (int it = 0; it < 300; ++it) {
+    const Eigen::Vector2d& a = pts[rng.uniform(0, n)];
+    const Eigen::Vector2d& b = pts[rng.uniform(0, n)];
+    if ((b - a).norm() < 4 * tol_px) continue;
+    const Eigen::Vector2d u = (b - a).normalized(), v(-u.y(), u.x());
+    int count = 0;
+    for (const Eigen::Vector2d& q : pts) count += std::abs((q - a).dot(v)) <= tol_px;
+    if (count > best.inliers) best = {a, u, count};
+  }
+  if (best.inliers < 2) return best;
+  // Least squares on the inliers: their mean and principal direction.
+  const Eigen::Vector2d v0(-best.u.y(), best.u.x());
+  std::vector<Eigen::Vector2d> in;
+  for (const Eigen::Vector2d& q : pts) {
+    if (std::abs((q - best.p).dot(v0)) <= tol_px) in.push_back(q);
+  }
+  Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+  for (const Eigen::Vector2d& q : in) mean += q / static_cast<double>(in.size());
+  Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();
+  for (const Eigen::Vector2d& q : in) cov += (q - mean) * (q - mean).transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(cov);
+  Eigen::Vector2d u = es.eigenvectors().col(1);
+  if (u.dot(best.u) < 0) u = -u;
+  best.p = mean;
+  best.u = u;
+  return best;
+}
+
+// Where a transverse suture (coronal or lambdoid) meets the midline: its pixels near the line,
+// in the line's frame (t along, n across, px), fitted with t = a + b n + c n^2 (the sutures bend
+// away from the junction) with two rounds of dropping outliers; the junction is t = a. Falls back
+// to the median t when the fit is ill-posed (pixels on one side only).
+bool Junction(const std::vector<Eigen::Vector2d>& tn, int min_pixels, double* t, int* support) {
+  *support = static_cast<int>(tn.size());
+  if (static_cast<int>(tn.size()) < min_pixels) return false;
+  std::vector<Eigen::Vector2d> use = tn;
+  double a = 0;
+  for (int round = 0; round < 3; ++round) {
+    Eigen::MatrixXd A(use.size(), 3);
+    Eigen::VectorXd y(use.size());
+    double n_min = 1e9, n_max = -1e9;
+    for (size_t i = 0; i < use.size(); ++i) {
+      const double n = use[i].y();
+      A.row(static_cast<Eigen::Index>(i)) << 1, n, n * n;
+      y[static_cast<Eigen::Index>(i)] = use[i].x();
+      n_min = std::min(n_min, n);
+      n_max = std::max(n_max, n);
+    }
+    std::vector<double> ts;
+    for (const Eigen::Vector2d& q : use) ts.push_back(q.x());
+    if (!(n_min < 0 && n_max > 0) || use.size() < 6) {
+      a = Median(ts);
+    } else {
+      const Eigen::Vector3d c = A.colPivHouseholderQr().solve(y);
+      a = c[0];
+      // Residuals: drop those beyond 3 MADs (a vessel or a stray label crossing the midline).
+      std::vector<double> res;
+      for (size_t i = 0; i < use.size(); ++i)
+        res.push_back(std::abs(y[static_cast<Eigen::Index>(i)] - A.row(static_cast<Eigen::Index>(i)).dot(c)));
+      const double mad = std::max(1.0, Median(res));
+      std::vector<Eigen::Vector2d> kept;
+      for (size_t i = 0; i < use.size(); ++i) {
+        if (res[i] <= 3 * mad) kept.push_back(use[i]);
+      }
+      if (kept.size() == use.size() || static_cast<int>(kept.size()) < min_pixels) break;
+      use = std::move(kept);
+    }
+  }
+  *t = a;
+  *support = static_cast<int>(use.size());
+  return std::isfinite(a);
+}
+
+}  // namespace
+
+void LocateOptions::Check() const {
+  if (!(working_pixel_um > 0 && working_pixel_um < 1000))
+    throw InputError(fmt::format("locate: working_pixel_um must be in (0, 1000), got {}",
+                                 working_pixel_um));
+  if (!(midline_tolerance_mm > 0) || !(junction_reach_mm > 0))
+    throw InputError("locate: midline_tolerance_mm and junction_reach_mm must be > 0");
+  if (min_junction_pixels < 3 || min_midline_pixels < 3)
+    throw InputError("locate: min_junction_pixels and min_midline_pixels must be >= 3");
+  if (!(min_bregma_lambda_mm > 0 && max_bregma_lambda_mm > min_bregma_lambda_mm))
+    throw InputError("locate: need 0 < min_bregma_lambda_mm < max_bregma_lambda_mm");
+}
+
+LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const LocateOptions& o) {
+  o.Check();
+  if (labels.empty() || labels.type() != CV_8UC1)
+    throw InputError("locate: labels must be a non-empty 8-bit single-channel image");
+  if (!(pixel_um > 0 && std::isfinite(pixel_um)))
+    throw InputError(fmt::format("locate: pixel_um must be > 0, got {}", pixel_um));
+  LocateResult r;
+  r.pixel_um = pixel_um;
+  const double mm_px = pixel_um / 1000;
+  std::vector<Eigen::Vector2d> midline, coronal, lambdoid;
+  for (int y = 0; y < labels.rows; ++y) {
+    const uint8_t* row = labels.ptr<uint8_t>(y);
+    for (int x = 0; x < labels.cols; ++x) {
+      const uint8_t l = row[x];
+      if (l < 5) ++r.suture_pixels[l];
+      if (l == kInterfrontal || l == kSagittal) midline.emplace_back(x, y);
+      if (l == kCoronal) coronal.emplace_back(x, y);
+      if (l == kLambdoid) lambdoid.emplace_back(x, y);
+    }
+  }
+  if (static_cast<int>(midline.size()) < o.min_midline_pixels) {
+    r.reason = fmt::format("no midline: {} sagittal or interfrontal pixels (needs {})",
+                           midline.size(), o.min_midline_pixels);
+    return r;
+  }
+  const Line line = FitMidline(midline, std::max(1.5, o.midline_tolerance_mm / mm_px));
+  r.midline_pixels = line.inliers;
+  if (line.inliers < o.min_midline_pixels) {
+    r.reason = fmt::format("no straight midline: {} pixels on the best line (needs {})",
+                           line.inliers, o.min_midline_pixels);
+    return r;
+  }
+  const Eigen::Vector2d v(-line.u.y(), line.u.x());
+  const double reach_px = o.junction_reach_mm / mm_px;
+  auto near_line = [&](const std::vector<Eigen::Vector2d>& pts) {
+    std::vector<Eigen::Vector2d> tn;
+    for (const Eigen::Vector2d& q : pts) {
+      const double t = (q - line.p).dot(line.u), n = (q - line.p).dot(v);
+      if (std::abs(n) <= reach_px) tn.emplace_back(t, n);
+    }
+    return tn;
+  };
+  double tb = 0, tl = 0;
+  const bool fb = Junction(near_line(coronal), o.min_junction_pixels, &tb, &r.bregma.suture_pixels);
+  const bool fl =
+      Junction(near_line(lambdoid), o.min_junction_pixels, &tl, &r.lambda.suture_pixels);
+  // Support: the junction's pixels against what a suture of 0.1 mm half-width over the reach on
+  // both sides would give.
+  const double full = 2 * reach_px * std::max(2.0, 0.2 / mm_px);
+  r.bregma.confidence = std::min(1.0, r.bregma.suture_pixels / full);
+  r.lambda.confidence = std::min(1.0, r.lambda.suture_pixels / full);
+  if (!fb || !fl) {
+    r.reason = fmt::format("no {} junction with the midline ({} coronal, {} lambdoid pixels near it; "
+                           "needs {})",
+                           !fb ? "coronal" : "lambdoid", r.bregma.suture_pixels,
+                           r.lambda.suture_pixels, o.min_junction_pixels);
+    return r;
+  }
+  const double d_mm = std::abs(tb - tl) * mm_px;
+  if (d_mm < o.min_bregma_lambda_mm || d_mm > o.max_bregma_lambda_mm) {
+    r.reason = fmt::format("bregma and lambda {:.2f} mm apart, outside [{}, {}] mm", d_mm,
+                           o.min_bregma_lambda_mm, o.max_bregma_lambda_mm);
+    return r;
+  }
+  // The sagittal suture lies between them; the interfrontal, where seen, on bregma's far side.
+  int between = 0, sagittal = 0, beyond = 0, interfrontal = 0;
+  const double lo = std::min(tb, tl), hi = std::max(tb, tl), rostral = tb > tl ? 1 : -1;
+  for (int y = 0; y < labels.rows; ++y) {
+    const uint8_t* row = labels.ptr<uint8_t>(y);
+    for (int x = 0; x < labels.cols; ++x) {
+      if (row[x] != kSagittal && row[x] != kInterfrontal) continue;
+      const Eigen::Vector2d q(x, y);
+      if (std::abs((q - line.p).dot(v)) > reach_px) continue;
+      const double t = (q - line.p).dot(line.u);
+      if (row[x] == kSagittal) {
+        ++sagittal;
+        between += t >= lo - 0.3 / mm_px && t <= hi + 0.3 / mm_px;
+      } else {
+        ++interfrontal;
+        beyond += (t - tb) * rostral > -0.3 / mm_px;
+      }
+    }
+  }
+  if (sagittal < o.min_junction_pixels || between < 0.6 * sagittal) {
+    r.reason = fmt::format("the sagittal suture does not lie between them ({} of {} pixels)",
+                           between, sagittal);
+    return r;
+  }
+  if (interfrontal >= o.min_junction_pixels && beyond < 0.6 * interfrontal) {
+    r.reason = fmt::format(
+        "the interfrontal suture is not rostral of bregma ({} of {} pixels): lambda and bregma "
+        "swapped?",
+        beyond, interfrontal);
+    return r;
+  }
+  r.bregma.found = r.lambda.found = true;
+  r.bregma.px = line.p + tb * line.u;
+  r.lambda.px = line.p + tl * line.u;
+  r.success = true;
+  return r;
+}
+
+LocateResult Locate(const cv::Mat& bgr, std::optional<double> pixel_um, const Segmenter& model,
+                    const LocateOptions& o) {
+  o.Check();
+  if (bgr.empty() || bgr.type() != CV_8UC3)
+    throw InputError("locate: the image must be 8-bit with 3 channels");
+  auto at_scale = [&](double um) {
+    // Shrink finer images to the working scale; coarser ones stay as they are.
+    const double k = std::min(1.0, um / o.working_pixel_um);
+    cv::Mat work = bgr;
+    if (k < 1) {
+      cv::resize(bgr, work,
+                 cv::Size(std::max(16, static_cast<int>(std::lround(bgr.cols * k))),
+                          std::max(16, static_cast<int>(std::lround(bgr.rows * k)))),
+                 0, 0, cv::INTER_AREA);
+    }
+    const double kx = static_cast<double>(work.cols) / bgr.cols,
+                 ky = static_cast<double>(work.rows) / bgr.rows;
+    const cv::Mat labels = model.Segment(work);
+    LocateResult r = LocateFromLabels(labels, um / kx, o);
+    r.pixel_um = um;
+    auto back = [&](Eigen::Vector2d& p) {
+      p = {(p.x() + 0.5) / kx - 0.5, (p.y() + 0.5) / ky - 0.5};
+    };
+    back(r.bregma.px);
+    back(r.lambda.px);
+    if (k < 1) {
+      cv::resize(labels, r.labels, bgr.size(), 0, 0, cv::INTER_NEAREST);
+    } else {
+      r.labels = labels;
+    }
+    return r;
+  };
+  if (pixel_um) {
+    if (!(*pixel_um > 0 && std::isfinite(*pixel_um)))
+      throw InputError(fmt::format("locate: --pixel-um must be > 0, got {}", *pixel_um));
+    return at_scale(*pixel_um);
+  }
+  // The scale search: the candidate whose found pair is nearest 4.2 mm apart, within 20 %.
+  LocateResult best;
+  double best_err = std::log(1.2);
+  std::string reasons;
+  for (double um = 10; um <= 121; um *= std::sqrt(2.0)) {
+    LocateResult r = at_scale(um);
+    if (!r.success) continue;
+    const double d_mm = (r.bregma.px - r.lambda.px).norm() * um / 1000;
+    const double err = std::abs(std::log(d_mm / kAdultBregmaLambdaMm));
+    if (err < best_err) {
+      best_err = err;
+      best = std::move(r);
+      best.pixel_um = um;
+      best.scale_found = true;
+    }
+  }
+  if (!best.success) {
+    best = LocateResult();
+    best.reason =
+        "the image's scale was not found (no scale from 10 to 120 µm a pixel gave a consistent "
+        "bregma and lambda); give --pixel-um";
+  }
+  return best;
+}
+
+cv::Mat LocateOverlay(const cv::Mat& bgr, const LocateResult& r) {
+  cv::Mat out = bgr.clone();
+  if (!r.labels.empty() && r.labels.size() == bgr.size()) {
+    cv::Mat colour(bgr.size(), CV_8UC3, cv::Scalar(0, 0, 0));
+    for (int y = 0; y < r.labels.rows; ++y) {
+      for (int x = 0; x < r.labels.cols; ++x) {
+        const uint8_t l = r.labels.at<uint8_t>(y, x);
+        if (l == 0) continue;
+        const auto rgb = io::LabelColor8(l);
+        colour.at<cv::Vec3b>(y, x) = cv::Vec3b(rgb[2], rgb[1], rgb[0]);
+      }
+    }
+    cv::Mat mask = r.labels > 0, blended;
+    cv::addWeighted(bgr, 0.55, colour, 0.45, 0, blended);
+    blended.copyTo(out, mask);
+  }
+  const int radius = std::max(4, bgr.cols / 120);
+  auto mark = [&](const LandmarkPoint& p, const cv::Scalar& c, const char* name) {
+    if (!p.found) return;
+    const cv::Point2d q(p.px.x(), p.px.y());
+    cv::circle(out, q, radius, c, 2, cv::LINE_AA);
+    cv::line(out, q - cv::Point2d(2 * radius, 0), q + cv::Point2d(2 * radius, 0), c, 1,
+             cv::LINE_AA);
+    cv::line(out, q - cv::Point2d(0, 2 * radius), q + cv::Point2d(0, 2 * radius), c, 1,
+             cv::LINE_AA);
+    cv::putText(out, fmt::format("{} {:.2f}", name, p.confidence), q + cv::Point2d(radius + 4, -4),
+                cv::FONT_HERSHEY_SIMPLEX, std::max(0.4, bgr.cols / 1600.0), c, 1, cv::LINE_AA);
+  };
+  mark(r.bregma, cv::Scalar(255, 0, 255), "bregma");
+  mark(r.lambda, cv::Scalar(255, 255, 0), "lambda");
+  if (!r.success) {
+    cv::putText(out, "not found: " + r.reason.substr(0, 80), cv::Point(10, 24),
+                cv::FONT_HERSHEY_SIMPLEX, 0.5, cv::Scalar(0, 0, 255), 1, cv::LINE_AA);
+  }
+  return out;
+}
+
+}  // namespace twin::pipeline

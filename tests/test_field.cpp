@@ -1,0 +1,203 @@
+// The surgical field (issue: sim-to-real): the head around the skull, the dataset's landmark
+// pixels against its exact labels, the colour measurement on images of known colour, and the
+// locate command's refusals.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "cli_runner.hpp"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/landmarks/locate.hpp"
+#include "sim/head.hpp"
+#include "sim/scene.hpp"
+
+namespace twin {
+namespace {
+
+using ::testing::HasSubstr;
+using testing::RunCli;
+using testing::Slurp;
+using testing::TempDir;
+namespace fs = std::filesystem;
+
+const fs::path kScenes = fs::path(TWIN_SOURCE_DIR) / "scenes";
+
+TEST(Head, IsReadStrictlyAndMadeAlikeFromItsSeed) {
+  const std::string base = Slurp(kScenes / "surgical_field.yaml");
+  const sim::Scene s = sim::ParseScene(base, "surgical_field.yaml", kScenes, {});
+  const auto head = std::find_if(s.objects.begin(), s.objects.end(),
+                                 [](const sim::SceneObject& o) { return o.name == "head"; });
+  ASSERT_NE(head, s.objects.end());
+  EXPECT_EQ(head->kind, sim::ObjectKind::kHead);
+  ASSERT_TRUE(head->landmarks.count("fur"));
+  EXPECT_FALSE(head->mesh.material.image.empty());
+  // The fur point lies caudal of the opening (y below its centre minus its semi-axis).
+  EXPECT_LT(head->landmarks.at("fur").y(), -2.0 - 8.0);
+  auto fails = [&](const std::string& from, const std::string& to, const std::string& says) {
+    std::string text = base;
+    const size_t at = text.find(from);
+    ASSERT_NE(at, std::string::npos) << from;
+    text.replace(at, from.size(), to);
+    try {
+      sim::ParseScene(text, "field.yaml", kScenes, {});
+      ADD_FAILURE() << "no error for " << to;
+    } catch (const InputError& e) {
+      EXPECT_THAT(e.what(), HasSubstr(says)) << e.what();
+    }
+  };
+  fails("coat: black", "coat: tabby", "objects[1].coat");
+  fails("opening_mm: [5.5, 8.0]", "opening_mm: [0.1, 8.0]", "objects[1].opening_mm");
+  fails("coat: black", "coat: black\n    hair_colour: 3", "hair_colour");
+  // The same parameters give the same head; another seed another coat.
+  sim::HeadParams p;
+  p.seed = 5;
+  p.texel_mm = 0.05;
+  const sim::TriangleMesh a = sim::MakeHead(p), b = sim::MakeHead(p);
+  ASSERT_EQ(a.vertices_mm.size(), b.vertices_mm.size());
+  EXPECT_EQ(cv::norm(a.material.image, b.material.image, cv::NORM_INF), 0);
+  p.seed = 6;
+  const cv::Mat other = sim::MakeHead(p).material.image;
+  EXPECT_TRUE(other.size() != a.material.image.size() ||
+              cv::norm(a.material.image, other, cv::NORM_L1) > 0);
+}
+
+// A procedural-only, small copy of scenes/dataset.yaml in `dir`.
+fs::path SmallConfig(const TempDir& dir) {
+  std::string text = Slurp(kScenes / "dataset.yaml");
+  auto replace = [&](const std::string& from, const std::string& to) {
+    const size_t at = text.find(from);
+    ASSERT_NE(at, std::string::npos) << from;
+    text.replace(at, from.size(), to);
+  };
+  replace("ct_fraction: 0.4", "ct_fraction: 0.0");
+  replace("base_scene: ", "base_scene: " + kScenes.string() + "/");
+  replace("ct_dir: ", "ct_dir: " + kScenes.string() + "/");
+  replace("test_fraction: 0.15", "test_fraction: 1.0");
+  const fs::path p = dir / "dataset.yaml";
+  std::ofstream(p) << text;
+  return p;
+}
+
+TEST(FieldDataset, LandmarkPixelsAreTheJunctionsOfItsExactLabels) {
+  TempDir dir;
+  const testing::Result gen = RunCli(dir, "dataset --config '" + SmallConfig(dir).string() +
+                                              "' --count 6 --out '" + (dir / "d").string() + "'");
+  ASSERT_EQ(gen.exit_code, 0) << gen.err;
+  int checked = 0;
+  for (const fs::directory_entry& e : fs::directory_iterator(dir / "d" / "meta")) {
+    const nlohmann::json m = io::ReadJson(e.path());
+    const nlohmann::json& v = m.at("views")[0];
+    ASSERT_TRUE(v.contains("bregma_px") && v.contains("lambda_px") && v.contains("pixel_um"));
+    const double um = v.at("pixel_um").get<double>();
+    // The pixel sizes the config draws from.
+    EXPECT_GE(um, 15 * 0.97);
+    EXPECT_LE(um, 80 * 1.03);
+    if (!v.at("bregma_visible").get<bool>() || !v.at("lambda_visible").get<bool>()) continue;
+    const cv::Mat labels = cv::imread(
+        (dir / "d" / "annotations_prepped_test" / v.at("annotation").get<std::string>()).string(),
+        cv::IMREAD_GRAYSCALE);
+    const pipeline::LocateResult r =
+        pipeline::LocateFromLabels(labels, um, pipeline::LocateOptions());
+    ASSERT_TRUE(r.success) << e.path() << ": " << r.reason;
+    // The projection of the specimen's landmark and the junction of its rendered sutures agree
+    // to a tenth of a millimetre (the sutures' meander and the label pixels).
+    constexpr double kAgreeMm = 0.1;
+    const Eigen::Vector2d b(v["bregma_px"][0].get<double>(), v["bregma_px"][1].get<double>());
+    const Eigen::Vector2d l(v["lambda_px"][0].get<double>(), v["lambda_px"][1].get<double>());
+    EXPECT_LT((r.bregma.px - b).norm() * um / 1000, kAgreeMm) << e.path();
+    EXPECT_LT((r.lambda.px - l).norm() * um / 1000, 1.5 * kAgreeMm) << e.path();
+    ++checked;
+  }
+  EXPECT_GE(checked, 3);
+  // The same through the experiment, and the colour measurement on the same images.
+  const testing::Result lm =
+      RunCli(dir, "experiment landmarks --data '" + (dir / "d").string() +
+                      "' --exact-labels --out '" + (dir / "lm").string() + "' --json '" +
+                      (dir / "lm.json").string() + "'");
+  ASSERT_EQ(lm.exit_code, 0) << lm.err;
+  const nlohmann::json j = io::ReadJson(dir / "lm.json");
+  EXPECT_EQ(j.at("landmarks").at("found_fraction").get<double>(), 1.0) << j.dump(2);
+  EXPECT_LT(j.at("landmarks").at("median_2d_mm").get<double>(), 0.1);
+  EXPECT_TRUE(fs::exists(dir / "lm" / "overlays.png"));
+  EXPECT_TRUE(fs::exists(dir / "lm" / "report.md"));
+}
+
+TEST(FieldColour, MeasuresKnownColoursInTheRegionsOfTheLandmarks) {
+  TempDir dir;
+  // A photograph-like image: bone colour everywhere, a dark line along the midline, a black
+  // patch where the fur point is. 25 µm a pixel; bregma (200, 150), lambda (200, 318): 4.2 mm.
+  cv::Mat img(500, 400, CV_8UC3, cv::Scalar(85, 82, 117));  // BGR
+  cv::line(img, {200, 0}, {200, 499}, cv::Scalar(50, 44, 83), 1);
+  cv::rectangle(img, {40, 400}, {160, 480}, cv::Scalar(20, 20, 20), -1);
+  ASSERT_TRUE(cv::imwrite((dir / "a.png").string(), img));
+  std::ofstream(dir / "truth.csv")
+      << "image,bregma_x,bregma_y,lambda_x,lambda_y,pixel_um\na.png,200,150,200,318,25\n";
+  std::ofstream(dir / "fur.csv") << "image,fur_x,fur_y\na.png,100,440\n";
+  const testing::Result r =
+      RunCli(dir, "experiment colour --truth '" + (dir / "truth.csv").string() +
+                      "' --fur-points '" + (dir / "fur.csv").string() + "' --out '" +
+                      (dir / "c").string() + "' --json '" + (dir / "c.json").string() + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const nlohmann::json j = io::ReadJson(dir / "c.json");
+  auto lab = [](const cv::Scalar& bgr) {
+    cv::Mat f(1, 1, CV_32FC3, cv::Scalar(bgr[0] / 255, bgr[1] / 255, bgr[2] / 255)), out;
+    cv::cvtColor(f, out, cv::COLOR_BGR2Lab);
+    return out.at<cv::Vec3f>(0, 0);
+  };
+  constexpr double kExact = 1e-3;  // the same conversion, float sums
+  const cv::Vec3f bone = lab({85, 82, 117}), suture = lab({50, 44, 83}), fur = lab({20, 20, 20});
+  const char* keys[3] = {"L", "a", "b"};
+  for (int c = 0; c < 3; ++c) {
+    EXPECT_NEAR(j["colour"]["bone"][keys[c]].get<double>(), bone[c], kExact);
+    EXPECT_NEAR(j["colour"]["suture"][keys[c]].get<double>(), suture[c], kExact);
+    EXPECT_NEAR(j["colour"]["fur"][keys[c]].get<double>(), fur[c], kExact);
+  }
+  EXPECT_NEAR(j["colour"]["bone"]["spread_a"].get<double>(), 0, kExact);
+  // Compared with itself: no difference.
+  const testing::Result again =
+      RunCli(dir, "experiment colour --truth '" + (dir / "truth.csv").string() +
+                      "' --fur-points '" + (dir / "fur.csv").string() + "' --reference '" +
+                      (dir / "c.json").string() + "' --out '" + (dir / "c2").string() +
+                      "' --json '" + (dir / "c2.json").string() + "'");
+  ASSERT_EQ(again.exit_code, 0) << again.err;
+  EXPECT_NEAR(io::ReadJson(dir / "c2.json")["colour"]["bone"]["delta_e"].get<double>(), 0, kExact);
+  // Bad input: one line naming it.
+  std::ofstream(dir / "bad.csv") << "image,bregma_x\na.png,1\n";
+  const testing::Result bad = RunCli(dir, "experiment colour --truth '" +
+                                              (dir / "bad.csv").string() + "' --out '" +
+                                              (dir / "c3").string() + "' --json '" +
+                                              (dir / "c3.json").string() + "'");
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_THAT(bad.err, HasSubstr("no column 'bregma_y'"));
+}
+
+TEST(LocateCommand, SaysWhatItDidNotFindAndNeverGuesses) {
+  TempDir dir;
+  const fs::path model = fs::path(TWIN_SOURCE_DIR) / "assets" / "segmenter" / "model.pt";
+  // A plain grey image: no sutures to find.
+  ASSERT_TRUE(cv::imwrite((dir / "grey.png").string(),
+                          cv::Mat(300, 300, CV_8UC3, cv::Scalar(128, 128, 128))));
+  const testing::Result r =
+      RunCli(dir, "locate --image '" + (dir / "grey.png").string() + "' --pixel-um 30 --model '" +
+                      model.string() + "' --json '" + (dir / "l.json").string() + "'");
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  EXPECT_THAT(r.err, HasSubstr("not found"));
+  const nlohmann::json j = io::ReadJson(dir / "l.json");
+  EXPECT_FALSE(j.at("success").get<bool>());
+  EXPECT_FALSE(j.contains("bregma_px"));
+  const testing::Result bad =
+      RunCli(dir, "locate --image '" + (dir / "grey.png").string() + "' --pixel-um -4 --model '" +
+                      model.string() + "' --json '" + (dir / "m.json").string() + "'");
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_THAT(bad.err, HasSubstr("--pixel-um"));
+  EXPECT_FALSE(fs::exists(dir / "m.json"));
+}
+
+}  // namespace
+}  // namespace twin

@@ -1,0 +1,225 @@
+#include "validation/experiments/landmarks.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+
+#include "fmt/format.h"
+#include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/io/images.hpp"
+#include "pipeline/landmarks/locate.hpp"
+#include "pipeline/segmentation/segmenter.hpp"
+#include "validation/experiments/field_colour.hpp"
+#include "validation/report/csv.hpp"
+
+namespace twin::validation {
+namespace fs = std::filesystem;
+namespace {
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return std::nan("");
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : (v[n / 2 - 1] + v[n / 2]) / 2;
+}
+
+double Mean(const std::vector<double>& v) {
+  double s = 0;
+  for (double x : v) s += x;
+  return v.empty() ? std::nan("") : s / v.size();
+}
+
+// Tiles of the overlays, each `tile` px wide, `columns` across.
+cv::Mat Montage(const std::vector<cv::Mat>& images, int tile, int columns) {
+  if (images.empty()) return {};
+  std::vector<cv::Mat> rows, row;
+  int height = 0;
+  for (const cv::Mat& im : images) height = std::max(height, im.rows * tile / im.cols);
+  for (size_t i = 0; i < images.size(); ++i) {
+    cv::Mat t(height, tile, CV_8UC3, cv::Scalar(40, 40, 40)), small;
+    cv::resize(images[i], small, cv::Size(tile, images[i].rows * tile / images[i].cols), 0, 0,
+               cv::INTER_AREA);
+    small.copyTo(t(cv::Rect(0, 0, small.cols, small.rows)));
+    row.push_back(t);
+    if (static_cast<int>(row.size()) == columns || i + 1 == images.size()) {
+      while (static_cast<int>(row.size()) < columns)
+        row.emplace_back(height, tile, CV_8UC3, cv::Scalar(40, 40, 40));
+      cv::Mat r;
+      cv::hconcat(row, r);
+      rows.push_back(r);
+      row.clear();
+    }
+  }
+  cv::Mat out;
+  cv::vconcat(rows, out);
+  return out;
+}
+
+}  // namespace
+
+void LandmarksOptions::Check() const {
+  if (truth.empty() == data_dir.empty())
+    throw InputError("experiment landmarks: give one of --truth (photographs) and --data (a dataset)");
+  if (exact_labels && data_dir.empty())
+    throw InputError("--exact-labels needs --data (photographs have no exact labels)");
+  if (split != "train" && split != "test")
+    throw InputError(fmt::format("--split must be train or test, got '{}'", split));
+  if (limit < -1 || limit == 0) throw InputError("--limit must be >= 1");
+  if (threads < 0) throw InputError("--threads must be >= 0");
+  if (!exact_labels && !io::IsFile(model))
+    throw InputError(fmt::format("--model '{}' does not exist", model.string()));
+}
+
+LandmarksResult RunLandmarksExperiment(const LandmarksOptions& o, const Log& log) {
+  o.Check();
+  const std::vector<LandmarkedImage> images = o.truth.empty()
+                                                  ? ReadDatasetLandmarks(o.data_dir, o.split, o.limit)
+                                                  : ReadLandmarkTruth(o.truth);
+  std::optional<pipeline::Segmenter> model;
+  if (!o.exact_labels) model.emplace(pipeline::Segmenter::Load(o.model, o.threads));
+  pipeline::LocateOptions lo;
+  lo.working_pixel_um = o.working_pixel_um;
+  io::CreateOutputFolder(o.out_dir / "overlays");
+  LandmarksResult r;
+  r.source = o.truth.empty() ? o.data_dir.string() : o.truth.string();
+  std::vector<cv::Mat> overlays;
+  std::vector<double> eb, el, both, ms;
+  for (const LandmarkedImage& im : images) {
+    if (!im.visible) {
+      ++r.skipped;
+      continue;
+    }
+    const cv::Mat bgr = io::ReadImage(im.image, 1 /*IMREAD_COLOR*/);
+    LandmarkCase c;
+    c.image = im.name;
+    c.pixel_um = im.pixel_um;
+    const auto t0 = std::chrono::steady_clock::now();
+    pipeline::LocateResult res;
+    if (o.exact_labels) {
+      const cv::Mat labels = io::ReadImage(im.labels, 0 /*IMREAD_GRAYSCALE*/);
+      res = pipeline::LocateFromLabels(labels, im.pixel_um, lo);
+      res.labels = labels;
+    } else {
+      res = pipeline::Locate(bgr, im.pixel_um, *model, lo);
+    }
+    c.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    ms.push_back(c.ms);
+    c.found = res.success;
+    c.reason = res.reason;
+    c.bregma_confidence = res.bregma.confidence;
+    c.lambda_confidence = res.lambda.confidence;
+    if (c.found) {
+      c.bregma_error_px = (res.bregma.px - im.bregma_px).norm();
+      c.lambda_error_px = (res.lambda.px - im.lambda_px).norm();
+      c.bregma_error_mm = c.bregma_error_px * im.pixel_um / 1000;
+      c.lambda_error_mm = c.lambda_error_px * im.pixel_um / 1000;
+      eb.push_back(c.bregma_error_mm);
+      el.push_back(c.lambda_error_mm);
+      both.push_back(c.bregma_error_mm);
+      both.push_back(c.lambda_error_mm);
+      ++r.found;
+    }
+    cv::Mat ov = pipeline::LocateOverlay(bgr, res);
+    // The truth as small white crosses.
+    for (const Eigen::Vector2d& p : {im.bregma_px, im.lambda_px}) {
+      const cv::Point2d q(p.x(), p.y());
+      cv::drawMarker(ov, q, cv::Scalar(255, 255, 255), cv::MARKER_CROSS, std::max(8, bgr.cols / 60),
+                     1, cv::LINE_AA);
+    }
+    io::WritePng(o.out_dir / "overlays" / (fs::path(im.name).stem().string() + ".png"), ov);
+    if (overlays.size() < 24) overlays.push_back(ov);
+    r.cases.push_back(c);
+    ++r.images;
+  }
+  r.found_fraction = r.images ? static_cast<double>(r.found) / r.images : 0;
+  r.bregma_mean_mm = Mean(eb);
+  r.bregma_median_mm = Median(eb);
+  r.bregma_max_mm = eb.empty() ? std::nan("") : *std::max_element(eb.begin(), eb.end());
+  r.lambda_mean_mm = Mean(el);
+  r.lambda_median_mm = Median(el);
+  r.lambda_max_mm = el.empty() ? std::nan("") : *std::max_element(el.begin(), el.end());
+  r.median_2d_mm = Median(both);
+  r.ms_median = Median(ms);
+  if (!overlays.empty()) io::WritePng(o.out_dir / "overlays.png", Montage(overlays, 320, 4));
+  std::vector<std::vector<std::string>> rows;
+  for (const LandmarkCase& c : r.cases) {
+    rows.push_back({c.image, fmt::format("{:.2f}", c.pixel_um), c.found ? "1" : "0",
+                    c.found ? fmt::format("{:.2f}", c.bregma_error_px) : "",
+                    c.found ? fmt::format("{:.4f}", c.bregma_error_mm) : "",
+                    c.found ? fmt::format("{:.2f}", c.lambda_error_px) : "",
+                    c.found ? fmt::format("{:.4f}", c.lambda_error_mm) : "",
+                    fmt::format("{:.3f}", c.bregma_confidence),
+                    fmt::format("{:.3f}", c.lambda_confidence), fmt::format("{:.1f}", c.ms),
+                    c.reason});
+  }
+  report::WriteCsv(o.out_dir / "landmarks.csv",
+                   {"image", "pixel_um", "found", "bregma_error_px", "bregma_error_mm",
+                    "lambda_error_px", "lambda_error_mm", "bregma_confidence",
+                    "lambda_confidence", "ms", "reason"},
+                   rows);
+  std::string md = fmt::format(
+      "# Landmarks: bregma and lambda located against the truth\n\nSource: `{}`{}\n\n"
+      "| images | skipped (a point out of view or hidden) | both found | bregma mean / median / max "
+      "mm | lambda mean / median / max mm | median 2D error mm | ms per image (median) |\n"
+      "|---|---|---|---|---|---|---|\n"
+      "| {} | {} | {} ({:.1f} %) | {:.3f} / {:.3f} / {:.3f} | {:.3f} / {:.3f} / {:.3f} | {:.3f} | "
+      "{:.0f} |\n\n![overlays](overlays.png)\n\nOverlays: the labels, bregma (magenta) and lambda "
+      "(cyan) as located, the truth as white crosses.\n\n| image | found | bregma mm | lambda mm | "
+      "why not |\n|---|---|---|---|---|\n",
+      r.source, o.exact_labels ? " (exact labels)" : "", r.images, r.skipped, r.found,
+      100 * r.found_fraction, r.bregma_mean_mm, r.bregma_median_mm, r.bregma_max_mm,
+      r.lambda_mean_mm, r.lambda_median_mm, r.lambda_max_mm, r.median_2d_mm, r.ms_median);
+  for (const LandmarkCase& c : r.cases) {
+    md += c.found ? fmt::format("| {} | yes | {:.3f} | {:.3f} | |\n", c.image, c.bregma_error_mm,
+                                c.lambda_error_mm)
+                  : fmt::format("| {} | no | | | {} |\n", c.image, c.reason);
+  }
+  io::WriteFileAtomic(o.out_dir / "report.md", md);
+  log(fmt::format("landmarks: {} of {} images found ({:.1f} %, {} skipped); bregma {:.3f} mm mean "
+                  "({:.3f} median), lambda {:.3f} mm mean ({:.3f} median)",
+                  r.found, r.images, 100 * r.found_fraction, r.skipped, r.bregma_mean_mm,
+                  r.bregma_median_mm, r.lambda_mean_mm, r.lambda_median_mm));
+  return r;
+}
+
+nlohmann::json ToJson(const LandmarksResult& r) {
+  auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
+  nlohmann::json j;
+  j["source"] = r.source;
+  j["landmarks"] = {{"images", r.images},
+                    {"skipped", r.skipped},
+                    {"found", r.found},
+                    {"found_fraction", r.found_fraction},
+                    {"bregma_mean_mm", num(r.bregma_mean_mm)},
+                    {"bregma_median_mm", num(r.bregma_median_mm)},
+                    {"bregma_max_mm", num(r.bregma_max_mm)},
+                    {"lambda_mean_mm", num(r.lambda_mean_mm)},
+                    {"lambda_median_mm", num(r.lambda_median_mm)},
+                    {"lambda_max_mm", num(r.lambda_max_mm)},
+                    {"median_2d_mm", num(r.median_2d_mm)},
+                    {"ms_median", num(r.ms_median)}};
+  nlohmann::json cases = nlohmann::json::array();
+  for (const LandmarkCase& c : r.cases) {
+    nlohmann::json e = {{"image", c.image},
+                        {"pixel_um", c.pixel_um},
+                        {"found", c.found},
+                        {"bregma_confidence", c.bregma_confidence},
+                        {"lambda_confidence", c.lambda_confidence},
+                        {"ms", c.ms}};
+    if (c.found) {
+      e["bregma_error_mm"] = c.bregma_error_mm;
+      e["lambda_error_mm"] = c.lambda_error_mm;
+      e["bregma_error_px"] = c.bregma_error_px;
+      e["lambda_error_px"] = c.lambda_error_px;
+    } else {
+      e["reason"] = c.reason;
+    }
+    cases.push_back(e);
+  }
+  j["cases"] = cases;
+  return j;
+}
+
+}  // namespace twin::validation

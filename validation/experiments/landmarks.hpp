@@ -1,0 +1,60 @@
+// `mscs-twin experiment landmarks`: bregma and lambda located (pipeline::Locate) against the
+// truth, on the twin's dataset images (the exact projections in their meta) or on photographs
+// with a truth CSV (hand-marked points and the scale at the skull). Errors in px of the image
+// and in mm at the skull; per-image CSV, JSON, a Markdown report and a figure of overlays.
+#pragma once
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "validation/log.hpp"
+
+namespace twin::validation {
+
+struct LandmarksOptions {
+  std::filesystem::path truth;     // photographs: truth CSV (ReadLandmarkTruth), or
+  std::filesystem::path data_dir;  // a dataset folder
+  std::string split = "test";
+  int limit = -1;
+  std::filesystem::path model = "assets/segmenter/model.pt";
+  // Dataset only: locate from the rendered labels instead of the segmenter's (checks the
+  // geometry of locating alone).
+  bool exact_labels = false;
+  double working_pixel_um = 35;  // LocateOptions
+  int threads = 0;
+  std::filesystem::path out_dir;  // landmarks.csv, report.md, overlays/, overlays.png
+  void Check() const;
+};
+
+struct LandmarkCase {
+  std::string image;
+  double pixel_um = 0;
+  bool found = false;
+  std::string reason;  // when not found
+  double bregma_error_px = 0, lambda_error_px = 0;  // when found
+  double bregma_error_mm = 0, lambda_error_mm = 0;
+  double bregma_confidence = 0, lambda_confidence = 0;
+  double ms = 0;
+};
+
+struct LandmarksResult {
+  std::string source;
+  int images = 0, skipped = 0;  // skipped: a point out of view or hidden (dataset only)
+  int found = 0;
+  double found_fraction = 0;
+  // Over the found images, mm at the skull.
+  double bregma_mean_mm = 0, bregma_median_mm = 0, bregma_max_mm = 0;
+  double lambda_mean_mm = 0, lambda_median_mm = 0, lambda_max_mm = 0;
+  double median_2d_mm = 0;  // of both points together
+  double ms_median = 0;
+  std::vector<LandmarkCase> cases;
+};
+
+LandmarksResult RunLandmarksExperiment(const LandmarksOptions& o, const Log& log);
+
+// landmarks.{found_fraction, bregma_mean_mm, ...} and the cases.
+nlohmann::json ToJson(const LandmarksResult& r);
+
+}  // namespace twin::validation
