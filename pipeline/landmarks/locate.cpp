@@ -3,11 +3,13 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
+#include "pipeline/calibration/pinhole_calibration.hpp"
 #include "pipeline/io/labels.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
 
@@ -286,6 +288,45 @@ LocateResult Locate(const cv::Mat& bgr, std::optional<double> pixel_um, const Se
         "bregma and lambda); give --pixel-um";
   }
   return best;
+}
+
+std::vector<Eigen::Vector3d> PointsFromStereo(const PinholeStereo& s, const cv::Mat& left,
+                                              const cv::Mat& right, const SgbmOptions& sgbm,
+                                              const std::vector<Eigen::Vector2d>& px, int window) {
+  if (left.size() != s.image_size || right.size() != s.image_size)
+    throw InputError(fmt::format("the calibration is for {}x{} images, the pair is {}x{} and {}x{}",
+                                 s.image_size.width, s.image_size.height, left.cols, left.rows,
+                                 right.cols, right.rows));
+  const PinholeDepth depth = ReconstructPinhole(s, MakeRectifyMaps(s), left, right, sgbm);
+  std::vector<cv::Point2d> in, rect;
+  for (const Eigen::Vector2d& p : px) in.emplace_back(p.x(), p.y());
+  if (!in.empty()) cv::undistortPoints(in, rect, s.K1, s.D1, s.R1, s.P1);
+  cv::Mat r1_mat;
+  s.R1.convertTo(r1_mat, CV_64F);
+  const cv::Matx33d r1(r1_mat.ptr<double>());
+  std::vector<Eigen::Vector3d> out;
+  for (const cv::Point2d& q : rect) {
+    std::vector<double> xs, ys, zs;
+    const int cx = static_cast<int>(std::lround(q.x)), cy = static_cast<int>(std::lround(q.y));
+    for (int y = cy - window; y <= cy + window; ++y) {
+      for (int x = cx - window; x <= cx + window; ++x) {
+        if (x < 0 || y < 0 || x >= depth.xyz.cols || y >= depth.xyz.rows) continue;
+        const cv::Vec3f v = depth.xyz.at<cv::Vec3f>(y, x);
+        if (!std::isfinite(v[2])) continue;
+        xs.push_back(v[0]);
+        ys.push_back(v[1]);
+        zs.push_back(v[2]);
+      }
+    }
+    if (zs.empty()) {
+      out.emplace_back(std::nan(""), std::nan(""), std::nan(""));
+      continue;
+    }
+    const cv::Vec3d p_rect(Median(xs), Median(ys), Median(zs));
+    const cv::Vec3d p_left = r1.t() * p_rect;  // x_rect = R1 x_left
+    out.emplace_back(p_left[0], p_left[1], p_left[2]);
+  }
+  return out;
 }
 
 cv::Mat LocateOverlay(const cv::Mat& bgr, const LocateResult& r) {

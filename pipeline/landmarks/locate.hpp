@@ -10,10 +10,13 @@
 #include <opencv2/core.hpp>
 #include <optional>
 #include <string>
+#include <vector>
 
 namespace twin::pipeline {
 
 class Segmenter;
+struct PinholeStereo;
+struct SgbmOptions;
 
 struct LocateOptions {
   // The scale the labels are computed at: finer images are shrunk to it (faster, and inside the
@@ -57,6 +60,15 @@ LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const Loca
 // nearest the adult mouse's 4.2 mm (within 20 %), else fails saying that the scale was not found.
 LocateResult Locate(const cv::Mat& bgr, std::optional<double> pixel_um, const Segmenter& model,
                     const LocateOptions& o);
+
+// The 3D point (left camera frame, mm) under each left-image pixel of `px` from the pinhole
+// stereo pipeline's depth (rectify, SGBM, reprojection; the median of the valid points within
+// `window` rectified pixels, then rotated back out of the rectified frame); NaN where the pair
+// gives no depth there. Throws InputError when the images do not match the calibration.
+std::vector<Eigen::Vector3d> PointsFromStereo(const PinholeStereo& calib, const cv::Mat& left,
+                                              const cv::Mat& right, const SgbmOptions& sgbm,
+                                              const std::vector<Eigen::Vector2d>& px,
+                                              int window = 2);
 
 // The image with the labels blended in, the midline, and the points (bregma magenta, lambda
 // cyan) with their confidence.

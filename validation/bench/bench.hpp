@@ -53,4 +53,16 @@ struct StereoPairOptions {
 };
 void RunBenchStereoPair(const StereoPairOptions& o, const Log& log);
 
+// locate (bregma and lambda) on a photograph resized to size_px x size_px (its scale with it),
+// against the segmenter's pass alone on the image locate segments.
+struct LocateBenchOptions {
+  std::filesystem::path image = "assets/real_skull_photos/IMG_3014.png";
+  double pixel_um = 25.55;  // the photograph's (truth.csv)
+  int size_px = 1024;
+  std::filesystem::path model = "assets/segmenter/model.pt", json;
+  int repeats = 15, threads = 0;
+  void Check() const;
+};
+void RunBenchLocate(const LocateBenchOptions& o, const Log& log);
+
 }  // namespace twin::validation

@@ -152,12 +152,19 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   // Landmarks reads photographs or a dataset folder, not a scene.
   auto lo = std::make_shared<LandmarksOptions>();
   auto ljson = std::make_shared<std::filesystem::path>();
+  auto lscene = std::make_shared<SceneArgs>();
   CLI::App* lm = experiment->add_subcommand(
       "landmarks", "Bregma and lambda located (`locate`) against photographs' marks or the twin's "
                    "exact projections");
   lm->add_option("--truth", lo->truth,
                  "Truth CSV of photographs (image,bregma_x,bregma_y,lambda_x,lambda_y,pixel_um)");
   lm->add_option("--data", lo->data_dir, "Or a folder written by `mscs-twin dataset`");
+  lm->add_option("--scene", lscene->scene,
+                 "Or a sequence (e.g. scenes/surgical_sequence.yaml): 2D and 3D errors per frame")
+      ->check(CLI::ExistingFile);
+  lm->add_option("--set", lscene->overrides, "Override a scene key: key.path=value (repeatable)");
+  lm->add_option("--frames", lo->frames, "Frames of the sequence (default: all)");
+  AddSgbmOptions(lm, &lo->sgbm);
   lm->add_option("--split", lo->split, "The dataset's split: train or test (default)");
   lm->add_option("--limit", lo->limit, "Dataset images used (default: all)");
   lm->add_option("--model", lo->model, "Segmenter model (default: assets/segmenter/model.pt)");
@@ -169,8 +176,15 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   lm->add_option("--out", lo->out_dir, "Output folder (landmarks.csv, report.md, overlays)")
       ->required();
   lm->add_option("--json", *ljson, "Figures as JSON")->required();
-  out->push_back({lm, [lo, ljson, sinks] {
-                    io::WriteJsonAtomic(*ljson, ToJson(RunLandmarksExperiment(*lo, sinks.log)));
+  out->push_back({lm, [lo, ljson, lscene, sinks] {
+                    lo->sequence = lscene->scene.has_value();
+                    if (!lo->sequence && !lscene->overrides.empty())
+                      throw InputError("--set goes with --scene");
+                    const LandmarksResult r =
+                        lo->sequence
+                            ? RunLandmarksOnSequence(LoadSequenceArgs(*lscene), *lo, sinks.log)
+                            : RunLandmarksExperiment(*lo, sinks.log);
+                    io::WriteJsonAtomic(*ljson, ToJson(r));
                   }});
   // Colour reads photographs or a dataset folder, not a scene.
   auto co = std::make_shared<ColourOptions>();

@@ -9,6 +9,8 @@
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
+#include "pipeline/calibration/calibration_io.hpp"
+#include "pipeline/calibration/pinhole_calibration.hpp"
 #include "pipeline/io/labels.hpp"
 #include "pipeline/landmarks/locate.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
@@ -165,15 +167,16 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
 
   // locate: bregma and lambda from the segmenter's labels; a point not found is never guessed.
   struct LocateArgs {
-    fs::path image, model, json, overlay;
+    fs::path image, model, json, overlay, left, right, calib;
     std::optional<double> pixel_um;
     int threads = 0;
+    pipeline::SgbmOptions sgbm;
   };
   auto l = std::make_shared<LocateArgs>();
   l->model = "assets/segmenter/model.pt";
   CLI::App* loc = app.add_subcommand(
       "locate", "Bregma and lambda in an image of an exposed skull (the segmenter's sutures)");
-  loc->add_option("--image", l->image, "Image (8-bit colour)")->required();
+  loc->add_option("--image", l->image, "Image (8-bit colour)");
   loc->add_option("--pixel-um", l->pixel_um,
                   "The image's scale at the skull, µm per pixel (without it the scale is searched "
                   "for, assuming an adult's 4.2 mm from bregma to lambda)");
@@ -182,7 +185,26 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       ->required();
   loc->add_option("--overlay", l->overlay, "The image with the labels and points (PNG)");
   loc->add_option("--threads", l->threads, "Threads, 0 = all cores");
+  loc->add_option("--left", l->left,
+                  "With --right and --calib: also bregma_mm and lambda_mm in the left camera "
+                  "frame from the stereo pipeline's depth (--image is then the left image)");
+  loc->add_option("--right", l->right, "The right image of the pair");
+  loc->add_option("--calib", l->calib, "The pair's pinhole calibration file (calibrate-pinhole)");
+  AddSgbmOptions(loc, &l->sgbm);
   out->push_back({loc, [l, sinks] {
+                    const bool stereo = !l->left.empty() || !l->right.empty() || !l->calib.empty();
+                    if (stereo && (l->left.empty() || l->right.empty() || l->calib.empty()))
+                      throw InputError("locate: --left, --right and --calib go together");
+                    if (stereo && l->image.empty()) l->image = l->left;
+                    if (stereo && l->image != l->left)
+                      throw InputError("locate: with --left, --image is the left image (give one)");
+                    if (stereo && pipeline::CalibrationKind(l->calib) != "pinhole")
+                      throw InputError(fmt::format(
+                          "locate: '{}' is not a pinhole calibration (the left camera frame needs "
+                          "one; calibrate-pinhole makes it)",
+                          l->calib.string()));
+                    if (l->image.empty()) throw InputError("locate: --image (or --left) is required");
+                    l->sgbm.Check();
                     const cv::Mat image = io::ReadImage(l->image, 1 /*IMREAD_COLOR*/);
                     if (l->threads < 0) throw InputError("--threads must be >= 0");
                     if (l->pixel_um && !(*l->pixel_um > 0 && *l->pixel_um < 10000))
@@ -207,6 +229,21 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
                       if (r.success) j[std::string(name) + "_px"] = {p->px.x(), p->px.y()};
                     }
                     if (!r.success) j["reason"] = r.reason;
+                    if (stereo && r.success) {
+                      const pipeline::PinholeStereo cal = pipeline::ReadPinholeStereo(l->calib);
+                      const cv::Mat right = io::ReadImage(l->right, 1 /*IMREAD_COLOR*/);
+                      const std::vector<Eigen::Vector3d> p = pipeline::PointsFromStereo(
+                          cal, image, right, l->sgbm, {r.bregma.px, r.lambda.px});
+                      for (int k = 0; k < 2; ++k) {
+                        const char* name = k == 0 ? "bregma_mm" : "lambda_mm";
+                        if (p[k].allFinite()) {
+                          j[name] = {p[k].x(), p[k].y(), p[k].z()};
+                        } else {
+                          j[name] = nullptr;
+                          j["reason_3d"] = "the pair gives no depth at a point";
+                        }
+                      }
+                    }
                     io::WriteJsonAtomic(l->json, j);
                     if (!l->overlay.empty()) io::WritePng(l->overlay, pipeline::LocateOverlay(image, r));
                     if (!r.success) {

@@ -11,7 +11,11 @@
 #include "pipeline/io/images.hpp"
 #include "pipeline/landmarks/locate.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
+#include "sim/camera.hpp"
+#include "sim/renderer.hpp"
 #include "validation/experiments/field_colour.hpp"
+#include "validation/experiments/registration.hpp"
+#include "validation/experiments/twin_calibration.hpp"
 #include "validation/report/csv.hpp"
 
 namespace twin::validation {
@@ -57,81 +61,30 @@ cv::Mat Montage(const std::vector<cv::Mat>& images, int tile, int columns) {
   return out;
 }
 
-}  // namespace
-
-void LandmarksOptions::Check() const {
-  if (truth.empty() == data_dir.empty())
-    throw InputError("experiment landmarks: give one of --truth (photographs) and --data (a dataset)");
-  if (exact_labels && data_dir.empty())
-    throw InputError("--exact-labels needs --data (photographs have no exact labels)");
-  if (split != "train" && split != "test")
-    throw InputError(fmt::format("--split must be train or test, got '{}'", split));
-  if (limit < -1 || limit == 0) throw InputError("--limit must be >= 1");
-  if (threads < 0) throw InputError("--threads must be >= 0");
-  if (!exact_labels && !io::IsFile(model))
-    throw InputError(fmt::format("--model '{}' does not exist", model.string()));
-}
-
-LandmarksResult RunLandmarksExperiment(const LandmarksOptions& o, const Log& log) {
-  o.Check();
-  const std::vector<LandmarkedImage> images = o.truth.empty()
-                                                  ? ReadDatasetLandmarks(o.data_dir, o.split, o.limit)
-                                                  : ReadLandmarkTruth(o.truth);
-  std::optional<pipeline::Segmenter> model;
-  if (!o.exact_labels) model.emplace(pipeline::Segmenter::Load(o.model, o.threads));
-  pipeline::LocateOptions lo;
-  lo.working_pixel_um = o.working_pixel_um;
-  io::CreateOutputFolder(o.out_dir / "overlays");
-  LandmarksResult r;
-  r.source = o.truth.empty() ? o.data_dir.string() : o.truth.string();
-  std::vector<cv::Mat> overlays;
-  std::vector<double> eb, el, both, ms;
-  for (const LandmarkedImage& im : images) {
-    if (!im.visible) {
-      ++r.skipped;
-      continue;
-    }
-    const cv::Mat bgr = io::ReadImage(im.image, 1 /*IMREAD_COLOR*/);
-    LandmarkCase c;
-    c.image = im.name;
-    c.pixel_um = im.pixel_um;
-    const auto t0 = std::chrono::steady_clock::now();
-    pipeline::LocateResult res;
-    if (o.exact_labels) {
-      const cv::Mat labels = io::ReadImage(im.labels, 0 /*IMREAD_GRAYSCALE*/);
-      res = pipeline::LocateFromLabels(labels, im.pixel_um, lo);
-      res.labels = labels;
-    } else {
-      res = pipeline::Locate(bgr, im.pixel_um, *model, lo);
-    }
-    c.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+// The figures over the cases, and the CSV, report and figure of overlays.
+void Summarise(const LandmarksOptions& o, const std::vector<cv::Mat>& overlays, LandmarksResult* out,
+               const Log& log) {
+  LandmarksResult& r = *out;
+  std::vector<double> eb, el, both, ms, b3, l3;
+  for (const LandmarkCase& c : r.cases) {
     ms.push_back(c.ms);
-    c.found = res.success;
-    c.reason = res.reason;
-    c.bregma_confidence = res.bregma.confidence;
-    c.lambda_confidence = res.lambda.confidence;
-    if (c.found) {
-      c.bregma_error_px = (res.bregma.px - im.bregma_px).norm();
-      c.lambda_error_px = (res.lambda.px - im.lambda_px).norm();
-      c.bregma_error_mm = c.bregma_error_px * im.pixel_um / 1000;
-      c.lambda_error_mm = c.lambda_error_px * im.pixel_um / 1000;
-      eb.push_back(c.bregma_error_mm);
-      el.push_back(c.lambda_error_mm);
-      both.push_back(c.bregma_error_mm);
-      both.push_back(c.lambda_error_mm);
-      ++r.found;
-    }
-    cv::Mat ov = pipeline::LocateOverlay(bgr, res);
-    // The truth as small white crosses.
-    for (const Eigen::Vector2d& p : {im.bregma_px, im.lambda_px}) {
-      const cv::Point2d q(p.x(), p.y());
-      cv::drawMarker(ov, q, cv::Scalar(255, 255, 255), cv::MARKER_CROSS, std::max(8, bgr.cols / 60),
-                     1, cv::LINE_AA);
-    }
-    io::WritePng(o.out_dir / "overlays" / (fs::path(im.name).stem().string() + ".png"), ov);
-    if (overlays.size() < 24) overlays.push_back(ov);
-    r.cases.push_back(c);
-    ++r.images;
+    if (!c.found) continue;
+    eb.push_back(c.bregma_error_mm);
+    el.push_back(c.lambda_error_mm);
+    both.push_back(c.bregma_error_mm);
+    both.push_back(c.lambda_error_mm);
+    if (std::isfinite(c.bregma_3d_error_mm)) b3.push_back(c.bregma_3d_error_mm);
+    if (std::isfinite(c.lambda_3d_error_mm)) l3.push_back(c.lambda_3d_error_mm);
+  }
+  r.with_depth = static_cast<int>(b3.size());
+  if (!b3.empty()) {
+    r.bregma_3d_mean_mm = Mean(b3);
+    r.bregma_3d_median_mm = Median(b3);
+    r.bregma_3d_max_mm = *std::max_element(b3.begin(), b3.end());
+  }
+  if (!l3.empty()) {
+    r.lambda_3d_mean_mm = Mean(l3);
+    r.lambda_3d_median_mm = Median(l3);
   }
   r.found_fraction = r.images ? static_cast<double>(r.found) / r.images : 0;
   r.bregma_mean_mm = Mean(eb);
@@ -142,6 +95,12 @@ LandmarksResult RunLandmarksExperiment(const LandmarksOptions& o, const Log& log
   r.lambda_max_mm = el.empty() ? std::nan("") : *std::max_element(el.begin(), el.end());
   r.median_2d_mm = Median(both);
   r.ms_median = Median(ms);
+  if (r.with_depth > 0) {
+    log(fmt::format("landmarks: 3D bregma {:.3f} mm mean ({:.3f} median, {:.3f} max), lambda "
+                    "{:.3f} mm mean over {} frames with depth",
+                    r.bregma_3d_mean_mm, r.bregma_3d_median_mm, r.bregma_3d_max_mm,
+                    r.lambda_3d_mean_mm, r.with_depth));
+  }
   if (!overlays.empty()) io::WritePng(o.out_dir / "overlays.png", Montage(overlays, 320, 4));
   std::vector<std::vector<std::string>> rows;
   for (const LandmarkCase& c : r.cases) {
@@ -181,6 +140,152 @@ LandmarksResult RunLandmarksExperiment(const LandmarksOptions& o, const Log& log
                   "({:.3f} median), lambda {:.3f} mm mean ({:.3f} median)",
                   r.found, r.images, 100 * r.found_fraction, r.skipped, r.bregma_mean_mm,
                   r.bregma_median_mm, r.lambda_mean_mm, r.lambda_median_mm));
+}
+
+}  // namespace
+
+void LandmarksOptions::Check() const {
+  if (static_cast<int>(!truth.empty()) + static_cast<int>(!data_dir.empty()) +
+          static_cast<int>(sequence) != 1)
+    throw InputError(
+        "experiment landmarks: give one of --truth (photographs), --data (a dataset) and --scene "
+        "(a sequence)");
+  if (frames < -1 || frames == 0) throw InputError("--frames must be >= 1");
+  sgbm.Check();
+  if (exact_labels && data_dir.empty())
+    throw InputError("--exact-labels needs --data (photographs have no exact labels)");
+  if (split != "train" && split != "test")
+    throw InputError(fmt::format("--split must be train or test, got '{}'", split));
+  if (limit < -1 || limit == 0) throw InputError("--limit must be >= 1");
+  if (threads < 0) throw InputError("--threads must be >= 0");
+  if (!exact_labels && !io::IsFile(model))
+    throw InputError(fmt::format("--model '{}' does not exist", model.string()));
+}
+
+LandmarksResult RunLandmarksExperiment(const LandmarksOptions& o, const Log& log) {
+  o.Check();
+  const std::vector<LandmarkedImage> images = o.truth.empty()
+                                                  ? ReadDatasetLandmarks(o.data_dir, o.split, o.limit)
+                                                  : ReadLandmarkTruth(o.truth);
+  std::optional<pipeline::Segmenter> model;
+  if (!o.exact_labels) model.emplace(pipeline::Segmenter::Load(o.model, o.threads));
+  pipeline::LocateOptions lo;
+  lo.working_pixel_um = o.working_pixel_um;
+  io::CreateOutputFolder(o.out_dir / "overlays");
+  LandmarksResult r;
+  r.source = o.truth.empty() ? o.data_dir.string() : o.truth.string();
+  std::vector<cv::Mat> overlays;
+  for (const LandmarkedImage& im : images) {
+    if (!im.visible) {
+      ++r.skipped;
+      continue;
+    }
+    const cv::Mat bgr = io::ReadImage(im.image, 1 /*IMREAD_COLOR*/);
+    LandmarkCase c;
+    c.image = im.name;
+    c.pixel_um = im.pixel_um;
+    const auto t0 = std::chrono::steady_clock::now();
+    pipeline::LocateResult res;
+    if (o.exact_labels) {
+      const cv::Mat labels = io::ReadImage(im.labels, 0 /*IMREAD_GRAYSCALE*/);
+      res = pipeline::LocateFromLabels(labels, im.pixel_um, lo);
+      res.labels = labels;
+    } else {
+      res = pipeline::Locate(bgr, im.pixel_um, *model, lo);
+    }
+    c.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    c.found = res.success;
+    c.reason = res.reason;
+    c.bregma_confidence = res.bregma.confidence;
+    c.lambda_confidence = res.lambda.confidence;
+    if (c.found) {
+      c.bregma_error_px = (res.bregma.px - im.bregma_px).norm();
+      c.lambda_error_px = (res.lambda.px - im.lambda_px).norm();
+      c.bregma_error_mm = c.bregma_error_px * im.pixel_um / 1000;
+      c.lambda_error_mm = c.lambda_error_px * im.pixel_um / 1000;
+      ++r.found;
+    }
+    cv::Mat ov = pipeline::LocateOverlay(bgr, res);
+    // The truth as small white crosses.
+    for (const Eigen::Vector2d& p : {im.bregma_px, im.lambda_px}) {
+      const cv::Point2d q(p.x(), p.y());
+      cv::drawMarker(ov, q, cv::Scalar(255, 255, 255), cv::MARKER_CROSS, std::max(8, bgr.cols / 60),
+                     1, cv::LINE_AA);
+    }
+    io::WritePng(o.out_dir / "overlays" / (fs::path(im.name).stem().string() + ".png"), ov);
+    if (overlays.size() < 24) overlays.push_back(ov);
+    r.cases.push_back(c);
+    ++r.images;
+  }
+  Summarise(o, overlays, &r, log);
+  return r;
+}
+
+LandmarksResult RunLandmarksOnSequence(const sim::Scene& scene, const LandmarksOptions& o,
+                                       const Log& log) {
+  o.Check();
+  if (!o.sequence) throw InputError("experiment landmarks: RunLandmarksOnSequence needs a sequence");
+  const pipeline::Segmenter model = pipeline::Segmenter::Load(o.model, o.threads);
+  pipeline::LocateOptions lo;
+  lo.working_pixel_um = o.working_pixel_um;
+  io::CreateOutputFolder(o.out_dir / "overlays");
+  log("landmarks: calibrating the pinhole model on the twin's targets (boards and stage)");
+  const Calibrations cal = Calibrate(scene, o.sgbm, o.out_dir, Pinhole::kBoardsAndStage, log);
+  const int skull = SkullIndex(scene);
+  const sim::SceneObject& specimen = scene.objects[static_cast<size_t>(skull)];
+  if (!specimen.landmarks.count("bregma") || !specimen.landmarks.count("lambda"))
+    throw InputError("experiment landmarks: the scene's skull has no bregma and lambda landmarks");
+  const int frames = o.frames > 0 ? std::min(o.frames, scene.frames) : scene.frames;
+  LandmarksResult r;
+  r.source = "sequence";
+  std::vector<cv::Mat> overlays;
+  const sim::StereoRig rig(scene.rig);
+  const sim::Intrinsics& in = rig.intrinsics(sim::Side::kLeft);
+  for (int f = 0; f < frames; ++f) {
+    sim::Frame gt;
+    const Pair pair = RenderPair(scene, f, &gt);
+    const Eigen::Isometry3d left_from_skull = gt.cam_left_from_object[static_cast<size_t>(skull)];
+    const Eigen::Vector3d b3 = left_from_skull * specimen.landmarks.at("bregma"),
+                          l3 = left_from_skull * specimen.landmarks.at("lambda");
+    Eigen::Vector2d b2, l2;
+    if (!sim::ProjectToPixel(in, b3, &b2) || !sim::ProjectToPixel(in, l3, &l2)) {
+      ++r.skipped;
+      continue;
+    }
+    LandmarkCase c;
+    c.image = fmt::format("frame_{:04d}", f);
+    c.pixel_um = b3.z() / in.fx_px * 1000;
+    const auto t0 = std::chrono::steady_clock::now();
+    const pipeline::LocateResult res = pipeline::Locate(pair.left, c.pixel_um, model, lo);
+    c.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    c.found = res.success;
+    c.reason = res.reason;
+    c.bregma_confidence = res.bregma.confidence;
+    c.lambda_confidence = res.lambda.confidence;
+    if (c.found) {
+      ++r.found;
+      c.bregma_error_px = (res.bregma.px - b2).norm();
+      c.lambda_error_px = (res.lambda.px - l2).norm();
+      c.bregma_error_mm = c.bregma_error_px * c.pixel_um / 1000;
+      c.lambda_error_mm = c.lambda_error_px * c.pixel_um / 1000;
+      const std::vector<Eigen::Vector3d> p = pipeline::PointsFromStereo(
+          cal.pinhole, pair.left, pair.right, o.sgbm, {res.bregma.px, res.lambda.px});
+      if (p[0].allFinite()) c.bregma_3d_error_mm = (p[0] - b3).norm();
+      if (p[1].allFinite()) c.lambda_3d_error_mm = (p[1] - l3).norm();
+    }
+    cv::Mat ov = pipeline::LocateOverlay(pair.left, res);
+    for (const Eigen::Vector2d& p : {b2, l2}) {
+      cv::drawMarker(ov, cv::Point2d(p.x(), p.y()), cv::Scalar(255, 255, 255), cv::MARKER_CROSS,
+                     12, 1, cv::LINE_AA);
+    }
+    io::WritePng(o.out_dir / "overlays" / (c.image + ".png"), ov);
+    if (overlays.size() < 8) overlays.push_back(ov);
+    r.cases.push_back(c);
+    ++r.images;
+    if ((f + 1) % 10 == 0 || f + 1 == frames)
+      log(fmt::format("landmarks: {}/{} frames, {} found", f + 1, frames, r.found));
+  }
+  Summarise(o, overlays, &r, log);
   return r;
 }
 
@@ -199,7 +304,13 @@ nlohmann::json ToJson(const LandmarksResult& r) {
                     {"lambda_median_mm", num(r.lambda_median_mm)},
                     {"lambda_max_mm", num(r.lambda_max_mm)},
                     {"median_2d_mm", num(r.median_2d_mm)},
-                    {"ms_median", num(r.ms_median)}};
+                    {"ms_median", num(r.ms_median)},
+                    {"with_depth", r.with_depth},
+                    {"bregma_3d_mean_mm", num(r.bregma_3d_mean_mm)},
+                    {"bregma_3d_median_mm", num(r.bregma_3d_median_mm)},
+                    {"bregma_3d_max_mm", num(r.bregma_3d_max_mm)},
+                    {"lambda_3d_mean_mm", num(r.lambda_3d_mean_mm)},
+                    {"lambda_3d_median_mm", num(r.lambda_3d_median_mm)}};
   nlohmann::json cases = nlohmann::json::array();
   for (const LandmarkCase& c : r.cases) {
     nlohmann::json e = {{"image", c.image},
@@ -213,6 +324,8 @@ nlohmann::json ToJson(const LandmarksResult& r) {
       e["lambda_error_mm"] = c.lambda_error_mm;
       e["bregma_error_px"] = c.bregma_error_px;
       e["lambda_error_px"] = c.lambda_error_px;
+      if (std::isfinite(c.bregma_3d_error_mm)) e["bregma_3d_error_mm"] = c.bregma_3d_error_mm;
+      if (std::isfinite(c.lambda_3d_error_mm)) e["lambda_3d_error_mm"] = c.lambda_3d_error_mm;
     } else {
       e["reason"] = c.reason;
     }

@@ -4,18 +4,24 @@
 // and in mm at the skull; per-image CSV, JSON, a Markdown report and a figure of overlays.
 #pragma once
 
+#include <cmath>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
+#include "pipeline/stereo/disparity.hpp"
+#include "sim/scene.hpp"
 #include "validation/log.hpp"
 
 namespace twin::validation {
 
 struct LandmarksOptions {
   std::filesystem::path truth;     // photographs: truth CSV (ReadLandmarkTruth), or
-  std::filesystem::path data_dir;  // a dataset folder
+  std::filesystem::path data_dir;  // a dataset folder, or
+  bool sequence = false;           // a rendered sequence (the scene given to the Run function)
+  int frames = -1;                 // of the sequence (-1: all)
+  pipeline::SgbmOptions sgbm;      // the sequence's stereo depth (pinhole model)
   std::string split = "test";
   int limit = -1;
   std::filesystem::path model = "assets/segmenter/model.pt";
@@ -37,6 +43,9 @@ struct LandmarkCase {
   double bregma_error_mm = 0, lambda_error_mm = 0;
   double bregma_confidence = 0, lambda_confidence = 0;
   double ms = 0;
+  // Sequences: bregma_mm (left camera frame, stereo depth) against the exact landmark; NaN
+  // where the pair gave no depth there.
+  double bregma_3d_error_mm = std::nan(""), lambda_3d_error_mm = std::nan("");
 };
 
 struct LandmarksResult {
@@ -49,10 +58,22 @@ struct LandmarksResult {
   double lambda_mean_mm = 0, lambda_median_mm = 0, lambda_max_mm = 0;
   double median_2d_mm = 0;  // of both points together
   double ms_median = 0;
+  // Sequences: over the found frames with depth at the point.
+  int with_depth = 0;
+  double bregma_3d_mean_mm = std::nan(""), bregma_3d_median_mm = std::nan(""),
+         bregma_3d_max_mm = std::nan("");
+  double lambda_3d_mean_mm = std::nan(""), lambda_3d_median_mm = std::nan("");
   std::vector<LandmarkCase> cases;
 };
 
 LandmarksResult RunLandmarksExperiment(const LandmarksOptions& o, const Log& log);
+
+// On a rendered sequence (o.sequence): each frame's left image located (at the exact scale at
+// bregma) against the exact projections of the specimen's landmarks, and bregma_mm from the
+// pinhole model's stereo depth (calibrated on the twin's targets, the stage giving its scale)
+// against the exact landmark in the left camera frame.
+LandmarksResult RunLandmarksOnSequence(const sim::Scene& scene, const LandmarksOptions& o,
+                                       const Log& log);
 
 // landmarks.{found_fraction, bregma_mean_mm, ...} and the cases.
 nlohmann::json ToJson(const LandmarksResult& r);
