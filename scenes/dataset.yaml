@@ -23,15 +23,16 @@ pose:                  # about the base scene's skull pose, uniform in [-v, v]
 bone:
   pinkness: [0.6, 1.0]          # 0 dry ivory bone, 1 fresh bone with the blood showing through
   mottle: [0.15, 0.4]
-  suture_contrast: [0.1, 0.5]
+  suture_contrast: [0.0, 0.25]
   suture_half_width_mm: [0.05, 0.12]
   vessels: [0, 6]
   blood_spots: [0, 6]
   specular: [0.15, 0.6]         # wet periosteum and saline: from a dull to a sharp sheen
   shininess: [30, 200]
   translucency: [0.5, 1.0]      # the brain's red-purple and vessels through the bone
+  parietal_pallor: [0.2, 0.9]   # the parietal plates paler than the bone around them
   brain_vessels: [4, 18]
-  suture_blood: [0.2, 1.0]
+  suture_blood: [0.0, 0.4]
   dry_patches: [0.0, 0.15]
   blood_pools: [0, 4]
 field:
@@ -53,9 +54,9 @@ field:
     whiskers: [0, 30]
 camera:
   pixel_um: [15, 80]            # at the skull, log-uniform
-  light_intensity: [0.6, 1.0]
+  light_intensity: [0.55, 0.95]
   ambient: [0.03, 0.10]
-  exposure: [0.7, 1.15]
+  exposure: [0.6, 1.05]
   white_balance: [0.93, 1.07]   # red and blue gains: colour temperature and tint
   f_number: [8, 14]
   read_noise_e: [2, 20]

@@ -117,6 +117,7 @@ DatasetConfig LoadDatasetConfig(const fs::path& path) {
   c.vessels = ReadRange(bone, "vessels", c.vessels, 0, 100);
   c.blood_spots = ReadRange(bone, "blood_spots", c.blood_spots, 0, 100);
   c.translucency = ReadRange(bone, "translucency", c.translucency, 0, 1);
+  c.parietal_pallor = ReadRange(bone, "parietal_pallor", c.parietal_pallor, 0, 1);
   c.brain_vessels = ReadRange(bone, "brain_vessels", c.brain_vessels, 0, 100);
   c.suture_blood = ReadRange(bone, "suture_blood", c.suture_blood, 0, 1);
   c.dry_patches = ReadRange(bone, "dry_patches", c.dry_patches, 0, 1);
@@ -258,6 +259,7 @@ DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
       look["blood_spots"] = static_cast<int>(std::lround(c.blood_spots.At(u(25))));
       look["texture_seed"] = static_cast<int>(s.scene_seed & 0x7fffffff);
       look["translucency"] = c.translucency.At(u(60));
+      look["parietal_pallor"] = c.parietal_pallor.At(u(65));
       look["brain_vessels"] = static_cast<int>(std::lround(c.brain_vessels.At(u(61))));
       look["suture_blood"] = c.suture_blood.At(u(62));
       look["dry_patches"] = c.dry_patches.At(u(63));

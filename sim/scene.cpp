@@ -273,6 +273,7 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     a.vessels = look_int("vessels", 0, 100);
     a.blood_spots = look_int("blood_spots", 0, 100);
     a.translucency = look_double("translucency", 0, 1);
+    a.parietal_pallor = look_double("parietal_pallor", 0, 1);
     a.brain_vessels = look_int("brain_vessels", 0, 100);
     a.suture_blood = look_double("suture_blood", 0, 1);
     a.dry_patches = look_double("dry_patches", 0, 1);

@@ -228,6 +228,7 @@ void SkullAppearance::ApplyTo(SkullParams* p) const {
   if (blood_spots) p->blood_spots = *blood_spots;
   if (texture_seed) p->texture_seed = *texture_seed;
   if (translucency) p->translucency = *translucency;
+  if (parietal_pallor) p->parietal_pallor = *parietal_pallor;
   if (brain_vessels) p->brain_vessels = *brain_vessels;
   if (suture_blood) p->suture_blood = *suture_blood;
   if (dry_patches) p->dry_patches = *dry_patches;
@@ -332,6 +333,11 @@ Skull GenerateSkull(const SkullParams& params, int grid, int texture_rows) {
 
 namespace {
 
+float Smoothstep01(float t) {
+  t = std::clamp(t, 0.0f, 1.0f);
+  return t * t * (3 - 2 * t);
+}
+
 // Living bone over a baked colour image (linear RGB as CV_32FC3, rows from hi.y down), where
 // `vault` is set: the brain and its vessels through the bone, blood in the sutures, dry patches,
 // pools and smears of blood. Vessel and pool shapes are drawn at the texture's resolution.
@@ -393,6 +399,7 @@ void ApplyLivingBone(const SkullModel& model, const Eigen::Vector2d& lo, const E
                      0.15 + 1.2 * r(5, b, 3) * r(5, b, 3),
                      0.08 + 0.25 * r(5, b, 4)});
   }
+  const Eigen::Vector3f pale(0.90f, 0.80f, 0.84f), brain_dark(0.50f, 0.26f, 0.34f);
   const Eigen::Vector3f brain(0.60f, 0.38f, 0.44f), vein(0.45f, 0.10f, 0.16f),
       suture_red(0.40f, 0.10f, 0.14f), dry(0.86f, 0.80f, 0.80f), blood(0.30f, 0.03f, 0.05f);
   const double sw = p.suture_half_width_mm;
@@ -415,9 +422,27 @@ void ApplyLivingBone(const SkullModel& model, const Eigen::Vector2d& lo, const E
         const double dm = std::abs(x - model.SagittalX(y));
         const double dl = std::abs(y - (yl + p.lambdoid_curvature * x * x));
         float sinus = 0;
-        if (y > yl - 0.2) sinus = std::max(sinus, static_cast<float>(std::exp(-dm * dm / 0.018)));
-        if (std::abs(x) < 4.5) sinus = std::max(sinus, static_cast<float>(std::exp(-dl * dl / 0.02)));
-        const float vw = std::min(1.0f, 0.45f * sinus + 0.8f * vn[col]);
+        if (y > yl - 0.2) sinus = std::max(sinus, static_cast<float>(std::exp(-dm * dm / 0.08)));
+        if (std::abs(x) < 4.5) sinus = std::max(sinus, static_cast<float>(std::exp(-dl * dl / 0.08)));
+        if (p.parietal_pallor > 0) {
+          // The parietal plates pale, darkening over the last half millimetre to their sutures;
+          // unevenly, in blotches a millimetre or two across.
+          const uint8_t l = model.Label(x, y);
+          if (l == 5 || l == 6) {
+            const double d = model.SutureDistance(x, y);
+            const float n = 0.7f * SpeckleNoise(x, y, 1.1, p.texture_seed ^ 0x9a1eull) +
+                            0.3f * SpeckleNoise(x, y, 0.35, p.texture_seed ^ 0x9a1full);
+            const float rim = Smoothstep01(static_cast<float>((d - 0.1) / 0.8));
+            const float w = static_cast<float>(p.parietal_pallor) * rim *
+                            std::clamp(0.6f + 3.0f * (n - 0.5f), 0.0f, 1.0f);
+            c += w * (pale - c);
+          } else if (l == 0) {
+            // The frontal and interparietal bone: the brain darker through it.
+            c += 0.35f * static_cast<float>(p.parietal_pallor) * (brain_dark - c);
+          }
+        }
+        // The sinuses: wide and soft under the midline and lambdoid sutures.
+        const float vw = std::min(1.0f, 0.35f * sinus + 0.8f * vn[col]);
         c += static_cast<float>(p.translucency) * 0.8f * vw * (vein - c);
       }
       if (p.suture_blood > 0) {
@@ -445,7 +470,7 @@ void ApplyLivingBone(const SkullModel& model, const Eigen::Vector2d& lo, const E
 }
 
 bool LivingBone(const SkullParams& p) {
-  return p.translucency > 0 || p.brain_vessels > 0 || p.suture_blood > 0 || p.dry_patches > 0 ||
+  return p.translucency > 0 || p.parietal_pallor > 0 || p.brain_vessels > 0 || p.suture_blood > 0 || p.dry_patches > 0 ||
          p.blood_pools > 0;
 }
 

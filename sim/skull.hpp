@@ -53,6 +53,10 @@ struct SkullParams {
   // 0..1; dry_patches: the share of the vault in white, dried patches, 0..1; blood_pools: pools
   // and smears of blood on the bone.
   double translucency = 0.0;
+  // How pale the parietal plates are against the translucent frontal and interparietal bone,
+  // 0..1: fresh parietals look whitish between the sinuses, their rims (along the sutures)
+  // darker.
+  double parietal_pallor = 0.0;
   int brain_vessels = 0;
   double suture_blood = 0.0;
   double dry_patches = 0.0;
@@ -69,7 +73,7 @@ Eigen::Vector3f BoneColor(const SkullParams& p);
 struct SkullAppearance {
   std::optional<double> pinkness, mottle, suture_contrast, suture_half_width_mm;
   std::optional<int> vessels, blood_spots;
-  std::optional<double> translucency, suture_blood, dry_patches;
+  std::optional<double> translucency, suture_blood, dry_patches, parietal_pallor;
   std::optional<int> brain_vessels, blood_pools;
   std::optional<uint64_t> texture_seed;
   void ApplyTo(SkullParams* p) const;
