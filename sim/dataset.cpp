@@ -136,9 +136,8 @@ DatasetConfig LoadDatasetConfig(const fs::path& path) {
   field.CheckRange("holder_probability", c.holder_probability, 0, 1);
   c.background = ReadRange(field, "background", c.background, 0, 1);
   const Params head = field.Child("head");
-  const std::vector<double> coats =
-      head.GetDoubles("coats", {c.coat_weights[0], c.coat_weights[1], c.coat_weights[2],
-                                c.coat_weights[3]}, 4);
+  const std::vector<double> coats = head.GetDoubles(
+      "coats", {c.coat_weights[0], c.coat_weights[1], c.coat_weights[2], c.coat_weights[3]}, 4);
   double coat_sum = 0;
   for (int i = 0; i < 4; ++i) {
     head.CheckRange("coats", coats[i], 0, 1e6);
@@ -222,8 +221,8 @@ DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
     const double pitch = sensor["pixel_pitch_um"] ? sensor["pixel_pitch_um"].as<double>() : 6.7313;
     const double binning = sensor["binning"] ? sensor["binning"].as<double>() : 2;
     const double working = f * (1 + 1 / m);
-    const double px =
-        std::exp(std::log(c.pixel_um.lo) + (std::log(c.pixel_um.hi) - std::log(c.pixel_um.lo)) * u(18));
+    const double px = std::exp(std::log(c.pixel_um.lo) +
+                               (std::log(c.pixel_um.hi) - std::log(c.pixel_um.lo)) * u(18));
     const double m2 = pitch * binning / px;
     lens["magnification"] = m2;
     lens["focal_length_mm"] = working * m2 / (1 + m2);
@@ -293,7 +292,8 @@ DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
       m["hair_angle_deg"] = sym(side < 0 ? 42 : 43, 40.0) + (side < 0 ? 180 : 0);
     } else if (name == "head") {
       const char* coats[4] = {"black", "agouti", "white", "grey"};
-      const double sum = c.coat_weights[0] + c.coat_weights[1] + c.coat_weights[2] + c.coat_weights[3];
+      const double sum =
+          c.coat_weights[0] + c.coat_weights[1] + c.coat_weights[2] + c.coat_weights[3];
       double pick = u(70) * sum;
       int coat = 0;
       while (coat < 3 && pick >= c.coat_weights[coat]) pick -= c.coat_weights[coat++];
@@ -338,8 +338,9 @@ DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
     const double a = turn * std::numbers::pi / 180, ca = std::cos(a), sa = std::sin(a);
     for (YAML::Node o : kept) {
       YAML::Node pose = o["pose"];
-      std::vector<double> t = pose["translation_mm"] ? pose["translation_mm"].as<std::vector<double>>()
-                                                      : std::vector<double>{0, 0, 0};
+      std::vector<double> t = pose["translation_mm"]
+                                  ? pose["translation_mm"].as<std::vector<double>>()
+                                  : std::vector<double>{0, 0, 0};
       std::vector<double> r = pose["rotation_deg"] ? pose["rotation_deg"].as<std::vector<double>>()
                                                    : std::vector<double>{0, 0, 0};
       const double dx = t[0] - centre[0], dy = t[1] - centre[1];

@@ -56,8 +56,8 @@ struct DatasetConfig {
   Range opening_x_mm{3.8, 6.5}, opening_y_mm{5.5, 9.5}, opening_center_y_mm{-3.5, 0.0},
       hair_angle_deg{-25, 25}, hair_length_mm{1.5, 3.5}, skin_edge_mm{0.15, 0.8}, whiskers{0, 30};
   // Living bone (SkullAppearance).
-  Range translucency{0, 0}, parietal_pallor{0, 0}, brain_vessels{0, 0}, suture_blood{0, 0}, dry_patches{0, 0},
-      blood_pools{0, 0};
+  Range translucency{0, 0}, parietal_pallor{0, 0}, brain_vessels{0, 0}, suture_blood{0, 0},
+      dry_patches{0, 0}, blood_pools{0, 0};
   // The whole field turned about the rig's z through the skull (the head points any way in the
   // image), and the head holder's presence.
   Range in_plane_deg{0, 0};
@@ -89,7 +89,7 @@ struct DatasetSample {
   std::string strain;  // empty: procedural
   uint64_t scene_seed = 0;
   int jpeg_quality = 95;
-  double blur_px = 0;  // the image's Gaussian blur, sigma in px (0: none)
+  double blur_px = 0;      // the image's Gaussian blur, sigma in px (0: none)
   std::string scene_yaml;  // the whole scene, as ParseScene reads it
 };
 

@@ -35,12 +35,8 @@ double EllipseR2(const Eigen::Vector2d& p, const Eigen::Vector2d& c, const Eigen
   return d.squaredNorm();
 }
 
-bool InEar(double x, double y) {
-  return EllipseR2({std::abs(x), y}, kEarCentre, kEarSemi) < 1;
-}
-bool InEye(double x, double y) {
-  return EllipseR2({std::abs(x), y}, kEyeCentre, kEyeSemi) < 1;
-}
+bool InEar(double x, double y) { return EllipseR2({std::abs(x), y}, kEarCentre, kEarSemi) < 1; }
+bool InEye(double x, double y) { return EllipseR2({std::abs(x), y}, kEyeCentre, kEyeSemi) < 1; }
 bool InHead(double x, double y, bool ears) {
   return std::abs(x) < HalfWidth(y) || (ears && InEar(x, y));
 }
@@ -142,7 +138,8 @@ TriangleMesh MakeHead(const HeadParams& p, Eigen::Vector3d* fur_point) {
   const Eigen::Vector2d c = p.opening_center_mm, semi = p.opening_mm;
   // The opening's edge point at angle a, and the outline reached along the same ray.
   // The cut is not a true ellipse: its radius wanders by a few per cent around it.
-  const double ph1 = 2 * kPi * rnd(6, 0, 0), ph2 = 2 * kPi * rnd(6, 0, 1), ph3 = 2 * kPi * rnd(6, 0, 2);
+  const double ph1 = 2 * kPi * rnd(6, 0, 0), ph2 = 2 * kPi * rnd(6, 0, 1),
+               ph3 = 2 * kPi * rnd(6, 0, 2);
   auto wobble = [&](double a) {
     return 1 + 0.035 * std::sin(3 * a + ph1) + 0.025 * std::sin(5 * a + ph2) +
            0.012 * std::sin(11 * a + ph3);
@@ -189,7 +186,7 @@ TriangleMesh MakeHead(const HeadParams& p, Eigen::Vector3d* fur_point) {
     m.vertices_mm.emplace_back(static_cast<float>(x), static_cast<float>(y), static_cast<float>(z));
     return static_cast<int>(m.vertices_mm.size()) - 1;
   };
-  // A band of quads between two rings of kAround vertices; `up` orients it (+z or inwards).
+  // A band of quads between two rings of kAround vertices (oriented below, by the sheet).
   auto band = [&](int ring0, int ring1) {
     for (int k = 0; k < kAround; ++k) {
       const int k1 = (k + 1) % kAround;
@@ -211,7 +208,6 @@ TriangleMesh MakeHead(const HeadParams& p, Eigen::Vector3d* fur_point) {
   for (int k = 0; k < kAround; ++k)
     m.faces.emplace_back(centre, floor_ring[1] + k, floor_ring[1] + (k + 1) % kAround);
   for (int r = 1; r < kFloorRings; ++r) band(floor_ring[r], floor_ring[r + 1]);
-  const size_t floor_faces = m.faces.size();
   // The cut: a wall from the floor's edge up to the skin, its own vertices (sharp normals).
   const int wall_lo = static_cast<int>(m.vertices_mm.size());
   for (int k = 0; k < kAround; ++k) {
@@ -240,7 +236,6 @@ TriangleMesh MakeHead(const HeadParams& p, Eigen::Vector3d* fur_point) {
     }
   }
   for (int j = 0; j < kSkinRings; ++j) band(skin_ring[j], skin_ring[j + 1]);
-  const size_t skin_faces_end = m.faces.size();
 
   // Whiskers: thin ribbons from the snout's sides, sweeping out and back over whatever lies
   // beside the head; their polylines are painted into the texture too, for their colour.
@@ -288,8 +283,6 @@ TriangleMesh MakeHead(const HeadParams& p, Eigen::Vector3d* fur_point) {
     const bool flip = wall ? n.head<2>().dot(c.cast<float>() - centroid.head<2>()) < 0 : n.z() < 0;
     if (flip) std::swap(tri[1], tri[2]);
   }
-  (void)floor_faces;
-  (void)skin_faces_end;
   // Smooth normals within each sheet (the wall's vertices are its own).
   m.normals.assign(m.vertices_mm.size(), Eigen::Vector3f::Zero());
   for (const Eigen::Vector3i& tri : m.faces) {
@@ -321,8 +314,8 @@ TriangleMesh MakeHead(const HeadParams& p, Eigen::Vector3d* fur_point) {
   const bool pale_coat = p.coat == Coat::kWhite;
   const Eigen::Vector3f skin_edge(0.46f, 0.41f, 0.43f), muscle(0.55f, 0.20f, 0.20f),
       fascia(0.78f, 0.66f, 0.64f);
-  const Eigen::Vector3f ear = pale_coat ? Eigen::Vector3f(0.80f, 0.58f, 0.56f)
-                                        : Eigen::Vector3f(0.52f, 0.43f, 0.43f);
+  const Eigen::Vector3f ear =
+      pale_coat ? Eigen::Vector3f(0.80f, 0.58f, 0.56f) : Eigen::Vector3f(0.52f, 0.43f, 0.43f);
   for (int r = 0; r < rows; ++r) {
     const double y = hi.y() - (r + 0.5) * texel;
     cv::Vec3b* row = tex.ptr<cv::Vec3b>(r);
@@ -379,13 +372,12 @@ TriangleMesh MakeHead(const HeadParams& p, Eigen::Vector3d* fur_point) {
     const double u = rnd(4, i, 3);
     const int segs = 4;
     for (int sgm = 0; sgm < segs; ++sgm) {
-      const double rr =
-          std::sqrt(EllipseR2(q, c, semi)) /
-          wobble(std::atan2((q.y() - c.y()) / semi.y(), (q.x() - c.x()) / semi.x()));
+      const double rr = std::sqrt(EllipseR2(q, c, semi)) /
+                        wobble(std::atan2((q.y() - c.y()) / semi.y(), (q.x() - c.x()) / semi.x()));
       const Eigen::Vector2d out_dir = (q - c).normalized();
       Eigen::Vector2d flow(0.6 * q.x() / (HalfWidth(q.y()) + 2), -1.0);
-      flow = Eigen::Rotation2Dd(turn + 0.6 * (SpeckleNoise(q.x(), q.y(), 3.0, s32 ^ 0x3105ull) -
-                                               0.5)) *
+      flow = Eigen::Rotation2Dd(turn +
+                                0.6 * (SpeckleNoise(q.x(), q.y(), 3.0, s32 ^ 0x3105ull) - 0.5)) *
              flow.normalized();
       const double near_cut = std::exp(-std::max(0.0, rr - 1) * 4);
       const Eigen::Vector2d dir = (flow + 1.5 * near_cut * out_dir).normalized();

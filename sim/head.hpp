@@ -25,11 +25,11 @@ struct HeadParams {
   double skin_lift_mm = 0.6;   // the skin's top at the cut over the template vault's height
   double skin_edge_mm = 0.45;  // width of the cut skin's pale band
   double hair_length_mm = 2.4;
-  double hair_angle_deg = 0;   // the coat's flow turned from caudal (+: towards +x)
-  double hair_density = 1.0;   // strands relative to a full coat
+  double hair_angle_deg = 0;  // the coat's flow turned from caudal (+: towards +x)
+  double hair_density = 1.0;  // strands relative to a full coat
   bool ears = true, eyes = true;
-  int whiskers = 24;           // per side
-  double texel_mm = 0.02;      // the baked texture's texel
+  int whiskers = 24;       // per side
+  double texel_mm = 0.02;  // the baked texture's texel
   uint64_t seed = 0;
 };
 

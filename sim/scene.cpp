@@ -412,8 +412,8 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     if (p.Has("landmarks")) PlaceInSkullFrame(p, scale, &o);
   } else {
     p.Fail("type",
-           "must be one of checkerboard, plate, dome, skull, box, flap, drill, head, mesh; got '" + type +
-               "'");
+           "must be one of checkerboard, plate, dome, skull, box, flap, drill, head, mesh; got '" +
+               type + "'");
   }
   o.mesh.material.texture_seed = Mix64(seed ^ Mix64(index + 1));
   ReadMaterial(p.Child("material"), base, &o.mesh.material);

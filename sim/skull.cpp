@@ -363,8 +363,8 @@ void ApplyLivingBone(const SkullModel& model, const Eigen::Vector2d& lo, const E
         const int segs = std::max(3, static_cast<int>(length / 0.25));
         for (int i = 0; i < segs; ++i) {
           heading += (r(1, id, i) - 0.5) * 0.7;
-          const Eigen::Vector2d next = q + (length / segs) * Eigen::Vector2d(std::cos(heading),
-                                                                            std::sin(heading));
+          const Eigen::Vector2d next =
+              q + (length / segs) * Eigen::Vector2d(std::cos(heading), std::sin(heading));
           cv::line(veins, to_px(q), to_px(next), cv::Scalar(1.0), thick(width), cv::LINE_AA);
           if (level < 2 && r(2, id, i) < 0.12) {
             const double side = r(3, id, i) < 0.5 ? -1 : 1;
@@ -423,7 +423,8 @@ void ApplyLivingBone(const SkullModel& model, const Eigen::Vector2d& lo, const E
         const double dl = std::abs(y - (yl + p.lambdoid_curvature * x * x));
         float sinus = 0;
         if (y > yl - 0.2) sinus = std::max(sinus, static_cast<float>(std::exp(-dm * dm / 0.08)));
-        if (std::abs(x) < 4.5) sinus = std::max(sinus, static_cast<float>(std::exp(-dl * dl / 0.08)));
+        if (std::abs(x) < 4.5)
+          sinus = std::max(sinus, static_cast<float>(std::exp(-dl * dl / 0.08)));
         if (p.parietal_pallor > 0) {
           // The parietal plates pale, darkening over the last half millimetre to their sutures;
           // unevenly, in blotches a millimetre or two across.
@@ -457,7 +458,8 @@ void ApplyLivingBone(const SkullModel& model, const Eigen::Vector2d& lo, const E
       }
       for (const Pool& pl : pools) {
         const Eigen::Vector2d d(x - pl.c.x(), y - pl.c.y());
-        const double u = d.dot(pl.axis) / pl.len, v = (d.x() * -pl.axis.y() + d.y() * pl.axis.x()) / pl.wid;
+        const double u = d.dot(pl.axis) / pl.len,
+                     v = (d.x() * -pl.axis.y() + d.y() * pl.axis.x()) / pl.wid;
         const double q2 = u * u + v * v;
         if (q2 > 4) continue;
         const double ragged = 0.75 + 0.5 * SpeckleNoise(x, y, 0.08, p.texture_seed ^ 0xb100ull);
@@ -470,8 +472,8 @@ void ApplyLivingBone(const SkullModel& model, const Eigen::Vector2d& lo, const E
 }
 
 bool LivingBone(const SkullParams& p) {
-  return p.translucency > 0 || p.parietal_pallor > 0 || p.brain_vessels > 0 || p.suture_blood > 0 || p.dry_patches > 0 ||
-         p.blood_pools > 0;
+  return p.translucency > 0 || p.parietal_pallor > 0 || p.brain_vessels > 0 || p.suture_blood > 0 ||
+         p.dry_patches > 0 || p.blood_pools > 0;
 }
 
 }  // namespace

@@ -115,10 +115,9 @@ TEST(FieldDataset, LandmarkPixelsAreTheJunctionsOfItsExactLabels) {
   }
   EXPECT_GE(checked, 3);
   // The same through the experiment, and the colour measurement on the same images.
-  const testing::Result lm =
-      RunCli(dir, "experiment landmarks --data '" + (dir / "d").string() +
-                      "' --exact-labels --out '" + (dir / "lm").string() + "' --json '" +
-                      (dir / "lm.json").string() + "'");
+  const testing::Result lm = RunCli(dir, "experiment landmarks --data '" + (dir / "d").string() +
+                                             "' --exact-labels --out '" + (dir / "lm").string() +
+                                             "' --json '" + (dir / "lm.json").string() + "'");
   ASSERT_EQ(lm.exit_code, 0) << lm.err;
   const nlohmann::json j = io::ReadJson(dir / "lm.json");
   EXPECT_EQ(j.at("landmarks").at("found_fraction").get<double>(), 1.0) << j.dump(2);
@@ -168,10 +167,9 @@ TEST(FieldColour, MeasuresKnownColoursInTheRegionsOfTheLandmarks) {
   EXPECT_NEAR(io::ReadJson(dir / "c2.json")["colour"]["bone"]["delta_e"].get<double>(), 0, kExact);
   // Bad input: one line naming it.
   std::ofstream(dir / "bad.csv") << "image,bregma_x\na.png,1\n";
-  const testing::Result bad = RunCli(dir, "experiment colour --truth '" +
-                                              (dir / "bad.csv").string() + "' --out '" +
-                                              (dir / "c3").string() + "' --json '" +
-                                              (dir / "c3.json").string() + "'");
+  const testing::Result bad =
+      RunCli(dir, "experiment colour --truth '" + (dir / "bad.csv").string() + "' --out '" +
+                      (dir / "c3").string() + "' --json '" + (dir / "c3.json").string() + "'");
   EXPECT_EQ(bad.exit_code, 2);
   EXPECT_THAT(bad.err, HasSubstr("no column 'bregma_y'"));
 }

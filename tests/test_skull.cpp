@@ -3,6 +3,7 @@
 
 #include <map>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "sim/renderer.hpp"
 #include "sim/scene.hpp"
@@ -149,6 +150,49 @@ objects:
   ASSERT_GT(total, 20000);  // the vault covers about 250 mm^2 at 13 px per mm
   RecordProperty("agreement", std::to_string(static_cast<double>(agree) / total));
   EXPECT_GE(static_cast<double>(agree) / total, 0.995);
+}
+
+}  // namespace
+}  // namespace twin::sim
+
+namespace twin::sim {
+namespace {
+
+// Mean CIELAB of the texels of `color` whose label in `labels` is one of `classes`.
+cv::Vec3d MeanLab(const cv::Mat& color, const cv::Mat& labels, std::initializer_list<int> classes) {
+  cv::Mat f, lab, mask = cv::Mat::zeros(labels.size(), CV_8U);
+  for (int c : classes) mask |= (labels == c);
+  color.convertTo(f, CV_32FC3, 1.0 / 255);
+  cv::cvtColor(f, lab, cv::COLOR_BGR2Lab);
+  const cv::Scalar m = cv::mean(lab, mask);
+  return {m[0], m[1], m[2]};
+}
+
+TEST(LivingBone, ChangesTheColoursAndNeverTheLabels) {
+  SkullParams dry = SkullParams::FromSeed(3);
+  SkullParams living = dry;
+  living.translucency = 0.9;
+  living.parietal_pallor = 0.8;
+  living.brain_vessels = 10;
+  living.suture_blood = 0.6;
+  living.blood_pools = 3;
+  const Skull a = GenerateSkull(dry, 48, 512), b = GenerateSkull(living, 48, 512);
+  // Labels are the exact layout of the sutures, whatever the bone looks like.
+  EXPECT_EQ(cv::norm(a.mesh.material.label_image, b.mesh.material.label_image, cv::NORM_INF), 0);
+  const cv::Mat& labels = b.mesh.material.label_image;
+  // Dry ivory bone against living: redder (a*), and the parietals paler than the frontal bone.
+  const cv::Vec3d dry_parietal = MeanLab(a.mesh.material.image, labels, {5, 6});
+  const cv::Vec3d parietal = MeanLab(b.mesh.material.image, labels, {5, 6});
+  const cv::Vec3d sutures = MeanLab(b.mesh.material.image, labels, {1, 2, 3, 4});
+  EXPECT_GT(parietal[1], dry_parietal[1] + 5) << "a*: the living bone is redder";
+  EXPECT_GT(parietal[0], sutures[0] + 5) << "L*: pale parietals against their darker rims";
+  // Off, it is the dry bone exactly.
+  SkullParams off = living;
+  off.translucency = off.parietal_pallor = off.suture_blood = 0;
+  off.brain_vessels = off.blood_pools = 0;
+  EXPECT_EQ(cv::norm(a.mesh.material.image, GenerateSkull(off, 48, 512).mesh.material.image,
+                     cv::NORM_INF),
+            0);
 }
 
 }  // namespace

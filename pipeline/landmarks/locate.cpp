@@ -8,8 +8,8 @@
 #include <vector>
 
 #include "fmt/format.h"
-#include "pipeline/io/errors.hpp"
 #include "pipeline/calibration/pinhole_calibration.hpp"
+#include "pipeline/io/errors.hpp"
 #include "pipeline/io/labels.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
 
@@ -97,7 +97,8 @@ bool Junction(const std::vector<Eigen::Vector2d>& tn, int min_pixels, double* t,
       // Residuals: drop those beyond 3 MADs (a vessel or a stray label crossing the midline).
       std::vector<double> res;
       for (size_t i = 0; i < use.size(); ++i)
-        res.push_back(std::abs(y[static_cast<Eigen::Index>(i)] - A.row(static_cast<Eigen::Index>(i)).dot(c)));
+        res.push_back(
+            std::abs(y[static_cast<Eigen::Index>(i)] - A.row(static_cast<Eigen::Index>(i)).dot(c)));
       const double mad = std::max(1.0, Median(res));
       std::vector<Eigen::Vector2d> kept;
       for (size_t i = 0; i < use.size(); ++i) {
@@ -116,8 +117,8 @@ bool Junction(const std::vector<Eigen::Vector2d>& tn, int min_pixels, double* t,
 
 void LocateOptions::Check() const {
   if (!(working_pixel_um > 0 && working_pixel_um < 1000))
-    throw InputError(fmt::format("locate: working_pixel_um must be in (0, 1000), got {}",
-                                 working_pixel_um));
+    throw InputError(
+        fmt::format("locate: working_pixel_um must be in (0, 1000), got {}", working_pixel_um));
   if (!(midline_tolerance_mm > 0) || !(junction_reach_mm > 0))
     throw InputError("locate: midline_tolerance_mm and junction_reach_mm must be > 0");
   if (min_junction_pixels < 3 || min_midline_pixels < 3)
@@ -178,10 +179,11 @@ LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const Loca
   r.bregma.confidence = std::min(1.0, r.bregma.suture_pixels / full);
   r.lambda.confidence = std::min(1.0, r.lambda.suture_pixels / full);
   if (!fb || !fl) {
-    r.reason = fmt::format("no {} junction with the midline ({} coronal, {} lambdoid pixels near it; "
-                           "needs {})",
-                           !fb ? "coronal" : "lambdoid", r.bregma.suture_pixels,
-                           r.lambda.suture_pixels, o.min_junction_pixels);
+    r.reason = fmt::format(
+        "no {} junction with the midline ({} coronal, {} lambdoid pixels near it; "
+        "needs {})",
+        !fb ? "coronal" : "lambdoid", r.bregma.suture_pixels, r.lambda.suture_pixels,
+        o.min_junction_pixels);
     return r;
   }
   const double d_mm = std::abs(tb - tl) * mm_px;

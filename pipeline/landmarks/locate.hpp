@@ -44,11 +44,11 @@ struct LocateResult {
   bool success = false;  // both points found and consistent
   std::string reason;    // why not, when not
   LandmarkPoint bregma, lambda;
-  double pixel_um = 0;  // the input's scale used (given or found)
-  bool scale_found = false;  // pixel_um was found by the search, not given
-  int midline_pixels = 0;    // inliers of the midline fit
+  double pixel_um = 0;                     // the input's scale used (given or found)
+  bool scale_found = false;                // pixel_um was found by the search, not given
+  int midline_pixels = 0;                  // inliers of the midline fit
   int suture_pixels[5] = {0, 0, 0, 0, 0};  // per class 0..4 (classes 1-4: the sutures)
-  cv::Mat labels;            // the segmenter's labels at the input's size (nearest)
+  cv::Mat labels;                          // the segmenter's labels at the input's size (nearest)
 };
 
 // Locates bregma and lambda from labels already computed at `pixel_um` (CV_8U class ids of

@@ -56,10 +56,10 @@ void RunBenchLocate(const LocateBenchOptions& o, const Log& log) {
                         {"found", r.success},
                         {"repeats", o.repeats}}}};
   io::WriteJsonAtomic(o.json, j);
-  log(fmt::format("bench locate: {:.1f} ms per {:.2f} MP image at {:.1f} µm (segmenter alone "
-                  "{:.1f} ms on {}x{}; {:.2f}x); both found: {}",
-                  lm, image.total() / 1e6, um, sm, work.cols, work.rows, lm / sm,
-                  r.success ? "yes" : "no"));
+  log(fmt::format(
+      "bench locate: {:.1f} ms per {:.2f} MP image at {:.1f} µm (segmenter alone "
+      "{:.1f} ms on {}x{}; {:.2f}x); both found: {}",
+      lm, image.total() / 1e6, um, sm, work.cols, work.rows, lm / sm, r.success ? "yes" : "no"));
 }
 
 }  // namespace twin::validation

@@ -59,9 +59,9 @@ bool SeenAt(const cv::Mat& depth_mm, const Eigen::Vector2d& px, const Eigen::Vec
 // The exact pixels of the specimen's bregma and lambda in one view (distorted, as rendered), the
 // pixel's size at bregma, whether each point is in view and unoccluded, and a point on the
 // head's coat where a head is seen (for `experiment colour`).
-void AddLandmarkPixels(const sim::Scene& scene, const sim::Frame& frame,
-                       const sim::Intrinsics& in, const Eigen::Isometry3d& cam_from_left,
-                       const cv::Mat& depth_mm, nlohmann::json* view) {
+void AddLandmarkPixels(const sim::Scene& scene, const sim::Frame& frame, const sim::Intrinsics& in,
+                       const Eigen::Isometry3d& cam_from_left, const cv::Mat& depth_mm,
+                       nlohmann::json* view) {
   for (size_t i = 0; i < scene.objects.size(); ++i) {
     const sim::SceneObject& o = scene.objects[i];
     const Eigen::Isometry3d cam_from_object = cam_from_left * frame.cam_left_from_object[i];

@@ -7,9 +7,9 @@
 #include "pipeline/io/files.hpp"
 #include "validation/cli/cli.hpp"
 #include "validation/experiments/experiments.hpp"
+#include "validation/experiments/fidelity.hpp"
 #include "validation/experiments/field_colour.hpp"
 #include "validation/experiments/landmarks.hpp"
-#include "validation/experiments/fidelity.hpp"
 #include "validation/experiments/registration.hpp"
 #include "validation/experiments/segmentation.hpp"
 #include "validation/experiments/specular.hpp"
@@ -154,8 +154,9 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   auto ljson = std::make_shared<std::filesystem::path>();
   auto lscene = std::make_shared<SceneArgs>();
   CLI::App* lm = experiment->add_subcommand(
-      "landmarks", "Bregma and lambda located (`locate`) against photographs' marks or the twin's "
-                   "exact projections");
+      "landmarks",
+      "Bregma and lambda located (`locate`) against photographs' marks or the twin's "
+      "exact projections");
   lm->add_option("--truth", lo->truth,
                  "Truth CSV of photographs (image,bregma_x,bregma_y,lambda_x,lambda_y,pixel_um)");
   lm->add_option("--data", lo->data_dir, "Or a folder written by `mscs-twin dataset`");
@@ -173,6 +174,9 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   lm->add_option("--working-pixel-um", lo->working_pixel_um,
                  "Finer images are shrunk to this scale before segmenting (35)");
   lm->add_option("--threads", lo->threads, "Threads, 0 = all cores");
+  lm->add_option("--figure-mm", lo->figure_mm,
+                 "Also figure.png: the first overlays cropped to this many mm at 25 µm a pixel");
+  lm->add_option("--figure-tiles", lo->figure_tiles, "Overlays in figure.png (3)");
   lm->add_option("--out", lo->out_dir, "Output folder (landmarks.csv, report.md, overlays)")
       ->required();
   lm->add_option("--json", *ljson, "Figures as JSON")->required();

@@ -2,15 +2,15 @@
 // dataset folder and its use on one image.
 #include <cmath>
 #include <cstdlib>
-#include <optional>
 #include <nlohmann/json.hpp>
+#include <optional>
 
 #include "fmt/format.h"
+#include "pipeline/calibration/calibration_io.hpp"
+#include "pipeline/calibration/pinhole_calibration.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
-#include "pipeline/calibration/calibration_io.hpp"
-#include "pipeline/calibration/pinhole_calibration.hpp"
 #include "pipeline/io/labels.hpp"
 #include "pipeline/landmarks/locate.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
@@ -191,72 +191,72 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   loc->add_option("--right", l->right, "The right image of the pair");
   loc->add_option("--calib", l->calib, "The pair's pinhole calibration file (calibrate-pinhole)");
   AddSgbmOptions(loc, &l->sgbm);
-  out->push_back({loc, [l, sinks] {
-                    const bool stereo = !l->left.empty() || !l->right.empty() || !l->calib.empty();
-                    if (stereo && (l->left.empty() || l->right.empty() || l->calib.empty()))
-                      throw InputError("locate: --left, --right and --calib go together");
-                    if (stereo && l->image.empty()) l->image = l->left;
-                    if (stereo && l->image != l->left)
-                      throw InputError("locate: with --left, --image is the left image (give one)");
-                    if (stereo && pipeline::CalibrationKind(l->calib) != "pinhole")
-                      throw InputError(fmt::format(
-                          "locate: '{}' is not a pinhole calibration (the left camera frame needs "
-                          "one; calibrate-pinhole makes it)",
-                          l->calib.string()));
-                    if (l->image.empty()) throw InputError("locate: --image (or --left) is required");
-                    l->sgbm.Check();
-                    const cv::Mat image = io::ReadImage(l->image, 1 /*IMREAD_COLOR*/);
-                    if (l->threads < 0) throw InputError("--threads must be >= 0");
-                    if (l->pixel_um && !(*l->pixel_um > 0 && *l->pixel_um < 10000))
-                      throw InputError(fmt::format("--pixel-um must be in (0, 10000), got {}",
-                                                   *l->pixel_um));
-                    const pipeline::Segmenter m = pipeline::Segmenter::Load(l->model, l->threads);
-                    const pipeline::LocateResult r =
-                        pipeline::Locate(image, l->pixel_um, m, pipeline::LocateOptions());
-                    nlohmann::json j = {{"image", l->image.string()},
-                                        {"success", r.success},
-                                        {"pixel_um", r.pixel_um},
-                                        {"pixel_um_found", r.scale_found},
-                                        {"midline_pixels", r.midline_pixels}};
-                    nlohmann::json sutures;
-                    for (int c = 1; c <= 4; ++c)
-                      sutures[io::LabelTable()[static_cast<size_t>(c)].name] = r.suture_pixels[c];
-                    j["suture_pixels"] = sutures;
-                    for (const auto& [name, p] :
-                         {std::pair{"bregma", &r.bregma}, std::pair{"lambda", &r.lambda}}) {
-                      j[std::string(name) + "_confidence"] = p->confidence;
-                      j[std::string(name) + "_suture_pixels"] = p->suture_pixels;
-                      if (r.success) j[std::string(name) + "_px"] = {p->px.x(), p->px.y()};
-                    }
-                    if (!r.success) j["reason"] = r.reason;
-                    if (stereo && r.success) {
-                      const pipeline::PinholeStereo cal = pipeline::ReadPinholeStereo(l->calib);
-                      const cv::Mat right = io::ReadImage(l->right, 1 /*IMREAD_COLOR*/);
-                      const std::vector<Eigen::Vector3d> p = pipeline::PointsFromStereo(
-                          cal, image, right, l->sgbm, {r.bregma.px, r.lambda.px});
-                      for (int k = 0; k < 2; ++k) {
-                        const char* name = k == 0 ? "bregma_mm" : "lambda_mm";
-                        if (p[k].allFinite()) {
-                          j[name] = {p[k].x(), p[k].y(), p[k].z()};
-                        } else {
-                          j[name] = nullptr;
-                          j["reason_3d"] = "the pair gives no depth at a point";
-                        }
-                      }
-                    }
-                    io::WriteJsonAtomic(l->json, j);
-                    if (!l->overlay.empty()) io::WritePng(l->overlay, pipeline::LocateOverlay(image, r));
-                    if (!r.success) {
-                      sinks.log("mscs-twin: locate: not found: " + r.reason);
-                      std::exit(3);
-                    }
-                    sinks.log(fmt::format(
-                        "locate: bregma ({:.1f}, {:.1f}) lambda ({:.1f}, {:.1f}) px, {:.2f} mm apart "
-                        "at {:.1f} µm a pixel{}",
-                        r.bregma.px.x(), r.bregma.px.y(), r.lambda.px.x(), r.lambda.px.y(),
-                        (r.bregma.px - r.lambda.px).norm() * r.pixel_um / 1000, r.pixel_um,
-                        r.scale_found ? " (found)" : ""));
-                  }});
+  out->push_back(
+      {loc, [l, sinks] {
+         const bool stereo = !l->left.empty() || !l->right.empty() || !l->calib.empty();
+         if (stereo && (l->left.empty() || l->right.empty() || l->calib.empty()))
+           throw InputError("locate: --left, --right and --calib go together");
+         if (stereo && l->image.empty()) l->image = l->left;
+         if (stereo && l->image != l->left)
+           throw InputError("locate: with --left, --image is the left image (give one)");
+         if (stereo && pipeline::CalibrationKind(l->calib) != "pinhole")
+           throw InputError(
+               fmt::format("locate: '{}' is not a pinhole calibration (the left camera frame needs "
+                           "one; calibrate-pinhole makes it)",
+                           l->calib.string()));
+         if (l->image.empty()) throw InputError("locate: --image (or --left) is required");
+         l->sgbm.Check();
+         const cv::Mat image = io::ReadImage(l->image, 1 /*IMREAD_COLOR*/);
+         if (l->threads < 0) throw InputError("--threads must be >= 0");
+         if (l->pixel_um && !(*l->pixel_um > 0 && *l->pixel_um < 10000))
+           throw InputError(fmt::format("--pixel-um must be in (0, 10000), got {}", *l->pixel_um));
+         const pipeline::Segmenter m = pipeline::Segmenter::Load(l->model, l->threads);
+         const pipeline::LocateResult r =
+             pipeline::Locate(image, l->pixel_um, m, pipeline::LocateOptions());
+         nlohmann::json j = {{"image", l->image.string()},
+                             {"success", r.success},
+                             {"pixel_um", r.pixel_um},
+                             {"pixel_um_found", r.scale_found},
+                             {"midline_pixels", r.midline_pixels}};
+         nlohmann::json sutures;
+         for (int c = 1; c <= 4; ++c)
+           sutures[io::LabelTable()[static_cast<size_t>(c)].name] = r.suture_pixels[c];
+         j["suture_pixels"] = sutures;
+         for (const auto& [name, p] :
+              {std::pair{"bregma", &r.bregma}, std::pair{"lambda", &r.lambda}}) {
+           j[std::string(name) + "_confidence"] = p->confidence;
+           j[std::string(name) + "_suture_pixels"] = p->suture_pixels;
+           if (r.success) j[std::string(name) + "_px"] = {p->px.x(), p->px.y()};
+         }
+         if (!r.success) j["reason"] = r.reason;
+         if (stereo && r.success) {
+           const pipeline::PinholeStereo cal = pipeline::ReadPinholeStereo(l->calib);
+           const cv::Mat right = io::ReadImage(l->right, 1 /*IMREAD_COLOR*/);
+           const std::vector<Eigen::Vector3d> p =
+               pipeline::PointsFromStereo(cal, image, right, l->sgbm, {r.bregma.px, r.lambda.px});
+           for (int k = 0; k < 2; ++k) {
+             const char* name = k == 0 ? "bregma_mm" : "lambda_mm";
+             if (p[k].allFinite()) {
+               j[name] = {p[k].x(), p[k].y(), p[k].z()};
+             } else {
+               j[name] = nullptr;
+               j["reason_3d"] = "the pair gives no depth at a point";
+             }
+           }
+         }
+         io::WriteJsonAtomic(l->json, j);
+         if (!l->overlay.empty()) io::WritePng(l->overlay, pipeline::LocateOverlay(image, r));
+         if (!r.success) {
+           sinks.log("mscs-twin: locate: not found: " + r.reason);
+           std::exit(3);
+         }
+         sinks.log(fmt::format(
+             "locate: bregma ({:.1f}, {:.1f}) lambda ({:.1f}, {:.1f}) px, {:.2f} mm apart "
+             "at {:.1f} µm a pixel{}",
+             r.bregma.px.x(), r.bregma.px.y(), r.lambda.px.x(), r.lambda.px.y(),
+             (r.bregma.px - r.lambda.px).norm() * r.pixel_um / 1000, r.pixel_um,
+             r.scale_found ? " (found)" : ""));
+       }});
 
   auto u = std::make_shared<TuneArgs>();
   CLI::App* tune = app.add_subcommand(

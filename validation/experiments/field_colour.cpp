@@ -80,13 +80,8 @@ cv::Mat ToLab(const cv::Mat& bgr8) {
 }
 
 nlohmann::json StatsJson(const LabStats& s) {
-  return {{"pixels", s.pixels},
-          {"L", s.mean.x()},
-          {"a", s.mean.y()},
-          {"b", s.mean.z()},
-          {"sd_L", s.stddev.x()},
-          {"sd_a", s.stddev.y()},
-          {"sd_b", s.stddev.z()}};
+  return {{"pixels", s.pixels},   {"L", s.mean.x()},      {"a", s.mean.y()},     {"b", s.mean.z()},
+          {"sd_L", s.stddev.x()}, {"sd_a", s.stddev.y()}, {"sd_b", s.stddev.z()}};
 }
 
 }  // namespace
@@ -114,8 +109,8 @@ std::vector<LandmarkedImage> ReadLandmarkTruth(const fs::path& csv) {
     const std::vector<std::string> cells = SplitCsvLine(line);
     const std::string where = fmt::format("{}:{}", csv.string(), n);
     if (cells.size() < header.size())
-      throw InputError(fmt::format("{}: {} cells, the header has {}", where, cells.size(),
-                                   header.size()));
+      throw InputError(
+          fmt::format("{}: {} cells, the header has {}", where, cells.size(), header.size()));
     LandmarkedImage im;
     im.name = cells[col["image"]];
     im.image = csv.parent_path() / im.name;
@@ -304,7 +299,8 @@ ColourResult RunColourExperiment(const ColourOptions& o, const Log& log) {
         const Eigen::Vector3d m(q.at("L").get<double>(), q.at("a").get<double>(),
                                 q.at("b").get<double>());
         r.delta_e[k] = (r.summary[k].mean - m).norm();
-        if (k == 0) r.bone_a_spread_ratio = r.summary[0].spread.y() / q.at("spread_a").get<double>();
+        if (k == 0)
+          r.bone_a_spread_ratio = r.summary[0].spread.y() / q.at("spread_a").get<double>();
       }
     } catch (const nlohmann::json::exception& e) {
       throw InputError(fmt::format("--reference '{}' is not an `experiment colour` result: {}",
@@ -314,18 +310,21 @@ ColourResult RunColourExperiment(const ColourOptions& o, const Log& log) {
   }
   std::vector<std::string> header = {"image"};
   for (const char* name : kFieldRegionNames) {
-    for (const char* f : {"pixels", "L", "a", "b", "sd_a"}) header.push_back(fmt::format("{}_{}", name, f));
+    for (const char* f : {"pixels", "L", "a", "b", "sd_a"})
+      header.push_back(fmt::format("{}_{}", name, f));
   }
   report::WriteCsv(o.out_dir / "colour.csv", header, rows);
   for (int k = 0; k < 3; ++k) {
     const RegionSummary& s = r.summary[k];
-    log(fmt::format("colour: {:6s} L* {:5.1f} a* {:5.1f} b* {:5.1f} (spread {:4.1f} {:4.1f} {:4.1f}) "
-                    "over {} images{}",
-                    kFieldRegionNames[k], s.mean.x(), s.mean.y(), s.mean.z(), s.spread.x(),
-                    s.spread.y(), s.spread.z(), s.images,
-                    r.compared ? fmt::format(", ΔE {:.1f} to the reference", r.delta_e[k]) : ""));
+    log(fmt::format(
+        "colour: {:6s} L* {:5.1f} a* {:5.1f} b* {:5.1f} (spread {:4.1f} {:4.1f} {:4.1f}) "
+        "over {} images{}",
+        kFieldRegionNames[k], s.mean.x(), s.mean.y(), s.mean.z(), s.spread.x(), s.spread.y(),
+        s.spread.z(), s.images,
+        r.compared ? fmt::format(", ΔE {:.1f} to the reference", r.delta_e[k]) : ""));
   }
-  if (r.compared) log(fmt::format("colour: bone a* spread {:.2f} x the reference's", r.bone_a_spread_ratio));
+  if (r.compared)
+    log(fmt::format("colour: bone a* spread {:.2f} x the reference's", r.bone_a_spread_ratio));
   return r;
 }
 
@@ -335,8 +334,9 @@ nlohmann::json ToJson(const ColourResult& r) {
   nlohmann::json colour;
   for (int k = 0; k < 3; ++k) {
     const RegionSummary& s = r.summary[k];
-    nlohmann::json q = {{"images", s.images},   {"L", s.mean.x()},        {"a", s.mean.y()},
-                        {"b", s.mean.z()},      {"spread_L", s.spread.x()}, {"spread_a", s.spread.y()},
+    nlohmann::json q = {{"images", s.images},       {"L", s.mean.x()},
+                        {"a", s.mean.y()},          {"b", s.mean.z()},
+                        {"spread_L", s.spread.x()}, {"spread_a", s.spread.y()},
                         {"spread_b", s.spread.z()}};
     if (r.compared) q["delta_e"] = r.delta_e[k];
     colour[kFieldRegionNames[k]] = q;

@@ -71,9 +71,9 @@ struct RegionSummary {
 };
 
 struct ColourOptions {
-  std::filesystem::path truth;     // a truth CSV of photographs, or
+  std::filesystem::path truth;       // a truth CSV of photographs, or
   std::filesystem::path fur_points;  // with `truth`: a point on the coat per photograph
-  std::filesystem::path data_dir;  // a dataset folder
+  std::filesystem::path data_dir;    // a dataset folder
   std::string split = "test";
   int limit = -1;
   std::filesystem::path out_dir;    // per-image CSV and region overlays

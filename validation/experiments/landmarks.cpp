@@ -62,8 +62,13 @@ cv::Mat Montage(const std::vector<cv::Mat>& images, int tile, int columns) {
 }
 
 // The figures over the cases, and the CSV, report and figure of overlays.
-void Summarise(const LandmarksOptions& o, const std::vector<cv::Mat>& overlays, LandmarksResult* out,
-               const Log& log) {
+void Summarise(const LandmarksOptions& o, const std::vector<cv::Mat>& overlays,
+               const std::vector<cv::Mat>& tiles, LandmarksResult* out, const Log& log) {
+  if (!tiles.empty()) {
+    cv::Mat row;
+    cv::hconcat(tiles, row);
+    io::WritePng(o.out_dir / "figure.png", row);
+  }
   LandmarksResult& r = *out;
   std::vector<double> eb, el, both, ms, b3, l3;
   for (const LandmarkCase& c : r.cases) {
@@ -96,7 +101,8 @@ void Summarise(const LandmarksOptions& o, const std::vector<cv::Mat>& overlays, 
   r.median_2d_mm = Median(both);
   r.ms_median = Median(ms);
   if (r.with_depth > 0) {
-    log(fmt::format("landmarks: 3D bregma {:.3f} mm mean ({:.3f} median, {:.3f} max), lambda "
+    log(
+        fmt::format("landmarks: 3D bregma {:.3f} mm mean ({:.3f} median, {:.3f} max), lambda "
                     "{:.3f} mm mean over {} frames with depth",
                     r.bregma_3d_mean_mm, r.bregma_3d_median_mm, r.bregma_3d_max_mm,
                     r.lambda_3d_mean_mm, r.with_depth));
@@ -113,14 +119,15 @@ void Summarise(const LandmarksOptions& o, const std::vector<cv::Mat>& overlays, 
                     fmt::format("{:.3f}", c.lambda_confidence), fmt::format("{:.1f}", c.ms),
                     c.reason});
   }
-  report::WriteCsv(o.out_dir / "landmarks.csv",
-                   {"image", "pixel_um", "found", "bregma_error_px", "bregma_error_mm",
-                    "lambda_error_px", "lambda_error_mm", "bregma_confidence",
-                    "lambda_confidence", "ms", "reason"},
-                   rows);
+  report::WriteCsv(
+      o.out_dir / "landmarks.csv",
+      {"image", "pixel_um", "found", "bregma_error_px", "bregma_error_mm", "lambda_error_px",
+       "lambda_error_mm", "bregma_confidence", "lambda_confidence", "ms", "reason"},
+      rows);
   std::string md = fmt::format(
       "# Landmarks: bregma and lambda located against the truth\n\nSource: `{}`{}\n\n"
-      "| images | skipped (a point out of view or hidden) | both found | bregma mean / median / max "
+      "| images | skipped (a point out of view or hidden) | both found | bregma mean / median / "
+      "max "
       "mm | lambda mean / median / max mm | median 2D error mm | ms per image (median) |\n"
       "|---|---|---|---|---|---|---|\n"
       "| {} | {} | {} ({:.1f} %) | {:.3f} / {:.3f} / {:.3f} | {:.3f} / {:.3f} / {:.3f} | {:.3f} | "
@@ -136,17 +143,33 @@ void Summarise(const LandmarksOptions& o, const std::vector<cv::Mat>& overlays, 
                   : fmt::format("| {} | no | | | {} |\n", c.image, c.reason);
   }
   io::WriteFileAtomic(o.out_dir / "report.md", md);
-  log(fmt::format("landmarks: {} of {} images found ({:.1f} %, {} skipped); bregma {:.3f} mm mean "
+  log(
+      fmt::format("landmarks: {} of {} images found ({:.1f} %, {} skipped); bregma {:.3f} mm mean "
                   "({:.3f} median), lambda {:.3f} mm mean ({:.3f} median)",
                   r.found, r.images, 100 * r.found_fraction, r.skipped, r.bregma_mean_mm,
                   r.bregma_median_mm, r.lambda_mean_mm, r.lambda_median_mm));
+}
+
+// An overlay cropped to `mm` around `centre_px` and resampled to 25 µm a pixel.
+cv::Mat Tile(const cv::Mat& overlay, const Eigen::Vector2d& centre_px, double pixel_um, double mm) {
+  constexpr double kTileUm = 25;
+  const int side = static_cast<int>(std::lround(mm * 1000 / kTileUm));
+  const double k = pixel_um / kTileUm;  // tile px per image px
+  // Tile pixel (u, v) <- image pixel centre + ((u, v) - side/2) / k.
+  cv::Mat map = (cv::Mat_<double>(2, 3) << k, 0, side / 2.0 - k * centre_px.x(), 0, k,
+                 side / 2.0 - k * centre_px.y());
+  cv::Mat t;
+  cv::warpAffine(overlay, t, map, cv::Size(side, side), cv::INTER_AREA, cv::BORDER_CONSTANT,
+                 cv::Scalar(40, 40, 40));
+  return t;
 }
 
 }  // namespace
 
 void LandmarksOptions::Check() const {
   if (static_cast<int>(!truth.empty()) + static_cast<int>(!data_dir.empty()) +
-          static_cast<int>(sequence) != 1)
+          static_cast<int>(sequence) !=
+      1)
     throw InputError(
         "experiment landmarks: give one of --truth (photographs), --data (a dataset) and --scene "
         "(a sequence)");
@@ -157,6 +180,8 @@ void LandmarksOptions::Check() const {
   if (split != "train" && split != "test")
     throw InputError(fmt::format("--split must be train or test, got '{}'", split));
   if (limit < -1 || limit == 0) throw InputError("--limit must be >= 1");
+  if (!(figure_mm >= 0 && figure_mm <= 100)) throw InputError("--figure-mm must be in [0, 100]");
+  if (figure_tiles < 1 || figure_tiles > 12) throw InputError("--figure-tiles must be in [1, 12]");
   if (threads < 0) throw InputError("--threads must be >= 0");
   if (!exact_labels && !io::IsFile(model))
     throw InputError(fmt::format("--model '{}' does not exist", model.string()));
@@ -164,9 +189,9 @@ void LandmarksOptions::Check() const {
 
 LandmarksResult RunLandmarksExperiment(const LandmarksOptions& o, const Log& log) {
   o.Check();
-  const std::vector<LandmarkedImage> images = o.truth.empty()
-                                                  ? ReadDatasetLandmarks(o.data_dir, o.split, o.limit)
-                                                  : ReadLandmarkTruth(o.truth);
+  const std::vector<LandmarkedImage> images =
+      o.truth.empty() ? ReadDatasetLandmarks(o.data_dir, o.split, o.limit)
+                      : ReadLandmarkTruth(o.truth);
   std::optional<pipeline::Segmenter> model;
   if (!o.exact_labels) model.emplace(pipeline::Segmenter::Load(o.model, o.threads));
   pipeline::LocateOptions lo;
@@ -174,7 +199,7 @@ LandmarksResult RunLandmarksExperiment(const LandmarksOptions& o, const Log& log
   io::CreateOutputFolder(o.out_dir / "overlays");
   LandmarksResult r;
   r.source = o.truth.empty() ? o.data_dir.string() : o.truth.string();
-  std::vector<cv::Mat> overlays;
+  std::vector<cv::Mat> overlays, tiles;
   for (const LandmarkedImage& im : images) {
     if (!im.visible) {
       ++r.skipped;
@@ -214,17 +239,20 @@ LandmarksResult RunLandmarksExperiment(const LandmarksOptions& o, const Log& log
     }
     io::WritePng(o.out_dir / "overlays" / (fs::path(im.name).stem().string() + ".png"), ov);
     if (overlays.size() < 24) overlays.push_back(ov);
+    if (o.figure_mm > 0 && static_cast<int>(tiles.size()) < o.figure_tiles)
+      tiles.push_back(Tile(ov, (im.bregma_px + im.lambda_px) / 2, im.pixel_um, o.figure_mm));
     r.cases.push_back(c);
     ++r.images;
   }
-  Summarise(o, overlays, &r, log);
+  Summarise(o, overlays, tiles, &r, log);
   return r;
 }
 
 LandmarksResult RunLandmarksOnSequence(const sim::Scene& scene, const LandmarksOptions& o,
                                        const Log& log) {
   o.Check();
-  if (!o.sequence) throw InputError("experiment landmarks: RunLandmarksOnSequence needs a sequence");
+  if (!o.sequence)
+    throw InputError("experiment landmarks: RunLandmarksOnSequence needs a sequence");
   const pipeline::Segmenter model = pipeline::Segmenter::Load(o.model, o.threads);
   pipeline::LocateOptions lo;
   lo.working_pixel_um = o.working_pixel_um;
@@ -238,7 +266,7 @@ LandmarksResult RunLandmarksOnSequence(const sim::Scene& scene, const LandmarksO
   const int frames = o.frames > 0 ? std::min(o.frames, scene.frames) : scene.frames;
   LandmarksResult r;
   r.source = "sequence";
-  std::vector<cv::Mat> overlays;
+  std::vector<cv::Mat> overlays, tiles;
   const sim::StereoRig rig(scene.rig);
   const sim::Intrinsics& in = rig.intrinsics(sim::Side::kLeft);
   for (int f = 0; f < frames; ++f) {
@@ -275,17 +303,19 @@ LandmarksResult RunLandmarksOnSequence(const sim::Scene& scene, const LandmarksO
     }
     cv::Mat ov = pipeline::LocateOverlay(pair.left, res);
     for (const Eigen::Vector2d& p : {b2, l2}) {
-      cv::drawMarker(ov, cv::Point2d(p.x(), p.y()), cv::Scalar(255, 255, 255), cv::MARKER_CROSS,
-                     12, 1, cv::LINE_AA);
+      cv::drawMarker(ov, cv::Point2d(p.x(), p.y()), cv::Scalar(255, 255, 255), cv::MARKER_CROSS, 12,
+                     1, cv::LINE_AA);
     }
     io::WritePng(o.out_dir / "overlays" / (c.image + ".png"), ov);
     if (overlays.size() < 8) overlays.push_back(ov);
+    if (o.figure_mm > 0 && static_cast<int>(tiles.size()) < o.figure_tiles)
+      tiles.push_back(Tile(ov, (b2 + l2) / 2, c.pixel_um, o.figure_mm));
     r.cases.push_back(c);
     ++r.images;
     if ((f + 1) % 10 == 0 || f + 1 == frames)
       log(fmt::format("landmarks: {}/{} frames, {} found", f + 1, frames, r.found));
   }
-  Summarise(o, overlays, &r, log);
+  Summarise(o, overlays, tiles, &r, log);
   return r;
 }
 

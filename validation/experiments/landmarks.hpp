@@ -31,6 +31,10 @@ struct LandmarksOptions {
   double working_pixel_um = 35;  // LocateOptions
   int threads = 0;
   std::filesystem::path out_dir;  // landmarks.csv, report.md, overlays/, overlays.png
+  // > 0: also figure.png, the first `figure_tiles` overlays each cropped to this many mm around
+  // the truth's midpoint and drawn at 25 µm a pixel (photographs and twin images alike).
+  double figure_mm = 0;
+  int figure_tiles = 3;
   void Check() const;
 };
 
@@ -38,7 +42,7 @@ struct LandmarkCase {
   std::string image;
   double pixel_um = 0;
   bool found = false;
-  std::string reason;  // when not found
+  std::string reason;                               // when not found
   double bregma_error_px = 0, lambda_error_px = 0;  // when found
   double bregma_error_mm = 0, lambda_error_mm = 0;
   double bregma_confidence = 0, lambda_confidence = 0;
