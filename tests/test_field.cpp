@@ -13,6 +13,7 @@
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/landmarks/locate.hpp"
+#include "sim/dataset.hpp"
 #include "sim/head.hpp"
 #include "sim/scene.hpp"
 
@@ -81,6 +82,28 @@ fs::path SmallConfig(const TempDir& dir) {
   const fs::path p = dir / "dataset.yaml";
   std::ofstream(p) << text;
   return p;
+}
+
+TEST(FieldDataset, ConfigIsReadStrictly) {
+  TempDir dir;
+  auto fails = [&](const std::string& from, const std::string& to, const std::string& says) {
+    std::string text = Slurp(SmallConfig(dir));
+    const size_t at = text.find(from);
+    ASSERT_NE(at, std::string::npos) << from;
+    text.replace(at, from.size(), to);
+    std::ofstream(dir / "bad.yaml") << text;
+    try {
+      sim::LoadDatasetConfig(dir / "bad.yaml");
+      ADD_FAILURE() << "no error for " << to;
+    } catch (const InputError& e) {
+      EXPECT_THAT(e.what(), HasSubstr(says)) << e.what();
+    }
+  };
+  fails("coats: [0.55, 0.35, 0.04, 0.06]", "coats: [0, 0, 0, 0]", "field.head.coats");
+  fails("pixel_um: [15, 80]", "pixel_um: [80, 15]", "camera.pixel_um");
+  fails("in_plane_deg: [-180, 180]", "in_plane_deg: [-200, 180]", "field.in_plane_deg");
+  fails("parietal_pallor: [0.2, 0.9]", "parietal_pallor: [0.2, 1.9]", "bone.parietal_pallor");
+  fails("whiskers: [0, 30]", "whiskers: [0, 30]\n    beard: 1", "beard");
 }
 
 TEST(FieldDataset, LandmarkPixelsAreTheJunctionsOfItsExactLabels) {

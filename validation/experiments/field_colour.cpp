@@ -298,7 +298,10 @@ ColourResult RunColourExperiment(const ColourOptions& o, const Log& log) {
         const nlohmann::json& q = ref.at("colour").at(kFieldRegionNames[k]);
         const Eigen::Vector3d m(q.at("L").get<double>(), q.at("a").get<double>(),
                                 q.at("b").get<double>());
-        r.delta_e[k] = (r.summary[k].mean - m).norm();
+        // A region without images has no colour to compare.
+        r.delta_e[k] = r.summary[k].images > 0 && q.at("images").get<int>() > 0
+                           ? (r.summary[k].mean - m).norm()
+                           : std::nan("");
         if (k == 0)
           r.bone_a_spread_ratio = r.summary[0].spread.y() / q.at("spread_a").get<double>();
       }
@@ -321,7 +324,9 @@ ColourResult RunColourExperiment(const ColourOptions& o, const Log& log) {
         "over {} images{}",
         kFieldRegionNames[k], s.mean.x(), s.mean.y(), s.mean.z(), s.spread.x(), s.spread.y(),
         s.spread.z(), s.images,
-        r.compared ? fmt::format(", ΔE {:.1f} to the reference", r.delta_e[k]) : ""));
+        !r.compared                   ? ""
+        : std::isfinite(r.delta_e[k]) ? fmt::format(", ΔE {:.1f} to the reference", r.delta_e[k])
+                                      : ", no ΔE (a side has no images)"));
   }
   if (r.compared)
     log(fmt::format("colour: bone a* spread {:.2f} x the reference's", r.bone_a_spread_ratio));
@@ -338,7 +343,8 @@ nlohmann::json ToJson(const ColourResult& r) {
                         {"a", s.mean.y()},          {"b", s.mean.z()},
                         {"spread_L", s.spread.x()}, {"spread_a", s.spread.y()},
                         {"spread_b", s.spread.z()}};
-    if (r.compared) q["delta_e"] = r.delta_e[k];
+    if (r.compared)
+      q["delta_e"] = std::isfinite(r.delta_e[k]) ? nlohmann::json(r.delta_e[k]) : nlohmann::json();
     colour[kFieldRegionNames[k]] = q;
   }
   if (r.compared) colour["bone"]["a_spread_ratio"] = r.bone_a_spread_ratio;
