@@ -59,12 +59,12 @@ TEST(Dataset, ConfigIsReadStrictly) {
     }
   };
   fails("view: left", "view: left\nviews: 2", "views");
-  fails("pinkness: [0.1, 1.0]", "pinkness: [0.9, 0.1]", "pinkness");
-  fails("pinkness: [0.1, 1.0]", "pinkness: [0.1, 2.0]", "pinkness");
+  fails("pinkness: [0.6, 1.0]", "pinkness: [0.9, 0.1]", "pinkness");
+  fails("pinkness: [0.6, 1.0]", "pinkness: [0.1, 2.0]", "pinkness");
   fails("test: {seeds: [1000000, 2000000]", "test: {seeds: [500, 2000000]", "overlaps");
   fails("strains: [C57BL6_J_, FVB_NJ_]", "strains: [C57BL6_J_, A_J_]", "A_J_");
   fails("strains: [C57BL6_J_, FVB_NJ_]", "strains: [NO_SUCH_STRAIN]", "NO_SUCH_STRAIN");
-  fails("base_scene: dataset_field.yaml", "base_scene: missing.yaml", "missing.yaml");
+  fails("base_scene: surgical_field.yaml", "base_scene: missing.yaml", "missing.yaml");
   fails("image_format: png", "image_format: gif", "image_format");
 }
 
