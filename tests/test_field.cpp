@@ -101,7 +101,7 @@ TEST(FieldDataset, ConfigIsReadStrictly) {
   };
   fails("coats: [0.55, 0.35, 0.04, 0.06]", "coats: [0, 0, 0, 0]", "field.head.coats");
   fails("pixel_um: [15, 80]", "pixel_um: [80, 15]", "camera.pixel_um");
-  fails("in_plane_deg: [-180, 180]", "in_plane_deg: [-200, 180]", "field.in_plane_deg");
+  fails("in_plane_deg: [-45, 45]", "in_plane_deg: [-200, 45]", "field.in_plane_deg");
   fails("parietal_pallor: [0.2, 0.9]", "parietal_pallor: [0.2, 1.9]", "bone.parietal_pallor");
   fails("whiskers: [0, 30]", "whiskers: [0, 30]\n    beard: 1", "beard");
 }

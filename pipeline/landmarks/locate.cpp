@@ -247,8 +247,67 @@ LocateResult Locate(const cv::Mat& bgr, std::optional<double> pixel_um, const Se
     }
     const double kx = static_cast<double>(work.cols) / bgr.cols,
                  ky = static_cast<double>(work.rows) / bgr.rows;
-    const cv::Mat labels = model.Segment(work);
-    LocateResult r = LocateFromLabels(labels, um / kx, o);
+    // The model knows skulls turned up to about 45 degrees from rostral-up: the image is
+    // segmented as it is and upside down, and turned by a quarter either way only when neither
+    // gives a consistent pair.
+    struct Candidate {
+      LocateResult r;
+      cv::Mat labels;  // in the working image's frame
+      double support = 0;
+    };
+    std::vector<Candidate> found;
+    LocateResult last;
+    const int turns[4] = {0, 2, 1, 3};  // quarter turns clockwise
+    for (int i = 0; i < 4; ++i) {
+      if (i == 2 && !found.empty()) break;
+      const int q = turns[i];
+      cv::Mat turned = work;
+      if (q == 1) cv::rotate(work, turned, cv::ROTATE_90_CLOCKWISE);
+      if (q == 2) cv::rotate(work, turned, cv::ROTATE_180);
+      if (q == 3) cv::rotate(work, turned, cv::ROTATE_90_COUNTERCLOCKWISE);
+      cv::Mat labels = model.Segment(turned);
+      LocateResult r = LocateFromLabels(labels, um / kx, o);
+      // Back to the working image: the inverse of each turn.
+      const double w = work.cols - 1.0, h = work.rows - 1.0;
+      auto untwist = [&](Eigen::Vector2d& p) {
+        if (q == 1) p = {p.y(), h - p.x()};
+        if (q == 2) p = {w - p.x(), h - p.y()};
+        if (q == 3) p = {w - p.y(), p.x()};
+      };
+      untwist(r.bregma.px);
+      untwist(r.lambda.px);
+      if (q == 1) cv::rotate(labels, labels, cv::ROTATE_90_COUNTERCLOCKWISE);
+      if (q == 2) cv::rotate(labels, labels, cv::ROTATE_180);
+      if (q == 3) cv::rotate(labels, labels, cv::ROTATE_90_CLOCKWISE);
+      if (r.success) {
+        const double support = r.bregma.suture_pixels + r.lambda.suture_pixels + r.midline_pixels;
+        found.push_back({r, labels, support});
+      } else {
+        last = r;
+        last.labels = labels;
+      }
+    }
+    LocateResult r;
+    cv::Mat labels;
+    if (found.empty()) {
+      r = last;
+      labels = last.labels;
+    } else {
+      std::sort(found.begin(), found.end(),
+                [](const Candidate& a, const Candidate& b) { return a.support > b.support; });
+      r = found[0].r;
+      labels = found[0].labels;
+      // Two turns that both give a consistent pair, with bregma in different places and nearly
+      // the same support, leave the orientation open: no point is reported.
+      if (found.size() > 1 && found[1].support > 0.7 * found[0].support &&
+          (found[1].r.bregma.px - r.bregma.px).norm() * um / kx / 1000 > 0.5) {
+        r.success = r.bregma.found = r.lambda.found = false;
+        r.reason = fmt::format(
+            "ambiguous orientation: the image as it is and turned give different pairs with "
+            "support {:.0f} and {:.0f}",
+            found[0].support, found[1].support);
+      }
+    }
     r.pixel_um = um;
     auto back = [&](Eigen::Vector2d& p) {
       p = {(p.x() + 0.5) / kx - 0.5, (p.y() + 0.5) / ky - 0.5};

@@ -189,7 +189,7 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
                   "With --right and --calib: also bregma_mm and lambda_mm in the left camera "
                   "frame from the stereo pipeline's depth (--image is then the left image)");
   loc->add_option("--right", l->right, "The right image of the pair");
-  loc->add_option("--calib", l->calib, "The pair's pinhole calibration file (calibrate-pinhole)");
+  loc->add_option("--calib", l->calib, "The pair's pinhole calibration file (`calibrate pinhole`)");
   AddSgbmOptions(loc, &l->sgbm);
   out->push_back(
       {loc, [l, sinks] {
@@ -202,7 +202,7 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
          if (stereo && pipeline::CalibrationKind(l->calib) != "pinhole")
            throw InputError(
                fmt::format("locate: '{}' is not a pinhole calibration (the left camera frame needs "
-                           "one; calibrate-pinhole makes it)",
+                           "one; `calibrate pinhole` makes it)",
                            l->calib.string()));
          if (l->image.empty()) throw InputError("locate: --image (or --left) is required");
          l->sgbm.Check();
