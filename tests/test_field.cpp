@@ -222,3 +222,59 @@ TEST(LocateCommand, SaysWhatItDidNotFindAndNeverGuesses) {
 
 }  // namespace
 }  // namespace twin
+
+namespace twin {
+namespace {
+
+const fs::path kLocateModel = fs::path(TWIN_SOURCE_DIR) / "assets" / "locate" / "model.pt";
+
+// The committed locate model (README, "Sim-to-real"): on freshly drawn twin images of unseen
+// specimens it finds both points near the exact projections, and on the real photographs a point
+// it reports is never a wrong one.
+TEST(DefaultLocateModel, FindsTheTwinsPointsAndMarksNoWrongPointOnThePhotographs) {
+  TempDir dir;
+  ASSERT_TRUE(fs::exists(kLocateModel)) << "the locate model is committed under assets/locate";
+  std::string text = Slurp(kScenes / "dataset.yaml");
+  for (const auto& [from, to] :
+       {std::pair<std::string, std::string>{"seed: 1\n", "seed: 77\n"},
+        {"ct_fraction: 0.4", "ct_fraction: 0.0"},
+        {"test_fraction: 0.15", "test_fraction: 1.0"},
+        {"base_scene: ", "base_scene: " + kScenes.string() + "/"},
+        {"ct_dir: ", "ct_dir: " + kScenes.string() + "/"}}) {
+    const size_t at = text.find(from);
+    ASSERT_NE(at, std::string::npos) << from;
+    text.replace(at, from.size(), to);
+  }
+  std::ofstream(dir / "dataset.yaml") << text;
+  const testing::Result gen = RunCli(dir, "dataset --config '" + (dir / "dataset.yaml").string() +
+                                              "' --count 8 --out '" + (dir / "d").string() + "'");
+  ASSERT_EQ(gen.exit_code, 0) << gen.err;
+  const testing::Result twin =
+      RunCli(dir, "experiment landmarks --data '" + (dir / "d").string() + "' --model '" +
+                      kLocateModel.string() + "' --out '" + (dir / "lt").string() + "' --json '" +
+                      (dir / "lt.json").string() + "'");
+  ASSERT_EQ(twin.exit_code, 0) << twin.err;
+  const nlohmann::json t = io::ReadJson(dir / "lt.json").at("landmarks");
+  // README: the test split's figures; 8 fresh images scatter around them.
+  constexpr double kMinFound = 0.6, kMaxMedianMm = 0.15;
+  EXPECT_GE(t.at("found_fraction").get<double>(), kMinFound) << t.dump(2);
+  EXPECT_LE(t.at("median_2d_mm").get<double>(), kMaxMedianMm) << t.dump(2);
+  // The photographs: whatever is reported as found lies within a millimetre of the hand marks
+  // (a point further off is a wrong point, the worst output the command can give).
+  const testing::Result photos =
+      RunCli(dir, "experiment landmarks --truth '" +
+                      (fs::path(TWIN_SOURCE_DIR) / "assets" / "real_skull_photos" / "truth.csv")
+                          .string() +
+                      "' --model '" + kLocateModel.string() + "' --out '" +
+                      (dir / "lp").string() + "' --json '" + (dir / "lp.json").string() + "'");
+  ASSERT_EQ(photos.exit_code, 0) << photos.err;
+  constexpr double kWrongMm = 1.0;
+  for (const nlohmann::json& c : io::ReadJson(dir / "lp.json").at("cases")) {
+    if (!c.at("found").get<bool>()) continue;
+    EXPECT_LT(c.at("bregma_error_mm").get<double>(), kWrongMm) << c.dump();
+    EXPECT_LT(c.at("lambda_error_mm").get<double>(), kWrongMm) << c.dump();
+  }
+}
+
+}  // namespace
+}  // namespace twin

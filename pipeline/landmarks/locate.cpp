@@ -74,6 +74,11 @@ Line FitMidline(const std::vector<Eigen::Vector2d>& pts, double tol_px) {
 bool Junction(const std::vector<Eigen::Vector2d>& tn, int min_pixels, double* t, int* support) {
   *support = static_cast<int>(tn.size());
   if (static_cast<int>(tn.size()) < min_pixels) return false;
+  // A junction has its suture on both sides of the midline.
+  const auto left =
+      std::count_if(tn.begin(), tn.end(), [](const Eigen::Vector2d& q) { return q.y() < 0; });
+  const double share = static_cast<double>(left) / tn.size();
+  if (share < 0.2 || share > 0.8) return false;
   std::vector<Eigen::Vector2d> use = tn;
   double a = 0;
   for (int round = 0; round < 3; ++round) {
@@ -123,6 +128,8 @@ void LocateOptions::Check() const {
     throw InputError("locate: midline_tolerance_mm and junction_reach_mm must be > 0");
   if (min_junction_pixels < 3 || min_midline_pixels < 3)
     throw InputError("locate: min_junction_pixels and min_midline_pixels must be >= 3");
+  if (!(min_parietal_separation >= 0 && min_parietal_separation <= 1))
+    throw InputError("locate: min_parietal_separation must be in [0, 1]");
   if (!(min_bregma_lambda_mm > 0 && max_bregma_lambda_mm > min_bregma_lambda_mm))
     throw InputError("locate: need 0 < min_bregma_lambda_mm < max_bregma_lambda_mm");
 }
@@ -211,6 +218,32 @@ LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const Loca
       }
     }
   }
+  // The parietals: the left on one side of the midline and the right on the other, between the
+  // junctions (a line through one parietal, or along the vault's edge, has both on one side).
+  int side[2][2] = {{0, 0}, {0, 0}};  // [left, right parietal][n < 0, n >= 0]
+  for (int y = 0; y < labels.rows; ++y) {
+    const uint8_t* row = labels.ptr<uint8_t>(y);
+    for (int x = 0; x < labels.cols; ++x) {
+      if (row[x] != 5 && row[x] != 6) continue;
+      const Eigen::Vector2d q(x, y);
+      const double t = (q - line.p).dot(line.u), n = (q - line.p).dot(v);
+      if (t < lo || t > hi || std::abs(n) > reach_px) continue;
+      ++side[row[x] - 5][n >= 0];
+    }
+  }
+  const double left_total = side[0][0] + side[0][1], right_total = side[1][0] + side[1][1];
+  const double apart =
+      left_total > 0 && right_total > 0
+          ? std::max(side[0][0] * side[1][1], side[0][1] * side[1][0]) / (left_total * right_total)
+          : 0;
+  if (left_total < 4 * o.min_junction_pixels || right_total < 4 * o.min_junction_pixels ||
+      apart < o.min_parietal_separation) {
+    r.reason = fmt::format(
+        "the parietals do not lie either side of the midline ({:.0f} left and {:.0f} right "
+        "pixels, {:.2f} apart; needs {})",
+        left_total, right_total, apart, o.min_parietal_separation);
+    return r;
+  }
   if (sagittal < o.min_junction_pixels || between < 0.6 * sagittal) {
     r.reason = fmt::format("the sagittal suture does not lie between them ({} of {} pixels)",
                            between, sagittal);
@@ -248,8 +281,8 @@ LocateResult Locate(const cv::Mat& bgr, std::optional<double> pixel_um, const Se
     const double kx = static_cast<double>(work.cols) / bgr.cols,
                  ky = static_cast<double>(work.rows) / bgr.rows;
     // The model knows skulls turned up to about 45 degrees from rostral-up: the image is
-    // segmented as it is and upside down, and turned by a quarter either way only when neither
-    // gives a consistent pair.
+    // segmented as it is and upside down. (Quarter turns were tried too: a skull seen sideways
+    // gave consistent-looking wrong pairs, so an image turned further is refused instead.)
     struct Candidate {
       LocateResult r;
       cv::Mat labels;  // in the working image's frame
@@ -257,28 +290,18 @@ LocateResult Locate(const cv::Mat& bgr, std::optional<double> pixel_um, const Se
     };
     std::vector<Candidate> found;
     LocateResult last;
-    const int turns[4] = {0, 2, 1, 3};  // quarter turns clockwise
-    for (int i = 0; i < 4; ++i) {
-      if (i == 2 && !found.empty()) break;
-      const int q = turns[i];
+    for (bool upside_down : {false, true}) {
       cv::Mat turned = work;
-      if (q == 1) cv::rotate(work, turned, cv::ROTATE_90_CLOCKWISE);
-      if (q == 2) cv::rotate(work, turned, cv::ROTATE_180);
-      if (q == 3) cv::rotate(work, turned, cv::ROTATE_90_COUNTERCLOCKWISE);
+      if (upside_down) cv::rotate(work, turned, cv::ROTATE_180);
       cv::Mat labels = model.Segment(turned);
       LocateResult r = LocateFromLabels(labels, um / kx, o);
-      // Back to the working image: the inverse of each turn.
+      // Back to the working image.
       const double w = work.cols - 1.0, h = work.rows - 1.0;
-      auto untwist = [&](Eigen::Vector2d& p) {
-        if (q == 1) p = {p.y(), h - p.x()};
-        if (q == 2) p = {w - p.x(), h - p.y()};
-        if (q == 3) p = {w - p.y(), p.x()};
-      };
-      untwist(r.bregma.px);
-      untwist(r.lambda.px);
-      if (q == 1) cv::rotate(labels, labels, cv::ROTATE_90_COUNTERCLOCKWISE);
-      if (q == 2) cv::rotate(labels, labels, cv::ROTATE_180);
-      if (q == 3) cv::rotate(labels, labels, cv::ROTATE_90_CLOCKWISE);
+      if (upside_down) {
+        r.bregma.px = {w - r.bregma.px.x(), h - r.bregma.px.y()};
+        r.lambda.px = {w - r.lambda.px.x(), h - r.lambda.px.y()};
+        cv::rotate(labels, labels, cv::ROTATE_180);
+      }
       if (r.success) {
         const double support = r.bregma.suture_pixels + r.lambda.suture_pixels + r.midline_pixels;
         found.push_back({r, labels, support});
@@ -303,7 +326,7 @@ LocateResult Locate(const cv::Mat& bgr, std::optional<double> pixel_um, const Se
           (found[1].r.bregma.px - r.bregma.px).norm() * um / kx / 1000 > 0.5) {
         r.success = r.bregma.found = r.lambda.found = false;
         r.reason = fmt::format(
-            "ambiguous orientation: the image as it is and turned give different pairs with "
+            "ambiguous orientation: the image as it is and upside down give different pairs with "
             "support {:.0f} and {:.0f}",
             found[0].support, found[1].support);
       }

@@ -29,7 +29,10 @@ struct LocateOptions {
   int min_junction_pixels = 12;  // at the working scale
   int min_midline_pixels = 40;
   // The bregma-lambda distance a consistent pair must have, mm (adult mice: 3.6-4.8).
-  double min_bregma_lambda_mm = 2.8, max_bregma_lambda_mm = 6.0;
+  double min_bregma_lambda_mm = 3.0, max_bregma_lambda_mm = 5.6;
+  // Of the parietal pixels between the junctions, how cleanly the left and right lie on opposite
+  // sides of the midline (the product of the two shares, 1: all of each on its side).
+  double min_parietal_separation = 0.7;
   void Check() const;  // throws InputError naming the field
 };
 

@@ -59,7 +59,7 @@ struct LocateBenchOptions {
   std::filesystem::path image = "assets/real_skull_photos/IMG_3014.png";
   double pixel_um = 25.55;  // the photograph's (truth.csv)
   int size_px = 1024;
-  std::filesystem::path model = "assets/segmenter/model.pt", json;
+  std::filesystem::path model = "assets/locate/model.pt", json;
   int repeats = 15, threads = 0;
   void Check() const;
 };

@@ -88,7 +88,7 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
                  "Photograph (default: assets/real_skull_photos/IMG_3014.png)");
   lc->add_option("--pixel-um", lb->pixel_um, "Its scale at the skull, µm per pixel (25.55)");
   lc->add_option("--size", lb->size_px, "Resized to this many pixels square (1024)");
-  lc->add_option("--model", lb->model, "Model file (default: assets/segmenter/model.pt)");
+  lc->add_option("--model", lb->model, "Model file (default: assets/locate/model.pt)");
   lc->add_option("--json", lb->json, "Write the figures here")->required();
   lc->add_option("--repeats", lb->repeats, "Timed repetitions (15)");
   lc->add_option("--threads", lb->threads, "Threads, 0 = all cores");

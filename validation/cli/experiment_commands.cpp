@@ -168,7 +168,7 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   AddSgbmOptions(lm, &lo->sgbm);
   lm->add_option("--split", lo->split, "The dataset's split: train or test (default)");
   lm->add_option("--limit", lo->limit, "Dataset images used (default: all)");
-  lm->add_option("--model", lo->model, "Segmenter model (default: assets/segmenter/model.pt)");
+  lm->add_option("--model", lo->model, "Segmenter model (default: assets/locate/model.pt)");
   lm->add_flag("--exact-labels", lo->exact_labels,
                "Dataset only: locate from the rendered labels (the geometry alone)");
   lm->add_option("--working-pixel-um", lo->working_pixel_um,

@@ -173,14 +173,14 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
     pipeline::SgbmOptions sgbm;
   };
   auto l = std::make_shared<LocateArgs>();
-  l->model = "assets/segmenter/model.pt";
+  l->model = "assets/locate/model.pt";
   CLI::App* loc = app.add_subcommand(
       "locate", "Bregma and lambda in an image of an exposed skull (the segmenter's sutures)");
   loc->add_option("--image", l->image, "Image (8-bit colour)");
   loc->add_option("--pixel-um", l->pixel_um,
                   "The image's scale at the skull, µm per pixel (without it the scale is searched "
                   "for, assuming an adult's 4.2 mm from bregma to lambda)");
-  loc->add_option("--model", l->model, "Segmenter model (default: assets/segmenter/model.pt)");
+  loc->add_option("--model", l->model, "Segmenter model (default: assets/locate/model.pt)");
   loc->add_option("--json", l->json, "Result: bregma_px, lambda_px, confidences, sutures")
       ->required();
   loc->add_option("--overlay", l->overlay, "The image with the labels and points (PNG)");

@@ -24,7 +24,7 @@ struct LandmarksOptions {
   pipeline::SgbmOptions sgbm;      // the sequence's stereo depth (pinhole model)
   std::string split = "test";
   int limit = -1;
-  std::filesystem::path model = "assets/segmenter/model.pt";
+  std::filesystem::path model = "assets/locate/model.pt";
   // Dataset only: locate from the rendered labels instead of the segmenter's (checks the
   // geometry of locating alone).
   bool exact_labels = false;
