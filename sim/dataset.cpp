@@ -45,6 +45,14 @@ YAML::Node Seq(std::initializer_list<double> v) {
   return n;
 }
 
+// A pose's translation and rotation as written (zeros where absent).
+std::pair<std::vector<double>, std::vector<double>> PoseVectors(const YAML::Node& pose) {
+  auto read = [&](const char* key) {
+    return pose[key] ? pose[key].as<std::vector<double>>() : std::vector<double>{0, 0, 0};
+  };
+  return {read("translation_mm"), read("rotation_deg")};
+}
+
 }  // namespace
 
 DatasetConfig LoadDatasetConfig(const fs::path& path) {
@@ -266,11 +274,7 @@ DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
       o["material"]["specular"] = c.specular.At(u(26));
       o["material"]["shininess"] = c.shininess.At(u(27));
       YAML::Node pose = o["pose"];
-      std::vector<double> t = pose["translation_mm"]
-                                  ? pose["translation_mm"].as<std::vector<double>>()
-                                  : std::vector<double>{0, 0, 0};
-      std::vector<double> r = pose["rotation_deg"] ? pose["rotation_deg"].as<std::vector<double>>()
-                                                   : std::vector<double>{0, 0, 0};
+      auto [t, r] = PoseVectors(pose);
       if (t.size() != 3 || r.size() != 3)
         throw InputError(c.base_scene.string() + ": the skull's pose needs 3-vectors");
       for (int i = 0; i < 3; ++i) {
@@ -338,11 +342,9 @@ DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
     const double a = turn * std::numbers::pi / 180, ca = std::cos(a), sa = std::sin(a);
     for (YAML::Node o : kept) {
       YAML::Node pose = o["pose"];
-      std::vector<double> t = pose["translation_mm"]
-                                  ? pose["translation_mm"].as<std::vector<double>>()
-                                  : std::vector<double>{0, 0, 0};
-      std::vector<double> r = pose["rotation_deg"] ? pose["rotation_deg"].as<std::vector<double>>()
-                                                   : std::vector<double>{0, 0, 0};
+      auto [t, r] = PoseVectors(pose);
+      if (t.size() != 3 || r.size() != 3)
+        throw InputError(c.base_scene.string() + ": every pose needs 3-vectors");
       const double dx = t[0] - centre[0], dy = t[1] - centre[1];
       t[0] = centre[0] + ca * dx - sa * dy;
       t[1] = centre[1] + sa * dx + ca * dy;

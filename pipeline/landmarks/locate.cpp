@@ -257,8 +257,21 @@ LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const Loca
     return r;
   }
   r.bregma.found = r.lambda.found = true;
-  r.bregma.px = line.p + tb * line.u;
-  r.lambda.px = line.p + tl * line.u;
+  // The midline sutures meander about the fitted line: each point sits where they are at its
+  // junction (the mean offset of their pixels within 0.3 mm along the line and near it).
+  auto on_suture = [&](double tj) {
+    std::vector<double> offsets;
+    for (const Eigen::Vector2d& q : midline) {
+      const double t = (q - line.p).dot(line.u), n = (q - line.p).dot(v);
+      if (std::abs(t - tj) <= 0.3 / mm_px && std::abs(n) <= 3 * o.midline_tolerance_mm / mm_px)
+        offsets.push_back(n);
+    }
+    double n = 0;
+    for (double x : offsets) n += x / static_cast<double>(offsets.size());
+    return Eigen::Vector2d(line.p + tj * line.u + n * v);
+  };
+  r.bregma.px = on_suture(tb);
+  r.lambda.px = on_suture(tl);
   r.success = true;
   return r;
 }

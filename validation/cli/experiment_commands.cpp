@@ -74,6 +74,17 @@ void Add(CLI::App* parent, const Sinks& sinks, Commands* out, const char* name, 
                   }});
 }
 
+// The images of `experiment colour` and `landmarks`: photographs with a truth CSV, or a
+// dataset folder's split.
+void AddImageSources(CLI::App* cmd, std::filesystem::path* truth, std::filesystem::path* data,
+                     std::string* split, int* limit) {
+  cmd->add_option("--truth", *truth,
+                  "Truth CSV of photographs (image,bregma_x,bregma_y,lambda_x,lambda_y,pixel_um)");
+  cmd->add_option("--data", *data, "Or a folder written by `mscs-twin dataset`");
+  cmd->add_option("--split", *split, "The dataset's split: train or test (default)");
+  cmd->add_option("--limit", *limit, "Dataset images used (default: all)");
+}
+
 }  // namespace
 
 void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
@@ -149,7 +160,7 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   out->push_back({seg, [so, sjson, sinks] {
                     io::WriteJsonAtomic(*sjson, ToJson(RunSegmentationExperiment(*so, sinks.log)));
                   }});
-  // Landmarks reads photographs or a dataset folder, not a scene.
+  // Landmarks reads photographs, a dataset folder or a sequence.
   auto lo = std::make_shared<LandmarksOptions>();
   auto ljson = std::make_shared<std::filesystem::path>();
   auto lscene = std::make_shared<SceneArgs>();
@@ -157,17 +168,13 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       "landmarks",
       "Bregma and lambda located (`locate`) against photographs' marks or the twin's "
       "exact projections");
-  lm->add_option("--truth", lo->truth,
-                 "Truth CSV of photographs (image,bregma_x,bregma_y,lambda_x,lambda_y,pixel_um)");
-  lm->add_option("--data", lo->data_dir, "Or a folder written by `mscs-twin dataset`");
+  AddImageSources(lm, &lo->truth, &lo->data_dir, &lo->split, &lo->limit);
   lm->add_option("--scene", lscene->scene,
                  "Or a sequence (e.g. scenes/surgical_sequence.yaml): 2D and 3D errors per frame")
       ->check(CLI::ExistingFile);
   lm->add_option("--set", lscene->overrides, "Override a scene key: key.path=value (repeatable)");
   lm->add_option("--frames", lo->frames, "Frames of the sequence (default: all)");
   AddSgbmOptions(lm, &lo->sgbm);
-  lm->add_option("--split", lo->split, "The dataset's split: train or test (default)");
-  lm->add_option("--limit", lo->limit, "Dataset images used (default: all)");
   lm->add_option("--model", lo->model, "Segmenter model (default: assets/locate/model.pt)");
   lm->add_flag("--exact-labels", lo->exact_labels,
                "Dataset only: locate from the rendered labels (the geometry alone)");
@@ -197,13 +204,9 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       "colour",
       "CIELAB of bone, suture and fur in photographs (a truth CSV) or a dataset's images, "
       "regions laid out from bregma and lambda");
-  col->add_option("--truth", co->truth,
-                  "Truth CSV of photographs (image,bregma_x,bregma_y,lambda_x,lambda_y,pixel_um)");
+  AddImageSources(col, &co->truth, &co->data_dir, &co->split, &co->limit);
   col->add_option("--fur-points", co->fur_points,
                   "With --truth: a point on the coat per photograph (image,fur_x,fur_y)");
-  col->add_option("--data", co->data_dir, "Or a folder written by `mscs-twin dataset`");
-  col->add_option("--split", co->split, "The dataset's split: train or test (default)");
-  col->add_option("--limit", co->limit, "Dataset images measured (default: all)");
   col->add_option("--reference", co->reference,
                   "Another run's --json (the photographs'): ΔE of each region and the a* spread");
   col->add_option("--out", co->out_dir, "Output folder (colour.csv, regions/ overlays)")
