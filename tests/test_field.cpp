@@ -235,12 +235,11 @@ TEST(DefaultLocateModel, FindsTheTwinsPointsAndMarksNoWrongPointOnThePhotographs
   TempDir dir;
   ASSERT_TRUE(fs::exists(kLocateModel)) << "the locate model is committed under assets/locate";
   std::string text = Slurp(kScenes / "dataset.yaml");
-  for (const auto& [from, to] :
-       {std::pair<std::string, std::string>{"seed: 1\n", "seed: 77\n"},
-        {"ct_fraction: 0.4", "ct_fraction: 0.0"},
-        {"test_fraction: 0.15", "test_fraction: 1.0"},
-        {"base_scene: ", "base_scene: " + kScenes.string() + "/"},
-        {"ct_dir: ", "ct_dir: " + kScenes.string() + "/"}}) {
+  for (const auto& [from, to] : {std::pair<std::string, std::string>{"seed: 1\n", "seed: 77\n"},
+                                 {"ct_fraction: 0.4", "ct_fraction: 0.0"},
+                                 {"test_fraction: 0.15", "test_fraction: 1.0"},
+                                 {"base_scene: ", "base_scene: " + kScenes.string() + "/"},
+                                 {"ct_dir: ", "ct_dir: " + kScenes.string() + "/"}}) {
     const size_t at = text.find(from);
     ASSERT_NE(at, std::string::npos) << from;
     text.replace(at, from.size(), to);
@@ -261,18 +260,35 @@ TEST(DefaultLocateModel, FindsTheTwinsPointsAndMarksNoWrongPointOnThePhotographs
   EXPECT_LE(t.at("median_2d_mm").get<double>(), kMaxMedianMm) << t.dump(2);
   // The photographs: whatever is reported as found lies within a millimetre of the hand marks
   // (a point further off is a wrong point, the worst output the command can give).
-  const testing::Result photos =
-      RunCli(dir, "experiment landmarks --truth '" +
-                      (fs::path(TWIN_SOURCE_DIR) / "assets" / "real_skull_photos" / "truth.csv")
-                          .string() +
-                      "' --model '" + kLocateModel.string() + "' --out '" +
-                      (dir / "lp").string() + "' --json '" + (dir / "lp.json").string() + "'");
+  const testing::Result photos = RunCli(
+      dir, "experiment landmarks --truth '" +
+               (fs::path(TWIN_SOURCE_DIR) / "assets" / "real_skull_photos" / "truth.csv").string() +
+               "' --model '" + kLocateModel.string() + "' --out '" + (dir / "lp").string() +
+               "' --json '" + (dir / "lp.json").string() + "'");
   ASSERT_EQ(photos.exit_code, 0) << photos.err;
   constexpr double kWrongMm = 1.0;
   for (const nlohmann::json& c : io::ReadJson(dir / "lp.json").at("cases")) {
     if (!c.at("found").get<bool>()) continue;
     EXPECT_LT(c.at("bregma_error_mm").get<double>(), kWrongMm) << c.dump();
     EXPECT_LT(c.at("lambda_error_mm").get<double>(), kWrongMm) << c.dump();
+  }
+  // Without the scale: found at a scale within the search's 20 % of the truth's and near the
+  // marks, or refused saying that the scale was not found; never a wrong pair.
+  const fs::path photo =
+      fs::path(TWIN_SOURCE_DIR) / "assets" / "real_skull_photos" / "IMG_3024.png";
+  const testing::Result scale =
+      RunCli(dir, "locate --image '" + photo.string() + "' --model '" + kLocateModel.string() +
+                      "' --json '" + (dir / "s.json").string() + "'");
+  const nlohmann::json sj = io::ReadJson(dir / "s.json");
+  if (scale.exit_code == 0) {
+    constexpr double kTruthUm = 22.21;  // truth.csv
+    EXPECT_TRUE(sj.at("pixel_um_found").get<bool>());
+    EXPECT_NEAR(sj.at("pixel_um").get<double>(), kTruthUm, 0.2 * kTruthUm) << sj.dump(2);
+    const Eigen::Vector2d b(sj["bregma_px"][0].get<double>(), sj["bregma_px"][1].get<double>());
+    EXPECT_LT((b - Eigen::Vector2d(454, 434)).norm() * kTruthUm / 1000, kWrongMm) << sj.dump(2);
+  } else {
+    EXPECT_EQ(scale.exit_code, 3) << scale.err;
+    EXPECT_THAT(scale.err, HasSubstr("scale was not found"));
   }
 }
 
