@@ -86,41 +86,55 @@ nlohmann::json StatsJson(const LabStats& s) {
 
 }  // namespace
 
-std::vector<LandmarkedImage> ReadLandmarkTruth(const fs::path& csv) {
-  const std::string text = io::ReadFile(csv);
-  std::stringstream in(text);
+namespace {
+
+// The rows of a CSV table that must have `columns` (among others), each cell by its column's
+// name, with "file:line" for messages; blank lines are skipped.
+struct CsvRow {
+  std::string where;
+  std::map<std::string, std::string> cell;
+};
+std::vector<CsvRow> ReadCsvTable(const fs::path& csv, const std::vector<std::string>& columns) {
+  std::stringstream in(io::ReadFile(csv));
   std::string line;
-  if (!std::getline(in, line)) throw InputError(fmt::format("{}: empty truth table", csv.string()));
+  if (!std::getline(in, line)) throw InputError(fmt::format("{}: empty table", csv.string()));
   const std::vector<std::string> header = SplitCsvLine(line);
-  const std::vector<std::string> want = {"image",    "bregma_x", "bregma_y",
-                                         "lambda_x", "lambda_y", "pixel_um"};
-  std::map<std::string, size_t> col;
-  for (size_t i = 0; i < header.size(); ++i) col[header[i]] = i;
-  for (const std::string& w : want) {
-    if (!col.count(w))
-      throw InputError(fmt::format("{}: no column '{}' (needs {})", csv.string(), w,
-                                   "image,bregma_x,bregma_y,lambda_x,lambda_y,pixel_um"));
+  std::string wanted;
+  for (const std::string& c : columns) wanted += (wanted.empty() ? "" : ",") + c;
+  for (const std::string& c : columns) {
+    if (std::find(header.begin(), header.end(), c) == header.end())
+      throw InputError(fmt::format("{}: no column '{}' (needs {})", csv.string(), c, wanted));
   }
-  std::vector<LandmarkedImage> out;
-  int n = 1;
-  while (std::getline(in, line)) {
-    ++n;
+  std::vector<CsvRow> rows;
+  for (int n = 2; std::getline(in, line); ++n) {
     if (line.find_first_not_of(" \r") == std::string::npos) continue;
     const std::vector<std::string> cells = SplitCsvLine(line);
-    const std::string where = fmt::format("{}:{}", csv.string(), n);
+    CsvRow row{fmt::format("{}:{}", csv.string(), n), {}};
     if (cells.size() < header.size())
       throw InputError(
-          fmt::format("{}: {} cells, the header has {}", where, cells.size(), header.size()));
+          fmt::format("{}: {} cells, the header has {}", row.where, cells.size(), header.size()));
+    for (size_t i = 0; i < header.size(); ++i) row.cell[header[i]] = cells[i];
+    rows.push_back(std::move(row));
+  }
+  return rows;
+}
+
+}  // namespace
+
+std::vector<LandmarkedImage> ReadLandmarkTruth(const fs::path& csv) {
+  std::vector<LandmarkedImage> out;
+  for (CsvRow& row :
+       ReadCsvTable(csv, {"image", "bregma_x", "bregma_y", "lambda_x", "lambda_y", "pixel_um"})) {
+    const std::string& where = row.where;
+    auto number = [&](const char* c) { return ParseNumber(row.cell[c], where); };
     LandmarkedImage im;
-    im.name = cells[col["image"]];
+    im.name = row.cell["image"];
     im.image = csv.parent_path() / im.name;
     if (!io::IsFile(im.image))
       throw InputError(fmt::format("{}: image '{}' does not exist", where, im.image.string()));
-    im.bregma_px = {ParseNumber(cells[col["bregma_x"]], where),
-                    ParseNumber(cells[col["bregma_y"]], where)};
-    im.lambda_px = {ParseNumber(cells[col["lambda_x"]], where),
-                    ParseNumber(cells[col["lambda_y"]], where)};
-    im.pixel_um = ParseNumber(cells[col["pixel_um"]], where);
+    im.bregma_px = {number("bregma_x"), number("bregma_y")};
+    im.lambda_px = {number("lambda_x"), number("lambda_y")};
+    im.pixel_um = number("pixel_um");
     if (!(im.pixel_um > 0)) throw InputError(fmt::format("{}: pixel_um must be > 0", where));
     if ((im.bregma_px - im.lambda_px).norm() < 2)
       throw InputError(fmt::format("{}: bregma and lambda are the same point", where));
@@ -131,24 +145,14 @@ std::vector<LandmarkedImage> ReadLandmarkTruth(const fs::path& csv) {
 }
 
 void ReadFurPoints(const fs::path& csv, std::vector<LandmarkedImage>* images) {
-  std::stringstream in(io::ReadFile(csv));
-  std::string line;
-  std::getline(in, line);
-  const std::vector<std::string> header = SplitCsvLine(line);
-  if (header.size() < 3 || header[0] != "image" || header[1] != "fur_x" || header[2] != "fur_y")
-    throw InputError(fmt::format("{}: needs the header image,fur_x,fur_y", csv.string()));
-  int n = 1;
-  while (std::getline(in, line)) {
-    ++n;
-    if (line.find_first_not_of(" \r") == std::string::npos) continue;
-    const std::vector<std::string> cells = SplitCsvLine(line);
-    const std::string where = fmt::format("{}:{}", csv.string(), n);
-    if (cells.size() < 3) throw InputError(fmt::format("{}: needs image,fur_x,fur_y", where));
+  for (CsvRow& row : ReadCsvTable(csv, {"image", "fur_x", "fur_y"})) {
+    const std::string& name = row.cell["image"];
     auto it = std::find_if(images->begin(), images->end(),
-                           [&](const LandmarkedImage& im) { return im.name == cells[0]; });
+                           [&](const LandmarkedImage& im) { return im.name == name; });
     if (it == images->end())
-      throw InputError(fmt::format("{}: '{}' is not in the truth table", where, cells[0]));
-    it->fur_px = {ParseNumber(cells[1], where), ParseNumber(cells[2], where)};
+      throw InputError(fmt::format("{}: '{}' is not in the truth table", row.where, name));
+    it->fur_px = {ParseNumber(row.cell["fur_x"], row.where),
+                  ParseNumber(row.cell["fur_y"], row.where)};
   }
 }
 

@@ -164,6 +164,39 @@ cv::Mat Tile(const cv::Mat& overlay, const Eigen::Vector2d& centre_px, double pi
   return t;
 }
 
+// What one located image adds: its case scored against the truth's pixels, its overlay (the
+// truth as white crosses) written and kept for the figures.
+struct Collected {
+  LandmarksResult result;
+  std::vector<cv::Mat> overlays, tiles;
+};
+void AddCase(const LandmarksOptions& o, const cv::Mat& bgr, const pipeline::LocateResult& res,
+             const Eigen::Vector2d& bregma, const Eigen::Vector2d& lambda, const std::string& stem,
+             size_t max_overlays, LandmarkCase c, Collected* out) {
+  c.found = res.success;
+  c.reason = res.reason;
+  c.bregma_confidence = res.bregma.confidence;
+  c.lambda_confidence = res.lambda.confidence;
+  if (c.found) {
+    c.bregma_error_px = (res.bregma.px - bregma).norm();
+    c.lambda_error_px = (res.lambda.px - lambda).norm();
+    c.bregma_error_mm = c.bregma_error_px * c.pixel_um / 1000;
+    c.lambda_error_mm = c.lambda_error_px * c.pixel_um / 1000;
+    ++out->result.found;
+  }
+  cv::Mat ov = pipeline::LocateOverlay(bgr, res);
+  for (const Eigen::Vector2d& p : {bregma, lambda}) {
+    cv::drawMarker(ov, cv::Point2d(p.x(), p.y()), cv::Scalar(255, 255, 255), cv::MARKER_CROSS,
+                   std::max(8, bgr.cols / 60), 1, cv::LINE_AA);
+  }
+  io::WritePng(o.out_dir / "overlays" / (stem + ".png"), ov);
+  if (out->overlays.size() < max_overlays) out->overlays.push_back(ov);
+  if (o.figure_mm > 0 && static_cast<int>(out->tiles.size()) < o.figure_tiles)
+    out->tiles.push_back(Tile(ov, (bregma + lambda) / 2, c.pixel_um, o.figure_mm));
+  out->result.cases.push_back(c);
+  ++out->result.images;
+}
+
 }  // namespace
 
 void LandmarksOptions::Check() const {
@@ -197,12 +230,11 @@ LandmarksResult RunLandmarksExperiment(const LandmarksOptions& o, const Log& log
   pipeline::LocateOptions lo;
   lo.working_pixel_um = o.working_pixel_um;
   io::CreateOutputFolder(o.out_dir / "overlays");
-  LandmarksResult r;
-  r.source = o.truth.empty() ? o.data_dir.string() : o.truth.string();
-  std::vector<cv::Mat> overlays, tiles;
+  Collected all;
+  all.result.source = o.truth.empty() ? o.data_dir.string() : o.truth.string();
   for (const LandmarkedImage& im : images) {
     if (!im.visible) {
-      ++r.skipped;
+      ++all.result.skipped;
       continue;
     }
     const cv::Mat bgr = io::ReadImage(im.image, 1 /*IMREAD_COLOR*/);
@@ -219,33 +251,11 @@ LandmarksResult RunLandmarksExperiment(const LandmarksOptions& o, const Log& log
       res = pipeline::Locate(bgr, im.pixel_um, *model, lo);
     }
     c.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    c.found = res.success;
-    c.reason = res.reason;
-    c.bregma_confidence = res.bregma.confidence;
-    c.lambda_confidence = res.lambda.confidence;
-    if (c.found) {
-      c.bregma_error_px = (res.bregma.px - im.bregma_px).norm();
-      c.lambda_error_px = (res.lambda.px - im.lambda_px).norm();
-      c.bregma_error_mm = c.bregma_error_px * im.pixel_um / 1000;
-      c.lambda_error_mm = c.lambda_error_px * im.pixel_um / 1000;
-      ++r.found;
-    }
-    cv::Mat ov = pipeline::LocateOverlay(bgr, res);
-    // The truth as small white crosses.
-    for (const Eigen::Vector2d& p : {im.bregma_px, im.lambda_px}) {
-      const cv::Point2d q(p.x(), p.y());
-      cv::drawMarker(ov, q, cv::Scalar(255, 255, 255), cv::MARKER_CROSS, std::max(8, bgr.cols / 60),
-                     1, cv::LINE_AA);
-    }
-    io::WritePng(o.out_dir / "overlays" / (fs::path(im.name).stem().string() + ".png"), ov);
-    if (overlays.size() < 24) overlays.push_back(ov);
-    if (o.figure_mm > 0 && static_cast<int>(tiles.size()) < o.figure_tiles)
-      tiles.push_back(Tile(ov, (im.bregma_px + im.lambda_px) / 2, im.pixel_um, o.figure_mm));
-    r.cases.push_back(c);
-    ++r.images;
+    AddCase(o, bgr, res, im.bregma_px, im.lambda_px, fs::path(im.name).stem().string(), 24, c,
+            &all);
   }
-  Summarise(o, overlays, tiles, &r, log);
-  return r;
+  Summarise(o, all.overlays, all.tiles, &all.result, log);
+  return all.result;
 }
 
 LandmarksResult RunLandmarksOnSequence(const sim::Scene& scene, const LandmarksOptions& o,
@@ -264,9 +274,8 @@ LandmarksResult RunLandmarksOnSequence(const sim::Scene& scene, const LandmarksO
   if (!specimen.landmarks.count("bregma") || !specimen.landmarks.count("lambda"))
     throw InputError("experiment landmarks: the scene's skull has no bregma and lambda landmarks");
   const int frames = o.frames > 0 ? std::min(o.frames, scene.frames) : scene.frames;
-  LandmarksResult r;
-  r.source = "sequence";
-  std::vector<cv::Mat> overlays, tiles;
+  Collected all;
+  all.result.source = "sequence";
   const sim::StereoRig rig(scene.rig);
   const sim::Intrinsics& in = rig.intrinsics(sim::Side::kLeft);
   for (int f = 0; f < frames; ++f) {
@@ -277,7 +286,7 @@ LandmarksResult RunLandmarksOnSequence(const sim::Scene& scene, const LandmarksO
                           l3 = left_from_skull * specimen.landmarks.at("lambda");
     Eigen::Vector2d b2, l2;
     if (!sim::ProjectToPixel(in, b3, &b2) || !sim::ProjectToPixel(in, l3, &l2)) {
-      ++r.skipped;
+      ++all.result.skipped;
       continue;
     }
     LandmarkCase c;
@@ -286,37 +295,18 @@ LandmarksResult RunLandmarksOnSequence(const sim::Scene& scene, const LandmarksO
     const auto t0 = std::chrono::steady_clock::now();
     const pipeline::LocateResult res = pipeline::Locate(pair.left, c.pixel_um, model, lo);
     c.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    c.found = res.success;
-    c.reason = res.reason;
-    c.bregma_confidence = res.bregma.confidence;
-    c.lambda_confidence = res.lambda.confidence;
-    if (c.found) {
-      ++r.found;
-      c.bregma_error_px = (res.bregma.px - b2).norm();
-      c.lambda_error_px = (res.lambda.px - l2).norm();
-      c.bregma_error_mm = c.bregma_error_px * c.pixel_um / 1000;
-      c.lambda_error_mm = c.lambda_error_px * c.pixel_um / 1000;
+    if (res.success) {
       const std::vector<Eigen::Vector3d> p = pipeline::PointsFromStereo(
           cal.pinhole, pair.left, pair.right, o.sgbm, {res.bregma.px, res.lambda.px});
       if (p[0].allFinite()) c.bregma_3d_error_mm = (p[0] - b3).norm();
       if (p[1].allFinite()) c.lambda_3d_error_mm = (p[1] - l3).norm();
     }
-    cv::Mat ov = pipeline::LocateOverlay(pair.left, res);
-    for (const Eigen::Vector2d& p : {b2, l2}) {
-      cv::drawMarker(ov, cv::Point2d(p.x(), p.y()), cv::Scalar(255, 255, 255), cv::MARKER_CROSS, 12,
-                     1, cv::LINE_AA);
-    }
-    io::WritePng(o.out_dir / "overlays" / (c.image + ".png"), ov);
-    if (overlays.size() < 8) overlays.push_back(ov);
-    if (o.figure_mm > 0 && static_cast<int>(tiles.size()) < o.figure_tiles)
-      tiles.push_back(Tile(ov, (b2 + l2) / 2, c.pixel_um, o.figure_mm));
-    r.cases.push_back(c);
-    ++r.images;
+    AddCase(o, pair.left, res, b2, l2, c.image, 8, c, &all);
     if ((f + 1) % 10 == 0 || f + 1 == frames)
-      log(fmt::format("landmarks: {}/{} frames, {} found", f + 1, frames, r.found));
+      log(fmt::format("landmarks: {}/{} frames, {} found", f + 1, frames, all.result.found));
   }
-  Summarise(o, overlays, tiles, &r, log);
-  return r;
+  Summarise(o, all.overlays, all.tiles, &all.result, log);
+  return all.result;
 }
 
 nlohmann::json ToJson(const LandmarksResult& r) {
