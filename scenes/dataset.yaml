@@ -40,8 +40,8 @@ field:
   drill_x_mm: [-4, 4]
   drill_y_mm: [-5, 5]
   drill_height_mm: [0.2, 3.0]   # tip above bregma's height
-  in_plane_deg: [-45, 45]       # the whole field turned about the camera axis (locate turns the
-                                # image by quarter turns, so the head may point any way)
+  in_plane_deg: [-45, 45]       # the whole field turned about the camera axis (locate also
+                                # tries the image upside down: the head may point up or down)
   holder_probability: 0.3       # ear bars and nose clamp
   background: [0.35, 0.95]      # the bench's grey level
   head:

@@ -13,6 +13,7 @@
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/landmarks/locate.hpp"
+#include "pipeline/segmentation/segmenter.hpp"
 #include "sim/dataset.hpp"
 #include "sim/head.hpp"
 #include "sim/scene.hpp"
@@ -218,6 +219,43 @@ TEST(LocateCommand, SaysWhatItDidNotFindAndNeverGuesses) {
   EXPECT_EQ(bad.exit_code, 2);
   EXPECT_THAT(bad.err, HasSubstr("--pixel-um"));
   EXPECT_FALSE(fs::exists(dir / "m.json"));
+}
+
+// On the surgical sequence (the pinhole model calibrated on the twin's targets and stage), both
+// points are found on each frame and bregma's 3D point from the stereo depth lies within the
+// issue's 0.1 mm of the exact landmark on average (105 frames: 0.097 mm mean, 0.107 max;
+// docs/segmentation.md; these four frames 0.096 mm).
+TEST(LocateCommand, GivesBregmaIn3DFromTheStereoDepth) {
+  TempDir dir;
+  const testing::Result r =
+      RunCli(dir, "experiment landmarks --scene '" + (kScenes / "surgical_sequence.yaml").string() +
+                      "' --frames 4 --out '" + (dir / "seq").string() + "' --json '" +
+                      (dir / "seq.json").string() + "'");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const nlohmann::json j = io::ReadJson(dir / "seq.json").at("landmarks");
+  constexpr double kMeanBregma3dMm = 0.1, kMaxBregma3dMm = 0.12, kMax2dMm = 0.1;
+  EXPECT_EQ(j.at("found").get<int>(), 4) << j.dump(2);
+  EXPECT_EQ(j.at("with_depth").get<int>(), 4) << j.dump(2);
+  EXPECT_LE(j.at("bregma_3d_mean_mm").get<double>(), kMeanBregma3dMm) << j.dump(2);
+  EXPECT_LE(j.at("bregma_3d_max_mm").get<double>(), kMaxBregma3dMm) << j.dump(2);
+  EXPECT_LE(j.at("bregma_max_mm").get<double>(), kMax2dMm) << j.dump(2);
+}
+
+// Locate tries the image upside down as well; the caller's image stays as it was, at the working
+// scale (used as it is) and finer (shrunk first). A turned left view once reached the stereo
+// depth that followed, and bregma's depth came out 1 mm off.
+TEST(Locate, LeavesTheCallersImageAsItWas) {
+  const pipeline::Segmenter model =
+      pipeline::Segmenter::Load(fs::path(TWIN_SOURCE_DIR) / "assets" / "segmenter" / "model.pt", 1);
+  cv::Mat image(96, 128, CV_8UC3);
+  cv::randu(image, cv::Scalar::all(0), cv::Scalar::all(255));
+  cv::line(image, {0, 10}, {127, 90}, cv::Scalar(20, 40, 200), 3);  // no symmetry under a turn
+  const cv::Mat before = image.clone();
+  const pipeline::LocateOptions o;
+  for (const double um : {o.working_pixel_um, 2 * o.working_pixel_um, o.working_pixel_um / 2}) {
+    (void)pipeline::Locate(image, um, model, o);
+    EXPECT_EQ(cv::norm(image, before, cv::NORM_INF), 0) << "at " << um << " um a pixel";
+  }
 }
 
 }  // namespace

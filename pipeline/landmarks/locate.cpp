@@ -71,7 +71,12 @@ Line FitMidline(const std::vector<Eigen::Vector2d>& pts, double tol_px) {
 // in the line's frame (t along, n across, px), fitted with t = a + b n + c n^2 (the sutures bend
 // away from the junction) with two rounds of dropping outliers; the junction is t = a. Falls back
 // to the median t when the fit is ill-posed (pixels on one side only).
-bool Junction(const std::vector<Eigen::Vector2d>& tn, int min_pixels, double* t, int* support) {
+// The depth of the band next to each junction whose parietal share is measured, mm.
+constexpr double kParietalBandMm = 0.5;
+
+bool Junction(const std::vector<Eigen::Vector2d>& tn, int min_pixels, double* t, int* support,
+              double* slope, double* curvature) {
+  *slope = *curvature = std::nan("");
   *support = static_cast<int>(tn.size());
   if (static_cast<int>(tn.size()) < min_pixels) return false;
   // A junction has its suture on both sides of the midline.
@@ -99,6 +104,8 @@ bool Junction(const std::vector<Eigen::Vector2d>& tn, int min_pixels, double* t,
     } else {
       const Eigen::Vector3d c = A.colPivHouseholderQr().solve(y);
       a = c[0];
+      *slope = c[1];
+      *curvature = c[2];
       // Residuals: drop those beyond 3 MADs (a vessel or a stray label crossing the midline).
       std::vector<double> res;
       for (size_t i = 0; i < use.size(); ++i)
@@ -118,18 +125,56 @@ bool Junction(const std::vector<Eigen::Vector2d>& tn, int min_pixels, double* t,
   return std::isfinite(a);
 }
 
+// The value at (0, 0) of the plane z = a + b x + c y fitted to the samples (x, y, z): least
+// squares, then again without the samples beyond 3 robust standard deviations. With fewer than
+// 6 samples, their median; NaN with none.
+double PlaneAtOrigin(const std::vector<Eigen::Vector3d>& samples) {
+  if (samples.empty()) return std::nan("");
+  std::vector<double> z;
+  for (const Eigen::Vector3d& v : samples) z.push_back(v.z());
+  if (samples.size() < 6) return Median(z);
+  auto fit = [](const std::vector<Eigen::Vector3d>& v) {
+    Eigen::MatrixXd a(v.size(), 3);
+    Eigen::VectorXd b(v.size());
+    for (size_t i = 0; i < v.size(); ++i) {
+      a.row(static_cast<Eigen::Index>(i)) << 1, v[i].x(), v[i].y();
+      b[static_cast<Eigen::Index>(i)] = v[i].z();
+    }
+    return Eigen::Vector3d(a.colPivHouseholderQr().solve(b));
+  };
+  const Eigen::Vector3d c = fit(samples);
+  std::vector<double> res;
+  for (const Eigen::Vector3d& v : samples)
+    res.push_back(std::abs(c[0] + c[1] * v.x() + c[2] * v.y() - v.z()));
+  const double limit = 3 * 1.4826 * Median(res);
+  std::vector<Eigen::Vector3d> kept;
+  for (size_t i = 0; i < samples.size(); ++i)
+    if (res[i] <= limit) kept.push_back(samples[i]);
+  return kept.size() >= 6 ? fit(kept)[0] : c[0];
+}
+
 }  // namespace
 
 void LocateOptions::Check() const {
   if (!(working_pixel_um > 0 && working_pixel_um < 1000))
     throw InputError(
         fmt::format("locate: working_pixel_um must be in (0, 1000), got {}", working_pixel_um));
+  if (!(max_working_megapixels > 0 && max_working_megapixels <= 64))
+    throw InputError(fmt::format("locate: max_working_megapixels must be in (0, 64], got {}",
+                                 max_working_megapixels));
   if (!(midline_tolerance_mm > 0) || !(junction_reach_mm > 0))
     throw InputError("locate: midline_tolerance_mm and junction_reach_mm must be > 0");
   if (min_junction_pixels < 3 || min_midline_pixels < 3)
     throw InputError("locate: min_junction_pixels and min_midline_pixels must be >= 3");
   if (!(min_parietal_separation >= 0 && min_parietal_separation <= 1))
     throw InputError("locate: min_parietal_separation must be in [0, 1]");
+  if (!(max_coronal_caudal_bend_mm >= 0 && max_coronal_caudal_bend_mm <= 10) ||
+      !(max_lambdoid_caudal_bend_mm >= 0 && max_lambdoid_caudal_bend_mm <= 10))
+    throw InputError("locate: the largest caudal bends must be in [0, 10] mm");
+  if (!(min_parietal_fill >= 0 && min_parietal_fill <= 1))
+    throw InputError("locate: min_parietal_fill must be in [0, 1]");
+  if (!(max_coronal_slope >= 0 && max_coronal_slope <= 100))
+    throw InputError("locate: max_coronal_slope must be in [0, 100]");
   if (!(min_bregma_lambda_mm > 0 && max_bregma_lambda_mm > min_bregma_lambda_mm))
     throw InputError("locate: need 0 < min_bregma_lambda_mm < max_bregma_lambda_mm");
 }
@@ -176,10 +221,11 @@ LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const Loca
     }
     return tn;
   };
-  double tb = 0, tl = 0;
-  const bool fb = Junction(near_line(coronal), o.min_junction_pixels, &tb, &r.bregma.suture_pixels);
-  const bool fl =
-      Junction(near_line(lambdoid), o.min_junction_pixels, &tl, &r.lambda.suture_pixels);
+  double tb = 0, tl = 0, cb = 0, cl = 0;
+  const bool fb = Junction(near_line(coronal), o.min_junction_pixels, &tb, &r.bregma.suture_pixels,
+                           &r.bregma.slope, &cb);
+  const bool fl = Junction(near_line(lambdoid), o.min_junction_pixels, &tl, &r.lambda.suture_pixels,
+                           &r.lambda.slope, &cl);
   // Support: the junction's pixels against what a suture of 0.1 mm half-width over the reach on
   // both sides would give.
   const double full = 2 * reach_px * std::max(2.0, 0.2 / mm_px);
@@ -199,9 +245,15 @@ LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const Loca
                            o.min_bregma_lambda_mm, o.max_bregma_lambda_mm);
     return r;
   }
+  r.pair_measured = true;
+  r.bregma.px = line.p + tb * line.u;  // on the straight line until the checks pass
+  r.lambda.px = line.p + tl * line.u;
   // The sagittal suture lies between them; the interfrontal, where seen, on bregma's far side.
   int between = 0, sagittal = 0, beyond = 0, interfrontal = 0;
   const double lo = std::min(tb, tl), hi = std::max(tb, tl), rostral = tb > tl ? 1 : -1;
+  // t = a + b n + c n^2 in pixels: at n = 1 mm the parabola is c / mm_px mm along the line.
+  r.bregma.bend_mm = rostral * cb / mm_px;
+  r.lambda.bend_mm = rostral * cl / mm_px;
   for (int y = 0; y < labels.rows; ++y) {
     const uint8_t* row = labels.ptr<uint8_t>(y);
     for (int x = 0; x < labels.cols; ++x) {
@@ -221,6 +273,8 @@ LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const Loca
   // The parietals: the left on one side of the midline and the right on the other, between the
   // junctions (a line through one parietal, or along the vault's edge, has both on one side).
   int side[2][2] = {{0, 0}, {0, 0}};  // [left, right parietal][n < 0, n >= 0]
+  const double band_px = kParietalBandMm / mm_px;
+  int near_bregma = 0, near_lambda = 0;
   for (int y = 0; y < labels.rows; ++y) {
     const uint8_t* row = labels.ptr<uint8_t>(y);
     for (int x = 0; x < labels.cols; ++x) {
@@ -229,8 +283,13 @@ LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const Loca
       const double t = (q - line.p).dot(line.u), n = (q - line.p).dot(v);
       if (t < lo || t > hi || std::abs(n) > reach_px) continue;
       ++side[row[x] - 5][n >= 0];
+      near_bregma += std::abs(t - tb) <= band_px;
+      near_lambda += std::abs(t - tl) <= band_px;
     }
   }
+  const double band_area = 2 * reach_px * band_px;
+  r.bregma.parietal_fill = near_bregma / band_area;
+  r.lambda.parietal_fill = near_lambda / band_area;
   const double left_total = side[0][0] + side[0][1], right_total = side[1][0] + side[1][1];
   const double apart =
       left_total > 0 && right_total > 0
@@ -243,6 +302,36 @@ LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const Loca
         "pixels, {:.2f} apart; needs {})",
         left_total, right_total, apart, o.min_parietal_separation);
     return r;
+  }
+  if (std::abs(r.bregma.slope) > o.max_coronal_slope) {
+    r.reason = fmt::format(
+        "the coronal suture crosses the midline askew (slope {:.2f}, at most {}): the midline is "
+        "not the sagittal suture",
+        r.bregma.slope, o.max_coronal_slope);
+    return r;
+  }
+  struct Suture {
+    const char* name;
+    const LandmarkPoint* p;
+    double max_caudal_bend_mm;
+  };
+  for (const auto& [name, p, max_caudal_bend_mm] :
+       {Suture{"coronal", &r.bregma, o.max_coronal_caudal_bend_mm},
+        Suture{"lambdoid", &r.lambda, o.max_lambdoid_caudal_bend_mm}}) {
+    if (p->bend_mm < -max_caudal_bend_mm) {
+      r.reason = fmt::format(
+          "the {} suture bends caudally ({:.3f} mm at 1 mm from the midline, at most {} "
+          "allowed): the skull upside down?",
+          name, -p->bend_mm, max_caudal_bend_mm);
+      return r;
+    }
+    if (!(p->parietal_fill >= o.min_parietal_fill)) {
+      r.reason = fmt::format(
+          "no parietal bone next to the {} junction ({:.2f} of the band within {} mm, needs {}): "
+          "a stray suture label?",
+          name, p->parietal_fill, kParietalBandMm, o.min_parietal_fill);
+      return r;
+    }
   }
   if (sagittal < o.min_junction_pixels || between < 0.6 * sagittal) {
     r.reason = fmt::format("the sagittal suture does not lie between them ({} of {} pixels)",
@@ -282,30 +371,38 @@ LocateResult Locate(const cv::Mat& bgr, std::optional<double> pixel_um, const Se
   if (bgr.empty() || bgr.type() != CV_8UC3)
     throw InputError("locate: the image must be 8-bit with 3 channels");
   auto at_scale = [&](double um) {
-    // Shrink finer images to the working scale; coarser ones stay as they are.
-    const double k = std::min(1.0, um / o.working_pixel_um);
+    // Resample to the working scale; enlarge no further than the pixel budget.
+    const double pixels = static_cast<double>(bgr.cols) * bgr.rows;
+    const double k = std::min(um / o.working_pixel_um,
+                              std::max(1.0, std::sqrt(o.max_working_megapixels * 1e6 / pixels)));
     cv::Mat work = bgr;
-    if (k < 1) {
+    if (k != 1) {
       cv::resize(bgr, work,
                  cv::Size(std::max(16, static_cast<int>(std::lround(bgr.cols * k))),
                           std::max(16, static_cast<int>(std::lround(bgr.rows * k)))),
-                 0, 0, cv::INTER_AREA);
+                 0, 0, k < 1 ? cv::INTER_AREA : cv::INTER_LINEAR);
     }
     const double kx = static_cast<double>(work.cols) / bgr.cols,
                  ky = static_cast<double>(work.rows) / bgr.rows;
     // The model knows skulls turned up to about 45 degrees from rostral-up: the image is
     // segmented as it is and upside down. (Quarter turns were tried too: a skull seen sideways
     // gave consistent-looking wrong pairs, so an image turned further is refused instead.)
+    // Each way up gives a candidate: passed, measured (a plausible pair that a later check
+    // refused) or nothing.
     struct Candidate {
       LocateResult r;
       cv::Mat labels;  // in the working image's frame
       double support = 0;
     };
-    std::vector<Candidate> found;
-    LocateResult last;
+    std::vector<Candidate> turns;
     for (bool upside_down : {false, true}) {
-      cv::Mat turned = work;
-      if (upside_down) cv::rotate(work, turned, cv::ROTATE_180);
+      // A new buffer for the turned image: rotating into `work`'s would turn the caller's image.
+      cv::Mat turned;
+      if (upside_down) {
+        cv::rotate(work, turned, cv::ROTATE_180);
+      } else {
+        turned = work;
+      }
       cv::Mat labels = model.Segment(turned);
       LocateResult r = LocateFromLabels(labels, um / kx, o);
       // Back to the working image.
@@ -315,33 +412,38 @@ LocateResult Locate(const cv::Mat& bgr, std::optional<double> pixel_um, const Se
         r.lambda.px = {w - r.lambda.px.x(), h - r.lambda.px.y()};
         cv::rotate(labels, labels, cv::ROTATE_180);
       }
-      if (r.success) {
-        const double support = r.bregma.suture_pixels + r.lambda.suture_pixels + r.midline_pixels;
-        found.push_back({r, labels, support});
-      } else {
-        last = r;
-        last.labels = labels;
-      }
+      const double support = r.bregma.suture_pixels + r.lambda.suture_pixels + r.midline_pixels;
+      turns.push_back({std::move(r), labels, support});
     }
-    LocateResult r;
-    cv::Mat labels;
-    if (found.empty()) {
-      r = last;
-      labels = last.labels;
-    } else {
-      std::sort(found.begin(), found.end(),
-                [](const Candidate& a, const Candidate& b) { return a.support > b.support; });
-      r = found[0].r;
-      labels = found[0].labels;
-      // Two turns that both give a consistent pair, with bregma in different places and nearly
-      // the same support, leave the orientation open: no point is reported.
-      if (found.size() > 1 && found[1].support > 0.7 * found[0].support &&
-          (found[1].r.bregma.px - r.bregma.px).norm() * um / kx / 1000 > 0.5) {
+    // The passed candidate first (the one with more support when both passed); when neither
+    // passed, the one that got further (its reason and labels are reported).
+    std::sort(turns.begin(), turns.end(), [](const Candidate& a, const Candidate& b) {
+      if (a.r.success != b.r.success) return a.r.success;
+      if (a.r.pair_measured != b.r.pair_measured) return a.r.pair_measured;
+      return a.support > b.support;
+    });
+    // Where the other way up gives a pair at a plausible distance with bregma elsewhere, it
+    // weighs against the first: kept when only the first's coronal bends rostrally, else when it
+    // has clearly more support; otherwise the orientation is open and no point is reported. (A
+    // skull read upside down can pass every check in the turned frame, and the right way up fail
+    // a late one.)
+    const Candidate& first = turns[0];
+    const Candidate& other = turns[1];
+    LocateResult r = first.r;
+    cv::Mat labels = first.labels;
+    const bool rival = first.r.success && other.r.pair_measured &&
+                       (other.r.bregma.px - first.r.bregma.px).norm() * um / kx / 1000 > 0.5;
+    if (rival) {
+      auto rostral = [](const LocateResult& c) { return c.bregma.bend_mm > 0; };
+      const bool settled_by_bend = rostral(first.r) && !rostral(other.r);
+      const bool settled_by_support = other.support <= 0.7 * first.support;
+      if (!settled_by_bend && !settled_by_support) {
         r.success = r.bregma.found = r.lambda.found = false;
         r.reason = fmt::format(
             "ambiguous orientation: the image as it is and upside down give different pairs with "
-            "support {:.0f} and {:.0f}",
-            found[0].support, found[1].support);
+            "support {:.0f} and {:.0f}{}",
+            first.support, other.support,
+            other.r.success ? "" : " (the other refused: " + other.r.reason + ")");
       }
     }
     r.pixel_um = um;
@@ -350,7 +452,7 @@ LocateResult Locate(const cv::Mat& bgr, std::optional<double> pixel_um, const Se
     };
     back(r.bregma.px);
     back(r.lambda.px);
-    if (k < 1) {
+    if (k != 1) {
       cv::resize(labels, r.labels, bgr.size(), 0, 0, cv::INTER_NEAREST);
     } else {
       r.labels = labels;
@@ -398,30 +500,37 @@ std::vector<Eigen::Vector3d> PointsFromStereo(const PinholeStereo& s, const cv::
   std::vector<cv::Point2d> in, rect;
   for (const Eigen::Vector2d& p : px) in.emplace_back(p.x(), p.y());
   if (!in.empty()) cv::undistortPoints(in, rect, s.K1, s.D1, s.R1, s.P1);
+  cv::Mat q_mat;
+  s.Q.convertTo(q_mat, CV_64F);
+  Eigen::Matrix4d q4;
+  for (int i = 0; i < 16; ++i) q4(i / 4, i % 4) = q_mat.at<double>(i / 4, i % 4);
   cv::Mat r1_mat;
   s.R1.convertTo(r1_mat, CV_64F);
-  const cv::Matx33d r1(r1_mat.ptr<double>());
+  Eigen::Matrix3d r1;
+  for (int i = 0; i < 9; ++i) r1(i / 3, i % 3) = r1_mat.at<double>(i / 3, i % 3);
   std::vector<Eigen::Vector3d> out;
   for (const cv::Point2d& q : rect) {
-    std::vector<double> xs, ys, zs;
+    // The disparity at the exact sub-pixel point, from a plane through the window's valid
+    // disparities (least squares, once more without those beyond 3 robust deviations): the
+    // vault slopes, and a nearest pixel's depth is off by the slope times half a pixel.
+    std::vector<Eigen::Vector3d> samples;  // (dx, dy, disparity)
     const int cx = static_cast<int>(std::lround(q.x)), cy = static_cast<int>(std::lround(q.y));
     for (int y = cy - window; y <= cy + window; ++y) {
       for (int x = cx - window; x <= cx + window; ++x) {
-        if (x < 0 || y < 0 || x >= depth.xyz.cols || y >= depth.xyz.rows) continue;
-        const cv::Vec3f v = depth.xyz.at<cv::Vec3f>(y, x);
-        if (!std::isfinite(v[2])) continue;
-        xs.push_back(v[0]);
-        ys.push_back(v[1]);
-        zs.push_back(v[2]);
+        if (x < 0 || y < 0 || x >= depth.disparity.cols || y >= depth.disparity.rows) continue;
+        const float d = depth.disparity.at<float>(y, x);
+        if (std::isfinite(d) && std::isfinite(depth.xyz.at<cv::Vec3f>(y, x)[2]))
+          samples.emplace_back(x - q.x, y - q.y, d);
       }
     }
-    if (zs.empty()) {
+    const double disparity = PlaneAtOrigin(samples);
+    if (!std::isfinite(disparity)) {
       out.emplace_back(std::nan(""), std::nan(""), std::nan(""));
       continue;
     }
-    const cv::Vec3d p_rect(Median(xs), Median(ys), Median(zs));
-    const cv::Vec3d p_left = r1.t() * p_rect;  // x_rect = R1 x_left
-    out.emplace_back(p_left[0], p_left[1], p_left[2]);
+    const Eigen::Vector4d h = q4 * Eigen::Vector4d(q.x, q.y, disparity, 1);
+    const Eigen::Vector3d p_rect = h.head<3>() / h[3];
+    out.push_back(r1.transpose() * p_rect);  // x_rect = R1 x_left
   }
   return out;
 }

@@ -179,7 +179,7 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   lm->add_flag("--exact-labels", lo->exact_labels,
                "Dataset only: locate from the rendered labels (the geometry alone)");
   lm->add_option("--working-pixel-um", lo->working_pixel_um,
-                 "Finer images are shrunk to this scale before segmenting (35)");
+                 "Images are resampled to this scale before segmenting (µm a pixel, 35)");
   lm->add_option("--threads", lo->threads, "Threads, 0 = all cores");
   lm->add_option("--figure-mm", lo->figure_mm,
                  "Also figure.png: the first overlays cropped to this many mm at 25 µm a pixel");

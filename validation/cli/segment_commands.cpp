@@ -226,6 +226,13 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
               {std::pair{"bregma", &r.bregma}, std::pair{"lambda", &r.lambda}}) {
            j[std::string(name) + "_confidence"] = p->confidence;
            j[std::string(name) + "_suture_pixels"] = p->suture_pixels;
+           // The suture's shape at the junction (LandmarkPoint), null where not measured.
+           auto num = [](double v) {
+             return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json();
+           };
+           j[std::string(name) + "_bend_mm"] = num(p->bend_mm);
+           j[std::string(name) + "_slope"] = num(p->slope);
+           j[std::string(name) + "_parietal_fill"] = num(p->parietal_fill);
            if (r.success) j[std::string(name) + "_px"] = {p->px.x(), p->px.y()};
          }
          if (!r.success) j["reason"] = r.reason;

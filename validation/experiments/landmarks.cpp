@@ -177,6 +177,12 @@ void AddCase(const LandmarksOptions& o, const cv::Mat& bgr, const pipeline::Loca
   c.reason = res.reason;
   c.bregma_confidence = res.bregma.confidence;
   c.lambda_confidence = res.lambda.confidence;
+  c.bregma_bend_mm = res.bregma.bend_mm;
+  c.lambda_bend_mm = res.lambda.bend_mm;
+  c.bregma_parietal_fill = res.bregma.parietal_fill;
+  c.lambda_parietal_fill = res.lambda.parietal_fill;
+  c.bregma_slope = res.bregma.slope;
+  c.lambda_slope = res.lambda.slope;
   if (c.found) {
     c.bregma_error_px = (res.bregma.px - bregma).norm();
     c.lambda_error_px = (res.lambda.px - lambda).norm();
@@ -338,6 +344,12 @@ nlohmann::json ToJson(const LandmarksResult& r) {
                         {"found", c.found},
                         {"bregma_confidence", c.bregma_confidence},
                         {"lambda_confidence", c.lambda_confidence},
+                        {"bregma_bend_mm", num(c.bregma_bend_mm)},
+                        {"lambda_bend_mm", num(c.lambda_bend_mm)},
+                        {"bregma_parietal_fill", num(c.bregma_parietal_fill)},
+                        {"lambda_parietal_fill", num(c.lambda_parietal_fill)},
+                        {"bregma_slope", num(c.bregma_slope)},
+                        {"lambda_slope", num(c.lambda_slope)},
                         {"ms", c.ms}};
     if (c.found) {
       e["bregma_error_mm"] = c.bregma_error_mm;

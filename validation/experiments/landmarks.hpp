@@ -46,6 +46,9 @@ struct LandmarkCase {
   double bregma_error_px = 0, lambda_error_px = 0;  // when found
   double bregma_error_mm = 0, lambda_error_mm = 0;
   double bregma_confidence = 0, lambda_confidence = 0;
+  double bregma_bend_mm = std::nan(""), lambda_bend_mm = std::nan("");  // LandmarkPoint::bend_mm
+  double bregma_parietal_fill = std::nan(""), lambda_parietal_fill = std::nan("");
+  double bregma_slope = std::nan(""), lambda_slope = std::nan("");
   double ms = 0;
   // Sequences: bregma_mm (left camera frame, stereo depth) against the exact landmark; NaN
   // where the pair gave no depth there.
