@@ -82,13 +82,14 @@ if(TWIN_BUILD_TESTS)
 endif()
 
 # `cmake --install`: the program, headers, static libraries and an exported CMake package
-# (find_package(MscsTwin CONFIG) gives MscsTwin::io, ::sim, ::pipeline, ::validation).
+# (find_package(MscsTwin CONFIG) gives MscsTwin::io, ::geometry, ::sim, ::pipeline, ::validation).
 include(CMakePackageConfigHelpers)
 set_target_properties(twin_io PROPERTIES EXPORT_NAME io)
+set_target_properties(twin_geometry PROPERTIES EXPORT_NAME geometry)
 set_target_properties(twin_sim PROPERTIES EXPORT_NAME sim)
 set_target_properties(twin_pipeline PROPERTIES EXPORT_NAME pipeline)
 set_target_properties(twin_validation PROPERTIES EXPORT_NAME validation)
-install(TARGETS twin_io twin_sim twin_pipeline twin_validation mscs-twin EXPORT MscsTwinTargets
+install(TARGETS twin_io twin_geometry twin_sim twin_pipeline twin_validation mscs-twin EXPORT MscsTwinTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
         RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(DIRECTORY pipeline sim validation DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin

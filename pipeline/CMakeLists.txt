@@ -14,6 +14,13 @@ target_include_directories(twin_io PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR
 target_link_libraries(twin_io PUBLIC opencv_core opencv_imgcodecs Eigen3::Eigen nlohmann_json::nlohmann_json
                               PRIVATE fmt::fmt)
 
+# The geometry layer: rotations, pose errors, the JSON form of transforms (header only). With
+# twin_io it is the foundation that every layer, the twin included, builds on.
+add_library(twin_geometry INTERFACE)
+add_library(twin::geometry ALIAS twin_geometry)
+target_include_directories(twin_geometry INTERFACE $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin>)
+target_link_libraries(twin_geometry INTERFACE Eigen3::Eigen nlohmann_json::nlohmann_json)
+
 # The pipeline: calibration (linear and pinhole models, files, lm to camera), stereo (SGBM,
 # sub-pixel refinement, the linear model) and registration.
 add_library(twin_pipeline
@@ -33,7 +40,7 @@ add_library(twin_pipeline
 )
 add_library(twin::pipeline ALIAS twin_pipeline)
 target_include_directories(twin_pipeline PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin>)
-target_link_libraries(twin_pipeline PUBLIC twin::io opencv_core opencv_imgproc opencv_calib3d opencv_video Eigen3::Eigen
+target_link_libraries(twin_pipeline PUBLIC twin::io twin::geometry opencv_core opencv_imgproc opencv_calib3d opencv_video Eigen3::Eigen
                                     PRIVATE fmt::fmt)
 # PCL (normals, FPFH, PLY reading) only inside registration/register.cpp.
 target_include_directories(twin_pipeline SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})

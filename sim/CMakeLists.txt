@@ -31,7 +31,7 @@ add_library(twin_sim
 add_library(twin::sim ALIAS twin_sim)
 target_include_directories(twin_sim PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin>)
 target_link_libraries(twin_sim
-  PUBLIC twin::io Eigen3::Eigen opencv_core yaml-cpp
+  PUBLIC twin::io twin::geometry Eigen3::Eigen opencv_core yaml-cpp
   PRIVATE embree assimp::assimp TBB::tbb fmt::fmt opencv_imgcodecs opencv_imgproc nanoflann::nanoflann)
 # EGL/OSMesa stay private: only gl_renderer.cpp includes them. It calls GL only through pointers
 # from the current context's GetProcAddress (OpenGL::EGL brings libOpenGL along, unused).

@@ -65,6 +65,19 @@ target_compile_definitions(twin_e2e_tests PRIVATE TWIN_CLI_PATH="$<TARGET_FILE:m
 add_dependencies(twin_e2e_tests mscs-twin twin_fake_lab)
 gtest_discover_tests(twin_e2e_tests PROPERTIES LABELS e2e DISCOVERY_TIMEOUT 60)
 
+# The layering (docs/design.md): the pipeline never includes or links the twin, no include loops
+# between folders. The link lines are the ones CMake resolved, written at generate time.
+file(GENERATE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/layering_links.txt CONTENT
+"twin_io: $<TARGET_PROPERTY:twin_io,LINK_LIBRARIES>
+twin_geometry: $<TARGET_PROPERTY:twin_geometry,INTERFACE_LINK_LIBRARIES>
+twin_pipeline: $<TARGET_PROPERTY:twin_pipeline,LINK_LIBRARIES>
+twin_sim: $<TARGET_PROPERTY:twin_sim,LINK_LIBRARIES>
+")
+add_test(NAME layering
+         COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.py ${PROJECT_SOURCE_DIR}
+                 ${CMAKE_CURRENT_BINARY_DIR}/layering_links.txt)
+set_tests_properties(layering PROPERTIES LABELS unit)
+
 # A real single-node Slurm cluster (tests/slurm/cluster.sh) runs a 4-task sweep; skipped (77)
 # without Slurm unless TWIN_REQUIRE_SLURM=1, as ci/test sets.
 add_test(NAME slurm_sweep

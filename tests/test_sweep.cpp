@@ -23,6 +23,7 @@
 #include "validation/experiments/registration.hpp"
 #include "validation/report/report.hpp"
 #include "validation/sweep/sweep.hpp"
+#include "validation/sweep/sweep_report.hpp"
 
 namespace twin {
 namespace {
@@ -229,7 +230,7 @@ TEST(Sweep, ReportCountsTheCellsThatMeetTheRequirements) {
     const double rmse = c["figures"].at("depth_map.rmse_mm").get<double>();
     meeting += wd >= 300 && wd <= 600 && rmse <= 0.5;
   }
-  validation::report::WriteReport(dir / "s", dir / "rep", kQuiet);
+  validation::sweep::WriteSweepReport(dir / "s", dir / "rep", kQuiet);
   EXPECT_THAT(Slurp(dir / "rep" / "report.md"),
               HasSubstr(fmt::format("**{} of 4 cells meet every requirement.**", meeting)));
 }
@@ -294,7 +295,7 @@ TEST(Sweep, PaperRigCellEqualsTheSingleExperiments) {
   EXPECT_EQ(f["registration.same_skull.e_r_deg"].get<double>(), t.e_r_deg[0]);
 
   // Its experiment folders make a report with their figures.
-  validation::report::WriteReport(dir / "cell", dir / "rep", kQuiet);
+  validation::report::WriteExperimentReport(dir / "cell", dir / "rep", kQuiet);
   const std::string md = Slurp(dir / "rep" / "report.md");
   EXPECT_THAT(md, HasSubstr("## step_height"));
   EXPECT_THAT(md, HasSubstr("step_height.png"));

@@ -1,6 +1,6 @@
 # Validation: where the twin and the pipeline meet (DESIGN.md rule 2), split by concern.
 add_library(twin_validation
-  cli/scene_args.cpp
+  scene_args.cpp
   cli/options.cpp
   cli/render_command.cpp
   cli/pipeline_commands.cpp
@@ -24,6 +24,8 @@ add_library(twin_validation
   experiments/field_colour.cpp
   experiments/landmarks.cpp
   score/score.cpp
+  score/score_files.cpp
+  specimens/skull_files.cpp
   api/bench.cpp
   cli/score_commands.cpp
   cli/ci_command.cpp
@@ -40,6 +42,7 @@ add_library(twin_validation
   report/report.cpp
   sweep/figures.cpp
   sweep/sweep.cpp
+  sweep/sweep_report.cpp
   sweep/slurm.cpp
   cli/sweep_commands.cpp
 )

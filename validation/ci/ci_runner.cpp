@@ -21,9 +21,9 @@
 #include "sim/frame_io.hpp"
 #include "sim/params.hpp"
 #include "sim/renderer.hpp"
-#include "validation/cli/scene_args.hpp"
-#include "validation/cli/score_commands.hpp"
-#include "validation/cli/skull_command.hpp"
+#include "validation/scene_args.hpp"
+#include "validation/score/score_files.hpp"
+#include "validation/specimens/skull_files.hpp"
 #include "validation/experiments/twin_calibration.hpp"
 #include "validation/hash.hpp"
 

@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "pipeline/stereo/disparity.hpp"
-#include "validation/cli/scene_args.hpp"
+#include "validation/scene_args.hpp"
 #include "validation/log.hpp"
 #include "validation/sweep/slurm.hpp"
 

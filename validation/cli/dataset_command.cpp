@@ -23,7 +23,7 @@
 #include "sim/rig.hpp"
 #include "sim/scene.hpp"
 #include "validation/cli/cli.hpp"
-#include "validation/cli/skull_command.hpp"
+#include "validation/specimens/skull_files.hpp"
 #include "validation/sweep/slurm.hpp"
 #include "validation/sweep/sweep.hpp"
 

@@ -5,7 +5,7 @@
 #include <optional>
 #include <string>
 
-#include "validation/cli/scene_args.hpp"
+#include "validation/scene_args.hpp"
 #include "validation/log.hpp"
 
 namespace twin::validation {

@@ -9,6 +9,7 @@
 #include "validation/report/report.hpp"
 #include "validation/sweep/slurm.hpp"
 #include "validation/sweep/sweep.hpp"
+#include "validation/sweep/sweep_report.hpp"
 
 namespace twin::validation::cli {
 namespace fs = std::filesystem;
@@ -128,8 +129,13 @@ void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       "report", "Markdown report with gnuplot figures of an experiment or sweep folder");
   rep->add_option("dir", *in, "Experiment output folder (--out) or sweep folder")->required();
   rep->add_option("--out", *report_dir, "Report folder (report.md, figures)")->required();
-  out->push_back(
-      {rep, [in, report_dir, sinks] { report::WriteReport(*in, *report_dir, sinks.log); }});
+  out->push_back({rep, [in, report_dir, sinks] {
+                    if (fs::is_regular_file(*in / "sweep.json")) {
+                      sweep::WriteSweepReport(*in, *report_dir, sinks.log);
+                    } else {
+                      report::WriteExperimentReport(*in, *report_dir, sinks.log);
+                    }
+                  }});
 }
 
 }  // namespace twin::validation::cli

@@ -1,6 +1,5 @@
-// `mscs-twin report DIR --out REPORT_DIR`: a Markdown report with gnuplot figures of any
-// experiment output folder (written by `experiment ...`) or sweep folder (written by `sweep` or
-// `sweep merge`).
+// `mscs-twin report DIR --out REPORT_DIR` for an experiment output folder (written by
+// `experiment ...`): a Markdown report with gnuplot figures.
 #pragma once
 
 #include <filesystem>
@@ -11,16 +10,20 @@
 
 namespace twin::validation::report {
 
-// Writes REPORT_DIR/report.md and its figures (PNG with .dat and .gp beside each). A sweep folder
-// gives the requirements table with pass/fail per cell, the best cell by the sweep's criterion and
-// heatmaps of the figures over every pair of grid axes, the cells that meet every requirement
-// outlined; an experiment folder (and each of its subfolders holding one) gives its figures and
-// plots. Throws InputError when DIR holds neither.
+// Writes REPORT_DIR/report.md and its figures (PNG with .dat and .gp beside each) of an
+// experiment folder: its figures and plots, and those of each subfolder holding one. Throws
+// InputError when DIR holds none. (A sweep folder's report: sweep/sweep_report.hpp.)
 //
 // An experiment folder that `mscs-twin view` can show also gets the viewer's snapshot, through
 // the hook below; a snapshot that fails (no Xvfb, a VTK error) is one line in report.md instead.
-void WriteReport(const std::filesystem::path& dir, const std::filesystem::path& out_dir,
-                 const Log& log);
+void WriteExperimentReport(const std::filesystem::path& dir, const std::filesystem::path& out_dir,
+                           const Log& log);
+
+// A value with `decimals` decimals, "–" when not finite.
+std::string Fmt(double v, int decimals);
+// Copies a figure (PNG, and its .dat and .gp when there) into `dir` under its own names, which
+// its script reads; returns the PNG's file name.
+std::string CopyFigure(const std::filesystem::path& png, const std::filesystem::path& dir);
 
 // Renders the viewer's snapshot of experiment folder `dir` to `png` and returns its caption (the
 // layers shown and the camera); throws when it cannot. Set by the program, which links the viewer

@@ -1,4 +1,4 @@
-#include "validation/cli/scene_args.hpp"
+#include "validation/scene_args.hpp"
 
 namespace twin::validation {
 
