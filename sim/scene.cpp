@@ -582,7 +582,7 @@ Scene ParseScene(const std::string& text, const std::string& source,
   s.render.samples_per_pixel = render.GetInt("samples_per_pixel", 1);
   render.CheckRange("samples_per_pixel", s.render.samples_per_pixel, 1, 4096);
   s.render.threads = render.GetInt("threads", 0);
-  render.CheckRange("threads", s.render.threads, 0, 1024);
+  render.CheckRange("threads", s.render.threads, 0, kMaxThreads);
   s.render.ambient = render.GetDouble("ambient", s.render.ambient);
   render.CheckRange("ambient", s.render.ambient, 0, 1);
   s.render.shadows = render.GetBool("shadows", s.render.shadows);

@@ -15,6 +15,9 @@
 
 namespace twin::sim {
 
+// The most threads any command or scene may ask for (render.threads, --threads).
+inline constexpr int kMaxThreads = 1024;
+
 struct PointLight {
   Eigen::Vector3d position_in_rig_mm{0, 0, 0};
   Eigen::Vector3f color{1, 1, 1};
@@ -59,7 +62,7 @@ struct RenderOptions {
   // gl: the rasterised pinhole views' texels per output pixel along each axis (1..8).
   int gl_oversample = 2;
   int samples_per_pixel = 1;  // >1: stratified jitter inside the pixel (antialiasing, defocus)
-  int threads = 0;            // 0: all cores; the images do not depend on it
+  int threads = 0;            // 0: all cores, at most kMaxThreads; the images do not depend on it
   double ambient = 0.05;      // fraction of albedo lit by an ambient term
   bool shadows = false;       // shadow rays towards each light
   double exposure = 1.0;      // scales radiance before the sensor model

@@ -15,9 +15,14 @@ struct SceneArgs {
   std::vector<std::string> overrides;          // "--set key.path=value"
 };
 
-// The scene file, else the built-in default scene (scenes/default.yaml, compiled in).
-sim::Scene LoadSceneArgs(const SceneArgs& a);
+// The scene file, else the built-in default scene (scenes/default.yaml, compiled in). `threads`
+// (a command's --threads) is the override render.threads=N, checked by the scene reader like any
+// other; it is not one of `overrides`, which run files record (the images do not depend on it).
+sim::Scene LoadSceneArgs(const SceneArgs& a, std::optional<int> threads = std::nullopt);
 // The scene file, else the built-in 105-frame skull sequence (scenes/skull_sequence.yaml).
-sim::Scene LoadSequenceArgs(const SceneArgs& a);
+sim::Scene LoadSequenceArgs(const SceneArgs& a, std::optional<int> threads = std::nullopt);
+// `overrides` with render.threads=N appended when `threads` is given.
+std::vector<std::string> WithThreads(std::vector<std::string> overrides,
+                                     std::optional<int> threads);
 
 }  // namespace twin::validation

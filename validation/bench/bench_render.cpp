@@ -20,8 +20,9 @@ void BenchOptions::Check() const {
   if (repeats < 1)
     throw InputError(fmt::format("BenchOptions.repeats must be >= 1, got {}", repeats));
   if (json.empty()) throw InputError("BenchOptions.json is empty");
-  if (threads && *threads < 0)
-    throw InputError(fmt::format("BenchOptions.threads must be >= 0, got {}", *threads));
+  if (threads && (*threads < 0 || *threads > sim::kMaxThreads))
+    throw InputError(
+        fmt::format("BenchOptions.threads must be in [0, {}], got {}", sim::kMaxThreads, *threads));
 }
 
 void RunBenchRender(const sim::Scene& base, const BenchOptions& args, const Log& log) {

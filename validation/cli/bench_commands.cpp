@@ -11,7 +11,8 @@ namespace {
 // `repeats`) and --threads when `threads`; the options are checked before the scene is loaded.
 // `threads` also adds --backend and --gl-context (the render benchmark's).
 void AddBench(CLI::App* bench, const Sinks& sinks, Commands* out, const char* name,
-              const char* what, int repeats, bool threads, sim::Scene (*load)(const SceneArgs&),
+              const char* what, int repeats, bool threads,
+              sim::Scene (*load)(const SceneArgs&, std::optional<int>),
               void (*run)(const sim::Scene&, const BenchOptions&, const Log&)) {
   struct BenchCli {
     SceneArgs scene;
@@ -25,13 +26,13 @@ void AddBench(CLI::App* bench, const Sinks& sinks, Commands* out, const char* na
   cmd->add_option("--json", a->options.json, "Write the figures here")->required();
   cmd->add_option("--repeats", a->options.repeats, "Timed repetitions");
   if (threads) {
-    cmd->add_option("--threads", a->options.threads, "Worker threads, 0 = all");
+    AddThreadsOption(cmd, &a->options.threads);
     AddBackendOptions(cmd, &a->backend, &a->gl_context);
   }
   out->push_back({cmd, [a, sinks, load, run] {
                     a->options.Check();
-                    run(load(WithBackend(a->scene, a->backend, a->gl_context)), a->options,
-                        sinks.print);
+                    run(load(WithBackend(a->scene, a->backend, a->gl_context), std::nullopt),
+                        a->options, sinks.print);
                   }});
 }
 
@@ -75,7 +76,7 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   AddSceneOptions(cmd, &s->scene, false);
   cmd->add_option("--json", s->options.json, "Write the figures here")->required();
   cmd->add_option("--repeats", s->options.repeats, "Timed repetitions");
-  cmd->add_option("--threads", s->options.threads, "Threads, 0 = all cores");
+  AddThreadsOption(cmd, &s->options.threads);
   cmd->add_option("--model", s->model, "Model file (default: assets/segmenter/model.pt)");
   out->push_back({cmd, [s, sinks] {
                     s->options.Check();
@@ -91,7 +92,7 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   lc->add_option("--model", lb->model, "Model file (default: assets/locate/model.pt)");
   lc->add_option("--json", lb->json, "Write the figures here")->required();
   lc->add_option("--repeats", lb->repeats, "Timed repetitions (15)");
-  lc->add_option("--threads", lb->threads, "Threads, 0 = all cores");
+  AddThreadsOption(lc, &lb->threads);
   out->push_back({lc, [lb, sinks] { RunBenchLocate(*lb, sinks.print); }});
 }
 

@@ -9,8 +9,8 @@
 #include <vector>
 
 #include "pipeline/stereo/disparity.hpp"
-#include "validation/scene_args.hpp"
 #include "validation/log.hpp"
+#include "validation/scene_args.hpp"
 #include "validation/sweep/slurm.hpp"
 
 namespace twin::validation::cli {
@@ -45,10 +45,13 @@ void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional);
 // --slurm, --partition, --array-size, --cpus-per-task, --time, --dry-run.
 void AddSlurmOptions(CLI::App* cmd, bool* on, slurm::SlurmOptions* o);
 void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o);
-// --threads N (0: all cores) of the commands whose libraries run in parallel (OpenCV, TBB), and
-// the limit it sets for the rest of the process. Their results do not depend on it
-// (tests/test_determinism.cpp).
-void AddThreadsOption(CLI::App* cmd, int* threads);
+// --threads N, every command's one binder: 0 (all cores) to sim::kMaxThreads, refused outside
+// at parse time. Results do not depend on it (tests/test_determinism.cpp). A scene command
+// passes it to the scene reader as render.threads (SceneArgs::threads), not recorded in run
+// files; LimitThreads sets the limit for the rest of the process (OpenCV, TBB).
+inline constexpr const char* kThreadsHelp = "Threads, 0 = all cores";
+void AddThreadsOption(CLI::App* cmd, int* threads, const char* help = kThreadsHelp);
+void AddThreadsOption(CLI::App* cmd, std::optional<int>* threads, const char* help = kThreadsHelp);
 void LimitThreads(int threads);
 
 }  // namespace twin::validation::cli

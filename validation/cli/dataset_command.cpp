@@ -214,9 +214,9 @@ int RunDataset(const DatasetArgs& a, const Log& log) {
   const char* views[2] = {"left", "right"};
   for (int index : todo) {
     const sim::DatasetSample s = sim::DrawDatasetSample(c, index, strain_folder);
-    sim::Scene scene = sim::ParseScene(s.scene_yaml, fmt::format("{} (sample {})", c.source, index),
-                                       c.base_scene.parent_path(), {});
-    if (a.threads) scene.render.threads = *a.threads;
+    const sim::Scene scene =
+        sim::ParseScene(s.scene_yaml, fmt::format("{} (sample {})", c.source, index),
+                        c.base_scene.parent_path(), WithThreads({}, a.threads));
     auto renderer = sim::MakeRenderer(scene);
     const sim::Frame frame = renderer->Render(0);
     const sim::StereoRig& rig = renderer->rig();
@@ -309,7 +309,7 @@ void AddDatasetCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   cmd->add_option("--out", a->out_dir, "Output folder")->required();
   cmd->add_option("--shard", a->shard, "i/n: make the samples whose index is i modulo n");
   cmd->add_flag("--resume", a->resume, "Keep the samples an interrupted run finished");
-  cmd->add_option("--threads", a->threads, "Render threads, 0 = all cores");
+  AddThreadsOption(cmd, &a->threads);
   auto slurm_on = std::make_shared<bool>(false);
   auto so = std::make_shared<slurm::SlurmOptions>();
   AddSlurmOptions(cmd, slurm_on.get(), so.get());

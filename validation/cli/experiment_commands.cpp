@@ -40,7 +40,7 @@ struct ExperimentCli {
 // what `flags` adds; the options are checked before the scene is loaded.
 template <typename Options, typename Run>
 void Add(CLI::App* parent, const Sinks& sinks, Commands* out, const char* name, const char* what,
-         sim::Scene (*load)(const SceneArgs&), Run run,
+         sim::Scene (*load)(const SceneArgs&, std::optional<int>), Run run,
          const std::function<void(CLI::App*, Options*)>& flags) {
   auto a = std::make_shared<ExperimentCli<Options>>();
   CLI::App* cmd = parent->add_subcommand(name, what);
@@ -60,7 +60,7 @@ void Add(CLI::App* parent, const Sinks& sinks, Commands* out, const char* name, 
                           "'{}' holds an experiment's results (result.json): --overwrite "
                           "replaces them",
                           a->options.out_dir.string()));
-                    const sim::Scene scene = load(a->scene);
+                    const sim::Scene scene = load(a->scene, std::nullopt);
                     for (const std::string& w : scene.warnings) sinks.log("warning: " + w);
                     // --overwrite of an experiment's folder (it has result.json): its files go
                     // first, or a shorter run would leave a longer one's (frames, estimates)
@@ -156,7 +156,7 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   seg->add_option("--json", *sjson, "Figures as JSON")->required();
   seg->add_option("--split", so->split, "train or test (default)");
   seg->add_option("--limit", so->limit, "Images scored (default: all)");
-  seg->add_option("--threads", so->threads, "Threads, 0 = all cores");
+  AddThreadsOption(seg, &so->threads);
   out->push_back({seg, [so, sjson, sinks] {
                     io::WriteJsonAtomic(*sjson, ToJson(RunSegmentationExperiment(*so, sinks.log)));
                   }});
@@ -180,7 +180,7 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
                "Dataset only: locate from the rendered labels (the geometry alone)");
   lm->add_option("--working-pixel-um", lo->working_pixel_um,
                  "Images are resampled to this scale before segmenting (µm a pixel, 35)");
-  lm->add_option("--threads", lo->threads, "Threads, 0 = all cores");
+  AddThreadsOption(lm, &lo->threads);
   lm->add_option("--figure-mm", lo->figure_mm,
                  "Also figure.png: the first overlays cropped to this many mm at 25 µm a pixel");
   lm->add_option("--figure-tiles", lo->figure_tiles, "Overlays in figure.png (3)");

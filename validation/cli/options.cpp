@@ -3,13 +3,17 @@
 #include <memory>
 #include <opencv2/core/utility.hpp>
 
+#include "sim/scene.hpp"
 #include "validation/cli/cli.hpp"
 
 namespace twin::validation::cli {
 
-void AddThreadsOption(CLI::App* cmd, int* threads) {
-  cmd->add_option("--threads", *threads, "Threads (OpenCV and TBB), 0 = all cores")
-      ->check(CLI::NonNegativeNumber);
+void AddThreadsOption(CLI::App* cmd, int* threads, const char* help) {
+  cmd->add_option("--threads", *threads, help)->check(CLI::Range(0, sim::kMaxThreads));
+}
+
+void AddThreadsOption(CLI::App* cmd, std::optional<int>* threads, const char* help) {
+  cmd->add_option("--threads", *threads, help)->check(CLI::Range(0, sim::kMaxThreads));
 }
 
 void LimitThreads(int threads) {

@@ -26,12 +26,8 @@ SceneArgs WithBackend(SceneArgs scene, const std::optional<std::string>& backend
 
 int RunRender(const RenderArgs& args, const Log& log) {
   const SceneArgs scene_args = WithBackend(args.scene, args.backend, args.gl_context);
-  sim::Scene scene = LoadSceneArgs(scene_args);
+  const sim::Scene scene = LoadSceneArgs(scene_args, args.threads);
   for (const std::string& w : scene.warnings) log("warning: " + w);
-  if (args.threads) {
-    if (*args.threads < 0) throw InputError("--threads must be >= 0");
-    scene.render.threads = *args.threads;
-  }
   const int frames = args.frames.value_or(scene.frames);
   if (frames < 1) throw InputError(fmt::format("--frames must be >= 1, got {}", frames));
   for (const sim::SceneObject& o : scene.objects) {
@@ -123,7 +119,7 @@ void AddRenderCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   AddSceneOptions(cmd, &a->scene, true);
   cmd->add_option("--out", a->out_dir, "Output folder")->required();
   cmd->add_option("--frames", a->frames, "Number of frames (default: the scene's)");
-  cmd->add_option("--threads", a->threads, "Worker threads, 0 = all cores");
+  AddThreadsOption(cmd, &a->threads);
   cmd->add_flag("--resume", a->resume,
                 "Keep the frames an interrupted run of the same settings finished");
   cmd->add_flag("--overwrite", a->overwrite, "Replace the render the --out folder holds");

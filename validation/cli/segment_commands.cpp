@@ -123,7 +123,7 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   train->add_option("--crop", t->crop, "Crop size (px, a multiple of 2^levels)");
   train->add_option("--learning-rate", t->learning_rate, "Adam's learning rate (cosine decay)");
   train->add_option("--seed", t->seed, "Seed of the crops, augmentation and initial weights");
-  train->add_option("--threads", t->threads, "Threads, 0 = all cores");
+  AddThreadsOption(train, &t->threads);
   train->add_option("--base-channels", t->net.base_channels, "Channels of the first level");
   train->add_option("--levels", t->net.levels, "Pooling levels");
   train->add_option("--max-channels", t->net.max_channels, "Cap on a level's channels (0: none)");
@@ -154,7 +154,7 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   seg->add_option("--image", s->image, "Image (8-bit colour)")->required();
   seg->add_option("--model", s->model, "Model file written by train-seg")->required();
   seg->add_option("--out", s->out, "Label image (8-bit PNG of class ids)")->required();
-  seg->add_option("--threads", s->threads, "Threads, 0 = all cores");
+  AddThreadsOption(seg, &s->threads);
   out->push_back({seg, [s, sinks] {
                     const cv::Mat image = io::ReadImage(s->image);
                     if (image.type() != CV_8UC3)
@@ -184,7 +184,7 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   loc->add_option("--json", l->json, "Result: bregma_px, lambda_px, confidences, sutures")
       ->required();
   loc->add_option("--overlay", l->overlay, "The image with the labels and points (PNG)");
-  loc->add_option("--threads", l->threads, "Threads, 0 = all cores");
+  AddThreadsOption(loc, &l->threads);
   loc->add_option("--left", l->left,
                   "With --right and --calib: also bregma_mm and lambda_mm in the left camera "
                   "frame from the stereo pipeline's depth (--image is then the left image)");
@@ -274,7 +274,7 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       ->check(CLI::ExistingDirectory);
   tune->add_option("--split", u->split, "train (default) or test");
   tune->add_option("--images", u->images, "Images to fit on (40)");
-  tune->add_option("--threads", u->threads, "Threads, 0 = all cores");
+  AddThreadsOption(tune, &u->threads);
   tune->add_flag("--mirror-average", u->mirror_average,
                  "Average each image's logits with its mirror image's (1.75x the time); saved "
                  "in the sidecar with the bias (without it, averaging is turned off)");

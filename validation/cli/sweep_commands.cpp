@@ -83,7 +83,7 @@ void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   sw->add_option("--config", a->run.config, "Sweep YAML (scenes/sweep_baseline_angle.yaml)");
   sw->add_option("--out", a->run.out_dir, "Output folder (a record per cell; resumable)");
   sw->add_option("--jobs", a->run.jobs, "Cells run at once, each in its own process (1)");
-  sw->add_option("--threads", a->run.threads, "Threads per cell (default: cores / jobs)");
+  AddThreadsOption(sw, &a->run.threads, "Threads per cell, 0 = cores / jobs");
   sw->add_option("--shard", a->shard, "i/n: run the cells whose index is i modulo n");
   sw->add_flag("--retry-failed", a->run.retry_failed, "Run failed cells again");
   AddSlurmOptions(sw, &a->slurm, &a->slurm_options);
@@ -113,7 +113,7 @@ void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   cell->add_option("--config", c->config)->required();
   cell->add_option("--out", c->out)->required();
   cell->add_option("--cell", c->hash)->required();
-  cell->add_option("--threads", c->threads);
+  AddThreadsOption(cell, &c->threads, "Threads of the cell");
   out->push_back({cell, [c, sinks] {
                     if (sweep::RunCellCommand(c->config, c->out, c->hash, c->threads, sinks.log))
                       std::exit(1);
