@@ -19,6 +19,7 @@
 #include "cli_runner.hpp"
 #include "fmt/format.h"
 #include "pipeline/calibration/calibration_io.hpp"
+#include "pipeline/io/labels.hpp"
 #include "pipeline/io/ply.hpp"
 #include "pipeline/registration/register.hpp"
 #include "test_util.hpp"
@@ -318,6 +319,44 @@ TEST(ViewCli, BadFoldersAndFilesAreOneLineErrors) {
                      "'bone'");
   ExpectOneLineError(dir, "view " + Quote(dir / "ok") + " --snapshot " + Quote(dir / "x.jpg"),
                      ".png");
+}
+
+// A render folder: the frame's ground-truth cloud seen by its own left camera. The snapshot is
+// the rendered image again where the surface was hit, and the labelled pixels carry their class's
+// colour (points splat a little over their neighbours, hence the share and the tolerance).
+TEST(ViewCli, RenderFolderShowsTheGroundTruthThroughItsLeftCamera) {
+  TWIN_REQUIRE_XVFB();
+  ::unsetenv("DISPLAY");
+  TempDir dir;
+  const fs::path render = dir / "r";
+  ASSERT_EQ(RunCli(dir, "render " + Quote(fs::path(TWIN_SOURCE_DIR) / "scenes" / "skull.yaml") +
+                            " --frames 1 --out " + Quote(render))
+                .exit_code,
+            0);
+  const cv::Mat shot = Snapshot(dir, Quote(render), dir / "v.png", 960, 540);
+  ASSERT_FALSE(shot.empty());
+  const cv::Mat labels =
+      cv::imread((render / "frame_0000" / "labels_left.png").string(), cv::IMREAD_UNCHANGED);
+  ASSERT_EQ(labels.size(), shot.size());
+  constexpr int kColourTolerance = 40;       // sum of |B-G-R differences|
+  constexpr double kMinLabelledShare = 0.8;  // of the labelled pixels
+  double labelled = 0, matching = 0;
+  for (int y = 0; y < labels.rows; ++y) {
+    for (int x = 0; x < labels.cols; ++x) {
+      const uint8_t l = labels.at<uint8_t>(y, x);
+      if (l == 0) continue;
+      ++labelled;
+      const auto rgb = io::LabelColor8(l);
+      const cv::Vec3b p = shot.at<cv::Vec3b>(y, x);
+      const int d = std::abs(p[2] - rgb[0]) + std::abs(p[1] - rgb[1]) + std::abs(p[0] - rgb[2]);
+      matching += d <= kColourTolerance;
+    }
+  }
+  ASSERT_GT(labelled, 1000);
+  EXPECT_GE(matching / labelled, kMinLabelledShare) << matching << " of " << labelled;
+  // A frame that is not there is one line.
+  ExpectOneLineError(dir, "view " + Quote(render) + " --frame 3 --snapshot " + Quote(dir / "n.png"),
+                     "frame_0003");
 }
 
 }  // namespace

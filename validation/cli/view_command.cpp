@@ -100,7 +100,7 @@ void RunView(const ViewArgs& a, const Log& log, const Log& print) {
 
   for (const view::Layer& l : s.layers) {
     const int k = static_cast<int>(l.kind);
-    log(fmt::format("view: {} {} ({} points{}): {}", k + 1, view::LayerTitle(l.kind),
+    log(fmt::format("view: {} {} ({} points{}): {}", k + 1, view::Title(l),
                     l.cloud.points_mm.size(), o.shown[k] ? "" : ", hidden", l.source));
   }
   for (const std::string& n : s.notes) log("view: note: " + n);
@@ -142,7 +142,7 @@ std::string ReportSnapshot(const fs::path& dir, const fs::path& png, const Log& 
   view::WriteSnapshot(s, o, d.display(), png);
   std::string layers;
   for (const view::Layer& l : s.layers) {
-    layers += fmt::format("{}{} (`{}`)", layers.empty() ? "" : ", ", view::LayerTitle(l.kind),
+    layers += fmt::format("{}{} (`{}`)", layers.empty() ? "" : ", ", view::Title(l),
                           l.file.filename().string());
   }
   log(fmt::format("report: view snapshot {} ({}x{})", png.string(), width, height));
@@ -154,7 +154,10 @@ std::string ReportSnapshot(const fs::path& dir, const fs::path& png, const Log& 
 std::string Footer() {
   std::string keys;
   for (const std::string& k : view::KeyHelp()) keys += "  " + k + "\n";
-  return "Files read from DIR (a layer whose files are absent is not shown):\n"
+  return "A render folder (run.json, frame_NNNN/): frame --frame's gt_cloud_left.ply in its\n"
+         "colours (1) and labels (2), seen by its left camera (cameras.json), in the left camera\n"
+         "frame. Any other folder: files read from DIR (a layer whose files are absent is not\n"
+         "shown):\n"
          "  1 RGB cloud     cloud.ply (reconstruct); desheared into Cloud B's frame lm' when\n"
          "                  disparity.tiff and calib_linear.yaml (DIR or --calib) are there\n"
          "  2 Cloud B       cloud_b.ply (reconstruct --labels) or cloud_b_frame0.ply (experiment\n"
@@ -188,8 +191,11 @@ void AddViewCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   CLI::App* cmd = app.add_subcommand(
       "view", "Show a run folder's clouds and registered model in a VTK window, or a snapshot");
   cmd->add_option("DIR", a->in.dir,
-                  "Folder written by reconstruct, register --json or experiment registration")
+                  "Folder written by render, reconstruct, register --json or experiment "
+                  "registration")
       ->required();
+  cmd->add_option("--frame", a->in.frame, "A render folder's frame (0)")
+      ->check(CLI::NonNegativeNumber);
   cmd->add_option("--snapshot", a->snapshot,
                   "Render off-screen to this PNG (written atomically) instead of a window");
   cmd->add_option("--camera", a->camera,

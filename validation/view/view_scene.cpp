@@ -290,6 +290,66 @@ VtkCameraSetup ToVtkCamera(const PinholeCamera& c) {
   return v;
 }
 
+std::string Title(const Layer& l) { return l.title.empty() ? LayerTitle(l.kind) : l.title; }
+
+namespace {
+
+// A render folder's frame: the ground-truth cloud in its colours and its labelled points in the
+// label colours, in the left camera's frame, and that camera from cameras.json.
+ViewScene LoadRenderFrame(const ViewInputs& in) {
+  if (in.frame < 0) throw InputError(fmt::format("view: --frame must be >= 0, got {}", in.frame));
+  const fs::path frame_dir =
+      IsFile(in.dir / "cameras.json") ? in.dir : in.dir / fmt::format("frame_{:04d}", in.frame);
+  const fs::path cloud = frame_dir / "gt_cloud_left.ply", cameras = frame_dir / "cameras.json";
+  for (const fs::path& f : {cloud, cameras}) {
+    if (!IsFile(f))
+      throw InputError(fmt::format("view: the render folder '{}' has no {}", in.dir.string(),
+                                   f.lexically_relative(in.dir).string()));
+  }
+  ViewScene s;
+  s.dir = in.dir;
+  Layer rgb = MakeLayer(LayerKind::kRgb, cloud);
+  rgb.title = "ground truth, colours";
+  rgb.source = fmt::format("{} (left camera frame)", cloud.string());
+  Layer labels = rgb;
+  labels.kind = LayerKind::kCloudB;
+  labels.title = "ground truth, labels";
+  if (labels.cloud.labels.size() != labels.cloud.points_mm.size())
+    throw InputError(fmt::format("view: '{}' has no label per point", cloud.string()));
+  // Only the labelled points (class 0 is everything else): over the colours, the classes.
+  io::ColoredCloud kept;
+  for (size_t i = 0; i < labels.cloud.points_mm.size(); ++i) {
+    if (labels.cloud.labels[i] == 0) continue;
+    kept.points_mm.push_back(labels.cloud.points_mm[i]);
+    kept.rgb.push_back(labels.cloud.rgb[i]);
+    kept.labels.push_back(labels.cloud.labels[i]);
+  }
+  labels.cloud = std::move(kept);
+  PaintLabels(&labels.cloud);
+  s.layers.push_back(std::move(rgb));
+  s.layers.push_back(std::move(labels));
+  const nlohmann::json j = io::ReadJson(cameras);
+  try {
+    const nlohmann::json& left = j.at("left");
+    const nlohmann::json& k = left.at("K");
+    PinholeCamera c;
+    c.fx = k.at(0).at(0).get<double>();
+    c.fy = k.at(1).at(1).get<double>();
+    c.cx = k.at(0).at(2).get<double>();
+    c.cy = k.at(1).at(2).get<double>();
+    c.width = left.at("width").get<int>();
+    c.height = left.at("height").get<int>();
+    c.source = cameras.string() + " (left)";
+    s.left = c;
+  } catch (const nlohmann::json::exception& e) {
+    throw InputError(
+        fmt::format("view: '{}' is not a cameras.json of render: {}", cameras.string(), e.what()));
+  }
+  return s;
+}
+
+}  // namespace
+
 const Layer* ViewScene::Find(LayerKind k) const {
   for (const Layer& l : layers) {
     if (l.kind == k) return &l;
@@ -304,6 +364,7 @@ ViewScene LoadViewScene(const ViewInputs& in) {
   const fs::path calib_dir = in.calib_dir.empty() ? in.dir : in.calib_dir;
   if (!fs::is_directory(calib_dir, ec))
     throw InputError(fmt::format("--calib '{}' is not a folder", calib_dir.string()));
+  if (IsFile(in.dir / "run.json") || IsFile(in.dir / "cameras.json")) return LoadRenderFrame(in);
   ViewScene s;
   s.dir = in.dir;
 

@@ -30,7 +30,10 @@ struct Layer {
   // Posed models are drawn in one colour, lit (linear RGB in [0, 1]); the clouds in their own.
   std::optional<Eigen::Vector3f> colour;
   std::string source;  // where the cloud and its pose came from, for the printed list
+  std::string title;   // shown instead of LayerTitle(kind) when set (a render's ground truth)
 };
+// The layer's title: its own, else its kind's.
+std::string Title(const Layer& l);
 
 // A pinhole camera: intrinsics for an image of width x height, and its pose.
 struct PinholeCamera {
@@ -71,6 +74,7 @@ struct ViewInputs {
   std::filesystem::path calib_dir;  // calib_pinhole.yaml, calib_linear.yaml, result.json (dir)
   std::filesystem::path pose;       // the estimated pose (default: found in dir)
   std::filesystem::path model;      // the model the pose places (default: named by the pose)
+  int frame = 0;                    // a render folder's frame
 };
 
 // Reads the folder. Files, first match (DIR = ViewInputs::dir):
@@ -85,6 +89,10 @@ struct ViewInputs {
 //   truth        DIR/truth.json (experiment, frame 0) placing DIR/cloud_a_same_skull.ply
 //   camera       calib_pinhole.yaml (K1, image size) with cam_left_from_lm' from result.json
 //                (experiment) or fitted from calib_pinhole.yaml and calib_linear.yaml
+// A render folder (run.json and frame_NNNN/ folders written by `render`, or one frame folder)
+// is shown instead in the left camera frame (x right, y down, z forward; mm): frame
+// `ViewInputs::frame`'s gt_cloud_left.ply in its colours (layer 1) and its labelled points in
+// the label colours (layer 2), seen by the left camera of its cameras.json.
 // A layer whose files are absent is left out (with a note when only part of it is there).
 // Throws InputError naming the file for a missing folder, an unreadable or malformed file, or
 // a folder that holds none of the layers.

@@ -383,8 +383,8 @@ class Scene {
         const std::string line =
             legend_keys_
                 ? fmt::format("{} [{}] {} ({} points)", k + 1, a.actor->GetVisibility() ? "x" : " ",
-                              LayerTitle(a.layer->kind), a.layer->cloud.points_mm.size())
-                : fmt::format("{}", LayerTitle(a.layer->kind));
+                              Title(*a.layer), a.layer->cloud.points_mm.size())
+                : fmt::format("{}", Title(*a.layer));
         if (!legend_keys_ && !a.actor->GetVisibility()) continue;
         text = line + (text.empty() ? "" : "\n") + text;
       }
