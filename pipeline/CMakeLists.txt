@@ -35,6 +35,7 @@ add_library(twin_pipeline
   registration/icp.cpp
   registration/masked_cloud.cpp
   registration/register.cpp
+  registration/presets.cpp
   segmentation/segmenter.cpp
   landmarks/locate.cpp
 )

@@ -10,6 +10,7 @@
 #include "pipeline/geometry/geometry.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/registration/masked_cloud.hpp"
+#include "pipeline/registration/presets.hpp"
 #include "pipeline/registration/register.hpp"
 #include "sim/skull.hpp"
 #include "sim/specimen.hpp"
@@ -38,7 +39,7 @@ void RunBenchRegister(const sim::Scene& scene, const BenchOptions& a, const Log&
   const io::ColoredCloud b =
       pipeline::MaskedCloud(cal.linear, d, frame.left().labels, {true, true});
   const io::ColoredCloud model = CloudA(*scene.objects[skull_index].specimen->surface, 0.05);
-  const pipeline::RegistrationOptions o = MethodOptions("R+Cs+Co");
+  const pipeline::RegistrationOptions o = pipeline::RegistrationPreset("R+Cs+Co");
   std::unique_ptr<pipeline::PreparedModel> prepared;
   const double prep_s =
       Seconds([&] { prepared = std::make_unique<pipeline::PreparedModel>(model, o); });

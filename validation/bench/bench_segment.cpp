@@ -9,6 +9,7 @@
 #include "pipeline/geometry/geometry.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/registration/masked_cloud.hpp"
+#include "pipeline/registration/presets.hpp"
 #include "pipeline/registration/register.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
 #include "sim/specimen.hpp"
@@ -34,7 +35,7 @@ void RunBenchSegment(const sim::Scene& scene, const std::filesystem::path& model
   RenderPair(scene, 0, &frame);
   const pipeline::RowAlignment align = pipeline::MakeRowAlignment(cal.linear);
   const io::ColoredCloud model = CloudA(*scene.objects[skull_index].specimen->surface, 0.05);
-  const pipeline::RegistrationOptions o = MethodOptions("R+Cs+Co");
+  const pipeline::RegistrationOptions o = pipeline::RegistrationPreset("R+Cs+Co");
   const pipeline::PreparedModel prepared(model, o);
 
   std::vector<double> seg_ms, scheme_ms, stereo_ms, register_ms;

@@ -6,8 +6,11 @@
 
 #include <CLI/CLI.hpp>
 #include <functional>
+#include <string>
+#include <utility>
 #include <vector>
 
+#include "pipeline/registration/register.hpp"
 #include "pipeline/stereo/disparity.hpp"
 #include "validation/log.hpp"
 #include "validation/scene_args.hpp"
@@ -45,6 +48,41 @@ void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional);
 // --slurm, --partition, --array-size, --cpus-per-task, --time, --dry-run.
 void AddSlurmOptions(CLI::App* cmd, bool* on, slurm::SlurmOptions* o);
 void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o);
+
+// Flags over a preset: every flag writes into `given`; Apply copies onto options built from a
+// preset only the flags the user gave, in the order they were declared. Each flag is declared
+// once. Keep it where it was made (the copies point back at `given`): hold it in a shared_ptr.
+template <typename Options>
+struct OverPreset {
+  Options given;
+  std::vector<std::pair<CLI::Option*, std::function<void(Options&)>>> effects;
+  OverPreset() = default;
+  OverPreset(const OverPreset&) = delete;
+  OverPreset& operator=(const OverPreset&) = delete;
+
+  // A flag bound to one field: `field(o)` returns that field of `o` (a reference).
+  template <typename Field>
+  CLI::Option* Add(CLI::App* cmd, const std::string& name, Field field, const std::string& help) {
+    CLI::Option* opt = cmd->add_option(name, field(given), help);
+    effects.emplace_back(opt, [this, field](Options& o) { field(o) = field(given); });
+    return opt;
+  }
+  // A flag whose effect is not a copy of one field.
+  CLI::Option* Effect(CLI::Option* opt, std::function<void(Options&)> f) {
+    effects.emplace_back(opt, std::move(f));
+    return opt;
+  }
+  void Apply(Options* o) const {
+    for (const auto& [opt, f] : effects) {
+      if (opt->count() > 0) f(*o);
+    }
+  }
+};
+
+// The registration's flags (register --help) over a method preset; --nominal-rotation-deg's
+// angles go to `nominal_rotation_deg` (extrinsic x, y, z), turned into the constraint later.
+void AddRegistrationOptions(CLI::App* cmd, OverPreset<pipeline::RegistrationOptions>* p,
+                            std::vector<double>* nominal_rotation_deg);
 // --threads N, every command's one binder: 0 (all cores) to sim::kMaxThreads, refused outside
 // at parse time. Results do not depend on it (tests/test_determinism.cpp). A scene command
 // passes it to the scene reader as render.threads (SceneArgs::threads), not recorded in run

@@ -3,6 +3,7 @@
 #include <memory>
 #include <opencv2/core/utility.hpp>
 
+#include "pipeline/io/errors.hpp"
 #include "sim/scene.hpp"
 #include "validation/cli/cli.hpp"
 
@@ -59,6 +60,100 @@ void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o) {
   cmd->add_flag("--full-width", o->full_width,
                 "Match the border columns SGBM leaves out (the left min+num disparities, the right "
                 "-min) by widening both views with their edge column");
+}
+
+void AddRegistrationOptions(CLI::App* cmd, OverPreset<pipeline::RegistrationOptions>* p,
+                            std::vector<double>* nominal_rotation_deg) {
+  using Options = pipeline::RegistrationOptions;
+  Options& g = p->given;
+  // Flags that are no one field: their values live beside the command.
+  auto descriptor = std::make_shared<std::string>("auto");
+  auto no_same_class = std::make_shared<bool>(true);
+  auto roi = std::make_shared<std::vector<double>>();
+  p->Effect(cmd->add_option("--descriptor", *descriptor,
+                            "RANSAC descriptors: auto (label context when both clouds carry "
+                            "labels, else FPFH), label-context or fpfh")
+                ->check(CLI::IsMember({"auto", "label-context", "fpfh"})),
+            [descriptor](Options& o) {
+              o.model.descriptor = *descriptor == "fpfh" ? pipeline::Descriptor::kFpfh
+                                   : *descriptor == "label-context"
+                                       ? pipeline::Descriptor::kLabelContext
+                                       : pipeline::Descriptor::kAuto;
+            });
+  p->Effect(cmd->add_flag("!--no-same-class", *no_same_class,
+                          "RANSAC correspondences between any classes (as --descriptor fpfh)"),
+            [no_same_class /* keeps the flag's storage alive */](Options& o) {
+              o.model.descriptor = pipeline::Descriptor::kFpfh;
+            });
+  p->Effect(cmd->add_flag("!--any-class-icp", g.icp.same_class,
+                          "ICP correspondences between any classes (nearest point; default: "
+                          "within each class when both clouds carry labels)"),
+            [](Options& o) { o.icp_classes = pipeline::ClassRule::kOff; });
+  p->Effect(cmd->add_flag("!--geometric", g.icp.colored, "Point-to-plane ICP, no colour term"),
+            [p](Options& o) { o.icp.colored = p->given.icp.colored; });
+  // The orientation constraint: off unless asked for (by any of these, or a method preset); it
+  // bounds the RANSAC hypotheses and the final pose.
+  auto constrain = [](Options& o) { o.constraint.enabled = true; };
+  p->Effect(cmd->add_flag("--constrain", g.constraint.enabled,
+                          "Bound the orientation (see --nominal-rotation-deg)"),
+            constrain);
+  p->Effect(cmd->add_option("--nominal-rotation-deg", *nominal_rotation_deg,
+                            "Expected rotation target_from_source, extrinsic x y z (180 0 0); "
+                            "implies --constrain")
+                ->expected(3),
+            constrain);
+  p->Effect(
+      p->Add(
+          cmd, "--max-twist-deg", [](Options& o) -> double& { return o.constraint.max_twist_deg; },
+          "Bound on the rotation about the target's z axis (30); implies --constrain"),
+      constrain);
+  p->Effect(
+      p->Add(
+          cmd, "--max-tilt-deg", [](Options& o) -> double& { return o.constraint.max_tilt_deg; },
+          "Bound on the tilt of the z axis (20); implies --constrain"),
+      constrain);
+  p->Effect(cmd->add_option(
+                   "--roi-mm", *roi,
+                   "x y z r: refine last on the cloud within r of (x, y, z) in the model's frame")
+                ->expected(4),
+            [roi](Options& o) {
+              if (!((*roi)[3] > 0)) throw InputError("--roi-mm: the radius must be > 0");
+              o.roi_center_mm = {(*roi)[0], (*roi)[1], (*roi)[2]};
+              o.roi_radius_mm = (*roi)[3];
+            });
+  // Lengths: derived from the model when not given (register.hpp, "Scale"); the JSON reports
+  // what was used.
+  p->Add(
+      cmd, "--voxel-mm", [](Options& o) -> double& { return o.model.voxel_mm; },
+      "RANSAC grid (mm; default: derived)");
+  p->Add(
+      cmd, "--feature-radius-mm", [](Options& o) -> double& { return o.model.feature_radius_mm; },
+      "Descriptor radius (mm; default: derived)");
+  p->Add(
+      cmd, "--normal-radius-mm", [](Options& o) -> double& { return o.model.normal_radius_mm; },
+      "FPFH normal radius (mm; default: derived)");
+  p->Add(
+      cmd, "--icp-voxel-mm", [](Options& o) -> double& { return o.model.icp_voxel_mm; },
+      "ICP grid (mm; default: derived)");
+  p->Add(
+      cmd, "--icp-gradient-neighbours",
+      [](Options& o) -> int& { return o.model.icp_gradient_neighbours; },
+      "Colour gradients of the ICP target from this many nearest points (0: 16, -1: all "
+      "within the normal radius)");
+  p->Add(
+      cmd, "--inlier-mm", [](Options& o) -> double& { return o.ransac.inlier_mm; },
+      "RANSAC inlier distance (mm; default: derived)");
+  p->Add(
+      cmd, "--ransac-iterations", [](Options& o) -> int& { return o.ransac.iterations; },
+      "Hypotheses drawn");
+  p->Add(
+      cmd, "--seed", [](Options & o) -> auto& { return o.ransac.seed; }, "RANSAC seed");
+  p->Add(
+      cmd, "--lambda-geometric", [](Options& o) -> double& { return o.icp.lambda_geometric; },
+      "Colored ICP weight of the geometric term");
+  p->Add(
+      cmd, "--min-fitness", [](Options& o) -> double& { return o.min_fitness; },
+      "Share of the cloud's points on the model a success needs (0.5)");
 }
 
 }  // namespace twin::validation::cli

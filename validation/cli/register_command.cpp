@@ -6,9 +6,9 @@
 #include "pipeline/geometry/geometry.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
+#include "pipeline/registration/presets.hpp"
 #include "pipeline/registration/register.hpp"
 #include "validation/cli/cli.hpp"
-#include "validation/experiments/registration.hpp"
 
 namespace twin::validation {
 namespace {
@@ -115,10 +115,8 @@ namespace twin::validation::cli {
 void AddRegisterCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   auto a = std::make_shared<RegisterArgs>();
   auto method = std::make_shared<std::string>();
-  // Each flag writes into `given`; after parsing, the preset is built and only the flags the user
-  // gave are applied over it.
-  auto given = std::make_shared<pipeline::RegistrationOptions>();
-  auto roi = std::make_shared<std::vector<double>>();
+  // The flags write into their own copy; after parsing, the preset is built and only the flags
+  // the user gave are applied over it (OverPreset).
   CLI::App* cmd = app.add_subcommand(
       "register", "Register a model cloud to a coloured cloud (RANSAC + colored ICP)");
   cmd->add_option("--cloud", a->cloud, "Target cloud (PLY), e.g. the masked Cloud B")->required();
@@ -126,101 +124,13 @@ void AddRegisterCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   cmd->add_option("--json", a->json, "Also write the result here");
   cmd->add_option("--method", *method,
                   "Preset: R, R+Cs, R+Co or R+Cs+Co (the options below override it)");
-  auto& g = *given;
-  auto descriptor = std::make_shared<std::string>("auto");
-  auto no_same_class = std::make_shared<bool>(true);
-  std::vector<std::pair<CLI::Option*, std::function<void(pipeline::RegistrationOptions&)>>> apply;
-  auto flag = [&](CLI::Option* opt, std::function<void(pipeline::RegistrationOptions&)> f) {
-    apply.emplace_back(opt, std::move(f));
-  };
-  flag(cmd->add_option("--descriptor", *descriptor,
-                       "RANSAC descriptors: auto (label context when both clouds carry labels, "
-                       "else FPFH), label-context or fpfh")
-           ->check(CLI::IsMember({"auto", "label-context", "fpfh"})),
-       [descriptor](auto& o) {
-         o.model.descriptor = *descriptor == "fpfh"            ? pipeline::Descriptor::kFpfh
-                              : *descriptor == "label-context" ? pipeline::Descriptor::kLabelContext
-                                                               : pipeline::Descriptor::kAuto;
-       });
-  flag(cmd->add_flag("!--no-same-class", *no_same_class,
-                     "RANSAC correspondences between any classes (as --descriptor fpfh)"),
-       [no_same_class /* keeps the flag's storage alive */](auto& o) {
-         o.model.descriptor = pipeline::Descriptor::kFpfh;
-       });
-  flag(cmd->add_flag("!--any-class-icp", g.icp.same_class,
-                     "ICP correspondences between any classes (nearest point; default: within "
-                     "each class when both clouds carry labels)"),
-       [](auto& o) { o.icp_classes = pipeline::ClassRule::kOff; });
-  flag(cmd->add_flag("!--geometric", g.icp.colored, "Point-to-plane ICP, no colour term"),
-       [given](auto& o) { o.icp.colored = given->icp.colored; });
-  // The orientation constraint: off unless asked for (by any of these, or a method preset); it
-  // bounds the RANSAC hypotheses and the final pose.
-  flag(cmd->add_flag("--constrain", g.constraint.enabled,
-                     "Bound the orientation (see --nominal-rotation-deg)"),
-       [](auto& o) { o.constraint.enabled = true; });
-  flag(cmd->add_option("--nominal-rotation-deg", a->nominal_rotation_deg,
-                       "Expected rotation target_from_source, extrinsic x y z (180 0 0); "
-                       "implies --constrain")
-           ->expected(3),
-       [](auto& o) { o.constraint.enabled = true; });
-  flag(cmd->add_option("--max-twist-deg", g.constraint.max_twist_deg,
-                       "Bound on the rotation about the target's z axis (30); implies --constrain"),
-       [given](auto& o) {
-         o.constraint.enabled = true;
-         o.constraint.max_twist_deg = given->constraint.max_twist_deg;
-       });
-  flag(cmd->add_option("--max-tilt-deg", g.constraint.max_tilt_deg,
-                       "Bound on the tilt of the z axis (20); implies --constrain"),
-       [given](auto& o) {
-         o.constraint.enabled = true;
-         o.constraint.max_tilt_deg = given->constraint.max_tilt_deg;
-       });
-  flag(cmd->add_option(
-              "--roi-mm", *roi,
-              "x y z r: refine last on the cloud within r of (x, y, z) in the model's frame")
-           ->expected(4),
-       [roi](auto& o) {
-         if (!((*roi)[3] > 0)) throw InputError("--roi-mm: the radius must be > 0");
-         o.roi_center_mm = {(*roi)[0], (*roi)[1], (*roi)[2]};
-         o.roi_radius_mm = (*roi)[3];
-       });
-  // Lengths: derived from the model when not given (register.hpp, "Scale"); the JSON reports
-  // what was used.
-  flag(cmd->add_option("--voxel-mm", g.model.voxel_mm, "RANSAC grid (mm; default: derived)"),
-       [given](auto& o) { o.model.voxel_mm = given->model.voxel_mm; });
-  flag(cmd->add_option("--feature-radius-mm", g.model.feature_radius_mm,
-                       "Descriptor radius (mm; default: derived)"),
-       [given](auto& o) { o.model.feature_radius_mm = given->model.feature_radius_mm; });
-  flag(cmd->add_option("--normal-radius-mm", g.model.normal_radius_mm,
-                       "FPFH normal radius (mm; default: derived)"),
-       [given](auto& o) { o.model.normal_radius_mm = given->model.normal_radius_mm; });
-  flag(cmd->add_option("--icp-voxel-mm", g.model.icp_voxel_mm, "ICP grid (mm; default: derived)"),
-       [given](auto& o) { o.model.icp_voxel_mm = given->model.icp_voxel_mm; });
-  flag(
-      cmd->add_option("--icp-gradient-neighbours", g.model.icp_gradient_neighbours,
-                      "Colour gradients of the ICP target from this many nearest points (0: 16, "
-                      "-1: all within the normal radius)"),
-      [given](auto& o) { o.model.icp_gradient_neighbours = given->model.icp_gradient_neighbours; });
-  flag(cmd->add_option("--inlier-mm", g.ransac.inlier_mm,
-                       "RANSAC inlier distance (mm; default: derived)"),
-       [given](auto& o) { o.ransac.inlier_mm = given->ransac.inlier_mm; });
-  flag(cmd->add_option("--ransac-iterations", g.ransac.iterations, "Hypotheses drawn"),
-       [given](auto& o) { o.ransac.iterations = given->ransac.iterations; });
-  flag(cmd->add_option("--seed", g.ransac.seed, "RANSAC seed"),
-       [given](auto& o) { o.ransac.seed = given->ransac.seed; });
-  flag(cmd->add_option("--lambda-geometric", g.icp.lambda_geometric,
-                       "Colored ICP weight of the geometric term"),
-       [given](auto& o) { o.icp.lambda_geometric = given->icp.lambda_geometric; });
-  flag(cmd->add_option("--min-fitness", g.min_fitness,
-                       "Share of the cloud's points on the model a success needs (0.5)"),
-       [given](auto& o) { o.min_fitness = given->min_fitness; });
+  auto flags = std::make_shared<OverPreset<pipeline::RegistrationOptions>>();
+  AddRegistrationOptions(cmd, flags.get(), &a->nominal_rotation_deg);
   AddThreadsOption(cmd, &a->threads);
-  out->push_back({cmd, [a, method, apply, sinks] {
-                    a->options =
-                        method->empty() ? pipeline::RegistrationOptions{} : MethodOptions(*method);
-                    for (const auto& [opt, f] : apply) {
-                      if (opt->count() > 0) f(a->options);
-                    }
+  out->push_back({cmd, [a, method, flags, sinks] {
+                    a->options = method->empty() ? pipeline::RegistrationOptions{}
+                                                 : pipeline::RegistrationPreset(*method);
+                    flags->Apply(&a->options);
                     RunRegister(*a, sinks.print);
                   }});
 }

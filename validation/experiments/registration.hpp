@@ -19,11 +19,6 @@
 
 namespace twin::validation {
 
-// The options of the paper's four method combinations: R (RANSAC + point-to-plane ICP), R+Cs
-// (with the orientation constraint), R+Co (with label colours: same-class correspondences and
-// colored ICP), R+Cs+Co (both); with the skull's scales (mm). Throws InputError for another name.
-pipeline::RegistrationOptions MethodOptions(const std::string& name);
-
 struct RegistrationExperimentOptions {
   // CSV, plots, calibration files, frame 0's Cloud B, each case's Cloud A (cloud_a_<case>.ply,
   // skull frame), its estimates and the exact poses (truth.json, lm'); created.

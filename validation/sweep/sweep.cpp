@@ -25,6 +25,7 @@
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
+#include "pipeline/registration/presets.hpp"
 #include "sim/params.hpp"
 #include "sim/rig.hpp"
 #include "sim/scene.hpp"
@@ -252,7 +253,7 @@ SweepConfig LoadSweepConfig(const fs::path& file) {
   cell.CheckRange("registration_frames", c.registration_frames, 1, 100000);
   c.registration_method = cell.GetString("registration_method", c.registration_method);
   try {
-    (void)MethodOptions(c.registration_method);
+    (void)pipeline::RegistrationPreset(c.registration_method);
   } catch (const InputError& e) {
     cell.Fail("registration_method", e.what());
   }
