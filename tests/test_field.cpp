@@ -229,7 +229,9 @@ TEST(LocateCommand, GivesBregmaIn3DFromTheStereoDepth) {
   TempDir dir;
   const testing::Result r =
       RunCli(dir, "experiment landmarks --scene '" + (kScenes / "surgical_sequence.yaml").string() +
-                      "' --frames 4 --out '" + (dir / "seq").string() + "' --json '" +
+                      "' --frames 4 --model '" +
+                      (fs::path(TWIN_SOURCE_DIR) / "assets" / "locate" / "model.pt").string() +
+                      "' --out '" + (dir / "seq").string() + "' --json '" +
                       (dir / "seq.json").string() + "'");
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const nlohmann::json j = io::ReadJson(dir / "seq.json").at("landmarks");
