@@ -173,6 +173,25 @@ TEST_F(Hostile, BrokenOrDegenerateCloudsAreRefusedByRegister) {
   refused(fmt::format(fmt::runtime(ascii), 3) + "nan 0 0\n1 inf 0\n0 0 1\n", "has 1 points");
 }
 
+// Options at extremes that once crashed (SIGSEGV in the renderer's teardown, an abort from
+// inside SGBM's parallel loop, bad_alloc from RANSAC's draws): one line and exit 2 each, and
+// nothing written.
+TEST_F(Hostile, OptionsAtTheirExtremesAreRefusedWithOneLine) {
+  const std::string pair = Pair(Frame() / "left.png", Frame() / "right.png");
+  ExpectRefused("render --frames 1 --out " + Q(tmp_ / "r") + " --threads 100000",
+                "--threads: Value 100000 not in range 0 to 1024", tmp_ / "r");
+  ExpectRefused("disparity " + pair + " --out " + Q(tmp_ / "d.tiff") + " --threads 100000",
+                "--threads", tmp_ / "d.tiff");
+  ExpectRefused("disparity " + pair + " --out " + Q(tmp_ / "d.tiff") + " --num-disparities 1000000",
+                "do not fit the image's 960 px rows", tmp_ / "d.tiff");
+  ExpectRefused("disparity " + pair + " --out " + Q(tmp_ / "d.tiff") + " --min-disparity -5000",
+                "do not fit the image's", tmp_ / "d.tiff");
+  ExpectRefused("register --cloud " + Q(Exp() / "cloud_b_frame0.ply") + " --model " +
+                    Q(Exp() / "cloud_a_same_skull.ply") + " --json " + Q(tmp_ / "r.json") +
+                    " --ransac-iterations 1000000000",
+                "above the memory limit", tmp_ / "r.json");
+}
+
 TEST_F(Hostile, BrokenMeshesAndVolumesAreRefused) {
   auto scene = [](const std::string& mesh) {
     return "rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: " + mesh + "}]\n";

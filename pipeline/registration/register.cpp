@@ -762,6 +762,14 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     Eigen::Isometry3d h;
     int inliers = -1;  // -1: not a hypothesis (non-finite, or out of the orientation bounds)
   };
+  // The draws are kept whole: their storage is checked against the memory limit first.
+  const double draws_mb = static_cast<double>(o.ransac.iterations) * sizeof(Draw) / 1e6;
+  if (draws_mb > io::MemoryLimitMb(0)) {
+    throw InputError(fmt::format(
+        "RANSAC with {} iterations (--ransac-iterations) needs about {:.0f} MB for its draws, "
+        "above the memory limit of {:.0f} MB",
+        o.ransac.iterations, draws_mb, io::MemoryLimitMb(0)));
+  }
   std::vector<Draw> draws;
   draws.reserve(static_cast<size_t>(o.ransac.iterations));
   for (int it = 0; it < o.ransac.iterations; ++it) {

@@ -8,6 +8,7 @@
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
 
 namespace twin::pipeline {
 namespace {
@@ -92,6 +93,36 @@ cv::Ptr<cv::StereoSGBM> MakeSgbm(const SgbmOptions& o) {
                                 SgbmMode(o.mode));
 }
 
+namespace {
+
+// The search must fit the rows it searches, and SGBM's buffers the memory limit: OpenCV throws
+// from inside its parallel loop otherwise, which ends the process. The buffers, estimated from
+// OpenCV 4.6's StereoSGBM: the full cost volume and its aggregate for the hh modes (two shorts
+// per pixel and disparity), a few rows of them for sgbm and 3way.
+void CheckSgbmFits(const cv::Size& image, const SgbmOptions& o) {
+  const int width = image.width + (o.full_width ? std::max(0, o.min_disparity + o.num_disparities) +
+                                                      std::max(0, -o.min_disparity)
+                                                : 0);
+  if (o.num_disparities >= width || std::abs(o.min_disparity) >= width) {
+    throw InputError(fmt::format(
+        "--min-disparity {} and --num-disparities {} do not fit the image's {} px rows: SGBM "
+        "searches within a row",
+        o.min_disparity, o.num_disparities, width));
+  }
+  const double cells = static_cast<double>(width) * o.num_disparities;
+  const bool full_volume = o.mode == "hh" || o.mode == "hh4";
+  const double mb = (full_volume ? cells * image.height * 4.0 : cells * 2.0 * 64) / 1e6;
+  const double limit = io::MemoryLimitMb(0);
+  if (mb > limit) {
+    throw InputError(fmt::format(
+        "SGBM ({}) with --num-disparities {} on {}x{} images needs about {:.0f} MB, above the "
+        "memory limit of {:.0f} MB",
+        o.mode, o.num_disparities, image.width, image.height, mb, limit));
+  }
+}
+
+}  // namespace
+
 cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOptions& o) {
   o.Check();
   if (left.size() != right.size()) {
@@ -99,6 +130,7 @@ cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOp
                                  left.rows, right.cols, right.rows));
   }
   cv::Mat l = ToGray8(left, "left image"), r = ToGray8(right, "right image");
+  CheckSgbmFits(l.size(), o);
   const cv::Mat l_plain = l, r_plain = r;
   if (o.highpass_sigma_px > 0) {
     l = HighPass(l, o.highpass_sigma_px);
