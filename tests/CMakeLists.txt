@@ -73,8 +73,9 @@ twin_geometry: $<TARGET_PROPERTY:twin_geometry,INTERFACE_LINK_LIBRARIES>
 twin_pipeline: $<TARGET_PROPERTY:twin_pipeline,LINK_LIBRARIES>
 twin_sim: $<TARGET_PROPERTY:twin_sim,LINK_LIBRARIES>
 ")
+find_package(Python3 REQUIRED COMPONENTS Interpreter)  # Debian's python3 (ci/install-deps)
 add_test(NAME layering
-         COMMAND python3 ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.py ${PROJECT_SOURCE_DIR}
+         COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.py ${PROJECT_SOURCE_DIR}
                  ${CMAKE_CURRENT_BINARY_DIR}/layering_links.txt)
 set_tests_properties(layering PROPERTIES LABELS unit)
 
