@@ -1,6 +1,7 @@
 # Validation: where the twin and the pipeline meet (DESIGN.md rule 2), split by concern.
 add_library(twin_validation
   scene_args.cpp
+  assets.cpp
   cli/options.cpp
   cli/render_command.cpp
   cli/pipeline_commands.cpp
@@ -47,6 +48,8 @@ add_library(twin_validation
   cli/sweep_commands.cpp
 )
 add_library(twin::validation ALIAS twin_validation)
+# DefaultAsset: the source tree's assets/ when the working folder has none.
+set_source_files_properties(assets.cpp PROPERTIES COMPILE_DEFINITIONS TWIN_SOURCE_ROOT="${PROJECT_SOURCE_DIR}")
 target_include_directories(twin_validation PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin>)
 target_link_libraries(twin_validation PUBLIC twin::sim twin::pipeline twin::io CLI11::CLI11
                                       PRIVATE fmt::fmt opencv_imgcodecs TBB::tbb)

@@ -7,6 +7,7 @@
 
 #include "pipeline/stereo/disparity.hpp"
 #include "sim/scene.hpp"
+#include "validation/assets.hpp"
 #include "validation/log.hpp"
 
 namespace twin::validation {
@@ -43,9 +44,9 @@ void RunBenchSegment(const sim::Scene& sequence, const std::filesystem::path& mo
 // bare cv::StereoSGBM of the same options on the same grey pair; the share of known pixels wrong by
 // more than 2 px or invalid, the median error and the median time of each.
 struct StereoPairOptions {
-  std::filesystem::path left = "assets/stereo_aloe/aloeL.jpg",
-                        right = "assets/stereo_aloe/aloeR.jpg",
-                        truth = "assets/stereo_aloe/aloeGT.png", json;
+  std::filesystem::path left = DefaultAsset("assets/stereo_aloe/aloeL.jpg"),
+                        right = DefaultAsset("assets/stereo_aloe/aloeR.jpg"),
+                        truth = DefaultAsset("assets/stereo_aloe/aloeGT.png"), json;
   double truth_scale = 1;
   int repeats = 5;
   pipeline::SgbmOptions sgbm;  // the command sets 0..256, block 5 (the data's reference)
@@ -56,10 +57,10 @@ void RunBenchStereoPair(const StereoPairOptions& o, const Log& log);
 // locate (bregma and lambda) on a photograph resized to size_px x size_px (its scale with it),
 // against the segmenter's pass alone on the image locate segments.
 struct LocateBenchOptions {
-  std::filesystem::path image = "assets/real_skull_photos/IMG_3014.png";
+  std::filesystem::path image = DefaultAsset("assets/real_skull_photos/IMG_3014.png");
   double pixel_um = 25.55;  // the photograph's (truth.csv)
   int size_px = 1024;
-  std::filesystem::path model = "assets/locate/model.pt", json;
+  std::filesystem::path model = DefaultAsset("assets/locate/model.pt"), json;
   int repeats = 15, threads = 0;
   void Check() const;
 };

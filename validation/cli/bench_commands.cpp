@@ -1,4 +1,5 @@
 // `mscs-twin bench render|reconstruct|register`: benchmarks that print and record figures.
+#include "validation/assets.hpp"
 #include "validation/bench/bench.hpp"
 #include "validation/cli/cli.hpp"
 #include "validation/cli/render_command.hpp"
@@ -67,7 +68,7 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   struct SegmentCli {
     SceneArgs scene;
     BenchOptions options;
-    std::filesystem::path model = "assets/segmenter/model.pt";
+    std::filesystem::path model = DefaultAsset("assets/segmenter/model.pt");
   };
   auto s = std::make_shared<SegmentCli>();
   s->options.repeats = 15;

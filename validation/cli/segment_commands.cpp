@@ -14,6 +14,7 @@
 #include "pipeline/io/labels.hpp"
 #include "pipeline/landmarks/locate.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
+#include "validation/assets.hpp"
 #include "validation/cli/cli.hpp"
 #include "validation/report/csv.hpp"
 #include "validation/report/plot.hpp"
@@ -173,7 +174,7 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
     pipeline::SgbmOptions sgbm;
   };
   auto l = std::make_shared<LocateArgs>();
-  l->model = "assets/locate/model.pt";
+  l->model = DefaultAsset("assets/locate/model.pt");
   CLI::App* loc = app.add_subcommand(
       "locate", "Bregma and lambda in an image of an exposed skull (the segmenter's sutures)");
   loc->add_option("--image", l->image, "Image (8-bit colour)");

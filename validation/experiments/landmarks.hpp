@@ -12,6 +12,7 @@
 
 #include "pipeline/stereo/disparity.hpp"
 #include "sim/scene.hpp"
+#include "validation/assets.hpp"
 #include "validation/log.hpp"
 
 namespace twin::validation {
@@ -24,7 +25,7 @@ struct LandmarksOptions {
   pipeline::SgbmOptions sgbm;      // the sequence's stereo depth (pinhole model)
   std::string split = "test";
   int limit = -1;
-  std::filesystem::path model = "assets/locate/model.pt";
+  std::filesystem::path model = DefaultAsset("assets/locate/model.pt");
   // Dataset only: locate from the rendered labels instead of the segmenter's (checks the
   // geometry of locating alone).
   bool exact_labels = false;
