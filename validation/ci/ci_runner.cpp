@@ -21,11 +21,11 @@
 #include "sim/frame_io.hpp"
 #include "sim/params.hpp"
 #include "sim/renderer.hpp"
+#include "validation/experiments/twin_calibration.hpp"
+#include "validation/hash.hpp"
 #include "validation/scene_args.hpp"
 #include "validation/score/score_files.hpp"
 #include "validation/specimens/skull_files.hpp"
-#include "validation/experiments/twin_calibration.hpp"
-#include "validation/hash.hpp"
 
 namespace twin::validation {
 namespace fs = std::filesystem;

@@ -5,8 +5,8 @@
 #include <optional>
 #include <string>
 
-#include "validation/scene_args.hpp"
 #include "validation/log.hpp"
+#include "validation/scene_args.hpp"
 
 namespace twin::validation {
 
