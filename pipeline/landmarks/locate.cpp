@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <opencv2/calib3d.hpp>
+#include <opencv2/core/eigen.hpp>
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
@@ -67,13 +68,13 @@ Line FitMidline(const std::vector<Eigen::Vector2d>& pts, double tol_px) {
   return best;
 }
 
+// The depth of the band next to each junction whose parietal share is measured, mm.
+constexpr double kParietalBandMm = 0.5;
+
 // Where a transverse suture (coronal or lambdoid) meets the midline: its pixels near the line,
 // in the line's frame (t along, n across, px), fitted with t = a + b n + c n^2 (the sutures bend
 // away from the junction) with two rounds of dropping outliers; the junction is t = a. Falls back
 // to the median t when the fit is ill-posed (pixels on one side only).
-// The depth of the band next to each junction whose parietal share is measured, mm.
-constexpr double kParietalBandMm = 0.5;
-
 bool Junction(const std::vector<Eigen::Vector2d>& tn, int min_pixels, double* t, int* support,
               double* slope, double* curvature) {
   *slope = *curvature = std::nan("");
@@ -500,14 +501,10 @@ std::vector<Eigen::Vector3d> PointsFromStereo(const PinholeStereo& s, const cv::
   std::vector<cv::Point2d> in, rect;
   for (const Eigen::Vector2d& p : px) in.emplace_back(p.x(), p.y());
   if (!in.empty()) cv::undistortPoints(in, rect, s.K1, s.D1, s.R1, s.P1);
-  cv::Mat q_mat;
-  s.Q.convertTo(q_mat, CV_64F);
   Eigen::Matrix4d q4;
-  for (int i = 0; i < 16; ++i) q4(i / 4, i % 4) = q_mat.at<double>(i / 4, i % 4);
-  cv::Mat r1_mat;
-  s.R1.convertTo(r1_mat, CV_64F);
   Eigen::Matrix3d r1;
-  for (int i = 0; i < 9; ++i) r1(i / 3, i % 3) = r1_mat.at<double>(i / 3, i % 3);
+  cv::cv2eigen(s.Q, q4);
+  cv::cv2eigen(s.R1, r1);
   std::vector<Eigen::Vector3d> out;
   for (const cv::Point2d& q : rect) {
     // The disparity at the exact sub-pixel point, from a plane through the window's valid

@@ -764,11 +764,11 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   };
   // The draws are kept whole: their storage is checked against the memory limit first.
   const double draws_mb = static_cast<double>(o.ransac.iterations) * sizeof(Draw) / 1e6;
-  if (draws_mb > io::MemoryLimitMb(0)) {
+  if (const double limit_mb = io::MemoryLimitMb(0); draws_mb > limit_mb) {
     throw InputError(fmt::format(
         "RANSAC with {} iterations (--ransac-iterations) needs about {:.0f} MB for its draws, "
         "above the memory limit of {:.0f} MB",
-        o.ransac.iterations, draws_mb, io::MemoryLimitMb(0)));
+        o.ransac.iterations, draws_mb, limit_mb));
   }
   std::vector<Draw> draws;
   draws.reserve(static_cast<size_t>(o.ransac.iterations));

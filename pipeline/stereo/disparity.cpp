@@ -21,6 +21,32 @@ int SgbmMode(const std::string& mode) {
   throw InputError(fmt::format("sgbm mode '{}' is not one of sgbm, 3way, hh, hh4", mode));
 }
 
+// The search must fit the rows it searches, and SGBM's buffers the memory limit: OpenCV throws
+// from inside its parallel loop otherwise, which ends the process. The buffers, estimated from
+// OpenCV 4.6's StereoSGBM: the full cost volume and its aggregate for the hh modes (two shorts
+// per pixel and disparity), a few rows of them for sgbm and 3way.
+void CheckSgbmFits(const cv::Size& image, const SgbmOptions& o) {
+  const int width = image.width + (o.full_width ? std::max(0, o.min_disparity + o.num_disparities) +
+                                                      std::max(0, -o.min_disparity)
+                                                : 0);
+  if (o.num_disparities >= width || std::abs(o.min_disparity) >= width) {
+    throw InputError(fmt::format(
+        "--min-disparity {} and --num-disparities {} do not fit the image's {} px rows: SGBM "
+        "searches within a row",
+        o.min_disparity, o.num_disparities, width));
+  }
+  const double cells = static_cast<double>(width) * o.num_disparities;
+  const bool full_volume = o.mode == "hh" || o.mode == "hh4";
+  const double mb = (full_volume ? cells * image.height * 4.0 : cells * 2.0 * 64) / 1e6;
+  const double limit = io::MemoryLimitMb(0);
+  if (mb > limit) {
+    throw InputError(fmt::format(
+        "SGBM ({}) with --num-disparities {} on {}x{} images needs about {:.0f} MB, above the "
+        "memory limit of {:.0f} MB",
+        o.mode, o.num_disparities, image.width, image.height, mb, limit));
+  }
+}
+
 }  // namespace
 
 cv::Mat HighPass(const cv::Mat& gray, double sigma_px) {
@@ -92,36 +118,6 @@ cv::Ptr<cv::StereoSGBM> MakeSgbm(const SgbmOptions& o) {
                                 0, o.uniqueness_ratio, o.speckle_window, o.speckle_range,
                                 SgbmMode(o.mode));
 }
-
-namespace {
-
-// The search must fit the rows it searches, and SGBM's buffers the memory limit: OpenCV throws
-// from inside its parallel loop otherwise, which ends the process. The buffers, estimated from
-// OpenCV 4.6's StereoSGBM: the full cost volume and its aggregate for the hh modes (two shorts
-// per pixel and disparity), a few rows of them for sgbm and 3way.
-void CheckSgbmFits(const cv::Size& image, const SgbmOptions& o) {
-  const int width = image.width + (o.full_width ? std::max(0, o.min_disparity + o.num_disparities) +
-                                                      std::max(0, -o.min_disparity)
-                                                : 0);
-  if (o.num_disparities >= width || std::abs(o.min_disparity) >= width) {
-    throw InputError(fmt::format(
-        "--min-disparity {} and --num-disparities {} do not fit the image's {} px rows: SGBM "
-        "searches within a row",
-        o.min_disparity, o.num_disparities, width));
-  }
-  const double cells = static_cast<double>(width) * o.num_disparities;
-  const bool full_volume = o.mode == "hh" || o.mode == "hh4";
-  const double mb = (full_volume ? cells * image.height * 4.0 : cells * 2.0 * 64) / 1e6;
-  const double limit = io::MemoryLimitMb(0);
-  if (mb > limit) {
-    throw InputError(fmt::format(
-        "SGBM ({}) with --num-disparities {} on {}x{} images needs about {:.0f} MB, above the "
-        "memory limit of {:.0f} MB",
-        o.mode, o.num_disparities, image.width, image.height, mb, limit));
-  }
-}
-
-}  // namespace
 
 cv::Mat ComputeDisparity(const cv::Mat& left, const cv::Mat& right, const SgbmOptions& o) {
   o.Check();

@@ -10,11 +10,14 @@
 #include <utility>
 #include <vector>
 
-#include "pipeline/registration/register.hpp"
 #include "pipeline/stereo/disparity.hpp"
 #include "validation/log.hpp"
 #include "validation/scene_args.hpp"
 #include "validation/sweep/slurm.hpp"
+
+namespace twin::pipeline {
+struct RegistrationOptions;
+}  // namespace twin::pipeline
 
 namespace twin::validation::cli {
 
@@ -85,7 +88,7 @@ void AddRegistrationOptions(CLI::App* cmd, OverPreset<pipeline::RegistrationOpti
                             std::vector<double>* nominal_rotation_deg);
 // --threads N, every command's one binder: 0 (all cores) to sim::kMaxThreads, refused outside
 // at parse time. Results do not depend on it (tests/test_determinism.cpp). A scene command
-// passes it to the scene reader as render.threads (SceneArgs::threads), not recorded in run
+// passes it to the scene reader as render.threads (LoadSceneArgs), not recorded in run
 // files; LimitThreads sets the limit for the rest of the process (OpenCV, TBB).
 inline constexpr const char* kThreadsHelp = "Threads, 0 = all cores";
 void AddThreadsOption(CLI::App* cmd, int* threads, const char* help = kThreadsHelp);

@@ -4,6 +4,7 @@
 #include <opencv2/core/utility.hpp>
 
 #include "pipeline/io/errors.hpp"
+#include "pipeline/registration/register.hpp"
 #include "sim/scene.hpp"
 #include "validation/cli/cli.hpp"
 

@@ -311,40 +311,33 @@ ViewScene LoadRenderFrame(const ViewInputs& in) {
   Layer rgb = MakeLayer(LayerKind::kRgb, cloud);
   rgb.title = "ground truth, colours";
   rgb.source = fmt::format("{} (left camera frame)", cloud.string());
-  Layer labels = rgb;
-  labels.kind = LayerKind::kCloudB;
-  labels.title = "ground truth, labels";
-  if (labels.cloud.labels.size() != labels.cloud.points_mm.size())
+  if (rgb.cloud.labels.size() != rgb.cloud.points_mm.size())
     throw InputError(fmt::format("view: '{}' has no label per point", cloud.string()));
   // Only the labelled points (class 0 is everything else): over the colours, the classes.
-  io::ColoredCloud kept;
-  for (size_t i = 0; i < labels.cloud.points_mm.size(); ++i) {
-    if (labels.cloud.labels[i] == 0) continue;
-    kept.points_mm.push_back(labels.cloud.points_mm[i]);
-    kept.rgb.push_back(labels.cloud.rgb[i]);
-    kept.labels.push_back(labels.cloud.labels[i]);
+  Layer labels;
+  labels.kind = LayerKind::kCloudB;
+  labels.file = rgb.file;
+  labels.source = rgb.source;
+  labels.title = "ground truth, labels";
+  for (size_t i = 0; i < rgb.cloud.points_mm.size(); ++i) {
+    if (rgb.cloud.labels[i] == 0) continue;
+    labels.cloud.points_mm.push_back(rgb.cloud.points_mm[i]);
+    labels.cloud.rgb.push_back(rgb.cloud.rgb[i]);
+    labels.cloud.labels.push_back(rgb.cloud.labels[i]);
   }
-  labels.cloud = std::move(kept);
   PaintLabels(&labels.cloud);
   s.layers.push_back(std::move(rgb));
   s.layers.push_back(std::move(labels));
-  const nlohmann::json j = io::ReadJson(cameras);
-  try {
-    const nlohmann::json& left = j.at("left");
-    const nlohmann::json& k = left.at("K");
-    PinholeCamera c;
-    c.fx = k.at(0).at(0).get<double>();
-    c.fy = k.at(1).at(1).get<double>();
-    c.cx = k.at(0).at(2).get<double>();
-    c.cy = k.at(1).at(2).get<double>();
-    c.width = left.at("width").get<int>();
-    c.height = left.at("height").get<int>();
-    c.source = cameras.string() + " (left)";
-    s.left = c;
-  } catch (const nlohmann::json::exception& e) {
-    throw InputError(
-        fmt::format("view: '{}' is not a cameras.json of render: {}", cameras.string(), e.what()));
-  }
+  const sim::Intrinsics left = RigCameras::FromJson(io::ReadJson(cameras), cameras.string()).left;
+  PinholeCamera c;
+  c.fx = left.fx_px;
+  c.fy = left.fy_px;
+  c.cx = left.cx_px;
+  c.cy = left.cy_px;
+  c.width = left.width_px;
+  c.height = left.height_px;
+  c.source = cameras.string() + " (left)";
+  s.left = c;
   return s;
 }
 
