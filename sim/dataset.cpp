@@ -55,6 +55,24 @@ std::pair<std::vector<double>, std::vector<double>> PoseVectors(const YAML::Node
 
 }  // namespace
 
+std::pair<int, int> DatasetImageSize(const DatasetConfig& c) {
+  const RigOptions defaults;
+  int w = defaults.sensor.width_px, h = defaults.sensor.height_px,
+      binning = defaults.sensor.binning;
+  try {
+    const YAML::Node sensor = YAML::LoadFile(c.base_scene.string())["rig"]["sensor"];
+    if (sensor) {
+      if (sensor["width_px"]) w = sensor["width_px"].as<int>();
+      if (sensor["height_px"]) h = sensor["height_px"].as<int>();
+      if (sensor["binning"]) binning = sensor["binning"].as<int>();
+    }
+  } catch (const YAML::Exception& e) {
+    throw InputError(fmt::format("{}: {}", c.base_scene.string(), e.what()));
+  }
+  binning = std::max(binning, 1);
+  return {w / binning, h / binning};
+}
+
 DatasetConfig LoadDatasetConfig(const fs::path& path) {
   if (!io::IsFile(path))
     throw InputError(fmt::format("dataset config '{}' does not exist", path.string()));

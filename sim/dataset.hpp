@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <functional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "sim/scene.hpp"
@@ -79,6 +80,9 @@ struct DatasetConfig {
 // Reads a dataset YAML strictly (an unknown key is an InputError naming file and key); relative
 // paths are relative to the file's folder.
 DatasetConfig LoadDatasetConfig(const std::filesystem::path& path);
+// A sample's image size in pixels (width, height): the base scene's sensor over its binning, read
+// from its YAML without building the scene (for the up-front disk check).
+std::pair<int, int> DatasetImageSize(const DatasetConfig& c);
 
 // One sample's draw: a pure function of (config seed, index).
 struct DatasetSample {

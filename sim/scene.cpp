@@ -662,6 +662,13 @@ double EstimatedRenderMemoryMb(const RigOptions& rig, const RenderOptions& rende
   return kBaseMb + bytes / 1e6;
 }
 
+double RenderFrameBytes(const RigOptions& rig) {
+  constexpr double kBytesPerPixel = 52, kJsonBytes = 4096;
+  const double pixels = static_cast<double>(rig.sensor.width_px / std::max(rig.sensor.binning, 1)) *
+                        (rig.sensor.height_px / std::max(rig.sensor.binning, 1));
+  return kBytesPerPixel * pixels + kJsonBytes;
+}
+
 Scene LoadScene(const std::filesystem::path& path, const std::vector<std::string>& overrides) {
   if (!io::IsFile(path)) {
     throw InputError(fmt::format("scene file '{}' does not exist", path.string()));

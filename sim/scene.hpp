@@ -79,6 +79,10 @@ struct RenderOptions {
 // scene at 960x540, 1920x1080 and 3840x2160 (356, 509 and 1028 MB: 83 bytes a pixel) and rounded
 // up; OpenGL adds its oversampled id and depth targets.
 double EstimatedRenderMemoryMb(const RigOptions& rig, const RenderOptions& render);
+// The most a rendered frame folder takes on disk, bytes: 52 a pixel (the float TIFFs of depth,
+// disparity, parallax and normals, the ground-truth cloud, both views' PNGs uncompressed; a frame
+// of the default scene at 960x540 takes 25.0 MB, 48 a pixel) and 4 kB of JSON.
+double RenderFrameBytes(const RigOptions& rig);
 
 struct Scene {
   std::string source;  // file name, for messages

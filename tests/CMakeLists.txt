@@ -79,6 +79,14 @@ add_test(NAME layering
                  ${CMAKE_CURRENT_BINARY_DIR}/layering_links.txt)
 set_tests_properties(layering PROPERTIES LABELS unit)
 
+# Every option of every command at its extremes (docs/robustness.md), on small valid inputs made
+# first; about 15 minutes on 2 cores.
+add_test(NAME cli_enumeration
+         COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/enumerate_cli.py
+                 $<TARGET_FILE:mscs-twin> ${PROJECT_SOURCE_DIR}
+                 ${CMAKE_CURRENT_BINARY_DIR}/cli_enumeration --jobs 2)
+set_tests_properties(cli_enumeration PROPERTIES LABELS e2e TIMEOUT 3600 PROCESSORS 2)
+
 # A real single-node Slurm cluster (tests/slurm/cluster.sh) runs a 4-task sweep; skipped (77)
 # without Slurm unless TWIN_REQUIRE_SLURM=1, as ci/test sets.
 add_test(NAME slurm_sweep

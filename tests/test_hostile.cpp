@@ -179,17 +179,22 @@ TEST_F(Hostile, BrokenOrDegenerateCloudsAreRefusedByRegister) {
 TEST_F(Hostile, OptionsAtTheirExtremesAreRefusedWithOneLine) {
   const std::string pair = Pair(Frame() / "left.png", Frame() / "right.png");
   ExpectRefused("render --frames 1 --out " + Q(tmp_ / "r") + " --threads 100000",
-                "--threads: Value 100000 not in range 0 to 1024", tmp_ / "r");
+                "--threads: 100000 is outside [0, 1024]", tmp_ / "r");
   ExpectRefused("disparity " + pair + " --out " + Q(tmp_ / "d.tiff") + " --threads 100000",
                 "--threads", tmp_ / "d.tiff");
+  // Outside the stated range at parse time; inside it, checked against the image.
   ExpectRefused("disparity " + pair + " --out " + Q(tmp_ / "d.tiff") + " --num-disparities 1000000",
+                "--num-disparities: 1000000 is outside [16, 4096]", tmp_ / "d.tiff");
+  ExpectRefused("disparity " + pair + " --out " + Q(tmp_ / "d.tiff") + " --num-disparities 4096",
                 "do not fit the image's 960 px rows", tmp_ / "d.tiff");
-  ExpectRefused("disparity " + pair + " --out " + Q(tmp_ / "d.tiff") + " --min-disparity -5000",
+  ExpectRefused("disparity " + pair + " --out " + Q(tmp_ / "d.tiff") + " --min-disparity -4000",
                 "do not fit the image's", tmp_ / "d.tiff");
+  ExpectRefused("disparity " + pair + " --out " + Q(tmp_ / "d.tiff") + " --highpass nan",
+                "--highpass: nan is not a finite number in [0, 100]", tmp_ / "d.tiff");
   ExpectRefused("register --cloud " + Q(Exp() / "cloud_b_frame0.ply") + " --model " +
                     Q(Exp() / "cloud_a_same_skull.ply") + " --json " + Q(tmp_ / "r.json") +
                     " --ransac-iterations 1000000000",
-                "above the memory limit", tmp_ / "r.json");
+                "--ransac-iterations: 1000000000 is outside [1, 10000000]", tmp_ / "r.json");
 }
 
 TEST_F(Hostile, BrokenMeshesAndVolumesAreRefused) {

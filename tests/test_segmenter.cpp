@@ -4,10 +4,12 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
 #include "test_util.hpp"
 
@@ -231,6 +233,60 @@ TEST(Segmenter, HalfResolutionNetworkLearnsTheToyTaskToo) {
   // An odd size is padded and cropped back.
   EXPECT_EQ(m.Segment(cv::Mat(37, 53, CV_8UC3, cv::Scalar(100, 100, 100))).size(),
             cv::Size(53, 37));
+}
+
+TEST(Segmenter, WorkingScaleShrinksFineImagesAndEnlargesCoarseOnesWithinThePixelBudget) {
+  constexpr double kTol = 1e-12;
+  EXPECT_NEAR(WorkingScale({960, 540}, 77, 35, 3), 2.2, kTol);                      // 77 / 35
+  EXPECT_NEAR(WorkingScale({960, 540}, 80, 35, 1), std::sqrt(1e6 / 518400), kTol);  // budget
+  EXPECT_NEAR(WorkingScale({1000, 1000}, 10, 35, 3), 10.0 / 35, kTol);
+  EXPECT_NEAR(WorkingScale({4000, 3000}, 10, 35, 3), 10.0 / 35, kTol);  // shrinking: no budget
+  cv::Mat labels(20, 20, CV_8U, cv::Scalar(0));
+  labels(cv::Rect(0, 0, 10, 20)).setTo(3);
+  const cv::Mat up = ResampleToWorkingScale(labels, 1.5, true);
+  EXPECT_EQ(up.size(), cv::Size(30, 30));
+  for (int y = 0; y < up.rows; ++y)
+    for (int x = 0; x < up.cols; ++x)
+      EXPECT_TRUE(up.at<uint8_t>(y, x) == 0 || up.at<uint8_t>(y, x) == 3);
+  EXPECT_EQ(ResampleToWorkingScale(labels, 1, true).data, labels.data);  // no copy at 1
+}
+
+TEST(Segmenter, TrainsAtAWorkingScaleFromEachImagesMetaScale) {
+  TempDir dir;
+  WriteToyDataset(dir / "data", 12, 4);
+  SegmenterTrainOptions o = ToyOptions(dir);
+  o.pixel_um = 10;  // the toy images are at 15 µm: enlarged 1.5 times
+  EXPECT_THROW(
+      {
+        try {
+          TrainQuietly(o);
+        } catch (const InputError& e) {
+          EXPECT_THAT(e.what(), ::testing::HasSubstr("no meta/"));
+          throw;
+        }
+      },
+      InputError);
+  fs::create_directories(dir / "data" / "meta");
+  for (const auto& [split, n] : {std::pair<std::string, int>{"train", 12}, {"test", 4}}) {
+    for (int i = 0; i < n; ++i) {
+      const std::string image = cv::format("%04d.png", i);
+      nlohmann::json view = {{"image", image}, {"pixel_um", 15}};
+      io::WriteJsonAtomic(
+          dir / "data" / "meta" / (split + image + ".json"),
+          nlohmann::json{{"split", split}, {"views", nlohmann::json::array({view})}});
+    }
+  }
+  const std::vector<SegmenterEpoch> seen = TrainQuietly(o);
+  ASSERT_EQ(seen.size(), 3u);
+  EXPECT_GT(seen.back().miou, kToyMinIou);  // scored at the working scale
+  // An image without its scale is named.
+  fs::remove(dir / "data" / "meta" / "train0003.png.json");
+  try {
+    TrainQuietly(o);
+    ADD_FAILURE() << "trained without an image's scale";
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), ::testing::HasSubstr("0003.png: no pixel_um"));
+  }
 }
 
 TEST(Segmenter, LovaszTermTrainsTheToyTaskToo) {

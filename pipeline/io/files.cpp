@@ -74,6 +74,32 @@ void CreateOutputFolder(const std::filesystem::path& dir) {
   }
 }
 
+std::string HumanBytes(double bytes) {
+  static const char* units[] = {"B", "kB", "MB", "GB", "TB", "PB", "EB"};
+  int u = 0;
+  while (bytes >= 1000 && u < 6) {
+    bytes /= 1000;
+    ++u;
+  }
+  return u == 0 ? fmt::format("{:.0f} B", bytes) : fmt::format("{:.1f} {}", bytes, units[u]);
+}
+
+void CheckFreeDisk(const std::filesystem::path& out, double bytes, const std::string& what,
+                   const std::string& how) {
+  std::filesystem::path dir = std::filesystem::absolute(out);
+  std::error_code ec;
+  while (!std::filesystem::is_directory(dir, ec) && dir.has_parent_path() &&
+         dir.parent_path() != dir)
+    dir = dir.parent_path();
+  const std::filesystem::space_info s = std::filesystem::space(dir, ec);
+  if (ec) return;  // unknown: nothing to check against
+  if (bytes > static_cast<double>(s.available)) {
+    throw InputError(fmt::format("{} need about {} ({}), but '{}' has {} free", what,
+                                 HumanBytes(bytes), how, dir.string(),
+                                 HumanBytes(static_cast<double>(s.available))));
+  }
+}
+
 double MemoryLimitMb(double given) {
   if (given > 0) return given;
   const long pages = ::sysconf(_SC_PHYS_PAGES), page = ::sysconf(_SC_PAGE_SIZE);

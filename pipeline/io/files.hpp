@@ -25,6 +25,14 @@ void CreateOutputFolder(const std::filesystem::path& dir);
 // left in `dir` (not its subfolders): those of processes that no longer exist. For resumed runs.
 void RemoveStaleTemporaries(const std::filesystem::path& dir);
 
+// Refuses work whose output would not fit, before it starts: `bytes` (an estimate of what it
+// writes) against the space free on the disk that holds `out` (its nearest existing folder).
+// Throws InputError "<what> need about <bytes> (<how>), but '<folder>' has <free> free".
+void CheckFreeDisk(const std::filesystem::path& out, double bytes, const std::string& what,
+                   const std::string& how);
+// 1234567 -> "1.2 MB" (powers of 1000, B to EB).
+std::string HumanBytes(double bytes);
+
 // The memory limit render and train-seg check up front, MB: `given` when > 0, else 80% of this
 // machine's physical memory (no limit when that is unknown).
 double MemoryLimitMb(double given);

@@ -372,17 +372,8 @@ LocateResult Locate(const cv::Mat& bgr, std::optional<double> pixel_um, const Se
   if (bgr.empty() || bgr.type() != CV_8UC3)
     throw InputError("locate: the image must be 8-bit with 3 channels");
   auto at_scale = [&](double um) {
-    // Resample to the working scale; enlarge no further than the pixel budget.
-    const double pixels = static_cast<double>(bgr.cols) * bgr.rows;
-    const double k = std::min(um / o.working_pixel_um,
-                              std::max(1.0, std::sqrt(o.max_working_megapixels * 1e6 / pixels)));
-    cv::Mat work = bgr;
-    if (k != 1) {
-      cv::resize(bgr, work,
-                 cv::Size(std::max(16, static_cast<int>(std::lround(bgr.cols * k))),
-                          std::max(16, static_cast<int>(std::lround(bgr.rows * k)))),
-                 0, 0, k < 1 ? cv::INTER_AREA : cv::INTER_LINEAR);
-    }
+    const double k = WorkingScale(bgr.size(), um, o.working_pixel_um, o.max_working_megapixels);
+    const cv::Mat work = ResampleToWorkingScale(bgr, k, false);
     const double kx = static_cast<double>(work.cols) / bgr.cols,
                  ky = static_cast<double>(work.rows) / bgr.rows;
     // The model knows skulls turned up to about 45 degrees from rostral-up: the image is

@@ -8,6 +8,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <numeric>
 #include <opencv2/imgcodecs.hpp>
@@ -237,7 +238,44 @@ struct Sample {
   std::vector<cv::Point> labelled;  // pixels with a class other than 0, subsampled
 };
 
-std::vector<Sample> ReadSplit(const fs::path& data, const std::string& split, int limit) {
+// The scale of every image of a split (µm a pixel at the skull), by file name, from meta/.
+std::map<std::string, double> PixelSizes(const fs::path& data, const std::string& split) {
+  const fs::path meta = data / "meta";
+  if (!fs::is_directory(meta))
+    throw InputError(
+        fmt::format("{}: no meta/ (--pixel-um reads each image's scale there)", data.string()));
+  std::map<std::string, double> out;
+  for (const fs::directory_entry& e : fs::directory_iterator(meta)) {
+    if (e.path().extension() != ".json" || e.path().filename().string()[0] == '.') continue;
+    const nlohmann::json j = io::ReadJson(e.path());
+    if (j.value("split", "") != split || !j.contains("views")) continue;
+    for (const nlohmann::json& v : j.at("views")) {
+      if (v.contains("image") && v.contains("pixel_um") && v["pixel_um"].is_number())
+        out[v["image"].get<std::string>()] = v["pixel_um"].get<double>();
+    }
+  }
+  return out;
+}
+
+// The resampling factor of each image for `o.pixel_um` (all 1 when it is 0).
+std::vector<double> WorkingScales(const SegmenterTrainOptions& o, const std::string& split,
+                                  const std::vector<fs::path>& files,
+                                  const std::vector<cv::Size>& sizes) {
+  std::vector<double> k(files.size(), 1.0);
+  if (o.pixel_um <= 0) return k;
+  const std::map<std::string, double> um = PixelSizes(o.data_dir, split);
+  for (size_t i = 0; i < files.size(); ++i) {
+    const auto it = um.find(files[i].filename().string());
+    if (it == um.end() || !(it->second > 0))
+      throw InputError(fmt::format("{}: no pixel_um in {} (--pixel-um needs every image's scale)",
+                                   files[i].string(), (o.data_dir / "meta").string()));
+    k[i] = WorkingScale(sizes[i], it->second, o.pixel_um, o.max_working_megapixels);
+  }
+  return k;
+}
+
+std::vector<Sample> ReadSplit(const SegmenterTrainOptions& o, const std::string& split, int limit) {
+  const fs::path& data = o.data_dir;
   const fs::path labels = data / ("annotations_prepped_" + split);
   const std::vector<fs::path> files = SplitImages(data, split, limit);
   if (!fs::is_directory(labels))
@@ -256,12 +294,29 @@ std::vector<Sample> ReadSplit(const fs::path& data, const std::string& split, in
     if (s.labels.size() != s.image.size())
       throw InputError(fmt::format("{}: {}x{} but its image is {}x{}", l.string(), s.labels.cols,
                                    s.labels.rows, s.image.cols, s.image.rows));
+    out.push_back(std::move(s));
+  }
+  std::vector<cv::Size> sizes;
+  for (const Sample& s : out) sizes.push_back(s.image.size());
+  const std::vector<double> k = WorkingScales(o, split, files, sizes);
+  for (size_t i = 0; i < out.size(); ++i) {
+    Sample& s = out[i];
+    s.image = ResampleToWorkingScale(s.image, k[i], false);
+    s.labels = ResampleToWorkingScale(s.labels, k[i], true);
+    // Images smaller than a crop (fine ones shrunk) are padded with background.
+    const int pad_x = std::max(0, o.crop - s.image.cols),
+              pad_y = std::max(0, o.crop - s.image.rows);
+    if (o.pixel_um > 0 && (pad_x > 0 || pad_y > 0)) {
+      cv::copyMakeBorder(s.image, s.image, pad_y / 2, pad_y - pad_y / 2, pad_x / 2,
+                         pad_x - pad_x / 2, cv::BORDER_CONSTANT, cv::Scalar::all(0));
+      cv::copyMakeBorder(s.labels, s.labels, pad_y / 2, pad_y - pad_y / 2, pad_x / 2,
+                         pad_x - pad_x / 2, cv::BORDER_CONSTANT, cv::Scalar::all(0));
+    }
     for (int y = 0; y < s.labels.rows; y += 4) {
       const uint8_t* r = s.labels.ptr<uint8_t>(y);
       for (int x = 0; x < s.labels.cols; x += 4)
         if (r[x]) s.labelled.emplace_back(x, y);
     }
-    out.push_back(std::move(s));
   }
   return out;
 }
@@ -282,6 +337,26 @@ std::vector<fs::path> SplitImages(const fs::path& data, const std::string& split
   std::sort(files.begin(), files.end());
   if (limit >= 0 && static_cast<int>(files.size()) > limit) files.resize(limit);
   return files;
+}
+
+double WorkingScale(cv::Size size, double pixel_um, double working_pixel_um,
+                    double max_megapixels) {
+  const double pixels = static_cast<double>(size.width) * size.height;
+  return std::min(pixel_um / working_pixel_um,
+                  std::max(1.0, std::sqrt(max_megapixels * 1e6 / pixels)));
+}
+
+cv::Mat ResampleToWorkingScale(const cv::Mat& image, double k, bool labels) {
+  if (k == 1) return image;
+  cv::Mat out;
+  cv::resize(image, out,
+             cv::Size(std::max(16, static_cast<int>(std::lround(image.cols * k))),
+                      std::max(16, static_cast<int>(std::lround(image.rows * k)))),
+             0, 0,
+             labels  ? cv::INTER_NEAREST
+             : k < 1 ? cv::INTER_AREA
+                     : cv::INTER_LINEAR);
+  return out;
 }
 
 void UNetConfig::Check() const {
@@ -336,7 +411,23 @@ void SegmenterTrainOptions::Check() const {
   if (!(max_memory_mb >= 0)) throw InputError("--max-memory-mb must be >= 0");
   if (!(lovasz_weight >= 0 && lovasz_weight <= 100))
     throw InputError(fmt::format("--lovasz must be in [0, 100], got {}", lovasz_weight));
+  if (!(pixel_um >= 0 && pixel_um < 1000))
+    throw InputError(fmt::format("--pixel-um must be in [0, 1000), got {}", pixel_um));
+  if (!(scale_jitter >= 0 && scale_jitter <= 1))
+    throw InputError(fmt::format("--scale-jitter must be in [0, 1], got {}", scale_jitter));
+  if (!(max_working_megapixels > 0 && max_working_megapixels <= 64))
+    throw InputError(fmt::format("train-seg: max_working_megapixels must be in (0, 64], got {}",
+                                 max_working_megapixels));
   if (out.empty()) throw InputError("--out is required");
+  if (fs::is_directory(out))
+    throw InputError(
+        fmt::format("--out '{}' is a folder: give the model's file name", out.string()));
+  if (!init.empty() && (!fs::is_regular_file(init) || !fs::is_regular_file(Sidecar(init))))
+    throw InputError(fmt::format("--init '{}': no such model with its .json", init.string()));
+  // torch::save writes a zip archive: anything else is refused before the data is read.
+  if (!init.empty() && io::ReadFile(init).substr(0, 4) != std::string("PK\x03\x04", 4))
+    throw InputError(fmt::format(
+        "--init '{}': not a model written by train-seg (no PyTorch archive)", init.string()));
 }
 
 void SegmentationScores::Add(const cv::Mat& truth, const cv::Mat& predicted) {
@@ -537,8 +628,12 @@ void TrainSegmenter(const SegmenterTrainOptions& o,
       const cv::Mat first = io::ReadImage(files[0], cv::IMREAD_COLOR);
       constexpr double kBaseMb = 500, kBytesPerImagePixel = 4, kBytesPerCropPixel = 1500;
       const double n = static_cast<double>(files.size() + o.eval_images);
+      // Resampled to --pixel-um, an image grows to at most the working pixel budget.
+      const double pixels = o.pixel_um > 0 ? std::max(static_cast<double>(first.total()),
+                                                      o.max_working_megapixels * 1e6)
+                                           : static_cast<double>(first.total());
       const double need =
-          kBaseMb + (n * static_cast<double>(first.total()) * kBytesPerImagePixel +
+          kBaseMb + (n * pixels * kBytesPerImagePixel +
                      o.batch * static_cast<double>(o.crop) * o.crop * kBytesPerCropPixel) /
                         1e6;
       const double limit = io::MemoryLimitMb(o.max_memory_mb);
@@ -551,10 +646,10 @@ void TrainSegmenter(const SegmenterTrainOptions& o,
             o.max_memory_mb > 0 ? "" : ": 80% of this machine's memory"));
     }
   }
-  const std::vector<Sample> train = ReadSplit(o.data_dir, "train", -1);
+  const std::vector<Sample> train = ReadSplit(o, "train", -1);
   if (train.empty()) throw InputError(o.data_dir.string() + ": no training images");
   const std::vector<Sample> eval =
-      o.eval_images ? ReadSplit(o.data_dir, "test", o.eval_images) : std::vector<Sample>{};
+      o.eval_images ? ReadSplit(o, "test", o.eval_images) : std::vector<Sample>{};
   for (const Sample& s : train) {
     if (s.image.cols < o.crop || s.image.rows < o.crop)
       throw InputError(fmt::format("--crop {} is larger than a training image ({}x{})", o.crop,
@@ -668,10 +763,21 @@ void TrainSegmenter(const SegmenterTrainOptions& o,
           cx = static_cast<int>(u(rng) * s.image.cols);
           cy = static_cast<int>(u(rng) * s.image.rows);
         }
-        const int x0 = std::clamp(cx - n / 2, 0, s.image.cols - n),
-                  y0 = std::clamp(cy - n / 2, 0, s.image.rows - n);
-        cv::Mat img = s.image(cv::Rect(x0, y0, n, n)).clone(),
-                lab = s.labels(cv::Rect(x0, y0, n, n)).clone();
+        // At the working scale, a crop of m pixels resized to n: the scale varies about it.
+        int m = n;
+        if (o.pixel_um > 0 && o.scale_jitter > 0) {
+          const double j = std::log1p(o.scale_jitter);
+          m = std::min({static_cast<int>(std::lround(n * std::exp((2 * u(rng) - 1) * j))),
+                        s.image.cols, s.image.rows});
+        }
+        const int x0 = std::clamp(cx - m / 2, 0, s.image.cols - m),
+                  y0 = std::clamp(cy - m / 2, 0, s.image.rows - m);
+        cv::Mat img = s.image(cv::Rect(x0, y0, m, m)).clone(),
+                lab = s.labels(cv::Rect(x0, y0, m, m)).clone();
+        if (m != n) {
+          cv::resize(img, img, cv::Size(n, n), 0, 0, m > n ? cv::INTER_AREA : cv::INTER_LINEAR);
+          cv::resize(lab, lab, cv::Size(n, n), 0, 0, cv::INTER_NEAREST);
+        }
         if (u(rng) < 0.5) {
           // A mirror image swaps the animal's left and right parietals.
           cv::flip(img, img, 1);

@@ -84,6 +84,14 @@ std::vector<double> FitLogitBias(const std::vector<std::vector<cv::Mat>>& logits
 std::vector<std::filesystem::path> SplitImages(const std::filesystem::path& data,
                                                const std::string& split, int limit = -1);
 
+// The factor an image of `size` at `pixel_um` (µm a pixel at the skull) is resampled by to reach
+// `working_pixel_um`: finer images shrink, coarser ones are enlarged, but no larger than
+// `max_megapixels`. ResampleToWorkingScale applies it (area for shrinking, linear for enlarging;
+// nearest for label images); `locate` segments at this scale and `train-seg --pixel-um` trains
+// at it.
+double WorkingScale(cv::Size size, double pixel_um, double working_pixel_um, double max_megapixels);
+cv::Mat ResampleToWorkingScale(const cv::Mat& image, double k, bool labels);
+
 // Per-class intersection over union from a confusion matrix of (truth, prediction) counts.
 struct SegmentationScores {
   std::vector<int64_t> confusion;  // classes x classes, row = truth
@@ -115,6 +123,12 @@ struct SegmenterTrainOptions {
   std::filesystem::path init;   // start from this model's weights (same shape): fine-tuning
   int eval_images = 40;         // test-split images scored after each epoch (0: none)
   double lovasz_weight = 0;     // weight of a Lovász-softmax term added to the cross-entropy
+  // > 0: every image is resampled to this scale first (µm a pixel, from the dataset's meta; the
+  // scale `locate` segments at), and each crop is drawn at a random scale within
+  // 1 / (1 + scale_jitter) .. 1 + scale_jitter of it. 0: images as they are.
+  double pixel_um = 0;
+  double max_working_megapixels = 3.0;  // as LocateOptions'
+  double scale_jitter = 0.15;
   // Training is refused up front when its estimated peak memory (the images are held in memory)
   // exceeds this, MB; 0: 80% of this machine's physical memory.
   double max_memory_mb = 0;

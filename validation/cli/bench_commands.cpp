@@ -25,7 +25,7 @@ void AddBench(CLI::App* bench, const Sinks& sinks, Commands* out, const char* na
   CLI::App* cmd = bench->add_subcommand(name, what);
   AddSceneOptions(cmd, &a->scene, false);
   cmd->add_option("--json", a->options.json, "Write the figures here")->required();
-  cmd->add_option("--repeats", a->options.repeats, "Timed repetitions");
+  cmd->add_option("--repeats", a->options.repeats, "Timed repetitions")->check(InRange(1, 10000));
   if (threads) {
     AddThreadsOption(cmd, &a->options.threads);
     AddBackendOptions(cmd, &a->backend, &a->gl_context);
@@ -59,9 +59,10 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   sp->add_option("--left", p->left, "Left image (default: assets/stereo_aloe/aloeL.jpg)");
   sp->add_option("--right", p->right, "Right image");
   sp->add_option("--truth", p->truth, "Ground-truth disparity, 8-bit, 0 = unknown");
-  sp->add_option("--truth-scale", p->truth_scale, "Ground truth = value / scale (1)");
+  sp->add_option("--truth-scale", p->truth_scale, "Ground truth = value / scale (1)")
+      ->check(InRange(1e-6, 1e6));
   sp->add_option("--json", p->json, "Write the figures here")->required();
-  sp->add_option("--repeats", p->repeats, "Timed repetitions (5)");
+  sp->add_option("--repeats", p->repeats, "Timed repetitions (5)")->check(InRange(1, 10000));
   AddSgbmOptions(sp, &p->sgbm);
   out->push_back({sp, [p, sinks] { RunBenchStereoPair(*p, sinks.print); }});
   // The segmenter's needs a model beside the usual flags.
@@ -76,7 +77,7 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       bench->add_subcommand("segment", "Segmenter ms per frame, and the whole chain per frame");
   AddSceneOptions(cmd, &s->scene, false);
   cmd->add_option("--json", s->options.json, "Write the figures here")->required();
-  cmd->add_option("--repeats", s->options.repeats, "Timed repetitions");
+  cmd->add_option("--repeats", s->options.repeats, "Timed repetitions")->check(InRange(1, 10000));
   AddThreadsOption(cmd, &s->options.threads);
   cmd->add_option("--model", s->model, "Model file (default: assets/segmenter/model.pt)");
   out->push_back({cmd, [s, sinks] {
@@ -88,11 +89,13 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       "locate", "locate's ms per one-megapixel photograph, against the segmenter's pass alone");
   lc->add_option("--image", lb->image,
                  "Photograph (default: assets/real_skull_photos/IMG_3014.png)");
-  lc->add_option("--pixel-um", lb->pixel_um, "Its scale at the skull, µm per pixel (25.55)");
-  lc->add_option("--size", lb->size_px, "Resized to this many pixels square (1024)");
+  lc->add_option("--pixel-um", lb->pixel_um, "Its scale at the skull, µm per pixel (25.55)")
+      ->check(InRange(0.1, 1000));
+  lc->add_option("--size", lb->size_px, "Resized to this many pixels square (1024)")
+      ->check(InRange(16, 16384));
   lc->add_option("--model", lb->model, "Model file (default: assets/locate/model.pt)");
   lc->add_option("--json", lb->json, "Write the figures here")->required();
-  lc->add_option("--repeats", lb->repeats, "Timed repetitions (15)");
+  lc->add_option("--repeats", lb->repeats, "Timed repetitions (15)")->check(InRange(1, 10000));
   AddThreadsOption(lc, &lb->threads);
   out->push_back({lc, [lb, sinks] { RunBenchLocate(*lb, sinks.print); }});
 }

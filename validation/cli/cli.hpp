@@ -46,6 +46,13 @@ void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out);       /
 // view (VTK rendering: in the library twin_view, which only the program links).
 void AddViewCommand(CLI::App& app, const Sinks& sinks, Commands* out);
 
+// A numeric option's valid values, inclusive: shown in --help ("in [min, max]") and checked at
+// parse time, a value outside refused in one line naming the option, the value and the range.
+// NaN and infinities are refused too (CLI::Range lets NaN through). Every numeric option has one
+// (tests/enumerate_cli.py fails on one that does not).
+CLI::Validator InRange(double min, double max);
+inline constexpr double kMaxSeed = 4294967295.0;  // seeds: 32 bits
+
 // Shared flags.
 void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional);
 // --slurm, --partition, --array-size, --cpus-per-task, --time, --dry-run.

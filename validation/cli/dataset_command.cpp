@@ -175,6 +175,22 @@ int RunDataset(const DatasetArgs& a, const Log& log) {
         fmt::format("{} holds a dataset already: --resume continues it, or give another --out",
                     a.out_dir.string()));
   }
+  {
+    // The samples still to make must fit on the output's disk: per view an 8-bit colour image,
+    // its labels and a float depth map (at most 8 bytes a pixel) and the meta.
+    const auto [w, h] = sim::DatasetImageSize(c);
+    const double per_sample = (c.view == "both" ? 2 : 1) * 8.0 * w * h + 8192;
+    double samples = std::ceil(static_cast<double>(a.count - shard) / shards);
+    if (a.resume && fs::is_directory(a.out_dir / "meta")) {
+      for ([[maybe_unused]] const fs::directory_entry& e :
+           fs::directory_iterator(a.out_dir / "meta"))
+        samples -= 1;
+    }
+    samples = std::max(samples, 0.0);
+    io::CheckFreeDisk(a.out_dir, samples * per_sample,
+                      fmt::format("dataset: {:.0f} samples of {}x{}", samples, w, h),
+                      io::HumanBytes(per_sample) + " a sample");
+  }
   io::CreateOutputFolder(a.out_dir);
   const char* splits[2] = {"train", "test"};
   for (const char* s : splits) {
@@ -305,7 +321,9 @@ void AddDatasetCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   cmd->add_option("--config", a->config, "Dataset YAML (scenes/dataset.yaml)")
       ->required()
       ->check(CLI::ExistingFile);
-  cmd->add_option("--count", a->count, "Samples over all shards")->required();
+  cmd->add_option("--count", a->count, "Samples over all shards")
+      ->check(InRange(1, 1e7))
+      ->required();
   cmd->add_option("--out", a->out_dir, "Output folder")->required();
   cmd->add_option("--shard", a->shard, "i/n: make the samples whose index is i modulo n");
   cmd->add_flag("--resume", a->resume, "Keep the samples an interrupted run finished");

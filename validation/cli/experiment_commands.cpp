@@ -81,8 +81,10 @@ void AddImageSources(CLI::App* cmd, std::filesystem::path* truth, std::filesyste
   cmd->add_option("--truth", *truth,
                   "Truth CSV of photographs (image,bregma_x,bregma_y,lambda_x,lambda_y,pixel_um)");
   cmd->add_option("--data", *data, "Or a folder written by `mscs-twin dataset`");
-  cmd->add_option("--split", *split, "The dataset's split: train or test (default)");
-  cmd->add_option("--limit", *limit, "Dataset images used (default: all)");
+  cmd->add_option("--split", *split, "The dataset's split: train or test (default)")
+      ->check(CLI::IsMember({"train", "test"}));
+  cmd->add_option("--limit", *limit, "Images used, the first in order (default: all)")
+      ->check(InRange(1, 1e9));
 }
 
 }  // namespace
@@ -92,7 +94,7 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   experiment->require_subcommand(1);
   const std::function<void(CLI::App*, ExperimentOptions*)> captures = [](CLI::App* cmd,
                                                                          ExperimentOptions* o) {
-    cmd->add_option("--captures", o->captures, "Noisy captures per step");
+    cmd->add_option("--captures", o->captures, "Noisy captures per step")->check(InRange(1, 1000));
   };
   const std::function<void(CLI::App*, ExperimentOptions*)> none = [](CLI::App*,
                                                                      ExperimentOptions*) {};
@@ -107,17 +109,23 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       "The depth map over the specimen's specular weight and shininess (dry to wet bone)",
       &LoadSceneArgs, RunSpecularSweep, [](CLI::App* cmd, SpecularOptions* o) {
         cmd->add_option("--specular", o->specular, "Specular weights (Blinn-Phong)")
+            ->check(InRange(0, 100))
             ->expected(1, -1);
-        cmd->add_option("--shininess", o->shininess, "Blinn-Phong exponents")->expected(1, -1);
-        cmd->add_option("--object", o->object, "The specimen's index in the scene's objects");
+        cmd->add_option("--shininess", o->shininess, "Blinn-Phong exponents")
+            ->check(InRange(0, 1e5))
+            ->expected(1, -1);
+        cmd->add_option("--object", o->object, "The specimen's index in the scene's objects")
+            ->check(InRange(0, 1000));
       });
   Add<RegistrationExperimentOptions>(
       experiment, sinks, out, "registration",
       "The registration scheme over a rendered sequence (default: built in)", &LoadSequenceArgs,
       RunRegistrationExperiment, [](CLI::App* cmd, RegistrationExperimentOptions* o) {
-        cmd->add_option("--frames", o->frames, "Frames of the sequence to use (default: all)");
+        cmd->add_option("--frames", o->frames, "Frames of the sequence to use (default: all)")
+            ->check(InRange(1, 1e7));
         cmd->add_option("--template-seed", o->template_seed,
-                        "The template case's model: a procedural individual (0)");
+                        "The template case's model: a procedural individual (0)")
+            ->check(InRange(0, kMaxSeed));
         cmd->add_option("--methods", o->methods,
                         "Methods to run (default: all): R R+Cs R+Co R+Cs+Co "
                         "'R+Cs+Co sheared' 'R+Cs+Co any-class'")
@@ -130,7 +138,8 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
                         "ones");
         cmd->add_option("--icp-gradient-neighbours", o->icp_gradient_neighbours,
                         "Colour gradients of the ICP target from this many nearest points (0: "
-                        "16, -1: all within the normal radius)");
+                        "16, -1: all within the normal radius)")
+            ->check(InRange(-1, 1e6));
       });
   // Fidelity reads skull folders, not a scene.
   auto fo = std::make_shared<FidelityOptions>();
@@ -142,7 +151,8 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       ->expected(1, -1);
   fid->add_option("--out", fo->out_dir, "Output folder (CSV, profiles)")->required();
   fid->add_option("--json", *json, "Figures as JSON")->required();
-  fid->add_option("--template-seed", fo->template_seed, "The procedural skull compared (0)");
+  fid->add_option("--template-seed", fo->template_seed, "The procedural skull compared (0)")
+      ->check(InRange(0, kMaxSeed));
   out->push_back({fid, [fo, json, sinks] {
                     io::WriteJsonAtomic(*json, ToJson(RunFidelity(*fo, sinks.log)));
                   }});
@@ -154,8 +164,9 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   seg->add_option("--model", so->model, "Model file written by train-seg")->required();
   seg->add_option("--data", so->data_dir, "Folder written by `mscs-twin dataset`")->required();
   seg->add_option("--json", *sjson, "Figures as JSON")->required();
-  seg->add_option("--split", so->split, "train or test (default)");
-  seg->add_option("--limit", so->limit, "Images scored (default: all)");
+  seg->add_option("--split", so->split, "train or test (default)")
+      ->check(CLI::IsMember({"train", "test"}));
+  seg->add_option("--limit", so->limit, "Images scored (default: all)")->check(InRange(1, 1e9));
   AddThreadsOption(seg, &so->threads);
   out->push_back({seg, [so, sjson, sinks] {
                     io::WriteJsonAtomic(*sjson, ToJson(RunSegmentationExperiment(*so, sinks.log)));
@@ -173,17 +184,21 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
                  "Or a sequence (e.g. scenes/surgical_sequence.yaml): 2D and 3D errors per frame")
       ->check(CLI::ExistingFile);
   lm->add_option("--set", lscene->overrides, "Override a scene key: key.path=value (repeatable)");
-  lm->add_option("--frames", lo->frames, "Frames of the sequence (default: all)");
+  lm->add_option("--frames", lo->frames, "Frames of the sequence (default: all)")
+      ->check(InRange(1, 1e7));
   AddSgbmOptions(lm, &lo->sgbm);
   lm->add_option("--model", lo->model, "Segmenter model (default: assets/locate/model.pt)");
   lm->add_flag("--exact-labels", lo->exact_labels,
                "Dataset only: locate from the rendered labels (the geometry alone)");
   lm->add_option("--working-pixel-um", lo->working_pixel_um,
-                 "Images are resampled to this scale before segmenting (µm a pixel, 35)");
+                 "Images are resampled to this scale before segmenting (µm a pixel, 35)")
+      ->check(InRange(0.1, 1000));
   AddThreadsOption(lm, &lo->threads);
   lm->add_option("--figure-mm", lo->figure_mm,
-                 "Also figure.png: the first overlays cropped to this many mm at 25 µm a pixel");
-  lm->add_option("--figure-tiles", lo->figure_tiles, "Overlays in figure.png (3)");
+                 "Also figure.png: the first overlays cropped to this many mm at 25 µm a pixel")
+      ->check(InRange(0, 1000));
+  lm->add_option("--figure-tiles", lo->figure_tiles, "Overlays in figure.png (3)")
+      ->check(InRange(1, 100));
   lm->add_option("--out", lo->out_dir, "Output folder (landmarks.csv, report.md, overlays)")
       ->required();
   lm->add_option("--json", *ljson, "Figures as JSON")->required();

@@ -1,8 +1,16 @@
 // mscs-twin: the command-line program. Bad input ends in one line on stderr and exit code 2.
 #include <CLI/CLI.hpp>
+#include <filesystem>
 #include <iostream>
+#include <new>
+#include <nlohmann/json.hpp>
+#include <stdexcept>
+#include <string>
+#include <vector>
 
+#include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
 #include "validation/cli/cli.hpp"
 
@@ -37,6 +45,68 @@ std::string SubcommandError(CLI::App& app, int argc, char** argv) {
   return (path.empty() ? "" : path + ": ") + "a command is required (" + choices + ")";
 }
 
+// `mscs-twin --options-json`: every option of every command, read from the parser, for the test
+// that tries each at its extremes (tests/enumerate_cli.py).
+void AddOptions(const CLI::App& app, const std::string& path, nlohmann::json* out) {
+  for (const CLI::Option* o : app.get_options()) {
+    if (o->get_name() == "--help") continue;
+    out->push_back({{"command", path},
+                    {"name", o->get_name()},
+                    {"type", o->get_type_name()},
+                    {"flag", o->get_expected_max() == 0},
+                    {"items", o->get_items_expected_max()},
+                    {"required", o->get_required()},
+                    {"positional", o->get_positional()},
+                    {"default", o->get_default_str()}});
+  }
+  for (const CLI::App* sub : app.get_subcommands({}))
+    AddOptions(*sub, path.empty() ? sub->get_name() : path + " " + sub->get_name(), out);
+}
+
+// The chosen command's outputs, before it runs: a file output (--json, --junit, --markdown,
+// --overlay, --snapshot) that names a folder is refused, and its missing folders are made; --out
+// (a folder or a file, by command) is watched. After a failure, the folders this run made that
+// are still empty are removed: a refused run leaves nothing behind.
+class OutputFolders {
+ public:
+  void Prepare(const CLI::App& cmd) {
+    namespace fs = std::filesystem;
+    for (const CLI::Option* o : cmd.get_options()) {
+      if (o->count() == 0) continue;
+      const std::string name = o->get_name();
+      const bool file = name == "--json" || name == "--junit" || name == "--markdown" ||
+                        name == "--overlay" || name == "--snapshot";
+      if (!file && name != "--out") continue;
+      for (const std::string& v : o->results()) {
+        const fs::path p = fs::absolute(v);
+        if (file && fs::is_directory(p))
+          throw twin::InputError(fmt::format("{} '{}' is a folder: give a file name", name, v));
+        Watch(file ? p.parent_path() : p);
+        if (file) twin::io::CreateOutputFolder(p.parent_path());
+      }
+    }
+  }
+  void CleanUp() const {
+    std::error_code ec;
+    for (const std::filesystem::path& d : dirs_) {
+      if (std::filesystem::is_directory(d, ec) && std::filesystem::is_empty(d, ec))
+        std::filesystem::remove(d, ec);
+    }
+  }
+
+ private:
+  // `p` and each missing folder above it, deepest first.
+  void Watch(std::filesystem::path p) {
+    std::error_code ec;
+    while (!p.empty() && !std::filesystem::exists(p, ec) && p.has_parent_path() &&
+           p.parent_path() != p) {
+      dirs_.push_back(p);
+      p = p.parent_path();
+    }
+  }
+  std::vector<std::filesystem::path> dirs_;
+};
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -58,6 +128,12 @@ int main(int argc, char** argv) {
   cli::AddCiCommand(app, sinks, &commands);
   cli::AddSweepCommands(app, sinks, &commands);
   cli::AddViewCommand(app, sinks, &commands);
+  if (argc == 2 && std::string(argv[1]) == "--options-json") {
+    nlohmann::json options = nlohmann::json::array();
+    AddOptions(app, "", &options);
+    std::cout << options.dump(1) << "\n";
+    return 0;
+  }
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -68,9 +144,12 @@ int main(int argc, char** argv) {
               << "\n";
     return 2;
   }
+  // Folders this run made for its outputs: removed again when it fails and leaves them empty.
+  OutputFolders made;
   try {
     for (const cli::Command& c : commands) {
       if (c.app->parsed()) {
+        made.Prepare(*c.app);
         c.run();
         return 0;
       }
@@ -78,9 +157,29 @@ int main(int argc, char** argv) {
     std::cerr << "mscs-twin: error: no command run\n";
     return 2;
   } catch (const twin::InputError& e) {
+    made.CleanUp();
+    std::cerr << "mscs-twin: error: " << e.what() << "\n";
+    return 2;
+  } catch (const std::bad_alloc&) {
+    made.CleanUp();
+    // Sizes the inputs or options imply that no check caught first: still the input's doing.
+    std::cerr << "mscs-twin: error: out of memory: the inputs or options ask for more memory "
+                 "than this machine has (std::bad_alloc)\n";
+    return 2;
+  } catch (const std::length_error& e) {
+    made.CleanUp();
+    std::cerr << "mscs-twin: error: a size beyond what the program can hold, from the inputs or "
+                 "options (std::length_error: "
+              << e.what() << ")\n";
+    return 2;
+  } catch (const std::filesystem::filesystem_error& e) {
+    // A path of the user's that the file system refused (a file where a folder must go, no
+    // permission): the message names it.
+    made.CleanUp();
     std::cerr << "mscs-twin: error: " << e.what() << "\n";
     return 2;
   } catch (const std::exception& e) {
+    made.CleanUp();
     std::cerr << "mscs-twin: internal error: " << e.what() << "\n";
     return 1;
   }

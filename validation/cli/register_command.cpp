@@ -123,7 +123,8 @@ void AddRegisterCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   cmd->add_option("--model", a->model, "Source cloud (PLY), e.g. the model's Cloud A")->required();
   cmd->add_option("--json", a->json, "Also write the result here");
   cmd->add_option("--method", *method,
-                  "Preset: R, R+Cs, R+Co or R+Cs+Co (the options below override it)");
+                  "Preset: R, R+Cs, R+Co or R+Cs+Co (the options below override it)")
+      ->check(CLI::IsMember({"R", "R+Cs", "R+Co", "R+Cs+Co"}));
   auto flags = std::make_shared<OverPreset<pipeline::RegistrationOptions>>();
   AddRegistrationOptions(cmd, flags.get(), &a->nominal_rotation_deg);
   AddThreadsOption(cmd, &a->threads);

@@ -58,6 +58,19 @@ int RunRender(const RenderArgs& args, const Log& log) {
           "--resume needs the same ones (--overwrite replaces it)",
           args.out_dir.string()));
   }
+  {
+    // The frames still to render must fit on the output's disk.
+    int kept = 0;
+    if (args.resume && fs::is_directory(args.out_dir)) {
+      for (int i = 0; i < frames; ++i)
+        kept += fs::is_directory(args.out_dir / fmt::format("frame_{:04d}", i)) ? 1 : 0;
+    }
+    const int w = scene.rig.sensor.width_px / std::max(scene.rig.sensor.binning, 1),
+              h = scene.rig.sensor.height_px / std::max(scene.rig.sensor.binning, 1);
+    io::CheckFreeDisk(args.out_dir, (frames - kept) * sim::RenderFrameBytes(scene.rig),
+                      fmt::format("render: {} frames of {}x{}", frames - kept, w, h),
+                      io::HumanBytes(sim::RenderFrameBytes(scene.rig)) + " a frame");
+  }
   io::CreateOutputFolder(args.out_dir);
   io::RemoveStaleTemporaries(args.out_dir);
   // A killed run's half-written frames (temporary folders of processes that are gone) and, when
@@ -118,7 +131,8 @@ void AddRenderCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   CLI::App* cmd = app.add_subcommand("render", "Render stereo frames with exact ground truth");
   AddSceneOptions(cmd, &a->scene, true);
   cmd->add_option("--out", a->out_dir, "Output folder")->required();
-  cmd->add_option("--frames", a->frames, "Number of frames (default: the scene's)");
+  cmd->add_option("--frames", a->frames, "Number of frames (default: the scene's)")
+      ->check(InRange(1, 1e7));
   AddThreadsOption(cmd, &a->threads);
   cmd->add_flag("--resume", a->resume,
                 "Keep the frames an interrupted run of the same settings finished");

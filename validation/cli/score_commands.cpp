@@ -25,17 +25,22 @@ void AddScoreCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   };
   {
     auto [cmd, a] = image_command("disparity", "Disparity map: bad-0.5/1/2, RMSE, median, valid");
-    cmd->add_option("--sign", a->sign, "left-minus-right (x_l - x_r, default) or right-minus-left");
-    cmd->add_option("--scale", a->scale, "Integer images: disparity = pixel / scale (0 invalid)");
+    cmd->add_option("--sign", a->sign, "left-minus-right (x_l - x_r, default) or right-minus-left")
+        ->check(CLI::IsMember({"left-minus-right", "right-minus-left"}));
+    cmd->add_option("--scale", a->scale, "Integer images: disparity = pixel / scale (0 invalid)")
+        ->check(InRange(1e-9, 1e9));
     out->push_back({cmd, [a = a, sinks] { RunScoreDisparity(*a, sinks.print); }});
   }
   {
     auto [cmd, a] =
         image_command("depth", "Depth map (TIFF, PNG, .npy) or cloud (PLY): errors, mm");
-    cmd->add_option("--frame-of", a->frame_of, "cam_left (z in the left camera, default) or lm");
+    cmd->add_option("--frame-of", a->frame_of, "cam_left (z in the left camera, default) or lm")
+        ->check(CLI::IsMember({"cam_left", "lm"}));
     cmd->add_option("--offset", a->offset,
-                    "none or median: remove a constant first (default: median for lm)");
-    cmd->add_option("--scale", a->scale, "Integer images: depth = pixel / scale (0 invalid)");
+                    "none or median: remove a constant first (default: median for lm)")
+        ->check(CLI::IsMember({"none", "median"}));
+    cmd->add_option("--scale", a->scale, "Integer images: depth = pixel / scale (0 invalid)")
+        ->check(InRange(1e-9, 1e9));
     out->push_back({cmd, [a = a, sinks] { RunScoreDepth(*a, sinks.print); }});
   }
   {
@@ -53,7 +58,8 @@ void AddScoreCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   reg->add_option("--specimen-dir", r->specimen_dir,
                   "The rendered specimen's folder, when the model is another skull (a template)");
   reg->add_option("--object", r->object, "The skull's object name in poses.json (skull)");
-  reg->add_option("--frame-of", r->frame_of, "cam_left (default), lm or lm_desheared");
+  reg->add_option("--frame-of", r->frame_of, "cam_left (default), lm or lm_desheared")
+      ->check(CLI::IsMember({"cam_left", "lm", "lm_desheared"}));
   reg->add_option("--calib", r->calib, "The linear model's calibration file (lm frames)");
   reg->add_option("--json", r->json, "Also write the figures here");
   out->push_back({reg, [r, sinks] { RunScoreRegistration(*r, sinks.print); }});

@@ -118,26 +118,48 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       ->check(CLI::ExistingDirectory);
   train->add_option("--out", t->out, "Model file (architecture in <out>.json beside it)")
       ->required();
-  train->add_option("--epochs", t->epochs, "Epochs");
-  train->add_option("--iterations", t->iterations_per_epoch, "Batches per epoch");
-  train->add_option("--batch", t->batch, "Crops per batch");
-  train->add_option("--crop", t->crop, "Crop size (px, a multiple of 2^levels)");
-  train->add_option("--learning-rate", t->learning_rate, "Adam's learning rate (cosine decay)");
-  train->add_option("--seed", t->seed, "Seed of the crops, augmentation and initial weights");
+  train->add_option("--epochs", t->epochs, "Epochs")->check(InRange(1, 100000));
+  train->add_option("--iterations", t->iterations_per_epoch, "Batches per epoch")
+      ->check(InRange(1, 1e7));
+  train->add_option("--batch", t->batch, "Crops per batch")->check(InRange(1, 1024));
+  train->add_option("--crop", t->crop, "Crop size (px, a multiple of 2^levels)")
+      ->check(InRange(16, 8192));
+  train->add_option("--learning-rate", t->learning_rate, "Adam's learning rate (cosine decay)")
+      ->check(InRange(1e-9, 1));
+  train->add_option("--seed", t->seed, "Seed of the crops, augmentation and initial weights")
+      ->check(InRange(0, kMaxSeed));
   AddThreadsOption(train, &t->threads);
-  train->add_option("--base-channels", t->net.base_channels, "Channels of the first level");
-  train->add_option("--levels", t->net.levels, "Pooling levels");
-  train->add_option("--max-channels", t->net.max_channels, "Cap on a level's channels (0: none)");
+  train->add_option("--base-channels", t->net.base_channels, "Channels of the first level")
+      ->check(InRange(1, 256));
+  train->add_option("--levels", t->net.levels, "Pooling levels")->check(InRange(1, 6));
+  train->add_option("--max-channels", t->net.max_channels, "Cap on a level's channels (0: none)")
+      ->check(InRange(0, 4096));
   train->add_flag("--half-resolution", t->net.half_resolution,
                   "Strided stem, U-Net at half resolution, one full-resolution block");
-  train->add_option("--first-level-convs", t->net.first_level_convs,
-                    "Convolutions per block at full resolution (1 or 2)");
-  train->add_option("--eval-images", t->eval_images, "Test-split images scored per epoch");
-  train->add_option("--lovasz", t->lovasz_weight,
-                    "Weight of a Lovász-softmax (mean IoU) term added to the cross-entropy");
-  train->add_option("--max-memory-mb", t->max_memory_mb,
-                    "Refuse up front when the estimated peak memory exceeds this (MB; 0: 80% of "
-                    "this machine's)");
+  train
+      ->add_option("--first-level-convs", t->net.first_level_convs,
+                   "Convolutions per block at full resolution (1 or 2)")
+      ->check(InRange(1, 2));
+  train->add_option("--eval-images", t->eval_images, "Test-split images scored per epoch")
+      ->check(InRange(0, 1e6));
+  train
+      ->add_option("--lovasz", t->lovasz_weight,
+                   "Weight of a Lovász-softmax (mean IoU) term added to the cross-entropy")
+      ->check(InRange(0, 100));
+  train
+      ->add_option("--pixel-um", t->pixel_um,
+                   "Resample every image to this scale first (µm a pixel at the skull, from the "
+                   "dataset's meta; locate segments at 35), 0: as they are")
+      ->check(InRange(0, 1000));
+  train
+      ->add_option("--scale-jitter", t->scale_jitter,
+                   "With --pixel-um: crops drawn at scales within 1/(1+j) .. 1+j of it")
+      ->check(InRange(0, 1));
+  train
+      ->add_option("--max-memory-mb", t->max_memory_mb,
+                   "Refuse up front when the estimated peak memory exceeds this (MB; 0: 80% of "
+                   "this machine's)")
+      ->check(InRange(0, 1e9));
   train->add_flag("--resume", t->resume, "Continue from the checkpoint beside --out");
   train->add_option("--init", t->init,
                     "Start from this model's weights (same shape; a fresh optimiser): fine-tuning");
@@ -180,7 +202,8 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   loc->add_option("--image", l->image, "Image (8-bit colour)");
   loc->add_option("--pixel-um", l->pixel_um,
                   "The image's scale at the skull, µm per pixel (without it the scale is searched "
-                  "for, assuming an adult's 4.2 mm from bregma to lambda)");
+                  "for, assuming an adult's 4.2 mm from bregma to lambda)")
+      ->check(InRange(0.1, 1000));
   loc->add_option("--model", l->model, "Segmenter model (default: assets/locate/model.pt)");
   loc->add_option("--json", l->json, "Result: bregma_px, lambda_px, confidences, sutures")
       ->required();
@@ -273,8 +296,9 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   tune->add_option("--data", u->data, "Folder written by `mscs-twin dataset`")
       ->required()
       ->check(CLI::ExistingDirectory);
-  tune->add_option("--split", u->split, "train (default) or test");
-  tune->add_option("--images", u->images, "Images to fit on (40)");
+  tune->add_option("--split", u->split, "train (default) or test")
+      ->check(CLI::IsMember({"train", "test"}));
+  tune->add_option("--images", u->images, "Images to fit on (40)")->check(InRange(1, 1e6));
   AddThreadsOption(tune, &u->threads);
   tune->add_flag("--mirror-average", u->mirror_average,
                  "Average each image's logits with its mirror image's (1.75x the time); saved "

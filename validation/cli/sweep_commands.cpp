@@ -27,8 +27,10 @@ struct SweepArgs {
 void AddSlurmOptions(CLI::App* cmd, bool* on, slurm::SlurmOptions* o) {
   cmd->add_flag("--slurm", *on, "Submit a Slurm job array (one task per shard) and a merge job");
   cmd->add_option("--partition", o->partition, "Slurm partition (default: the cluster's)");
-  cmd->add_option("--array-size", o->array_size, "Slurm array tasks, one shard each (4)");
-  cmd->add_option("--cpus-per-task", o->cpus_per_task, "CPUs per Slurm task (1)");
+  cmd->add_option("--array-size", o->array_size, "Slurm array tasks, one shard each (4)")
+      ->check(InRange(1, 100000));
+  cmd->add_option("--cpus-per-task", o->cpus_per_task, "CPUs per Slurm task (1)")
+      ->check(InRange(1, 1024));
   cmd->add_option("--time", o->time_limit, "Slurm time limit per task (sbatch --time)");
   cmd->add_flag("--dry-run", o->dry_run, "With --slurm: write the scripts, submit nothing");
 }
@@ -82,7 +84,8 @@ void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       "sweep", "Sweep rig and scene parameters over a grid; each cell runs the experiments");
   sw->add_option("--config", a->run.config, "Sweep YAML (scenes/sweep_baseline_angle.yaml)");
   sw->add_option("--out", a->run.out_dir, "Output folder (a record per cell; resumable)");
-  sw->add_option("--jobs", a->run.jobs, "Cells run at once, each in its own process (1)");
+  sw->add_option("--jobs", a->run.jobs, "Cells run at once, each in its own process (1)")
+      ->check(InRange(1, 1024));
   AddThreadsOption(sw, &a->run.threads, "Threads per cell, 0 = cores / jobs");
   sw->add_option("--shard", a->shard, "i/n: run the cells whose index is i modulo n");
   sw->add_flag("--retry-failed", a->run.retry_failed, "Run failed cells again");

@@ -194,12 +194,12 @@ void AddViewCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
                   "Folder written by render, reconstruct, register --json or experiment "
                   "registration")
       ->required();
-  cmd->add_option("--frame", a->in.frame, "A render folder's frame (0)")
-      ->check(CLI::NonNegativeNumber);
+  cmd->add_option("--frame", a->in.frame, "A render folder's frame (0)")->check(InRange(0, 1e7));
   cmd->add_option("--snapshot", a->snapshot,
                   "Render off-screen to this PNG (written atomically) instead of a window");
   cmd->add_option("--camera", a->camera,
-                  "left, top, oblique or side (default: left when calibrated, else top)");
+                  "left, top, oblique or side (default: left when calibrated, else top)")
+      ->check(CLI::IsMember({"left", "top", "oblique", "side"}));
   cmd->add_option("--size", a->size, "WIDTHxHEIGHT in px (default: the left camera's, or 960x540)");
   cmd->add_option("--layers", a->layers,
                   "Layers shown at the start, comma-separated: rgb,cloud_b,estimate,truth (all)");
@@ -208,7 +208,8 @@ void AddViewCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   cmd->add_option("--pose", a->in.pose, "The estimated pose (register --json, or estimates file)");
   cmd->add_option("--model", a->in.model, "The model cloud (PLY) the pose places");
   cmd->add_option("--point-size", a->point_size_px,
-                  "Point size in px (default: from the point spacing on screen)");
+                  "Point size in px (default: from the point spacing on screen)")
+      ->check(InRange(0, 64));
   cmd->add_flag("--legend", a->legend, "Draw the layer legend in the snapshot too");
   cmd->footer(Footer());
   out->push_back({cmd, [a, sinks] { RunView(*a, sinks.log, sinks.print); }});

@@ -149,6 +149,7 @@ Outline MeasureOutline(const sim::SkullSurface& s, double lambda_y_mm, double st
 
 FidelityResult RunFidelity(const FidelityOptions& o, const Log& log) {
   o.Check();
+  io::CreateOutputFolder(o.out_dir);  // before the work: a file in the way costs nothing
   const Window w = MakeWindow(o);
   FidelityResult res;
   res.procedural = sim::SkullParams::FromSeed(o.template_seed);
@@ -216,7 +217,6 @@ FidelityResult RunFidelity(const FidelityOptions& o, const Log& log) {
   stat([](const FidelitySkull& k) { return k.outline.caudal_mm; }, &res.mean_outline.caudal_mm,
        &res.std_outline.caudal_mm);
 
-  io::CreateOutputFolder(o.out_dir);
   std::vector<std::vector<std::string>> rows;
   for (const FidelitySkull& k : res.skulls) {
     rows.push_back(

@@ -245,7 +245,30 @@ ColourResult RunColourExperiment(const ColourOptions& o, const Log& log) {
   std::vector<LandmarkedImage> images = o.truth.empty()
                                             ? ReadDatasetLandmarks(o.data_dir, o.split, o.limit)
                                             : ReadLandmarkTruth(o.truth);
+  if (o.limit >= 0 && static_cast<int>(images.size()) > o.limit) images.resize(o.limit);
   if (!o.fur_points.empty()) ReadFurPoints(o.fur_points, &images);
+  // The reference is read before any work: a wrong file costs nothing.
+  struct Reference {
+    Eigen::Vector3d mean;
+    int images = 0;
+  };
+  std::array<Reference, 3> reference;
+  double reference_spread_a = 0;
+  if (!o.reference.empty()) {
+    const nlohmann::json ref = io::ReadJson(o.reference);
+    try {
+      for (int k = 0; k < 3; ++k) {
+        const nlohmann::json& q = ref.at("colour").at(kFieldRegionNames[k]);
+        reference[k].mean = {q.at("L").get<double>(), q.at("a").get<double>(),
+                             q.at("b").get<double>()};
+        reference[k].images = q.at("images").get<int>();
+        if (k == 0) reference_spread_a = q.at("spread_a").get<double>();
+      }
+    } catch (const nlohmann::json::exception& e) {
+      throw InputError(fmt::format("--reference '{}' is not an `experiment colour` result: {}",
+                                   o.reference.string(), e.what()));
+    }
+  }
   io::CreateOutputFolder(o.out_dir / "regions");
   ColourResult r;
   r.source = o.truth.empty() ? o.data_dir.string() : o.truth.string();
@@ -296,23 +319,13 @@ ColourResult RunColourExperiment(const ColourOptions& o, const Log& log) {
     s.spread = var.cwiseSqrt();
   }
   if (!o.reference.empty()) {
-    const nlohmann::json ref = io::ReadJson(o.reference);
-    try {
-      for (int k = 0; k < 3; ++k) {
-        const nlohmann::json& q = ref.at("colour").at(kFieldRegionNames[k]);
-        const Eigen::Vector3d m(q.at("L").get<double>(), q.at("a").get<double>(),
-                                q.at("b").get<double>());
-        // A region without images has no colour to compare.
-        r.delta_e[k] = r.summary[k].images > 0 && q.at("images").get<int>() > 0
-                           ? (r.summary[k].mean - m).norm()
-                           : std::nan("");
-        if (k == 0)
-          r.bone_a_spread_ratio = r.summary[0].spread.y() / q.at("spread_a").get<double>();
-      }
-    } catch (const nlohmann::json::exception& e) {
-      throw InputError(fmt::format("--reference '{}' is not an `experiment colour` result: {}",
-                                   o.reference.string(), e.what()));
+    for (int k = 0; k < 3; ++k) {
+      // A region without images has no colour to compare.
+      r.delta_e[k] = r.summary[k].images > 0 && reference[k].images > 0
+                         ? (r.summary[k].mean - reference[k].mean).norm()
+                         : std::nan("");
     }
+    r.bone_a_spread_ratio = r.summary[0].spread.y() / reference_spread_a;
     r.compared = true;
   }
   std::vector<std::string> header = {"image"};

@@ -198,7 +198,18 @@ void SubmitSlurm(const SlurmJob& j, const Log& log) {
                     a.string(), m.string()));
     return;
   }
-  const std::string id = JobId(Run({"sbatch", "--parsable", a.string()}));
+  std::string id;
+  try {
+    id = JobId(Run({"sbatch", "--parsable", a.string()}));
+  } catch (const InputError&) {
+    // Nothing was submitted: the scripts go too (--dry-run keeps them).
+    fs::remove(a);
+    fs::remove(m);
+    std::error_code ec;
+    fs::remove(j.dir / "logs", ec);
+    fs::remove(j.dir, ec);
+    throw;
+  }
   const std::string mid =
       JobId(Run({"sbatch", "--parsable", "--dependency=afterok:" + id, m.string()}));
   log(
