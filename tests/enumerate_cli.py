@@ -13,9 +13,11 @@ on a 64 x 64 render and other small fixtures made first); each case changes one 
   text     a nonsense word and an empty string
   flag     given
 
-Each case must end within the time limit with exit 0, or with one line on stderr and an exit
-code in 1..127 (no signal) that is not an internal error; a case that fails leaves its output
-folder empty (no partial output). The command that a base needs but that is missing here, an
+Each case must end within the time limit with exit 0, or with one error line on stderr and an
+exit code in 1..127 (no signal) that is not an internal error (a command that fails after it
+began its work may have logged progress lines before that line: the error is the one line that
+starts with "mscs-twin:", and the last); a case that fails leaves its output folder empty (no
+partial output). The command that a base needs but that is missing here, an
 option with no range, and a case that was not run all fail the test.
 
 Usage: enumerate_cli.py MSCS_TWIN SOURCE_DIR WORK_DIR [--jobs N] [--timeout S] [--only CMD,...]
@@ -285,8 +287,9 @@ def check(exe, case, work, n, timeout):
     elif "internal error" in err:
         problem = "internal error: " + (lines[-1] if lines else "")
     elif rc != 0:
-        if len(lines) != 1:
-            problem = "%d lines on stderr for exit %d" % (len(lines), rc)
+        errors = [l for l in lines if l.startswith("mscs-twin:")]
+        if len(errors) != 1 or lines[-1] != errors[0]:
+            problem = "%d error lines on stderr for exit %d" % (len(errors), rc)
         elif os.listdir(o):
             problem = "partial output: " + ", ".join(sorted(os.listdir(o))[:5])
     shutil.rmtree(o, ignore_errors=True)

@@ -195,6 +195,24 @@ TEST_F(Hostile, OptionsAtTheirExtremesAreRefusedWithOneLine) {
                     Q(Exp() / "cloud_a_same_skull.ply") + " --json " + Q(tmp_ / "r.json") +
                     " --ransac-iterations 1000000000",
                 "--ransac-iterations: 1000000000 is outside [1, 10000000]", tmp_ / "r.json");
+  // Inside it, RANSAC's draws against the memory limit: here 100 MB from the environment.
+  ::setenv("MSCS_TWIN_MAX_MEMORY_MB", "100", 1);
+  ExpectRefused("register --cloud " + Q(Exp() / "cloud_b_frame0.ply") + " --model " +
+                    Q(Exp() / "cloud_a_same_skull.ply") + " --json " + Q(tmp_ / "r.json") +
+                    " --ransac-iterations 10000000",
+                "above the memory limit of 100 MB", tmp_ / "r.json");
+  ::setenv("MSCS_TWIN_MAX_MEMORY_MB", "lots", 1);
+  ExpectRefused("render --frames 1 --out " + Q(tmp_ / "r"), "MSCS_TWIN_MAX_MEMORY_MB='lots'",
+                tmp_ / "r");
+  ::unsetenv("MSCS_TWIN_MAX_MEMORY_MB");
+  // Work too large for the disk, before anything is written.
+  ExpectRefused("render --frames 10000000 --out " + Q(tmp_ / "r"),
+                "render: 10000000 frames of 960x540 need about 269.6 TB (27.0 MB a frame)",
+                tmp_ / "r");
+  // A file output that names a folder, before any work.
+  ExpectRefused("register --cloud " + Q(Exp() / "cloud_b_frame0.ply") + " --model " +
+                    Q(Exp() / "cloud_a_same_skull.ply") + " --json " + Q(tmp_.path()),
+                "' is a folder: give a file name");
 }
 
 TEST_F(Hostile, BrokenMeshesAndVolumesAreRefused) {

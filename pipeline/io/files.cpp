@@ -9,6 +9,7 @@
 #include <atomic>
 #include <cerrno>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -102,6 +103,14 @@ void CheckFreeDisk(const std::filesystem::path& out, double bytes, const std::st
 
 double MemoryLimitMb(double given) {
   if (given > 0) return given;
+  if (const char* env = std::getenv("MSCS_TWIN_MAX_MEMORY_MB"); env != nullptr && *env != '\0') {
+    char* end = nullptr;
+    const double v = std::strtod(env, &end);
+    if (*end != '\0' || !(v > 0) || !std::isfinite(v))
+      throw InputError(fmt::format(
+          "MSCS_TWIN_MAX_MEMORY_MB='{}': not a memory limit in MB (a number > 0)", env));
+    return v;
+  }
   const long pages = ::sysconf(_SC_PHYS_PAGES), page = ::sysconf(_SC_PAGE_SIZE);
   if (pages <= 0 || page <= 0) return 1e9;
   return 0.8 * static_cast<double>(pages) * static_cast<double>(page) / 1e6;

@@ -33,8 +33,10 @@ void CheckFreeDisk(const std::filesystem::path& out, double bytes, const std::st
 // 1234567 -> "1.2 MB" (powers of 1000, B to EB).
 std::string HumanBytes(double bytes);
 
-// The memory limit render and train-seg check up front, MB: `given` when > 0, else 80% of this
-// machine's physical memory (no limit when that is unknown).
+// The memory limit that work is checked against up front (render, train-seg, SGBM's buffers,
+// RANSAC's draws), MB: `given` when > 0, else the environment's MSCS_TWIN_MAX_MEMORY_MB when set
+// (a number > 0, else InputError naming it), else 80% of this machine's physical memory (no
+// limit when that is unknown).
 double MemoryLimitMb(double given);
 
 // True when no process `pid` exists: what a temporary file or folder named with its writer's pid

@@ -64,9 +64,9 @@ void AddOptions(const CLI::App& app, const std::string& path, nlohmann::json* ou
 }
 
 // The chosen command's outputs, before it runs: a file output (--json, --junit, --markdown,
-// --overlay, --snapshot) that names a folder is refused, and its missing folders are made; --out
-// (a folder or a file, by command) is watched. After a failure, the folders this run made that
-// are still empty are removed: a refused run leaves nothing behind.
+// --overlay) that names a folder is refused, and its missing folders are made; --out (a folder or
+// a file, by command) is watched. (`view --snapshot` checks its own path.) After a failure, the
+// folders this run made that are still empty are removed: a refused run leaves nothing behind.
 class OutputFolders {
  public:
   void Prepare(const CLI::App& cmd) {
@@ -74,8 +74,8 @@ class OutputFolders {
     for (const CLI::Option* o : cmd.get_options()) {
       if (o->count() == 0) continue;
       const std::string name = o->get_name();
-      const bool file = name == "--json" || name == "--junit" || name == "--markdown" ||
-                        name == "--overlay" || name == "--snapshot";
+      const bool file =
+          name == "--json" || name == "--junit" || name == "--markdown" || name == "--overlay";
       if (!file && name != "--out") continue;
       for (const std::string& v : o->results()) {
         const fs::path p = fs::absolute(v);
