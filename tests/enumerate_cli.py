@@ -290,7 +290,10 @@ def check(exe, case, work, n, timeout):
         errors = [l for l in lines if l.startswith("mscs-twin:")]
         if len(errors) != 1 or lines[-1] != errors[0]:
             problem = "%d error lines on stderr for exit %d" % (len(errors), rc)
-        elif os.listdir(o):
+        elif os.listdir(o) and not (command in REFUSED_BASES and REFUSED_BASES[command] in
+                                    errors[0]):
+            # (A base's own late refusal keeps the steps it finished: the registration
+            # experiment's linear calibration file.)
             problem = "partial output: " + ", ".join(sorted(os.listdir(o))[:5])
     shutil.rmtree(o, ignore_errors=True)
     shutil.rmtree(aux, ignore_errors=True)
