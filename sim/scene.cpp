@@ -650,10 +650,17 @@ Scene ParseScene(const std::string& text, const std::string& source,
   return s;
 }
 
+namespace {
+// Pixels of one view: the sensor over its binning.
+double ImagePixels(const RigOptions& rig) {
+  return static_cast<double>(rig.sensor.width_px / std::max(rig.sensor.binning, 1)) *
+         (rig.sensor.height_px / std::max(rig.sensor.binning, 1));
+}
+}  // namespace
+
 double EstimatedRenderMemoryMb(const RigOptions& rig, const RenderOptions& render) {
   constexpr double kBaseMb = 400, kBytesPerPixel = 100;
-  const double pixels = static_cast<double>(rig.sensor.width_px / std::max(rig.sensor.binning, 1)) *
-                        (rig.sensor.height_px / std::max(rig.sensor.binning, 1));
+  const double pixels = ImagePixels(rig);
   double bytes = kBytesPerPixel * pixels;
   if (render.backend == RenderBackend::kGl) {
     // Both views' RG32UI ids and 32-bit depth at oversample^2 texels a pixel, read back.
@@ -664,9 +671,7 @@ double EstimatedRenderMemoryMb(const RigOptions& rig, const RenderOptions& rende
 
 double RenderFrameBytes(const RigOptions& rig) {
   constexpr double kBytesPerPixel = 52, kJsonBytes = 4096;
-  const double pixels = static_cast<double>(rig.sensor.width_px / std::max(rig.sensor.binning, 1)) *
-                        (rig.sensor.height_px / std::max(rig.sensor.binning, 1));
-  return kBytesPerPixel * pixels + kJsonBytes;
+  return kBytesPerPixel * ImagePixels(rig) + kJsonBytes;
 }
 
 Scene LoadScene(const std::filesystem::path& path, const std::vector<std::string>& overrides) {

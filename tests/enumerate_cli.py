@@ -200,9 +200,6 @@ def cases(options, bases):
     for command, opts in by_command.items():
         if not command:
             continue
-        leaf = not any(c.startswith(command + " ") for c in by_command)
-        if not leaf and all(o["name"] == "--help" for o in opts):
-            continue
         if command not in bases:
             problems.append("%s: no base invocation in tests/enumerate_cli.py" % command)
             continue
@@ -251,13 +248,11 @@ def with_option(base, o, values):
         return argv
     if values is None:
         return argv + [name]
-    if name in argv:
+    if name in argv and name != "--set":  # --set repeats: one more is added
         i = argv.index(name)
         j = i + 1
         while j < len(argv) and not argv[j].startswith("--"):
             j += 1
-        if name == "--set":
-            return argv + [name] + values
         argv[i + 1:j] = values
         return argv
     return argv + [name] + values
