@@ -64,7 +64,7 @@ find_package(ZLIB REQUIRED)  # NIfTI headers, read before VTK (sim/ct_volume.cpp
 find_package(OpenGL REQUIRED COMPONENTS OpenGL EGL)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET GLOBAL osmesa)
-# The segmenter (pipeline/segmentation/segmenter.cpp only): Debian's libtorch-dev, CPU.
+# The segmenter's module (pipeline/segmentation/torch_module.cpp only): Debian's libtorch-dev, CPU.
 find_package(Torch REQUIRED)
 # Optional: Open3D's colored ICP as the benchmark's reference (here, so that its targets are seen
 # by every directory that links twin_validation).
@@ -89,9 +89,12 @@ set_target_properties(twin_geometry PROPERTIES EXPORT_NAME geometry)
 set_target_properties(twin_sim PROPERTIES EXPORT_NAME sim)
 set_target_properties(twin_pipeline PROPERTIES EXPORT_NAME pipeline)
 set_target_properties(twin_validation PROPERTIES EXPORT_NAME validation)
-install(TARGETS twin_io twin_geometry twin_sim twin_pipeline twin_validation mscs-twin EXPORT MscsTwinTargets
+install(TARGETS twin_io twin_geometry twin_sim twin_pipeline twin_segmenter_runtime twin_validation
+                mscs-twin EXPORT MscsTwinTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
         RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+# The segmenter's libtorch module, which twin_pipeline loads at run time (torch_module.hpp).
+install(TARGETS twin_segmenter_torch LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}/mscs_twin)
 install(DIRECTORY pipeline sim validation DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin
         FILES_MATCHING PATTERN "*.hpp")
 install(EXPORT MscsTwinTargets NAMESPACE MscsTwin:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/MscsTwin)

@@ -46,10 +46,36 @@ target_link_libraries(twin_pipeline PUBLIC twin::io twin::geometry opencv_core o
 # PCL (normals, FPFH, PLY reading) only inside registration/register.cpp.
 target_include_directories(twin_pipeline SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_link_libraries(twin_pipeline PRIVATE ${PCL_LIBRARIES} nanoflann::nanoflann TBB::tbb)
-# libtorch only inside segmentation/segmenter.cpp.
-target_link_libraries(twin_pipeline PRIVATE torch)
+# libtorch only inside segmentation/torch_module.cpp, a shared module of its own that
+# segmenter.cpp loads at the first use (torch_module.hpp): libtorch's start-up would otherwise
+# cost every command about 0.6 s. The build tree keeps it in lib/mscs_twin/, one folder above the
+# programs' folders (validation/, tests/), as an install keeps it beside bin/.
+set(TWIN_TORCH_MODULE_NAME libtwin_segmenter_torch.so)
+set(TWIN_TORCH_MODULE_DEFINITIONS
+  TWIN_TORCH_MODULE_NAME="${TWIN_TORCH_MODULE_NAME}"
+  TWIN_INSTALL_LIBDIR="${CMAKE_INSTALL_LIBDIR}"
+  TWIN_INSTALL_FULL_LIBDIR="${CMAKE_INSTALL_FULL_LIBDIR}")
+target_compile_definitions(twin_pipeline PRIVATE ${TWIN_TORCH_MODULE_DEFINITIONS})
+# The module has its own copy of segmenter.cpp (the checks and the sidecar) and links twin_io;
+# not twin_pipeline, which depends on it being built.
+set_target_properties(twin_io PROPERTIES POSITION_INDEPENDENT_CODE ON)
+add_library(twin_segmenter_torch MODULE segmentation/torch_module.cpp segmentation/segmenter.cpp)
+target_compile_definitions(twin_segmenter_torch PRIVATE ${TWIN_TORCH_MODULE_DEFINITIONS})
+set_target_properties(twin_segmenter_torch PROPERTIES
+  PREFIX "" OUTPUT_NAME libtwin_segmenter_torch SUFFIX ".so"
+  LIBRARY_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/lib/mscs_twin
+  CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+target_link_libraries(twin_segmenter_torch PRIVATE twin_io torch fmt::fmt)
+# Only the libraries it calls as its dependencies; the static libraries' symbols kept inside.
+target_link_options(twin_segmenter_torch PRIVATE -Wl,--as-needed -Wl,--exclude-libs,ALL)
+# Whatever links twin_pipeline gets the module built: an interface library's dependencies are
+# followed by its consumers.
+add_library(twin_segmenter_runtime INTERFACE)
+add_dependencies(twin_segmenter_runtime twin_segmenter_torch)
+target_link_libraries(twin_pipeline PUBLIC twin_segmenter_runtime)
 # libtorch 1.13's headers do not compile as C++20 with clang 14 (std::vector of the incomplete
 # c10::IValue in a constexpr destructor); that one file is C++17 under clang (the sanitizer build).
 if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")
-  set_source_files_properties(segmentation/segmenter.cpp PROPERTIES COMPILE_OPTIONS -std=c++17)
+  set_source_files_properties(segmentation/torch_module.cpp TARGET_DIRECTORY twin_segmenter_torch
+                              PROPERTIES COMPILE_OPTIONS -std=c++17)
 endif()

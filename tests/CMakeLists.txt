@@ -17,7 +17,7 @@ add_executable(twin_pipeline_tests test_pipeline.cpp test_stage_distance.cpp tes
 target_link_libraries(twin_pipeline_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock)
 gtest_discover_tests(twin_pipeline_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
-# The segmenter, pipeline only as well (libtorch stays inside the pipeline's segmenter.cpp).
+# The segmenter, pipeline only as well (libtorch stays inside the segmenter's module).
 add_executable(twin_segmenter_tests test_segmenter.cpp)
 target_link_libraries(twin_segmenter_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock opencv_imgcodecs opencv_imgproc)
 gtest_discover_tests(twin_segmenter_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)

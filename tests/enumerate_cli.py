@@ -21,7 +21,9 @@ partial output). The command that a base needs but that is missing here, an
 option with no range, and a case that was not run all fail the test.
 
 Usage: enumerate_cli.py MSCS_TWIN SOURCE_DIR WORK_DIR [--jobs N] [--timeout S] [--only CMD,...]
-           [--fixtures-exe RELEASE_MSCS_TWIN] [--reuse-fixtures]
+           [--skip CMD_OR_GROUP,...] [--fixtures-exe RELEASE_MSCS_TWIN] [--reuse-fixtures]
+           [--full]
+The sanitizer build (ci/sanitize) runs it with the Release build's fixtures.
 """
 import argparse
 import concurrent.futures
@@ -101,6 +103,7 @@ def base_commands(fx, src):
         "bench stereo-pair": ["--json", "{O}/b.json", "--repeats", "1"],
         "bench segment": ["--json", "{O}/b.json", "--repeats", "1"] + QUARTER,
         "bench locate": ["--json", "{O}/b.json", "--repeats", "1", "--size", "256"],
+        "bench startup": ["--json", "{O}/b.json", "--repeats", "1"],
         "dataset": ["--config", fx["ds_config"], "--count", "1", "--out", "{O}/ds"],
         "train-seg": ["--data", fx["ds"], "--out", "{O}/m.pt", "--epochs", "1", "--iterations",
                       "1", "--batch", "1", "--crop", "32", "--eval-images", "0",
@@ -285,10 +288,7 @@ def check(exe, case, work, n, timeout):
         errors = [l for l in lines if l.startswith("mscs-twin:")]
         if len(errors) != 1 or lines[-1] != errors[0]:
             problem = "%d error lines on stderr for exit %d" % (len(errors), rc)
-        elif os.listdir(o) and not (command in REFUSED_BASES and REFUSED_BASES[command] in
-                                    errors[0]):
-            # (A base's own late refusal keeps the steps it finished: the registration
-            # experiment's linear calibration file.)
+        elif os.listdir(o):
             problem = "partial output: " + ", ".join(sorted(os.listdir(o))[:5])
     shutil.rmtree(o, ignore_errors=True)
     shutil.rmtree(aux, ignore_errors=True)
@@ -303,6 +303,8 @@ def main():
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--timeout", type=float, default=120)
     ap.add_argument("--only", default="", help="commands, comma-separated")
+    ap.add_argument("--skip", default="",
+                    help="commands or command groups (a first word: experiment), comma-separated")
     ap.add_argument("--fixtures-exe", default="", help="the build that makes the fixtures")
     ap.add_argument("--reuse-fixtures", action="store_true", help="keep WORK_DIR/fix when made")
     ap.add_argument("--full", action="store_true",
@@ -318,7 +320,9 @@ def main():
     print("fixtures: %.0f s" % (time.monotonic() - t0), flush=True)
     all_cases, problems = cases(options, base_commands(fx, src))
     only = set(filter(None, a.only.split(",")))
-    todo = [c for c in all_cases if not only or c[0] in only]
+    skip = set(filter(None, a.skip.split(",")))
+    todo = [c for c in all_cases if (not only or c[0] in only) and
+            c[0] not in skip and c[0].split()[0] not in skip]
     covered = {(c[0], c[1]) for c in todo if c[1] != "(base)"}
     print("%d options of %d commands; %d cases" %
           (len(covered), len({c[0] for c in todo}), len(todo)), flush=True)
@@ -334,6 +338,7 @@ def main():
         (rest if key in seen and not a.full and c[1] != "(base)" else first).append(c)
         seen.add(key)
     failures, seconds, exits, refused = [], [], {}, set()
+    per_command = {}  # command -> seconds of its cases
 
     def run_all(batch):
         with concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
@@ -342,6 +347,7 @@ def main():
             for f in concurrent.futures.as_completed(futures):
                 case, rc, s, problem, last = f.result()
                 seconds.append(s)
+                per_command.setdefault(case[0], []).append(s)
                 exits[rc] = exits.get(rc, 0) + 1
                 if rc == 2 and last.startswith("mscs-twin: error: %s: " % case[1]):
                     refused.add((case[1], types[(case[0], case[1])], case[2]))
@@ -363,6 +369,11 @@ def main():
               len(seconds), len(rest) - len(again),
               ", ".join("%s: %d" % (k, v) for k, v in sorted(exits.items(), key=str)),
               seconds[len(seconds) // 2], seconds[-1], time.monotonic() - t0))
+    # Where the time goes (what to leave out of a slower build's run).
+    slowest = sorted(per_command.items(), key=lambda kv: -sum(kv[1]))[:8]
+    print("slowest commands: " + "; ".join(
+        "%s %.0f s (%d cases, median %.2f s)" % (k, sum(v), len(v), sorted(v)[len(v) // 2])
+        for k, v in slowest))
     for p in problems + failures:
         print("FAIL " + p)
     if problems or failures:

@@ -3,8 +3,11 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <fstream>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <sstream>
 
 #include "cli_runner.hpp"
@@ -94,6 +97,45 @@ TEST(Cli, RendersTheDefaultSceneWithProgress) {
       RunCli(dir, "render --out '" + (dir / "out").string() + "' --frames 2 --resume");
   ASSERT_EQ(again.exit_code, 0) << again.err;
   EXPECT_THAT(again.err, HasSubstr("kept from an earlier run"));
+}
+
+// libtorch is a module of its own (pipeline/segmentation/torch_module.hpp), loaded by the
+// commands that segment and by no other: the dynamic loader's own log (LD_DEBUG=files) says which
+// files a process opened.
+TEST(Cli, OnlyTheSegmentingCommandsLoadLibtorch) {
+  TempDir dir;
+  const std::string image = (dir / "i.png").string();
+  cv::Mat bgr(64, 64, CV_8UC3);
+  cv::randu(bgr, 0, 255);
+  ASSERT_TRUE(cv::imwrite(image, bgr));
+  const std::string model = std::string(TWIN_SOURCE_DIR) + "/assets/segmenter/model.pt";
+  auto run = [&](const std::string& env, const std::string& args) {
+    const std::string cmd = env + " '" + TWIN_CLI_PATH + "' " + args + " >'" +
+                            (dir / "stdout").string() + "' 2>'" + (dir / "stderr").string() + "'";
+    const int status = std::system(cmd.c_str());
+    return std::make_pair(WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status),
+                          Slurp(dir / "stderr"));
+  };
+  const auto [help_rc, help_log] = run("LD_DEBUG=files", "disparity --help");
+  EXPECT_EQ(help_rc, 0);
+  EXPECT_THAT(help_log, HasSubstr("libopencv_core"));  // the log is there
+  EXPECT_THAT(help_log, ::testing::Not(HasSubstr("libtorch")));
+  const std::string seg = "segment --model '" + model + "' --image '" + image + "' --out '" +
+                          (dir / "labels.png").string() + "'";
+  const auto [seg_rc, seg_log] = run("LD_DEBUG=files", seg);
+  EXPECT_EQ(seg_rc, 0) << seg_log.substr(seg_log.size() - std::min<size_t>(seg_log.size(), 2000));
+  EXPECT_THAT(seg_log, HasSubstr("libtwin_segmenter_torch.so"));
+  EXPECT_THAT(seg_log, HasSubstr("libtorch_cpu"));
+  EXPECT_EQ(cv::imread((dir / "labels.png").string(), cv::IMREAD_UNCHANGED).size(), bgr.size());
+  // A module path that is not there is one line naming it, and nothing is written.
+  const auto [bad_rc, bad_err] =
+      run("MSCS_TWIN_TORCH_MODULE=/nonexistent/libtwin_segmenter_torch.so",
+          "segment --model '" + model + "' --image '" + image + "' --out '" +
+              (dir / "labels2.png").string() + "'");
+  EXPECT_EQ(bad_rc, 2);
+  EXPECT_EQ(std::count(bad_err.begin(), bad_err.end(), '\n'), 1) << bad_err;
+  EXPECT_THAT(bad_err, HasSubstr("MSCS_TWIN_TORCH_MODULE '/nonexistent/"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "labels2.png"));
 }
 
 // pbrt's unused-parameter rule: a flag the chosen command does not read is an error, not ignored.

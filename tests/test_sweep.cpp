@@ -87,6 +87,12 @@ TEST(Sweep, MalformedConfigIsOneClearErrorBeforeAnyCell) {
   fails(Replaced(text, "values: [6, 8]", "values: [6, 6.0]"), "given twice");
   fails(Replaced(text, "grid:\n", "grid:\n  - {key: rig.lens.magnification, values: [0.2]}\n"),
         "follow");
+  // Cells whose frames cannot fit on the disk (640 GB a frame at 100000 x 100000): refused with the
+  // estimate before anything is written (the memory limit raised so that this is what refuses).
+  fails(Replaced(text, "set: [rig.sensor.binning=8]",
+                 "set: [rig.sensor.binning=1, rig.sensor.width_px=100000, "
+                 "rig.sensor.height_px=100000, render.max_memory_mb=1e9]"),
+        "sweep: 4 cells need about");
   testing::ExpectCleanFailure(dir, "sweep --config " + Quoted(kSmall) + " --shard 2/2", "--shard");
   testing::ExpectCleanFailure(dir, "sweep --config " + Quoted(kSmall) + " --jobs 0", "--jobs");
 }

@@ -36,6 +36,7 @@ add_library(twin_validation
   bench/bench_register.cpp
   bench/bench_segment.cpp
   bench/bench_locate.cpp
+  bench/bench_startup.cpp
   bench/bench_stereo_pair.cpp
   bench/open3d_reference.cpp
   report/csv.cpp

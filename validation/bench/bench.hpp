@@ -66,4 +66,14 @@ struct LocateBenchOptions {
 };
 void RunBenchLocate(const LocateBenchOptions& o, const Log& log);
 
+// Start-up: the median wall time of this program printing a command's help (`startup.ms`),
+// against starting /bin/true, and of `segment` on a 64 x 64 image, which also loads libtorch's
+// module and the model; each a child process, interleaved.
+struct StartupBenchOptions {
+  std::filesystem::path model = DefaultAsset("assets/segmenter/model.pt"), json;
+  int repeats = 21;
+  void Check() const;
+};
+void RunBenchStartup(const StartupBenchOptions& o, const Log& log);
+
 }  // namespace twin::validation

@@ -98,6 +98,13 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   lc->add_option("--repeats", lb->repeats, "Timed repetitions (15)")->check(InRange(1, 10000));
   AddThreadsOption(lc, &lb->threads);
   out->push_back({lc, [lb, sinks] { RunBenchLocate(*lb, sinks.print); }});
+  auto sb = std::make_shared<StartupBenchOptions>();
+  CLI::App* su = bench->add_subcommand(
+      "startup", "A command's start-up against a bare process's, and what segmenting adds");
+  su->add_option("--model", sb->model, "Model file (default: assets/segmenter/model.pt)");
+  su->add_option("--json", sb->json, "Write the figures here")->required();
+  su->add_option("--repeats", sb->repeats, "Timed repetitions (21)")->check(InRange(1, 10000));
+  out->push_back({su, [sb, sinks] { RunBenchStartup(*sb, sinks.print); }});
 }
 
 }  // namespace twin::validation::cli

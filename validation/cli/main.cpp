@@ -81,6 +81,11 @@ class OutputFolders {
         const fs::path p = fs::absolute(v);
         if (file && fs::is_directory(p))
           throw twin::InputError(fmt::format("{} '{}' is a folder: give a file name", name, v));
+        // An experiment has no --resume: a folder it made holds only a failed run's first steps
+        // (the registration experiment's calibration), and goes with it.
+        if (!file && !std::filesystem::exists(p) && cmd.get_parent() != nullptr &&
+            cmd.get_parent()->get_name() == "experiment")
+          whole_.push_back(p);
         Watch(file ? p.parent_path() : p);
         if (file) twin::io::CreateOutputFolder(p.parent_path());
       }
@@ -88,6 +93,7 @@ class OutputFolders {
   }
   void CleanUp() const {
     std::error_code ec;
+    for (const std::filesystem::path& d : whole_) std::filesystem::remove_all(d, ec);
     for (const std::filesystem::path& d : dirs_) {
       if (std::filesystem::is_directory(d, ec) && std::filesystem::is_empty(d, ec))
         std::filesystem::remove(d, ec);
@@ -104,7 +110,7 @@ class OutputFolders {
       p = p.parent_path();
     }
   }
-  std::vector<std::filesystem::path> dirs_;
+  std::vector<std::filesystem::path> dirs_, whole_;
 };
 
 }  // namespace

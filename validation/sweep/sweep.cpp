@@ -644,6 +644,19 @@ int LockFolder(const fs::path& out) {
   return fd;
 }
 
+// What a cell leaves on disk, bytes, at most: depth_map keeps its rendered frame and three float
+// maps (12 bytes a pixel against the frame's 52); registration its model clouds and frame 0's
+// (1.9 MB measured at the default rig); every experiment a report, plots and a log (under 100 kB
+// measured).
+double CellBytes(const SweepConfig& c, const sim::Scene& scene) {
+  constexpr double kPerExperiment = 1e6, kRegistrationClouds = 4e6, kFloatMapsOverFrame = 12.0 / 52;
+  const size_t runs = c.experiments.empty() ? kExperiments.size() : c.experiments.size();
+  double bytes = kPerExperiment * static_cast<double>(runs);
+  if (c.Runs("depth_map")) bytes += (1 + kFloatMapsOverFrame) * sim::RenderFrameBytes(scene.rig);
+  if (c.Runs("registration")) bytes += kRegistrationClouds;
+  return bytes;
+}
+
 }  // namespace
 
 int RunSweep(const SweepOptions& o, const Log& log) {
@@ -653,6 +666,18 @@ int RunSweep(const SweepOptions& o, const Log& log) {
   const SweepConfig c = LoadSweepConfig(o.config);
   const std::vector<Cell> cells = ExpandCells(c);
   CheckCells(c, cells);
+  // The cells still to run must fit on the output's disk: checked before anything is written.
+  double bytes = 0;
+  int to_run = 0;
+  for (const Cell& cell : cells) {
+    if (cell.index % o.shards != o.shard) continue;
+    const nlohmann::json r = ReadRecord(RecordPath(o.out_dir, cell.hash));
+    if (!r.is_null() && (r["status"] == "ok" || !o.retry_failed)) continue;
+    bytes += CellBytes(c, LoadCellScene(c, cell, false));
+    ++to_run;
+  }
+  io::CheckFreeDisk(o.out_dir, bytes, fmt::format("sweep: {} cells", to_run),
+                    io::HumanBytes(bytes / std::max(to_run, 1)) + " a cell");
   io::CreateOutputFolder(o.out_dir);
   const int lock = LockFolder(o.out_dir);
   (void)lock;
