@@ -44,6 +44,7 @@ add_library(twin_validation
   report/report.cpp
   sweep/figures.cpp
   sweep/sweep.cpp
+  sweep/sweep_config.cpp
   sweep/sweep_report.cpp
   sweep/slurm.cpp
   cli/sweep_commands.cpp

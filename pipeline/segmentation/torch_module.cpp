@@ -330,25 +330,9 @@ class Backend : public TorchBackend {
              const std::function<void(const std::string&)>& log) const override;
 };
 
-void Backend::Train(const SegmenterTrainOptions& o,
-                    const std::function<void(const std::vector<SegmenterEpoch>&)>& on_epoch,
-                    const std::function<void(const std::string&)>& log) const {
-  const std::vector<Sample> train = ReadSplit(o, "train", -1);
-  if (train.empty()) throw InputError(o.data_dir.string() + ": no training images");
-  const std::vector<Sample> eval =
-      o.eval_images ? ReadSplit(o, "test", o.eval_images) : std::vector<Sample>{};
-  for (const Sample& s : train) {
-    if (s.image.cols < o.crop || s.image.rows < o.crop)
-      throw InputError(fmt::format("--crop {} is larger than a training image ({}x{})", o.crop,
-                                   s.image.cols, s.image.rows));
-  }
-  SetThreads(o.threads);
-  torch::manual_seed(o.seed);
-  UNet net(o.net);
-  torch::optim::Adam opt(net->parameters(), torch::optim::AdamOptions(o.learning_rate));
-
-  // Class weights of ENet (Paszke et al. 2016), 1 / ln(1.02 + p_c) of the class frequency p_c:
-  // thin sutures weigh up to 50 times the background, which still counts.
+// Class weights of ENet (Paszke et al. 2016), 1 / ln(1.02 + p_c) of the class frequency p_c:
+// thin sutures weigh up to 50 times the background, which still counts.
+std::vector<float> ClassWeights(const SegmenterTrainOptions& o, const std::vector<Sample>& train) {
   std::vector<double> freq(o.net.classes, 0);
   double total = 0;
   for (const Sample& s : train) {
@@ -366,17 +350,23 @@ void Backend::Train(const SegmenterTrainOptions& o,
   std::vector<float> weights(o.net.classes);
   for (int c = 0; c < o.net.classes; ++c)
     weights[c] = static_cast<float>(1 / std::log(1.02 + freq[c] / total));
-  const torch::Tensor class_weights = torch::tensor(weights);
-  log(fmt::format("train-seg: {} training images, {} eval images, class weights {:.2f}",
-                  train.size(), eval.size(), fmt::join(weights, " ")));
+  return weights;
+}
 
-  const fs::path checkpoint = o.out.string() + ".checkpoint";
+// The checkpoint beside the model: weights, optimiser state, epochs so far.
+fs::path CheckpointFolder(const SegmenterTrainOptions& o) { return o.out.string() + ".checkpoint"; }
+
+// Resumes from the checkpoint (--resume: `net`, `opt` and `history` as they were after its
+// epoch) or starts from --init's weights; returns the epochs already done.
+int RestoreOrInit(const SegmenterTrainOptions& o, UNet& net, torch::optim::Adam& opt,
+                  std::vector<SegmenterEpoch>* history,
+                  const std::function<void(const std::string&)>& log) {
+  const fs::path checkpoint = CheckpointFolder(o);
   if (o.resume) {
     io::RemoveStaleTemporaries(o.out.has_parent_path() ? o.out.parent_path() : ".");
     io::RemoveStaleTemporaries(checkpoint);
   }
   int first_epoch = 0;
-  std::vector<SegmenterEpoch> history;
   if (o.resume && fs::is_regular_file(checkpoint / "state.json")) {
     const nlohmann::json st = io::ReadJson(checkpoint / "state.json");
     const UNetConfig saved = ConfigFromJson(st, (checkpoint / "state.json").string());
@@ -394,7 +384,7 @@ void Backend::Train(const SegmenterTrainOptions& o,
       e.miou = h.at("miou").is_number() ? h.at("miou").get<double>() : NAN;
       for (const nlohmann::json& v : h.at("iou"))
         e.iou.push_back(v.is_number() ? v.get<double>() : NAN);
-      history.push_back(e);
+      history->push_back(e);
     }
     std::istringstream w(io::ReadFile(checkpoint / st.value("weights", "model.pt"))),
         a(io::ReadFile(checkpoint / st.value("optimizer", "optimizer.pt")));
@@ -421,8 +411,134 @@ void Backend::Train(const SegmenterTrainOptions& o,
     }
     log(fmt::format("train-seg: starting from the weights of {}", o.init.string()));
   }
+  return first_epoch;
+}
 
+// One batch of training crops and their labels, drawn from `rng`.
+void DrawBatch(const SegmenterTrainOptions& o, const std::vector<Sample>& train,
+               std::mt19937_64& rng, torch::Tensor* images_out, torch::Tensor* labels_out) {
   const int n = o.crop;
+  std::uniform_real_distribution<double> u(0, 1);
+  torch::Tensor images = torch::empty({o.batch, 3, n, n}),
+                labels = torch::empty({o.batch, n, n}, torch::kLong);
+  for (int b = 0; b < o.batch; ++b) {
+    const Sample& s = train[static_cast<size_t>(u(rng) * train.size()) % train.size()];
+    // Most crops around a labelled pixel, the rest anywhere.
+    int cx, cy;
+    if (!s.labelled.empty() && u(rng) < 0.85) {
+      const cv::Point p =
+          s.labelled[static_cast<size_t>(u(rng) * s.labelled.size()) % s.labelled.size()];
+      cx = p.x + static_cast<int>((u(rng) - 0.5) * n * 0.8);
+      cy = p.y + static_cast<int>((u(rng) - 0.5) * n * 0.8);
+    } else {
+      cx = static_cast<int>(u(rng) * s.image.cols);
+      cy = static_cast<int>(u(rng) * s.image.rows);
+    }
+    // At the working scale, a crop of m pixels resized to n: the scale varies about it.
+    int m = n;
+    if (o.pixel_um > 0 && o.scale_jitter > 0) {
+      const double j = std::log1p(o.scale_jitter);
+      m = std::min({static_cast<int>(std::lround(n * std::exp((2 * u(rng) - 1) * j))), s.image.cols,
+                    s.image.rows});
+    }
+    const int x0 = std::clamp(cx - m / 2, 0, s.image.cols - m),
+              y0 = std::clamp(cy - m / 2, 0, s.image.rows - m);
+    cv::Mat img = s.image(cv::Rect(x0, y0, m, m)).clone(),
+            lab = s.labels(cv::Rect(x0, y0, m, m)).clone();
+    if (m != n) {
+      cv::resize(img, img, cv::Size(n, n), 0, 0, m > n ? cv::INTER_AREA : cv::INTER_LINEAR);
+      cv::resize(lab, lab, cv::Size(n, n), 0, 0, cv::INTER_NEAREST);
+    }
+    if (u(rng) < 0.5) {
+      // A mirror image swaps the animal's left and right parietals.
+      cv::flip(img, img, 1);
+      cv::flip(lab, lab, 1);
+      for (int y = 0; y < n; ++y) {
+        uint8_t* r = lab.ptr<uint8_t>(y);
+        for (int x = 0; x < n; ++x) r[x] = r[x] == 5 ? 6 : r[x] == 6 ? 5 : r[x];
+      }
+    }
+    // Colour jitter: gain per channel, contrast, brightness.
+    cv::Mat f;
+    img.convertTo(f, CV_32FC3);
+    const double contrast = 0.8 + 0.4 * u(rng), bright = (u(rng) - 0.5) * 40;
+    const cv::Scalar gain(0.9 + 0.2 * u(rng), 0.9 + 0.2 * u(rng), 0.9 + 0.2 * u(rng));
+    f = f.mul(cv::Scalar::all(contrast).mul(gain)) + cv::Scalar::all(bright);
+    f.convertTo(img, CV_8UC3);
+    images[b] = ToTensor(img)[0];
+    cv::Mat lab64;
+    lab.convertTo(lab64, CV_32S);
+    labels[b] = torch::from_blob(lab64.data, {n, n}, torch::kInt32).to(torch::kLong);
+  }
+  *images_out = images;
+  *labels_out = labels;
+}
+
+// After an epoch (the last of `history`): the checkpoint, then the model so far.
+void WriteCheckpoint(const SegmenterTrainOptions& o, UNet& net, torch::optim::Adam& opt,
+                     const std::vector<SegmenterEpoch>& history) {
+  // Checkpoint: weights and optimiser state under the epoch's names, then the state that names
+  // them (each file atomic), then the older epoch's files removed: a kill at any point leaves a
+  // state whose files are there and of its epoch.
+  const fs::path checkpoint = CheckpointFolder(o);
+  fs::create_directories(checkpoint);
+  const std::string weights = fmt::format("model_e{:04d}.pt", history.back().epoch),
+                    optimizer = fmt::format("optimizer_e{:04d}.pt", history.back().epoch);
+  io::WriteFileAtomic(checkpoint / weights,
+                      SaveToString([&](std::ostream& s) { torch::save(net, s); }));
+  io::WriteFileAtomic(checkpoint / optimizer,
+                      SaveToString([&](std::ostream& s) { torch::save(opt, s); }));
+  nlohmann::json st = ConfigJson(o.net);
+  st["epoch"] = history.back().epoch;
+  st["seed"] = o.seed;
+  nlohmann::json hist = nlohmann::json::array();
+  auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
+  for (const SegmenterEpoch& h : history) {
+    nlohmann::json iou = nlohmann::json::array();
+    for (double v : h.iou) iou.push_back(num(v));
+    hist.push_back({{"epoch", h.epoch},
+                    {"loss", h.loss},
+                    {"seconds", h.seconds},
+                    {"miou", num(h.miou)},
+                    {"iou", iou}});
+  }
+  st["history"] = hist;
+  st["weights"] = weights;
+  st["optimizer"] = optimizer;
+  io::WriteJsonAtomic(checkpoint / "state.json", st);
+  for (const fs::directory_entry& f : fs::directory_iterator(checkpoint)) {
+    const std::string name = f.path().filename().string();
+    if (name != weights && name != optimizer && name != "state.json") fs::remove(f.path());
+  }
+  // The model so far, with its sidecar: usable at any time.
+  io::WriteJsonAtomic(Sidecar(o.out), ConfigJson(o.net));
+  io::WriteFileAtomic(o.out, SaveToString([&](std::ostream& s) { torch::save(net, s); }));
+}
+
+void Backend::Train(const SegmenterTrainOptions& o,
+                    const std::function<void(const std::vector<SegmenterEpoch>&)>& on_epoch,
+                    const std::function<void(const std::string&)>& log) const {
+  const std::vector<Sample> train = ReadSplit(o, "train", -1);
+  if (train.empty()) throw InputError(o.data_dir.string() + ": no training images");
+  const std::vector<Sample> eval =
+      o.eval_images ? ReadSplit(o, "test", o.eval_images) : std::vector<Sample>{};
+  for (const Sample& s : train) {
+    if (s.image.cols < o.crop || s.image.rows < o.crop)
+      throw InputError(fmt::format("--crop {} is larger than a training image ({}x{})", o.crop,
+                                   s.image.cols, s.image.rows));
+  }
+  SetThreads(o.threads);
+  torch::manual_seed(o.seed);
+  UNet net(o.net);
+  torch::optim::Adam opt(net->parameters(), torch::optim::AdamOptions(o.learning_rate));
+
+  const std::vector<float> weights = ClassWeights(o, train);
+  const torch::Tensor class_weights = torch::tensor(weights);
+  log(fmt::format("train-seg: {} training images, {} eval images, class weights {:.2f}",
+                  train.size(), eval.size(), fmt::join(weights, " ")));
+
+  std::vector<SegmenterEpoch> history;
+  const int first_epoch = RestoreOrInit(o, net, opt, &history, log);
   for (int epoch = first_epoch; epoch < o.epochs; ++epoch) {
     const auto t0 = std::chrono::steady_clock::now();
     // Cosine decay of the learning rate to 5%.
@@ -434,58 +550,8 @@ void Backend::Train(const SegmenterTrainOptions& o,
     for (int it = 0; it < o.iterations_per_epoch; ++it) {
       // Seeded by (seed, epoch, iteration): a resumed run draws what the whole run would.
       std::mt19937_64 rng(o.seed * 1000003ull + static_cast<uint64_t>(epoch) * 100000ull + it);
-      std::uniform_real_distribution<double> u(0, 1);
-      torch::Tensor images = torch::empty({o.batch, 3, n, n}),
-                    labels = torch::empty({o.batch, n, n}, torch::kLong);
-      for (int b = 0; b < o.batch; ++b) {
-        const Sample& s = train[static_cast<size_t>(u(rng) * train.size()) % train.size()];
-        // Most crops around a labelled pixel, the rest anywhere.
-        int cx, cy;
-        if (!s.labelled.empty() && u(rng) < 0.85) {
-          const cv::Point p =
-              s.labelled[static_cast<size_t>(u(rng) * s.labelled.size()) % s.labelled.size()];
-          cx = p.x + static_cast<int>((u(rng) - 0.5) * n * 0.8);
-          cy = p.y + static_cast<int>((u(rng) - 0.5) * n * 0.8);
-        } else {
-          cx = static_cast<int>(u(rng) * s.image.cols);
-          cy = static_cast<int>(u(rng) * s.image.rows);
-        }
-        // At the working scale, a crop of m pixels resized to n: the scale varies about it.
-        int m = n;
-        if (o.pixel_um > 0 && o.scale_jitter > 0) {
-          const double j = std::log1p(o.scale_jitter);
-          m = std::min({static_cast<int>(std::lround(n * std::exp((2 * u(rng) - 1) * j))),
-                        s.image.cols, s.image.rows});
-        }
-        const int x0 = std::clamp(cx - m / 2, 0, s.image.cols - m),
-                  y0 = std::clamp(cy - m / 2, 0, s.image.rows - m);
-        cv::Mat img = s.image(cv::Rect(x0, y0, m, m)).clone(),
-                lab = s.labels(cv::Rect(x0, y0, m, m)).clone();
-        if (m != n) {
-          cv::resize(img, img, cv::Size(n, n), 0, 0, m > n ? cv::INTER_AREA : cv::INTER_LINEAR);
-          cv::resize(lab, lab, cv::Size(n, n), 0, 0, cv::INTER_NEAREST);
-        }
-        if (u(rng) < 0.5) {
-          // A mirror image swaps the animal's left and right parietals.
-          cv::flip(img, img, 1);
-          cv::flip(lab, lab, 1);
-          for (int y = 0; y < n; ++y) {
-            uint8_t* r = lab.ptr<uint8_t>(y);
-            for (int x = 0; x < n; ++x) r[x] = r[x] == 5 ? 6 : r[x] == 6 ? 5 : r[x];
-          }
-        }
-        // Colour jitter: gain per channel, contrast, brightness.
-        cv::Mat f;
-        img.convertTo(f, CV_32FC3);
-        const double contrast = 0.8 + 0.4 * u(rng), bright = (u(rng) - 0.5) * 40;
-        const cv::Scalar gain(0.9 + 0.2 * u(rng), 0.9 + 0.2 * u(rng), 0.9 + 0.2 * u(rng));
-        f = f.mul(cv::Scalar::all(contrast).mul(gain)) + cv::Scalar::all(bright);
-        f.convertTo(img, CV_8UC3);
-        images[b] = ToTensor(img)[0];
-        cv::Mat lab64;
-        lab.convertTo(lab64, CV_32S);
-        labels[b] = torch::from_blob(lab64.data, {n, n}, torch::kInt32).to(torch::kLong);
-      }
+      torch::Tensor images, labels;
+      DrawBatch(o, train, rng, &images, &labels);
       opt.zero_grad();
       const torch::Tensor logits = net->forward(images);
       torch::Tensor loss = torch::nn::functional::cross_entropy(
@@ -510,42 +576,8 @@ void Backend::Train(const SegmenterTrainOptions& o,
     e.miou = scores.MeanIou();
     e.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 
-    // Checkpoint: weights and optimiser state under the epoch's names, then the state that names
-    // them (each file atomic), then the older epoch's files removed: a kill at any point leaves a
-    // state whose files are there and of its epoch.
-    fs::create_directories(checkpoint);
-    const std::string weights = fmt::format("model_e{:04d}.pt", e.epoch),
-                      optimizer = fmt::format("optimizer_e{:04d}.pt", e.epoch);
-    io::WriteFileAtomic(checkpoint / weights,
-                        SaveToString([&](std::ostream& s) { torch::save(net, s); }));
-    io::WriteFileAtomic(checkpoint / optimizer,
-                        SaveToString([&](std::ostream& s) { torch::save(opt, s); }));
     history.push_back(e);
-    nlohmann::json st = ConfigJson(o.net);
-    st["epoch"] = e.epoch;
-    st["seed"] = o.seed;
-    nlohmann::json hist = nlohmann::json::array();
-    auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
-    for (const SegmenterEpoch& h : history) {
-      nlohmann::json iou = nlohmann::json::array();
-      for (double v : h.iou) iou.push_back(num(v));
-      hist.push_back({{"epoch", h.epoch},
-                      {"loss", h.loss},
-                      {"seconds", h.seconds},
-                      {"miou", num(h.miou)},
-                      {"iou", iou}});
-    }
-    st["history"] = hist;
-    st["weights"] = weights;
-    st["optimizer"] = optimizer;
-    io::WriteJsonAtomic(checkpoint / "state.json", st);
-    for (const fs::directory_entry& f : fs::directory_iterator(checkpoint)) {
-      const std::string name = f.path().filename().string();
-      if (name != weights && name != optimizer && name != "state.json") fs::remove(f.path());
-    }
-    // The model so far, with its sidecar: usable at any time.
-    io::WriteJsonAtomic(Sidecar(o.out), ConfigJson(o.net));
-    io::WriteFileAtomic(o.out, SaveToString([&](std::ostream& s) { torch::save(net, s); }));
+    WriteCheckpoint(o, net, opt, history);
     log(fmt::format("train-seg: epoch {}/{} loss {:.4f} mIoU {:.3f} ({:.0f} s)", e.epoch, o.epochs,
                     e.loss, e.miou, e.seconds));
     on_epoch(history);
