@@ -73,6 +73,15 @@ target_link_options(twin_segmenter_torch PRIVATE -Wl,--as-needed -Wl,--exclude-l
 add_library(twin_segmenter_runtime INTERFACE)
 add_dependencies(twin_segmenter_runtime twin_segmenter_torch)
 target_link_libraries(twin_pipeline PUBLIC twin_segmenter_runtime)
+if(TWIN_SANITIZE)
+  # LeakSanitizer (clang 14) crashes at exit ("Tracer caught signal 11") reading the dynamic TLS
+  # of a library that dlopen loaded while that library's threads live (libtorch's worker pool).
+  # The sanitizer build therefore loads libtorch at start, a dependency of every program that
+  # links the pipeline (its TLS static, as it was when libtorch was linked); the module finds it
+  # loaded.
+  target_link_libraries(twin_segmenter_runtime INTERFACE
+                        -Wl,--no-as-needed ${TORCH_LIBRARY} -Wl,--as-needed)
+endif()
 # libtorch 1.13's headers do not compile as C++20 with clang 14 (std::vector of the incomplete
 # c10::IValue in a constexpr destructor); that one file is C++17 under clang (the sanitizer build).
 if(CMAKE_CXX_COMPILER_ID MATCHES "Clang")

@@ -61,7 +61,8 @@ target_link_libraries(twin_e2e_tests PRIVATE twin::validation GTest::gtest_main 
 target_compile_definitions(twin_e2e_tests PRIVATE TWIN_CLI_PATH="$<TARGET_FILE:mscs-twin>"
                                                   TWIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                                                   TWIN_FAKE_LAB_PATH="$<TARGET_FILE:twin_fake_lab>"
-                                                  TWIN_TEST_CACHE_DIR="${CMAKE_CURRENT_BINARY_DIR}/cache")
+                                                  TWIN_TEST_CACHE_DIR="${CMAKE_CURRENT_BINARY_DIR}/cache"
+                                                  TWIN_LIBTORCH_AT_START=$<BOOL:${TWIN_SANITIZE}>)
 add_dependencies(twin_e2e_tests mscs-twin twin_fake_lab)
 gtest_discover_tests(twin_e2e_tests PROPERTIES LABELS e2e DISCOVERY_TIMEOUT 60)
 

@@ -119,7 +119,12 @@ TEST(Cli, OnlyTheSegmentingCommandsLoadLibtorch) {
   const auto [help_rc, help_log] = run("LD_DEBUG=files", "disparity --help");
   EXPECT_EQ(help_rc, 0);
   EXPECT_THAT(help_log, HasSubstr("libopencv_core"));  // the log is there
+#if TWIN_LIBTORCH_AT_START
+  // The sanitizer build loads libtorch at start (pipeline/CMakeLists.txt says why).
+  EXPECT_THAT(help_log, HasSubstr("libtorch"));
+#else
   EXPECT_THAT(help_log, ::testing::Not(HasSubstr("libtorch")));
+#endif
   const std::string seg = "segment --model '" + model + "' --image '" + image + "' --out '" +
                           (dir / "labels.png").string() + "'";
   const auto [seg_rc, seg_log] = run("LD_DEBUG=files", seg);
