@@ -1,7 +1,5 @@
 // Sweep files: reading one strictly, the cells of its grid and random draws, each cell's
 // scene overrides and their checks.
-#include "validation/sweep/sweep.hpp"
-
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
@@ -19,6 +17,7 @@
 #include "validation/experiments/registration.hpp"
 #include "validation/hash.hpp"
 #include "validation/sweep/figures.hpp"
+#include "validation/sweep/sweep.hpp"
 #include "validation/sweep/sweep_internal.hpp"
 
 namespace twin::validation::sweep {
