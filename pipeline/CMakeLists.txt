@@ -36,6 +36,7 @@ add_library(twin_pipeline
   registration/masked_cloud.cpp
   registration/register.cpp
   registration/ply_reader.cpp
+  registration/descriptors.cpp
   registration/presets.cpp
   segmentation/segmenter.cpp
   landmarks/locate.cpp
@@ -44,7 +45,7 @@ add_library(twin::pipeline ALIAS twin_pipeline)
 target_include_directories(twin_pipeline PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin>)
 target_link_libraries(twin_pipeline PUBLIC twin::io twin::geometry opencv_core opencv_imgproc opencv_calib3d opencv_video Eigen3::Eigen
                                     PRIVATE fmt::fmt)
-# PCL only inside registration/register.cpp (normals, FPFH) and ply_reader.cpp (PLY reading).
+# PCL only inside registration/descriptors.cpp (normals, FPFH) and ply_reader.cpp (PLY reading).
 target_include_directories(twin_pipeline SYSTEM PRIVATE ${PCL_INCLUDE_DIRS})
 target_link_libraries(twin_pipeline PRIVATE ${PCL_LIBRARIES} nanoflann::nanoflann TBB::tbb)
 # libtorch only inside segmentation/torch_module.cpp, a shared module of its own that

@@ -1,13 +1,8 @@
-// Registration: descriptors (FPFH, label context), the prepared model, RANSAC and colored ICP
-// (icp.cpp), the second opinion and the checks. PCL: normals, FPFH and feature k-d trees here,
-// PLY reading in ply_reader.cpp.
+// Registration: the prepared model, RANSAC over the descriptors (descriptors.cpp), colored ICP
+// (icp.cpp), the second opinion and the checks. No PCL here: its features are in
+// descriptors.cpp, its PLY reader in ply_reader.cpp.
 #include "pipeline/registration/register.hpp"
 
-#include <pcl/PCLPointCloud2.h>
-#include <pcl/features/fpfh.h>
-#include <pcl/features/normal_3d.h>
-#include <pcl/point_types.h>
-#include <pcl/search/kdtree.h>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
@@ -30,11 +25,20 @@
 #include "pipeline/io/bytes.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
+#include "pipeline/registration/descriptors.hpp"
 
 namespace twin::pipeline {
 namespace {
 
 using geom::kRadToDeg;
+using registration_detail::BuildSet;
+using registration_detail::Descriptors;
+using registration_detail::DescriptorSet;
+using registration_detail::Fpfh;
+using registration_detail::IndexedSet;
+using registration_detail::LabelContext;
+using registration_detail::LabelOf;
+using registration_detail::RowMatrixXf;
 
 // Derived lengths (register.hpp, "Scale"): the RANSAC grid v from the model, the rest multiples
 // of v, most in the ratios of the skull's settings (v = 0.2 mm; its values in the comments), the
@@ -66,220 +70,10 @@ void CheckFinite(const io::ColoredCloud& c, const char* what) {
   }
 }
 
-uint8_t LabelOf(const io::ColoredCloud& c, size_t i) { return c.labels.empty() ? 0 : c.labels[i]; }
-
-using RowMatrixXf = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
-using Tree = nanoflann::KDTreeEigenMatrixAdaptor<RowMatrixXf>;
-
-// A k-d tree with the matrix it indexes (nanoflann keeps a reference).
-struct IndexedSet {
-  RowMatrixXf rows;
-  std::vector<size_t> ids;  // what each row stands for
-  std::unique_ptr<Tree> tree;
-  void Build() {
-    tree = std::make_unique<Tree>(rows.cols(), std::cref(rows), 10);
-    tree->index->buildIndex();
-  }
-  // Every point of `c`, row i standing for point i. In place: the tree refers to `rows`.
-  void BuildOverPoints(const io::ColoredCloud& c) {
-    rows.resize(static_cast<Eigen::Index>(c.points_mm.size()), 3);
-    ids.resize(c.points_mm.size());
-    for (size_t i = 0; i < c.points_mm.size(); ++i) {
-      rows.row(static_cast<Eigen::Index>(i)) = c.points_mm[i].transpose();
-      ids[i] = i;
-    }
-    Build();
-  }
-  // Nearest row; false when empty.
-  bool Nearest(const float* q, size_t* id, float* d2) const {
-    if (ids.empty()) return false;
-    size_t row = 0;
-    nanoflann::KNNResultSet<float> rs(1);
-    rs.init(&row, d2);
-    tree->index->findNeighbors(rs, q, nanoflann::SearchParams(32));
-    *id = ids[row];
-    return true;
-  }
-};
-
-// Descriptors of a thinned cloud; points whose descriptor could not be computed (too few
-// neighbours) are left out of `kept`.
-struct Descriptors {
-  std::vector<size_t> kept;  // indices into the thinned cloud
-  RowMatrixXf rows;          // one descriptor per kept point
-};
-
-constexpr int kFpfhBins = 33;
-// Context shells of the colour and label descriptors: a quarter, half and all of the feature
-// radius.
-constexpr int kShells = 3;
-std::array<float, kShells> Shells2(float r) { return {r * r / 16, r * r / 4, r * r}; }
-// Geometry: FPFH (PCL) on normals towards `viewpoint`. Colour (colour_weight > 0): the mean R, G,
-// B of the neighbours in three shells, like the label context, 0..100 x colour_weight (FPFH's
-// three histograms sum to 100 each): holes and paint on a plane leave FPFH blind.
-Descriptors Fpfh(const io::ColoredCloud& c, double normal_radius_mm, double feature_radius_mm,
-                 const Eigen::Vector3d& viewpoint, double colour_weight) {
-  Descriptors d;
-  if (c.points_mm.size() < 3) return d;
-  pcl::PointCloud<pcl::PointXYZ>::Ptr xyz(new pcl::PointCloud<pcl::PointXYZ>);
-  xyz->reserve(c.points_mm.size());
-  for (const Eigen::Vector3f& p : c.points_mm) xyz->emplace_back(p.x(), p.y(), p.z());
-  auto tree = std::make_shared<pcl::search::KdTree<pcl::PointXYZ>>();
-  pcl::PointCloud<pcl::Normal>::Ptr normals(new pcl::PointCloud<pcl::Normal>);
-  pcl::NormalEstimation<pcl::PointXYZ, pcl::Normal> ne;
-  ne.setInputCloud(xyz);
-  ne.setSearchMethod(tree);
-  ne.setRadiusSearch(normal_radius_mm);
-  ne.setViewPoint(static_cast<float>(viewpoint.x()), static_cast<float>(viewpoint.y()),
-                  static_cast<float>(viewpoint.z()));
-  ne.compute(*normals);
-  // FPFH needs finite normals everywhere in the support: drop the others first.
-  pcl::PointCloud<pcl::PointXYZ>::Ptr good(new pcl::PointCloud<pcl::PointXYZ>);
-  pcl::PointCloud<pcl::Normal>::Ptr good_n(new pcl::PointCloud<pcl::Normal>);
-  std::vector<size_t> idx;
-  for (size_t i = 0; i < xyz->size(); ++i) {
-    const pcl::Normal& n = (*normals)[i];
-    if (std::isfinite(n.normal_x) && std::isfinite(n.normal_y) && std::isfinite(n.normal_z)) {
-      good->push_back((*xyz)[i]);
-      good_n->push_back(n);
-      idx.push_back(i);
-    }
-  }
-  if (good->size() < 3) return d;
-  pcl::FPFHEstimation<pcl::PointXYZ, pcl::Normal, pcl::FPFHSignature33> fe;
-  fe.setInputCloud(good);
-  fe.setInputNormals(good_n);
-  fe.setSearchMethod(std::make_shared<pcl::search::KdTree<pcl::PointXYZ>>());
-  fe.setRadiusSearch(feature_radius_mm);
-  pcl::PointCloud<pcl::FPFHSignature33> all;
-  fe.compute(all);
-  std::vector<size_t> ok;
-  for (size_t i = 0; i < all.size(); ++i) {
-    const float* h = all[i].histogram;
-    if (std::all_of(h, h + kFpfhBins, [](float v) { return std::isfinite(v); })) ok.push_back(i);
-  }
-  const int colour_cols = colour_weight > 0 ? 3 * kShells : 0;
-  d.rows.resize(static_cast<Eigen::Index>(ok.size()), kFpfhBins + colour_cols);
-  for (size_t k = 0; k < ok.size(); ++k) {
-    d.kept.push_back(idx[ok[k]]);
-    for (int j = 0; j < kFpfhBins; ++j) {
-      d.rows(static_cast<Eigen::Index>(k), j) = all[ok[k]].histogram[j];
-    }
-  }
-  if (colour_cols == 0) return d;
-  IndexedSet pts;
-  pts.BuildOverPoints(c);
-  const float r = static_cast<float>(feature_radius_mm);
-  const std::array<float, kShells> shell2 = Shells2(r);
-  const float scale = static_cast<float>(100 * colour_weight / 255);
-  std::vector<std::pair<Eigen::Index, float>> hits;
-  for (size_t k = 0; k < d.kept.size(); ++k) {
-    hits.clear();
-    pts.tree->index->radiusSearch(c.points_mm[d.kept[k]].data(), shell2[kShells - 1], hits,
-                                  nanoflann::SearchParams(32, 0, false));
-    Eigen::Vector3f sum[kShells] = {Eigen::Vector3f::Zero(), Eigen::Vector3f::Zero(),
-                                    Eigen::Vector3f::Zero()};
-    int count[kShells] = {};
-    for (const auto& [j, dist2] : hits) {
-      const Eigen::Vector3f rgb = c.rgb[static_cast<size_t>(j)].cast<float>();
-      for (int s = 0; s < kShells; ++s) {
-        if (dist2 <= shell2[s]) {
-          sum[s] += rgb;
-          ++count[s];
-        }
-      }
-    }
-    for (int s = 0; s < kShells; ++s) {
-      const Eigen::Vector3f mean = count[s] > 0 ? Eigen::Vector3f(sum[s] / count[s]) : sum[s];
-      d.rows.block<1, 3>(static_cast<Eigen::Index>(k), kFpfhBins + 3 * s) =
-          scale * mean.transpose();
-    }
-  }
-  return d;
-}
-
-// Label context: the share of each class among the neighbours in three shells (a quarter, half
-// and all of the feature radius). Suture crossings such as bregma and lambda get descriptors no
-// other place has, which geometry on a smooth vault cannot give.
-constexpr int kContextClasses = 8;  // ids >= 7 share the last bin
-Descriptors LabelContext(const io::ColoredCloud& c, double feature_radius_mm) {
-  Descriptors d;
-  if (c.points_mm.empty()) return d;
-  IndexedSet pts;
-  pts.BuildOverPoints(c);
-  const float r = static_cast<float>(feature_radius_mm);
-  const std::array<float, kShells> shell2 = Shells2(r);
-  d.rows.setZero(static_cast<Eigen::Index>(c.points_mm.size()), kShells * kContextClasses);
-  std::vector<std::pair<Eigen::Index, float>> hits;
-  for (size_t i = 0; i < c.points_mm.size(); ++i) {
-    hits.clear();
-    pts.tree->index->radiusSearch(c.points_mm[i].data(), shell2[kShells - 1], hits,
-                                  nanoflann::SearchParams(32, 0, false));
-    if (hits.size() < 4) continue;
-    int count[kShells] = {};
-    Eigen::Matrix<float, 1, kShells* kContextClasses> h =
-        Eigen::Matrix<float, 1, kShells * kContextClasses>::Zero();
-    for (const auto& [j, dist2] : hits) {
-      const int cls = std::min<int>(LabelOf(c, static_cast<size_t>(j)), kContextClasses - 1);
-      for (int s = 0; s < kShells; ++s) {
-        if (dist2 <= shell2[s]) {
-          h[s * kContextClasses + cls] += 1;
-          ++count[s];
-        }
-      }
-    }
-    for (int s = 0; s < kShells; ++s) {
-      if (count[s] > 0) h.segment<kContextClasses>(s * kContextClasses) /= count[s];
-    }
-    d.rows.row(static_cast<Eigen::Index>(d.kept.size())) = h;
-    d.kept.push_back(i);
-  }
-  d.rows.conservativeResize(static_cast<Eigen::Index>(d.kept.size()), Eigen::NoChange);
-  return d;
-}
-
 Eigen::Isometry3d Kabsch(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst) {
   Eigen::Isometry3d t = Eigen::Isometry3d::Identity();
   t.matrix() = Eigen::umeyama(src, dst, false);
   return t;
-}
-
-// The descriptors of one kind for the model, per class (one class 0 when class-blind), and the
-// model's thinned points per class likewise (the hypotheses' check). Filled in place: the trees
-// refer to their matrices.
-struct DescriptorSet {
-  std::map<uint8_t, IndexedSet> features;
-  std::map<uint8_t, IndexedSet> positions;
-};
-
-void BuildSet(const io::ColoredCloud& thin, const Descriptors& d, bool by_class,
-              DescriptorSet* set) {
-  std::map<uint8_t, std::vector<size_t>> rows_of;  // class -> rows of d
-  for (size_t k = 0; k < d.kept.size(); ++k) {
-    rows_of[by_class ? LabelOf(thin, d.kept[k]) : 0].push_back(k);
-  }
-  for (const auto& [label, rows] : rows_of) {
-    IndexedSet& f = set->features[label];
-    f.rows.resize(static_cast<Eigen::Index>(rows.size()), d.rows.cols());
-    for (size_t k = 0; k < rows.size(); ++k) {
-      f.rows.row(static_cast<Eigen::Index>(k)) = d.rows.row(static_cast<Eigen::Index>(rows[k]));
-      f.ids.push_back(d.kept[rows[k]]);
-    }
-    f.Build();
-  }
-  std::map<uint8_t, std::vector<size_t>> members;
-  for (size_t i = 0; i < thin.points_mm.size(); ++i) {
-    members[by_class ? LabelOf(thin, i) : 0].push_back(i);
-  }
-  for (const auto& [label, ids] : members) {
-    IndexedSet& p = set->positions[label];
-    p.rows.resize(static_cast<Eigen::Index>(ids.size()), 3);
-    for (size_t k = 0; k < ids.size(); ++k) {
-      p.rows.row(static_cast<Eigen::Index>(k)) = thin.points_mm[ids[k]].transpose();
-    }
-    p.ids = ids;
-    p.Build();
-  }
 }
 
 // Diagonal of the box from the 1st to the 99th percentile of the coordinates on each axis.
