@@ -53,8 +53,12 @@ target_link_libraries(twin_pipeline PRIVATE ${PCL_LIBRARIES} nanoflann::nanoflan
 # cost every command about 0.6 s. The build tree keeps it in lib/mscs_twin/, one folder above the
 # programs' folders (validation/, tests/), as an install keeps it beside bin/.
 set(TWIN_TORCH_MODULE_NAME libtwin_segmenter_torch.so)
+math(EXPR TWIN_VERSION_NUMBER
+     "${PROJECT_VERSION_MAJOR} * 1000000 + ${PROJECT_VERSION_MINOR} * 1000 + ${PROJECT_VERSION_PATCH}")
 set(TWIN_TORCH_MODULE_DEFINITIONS
   TWIN_TORCH_MODULE_NAME="${TWIN_TORCH_MODULE_NAME}"
+  TWIN_VERSION_NUMBER=${TWIN_VERSION_NUMBER}
+  TWIN_TORCH_MODULE_BUILD_PATH="${PROJECT_BINARY_DIR}/lib/mscs_twin/${TWIN_TORCH_MODULE_NAME}"
   TWIN_INSTALL_LIBDIR="${CMAKE_INSTALL_LIBDIR}"
   TWIN_INSTALL_FULL_LIBDIR="${CMAKE_INSTALL_FULL_LIBDIR}")
 target_compile_definitions(twin_pipeline PRIVATE ${TWIN_TORCH_MODULE_DEFINITIONS})
@@ -82,7 +86,7 @@ if(TWIN_SANITIZE)
   # links the pipeline (its TLS static, as it was when libtorch was linked); the module finds it
   # loaded.
   target_link_libraries(twin_segmenter_runtime INTERFACE
-                        -Wl,--no-as-needed ${TORCH_LIBRARY} -Wl,--as-needed)
+                        -Wl,--push-state,--no-as-needed ${TORCH_LIBRARY} -Wl,--pop-state)
 endif()
 # libtorch 1.13's headers do not compile as C++20 with clang 14 (std::vector of the incomplete
 # c10::IValue in a constexpr destructor); that one file is C++17 under clang (the sanitizer build).

@@ -79,6 +79,9 @@ std::vector<fs::path> ModuleCandidates() {
                   TWIN_TORCH_MODULE_NAME);
   }
   out.push_back(fs::path(TWIN_INSTALL_FULL_LIBDIR) / "mscs_twin" / TWIN_TORCH_MODULE_NAME);
+  // Where the build tree that compiled this file put it (a project that builds this one as its
+  // subdirectory keeps its programs elsewhere).
+  out.push_back(fs::path(TWIN_TORCH_MODULE_BUILD_PATH));
   for (fs::path& p : out) p = p.lexically_normal();
   out.erase(std::unique(out.begin(), out.end()), out.end());  // an install to lib/ names one twice
   return out;
@@ -97,15 +100,20 @@ const TorchBackend* LoadModule() {
       continue;
     }
     // RTLD_LOCAL: the module's copies of the project's functions stay its own.
-    void* handle = dlopen(p.c_str(), RTLD_NOW | RTLD_LOCAL);
+    // An absolute path: dlopen looks a bare name up on the library path, not here.
+    void* handle = dlopen(fs::absolute(p).c_str(), RTLD_NOW | RTLD_LOCAL);
     if (handle == nullptr)
       throw InputError(fmt::format("the segmenter's libtorch module {} does not load: {}",
                                    p.string(), dlerror()));
+    using Abi = uint64_t (*)();
     using Entry = const TorchBackend* (*)();
+    auto abi = reinterpret_cast<Abi>(dlsym(handle, "twin_segmenter_torch_abi"));
     auto entry = reinterpret_cast<Entry>(dlsym(handle, "twin_segmenter_torch_backend_v1"));
-    if (entry == nullptr)
-      throw InputError(
-          fmt::format("{}: not this version's segmenter module (no backend v1)", p.string()));
+    if (abi == nullptr || entry == nullptr || abi() != kTorchModuleAbi)
+      throw InputError(fmt::format(
+          "{}: a segmenter module of another build of mscs-twin (its interface differs); "
+          "reinstall, or point MSCS_TWIN_TORCH_MODULE at this build's",
+          p.string()));
     return entry();
   }
   throw InputError(

@@ -593,6 +593,8 @@ void Backend::Train(const SegmenterTrainOptions& o,
 }  // namespace
 }  // namespace twin::pipeline::detail
 
+extern "C" uint64_t twin_segmenter_torch_abi() { return twin::pipeline::detail::kTorchModuleAbi; }
+
 extern "C" const twin::pipeline::detail::TorchBackend* twin_segmenter_torch_backend_v1() {
   static const twin::pipeline::detail::Backend backend;
   return &backend;

@@ -5,6 +5,7 @@
 // program's 360 libraries) took about 0.6 s of every command's 0.75 s start, segmenting or not.
 #pragma once
 
+#include <cstdint>
 #include <filesystem>
 #include <functional>
 #include <memory>
@@ -51,7 +52,16 @@ UNetConfig ConfigFromJson(const nlohmann::json& j, const std::string& file);
 
 }  // namespace twin::pipeline::detail
 
-// The module's one exported symbol (it is built with hidden visibility); the version in the name
-// changes with TorchBackend.
+namespace twin::pipeline::detail {
+// What both halves must agree on beyond TorchBackend's virtual functions: the project's version
+// and the sizes of the structs that cross (a module of another build is refused, not called).
+inline constexpr uint64_t kTorchModuleAbi =
+    (static_cast<uint64_t>(TWIN_VERSION_NUMBER) << 32) ^ (sizeof(UNetConfig) << 20) ^
+    (sizeof(SegmenterTrainOptions) << 8) ^ sizeof(SegmenterEpoch) ^ (sizeof(cv::Mat) << 24);
+}  // namespace twin::pipeline::detail
+
+// The module's exported symbols (it is built with hidden visibility): its kTorchModuleAbi, then
+// the backend; the version in the name changes with TorchBackend.
+extern "C" __attribute__((visibility("default"))) uint64_t twin_segmenter_torch_abi();
 extern "C" __attribute__((visibility("default"))) const twin::pipeline::detail::TorchBackend*
 twin_segmenter_torch_backend_v1();

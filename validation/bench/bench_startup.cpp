@@ -8,6 +8,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <chrono>
 #include <filesystem>
 #include <nlohmann/json.hpp>
@@ -46,6 +47,7 @@ double RunMs(const std::vector<std::string>& argv) {
   if (err != 0) throw InputError(fmt::format("bench startup: cannot start {}", argv[0]));
   int status = 0;
   while (waitpid(pid, &status, 0) < 0) {
+    if (errno != EINTR) throw InputError(fmt::format("bench startup: lost {}", argv[0]));
   }
   const double ms =
       std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();

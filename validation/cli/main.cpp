@@ -78,13 +78,20 @@ class OutputFolders {
           name == "--json" || name == "--junit" || name == "--markdown" || name == "--overlay";
       if (!file && name != "--out") continue;
       for (const std::string& v : o->results()) {
-        const fs::path p = fs::absolute(v);
+        // Normalised ("new/.." is the folder above), so that the checks below see what the
+        // command will use.
+        const fs::path p = fs::weakly_canonical(fs::absolute(v));
         if (file && fs::is_directory(p))
           throw twin::InputError(fmt::format("{} '{}' is a folder: give a file name", name, v));
         // An experiment has no --resume: a folder it made holds only a failed run's first steps
         // (the registration experiment's calibration), and goes with it.
-        if (!file && !std::filesystem::exists(p) && cmd.get_parent() != nullptr &&
-            cmd.get_parent()->get_name() == "experiment")
+        // Only a path that is nothing yet (not even a dangling link) and is not the working
+        // folder or above it.
+        const fs::path cwd = fs::weakly_canonical(fs::current_path());
+        const bool above_cwd =
+            std::mismatch(p.begin(), p.end(), cwd.begin(), cwd.end()).first == p.end();
+        if (!file && !fs::exists(fs::symlink_status(p)) && !above_cwd &&
+            cmd.get_parent() != nullptr && cmd.get_parent()->get_name() == "experiment")
           whole_.push_back(p);
         Watch(file ? p.parent_path() : p);
         if (file) twin::io::CreateOutputFolder(p.parent_path());
