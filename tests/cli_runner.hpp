@@ -37,9 +37,9 @@ inline std::map<std::string, std::string> FilesUnder(const std::filesystem::path
   return out;
 }
 
-// stdout and stderr go through files in `dir`.
-inline Result RunCli(const TempDir& dir, const std::string& args) {
-  const std::string cmd = std::string("'") + TWIN_CLI_PATH + "' " + args + " >'" +
+// stdout and stderr go through files in `dir`; `env` ("NAME=value ...") is set for the program.
+inline Result RunCli(const TempDir& dir, const std::string& args, const std::string& env = "") {
+  const std::string cmd = env + " '" + TWIN_CLI_PATH + "' " + args + " >'" +
                           (dir / "stdout").string() + "' 2>'" + (dir / "stderr").string() + "'";
   const int status = std::system(cmd.c_str());
   Result r;

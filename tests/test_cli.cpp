@@ -109,15 +109,10 @@ TEST(Cli, OnlyTheSegmentingCommandsLoadLibtorch) {
   cv::randu(bgr, 0, 255);
   ASSERT_TRUE(cv::imwrite(image, bgr));
   const std::string model = std::string(TWIN_SOURCE_DIR) + "/assets/segmenter/model.pt";
-  auto run = [&](const std::string& env, const std::string& args) {
-    const std::string cmd = env + " '" + TWIN_CLI_PATH + "' " + args + " >'" +
-                            (dir / "stdout").string() + "' 2>'" + (dir / "stderr").string() + "'";
-    const int status = std::system(cmd.c_str());
-    return std::make_pair(WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status),
-                          Slurp(dir / "stderr"));
-  };
-  const auto [help_rc, help_log] = run("LD_DEBUG=files", "disparity --help");
-  EXPECT_EQ(help_rc, 0);
+
+  const Result help = RunCli(dir, "disparity --help", "LD_DEBUG=files");
+  const std::string& help_log = help.err;
+  EXPECT_EQ(help.exit_code, 0);
   EXPECT_THAT(help_log, HasSubstr("libopencv_core"));  // the log is there
 #if TWIN_LIBTORCH_AT_START
   // The sanitizer build loads libtorch at start (pipeline/CMakeLists.txt says why).
@@ -127,17 +122,20 @@ TEST(Cli, OnlyTheSegmentingCommandsLoadLibtorch) {
 #endif
   const std::string seg = "segment --model '" + model + "' --image '" + image + "' --out '" +
                           (dir / "labels.png").string() + "'";
-  const auto [seg_rc, seg_log] = run("LD_DEBUG=files", seg);
-  EXPECT_EQ(seg_rc, 0) << seg_log.substr(seg_log.size() - std::min<size_t>(seg_log.size(), 2000));
+  const Result seg_run = RunCli(dir, seg, "LD_DEBUG=files");
+  const std::string& seg_log = seg_run.err;
+  EXPECT_EQ(seg_run.exit_code, 0) << seg_log.substr(seg_log.size() -
+                                                    std::min<size_t>(seg_log.size(), 2000));
   EXPECT_THAT(seg_log, HasSubstr("libtwin_segmenter_torch.so"));
   EXPECT_THAT(seg_log, HasSubstr("libtorch_cpu"));
   EXPECT_EQ(cv::imread((dir / "labels.png").string(), cv::IMREAD_UNCHANGED).size(), bgr.size());
   // A module path that is not there is one line naming it, and nothing is written.
-  const auto [bad_rc, bad_err] =
-      run("MSCS_TWIN_TORCH_MODULE=/nonexistent/libtwin_segmenter_torch.so",
-          "segment --model '" + model + "' --image '" + image + "' --out '" +
-              (dir / "labels2.png").string() + "'");
-  EXPECT_EQ(bad_rc, 2);
+  const Result bad = RunCli(dir,
+                            "segment --model '" + model + "' --image '" + image + "' --out '" +
+                                (dir / "labels2.png").string() + "'",
+                            "MSCS_TWIN_TORCH_MODULE=/nonexistent/libtwin_segmenter_torch.so");
+  const std::string& bad_err = bad.err;
+  EXPECT_EQ(bad.exit_code, 2);
   EXPECT_EQ(std::count(bad_err.begin(), bad_err.end(), '\n'), 1) << bad_err;
   EXPECT_THAT(bad_err, HasSubstr("MSCS_TWIN_TORCH_MODULE '/nonexistent/"));
   EXPECT_FALSE(std::filesystem::exists(dir / "labels2.png"));

@@ -65,10 +65,9 @@ fs::path Sidecar(const fs::path& model) { return fs::path(model.string() + ".jso
 namespace {
 
 // The module's candidate paths, in the order Torch() tries them.
+// (MSCS_TWIN_TORCH_MODULE, when set, replaces them: LoadModule.)
 std::vector<fs::path> ModuleCandidates() {
   std::vector<fs::path> out;
-  if (const char* env = std::getenv("MSCS_TWIN_TORCH_MODULE"); env != nullptr && *env != 0)
-    return {fs::path(env)};
   std::error_code ec;
   const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
   if (!ec) {
@@ -88,13 +87,14 @@ std::vector<fs::path> ModuleCandidates() {
 }
 
 const TorchBackend* LoadModule() {
-  if (const char* env = std::getenv("MSCS_TWIN_TORCH_MODULE");
-      env != nullptr && *env != 0 && !fs::is_regular_file(env))
+  const char* env = std::getenv("MSCS_TWIN_TORCH_MODULE");
+  const bool given = env != nullptr && *env != 0;
+  if (given && !fs::is_regular_file(env))
     throw InputError(fmt::format(
         "MSCS_TWIN_TORCH_MODULE '{}': no such file (the segmenter's libtorch module, {})", env,
         TWIN_TORCH_MODULE_NAME));
   std::string tried;
-  for (const fs::path& p : ModuleCandidates()) {
+  for (const fs::path& p : given ? std::vector<fs::path>{env} : ModuleCandidates()) {
     if (!fs::is_regular_file(p)) {
       tried += (tried.empty() ? "" : ", ") + p.string();
       continue;

@@ -71,6 +71,7 @@ class OutputFolders {
  public:
   void Prepare(const CLI::App& cmd) {
     namespace fs = std::filesystem;
+    const fs::path cwd = fs::weakly_canonical(fs::current_path());
     for (const CLI::Option* o : cmd.get_options()) {
       if (o->count() == 0) continue;
       const std::string name = o->get_name();
@@ -87,7 +88,6 @@ class OutputFolders {
         // (the registration experiment's calibration), and goes with it.
         // Only a path that is nothing yet (not even a dangling link) and is not the working
         // folder or above it.
-        const fs::path cwd = fs::weakly_canonical(fs::current_path());
         const bool above_cwd =
             std::mismatch(p.begin(), p.end(), cwd.begin(), cwd.end()).first == p.end();
         if (!file && !fs::exists(fs::symlink_status(p)) && !above_cwd &&

@@ -346,11 +346,11 @@ int LockFolder(const fs::path& out) {
 // maps (12 bytes a pixel against the frame's 52); registration its model clouds and frame 0's
 // (1.9 MB measured at the default rig); every experiment a report, plots and a log (under 100 kB
 // measured).
-double CellBytes(const SweepConfig& c, const sim::Scene& scene) {
+double CellBytes(const SweepConfig& c, const sim::RigOptions& rig) {
   constexpr double kPerExperiment = 1e6, kRegistrationClouds = 4e6, kFloatMapsOverFrame = 12.0 / 52;
   const size_t runs = c.experiments.empty() ? kExperiments.size() : c.experiments.size();
   double bytes = kPerExperiment * static_cast<double>(runs);
-  if (c.Runs("depth_map")) bytes += (1 + kFloatMapsOverFrame) * sim::RenderFrameBytes(scene.rig);
+  if (c.Runs("depth_map")) bytes += (1 + kFloatMapsOverFrame) * sim::RenderFrameBytes(rig);
   if (c.Runs("registration")) bytes += kRegistrationClouds;
   return bytes;
 }
@@ -364,18 +364,32 @@ int RunSweep(const SweepOptions& o, const Log& log) {
   const SweepConfig c = LoadSweepConfig(o.config);
   const std::vector<Cell> cells = ExpandCells(c);
   CheckCells(c, cells);
-  // The cells still to run must fit on the output's disk: checked before anything is written.
-  double bytes = 0;
-  int to_run = 0;
+  // This shard's cells still to run (records of an earlier run kept), read before anything is
+  // written.
+  std::vector<Cell> todo;
+  std::vector<fs::path> retried;  // their old records, removed once the run starts
+  int done_before = 0, failed_before = 0, mine = 0;
   for (const Cell& cell : cells) {
     if (cell.index % o.shards != o.shard) continue;
+    ++mine;
     const nlohmann::json r = ReadRecord(RecordPath(o.out_dir, cell.hash));
-    if (!r.is_null() && (r["status"] == "ok" || !o.retry_failed)) continue;
-    bytes += CellBytes(c, LoadCellScene(c, cell, false));
-    ++to_run;
+    if (!r.is_null() && (r["status"] == "ok" || !o.retry_failed)) {
+      ++done_before;
+      failed_before += r["status"] != "ok";
+      continue;
+    }
+    if (!r.is_null()) retried.push_back(RecordPath(o.out_dir, cell.hash));
+    todo.push_back(cell);
   }
-  io::CheckFreeDisk(o.out_dir, bytes, fmt::format("sweep: {} cells", to_run),
-                    io::HumanBytes(bytes / std::max(to_run, 1)) + " a cell");
+  // They must fit on the output's disk. The rig is all the estimate needs: each cell's scene head
+  // (CheckCells has read every scene in full already).
+  const std::string base = SceneText(c.scene, false);
+  double bytes = 0;
+  for (const Cell& cell : todo)
+    bytes +=
+        CellBytes(c, sim::ParseSceneHead(base, CellLabel(cell), CellOverrides(c, cell, false)).rig);
+  io::CheckFreeDisk(o.out_dir, bytes, fmt::format("sweep: {} cells", todo.size()),
+                    io::HumanBytes(bytes / std::max<double>(todo.size(), 1)) + " a cell");
   io::CreateOutputFolder(o.out_dir);
   const int lock = LockFolder(o.out_dir);
   (void)lock;
@@ -388,21 +402,8 @@ int RunSweep(const SweepOptions& o, const Log& log) {
     if (name.find(".partial") != std::string::npos || name.find(".tmp") != std::string::npos)
       fs::remove_all(e.path());
   }
-  std::vector<Cell> todo;
-  int done_before = 0, failed_before = 0, mine = 0;
-  for (const Cell& cell : cells) {
-    if (cell.index % o.shards != o.shard) continue;
-    ++mine;
-    const nlohmann::json r = ReadRecord(RecordPath(o.out_dir, cell.hash));
-    if (!r.is_null() && (r["status"] == "ok" || !o.retry_failed)) {
-      ++done_before;
-      failed_before += r["status"] != "ok";
-      continue;
-    }
-    // A retried cell's old record goes first: a rerun that dies must not leave it standing.
-    if (!r.is_null()) fs::remove(RecordPath(o.out_dir, cell.hash));
-    todo.push_back(cell);
-  }
+  // A retried cell's old record goes first: a rerun that dies must not leave it standing.
+  for (const fs::path& r : retried) fs::remove(r);
   const int cores = std::max(1u, std::thread::hardware_concurrency());
   const int threads = o.threads > 0 ? o.threads : std::max(1, cores / o.jobs);
   log(fmt::format(
