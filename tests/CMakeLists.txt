@@ -52,6 +52,7 @@ add_executable(twin_e2e_tests
   test_score_ci.cpp
   test_sweep.cpp
   test_view.cpp
+  test_register_table.cpp
 )
 # A stand-in for a lab's programs with known bugs, for the CI runner's tests.
 add_executable(twin_fake_lab fake_lab.cpp)

@@ -37,6 +37,7 @@ add_library(twin_validation
   bench/bench_segment.cpp
   bench/bench_locate.cpp
   bench/bench_startup.cpp
+  bench/register_table.cpp
   bench/bench_stereo_pair.cpp
   bench/open3d_reference.cpp
   report/csv.cpp

@@ -44,6 +44,10 @@ constexpr double kRmseResolutionMm = 1e-9;
 // iteration's match and are settled by scanning those instead of descending the tree.
 constexpr size_t kRing = 12;
 
+// Mean squared intensity difference of unrelated pairs below which a cloud has no colour to
+// speak of (intensity in [0, 1]: a spread of about 1 % of the range).
+constexpr double kMinColourVariance = 1e-4;
+
 // Source points per block of an ICP evaluation: the unit of work of its threads and of its
 // sums' fixed order.
 constexpr size_t kBlock = 256;
@@ -486,6 +490,75 @@ IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
     }
   }
   return result;
+}
+
+FitQuality EvaluateFit(const io::ColoredCloud& source, const IcpTarget& target,
+                       const Eigen::Isometry3d& pose, double reach_mm, bool same_class) {
+  FitQuality f;
+  const size_t n = source.points_mm.size();
+  if (n == 0 || source.rgb.size() != n || !pose.matrix().allFinite() || !(reach_mm > 0)) return f;
+  const IcpTarget::Impl& tgt = target.impl();
+  const bool by_class = same_class && tgt.has_labels && source.labels.size() == n;
+  const double max_d2 = reach_mm * reach_mm;
+  struct Pair {
+    const Index* index = nullptr;
+    uint32_t match = kNoMatch;
+    double d2 = 0;
+  };
+  std::vector<Pair> pairs(n);
+  std::vector<Eigen::Vector3d> moved(n);
+  // Fixed blocks, sums in order afterwards: the same figures for any thread count.
+  tbb::parallel_for(
+      tbb::blocked_range<size_t>(0, n, kBlock), [&](const tbb::blocked_range<size_t>& r) {
+        const nanoflann::SearchParams params;
+        for (size_t i = r.begin(); i != r.end(); ++i) {
+          const Index* idx = by_class ? tgt.by_label[source.labels[i]].get() : tgt.all.get();
+          moved[i] = pose * source.points_mm[i].cast<double>();
+          if (idx == nullptr || !moved[i].allFinite()) continue;
+          NearestWithin nearest{max_d2, kNoMatch};
+          idx->tree.findNeighbors(nearest, moved[i].data(), params);
+          pairs[i] = {idx, nearest.index, nearest.worst};
+        }
+      });
+  std::vector<size_t> used;
+  double sum_d2 = 0;
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  for (size_t i = 0; i < n; ++i) {
+    if (pairs[i].match == kNoMatch) continue;
+    used.push_back(i);
+    sum_d2 += pairs[i].d2;
+    centroid += moved[i];
+  }
+  if (used.empty()) return f;
+  const double m = static_cast<double>(used.size());
+  f.fitness = m / static_cast<double>(n);
+  f.rmse_mm = std::sqrt(sum_d2 / m);
+  centroid /= m;
+  double r2 = 0;
+  for (size_t i : used) r2 += (moved[i] - centroid).squaredNorm();
+  f.centroid = centroid;
+  f.radius_mm = std::sqrt(r2 / m);
+  const double radius = f.radius_mm > 0 ? f.radius_mm : 1;
+  Matrix6d info = Matrix6d::Zero();
+  double matched = 0, unrelated = 0;
+  for (size_t k = 0; k < used.size(); ++k) {
+    const Pair& p = pairs[used[k]];
+    const Eigen::Vector3d& nrm = p.index->surfels[p.match].n;
+    Vector6d j;
+    j << (moved[used[k]] - centroid).cross(nrm) / radius, nrm;
+    info.noalias() += j * j.transpose();
+    const double src = Intensity(source.rgb[used[k]]);
+    const Pair& other = pairs[used[(k + used.size() / 2) % used.size()]];
+    matched += std::pow(src - p.index->surfels[p.match].intensity, 2);
+    unrelated += std::pow(src - other.index->surfels[other.match].intensity, 2);
+  }
+  const Eigen::SelfAdjointEigenSolver<Matrix6d> eig(info / m);
+  const double top = eig.eigenvalues()(5);
+  f.conditioning = top > 0 ? std::max(0.0, eig.eigenvalues()(0)) / top : 0;
+  f.free_motion = eig.eigenvectors().col(0);
+  // Unrelated pairs that barely differ (one colour everywhere) say nothing either way.
+  f.colour_agreement = unrelated > m * kMinColourVariance ? 1 - matched / unrelated : 0;
+  return f;
 }
 
 IcpResult RunIcpStages(const io::ColoredCloud& source, const IcpTarget& target,

@@ -79,6 +79,26 @@ struct IcpResult {
 IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
                  const Eigen::Isometry3d& init, const IcpOptions& options);
 
+// How `source` moved by `pose` (target_from_source) lies on `target`: each source point's nearest
+// target point within reach_mm (of its class when same_class and both carry labels).
+struct FitQuality {
+  double fitness = 0, rmse_mm = 0;  // as IcpResult's
+  // The smallest eigenvalue of the point-to-plane information matrix over the pairs over its
+  // largest, rotations measured by the motion they give at the pairs' RMS radius about their
+  // centroid: near 0 where some motion keeps every point on the surface (along a plane, about a
+  // sphere's centre), so that the geometry alone does not fix the pose. 0 without pairs.
+  double conditioning = 0;
+  Eigen::Matrix<double, 6, 1> free_motion = Eigen::Matrix<double, 6, 1>::Zero();  // its vector
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();  // of the moved pairs (target frame)
+  double radius_mm = 0;                                // their RMS radius about it
+  // 1 - mean squared intensity difference of the pairs / that of unrelated pairs (each source
+  // point against another pair's target point): near 1 where the colours agree far better than
+  // chance, near 0 where they do not (random colours, or one colour everywhere: then 0).
+  double colour_agreement = 0;
+};
+FitQuality EvaluateFit(const io::ColoredCloud& source, const IcpTarget& target,
+                       const Eigen::Isometry3d& pose, double reach_mm, bool same_class);
+
 // Coarse to fine: RunIcp at each correspondence reach in turn (options.max_correspondence_mm is
 // replaced), each stage starting where the last ended, stopping at a stage without any
 // correspondence. The pose is the last one found; fitness and RMSE are the last stage's;

@@ -56,6 +56,16 @@ constexpr double kInlierVoxels = 1.5;                 // 0.3 mm
 constexpr double kGeometricScaleVoxels = 15;          // the skull's 1 mm is 5 v
 // Target points that tell the RANSAC modes apart: every (n / kProbes)-th, so 16 to 31 of them.
 constexpr size_t kProbes = 16;
+// Two verified poses of comparable fitness: the colours pick one when they agree with it by at
+// least this much more (FitQuality::colour_agreement) and with one of them by at least
+// kMinColourAgreement.
+constexpr double kColourAgreementMargin = 0.1;
+constexpr double kMinColourAgreement = 0.3;
+// The geometry leaves the pose free (FitQuality::conditioning below this) and the colours do not
+// fix it (agreement below kMinColourAgreement): ambiguous. A plane gives 0 and a hemisphere about
+// 1e-4 with 0.1 % noise; the least of the determinable shapes of the registration table, the
+// default scene's dome on its plate, 2e-4, and a skull's vault 2e-3.
+constexpr double kMinConditioning = 1e-4;
 
 double Ms(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
@@ -347,6 +357,10 @@ struct PreparedModel::Impl {
   std::unique_ptr<DescriptorSet> context;  // label context per class; null: not prepared
   std::unique_ptr<DescriptorSet> fpfh;     // FPFH, class-blind; null: not prepared
   std::unique_ptr<IcpTarget> icp;
+  // The model's centroid and principal axes (columns, by ascending variance): the half turns
+  // about them are the symmetries a shape close to symmetric comes near.
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d axes = Eigen::Matrix3d::Identity();
 };
 
 PreparedModel::PreparedModel(const io::ColoredCloud& source, const ModelOptions& given)
@@ -380,6 +394,16 @@ PreparedModel::PreparedModel(const io::ColoredCloud& source, const ModelOptions&
   if (o.icp_gradient_neighbours == 0) o.icp_gradient_neighbours = kIcpGradientNeighbours;
 
   m.thin = VoxelDownsample(source, v);
+  {
+    for (const auto& p : m.thin.points_mm) m.centroid += p.cast<double>();
+    m.centroid /= static_cast<double>(m.thin.points_mm.size());
+    Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+    for (const auto& p : m.thin.points_mm) {
+      const Eigen::Vector3d d = p.cast<double>() - m.centroid;
+      cov.noalias() += d * d.transpose();
+    }
+    m.axes = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(cov).eigenvectors();
+  }
   const bool context =
       o.descriptor == Descriptor::kLabelContext || (o.descriptor == Descriptor::kAuto && m.labels);
   const bool fpfh = o.descriptor != Descriptor::kLabelContext;
@@ -655,6 +679,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     size_t roi_points = 0;
     bool roi_wide = false;
     bool joined = false;  // it came within agreement_mm of `near` after a stage (and stopped)
+    FitQuality quality;   // at the last reach, where it passed the gates
   };
   // `near` (the second opinion): stop after the stage that brings the pose within agreement_mm
   // of it; the stages are those of RunIcpStages.
@@ -738,8 +763,21 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     } else if (out.rmse_mm > u.max_rmse_mm) {
       out.rejection = fmt::format("no consensus: inlier RMSE {:.4g} mm after ICP, need <= {:.4g}",
                                   out.rmse_mm, u.max_rmse_mm);
+    } else {
+      out.quality =
+          EvaluateFit(fine, *m.icp, model_from_target, reaches.back(), icp_options.same_class);
     }
     return out;
+  };
+  // Another pose that passed every gate, apart from `a`: fitness first; at comparable fitness the
+  // colours, when they agree with one pose clearly better; else as good (ambiguous).
+  auto compare = [&](const Refined& a, const Refined& other) {
+    if (other.fitness > a.fitness + o.ambiguity_fitness) return SecondOpinion::kBetter;
+    if (other.fitness < a.fitness - o.ambiguity_fitness) return SecondOpinion::kWorse;
+    const double ca = a.quality.colour_agreement, cb = other.quality.colour_agreement;
+    if (std::max(ca, cb) >= kMinColourAgreement && std::abs(ca - cb) >= kColourAgreementMargin)
+      return cb > ca ? SecondOpinion::kBetter : SecondOpinion::kWorse;
+    return SecondOpinion::kAmbiguous;
   };
   // The result takes a refined start's pose and figures.
   auto adopt = [&](const Refined& x) {
@@ -773,7 +811,33 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   }
 
   // The second opinion: the best checked mode apart from the accepted pose, if it explains
-  // enough of the target.
+  // enough of the target; then the accepted pose's half turns.
+  auto judge = [&](const Refined& other, const Eigen::Isometry3d& start, int inliers,
+                   const char* origin) {
+    r.second_fitness = other.fitness;
+    r.second_inlier_rmse_mm = other.rmse_mm;
+    r.second_distance_mm = RmsApart(other.target_from_source, best.target_from_source, fine);
+    r.second_target_from_source = other.target_from_source;
+    r.second_origin = origin;
+    if (other.joined) {
+      r.second_opinion = SecondOpinion::kAgrees;
+    } else if (!other.rejection.empty()) {
+      r.second_opinion = SecondOpinion::kRejected;
+      r.second_rejection = other.rejection;
+    } else if (r.second_distance_mm <= u.agreement_mm) {
+      r.second_opinion = SecondOpinion::kAgrees;
+    } else {
+      r.second_opinion = compare(best, other);
+      r.second_colour_agreement = other.quality.colour_agreement;
+      if (r.second_opinion == SecondOpinion::kBetter) {
+        r.ransac_inliers = inliers;
+        r.initial_target_from_source = start;
+        adopt(other);
+        r.second_target_from_source = best.target_from_source;  // the one it replaced
+        best = other;
+      }
+    }
+  };
   if (o.second_opinion) {
     r.second_opinion = SecondOpinion::kNone;
     std::vector<std::pair<int, size_t>> by_score;  // (-score, mode)
@@ -785,31 +849,58 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
       const Eigen::Isometry3d& start = modes[k].h;
       const int inliers = modes[k].inliers;
       if (RmsApart(start, best.target_from_source, fine) <= reaches.front()) continue;
-      const Refined other = refine(start, &best.target_from_source);
-      r.second_fitness = other.fitness;
-      r.second_inlier_rmse_mm = other.rmse_mm;
-      r.second_distance_mm = RmsApart(other.target_from_source, best.target_from_source, fine);
-      if (other.joined) {
-        r.second_opinion = SecondOpinion::kAgrees;
-      } else if (!other.rejection.empty()) {
-        r.second_opinion = SecondOpinion::kRejected;
-      } else if (r.second_distance_mm <= u.agreement_mm) {
-        r.second_opinion = SecondOpinion::kAgrees;
-      } else if (other.fitness < best.fitness - o.ambiguity_fitness) {
-        r.second_opinion = SecondOpinion::kWorse;
-      } else if (other.fitness > best.fitness + o.ambiguity_fitness) {
-        r.second_opinion = SecondOpinion::kBetter;
-        r.ransac_inliers = inliers;
-        r.initial_target_from_source = start;
-        adopt(other);
-      } else {
-        r.second_opinion = SecondOpinion::kAmbiguous;
-      }
+      judge(refine(start, &best.target_from_source), start, inliers, "RANSAC");
       break;
     }
+    // Half turns: a shape close to symmetric under one (a vault about its dorsal axis, a box, a
+    // dome on a plate) fits nearly as well turned, and RANSAC may have drawn only the wrong one.
+    // The accepted pose composed with a half turn of the model about each of its principal axes
+    // (through its centroid) is checked like a hypothesis, and refined and judged like the second
+    // opinion when it scores as well.
+    const char* names[3] = {"half turn about the model's least axis",
+                            "half turn about the model's middle axis",
+                            "half turn about the model's longest axis"};
+    for (int k = 0; k < 3 && r.second_opinion != SecondOpinion::kAmbiguous; ++k) {
+      Eigen::Isometry3d turn = Eigen::Isometry3d::Identity();  // model frame
+      turn.linear() = Eigen::AngleAxisd(std::numbers::pi, m.axes.col(k)).matrix();
+      turn.translation() = m.centroid - turn.linear() * m.centroid;
+      const Eigen::Isometry3d start = best.target_from_source * turn;
+      if (check(start) < o.second_opinion_score * check(best.target_from_source)) continue;
+      const Refined other = refine(start, &best.target_from_source);
+      if (other.joined || !other.rejection.empty()) continue;  // no rival
+      if (RmsApart(other.target_from_source, best.target_from_source, fine) <= u.agreement_mm)
+        continue;
+      judge(other, start, 0, names[k]);
+    }
+  }
+  r.conditioning = best.quality.conditioning;
+  r.colour_agreement = best.quality.colour_agreement;
+  // A continuous symmetry (a plane, a sphere): some motion keeps the target on the model, and the
+  // colours do not pin it. The other pose is the accepted one moved along it by a tenth of the
+  // target's radius.
+  if (r.second_opinion != SecondOpinion::kAmbiguous && r.conditioning < kMinConditioning &&
+      r.colour_agreement < kMinColourAgreement) {
+    const FitQuality& q = best.quality;
+    const Eigen::Vector3d w = q.free_motion.head<3>() / std::max(q.radius_mm, 1e-12);
+    const Eigen::Vector3d t = q.free_motion.tail<3>();
+    const double step = 0.1 * q.radius_mm / std::max(1e-12, (w * q.radius_mm + t).norm());
+    Eigen::Isometry3d slide = Eigen::Isometry3d::Identity();  // in the model's frame
+    if (w.norm() > 0) slide.linear() = Eigen::AngleAxisd(step * w.norm(), w.normalized()).matrix();
+    slide.translation() = q.centroid - slide.linear() * q.centroid + step * t;
+    r.second_target_from_source = (slide * best.target_from_source.inverse()).inverse();
+    r.second_fitness = best.fitness;
+    r.second_origin = "free motion";
+    r.second_opinion = SecondOpinion::kAmbiguous;
+    r.icp_ms = Ms(t1, std::chrono::steady_clock::now());
+    r.ambiguous = true;
+    return fail(fmt::format(
+        "ambiguous: the geometry leaves the pose free (conditioning {:.2g}, below {:.2g}) and the "
+        "colours do not fix it (agreement {:.2f}, below {:.2f})",
+        r.conditioning, kMinConditioning, r.colour_agreement, kMinColourAgreement));
   }
   r.icp_ms = Ms(t1, std::chrono::steady_clock::now());
   if (r.second_opinion == SecondOpinion::kAmbiguous) {
+    r.ambiguous = true;
     return fail(fmt::format(
         "ambiguous: two RANSAC starts converged {:.4g} mm apart (RMS) with fitness {:.3f} and "
         "{:.3f}",

@@ -265,6 +265,20 @@ struct RegistrationResult {
   // the target's ICP points) between the two poses, mm. -1 where no other start was refined.
   SecondOpinion second_opinion = SecondOpinion::kNotRun;
   double second_fitness = -1, second_inlier_rmse_mm = -1, second_distance_mm = -1;
+  // Why the other start failed its gates (second_opinion kRejected): e.g. out of the orientation
+  // bounds, which then settles a shape's symmetry in favour of the accepted pose.
+  std::string second_rejection;
+  // Where the other start came from: "RANSAC" (the best distinct mode), "half turn about the
+  // model's ... axis" or "free motion" (a continuous symmetry); empty where none was refined.
+  std::string second_origin;
+  // The accepted pose's FitQuality at the last reach: conditioning of the geometry and colour
+  // agreement (icp.hpp), and the other pose's colour agreement (-1: not compared).
+  double conditioning = 0, colour_agreement = 0, second_colour_agreement = -1;
+  // The other start's refined pose (identity where none was refined).
+  Eigen::Isometry3d second_target_from_source = Eigen::Isometry3d::Identity();
+  // Two poses far apart both pass verification with comparable fitness: success is false, and
+  // target_from_source and second_target_from_source are the two (the accepted start's first).
+  bool ambiguous = false;
   UsedSettings used;
   double ransac_ms = 0, icp_ms = 0, total_ms = 0;
 };

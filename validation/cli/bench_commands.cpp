@@ -1,6 +1,8 @@
 // `mscs-twin bench render|reconstruct|register`: benchmarks that print and record figures.
+#include "fmt/format.h"
 #include "validation/assets.hpp"
 #include "validation/bench/bench.hpp"
+#include "validation/bench/register_table.hpp"
 #include "validation/cli/cli.hpp"
 #include "validation/cli/render_command.hpp"
 #include "validation/experiments/registration.hpp"
@@ -105,6 +107,36 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   su->add_option("--json", sb->json, "Write the figures here")->required();
   su->add_option("--repeats", sb->repeats, "Timed repetitions (21)")->check(InRange(1, 10000));
   out->push_back({su, [sb, sinks] { RunBenchStartup(*sb, sinks.print); }});
+  // register on shapes, scales, colours, noise and overlap: right, ambiguous, refused or wrong.
+  auto rt = std::make_shared<TableOptions>();
+  auto shapes = std::make_shared<std::vector<std::string>>();
+  CLI::App* tb = bench->add_subcommand(
+      "register-table",
+      "register's defaults over random shapes, scales, colours, noise and overlap: never a wrong "
+      "pose marked right");
+  tb->add_option("--cases", rt->cases, "Random cases (200)")->check(InRange(1, 100000));
+  tb->add_option("--seed", rt->seed, "Seed of the cases (1000; the tests use seeds below 1000)")
+      ->check(InRange(0, kMaxSeed));
+  tb->add_option("--points", rt->points, "Points of the model and of the target (20000)")
+      ->check(InRange(100, 1000000));
+  tb->add_option("--shapes", *shapes,
+                 "Shapes to draw from (all): skull, ct-skull, dome-plate, sphere, plane, box")
+      ->check(CLI::IsMember({"skull", "ct-skull", "dome-plate", "sphere", "plane", "box"}));
+  tb->add_option("--json", rt->json, "Write the cases and counts here")->required();
+  auto tb_threads = std::make_shared<int>(0);
+  AddThreadsOption(tb, tb_threads.get());
+  out->push_back({tb, [rt, shapes, tb_threads, sinks] {
+                    LimitThreads(*tb_threads);
+                    for (const std::string& s : *shapes) rt->shapes.push_back(ParseTableShape(s));
+                    const TableCounts t = RunRegisterTable(*rt, sinks.log, sinks.print);
+                    if (t.wrong + t.unsettled > 0) {
+                      sinks.log(fmt::format(
+                          "mscs-twin: bench register-table: {} wrong successes and {} successes "
+                          "on symmetric cases",
+                          t.wrong, t.unsettled));
+                      std::exit(1);
+                    }
+                  }});
 }
 
 }  // namespace twin::validation::cli

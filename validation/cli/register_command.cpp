@@ -27,6 +27,7 @@ nlohmann::json ResultJson(const pipeline::RegistrationResult& r,
   Eigen::Isometry3d nominal = Eigen::Isometry3d::Identity();
   nominal.linear() = c.nominal;
   return {{"success", r.success},
+          {"ambiguous", r.ambiguous},
           {"reason", r.reason},
           {"target_from_source", geom::MatrixJson(r.target_from_source)},
           {"initial_target_from_source", geom::MatrixJson(r.initial_target_from_source)},
@@ -47,6 +48,12 @@ nlohmann::json ResultJson(const pipeline::RegistrationResult& r,
             {"second_fitness", r.second_fitness},
             {"second_inlier_rmse_mm", r.second_inlier_rmse_mm},
             {"second_distance_mm", r.second_distance_mm},
+            {"second_rejection", r.second_rejection},
+            {"second_origin", r.second_origin},
+            {"second_colour_agreement", r.second_colour_agreement},
+            {"conditioning", r.conditioning},
+            {"colour_agreement", r.colour_agreement},
+            {"second_target_from_source", geom::MatrixJson(r.second_target_from_source)},
             {"agreement_mm", u.agreement_mm},
             {"constraint",
              {{"enabled", c.enabled},
@@ -77,8 +84,9 @@ nlohmann::json ResultJson(const pipeline::RegistrationResult& r,
 }
 
 // Prints the result as JSON and writes it to `json` when given. A failed registration is a
-// result (success false, reason), exit code 0.
-void RunRegister(const RegisterArgs& a, const Log& print) {
+// result (success false, reason), exit code 0; an ambiguous one (two poses, both verified) is
+// also one line on stderr and exit code 3.
+void RunRegister(const RegisterArgs& a, const Log& print, const Log& log) {
   cli::LimitThreads(a.threads);
   const io::ColoredCloud target = pipeline::ReadPly(a.cloud);
   const io::ColoredCloud source = pipeline::ReadPly(a.model);
@@ -105,6 +113,10 @@ void RunRegister(const RegisterArgs& a, const Log& print) {
       "target_from_source maps model (source) coordinates into the cloud's (target) frame, mm";
   if (!a.json.empty()) io::WriteJsonAtomic(a.json, j);
   print(j.dump(2));
+  if (r.ambiguous) {
+    log("mscs-twin: register: " + r.reason + "; both poses are in the result");
+    std::exit(3);
+  }
 }
 
 }  // namespace
@@ -132,7 +144,7 @@ void AddRegisterCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
                     a->options = method->empty() ? pipeline::RegistrationOptions{}
                                                  : pipeline::RegistrationPreset(*method);
                     flags->Apply(&a->options);
-                    RunRegister(*a, sinks.print);
+                    RunRegister(*a, sinks.print, sinks.log);
                   }});
 }
 
