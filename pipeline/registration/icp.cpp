@@ -136,6 +136,37 @@ struct NearestWithin {
   }
 };
 
+// The nearest point of `idx` to q closer than sqrt(max_d2), or none (index kNoMatch); `prev` (or
+// kNoMatch) is a point of idx near q to start from: last iteration's match, or the previous
+// source point's. Exact either way.
+NearestWithin FindNearest(const Index& idx, const Eigen::Vector3d& q, uint32_t prev, double max_d2,
+                          const nanoflann::SearchParams& params) {
+  NearestWithin nearest{max_d2, kNoMatch};
+  if (!q.allFinite()) return nearest;
+  if (prev != kNoMatch) {
+    const double d2 = (q - idx.points[prev]).squaredNorm();
+    // The nearest point lies within d of q, so within 2d of the previous match: if the ring
+    // reaches that far, the nearest is the match itself or in its ring.
+    if (4 * d2 < idx.surfels[prev].ring_r2) {
+      uint32_t best = prev;
+      double best_d2 = d2;
+      const uint32_t* ring = &idx.ring[size_t(prev) * kRing];
+      for (size_t r = 0; r < kRing && ring[r] != kNoMatch; ++r) {
+        const double r2 = (q - idx.points[ring[r]]).squaredNorm();
+        if (r2 < best_d2) {
+          best_d2 = r2;
+          best = ring[r];
+        }
+      }
+      if (best_d2 < max_d2) nearest = {best_d2, best};
+      return nearest;
+    }
+    if (d2 < max_d2) nearest = {d2, prev};  // a tight bound prunes most of the tree
+  }
+  idx.tree.findNeighbors(nearest, q.data(), params);
+  return nearest;
+}
+
 double Intensity(const Eigen::Matrix<uint8_t, 3, 1>& rgb) {
   return (double(rgb[0]) + double(rgb[1]) + double(rgb[2])) / (3.0 * 255.0);
 }
@@ -370,33 +401,10 @@ IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
       const Index* idx = index[i];
       if (idx == nullptr) continue;
       const Eigen::Vector3d q = rot * src[i] + trans;
-      NearestWithin nearest{max_d2, kNoMatch};
-      bool settled = !q.allFinite();
       // Start from last iteration's match or, failing that, the previous source point's (sources
       // are usually scanned in spatial order).
       const uint32_t prev = match[i] != kNoMatch ? match[i] : idx == hint_index ? hint : kNoMatch;
-      if (prev != kNoMatch && !settled) {
-        const double d2 = (q - idx->points[prev]).squaredNorm();
-        // The nearest point lies within d of q, so within 2d of the previous match: if the ring
-        // reaches that far, the nearest is the match itself or in its ring. Exact, not a guess.
-        if (4 * d2 < idx->surfels[prev].ring_r2) {
-          settled = true;
-          uint32_t best = prev;
-          double best_d2 = d2;
-          const uint32_t* ring = &idx->ring[size_t(prev) * kRing];
-          for (size_t r = 0; r < kRing && ring[r] != kNoMatch; ++r) {
-            const double r2 = (q - idx->points[ring[r]]).squaredNorm();
-            if (r2 < best_d2) {
-              best_d2 = r2;
-              best = ring[r];
-            }
-          }
-          if (best_d2 < max_d2) nearest = {best_d2, best};
-        } else if (d2 < max_d2) {
-          nearest = {d2, prev};  // a tight bound prunes most of the tree
-        }
-      }
-      if (!settled) idx->tree.findNeighbors(nearest, q.data(), search_params);
+      const NearestWithin nearest = FindNearest(*idx, q, prev, max_d2, search_params);
       match[i] = nearest.index;
       if (nearest.index == kNoMatch) continue;
       hint = nearest.index;
@@ -507,19 +515,29 @@ FitQuality EvaluateFit(const io::ColoredCloud& source, const IcpTarget& target,
   };
   std::vector<Pair> pairs(n);
   std::vector<Eigen::Vector3d> moved(n);
-  // Fixed blocks, sums in order afterwards: the same figures for any thread count.
-  tbb::parallel_for(
-      tbb::blocked_range<size_t>(0, n, kBlock), [&](const tbb::blocked_range<size_t>& r) {
-        const nanoflann::SearchParams params;
-        for (size_t i = r.begin(); i != r.end(); ++i) {
-          const Index* idx = by_class ? tgt.by_label[source.labels[i]].get() : tgt.all.get();
-          moved[i] = pose * source.points_mm[i].cast<double>();
-          if (idx == nullptr || !moved[i].allFinite()) continue;
-          NearestWithin nearest{max_d2, kNoMatch};
-          idx->tree.findNeighbors(nearest, moved[i].data(), params);
-          pairs[i] = {idx, nearest.index, nearest.worst};
-        }
-      });
+  // Fixed blocks, each search starting from the previous point's match, sums in order afterwards:
+  // the same figures for any thread count.
+  const size_t blocks = (n + kBlock - 1) / kBlock;
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, blocks, 1),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                      const nanoflann::SearchParams params;
+                      for (size_t b = r.begin(); b != r.end(); ++b) {
+                        uint32_t hint = kNoMatch;
+                        const Index* hint_index = nullptr;
+                        for (size_t i = b * kBlock; i < std::min(n, (b + 1) * kBlock); ++i) {
+                          const Index* idx =
+                              by_class ? tgt.by_label[source.labels[i]].get() : tgt.all.get();
+                          moved[i] = pose * source.points_mm[i].cast<double>();
+                          if (idx == nullptr) continue;
+                          const NearestWithin nearest = FindNearest(
+                              *idx, moved[i], idx == hint_index ? hint : kNoMatch, max_d2, params);
+                          pairs[i] = {idx, nearest.index, nearest.worst};
+                          if (nearest.index == kNoMatch) continue;
+                          hint = nearest.index;
+                          hint_index = idx;
+                        }
+                      }
+                    });
   std::vector<size_t> used;
   double sum_d2 = 0;
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
@@ -540,24 +558,29 @@ FitQuality EvaluateFit(const io::ColoredCloud& source, const IcpTarget& target,
   f.radius_mm = std::sqrt(r2 / m);
   const double radius = f.radius_mm > 0 ? f.radius_mm : 1;
   Matrix6d info = Matrix6d::Zero();
-  double matched = 0, unrelated = 0;
-  for (size_t k = 0; k < used.size(); ++k) {
-    const Pair& p = pairs[used[k]];
-    const Eigen::Vector3d& nrm = p.index->surfels[p.match].n;
+  // Intensity sums: the pairs' differences, and the moments that give the mean squared difference
+  // of unrelated pairs (independent draws: var s + var t + (mean s - mean t)^2).
+  double matched = 0, s1 = 0, s2 = 0, t1 = 0, t2 = 0;
+  for (size_t i : used) {
+    const Surfel& t = pairs[i].index->surfels[pairs[i].match];
     Vector6d j;
-    j << (moved[used[k]] - centroid).cross(nrm) / radius, nrm;
+    j << (moved[i] - centroid).cross(t.n) / radius, t.n;
     info.noalias() += j * j.transpose();
-    const double src = Intensity(source.rgb[used[k]]);
-    const Pair& other = pairs[used[(k + used.size() / 2) % used.size()]];
-    matched += std::pow(src - p.index->surfels[p.match].intensity, 2);
-    unrelated += std::pow(src - other.index->surfels[other.match].intensity, 2);
+    const double s = Intensity(source.rgb[i]);
+    matched += (s - t.intensity) * (s - t.intensity);
+    s1 += s;
+    s2 += s * s;
+    t1 += t.intensity;
+    t2 += t.intensity * t.intensity;
   }
+  s1 /= m, s2 /= m, t1 /= m, t2 /= m;
+  const double unrelated = (s2 - s1 * s1) + (t2 - t1 * t1) + (s1 - t1) * (s1 - t1);
   const Eigen::SelfAdjointEigenSolver<Matrix6d> eig(info / m);
   const double top = eig.eigenvalues()(5);
   f.conditioning = top > 0 ? std::max(0.0, eig.eigenvalues()(0)) / top : 0;
   f.free_motion = eig.eigenvectors().col(0);
   // Unrelated pairs that barely differ (one colour everywhere) say nothing either way.
-  f.colour_agreement = unrelated > m * kMinColourVariance ? 1 - matched / unrelated : 0;
+  f.colour_agreement = unrelated > kMinColourVariance ? 1 - (matched / m) / unrelated : 0;
   return f;
 }
 
