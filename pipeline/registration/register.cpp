@@ -680,6 +680,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     bool roi_wide = false;
     bool joined = false;  // it came within agreement_mm of `near` after a stage (and stopped)
     FitQuality quality;   // at the last reach, where it passed the gates
+    bool geometric = false;  // its last reach ran again without colour (they did not agree)
   };
   // `near` (the second opinion): stop after the stage that brings the pose within agreement_mm
   // of it; the stages are those of RunIcpStages.
@@ -701,6 +702,28 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
         if (RmsApart(icp.target_from_source.inverse(), *near, fine) <= u.agreement_mm) {
           out.joined = true;
           break;
+        }
+      }
+    }
+    // Colours that do not agree at the fit (random, or none) make the photometric term noise that
+    // pulls the pose along the shape's weakest direction (a vault: 1 % of the size with random
+    // colours): the last reach again, geometry alone.
+    std::optional<FitQuality> quality;
+    if (!out.joined && icp_options.colored && icp.fitness > 0) {
+      quality = EvaluateFit(fine, *m.icp, icp.target_from_source, reaches.back(),
+                            icp_options.same_class);
+      if (quality->colour_agreement < kMinColourAgreement) {
+        IcpOptions geometric = icp_options;
+        geometric.colored = false;
+        const IcpResult g = RunIcpStages(fine, *m.icp, icp.target_from_source, geometric,
+                                         std::vector<double>{reaches.back()});
+        icp.iterations += g.iterations;
+        if (g.fitness > 0) {
+          icp.target_from_source = g.target_from_source;
+          icp.fitness = g.fitness;
+          icp.inlier_rmse_mm = g.inlier_rmse_mm;
+          out.geometric = true;
+          quality.reset();
         }
       }
     }
@@ -764,8 +787,10 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
       out.rejection = fmt::format("no consensus: inlier RMSE {:.4g} mm after ICP, need <= {:.4g}",
                                   out.rmse_mm, u.max_rmse_mm);
     } else {
-      out.quality =
-          EvaluateFit(fine, *m.icp, model_from_target, reaches.back(), icp_options.same_class);
+      out.quality = quality && out.roi_fitness < 0
+                        ? *quality
+                        : EvaluateFit(fine, *m.icp, model_from_target, reaches.back(),
+                                      icp_options.same_class);
     }
     return out;
   };
@@ -782,6 +807,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   // The result takes a refined start's pose and figures.
   auto adopt = [&](const Refined& x) {
     r.target_from_source = x.target_from_source;
+    r.geometric_last_reach = x.geometric;
     r.fitness = x.fitness;
     r.inlier_rmse_mm = x.rmse_mm;
     r.roi_fitness = x.roi_fitness;

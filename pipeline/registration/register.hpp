@@ -274,6 +274,9 @@ struct RegistrationResult {
   // The accepted pose's FitQuality at the last reach: conditioning of the geometry and colour
   // agreement (icp.hpp), and the other pose's colour agreement (-1: not compared).
   double conditioning = 0, colour_agreement = 0, second_colour_agreement = -1;
+  // The colored ICP's last reach ran again on geometry alone: the colours did not agree at the
+  // fit (agreement below 0.3: random colours, or one colour everywhere).
+  bool geometric_last_reach = false;
   // The other start's refined pose (identity where none was refined).
   Eigen::Isometry3d second_target_from_source = Eigen::Isometry3d::Identity();
   // Two poses far apart both pass verification with comparable fitness: success is false, and
