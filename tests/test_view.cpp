@@ -19,10 +19,12 @@
 #include "cli_runner.hpp"
 #include "fmt/format.h"
 #include "pipeline/calibration/calibration_io.hpp"
+#include "pipeline/geometry/geometry.hpp"
 #include "pipeline/io/labels.hpp"
 #include "pipeline/io/ply.hpp"
 #include "pipeline/registration/register.hpp"
 #include "test_util.hpp"
+#include "validation/bench/register_table.hpp"
 #include "validation/score/score.hpp"
 
 namespace twin {
@@ -319,6 +321,62 @@ TEST(ViewCli, BadFoldersAndFilesAreOneLineErrors) {
                      "'bone'");
   ExpectOneLineError(dir, "view " + Quote(dir / "ok") + " --snapshot " + Quote(dir / "x.jpg"),
                      ".png");
+}
+
+// Pixels within `tol` (sum over channels) of an RGB colour.
+double ShareNear(const cv::Mat& bgr, const cv::Vec3b& rgb, int tol) {
+  double n = 0;
+  for (int y = 0; y < bgr.rows; ++y) {
+    for (int x = 0; x < bgr.cols; ++x) {
+      const cv::Vec3b p = bgr.at<cv::Vec3b>(y, x);
+      n += std::abs(p[2] - rgb[0]) + std::abs(p[1] - rgb[1]) + std::abs(p[0] - rgb[2]) <= tol;
+    }
+  }
+  return n / static_cast<double>(bgr.total());
+}
+
+// A box with random colours is symmetric under a half turn: `register` says so (exit 3, one line)
+// and its JSON holds both poses; `view` shows the cloud it registered to, the model at the pose
+// (white) and at the other pose (magenta).
+TEST(ViewCli, AnAmbiguousRegisterResultShowsBothPosesBesideItsCloud) {
+  TWIN_REQUIRE_XVFB();
+  ::unsetenv("DISPLAY");
+  TempDir dir;
+  validation::TableCase c;
+  c.shape = validation::TableShape::kBox;
+  c.colour = validation::TableColour::kRandom;
+  c.size_mm = 5;
+  c.seed = 49;  // RegisterTable's case of these
+  const validation::TableClouds clouds = validation::MakeTableClouds(c, 20000, {});
+  io::WritePly(dir / "target.ply", clouds.target);
+  io::WritePly(dir / "model.ply", clouds.model);
+  const Result r =
+      RunCli(dir, "register --cloud " + Quote(dir / "target.ply") + " --model " +
+                      Quote(dir / "model.ply") + " --json " + Quote(dir / "register.json"));
+  ASSERT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_THAT(r.err, HasSubstr("register: ambiguous:"));
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  const nlohmann::json j = nlohmann::json::parse(testing::Slurp(dir / "register.json"));
+  EXPECT_TRUE(j.at("ambiguous").get<bool>());
+  EXPECT_FALSE(j.at("success").get<bool>());
+  const Eigen::Isometry3d a = validation::RigidFromJson(j.at("target_from_source"));
+  const Eigen::Isometry3d b =
+      validation::RigidFromJson(j.at("verification").at("second_target_from_source"));
+  // The two poses: one is the truth, the other its half turn.
+  const double to_truth =
+      std::min(twin::geom::RotationErrorDeg(a.linear(), clouds.target_from_source.linear()),
+               twin::geom::RotationErrorDeg(b.linear(), clouds.target_from_source.linear()));
+  EXPECT_LT(to_truth, validation::kRightRotationDeg);
+  EXPECT_NEAR(twin::geom::RotationErrorDeg(a.linear(), b.linear()), 180, 5);
+
+  const cv::Mat png = Snapshot(dir, Quote(dir.path()), dir / "ambiguous.png", 960, 540);
+  EXPECT_THAT(testing::Slurp(dir / "stderr"), HasSubstr("other pose"));
+  EXPECT_THAT(testing::Slurp(dir / "stderr"), HasSubstr("target cloud (register --cloud)"));
+  EXPECT_GT(ShareNear(png, {255, 51, 230}, 90), 0.005) << "no magenta model";
+  const cv::Mat second_only =
+      Snapshot(dir, Quote(dir.path()) + " --layers second", dir / "second.png", 960, 540);
+  EXPECT_GT(ShareNear(second_only, {255, 51, 230}, 90), 0.005);
+  EXPECT_EQ(ShareNear(second_only, {255, 255, 255}, 30), 0) << "the white model is hidden";
 }
 
 // A render folder: the frame's ground-truth cloud seen by its own left camera. The snapshot is

@@ -518,26 +518,25 @@ FitQuality EvaluateFit(const io::ColoredCloud& source, const IcpTarget& target,
   // Fixed blocks, each search starting from the previous point's match, sums in order afterwards:
   // the same figures for any thread count.
   const size_t blocks = (n + kBlock - 1) / kBlock;
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, blocks, 1),
-                    [&](const tbb::blocked_range<size_t>& r) {
-                      const nanoflann::SearchParams params;
-                      for (size_t b = r.begin(); b != r.end(); ++b) {
-                        uint32_t hint = kNoMatch;
-                        const Index* hint_index = nullptr;
-                        for (size_t i = b * kBlock; i < std::min(n, (b + 1) * kBlock); ++i) {
-                          const Index* idx =
-                              by_class ? tgt.by_label[source.labels[i]].get() : tgt.all.get();
-                          moved[i] = pose * source.points_mm[i].cast<double>();
-                          if (idx == nullptr) continue;
-                          const NearestWithin nearest = FindNearest(
-                              *idx, moved[i], idx == hint_index ? hint : kNoMatch, max_d2, params);
-                          pairs[i] = {idx, nearest.index, nearest.worst};
-                          if (nearest.index == kNoMatch) continue;
-                          hint = nearest.index;
-                          hint_index = idx;
-                        }
-                      }
-                    });
+  tbb::parallel_for(
+      tbb::blocked_range<size_t>(0, blocks, 1), [&](const tbb::blocked_range<size_t>& r) {
+        const nanoflann::SearchParams params;
+        for (size_t b = r.begin(); b != r.end(); ++b) {
+          uint32_t hint = kNoMatch;
+          const Index* hint_index = nullptr;
+          for (size_t i = b * kBlock; i < std::min(n, (b + 1) * kBlock); ++i) {
+            const Index* idx = by_class ? tgt.by_label[source.labels[i]].get() : tgt.all.get();
+            moved[i] = pose * source.points_mm[i].cast<double>();
+            if (idx == nullptr) continue;
+            const NearestWithin nearest =
+                FindNearest(*idx, moved[i], idx == hint_index ? hint : kNoMatch, max_d2, params);
+            pairs[i] = {idx, nearest.index, nearest.worst};
+            if (nearest.index == kNoMatch) continue;
+            hint = nearest.index;
+            hint_index = idx;
+          }
+        }
+      });
   std::vector<size_t> used;
   double sum_d2 = 0;
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();

@@ -66,6 +66,7 @@ constexpr double kMinColourAgreement = 0.3;
 // 1e-4 with 0.1 % noise; the least of the determinable shapes of the registration table, the
 // default scene's dome on its plate, 2e-4, and a skull's vault 2e-3.
 constexpr double kMinConditioning = 1e-4;
+constexpr int kGeometryOnlyRivals = 8;  // RANSAC modes refined where geometry alone decides
 
 double Ms(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
@@ -678,8 +679,8 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     double roi_fitness = -1;
     size_t roi_points = 0;
     bool roi_wide = false;
-    bool joined = false;  // it came within agreement_mm of `near` after a stage (and stopped)
-    FitQuality quality;   // at the last reach, where it passed the gates
+    bool joined = false;     // it came within agreement_mm of `near` after a stage (and stopped)
+    FitQuality quality;      // at the last reach, where it passed the gates
     bool geometric = false;  // its last reach ran again without colour (they did not agree)
   };
   // `near` (the second opinion): stop after the stage that brings the pose within agreement_mm
@@ -710,8 +711,8 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     // colours): the last reach again, geometry alone.
     std::optional<FitQuality> quality;
     if (!out.joined && icp_options.colored && icp.fitness > 0) {
-      quality = EvaluateFit(fine, *m.icp, icp.target_from_source, reaches.back(),
-                            icp_options.same_class);
+      quality =
+          EvaluateFit(fine, *m.icp, icp.target_from_source, reaches.back(), icp_options.same_class);
       if (quality->colour_agreement < kMinColourAgreement) {
         IcpOptions geometric = icp_options;
         geometric.colored = false;
@@ -870,13 +871,21 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     for (size_t k = 0; k < modes.size(); ++k) by_score.emplace_back(-check(modes[k].h), k);
     std::stable_sort(by_score.begin(), by_score.end());
     const double accepted_score = -ranked[accepted].first;
+    // Where geometry alone decides (the colours do not agree at the fit), noisy FPFH can leave
+    // RANSAC's best start with a pose that fits much of a vault tilted (21 deg off, fitness
+    // 0.6-0.75, the right pose 1.0): then up to kGeometryOnlyRivals modes are refined, whatever
+    // their check score, and the best verified one is kept.
+    const bool geometry_only = best.quality.colour_agreement < kMinColourAgreement;
+    int refined = 0;
     for (const auto& [minus_score, k] : by_score) {
-      if (-minus_score < o.second_opinion_score * accepted_score) break;
+      if (!geometry_only && -minus_score < o.second_opinion_score * accepted_score) break;
       const Eigen::Isometry3d& start = modes[k].h;
       const int inliers = modes[k].inliers;
       if (RmsApart(start, best.target_from_source, fine) <= reaches.front()) continue;
       judge(refine(start, &best.target_from_source), start, inliers, "RANSAC");
-      break;
+      if (!geometry_only || ++refined == kGeometryOnlyRivals ||
+          r.second_opinion == SecondOpinion::kAmbiguous)
+        break;
     }
     // Half turns: a shape close to symmetric under one (a vault about its dorsal axis, a box, a
     // dome on a plate) fits nearly as well turned, and RANSAC may have drawn only the wrong one.
@@ -901,6 +910,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   }
   r.conditioning = best.quality.conditioning;
   r.colour_agreement = best.quality.colour_agreement;
+
   // A continuous symmetry (a plane, a sphere): some motion keeps the target on the model, and the
   // colours do not pin it. The other pose is the accepted one moved along it by a tenth of the
   // target's radius.

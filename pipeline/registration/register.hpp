@@ -171,7 +171,12 @@ struct RegistrationOptions {
   // brings it within agreement_mm (RMS; 0: the last ICP reach) of the accepted pose. If it passes
   // the gates and ends farther with a fitness within ambiguity_fitness of the accepted one's, the
   // pose is ambiguous (failure); if its fitness is higher by more than that, it becomes the
-  // result. Off: no second opinion.
+  // result; at comparable fitness, colours that agree clearly better with one pose pick it.
+  // Where the colours do not agree at the fit (geometry alone decides), up to 8 modes are refined
+  // whatever their score. Then the accepted pose's half turns about the model's principal axes
+  // are checked and judged alike, and a pose the geometry leaves free (a plane, a sphere:
+  // FitQuality::conditioning below 1e-4) with colours that do not fix it is ambiguous too.
+  // Off: none of this.
   bool second_opinion = true;
   double second_opinion_score = 0.5;
   double agreement_mm = 0;
@@ -237,10 +242,12 @@ const char* SecondOpinionName(SecondOpinion s);  // "not run", "none", "rejected
 
 // success true guarantees: a RANSAC start refined by ICP to a finite pose that ICP turned by at
 // most max_icp_turn_deg from its start, within the orientation bounds (when enabled), with final
-// fitness >= min_fitness and inlier RMSE <= max_rmse_fraction of the last reach, and no other
-// checked hypothesis that converges elsewhere to a comparable fitness (second_opinion). It does
-// not guarantee the pose is right where the model has a symmetry no checked start explored, or
-// where the target barely overlaps the model.
+// fitness >= min_fitness and inlier RMSE <= max_rmse_fraction of the last reach, no other
+// checked hypothesis or half turn that converges elsewhere to a comparable fitness and colour
+// agreement, and no motion the geometry leaves free (second_opinion). It does not guarantee the
+// pose is right where the model has a symmetry no checked start explored, or where the target
+// barely overlaps the model: the registration table (`mscs-twin bench register-table`) measures
+// how often that happens.
 struct RegistrationResult {
   bool success = false;
   // Why it failed: "too few points: ...", "no consensus: ...", "divergence: ...",

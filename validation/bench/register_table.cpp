@@ -305,6 +305,9 @@ void TableOptions::Check() const {
     throw InputError(fmt::format("TableOptions.points must be in [100, 1e6], got {}", points));
   if (cases < 1 || cases > 100000)
     throw InputError(fmt::format("TableOptions.cases must be in [1, 1e5], got {}", cases));
+  if (only_case < 0 || only_case > cases)
+    throw InputError(
+        fmt::format("--case {} is not one of the {} cases (--cases)", only_case, cases));
   options.Check();
 }
 
@@ -466,7 +469,8 @@ TableCounts RunRegisterTable(const TableOptions& o, const Log& log, const Log& p
   if (const fs::path dir = fs::absolute(o.json).parent_path(); !fs::is_directory(dir))
     throw InputError(
         fmt::format("--json '{}': folder '{}' does not exist", o.json.string(), dir.string()));
-  const std::vector<TableCase> cases = DrawTableCases(o);
+  std::vector<TableCase> cases = DrawTableCases(o);
+  if (o.only_case > 0) cases = {cases[static_cast<size_t>(o.only_case - 1)]};
   std::vector<TableRow> rows;
   nlohmann::json jrows = nlohmann::json::array();
   const auto t0 = std::chrono::steady_clock::now();
@@ -484,7 +488,8 @@ TableCounts RunRegisterTable(const TableOptions& o, const Log& log, const Log& p
         r.translation_error_fraction, r.result.success ? "" : "; ", r.result.reason,
         Duration(elapsed / static_cast<double>(i + 1) *
                  static_cast<double>(cases.size() - i - 1))));
-    jrows.push_back({{"shape", TableShapeName(c.shape)},
+    jrows.push_back({{"case", o.only_case > 0 ? o.only_case : static_cast<int>(i + 1)},
+                     {"shape", TableShapeName(c.shape)},
                      {"size_mm", c.size_mm},
                      {"colour", TableColourName(c.colour)},
                      {"symmetric", Symmetric(c.shape, c.colour)},
@@ -498,6 +503,10 @@ TableCounts RunRegisterTable(const TableOptions& o, const Log& log, const Log& p
                      {"rotation_error_deg", r.rotation_error_deg},
                      {"translation_error_fraction", r.translation_error_fraction},
                      {"fitness", r.result.fitness},
+                     {"inlier_rmse_mm", r.result.inlier_rmse_mm},
+                     {"last_reach_mm", r.result.used.icp_max_correspondence_mm.empty()
+                                           ? 0.0
+                                           : r.result.used.icp_max_correspondence_mm.back()},
                      {"conditioning", r.result.conditioning},
                      {"colour_agreement", r.result.colour_agreement},
                      {"second_opinion", pipeline::SecondOpinionName(r.result.second_opinion)},

@@ -79,7 +79,8 @@ struct TableOptions {
   // Random cases: shape, size, colour uniform; noise uniform in [0, 0.002]; overlap uniform in
   // [0.6, 1]; a pose up to 30 deg about a random axis and up to 10 % of the size away.
   int cases = 200;
-  uint64_t seed = 1000;                   // the tests use seeds below 1000
+  int only_case = 0;     // > 0: run only this case (1-based) of the draws, as its JSON row names it
+  uint64_t seed = 1000;  // the tests use seeds below 1000
   std::filesystem::path json;             // the table and its counts (required by the command)
   std::filesystem::path ct_dir;           // the micro-CT template (default: the project's asset)
   pipeline::RegistrationOptions options;  // register's defaults

@@ -117,6 +117,8 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   tb->add_option("--cases", rt->cases, "Random cases (200)")->check(InRange(1, 100000));
   tb->add_option("--seed", rt->seed, "Seed of the cases (1000; the tests use seeds below 1000)")
       ->check(InRange(0, kMaxSeed));
+  tb->add_option("--case", rt->only_case, "Run only this case of the draws (a JSON row's \"case\")")
+      ->check(InRange(1, 100000));
   tb->add_option("--points", rt->points, "Points of the model and of the target (20000)")
       ->check(InRange(100, 1000000));
   tb->add_option("--shapes", *shapes,

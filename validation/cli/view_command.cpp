@@ -38,7 +38,7 @@ std::pair<int, int> ParseSize(const std::string& s) {
   return {std::stoi(m[1]), std::stoi(m[2])};
 }
 
-// --layers rgb,cloud_b,estimate,truth: the layers shown at the start.
+// --layers rgb,cloud_b,estimate,truth,second: the layers shown at the start.
 void ParseLayers(const std::string& list, bool shown[view::kLayerKinds]) {
   for (int k = 0; k < view::kLayerKinds; ++k) shown[k] = false;
   std::stringstream ss(list);
@@ -48,8 +48,8 @@ void ParseLayers(const std::string& list, bool shown[view::kLayerKinds]) {
       if (word == view::LayerName(static_cast<view::LayerKind>(k))) shown[k] = known = true;
     }
     if (!known) {
-      throw InputError(
-          fmt::format("--layers: unknown layer '{}' (rgb, cloud_b, estimate, truth)", word));
+      throw InputError(fmt::format(
+          "--layers: unknown layer '{}' (rgb, cloud_b, estimate, truth, second)", word));
     }
   }
 }
@@ -201,8 +201,9 @@ void AddViewCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
                   "left, top, oblique or side (default: left when calibrated, else top)")
       ->check(CLI::IsMember({"left", "top", "oblique", "side"}));
   cmd->add_option("--size", a->size, "WIDTHxHEIGHT in px (default: the left camera's, or 960x540)");
-  cmd->add_option("--layers", a->layers,
-                  "Layers shown at the start, comma-separated: rgb,cloud_b,estimate,truth (all)");
+  cmd->add_option(
+      "--layers", a->layers,
+      "Layers shown at the start, comma-separated: rgb,cloud_b,estimate,truth,second (all)");
   cmd->add_option("--calib", a->in.calib_dir,
                   "Folder with calib_pinhole.yaml, calib_linear.yaml, result.json (default: DIR)");
   cmd->add_option("--pose", a->in.pose, "The estimated pose (register --json, or estimates file)");

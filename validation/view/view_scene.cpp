@@ -32,6 +32,7 @@ bool IsFile(const fs::path& p) {
 // a yellow that no label colour is near.
 const Eigen::Vector3f kEstimateColour(1.0f, 1.0f, 1.0f);
 const Eigen::Vector3f kTruthColour(1.0f, 0.82f, 0.1f);
+const Eigen::Vector3f kSecondColour(1.0f, 0.2f, 0.9f);  // magenta: the ambiguous result's other
 
 Layer MakeLayer(LayerKind kind, const fs::path& file,
                 const Eigen::Isometry3d& view_from_cloud = Eigen::Isometry3d::Identity(),
@@ -60,8 +61,9 @@ Eigen::Isometry3d RigidOrThrow(const nlohmann::json& rows, const fs::path& file,
 // estimates, truth.json). nullopt, with a note, when frame 0 is absent or failed.
 struct PoseRead {
   std::optional<Eigen::Isometry3d> pose;
-  std::string model_named;  // the register result's "model"
-  std::string status;       // "", or why the pose is doubtful or missing
+  std::optional<Eigen::Isometry3d> second;  // an ambiguous register result's other pose
+  std::string model_named, cloud_named;     // the register result's "model" and "cloud"
+  std::string status;                       // "", or why the pose is doubtful or missing
 };
 PoseRead ReadFramePose(const fs::path& f) {
   PoseRead r;
@@ -69,6 +71,16 @@ PoseRead ReadFramePose(const fs::path& f) {
   if (j.is_object() && j.contains("target_from_source")) {
     r.pose = RigidOrThrow(j.at("target_from_source"), f, "target_from_source");
     if (j.contains("model") && j.at("model").is_string()) r.model_named = j.at("model");
+    if (j.contains("cloud") && j.at("cloud").is_string()) r.cloud_named = j.at("cloud");
+    if (j.contains("ambiguous") && j.at("ambiguous").is_boolean() &&
+        j.at("ambiguous").get<bool>()) {
+      const nlohmann::json* v = j.contains("verification") ? &j.at("verification") : nullptr;
+      if (v == nullptr || !v->is_object() || !v->contains("second_target_from_source"))
+        throw InputError(fmt::format(
+            "'{}': ambiguous, but verification.second_target_from_source is missing", f.string()));
+      r.second = RigidOrThrow(v->at("second_target_from_source"), f,
+                              "verification.second_target_from_source");
+    }
     if (j.contains("success") && j.at("success").is_boolean() && !j.at("success").get<bool>()) {
       r.status = fmt::format("the registration failed ({})",
                              j.contains("reason") && j.at("reason").is_string()
@@ -129,6 +141,17 @@ fs::path FindPoseFile(const ViewInputs& in) {
   return {};
 }
 
+// A file a register result names, as `register` was given it: from where it ran, else beside
+// the result. Empty when neither exists.
+fs::path FindNamed(const std::string& named, const fs::path& pose_file) {
+  const fs::path p = named;
+  for (const fs::path& c :
+       {p, pose_file.parent_path() / p, pose_file.parent_path() / p.filename()}) {
+    if (IsFile(c)) return c;
+  }
+  return {};
+}
+
 // The model an estimated pose places. Empty when none is found (`why` says what was looked for).
 fs::path FindModel(const ViewInputs& in, const fs::path& pose_file, const std::string& named,
                    std::string* why) {
@@ -138,15 +161,12 @@ fs::path FindModel(const ViewInputs& in, const fs::path& pose_file, const std::s
     return in.model;
   }
   if (!named.empty()) {
-    // As `register` was given it: from where it ran, else beside the result.
-    const fs::path p = named;
-    for (const fs::path& c :
-         {p, pose_file.parent_path() / p, pose_file.parent_path() / p.filename()}) {
-      if (IsFile(c)) return c;
+    const fs::path p = FindNamed(named, pose_file);
+    if (p.empty()) {
+      *why = fmt::format("the model '{}' that {} names is not found (give --model)", named,
+                         pose_file.filename().string());
     }
-    *why = fmt::format("the model '{}' that {} names is not found (give --model)", named,
-                       pose_file.filename().string());
-    return {};
+    return p;
   }
   // estimates/<case>_<method>.json of an experiment: cloud_a_<case>.ply beside estimates/.
   const std::string stem = pose_file.stem().string();
@@ -234,6 +254,8 @@ const char* LayerName(LayerKind k) {
       return "estimate";
     case LayerKind::kTruth:
       return "truth";
+    case LayerKind::kSecond:
+      return "second";
   }
   return "?";
 }
@@ -248,6 +270,8 @@ const char* LayerTitle(LayerKind k) {
       return "model, estimated pose (white)";
     case LayerKind::kTruth:
       return "model, ground-truth pose (yellow)";
+    case LayerKind::kSecond:
+      return "model, the ambiguous result's other pose (magenta)";
   }
   return "?";
 }
@@ -401,7 +425,8 @@ ViewScene LoadViewScene(const ViewInputs& in) {
   }
 
   const fs::path pose_file = FindPoseFile(in);
-  std::string estimate_case;  // the experiment's case of the estimate
+  std::optional<Layer> second;  // after the truth, in LayerKind order
+  std::string estimate_case;    // the experiment's case of the estimate
   if (!pose_file.empty()) {
     const PoseRead pr = ReadFramePose(pose_file);
     std::string why;
@@ -417,7 +442,33 @@ ViewScene LoadViewScene(const ViewInputs& in) {
         l.source += " (" + pr.status + ")";
         s.notes.push_back(fmt::format("estimate: {}: {}", pose_file.string(), pr.status));
       }
+      if (pr.second) {
+        Layer other = l;
+        other.kind = LayerKind::kSecond;
+        other.view_from_cloud = *pr.second;
+        other.colour = kSecondColour;
+        other.source =
+            fmt::format("{} placed by {}'s other pose", model.string(), pose_file.string());
+        second = std::move(other);
+      }
       s.layers.push_back(std::move(l));
+    }
+    // The cloud the result registered to, when the folder shows no cloud of its own.
+    const bool has_cloud = std::any_of(s.layers.begin(), s.layers.end(), [](const Layer& l) {
+      return l.kind == LayerKind::kRgb || l.kind == LayerKind::kCloudB;
+    });
+    if (!pr.cloud_named.empty() && !has_cloud) {
+      const fs::path cloud = FindNamed(pr.cloud_named, pose_file);
+      if (cloud.empty()) {
+        s.notes.push_back(fmt::format("the cloud '{}' that {} names is not found: not shown",
+                                      pr.cloud_named, pose_file.filename().string()));
+      } else {
+        Layer l = MakeLayer(LayerKind::kRgb, cloud);
+        l.title = "target cloud (register --cloud)";
+        l.source =
+            fmt::format("{}, the cloud {} registered to", cloud.string(), pose_file.string());
+        s.layers.insert(s.layers.begin(), std::move(l));
+      }
     }
   }
 
@@ -435,6 +486,7 @@ ViewScene LoadViewScene(const ViewInputs& in) {
       s.layers.push_back(std::move(l));
     }
   }
+  if (second) s.layers.push_back(std::move(*second));
 
   if (s.layers.empty()) {
     if (!s.notes.empty())

@@ -15,10 +15,11 @@
 
 namespace twin::validation::view {
 
-enum class LayerKind { kRgb, kCloudB, kEstimate, kTruth };
-inline constexpr int kLayerKinds = 4;
-// "rgb", "cloud_b", "estimate", "truth": the names of --layers; the key that toggles a layer is
-// its index + 1.
+// kSecond: the other pose of an ambiguous `register` result (both passed verification).
+enum class LayerKind { kRgb, kCloudB, kEstimate, kTruth, kSecond };
+inline constexpr int kLayerKinds = 5;
+// "rgb", "cloud_b", "estimate", "truth", "second": the names of --layers; the key that toggles a
+// layer is its index + 1.
 const char* LayerName(LayerKind k);
 const char* LayerTitle(LayerKind k);  // "RGB cloud", "Cloud B", ...
 
@@ -85,7 +86,9 @@ struct ViewInputs {
 //                "target_from_source" (register --json), DIR/estimates/same_skull_<method>.json
 //                (experiment, frame 0; R+Cs+Co first); its model: --model, the register
 //                result's "model", DIR/cloud_a_<case>.ply for an experiment's estimates,
-//                DIR/cloud_a.ply
+//                DIR/cloud_a.ply; an ambiguous register result's other pose places the same
+//                model (layer 5); a register result's "cloud" is the RGB layer when the folder
+//                has no cloud.ply or Cloud B
 //   truth        DIR/truth.json (experiment, frame 0) placing DIR/cloud_a_same_skull.ply
 //   camera       calib_pinhole.yaml (K1, image size) with cam_left_from_lm' from result.json
 //                (experiment) or fitted from calib_pinhole.yaml and calib_linear.yaml

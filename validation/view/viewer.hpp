@@ -21,7 +21,7 @@ const std::vector<std::string>& CameraNames();
 struct RenderOptions {
   std::string camera;         // empty: left when the folder has it, else top
   int width = 0, height = 0;  // px; 0: the left camera's image size, else 960 x 540
-  bool shown[kLayerKinds] = {true, true, true, true};  // by LayerKind, at the start
+  bool shown[kLayerKinds] = {true, true, true, true, true};  // by LayerKind, at the start
   double point_size_px = 0;  // 0: from each layer's point spacing on screen
   bool legend = false;       // the layer legend in a snapshot (the window always has it)
 
