@@ -66,6 +66,7 @@ constexpr double kMinColourAgreement = 0.3;
 // 1e-4 with 0.1 % noise; the least of the determinable shapes of the registration table, the
 // default scene's dome on its plate, 2e-4, and a skull's vault 2e-3.
 constexpr double kMinConditioning = 1e-4;
+constexpr double kSettledColourAgreement = 0.8;  // no half-turn rivals above this
 constexpr int kGeometryOnlyRivals = 8;  // RANSAC modes refined where geometry alone decides
 
 double Ms(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
@@ -895,7 +896,13 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     const char* names[3] = {"half turn about the model's least axis",
                             "half turn about the model's middle axis",
                             "half turn about the model's longest axis"};
-    for (int k = 0; k < 3 && r.second_opinion != SecondOpinion::kAmbiguous; ++k) {
+    // Not where the colours agree closely at the accepted pose (the skull's classes, paint): it
+    // is then no half-turned copy of the right pose, whose colours would disagree, and the three
+    // ICPs are saved. A render's shading is symmetric with the shape: a flipped dome on its plate
+    // still agrees 0.48 (0.7 the right pose).
+    const bool settled_by_colour = best.quality.colour_agreement >= kSettledColourAgreement;
+    for (int k = 0; k < 3 && !settled_by_colour && r.second_opinion != SecondOpinion::kAmbiguous;
+         ++k) {
       Eigen::Isometry3d turn = Eigen::Isometry3d::Identity();  // model frame
       turn.linear() = Eigen::AngleAxisd(std::numbers::pi, m.axes.col(k)).matrix();
       turn.translation() = m.centroid - turn.linear() * m.centroid;
