@@ -789,10 +789,11 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
       out.rejection = fmt::format("no consensus: inlier RMSE {:.4g} mm after ICP, need <= {:.4g}",
                                   out.rmse_mm, u.max_rmse_mm);
     } else {
-      out.quality = quality && out.roi_fitness < 0
-                        ? *quality
-                        : EvaluateFit(fine, *m.icp, model_from_target, reaches.back(),
-                                      icp_options.same_class);
+      // The global fit's, before the region's ICP where that ran: it refines locally, and its
+      // conditioning and colour agreement are the shape's.
+      out.quality = quality ? *quality
+                            : EvaluateFit(fine, *m.icp, model_from_target, reaches.back(),
+                                          icp_options.same_class);
     }
     return out;
   };
