@@ -104,6 +104,8 @@ def base_commands(fx, src):
         "bench segment": ["--json", "{O}/b.json", "--repeats", "1"] + QUARTER,
         "bench locate": ["--json", "{O}/b.json", "--repeats", "1", "--size", "256"],
         "bench startup": ["--json", "{O}/b.json", "--repeats", "1"],
+        "bench register-table": ["--json", "{O}/b.json", "--cases", "1", "--points", "500",
+                                 "--shapes", "plane"],
         "dataset": ["--config", fx["ds_config"], "--count", "1", "--out", "{O}/ds"],
         "train-seg": ["--data", fx["ds"], "--out", "{O}/m.pt", "--epochs", "1", "--iterations",
                       "1", "--batch", "1", "--crop", "32", "--eval-images", "0",
@@ -124,6 +126,11 @@ def base_commands(fx, src):
         "report": [exp, "--out", "{O}/rep.md"],
         "view": [f64, "--snapshot", "{O}/v.png", "--size", "64x64"],
     }
+
+
+# Exit 3: a complete result that is not an answer (`locate`: a point not found; `register`: two
+# verified poses). Its files are the result, not partial output.
+RESULT_NOT_ANSWER = 3
 
 
 def run(cmd, timeout, cwd=None):
@@ -288,7 +295,7 @@ def check(exe, case, work, n, timeout):
         errors = [l for l in lines if l.startswith("mscs-twin:")]
         if len(errors) != 1 or lines[-1] != errors[0]:
             problem = "%d error lines on stderr for exit %d" % (len(errors), rc)
-        elif os.listdir(o):
+        elif os.listdir(o) and rc != RESULT_NOT_ANSWER:
             problem = "partial output: " + ", ".join(sorted(os.listdir(o))[:5])
     shutil.rmtree(o, ignore_errors=True)
     shutil.rmtree(aux, ignore_errors=True)
