@@ -88,7 +88,9 @@ struct FitQuality {
   // centroid: near 0 where some motion keeps every point on the surface (along a plane, about a
   // sphere's centre), so that the geometry alone does not fix the pose. 0 without pairs.
   double conditioning = 0;
-  Eigen::Matrix<double, 6, 1> free_motion = Eigen::Matrix<double, 6, 1>::Zero();  // its vector
+  // Its eigenvector, unit: (rotation vector x radius_mm, translation in mm), in the target's
+  // frame, about `centroid`.
+  Eigen::Matrix<double, 6, 1> free_motion = Eigen::Matrix<double, 6, 1>::Zero();
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();  // of the moved pairs (target frame)
   double radius_mm = 0;                                // their RMS radius about it
   // 1 - mean squared intensity difference of the pairs / that of unrelated pairs (each source

@@ -62,9 +62,10 @@ constexpr size_t kProbes = 16;
 constexpr double kColourAgreementMargin = 0.1;
 constexpr double kMinColourAgreement = 0.3;
 // The geometry leaves the pose free (FitQuality::conditioning below this) and the colours do not
-// fix it (agreement below kMinColourAgreement): ambiguous. A plane gives 0 and a hemisphere about
-// 1e-4 with 0.1 % noise; the least of the determinable shapes of the registration table, the
-// default scene's dome on its plate, 2e-4, and a skull's vault 2e-3.
+// fix it (agreement below kMinColourAgreement): ambiguous. A plane gives 0 and a hemisphere
+// 6e-5 to 1e-4 with up to 0.2 % noise (the half turns and RANSAC rivals catch it as well); the
+// least of the determinable shapes of the registration table, the default scene's dome on its
+// plate, 2e-4, and a skull's vault 2e-3.
 constexpr double kMinConditioning = 1e-4;
 constexpr double kSettledColourAgreement = 0.8;  // no half-turn rivals above this
 constexpr int kGeometryOnlyRivals = 8;  // RANSAC modes refined where geometry alone decides
@@ -593,18 +594,22 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   }
   std::vector<Draw> draws;
   draws.reserve(static_cast<size_t>(o.ransac.iterations));
-  for (int it = 0; it < o.ransac.iterations; ++it) {
-    const size_t a = pick(rng), b = pick(rng), c = pick(rng);
-    if (a == b || b == c || a == c) continue;
-    const std::array<size_t, 3> ids = {a, b, c};
-    bool ok = true;
-    for (int k = 0; k < 3 && ok; ++k) {
+  // Three distinct correspondences whose edges are long enough and agree in length.
+  auto edges_agree = [&](const std::array<size_t, 3>& ids) {
+    if (ids[0] == ids[1] || ids[1] == ids[2] || ids[0] == ids[2]) return false;
+    for (int k = 0; k < 3; ++k) {
       const size_t i = ids[k], j = ids[(k + 1) % 3];
       const double ds = (cs[i] - cs[j]).norm(), dt = (ct[i] - ct[j]).norm();
-      ok = ds > min_edge && dt > min_edge &&
-           std::min(ds, dt) >= o.ransac.edge_similarity * std::max(ds, dt);
+      if (!(ds > min_edge && dt > min_edge &&
+            std::min(ds, dt) >= o.ransac.edge_similarity * std::max(ds, dt)))
+        return false;
     }
-    if (ok) draws.push_back({ids, Eigen::Isometry3d::Identity()});
+    return true;
+  };
+  for (int it = 0; it < o.ransac.iterations; ++it) {
+    const size_t a = pick(rng), b = pick(rng), c = pick(rng);
+    const std::array<size_t, 3> ids = {a, b, c};
+    if (edges_agree(ids)) draws.push_back({ids, Eigen::Isometry3d::Identity()});
   }
   tbb::parallel_for(tbb::blocked_range<size_t>(0, draws.size(), 64),
                     [&](const tbb::blocked_range<size_t>& range) {
@@ -792,7 +797,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
       // The global fit's, before the region's ICP where that ran: it refines locally, and its
       // conditioning and colour agreement are the shape's.
       out.quality = quality ? *quality
-                            : EvaluateFit(fine, *m.icp, model_from_target, reaches.back(),
+                            : EvaluateFit(fine, *m.icp, icp.target_from_source, reaches.back(),
                                           icp_options.same_class);
     }
     return out;
@@ -841,31 +846,51 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
 
   // The second opinion: the best checked mode apart from the accepted pose, if it explains
   // enough of the target; then the accepted pose's half turns.
+  // Judges one rival against `best` (adopting it when better) and records it in r.second_* unless
+  // an earlier rival's record says more: ambiguous, then better, worse, rejected, agrees.
+  auto weight = [](SecondOpinion s) {
+    switch (s) {
+      case SecondOpinion::kAmbiguous:
+        return 5;
+      case SecondOpinion::kBetter:
+        return 4;
+      case SecondOpinion::kWorse:
+        return 3;
+      case SecondOpinion::kRejected:
+        return 2;
+      case SecondOpinion::kAgrees:
+        return 1;
+      default:
+        return 0;
+    }
+  };
   auto judge = [&](const Refined& other, const Eigen::Isometry3d& start, int inliers,
                    const char* origin) {
-    r.second_fitness = other.fitness;
-    r.second_inlier_rmse_mm = other.rmse_mm;
-    r.second_distance_mm = RmsApart(other.target_from_source, best.target_from_source, fine);
-    r.second_target_from_source = other.target_from_source;
-    r.second_origin = origin;
-    if (other.joined) {
-      r.second_opinion = SecondOpinion::kAgrees;
-    } else if (!other.rejection.empty()) {
-      r.second_opinion = SecondOpinion::kRejected;
-      r.second_rejection = other.rejection;
-    } else if (r.second_distance_mm <= u.agreement_mm) {
-      r.second_opinion = SecondOpinion::kAgrees;
-    } else {
-      r.second_opinion = compare(best, other);
-      r.second_colour_agreement = other.quality.colour_agreement;
-      if (r.second_opinion == SecondOpinion::kBetter) {
-        r.ransac_inliers = inliers;
-        r.initial_target_from_source = start;
-        adopt(other);
-        r.second_target_from_source = best.target_from_source;  // the one it replaced
-        best = other;
-      }
+    const double apart = RmsApart(other.target_from_source, best.target_from_source, fine);
+    SecondOpinion verdict = SecondOpinion::kAgrees;
+    if (!other.joined && !other.rejection.empty()) {
+      verdict = SecondOpinion::kRejected;
+    } else if (!other.joined && apart > u.agreement_mm) {
+      verdict = compare(best, other);
     }
+    // The other: the rival, or the pose it replaced.
+    const Refined second = verdict == SecondOpinion::kBetter ? best : other;
+    if (verdict == SecondOpinion::kBetter) {
+      r.ransac_inliers = inliers;
+      r.initial_target_from_source = start;
+      adopt(other);
+      best = other;
+    }
+    if (weight(verdict) < weight(r.second_opinion)) return;
+    r.second_opinion = verdict;
+    r.second_fitness = second.fitness;
+    r.second_inlier_rmse_mm = second.rmse_mm;
+    r.second_distance_mm = apart;
+    r.second_origin = origin;
+    r.second_rejection = verdict == SecondOpinion::kRejected ? other.rejection : "";
+    const bool compared = verdict != SecondOpinion::kRejected && verdict != SecondOpinion::kAgrees;
+    r.second_colour_agreement = compared ? second.quality.colour_agreement : -1;
+    r.second_target_from_source = second.target_from_source;
   };
   if (o.second_opinion) {
     r.second_opinion = SecondOpinion::kNone;
@@ -922,17 +947,24 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   // A continuous symmetry (a plane, a sphere): some motion keeps the target on the model, and the
   // colours do not pin it. The other pose is the accepted one moved along it by a tenth of the
   // target's radius.
-  if (r.second_opinion != SecondOpinion::kAmbiguous && r.conditioning < kMinConditioning &&
-      r.colour_agreement < kMinColourAgreement) {
+  if (o.second_opinion && r.second_opinion != SecondOpinion::kAmbiguous &&
+      r.conditioning < kMinConditioning && r.colour_agreement < kMinColourAgreement) {
     const FitQuality& q = best.quality;
+    // free_motion: (rotation x radius, translation), mm; scaled so that it moves the points at
+    // the radius by about a tenth of it.
     const Eigen::Vector3d w = q.free_motion.head<3>() / std::max(q.radius_mm, 1e-12);
     const Eigen::Vector3d t = q.free_motion.tail<3>();
-    const double step = 0.1 * q.radius_mm / std::max(1e-12, (w * q.radius_mm + t).norm());
+    const double step =
+        0.1 * q.radius_mm / std::max(1e-12, q.free_motion.head<3>().norm() + t.norm());
     Eigen::Isometry3d slide = Eigen::Isometry3d::Identity();  // in the model's frame
     if (w.norm() > 0) slide.linear() = Eigen::AngleAxisd(step * w.norm(), w.normalized()).matrix();
     slide.translation() = q.centroid - slide.linear() * q.centroid + step * t;
     r.second_target_from_source = (slide * best.target_from_source.inverse()).inverse();
     r.second_fitness = best.fitness;
+    r.second_inlier_rmse_mm = best.rmse_mm;
+    r.second_colour_agreement = best.quality.colour_agreement;
+    r.second_distance_mm = RmsApart(r.second_target_from_source, best.target_from_source, fine);
+    r.second_rejection.clear();
     r.second_origin = "free motion";
     r.second_opinion = SecondOpinion::kAmbiguous;
     r.icp_ms = Ms(t1, std::chrono::steady_clock::now());
@@ -946,9 +978,9 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   if (r.second_opinion == SecondOpinion::kAmbiguous) {
     r.ambiguous = true;
     return fail(fmt::format(
-        "ambiguous: two RANSAC starts converged {:.4g} mm apart (RMS) with fitness {:.3f} and "
-        "{:.3f}",
-        r.second_distance_mm, r.fitness, r.second_fitness));
+        "ambiguous: two poses {:.4g} mm apart (RMS) both verified, with fitness {:.3f} and {:.3f} "
+        "(the other from {})",
+        r.second_distance_mm, r.fitness, r.second_fitness, r.second_origin));
   }
   r.success = true;
   r.total_ms = Ms(t0, std::chrono::steady_clock::now());

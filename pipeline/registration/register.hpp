@@ -171,12 +171,14 @@ struct RegistrationOptions {
   // brings it within agreement_mm (RMS; 0: the last ICP reach) of the accepted pose. If it passes
   // the gates and ends farther with a fitness within ambiguity_fitness of the accepted one's, the
   // pose is ambiguous (failure); if its fitness is higher by more than that, it becomes the
-  // result; at comparable fitness, colours that agree clearly better with one pose pick it.
-  // Where the colours do not agree at the fit (geometry alone decides), up to 8 modes are refined
-  // whatever their score. Then the accepted pose's half turns about the model's principal axes
-  // are checked and judged alike, and a pose the geometry leaves free (a plane, a sphere:
-  // FitQuality::conditioning below 1e-4) with colours that do not fix it is ambiguous too.
-  // Off: none of this.
+  // result; at comparable fitness, colours that agree clearly better with one pose pick it
+  // (agreement >= 0.3 for one and 0.1 above the other's). Where the colours do not agree at the
+  // fit (< 0.3: geometry alone decides), up to 8 modes are refined whatever their score. Then,
+  // unless the colours agree closely at the accepted pose (>= 0.8), its half turns about the
+  // model's principal axes that score as well are refined and judged alike (those rejected by a
+  // gate, or that rejoin the pose, are no rivals); and a pose the geometry leaves free (a plane,
+  // a sphere: FitQuality::conditioning below 1e-4) with colours that do not fix it is ambiguous
+  // too, the other pose being the accepted one slid along the free motion. Off: none of this.
   bool second_opinion = true;
   double second_opinion_score = 0.5;
   double agreement_mm = 0;
@@ -231,13 +233,17 @@ struct UsedSettings {
 // What the second opinion found (RegistrationOptions::second_opinion).
 enum class SecondOpinion {
   kNotRun,     // registration failed before, or second_opinion off
-  kNone,       // no other checked hypothesis lies apart from the accepted pose with the score
-  kRejected,   // the other start failed a gate (diverged, out of bounds, low fitness or RMSE)
+  kNone,       // no rival was refined (none lies apart from the accepted pose, or scores enough)
+  kRejected,   // the rival failed a gate (diverged, out of bounds, low fitness or RMSE)
   kAgrees,     // an ICP stage brought it within agreement_mm of the accepted pose
-  kWorse,      // it converged elsewhere with a fitness lower by more than ambiguity_fitness
-  kBetter,     // ... higher by more than that: it is the result
-  kAmbiguous,  // ... within ambiguity_fitness: failure
+  kWorse,      // it converged elsewhere with a fitness lower by more than ambiguity_fitness, or
+               // comparable and its colours agree clearly less
+  kBetter,     // ... higher by more than that, or comparable and its colours agree clearly more:
+               // it is the result
+  kAmbiguous,  // ... comparable in fitness and colours (or a motion left free): failure
 };
+// With several rivals (RANSAC modes, half turns) the result records the one that says most:
+// ambiguous, then better, worse, rejected, agrees.
 const char* SecondOpinionName(SecondOpinion s);  // "not run", "none", "rejected", ...
 
 // success true guarantees: a RANSAC start refined by ICP to a finite pose that ICP turned by at
@@ -286,8 +292,10 @@ struct RegistrationResult {
   bool geometric_last_reach = false;
   // The other start's refined pose (identity where none was refined).
   Eigen::Isometry3d second_target_from_source = Eigen::Isometry3d::Identity();
-  // Two poses far apart both pass verification with comparable fitness: success is false, and
-  // target_from_source and second_target_from_source are the two (the accepted start's first).
+  // Two poses far apart both pass verification with comparable fitness and colours: success is
+  // false, and target_from_source and second_target_from_source are the two (the accepted start's
+  // first). For a motion the geometry leaves free, the second is the first slid along it (not
+  // refined: any pose along it fits as well).
   bool ambiguous = false;
   UsedSettings used;
   double ransac_ms = 0, icp_ms = 0, total_ms = 0;

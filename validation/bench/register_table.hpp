@@ -88,10 +88,10 @@ struct TableOptions {
   void Check() const;  // throws InputError naming the field
 };
 
-// The dense, centred, unit-free base of a shape scaled to size_mm, with its own colours; cached
-// per shape within the process (the CT skull and the render take seconds).
-// The model and the target of a case: independent random draws of `points` from the base, the
-// target cropped to the overlap window, moved by the case's pose and noisy.
+// The model and the target of a case: independent random draws of `points` from the shape's
+// dense sampling (cached per shape within the process: the CT skull and the render take
+// seconds), scaled to size_mm, the target cropped to the overlap window, moved by the case's
+// pose and noisy.
 TableClouds MakeTableClouds(const TableCase& c, int points, const std::filesystem::path& ct_dir);
 
 // Registers one case (the model prepared for it) and classifies the result.
