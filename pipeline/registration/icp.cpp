@@ -44,13 +44,15 @@ constexpr double kRmseResolutionMm = 1e-9;
 // iteration's match and are settled by scanning those instead of descending the tree.
 constexpr size_t kRing = 12;
 
-// Mean squared intensity difference of unrelated pairs below which a cloud has no colour to
-// speak of (intensity in [0, 1]: a spread of about 1 % of the range).
+// Mean squared RGB difference of unrelated pairs (channels in [0, 1], summed) below which a cloud
+// has no colour to speak of (a spread of about 1 % of the range).
 constexpr double kMinColourVariance = 1e-4;
 
 // Source points per block of an ICP evaluation: the unit of work of its threads and of its
 // sums' fixed order.
 constexpr size_t kBlock = 256;
+
+using Rgb8 = Eigen::Matrix<uint8_t, 3, 1>;
 
 // What the inner loop reads of a target point besides its position.
 struct Surfel {
@@ -78,7 +80,8 @@ using KdTree =
 // One searchable set: the whole target or one class of it. Not movable (the tree refers to the
 // adaptor), hence always held by unique_ptr.
 struct Index {
-  Index(std::vector<Eigen::Vector3d> pts, const std::vector<Surfel>& attributes)
+  Index(std::vector<Eigen::Vector3d> pts, const std::vector<Surfel>& attributes,
+        const std::vector<Rgb8>& colours)
       : points(std::move(pts)),
         adaptor{&points},
         tree(3, adaptor, nanoflann::KDTreeSingleIndexAdaptorParams(kLeafSize)) {
@@ -87,9 +90,11 @@ struct Index {
     const size_t m = points.size();
     std::vector<Eigen::Vector3d> ordered(m);
     surfels.resize(m);
+    rgb.resize(m);
     for (size_t i = 0; i < m; ++i) {
       ordered[i] = points[tree.vAcc[i]];
       surfels[i] = attributes[tree.vAcc[i]];
+      rgb[i] = colours[tree.vAcc[i]];
     }
     points = std::move(ordered);
     for (uint32_t i = 0; i < m; ++i) tree.vAcc[i] = i;
@@ -116,6 +121,7 @@ struct Index {
   PointsAdaptor adaptor;
   KdTree tree;
   std::vector<Surfel> surfels;
+  std::vector<Rgb8> rgb;       // EvaluateFit's colour agreement (the ICP reads intensity alone)
   std::vector<uint32_t> ring;  // kRing per point, kNoMatch where the set is smaller
 };
 
@@ -322,16 +328,19 @@ IcpTarget::IcpTarget(const io::ColoredCloud& cloud, double normal_radius_mm,
     m.has_labels = true;
     std::array<std::vector<Eigen::Vector3d>, 256> class_points;
     std::array<std::vector<Surfel>, 256> class_surfels;
+    std::array<std::vector<Rgb8>, 256> class_rgb;
     for (size_t k = 0; k < n; ++k) {
       class_points[cloud.labels[k]].push_back(points[k]);
       class_surfels[cloud.labels[k]].push_back(surfels[k]);
+      class_rgb[cloud.labels[k]].push_back(cloud.rgb[k]);
     }
     for (size_t l = 0; l < class_points.size(); ++l) {
       if (class_points[l].empty()) continue;
-      m.by_label[l] = std::make_unique<Index>(std::move(class_points[l]), class_surfels[l]);
+      m.by_label[l] =
+          std::make_unique<Index>(std::move(class_points[l]), class_surfels[l], class_rgb[l]);
     }
   }
-  m.all = std::make_unique<Index>(std::move(points), surfels);
+  m.all = std::make_unique<Index>(std::move(points), surfels, cloud.rgb);
 }
 
 IcpTarget::~IcpTarget() = default;
@@ -557,23 +566,27 @@ FitQuality EvaluateFit(const io::ColoredCloud& source, const IcpTarget& target,
   f.radius_mm = std::sqrt(r2 / m);
   const double radius = f.radius_mm > 0 ? f.radius_mm : 1;
   Matrix6d info = Matrix6d::Zero();
-  // Intensity sums: the pairs' differences, and the moments that give the mean squared difference
-  // of unrelated pairs (independent draws: var s + var t + (mean s - mean t)^2).
-  double matched = 0, s1 = 0, s2 = 0, t1 = 0, t2 = 0;
+  // Colour sums, in RGB (label colours are of equal intensity but not hue): the pairs' squared
+  // differences, and the moments that give the mean squared difference of unrelated pairs
+  // (independent draws: var s + var t + (mean s - mean t)^2, per channel).
+  double matched = 0;
+  Eigen::Vector3d s1 = Eigen::Vector3d::Zero(), s2 = s1, t1 = s1, t2 = s1;
   for (size_t i : used) {
     const Surfel& t = pairs[i].index->surfels[pairs[i].match];
     Vector6d j;
     j << (moved[i] - centroid).cross(t.n) / radius, t.n;
     info.noalias() += j * j.transpose();
-    const double s = Intensity(source.rgb[i]);
-    matched += (s - t.intensity) * (s - t.intensity);
+    const Eigen::Vector3d s = source.rgb[i].cast<double>() / 255.0;
+    const Eigen::Vector3d c = pairs[i].index->rgb[pairs[i].match].cast<double>() / 255.0;
+    matched += (s - c).squaredNorm();
     s1 += s;
-    s2 += s * s;
-    t1 += t.intensity;
-    t2 += t.intensity * t.intensity;
+    s2 += s.cwiseProduct(s);
+    t1 += c;
+    t2 += c.cwiseProduct(c);
   }
   s1 /= m, s2 /= m, t1 /= m, t2 /= m;
-  const double unrelated = (s2 - s1 * s1) + (t2 - t1 * t1) + (s1 - t1) * (s1 - t1);
+  const double unrelated =
+      ((s2 - s1.cwiseProduct(s1)) + (t2 - t1.cwiseProduct(t1)) + (s1 - t1).cwiseAbs2()).sum();
   const Eigen::SelfAdjointEigenSolver<Matrix6d> eig(info / m);
   const double top = eig.eigenvalues()(5);
   f.conditioning = top > 0 ? std::max(0.0, eig.eigenvalues()(0)) / top : 0;

@@ -93,9 +93,9 @@ struct FitQuality {
   Eigen::Matrix<double, 6, 1> free_motion = Eigen::Matrix<double, 6, 1>::Zero();
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();  // of the moved pairs (target frame)
   double radius_mm = 0;                                // their RMS radius about it
-  // 1 - mean squared intensity difference of the pairs / that of unrelated pairs (each source
-  // point against another pair's target point): near 1 where the colours agree far better than
-  // chance, near 0 where they do not (random colours, or one colour everywhere: then 0).
+  // 1 - mean squared RGB difference of the pairs / that of unrelated pairs (a source point
+  // against an independent target point): near 1 where the colours agree far better than chance,
+  // near 0 where they do not (random colours, or one colour everywhere: then 0).
   double colour_agreement = 0;
 };
 FitQuality EvaluateFit(const io::ColoredCloud& source, const IcpTarget& target,
