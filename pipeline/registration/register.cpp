@@ -925,7 +925,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     // Not where the colours agree closely at the accepted pose (the skull's classes, paint): it
     // is then no half-turned copy of the right pose, whose colours would disagree, and the three
     // ICPs are saved. A render's shading is symmetric with the shape: a flipped dome on its plate
-    // still agrees 0.48 (0.7 the right pose).
+    // still agrees 0.49 (0.64 the right pose).
     const bool settled_by_colour = best.quality.colour_agreement >= kSettledColourAgreement;
     for (int k = 0; k < 3 && !settled_by_colour && r.second_opinion != SecondOpinion::kAmbiguous;
          ++k) {
