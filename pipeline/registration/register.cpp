@@ -69,6 +69,10 @@ constexpr double kMinColourAgreement = 0.3;
 constexpr double kMinConditioning = 1e-4;
 constexpr double kSettledColourAgreement = 0.8;  // no half-turn rivals above this
 constexpr int kGeometryOnlyRivals = 8;  // RANSAC modes refined where geometry alone decides
+// The half turns' scan (Register): axes tilted from the principal axes by these (deg), and its
+// misfit measured on every kHalfTurnScanThinning-th of the check's points.
+constexpr double kHalfTurnTiltsDeg[] = {0, -8, 8, -16, 16};
+constexpr size_t kHalfTurnScanThinning = 4;
 
 double Ms(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
@@ -364,6 +368,7 @@ struct PreparedModel::Impl {
   // about them are the symmetries a shape close to symmetric comes near.
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
   Eigen::Matrix3d axes = Eigen::Matrix3d::Identity();
+  double long_span_mm = 0;  // the extent of the thinned cloud along its longest axis
 };
 
 PreparedModel::PreparedModel(const io::ColoredCloud& source, const ModelOptions& given)
@@ -406,6 +411,13 @@ PreparedModel::PreparedModel(const io::ColoredCloud& source, const ModelOptions&
       cov.noalias() += d * d.transpose();
     }
     m.axes = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(cov).eigenvectors();
+    double lo = 0, hi = 0;
+    for (const auto& p : m.thin.points_mm) {
+      const double x = m.axes.col(2).dot(p.cast<double>() - m.centroid);
+      lo = std::min(lo, x);
+      hi = std::max(hi, x);
+    }
+    m.long_span_mm = hi - lo;
   }
   const bool context =
       o.descriptor == Descriptor::kLabelContext || (o.descriptor == Descriptor::kAuto && m.labels);
@@ -663,6 +675,27 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
       score += p->second.Nearest(q.data(), &id, &d2) && d2 < reach2;
     }
     return score;
+  };
+  // The mean over the target points (every `every`-th) of the squared distance to the model moved
+  // by h, each at most cap2: lower fits better, and it still tells apart poses that bring all the
+  // points within the cap.
+  auto misfit = [&](const Eigen::Isometry3d& h, float cap2, size_t every) {
+    const Eigen::Isometry3d model_from_target = h.inverse();
+    double sum = 0;
+    size_t n = 0;
+    for (size_t i = 0; i < thin.points_mm.size(); i += every, ++n) {
+      const auto p = set.positions.find(same_class ? LabelOf(thin, i) : 0);
+      float d2 = cap2;
+      if (p != set.positions.end()) {
+        const Eigen::Vector3f q =
+            (model_from_target * thin.points_mm[i].cast<double>()).cast<float>();
+        size_t id = 0;
+        float e2 = 0;
+        if (p->second.Nearest(q.data(), &id, &e2)) d2 = std::min(e2, cap2);
+      }
+      sum += d2;
+    }
+    return n == 0 ? static_cast<double>(cap2) : sum / static_cast<double>(n);
   };
   // Checked order: the best first; the next ones are fallbacks if ICP rejects a start.
   std::vector<std::pair<int, size_t>> ranked;  // (-score, shortlist index)
@@ -929,10 +962,37 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     const bool settled_by_colour = best.quality.colour_agreement >= kSettledColourAgreement;
     for (int k = 0; k < 3 && !settled_by_colour && r.second_opinion != SecondOpinion::kAmbiguous;
          ++k) {
-      Eigen::Isometry3d turn = Eigen::Isometry3d::Identity();  // model frame
-      turn.linear() = Eigen::AngleAxisd(std::numbers::pi, m.axes.col(k)).matrix();
-      turn.translation() = m.centroid - turn.linear() * m.centroid;
-      const Eigen::Isometry3d start = best.target_from_source * turn;
+      // A part of an elongated shape, turned, can fit best shifted along it (a vault's caudal
+      // half on its rostral one, a quarter of the skull's length away), and a vault's dorsal axis
+      // leans from its least principal axis by its slope (9 deg): the turn is scanned over axes
+      // tilted up to 16 deg and shifts along the longest axis one ICP reach apart; the start of
+      // least misfit at that reach is refined when it checks at least half as well as the pose.
+      const double step = reaches.front();
+      const float coarse2 = static_cast<float>(step * step);
+      const int shifts = static_cast<int>(std::min(0.5 * m.long_span_mm / step, 64.0));
+      const size_t scan_stride = kHalfTurnScanThinning * stride;
+      Eigen::Isometry3d start = Eigen::Isometry3d::Identity();
+      double start_misfit = std::numeric_limits<double>::infinity();
+      for (const double ta : kHalfTurnTiltsDeg) {
+        for (const double tb : kHalfTurnTiltsDeg) {
+          const Eigen::Vector3d axis =
+              Eigen::AngleAxisd(ta * geom::kDegToRad, m.axes.col((k + 1) % 3)) *
+              (Eigen::AngleAxisd(tb * geom::kDegToRad, m.axes.col((k + 2) % 3)) * m.axes.col(k));
+          Eigen::Isometry3d turn = Eigen::Isometry3d::Identity();  // model frame
+          turn.linear() = Eigen::AngleAxisd(std::numbers::pi, axis).matrix();
+          turn.translation() = m.centroid - turn.linear() * m.centroid;
+          for (int j = -shifts; j <= shifts; ++j) {
+            Eigen::Isometry3d shifted = turn;
+            shifted.pretranslate(j * step * m.axes.col(2));
+            const Eigen::Isometry3d h = best.target_from_source * shifted;
+            const double e = misfit(h, coarse2, scan_stride);
+            if (e < start_misfit) {
+              start = h;
+              start_misfit = e;
+            }
+          }
+        }
+      }
       if (check(start) < o.second_opinion_score * check(best.target_from_source)) continue;
       const Refined other = refine(start, &best.target_from_source);
       if (other.joined || !other.rejection.empty()) continue;  // no rival
