@@ -10,6 +10,8 @@ set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+# The static libraries link into the Python module too (validation/python).
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 
 option(TWIN_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(TWIN_WERROR "Treat warnings as errors" OFF)

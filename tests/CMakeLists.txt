@@ -97,3 +97,12 @@ add_test(NAME slurm_sweep
 set_tests_properties(slurm_sweep PROPERTIES LABELS slurm SKIP_RETURN_CODE 77 TIMEOUT 1200
                                             RUN_SERIAL TRUE)
 add_subdirectory(fuzz)
+
+# The Python package (validation/python) against the CLI's files, with Debian's python3.
+if(TARGET mscs_twin_core)
+  add_test(NAME python_package
+           COMMAND ${TWIN_PYTHON} -m pytest -q -p no:cacheprovider
+                   ${PROJECT_SOURCE_DIR}/validation/python/tests)
+  set_tests_properties(python_package PROPERTIES LABELS e2e TIMEOUT 600 ENVIRONMENT
+      "PYTHONPATH=${CMAKE_BINARY_DIR}/python;MSCS_TWIN_CLI=$<TARGET_FILE:mscs-twin>")
+endif()

@@ -220,7 +220,8 @@ TEST(Registration, SmallEmptyAndHopelessTargetsAreResultsNotCrashes) {
   EXPECT_FALSE(hopeless.success);
   EXPECT_GT(hopeless.correspondences, 3);  // it got as far as RANSAC
   EXPECT_TRUE(hopeless.reason.rfind("no consensus", 0) == 0 ||
-              hopeless.reason.rfind("divergence", 0) == 0)
+              hopeless.reason.rfind("divergence", 0) == 0 ||
+              hopeless.reason.rfind("out of the orientation bounds", 0) == 0)
       << hopeless.reason;
   // Non-finite points and tiny models are input errors.
   io::ColoredCloud bad = tiny;
@@ -354,34 +355,43 @@ TEST(Registration, ConstraintBoundsTheFinalPose) {
   }
 }
 
-// A two-fold symmetric object seen through a symmetric window: two poses fit equally well. The
-// second opinion finds the other one and reports the pose as ambiguous instead of guessing.
-TEST(Registration, SymmetricObjectIsAmbiguousNotASuccess) {
-  io::ColoredCloud model;
+// A two-fold symmetric object (invariant under (x, y) -> (-x, -y), a half turn about z) and its
+// view through a symmetric window, moved by `truth`.
+struct SymmetricScene {
+  io::ColoredCloud model, view;
+  Eigen::Isometry3d truth = Eigen::Isometry3d::Identity();
+};
+SymmetricScene Symmetric() {
+  SymmetricScene s;
   for (double y = -6; y <= 6; y += 0.05) {
     for (double x = -6; x <= 6; x += 0.05) {
-      // Invariant under (x, y) -> (-x, -y): bumps at +-(2, 1) and +-(-1, 3).
+      // Bumps at +-(2, 1) and +-(-1, 3).
       auto bump = [&](double cx, double cy) {
         return 0.6 * std::exp(-((x - cx) * (x - cx) + (y - cy) * (y - cy)) / 1.5);
       };
       const double z = 0.02 * x * x - 0.05 * y * y + 0.03 * x * y + bump(2, 1) + bump(-2, -1) +
                        bump(-1, 3) + bump(1, -3);
-      model.points_mm.emplace_back(x, y, z);
-      model.rgb.emplace_back(128, 128, 128);
+      s.model.points_mm.emplace_back(x, y, z);
+      s.model.rgb.emplace_back(128, 128, 128);
     }
   }
-  Eigen::Isometry3d truth = Eigen::Isometry3d::Identity();
-  truth.linear() = Eigen::AngleAxisd(10 * kDeg, Eigen::Vector3d(1, 2, 3).normalized()).matrix();
-  truth.translation() = Eigen::Vector3d(0.3, -0.2, 0.4);
-  io::ColoredCloud view;
-  for (size_t i = 0; i < model.points_mm.size(); ++i) {
-    const Eigen::Vector3f& p = model.points_mm[i];
+  s.truth.linear() = Eigen::AngleAxisd(10 * kDeg, Eigen::Vector3d(1, 2, 3).normalized()).matrix();
+  s.truth.translation() = Eigen::Vector3d(0.3, -0.2, 0.4);
+  for (size_t i = 0; i < s.model.points_mm.size(); ++i) {
+    const Eigen::Vector3f& p = s.model.points_mm[i];
     if (std::abs(p.x()) > 4 || std::abs(p.y()) > 4.5) continue;  // symmetric too
-    view.points_mm.push_back((truth * p.cast<double>()).cast<float>());
-    view.rgb.push_back(model.rgb[i]);
+    s.view.points_mm.push_back((s.truth * p.cast<double>()).cast<float>());
+    s.view.rgb.push_back(s.model.rgb[i]);
   }
-  const PreparedModel prepared(model, ModelOptions{});
-  const RegistrationResult r = Register(prepared, view, RegistrationOptions{});
+  return s;
+}
+
+// Two poses fit equally well. The second opinion finds the other one and reports the pose as
+// ambiguous instead of guessing.
+TEST(Registration, SymmetricObjectIsAmbiguousNotASuccess) {
+  const SymmetricScene s = Symmetric();
+  const PreparedModel prepared(s.model, ModelOptions{});
+  const RegistrationResult r = Register(prepared, s.view, RegistrationOptions{});
   std::printf("symmetric: success %d, %s (second opinion %s, fitness %.3f / %.3f)\n", r.success,
               r.reason.c_str(), SecondOpinionName(r.second_opinion), r.fitness, r.second_fitness);
   EXPECT_FALSE(r.success);
@@ -390,7 +400,33 @@ TEST(Registration, SymmetricObjectIsAmbiguousNotASuccess) {
   // Without the second opinion it would have been a guess.
   RegistrationOptions o;
   o.second_opinion = false;
-  EXPECT_TRUE(Register(prepared, view, o).success);
+  EXPECT_TRUE(Register(prepared, s.view, o).success);
+}
+
+// The orientation constraint settles the same symmetry: the half-turned pose fits as well but
+// twists 180 deg from the nominal rotation, so the pose within the bounds is kept, and the result
+// records the other as rejected, with why.
+TEST(Registration, TheOrientationConstraintSettlesASymmetry) {
+  const SymmetricScene s = Symmetric();
+  const PreparedModel prepared(s.model, ModelOptions{});
+  RegistrationOptions o;
+  o.constraint.enabled = true;
+  o.constraint.nominal = s.truth.linear();
+  const RegistrationResult r = Register(prepared, s.view, o);
+  std::printf("constrained: success %d, %s (second opinion %s from %s: %s)\n", r.success,
+              r.reason.c_str(), SecondOpinionName(r.second_opinion), r.second_origin.c_str(),
+              r.second_rejection.c_str());
+  ASSERT_TRUE(r.success) << r.reason;
+  EXPECT_FALSE(r.ambiguous);
+  EXPECT_THAT(r.target_from_source, PoseNear(s.truth, kPoseTolDeg, kPoseTolMm));
+  EXPECT_EQ(r.second_opinion, SecondOpinion::kRejected);
+  EXPECT_THAT(r.second_rejection, HasSubstr("out of the orientation bounds"));
+  // The rejected pose is the half-turned one: 180 deg from the kept pose.
+  const double apart_deg = Eigen::AngleAxisd(r.second_target_from_source.linear() *
+                                             r.target_from_source.linear().transpose())
+                               .angle() /
+                           kDeg;
+  EXPECT_NEAR(apart_deg, 180, 5);
 }
 
 TEST(Registration, VoxelDownsampleAveragesAndVotes) {

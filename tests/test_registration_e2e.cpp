@@ -148,7 +148,8 @@ void CheckMethods(const nlohmann::json& j) {
       for (const nlohmann::json& f : t.at("failures")) {
         EXPECT_THAT(f.get<std::string>(),
                     ::testing::ContainsRegex("^frame [0-9]+: (too few points|no consensus|"
-                                             "divergence|ambiguous|not verified)"))
+                                             "divergence|out of the orientation bounds|ambiguous|"
+                                             "not verified)"))
             << m;
       }
     }

@@ -90,3 +90,6 @@ vtk_module_autoinit(TARGETS twin_view
 
 add_executable(mscs-twin cli/main.cpp)
 target_link_libraries(mscs-twin PRIVATE twin::validation twin_view CLI11::CLI11 fmt::fmt)
+
+# The Python package mscs_twin.
+add_subdirectory(python)

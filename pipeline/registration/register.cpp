@@ -721,6 +721,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     bool joined = false;     // it came within agreement_mm of `near` after a stage (and stopped)
     FitQuality quality;      // at the last reach, where it passed the gates
     bool geometric = false;  // its last reach ran again without colour (they did not agree)
+    bool out_of_bounds = false;  // rejected for the orientation constraint alone
   };
   // `near` (the second opinion): stop after the stage that brings the pose within agreement_mm
   // of it; the stages are those of RunIcpStages.
@@ -816,10 +817,18 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     }
     const Eigen::Isometry3d step = out.target_from_source * start.inverse();
     const double moved_deg = Eigen::AngleAxisd(step.linear()).angle() * kRadToDeg;
-    if (moved_deg > o.max_icp_turn_deg || !o.constraint.Allows(out.target_from_source.linear())) {
+    if (moved_deg > o.max_icp_turn_deg) {
       out.rejection =
-          fmt::format("divergence: ICP turned {:.1f} deg away from the RANSAC start{}", moved_deg,
-                      o.constraint.enabled ? " or out of the orientation bounds" : "");
+          fmt::format("divergence: ICP turned {:.1f} deg away from its start", moved_deg);
+    } else if (!o.constraint.Allows(out.target_from_source.linear())) {
+      double twist = 0, tilt = 0;
+      OrientationConstraint::Decompose(
+          out.target_from_source.linear() * o.constraint.nominal.transpose(), &twist, &tilt);
+      out.out_of_bounds = true;
+      out.rejection = fmt::format(
+          "out of the orientation bounds: twist {:.1f} deg, tilt {:.1f} deg from the nominal "
+          "rotation (bounds {:g}, {:g})",
+          twist, tilt, o.constraint.max_twist_deg, o.constraint.max_tilt_deg);
     } else if (out.fitness < o.min_fitness) {
       out.rejection = fmt::format("no consensus: fitness {:.3f} after ICP, need {:.3f}",
                                   out.fitness, o.min_fitness);
@@ -995,7 +1004,11 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
       }
       if (check(start) < o.second_opinion_score * check(best.target_from_source)) continue;
       const Refined other = refine(start, &best.target_from_source);
-      if (other.joined || !other.rejection.empty()) continue;  // no rival
+      if (other.joined) continue;  // no rival
+      // A half turn that ends well but outside the orientation bounds: the constraint settles
+      // the symmetry, and the record says so.
+      if (other.out_of_bounds && other.fitness >= o.min_fitness) judge(other, start, 0, names[k]);
+      if (!other.rejection.empty()) continue;  // no rival
       if (RmsApart(other.target_from_source, best.target_from_source, fine) <= u.agreement_mm)
         continue;
       judge(other, start, 0, names[k]);
