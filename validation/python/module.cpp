@@ -52,7 +52,10 @@ py::array MatArray(const cv::Mat& m) {
     shape.push_back(m.channels());
     strides.push_back(static_cast<py::ssize_t>(m.elemSize1()));
   }
-  return py::array_t<T>(shape, strides, reinterpret_cast<const T*>(keep->data), owner);
+  py::array a = py::array_t<T>(shape, strides, reinterpret_cast<const T*>(keep->data), owner);
+  // Read-only: the scores compare with these buffers (copy to change them).
+  a.attr("setflags")(py::arg("write") = false);
+  return a;
 }
 
 py::array Matrix4(const Eigen::Isometry3d& t) {

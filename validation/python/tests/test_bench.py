@@ -62,6 +62,18 @@ def test_a_frame_is_the_bytes_render_writes(rendered):
         assert np.array_equal(array.view(np.uint32), expected.view(np.uint32)), name
 
 
+def test_a_frames_arrays_are_read_only_views():
+    f = mscs_twin.Bench.default(set=SMALL).render(0)
+    for a in (f.left, f.disparity, f.depth_left, f.normals, f.labels_left):
+        assert not a.flags.writeable
+    with pytest.raises(ValueError):
+        f.disparity[0, 0] = 1  # the truth the scores use
+    # A copy is the user's: the score still compares with the render.
+    estimate = f.disparity.copy()
+    estimate += 0.25
+    assert mscs_twin.score.disparity(f, estimate)["median_abs"] == pytest.approx(0.25, abs=1e-6)
+
+
 def test_cameras_and_poses_are_the_files(rendered):
     import json
     f = mscs_twin.Bench.default(set=SMALL).render(0)
