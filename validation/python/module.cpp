@@ -6,13 +6,16 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <map>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
 #include <string>
+#include <variant>
 #include <vector>
 
 #include "nlohmann/json.hpp"
 #include "pipeline/io/errors.hpp"
+#include "pipeline/stereo/disparity.hpp"
 #include "validation/api/bench.hpp"
 #include "validation/score/score.hpp"
 
@@ -139,6 +142,70 @@ cv::Mat FloatImage(const py::array& a, const char* what) {
       .clone();
 }
 
+// An 8-bit image, H x W (grey) or H x W x 3 (RGB), as OpenCV's BGR or grey (a copy).
+cv::Mat Image8(const py::array& a, const char* what) {
+  if (a.dtype().kind() != 'u' || a.itemsize() != 1)
+    throw twin::InputError(std::string(what) + ": expected a uint8 image, got dtype " +
+                           py::str(a.dtype()).cast<std::string>());
+  if (!(a.ndim() == 2 || (a.ndim() == 3 && a.shape(2) == 3)))
+    throw twin::InputError(std::string(what) + ": expected H x W (grey) or H x W x 3 (RGB)");
+  const auto c = py::array_t<uint8_t, py::array::c_style | py::array::forcecast>::ensure(a);
+  const cv::Mat view(static_cast<int>(c.shape(0)), static_cast<int>(c.shape(1)),
+                     a.ndim() == 2 ? CV_8U : CV_8UC3, const_cast<uint8_t*>(c.data()));
+  cv::Mat out;
+  if (a.ndim() == 2) {
+    out = view.clone();
+  } else {
+    cv::cvtColor(view, out, cv::COLOR_RGB2BGR);
+  }
+  return out;
+}
+
+// SgbmOptions from keyword arguments named as its fields; an unknown name is refused.
+twin::pipeline::SgbmOptions Sgbm(const py::kwargs& kw) {
+  using O = twin::pipeline::SgbmOptions;
+  using Field = std::variant<int O::*, double O::*, bool O::*, std::string O::*>;
+  static const std::map<std::string, Field> fields = {
+      {"min_disparity", &O::min_disparity},
+      {"num_disparities", &O::num_disparities},
+      {"block_size", &O::block_size},
+      {"p1", &O::p1},
+      {"p2", &O::p2},
+      {"uniqueness_ratio", &O::uniqueness_ratio},
+      {"speckle_window", &O::speckle_window},
+      {"speckle_range", &O::speckle_range},
+      {"disp12_max_diff", &O::disp12_max_diff},
+      {"mode", &O::mode},
+      {"highpass_sigma_px", &O::highpass_sigma_px},
+      {"refine", &O::refine},
+      {"refine_window", &O::refine_window},
+      {"refine_iterations", &O::refine_iterations},
+      {"refine_offset", &O::refine_offset},
+      {"consistency_max_dn", &O::consistency_max_dn},
+      {"consistency_sigma_px", &O::consistency_sigma_px},
+      {"fill_invalid", &O::fill_invalid},
+      {"full_width", &O::full_width}};
+  O o;
+  for (const auto& [key, value] : kw) {
+    const std::string k = py::str(key).cast<std::string>();
+    const auto it = fields.find(k);
+    if (it == fields.end()) throw twin::InputError("disparity: unknown option '" + k + "'");
+    try {
+      std::visit(
+          [&](auto member) {
+            using T = std::remove_reference_t<decltype(o.*member)>;
+            o.*member = value.template cast<T>();
+          },
+          it->second);
+    } catch (const py::cast_error&) {
+      throw twin::InputError("disparity: option '" + k + "' has the wrong type (" +
+                             py::str(py::type::of(value)).cast<std::string>() + ")");
+    }
+  }
+  o.Check();
+  return o;
+}
+
 // The score's figures as `mscs-twin score` writes them (the same JSON, so the same digits).
 py::object JsonToPython(const nlohmann::json& j) {
   return py::module_::import("json").attr("loads")(j.dump());
@@ -212,6 +279,34 @@ files `mscs-twin render` writes for the same scene and overrides, for any thread
             return ToPython(b, std::move(f));
           },
           py::arg("i"), "Frame i (0 <= i < len(bench)) with its ground truth, as a Frame.");
+
+  py::module_ pipeline = m.def_submodule(
+      "pipeline", "The pipeline's steps on NumPy arrays, as the commands run them.");
+  pipeline.def(
+      "disparity",
+      [](const py::array& left, const py::array& right, const py::kwargs& kw) {
+        const twin::pipeline::SgbmOptions o = Sgbm(kw);
+        const cv::Mat l = Image8(left, "left"), r = Image8(right, "right");
+        if (l.size() != r.size() || l.type() != r.type())
+          throw twin::InputError("left is " + std::to_string(l.cols) + "x" +
+                                 std::to_string(l.rows) + " but right is " +
+                                 std::to_string(r.cols) + "x" + std::to_string(r.rows) +
+                                 (l.type() != r.type() ? " (or of another kind)" : ""));
+        cv::Mat d;
+        {
+          py::gil_scoped_release release;
+          d = twin::pipeline::ComputeDisparity(l, r, o);
+        }
+        return MatArray<float>(d);
+      },
+      py::arg("left"), py::arg("right"),
+      R"(SGBM disparity of a stereo pair (H x W x 3 uint8 RGB, or H x W grey), as `mscs-twin
+disparity`: H x W float32 x_left - x_right (px), NaN where none was found. Keyword options are
+SgbmOptions' fields: min_disparity=-24, num_disparities=48, block_size=3, p1, p2 (0: 8 and 32
+block^2), uniqueness_ratio=10, speckle_window=150, speckle_range=1, disp12_max_diff=1,
+mode="3way", highpass_sigma_px=0, refine=True, refine_window=9, refine_iterations=2,
+refine_offset=False, consistency_max_dn=0, consistency_sigma_px=2, fill_invalid=False,
+full_width=False.)");
 
   py::module_ score = m.def_submodule(
       "score", "An estimate against a frame's exact truth: the figures of `mscs-twin score`.");

@@ -7,6 +7,6 @@
 Frames and units: docs/python.md. Errors in the input are mscs_twin.InputError (a ValueError)
 with the command line's one-line messages.
 """
-from ._core import Bench, Frame, InputError, score
+from ._core import Bench, Frame, InputError, pipeline, score
 
-__all__ = ["Bench", "Frame", "InputError", "score"]
+__all__ = ["Bench", "Frame", "InputError", "pipeline", "score"]

@@ -227,3 +227,31 @@ def test_the_opencv_sgbm_example_runs_and_scores(capsys):
     assert 0 < figures["valid_fraction"] <= 1
     assert 0 < figures["median_abs"] < 10
     assert "score" in capsys.readouterr().out
+
+
+def test_pipeline_disparity_is_the_clis_bytes(rendered, tmp_path):
+    f = mscs_twin.Bench.default(set=SMALL).render(0)
+    options = {"min_disparity": -16, "num_disparities": 32, "block_size": 5}
+    ours = mscs_twin.pipeline.disparity(f.left, f.right, **options)
+    out = tmp_path / "d.tiff"
+    subprocess.run([CLI, "disparity", "--left", str(rendered / "left.png"), "--right",
+                    str(rendered / "right.png"), "--out", str(out), "--min-disparity", "-16",
+                    "--num-disparities", "32", "--block-size", "5"], check=True,
+                   stdout=subprocess.DEVNULL)
+    theirs = read(out)
+    assert ours.dtype == np.float32 and ours.shape == theirs.shape
+    assert np.array_equal(ours.view(np.uint32), theirs.view(np.uint32))
+    # Grey views match as the CLI's grey conversion does.
+    grey = [cv2.cvtColor(v, cv2.COLOR_RGB2GRAY) for v in (f.left, f.right)]
+    assert np.array_equal(mscs_twin.pipeline.disparity(*grey, **options).view(np.uint32),
+                          theirs.view(np.uint32))
+    with pytest.raises(mscs_twin.InputError, match="unknown option 'blocksize'"):
+        mscs_twin.pipeline.disparity(f.left, f.right, blocksize=5)
+    with pytest.raises(mscs_twin.InputError, match="num.disparities"):
+        mscs_twin.pipeline.disparity(f.left, f.right, num_disparities=17)
+    with pytest.raises(mscs_twin.InputError, match="wrong type"):
+        mscs_twin.pipeline.disparity(f.left, f.right, block_size="five")
+    with pytest.raises(mscs_twin.InputError, match="uint8"):
+        mscs_twin.pipeline.disparity(f.left.astype(np.float32), f.right)
+    with pytest.raises(mscs_twin.InputError, match="but right"):
+        mscs_twin.pipeline.disparity(f.left, f.right[:-1])
