@@ -73,6 +73,7 @@ constexpr int kGeometryOnlyRivals = 8;  // RANSAC modes refined where geometry a
 // misfit measured on every kHalfTurnScanThinning-th of the check's points.
 constexpr double kHalfTurnTiltsDeg[] = {0, -8, 8, -16, 16};
 constexpr size_t kHalfTurnScanThinning = 4;
+constexpr int kHalfTurnRestarts = 2;  // the half turns of a pose a half turn replaced
 
 double Ms(std::chrono::steady_clock::time_point a, std::chrono::steady_clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
@@ -923,7 +924,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
       adopt(other);
       best = other;
     }
-    if (weight(verdict) < weight(r.second_opinion)) return;
+    if (weight(verdict) < weight(r.second_opinion)) return verdict;
     r.second_opinion = verdict;
     r.second_fitness = second.fitness;
     r.second_inlier_rmse_mm = second.rmse_mm;
@@ -933,6 +934,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     const bool compared = verdict != SecondOpinion::kRejected && verdict != SecondOpinion::kAgrees;
     r.second_colour_agreement = compared ? second.quality.colour_agreement : -1;
     r.second_target_from_source = second.target_from_source;
+    return verdict;
   };
   if (o.second_opinion) {
     r.second_opinion = SecondOpinion::kNone;
@@ -969,6 +971,11 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     // ICPs are saved. A render's shading is symmetric with the shape: a flipped dome on its plate
     // still agrees 0.49 (0.64 the right pose).
     const bool settled_by_colour = best.quality.colour_agreement >= kSettledColourAgreement;
+    // A half turn that fits better replaces the pose, whose own half turns are then tried from
+    // the first axis again (a flipped dome on its plate is the half turn about another axis of
+    // RANSAC's poor start; the true pose, its twin under the turn about the dome's axis, shows
+    // the result ambiguous): up to kHalfTurnRestarts times.
+    int restarts = 0;
     for (int k = 0; k < 3 && !settled_by_colour && r.second_opinion != SecondOpinion::kAmbiguous;
          ++k) {
       // A part of an elongated shape, turned, can fit best shifted along it (a vault's caudal
@@ -1011,7 +1018,9 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
       if (!other.rejection.empty()) continue;  // no rival
       if (RmsApart(other.target_from_source, best.target_from_source, fine) <= u.agreement_mm)
         continue;
-      judge(other, start, 0, names[k]);
+      if (judge(other, start, 0, names[k]) == SecondOpinion::kBetter &&
+          restarts++ < kHalfTurnRestarts)
+        k = -1;
     }
   }
   r.conditioning = best.quality.conditioning;
