@@ -663,39 +663,39 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
   const size_t stride =
       std::max<size_t>(1, thin.points_mm.size() / static_cast<size_t>(o.ransac.verify_samples));
   const float reach2 = static_cast<float>(u.verify_reach_mm * u.verify_reach_mm);
-  auto check = [&](const Eigen::Isometry3d& h) {
+  // Calls visit(d2) for every `every`-th target point with its squared distance to the nearest
+  // model point (of its class) after the model is moved by h; infinity without one.
+  auto probe = [&](const Eigen::Isometry3d& h, size_t every, auto&& visit) {
     const Eigen::Isometry3d model_from_target = h.inverse();
-    int score = 0;
-    for (size_t i = 0; i < thin.points_mm.size(); i += stride) {
+    for (size_t i = 0; i < thin.points_mm.size(); i += every) {
+      float d2 = std::numeric_limits<float>::infinity();
       const auto p = set.positions.find(same_class ? LabelOf(thin, i) : 0);
-      if (p == set.positions.end()) continue;
-      const Eigen::Vector3f q =
-          (model_from_target * thin.points_mm[i].cast<double>()).cast<float>();
-      size_t id = 0;
-      float d2 = 0;
-      score += p->second.Nearest(q.data(), &id, &d2) && d2 < reach2;
+      if (p != set.positions.end()) {
+        const Eigen::Vector3f q =
+            (model_from_target * thin.points_mm[i].cast<double>()).cast<float>();
+        size_t id = 0;
+        float e2 = 0;
+        if (p->second.Nearest(q.data(), &id, &e2)) d2 = e2;
+      }
+      visit(d2);
     }
+  };
+  // The target points within the verification reach of the model moved by h.
+  auto check = [&](const Eigen::Isometry3d& h) {
+    int score = 0;
+    probe(h, stride, [&](float d2) { score += d2 < reach2; });
     return score;
   };
   // The mean over the target points (every `every`-th) of the squared distance to the model moved
   // by h, each at most cap2: lower fits better, and it still tells apart poses that bring all the
   // points within the cap.
   auto misfit = [&](const Eigen::Isometry3d& h, float cap2, size_t every) {
-    const Eigen::Isometry3d model_from_target = h.inverse();
     double sum = 0;
     size_t n = 0;
-    for (size_t i = 0; i < thin.points_mm.size(); i += every, ++n) {
-      const auto p = set.positions.find(same_class ? LabelOf(thin, i) : 0);
-      float d2 = cap2;
-      if (p != set.positions.end()) {
-        const Eigen::Vector3f q =
-            (model_from_target * thin.points_mm[i].cast<double>()).cast<float>();
-        size_t id = 0;
-        float e2 = 0;
-        if (p->second.Nearest(q.data(), &id, &e2)) d2 = std::min(e2, cap2);
-      }
-      sum += d2;
-    }
+    probe(h, every, [&](float d2) {
+      sum += std::min(d2, cap2);
+      ++n;
+    });
     return n == 0 ? static_cast<double>(cap2) : sum / static_cast<double>(n);
   };
   // Checked order: the best first; the next ones are fallbacks if ICP rejects a start.
@@ -976,6 +976,10 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
     // RANSAC's poor start; the true pose, its twin under the turn about the dome's axis, shows
     // the result ambiguous): up to kHalfTurnRestarts times.
     int restarts = 0;
+    const double step = reaches.front();  // the scan's shifts, and its misfit's cap
+    const float coarse2 = static_cast<float>(step * step);
+    const int shifts = static_cast<int>(std::min(0.5 * m.long_span_mm / step, 64.0));
+    const size_t scan_stride = kHalfTurnScanThinning * stride;
     for (int k = 0; k < 3 && !settled_by_colour && r.second_opinion != SecondOpinion::kAmbiguous;
          ++k) {
       // A part of an elongated shape, turned, can fit best shifted along it (a vault's caudal
@@ -983,10 +987,6 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
       // leans from its least principal axis by its slope (9 deg): the turn is scanned over axes
       // tilted up to 16 deg and shifts along the longest axis one ICP reach apart; the start of
       // least misfit at that reach is refined when it checks at least half as well as the pose.
-      const double step = reaches.front();
-      const float coarse2 = static_cast<float>(step * step);
-      const int shifts = static_cast<int>(std::min(0.5 * m.long_span_mm / step, 64.0));
-      const size_t scan_stride = kHalfTurnScanThinning * stride;
       Eigen::Isometry3d start = Eigen::Isometry3d::Identity();
       double start_misfit = std::numeric_limits<double>::infinity();
       for (const double ta : kHalfTurnTiltsDeg) {
