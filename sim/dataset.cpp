@@ -194,6 +194,12 @@ DatasetConfig LoadDatasetConfig(const fs::path& path) {
   return c;
 }
 
+bool IsTestSample(const DatasetConfig& c, int index) {
+  if (index < 0) throw InputError(fmt::format("dataset sample index must be >= 0, got {}", index));
+  return ToUnit(HashKey(c.seed, static_cast<uint64_t>(index), Stream::kDataset, 0, 0)) <
+         c.test_fraction;
+}
+
 DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
                                 const std::function<fs::path(const std::string&)>& strain_folder) {
   if (index < 0) throw InputError(fmt::format("dataset sample index must be >= 0, got {}", index));
@@ -204,7 +210,7 @@ DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
   auto sym = [&](uint64_t k, double half) { return (2 * u(k) - 1) * half; };
   DatasetSample s;
   s.index = index;
-  s.test = u(0) < c.test_fraction;
+  s.test = IsTestSample(c, index);
   const DatasetSplit& split = s.test ? c.test : c.train;
   if (!split.strains.empty() && u(1) < c.ct_fraction) {
     const auto i =

@@ -97,6 +97,9 @@ struct DatasetSample {
   std::string scene_yaml;  // the whole scene, as ParseScene reads it
 };
 
+// Whether sample `index` is in the test split (the draw's first number; no scene is built).
+bool IsTestSample(const DatasetConfig& config, int index);
+
 // Draws sample `index`. `strain_folder(name)` gives the folder of a strain's skull specimen.
 DatasetSample DrawDatasetSample(
     const DatasetConfig& config, int index,

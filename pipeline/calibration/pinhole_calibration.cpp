@@ -246,6 +246,36 @@ PinholeStereo CalibratePinhole(const std::vector<cv::Mat>& left, const std::vect
   return s;
 }
 
+PinholeStereo PinholeFromCameras(const cv::Mat& K1, const cv::Mat& D1, const cv::Mat& K2,
+                                 const cv::Mat& D2, const cv::Mat& R, const cv::Mat& T,
+                                 cv::Size image_size, const cv::Vec3d& zero_disparity_at) {
+  auto check = [](const cv::Mat& m, int rows, int cols, const char* name) {
+    if (m.rows * m.cols != rows * cols || (rows > 1 && m.rows != rows) || !cv::checkRange(m))
+      throw InputError(fmt::format("{}: expected a finite {}x{} matrix", name, rows, cols));
+  };
+  check(K1, 3, 3, "K1");
+  check(K2, 3, 3, "K2");
+  check(D1, 1, 5, "D1");
+  check(D2, 1, 5, "D2");
+  check(R, 3, 3, "R");
+  check(T, 3, 1, "T");
+  if (image_size.width < 1 || image_size.height < 1)
+    throw InputError(fmt::format("image size {}x{}", image_size.width, image_size.height));
+  PinholeStereo s;
+  K1.convertTo(s.K1, CV_64F);
+  K2.convertTo(s.K2, CV_64F);
+  D1.reshape(1, 1).convertTo(s.D1, CV_64F);
+  D2.reshape(1, 1).convertTo(s.D2, CV_64F);
+  R.convertTo(s.R, CV_64F);
+  T.reshape(1, 3).convertTo(s.T, CV_64F);
+  s.image_size = image_size;
+  s.principal_point_source_left = s.principal_point_source_right = "given";
+  cv::stereoRectify(s.K1, s.D1, s.K2, s.D2, s.image_size, s.R, s.T, s.R1, s.R2, s.P1, s.P2, s.Q, 0,
+                    0);
+  ShiftZeroDisparityTo(zero_disparity_at, &s);
+  return s;
+}
+
 RectifyMaps MakeRectifyMaps(const PinholeStereo& s) {
   RectifyMaps m;
   cv::initUndistortRectifyMap(s.K1, s.D1, s.R1, s.P1, s.image_size, CV_32FC1, m.left_x, m.left_y);

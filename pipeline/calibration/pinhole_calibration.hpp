@@ -52,6 +52,14 @@ PinholeStereo CalibratePinhole(const std::vector<cv::Mat>& left, const std::vect
                                const std::vector<std::string>& names, const BoardSpec& board,
                                const StageImages* stage = nullptr);
 
+// The pinhole model of two known cameras (K, distortion k1 k2 p1 p2 k3, right_from_left R and T
+// in mm), rectified as CalibratePinhole rectifies, zero disparity at `zero_disparity_at` (left
+// camera frame, mm; e.g. the middle of the working volume). rms fields 0. For a twin's exact
+// cameras: the reconstruction without the calibration's errors.
+PinholeStereo PinholeFromCameras(const cv::Mat& K1, const cv::Mat& D1, const cv::Mat& K2,
+                                 const cv::Mat& D2, const cv::Mat& R, const cv::Mat& T,
+                                 cv::Size image_size, const cv::Vec3d& zero_disparity_at);
+
 // Rectification maps for both cameras (CV_32FC1 pairs).
 struct RectifyMaps {
   cv::Mat left_x, left_y, right_x, right_y;

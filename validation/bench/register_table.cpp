@@ -448,11 +448,10 @@ std::string TableMarkdown(const std::vector<TableRow>& rows) {
       "| shape | colour | symmetric | cases | right | ambiguous | refused | wrong | unsettled |\n"
       "|---|---|---|---:|---:|---:|---:|---:|---:|\n";
   for (const auto& [key, g] : groups) {
-    const TableCounts t = CountTable([&] {
-      std::vector<TableRow> v;
-      for (const TableRow* r : g) v.push_back(*r);
-      return v;
-    }());
+    // A copy, not a lambda: clang 14 cannot capture a structured binding.
+    std::vector<TableRow> v;
+    for (const TableRow* r : g) v.push_back(*r);
+    const TableCounts t = CountTable(v);
     const auto shape = static_cast<TableShape>(key.first);
     const auto colour = static_cast<TableColour>(key.second);
     s += fmt::format("| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n", TableShapeName(shape),

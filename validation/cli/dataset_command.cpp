@@ -112,9 +112,9 @@ size_t WriteIndex(const fs::path& dir, const sim::DatasetConfig& c, int count) {
 }
 
 // The strains' specimens, made once per folder (as `mscs-twin skull --ct` makes them).
-fs::path StrainFolder(const DatasetArgs& a, const sim::DatasetConfig& c, const std::string& strain,
-                      const Log& log) {
-  const fs::path dir = a.out_dir / "specimens" / strain;
+fs::path StrainFolder(const fs::path& specimens, const sim::DatasetConfig& c,
+                      const std::string& strain, const Log& log) {
+  const fs::path dir = specimens / strain;
   if (!fs::exists(dir / "specimen.json")) {
     log(fmt::format("dataset: making the {} specimen from its micro-CT", strain));
     SkullArgs s;
@@ -130,6 +130,13 @@ fs::path StrainFolder(const DatasetArgs& a, const sim::DatasetConfig& c, const s
 
 }  // namespace
 
+void MakeStrainSpecimens(const sim::DatasetConfig& c, const fs::path& specimens, const Log& log) {
+  if (!(c.ct_fraction > 0)) return;
+  std::set<std::string> strains(c.train.strains.begin(), c.train.strains.end());
+  strains.insert(c.test.strains.begin(), c.test.strains.end());
+  for (const std::string& s : strains) StrainFolder(specimens, c, s, log);
+}
+
 void SubmitDatasetSlurm(const DatasetArgs& a, const slurm::SlurmOptions& so, const Log& log) {
   const sim::DatasetConfig c = sim::LoadDatasetConfig(a.config);
   if (a.count < 1) throw InputError(fmt::format("--count must be >= 1, got {}", a.count));
@@ -142,11 +149,7 @@ void SubmitDatasetSlurm(const DatasetArgs& a, const slurm::SlurmOptions& so, con
                     a.out_dir.string()));
   io::CreateOutputFolder(a.out_dir);
   // The specimens before the array: its tasks share the folder and must not race to make them.
-  if (c.ct_fraction > 0) {
-    std::set<std::string> strains(c.train.strains.begin(), c.train.strains.end());
-    strains.insert(c.test.strains.begin(), c.test.strains.end());
-    for (const std::string& s : strains) StrainFolder(a, c, s, log);
-  }
+  MakeStrainSpecimens(c, a.out_dir / "specimens", log);
   const fs::path out = fs::absolute(a.out_dir);
   const std::string self = slurm::SelfPath().string(), config = fs::absolute(a.config).string(),
                     count = std::to_string(a.count);
@@ -161,6 +164,66 @@ void SubmitDatasetSlurm(const DatasetArgs& a, const slurm::SlurmOptions& so, con
   j.merge_command = {self,    "dataset",    "--config", config,      "--count", count,
                      "--out", out.string(), "--resume", "--threads", "{cpus}"};
   slurm::SubmitSlurm(j, log);
+}
+
+DatasetSampleData MakeDatasetSample(const sim::DatasetConfig& c, int index,
+                                    const fs::path& specimens, std::optional<int> threads,
+                                    const Log& log) {
+  const sim::DatasetSample s = sim::DrawDatasetSample(
+      c, index, [&](const std::string& strain) { return StrainFolder(specimens, c, strain, log); });
+  const sim::Scene scene =
+      sim::ParseScene(s.scene_yaml, fmt::format("{} (sample {})", c.source, index),
+                      c.base_scene.parent_path(), WithThreads({}, threads));
+  auto renderer = sim::MakeRenderer(scene);
+  const sim::Frame frame = renderer->Render(0);
+  const sim::StereoRig& rig = renderer->rig();
+  const nlohmann::json cameras = sim::CamerasJson(rig);
+  size_t skull = 0;
+  while (scene.objects[skull].name != "skull") ++skull;
+  DatasetSampleData d;
+  d.split = s.test ? "test" : "train";
+  d.stem = fmt::format("{:06d}", index);
+  const char* views[2] = {"left", "right"};
+  nlohmann::json meta_views = nlohmann::json::array();
+  for (int v = 0; v < 2; ++v) {
+    if (c.view != "both" && c.view != views[v]) continue;
+    DatasetView out;
+    out.name = c.view == "both" ? d.stem + (v == 0 ? "_l" : "_r") : d.stem;
+    const sim::CameraImages& im = frame.camera[v];
+    cv::Mat rgb = im.rgb;
+    if (s.blur_px > 0) cv::GaussianBlur(im.rgb, rgb, cv::Size(), s.blur_px);
+    out.jpeg = JpegBytes(rgb, s.jpeg_quality);
+    out.image_file = out.name + (c.image_format == "jpeg" ? ".jpg" : ".png");
+    out.bgr = cv::imdecode(
+        cv::Mat(1, static_cast<int>(out.jpeg.size()), CV_8U, const_cast<char*>(out.jpeg.data())),
+        cv::IMREAD_COLOR);
+    if (c.image_format != "jpeg") out.jpeg.clear();
+    out.labels = im.labels;
+    out.depth_mm = im.depth_mm;
+    const Eigen::Isometry3d cam_from_left =
+        v == 0 ? Eigen::Isometry3d::Identity() : rig.right_from_left();
+    const Eigen::Isometry3d cam_from_skull = cam_from_left * frame.cam_left_from_object[skull];
+    nlohmann::json view = {{"view", views[v]},
+                           {"image", out.image_file},
+                           {"annotation", out.name + ".png"},
+                           {"depth", out.name + "_depth.tiff"},
+                           {"camera", cameras[views[v]]},
+                           {"cam_from_skull", geom::MatrixJson(cam_from_skull.matrix())}};
+    AddLandmarkPixels(scene, frame, rig.intrinsics(static_cast<sim::Side>(v)), cam_from_left,
+                      im.depth_mm, &view);
+    meta_views.push_back(view);
+    d.views.push_back(std::move(out));
+  }
+  d.meta = {{"stem", d.stem},
+            {"index", index},
+            {"split", d.split},
+            {"specimen", s.specimen},
+            {"scene_seed", s.scene_seed},
+            {"jpeg_quality", s.jpeg_quality},
+            {"views", meta_views}};
+  if (s.procedural_seed >= 0) d.meta["procedural_seed"] = s.procedural_seed;
+  if (!s.strain.empty()) d.meta["strain"] = s.strain;
+  return d;
 }
 
 int RunDataset(const DatasetArgs& a, const Log& log) {
@@ -211,8 +274,6 @@ int RunDataset(const DatasetArgs& a, const Log& log) {
     }
   }
 
-  auto strain_folder = [&](const std::string& strain) { return StrainFolder(a, c, strain, log); };
-
   std::vector<int> todo;
   int kept = 0;
   for (int i = shard; i < a.count; i += shards) {
@@ -227,63 +288,22 @@ int RunDataset(const DatasetArgs& a, const Log& log) {
   const auto t0 = std::chrono::steady_clock::now();
   auto last_line = t0;
   int made = 0;
-  const char* views[2] = {"left", "right"};
   for (int index : todo) {
-    const sim::DatasetSample s = sim::DrawDatasetSample(c, index, strain_folder);
-    const sim::Scene scene =
-        sim::ParseScene(s.scene_yaml, fmt::format("{} (sample {})", c.source, index),
-                        c.base_scene.parent_path(), WithThreads({}, a.threads));
-    auto renderer = sim::MakeRenderer(scene);
-    const sim::Frame frame = renderer->Render(0);
-    const sim::StereoRig& rig = renderer->rig();
-    const nlohmann::json cameras = sim::CamerasJson(rig);
-    size_t skull = 0;
-    while (scene.objects[skull].name != "skull") ++skull;
-    const std::string split = s.test ? "test" : "train";
-    const fs::path images = a.out_dir / ("images_prepped_" + split),
-                   labels = a.out_dir / ("annotations_prepped_" + split);
-    nlohmann::json meta_views = nlohmann::json::array();
-    const std::string stem = fmt::format("{:06d}", index);
-    for (int v = 0; v < 2; ++v) {
-      if (c.view != "both" && c.view != views[v]) continue;
-      const std::string name = c.view == "both" ? stem + (v == 0 ? "_l" : "_r") : stem;
-      const sim::CameraImages& im = frame.camera[v];
-      cv::Mat rgb = im.rgb;
-      if (s.blur_px > 0) cv::GaussianBlur(im.rgb, rgb, cv::Size(), s.blur_px);
-      const std::string jpeg = JpegBytes(rgb, s.jpeg_quality);
-      const std::string image_file = name + (c.image_format == "jpeg" ? ".jpg" : ".png");
+    const DatasetSampleData d =
+        MakeDatasetSample(c, index, a.out_dir / "specimens", a.threads, log);
+    const fs::path images = a.out_dir / ("images_prepped_" + d.split),
+                   labels = a.out_dir / ("annotations_prepped_" + d.split);
+    for (const DatasetView& v : d.views) {
       if (c.image_format == "jpeg") {
-        io::WriteFileAtomic(images / image_file, jpeg);
+        io::WriteFileAtomic(images / v.image_file, v.jpeg);
       } else {
-        const cv::Mat decoded = cv::imdecode(
-            cv::Mat(1, static_cast<int>(jpeg.size()), CV_8U, const_cast<char*>(jpeg.data())),
-            cv::IMREAD_COLOR);
-        io::WritePng(images / image_file, decoded);
+        io::WritePng(images / v.image_file, v.bgr);
       }
-      io::WritePng(labels / (name + ".png"), im.labels);
-      io::WriteFloatTiff(images / (name + "_depth.tiff"), im.depth_mm);
-      const Eigen::Isometry3d cam_from_left =
-          v == 0 ? Eigen::Isometry3d::Identity() : rig.right_from_left();
-      const Eigen::Isometry3d cam_from_skull = cam_from_left * frame.cam_left_from_object[skull];
-      nlohmann::json view = {{"view", views[v]},
-                             {"image", image_file},
-                             {"annotation", name + ".png"},
-                             {"depth", name + "_depth.tiff"},
-                             {"camera", cameras[views[v]]},
-                             {"cam_from_skull", geom::MatrixJson(cam_from_skull.matrix())}};
-      AddLandmarkPixels(scene, frame, rig.intrinsics(static_cast<sim::Side>(v)), cam_from_left,
-                        im.depth_mm, &view);
-      meta_views.push_back(view);
+      io::WritePng(labels / (v.name + ".png"), v.labels);
+      io::WriteFloatTiff(images / (v.name + "_depth.tiff"), v.depth_mm);
     }
-    nlohmann::json meta = {{"stem", stem},
-                           {"index", index},
-                           {"split", split},
-                           {"specimen", s.specimen},
-                           {"scene_seed", s.scene_seed},
-                           {"jpeg_quality", s.jpeg_quality},
-                           {"views", meta_views}};
-    if (s.procedural_seed >= 0) meta["procedural_seed"] = s.procedural_seed;
-    if (!s.strain.empty()) meta["strain"] = s.strain;
+    const std::string& stem = d.stem;
+    const nlohmann::json& meta = d.meta;
     io::WriteJsonAtomic(a.out_dir / "meta" / (stem + ".json"), meta);
     ++made;
 

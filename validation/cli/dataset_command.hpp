@@ -3,9 +3,13 @@
 #pragma once
 
 #include <filesystem>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
 #include <optional>
 #include <string>
+#include <vector>
 
+#include "sim/dataset.hpp"
 #include "validation/log.hpp"
 #include "validation/sweep/slurm.hpp"
 
@@ -28,6 +32,30 @@ struct DatasetArgs {
 // Every file is written atomically; the same config, seed and index give the same bytes.
 // Returns the number of samples made by this run.
 int RunDataset(const DatasetArgs& args, const Log& log);
+
+// One sample as `dataset` writes it, in memory (the Python package's GeneratedDataset).
+struct DatasetView {
+  std::string name, image_file;  // <stem>[_l|_r], and with its extension (.png or .jpg)
+  cv::Mat bgr;       // the image after the blur and the JPEG round trip: the file's pixels
+  std::string jpeg;  // the .jpg file's bytes (image_format jpeg), else empty
+  cv::Mat labels;    // CV_8U class ids
+  cv::Mat depth_mm;  // CV_32F z in this view's camera frame, NaN: no surface
+};
+struct DatasetSampleData {
+  std::string stem, split;  // split: train or test
+  std::vector<DatasetView> views;
+  nlohmann::json meta;  // meta/<stem>.json
+};
+// Sample `index` of the config's dataset; a micro-CT strain's specimen is made in
+// specimens/<strain>/ when it is not there yet. Same config and index: the same bytes.
+DatasetSampleData MakeDatasetSample(const sim::DatasetConfig& c, int index,
+                                    const std::filesystem::path& specimens,
+                                    std::optional<int> threads, const Log& log);
+
+// Every micro-CT strain's specimen the config may draw, made in specimens/<strain>/ where it is
+// not there yet (before processes that share the folder start).
+void MakeStrainSpecimens(const sim::DatasetConfig& c, const std::filesystem::path& specimens,
+                         const Log& log);
 
 // `dataset --slurm`: makes the folder and the strains' specimens here, then submits a job array
 // (each task a shard, writing into the same folder) and an unsharded --resume job after it that

@@ -3,6 +3,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 
 #include "fmt/format.h"
 #include "fmt/ranges.h"
@@ -16,6 +17,7 @@
 #include "pipeline/registration/masked_cloud.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
 #include "pipeline/stereo/linear_model.hpp"
+#include "validation/cli/calls.hpp"
 #include "validation/cli/cli.hpp"
 
 namespace twin::validation {
@@ -51,70 +53,101 @@ void RunDisparity(const DisparityArgs& a, const Log& log) {
                   100.0 * cv::countNonZero(d == d) / d.total()));
 }
 
-void RunReconstruct(const ReconstructArgs& a, const Log& log) {
-  a.sgbm.Check();
-  cli::LimitThreads(a.threads);
-  const std::string kind = pipeline::CalibrationKind(a.calib);
-  const auto [left, right] = ReadPair(a.left, a.right);
-  io::ColoredCloud cloud, cloud_b;
-  cv::Mat disparity, depth_lm;
-  if (kind == "linear") {
-    const pipeline::LinearModel m = pipeline::ReadLinearModel(a.calib);
+Reconstruction Reconstruct(const cv::Mat& left, const cv::Mat& right, const fs::path& calib,
+                           const SgbmOptions& sgbm, const ReconstructInputs& in) {
+  sgbm.Check();
+  if (left.size() != right.size())
+    throw InputError(fmt::format("'{}' is {}x{} but '{}' is {}x{}", in.left_name, left.cols,
+                                 left.rows, in.right_name, right.cols, right.rows));
+  const bool cut = !in.labels.empty() || in.segmenter;
+  Reconstruction r;
+  r.kind = pipeline::CalibrationKind(calib);
+  if (r.kind == "linear") {
+    const pipeline::LinearModel m = pipeline::ReadLinearModel(calib);
     if (m.width_px != left.cols || m.height_px != left.rows) {
       throw InputError(fmt::format("calibration '{}' is for {}x{} images, '{}' is {}x{}",
-                                   a.calib.string(), m.width_px, m.height_px, a.left.string(),
-                                   left.cols, left.rows));
+                                   calib.string(), m.width_px, m.height_px, in.left_name, left.cols,
+                                   left.rows));
     }
-    disparity = pipeline::ComputeDisparity(
-        pipeline::ToGray8(left, a.left.string()),
-        pipeline::MakeRowAlignment(m).Apply(pipeline::ToGray8(right, a.right.string())), a.sgbm);
-    cloud = pipeline::ReconstructCloud(m, disparity, left, a.compensate);
-    depth_lm = pipeline::DepthMap(m, disparity, a.compensate);
-    if (!a.segment_model.empty()) {
-      const pipeline::Segmenter seg = pipeline::Segmenter::Load(a.segment_model, a.threads);
-      const cv::Mat labels = seg.Segment(left);
-      io::CreateOutputFolder(a.out_dir);
-      io::WritePng(a.out_dir / "labels.png", labels);
-      cloud_b = pipeline::MaskedCloud(m, disparity, labels, {a.compensate, true});
-    } else if (!a.labels.empty()) {
-      cv::Mat labels = io::ReadImage(a.labels);
-      if (labels.type() != CV_8UC1) {
-        throw InputError(fmt::format("label image '{}' is not 8-bit single-channel class ids",
-                                     a.labels.string()));
+    r.disparity = pipeline::ComputeDisparity(
+        pipeline::ToGray8(left, in.left_name),
+        pipeline::MakeRowAlignment(m).Apply(pipeline::ToGray8(right, in.right_name)), sgbm);
+    r.cloud = pipeline::ReconstructCloud(m, r.disparity, left, in.compensate);
+    r.depth_lm = pipeline::DepthMap(m, r.disparity, in.compensate);
+    if (in.segmenter) {
+      r.labels = in.segmenter->Segment(left);
+    } else if (!in.labels.empty()) {
+      if (in.labels.type() != CV_8UC1)
+        throw InputError("the label image is not 8-bit single-channel class ids");
+      if (in.labels.size() != left.size()) {
+        throw InputError(fmt::format("the label image is {}x{} but '{}' is {}x{}", in.labels.cols,
+                                     in.labels.rows, in.left_name, left.cols, left.rows));
       }
-      if (labels.size() != left.size()) {
-        throw InputError(fmt::format("label image '{}' is {}x{} but '{}' is {}x{}",
-                                     a.labels.string(), labels.cols, labels.rows, a.left.string(),
-                                     left.cols, left.rows));
-      }
-      cloud_b = pipeline::MaskedCloud(m, disparity, labels, {a.compensate, true});
+      r.labels = in.labels;
     }
+    if (cut) r.cloud_b = pipeline::MaskedCloud(m, r.disparity, r.labels, {in.compensate, true});
   } else {
-    if (!a.labels.empty() || !a.segment_model.empty()) {
+    if (cut) {
       throw InputError(
           "--labels and --segment-model need a linear-model calibration (Cloud B is in its frame)");
     }
-    const pipeline::PinholeStereo s = pipeline::ReadPinholeStereo(a.calib);
+    const pipeline::PinholeStereo s = pipeline::ReadPinholeStereo(calib);
     if (s.image_size != left.size()) {
       throw InputError(fmt::format("calibration '{}' is for {}x{} images, '{}' is {}x{}",
-                                   a.calib.string(), s.image_size.width, s.image_size.height,
-                                   a.left.string(), left.cols, left.rows));
+                                   calib.string(), s.image_size.width, s.image_size.height,
+                                   in.left_name, left.cols, left.rows));
     }
     const pipeline::PinholeDepth depth =
-        pipeline::ReconstructPinhole(s, pipeline::MakeRectifyMaps(s), left, right, a.sgbm);
-    disparity = depth.disparity;
-    cloud = pipeline::PinholeCloud(depth);
+        pipeline::ReconstructPinhole(s, pipeline::MakeRectifyMaps(s), left, right, sgbm);
+    r.disparity = depth.disparity;
+    r.cloud = pipeline::PinholeCloud(depth);
+    r.rectified_from_left = s.R1.clone();
   }
+  return r;
+}
+
+void RunReconstruct(const ReconstructArgs& a, const Log& log) {
+  a.sgbm.Check();
+  cli::LimitThreads(a.threads);
+  // A bad calibration file before the images are read.
+  if (pipeline::CalibrationKind(a.calib) != "linear" &&
+      (!a.labels.empty() || !a.segment_model.empty())) {
+    throw InputError(
+        "--labels and --segment-model need a linear-model calibration (Cloud B is in its frame)");
+  }
+  const auto [left, right] = ReadPair(a.left, a.right);
+  ReconstructInputs in;
+  in.left_name = a.left.string();
+  in.right_name = a.right.string();
+  in.compensate = a.compensate;
+  std::optional<pipeline::Segmenter> seg;
+  if (!a.segment_model.empty()) {
+    seg.emplace(pipeline::Segmenter::Load(a.segment_model, a.threads));
+    in.segmenter = &*seg;
+  } else if (!a.labels.empty()) {
+    in.labels = io::ReadImage(a.labels);
+    if (in.labels.type() != CV_8UC1) {
+      throw InputError(
+          fmt::format("label image '{}' is not 8-bit single-channel class ids", a.labels.string()));
+    }
+    if (in.labels.size() != left.size()) {
+      throw InputError(fmt::format("label image '{}' is {}x{} but '{}' is {}x{}", a.labels.string(),
+                                   in.labels.cols, in.labels.rows, a.left.string(), left.cols,
+                                   left.rows));
+    }
+  }
+  const Reconstruction r = Reconstruct(left, right, a.calib, a.sgbm, in);
   io::CreateOutputFolder(a.out_dir);
-  io::WriteFloatTiff(a.out_dir / "disparity.tiff", disparity);
-  if (!depth_lm.empty()) io::WriteFloatTiff(a.out_dir / "depth_lm.tiff", depth_lm);
-  io::WritePly(a.out_dir / "cloud.ply", cloud);
+  if (seg) io::WritePng(a.out_dir / "labels.png", r.labels);
+  io::WriteFloatTiff(a.out_dir / "disparity.tiff", r.disparity);
+  if (!r.depth_lm.empty()) io::WriteFloatTiff(a.out_dir / "depth_lm.tiff", r.depth_lm);
+  io::WritePly(a.out_dir / "cloud.ply", r.cloud);
   if (!a.labels.empty() || !a.segment_model.empty()) {
-    io::WritePly(a.out_dir / "cloud_b.ply", cloud_b);
+    io::WritePly(a.out_dir / "cloud_b.ply", r.cloud_b);
     log(fmt::format("Cloud B (desheared lm frame): {} feature points -> {}",
-                    cloud_b.points_mm.size(), (a.out_dir / "cloud_b.ply").string()));
+                    r.cloud_b.points_mm.size(), (a.out_dir / "cloud_b.ply").string()));
   }
-  log(fmt::format("reconstruct ({} model): {} points -> {}", kind, cloud.points_mm.size(),
+  log(fmt::format("reconstruct ({} model): {} points -> {}", r.kind, r.cloud.points_mm.size(),
                   (a.out_dir / "cloud.ply").string()));
 }
 

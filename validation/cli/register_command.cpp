@@ -8,9 +8,51 @@
 #include "pipeline/io/files.hpp"
 #include "pipeline/registration/presets.hpp"
 #include "pipeline/registration/register.hpp"
+#include "validation/cli/calls.hpp"
 #include "validation/cli/cli.hpp"
 
 namespace twin::validation {
+namespace {
+
+// The constraint's nominal rotation from the angles of --nominal-rotation-deg, then the checks.
+void FinishOptions(pipeline::RegistrationOptions* o, const std::vector<double>& nominal_deg) {
+  if (nominal_deg.size() != 3) throw InputError("--nominal-rotation-deg takes 3 angles");
+  if (o->constraint.enabled)
+    o->constraint.nominal = geom::RotationXyzDeg({nominal_deg[0], nominal_deg[1], nominal_deg[2]});
+  o->Check();
+}
+
+void AddMethodOption(CLI::App* cmd, std::string* method) {
+  cmd->add_option("--method", *method,
+                  "Preset: R, R+Cs, R+Co or R+Cs+Co (the options below override it)")
+      ->check(CLI::IsMember({"R", "R+Cs", "R+Co", "R+Cs+Co"}));
+}
+
+pipeline::RegistrationOptions Preset(const std::string& method) {
+  return method.empty() ? pipeline::RegistrationOptions{} : pipeline::RegistrationPreset(method);
+}
+
+}  // namespace
+
+pipeline::RegistrationOptions RegistrationOptionsFromFlags(const std::vector<std::string>& flags) {
+  CLI::App app("register's options");
+  std::string method;
+  std::vector<double> nominal = {180, 0, 0};
+  cli::OverPreset<pipeline::RegistrationOptions> given;
+  AddMethodOption(&app, &method);
+  cli::AddRegistrationOptions(&app, &given, &nominal);
+  std::vector<std::string> args(flags.rbegin(), flags.rend());  // CLI11 reads them last first
+  try {
+    app.parse(args);
+  } catch (const CLI::ParseError& e) {
+    throw InputError(e.what());
+  }
+  pipeline::RegistrationOptions o = Preset(method);
+  given.Apply(&o);
+  FinishOptions(&o, nominal);
+  return o;
+}
+
 namespace {
 
 struct RegisterArgs {
@@ -20,8 +62,10 @@ struct RegisterArgs {
   int threads = 0;                                         // OpenCV's and TBB's; 0: all cores
 };
 
-nlohmann::json ResultJson(const pipeline::RegistrationResult& r,
-                          const pipeline::RegistrationOptions& o) {
+}  // namespace
+
+nlohmann::json RegistrationResultJson(const pipeline::RegistrationResult& r,
+                                      const pipeline::RegistrationOptions& o) {
   const pipeline::UsedSettings& u = r.used;
   const pipeline::OrientationConstraint& c = o.constraint;
   Eigen::Isometry3d nominal = Eigen::Isometry3d::Identity();
@@ -84,6 +128,8 @@ nlohmann::json ResultJson(const pipeline::RegistrationResult& r,
           {"time_ms", {{"ransac", r.ransac_ms}, {"icp", r.icp_ms}, {"total", r.total_ms}}}};
 }
 
+namespace {
+
 // Prints the result as JSON and writes it to `json` when given. A failed registration is a
 // result (success false, reason), exit code 0; an ambiguous one (two poses, both verified) is
 // also one line on stderr and exit code 3.
@@ -92,12 +138,7 @@ void RunRegister(const RegisterArgs& a, const Log& print, const Log& log) {
   const io::ColoredCloud target = pipeline::ReadPly(a.cloud);
   const io::ColoredCloud source = pipeline::ReadPly(a.model);
   pipeline::RegistrationOptions o = a.options;
-  if (a.nominal_rotation_deg.size() != 3) throw InputError("--nominal-rotation-deg takes 3 angles");
-  if (o.constraint.enabled) {
-    o.constraint.nominal = geom::RotationXyzDeg(
-        {a.nominal_rotation_deg[0], a.nominal_rotation_deg[1], a.nominal_rotation_deg[2]});
-  }
-  o.Check();
+  FinishOptions(&o, a.nominal_rotation_deg);
   // The model's own checks (too few points, non-finite points, labels) are the pipeline's; the
   // message gains the file's name.
   std::unique_ptr<pipeline::PreparedModel> model;
@@ -107,7 +148,7 @@ void RunRegister(const RegisterArgs& a, const Log& print, const Log& log) {
     throw InputError(fmt::format("'{}': {}", a.model.string(), e.what()));
   }
   const pipeline::RegistrationResult r = pipeline::Register(*model, target, o);
-  nlohmann::json j = ResultJson(r, o);
+  nlohmann::json j = RegistrationResultJson(r, o);
   j["cloud"] = a.cloud.string();
   j["model"] = a.model.string();
   j["frames"] =
@@ -135,15 +176,12 @@ void AddRegisterCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   cmd->add_option("--cloud", a->cloud, "Target cloud (PLY), e.g. the masked Cloud B")->required();
   cmd->add_option("--model", a->model, "Source cloud (PLY), e.g. the model's Cloud A")->required();
   cmd->add_option("--json", a->json, "Also write the result here");
-  cmd->add_option("--method", *method,
-                  "Preset: R, R+Cs, R+Co or R+Cs+Co (the options below override it)")
-      ->check(CLI::IsMember({"R", "R+Cs", "R+Co", "R+Cs+Co"}));
+  AddMethodOption(cmd, method.get());
   auto flags = std::make_shared<OverPreset<pipeline::RegistrationOptions>>();
   AddRegistrationOptions(cmd, flags.get(), &a->nominal_rotation_deg);
   AddThreadsOption(cmd, &a->threads);
   out->push_back({cmd, [a, method, flags, sinks] {
-                    a->options = method->empty() ? pipeline::RegistrationOptions{}
-                                                 : pipeline::RegistrationPreset(*method);
+                    a->options = Preset(*method);
                     flags->Apply(&a->options);
                     RunRegister(*a, sinks.print, sinks.log);
                   }});

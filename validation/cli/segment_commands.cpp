@@ -15,9 +15,37 @@
 #include "pipeline/landmarks/locate.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
 #include "validation/assets.hpp"
+#include "validation/cli/calls.hpp"
 #include "validation/cli/cli.hpp"
 #include "validation/report/csv.hpp"
 #include "validation/report/plot.hpp"
+
+namespace twin::validation {
+
+nlohmann::json LocateResultJson(const pipeline::LocateResult& r) {
+  nlohmann::json j = {{"success", r.success},
+                      {"pixel_um", r.pixel_um},
+                      {"pixel_um_found", r.scale_found},
+                      {"midline_pixels", r.midline_pixels}};
+  nlohmann::json sutures;
+  for (int c = 1; c <= 4; ++c)
+    sutures[io::LabelTable()[static_cast<size_t>(c)].name] = r.suture_pixels[c];
+  j["suture_pixels"] = sutures;
+  for (const auto& [name, p] : {std::pair{"bregma", &r.bregma}, std::pair{"lambda", &r.lambda}}) {
+    j[std::string(name) + "_confidence"] = p->confidence;
+    j[std::string(name) + "_suture_pixels"] = p->suture_pixels;
+    // The suture's shape at the junction (LandmarkPoint), null where not measured.
+    auto num = [](double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); };
+    j[std::string(name) + "_bend_mm"] = num(p->bend_mm);
+    j[std::string(name) + "_slope"] = num(p->slope);
+    j[std::string(name) + "_parietal_fill"] = num(p->parietal_fill);
+    if (r.success) j[std::string(name) + "_px"] = {p->px.x(), p->px.y()};
+  }
+  if (!r.success) j["reason"] = r.reason;
+  return j;
+}
+
+}  // namespace twin::validation
 
 namespace twin::validation::cli {
 namespace fs = std::filesystem;
@@ -237,29 +265,8 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
          const pipeline::Segmenter m = pipeline::Segmenter::Load(l->model, l->threads);
          const pipeline::LocateResult r =
              pipeline::Locate(image, l->pixel_um, m, pipeline::LocateOptions());
-         nlohmann::json j = {{"image", l->image.string()},
-                             {"success", r.success},
-                             {"pixel_um", r.pixel_um},
-                             {"pixel_um_found", r.scale_found},
-                             {"midline_pixels", r.midline_pixels}};
-         nlohmann::json sutures;
-         for (int c = 1; c <= 4; ++c)
-           sutures[io::LabelTable()[static_cast<size_t>(c)].name] = r.suture_pixels[c];
-         j["suture_pixels"] = sutures;
-         for (const auto& [name, p] :
-              {std::pair{"bregma", &r.bregma}, std::pair{"lambda", &r.lambda}}) {
-           j[std::string(name) + "_confidence"] = p->confidence;
-           j[std::string(name) + "_suture_pixels"] = p->suture_pixels;
-           // The suture's shape at the junction (LandmarkPoint), null where not measured.
-           auto num = [](double v) {
-             return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json();
-           };
-           j[std::string(name) + "_bend_mm"] = num(p->bend_mm);
-           j[std::string(name) + "_slope"] = num(p->slope);
-           j[std::string(name) + "_parietal_fill"] = num(p->parietal_fill);
-           if (r.success) j[std::string(name) + "_px"] = {p->px.x(), p->px.y()};
-         }
-         if (!r.success) j["reason"] = r.reason;
+         nlohmann::json j = {{"image", l->image.string()}};
+         j.update(LocateResultJson(r));
          if (stereo && r.success) {
            const pipeline::PinholeStereo cal = pipeline::ReadPinholeStereo(l->calib);
            const cv::Mat right = io::ReadImage(l->right, 1 /*IMREAD_COLOR*/);

@@ -16,10 +16,13 @@ pybind11_add_module(mscs_twin_core MODULE module.cpp)
 set_target_properties(mscs_twin_core PROPERTIES OUTPUT_NAME _core
                                                 LIBRARY_OUTPUT_DIRECTORY ${TWIN_PYTHON_PACKAGE_DIR})
 target_link_libraries(mscs_twin_core PRIVATE twin::validation opencv_imgproc)
-add_custom_command(TARGET mscs_twin_core POST_BUILD
-                   COMMAND ${CMAKE_COMMAND} -E copy_if_different
-                           ${CMAKE_CURRENT_SOURCE_DIR}/mscs_twin/__init__.py
-                           ${TWIN_PYTHON_PACKAGE_DIR}/__init__.py)
+# The package's Python part, copied again whenever it changes.
+add_custom_command(OUTPUT ${TWIN_PYTHON_PACKAGE_DIR}/__init__.py
+                   COMMAND ${CMAKE_COMMAND} -E copy ${CMAKE_CURRENT_SOURCE_DIR}/mscs_twin/__init__.py
+                           ${TWIN_PYTHON_PACKAGE_DIR}/__init__.py
+                   DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/mscs_twin/__init__.py)
+add_custom_target(mscs_twin_python ALL DEPENDS ${TWIN_PYTHON_PACKAGE_DIR}/__init__.py)
+add_dependencies(mscs_twin_core mscs_twin_python)
 # Where Debian's python3 looks under a prefix (/usr/local/lib/python3.11/dist-packages).
 set(TWIN_PYTHON_INSTALL_DIR
     ${CMAKE_INSTALL_LIBDIR}/python${Python_VERSION_MAJOR}.${Python_VERSION_MINOR}/dist-packages

@@ -6,18 +6,35 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <filesystem>
 #include <map>
+#include <memory>
+#include <mutex>
 #include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 #include <string>
 #include <variant>
 #include <vector>
 
 #include "nlohmann/json.hpp"
+#include "pipeline/calibration/calibration_io.hpp"
+#include "pipeline/calibration/pinhole_calibration.hpp"
 #include "pipeline/io/errors.hpp"
+#include "pipeline/io/images.hpp"
+#include "pipeline/io/ply.hpp"
+#include "pipeline/landmarks/locate.hpp"
+#include "pipeline/registration/register.hpp"
+#include "pipeline/segmentation/segmenter.hpp"
 #include "pipeline/stereo/disparity.hpp"
+#include "sim/dataset.hpp"
 #include "validation/api/bench.hpp"
+#include "validation/assets.hpp"
+#include "validation/cli/calls.hpp"
+#include "validation/cli/dataset_command.hpp"
 #include "validation/score/score.hpp"
+#include "validation/score/score_files.hpp"
 
 namespace py = pybind11;
 
@@ -211,6 +228,192 @@ py::object JsonToPython(const nlohmann::json& j) {
   return py::module_::import("json").attr("loads")(j.dump());
 }
 
+// A 4 x 4 rigid transform from Python (any float array-like); refused unless it is one.
+Eigen::Isometry3d Transform(const py::object& o, const char* what) {
+  const auto a = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(o);
+  if (!a || a.ndim() != 2 || a.shape(0) != 4 || a.shape(1) != 4)
+    throw twin::InputError(std::string(what) + ": expected a 4 x 4 matrix");
+  Eigen::Matrix4d m;
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j) m(i, j) = a.at(i, j);
+  const Eigen::Matrix3d r = m.topLeftCorner<3, 3>();
+  if (!m.allFinite() || (r * r.transpose() - Eigen::Matrix3d::Identity()).norm() > 1e-6 ||
+      r.determinant() < 0 || (m.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > 1e-9)
+    throw twin::InputError(std::string(what) +
+                           ": not a rigid transform (rotation and translation)");
+  Eigen::Isometry3d t = Eigen::Isometry3d::Identity();
+  t.linear() = r;
+  t.translation() = m.topRightCorner<3, 1>();
+  return t;
+}
+
+// A cloud as Python sees it: {"points": N x 3 float32 (mm), "colors": N x 3 uint8 RGB, "labels":
+// N uint8 class ids (only when the cloud has them)}.
+py::dict CloudToPython(const twin::io::ColoredCloud& c) {
+  const auto n = static_cast<py::ssize_t>(c.points_mm.size());
+  py::array_t<float> points({n, py::ssize_t{3}});
+  py::array_t<uint8_t> colors({n, py::ssize_t{3}});
+  auto p = points.mutable_unchecked<2>();
+  auto q = colors.mutable_unchecked<2>();
+  for (py::ssize_t i = 0; i < n; ++i)
+    for (int k = 0; k < 3; ++k) {
+      p(i, k) = c.points_mm[i](k);
+      q(i, k) = c.rgb[i](k);
+    }
+  py::dict d;
+  d["points"] = points;
+  d["colors"] = colors;
+  if (!c.labels.empty()) d["labels"] = py::array_t<uint8_t>(n, c.labels.data());
+  return d;
+}
+
+twin::io::ColoredCloud CloudFromPython(const py::object& o, const std::string& what) {
+  if (!py::isinstance<py::dict>(o))
+    throw twin::InputError(what + ": expected a dict with points (N x 3) and colors (N x 3 uint8)");
+  const py::dict d = o.cast<py::dict>();
+  for (const auto& [k, v] : d) {
+    const std::string key = py::str(k).cast<std::string>();
+    if (key != "points" && key != "colors" && key != "labels")
+      throw twin::InputError(what + ": unknown key '" + key + "' (points, colors, labels)");
+  }
+  if (!d.contains("points") || !d.contains("colors"))
+    throw twin::InputError(what + ": needs points (N x 3, mm) and colors (N x 3 uint8 RGB)");
+  const py::array pa = py::array::ensure(d["points"]), ca = py::array::ensure(d["colors"]);
+  if (!pa || pa.dtype().kind() != 'f' || pa.ndim() != 2 || pa.shape(1) != 3)
+    throw twin::InputError(what + ": points must be an N x 3 float array (mm)");
+  if (!ca || ca.dtype().kind() != 'u' || ca.itemsize() != 1 || ca.ndim() != 2 || ca.shape(1) != 3 ||
+      ca.shape(0) != pa.shape(0))
+    throw twin::InputError(what + ": colors must be an N x 3 uint8 array, one row a point");
+  const auto points = py::array_t<float, py::array::c_style | py::array::forcecast>::ensure(pa);
+  const auto colors = py::array_t<uint8_t, py::array::c_style>::ensure(ca);
+  twin::io::ColoredCloud c;
+  const py::ssize_t n = points.shape(0);
+  c.points_mm.resize(n);
+  c.rgb.resize(n);
+  for (py::ssize_t i = 0; i < n; ++i) {
+    c.points_mm[i] = {points.at(i, 0), points.at(i, 1), points.at(i, 2)};
+    c.rgb[i] = {colors.at(i, 0), colors.at(i, 1), colors.at(i, 2)};
+  }
+  if (d.contains("labels")) {
+    const py::array la = py::array::ensure(d["labels"]);
+    if (!la || la.dtype().kind() != 'u' || la.itemsize() != 1 || la.ndim() != 1 || la.shape(0) != n)
+      throw twin::InputError(what + ": labels must be N uint8 class ids, one a point");
+    const auto labels = py::array_t<uint8_t, py::array::c_style>::ensure(la);
+    c.labels.assign(labels.data(), labels.data() + n);
+  }
+  return c;
+}
+
+// Keyword arguments as a command's flags: name_with_underscores=value gives --name-with-
+// underscores value; True gives the bare flag, False leaves it out, a list or tuple gives its
+// values in turn.
+std::vector<std::string> Flags(const py::kwargs& kw) {
+  std::vector<std::string> out;
+  for (const auto& [key, value] : kw) {
+    std::string name = py::str(key).cast<std::string>();
+    std::replace(name.begin(), name.end(), '_', '-');
+    name = "--" + name;
+    if (py::isinstance<py::bool_>(value)) {
+      if (value.cast<bool>()) out.push_back(name);
+      continue;
+    }
+    out.push_back(name);
+    if (py::isinstance<py::list>(value) || py::isinstance<py::tuple>(value)) {
+      for (const auto& v : value) out.push_back(py::str(v).cast<std::string>());
+    } else {
+      out.push_back(py::str(value).cast<std::string>());
+    }
+  }
+  return out;
+}
+
+// A registration's outcome; `json` is what `mscs-twin register` prints.
+struct PyRegistration {
+  bool success = false, ambiguous = false;
+  std::string reason;
+  py::array target_from_source;
+  double fitness = 0, inlier_rmse_mm = 0;
+  py::object json;
+};
+
+// A segmenter loaded once; calls are serialised (libtorch's module is not shared across calls).
+struct PySegmenter {
+  std::string path;
+  std::shared_ptr<twin::pipeline::Segmenter> model;
+  std::shared_ptr<std::mutex> mutex = std::make_shared<std::mutex>();
+  cv::Mat Segment(const cv::Mat& bgr) const {
+    std::lock_guard<std::mutex> lock(*mutex);
+    return model->Segment(bgr);
+  }
+};
+
+PySegmenter LoadSegmenter(const std::string& path, int threads) {
+  if (threads < 0) throw twin::InputError("threads must be >= 0");
+  PySegmenter s;
+  s.path = path;
+  s.model =
+      std::make_shared<twin::pipeline::Segmenter>(twin::pipeline::Segmenter::Load(path, threads));
+  return s;
+}
+
+PySegmenter SegmenterArg(const py::object& model) {
+  if (py::isinstance<PySegmenter>(model)) return model.cast<PySegmenter>();
+  if (model.is_none())
+    return LoadSegmenter(twin::validation::DefaultAsset("assets/locate/model.pt").string(), 0);
+  return LoadSegmenter(py::str(model).cast<std::string>(), 0);
+}
+
+// RGB for Python from OpenCV's BGR (grey and other channel counts as they are).
+py::array Rgb(const cv::Mat& bgr) {
+  if (bgr.channels() != 3) return MatArray<uint8_t>(bgr);
+  cv::Mat rgb;
+  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
+  return MatArray<uint8_t>(rgb);
+}
+
+// A dataset sample's one view as a dict of arrays (the files' pixels) and its meta.
+py::dict SampleDict(const cv::Mat& bgr, const cv::Mat& labels, const cv::Mat& depth,
+                    const nlohmann::json& meta, const nlohmann::json& view, int index,
+                    const std::string& split, const std::string& name) {
+  py::dict d;
+  d["image"] = Rgb(bgr);
+  d["labels"] = MatArray<uint8_t>(labels);
+  d["depth"] = MatArray<float>(depth);
+  d["index"] = index;
+  d["split"] = split;
+  d["name"] = name;
+  d["view"] = JsonToPython(view);
+  d["meta"] = JsonToPython(meta);
+  return d;
+}
+
+// What `dataset` makes, sample by sample in memory.
+class DatasetGenerator {
+ public:
+  DatasetGenerator(const std::string& config, const std::string& specimens, int threads)
+      : config_(twin::sim::LoadDatasetConfig(config)), specimens_(specimens), threads_(threads) {
+    if (threads < 0) throw twin::InputError("threads must be >= 0");
+  }
+  bool IsTest(int index) const { return twin::sim::IsTestSample(config_, index); }
+  std::vector<std::string> Views() const {
+    if (config_.view == "both") return {"left", "right"};
+    return {config_.view};
+  }
+  void MakeSpecimens() const {
+    py::gil_scoped_release release;
+    twin::validation::MakeStrainSpecimens(config_, specimens_, [](const std::string&) {});
+  }
+  twin::validation::DatasetSampleData Make(int index) const {
+    return twin::validation::MakeDatasetSample(
+        config_, index, specimens_, std::optional<int>(threads_), [](const std::string&) {});
+  }
+
+ private:
+  twin::sim::DatasetConfig config_;
+  std::filesystem::path specimens_;
+  int threads_;
+};
+
 }  // namespace
 
 PYBIND11_MODULE(_core, m) {
@@ -342,4 +545,313 @@ the frame's exact disparity: bad-0.5/1/2 px, RMSE, median, valid fraction, as a 
       R"(A depth map (H x W float, mm: z in cam_left, or in the linear model's frame with
 depth_frame="lm") against the frame's exact depth: bad-0.05/0.1/0.2 mm, RMSE, median, as a dict.
 remove_offset: take out the median error first (default: only for "lm", as `score depth`).)");
+
+  score.def(
+      "depth_cloud",
+      [](const PyFrame& f, const py::object& cloud, bool remove_offset) {
+        const twin::io::ColoredCloud c = CloudFromPython(cloud, "cloud");
+        return JsonToPython(twin::validation::ToJson(ScoreDepthCloud(f.Truth(), c, remove_offset)));
+      },
+      py::arg("frame"), py::arg("cloud"), py::arg("remove_offset") = false,
+      R"(A cloud (read_ply's dict, cam_left frame, mm) against the frame's exact depth, as `score
+depth --estimate cloud.ply`: each point projected into the left view and its z compared with
+the surface's there; bad-0.05/0.1/0.2 mm, RMSE, median, as a dict.)");
+  score.def(
+      "segmentation",
+      [](const PyFrame& f, const py::array& labels) {
+        if (labels.dtype().kind() != 'u' || labels.itemsize() != 1 || labels.ndim() != 2)
+          throw twin::InputError("labels: expected an H x W uint8 array of class ids");
+        const auto c = py::array_t<uint8_t, py::array::c_style>::ensure(labels);
+        const cv::Mat l = cv::Mat(static_cast<int>(c.shape(0)), static_cast<int>(c.shape(1)), CV_8U,
+                                  const_cast<uint8_t*>(c.data()))
+                              .clone();
+        return JsonToPython(twin::validation::ToJson(ScoreSegmentation(f.Truth(), l)));
+      },
+      py::arg("frame"), py::arg("labels"),
+      R"(Class ids of the left view (H x W uint8) against the frame's exact labels: IoU per class
+(None where a class is in neither) and their mean, as a dict.)");
+  score.def(
+      "registration",
+      [](const PyFrame& f, const py::object& estimate, const std::string& model_dir,
+         const std::string& specimen_dir, const std::string& object) {
+        const Eigen::Isometry3d e = Transform(estimate, "estimate");
+        const twin::validation::SkullPoseScorer scorer(model_dir, specimen_dir);
+        const Eigen::Isometry3d& truth = f.Truth().CamLeftFrom(object);
+        return JsonToPython(twin::validation::PoseScoreJson(scorer.InCamLeft(e, truth)));
+      },
+      py::arg("frame"), py::arg("estimate"), py::arg("model_dir"), py::arg("specimen_dir") = "",
+      py::arg("object") = "skull",
+      R"(A pose estimate (4 x 4 cam_left_from_model, mm) of the skull model in model_dir (a
+`mscs-twin skull` folder) against the frame's exact pose of `object`: e_t_mm, e_r_deg, bregma_mm,
+lambda_mm and rim_mm, as `score registration` lists them per frame. specimen_dir: the rendered
+skull's folder when the model is another skull (a template).)");
+
+  m.def(
+      "exact_pinhole_calibration",
+      [](const PyFrame& f, const std::string& path, const py::object& zero_disparity_at) {
+        const twin::sim::StereoRig& rig = f.bench->rig();
+        cv::Mat k[2], d[2];
+        for (int s = 0; s < 2; ++s) {
+          const twin::sim::Intrinsics& in = rig.intrinsics(static_cast<twin::sim::Side>(s));
+          const Eigen::Matrix3d km = in.K();
+          k[s] = cv::Mat(3, 3, CV_64F);
+          for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 3; ++j) k[s].at<double>(i, j) = km(i, j);
+          const auto dist = in.distortion.ToOpenCv();
+          d[s] = cv::Mat(1, 5, CV_64F);
+          for (int i = 0; i < 5; ++i) d[s].at<double>(0, i) = dist[i];
+        }
+        const Eigen::Isometry3d rl = rig.right_from_left();
+        cv::Mat r(3, 3, CV_64F), t(3, 1, CV_64F);
+        for (int i = 0; i < 3; ++i) {
+          for (int j = 0; j < 3; ++j) r.at<double>(i, j) = rl.linear()(i, j);
+          t.at<double>(i, 0) = rl.translation()(i);
+        }
+        cv::Vec3d at;
+        if (zero_disparity_at.is_none()) {
+          // On the left optical axis at the median depth the frame sees.
+          std::vector<float> z;
+          const cv::Mat& depth = f.frame->left().depth_mm;
+          for (auto it = depth.begin<float>(); it != depth.end<float>(); ++it)
+            if (std::isfinite(*it)) z.push_back(*it);
+          if (z.empty()) throw twin::InputError("the frame sees no surface");
+          std::nth_element(z.begin(), z.begin() + z.size() / 2, z.end());
+          at = {0, 0, z[z.size() / 2]};
+        } else {
+          const auto v = zero_disparity_at.cast<std::vector<double>>();
+          if (v.size() != 3) throw twin::InputError("zero_disparity_at: expected (x, y, z) in mm");
+          at = {v[0], v[1], v[2]};
+        }
+        const twin::sim::Intrinsics& left = rig.intrinsics(twin::sim::Side::kLeft);
+        twin::pipeline::WritePinholeStereo(
+            path, twin::pipeline::PinholeFromCameras(k[0], d[0], k[1], d[1], r, t,
+                                                     cv::Size(left.width_px, left.height_px), at));
+      },
+      py::arg("frame"), py::arg("path"), py::arg("zero_disparity_at") = py::none(),
+      R"(Writes the pinhole calibration (`calibrate pinhole`'s file) of the frame's exact cameras,
+rectified as `calibrate pinhole` rectifies, zero disparity at zero_disparity_at (cam_left, mm;
+default: on the left optical axis at the frame's median depth). pipeline.reconstruct with it
+measures the stereo matching alone, without a calibration's errors.)");
+  m.def(
+      "read_ply",
+      [](const std::string& path) { return CloudToPython(twin::pipeline::ReadPly(path)); },
+      py::arg("path"),
+      R"(A PLY point cloud as {"points": N x 3 float32 (mm), "colors": N x 3 uint8 RGB, "labels":
+N uint8 (when the file has them)}.)");
+  m.def(
+      "write_ply",
+      [](const std::string& path, const py::object& cloud) {
+        twin::io::WritePly(path, CloudFromPython(cloud, "cloud"));
+      },
+      py::arg("path"), py::arg("cloud"),
+      "Writes a cloud dict (read_ply's) as binary PLY, atomically.");
+
+  py::class_<PyRegistration>(m, "Registration", R"(A registration's outcome. target_from_source:
+4 x 4 (mm), model coordinates into the cloud's frame. success: verified (fitness and RMSE
+within bounds, no rival pose). ambiguous: two poses both verified (json has both). json: what
+`mscs-twin register` prints, the settings it used and the verification's figures.)")
+      .def_readonly("success", &PyRegistration::success)
+      .def_readonly("ambiguous", &PyRegistration::ambiguous)
+      .def_readonly("reason", &PyRegistration::reason)
+      .def_readonly("target_from_source", &PyRegistration::target_from_source)
+      .def_readonly("fitness", &PyRegistration::fitness)
+      .def_readonly("inlier_rmse_mm", &PyRegistration::inlier_rmse_mm)
+      .def_readonly("json", &PyRegistration::json)
+      .def("__bool__", [](const PyRegistration& r) { return r.success; })
+      .def("__repr__", [](const PyRegistration& r) {
+        return std::string("<mscs_twin.Registration ") +
+               (r.success     ? "success"
+                : r.ambiguous ? "ambiguous"
+                              : "failed") +
+               " fitness " + std::to_string(r.fitness) + ">";
+      });
+
+  py::class_<PySegmenter>(m, "Segmenter", R"(A segmenter model (`mscs-twin train-seg`'s .pt with
+its .json), loaded once. Calls from several threads are serialised.)")
+      .def(py::init(&LoadSegmenter), py::arg("path"), py::arg("threads") = 0)
+      .def_readonly("path", &PySegmenter::path)
+      .def(
+          "segment",
+          [](const PySegmenter& s, const py::array& image) {
+            const cv::Mat bgr = Image8(image, "image");
+            cv::Mat labels;
+            {
+              py::gil_scoped_release release;
+              labels = s.Segment(bgr);
+            }
+            return MatArray<uint8_t>(labels);
+          },
+          py::arg("image"), "Class ids (H x W uint8) of an H x W x 3 uint8 RGB image.");
+
+  pipeline.def(
+      "segment",
+      [](const py::array& image, const py::object& model) {
+        const PySegmenter s = SegmenterArg(model);
+        const cv::Mat bgr = Image8(image, "image");
+        cv::Mat labels;
+        {
+          py::gil_scoped_release release;
+          labels = s.Segment(bgr);
+        }
+        return MatArray<uint8_t>(labels);
+      },
+      py::arg("image"), py::arg("model"),
+      R"(Class ids (H x W uint8) of an H x W x 3 uint8 RGB image by a segmenter (a Segmenter, or
+the path of a model file), as `mscs-twin segment`.)");
+  pipeline.def(
+      "locate",
+      [](const py::array& image, const py::object& pixel_um, const py::object& model) {
+        std::optional<double> px;
+        if (!pixel_um.is_none()) {
+          px = pixel_um.cast<double>();
+          if (!(*px >= 0.1 && *px <= 1000))
+            throw twin::InputError("pixel_um must be in [0.1, 1000], got " +
+                                   py::str(pixel_um).cast<std::string>());
+        }
+        const PySegmenter s = SegmenterArg(model);
+        const cv::Mat bgr = Image8(image, "image");
+        if (bgr.channels() != 3) throw twin::InputError("image: expected H x W x 3 (RGB)");
+        twin::pipeline::LocateResult r;
+        {
+          py::gil_scoped_release release;
+          std::lock_guard<std::mutex> lock(*s.mutex);
+          r = twin::pipeline::Locate(bgr, px, *s.model, twin::pipeline::LocateOptions());
+        }
+        return JsonToPython(twin::validation::LocateResultJson(r));
+      },
+      py::arg("image"), py::arg("pixel_um") = py::none(), py::arg("model") = py::none(),
+      R"(Bregma and lambda in an RGB image of an exposed skull, as `mscs-twin locate --json`:
+success, bregma_px and lambda_px (input pixels) when found, confidences, the sutures' pixels;
+reason when not found (a point is never guessed). pixel_um: the image's scale at the skull (µm a
+pixel; None: searched for). model: a Segmenter or a model path (None: assets/locate/model.pt).)");
+  pipeline.def(
+      "reconstruct",
+      [](const py::array& left, const py::array& right, const std::string& calibration,
+         const py::object& labels, const py::object& segment_model, bool compensate,
+         const py::kwargs& kw) {
+        const twin::pipeline::SgbmOptions o = Sgbm(kw);
+        twin::validation::ReconstructInputs in;
+        in.compensate = compensate;
+        std::optional<PySegmenter> seg;
+        if (!segment_model.is_none()) {
+          seg = SegmenterArg(segment_model);
+          in.segmenter = seg->model.get();
+        }
+        if (!labels.is_none()) {
+          const py::array la = py::array::ensure(labels);
+          if (!la || la.dtype().kind() != 'u' || la.itemsize() != 1 || la.ndim() != 2)
+            throw twin::InputError("labels: expected an H x W uint8 array of class ids");
+          const auto c = py::array_t<uint8_t, py::array::c_style>::ensure(la);
+          in.labels = cv::Mat(static_cast<int>(c.shape(0)), static_cast<int>(c.shape(1)), CV_8U,
+                              const_cast<uint8_t*>(c.data()))
+                          .clone();
+        }
+        const cv::Mat l = Image8(left, "left"), r = Image8(right, "right");
+        twin::validation::Reconstruction rec;
+        {
+          py::gil_scoped_release release;
+          std::unique_lock<std::mutex> lock;
+          if (seg) lock = std::unique_lock<std::mutex>(*seg->mutex);
+          rec = twin::validation::Reconstruct(l, r, calibration, o, in);
+        }
+        py::dict d;
+        d["kind"] = rec.kind;
+        d["cloud"] = CloudToPython(rec.cloud);
+        d["disparity"] = MatArray<float>(rec.disparity);
+        if (!rec.depth_lm.empty()) d["depth_lm"] = MatArray<float>(rec.depth_lm);
+        if (!rec.rectified_from_left.empty()) {
+          Eigen::Isometry3d t = Eigen::Isometry3d::Identity();
+          for (int i = 0; i < 3; ++i)
+            for (int j = 0; j < 3; ++j) t.linear()(i, j) = rec.rectified_from_left.at<double>(i, j);
+          d["rectified_from_left"] = Matrix4(t);
+        }
+        if (!rec.labels.empty()) {
+          d["labels"] = MatArray<uint8_t>(rec.labels);
+          d["cloud_b"] = CloudToPython(rec.cloud_b);
+        }
+        return d;
+      },
+      py::arg("left"), py::arg("right"), py::arg("calibration"), py::arg("labels") = py::none(),
+      py::arg("segment_model") = py::none(), py::arg("compensate") = true,
+      R"(3-D points of a stereo pair (H x W x 3 uint8 RGB, or grey), as `mscs-twin reconstruct`.
+calibration: a file of `calibrate linear` (the paper's linear model: points in its lm frame, mm)
+or `calibrate pinhole` (points in the rectified left camera's frame, mm). Returns {"kind",
+"cloud" (read_ply's dict), "disparity" (H x W float32 px, NaN invalid), "depth_lm" (linear:
+H x W float32 z_lm, mm), "rectified_from_left" (pinhole: 4 x 4, the cloud's frame from
+cam_left's)} and, with labels (H x W uint8 class ids of the left view) or
+segment_model (a Segmenter or a model path), "labels" and "cloud_b" (the feature points,
+desheared lm frame). Keyword options: the SGBM options of pipeline.disparity.)");
+  pipeline.def(
+      "register",
+      [](const py::object& cloud, const py::object& model, const py::kwargs& kw) {
+        const twin::pipeline::RegistrationOptions o =
+            twin::validation::RegistrationOptionsFromFlags(Flags(kw));
+        const twin::io::ColoredCloud target = CloudFromPython(cloud, "cloud");
+        const twin::io::ColoredCloud source = CloudFromPython(model, "model");
+        twin::pipeline::RegistrationResult r;
+        {
+          py::gil_scoped_release release;
+          std::unique_ptr<twin::pipeline::PreparedModel> prepared;
+          try {
+            prepared = std::make_unique<twin::pipeline::PreparedModel>(source, o.model);
+          } catch (const twin::InputError& e) {
+            throw twin::InputError(std::string("model: ") + e.what());
+          }
+          r = twin::pipeline::Register(*prepared, target, o);
+        }
+        PyRegistration p;
+        p.success = r.success;
+        p.ambiguous = r.ambiguous;
+        p.reason = r.reason;
+        p.target_from_source = Matrix4(r.target_from_source);
+        p.fitness = r.fitness;
+        p.inlier_rmse_mm = r.inlier_rmse_mm;
+        p.json = JsonToPython(twin::validation::RegistrationResultJson(r, o));
+        return p;
+      },
+      py::arg("cloud"), py::arg("model"),
+      R"(Registers a model cloud (source) to a cloud (target), as `mscs-twin register`: RANSAC over
+descriptor correspondences, colored ICP, then a verification. Clouds are read_ply's dicts (mm).
+Keyword options are register's flags, dashes as underscores: method="R+Cs", ransac_iterations=
+2000, seed=3, constrain=True, nominal_rotation_deg=(180, 0, 0), roi_mm=(x, y, z, r), geometric=True,
+... (`mscs-twin register --help`). Returns a Registration.)");
+
+  py::class_<DatasetGenerator>(m, "_DatasetGenerator")
+      .def(py::init<const std::string&, const std::string&, int>(), py::arg("config"),
+           py::arg("specimens"), py::arg("threads") = 0)
+      .def("is_test", &DatasetGenerator::IsTest)
+      .def("views", &DatasetGenerator::Views)
+      .def("make_specimens", &DatasetGenerator::MakeSpecimens)
+      .def("sample", [](const DatasetGenerator& g, int index) {
+        twin::validation::DatasetSampleData d;
+        {
+          py::gil_scoped_release release;
+          d = g.Make(index);
+        }
+        py::list views;
+        for (size_t v = 0; v < d.views.size(); ++v) {
+          const twin::validation::DatasetView& w = d.views[v];
+          views.append(SampleDict(w.bgr, w.labels, w.depth_mm, d.meta, d.meta["views"][v], index,
+                                  d.split, w.name));
+        }
+        return views;
+      });
+  m.def(
+      "_read_dataset_view",
+      [](const std::string& image, const std::string& annotation, const std::string& depth) {
+        cv::Mat bgr, labels, z;
+        {
+          py::gil_scoped_release release;
+          bgr = twin::io::ReadImage(image, cv::IMREAD_COLOR);
+          labels = twin::io::ReadImage(annotation);
+          z = twin::io::ReadImage(depth);
+        }
+        if (labels.type() != CV_8UC1)
+          throw twin::InputError(annotation + ": not an 8-bit class-id image");
+        if (z.type() != CV_32FC1) throw twin::InputError(depth + ": not a float32 depth map");
+        if (labels.size() != bgr.size() || z.size() != bgr.size())
+          throw twin::InputError(image + ": its labels or depth map have another size");
+        return py::make_tuple(Rgb(bgr), MatArray<uint8_t>(labels), MatArray<float>(z));
+      },
+      py::arg("image"), py::arg("annotation"), py::arg("depth"));
 }

@@ -119,6 +119,30 @@ nlohmann::json RunScoreSegmentation(const ScoreImageArgs& a, const Log& print) {
   return j;
 }
 
+SkullPoseScorer::SkullPoseScorer(const fs::path& model_dir, const fs::path& specimen_dir)
+    : model_(sim::FolderSpecimen(model_dir)),
+      specimen_(specimen_dir.empty() ? model_ : sim::FolderSpecimen(specimen_dir)) {
+  const CraniotomyPlan plan;  // the default plan of `mscs-twin skull`
+  model_points_ = {model_.landmarks.at("lambda") - model_.landmarks.at("bregma"),
+                   plan.Rim(*model_.surface)};
+  lambda_truth_ = specimen_.landmarks.at("lambda") - specimen_.landmarks.at("bregma");
+  rim_truth_ = plan.Rim(*specimen_.surface);
+}
+
+PoseScore SkullPoseScorer::InCamLeft(const Eigen::Isometry3d& estimate,
+                                     const Eigen::Isometry3d& cam_left_from_skull) const {
+  return ScorePose(estimate, CamLeftTruth(cam_left_from_skull, lambda_truth_, rim_truth_),
+                   model_points_);
+}
+
+nlohmann::json PoseScoreJson(const PoseScore& s) {
+  return {{"e_t_mm", s.e_t_mm},
+          {"e_r_deg", s.e_r_deg},
+          {"bregma_mm", s.bregma_mm},
+          {"lambda_mm", s.lambda_mm},
+          {"rim_mm", s.rim_mm}};
+}
+
 nlohmann::json RunScoreRegistration(const ScoreRegistrationArgs& a, const Log& print) {
   if (a.frame_of != "cam_left" && a.frame_of != "lm" && a.frame_of != "lm_desheared")
     throw InputError(
@@ -150,15 +174,9 @@ nlohmann::json RunScoreRegistration(const ScoreRegistrationArgs& a, const Log& p
           fmt::format("{}: frame {} is not in {}", a.estimates.string(), f, a.sequence.string()));
   }
   // The model that was registered, and the specimen whose truth it is scored against.
-  const sim::SkullSpecimen model = sim::FolderSpecimen(a.model_dir);
-  const sim::SkullSpecimen specimen =
-      a.specimen_dir.empty() ? model : sim::FolderSpecimen(a.specimen_dir);
-  const CraniotomyPlan plan;  // the default plan of `mscs-twin skull`
-  const ModelPoints model_points{model.landmarks.at("lambda") - model.landmarks.at("bregma"),
-                                 plan.Rim(*model.surface)};
-  const Eigen::Vector3d lambda_truth =
-      specimen.landmarks.at("lambda") - specimen.landmarks.at("bregma");
-  const std::vector<Eigen::Vector3d> rim_truth = plan.Rim(*specimen.surface);
+  const SkullPoseScorer scorer(a.model_dir, a.specimen_dir);
+  const sim::SkullSpecimen& model = scorer.model();
+  const sim::SkullSpecimen& specimen = scorer.specimen();
   std::optional<pipeline::LinearModel> lm;
   io::ColoredCloud cloud_a;
   if (in_lm) {
@@ -182,23 +200,20 @@ nlohmann::json RunScoreRegistration(const ScoreRegistrationArgs& a, const Log& p
       const LmMapper map{t.cameras, *lm, a.frame_of == "lm_desheared"};
       double rms = 0;
       const Eigen::Isometry3d gt = TruthInLm(map, cam_left_from_skull, cloud_a, &rms);
-      truth = LmTruth(map, gt, cam_left_from_skull, lambda_truth, rim_truth);
+      truth = LmTruth(map, gt, cam_left_from_skull, scorer.lambda_truth(), scorer.rim_truth());
     } else {
-      truth = CamLeftTruth(cam_left_from_skull, lambda_truth, rim_truth);
+      truth = CamLeftTruth(cam_left_from_skull, scorer.lambda_truth(), scorer.rim_truth());
     }
-    const PoseScore s = ScorePose(*it->second, truth, model_points);
+    const PoseScore s = ScorePose(*it->second, truth, scorer.model_points());
     e_t.push_back(s.e_t_mm);
     e_r.push_back(s.e_r_deg);
     bregma.push_back(s.bregma_mm);
     lambda.push_back(s.lambda_mm);
     rim.push_back(s.rim_mm);
-    per_frame.push_back({{"frame", f},
-                         {"success", true},
-                         {"e_t_mm", s.e_t_mm},
-                         {"e_r_deg", s.e_r_deg},
-                         {"bregma_mm", s.bregma_mm},
-                         {"lambda_mm", s.lambda_mm},
-                         {"rim_mm", s.rim_mm}});
+    nlohmann::json entry = PoseScoreJson(s);
+    entry["frame"] = f;
+    entry["success"] = true;
+    per_frame.push_back(entry);
   }
   nlohmann::json j = {{"registration",
                        {{"e_t_mm", report::ToJson(report::Summarise(e_t))},

@@ -1,0 +1,54 @@
+// The commands' work on inputs in memory, shared by the command line and the Python package
+// (validation/python): the same options, checks and result JSON, so both give the same figures.
+// Frames and units as the commands (register: mm, target_from_source; locate: input pixels).
+#pragma once
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <string>
+#include <vector>
+
+#include "pipeline/io/ply.hpp"
+#include "pipeline/landmarks/locate.hpp"
+#include "pipeline/registration/register.hpp"
+#include "pipeline/stereo/disparity.hpp"
+
+namespace twin::pipeline {
+class Segmenter;
+}  // namespace twin::pipeline
+
+namespace twin::validation {
+
+// `register`'s flags as on its command line ("--method", "R", "--ransac-iterations", "2000",
+// "--constrain", ...) to the options it runs with (the preset, then the flags given, then the
+// orientation constraint's nominal rotation). Throws InputError: one line naming the flag.
+pipeline::RegistrationOptions RegistrationOptionsFromFlags(const std::vector<std::string>& flags);
+// The result as `register` prints it (what success was checked against, the settings used).
+nlohmann::json RegistrationResultJson(const pipeline::RegistrationResult& r,
+                                      const pipeline::RegistrationOptions& o);
+
+// The result as `locate --json` writes it (but for the image's name and the stereo points).
+nlohmann::json LocateResultJson(const pipeline::LocateResult& r);
+
+// `reconstruct` on a pair in memory (8-bit, BGR or grey, the calibration's size).
+struct Reconstruction {
+  std::string kind;             // "linear" or "pinhole": the calibration's model
+  io::ColoredCloud cloud;       // every valid pixel: lm frame (linear) or rectified left camera
+  cv::Mat disparity;            // CV_32F px, NaN invalid (the raw pair's, or the rectified one's)
+  cv::Mat depth_lm;             // linear model only: CV_32F z_lm per pixel (mm), NaN invalid
+  cv::Mat rectified_from_left;  // pinhole only: R1 (3x3), the cloud's rotation from cam_left
+  cv::Mat labels;               // the class ids Cloud B was cut from (given or segmented)
+  io::ColoredCloud cloud_b;     // with labels: the feature points, desheared lm frame
+};
+struct ReconstructInputs {
+  std::string left_name = "left", right_name = "right";  // for the messages
+  bool compensate = true;
+  cv::Mat labels;                                  // optional CV_8U class ids of the left view
+  const pipeline::Segmenter* segmenter = nullptr;  // or a model whose labels make Cloud B
+};
+Reconstruction Reconstruct(const cv::Mat& left, const cv::Mat& right,
+                           const std::filesystem::path& calib, const pipeline::SgbmOptions& sgbm,
+                           const ReconstructInputs& in);
+
+}  // namespace twin::validation
