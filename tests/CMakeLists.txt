@@ -37,7 +37,6 @@ gtest_discover_tests(twin_report_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 
 
 add_executable(twin_e2e_tests
   test_render.cpp
-  test_cli.cpp
   test_hostile.cpp
   test_interrupted.cpp
   test_determinism.cpp
@@ -66,6 +65,22 @@ target_compile_definitions(twin_e2e_tests PRIVATE TWIN_CLI_PATH="$<TARGET_FILE:m
                                                   TWIN_LIBTORCH_AT_START=$<BOOL:${TWIN_SANITIZE}>)
 add_dependencies(twin_e2e_tests mscs-twin twin_fake_lab)
 gtest_discover_tests(twin_e2e_tests PROPERTIES LABELS e2e DISCOVERY_TIMEOUT 60)
+if(TWIN_SANITIZE)
+  # The sanitizer build runs none of these (ci/sanitize says why): not built by default there,
+  # a fifth of its compile time.
+  set_target_properties(twin_e2e_tests twin_fake_lab PROPERTIES EXCLUDE_FROM_ALL ON)
+endif()
+
+# The command line's own tests (Cli.*), apart: the sanitizer build runs them without building
+# the rest of the end-to-end suite (ci/sanitize).
+add_executable(twin_cli_tests test_cli.cpp)
+target_link_libraries(twin_cli_tests PRIVATE twin::validation GTest::gtest_main GTest::gmock
+                                             opencv_imgcodecs fmt::fmt)
+target_compile_definitions(twin_cli_tests PRIVATE TWIN_CLI_PATH="$<TARGET_FILE:mscs-twin>"
+                                                  TWIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+                                                  TWIN_LIBTORCH_AT_START=$<BOOL:${TWIN_SANITIZE}>)
+add_dependencies(twin_cli_tests mscs-twin)
+gtest_discover_tests(twin_cli_tests PROPERTIES LABELS e2e DISCOVERY_TIMEOUT 60)
 
 # The layering (docs/design.md): the pipeline never includes or links the twin, no include loops
 # between folders. The link lines are the ones CMake resolved, written at generate time.

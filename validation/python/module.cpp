@@ -61,7 +61,7 @@ std::vector<std::string> Overrides(const py::object& set) {
 
 // A NumPy view of a cv::Mat that keeps the Mat's buffer alive (no copy): H x W, or H x W x C.
 template <typename T>
-py::array MatArray(const cv::Mat& m) {
+py::array MatArray(const cv::Mat& m, bool writable = false) {
   if (m.empty()) return py::array_t<T>(std::vector<py::ssize_t>{0, 0});
   auto* keep = new cv::Mat(m);
   py::capsule owner(keep, [](void* p) { delete static_cast<cv::Mat*>(p); });
@@ -73,8 +73,8 @@ py::array MatArray(const cv::Mat& m) {
     strides.push_back(static_cast<py::ssize_t>(m.elemSize1()));
   }
   py::array a = py::array_t<T>(shape, strides, reinterpret_cast<const T*>(keep->data), owner);
-  // Read-only: the scores compare with these buffers (copy to change them).
-  a.attr("setflags")(py::arg("write") = false);
+  // Read-only where the scores compare with these buffers (copy to change them).
+  if (!writable) a.attr("setflags")(py::arg("write") = false);
   return a;
 }
 
@@ -364,26 +364,24 @@ PySegmenter SegmenterArg(const py::object& model) {
 }
 
 // RGB for Python from OpenCV's BGR (grey and other channel counts as they are).
-py::array Rgb(const cv::Mat& bgr) {
-  if (bgr.channels() != 3) return MatArray<uint8_t>(bgr);
+py::array Rgb(const cv::Mat& bgr, bool writable = false) {
+  if (bgr.channels() != 3) return MatArray<uint8_t>(bgr, writable);
   cv::Mat rgb;
   cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
-  return MatArray<uint8_t>(rgb);
+  return MatArray<uint8_t>(rgb, writable);
 }
 
-// A dataset sample's one view as a dict of arrays (the files' pixels) and its meta.
-py::dict SampleDict(const cv::Mat& bgr, const cv::Mat& labels, const cv::Mat& depth,
-                    const nlohmann::json& meta, const nlohmann::json& view, int index,
+// A dataset sample's one view as a dict of arrays (the files' pixels; each its own buffer, so
+// writable, as torch.from_numpy wants) and its names; the meta as JSON text beside it.
+py::dict SampleDict(const cv::Mat& bgr, const cv::Mat& labels, const cv::Mat& depth, int index,
                     const std::string& split, const std::string& name) {
   py::dict d;
-  d["image"] = Rgb(bgr);
-  d["labels"] = MatArray<uint8_t>(labels);
-  d["depth"] = MatArray<float>(depth);
+  d["image"] = Rgb(bgr, true);
+  d["labels"] = MatArray<uint8_t>(labels.clone(), true);
+  d["depth"] = MatArray<float>(depth.clone(), true);
   d["index"] = index;
   d["split"] = split;
   d["name"] = name;
-  d["view"] = JsonToPython(view);
-  d["meta"] = JsonToPython(meta);
   return d;
 }
 
@@ -829,12 +827,9 @@ Keyword options are register's flags, dashes as underscores: method="R+Cs", rans
           d = g.Make(index);
         }
         py::list views;
-        for (size_t v = 0; v < d.views.size(); ++v) {
-          const twin::validation::DatasetView& w = d.views[v];
-          views.append(SampleDict(w.bgr, w.labels, w.depth_mm, d.meta, d.meta["views"][v], index,
-                                  d.split, w.name));
-        }
-        return views;
+        for (const twin::validation::DatasetView& w : d.views)
+          views.append(SampleDict(w.bgr, w.labels, w.depth_mm, index, d.split, w.name));
+        return py::make_tuple(views, JsonToPython(d.meta));
       });
   m.def(
       "_read_dataset_view",
@@ -851,7 +846,8 @@ Keyword options are register's flags, dashes as underscores: method="R+Cs", rans
         if (z.type() != CV_32FC1) throw twin::InputError(depth + ": not a float32 depth map");
         if (labels.size() != bgr.size() || z.size() != bgr.size())
           throw twin::InputError(image + ": its labels or depth map have another size");
-        return py::make_tuple(Rgb(bgr), MatArray<uint8_t>(labels), MatArray<float>(z));
+        return py::make_tuple(Rgb(bgr, true), MatArray<uint8_t>(labels, true),
+                              MatArray<float>(z, true));
       },
       py::arg("image"), py::arg("annotation"), py::arg("depth"));
 }

@@ -22,6 +22,14 @@ __all__ = ["Bench", "Dataset", "Frame", "GeneratedDataset", "InputError", "Regis
 _SPLITS = ("train", "test")
 
 
+def _index(i, n):
+    if not isinstance(i, int) and hasattr(i, "__index__"):
+        i = i.__index__()
+    if not isinstance(i, int) or not -n <= i < n:
+        raise IndexError("dataset item %r of %d" % (i, n))
+    return i
+
+
 def _check_split(split):
     if split is not None and split not in _SPLITS:
         raise InputError("split: '%s' is not train, test or None (both)" % (split,))
@@ -32,11 +40,12 @@ class Dataset:
 
     Each item is one view's image with its exact truth: {"image": H x W x 3 uint8 RGB (the
     file's pixels), "labels": H x W uint8 class ids, "depth": H x W float32 z in that camera's
-    frame (mm, NaN: no surface), "index": the sample's index, "split", "name" (the file stem),
-    "view": the view's entry of meta/<stem>.json (camera, cam_from_skull, bregma_px, ...),
-    "meta": the whole sample's}. Items are ordered by sample index, then left before right.
-    Only finished samples count (meta/<stem>.json is written last), so an interrupted run's
-    folder can be read. Works with torch.utils.data.DataLoader without importing torch.
+    frame (mm, NaN: no surface), "index": the sample's index, "split", "name" (the file stem)}:
+    arrays and names only, so that torch.utils.data.DataLoader's default collation batches them
+    (this module never imports torch). meta(i) gives item i's sample entry of meta/<stem>.json
+    and its view's (camera, cam_from_skull, bregma_px, ...). Items are ordered by sample index,
+    then left before right. Only finished samples count (meta/<stem>.json is written last), so
+    an interrupted run's folder can be read.
     """
 
     def __init__(self, folder, split="train"):
@@ -66,11 +75,7 @@ class Dataset:
         return len(self._items)
 
     def __getitem__(self, i):
-        if not isinstance(i, int) and hasattr(i, "__index__"):
-            i = i.__index__()
-        if not isinstance(i, int) or not -len(self) <= i < len(self):
-            raise IndexError("dataset item %r of %d" % (i, len(self)))
-        meta, view = self._items[i]
+        meta, view = self._items[_index(i, len(self))]
         split = meta["split"]
         images = os.path.join(self.folder, "images_prepped_" + split)
         image, labels, depth = _core._read_dataset_view(
@@ -78,15 +83,18 @@ class Dataset:
             os.path.join(self.folder, "annotations_prepped_" + split, view["annotation"]),
             os.path.join(images, view["depth"]))
         return {"image": image, "labels": labels, "depth": depth, "index": meta["index"],
-                "split": split, "name": os.path.splitext(view["annotation"])[0], "view": view,
-                "meta": meta}
+                "split": split, "name": os.path.splitext(view["annotation"])[0]}
+
+    def meta(self, i):
+        """(sample, view): item i's meta/<stem>.json and its entry in that file's "views"."""
+        return self._items[_index(i, len(self))]
 
 
 class GeneratedDataset:
     """The samples `mscs-twin dataset --config CONFIG --count COUNT` would write, made on demand.
 
-    Items are those of Dataset(folder, split) over that folder, the same pixels and the same
-    truth, without the files: sample i's split is drawn from (seed, i) alone, so the items are
+    Items (and meta(i), which renders the sample again) are those of Dataset(folder, split) over
+    that folder, the same pixels and the same truth, without the files: sample i's split is drawn from (seed, i) alone, so the items are
     the views of the samples i < count in `split` (None: both). Rendering releases the GIL. The
     micro-CT strains' specimens the config may draw are made once, in `specimens` (default: a
     temporary folder removed with this object), before any item. A DataLoader's workers (fork or
@@ -131,12 +139,14 @@ class GeneratedDataset:
         return len(self._items)
 
     def __getitem__(self, i):
-        if not isinstance(i, int) and hasattr(i, "__index__"):
-            i = i.__index__()
-        if not isinstance(i, int) or not -len(self) <= i < len(self):
-            raise IndexError("dataset item %r of %d" % (i, len(self)))
-        index, view = self._items[i]
-        return self._make().sample(index)[view]
+        index, view = self._items[_index(i, len(self))]
+        return self._make().sample(index)[0][view]
+
+    def meta(self, i):
+        """(sample, view): what meta/<stem>.json of item i's sample holds, and its view's entry."""
+        index, view = self._items[_index(i, len(self))]
+        meta = self._make().sample(index)[1]
+        return meta, meta["views"][view]
 
     def __del__(self):
         if getattr(self, "_own_specimens", False) and self._owner_pid == os.getpid():

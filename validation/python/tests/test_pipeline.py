@@ -225,7 +225,8 @@ def test_datasets_are_the_files_dataset_writes(tmp_path):
         assert np.array_equal(a["image"], b["image"]) and a["image"].shape[2] == 3
         assert np.array_equal(a["labels"], b["labels"])
         assert same_floats(a["depth"], b["depth"])
-        assert a["meta"] == b["meta"] and a["view"] == b["view"]
+        assert on_disk.meta(i) == made.meta(i)
+        assert all(v.flags.writeable for v in (a["image"], b["image"], b["depth"]))
     # The splits without rendering: the same samples in each.
     for split in ("train", "test"):
         names = [on_disk[i]["name"] for i in range(count) if on_disk[i]["split"] == split]
@@ -239,10 +240,12 @@ def test_datasets_are_the_files_dataset_writes(tmp_path):
     assert len(both) == len(train) + len(test) == count and len(train) and len(test)
     # The image file is the sample's RGB pixels.
     first = train[0]
-    path = tmp_path / "ds" / "images_prepped_train" / first["view"]["image"]
+    sample, view = train.meta(0)
+    assert sample["split"] == "train" and sample["index"] == first["index"]
+    path = tmp_path / "ds" / "images_prepped_train" / view["image"]
     assert np.array_equal(cv2.cvtColor(read(path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB),
                           first["image"])
-    assert first["image"].shape == (72, 128, 3) and first["view"]["view"] == "left"
+    assert first["image"].shape == (72, 128, 3) and view["view"] == "left"
     with pytest.raises(IndexError):
         train[len(train)]
     with pytest.raises(mscs_twin.InputError, match="split"):
@@ -276,3 +279,20 @@ def test_the_torch_dataloader_example_batches_generated_samples(tmp_path):
     config = small_dataset_config(tmp_path)
     batches = example("torch_dataloader.py").main(["torch_dataloader.py", str(config), "4"])
     assert batches and all(b["image"].shape[1:] == (3, 72, 128) for b in batches)
+    # The default collation batches the items as they are (arrays and names).
+    import torch
+    loader = torch.utils.data.DataLoader(
+        mscs_twin.GeneratedDataset(str(config), count=4, threads=1), batch_size=2, num_workers=2)
+    first = next(iter(loader))
+    assert first["image"].shape == (2, 72, 128, 3) and first["image"].dtype == torch.uint8
+
+
+def test_the_readmes_five_lines_score_a_disparity(capsys):
+    readme = (SRC / "README.md").read_text()
+    section = readme[readme.index("## From Python"):]
+    code = section[section.index("```python\n") + 10:section.index("```\n", 10)]
+    assert len([l for l in code.splitlines() if l.strip()]) == 5
+    exec(compile(code, "README.md", "exec"), {})
+    printed = capsys.readouterr().out
+    figures = eval(printed)  # the dict score.disparity returned, as printed
+    assert 0 < figures["valid_fraction"] <= 1 and figures["rmse"] > 0
