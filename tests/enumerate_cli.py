@@ -20,9 +20,13 @@ starts with "mscs-twin:", and the last); a case that fails leaves its output fol
 partial output). The command that a base needs but that is missing here, an
 option with no range, and a case that was not run all fail the test.
 
+An option that several commands share (one binder) gets every value on the first command that
+has it; on the others, the first value the parser let through there (each option of each command
+does its work at least once). --full tries every value on every command.
+
 Usage: enumerate_cli.py MSCS_TWIN SOURCE_DIR WORK_DIR [--jobs N] [--timeout S] [--only CMD,...]
            [--skip CMD_OR_GROUP,...] [--fixtures-exe RELEASE_MSCS_TWIN] [--reuse-fixtures]
-           [--full]
+           [--full] [--times FILE]
 The sanitizer build (ci/sanitize) runs it with the Release build's fixtures.
 """
 import argparse
@@ -181,7 +185,13 @@ def make_fixtures(exe, src, work, timeout, reuse):
     steps.append(["train-seg", "--data", fx["ds"], "--out", fx["tune_model"], "--epochs", "1",
                   "--iterations", "1", "--batch", "1", "--crop", "32", "--eval-images", "0",
                   "--base-channels", "2", "--levels", "2"])
-    fx["sweep"] = os.path.join(src, "tests/data/sweep_small.yaml")
+    # The small sweep cut to one cell: options that let the sweep run run it once a case.
+    fx["sweep"] = os.path.join(work, "fix/sweep_one_cell.yaml")
+    sweep = open(os.path.join(src, "tests/data/sweep_small.yaml")).read()
+    sweep = sweep.replace("values: [110, 135]", "values: [110]").replace("values: [6, 8]",
+                                                                          "values: [6]")
+    assert sweep.count("values: [") == 2 and "110, 135" not in sweep and "6, 8" not in sweep
+    open(fx["sweep"], "w").write(sweep)
     steps.append(["sweep", "--config", fx["sweep"], "--out", fx["sweep_out"]])
     # The project's suite, one scenario, its render cached first.
     fx["suite"] = os.path.join(src, "scenes/ci_suite.yaml")
@@ -314,6 +324,8 @@ def main():
                     help="commands or command groups (a first word: experiment), comma-separated")
     ap.add_argument("--fixtures-exe", default="", help="the build that makes the fixtures")
     ap.add_argument("--reuse-fixtures", action="store_true", help="keep WORK_DIR/fix when made")
+    ap.add_argument("--times", default="",
+                    help="write every case's command, option, value, exit code and seconds here")
     ap.add_argument("--full", action="store_true",
                     help="every value on every command, shared options included")
     a = ap.parse_args()
@@ -334,8 +346,9 @@ def main():
     print("%d options of %d commands; %d cases" %
           (len(covered), len({c[0] for c in todo}), len(todo)), flush=True)
     # An option that several commands share (one binder: the same name and the same range) is
-    # refused by the same validator on each: a value the parser refused on the first command is
-    # not tried again on the others (--full tries it).
+    # checked by the same validator and read into the same options on each: its values are tried
+    # in full on the first command that has it, in the parser's order (render and disparity come
+    # before the experiments that render and match many times).
     types = {(o["command"], o["name"]): o["type"] for o in options}
     types.update({(c[0], "(base)"): "" for c in todo})
     first, rest = [], []
@@ -345,6 +358,7 @@ def main():
         (rest if key in seen and not a.full and c[1] != "(base)" else first).append(c)
         seen.add(key)
     failures, seconds, exits, refused = [], [], {}, set()
+    times = []
     per_command = {}  # command -> seconds of its cases
 
     def run_all(batch):
@@ -354,6 +368,8 @@ def main():
             for f in concurrent.futures.as_completed(futures):
                 case, rc, s, problem, last = f.result()
                 seconds.append(s)
+                times.append({"command": case[0], "option": case[1], "value": case[2], "exit": rc,
+                              "seconds": round(s, 3)})
                 per_command.setdefault(case[0], []).append(s)
                 exits[rc] = exits.get(rc, 0) + 1
                 if rc == 2 and last.startswith("mscs-twin: error: %s: " % case[1]):
@@ -368,12 +384,25 @@ def main():
                     print("  %d cases run" % len(seconds), flush=True)
 
     run_all(first)
-    again = [c for c in rest if (c[1], types[(c[0], c[1])], c[2]) not in refused]
+    # On the other commands that share such an option: the values the parser refused on the first
+    # are not tried again; of the values it let through, the first in order (the one that reaches
+    # the most work: 0 before -1 before huge) runs on each command, so that every option of every
+    # command does its work at least once (--full: every value on every command).
+    again, picked, parse_refused = [], set(), 0
+    for c in rest:
+        if (c[1], types[(c[0], c[1])], c[2]) in refused:
+            parse_refused += 1
+            continue
+        if not a.full and (c[0], c[1]) in picked:
+            continue
+        picked.add((c[0], c[1]))
+        again.append(c)
     run_all(again)
     seconds.sort()
-    print("%d cases run (%d more refused at parse time by a validator already tried on another "
-          "command); exit codes: %s; median %.2f s, slowest %.1f s a case; %.0f s in all" % (
-              len(seconds), len(rest) - len(again),
+    print("%d cases run (of the cases of options shared with a command tried first, %d refused "
+          "there at parse time and %d more values left to --full); exit codes: %s; median %.2f s, "
+          "slowest %.1f s a case; %.0f s in all" % (
+              len(seconds), parse_refused, len(rest) - parse_refused - len(again),
               ", ".join("%s: %d" % (k, v) for k, v in sorted(exits.items(), key=str)),
               seconds[len(seconds) // 2], seconds[-1], time.monotonic() - t0))
     # Where the time goes (what to leave out of a slower build's run).
@@ -381,6 +410,9 @@ def main():
     print("slowest commands: " + "; ".join(
         "%s %.0f s (%d cases, median %.2f s)" % (k, sum(v), len(v), sorted(v)[len(v) // 2])
         for k, v in slowest))
+    if a.times:
+        with open(a.times, "w") as f:
+            json.dump(sorted(times, key=lambda t: -t["seconds"]), f, indent=0)
     for p in problems + failures:
         print("FAIL " + p)
     if problems or failures:

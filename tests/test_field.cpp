@@ -312,6 +312,17 @@ TEST(DefaultLocateModel, FindsTheTwinsPointsAndMarksNoWrongPointOnThePhotographs
     EXPECT_LT(c.at("bregma_error_mm").get<double>(), kWrongMm) << c.dump();
     EXPECT_LT(c.at("lambda_error_mm").get<double>(), kWrongMm) << c.dump();
   }
+  // --limit takes the truth's first rows, as for a dataset.
+  const testing::Result two = RunCli(
+      dir, "experiment landmarks --truth '" +
+               (fs::path(TWIN_SOURCE_DIR) / "assets" / "real_skull_photos" / "truth.csv").string() +
+               "' --limit 2 --model '" + kLocateModel.string() + "' --out '" +
+               (dir / "l2").string() + "' --json '" + (dir / "l2.json").string() + "'");
+  ASSERT_EQ(two.exit_code, 0) << two.err;
+  const nlohmann::json first_two = io::ReadJson(dir / "l2.json").at("cases");
+  ASSERT_EQ(first_two.size(), 2u);
+  for (size_t i = 0; i < 2; ++i)
+    EXPECT_EQ(first_two[i].dump(), io::ReadJson(dir / "lp.json").at("cases")[i].dump());
   // Without the scale: found at a scale within the search's 20 % of the truth's and near the
   // marks, or refused saying that the scale was not found; never a wrong pair.
   const fs::path photo =

@@ -29,15 +29,51 @@ std::string Q(const fs::path& p) { return "'" + p.string() + "'"; }
 std::string Head(const fs::path& p, size_t bytes) { return Slurp(p).substr(0, bytes); }
 
 // One frame of the default scene and a one-frame registration experiment (calibration files and
-// clouds), made once for the suite.
+// clouds), made once per build of the CLI in the build tree's test cache and shared by the suite's
+// tests (ctest runs each in its own process; the experiment takes half a minute). A process makes
+// them in a folder of its own and renames it into place when done, so that tests started at once
+// never read a half-made one; each test works on its own copy.
+fs::path SharedFixtures() {
+  const fs::path root = TWIN_TEST_CACHE_DIR, dir = root / "hostile";
+  const std::string pid = std::to_string(::getpid());
+  std::error_code ec;
+  fs::create_directories(root);
+  auto fresh = [&] {
+    std::error_code e;
+    return fs::exists(dir / "complete", e) &&
+           fs::last_write_time(dir / "complete", e) > fs::last_write_time(TWIN_CLI_PATH, e);
+  };
+  if (fresh()) return dir;
+  const fs::path mine = root / ("hostile.tmp." + pid);
+  fs::remove_all(mine, ec);
+  fs::create_directories(mine);
+  TempDir log;
+  const Result render = RunCli(log, "render --frames 1 --out " + Q(mine / "render"));
+  EXPECT_EQ(render.exit_code, 0) << render.err;
+  const Result exp = RunCli(log, "experiment registration --frames 1 --methods R --out " +
+                                     Q(mine / "exp") + " --json " + Q(mine / "exp.json"));
+  EXPECT_EQ(exp.exit_code, 0) << exp.err;
+  if (render.exit_code != 0 || exp.exit_code != 0) return mine;  // the failures are reported
+  WriteText(mine / "complete", "ok\n");
+  if (!fresh()) {  // else another process published its own meanwhile: ours is dropped
+    fs::rename(dir, root / ("hostile.old." + pid), ec);
+    fs::remove_all(root / ("hostile.old." + pid), ec);
+    fs::rename(mine, dir, ec);
+  }
+  if (fresh()) {
+    fs::remove_all(mine, ec);
+    return dir;
+  }
+  return mine;
+}
+
 class Hostile : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     dir_ = new TempDir;
-    ASSERT_EQ(RunCli(*dir_, "render --frames 1 --out " + Q(Render())).exit_code, 0);
-    const Result r = RunCli(*dir_, "experiment registration --frames 1 --methods R --out " +
-                                       Q(Exp()) + " --json " + Q(*dir_ / "exp.json"));
-    ASSERT_EQ(r.exit_code, 0) << r.err;
+    const fs::path shared = SharedFixtures();
+    for (const char* f : {"render", "exp", "exp.json"})
+      fs::copy(shared / f, *dir_ / f, fs::copy_options::recursive);
   }
   static void TearDownTestSuite() {
     delete dir_;
@@ -209,6 +245,12 @@ TEST_F(Hostile, OptionsAtTheirExtremesAreRefusedWithOneLine) {
   ExpectRefused("render --frames 10000000 --out " + Q(tmp_ / "r"),
                 "render: 10000000 frames of 960x540 need about 269.6 TB (27.0 MB a frame)",
                 tmp_ / "r");
+  const std::string dataset = "dataset --config " +
+                              Q(fs::path(TWIN_SOURCE_DIR) / "scenes" / "dataset.yaml") +
+                              " --count 10000000 --out " + Q(tmp_ / "ds");
+  ExpectRefused(dataset, "dataset: 10000000 samples of", tmp_ / "ds");
+  // At --slurm too, before the folder, the specimens or any task (every task writes there).
+  ExpectRefused(dataset + " --slurm --dry-run", "dataset: 10000000 samples of", tmp_ / "ds");
   // A file output that names a folder, before any work.
   ExpectRefused("register --cloud " + Q(Exp() / "cloud_b_frame0.ply") + " --model " +
                     Q(Exp() / "cloud_a_same_skull.ply") + " --json " + Q(tmp_.path()),

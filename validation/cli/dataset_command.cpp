@@ -128,6 +128,22 @@ fs::path StrainFolder(const fs::path& specimens, const sim::DatasetConfig& c,
   return dir;
 }
 
+// The samples still to make must fit on the output's disk: per view an 8-bit colour image, its
+// labels and a float depth map (at most 8 bytes a pixel) and the meta.
+void CheckDatasetDisk(const DatasetArgs& a, const sim::DatasetConfig& c, int shard, int shards) {
+  const auto [w, h] = sim::DatasetImageSize(c);
+  const double per_sample = (c.view == "both" ? 2 : 1) * 8.0 * w * h + 8192;
+  double samples = std::ceil(static_cast<double>(a.count - shard) / shards);
+  if (a.resume && fs::is_directory(a.out_dir / "meta")) {
+    for ([[maybe_unused]] const fs::directory_entry& e : fs::directory_iterator(a.out_dir / "meta"))
+      samples -= 1;
+  }
+  samples = std::max(samples, 0.0);
+  io::CheckFreeDisk(a.out_dir, samples * per_sample,
+                    fmt::format("dataset: {:.0f} samples of {}x{}", samples, w, h),
+                    io::HumanBytes(per_sample) + " a sample");
+}
+
 }  // namespace
 
 void MakeStrainSpecimens(const sim::DatasetConfig& c, const fs::path& specimens, const Log& log) {
@@ -147,6 +163,8 @@ void SubmitDatasetSlurm(const DatasetArgs& a, const slurm::SlurmOptions& so, con
     throw InputError(
         fmt::format("{} holds a dataset already: --resume continues it, or give another --out",
                     a.out_dir.string()));
+  // Every task writes onto the same (shared) disk: all the samples must fit before any task runs.
+  CheckDatasetDisk(a, c, 0, 1);
   io::CreateOutputFolder(a.out_dir);
   // The specimens before the array: its tasks share the folder and must not race to make them.
   MakeStrainSpecimens(c, a.out_dir / "specimens", log);
@@ -238,22 +256,7 @@ int RunDataset(const DatasetArgs& a, const Log& log) {
         fmt::format("{} holds a dataset already: --resume continues it, or give another --out",
                     a.out_dir.string()));
   }
-  {
-    // The samples still to make must fit on the output's disk: per view an 8-bit colour image,
-    // its labels and a float depth map (at most 8 bytes a pixel) and the meta.
-    const auto [w, h] = sim::DatasetImageSize(c);
-    const double per_sample = (c.view == "both" ? 2 : 1) * 8.0 * w * h + 8192;
-    double samples = std::ceil(static_cast<double>(a.count - shard) / shards);
-    if (a.resume && fs::is_directory(a.out_dir / "meta")) {
-      for ([[maybe_unused]] const fs::directory_entry& e :
-           fs::directory_iterator(a.out_dir / "meta"))
-        samples -= 1;
-    }
-    samples = std::max(samples, 0.0);
-    io::CheckFreeDisk(a.out_dir, samples * per_sample,
-                      fmt::format("dataset: {:.0f} samples of {}x{}", samples, w, h),
-                      io::HumanBytes(per_sample) + " a sample");
-  }
+  CheckDatasetDisk(a, c, shard, shards);
   io::CreateOutputFolder(a.out_dir);
   const char* splits[2] = {"train", "test"};
   for (const char* s : splits) {

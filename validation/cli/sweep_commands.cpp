@@ -25,14 +25,21 @@ struct SweepArgs {
 }  // namespace
 
 void AddSlurmOptions(CLI::App* cmd, bool* on, slurm::SlurmOptions* o) {
-  cmd->add_flag("--slurm", *on, "Submit a Slurm job array (one task per shard) and a merge job");
-  cmd->add_option("--partition", o->partition, "Slurm partition (default: the cluster's)");
+  CLI::Option* slurm = cmd->add_flag(
+      "--slurm", *on, "Submit a Slurm job array (one task per shard) and a merge job");
+  // Without --slurm these would be read by nothing: refused, not ignored (a run would start).
+  cmd->add_option("--partition", o->partition, "Slurm partition (default: the cluster's)")
+      ->needs(slurm);
   cmd->add_option("--array-size", o->array_size, "Slurm array tasks, one shard each (4)")
-      ->check(InRange(1, 100000));
+      ->check(InRange(1, 100000))
+      ->needs(slurm);
   cmd->add_option("--cpus-per-task", o->cpus_per_task, "CPUs per Slurm task (1)")
-      ->check(InRange(1, 1024));
-  cmd->add_option("--time", o->time_limit, "Slurm time limit per task (sbatch --time)");
-  cmd->add_flag("--dry-run", o->dry_run, "With --slurm: write the scripts, submit nothing");
+      ->check(InRange(1, 1024))
+      ->needs(slurm);
+  cmd->add_option("--time", o->time_limit, "Slurm time limit per task (sbatch --time)")
+      ->needs(slurm);
+  cmd->add_flag("--dry-run", o->dry_run, "With --slurm: write the scripts, submit nothing")
+      ->needs(slurm);
 }
 
 namespace {
@@ -48,7 +55,10 @@ void RunSweepCommand(const SweepArgs& a, const Sinks& sinks) {
     // Everything a task needs is checked here, before anything is submitted.
     slurm::CheckSlurmOptions(a.slurm_options);
     const sweep::SweepConfig c = sweep::LoadSweepConfig(o.config);
-    sweep::CheckCells(c, sweep::ExpandCells(c));
+    const std::vector<sweep::Cell> cells = sweep::ExpandCells(c);
+    sweep::CheckCells(c, cells);
+    // The tasks write onto the same (shared) disk: every cell must fit before any is submitted.
+    sweep::CheckSweepDisk(c, cells, o.out_dir);
     slurm::SlurmJob j;
     j.name = "mscs-sweep";
     const fs::path out = fs::absolute(o.out_dir);

@@ -228,9 +228,11 @@ void LandmarksOptions::Check() const {
 
 LandmarksResult RunLandmarksExperiment(const LandmarksOptions& o, const Log& log) {
   o.Check();
-  const std::vector<LandmarkedImage> images =
-      o.truth.empty() ? ReadDatasetLandmarks(o.data_dir, o.split, o.limit)
-                      : ReadLandmarkTruth(o.truth);
+  std::vector<LandmarkedImage> images = o.truth.empty()
+                                            ? ReadDatasetLandmarks(o.data_dir, o.split, o.limit)
+                                            : ReadLandmarkTruth(o.truth);
+  // The photographs' too: the first `limit` rows of the truth (as `experiment colour`).
+  if (o.limit >= 0 && static_cast<int>(images.size()) > o.limit) images.resize(o.limit);
   std::optional<pipeline::Segmenter> model;
   if (!o.exact_labels) model.emplace(pipeline::Segmenter::Load(o.model, o.threads));
   pipeline::LocateOptions lo;

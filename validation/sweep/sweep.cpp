@@ -357,6 +357,18 @@ double CellBytes(const SweepConfig& c, const sim::RigOptions& rig) {
 
 }  // namespace
 
+void CheckSweepDisk(const SweepConfig& c, const std::vector<Cell>& todo, const fs::path& out_dir) {
+  // The rig is all the estimate needs: each cell's scene head (CheckCells has read every scene
+  // in full already).
+  const std::string base = SceneText(c.scene, false);
+  double bytes = 0;
+  for (const Cell& cell : todo)
+    bytes +=
+        CellBytes(c, sim::ParseSceneHead(base, CellLabel(cell), CellOverrides(c, cell, false)).rig);
+  io::CheckFreeDisk(out_dir, bytes, fmt::format("sweep: {} cells", todo.size()),
+                    io::HumanBytes(bytes / std::max<double>(todo.size(), 1)) + " a cell");
+}
+
 int RunSweep(const SweepOptions& o, const Log& log) {
   if (o.jobs < 1 || o.jobs > 256)
     throw InputError(fmt::format("--jobs must be 1..256, got {}", o.jobs));
@@ -381,15 +393,7 @@ int RunSweep(const SweepOptions& o, const Log& log) {
     if (!r.is_null()) retried.push_back(RecordPath(o.out_dir, cell.hash));
     todo.push_back(cell);
   }
-  // They must fit on the output's disk. The rig is all the estimate needs: each cell's scene head
-  // (CheckCells has read every scene in full already).
-  const std::string base = SceneText(c.scene, false);
-  double bytes = 0;
-  for (const Cell& cell : todo)
-    bytes +=
-        CellBytes(c, sim::ParseSceneHead(base, CellLabel(cell), CellOverrides(c, cell, false)).rig);
-  io::CheckFreeDisk(o.out_dir, bytes, fmt::format("sweep: {} cells", todo.size()),
-                    io::HumanBytes(bytes / std::max<double>(todo.size(), 1)) + " a cell");
+  CheckSweepDisk(c, todo, o.out_dir);
   io::CreateOutputFolder(o.out_dir);
   const int lock = LockFolder(o.out_dir);
   (void)lock;

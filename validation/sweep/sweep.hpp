@@ -110,6 +110,10 @@ void ParseShard(const std::string& text, int* shard, int* shards);
 // Runs the cells of the shard that have no record yet (and, with retry_failed, those that
 // failed), `jobs` at a time, each in its own process; returns the number of cells that failed.
 int RunSweep(const SweepOptions& o, const Log& log);
+// Refuses, naming the estimate, cells whose outputs cannot fit on out_dir's disk (the folder or
+// the nearest one above it that exists).
+void CheckSweepDisk(const SweepConfig& c, const std::vector<Cell>& todo,
+                    const std::filesystem::path& out_dir);
 
 // The cells of a sweep (sweep.json) with their records from any of `dirs` (an ok record wins over
 // a failed one, then the first folder): one row per cell, in cell order. Throws InputError for a
