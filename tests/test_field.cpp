@@ -319,10 +319,14 @@ TEST(DefaultLocateModel, FindsTheTwinsPointsAndMarksNoWrongPointOnThePhotographs
                "' --limit 2 --model '" + kLocateModel.string() + "' --out '" +
                (dir / "l2").string() + "' --json '" + (dir / "l2.json").string() + "'");
   ASSERT_EQ(two.exit_code, 0) << two.err;
-  const nlohmann::json first_two = io::ReadJson(dir / "l2.json").at("cases");
+  nlohmann::json first_two = io::ReadJson(dir / "l2.json").at("cases"),
+                 all = io::ReadJson(dir / "lp.json").at("cases");
   ASSERT_EQ(first_two.size(), 2u);
-  for (size_t i = 0; i < 2; ++i)
-    EXPECT_EQ(first_two[i].dump(), io::ReadJson(dir / "lp.json").at("cases")[i].dump());
+  for (size_t i = 0; i < 2; ++i) {
+    first_two[i].erase("ms");  // the time it took
+    all[i].erase("ms");
+    EXPECT_EQ(first_two[i].dump(), all[i].dump());
+  }
   // Without the scale: found at a scale within the search's 20 % of the truth's and near the
   // marks, or refused saying that the scale was not found; never a wrong pair.
   const fs::path photo =

@@ -1,8 +1,11 @@
 // Hostile and broken input (issue 15; the README's table "Hostile input"): every case gives one
 // line on stderr naming the input, a non-zero exit below 128 (no crash), no hang, no output of
 // the failed command, and earlier results left as they were.
+#include <fcntl.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <sys/file.h>
+#include <unistd.h>
 
 #include <filesystem>
 #include <fstream>
@@ -30,50 +33,42 @@ std::string Head(const fs::path& p, size_t bytes) { return Slurp(p).substr(0, by
 
 // One frame of the default scene and a one-frame registration experiment (calibration files and
 // clouds), made once per build of the CLI in the build tree's test cache and shared by the suite's
-// tests (ctest runs each in its own process; the experiment takes half a minute). A process makes
-// them in a folder of its own and renames it into place when done, so that tests started at once
-// never read a half-made one; each test works on its own copy.
-fs::path SharedFixtures() {
+// tests (ctest runs each in its own process; the experiment takes half a minute). An exclusive
+// lock on the cache's hostile.lock: the first test makes them while the others wait, then each
+// copies them into a folder of its own.
+void CopySharedFixtures(const fs::path& to) {
   const fs::path root = TWIN_TEST_CACHE_DIR, dir = root / "hostile";
-  const std::string pid = std::to_string(::getpid());
-  std::error_code ec;
   fs::create_directories(root);
-  auto fresh = [&] {
-    std::error_code e;
-    return fs::exists(dir / "complete", e) &&
-           fs::last_write_time(dir / "complete", e) > fs::last_write_time(TWIN_CLI_PATH, e);
-  };
-  if (fresh()) return dir;
-  const fs::path mine = root / ("hostile.tmp." + pid);
-  fs::remove_all(mine, ec);
-  fs::create_directories(mine);
-  TempDir log;
-  const Result render = RunCli(log, "render --frames 1 --out " + Q(mine / "render"));
-  EXPECT_EQ(render.exit_code, 0) << render.err;
-  const Result exp = RunCli(log, "experiment registration --frames 1 --methods R --out " +
-                                     Q(mine / "exp") + " --json " + Q(mine / "exp.json"));
-  EXPECT_EQ(exp.exit_code, 0) << exp.err;
-  if (render.exit_code != 0 || exp.exit_code != 0) return mine;  // the failures are reported
-  WriteText(mine / "complete", "ok\n");
-  if (!fresh()) {  // else another process published its own meanwhile: ours is dropped
-    fs::rename(dir, root / ("hostile.old." + pid), ec);
-    fs::remove_all(root / ("hostile.old." + pid), ec);
-    fs::rename(mine, dir, ec);
+  const int fd = ::open((root / "hostile.lock").c_str(), O_CREAT | O_RDWR, 0644);
+  ASSERT_GE(fd, 0) << root / "hostile.lock";
+  ASSERT_EQ(::flock(fd, LOCK_EX), 0);
+  std::error_code ec;
+  const bool fresh = fs::exists(dir / "complete", ec) && fs::last_write_time(dir / "complete", ec) >
+                                                             fs::last_write_time(TWIN_CLI_PATH, ec);
+  if (!fresh) {
+    fs::remove_all(dir, ec);
+    fs::create_directories(dir);
+    TempDir log;
+    const Result render = RunCli(log, "render --frames 1 --out " + Q(dir / "render"));
+    EXPECT_EQ(render.exit_code, 0) << render.err;
+    const Result exp = RunCli(log, "experiment registration --frames 1 --methods R --out " +
+                                       Q(dir / "exp") + " --json " + Q(dir / "exp.json"));
+    EXPECT_EQ(exp.exit_code, 0) << exp.err;
+    if (render.exit_code == 0 && exp.exit_code == 0) WriteText(dir / "complete", "ok\n");
   }
-  if (fresh()) {
-    fs::remove_all(mine, ec);
-    return dir;
+  if (fs::exists(dir / "complete")) {
+    for (const char* f : {"render", "exp", "exp.json"})
+      fs::copy(dir / f, to / f, fs::copy_options::recursive);
   }
-  return mine;
+  ::flock(fd, LOCK_UN);
+  ::close(fd);
 }
 
 class Hostile : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     dir_ = new TempDir;
-    const fs::path shared = SharedFixtures();
-    for (const char* f : {"render", "exp", "exp.json"})
-      fs::copy(shared / f, *dir_ / f, fs::copy_options::recursive);
+    CopySharedFixtures(dir_->path());
   }
   static void TearDownTestSuite() {
     delete dir_;

@@ -98,16 +98,12 @@ TEST(Sweep, MalformedConfigIsOneClearErrorBeforeAnyCell) {
                               Replaced(text, "set: [rig.sensor.binning=8]",
                                        "set: [rig.sensor.binning=1, rig.sensor.width_px=100000, "
                                        "rig.sensor.height_px=100000, render.max_memory_mb=1e9]"));
-  testing::ExpectCleanFailure(
-      dir, "sweep --config " + Quoted(huge) + " --slurm --dry-run --out " + Quoted(dir / "sl"),
-      "sweep: 4 cells need about");
-  EXPECT_FALSE(fs::exists(dir / "sl"));
+  testing::ExpectCleanFailure(dir, "sweep --config " + Quoted(huge) + " --slurm --dry-run",
+                              "sweep: 4 cells need about");
   testing::ExpectCleanFailure(dir, "sweep --config " + Quoted(kSmall) + " --shard 2/2", "--shard");
   // Slurm's options without --slurm would be read by nothing: refused before any cell runs.
-  testing::ExpectCleanFailure(
-      dir, "sweep --config " + Quoted(kSmall) + " --time 1:00:00 --out " + Quoted(dir / "t"),
-      "--time requires --slurm");
-  EXPECT_FALSE(fs::exists(dir / "t"));
+  testing::ExpectCleanFailure(dir, "sweep --config " + Quoted(kSmall) + " --time 1:00:00",
+                              "--time requires --slurm");
   testing::ExpectCleanFailure(dir, "sweep --config " + Quoted(kSmall) + " --jobs 0", "--jobs");
 }
 

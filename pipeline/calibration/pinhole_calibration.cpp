@@ -249,8 +249,13 @@ PinholeStereo CalibratePinhole(const std::vector<cv::Mat>& left, const std::vect
 PinholeStereo PinholeFromCameras(const cv::Mat& K1, const cv::Mat& D1, const cv::Mat& K2,
                                  const cv::Mat& D2, const cv::Mat& R, const cv::Mat& T,
                                  cv::Size image_size, const cv::Vec3d& zero_disparity_at) {
+  // Matrices by shape; vectors (D, T) by their element count, as a row or a column.
   auto check = [](const cv::Mat& m, int rows, int cols, const char* name) {
-    if (m.rows * m.cols != rows * cols || (rows > 1 && m.rows != rows) || !cv::checkRange(m))
+    const bool vector = rows == 1 || cols == 1;
+    const bool shape = vector ? static_cast<int>(m.total()) * m.channels() == rows * cols &&
+                                    (m.rows == 1 || m.cols == 1)
+                              : m.rows == rows && m.cols == cols && m.channels() == 1;
+    if (m.empty() || !shape || !cv::checkRange(m))
       throw InputError(fmt::format("{}: expected a finite {}x{} matrix", name, rows, cols));
   };
   check(K1, 3, 3, "K1");

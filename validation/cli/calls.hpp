@@ -4,6 +4,7 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <string>
@@ -13,10 +14,6 @@
 #include "pipeline/landmarks/locate.hpp"
 #include "pipeline/registration/register.hpp"
 #include "pipeline/stereo/disparity.hpp"
-
-namespace twin::pipeline {
-class Segmenter;
-}  // namespace twin::pipeline
 
 namespace twin::validation {
 
@@ -44,8 +41,10 @@ struct Reconstruction {
 struct ReconstructInputs {
   std::string left_name = "left", right_name = "right";  // for the messages
   bool compensate = true;
-  cv::Mat labels;                                  // optional CV_8U class ids of the left view
-  const pipeline::Segmenter* segmenter = nullptr;  // or a model whose labels make Cloud B
+  // Optional: the class ids of the left view that cut Cloud B (CV_8U, the image's size), asked
+  // for once the calibration and the images have passed their checks (a label file read, or a
+  // segmenter run, only then). Linear model only.
+  std::function<cv::Mat(const cv::Mat& left)> labels;
 };
 Reconstruction Reconstruct(const cv::Mat& left, const cv::Mat& right,
                            const std::filesystem::path& calib, const pipeline::SgbmOptions& sgbm,

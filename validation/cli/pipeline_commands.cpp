@@ -59,7 +59,7 @@ Reconstruction Reconstruct(const cv::Mat& left, const cv::Mat& right, const fs::
   if (left.size() != right.size())
     throw InputError(fmt::format("'{}' is {}x{} but '{}' is {}x{}", in.left_name, left.cols,
                                  left.rows, in.right_name, right.cols, right.rows));
-  const bool cut = !in.labels.empty() || in.segmenter;
+  const bool cut = static_cast<bool>(in.labels);
   Reconstruction r;
   r.kind = pipeline::CalibrationKind(calib);
   if (r.kind == "linear") {
@@ -74,16 +74,14 @@ Reconstruction Reconstruct(const cv::Mat& left, const cv::Mat& right, const fs::
         pipeline::MakeRowAlignment(m).Apply(pipeline::ToGray8(right, in.right_name)), sgbm);
     r.cloud = pipeline::ReconstructCloud(m, r.disparity, left, in.compensate);
     r.depth_lm = pipeline::DepthMap(m, r.disparity, in.compensate);
-    if (in.segmenter) {
-      r.labels = in.segmenter->Segment(left);
-    } else if (!in.labels.empty()) {
-      if (in.labels.type() != CV_8UC1)
+    if (cut) {
+      r.labels = in.labels(left);
+      if (r.labels.type() != CV_8UC1)
         throw InputError("the label image is not 8-bit single-channel class ids");
-      if (in.labels.size() != left.size()) {
-        throw InputError(fmt::format("the label image is {}x{} but '{}' is {}x{}", in.labels.cols,
-                                     in.labels.rows, in.left_name, left.cols, left.rows));
+      if (r.labels.size() != left.size()) {
+        throw InputError(fmt::format("the label image is {}x{} but '{}' is {}x{}", r.labels.cols,
+                                     r.labels.rows, in.left_name, left.cols, left.rows));
       }
-      r.labels = in.labels;
     }
     if (cut) r.cloud_b = pipeline::MaskedCloud(m, r.disparity, r.labels, {in.compensate, true});
   } else {
@@ -109,36 +107,34 @@ Reconstruction Reconstruct(const cv::Mat& left, const cv::Mat& right, const fs::
 void RunReconstruct(const ReconstructArgs& a, const Log& log) {
   a.sgbm.Check();
   cli::LimitThreads(a.threads);
-  // A bad calibration file before the images are read.
-  if (pipeline::CalibrationKind(a.calib) != "linear" &&
-      (!a.labels.empty() || !a.segment_model.empty())) {
-    throw InputError(
-        "--labels and --segment-model need a linear-model calibration (Cloud B is in its frame)");
-  }
+  pipeline::CalibrationKind(a.calib);  // a bad calibration file before the images are read
   const auto [left, right] = ReadPair(a.left, a.right);
   ReconstructInputs in;
   in.left_name = a.left.string();
   in.right_name = a.right.string();
   in.compensate = a.compensate;
-  std::optional<pipeline::Segmenter> seg;
   if (!a.segment_model.empty()) {
-    seg.emplace(pipeline::Segmenter::Load(a.segment_model, a.threads));
-    in.segmenter = &*seg;
+    in.labels = [&](const cv::Mat& image) {
+      return pipeline::Segmenter::Load(a.segment_model, a.threads).Segment(image);
+    };
   } else if (!a.labels.empty()) {
-    in.labels = io::ReadImage(a.labels);
-    if (in.labels.type() != CV_8UC1) {
-      throw InputError(
-          fmt::format("label image '{}' is not 8-bit single-channel class ids", a.labels.string()));
-    }
-    if (in.labels.size() != left.size()) {
-      throw InputError(fmt::format("label image '{}' is {}x{} but '{}' is {}x{}", a.labels.string(),
-                                   in.labels.cols, in.labels.rows, a.left.string(), left.cols,
-                                   left.rows));
-    }
+    in.labels = [&](const cv::Mat& image) {
+      cv::Mat labels = io::ReadImage(a.labels);
+      if (labels.type() != CV_8UC1) {
+        throw InputError(fmt::format("label image '{}' is not 8-bit single-channel class ids",
+                                     a.labels.string()));
+      }
+      if (labels.size() != image.size()) {
+        throw InputError(fmt::format("label image '{}' is {}x{} but '{}' is {}x{}",
+                                     a.labels.string(), labels.cols, labels.rows, a.left.string(),
+                                     image.cols, image.rows));
+      }
+      return labels;
+    };
   }
   const Reconstruction r = Reconstruct(left, right, a.calib, a.sgbm, in);
   io::CreateOutputFolder(a.out_dir);
-  if (seg) io::WritePng(a.out_dir / "labels.png", r.labels);
+  if (!a.segment_model.empty()) io::WritePng(a.out_dir / "labels.png", r.labels);
   io::WriteFloatTiff(a.out_dir / "disparity.tiff", r.disparity);
   if (!r.depth_lm.empty()) io::WriteFloatTiff(a.out_dir / "depth_lm.tiff", r.depth_lm);
   io::WritePly(a.out_dir / "cloud.ply", r.cloud);

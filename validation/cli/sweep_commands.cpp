@@ -57,8 +57,18 @@ void RunSweepCommand(const SweepArgs& a, const Sinks& sinks) {
     const sweep::SweepConfig c = sweep::LoadSweepConfig(o.config);
     const std::vector<sweep::Cell> cells = sweep::ExpandCells(c);
     sweep::CheckCells(c, cells);
-    // The tasks write onto the same (shared) disk: every cell must fit before any is submitted.
-    sweep::CheckSweepDisk(c, cells, o.out_dir);
+    // The tasks write onto the same (shared) disk: every cell still to run (none done by an
+    // earlier submission's tasks, in its shards) must fit before any is submitted.
+    std::vector<sweep::Cell> todo;
+    for (const sweep::Cell& cell : cells) {
+      bool done = false;
+      if (fs::is_directory(o.out_dir / "shards")) {
+        for (const fs::directory_entry& shard : fs::directory_iterator(o.out_dir / "shards"))
+          done = done || sweep::CellDoneIn(shard.path(), cell);
+      }
+      if (!done) todo.push_back(cell);
+    }
+    sweep::CheckSweepDisk(c, todo, o.out_dir);
     slurm::SlurmJob j;
     j.name = "mscs-sweep";
     const fs::path out = fs::absolute(o.out_dir);

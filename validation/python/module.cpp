@@ -203,8 +203,10 @@ twin::pipeline::SgbmOptions Sgbm(const py::kwargs& kw) {
       {"fill_invalid", &O::fill_invalid},
       {"full_width", &O::full_width}};
   O o;
-  for (const auto& [key, value] : kw) {
-    const std::string k = py::str(key).cast<std::string>();
+  for (const auto& item : kw) {
+    // Not a structured binding: clang before 16 cannot capture one in the lambda below.
+    const py::handle value = item.second;
+    const std::string k = py::str(item.first).cast<std::string>();
     const auto it = fields.find(k);
     if (it == fields.end()) throw twin::InputError("disparity: unknown option '" + k + "'");
     try {
@@ -309,12 +311,16 @@ twin::io::ColoredCloud CloudFromPython(const py::object& o, const std::string& w
 // values in turn.
 std::vector<std::string> Flags(const py::kwargs& kw) {
   std::vector<std::string> out;
+  const py::object numpy_bool = py::module_::import("numpy").attr("bool_");
   for (const auto& [key, value] : kw) {
     std::string name = py::str(key).cast<std::string>();
+    if (name == "help")
+      throw twin::InputError("help: see the docstring, or `mscs-twin ... --help`");
     std::replace(name.begin(), name.end(), '_', '-');
     name = "--" + name;
-    if (py::isinstance<py::bool_>(value)) {
-      if (value.cast<bool>()) out.push_back(name);
+    if (py::isinstance<py::bool_>(value) || py::isinstance(value, numpy_bool)) {
+      if (PyObject_IsTrue(value.ptr()) == 1)
+        out.push_back(name);  // False: not given, as on the CLI
       continue;
     }
     out.push_back(name);
@@ -730,19 +736,24 @@ pixel; None: searched for). model: a Segmenter or a model path (None: assets/loc
         const twin::pipeline::SgbmOptions o = Sgbm(kw);
         twin::validation::ReconstructInputs in;
         in.compensate = compensate;
+        if (!segment_model.is_none() && !labels.is_none())
+          throw twin::InputError("give labels or segment_model, not both");
         std::optional<PySegmenter> seg;
-        if (!segment_model.is_none()) {
-          seg = SegmenterArg(segment_model);
-          in.segmenter = seg->model.get();
-        }
+        cv::Mat given;
+        if (!segment_model.is_none()) seg = SegmenterArg(segment_model);
         if (!labels.is_none()) {
           const py::array la = py::array::ensure(labels);
           if (!la || la.dtype().kind() != 'u' || la.itemsize() != 1 || la.ndim() != 2)
             throw twin::InputError("labels: expected an H x W uint8 array of class ids");
           const auto c = py::array_t<uint8_t, py::array::c_style>::ensure(la);
-          in.labels = cv::Mat(static_cast<int>(c.shape(0)), static_cast<int>(c.shape(1)), CV_8U,
-                              const_cast<uint8_t*>(c.data()))
-                          .clone();
+          given = cv::Mat(static_cast<int>(c.shape(0)), static_cast<int>(c.shape(1)), CV_8U,
+                          const_cast<uint8_t*>(c.data()))
+                      .clone();
+        }
+        if (seg || !given.empty()) {
+          in.labels = [&seg, &given](const cv::Mat& image) {
+            return seg ? seg->model->Segment(image) : given;
+          };
         }
         const cv::Mat l = Image8(left, "left"), r = Image8(right, "right");
         twin::validation::Reconstruction rec;

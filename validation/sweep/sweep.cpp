@@ -357,6 +357,11 @@ double CellBytes(const SweepConfig& c, const sim::RigOptions& rig) {
 
 }  // namespace
 
+bool CellDoneIn(const fs::path& out_dir, const Cell& cell) {
+  const nlohmann::json r = ReadRecord(RecordPath(out_dir, cell.hash));
+  return !r.is_null() && r["status"] == "ok";
+}
+
 void CheckSweepDisk(const SweepConfig& c, const std::vector<Cell>& todo, const fs::path& out_dir) {
   // The rig is all the estimate needs: each cell's scene head (CheckCells has read every scene
   // in full already).

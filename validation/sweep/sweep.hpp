@@ -110,6 +110,8 @@ void ParseShard(const std::string& text, int* shard, int* shards);
 // Runs the cells of the shard that have no record yet (and, with retry_failed, those that
 // failed), `jobs` at a time, each in its own process; returns the number of cells that failed.
 int RunSweep(const SweepOptions& o, const Log& log);
+// Whether sweep folder out_dir holds the cell's record, and an ok one.
+bool CellDoneIn(const std::filesystem::path& out_dir, const Cell& cell);
 // Refuses, naming the estimate, cells whose outputs cannot fit on out_dir's disk (the folder or
 // the nearest one above it that exists).
 void CheckSweepDisk(const SweepConfig& c, const std::vector<Cell>& todo,

@@ -7,6 +7,7 @@
 Frames and units: docs/python.md. Errors in the input are mscs_twin.InputError (a ValueError)
 with the command line's one-line messages.
 """
+import copy
 import json
 import os
 import shutil
@@ -93,7 +94,7 @@ class Dataset:
 class GeneratedDataset:
     """The samples `mscs-twin dataset --config CONFIG --count COUNT` would write, made on demand.
 
-    Items (and meta(i), which renders the sample again) are those of Dataset(folder, split) over
+    Items (and meta(i)) are those of Dataset(folder, split) over
     that folder, the same pixels and the same truth, without the files: sample i's split is drawn from (seed, i) alone, so the items are
     the views of the samples i < count in `split` (None: both). Rendering releases the GIL. The
     micro-CT strains' specimens the config may draw are made once, in `specimens` (default: a
@@ -105,15 +106,17 @@ class GeneratedDataset:
         _check_split(split)
         if not isinstance(count, int) or count < 1:
             raise InputError("count must be an integer >= 1, got %r" % (count,))
-        self.config = os.fspath(config)
+        # Absolute: a worker, or a later call after os.chdir, resolves them alike.
+        self.config = os.path.abspath(os.fspath(config))
         self.split = split
         self.count = count
         self.threads = threads
         self._own_specimens = specimens is None
         self._owner_pid = os.getpid()
         self.specimens = (tempfile.mkdtemp(prefix="mscs_twin_specimens_")
-                          if specimens is None else os.fspath(specimens))
+                          if specimens is None else os.path.abspath(os.fspath(specimens)))
         self._generator = None
+        self._last = None  # (index, views not handed out yet, meta): one render for both views
         self._pid = None
         generator = self._make()
         views = generator.views()
@@ -129,9 +132,21 @@ class GeneratedDataset:
             self._pid = os.getpid()
         return self._generator
 
+    def _view(self, index, view):
+        # Each rendered view is handed out once (the caller may change its arrays in place); the
+        # other view of the same sample waits for its turn.
+        if (self._last is None or self._last[0] != index or self._pid != os.getpid() or
+                self._last[1][view] is None):
+            views, meta = self._make().sample(index)
+            self._last = (index, list(views), meta)
+        item = self._last[1][view]
+        self._last[1][view] = None
+        return item
+
     def __getstate__(self):
         state = dict(self.__dict__)
         state["_generator"] = None
+        state["_last"] = None
         state["_own_specimens"] = False  # only the object that made the folder removes it
         return state
 
@@ -140,12 +155,15 @@ class GeneratedDataset:
 
     def __getitem__(self, i):
         index, view = self._items[_index(i, len(self))]
-        return self._make().sample(index)[0][view]
+        return self._view(index, view)
 
     def meta(self, i):
         """(sample, view): what meta/<stem>.json of item i's sample holds, and its view's entry."""
         index, view = self._items[_index(i, len(self))]
-        meta = self._make().sample(index)[1]
+        if self._last is not None and self._last[0] == index and self._pid == os.getpid():
+            meta = copy.deepcopy(self._last[2])
+        else:
+            meta = self._make().sample(index)[1]
         return meta, meta["views"][view]
 
     def __del__(self):
