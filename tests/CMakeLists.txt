@@ -97,7 +97,7 @@ add_test(NAME layering
 set_tests_properties(layering PROPERTIES LABELS unit)
 
 # Every option of every command at its extremes (docs/robustness.md), on small valid inputs made
-# first; about 15 minutes on 2 cores.
+# first; about 10 minutes on 2 cores.
 add_test(NAME cli_enumeration
          COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/enumerate_cli.py
                  $<TARGET_FILE:mscs-twin> ${PROJECT_SOURCE_DIR}
