@@ -39,11 +39,13 @@ struct Reconstruction {
   io::ColoredCloud cloud_b;     // with labels: the feature points, desheared lm frame
 };
 struct ReconstructInputs {
-  std::string left_name = "left", right_name = "right";  // for the messages
+  // For the messages.
+  std::string left_name = "left", right_name = "right", labels_name = "labels";
   bool compensate = true;
   // Optional: the class ids of the left view that cut Cloud B (CV_8U, the image's size), asked
   // for once the calibration and the images have passed their checks (a label file read, or a
-  // segmenter run, only then). Linear model only.
+  // segmenter run, only then); refused unless 8-bit single-channel of the left image's size.
+  // Linear model only.
   std::function<cv::Mat(const cv::Mat& left)> labels;
 };
 Reconstruction Reconstruct(const cv::Mat& left, const cv::Mat& right,

@@ -76,11 +76,14 @@ Reconstruction Reconstruct(const cv::Mat& left, const cv::Mat& right, const fs::
     r.depth_lm = pipeline::DepthMap(m, r.disparity, in.compensate);
     if (cut) {
       r.labels = in.labels(left);
-      if (r.labels.type() != CV_8UC1)
-        throw InputError("the label image is not 8-bit single-channel class ids");
+      if (r.labels.type() != CV_8UC1) {
+        throw InputError(
+            fmt::format("label image '{}' is not 8-bit single-channel class ids", in.labels_name));
+      }
       if (r.labels.size() != left.size()) {
-        throw InputError(fmt::format("the label image is {}x{} but '{}' is {}x{}", r.labels.cols,
-                                     r.labels.rows, in.left_name, left.cols, left.rows));
+        throw InputError(fmt::format("label image '{}' is {}x{} but '{}' is {}x{}", in.labels_name,
+                                     r.labels.cols, r.labels.rows, in.left_name, left.cols,
+                                     left.rows));
       }
     }
     if (cut) r.cloud_b = pipeline::MaskedCloud(m, r.disparity, r.labels, {in.compensate, true});
@@ -118,19 +121,8 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
       return pipeline::Segmenter::Load(a.segment_model, a.threads).Segment(image);
     };
   } else if (!a.labels.empty()) {
-    in.labels = [&](const cv::Mat& image) {
-      cv::Mat labels = io::ReadImage(a.labels);
-      if (labels.type() != CV_8UC1) {
-        throw InputError(fmt::format("label image '{}' is not 8-bit single-channel class ids",
-                                     a.labels.string()));
-      }
-      if (labels.size() != image.size()) {
-        throw InputError(fmt::format("label image '{}' is {}x{} but '{}' is {}x{}",
-                                     a.labels.string(), labels.cols, labels.rows, a.left.string(),
-                                     image.cols, image.rows));
-      }
-      return labels;
-    };
+    in.labels_name = a.labels.string();
+    in.labels = [&](const cv::Mat&) { return io::ReadImage(a.labels); };
   }
   const Reconstruction r = Reconstruct(left, right, a.calib, a.sgbm, in);
   io::CreateOutputFolder(a.out_dir);

@@ -1,6 +1,7 @@
 // `mscs-twin sweep` (run, merge, on Slurm) and `mscs-twin report`.
 #include <unistd.h>
 
+#include <algorithm>
 #include <memory>
 
 #include "fmt/format.h"
@@ -59,14 +60,16 @@ void RunSweepCommand(const SweepArgs& a, const Sinks& sinks) {
     sweep::CheckCells(c, cells);
     // The tasks write onto the same (shared) disk: every cell still to run (none done by an
     // earlier submission's tasks, in its shards) must fit before any is submitted.
+    std::vector<fs::path> shards;
+    if (fs::is_directory(o.out_dir / "shards")) {
+      for (const fs::directory_entry& shard : fs::directory_iterator(o.out_dir / "shards"))
+        shards.push_back(shard.path());
+    }
     std::vector<sweep::Cell> todo;
     for (const sweep::Cell& cell : cells) {
-      bool done = false;
-      if (fs::is_directory(o.out_dir / "shards")) {
-        for (const fs::directory_entry& shard : fs::directory_iterator(o.out_dir / "shards"))
-          done = done || sweep::CellDoneIn(shard.path(), cell);
-      }
-      if (!done) todo.push_back(cell);
+      if (std::none_of(shards.begin(), shards.end(),
+                       [&](const fs::path& shard) { return sweep::CellDoneIn(shard, cell); }))
+        todo.push_back(cell);
     }
     sweep::CheckSweepDisk(c, todo, o.out_dir);
     slurm::SlurmJob j;

@@ -6,11 +6,13 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <Eigen/Dense>  // before OpenCV's Eigen header
 #include <filesystem>
 #include <map>
 #include <memory>
 #include <mutex>
 #include <opencv2/core.hpp>
+#include <opencv2/core/eigen.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <optional>
@@ -33,6 +35,7 @@
 #include "validation/assets.hpp"
 #include "validation/cli/calls.hpp"
 #include "validation/cli/dataset_command.hpp"
+#include "validation/report/stats.hpp"
 #include "validation/score/score.hpp"
 #include "validation/score/score_files.hpp"
 
@@ -176,6 +179,17 @@ cv::Mat Image8(const py::array& a, const char* what) {
     cv::cvtColor(view, out, cv::COLOR_RGB2BGR);
   }
   return out;
+}
+
+// H x W uint8 class ids as CV_8U (a copy); anything else refused naming the argument.
+cv::Mat Labels8(const py::object& o, const char* what) {
+  const py::array a = py::array::ensure(o);
+  if (!a || a.dtype().kind() != 'u' || a.itemsize() != 1 || a.ndim() != 2)
+    throw twin::InputError(std::string(what) + ": expected an H x W uint8 array of class ids");
+  const auto c = py::array_t<uint8_t, py::array::c_style>::ensure(a);
+  return cv::Mat(static_cast<int>(c.shape(0)), static_cast<int>(c.shape(1)), CV_8U,
+                 const_cast<uint8_t*>(c.data()))
+      .clone();
 }
 
 // SgbmOptions from keyword arguments named as its fields; an unknown name is refused.
@@ -360,6 +374,17 @@ PySegmenter LoadSegmenter(const std::string& path, int threads) {
   s.model =
       std::make_shared<twin::pipeline::Segmenter>(twin::pipeline::Segmenter::Load(path, threads));
   return s;
+}
+
+// Class ids of an RGB image, the GIL released while the model runs.
+py::array SegmentArray(const PySegmenter& s, const py::array& image) {
+  const cv::Mat bgr = Image8(image, "image");
+  cv::Mat labels;
+  {
+    py::gil_scoped_release release;
+    labels = s.Segment(bgr);
+  }
+  return MatArray<uint8_t>(labels);
 }
 
 PySegmenter SegmenterArg(const py::object& model) {
@@ -563,12 +588,7 @@ the surface's there; bad-0.05/0.1/0.2 mm, RMSE, median, as a dict.)");
   score.def(
       "segmentation",
       [](const PyFrame& f, const py::array& labels) {
-        if (labels.dtype().kind() != 'u' || labels.itemsize() != 1 || labels.ndim() != 2)
-          throw twin::InputError("labels: expected an H x W uint8 array of class ids");
-        const auto c = py::array_t<uint8_t, py::array::c_style>::ensure(labels);
-        const cv::Mat l = cv::Mat(static_cast<int>(c.shape(0)), static_cast<int>(c.shape(1)), CV_8U,
-                                  const_cast<uint8_t*>(c.data()))
-                              .clone();
+        const cv::Mat l = Labels8(labels, "labels");
         return JsonToPython(twin::validation::ToJson(ScoreSegmentation(f.Truth(), l)));
       },
       py::arg("frame"), py::arg("labels"),
@@ -594,33 +614,24 @@ skull's folder when the model is another skull (a template).)");
       "exact_pinhole_calibration",
       [](const PyFrame& f, const std::string& path, const py::object& zero_disparity_at) {
         const twin::sim::StereoRig& rig = f.bench->rig();
-        cv::Mat k[2], d[2];
+        cv::Mat k[2], d[2], r, t;
         for (int s = 0; s < 2; ++s) {
           const twin::sim::Intrinsics& in = rig.intrinsics(static_cast<twin::sim::Side>(s));
-          const Eigen::Matrix3d km = in.K();
-          k[s] = cv::Mat(3, 3, CV_64F);
-          for (int i = 0; i < 3; ++i)
-            for (int j = 0; j < 3; ++j) k[s].at<double>(i, j) = km(i, j);
-          const auto dist = in.distortion.ToOpenCv();
-          d[s] = cv::Mat(1, 5, CV_64F);
-          for (int i = 0; i < 5; ++i) d[s].at<double>(0, i) = dist[i];
+          cv::eigen2cv(Eigen::Matrix3d(in.K()), k[s]);
+          cv::Mat(in.distortion.ToOpenCv()).reshape(1, 1).copyTo(d[s]);
         }
         const Eigen::Isometry3d rl = rig.right_from_left();
-        cv::Mat r(3, 3, CV_64F), t(3, 1, CV_64F);
-        for (int i = 0; i < 3; ++i) {
-          for (int j = 0; j < 3; ++j) r.at<double>(i, j) = rl.linear()(i, j);
-          t.at<double>(i, 0) = rl.translation()(i);
-        }
+        cv::eigen2cv(Eigen::Matrix3d(rl.linear()), r);
+        cv::eigen2cv(Eigen::Vector3d(rl.translation()), t);
         cv::Vec3d at;
         if (zero_disparity_at.is_none()) {
           // On the left optical axis at the median depth the frame sees.
-          std::vector<float> z;
+          std::vector<double> z;
           const cv::Mat& depth = f.frame->left().depth_mm;
           for (auto it = depth.begin<float>(); it != depth.end<float>(); ++it)
             if (std::isfinite(*it)) z.push_back(*it);
           if (z.empty()) throw twin::InputError("the frame sees no surface");
-          std::nth_element(z.begin(), z.begin() + z.size() / 2, z.end());
-          at = {0, 0, z[z.size() / 2]};
+          at = {0, 0, twin::validation::report::Median(std::move(z))};
         } else {
           const auto v = zero_disparity_at.cast<std::vector<double>>();
           if (v.size() != 3) throw twin::InputError("zero_disparity_at: expected (x, y, z) in mm");
@@ -674,30 +685,13 @@ within bounds, no rival pose). ambiguous: two poses both verified (json has both
 its .json), loaded once. Calls from several threads are serialised.)")
       .def(py::init(&LoadSegmenter), py::arg("path"), py::arg("threads") = 0)
       .def_readonly("path", &PySegmenter::path)
-      .def(
-          "segment",
-          [](const PySegmenter& s, const py::array& image) {
-            const cv::Mat bgr = Image8(image, "image");
-            cv::Mat labels;
-            {
-              py::gil_scoped_release release;
-              labels = s.Segment(bgr);
-            }
-            return MatArray<uint8_t>(labels);
-          },
-          py::arg("image"), "Class ids (H x W uint8) of an H x W x 3 uint8 RGB image.");
+      .def("segment", &SegmentArray, py::arg("image"),
+           "Class ids (H x W uint8) of an H x W x 3 uint8 RGB image.");
 
   pipeline.def(
       "segment",
       [](const py::array& image, const py::object& model) {
-        const PySegmenter s = SegmenterArg(model);
-        const cv::Mat bgr = Image8(image, "image");
-        cv::Mat labels;
-        {
-          py::gil_scoped_release release;
-          labels = s.Segment(bgr);
-        }
-        return MatArray<uint8_t>(labels);
+        return SegmentArray(SegmenterArg(model), image);
       },
       py::arg("image"), py::arg("model"),
       R"(Class ids (H x W uint8) of an H x W x 3 uint8 RGB image by a segmenter (a Segmenter, or
@@ -741,15 +735,7 @@ pixel; None: searched for). model: a Segmenter or a model path (None: assets/loc
         std::optional<PySegmenter> seg;
         cv::Mat given;
         if (!segment_model.is_none()) seg = SegmenterArg(segment_model);
-        if (!labels.is_none()) {
-          const py::array la = py::array::ensure(labels);
-          if (!la || la.dtype().kind() != 'u' || la.itemsize() != 1 || la.ndim() != 2)
-            throw twin::InputError("labels: expected an H x W uint8 array of class ids");
-          const auto c = py::array_t<uint8_t, py::array::c_style>::ensure(la);
-          given = cv::Mat(static_cast<int>(c.shape(0)), static_cast<int>(c.shape(1)), CV_8U,
-                          const_cast<uint8_t*>(c.data()))
-                      .clone();
-        }
+        if (!labels.is_none()) given = Labels8(labels, "labels");
         if (seg || !given.empty()) {
           in.labels = [&seg, &given](const cv::Mat& image) {
             return seg ? seg->model->Segment(image) : given;
