@@ -90,9 +90,10 @@ set_target_properties(twin_io PROPERTIES EXPORT_NAME io)
 set_target_properties(twin_geometry PROPERTIES EXPORT_NAME geometry)
 set_target_properties(twin_sim PROPERTIES EXPORT_NAME sim)
 set_target_properties(twin_pipeline PROPERTIES EXPORT_NAME pipeline)
+set_target_properties(twin_bag PROPERTIES EXPORT_NAME bag)
 set_target_properties(twin_validation PROPERTIES EXPORT_NAME validation)
 set_target_properties(twin_segmenter_runtime PROPERTIES EXPORT_NAME segmenter_runtime)
-install(TARGETS twin_io twin_geometry twin_sim twin_pipeline twin_segmenter_runtime twin_validation
+install(TARGETS twin_io twin_geometry twin_sim twin_pipeline twin_bag twin_segmenter_runtime twin_validation
                 mscs-twin EXPORT MscsTwinTargets
         ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
         RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -380,6 +380,7 @@ def main():
                 if problem:
                     failures.append("%s %s=%s: %s\n    mscs-twin %s %s" % (
                         case[0], case[1], case[2], problem, case[0], " ".join(case[3])))
+                    print("FAIL " + failures[-1], flush=True)  # at once: a run can take hours
                 if len(seconds) % 200 == 0:
                     print("  %d cases run" % len(seconds), flush=True)
 

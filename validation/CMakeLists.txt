@@ -30,6 +30,8 @@ add_library(twin_validation
   api/bench.cpp
   cli/score_commands.cpp
   cli/ci_command.cpp
+  cli/bag_command.cpp
+  bag/frame_bag.cpp
   ci/ci_runner.cpp
   bench/bench_render.cpp
   bench/bench_reconstruct.cpp
@@ -54,7 +56,7 @@ add_library(twin::validation ALIAS twin_validation)
 # DefaultAsset: the source tree's assets/ when the working folder has none.
 set_source_files_properties(assets.cpp PROPERTIES COMPILE_DEFINITIONS TWIN_SOURCE_ROOT="${PROJECT_SOURCE_DIR}")
 target_include_directories(twin_validation PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin>)
-target_link_libraries(twin_validation PUBLIC twin::sim twin::pipeline twin::io CLI11::CLI11
+target_link_libraries(twin_validation PUBLIC twin::sim twin::pipeline twin::bag twin::io CLI11::CLI11
                                       PRIVATE fmt::fmt opencv_imgcodecs TBB::tbb)
 # Optional reference for `bench register`: Open3D's colored ICP (Debian's libopen3d-dev).
 if(Open3D_FOUND)

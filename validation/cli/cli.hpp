@@ -44,6 +44,7 @@ void AddScoreCommands(CLI::App& app, const Sinks& sinks, Commands* out);       /
 void AddCiCommand(CLI::App& app, const Sinks& sinks, Commands* out);           // ci
 void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out);       // sweep, report
 // view (VTK rendering: in the library twin_view, which only the program links).
+void AddBagCommand(CLI::App& app, const Sinks& sinks, Commands* out);          // bag
 void AddViewCommand(CLI::App& app, const Sinks& sinks, Commands* out);
 
 // A numeric option's valid values, inclusive: shown in --help ("in [min, max]") and checked at

@@ -140,6 +140,7 @@ int main(int argc, char** argv) {
   cli::AddScoreCommands(app, sinks, &commands);
   cli::AddCiCommand(app, sinks, &commands);
   cli::AddSweepCommands(app, sinks, &commands);
+  cli::AddBagCommand(app, sinks, &commands);
   cli::AddViewCommand(app, sinks, &commands);
   if (argc == 2 && std::string(argv[1]) == "--options-json") {
     nlohmann::json options = nlohmann::json::array();
