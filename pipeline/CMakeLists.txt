@@ -105,14 +105,14 @@ find_library(TWIN_CPP_COMMON cpp_common REQUIRED)
 find_library(TWIN_CONSOLE_BRIDGE console_bridge REQUIRED)
 find_library(TWIN_ZSTD zstd REQUIRED)
 find_library(TWIN_LZ4 lz4 REQUIRED)
-add_library(twin_bag bag/bag.cpp bag/cdr.cpp bag/mcap.cpp bag/ros1_bag.cpp)
+add_library(twin_bag bag/bag.cpp bag/cdr.cpp bag/mcap.cpp bag/ros1_bag.cpp bag/stereo_bag.cpp)
 add_library(twin::bag ALIAS twin_bag)
 target_include_directories(twin_bag PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}> $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin>)
 # ROS 1's generated message headers use std::allocator<void>::rebind, gone in C++20: that file
 # is C++17 (messages.hpp, which it shares, is kept C++17).
 set_source_files_properties(bag/ros1_bag.cpp PROPERTIES COMPILE_OPTIONS
   "-std=c++17;-isystem;/usr/include/pluginlib;-isystem;/usr/include/class_loader;-isystem;/usr/include/rcpputils;-isystem;/usr/include/rcutils;-isystem;/usr/include/ament_index_cpp")
-target_link_libraries(twin_bag PUBLIC twin::io
+target_link_libraries(twin_bag PUBLIC twin::io twin::pipeline opencv_core opencv_imgproc
                                PRIVATE fmt::fmt ZLIB::ZLIB ${TWIN_ZSTD} ${TWIN_LZ4}
                                        ${TWIN_ROSBAG_STORAGE} ${TWIN_ROSCPP_SERIALIZATION}
                                        ${TWIN_ROSTIME} ${TWIN_CPP_COMMON} ${TWIN_CONSOLE_BRIDGE})

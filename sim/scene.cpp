@@ -632,6 +632,10 @@ Scene ParseScene(const std::string& text, const std::string& source,
   s.frames = sequence.GetInt(
       "frames", root.GetInt("frames", static_cast<int>(std::max<size_t>(max_heights, 1))));
   root.CheckRange("frames", s.frames, 1, 1000000);
+  if (sequence.Has("fps")) {
+    s.fps = sequence.GetDouble("fps", 15.0);
+    sequence.CheckRange("fps", *s.fps, 1e-3, 1e6);
+  }
   s.light_flicker = sequence.GetDouble("light_flicker", 0.0);
   sequence.CheckRange("light_flicker", s.light_flicker, 0, 0.5);
   root.CheckAllKeysUsed();

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <map>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -88,6 +89,9 @@ struct Scene {
   std::string source;  // file name, for messages
   uint64_t seed = 1;
   int frames = 1;  // sequence.frames, else the longest stage-height list; --frames overrides
+  // sequence.fps: frames a second of a sequence, for the stamps of its bag (`bag`, `render
+  // --bag`: 15 when not given); in run.json when given.
+  std::optional<double> fps;
   double light_flicker = 0;  // relative RMS of a per-frame light intensity factor (seeded)
   RigOptions rig;
   RenderOptions render;

@@ -88,6 +88,7 @@ file(GENERATE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/layering_links.txt CONTENT
 "twin_io: $<TARGET_PROPERTY:twin_io,LINK_LIBRARIES>
 twin_geometry: $<TARGET_PROPERTY:twin_geometry,INTERFACE_LINK_LIBRARIES>
 twin_pipeline: $<TARGET_PROPERTY:twin_pipeline,LINK_LIBRARIES>
+twin_bag: $<TARGET_PROPERTY:twin_bag,LINK_LIBRARIES>
 twin_sim: $<TARGET_PROPERTY:twin_sim,LINK_LIBRARIES>
 ")
 find_package(Python3 REQUIRED COMPONENTS Interpreter)  # Debian's python3 (ci/install-deps)
@@ -112,6 +113,16 @@ add_test(NAME slurm_sweep
 set_tests_properties(slurm_sweep PROPERTIES LABELS slurm SKIP_RETURN_CODE 77 TIMEOUT 1200
                                             RUN_SERIAL TRUE)
 add_subdirectory(fuzz)
+
+# Bags (docs/ros.md): the MCAP read back by Foxglove's reference reader and ROS 2 deserialiser
+# (Node, tests/bag/node_modules from ci/install-deps), both formats replayed through
+# `reconstruct --bag` against the folder. Debian's python3 (NumPy, OpenCV).
+if(NOT TWIN_SANITIZE)
+  add_test(NAME bag_readers
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/bag/check_bag.py
+                   $<TARGET_FILE:mscs-twin> ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/bag_readers)
+  set_tests_properties(bag_readers PROPERTIES LABELS e2e TIMEOUT 600)
+endif()
 
 # The Python package (validation/python) against the CLI's files, with Debian's python3.
 if(TARGET mscs_twin_core)

@@ -97,6 +97,7 @@ def link_violations(links_file):
         "twin_geometry": ("twin_sim", "twin::sim", "twin_validation", "twin::validation",
                           "twin_pipeline", "twin::pipeline"),
         "twin_pipeline": ("twin_sim", "twin::sim", "twin_validation", "twin::validation"),
+        "twin_bag": ("twin_sim", "twin::sim", "twin_validation", "twin::validation"),
         "twin_sim": ("twin_pipeline", "twin::pipeline", "twin_validation", "twin::validation"),
     }
     seen = set()

@@ -7,6 +7,7 @@
 
 #include "fmt/format.h"
 #include "fmt/ranges.h"
+#include "pipeline/bag/stereo_bag.hpp"
 #include "pipeline/calibration/calibration_io.hpp"
 #include "pipeline/calibration/linear_calibration.hpp"
 #include "pipeline/calibration/pinhole_calibration.hpp"
@@ -107,15 +108,13 @@ Reconstruction Reconstruct(const cv::Mat& left, const cv::Mat& right, const fs::
   return r;
 }
 
-void RunReconstruct(const ReconstructArgs& a, const Log& log) {
-  a.sgbm.Check();
-  cli::LimitThreads(a.threads);
-  pipeline::CalibrationKind(a.calib);  // a bad calibration file before the images are read
-  const auto [left, right] = ReadPair(a.left, a.right);
-  ReconstructInputs in;
-  in.left_name = a.left.string();
-  in.right_name = a.right.string();
-  in.compensate = a.compensate;
+namespace {
+
+// One pair's outputs into `out_dir`, as `reconstruct --left --right` writes them.
+void ReconstructInto(const ReconstructArgs& a, const cv::Mat& left, const cv::Mat& right,
+                     const std::filesystem::path& calib, const ReconstructInputs& given,
+                     const std::filesystem::path& out_dir, const Log& log) {
+  ReconstructInputs in = given;
   if (!a.segment_model.empty()) {
     in.labels = [&](const cv::Mat& image) {
       return pipeline::Segmenter::Load(a.segment_model, a.threads).Segment(image);
@@ -124,19 +123,72 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
     in.labels_name = a.labels.string();
     in.labels = [&](const cv::Mat&) { return io::ReadImage(a.labels); };
   }
-  const Reconstruction r = Reconstruct(left, right, a.calib, a.sgbm, in);
-  io::CreateOutputFolder(a.out_dir);
-  if (!a.segment_model.empty()) io::WritePng(a.out_dir / "labels.png", r.labels);
-  io::WriteFloatTiff(a.out_dir / "disparity.tiff", r.disparity);
-  if (!r.depth_lm.empty()) io::WriteFloatTiff(a.out_dir / "depth_lm.tiff", r.depth_lm);
-  io::WritePly(a.out_dir / "cloud.ply", r.cloud);
+  const Reconstruction r = Reconstruct(left, right, calib, a.sgbm, in);
+  io::CreateOutputFolder(out_dir);
+  if (!a.segment_model.empty()) io::WritePng(out_dir / "labels.png", r.labels);
+  io::WriteFloatTiff(out_dir / "disparity.tiff", r.disparity);
+  if (!r.depth_lm.empty()) io::WriteFloatTiff(out_dir / "depth_lm.tiff", r.depth_lm);
+  io::WritePly(out_dir / "cloud.ply", r.cloud);
   if (!a.labels.empty() || !a.segment_model.empty()) {
-    io::WritePly(a.out_dir / "cloud_b.ply", r.cloud_b);
+    io::WritePly(out_dir / "cloud_b.ply", r.cloud_b);
     log(fmt::format("Cloud B (desheared lm frame): {} feature points -> {}",
-                    r.cloud_b.points_mm.size(), (a.out_dir / "cloud_b.ply").string()));
+                    r.cloud_b.points_mm.size(), (out_dir / "cloud_b.ply").string()));
   }
   log(fmt::format("reconstruct ({} model): {} points -> {}", r.kind, r.cloud.points_mm.size(),
-                  (a.out_dir / "cloud.ply").string()));
+                  (out_dir / "cloud.ply").string()));
+}
+
+void ReconstructBag(const ReconstructArgs& a, const Log& log) {
+  if (!a.left.empty() || !a.right.empty())
+    throw InputError("--bag replaces --left and --right");
+  if (!a.labels.empty()) throw InputError("--labels is one image: not with --bag");
+  if (!a.calib.empty()) pipeline::CalibrationKind(a.calib);
+  const bag::StereoBag sb = bag::ReadStereoBag(
+      a.bag, a.left_topic, a.right_topic,
+      static_cast<uint64_t>(std::llround(a.stamp_tolerance_ms * 1e6)));
+  std::filesystem::path calib = a.calib;
+  if (calib.empty()) {
+    if (sb.left_info.empty() || sb.right_info.empty())
+      throw InputError(fmt::format(
+          "bag '{}' has no {} (needed without --calib)", a.bag.string(),
+          sb.left_info.empty() ? bag::CameraInfoTopic(a.left_topic)
+                               : bag::CameraInfoTopic(a.right_topic)));
+    const pipeline::PinholeStereo s = bag::PinholeFromCameraInfo(
+        sb.left_info.front(), sb.right_info.front(),
+        fmt::format("bag '{}': {} and {}", a.bag.string(), sb.left_info_topic,
+                    sb.right_info_topic));
+    io::CreateOutputFolder(a.out_dir);
+    calib = a.out_dir / "calib_from_camera_info.yaml";
+    pipeline::WritePinholeStereo(calib, s);
+    log(fmt::format("reconstruct: the pinhole calibration of {} and {} -> {}",
+                    sb.left_info_topic, sb.right_info_topic, calib.string()));
+  }
+  ReconstructInputs in;
+  in.compensate = a.compensate;
+  for (size_t i = 0; i < sb.pairs.size(); ++i) {
+    in.left_name = fmt::format("{} pair {} ({})", a.bag.string(), i, a.left_topic);
+    in.right_name = fmt::format("{} pair {} ({})", a.bag.string(), i, a.right_topic);
+    ReconstructInto(a, sb.pairs[i].left, sb.pairs[i].right, calib, in,
+                    a.out_dir / fmt::format("frame_{:04d}", i), log);
+  }
+}
+
+}  // namespace
+
+void RunReconstruct(const ReconstructArgs& a, const Log& log) {
+  a.sgbm.Check();
+  cli::LimitThreads(a.threads);
+  if (!(a.stamp_tolerance_ms >= 0)) throw InputError("--stamp-tolerance-ms must be >= 0");
+  if (!a.bag.empty()) return ReconstructBag(a, log);
+  if (a.left.empty() || a.right.empty()) throw InputError("--left and --right (or --bag) are required");
+  if (a.calib.empty()) throw InputError("--calib is required (without --bag)");
+  pipeline::CalibrationKind(a.calib);  // a bad calibration file before the images are read
+  const auto [left, right] = ReadPair(a.left, a.right);
+  ReconstructInputs in;
+  in.left_name = a.left.string();
+  in.right_name = a.right.string();
+  in.compensate = a.compensate;
+  ReconstructInto(a, left, right, a.calib, in, a.out_dir, log);
 }
 
 void RunCalibrateLinear(const CalibrateLinearArgs& a, const Log& log) {
@@ -261,9 +313,22 @@ void AddPipelineCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
 
   auto r = std::make_shared<ReconstructArgs>();
   CLI::App* reconstruct = app.add_subcommand("reconstruct", "Coloured point cloud from a pair");
-  reconstruct->add_option("--left", r->left, "Left image")->required();
-  reconstruct->add_option("--right", r->right, "Right image")->required();
-  reconstruct->add_option("--calib", r->calib, "Calibration file (linear or pinhole)")->required();
+  CLI::Option* left = reconstruct->add_option("--left", r->left, "Left image");
+  CLI::Option* right = reconstruct->add_option("--right", r->right, "Right image");
+  reconstruct->add_option("--calib", r->calib,
+                          "Calibration file (linear or pinhole); with --bag, default: the "
+                          "topics' camera_info");
+  CLI::Option* bag = reconstruct->add_option(
+      "--bag", r->bag, "A bag (.mcap, .bag) of stereo pairs instead of --left and --right");
+  bag->excludes(left)->excludes(right);
+  reconstruct->add_option("--left-topic", r->left_topic, "--bag: the left images' topic")
+      ->needs(bag);
+  reconstruct->add_option("--right-topic", r->right_topic, "--bag: the right images' topic")
+      ->needs(bag);
+  reconstruct->add_option("--stamp-tolerance-ms", r->stamp_tolerance_ms,
+                          "--bag: the largest stamp gap of a pair (1 ms)")
+      ->check(InRange(0, 1e6))
+      ->needs(bag);
   reconstruct->add_option("--out", r->out_dir, "Output folder")->required();
   reconstruct->add_option("--labels", r->labels,
                           "Class-label image of the left view: also write cloud_b.ply");

@@ -27,6 +27,13 @@ struct ReconstructArgs {
   // Or a segmenter model (train-seg) whose labels of the left image make Cloud B.
   std::filesystem::path segment_model;
   int threads = 0;  // OpenCV's and TBB's; 0: all cores
+  // Or the pairs of a bag (.mcap or .bag) instead of --left and --right: the images of two
+  // topics paired by stamp within stamp_tolerance_ms, each pair's outputs in
+  // out_dir/frame_NNNN/. Without --calib, the pinhole calibration of the topics' camera_info,
+  // written to out_dir/calib_from_camera_info.yaml.
+  std::filesystem::path bag;
+  std::string left_topic = "/stereo/left/image_raw", right_topic = "/stereo/right/image_raw";
+  double stamp_tolerance_ms = 1;
 };
 // Linear model: SGBM on the raw pair, then the linear model with compensation. Pinhole model:
 // rectify, SGBM, reprojectImageTo3D (frame: rectified left camera). Writes cloud.ply and

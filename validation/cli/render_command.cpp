@@ -12,6 +12,7 @@
 #include "sim/frame_io.hpp"
 #include "sim/renderer.hpp"
 #include "sim/scene.hpp"
+#include "validation/bag/frame_bag.hpp"
 #include "validation/cli/cli.hpp"
 
 namespace twin::validation {
@@ -39,13 +40,15 @@ int RunRender(const RenderArgs& args, const Log& log) {
   }
   auto renderer = sim::MakeRenderer(scene);
   if (args.out_dir.empty()) throw InputError("--out is required");
+  if (!args.bag.empty()) bag::FormatOf(args.bag);
   if (args.resume && args.overwrite)
     throw InputError("--resume and --overwrite exclude each other");
 
-  const nlohmann::json run = {{"scene", scene.source},
-                              {"overrides", scene_args.overrides},
-                              {"frames", frames},
-                              {"seed", scene.seed}};
+  nlohmann::json run = {{"scene", scene.source},
+                        {"overrides", scene_args.overrides},
+                        {"frames", frames},
+                        {"seed", scene.seed}};
+  if (scene.fps) run["fps"] = *scene.fps;  // for `bag` (absent: 15)
   const fs::path run_file = args.out_dir / "run.json";
   if (fs::exists(run_file)) {
     if (!args.resume && !args.overwrite)
@@ -108,6 +111,13 @@ int RunRender(const RenderArgs& args, const Log& log) {
     const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     log(fmt::format("frame {}/{} -> {} ({:.2f} s)", i + 1, frames, final_dir.string(), s));
   }
+  if (!args.bag.empty()) {
+    BagExportOptions o;
+    o.write.compression = bag::FormatOf(args.bag) == bag::BagFormat::kMcap ? "zstd" : "lz4";
+    const BagExportResult r = ExportRender(args.out_dir, args.bag, o, log);
+    log(fmt::format("bag: {} frames, {} messages at {} fps -> {}", r.frames, r.messages, r.fps,
+                    args.bag.string()));
+  }
   return rendered;
 }
 
@@ -137,6 +147,7 @@ void AddRenderCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   cmd->add_flag("--resume", a->resume,
                 "Keep the frames an interrupted run of the same settings finished");
   cmd->add_flag("--overwrite", a->overwrite, "Replace the render the --out folder holds");
+  cmd->add_option("--bag", a->bag, "Also write the render as a ROS bag: FILE.mcap or FILE.bag");
   AddBackendOptions(cmd, &a->backend, &a->gl_context);
   out->push_back({cmd, [a, sinks] { RunRender(*a, sinks.log); }});
 }

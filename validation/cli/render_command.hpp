@@ -20,6 +20,9 @@ struct RenderArgs {
   // --backend embree|gl and --gl-context egl|osmesa: shorthands for --set render.backend=...
   // and --set render.gl_context=... (appended to the overrides, so they win).
   std::optional<std::string> backend, gl_context;
+  // --bag FILE (.mcap or .bag): the finished render as a bag too (`bag`'s defaults), written
+  // after the last frame. Its name is checked before any frame is rendered.
+  std::filesystem::path bag;
 };
 
 // `scene` with the backend options appended to its overrides.
