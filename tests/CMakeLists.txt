@@ -13,8 +13,8 @@ target_compile_definitions(twin_unit_tests PRIVATE TWIN_SOURCE_DIR="${PROJECT_SO
 gtest_discover_tests(twin_unit_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
 # The pipeline's tests link the pipeline alone: they cannot see the twin (DESIGN.md rule 1).
-add_executable(twin_pipeline_tests test_pipeline.cpp test_stage_distance.cpp test_locate.cpp)
-target_link_libraries(twin_pipeline_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock)
+add_executable(twin_pipeline_tests test_pipeline.cpp test_stage_distance.cpp test_locate.cpp test_bag.cpp)
+target_link_libraries(twin_pipeline_tests PRIVATE twin::pipeline twin::bag GTest::gtest_main GTest::gmock)
 gtest_discover_tests(twin_pipeline_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
 
 # The segmenter, pipeline only as well (libtorch stays inside the segmenter's module).

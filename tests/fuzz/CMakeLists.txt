@@ -2,7 +2,7 @@
 # replay_main.cpp, runs the corpus under tests/fuzz/corpus/<t> (the seeds and every crash input
 # kept) as a test in every build; with TWIN_FUZZ (clang), fuzz_<t> is the libFuzzer program.
 set(TWIN_FUZZ_TARGETS scene calibration mesh volume landmarks image_pair cloud sweep_config
-                      dataset_config)
+                      dataset_config bag_mcap bag_ros1)
 
 add_library(twin_fuzz_support STATIC fuzz_support.cpp)
 target_include_directories(twin_fuzz_support PUBLIC ${PROJECT_SOURCE_DIR})
