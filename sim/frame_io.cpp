@@ -43,21 +43,8 @@ nlohmann::json PosesJson(const Scene& scene, const Frame& frame) {
   return j;
 }
 
-void WriteFrame(const std::filesystem::path& dir, const Scene& scene, const StereoRig& rig,
-                const Frame& frame) {
+io::ColoredCloud GroundTruthCloud(const StereoRig& rig, const Frame& frame) {
   const CameraImages& l = frame.left();
-  const CameraImages& r = frame.right();
-  io::WritePng(dir / "left.png", l.rgb);
-  io::WritePng(dir / "right.png", r.rgb);
-  io::WriteFloatTiff(dir / "depth_left.tiff", l.depth_mm);
-  io::WriteFloatTiff(dir / "depth_right.tiff", r.depth_mm);
-  io::WritePng(dir / "labels_left.png", l.labels);
-  io::WritePng(dir / "labels_right.png", r.labels);
-  io::WriteFloatTiff(dir / "disparity_left.tiff", frame.disparity_left);
-  io::WriteFloatTiff(dir / "vparallax_left.tiff", frame.vparallax_left);
-  io::WriteFloatTiff(dir / "normals_left.tiff", l.normals);
-
-  // The ground-truth cloud: every left pixel's surface point in the left camera frame.
   const Intrinsics& in = rig.intrinsics(Side::kLeft);
   io::ColoredCloud cloud;
   for (int y = 0; y < in.height_px; ++y) {
@@ -72,7 +59,24 @@ void WriteFrame(const std::filesystem::path& dir, const Scene& scene, const Ster
       cloud.labels.push_back(l.labels.at<uint8_t>(y, x));
     }
   }
-  io::WritePly(dir / "gt_cloud_left.ply", cloud);
+  return cloud;
+}
+
+void WriteFrame(const std::filesystem::path& dir, const Scene& scene, const StereoRig& rig,
+                const Frame& frame) {
+  const CameraImages& l = frame.left();
+  const CameraImages& r = frame.right();
+  io::WritePng(dir / "left.png", l.rgb);
+  io::WritePng(dir / "right.png", r.rgb);
+  io::WriteFloatTiff(dir / "depth_left.tiff", l.depth_mm);
+  io::WriteFloatTiff(dir / "depth_right.tiff", r.depth_mm);
+  io::WritePng(dir / "labels_left.png", l.labels);
+  io::WritePng(dir / "labels_right.png", r.labels);
+  io::WriteFloatTiff(dir / "disparity_left.tiff", frame.disparity_left);
+  io::WriteFloatTiff(dir / "vparallax_left.tiff", frame.vparallax_left);
+  io::WriteFloatTiff(dir / "normals_left.tiff", l.normals);
+
+  io::WritePly(dir / "gt_cloud_left.ply", GroundTruthCloud(rig, frame));
   io::WriteJsonAtomic(dir / "cameras.json", CamerasJson(rig));
   io::WriteJsonAtomic(dir / "poses.json", PosesJson(scene, frame));
 }

@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 
+#include "pipeline/io/ply.hpp"
 #include "sim/renderer.hpp"
 
 namespace twin::sim {
@@ -14,6 +15,10 @@ nlohmann::json CamerasJson(const StereoRig& rig);
 
 // poses.json: cam_left_from_<object> 4x4 row-major (mm) for every object.
 nlohmann::json PosesJson(const Scene& scene, const Frame& frame);
+
+// The ground-truth cloud of gt_cloud_left.ply: every left pixel's surface point in the left
+// camera frame (mm), its RGB and its label, in row-major pixel order.
+io::ColoredCloud GroundTruthCloud(const StereoRig& rig, const Frame& frame);
 
 // Writes every file of one frame into `dir` (which must exist), each atomically:
 // left.png right.png depth_left.tiff depth_right.tiff labels_left.png labels_right.png

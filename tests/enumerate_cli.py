@@ -126,6 +126,7 @@ def base_commands(fx, src):
                fx["ci_cache"]],
         "sweep": ["--config", fx["sweep"], "--out", "{O}/sw"],
         "sweep merge": [fx["sweep_out"], "--out", "{O}/m"],
+        "bag": [fx["r"], "--out", "{O}/b.mcap"],
         "sweep cell": ["--config", fx["sweep"], "--out", "{O}/c", "--cell", fx["cell"]],
         "report": [exp, "--out", "{O}/rep.md"],
         "view": [f64, "--snapshot", "{O}/v.png", "--size", "64x64"],

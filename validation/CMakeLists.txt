@@ -39,6 +39,7 @@ add_library(twin_validation
   bench/bench_segment.cpp
   bench/bench_locate.cpp
   bench/bench_startup.cpp
+  bench/bench_bag.cpp
   bench/register_table.cpp
   bench/bench_stereo_pair.cpp
   bench/open3d_reference.cpp

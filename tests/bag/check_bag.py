@@ -2,7 +2,8 @@
 """The bags `render --bag` and `bag` write, read back by the reference readers and replayed.
 
 1. Renders three frames of the surgical sequence (small sensor, sequence.fps 30) with
-   `render --bag W/seq.mcap`, and `bag` writes the same folder as W/seq.bag (ROS 1).
+   `render --bag W/seq.mcap`, and `bag` writes the same folder as W/seq.bag (ROS 1) and again
+   as MCAP, which must be byte-equal to what `render --bag` wrote.
 2. Foxglove's TypeScript MCAP reader and ROS 2 deserialiser (read_mcap.cjs, installed by
    ci/install-deps under tests/bag/node_modules) read the MCAP: profile, schemas, topics, counts,
    stamps, frame ids, and every field against the render folder: images and labels byte-equal
@@ -194,6 +195,10 @@ def main():
          "rig.sensor.height_px=360", "--set", "sequence.fps=30", "--bag",
          os.path.join(work, "seq.mcap")])
     run([exe, "bag", seq, "--out", os.path.join(work, "seq.bag")])
+    # The folder read back gives the very bytes `render --bag` wrote from the frames in memory.
+    run([exe, "bag", seq, "--out", os.path.join(work, "again.mcap")])
+    check(filecmp.cmp(os.path.join(work, "seq.mcap"), os.path.join(work, "again.mcap"),
+                      shallow=False), "render --bag and bag of its folder write the same bytes")
 
     node_modules = os.path.join(src, "tests/bag/node_modules")
     if not os.path.isdir(os.path.join(node_modules, "@mcap/core")):

@@ -15,6 +15,7 @@
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
 #include "pipeline/registration/register.hpp"
+#include "sim/frame_io.hpp"
 
 namespace twin::validation {
 namespace {
@@ -78,7 +79,7 @@ struct CameraJson {
   int width = 0, height = 0;
 };
 
-CameraJson CameraOf(const nlohmann::json& cameras, const char* side, const fs::path& file) {
+CameraJson CameraOf(const nlohmann::json& cameras, const char* side, const std::string& file) {
   try {
     const nlohmann::json& c = cameras.at(side);
     CameraJson out;
@@ -92,7 +93,7 @@ CameraJson CameraOf(const nlohmann::json& cameras, const char* side, const fs::p
     out.height = c.at("height").get<int>();
     return out;
   } catch (const nlohmann::json::exception& e) {
-    throw InputError(fmt::format("'{}': camera '{}' is malformed ({})", file.string(), side,
+    throw InputError(fmt::format("{}: camera '{}' is malformed ({})", file, side,
                                  e.what()));
   }
 }
@@ -158,22 +159,58 @@ uint64_t FrameStampNs(int frame, double fps) {
   return kBagEpochNs + static_cast<uint64_t>(std::llround(frame * 1e9 / fps));
 }
 
-std::vector<bag::BagMessage> FrameMessages(const fs::path& dir, uint64_t stamp, bool first) {
-  const nlohmann::json cameras = io::ReadJson(dir / "cameras.json");
-  const nlohmann::json poses = io::ReadJson(dir / "poses.json");
-  const CameraJson left = CameraOf(cameras, "left", dir / "cameras.json");
-  const CameraJson right = CameraOf(cameras, "right", dir / "cameras.json");
+FrameData ReadFrameFolder(const fs::path& dir) {
+  FrameData f;
+  f.cameras = io::ReadJson(dir / "cameras.json");
+  f.poses = io::ReadJson(dir / "poses.json");
+  f.left = Read(dir, "left.png", CV_8UC3);
+  f.right = Read(dir, "right.png", CV_8UC3);
+  f.depth_left = Read(dir, "depth_left.tiff", CV_32F);
+  f.depth_right = Read(dir, "depth_right.tiff", CV_32F);
+  f.labels_left = Read(dir, "labels_left.png", CV_8U);
+  f.labels_right = Read(dir, "labels_right.png", CV_8U);
+  f.disparity_left = Read(dir, "disparity_left.tiff", CV_32F);
+  if (!io::IsFile(dir / "gt_cloud_left.ply"))
+    throw InputError(fmt::format("frame '{}' lacks gt_cloud_left.ply", dir.string()));
+  f.gt_cloud = pipeline::ReadPly(dir / "gt_cloud_left.ply");
+  return f;
+}
+
+FrameData FrameDataOf(const sim::Scene& scene, const sim::StereoRig& rig, const sim::Frame& fr) {
+  FrameData f;
+  f.cameras = sim::CamerasJson(rig);
+  f.poses = sim::PosesJson(scene, fr);
+  f.left = fr.left().rgb;
+  f.right = fr.right().rgb;
+  f.depth_left = fr.left().depth_mm;
+  f.depth_right = fr.right().depth_mm;
+  f.labels_left = fr.left().labels;
+  f.labels_right = fr.right().labels;
+  f.disparity_left = fr.disparity_left;
+  f.gt_cloud = sim::GroundTruthCloud(rig, fr);
+  return f;
+}
+
+std::vector<bag::BagMessage> FrameMessages(const FrameData& f, uint64_t stamp, bool first) {
+  const char* const what = "the frame's cameras.json";
+  const CameraJson left = CameraOf(f.cameras, "left", what);
+  const CameraJson right = CameraOf(f.cameras, "right", what);
   Eigen::Isometry3d right_from_left, left_from_rig;
   double convergence_mm = 0;
   try {
-    right_from_left = Matrix(cameras.at("right_from_left"), "right_from_left");
-    left_from_rig = Matrix(cameras.at("left_from_rig"), "left_from_rig");
-    convergence_mm = cameras.at("convergence_distance_mm").get<double>();
+    right_from_left = Matrix(f.cameras.at("right_from_left"), "right_from_left");
+    left_from_rig = Matrix(f.cameras.at("left_from_rig"), "left_from_rig");
+    convergence_mm = f.cameras.at("convergence_distance_mm").get<double>();
   } catch (const nlohmann::json::exception& e) {
-    throw InputError(fmt::format("'{}' is malformed ({})", (dir / "cameras.json").string(),
-                                 e.what()));
+    throw InputError(fmt::format("{} is malformed ({})", what, e.what()));
   } catch (const InputError& e) {
-    throw InputError(fmt::format("'{}': {}", (dir / "cameras.json").string(), e.what()));
+    throw InputError(fmt::format("{}: {}", what, e.what()));
+  }
+  for (const cv::Mat* m : {&f.right, &f.depth_left, &f.depth_right, &f.labels_left,
+                           &f.labels_right, &f.disparity_left}) {
+    if (m->size() != f.left.size() || f.left.cols != left.width || f.left.rows != left.height)
+      throw InputError(fmt::format("the frame's images differ in size from cameras.json's {}x{}",
+                                   left.width, left.height));
   }
   // The rectification a ROS stereo pipeline uses, as `calibrate pinhole` rectifies, zero
   // disparity at the rig's convergence point.
@@ -196,34 +233,28 @@ std::vector<bag::BagMessage> FrameMessages(const fs::path& dir, uint64_t stamp, 
     add("/tf_static", tf);
   }
   cv::Mat rgb;
-  cv::cvtColor(Read(dir, "left.png", CV_8UC3), rgb, cv::COLOR_BGR2RGB);
+  cv::cvtColor(f.left, rgb, cv::COLOR_BGR2RGB);
   add("/stereo/left/image_raw", ImageOf(rgb, "rgb8", kLeftFrame, stamp));
   add("/stereo/left/camera_info", InfoOf(left, s.R1, s.P1, kLeftFrame, stamp));
-  cv::cvtColor(Read(dir, "right.png", CV_8UC3), rgb, cv::COLOR_BGR2RGB);
+  cv::cvtColor(f.right, rgb, cv::COLOR_BGR2RGB);
   add("/stereo/right/image_raw", ImageOf(rgb, "rgb8", kRightFrame, stamp));
   add("/stereo/right/camera_info", InfoOf(right, s.R2, s.P2, kRightFrame, stamp));
 
   bag::TfMessage truth;
-  if (!poses.is_object())
-    throw InputError(fmt::format("'{}' is not an object", (dir / "poses.json").string()));
-  for (const auto& [key, value] : poses.items()) {
+  if (!f.poses.is_object()) throw InputError("the frame's poses.json is not an object");
+  for (const auto& [key, value] : f.poses.items()) {
     const std::string prefix = "cam_left_from_";
     if (key.rfind(prefix, 0) != 0) continue;
-    truth.transforms.push_back(TfOf(Matrix(value, (dir / "poses.json").string() + ": " + key),
-                                    kLeftFrame, kTruthPrefix + key.substr(prefix.size()), stamp));
+    truth.transforms.push_back(TfOf(Matrix(value, "the frame's poses.json: " + key), kLeftFrame,
+                                    kTruthPrefix + key.substr(prefix.size()), stamp));
   }
   add("/tf", truth);
-  add("/truth/left/depth", ImageOf(Metres(Read(dir, "depth_left.tiff", CV_32F)), "32FC1",
-                                   kLeftFrame, stamp));
-  add("/truth/right/depth", ImageOf(Metres(Read(dir, "depth_right.tiff", CV_32F)), "32FC1",
-                                    kRightFrame, stamp));
-  add("/truth/left/labels", ImageOf(Read(dir, "labels_left.png", CV_8U), "mono8", kLeftFrame,
-                                    stamp));
-  add("/truth/right/labels", ImageOf(Read(dir, "labels_right.png", CV_8U), "mono8",
-                                     kRightFrame, stamp));
-  add("/truth/left/disparity", ImageOf(Read(dir, "disparity_left.tiff", CV_32F), "32FC1",
-                                       kLeftFrame, stamp));
-  add("/truth/left/cloud", CloudOf(pipeline::ReadPly(dir / "gt_cloud_left.ply"), stamp));
+  add("/truth/left/depth", ImageOf(Metres(f.depth_left), "32FC1", kLeftFrame, stamp));
+  add("/truth/right/depth", ImageOf(Metres(f.depth_right), "32FC1", kRightFrame, stamp));
+  add("/truth/left/labels", ImageOf(f.labels_left, "mono8", kLeftFrame, stamp));
+  add("/truth/right/labels", ImageOf(f.labels_right, "mono8", kRightFrame, stamp));
+  add("/truth/left/disparity", ImageOf(f.disparity_left, "32FC1", kLeftFrame, stamp));
+  add("/truth/left/cloud", CloudOf(f.gt_cloud, stamp));
   return out;
 }
 
@@ -259,8 +290,13 @@ BagExportResult ExportRender(const fs::path& render_dir, const fs::path& out,
   auto writer = bag::BagWriter::Open(out, o.write);
   const auto t0 = std::chrono::steady_clock::now();
   for (size_t i = 0; i < frames.size(); ++i) {
-    const auto messages =
-        FrameMessages(frames[i], FrameStampNs(static_cast<int>(i), r.fps), i == 0);
+    std::vector<bag::BagMessage> messages;
+    try {
+      messages = FrameMessages(ReadFrameFolder(frames[i]),
+                               FrameStampNs(static_cast<int>(i), r.fps), i == 0);
+    } catch (const InputError& e) {
+      throw InputError(fmt::format("{}: {}", frames[i].string(), e.what()));
+    }
     for (const bag::BagMessage& m : messages) writer->Write(m);
     r.messages += messages.size();
     ++r.frames;

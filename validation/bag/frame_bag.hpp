@@ -7,7 +7,12 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+
 #include "pipeline/bag/bag.hpp"
+#include "pipeline/io/ply.hpp"
+#include "sim/renderer.hpp"
 #include "validation/log.hpp"
 
 namespace twin::validation {
@@ -24,9 +29,24 @@ inline constexpr const char* kTruthPrefix = "truth/";
 inline constexpr uint64_t kBagEpochNs = 1704067200ull * 1000000000ull;
 uint64_t FrameStampNs(int frame, double fps);
 
-// The messages of one frame folder (frame_NNNN/), at `stamp_ns`; with `first`, /tf_static too.
-std::vector<bag::BagMessage> FrameMessages(const std::filesystem::path& frame_dir,
-                                           uint64_t stamp_ns, bool first);
+// One frame as its folder holds it (sim/frame_io.hpp): what a bag of it carries.
+struct FrameData {
+  cv::Mat left, right;                // CV_8UC3, BGR
+  cv::Mat depth_left, depth_right;    // CV_32F, mm, NaN where nothing was hit
+  cv::Mat labels_left, labels_right;  // CV_8U class ids
+  cv::Mat disparity_left;             // CV_32F px
+  io::ColoredCloud gt_cloud;          // left camera frame, mm
+  nlohmann::json cameras, poses;      // cameras.json, poses.json
+};
+
+// A frame folder (frame_NNNN/); InputError naming the folder and the file it lacks.
+FrameData ReadFrameFolder(const std::filesystem::path& dir);
+
+// A frame just rendered, as WriteFrame would write it.
+FrameData FrameDataOf(const sim::Scene& scene, const sim::StereoRig& rig, const sim::Frame& f);
+
+// The messages of one frame at `stamp_ns`; with `first`, /tf_static too.
+std::vector<bag::BagMessage> FrameMessages(const FrameData& frame, uint64_t stamp_ns, bool first);
 
 struct BagExportOptions {
   bag::BagWriteOptions write;

@@ -39,6 +39,15 @@ void RunBenchRegister(const sim::Scene& sequence, const BenchOptions& o, const L
 void RunBenchSegment(const sim::Scene& sequence, const std::filesystem::path& model,
                      const BenchOptions& o, const Log& log);
 
+// A sequence's bags (MCAP with zstd, ROS 1 with lz4) written frame by frame from memory, as
+// `render --bag` writes them, against the PNGs a render writes of the same frames (left, right
+// and their labels; the ratio of total times), and their sizes against the whole folder's.
+struct BagBenchOptions {
+  std::filesystem::path json;
+  int frames = 0;  // 0: the scene's
+};
+void RunBenchBag(const sim::Scene& sequence, const BagBenchOptions& o, const Log& log);
+
 // A real rectified pair with ground truth (Middlebury layout: 8-bit disparity of the left view,
 // 0 = unknown, divided by truth_scale): ComputeDisparity (the pipeline's, with refinement) against
 // bare cv::StereoSGBM of the same options on the same grey pair; the share of known pixels wrong by

@@ -92,10 +92,27 @@ int RunRender(const RenderArgs& args, const Log& log) {
   if (args.overwrite) fs::remove(run_file);
   io::WriteJsonAtomic(run_file, run);
   int rendered = 0;
+  // --bag: each frame's messages as it is written (a kept frame's from its folder); the bag is
+  // renamed into place after the last.
+  std::unique_ptr<bag::BagWriter> writer;
+  const double fps = scene.fps.value_or(15.0);
+  uint64_t messages = 0;
+  if (!args.bag.empty()) {
+    bag::BagWriteOptions o;
+    o.compression = bag::FormatOf(args.bag) == bag::BagFormat::kMcap ? "zstd" : "lz4";
+    writer = bag::BagWriter::Open(args.bag, o);
+  }
+  auto to_bag = [&](int i, const FrameData& data) {
+    for (const bag::BagMessage& m : FrameMessages(data, FrameStampNs(i, fps), i == 0)) {
+      writer->Write(m);
+      ++messages;
+    }
+  };
   for (int i = 0; i < frames; ++i) {
     const fs::path final_dir = args.out_dir / fmt::format("frame_{:04d}", i);
     if (args.resume && fs::is_directory(final_dir)) {
       log(fmt::format("frame {}/{}: kept from an earlier run", i + 1, frames));
+      if (writer) to_bag(i, ReadFrameFolder(final_dir));
       continue;
     }
     const auto t0 = std::chrono::steady_clock::now();
@@ -107,15 +124,14 @@ int RunRender(const RenderArgs& args, const Log& log) {
     sim::WriteFrame(tmp_dir, scene, renderer->rig(), frame);
     fs::remove_all(final_dir);
     fs::rename(tmp_dir, final_dir);
+    if (writer) to_bag(i, FrameDataOf(scene, renderer->rig(), frame));
     ++rendered;
     const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     log(fmt::format("frame {}/{} -> {} ({:.2f} s)", i + 1, frames, final_dir.string(), s));
   }
-  if (!args.bag.empty()) {
-    BagExportOptions o;
-    o.write.compression = bag::FormatOf(args.bag) == bag::BagFormat::kMcap ? "zstd" : "lz4";
-    const BagExportResult r = ExportRender(args.out_dir, args.bag, o, log);
-    log(fmt::format("bag: {} frames, {} messages at {} fps -> {}", r.frames, r.messages, r.fps,
+  if (writer) {
+    writer->Close();
+    log(fmt::format("bag: {} frames, {} messages at {} fps -> {}", frames, messages, fps,
                     args.bag.string()));
   }
   return rendered;
