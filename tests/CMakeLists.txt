@@ -122,6 +122,10 @@ if(NOT TWIN_SANITIZE)
            COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/bag/check_bag.py
                    $<TARGET_FILE:mscs-twin> ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/bag_readers)
   set_tests_properties(bag_readers PROPERTIES LABELS e2e TIMEOUT 600)
+  add_test(NAME bag_experiment
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/bag/check_bag_experiment.py
+                   $<TARGET_FILE:mscs-twin> ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}/bag_experiment)
+  set_tests_properties(bag_experiment PROPERTIES LABELS e2e TIMEOUT 900)
 endif()
 
 # The Python package (validation/python) against the CLI's files, with Debian's python3.

@@ -65,8 +65,16 @@ StereoBag ReadStereoBag(const fs::path& path, const std::string& left_topic,
                         const std::string& right_topic, uint64_t tolerance_ns) {
   if (left_topic == right_topic)
     throw InputError(fmt::format("--left-topic and --right-topic are both '{}'", left_topic));
+  return StereoPairsOf(ReadBag(path, {left_topic, right_topic, CameraInfoTopic(left_topic),
+                                      CameraInfoTopic(right_topic)}),
+                       path, left_topic, right_topic, tolerance_ns);
+}
+
+StereoBag StereoPairsOf(const BagContents& c, const fs::path& path, const std::string& left_topic,
+                        const std::string& right_topic, uint64_t tolerance_ns) {
+  if (left_topic == right_topic)
+    throw InputError(fmt::format("--left-topic and --right-topic are both '{}'", left_topic));
   const std::string li = CameraInfoTopic(left_topic), ri = CameraInfoTopic(right_topic);
-  const BagContents c = ReadBag(path, {left_topic, right_topic, li, ri});
   for (const std::string& t : {left_topic, right_topic}) {
     if (!c.topics.count(t))
       throw InputError(fmt::format("bag '{}' has no topic '{}' (its image topics: {})",

@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "pipeline/bag/bag.hpp"
 #include "pipeline/bag/messages.hpp"
 #include "pipeline/calibration/pinhole_calibration.hpp"
 
@@ -34,6 +35,12 @@ std::string CameraInfoTopic(const std::string& image_topic);
 // other than rgb8, bgr8 and mono8, or differ in size.
 StereoBag ReadStereoBag(const std::filesystem::path& bag, const std::string& left_topic,
                         const std::string& right_topic, uint64_t tolerance_ns);
+
+// The same on a bag already read (`contents` must hold the two topics' messages and, for
+// left_info and right_info, those of their camera_info topics); `bag` names it in messages.
+StereoBag StereoPairsOf(const BagContents& contents, const std::filesystem::path& bag,
+                        const std::string& left_topic, const std::string& right_topic,
+                        uint64_t tolerance_ns);
 
 // The pinhole calibration that two calibrated cameras' CameraInfo describe (plumb_bob; R and P
 // of a rectified pair, P's fourth column in metres as ROS has it): K, D, the rectification R1,

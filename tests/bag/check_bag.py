@@ -9,7 +9,9 @@
    stamps, frame ids, and every field against the render folder: images and labels byte-equal
    to the PNGs, disparities to the TIFF, depths and the cloud to the folder's mm / 1000,
    camera_info's K and D to cameras.json, the truth on /tf to poses.json.
-3. `reconstruct --bag` on both bags (calibration from camera_info) gives, for every frame, the
+3. Broken bags (truncated, a flipped byte, empty, garbage) and wrong topics: one line, exit 2,
+   nothing written (mismatched stamps: tests/test_bag.cpp).
+4. `reconstruct --bag` on both bags (calibration from camera_info) gives, for every frame, the
    same cloud.ply, byte for byte, as `reconstruct --left --right` on the folder's PNGs with the
    calibration it wrote; that calibration's R and T are cameras.json's right_from_left.
 
@@ -184,6 +186,40 @@ def check_mcap(index, js, seq):
                       "%s #%d %s in metres" % (topic, i, a))
 
 
+def check_hostile(exe, work):
+    """Broken bags and wrong requests: one line on stderr, exit 2, nothing written."""
+    mcap = open(os.path.join(work, "seq.mcap"), "rb").read()
+    ros1 = open(os.path.join(work, "seq.bag"), "rb").read()
+    bad = os.path.join(work, "bad")
+    os.makedirs(bad)
+    files = {
+        "truncated.mcap": mcap[: len(mcap) // 2],
+        "flipped.mcap": mcap[:5000] + bytes([mcap[5000] ^ 0xFF]) + mcap[5001:],
+        "empty.mcap": b"",
+        "truncated.bag": ros1[: len(ros1) // 2],
+        "garbage.bag": b"#ROSBAG V2.0\n" + bytes(range(256)) * 40,
+    }
+    for name, data in files.items():
+        open(os.path.join(bad, name), "wb").write(data)
+    seq_mcap = os.path.join(work, "seq.mcap")
+    cases = [([f], "") for f in files] + [
+        (["seq.mcap", "--left-topic", "/nope"], "has no topic '/nope'"),
+        (["seq.mcap", "--left-topic", "/truth/left/cloud"], "not sensor_msgs/Image"),
+        (["seq.mcap", "--right-topic", "/truth/left/depth"], "32FC1"),
+        (["seq.mcap", "--left-topic", "/truth/left/labels", "--right-topic",
+          "/truth/right/labels"], "has no /truth/left/camera_info"),
+    ]
+    for args, want in cases:
+        path = os.path.join(bad, args[0]) if args[0] in files else seq_mcap
+        out = os.path.join(bad, "out_" + args[0])
+        p = subprocess.run([exe, "reconstruct", "--bag", path] + args[1:] + ["--out", out],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        lines = p.stderr.strip().splitlines()
+        check(p.returncode == 2 and len(lines) == 1 and want in p.stderr and
+              not os.path.exists(out) and "internal error" not in p.stderr,
+              "reconstruct --bag %s: exit %d, %r" % (" ".join(args), p.returncode, p.stderr))
+
+
 def main():
     exe, src, work = sys.argv[1:4]
     exe = os.path.abspath(exe)
@@ -226,6 +262,7 @@ def main():
             check(filecmp.cmp(os.path.join(out, "frame_%04d/cloud.ply" % i),
                               os.path.join(ref, "cloud.ply"), shallow=False),
                   "%s frame %d: reconstruct --bag's cloud is the folder's, byte for byte" % (name, i))
+    check_hostile(exe, work)
     if FAILURES:
         sys.exit("%d checks failed" % len(FAILURES))
     print("bags: %d messages read back by the reference MCAP reader, all equal to the folder; "

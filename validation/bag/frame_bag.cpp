@@ -7,9 +7,11 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <map>
 #include <opencv2/core/eigen.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "pipeline/bag/stereo_bag.hpp"
 #include "pipeline/calibration/pinhole_calibration.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
@@ -255,6 +257,62 @@ std::vector<bag::BagMessage> FrameMessages(const FrameData& f, uint64_t stamp, b
   add("/truth/right/labels", ImageOf(f.labels_right, "mono8", kRightFrame, stamp));
   add("/truth/left/disparity", ImageOf(f.disparity_left, "32FC1", kLeftFrame, stamp));
   add("/truth/left/cloud", CloudOf(f.gt_cloud, stamp));
+  return out;
+}
+
+std::vector<BagTruthFrame> ReadTruthFrames(const fs::path& path, const std::string& left_topic,
+                                           const std::string& right_topic,
+                                           const std::string& object) {
+  const std::string labels_topic = "/truth/left/labels", child = kTruthPrefix + object;
+  const bag::BagContents c = bag::ReadBag(path, {left_topic, right_topic, labels_topic, "/tf"});
+  const bag::StereoBag sb = bag::StereoPairsOf(c, path, left_topic, right_topic, 1000000);
+  std::map<uint64_t, const bag::Image*> labels;
+  std::map<uint64_t, Eigen::Isometry3d> poses;
+  for (const bag::BagMessage& m : c.messages) {
+    if (m.topic == labels_topic && std::holds_alternative<bag::Image>(m.message)) {
+      const bag::Image& im = std::get<bag::Image>(m.message);
+      labels[im.header.stamp_ns] = &im;
+    } else if (m.topic == "/tf" && std::holds_alternative<bag::TfMessage>(m.message)) {
+      for (const bag::Transform& t : std::get<bag::TfMessage>(m.message).transforms) {
+        if (t.child_frame_id != child || t.header.frame_id != kLeftFrame) continue;
+        Eigen::Isometry3d p = Eigen::Isometry3d::Identity();
+        p.linear() = Eigen::Quaterniond(t.q[3], t.q[0], t.q[1], t.q[2]).normalized().matrix();
+        p.translation() = Eigen::Vector3d(t.t[0], t.t[1], t.t[2]) * 1000.0;  // m -> mm
+        poses[t.header.stamp_ns] = p;
+      }
+    }
+  }
+  std::vector<BagTruthFrame> out;
+  for (const bag::StereoPair& p : sb.pairs) {
+    const auto l = labels.find(p.stamp_ns);
+    const auto pose = poses.find(p.stamp_ns);
+    const std::string at = fmt::format("{}.{:09d} s", p.stamp_ns / 1000000000ull,
+                                       p.stamp_ns % 1000000000ull);
+    if (l == labels.end() || l->second->encoding != "mono8")
+      throw InputError(fmt::format("bag '{}' has no mono8 {} at {} (the truth this experiment "
+                                   "scores against; reconstruct --bag and register need none)",
+                                   path.string(), labels_topic, at));
+    if (pose == poses.end())
+      throw InputError(fmt::format("bag '{}' has no /tf {} -> {} at {} (the truth this "
+                                   "experiment scores against)",
+                                   path.string(), kLeftFrame, child, at));
+    BagTruthFrame f;
+    f.stamp_ns = p.stamp_ns;
+    f.left = p.left;
+    f.right = p.right;
+    const bag::Image& im = *l->second;
+    if (im.width != static_cast<uint32_t>(p.left.cols) ||
+        im.height != static_cast<uint32_t>(p.left.rows) || im.step < im.width ||
+        im.data.size() < static_cast<size_t>(im.step) * im.height)
+      throw InputError(fmt::format("bag '{}': {} at {} is not the left image's size",
+                                   path.string(), labels_topic, at));
+    f.labels_left = cv::Mat(static_cast<int>(im.height), static_cast<int>(im.width), CV_8U);
+    for (int r = 0; r < f.labels_left.rows; ++r)
+      std::memcpy(f.labels_left.ptr(r), im.data.data() + static_cast<size_t>(r) * im.step,
+                  im.width);
+    f.cam_left_from_object = pose->second;
+    out.push_back(std::move(f));
+  }
   return out;
 }
 

@@ -3,6 +3,7 @@
 // and units are in docs/ros.md; ROS's units: metres, except pixels for disparities.
 #pragma once
 
+#include <Eigen/Geometry>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -47,6 +48,21 @@ FrameData FrameDataOf(const sim::Scene& scene, const sim::StereoRig& rig, const 
 
 // The messages of one frame at `stamp_ns`; with `first`, /tf_static too.
 std::vector<bag::BagMessage> FrameMessages(const FrameData& frame, uint64_t stamp_ns, bool first);
+
+// A bag's stereo pairs with the truth the bench writes beside them (the exact labels of the
+// left view on /truth/left/labels and cam_left_from_<object> on /tf as truth/<object>, at the
+// left image's stamp): what `experiment registration --bag` scores against. InputError, in one
+// line naming the bag, when the bag lacks either for a pair (a lab's own bag has no truth: run
+// `reconstruct --bag` and `register` on it instead).
+struct BagTruthFrame {
+  uint64_t stamp_ns = 0;
+  cv::Mat left, right, labels_left;  // BGR (or grey), CV_8U
+  Eigen::Isometry3d cam_left_from_object = Eigen::Isometry3d::Identity();  // mm
+};
+std::vector<BagTruthFrame> ReadTruthFrames(const std::filesystem::path& bag,
+                                           const std::string& left_topic,
+                                           const std::string& right_topic,
+                                           const std::string& object);
 
 struct BagExportOptions {
   bag::BagWriteOptions write;

@@ -140,6 +140,14 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
                         "Colour gradients of the ICP target from this many nearest points (0: "
                         "16, -1: all within the normal radius)")
             ->check(InRange(-1, 1e6));
+        CLI::Option* bag = cmd->add_option(
+            "--bag", o->bag,
+            "The frames from this bag (.mcap, .bag: `render --bag` of the scene), scored against "
+            "its truth topics, instead of rendering them");
+        cmd->add_option("--left-topic", o->left_topic, "--bag: the left images' topic")
+            ->needs(bag);
+        cmd->add_option("--right-topic", o->right_topic, "--bag: the right images' topic")
+            ->needs(bag);
       });
   // Fidelity reads skull folders, not a scene.
   auto fo = std::make_shared<FidelityOptions>();

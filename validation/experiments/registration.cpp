@@ -16,6 +16,7 @@
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
 #include "pipeline/io/labels.hpp"
+#include "validation/bag/frame_bag.hpp"
 #include "pipeline/registration/masked_cloud.hpp"
 #include "pipeline/registration/presets.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
@@ -221,7 +222,13 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
   a.Check();
   const int skull_index = SkullIndex(scene);
   const sim::SkullSpecimen& specimen = *scene.objects[skull_index].specimen;
-  const int frames = a.frames > 0 ? std::min(a.frames, scene.frames) : scene.frames;
+  // --bag: its frames, read (and checked) before any work.
+  std::vector<BagTruthFrame> bag_frames;
+  if (!a.bag.empty())
+    bag_frames = ReadTruthFrames(a.bag, a.left_topic, a.right_topic,
+                                 scene.objects[skull_index].name);
+  const int available = a.bag.empty() ? scene.frames : static_cast<int>(bag_frames.size());
+  const int frames = a.frames > 0 ? std::min(a.frames, available) : available;
   // The template case's skull: a folder written by `mscs-twin skull`, or a procedural one.
   std::shared_ptr<const sim::SkullSurface> template_surface;
   Eigen::Vector3d template_lambda;
@@ -291,25 +298,38 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
   if (!a.segment_model.empty()) segmenter = pipeline::Segmenter::Load(a.segment_model);
   pipeline::SegmentationScores seg_scores;
   for (int f = 0; f < frames; ++f) {
-    const sim::Frame frame = renderer->Render(f);
-    // Cloud B's labels: the segmenter's, scored against the rendered ones, or the rendered ones.
-    cv::Mat labels = frame.left().labels;
+    // A rendered frame, or the bag's: the pair, the exact labels and the skull's pose.
+    sim::Frame rendered;
+    if (bag_frames.empty()) rendered = renderer->Render(f);
+    const BagTruthFrame* from_bag = bag_frames.empty() ? nullptr : &bag_frames[f];
+    const cv::Mat& left_rgb = from_bag ? from_bag->left : rendered.left().rgb;
+    const cv::Mat& right_rgb = from_bag ? from_bag->right : rendered.right().rgb;
+    const cv::Mat& exact_labels = from_bag ? from_bag->labels_left : rendered.left().labels;
+    if (left_rgb.size() != cv::Size(rig.intrinsics(sim::Side::kLeft).width_px,
+                                    rig.intrinsics(sim::Side::kLeft).height_px))
+      throw InputError(fmt::format("bag '{}': its images are {}x{}, the scene's rig {}x{}",
+                                   a.bag.string(), left_rgb.cols, left_rgb.rows,
+                                   rig.intrinsics(sim::Side::kLeft).width_px,
+                                   rig.intrinsics(sim::Side::kLeft).height_px));
+    // Cloud B's labels: the segmenter's, scored against the exact ones, or the exact ones.
+    cv::Mat labels = exact_labels;
     if (segmenter) {
-      labels = segmenter->Segment(frame.left().rgb);
-      seg_scores.Add(frame.left().labels, labels);
+      labels = segmenter->Segment(left_rgb);
+      seg_scores.Add(exact_labels, labels);
       if (f == 0) io::WritePng(a.out_dir / "segmented_labels_frame0.png", labels);
     }
     if (f == 0) {
-      const cv::Rect site = cv::boundingRect(frame.left().labels > 0);
+      const cv::Rect site = cv::boundingRect(exact_labels > 0);
       lm_to_cam = pipeline::FitLmToCamera(cal.pinhole, lm, true, 3.0, site);
       lm_to_cam_sheared = pipeline::FitLmToCamera(cal.pinhole, lm, false, 3.0, site);
       log(fmt::format("lm-to-camera affine fit over {}x{} px: {:.4f} mm RMS ({:.4f} sheared)",
                       site.width, site.height, lm_to_cam.fit_rms_mm, lm_to_cam_sheared.fit_rms_mm));
     }
-    const Eigen::Isometry3d cam_left_from_skull = frame.cam_left_from_object[skull_index];
+    const Eigen::Isometry3d cam_left_from_skull =
+        from_bag ? from_bag->cam_left_from_object : rendered.cam_left_from_object[skull_index];
     const cv::Mat d = pipeline::ComputeDisparity(
-        pipeline::ToGray8(frame.left().rgb, "left"),
-        align.Apply(pipeline::ToGray8(frame.right().rgb, "right")), a.sgbm);
+        pipeline::ToGray8(left_rgb, "left"), align.Apply(pipeline::ToGray8(right_rgb, "right")),
+        a.sgbm);
     double rms = 0, rms_d = 0;
     const Eigen::Isometry3d truth = TruthInLm(to_lm, cam_left_from_skull, cases[0].model, &rms);
     const Eigen::Isometry3d truth_d =

@@ -37,6 +37,11 @@ struct RegistrationExperimentOptions {
   // The ICP target's colour gradients from this many nearest points (ModelOptions; 0: the
   // default, -1: all within the normal radius).
   int icp_gradient_neighbours = 0;
+  // The frames from a bag of the scene (`render --bag`) instead of the renderer: its pairs, the
+  // labels on /truth/left/labels and the skull's pose on /tf (truth/<object>). The scene still
+  // gives the rig (calibration) and the specimen.
+  std::filesystem::path bag;
+  std::string left_topic = "/stereo/left/image_raw", right_topic = "/stereo/right/image_raw";
 
   // Throws InputError naming the field.
   void Check() const;
