@@ -1,11 +1,15 @@
 // `bench bag`: a sequence's bags against its folder, frame by frame from memory.
 #include <unistd.h>
 
+#include <algorithm>
 #include <filesystem>
+#include <iterator>
+#include <tuple>
 #include <nlohmann/json.hpp>
 #include <vector>
 
 #include "fmt/format.h"
+#include "pipeline/bag/cdr.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
@@ -13,6 +17,7 @@
 #include "sim/renderer.hpp"
 #include "validation/bag/frame_bag.hpp"
 #include "validation/bench/bench.hpp"
+#include "validation/hash.hpp"
 #include "validation/report/stats.hpp"
 
 namespace twin::validation {
@@ -22,6 +27,27 @@ using report::Median;
 using report::Seconds;
 
 namespace {
+
+// A message as its topic, time and CDR bytes' size and FNV-1a: equal digests, equal messages.
+using MessageDigest = std::tuple<uint64_t, std::string, size_t, uint64_t>;
+MessageDigest Digest(const bag::BagMessage& m) {
+  const std::string cdr = bag::EncodeCdr(m.message);
+  return {m.log_time_ns, m.topic, cdr.size(), Fnv1a(cdr)};
+}
+
+// Messages read back that differ from those written (missing, extra or changed), in (time,
+// topic) order: ROS 1 orders messages of one time by connection.
+size_t Differences(std::vector<MessageDigest> written, const bag::BagContents& read) {
+  std::vector<MessageDigest> got;
+  for (const bag::BagMessage& m : read.messages) got.push_back(Digest(m));
+  std::sort(written.begin(), written.end());
+  std::sort(got.begin(), got.end());
+  std::vector<MessageDigest> only;
+  std::set_symmetric_difference(written.begin(), written.end(), got.begin(), got.end(),
+                                std::back_inserter(only));
+  return only.size();
+}
+
 uint64_t FolderBytes(const fs::path& dir) {
   uint64_t n = 0;
   for (const fs::directory_entry& e : fs::recursive_directory_iterator(dir))
@@ -53,6 +79,7 @@ void RunBenchBag(const sim::Scene& scene, const BagBenchOptions& o, const Log& l
   auto mcap = bag::BagWriter::Open(work / "seq.mcap", mcap_o);
   auto ros1 = bag::BagWriter::Open(work / "seq.bag", ros1_o);
   std::vector<double> png, to_mcap, to_ros1;
+  std::vector<MessageDigest> written;
   uint64_t folder = 0;
   sim::Frame frame;
   for (int i = 0; i < frames; ++i) {
@@ -82,6 +109,10 @@ void RunBenchBag(const sim::Scene& scene, const BagBenchOptions& o, const Log& l
           writer->Write(m);
       }));
     }
+    // What was written, for the read-back check (the same messages again, untimed).
+    for (const bag::BagMessage& m :
+         FrameMessages(FrameDataOf(scene, renderer->rig(), frame), FrameStampNs(i, fps), i == 0))
+      written.push_back(Digest(m));
     if ((i + 1) % 15 == 0 || i + 1 == frames)
       log(fmt::format("bench bag: frame {}/{}", i + 1, frames));
   }
@@ -95,6 +126,12 @@ void RunBenchBag(const sim::Scene& scene, const BagBenchOptions& o, const Log& l
   const double png_s = sum(png), mcap_s = sum(to_mcap), ros1_s = sum(to_ros1);
   const uint64_t mcap_bytes = fs::file_size(work / "seq.mcap"),
                  ros1_bytes = fs::file_size(work / "seq.bag");
+  // Every message read back (each bag whole, by the readers `reconstruct --bag` uses).
+  size_t mcap_diff = 0, ros1_diff = 0;
+  const double mcap_read_s =
+      Seconds([&] { mcap_diff = Differences(written, bag::ReadBag(work / "seq.mcap")); });
+  const double ros1_read_s =
+      Seconds([&] { ros1_diff = Differences(written, bag::ReadBag(work / "seq.bag")); });
   const sim::Intrinsics& in = renderer->rig().intrinsics(sim::Side::kLeft);
   nlohmann::json j;
   j["bag"] = {{"frames", frames},
@@ -113,7 +150,12 @@ void RunBenchBag(const sim::Scene& scene, const BagBenchOptions& o, const Log& l
               {"mcap_bytes", mcap_bytes},
               {"mcap_size_ratio_to_folder", static_cast<double>(mcap_bytes) / folder},
               {"ros1_bytes", ros1_bytes},
-              {"ros1_size_ratio_to_folder", static_cast<double>(ros1_bytes) / folder}};
+              {"ros1_size_ratio_to_folder", static_cast<double>(ros1_bytes) / folder},
+              {"messages", written.size()},
+              {"mcap_read_s", mcap_read_s},
+              {"mcap_roundtrip_differences", mcap_diff},
+              {"ros1_read_s", ros1_read_s},
+              {"ros1_roundtrip_differences", ros1_diff}};
   io::WriteJsonAtomic(o.json, j);
   log(fmt::format("bag: {} frames of {}x{}: PNGs {:.2f} s ({:.1f} ms a frame); MCAP (zstd) "
                   "{:.2f} s, {:.2f}x the PNGs, {} = {:.2f}x the folder's {}; ROS 1 (lz4) {:.2f} s, "
@@ -123,6 +165,11 @@ void RunBenchBag(const sim::Scene& scene, const BagBenchOptions& o, const Log& l
                   static_cast<double>(mcap_bytes) / folder, io::HumanBytes(static_cast<double>(folder)),
                   ros1_s, ros1_s / png_s, io::HumanBytes(static_cast<double>(ros1_bytes)),
                   static_cast<double>(ros1_bytes) / folder));
+  log(fmt::format("bag: read back {} messages: MCAP {} differences ({:.1f} s), ROS 1 {} "
+                  "differences ({:.1f} s)",
+                  written.size(), mcap_diff, mcap_read_s, ros1_diff, ros1_read_s));
+  if (mcap_diff != 0 || ros1_diff != 0)
+    throw std::runtime_error("bench bag: a bag does not read back what was written");
 }
 
 }  // namespace twin::validation
