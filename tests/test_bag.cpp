@@ -150,10 +150,9 @@ TEST(Bag, EveryFormatAndCompressionReadsBackWhatWasWritten) {
     std::stable_sort(got.begin(), got.end(),
                      [&](const BagMessage& a, const BagMessage& b) { return key(a) < key(b); });
     for (size_t i = 0; i < v.size(); ++i) EXPECT_EQ(got[i], want[i]) << name << " #" << i;
-    EXPECT_TRUE(std::is_sorted(c.messages.begin(), c.messages.end(),
-                               [](const BagMessage& a, const BagMessage& b) {
-                                 return a.log_time_ns < b.log_time_ns;
-                               }));
+    EXPECT_TRUE(std::is_sorted(
+        c.messages.begin(), c.messages.end(),
+        [](const BagMessage& a, const BagMessage& b) { return a.log_time_ns < b.log_time_ns; }));
     EXPECT_EQ(c.topics.at("/l").count, 5u);
     EXPECT_EQ(c.topics.at("/l").type, "sensor_msgs/Image");
     EXPECT_EQ(c.topics.at("/cloud").type, "sensor_msgs/PointCloud2");
@@ -291,8 +290,8 @@ TEST(Bag, TheCameraInfoCalibrationIsTheCamerasRectification) {
   const cv::Mat K = (cv::Mat_<double>(3, 3) << 5000, 0, 320, 0, 5000, 240, 0, 0, 1);
   const cv::Mat D = (cv::Mat_<double>(1, 5) << 0.05, -0.1, 1e-4, 2e-4, 0);
   const double a = 14 * CV_PI / 180;
-  const cv::Mat R = (cv::Mat_<double>(3, 3) << std::cos(a), 0, -std::sin(a), 0, 1, 0,
-                     std::sin(a), 0, std::cos(a));
+  const cv::Mat R = (cv::Mat_<double>(3, 3) << std::cos(a), 0, -std::sin(a), 0, 1, 0, std::sin(a),
+                     0, std::cos(a));
   const cv::Mat T = (cv::Mat_<double>(3, 1) << -99.25, 0, 12.19);
   const pipeline::PinholeStereo s =
       pipeline::PinholeFromCameras(K, D, K, D, R, T, cv::Size(640, 480), cv::Vec3d(0, 0, 400));
@@ -302,7 +301,8 @@ TEST(Bag, TheCameraInfoCalibrationIsTheCamerasRectification) {
     c.height = 480;
     c.distortion_model = "plumb_bob";
     c.d.assign(d.begin<double>(), d.end<double>());
-    for (int i = 0; i < 9; ++i) c.k[i] = k.at<double>(i / 3, i % 3), c.r[i] = r.at<double>(i / 3, i % 3);
+    for (int i = 0; i < 9; ++i)
+      c.k[i] = k.at<double>(i / 3, i % 3), c.r[i] = r.at<double>(i / 3, i % 3);
     for (int i = 0; i < 12; ++i) c.p[i] = p.at<double>(i / 4, i % 4) / (i % 4 == 3 ? 1000 : 1);
     return c;
   };

@@ -14,15 +14,14 @@ BagFormat FormatOf(const fs::path& path) {
   const std::string ext = path.extension().string();
   if (ext == ".mcap") return BagFormat::kMcap;
   if (ext == ".bag") return BagFormat::kRos1;
-  throw InputError(fmt::format("bag '{}': the name must end in .mcap (ROS 2) or .bag (ROS 1)",
-                               path.string()));
+  throw InputError(
+      fmt::format("bag '{}': the name must end in .mcap (ROS 2) or .bag (ROS 1)", path.string()));
 }
 
 void BagWriteOptions::Check() const {
   if (compression != "zstd" && compression != "lz4" && compression != "bz2" &&
       compression != "none")
-    throw InputError(fmt::format("--compression: '{}' is not zstd, lz4, bz2 or none",
-                                 compression));
+    throw InputError(fmt::format("--compression: '{}' is not zstd, lz4, bz2 or none", compression));
   if (chunk_bytes < 1024 || chunk_bytes > (1ull << 30))
     throw InputError(fmt::format("chunk size {} is outside [1 KiB, 1 GiB]", chunk_bytes));
   if (zstd_level < 1 || zstd_level > 19)

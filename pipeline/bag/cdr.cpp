@@ -251,10 +251,11 @@ PointCloud2 DecodeCloud(CdrReader& r) {
 const char* const kSep =
     "================================================================================\n";
 
-const std::string kTime = std::string(kSep) + "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
-const std::string kHeader = std::string(kSep) +
-                            "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n" +
-                            kTime;
+const std::string kTime =
+    std::string(kSep) + "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
+const std::string kHeader =
+    std::string(kSep) + "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n" +
+    kTime;
 
 }  // namespace
 

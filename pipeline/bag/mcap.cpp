@@ -131,7 +131,9 @@ class McapWriter : public BagWriter {
     const uint16_t ch = channel->second;
     const std::string data = EncodeCdr(m.message);
     Out msg;
-    msg.Put<uint16_t>(ch).Put<uint32_t>(sequence_[ch]++).Put<uint64_t>(m.log_time_ns)
+    msg.Put<uint16_t>(ch)
+        .Put<uint32_t>(sequence_[ch]++)
+        .Put<uint64_t>(m.log_time_ns)
         .Put<uint64_t>(m.log_time_ns);
     msg.s += data;
     index_[ch].push_back({m.log_time_ns, chunk_.size()});
@@ -165,10 +167,15 @@ class McapWriter : public BagWriter {
     group(kSchema, schema_records_);
     group(kChannel, channel_records_);
     Out st;
-    st.Put<uint64_t>(count_).Put<uint16_t>(static_cast<uint16_t>(schemas_.size()))
-        .Put<uint32_t>(static_cast<uint32_t>(channels_.size())).Put<uint32_t>(0).Put<uint32_t>(0)
-        .Put<uint32_t>(static_cast<uint32_t>(chunk_indexes_.size())).Put<uint64_t>(start_)
-        .Put<uint64_t>(end_).Put<uint32_t>(static_cast<uint32_t>(per_channel_.size() * 10));
+    st.Put<uint64_t>(count_)
+        .Put<uint16_t>(static_cast<uint16_t>(schemas_.size()))
+        .Put<uint32_t>(static_cast<uint32_t>(channels_.size()))
+        .Put<uint32_t>(0)
+        .Put<uint32_t>(0)
+        .Put<uint32_t>(static_cast<uint32_t>(chunk_indexes_.size()))
+        .Put<uint64_t>(start_)
+        .Put<uint64_t>(end_)
+        .Put<uint32_t>(static_cast<uint32_t>(per_channel_.size() * 10));
     for (const auto& [ch, n] : per_channel_) st.Put<uint16_t>(ch).Put<uint64_t>(n);
     group(kStatistics, {Record(kStatistics, st.s)});
     group(kChunkIndex, chunk_indexes_);
@@ -179,7 +186,9 @@ class McapWriter : public BagWriter {
       Emit(Record(kSummaryOffset, so.s));
     }
     Out f;
-    f.Put<uint8_t>(kFooter).Put<uint64_t>(20).Put<uint64_t>(summary_start)
+    f.Put<uint8_t>(kFooter)
+        .Put<uint64_t>(20)
+        .Put<uint64_t>(summary_start)
         .Put<uint64_t>(offsets_start);
     Emit(f.s);
     Out crc;
@@ -207,8 +216,11 @@ class McapWriter : public BagWriter {
     if (chunk_.empty()) return;
     const std::string packed = Compress(o_.compression, o_.zstd_level, chunk_);
     Out c;
-    c.Put<uint64_t>(chunk_start_).Put<uint64_t>(chunk_end_).Put<uint64_t>(chunk_.size())
-        .Put<uint32_t>(Crc(0, chunk_)).Str(o_.compression == "none" ? "" : o_.compression)
+    c.Put<uint64_t>(chunk_start_)
+        .Put<uint64_t>(chunk_end_)
+        .Put<uint64_t>(chunk_.size())
+        .Put<uint32_t>(Crc(0, chunk_))
+        .Str(o_.compression == "none" ? "" : o_.compression)
         .Put<uint64_t>(packed.size());
     const uint64_t chunk_at = pos_;
     Emit(Record(kChunk, c.s + packed));
@@ -223,11 +235,16 @@ class McapWriter : public BagWriter {
       Emit(Record(kMessageIndex, mi.s));
     }
     Out ci;
-    ci.Put<uint64_t>(chunk_start_).Put<uint64_t>(chunk_end_).Put<uint64_t>(chunk_at)
-        .Put<uint64_t>(chunk_length).Put<uint32_t>(static_cast<uint32_t>(offsets.s.size()));
+    ci.Put<uint64_t>(chunk_start_)
+        .Put<uint64_t>(chunk_end_)
+        .Put<uint64_t>(chunk_at)
+        .Put<uint64_t>(chunk_length)
+        .Put<uint32_t>(static_cast<uint32_t>(offsets.s.size()));
     ci.s += offsets.s;
-    ci.Put<uint64_t>(pos_ - index_at).Str(o_.compression == "none" ? "" : o_.compression)
-        .Put<uint64_t>(packed.size()).Put<uint64_t>(chunk_.size());
+    ci.Put<uint64_t>(pos_ - index_at)
+        .Str(o_.compression == "none" ? "" : o_.compression)
+        .Put<uint64_t>(packed.size())
+        .Put<uint64_t>(chunk_.size());
     chunk_indexes_.push_back(Record(kChunkIndex, ci.s));
     chunk_.clear();
     index_.clear();
@@ -310,8 +327,8 @@ void OnChannel(std::string_view content, McapState* s) {
   c.encoding = in.Str();
   in.Bytes(in.Get<uint32_t>());  // metadata
   if (c.schema != 0 && !s->schemas.count(c.schema))
-    throw std::runtime_error(fmt::format("channel '{}' names schema {}, which is not defined",
-                                         c.topic, c.schema));
+    throw std::runtime_error(
+        fmt::format("channel '{}' names schema {}, which is not defined", c.topic, c.schema));
   s->channels[id] = std::move(c);
 }
 
@@ -333,14 +350,13 @@ void OnMessage(std::string_view content, McapState* s) {
   ++info.count;
   if (!s->wanted->empty() && !s->wanted->count(topic)) return;
   if (c->second.encoding != "cdr" || !IsKnownRos2Type(schema))
-    throw InputError(fmt::format("topic '{}' carries {} ({}), which the bench does not read",
-                                 topic, schema.empty() ? "schemaless data" : schema,
-                                 c->second.encoding));
+    throw InputError(fmt::format("topic '{}' carries {} ({}), which the bench does not read", topic,
+                                 schema.empty() ? "schemaless data" : schema, c->second.encoding));
   try {
     s->out->messages.push_back({topic, log_time, DecodeCdr(schema, in.Rest())});
   } catch (const std::runtime_error& e) {
-    throw std::runtime_error(fmt::format("a {} on '{}' does not decode: {}", schema, topic,
-                                         e.what()));
+    throw std::runtime_error(
+        fmt::format("a {} on '{}' does not decode: {}", schema, topic, e.what()));
   }
 }
 
@@ -356,10 +372,9 @@ std::string Decompress(const std::string& compression, std::string_view in, uint
   if (compression == "zstd") {
     const size_t n = ZSTD_decompress(out.data(), out.size(), in.data(), in.size());
     if (ZSTD_isError(n) || n != size)
-      throw std::runtime_error(fmt::format("a zstd chunk does not decompress to its {} bytes{}",
-                                           size, ZSTD_isError(n) ? std::string(": ") +
-                                                                       ZSTD_getErrorName(n)
-                                                                 : ""));
+      throw std::runtime_error(
+          fmt::format("a zstd chunk does not decompress to its {} bytes{}", size,
+                      ZSTD_isError(n) ? std::string(": ") + ZSTD_getErrorName(n) : ""));
   } else if (compression == "lz4") {
     LZ4F_dctx* ctx = nullptr;
     if (LZ4F_isError(LZ4F_createDecompressionContext(&ctx, LZ4F_VERSION)))
@@ -368,11 +383,11 @@ std::string Decompress(const std::string& compression, std::string_view in, uint
     const size_t r = LZ4F_decompress(ctx, out.data(), &dst, in.data(), &src, nullptr);
     LZ4F_freeDecompressionContext(ctx);
     if (LZ4F_isError(r) || r != 0 || dst != size || src != in.size())
-      throw std::runtime_error(fmt::format("an lz4 chunk does not decompress to its {} bytes",
-                                           size));
+      throw std::runtime_error(
+          fmt::format("an lz4 chunk does not decompress to its {} bytes", size));
   } else {
-    throw std::runtime_error(fmt::format("a chunk compressed with '{}' (zstd, lz4 or none)",
-                                         compression));
+    throw std::runtime_error(
+        fmt::format("a chunk compressed with '{}' (zstd, lz4 or none)", compression));
   }
   return out;
 }
@@ -394,10 +409,14 @@ void OnChunk(std::string_view content, McapState* s) {
     if (n > left - 9) throw std::runtime_error("a record runs past the end of its chunk");
     const std::string_view body = r.Bytes(n);
     left -= 9 + n;
-    if (op == kSchema) OnSchema(body, s);
-    else if (op == kChannel) OnChannel(body, s);
-    else if (op == kMessage) OnMessage(body, s);
-    else throw std::runtime_error(fmt::format("a record of opcode 0x{:02x} inside a chunk", op));
+    if (op == kSchema)
+      OnSchema(body, s);
+    else if (op == kChannel)
+      OnChannel(body, s);
+    else if (op == kMessage)
+      OnMessage(body, s);
+    else
+      throw std::runtime_error(fmt::format("a record of opcode 0x{:02x} inside a chunk", op));
   }
 }
 
@@ -437,8 +456,7 @@ BagContents ReadMcap(const fs::path& path, const std::set<std::string>& topics) 
       if (n > file_size - at - 9)
         throw std::runtime_error(fmt::format(
             "a record at byte {} claims {} bytes, past the end of the file (truncated)", at, n));
-      if (first && op != kHeader)
-        throw std::runtime_error("its first record is not a Header");
+      if (first && op != kHeader) throw std::runtime_error("its first record is not a Header");
       body.resize(n);
       if (!f.read(body.data(), static_cast<std::streamsize>(n)))
         throw std::runtime_error(fmt::format("cannot read the record at byte {}", at));
@@ -454,10 +472,14 @@ BagContents ReadMcap(const fs::path& path, const std::set<std::string>& topics) 
           throw std::runtime_error(fmt::format("profile '{}' (ros2 is read)", profile));
       }
       if (data_ended) continue;  // the summary repeats what the data section held
-      if (op == kSchema) OnSchema(body, &s);
-      else if (op == kChannel) OnChannel(body, &s);
-      else if (op == kMessage) OnMessage(body, &s);
-      else if (op == kChunk) OnChunk(body, &s);
+      if (op == kSchema)
+        OnSchema(body, &s);
+      else if (op == kChannel)
+        OnChannel(body, &s);
+      else if (op == kMessage)
+        OnMessage(body, &s);
+      else if (op == kChunk)
+        OnChunk(body, &s);
       else if (op == kDataEnd) {
         In d(body, "DataEnd");
         const uint32_t crc = d.Get<uint32_t>();
@@ -472,10 +494,9 @@ BagContents ReadMcap(const fs::path& path, const std::set<std::string>& topics) 
   } catch (const std::runtime_error& e) {  // InputError among them: each names the bag once
     throw InputError(fmt::format("bag '{}': {}", path.string(), e.what()));
   }
-  std::stable_sort(contents.messages.begin(), contents.messages.end(),
-                   [](const BagMessage& a, const BagMessage& b) {
-                     return a.log_time_ns < b.log_time_ns;
-                   });
+  std::stable_sort(
+      contents.messages.begin(), contents.messages.end(),
+      [](const BagMessage& a, const BagMessage& b) { return a.log_time_ns < b.log_time_ns; });
   return contents;
 }
 

@@ -42,9 +42,9 @@ struct CameraInfo {
 };
 
 struct Transform {
-  Header header;                   // header.frame_id: the parent
-  std::string child_frame_id;      // parent_from_child
-  std::array<double, 3> t{};       // m
+  Header header;                        // header.frame_id: the parent
+  std::string child_frame_id;           // parent_from_child
+  std::array<double, 3> t{};            // m
   std::array<double, 4> q{0, 0, 0, 1};  // x, y, z, w
 };
 

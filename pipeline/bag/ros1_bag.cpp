@@ -117,8 +117,8 @@ TfMessage FromRos(const tf2_msgs::TFMessage& r) {
   for (const geometry_msgs::TransformStamped& s : r.transforms) {
     const auto& tr = s.transform.translation;
     const auto& q = s.transform.rotation;
-    m.transforms.push_back({FromRos(s.header), s.child_frame_id, {tr.x, tr.y, tr.z},
-                            {q.x, q.y, q.z, q.w}});
+    m.transforms.push_back(
+        {FromRos(s.header), s.child_frame_id, {tr.x, tr.y, tr.z}, {q.x, q.y, q.z, q.w}});
   }
   return m;
 }
@@ -245,16 +245,20 @@ std::string ReadHere(const fs::path& path, const std::set<std::string>& topics) 
       using T = decltype(tag);
       const boost::shared_ptr<T> p = m.instantiate<T>();
       if (!p)
-        throw InputError(fmt::format("bag '{}': topic '{}' has a {} of another definition "
-                                     "(md5 {}, the bench reads {})",
-                                     path.string(), m.getTopic(), type, m.getMD5Sum(),
-                                     ros::message_traits::md5sum<T>()));
+        throw InputError(fmt::format(
+            "bag '{}': topic '{}' has a {} of another definition "
+            "(md5 {}, the bench reads {})",
+            path.string(), m.getTopic(), type, m.getMD5Sum(), ros::message_traits::md5sum<T>()));
       msg = FromRos(*p);
     };
-    if (type == "sensor_msgs/Image") take(sensor_msgs::Image());
-    else if (type == "sensor_msgs/CameraInfo") take(sensor_msgs::CameraInfo());
-    else if (type == "tf2_msgs/TFMessage") take(tf2_msgs::TFMessage());
-    else if (type == "sensor_msgs/PointCloud2") take(sensor_msgs::PointCloud2());
+    if (type == "sensor_msgs/Image")
+      take(sensor_msgs::Image());
+    else if (type == "sensor_msgs/CameraInfo")
+      take(sensor_msgs::CameraInfo());
+    else if (type == "tf2_msgs/TFMessage")
+      take(tf2_msgs::TFMessage());
+    else if (type == "sensor_msgs/PointCloud2")
+      take(sensor_msgs::PointCloud2());
     else
       throw InputError(fmt::format("bag '{}': topic '{}' carries {}, which the bench does not read",
                                    path.string(), m.getTopic(), type));
@@ -284,9 +288,9 @@ std::unique_ptr<BagWriter> OpenRos1(const fs::path& path, const BagWriteOptions&
 
 BagContents ReadRos1(const fs::path& path, const std::set<std::string>& topics) {
   if (!io::IsFile(path)) throw InputError(fmt::format("cannot read bag '{}'", path.string()));
-  const std::string bytes = io::RunIsolated([&] { return ReadHere(path, topics); },
-                                            fmt::format("bag '{}' cannot be read", path.string()),
-                                            600);
+  const std::string bytes =
+      io::RunIsolated([&] { return ReadHere(path, topics); },
+                      fmt::format("bag '{}' cannot be read", path.string()), 600);
   BagContents c;
   size_t at = 0;
   auto u64 = [&] {

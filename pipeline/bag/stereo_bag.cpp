@@ -22,8 +22,8 @@ cv::Mat MatOf(const Image& im, const std::string& what) {
   } else if (im.encoding == "mono8") {
     type = CV_8U;
   } else {
-    throw InputError(fmt::format("{} is {}; the pipeline reads rgb8, bgr8 and mono8", what,
-                                 im.encoding));
+    throw InputError(
+        fmt::format("{} is {}; the pipeline reads rgb8, bgr8 and mono8", what, im.encoding));
   }
   const size_t row = static_cast<size_t>(im.width) * CV_ELEM_SIZE(type);
   if (im.width == 0 || im.height == 0 || im.step < row ||
@@ -109,26 +109,26 @@ StereoBag StereoPairsOf(const BagContents& c, const fs::path& path, const std::s
       if (d < gap) gap = d, best = *k;
     }
     if (!best || gap > tolerance_ns)
-      throw InputError(fmt::format(
-          "bag '{}': the left image at {} s has no right image within {} ms{}", path.string(),
-          Stamp(t), tolerance_ns / 1e6,
-          best ? fmt::format(" (the nearest is {:.3f} ms away)", gap / 1e6) : ""));
+      throw InputError(
+          fmt::format("bag '{}': the left image at {} s has no right image within {} ms{}",
+                      path.string(), Stamp(t), tolerance_ns / 1e6,
+                      best ? fmt::format(" (the nearest is {:.3f} ms away)", gap / 1e6) : ""));
     StereoPair p;
     p.stamp_ns = t;
-    p.left = MatOf(*l, fmt::format("bag '{}': the image on '{}' at {} s", path.string(),
-                                   left_topic, Stamp(t)));
+    p.left = MatOf(*l, fmt::format("bag '{}': the image on '{}' at {} s", path.string(), left_topic,
+                                   Stamp(t)));
     p.right = MatOf(*best, fmt::format("bag '{}': the image on '{}' at {} s", path.string(),
                                        right_topic, Stamp(best->header.stamp_ns)));
     if (p.left.size() != p.right.size() || p.left.type() != p.right.type())
-      throw InputError(fmt::format("bag '{}': the images at {} s differ in size or encoding "
-                                   "({}x{} and {}x{})",
-                                   path.string(), Stamp(t), p.left.cols, p.left.rows,
-                                   p.right.cols, p.right.rows));
+      throw InputError(fmt::format(
+          "bag '{}': the images at {} s differ in size or encoding "
+          "({}x{} and {}x{})",
+          path.string(), Stamp(t), p.left.cols, p.left.rows, p.right.cols, p.right.rows));
     out.pairs.push_back(std::move(p));
   }
   if (out.pairs.empty())
-    throw InputError(fmt::format("bag '{}': topic '{}' holds no images", path.string(),
-                                 left_topic));
+    throw InputError(
+        fmt::format("bag '{}': topic '{}' holds no images", path.string(), left_topic));
   return out;
 }
 
@@ -136,12 +136,13 @@ pipeline::PinholeStereo PinholeFromCameraInfo(const CameraInfo& l, const CameraI
                                               const std::string& what) {
   for (const CameraInfo* c : {&l, &r}) {
     const bool plumb = c->distortion_model == "plumb_bob" && c->d.size() == 5;
-    const bool none = c->d.empty() || std::all_of(c->d.begin(), c->d.end(),
-                                                  [](double v) { return v == 0; });
+    const bool none =
+        c->d.empty() || std::all_of(c->d.begin(), c->d.end(), [](double v) { return v == 0; });
     if (!plumb && !none)
-      throw InputError(fmt::format("{}: distortion model '{}' with {} coefficients (the "
-                                   "pipeline reads plumb_bob's five)",
-                                   what, c->distortion_model, c->d.size()));
+      throw InputError(
+          fmt::format("{}: distortion model '{}' with {} coefficients (the "
+                      "pipeline reads plumb_bob's five)",
+                      what, c->distortion_model, c->d.size()));
     for (double v : c->k)
       if (!std::isfinite(v)) throw InputError(what + ": K has a value that is not finite");
     for (double v : c->p)
@@ -152,8 +153,8 @@ pipeline::PinholeStereo PinholeFromCameraInfo(const CameraInfo& l, const CameraI
                                  r.width, r.height));
   // A rectified horizontal pair: both P share f and the rows; the left's P has no translation.
   const double f = l.p[0];
-  if (!(f > 0) || l.p[5] != f || r.p[0] != f || r.p[5] != f || l.p[6] != r.p[6] ||
-      l.p[3] != 0 || l.p[7] != 0 || r.p[7] != 0 || r.p[3] == 0)
+  if (!(f > 0) || l.p[5] != f || r.p[0] != f || r.p[5] != f || l.p[6] != r.p[6] || l.p[3] != 0 ||
+      l.p[7] != 0 || r.p[7] != 0 || r.p[3] == 0)
     throw InputError(fmt::format(
         "{}: R and P are not those of a rectified horizontal stereo pair (P must share f and "
         "cy, and only the right's P[0][3] = -f * baseline may be non-zero)",

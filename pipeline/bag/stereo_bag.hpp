@@ -19,7 +19,7 @@ struct StereoPair {
 };
 
 struct StereoBag {
-  std::vector<StereoPair> pairs;       // in the left images' stamp order
+  std::vector<StereoPair> pairs;                  // in the left images' stamp order
   std::vector<CameraInfo> left_info, right_info;  // those of the camera_info topics, if any
   std::string left_info_topic, right_info_topic;  // "" where the bag has none
 };

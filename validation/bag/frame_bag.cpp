@@ -3,11 +3,11 @@
 #include <fmt/format.h>
 
 #include <Eigen/Geometry>
-#include <nlohmann/json.hpp>
 #include <chrono>
 #include <cmath>
 #include <cstring>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <opencv2/core/eigen.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -71,8 +71,9 @@ cv::Mat Read(const fs::path& dir, const std::string& name, int type) {
   cv::Mat m = io::ReadImage(p);
   if (m.type() != type)
     throw InputError(fmt::format("'{}' is not a {} image", p.string(),
-                                 type == CV_32F ? "float32" : type == CV_8U ? "8-bit grey"
-                                                                            : "8-bit colour"));
+                                 type == CV_32F  ? "float32"
+                                 : type == CV_8U ? "8-bit grey"
+                                                 : "8-bit colour"));
   return m;
 }
 
@@ -95,8 +96,7 @@ CameraJson CameraOf(const nlohmann::json& cameras, const char* side, const std::
     out.height = c.at("height").get<int>();
     return out;
   } catch (const nlohmann::json::exception& e) {
-    throw InputError(fmt::format("{}: camera '{}' is malformed ({})", file, side,
-                                 e.what()));
+    throw InputError(fmt::format("{}: camera '{}' is malformed ({})", file, side, e.what()));
   }
 }
 
@@ -130,8 +130,8 @@ bag::PointCloud2 CloudOf(const io::ColoredCloud& cloud, uint64_t stamp) {
   pc.header = {stamp, kLeftFrame};
   pc.height = 1;
   pc.width = static_cast<uint32_t>(cloud.points_mm.size());
-  pc.fields = {{"x", 0, 7, 1}, {"y", 4, 7, 1}, {"z", 8, 7, 1}, {"rgb", 12, 7, 1},
-               {"label", 16, 2, 1}};
+  pc.fields = {
+      {"x", 0, 7, 1}, {"y", 4, 7, 1}, {"z", 8, 7, 1}, {"rgb", 12, 7, 1}, {"label", 16, 2, 1}};
   pc.point_step = 20;  // 17 bytes, padded to 4
   pc.row_step = pc.point_step * pc.width;
   pc.data.assign(static_cast<size_t>(pc.row_step), 0);
@@ -208,8 +208,8 @@ std::vector<bag::BagMessage> FrameMessages(const FrameData& f, uint64_t stamp, b
   } catch (const InputError& e) {
     throw InputError(fmt::format("{}: {}", what, e.what()));
   }
-  for (const cv::Mat* m : {&f.right, &f.depth_left, &f.depth_right, &f.labels_left,
-                           &f.labels_right, &f.disparity_left}) {
+  for (const cv::Mat* m : {&f.right, &f.depth_left, &f.depth_right, &f.labels_left, &f.labels_right,
+                           &f.disparity_left}) {
     if (m->size() != f.left.size() || f.left.cols != left.width || f.left.rows != left.height)
       throw InputError(fmt::format("the frame's images differ in size from cameras.json's {}x{}",
                                    left.width, left.height));
@@ -286,16 +286,18 @@ std::vector<BagTruthFrame> ReadTruthFrames(const fs::path& path, const std::stri
   for (const bag::StereoPair& p : sb.pairs) {
     const auto l = labels.find(p.stamp_ns);
     const auto pose = poses.find(p.stamp_ns);
-    const std::string at = fmt::format("{}.{:09d} s", p.stamp_ns / 1000000000ull,
-                                       p.stamp_ns % 1000000000ull);
+    const std::string at =
+        fmt::format("{}.{:09d} s", p.stamp_ns / 1000000000ull, p.stamp_ns % 1000000000ull);
     if (l == labels.end() || l->second->encoding != "mono8")
-      throw InputError(fmt::format("bag '{}' has no mono8 {} at {} (the truth this experiment "
-                                   "scores against; reconstruct --bag and register need none)",
-                                   path.string(), labels_topic, at));
+      throw InputError(
+          fmt::format("bag '{}' has no mono8 {} at {} (the truth this experiment "
+                      "scores against; reconstruct --bag and register need none)",
+                      path.string(), labels_topic, at));
     if (pose == poses.end())
-      throw InputError(fmt::format("bag '{}' has no /tf {} -> {} at {} (the truth this "
-                                   "experiment scores against)",
-                                   path.string(), kLeftFrame, child, at));
+      throw InputError(
+          fmt::format("bag '{}' has no /tf {} -> {} at {} (the truth this "
+                      "experiment scores against)",
+                      path.string(), kLeftFrame, child, at));
     BagTruthFrame f;
     f.stamp_ns = p.stamp_ns;
     f.left = p.left;
@@ -304,8 +306,8 @@ std::vector<BagTruthFrame> ReadTruthFrames(const fs::path& path, const std::stri
     if (im.width != static_cast<uint32_t>(p.left.cols) ||
         im.height != static_cast<uint32_t>(p.left.rows) || im.step < im.width ||
         im.data.size() < static_cast<size_t>(im.step) * im.height)
-      throw InputError(fmt::format("bag '{}': {} at {} is not the left image's size",
-                                   path.string(), labels_topic, at));
+      throw InputError(fmt::format("bag '{}': {} at {} is not the left image's size", path.string(),
+                                   labels_topic, at));
     f.labels_left = cv::Mat(static_cast<int>(im.height), static_cast<int>(im.width), CV_8U);
     for (int r = 0; r < f.labels_left.rows; ++r)
       std::memcpy(f.labels_left.ptr(r), im.data.data() + static_cast<size_t>(r) * im.step,
@@ -350,8 +352,8 @@ BagExportResult ExportRender(const fs::path& render_dir, const fs::path& out,
   for (size_t i = 0; i < frames.size(); ++i) {
     std::vector<bag::BagMessage> messages;
     try {
-      messages = FrameMessages(ReadFrameFolder(frames[i]),
-                               FrameStampNs(static_cast<int>(i), r.fps), i == 0);
+      messages = FrameMessages(ReadFrameFolder(frames[i]), FrameStampNs(static_cast<int>(i), r.fps),
+                               i == 0);
     } catch (const InputError& e) {
       throw InputError(fmt::format("{}: {}", frames[i].string(), e.what()));
     }

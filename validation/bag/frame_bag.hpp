@@ -5,11 +5,10 @@
 
 #include <Eigen/Geometry>
 #include <filesystem>
-#include <string>
-#include <vector>
-
 #include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
+#include <string>
+#include <vector>
 
 #include "pipeline/bag/bag.hpp"
 #include "pipeline/io/ply.hpp"
@@ -56,7 +55,7 @@ std::vector<bag::BagMessage> FrameMessages(const FrameData& frame, uint64_t stam
 // `reconstruct --bag` and `register` on it instead).
 struct BagTruthFrame {
   uint64_t stamp_ns = 0;
-  cv::Mat left, right, labels_left;  // BGR (or grey), CV_8U
+  cv::Mat left, right, labels_left;                                        // BGR (or grey), CV_8U
   Eigen::Isometry3d cam_left_from_object = Eigen::Isometry3d::Identity();  // mm
 };
 std::vector<BagTruthFrame> ReadTruthFrames(const std::filesystem::path& bag,

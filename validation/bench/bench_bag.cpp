@@ -4,8 +4,8 @@
 #include <algorithm>
 #include <filesystem>
 #include <iterator>
-#include <tuple>
 #include <nlohmann/json.hpp>
+#include <tuple>
 #include <vector>
 
 #include "fmt/format.h"
@@ -60,7 +60,8 @@ void RunBenchBag(const sim::Scene& scene, const BagBenchOptions& o, const Log& l
   if (o.json.empty()) throw InputError("--json is required");
   const int frames = o.frames > 0 ? o.frames : scene.frames;
   auto renderer = sim::MakeRenderer(scene);
-  const fs::path work = fs::temp_directory_path() / fmt::format("mscs-twin-bench-bag.{}", ::getpid());
+  const fs::path work =
+      fs::temp_directory_path() / fmt::format("mscs-twin-bench-bag.{}", ::getpid());
   fs::remove_all(work);
   fs::create_directories(work);
   struct Cleanup {
@@ -103,9 +104,8 @@ void RunBenchBag(const sim::Scene& scene, const BagBenchOptions& o, const Log& l
     // Everything `render --bag` does for a frame: its data, messages, encoding, compression.
     for (auto& [writer, seconds] : {std::pair{mcap.get(), &to_mcap}, {ros1.get(), &to_ros1}}) {
       seconds->push_back(Seconds([&] {
-        for (const bag::BagMessage& m :
-             FrameMessages(FrameDataOf(scene, renderer->rig(), frame), FrameStampNs(i, fps),
-                           i == 0))
+        for (const bag::BagMessage& m : FrameMessages(FrameDataOf(scene, renderer->rig(), frame),
+                                                      FrameStampNs(i, fps), i == 0))
           writer->Write(m);
       }));
     }
@@ -157,15 +157,16 @@ void RunBenchBag(const sim::Scene& scene, const BagBenchOptions& o, const Log& l
               {"ros1_read_s", ros1_read_s},
               {"ros1_roundtrip_differences", ros1_diff}};
   io::WriteJsonAtomic(o.json, j);
-  log(fmt::format("bag: {} frames of {}x{}: PNGs {:.2f} s ({:.1f} ms a frame); MCAP (zstd) "
-                  "{:.2f} s, {:.2f}x the PNGs, {} = {:.2f}x the folder's {}; ROS 1 (lz4) {:.2f} s, "
-                  "{:.2f}x, {} = {:.2f}x",
-                  frames, in.width_px, in.height_px, png_s, Median(png) * 1e3, mcap_s,
-                  mcap_s / png_s, io::HumanBytes(static_cast<double>(mcap_bytes)),
-                  static_cast<double>(mcap_bytes) / folder, io::HumanBytes(static_cast<double>(folder)),
-                  ros1_s, ros1_s / png_s, io::HumanBytes(static_cast<double>(ros1_bytes)),
-                  static_cast<double>(ros1_bytes) / folder));
-  log(fmt::format("bag: read back {} messages: MCAP {} differences ({:.1f} s), ROS 1 {} "
+  log(fmt::format(
+      "bag: {} frames of {}x{}: PNGs {:.2f} s ({:.1f} ms a frame); MCAP (zstd) "
+      "{:.2f} s, {:.2f}x the PNGs, {} = {:.2f}x the folder's {}; ROS 1 (lz4) {:.2f} s, "
+      "{:.2f}x, {} = {:.2f}x",
+      frames, in.width_px, in.height_px, png_s, Median(png) * 1e3, mcap_s, mcap_s / png_s,
+      io::HumanBytes(static_cast<double>(mcap_bytes)), static_cast<double>(mcap_bytes) / folder,
+      io::HumanBytes(static_cast<double>(folder)), ros1_s, ros1_s / png_s,
+      io::HumanBytes(static_cast<double>(ros1_bytes)), static_cast<double>(ros1_bytes) / folder));
+  log(
+      fmt::format("bag: read back {} messages: MCAP {} differences ({:.1f} s), ROS 1 {} "
                   "differences ({:.1f} s)",
                   written.size(), mcap_diff, mcap_read_s, ros1_diff, ros1_read_s));
   if (mcap_diff != 0 || ros1_diff != 0)

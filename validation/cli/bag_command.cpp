@@ -24,8 +24,9 @@ void AddBagCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
       "bag", "A render folder as a ROS bag: FILE.mcap (ROS 2, CDR, indexed) or FILE.bag (ROS 1)");
   cmd->add_option("render_dir", a->render_dir, "A folder `render --out` wrote")->required();
   cmd->add_option("--out", a->out, "The bag: .mcap or .bag")->required();
-  cmd->add_option("--fps", a->o.fps, "Frame rate of the stamps (default: the scene's "
-                                     "sequence.fps, else 15)")
+  cmd->add_option("--fps", a->o.fps,
+                  "Frame rate of the stamps (default: the scene's "
+                  "sequence.fps, else 15)")
       ->check(InRange(0.001, 1e6));
   cmd->add_option("--compression", a->compression,
                   "Chunk compression: zstd (MCAP's default), lz4 (ROS 1's default), bz2 (ROS 1), "
@@ -37,7 +38,7 @@ void AddBagCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
       ->check(InRange(1, 19));
   out->push_back({cmd, [a, sinks] {
                     const bag::BagFormat f = bag::FormatOf(a->out);
-                    a->o.write.compression = !a->compression.empty() ? a->compression
+                    a->o.write.compression = !a->compression.empty()      ? a->compression
                                              : f == bag::BagFormat::kMcap ? "zstd"
                                                                           : "lz4";
                     a->o.write.chunk_bytes = static_cast<uint64_t>(a->chunk_mb * 1e6);

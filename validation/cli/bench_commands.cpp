@@ -57,11 +57,13 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   };
   auto bg = std::make_shared<BagCli>();
   CLI::App* bc = bench->add_subcommand(
-      "bag", "A sequence to MCAP and ROS 1 bags from memory vs writing its PNGs; bag vs folder size");
+      "bag",
+      "A sequence to MCAP and ROS 1 bags from memory vs writing its PNGs; bag vs folder size");
   AddSceneOptions(bc, &bg->scene, false);
   bc->add_option("--json", bg->options.json, "Write the figures here")->required();
-  bc->add_option("--frames", bg->options.frames, "Frames (default: the scene's; the built-in "
-                                                 "sequence has 105)")
+  bc->add_option("--frames", bg->options.frames,
+                 "Frames (default: the scene's; the built-in "
+                 "sequence has 105)")
       ->check(InRange(1, 100000));
   out->push_back({bc, [bg, sinks] {
                     RunBenchBag(LoadSequenceArgs(bg->scene, std::nullopt), bg->options,

@@ -43,8 +43,8 @@ void AddSegmentCommands(CLI::App& app, const Sinks& sinks, Commands* out);     /
 void AddScoreCommands(CLI::App& app, const Sinks& sinks, Commands* out);       // score ...
 void AddCiCommand(CLI::App& app, const Sinks& sinks, Commands* out);           // ci
 void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out);       // sweep, report
-// view (VTK rendering: in the library twin_view, which only the program links).
 void AddBagCommand(CLI::App& app, const Sinks& sinks, Commands* out);          // bag
+// view (VTK rendering: in the library twin_view, which only the program links).
 void AddViewCommand(CLI::App& app, const Sinks& sinks, Commands* out);
 
 // A numeric option's valid values, inclusive: shown in --help ("in [min, max]") and checked at

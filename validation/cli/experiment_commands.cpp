@@ -144,8 +144,7 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
             "--bag", o->bag,
             "The frames from this bag (.mcap, .bag: `render --bag` of the scene), scored against "
             "its truth topics, instead of rendering them");
-        cmd->add_option("--left-topic", o->left_topic, "--bag: the left images' topic")
-            ->needs(bag);
+        cmd->add_option("--left-topic", o->left_topic, "--bag: the left images' topic")->needs(bag);
         cmd->add_option("--right-topic", o->right_topic, "--bag: the right images' topic")
             ->needs(bag);
       });

@@ -139,29 +139,27 @@ void ReconstructInto(const ReconstructArgs& a, const cv::Mat& left, const cv::Ma
 }
 
 void ReconstructBag(const ReconstructArgs& a, const Log& log) {
-  if (!a.left.empty() || !a.right.empty())
-    throw InputError("--bag replaces --left and --right");
+  if (!a.left.empty() || !a.right.empty()) throw InputError("--bag replaces --left and --right");
   if (!a.labels.empty()) throw InputError("--labels is one image: not with --bag");
   if (!a.calib.empty()) pipeline::CalibrationKind(a.calib);
-  const bag::StereoBag sb = bag::ReadStereoBag(
-      a.bag, a.left_topic, a.right_topic,
-      static_cast<uint64_t>(std::llround(a.stamp_tolerance_ms * 1e6)));
+  const bag::StereoBag sb =
+      bag::ReadStereoBag(a.bag, a.left_topic, a.right_topic,
+                         static_cast<uint64_t>(std::llround(a.stamp_tolerance_ms * 1e6)));
   std::filesystem::path calib = a.calib;
   if (calib.empty()) {
     if (sb.left_info.empty() || sb.right_info.empty())
-      throw InputError(fmt::format(
-          "bag '{}' has no {} (needed without --calib)", a.bag.string(),
-          sb.left_info.empty() ? bag::CameraInfoTopic(a.left_topic)
-                               : bag::CameraInfoTopic(a.right_topic)));
-    const pipeline::PinholeStereo s = bag::PinholeFromCameraInfo(
-        sb.left_info.front(), sb.right_info.front(),
-        fmt::format("bag '{}': {} and {}", a.bag.string(), sb.left_info_topic,
-                    sb.right_info_topic));
+      throw InputError(fmt::format("bag '{}' has no {} (needed without --calib)", a.bag.string(),
+                                   sb.left_info.empty() ? bag::CameraInfoTopic(a.left_topic)
+                                                        : bag::CameraInfoTopic(a.right_topic)));
+    const pipeline::PinholeStereo s =
+        bag::PinholeFromCameraInfo(sb.left_info.front(), sb.right_info.front(),
+                                   fmt::format("bag '{}': {} and {}", a.bag.string(),
+                                               sb.left_info_topic, sb.right_info_topic));
     io::CreateOutputFolder(a.out_dir);
     calib = a.out_dir / "calib_from_camera_info.yaml";
     pipeline::WritePinholeStereo(calib, s);
-    log(fmt::format("reconstruct: the pinhole calibration of {} and {} -> {}",
-                    sb.left_info_topic, sb.right_info_topic, calib.string()));
+    log(fmt::format("reconstruct: the pinhole calibration of {} and {} -> {}", sb.left_info_topic,
+                    sb.right_info_topic, calib.string()));
   }
   ReconstructInputs in;
   in.compensate = a.compensate;
@@ -180,7 +178,8 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
   cli::LimitThreads(a.threads);
   if (!(a.stamp_tolerance_ms >= 0)) throw InputError("--stamp-tolerance-ms must be >= 0");
   if (!a.bag.empty()) return ReconstructBag(a, log);
-  if (a.left.empty() || a.right.empty()) throw InputError("--left and --right (or --bag) are required");
+  if (a.left.empty() || a.right.empty())
+    throw InputError("--left and --right (or --bag) are required");
   if (a.calib.empty()) throw InputError("--calib is required (without --bag)");
   pipeline::CalibrationKind(a.calib);  // a bad calibration file before the images are read
   const auto [left, right] = ReadPair(a.left, a.right);
@@ -325,8 +324,9 @@ void AddPipelineCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       ->needs(bag);
   reconstruct->add_option("--right-topic", r->right_topic, "--bag: the right images' topic")
       ->needs(bag);
-  reconstruct->add_option("--stamp-tolerance-ms", r->stamp_tolerance_ms,
-                          "--bag: the largest stamp gap of a pair (1 ms)")
+  reconstruct
+      ->add_option("--stamp-tolerance-ms", r->stamp_tolerance_ms,
+                   "--bag: the largest stamp gap of a pair (1 ms)")
       ->check(InRange(0, 1e6))
       ->needs(bag);
   reconstruct->add_option("--out", r->out_dir, "Output folder")->required();

@@ -16,12 +16,12 @@
 #include "pipeline/io/files.hpp"
 #include "pipeline/io/images.hpp"
 #include "pipeline/io/labels.hpp"
-#include "validation/bag/frame_bag.hpp"
 #include "pipeline/registration/masked_cloud.hpp"
 #include "pipeline/registration/presets.hpp"
 #include "pipeline/segmentation/segmenter.hpp"
 #include "sim/skull.hpp"
 #include "sim/specimen.hpp"
+#include "validation/bag/frame_bag.hpp"
 #include "validation/experiments/twin_calibration.hpp"
 #include "validation/ground_truth/ground_truth.hpp"
 #include "validation/report/csv.hpp"
@@ -225,8 +225,8 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
   // --bag: its frames, read (and checked) before any work.
   std::vector<BagTruthFrame> bag_frames;
   if (!a.bag.empty())
-    bag_frames = ReadTruthFrames(a.bag, a.left_topic, a.right_topic,
-                                 scene.objects[skull_index].name);
+    bag_frames =
+        ReadTruthFrames(a.bag, a.left_topic, a.right_topic, scene.objects[skull_index].name);
   const int available = a.bag.empty() ? scene.frames : static_cast<int>(bag_frames.size());
   const int frames = a.frames > 0 ? std::min(a.frames, available) : available;
   // The template case's skull: a folder written by `mscs-twin skull`, or a procedural one.
@@ -327,9 +327,9 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
     }
     const Eigen::Isometry3d cam_left_from_skull =
         from_bag ? from_bag->cam_left_from_object : rendered.cam_left_from_object[skull_index];
-    const cv::Mat d = pipeline::ComputeDisparity(
-        pipeline::ToGray8(left_rgb, "left"), align.Apply(pipeline::ToGray8(right_rgb, "right")),
-        a.sgbm);
+    const cv::Mat d =
+        pipeline::ComputeDisparity(pipeline::ToGray8(left_rgb, "left"),
+                                   align.Apply(pipeline::ToGray8(right_rgb, "right")), a.sgbm);
     double rms = 0, rms_d = 0;
     const Eigen::Isometry3d truth = TruthInLm(to_lm, cam_left_from_skull, cases[0].model, &rms);
     const Eigen::Isometry3d truth_d =
