@@ -237,8 +237,10 @@ TEST(Commands, ClearErrors) {
   d.right = dir / "missing.png";
   EXPECT_THAT(error_of([&] { validation::RunDisparity(d, kQuiet); }), HasSubstr("missing.png"));
   testing::WriteText(dir / "calib.yaml", "%YAML:1.0\n---\nmodel: pinhole\nK1: 1\n");
-  validation::ReconstructArgs r{
-      dir / "a.png", dir / "a.png", dir / "calib.yaml", dir / "out", {}, true, {}, {}};
+  validation::ReconstructArgs r;
+  r.left = r.right = dir / "a.png";
+  r.calib = dir / "calib.yaml";
+  r.out_dir = dir / "out";
   EXPECT_THAT(error_of([&] { validation::RunReconstruct(r, kQuiet); }), HasSubstr("calib.yaml"));
   validation::CalibratePinholeArgs p{{dir / "a.png", dir / "a.png", dir / "a.png"},
                                      {dir / "a.png", dir / "a.png", dir / "a.png"},
