@@ -129,7 +129,8 @@ TEST(Bag, EveryFormatAndCompressionReadsBackWhatWasWritten) {
   const std::vector<std::pair<std::string, std::string>> cases = {
       {"a.mcap", "zstd"}, {"b.mcap", "lz4"}, {"c.mcap", "none"},
       {"d.bag", "lz4"},   {"e.bag", "bz2"},  {"f.bag", "none"}};
-  for (const auto& [name, compression] : cases) {
+  for (const auto& kase : cases) {
+    const std::string name = kase.first, compression = kase.second;  // lambdas capture them
     BagWriteOptions o;
     o.compression = compression;
     o.chunk_bytes = 1024;  // several chunks

@@ -102,8 +102,9 @@ void RunBenchBag(const sim::Scene& scene, const BagBenchOptions& o, const Log& l
     folder += FolderBytes(dir);
     fs::remove_all(dir);
     // Everything `render --bag` does for a frame: its data, messages, encoding, compression.
-    for (auto& [writer, seconds] : {std::pair{mcap.get(), &to_mcap}, {ros1.get(), &to_ros1}}) {
-      seconds->push_back(Seconds([&] {
+    for (const auto& ws : {std::pair{mcap.get(), &to_mcap}, {ros1.get(), &to_ros1}}) {
+      bag::BagWriter* writer = ws.first;  // not a structured binding: clang < 16 cannot capture one
+      ws.second->push_back(Seconds([&] {
         for (const bag::BagMessage& m : FrameMessages(FrameDataOf(scene, renderer->rig(), frame),
                                                       FrameStampNs(i, fps), i == 0))
           writer->Write(m);
