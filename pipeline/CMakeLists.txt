@@ -82,11 +82,12 @@ target_link_libraries(twin_pipeline PUBLIC twin_segmenter_runtime)
 if(TWIN_SANITIZE)
   # LeakSanitizer (clang 14) crashes at exit ("Tracer caught signal 11") reading the dynamic TLS
   # of a library that dlopen loaded while that library's threads live (libtorch's worker pool).
-  # The sanitizer build therefore loads libtorch at start, a dependency of every program that
-  # links the pipeline (its TLS static, as it was when libtorch was linked); the module finds it
-  # loaded.
-  target_link_libraries(twin_segmenter_runtime INTERFACE
-                        -Wl,--push-state,--no-as-needed ${TORCH_LIBRARY} -Wl,--pop-state)
+  # The sanitizer build's processes that may segment therefore get libtorch at start through
+  # LD_PRELOAD (its TLS static; the module finds it loaded): the segmenter's and the CLI's tests
+  # (tests/CMakeLists.txt) and the enumeration's segmenting commands (ci/sanitize). Linking it
+  # into every program instead cost each sanitized process about 3 s of libtorch's start.
+  set(TWIN_TORCH_PRELOAD ${TORCH_LIBRARY} CACHE INTERNAL "libtorch, for LD_PRELOAD (sanitizer build)")
+  file(WRITE ${PROJECT_BINARY_DIR}/torch_preload.txt "${TORCH_LIBRARY}")
 endif()
 # libtorch 1.13's headers do not compile as C++20 with clang 14 (std::vector of the incomplete
 # c10::IValue in a constexpr destructor); that one file is C++17 under clang (the sanitizer build).

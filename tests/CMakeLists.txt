@@ -20,7 +20,13 @@ gtest_discover_tests(twin_pipeline_tests PROPERTIES LABELS unit DISCOVERY_TIMEOU
 # The segmenter, pipeline only as well (libtorch stays inside the segmenter's module).
 add_executable(twin_segmenter_tests test_segmenter.cpp)
 target_link_libraries(twin_segmenter_tests PRIVATE twin::pipeline GTest::gtest_main GTest::gmock opencv_imgcodecs opencv_imgproc)
-gtest_discover_tests(twin_segmenter_tests PROPERTIES LABELS unit DISCOVERY_TIMEOUT 60)
+# The sanitizer build's processes that segment get libtorch at start (pipeline/CMakeLists.txt).
+set(TWIN_TORCH_TEST_ENV "")
+if(TWIN_SANITIZE)
+  set(TWIN_TORCH_TEST_ENV ENVIRONMENT "LD_PRELOAD=${TWIN_TORCH_PRELOAD}")
+endif()
+gtest_discover_tests(twin_segmenter_tests PROPERTIES LABELS unit ${TWIN_TORCH_TEST_ENV}
+                     DISCOVERY_TIMEOUT 60)
 
 # Registration, pipeline only as well.
 add_executable(twin_registration_tests test_registration.cpp test_icp.cpp test_register_generality.cpp)
@@ -80,7 +86,8 @@ target_compile_definitions(twin_cli_tests PRIVATE TWIN_CLI_PATH="$<TARGET_FILE:m
                                                   TWIN_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
                                                   TWIN_LIBTORCH_AT_START=$<BOOL:${TWIN_SANITIZE}>)
 add_dependencies(twin_cli_tests mscs-twin)
-gtest_discover_tests(twin_cli_tests PROPERTIES LABELS e2e DISCOVERY_TIMEOUT 60)
+gtest_discover_tests(twin_cli_tests PROPERTIES LABELS e2e ${TWIN_TORCH_TEST_ENV}
+                     DISCOVERY_TIMEOUT 60)
 
 # The layering (docs/design.md): the pipeline never includes or links the twin, no include loops
 # between folders. The link lines are the ones CMake resolved, written at generate time.

@@ -138,11 +138,11 @@ def base_commands(fx, src):
 RESULT_NOT_ANSWER = 3
 
 
-def run(cmd, timeout, cwd=None):
+def run(cmd, timeout, cwd=None, env=None):
     t0 = time.monotonic()
     try:
         p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=timeout,
-                           cwd=cwd, text=True, errors="replace")
+                           cwd=cwd, text=True, errors="replace", env=env)
         return p.returncode, p.stdout, p.stderr, time.monotonic() - t0
     except subprocess.TimeoutExpired:
         return None, "", "", time.monotonic() - t0
@@ -279,7 +279,7 @@ def with_option(base, o, values):
     return argv + [name] + values
 
 
-def check(exe, case, work, n, timeout):
+def check(exe, case, work, n, timeout, env=None):
     command, name, label, argv = case
     o = os.path.join(work, "cases", str(n))
     # The case's own folder and empty file (a command may write into or beside them).
@@ -292,7 +292,7 @@ def check(exe, case, work, n, timeout):
     full = [exe] + command.split() + [
         a.replace("{O}", o).replace("{D}", os.path.join(aux, "adir")).replace(
             "{E}", os.path.join(aux, "empty")) for a in argv]
-    rc, out, err, seconds = run(full, timeout, cwd=o)
+    rc, out, err, seconds = run(full, timeout, cwd=o, env=env)
     # Stray files the command left in its working folder count as output too.
     problem = None
     lines = [l for l in err.splitlines() if l.strip()]
@@ -325,6 +325,8 @@ def main():
                     help="commands or command groups (a first word: experiment), comma-separated")
     ap.add_argument("--fixtures-exe", default="", help="the build that makes the fixtures")
     ap.add_argument("--reuse-fixtures", action="store_true", help="keep WORK_DIR/fix when made")
+    ap.add_argument("--torch-preload", default="",
+                    help="LD_PRELOAD this libtorch for the commands that may segment")
     ap.add_argument("--times", default="",
                     help="write every case's command, option, value, exit code and seconds here")
     ap.add_argument("--full", action="store_true",
@@ -351,6 +353,12 @@ def main():
     # in full on the first command that has it, in the parser's order (render and disparity come
     # before the experiments that render and match many times).
     types = {(o["command"], o["name"]): o["type"] for o in options}
+    # --torch-preload (the sanitizer build): the commands that may load the segmenter run with
+    # libtorch preloaded, as pipeline/CMakeLists.txt explains.
+    torch_commands = {o["command"] for o in options
+                      if o["name"] in ("--model", "--segment-model", "--init")}
+    torch_commands |= {"segment", "locate", "train-seg", "tune-seg"}
+    torch_env = dict(os.environ, LD_PRELOAD=a.torch_preload) if a.torch_preload else None
     types.update({(c[0], "(base)"): "" for c in todo})
     first, rest = [], []
     seen = set()
@@ -364,7 +372,8 @@ def main():
 
     def run_all(batch):
         with concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
-            futures = [pool.submit(check, exe, c, work, n, a.timeout)
+            futures = [pool.submit(check, exe, c, work, n, a.timeout,
+                                   torch_env if c[0] in torch_commands else None)
                        for n, c in enumerate(batch)]
             for f in concurrent.futures.as_completed(futures):
                 case, rc, s, problem, last = f.result()

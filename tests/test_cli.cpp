@@ -115,7 +115,7 @@ TEST(Cli, OnlyTheSegmentingCommandsLoadLibtorch) {
   EXPECT_EQ(help.exit_code, 0);
   EXPECT_THAT(help_log, HasSubstr("libopencv_core"));  // the log is there
 #if TWIN_LIBTORCH_AT_START
-  // The sanitizer build loads libtorch at start (pipeline/CMakeLists.txt says why).
+  // The sanitizer build runs these with libtorch preloaded (pipeline/CMakeLists.txt says why).
   EXPECT_THAT(help_log, HasSubstr("libtorch"));
 #else
   EXPECT_THAT(help_log, ::testing::Not(HasSubstr("libtorch")));

@@ -3,7 +3,8 @@
 
 1. Renders three frames of the surgical sequence (small sensor, sequence.fps 30) with
    `render --bag W/seq.mcap`, and `bag` writes the same folder as W/seq.bag (ROS 1) and again
-   as MCAP, which must be byte-equal to what `render --bag` wrote.
+   as MCAP, which must be byte-equal to what `render --bag` wrote; so must the bag of a render
+   resumed after a lost frame.
 2. Foxglove's TypeScript MCAP reader and ROS 2 deserialiser (read_mcap.cjs, installed by
    ci/install-deps under tests/bag/node_modules) read the MCAP: profile, schemas, topics, counts,
    stamps, frame ids, and every field against the render folder: images and labels byte-equal
@@ -235,6 +236,15 @@ def main():
     run([exe, "bag", seq, "--out", os.path.join(work, "again.mcap")])
     check(filecmp.cmp(os.path.join(work, "seq.mcap"), os.path.join(work, "again.mcap"),
                       shallow=False), "render --bag and bag of its folder write the same bytes")
+    # An interrupted render resumed with --bag: the kept frames come from their folders, and the
+    # bag is the uninterrupted one.
+    shutil.rmtree(os.path.join(seq, "frame_0001"))
+    run([exe, "render", os.path.join(src, "scenes/skull_sequence.yaml"), "--out", seq,
+         "--frames", str(FRAMES), "--set", "rig.sensor.width_px=640", "--set",
+         "rig.sensor.height_px=360", "--set", "sequence.fps=30", "--resume", "--bag",
+         os.path.join(work, "resumed.mcap")])
+    check(filecmp.cmp(os.path.join(work, "seq.mcap"), os.path.join(work, "resumed.mcap"),
+                      shallow=False), "render --resume --bag writes the uninterrupted bag")
 
     node_modules = os.path.join(src, "tests/bag/node_modules")
     if not os.path.isdir(os.path.join(node_modules, "@mcap/core")):
