@@ -104,6 +104,7 @@ def base_commands(fx, src):
         "bench render": ["--json", "{O}/b.json", "--repeats", "1"] + SMALL,
         "bench reconstruct": ["--json", "{O}/b.json", "--repeats", "1"] + QUARTER,
         "bench register": ["--json", "{O}/b.json", "--repeats", "1"] + QUARTER,
+        "bench bag": ["--json", "{O}/b.json", "--frames", "1"] + QUARTER,
         "bench stereo-pair": ["--json", "{O}/b.json", "--repeats", "1"],
         "bench segment": ["--json", "{O}/b.json", "--repeats", "1"] + QUARTER,
         "bench locate": ["--json", "{O}/b.json", "--repeats", "1", "--size", "256"],
@@ -355,9 +356,12 @@ def main():
     types = {(o["command"], o["name"]): o["type"] for o in options}
     # --torch-preload (the sanitizer build): the commands that may load the segmenter run with
     # libtorch preloaded, as pipeline/CMakeLists.txt explains.
-    torch_commands = {o["command"] for o in options
-                      if o["name"] in ("--model", "--segment-model", "--init")}
-    torch_commands |= {"segment", "locate", "train-seg", "tune-seg"}
+    # Those that always segment, and any case of a model option (the option's own cases: the
+    # other cases of e.g. reconstruct never load it, and libtorch's start costs them 2 s).
+    model_options = ("--model", "--segment-model", "--init")
+    torch_commands = {"segment", "locate", "train-seg", "tune-seg", "bench segment",
+                      "bench locate", "bench startup", "experiment segmentation",
+                      "experiment landmarks", "ci"}
     torch_env = dict(os.environ, LD_PRELOAD=a.torch_preload) if a.torch_preload else None
     types.update({(c[0], "(base)"): "" for c in todo})
     first, rest = [], []
@@ -373,7 +377,8 @@ def main():
     def run_all(batch):
         with concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
             futures = [pool.submit(check, exe, c, work, n, a.timeout,
-                                   torch_env if c[0] in torch_commands else None)
+                                   torch_env if c[0] in torch_commands or c[1] in model_options
+                                   else None)
                        for n, c in enumerate(batch)]
             for f in concurrent.futures.as_completed(futures):
                 case, rc, s, problem, last = f.result()
