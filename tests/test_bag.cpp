@@ -2,6 +2,7 @@
 // equal; malformed files refused with one InputError; stereo pairs and the camera_info
 // calibration. tests/bag/check_bag.py reads the MCAP with the reference reader.
 #include <gtest/gtest.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
@@ -176,6 +177,13 @@ TEST(Bag, AWriterThatIsNotClosedLeavesNothing) {
     }
     EXPECT_TRUE(fs::is_empty(dir.path())) << name;
   }
+  // A killed writer's temporary goes when the next writer opens; a live one's stays.
+  Spit(dir.path() / "x.mcap.tmp.2147483646", "partial");
+  Spit(dir.path() / ("x.mcap.tmp." + std::to_string(::getppid())), "partial");
+  BagWriter::Open(dir.path() / "x.mcap");
+  EXPECT_FALSE(fs::exists(dir.path() / "x.mcap.tmp.2147483646"));
+  EXPECT_TRUE(fs::exists(dir.path() / ("x.mcap.tmp." + std::to_string(::getppid()))));
+  fs::remove(dir.path() / ("x.mcap.tmp." + std::to_string(::getppid())));
   EXPECT_THROW(BagWriter::Open(dir.path() / "x.txt"), InputError);
   BagWriteOptions bad;
   bad.compression = "bz2";

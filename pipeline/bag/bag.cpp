@@ -3,8 +3,11 @@
 #include <fmt/format.h>
 #include <unistd.h>
 
+#include <cstdlib>
+
 #include "pipeline/bag/bag_internal.hpp"
 #include "pipeline/io/errors.hpp"
+#include "pipeline/io/files.hpp"
 
 namespace twin::bag {
 
@@ -41,9 +44,28 @@ void CommitBag(const fs::path& tmp, const fs::path& path) {
   }
 }
 
+namespace {
+
+// A killed writer's temporary ("<name>.tmp.<pid>" of a process that is gone) beside `path`.
+void RemoveStaleTemporaries(const fs::path& path) {
+  const fs::path dir = path.parent_path().empty() ? fs::path(".") : path.parent_path();
+  const std::string prefix = path.filename().string() + ".tmp.";
+  std::error_code ec;
+  for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+    const std::string name = it->path().filename().string();
+    if (name.rfind(prefix, 0) != 0) continue;
+    char* rest = nullptr;
+    const long pid = std::strtol(name.c_str() + prefix.size(), &rest, 10);
+    if (rest && *rest == '\0' && pid > 0 && io::WriterIsGone(pid)) fs::remove(it->path(), ec);
+  }
+}
+
+}  // namespace
+
 std::unique_ptr<BagWriter> BagWriter::Open(const fs::path& path, const BagWriteOptions& o) {
   o.Check();
   const BagFormat format = FormatOf(path);
+  RemoveStaleTemporaries(path);
   if (format == BagFormat::kMcap && o.compression == "bz2")
     throw InputError("--compression bz2: MCAP chunks are zstd, lz4 or none");
   if (format == BagFormat::kRos1 && o.compression == "zstd")

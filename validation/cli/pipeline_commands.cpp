@@ -110,14 +110,17 @@ Reconstruction Reconstruct(const cv::Mat& left, const cv::Mat& right, const fs::
 
 namespace {
 
-// One pair's outputs into `out_dir`, as `reconstruct --left --right` writes them.
+// One pair's outputs into `out_dir`, as `reconstruct --left --right` writes them. With
+// --segment-model, `segmenter` is loaded at its first use and kept for the next pairs.
 void ReconstructInto(const ReconstructArgs& a, const cv::Mat& left, const cv::Mat& right,
                      const std::filesystem::path& calib, const ReconstructInputs& given,
-                     const std::filesystem::path& out_dir, const Log& log) {
+                     const std::filesystem::path& out_dir,
+                     std::optional<pipeline::Segmenter>* segmenter, const Log& log) {
   ReconstructInputs in = given;
   if (!a.segment_model.empty()) {
     in.labels = [&](const cv::Mat& image) {
-      return pipeline::Segmenter::Load(a.segment_model, a.threads).Segment(image);
+      if (!*segmenter) *segmenter = pipeline::Segmenter::Load(a.segment_model, a.threads);
+      return (*segmenter)->Segment(image);
     };
   } else if (!a.labels.empty()) {
     in.labels_name = a.labels.string();
@@ -163,11 +166,12 @@ void ReconstructBag(const ReconstructArgs& a, const Log& log) {
   }
   ReconstructInputs in;
   in.compensate = a.compensate;
+  std::optional<pipeline::Segmenter> segmenter;
   for (size_t i = 0; i < sb.pairs.size(); ++i) {
     in.left_name = fmt::format("{} pair {} ({})", a.bag.string(), i, a.left_topic);
     in.right_name = fmt::format("{} pair {} ({})", a.bag.string(), i, a.right_topic);
     ReconstructInto(a, sb.pairs[i].left, sb.pairs[i].right, calib, in,
-                    a.out_dir / fmt::format("frame_{:04d}", i), log);
+                    a.out_dir / fmt::format("frame_{:04d}", i), &segmenter, log);
   }
 }
 
@@ -187,7 +191,8 @@ void RunReconstruct(const ReconstructArgs& a, const Log& log) {
   in.left_name = a.left.string();
   in.right_name = a.right.string();
   in.compensate = a.compensate;
-  ReconstructInto(a, left, right, a.calib, in, a.out_dir, log);
+  std::optional<pipeline::Segmenter> segmenter;
+  ReconstructInto(a, left, right, a.calib, in, a.out_dir, &segmenter, log);
 }
 
 void RunCalibrateLinear(const CalibrateLinearArgs& a, const Log& log) {
