@@ -144,6 +144,10 @@ void ReconstructInto(const ReconstructArgs& a, const cv::Mat& left, const cv::Ma
 void ReconstructBag(const ReconstructArgs& a, const Log& log) {
   if (!a.left.empty() || !a.right.empty()) throw InputError("--bag replaces --left and --right");
   if (!a.labels.empty()) throw InputError("--labels is one image: not with --bag");
+  if (!a.segment_model.empty() && a.calib.empty())
+    throw InputError(
+        "--segment-model needs a linear-model calibration (Cloud B is in its frame): give "
+        "--calib; camera_info describes a pinhole model");
   if (!a.calib.empty()) pipeline::CalibrationKind(a.calib);
   const bag::StereoBag sb =
       bag::ReadStereoBag(a.bag, a.left_topic, a.right_topic,
