@@ -1,6 +1,7 @@
 #include "validation/view/x_server.hpp"
 
 #include <fcntl.h>
+#include <poll.h>
 #include <signal.h>
 #include <sys/prctl.h>
 #include <sys/stat.h>
@@ -28,11 +29,6 @@ namespace twin::validation::view {
 namespace fs = std::filesystem;
 
 namespace {
-
-bool Exists(const std::string& p) {
-  struct stat st;
-  return ::stat(p.c_str(), &st) == 0;
-}
 
 std::string ReadSmallFile(const std::string& p) {
   std::ifstream in(p, std::ios::binary);
@@ -99,81 +95,89 @@ std::string FindXvfb() {
 
 std::unique_ptr<Xvfb> Xvfb::Start(int width, int height, double timeout_s) {
   const std::string exe = FindXvfb();
-  std::string last_error;
-  // 99 is xvfb-run's default; a number whose socket or lock file exists is someone else's.
-  for (int number = 99, tries = 0; number < 99 + 200 && tries < 8; ++number) {
-    if (Exists(fmt::format("/tmp/.X11-unix/X{}", number)) ||
-        Exists(fmt::format("/tmp/.X{}-lock", number)))
-      continue;
-    ++tries;
-    char log_name[] = "/tmp/mscs-twin-xvfb-XXXXXX";
-    const int log_fd = ::mkstemp(log_name);
-    if (log_fd < 0)
-      throw std::runtime_error(
-          fmt::format("cannot create a log file for Xvfb: {}", std::strerror(errno)));
-    // Everything the child needs is built before fork: it only calls async-signal-safe functions.
-    std::vector<std::string> args = {exe,
-                                     fmt::format(":{}", number),
-                                     "-screen",
-                                     "0",
-                                     fmt::format("{}x{}x24", width, height),
-                                     "-nolisten",
-                                     "tcp"};
-    std::vector<char*> argv;
-    for (std::string& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    const pid_t parent = ::getpid();
-    const pid_t pid = ::fork();
-    if (pid < 0) {
-      ::close(log_fd);
-      ::unlink(log_name);
-      throw std::runtime_error(fmt::format("cannot start Xvfb: fork: {}", std::strerror(errno)));
-    }
-    if (pid == 0) {
-      ::prctl(PR_SET_PDEATHSIG, SIGTERM);
-      if (::getppid() != parent) ::_exit(126);  // the parent died before prctl
-      const int null_fd = ::open("/dev/null", O_RDWR);
-      ::dup2(null_fd, 0);
-      ::dup2(null_fd, 1);
-      ::dup2(log_fd, 2);
-      // Its own process group: a Ctrl-C meant for the viewer reaches it only through the parent.
-      ::setpgid(0, 0);
-      ::execv(argv[0], argv.data());
-      ::_exit(127);
-    }
+  // Xvfb picks a free display number itself and writes it to a pipe once it accepts clients
+  // (-displayfd): choosing one here raced with other processes starting theirs at the same
+  // moment (two viewers could both see :99 free, and one then talked to the other's server).
+  char log_name[] = "/tmp/mscs-twin-xvfb-XXXXXX";
+  const int log_fd = ::mkstemp(log_name);
+  if (log_fd < 0)
+    throw std::runtime_error(
+        fmt::format("cannot create a log file for Xvfb: {}", std::strerror(errno)));
+  int fds[2];
+  if (::pipe2(fds, O_CLOEXEC) != 0) {
     ::close(log_fd);
-    const std::string socket = fmt::format("/tmp/.X11-unix/X{}", number);
-    const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
-    bool exited = false, up = false;
-    int status = 0;
-    while (!exited && !up) {
-      if (::waitpid(pid, &status, WNOHANG) == pid) {
-        exited = true;
-      } else if (Exists(socket)) {
-        up = true;
-      } else if (std::chrono::steady_clock::now() > end) {
-        Stop(pid);
-        ::unlink(log_name);
-        throw std::runtime_error(
-            fmt::format("Xvfb :{} did not come up within {} s (no {})", number, timeout_s, socket));
-      } else {
-        std::this_thread::sleep_for(std::chrono::milliseconds(10));
-      }
-    }
-    if (up) return std::unique_ptr<Xvfb>(new Xvfb(pid, number, log_name));
-    const std::string log = ReadSmallFile(log_name);
     ::unlink(log_name);
-    last_error = fmt::format("Xvfb :{} exited ({}): {}", number,
-                             WIFEXITED(status) ? fmt::format("status {}", WEXITSTATUS(status))
-                                               : fmt::format("signal {}", WTERMSIG(status)),
-                             LastLine(log));
-    // Another server took the number between the check and the start: try the next one.
-    if (log.find("already active") == std::string::npos &&
-        log.find("Could not create lock file") == std::string::npos)
-      break;
+    throw std::runtime_error(fmt::format("cannot start Xvfb: pipe: {}", std::strerror(errno)));
   }
-  throw std::runtime_error(last_error.empty() ? "no free X display number from :99 to :298"
-                                              : last_error);
+  // Everything the child needs is built before fork: it only calls async-signal-safe functions.
+  // The write end is moved to fd 3 in the child (not close-on-exec there).
+  std::vector<std::string> args = {
+      exe,         "-displayfd", "3", "-screen", "0", fmt::format("{}x{}x24", width, height),
+      "-nolisten", "tcp"};
+  std::vector<char*> argv;
+  for (std::string& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  const pid_t parent = ::getpid();
+  const pid_t pid = ::fork();
+  if (pid < 0) {
+    ::close(log_fd);
+    ::close(fds[0]);
+    ::close(fds[1]);
+    ::unlink(log_name);
+    throw std::runtime_error(fmt::format("cannot start Xvfb: fork: {}", std::strerror(errno)));
+  }
+  if (pid == 0) {
+    ::prctl(PR_SET_PDEATHSIG, SIGTERM);
+    if (::getppid() != parent) ::_exit(126);  // the parent died before prctl
+    const int null_fd = ::open("/dev/null", O_RDWR);
+    ::dup2(null_fd, 0);
+    ::dup2(null_fd, 1);
+    ::dup2(log_fd, 2);
+    ::dup2(fds[1], 3);  // dup2 clears close-on-exec on the copy
+    // Its own process group: a Ctrl-C meant for the viewer reaches it only through the parent.
+    ::setpgid(0, 0);
+    ::execv(argv[0], argv.data());
+    ::_exit(127);
+  }
+  ::close(log_fd);
+  ::close(fds[1]);
+  // The display number, then a newline; EOF when Xvfb exits first.
+  const auto end = std::chrono::steady_clock::now() + std::chrono::duration<double>(timeout_s);
+  std::string got;
+  bool eof = false;
+  while (got.find('\n') == std::string::npos && !eof) {
+    const double left =
+        std::chrono::duration<double>(end - std::chrono::steady_clock::now()).count();
+    if (left <= 0) {
+      ::close(fds[0]);
+      Stop(pid);
+      ::unlink(log_name);
+      throw std::runtime_error(
+          fmt::format("Xvfb did not come up within {} s (no display number)", timeout_s));
+    }
+    pollfd p{fds[0], POLLIN, 0};
+    if (::poll(&p, 1, static_cast<int>(left * 1000) + 1) <= 0) continue;
+    char buf[32];
+    const ssize_t n = ::read(fds[0], buf, sizeof buf);
+    if (n > 0)
+      got.append(buf, static_cast<size_t>(n));
+    else if (n == 0 || errno != EINTR)
+      eof = true;
+  }
+  ::close(fds[0]);
+  char* rest = nullptr;
+  const long number = std::strtol(got.c_str(), &rest, 10);
+  if (!eof && rest != got.c_str() && number >= 0)
+    return std::unique_ptr<Xvfb>(new Xvfb(pid, static_cast<int>(number), log_name));
+  int status = 0;
+  if (!WaitExit(pid, 3.0, &status)) Stop(pid);
+  const std::string log = ReadSmallFile(log_name);
+  ::unlink(log_name);
+  throw std::runtime_error(fmt::format("Xvfb exited ({}): {}",
+                                       WIFEXITED(status)
+                                           ? fmt::format("status {}", WEXITSTATUS(status))
+                                           : fmt::format("signal {}", WTERMSIG(status)),
+                                       LastLine(log)));
 }
 
 Xvfb::~Xvfb() {

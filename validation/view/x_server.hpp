@@ -30,15 +30,14 @@ class XConnection {
   std::string name_;
 };
 
-// An Xvfb server started by this process on a free display number: `Xvfb :N -screen 0 WxHx24
-// -nolisten tcp`, ready once its socket /tmp/.X11-unix/XN exists. Destroying it stops it (SIGTERM,
-// then SIGKILL after 3 s) and waits for it; it also dies with this process (PR_SET_PDEATHSIG),
-// so a crash or a kill leaves no server behind.
+// An Xvfb server started by this process on a display number it picks itself: `Xvfb -displayfd
+// FD -screen 0 WxHx24 -nolisten tcp`, ready once it has written the number. Destroying it stops it
+// (SIGTERM, then SIGKILL after 3 s) and waits for it; it also dies with this process
+// (PR_SET_PDEATHSIG), so a crash or a kill leaves no server behind.
 class Xvfb {
  public:
   // Throws InputError when Xvfb is not on PATH (Debian package xvfb), std::runtime_error when
-  // it exits or does not come up within `timeout_s`. A display number taken by another server
-  // at the same moment is retried with the next one.
+  // it exits or does not come up within `timeout_s`.
   static std::unique_ptr<Xvfb> Start(int width, int height, double timeout_s = 10);
   ~Xvfb();
   Xvfb(const Xvfb&) = delete;
