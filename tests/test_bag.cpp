@@ -136,7 +136,8 @@ TEST(Bag, EveryFormatAndCompressionReadsBackWhatWasWritten) {
     o.compression = compression;
     o.chunk_bytes = 1024;  // several chunks
     WriteAll(dir.path() / name, v, o);
-    EXPECT_FALSE(fs::exists(dir.path() / (name + ".tmp." + std::to_string(::getpid()))));
+    for (const fs::directory_entry& e : fs::directory_iterator(dir.path()))
+      EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << e.path();
     const BagContents c = ReadBag(dir.path() / name);
     ASSERT_EQ(c.messages.size(), v.size()) << name;
     // In log-time order; of equal times, in the order written (MCAP) or by topic (ROS 1's
@@ -178,12 +179,12 @@ TEST(Bag, AWriterThatIsNotClosedLeavesNothing) {
     EXPECT_TRUE(fs::is_empty(dir.path())) << name;
   }
   // A killed writer's temporary goes when the next writer opens; a live one's stays.
-  Spit(dir.path() / "x.mcap.tmp.2147483646", "partial");
-  Spit(dir.path() / ("x.mcap.tmp." + std::to_string(::getppid())), "partial");
+  Spit(dir.path() / "x.mcap.tmp.2147483646.0", "partial");
+  Spit(dir.path() / ("x.mcap.tmp." + std::to_string(::getppid()) + ".0"), "partial");
   BagWriter::Open(dir.path() / "x.mcap");
-  EXPECT_FALSE(fs::exists(dir.path() / "x.mcap.tmp.2147483646"));
-  EXPECT_TRUE(fs::exists(dir.path() / ("x.mcap.tmp." + std::to_string(::getppid()))));
-  fs::remove(dir.path() / ("x.mcap.tmp." + std::to_string(::getppid())));
+  EXPECT_FALSE(fs::exists(dir.path() / "x.mcap.tmp.2147483646.0"));
+  EXPECT_TRUE(fs::exists(dir.path() / ("x.mcap.tmp." + std::to_string(::getppid()) + ".0")));
+  fs::remove(dir.path() / ("x.mcap.tmp." + std::to_string(::getppid()) + ".0"));
   EXPECT_THROW(BagWriter::Open(dir.path() / "x.txt"), InputError);
   BagWriteOptions bad;
   bad.compression = "bz2";

@@ -21,8 +21,9 @@ enum class BagFormat { kMcap, kRos1 };
 BagFormat FormatOf(const std::filesystem::path& path);
 
 struct BagWriteOptions {
-  // MCAP: "zstd", "lz4" or "none"; ROS 1: "lz4", "bz2" or "none".
-  std::string compression = "zstd";
+  // MCAP: "zstd", "lz4" or "none"; ROS 1: "lz4", "bz2" or "none". Empty: the format's default
+  // (zstd for MCAP, lz4 for ROS 1).
+  std::string compression;
   uint64_t chunk_bytes = 8u << 20;  // uncompressed bytes a chunk holds (MCAP and ROS 1)
   int zstd_level = 1;
   void Check() const;  // InputError naming the option

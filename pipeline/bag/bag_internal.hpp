@@ -7,8 +7,7 @@
 
 namespace twin::bag {
 
-// "<path>.tmp.<pid>": where a writer writes until CommitBag renames it to `path`.
-std::filesystem::path TemporaryBagName(const std::filesystem::path& path);
+// Renames a writer's temporary (io::TempName) to `path`; InputError naming `path` when it cannot.
 void CommitBag(const std::filesystem::path& tmp, const std::filesystem::path& path);
 
 std::unique_ptr<BagWriter> OpenMcap(const std::filesystem::path& path, const BagWriteOptions& o);

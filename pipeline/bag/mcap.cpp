@@ -5,7 +5,6 @@
 // checks every length, CRC and reference on the way.
 #include <fmt/format.h>
 #include <lz4frame.h>
-#include <unistd.h>
 #include <zlib.h>
 #include <zstd.h>
 
@@ -65,8 +64,9 @@ uint32_t Crc(uint32_t crc, std::string_view bytes) {
       crc32(crc, reinterpret_cast<const Bytef*>(bytes.data()), static_cast<uInt>(bytes.size())));
 }
 
+// `compression` as MCAP names it: "zstd", "lz4", or "" for none.
 std::string Compress(const std::string& compression, int level, const std::string& in) {
-  if (compression == "none") return in;
+  if (compression.empty()) return in;
   std::string out;
   if (compression == "zstd") {
     out.resize(ZSTD_compressBound(in.size()));
@@ -87,7 +87,10 @@ std::string Compress(const std::string& compression, int level, const std::strin
 class McapWriter : public BagWriter {
  public:
   McapWriter(const fs::path& path, const BagWriteOptions& o)
-      : path_(path), tmp_(TemporaryBagName(path)), o_(o) {
+      : path_(path),
+        tmp_(io::TempName(path)),
+        o_(o),
+        compression_(o.compression == "none" ? "" : o.compression) {
     out_.open(tmp_, std::ios::binary | std::ios::trunc);
     if (!out_) throw InputError(fmt::format("cannot write '{}'", path.string()));
     Emit(std::string(kMagic, 8));
@@ -214,13 +217,13 @@ class McapWriter : public BagWriter {
 
   void FlushChunk() {
     if (chunk_.empty()) return;
-    const std::string packed = Compress(o_.compression, o_.zstd_level, chunk_);
+    const std::string packed = Compress(compression_, o_.zstd_level, chunk_);
     Out c;
     c.Put<uint64_t>(chunk_start_)
         .Put<uint64_t>(chunk_end_)
         .Put<uint64_t>(chunk_.size())
         .Put<uint32_t>(Crc(0, chunk_))
-        .Str(o_.compression == "none" ? "" : o_.compression)
+        .Str(compression_)
         .Put<uint64_t>(packed.size());
     const uint64_t chunk_at = pos_;
     Emit(Record(kChunk, c.s + packed));
@@ -242,7 +245,7 @@ class McapWriter : public BagWriter {
         .Put<uint32_t>(static_cast<uint32_t>(offsets.s.size()));
     ci.s += offsets.s;
     ci.Put<uint64_t>(pos_ - index_at)
-        .Str(o_.compression == "none" ? "" : o_.compression)
+        .Str(compression_)
         .Put<uint64_t>(packed.size())
         .Put<uint64_t>(chunk_.size());
     chunk_indexes_.push_back(Record(kChunkIndex, ci.s));
@@ -253,6 +256,7 @@ class McapWriter : public BagWriter {
 
   fs::path path_, tmp_;
   BagWriteOptions o_;
+  std::string compression_;  // as the chunks name it: "" for none
   std::ofstream out_;
   uint64_t pos_ = 0;
   uint32_t data_crc_ = 0, summary_crc_ = 0;

@@ -14,6 +14,7 @@
 
 #include "pipeline/bag/bag_internal.hpp"
 #include "pipeline/bag/cdr.hpp"
+#include "pipeline/io/bytes.hpp"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 
@@ -161,7 +162,7 @@ PointCloud2 FromRos(const sensor_msgs::PointCloud2& r) {
 class Ros1Writer : public BagWriter {
  public:
   Ros1Writer(const fs::path& path, const BagWriteOptions& o)
-      : path_(path), tmp_(TemporaryBagName(path)) {
+      : path_(path), tmp_(io::TempName(path)) {
     try {
       bag_.open(tmp_.string(), rosbag::bagmode::Write);
     } catch (const rosbag::BagException& e) {
@@ -206,23 +207,7 @@ class Ros1Writer : public BagWriter {
   bool closed_ = false;
 };
 
-void PutString(std::string* out, const std::string& s) {
-  const uint64_t n = s.size();
-  out->append(reinterpret_cast<const char*>(&n), 8);
-  out->append(s);
-}
-std::string TakeString(const std::string& in, size_t* at) {
-  uint64_t n;
-  if (*at + 8 > in.size()) throw std::runtime_error("short");
-  std::memcpy(&n, in.data() + *at, 8);
-  *at += 8;
-  if (n > in.size() - *at) throw std::runtime_error("short");
-  std::string s = in.substr(*at, n);
-  *at += n;
-  return s;
-}
-
-// In the child: the bag's topics, then its wanted messages as (topic, time, ROS 2 type, CDR).
+// In the child: the wanted messages as (topic, time, ROS 2 type, CDR), then the bag's topics.
 std::string ReadHere(const fs::path& path, const std::set<std::string>& topics) {
   rosbag::Bag bag;
   try {
@@ -230,9 +215,8 @@ std::string ReadHere(const fs::path& path, const std::set<std::string>& topics) 
   } catch (const rosbag::BagException& e) {
     throw InputError(fmt::format("bag '{}': {}", path.string(), e.what()));
   }
-  std::string out, messages;
+  std::string out;  // each wanted message after a 1, then a 0 and the topics
   std::map<std::string, TopicInfo> info;
-  uint64_t wanted = 0;
   rosbag::View view(bag);
   for (const rosbag::MessageInstance& m : view) {
     TopicInfo& t = info[m.getTopic()];
@@ -262,22 +246,20 @@ std::string ReadHere(const fs::path& path, const std::set<std::string>& topics) 
     else
       throw InputError(fmt::format("bag '{}': topic '{}' carries {}, which the bench does not read",
                                    path.string(), m.getTopic(), type));
-    PutString(&messages, m.getTopic());
-    const uint64_t ns = Ns(m.getTime());
-    messages.append(reinterpret_cast<const char*>(&ns), 8);
-    PutString(&messages, RosType2(msg));
-    PutString(&messages, EncodeCdr(msg));
-    ++wanted;
+    io::PutValue<uint8_t>(&out, 1);
+    io::PutString(&out, m.getTopic());
+    io::PutValue<uint64_t>(&out, Ns(m.getTime()));
+    io::PutString(&out, RosType2(msg));
+    io::PutString(&out, EncodeCdr(msg));
   }
-  const uint64_t n = info.size();
-  out.append(reinterpret_cast<const char*>(&n), 8);
+  io::PutValue<uint8_t>(&out, 0);
+  io::PutValue<uint64_t>(&out, info.size());
   for (const auto& [topic, t] : info) {
-    PutString(&out, topic);
-    PutString(&out, t.type);
-    out.append(reinterpret_cast<const char*>(&t.count), 8);
+    io::PutString(&out, topic);
+    io::PutString(&out, t.type);
+    io::PutValue<uint64_t>(&out, t.count);
   }
-  out.append(reinterpret_cast<const char*>(&wanted), 8);
-  return out + messages;
+  return out;
 }
 
 }  // namespace
@@ -293,27 +275,19 @@ BagContents ReadRos1(const fs::path& path, const std::set<std::string>& topics) 
                       fmt::format("bag '{}' cannot be read", path.string()), 600);
   BagContents c;
   size_t at = 0;
-  auto u64 = [&] {
-    uint64_t v;
-    if (at + 8 > bytes.size()) throw std::runtime_error("short");
-    std::memcpy(&v, bytes.data() + at, 8);
-    at += 8;
-    return v;
-  };
-  for (uint64_t i = 0, n = u64(); i < n; ++i) {
-    const std::string topic = TakeString(bytes, &at);
-    TopicInfo t;
-    t.type = TakeString(bytes, &at);
-    t.count = u64();
-    c.topics[topic] = t;
-  }
-  for (uint64_t i = 0, n = u64(); i < n; ++i) {
+  while (io::TakeValue<uint8_t>(bytes, &at) == 1) {
     BagMessage m;
-    m.topic = TakeString(bytes, &at);
-    m.log_time_ns = u64();
-    const std::string type = TakeString(bytes, &at);
-    m.message = DecodeCdr(type, TakeString(bytes, &at));
+    m.topic = io::TakeString(bytes, &at);
+    m.log_time_ns = io::TakeValue<uint64_t>(bytes, &at);
+    const std::string type = io::TakeString(bytes, &at);
+    m.message = DecodeCdr(type, io::TakeString(bytes, &at));
     c.messages.push_back(std::move(m));
+  }
+  for (uint64_t i = 0, n = io::TakeValue<uint64_t>(bytes, &at); i < n; ++i) {
+    const std::string topic = io::TakeString(bytes, &at);
+    TopicInfo& t = c.topics[topic];
+    t.type = io::TakeString(bytes, &at);
+    t.count = io::TakeValue<uint64_t>(bytes, &at);
   }
   return c;
 }

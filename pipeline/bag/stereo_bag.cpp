@@ -15,7 +15,26 @@ namespace {
 
 namespace fs = std::filesystem;
 
-cv::Mat MatOf(const Image& im, const std::string& what) {
+std::string Stamp(uint64_t ns) {
+  return fmt::format("{}.{:09d}", ns / 1000000000ull, ns % 1000000000ull);
+}
+
+std::string ImageTopics(const BagContents& c) {
+  std::string list;
+  for (const auto& [topic, info] : c.topics)
+    if (info.type == "sensor_msgs/Image") list += (list.empty() ? "" : ", ") + topic;
+  return list.empty() ? "none" : list;
+}
+
+cv::Mat Mat3(const std::array<double, 9>& a) {
+  cv::Mat m(3, 3, CV_64F);
+  for (int i = 0; i < 9; ++i) m.at<double>(i / 3, i % 3) = a[i];
+  return m;
+}
+
+}  // namespace
+
+cv::Mat ImageMat(const Image& im, const std::string& what) {
   int type = 0;
   if (im.encoding == "rgb8" || im.encoding == "bgr8") {
     type = CV_8UC3;
@@ -36,25 +55,6 @@ cv::Mat MatOf(const Image& im, const std::string& what) {
   if (im.encoding == "rgb8") cv::cvtColor(m, m, cv::COLOR_RGB2BGR);
   return m;
 }
-
-std::string Stamp(uint64_t ns) {
-  return fmt::format("{}.{:09d}", ns / 1000000000ull, ns % 1000000000ull);
-}
-
-std::string ImageTopics(const BagContents& c) {
-  std::string list;
-  for (const auto& [topic, info] : c.topics)
-    if (info.type == "sensor_msgs/Image") list += (list.empty() ? "" : ", ") + topic;
-  return list.empty() ? "none" : list;
-}
-
-cv::Mat Mat3(const std::array<double, 9>& a) {
-  cv::Mat m(3, 3, CV_64F);
-  for (int i = 0; i < 9; ++i) m.at<double>(i / 3, i % 3) = a[i];
-  return m;
-}
-
-}  // namespace
 
 std::string CameraInfoTopic(const std::string& image_topic) {
   const size_t slash = image_topic.rfind('/');
@@ -115,10 +115,10 @@ StereoBag StereoPairsOf(const BagContents& c, const fs::path& path, const std::s
                       best ? fmt::format(" (the nearest is {:.3f} ms away)", gap / 1e6) : ""));
     StereoPair p;
     p.stamp_ns = t;
-    p.left = MatOf(*l, fmt::format("bag '{}': the image on '{}' at {} s", path.string(), left_topic,
-                                   Stamp(t)));
-    p.right = MatOf(*best, fmt::format("bag '{}': the image on '{}' at {} s", path.string(),
-                                       right_topic, Stamp(best->header.stamp_ns)));
+    p.left = ImageMat(*l, fmt::format("bag '{}': the image on '{}' at {} s", path.string(),
+                                      left_topic, Stamp(t)));
+    p.right = ImageMat(*best, fmt::format("bag '{}': the image on '{}' at {} s", path.string(),
+                                          right_topic, Stamp(best->header.stamp_ns)));
     if (p.left.size() != p.right.size() || p.left.type() != p.right.type())
       throw InputError(fmt::format(
           "bag '{}': the images at {} s differ in size or encoding "

@@ -24,6 +24,10 @@ struct StereoBag {
   std::string left_info_topic, right_info_topic;  // "" where the bag has none
 };
 
+// An image message as OpenCV's: rgb8 and bgr8 as CV_8UC3 BGR, mono8 as CV_8U (rows copied by
+// its step). InputError starting with `what` for another encoding or data shorter than stated.
+cv::Mat ImageMat(const Image& image, const std::string& what);
+
 // The camera_info topic beside an image topic, as ROS names them: the image's last name replaced
 // ("/stereo/left/image_raw" -> "/stereo/left/camera_info").
 std::string CameraInfoTopic(const std::string& image_topic);

@@ -21,14 +21,11 @@
 #include "pipeline/io/errors.hpp"
 
 namespace twin::io {
-namespace {
 
 std::string TempName(const std::filesystem::path& path) {
   static std::atomic<unsigned> counter{0};
   return fmt::format("{}.tmp.{}.{}", path.string(), static_cast<long>(::getpid()), counter++);
 }
-
-}  // namespace
 
 void WriteFileAtomic(const std::filesystem::path& path, std::string_view bytes) {
   const std::string tmp = TempName(path);

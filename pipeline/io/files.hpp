@@ -21,6 +21,10 @@ void WriteJsonAtomic(const std::filesystem::path& path, const nlohmann::json& va
 // it when that fails (a file in the way, no permission).
 void CreateOutputFolder(const std::filesystem::path& dir);
 
+// A temporary name beside `path` (`<path>.tmp.<pid>.<n>`, unique in this process), for a writer
+// that renames it over `path` when done; RemoveStaleTemporaries knows it.
+std::string TempName(const std::filesystem::path& path);
+
 // Removes the temporary files (`<name>.tmp.<pid>.<n>`) that writers killed before their rename
 // left in `dir` (not its subfolders): those of processes that no longer exist. For resumed runs.
 void RemoveStaleTemporaries(const std::filesystem::path& dir);

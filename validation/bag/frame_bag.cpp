@@ -8,7 +8,6 @@
 #include <cstring>
 #include <map>
 #include <nlohmann/json.hpp>
-#include <opencv2/core/eigen.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "pipeline/bag/stereo_bag.hpp"
@@ -18,26 +17,12 @@
 #include "pipeline/io/images.hpp"
 #include "pipeline/registration/register.hpp"
 #include "sim/frame_io.hpp"
+#include "validation/ground_truth/ground_truth.hpp"
 
 namespace twin::validation {
 namespace {
 
 namespace fs = std::filesystem;
-
-Eigen::Isometry3d Matrix(const nlohmann::json& j, const std::string& what) {
-  if (!j.is_array() || j.size() != 4) throw InputError(what + " is not a 4x4 matrix");
-  Eigen::Matrix4d m;
-  for (int r = 0; r < 4; ++r) {
-    if (!j[r].is_array() || j[r].size() != 4) throw InputError(what + " is not a 4x4 matrix");
-    for (int c = 0; c < 4; ++c) {
-      if (!j[r][c].is_number()) throw InputError(what + " is not a 4x4 matrix");
-      m(r, c) = j[r][c].get<double>();
-    }
-  }
-  Eigen::Isometry3d t;
-  t.matrix() = m;
-  return t;
-}
 
 bag::Transform TfOf(const Eigen::Isometry3d& parent_from_child, const std::string& parent,
                     const std::string& child, uint64_t stamp) {
@@ -77,38 +62,17 @@ cv::Mat Read(const fs::path& dir, const std::string& name, int type) {
   return m;
 }
 
-struct CameraJson {
-  cv::Mat K, D;
-  int width = 0, height = 0;
-};
-
-CameraJson CameraOf(const nlohmann::json& cameras, const char* side, const std::string& file) {
-  try {
-    const nlohmann::json& c = cameras.at(side);
-    CameraJson out;
-    out.K = cv::Mat(3, 3, CV_64F);
-    for (int r = 0; r < 3; ++r)
-      for (int k = 0; k < 3; ++k) out.K.at<double>(r, k) = c.at("K").at(r).at(k).get<double>();
-    const std::vector<double> d = c.at("dist").get<std::vector<double>>();
-    if (d.size() != 5) throw InputError("dist must have 5 coefficients");
-    out.D = cv::Mat(d, true).reshape(1, 1);
-    out.width = c.at("width").get<int>();
-    out.height = c.at("height").get<int>();
-    return out;
-  } catch (const nlohmann::json::exception& e) {
-    throw InputError(fmt::format("{}: camera '{}' is malformed ({})", file, side, e.what()));
-  }
-}
-
-bag::CameraInfo InfoOf(const CameraJson& c, const cv::Mat& R, const cv::Mat& P,
+bag::CameraInfo InfoOf(const sim::Intrinsics& c, const cv::Mat& R, const cv::Mat& P,
                        const std::string& frame, uint64_t stamp) {
   bag::CameraInfo info;
   info.header = {stamp, frame};
-  info.width = static_cast<uint32_t>(c.width);
-  info.height = static_cast<uint32_t>(c.height);
+  info.width = static_cast<uint32_t>(c.width_px);
+  info.height = static_cast<uint32_t>(c.height_px);
   info.distortion_model = "plumb_bob";
-  info.d.assign(c.D.begin<double>(), c.D.end<double>());
-  for (int i = 0; i < 9; ++i) info.k[i] = c.K.at<double>(i / 3, i % 3);
+  const std::array<double, 5> d = c.distortion.ToOpenCv();
+  info.d.assign(d.begin(), d.end());
+  const Eigen::Matrix3d K = c.K();
+  for (int i = 0; i < 9; ++i) info.k[i] = K(i / 3, i % 3);
   for (int i = 0; i < 9; ++i) info.r[i] = R.at<double>(i / 3, i % 3);
   for (int i = 0; i < 12; ++i) {
     const double v = P.at<double>(i / 4, i % 4);
@@ -194,35 +158,18 @@ FrameData FrameDataOf(const sim::Scene& scene, const sim::StereoRig& rig, const 
 }
 
 std::vector<bag::BagMessage> FrameMessages(const FrameData& f, uint64_t stamp, bool first) {
-  const char* const what = "the frame's cameras.json";
-  const CameraJson left = CameraOf(f.cameras, "left", what);
-  const CameraJson right = CameraOf(f.cameras, "right", what);
-  Eigen::Isometry3d right_from_left, left_from_rig;
-  double convergence_mm = 0;
-  try {
-    right_from_left = Matrix(f.cameras.at("right_from_left"), "right_from_left");
-    left_from_rig = Matrix(f.cameras.at("left_from_rig"), "left_from_rig");
-    convergence_mm = f.cameras.at("convergence_distance_mm").get<double>();
-  } catch (const nlohmann::json::exception& e) {
-    throw InputError(fmt::format("{} is malformed ({})", what, e.what()));
-  } catch (const InputError& e) {
-    throw InputError(fmt::format("{}: {}", what, e.what()));
-  }
-  for (const cv::Mat* m : {&f.right, &f.depth_left, &f.depth_right, &f.labels_left, &f.labels_right,
-                           &f.disparity_left}) {
-    if (m->size() != f.left.size() || f.left.cols != left.width || f.left.rows != left.height)
+  const RigCameras c = RigCameras::FromJson(f.cameras, "the frame's cameras.json");
+  for (const cv::Mat* m : {&f.left, &f.right, &f.depth_left, &f.depth_right, &f.labels_left,
+                           &f.labels_right, &f.disparity_left}) {
+    if (m->cols != c.left.width_px || m->rows != c.left.height_px)
       throw InputError(fmt::format("the frame's images differ in size from cameras.json's {}x{}",
-                                   left.width, left.height));
+                                   c.left.width_px, c.left.height_px));
   }
   // The rectification a ROS stereo pipeline uses, as `calibrate pinhole` rectifies, zero
   // disparity at the rig's convergence point.
-  cv::Mat R, T;
-  cv::eigen2cv(Eigen::Matrix3d(right_from_left.linear()), R);
-  cv::eigen2cv(Eigen::Vector3d(right_from_left.translation()), T);
-  const Eigen::Vector3d at = left_from_rig * Eigen::Vector3d(0, 0, convergence_mm);
-  const pipeline::PinholeStereo s = pipeline::PinholeFromCameras(
-      left.K, left.D, right.K, right.D, R, T, cv::Size(left.width, left.height),
-      cv::Vec3d(at.x(), at.y(), at.z()));
+  const Eigen::Vector3d at =
+      c.rig_from_left.inverse() * Eigen::Vector3d(0, 0, c.convergence_distance_mm);
+  const pipeline::PinholeStereo s = ExactPinhole(c, cv::Vec3d(at.x(), at.y(), at.z()));
 
   std::vector<bag::BagMessage> out;
   auto add = [&](const std::string& topic, bag::Message m) {
@@ -230,25 +177,31 @@ std::vector<bag::BagMessage> FrameMessages(const FrameData& f, uint64_t stamp, b
   };
   if (first) {
     bag::TfMessage tf;
-    tf.transforms.push_back(TfOf(left_from_rig.inverse(), kRigFrame, kLeftFrame, stamp));
-    tf.transforms.push_back(TfOf(right_from_left.inverse(), kLeftFrame, kRightFrame, stamp));
+    tf.transforms.push_back(TfOf(c.rig_from_left, kRigFrame, kLeftFrame, stamp));
+    tf.transforms.push_back(TfOf(c.right_from_left.inverse(), kLeftFrame, kRightFrame, stamp));
     add("/tf_static", tf);
   }
   cv::Mat rgb;
   cv::cvtColor(f.left, rgb, cv::COLOR_BGR2RGB);
   add("/stereo/left/image_raw", ImageOf(rgb, "rgb8", kLeftFrame, stamp));
-  add("/stereo/left/camera_info", InfoOf(left, s.R1, s.P1, kLeftFrame, stamp));
+  add("/stereo/left/camera_info", InfoOf(c.left, s.R1, s.P1, kLeftFrame, stamp));
   cv::cvtColor(f.right, rgb, cv::COLOR_BGR2RGB);
   add("/stereo/right/image_raw", ImageOf(rgb, "rgb8", kRightFrame, stamp));
-  add("/stereo/right/camera_info", InfoOf(right, s.R2, s.P2, kRightFrame, stamp));
+  add("/stereo/right/camera_info", InfoOf(c.right, s.R2, s.P2, kRightFrame, stamp));
 
   bag::TfMessage truth;
   if (!f.poses.is_object()) throw InputError("the frame's poses.json is not an object");
   for (const auto& [key, value] : f.poses.items()) {
     const std::string prefix = "cam_left_from_";
     if (key.rfind(prefix, 0) != 0) continue;
-    truth.transforms.push_back(TfOf(Matrix(value, "the frame's poses.json: " + key), kLeftFrame,
-                                    kTruthPrefix + key.substr(prefix.size()), stamp));
+    Eigen::Isometry3d pose;
+    try {
+      pose = RigidFromJson(value);
+    } catch (const std::exception& e) {
+      throw InputError(fmt::format("the frame's poses.json: {} is malformed ({})", key, e.what()));
+    }
+    truth.transforms.push_back(
+        TfOf(pose, kLeftFrame, kTruthPrefix + key.substr(prefix.size()), stamp));
   }
   add("/tf", truth);
   add("/truth/left/depth", ImageOf(Metres(f.depth_left), "32FC1", kLeftFrame, stamp));
@@ -302,16 +255,11 @@ std::vector<BagTruthFrame> ReadTruthFrames(const fs::path& path, const std::stri
     f.stamp_ns = p.stamp_ns;
     f.left = p.left;
     f.right = p.right;
-    const bag::Image& im = *l->second;
-    if (im.width != static_cast<uint32_t>(p.left.cols) ||
-        im.height != static_cast<uint32_t>(p.left.rows) || im.step < im.width ||
-        im.data.size() < static_cast<size_t>(im.step) * im.height)
+    f.labels_left = bag::ImageMat(
+        *l->second, fmt::format("bag '{}': {} at {}", path.string(), labels_topic, at));
+    if (f.labels_left.size() != p.left.size())
       throw InputError(fmt::format("bag '{}': {} at {} is not the left image's size", path.string(),
                                    labels_topic, at));
-    f.labels_left = cv::Mat(static_cast<int>(im.height), static_cast<int>(im.width), CV_8U);
-    for (int r = 0; r < f.labels_left.rows; ++r)
-      std::memcpy(f.labels_left.ptr(r), im.data.data() + static_cast<size_t>(r) * im.step,
-                  im.width);
     f.cam_left_from_object = pose->second;
     out.push_back(std::move(f));
   }
@@ -334,7 +282,7 @@ BagExportResult ExportRender(const fs::path& render_dir, const fs::path& out,
   BagExportResult r;
   r.fps = o.fps;
   if (r.fps == 0) {
-    r.fps = 15;
+    r.fps = kDefaultFps;
     const fs::path run = render_dir / "run.json";
     if (io::IsFile(run)) {
       const nlohmann::json j = io::ReadJson(run);

@@ -27,6 +27,7 @@ inline constexpr const char* kTruthPrefix = "truth/";
 // Stamps: frame i at kBagEpochNs + i / fps (2024-01-01T00:00:00Z, so that tools show a date
 // and ROS 1's times are valid).
 inline constexpr uint64_t kBagEpochNs = 1704067200ull * 1000000000ull;
+inline constexpr double kDefaultFps = 15;  // a scene without sequence.fps
 uint64_t FrameStampNs(int frame, double fps);
 
 // One frame as its folder holds it (sim/frame_io.hpp): what a bag of it carries.

@@ -74,11 +74,9 @@ void RunBenchBag(const sim::Scene& scene, const BagBenchOptions& o, const Log& l
   const double frame_bytes = sim::RenderFrameBytes(scene.rig);
   io::CheckFreeDisk(work, frames * frame_bytes * 1.2 + 4 * frame_bytes, "bench bag",
                     io::HumanBytes(frame_bytes) + " a frame, folder and bags");
-  const double fps = scene.fps.value_or(15.0);
-  bag::BagWriteOptions mcap_o, ros1_o;
-  ros1_o.compression = "lz4";
-  auto mcap = bag::BagWriter::Open(work / "seq.mcap", mcap_o);
-  auto ros1 = bag::BagWriter::Open(work / "seq.bag", ros1_o);
+  const double fps = scene.fps.value_or(kDefaultFps);
+  auto mcap = bag::BagWriter::Open(work / "seq.mcap");  // each format's default compression
+  auto ros1 = bag::BagWriter::Open(work / "seq.bag");
   std::vector<double> png, to_mcap, to_ros1;
   std::vector<MessageDigest> written;
   uint64_t folder = 0;
@@ -101,19 +99,18 @@ void RunBenchBag(const sim::Scene& scene, const BagBenchOptions& o, const Log& l
     sim::WriteFrame(dir, scene, renderer->rig(), frame);
     folder += FolderBytes(dir);
     fs::remove_all(dir);
-    // Everything `render --bag` does for a frame: its data, messages, encoding, compression.
+    // Everything `render --bag` does for a frame, for each format: its data, messages, encoding,
+    // compression. The messages are kept for the read-back check.
+    std::vector<bag::BagMessage> messages;
     for (const auto& ws : {std::pair{mcap.get(), &to_mcap}, {ros1.get(), &to_ros1}}) {
       bag::BagWriter* writer = ws.first;  // not a structured binding: clang < 16 cannot capture one
       ws.second->push_back(Seconds([&] {
-        for (const bag::BagMessage& m : FrameMessages(FrameDataOf(scene, renderer->rig(), frame),
-                                                      FrameStampNs(i, fps), i == 0))
-          writer->Write(m);
+        messages =
+            FrameMessages(FrameDataOf(scene, renderer->rig(), frame), FrameStampNs(i, fps), i == 0);
+        for (const bag::BagMessage& m : messages) writer->Write(m);
       }));
     }
-    // What was written, for the read-back check (the same messages again, untimed).
-    for (const bag::BagMessage& m :
-         FrameMessages(FrameDataOf(scene, renderer->rig(), frame), FrameStampNs(i, fps), i == 0))
-      written.push_back(Digest(m));
+    for (const bag::BagMessage& m : messages) written.push_back(Digest(m));
     if ((i + 1) % 15 == 0 || i + 1 == frames)
       log(fmt::format("bench bag: frame {}/{}", i + 1, frames));
   }

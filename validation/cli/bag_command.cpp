@@ -13,7 +13,6 @@ namespace {
 struct BagArgs {
   std::filesystem::path render_dir, out;
   BagExportOptions o;
-  std::string compression;
   double chunk_mb = 8;
 };
 }  // namespace
@@ -28,7 +27,7 @@ void AddBagCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
                   "Frame rate of the stamps (default: the scene's "
                   "sequence.fps, else 15)")
       ->check(InRange(0.001, 1e6));
-  cmd->add_option("--compression", a->compression,
+  cmd->add_option("--compression", a->o.write.compression,
                   "Chunk compression: zstd (MCAP's default), lz4 (ROS 1's default), bz2 (ROS 1), "
                   "none")
       ->check(CLI::IsMember({"zstd", "lz4", "bz2", "none"}));
@@ -37,10 +36,6 @@ void AddBagCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   cmd->add_option("--zstd-level", a->o.write.zstd_level, "zstd's level (1: fastest)")
       ->check(InRange(1, 19));
   out->push_back({cmd, [a, sinks] {
-                    const bag::BagFormat f = bag::FormatOf(a->out);
-                    a->o.write.compression = !a->compression.empty()      ? a->compression
-                                             : f == bag::BagFormat::kMcap ? "zstd"
-                                                                          : "lz4";
                     a->o.write.chunk_bytes = static_cast<uint64_t>(a->chunk_mb * 1e6);
                     const BagExportResult r = ExportRender(a->render_dir, a->out, a->o, sinks.log);
                     sinks.log(fmt::format("bag: {} frames, {} messages at {} fps -> {}", r.frames,

@@ -95,12 +95,10 @@ int RunRender(const RenderArgs& args, const Log& log) {
   // --bag: each frame's messages as it is written (a kept frame's from its folder); the bag is
   // renamed into place after the last.
   std::unique_ptr<bag::BagWriter> writer;
-  const double fps = scene.fps.value_or(15.0);
+  const double fps = scene.fps.value_or(kDefaultFps);
   uint64_t messages = 0;
   if (!args.bag.empty()) {
-    bag::BagWriteOptions o;
-    o.compression = bag::FormatOf(args.bag) == bag::BagFormat::kMcap ? "zstd" : "lz4";
-    writer = bag::BagWriter::Open(args.bag, o);
+    writer = bag::BagWriter::Open(args.bag);
   }
   auto to_bag = [&](int i, const FrameData& data) {
     for (const bag::BagMessage& m : FrameMessages(data, FrameStampNs(i, fps), i == 0)) {

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <opencv2/core/eigen.hpp>
 
 #include "fmt/format.h"
 #include "pipeline/geometry/geometry.hpp"
@@ -80,6 +81,19 @@ RigCameras RigCameras::FromJson(const nlohmann::json& j, const std::string& sour
         fmt::format("{}: cameras entry '{}' is missing or malformed ({})", source, key, e.what()));
   }
   return c;
+}
+
+pipeline::PinholeStereo ExactPinhole(const RigCameras& c, const cv::Vec3d& zero_disparity_at) {
+  cv::Mat k[2], d[2], r, t;
+  const sim::Intrinsics* in[2] = {&c.left, &c.right};
+  for (int s = 0; s < 2; ++s) {
+    cv::eigen2cv(Eigen::Matrix3d(in[s]->K()), k[s]);
+    cv::Mat(in[s]->distortion.ToOpenCv()).reshape(1, 1).copyTo(d[s]);
+  }
+  cv::eigen2cv(Eigen::Matrix3d(c.right_from_left.linear()), r);
+  cv::eigen2cv(Eigen::Vector3d(c.right_from_left.translation()), t);
+  return pipeline::PinholeFromCameras(
+      k[0], d[0], k[1], d[1], r, t, cv::Size(c.left.width_px, c.left.height_px), zero_disparity_at);
 }
 
 cv::Mat RigDepthOfLeftPixels(const RigCameras& rig, const cv::Mat& depth_left_mm) {

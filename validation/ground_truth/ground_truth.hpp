@@ -8,6 +8,7 @@
 #include <opencv2/core.hpp>
 #include <vector>
 
+#include "pipeline/calibration/pinhole_calibration.hpp"
 #include "pipeline/io/ply.hpp"
 #include "pipeline/stereo/linear_model.hpp"
 #include "sim/renderer.hpp"
@@ -32,6 +33,11 @@ struct RigCameras {
   // Throws InputError naming `source` for a missing or malformed entry.
   static RigCameras FromJson(const nlohmann::json& cameras, const std::string& source);
 };
+
+// The pinhole model of the two exact cameras (K, distortion and right_from_left through
+// pipeline::PinholeFromCameras), rectified as `calibrate pinhole` rectifies, zero disparity at
+// `zero_disparity_at` (left camera frame, mm): a calibration without a calibration's errors.
+pipeline::PinholeStereo ExactPinhole(const RigCameras& cameras, const cv::Vec3d& zero_disparity_at);
 
 // Rig z (mm) of every left pixel's surface point, from the exact left depth map; NaN where
 // nothing was hit. CV_64F.

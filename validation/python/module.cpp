@@ -12,7 +12,6 @@
 #include <memory>
 #include <mutex>
 #include <opencv2/core.hpp>
-#include <opencv2/core/eigen.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <optional>
@@ -35,6 +34,7 @@
 #include "validation/assets.hpp"
 #include "validation/cli/calls.hpp"
 #include "validation/cli/dataset_command.hpp"
+#include "validation/ground_truth/ground_truth.hpp"
 #include "validation/report/stats.hpp"
 #include "validation/score/score.hpp"
 #include "validation/score/score_files.hpp"
@@ -613,16 +613,6 @@ skull's folder when the model is another skull (a template).)");
   m.def(
       "exact_pinhole_calibration",
       [](const PyFrame& f, const std::string& path, const py::object& zero_disparity_at) {
-        const twin::sim::StereoRig& rig = f.bench->rig();
-        cv::Mat k[2], d[2], r, t;
-        for (int s = 0; s < 2; ++s) {
-          const twin::sim::Intrinsics& in = rig.intrinsics(static_cast<twin::sim::Side>(s));
-          cv::eigen2cv(Eigen::Matrix3d(in.K()), k[s]);
-          cv::Mat(in.distortion.ToOpenCv()).reshape(1, 1).copyTo(d[s]);
-        }
-        const Eigen::Isometry3d rl = rig.right_from_left();
-        cv::eigen2cv(Eigen::Matrix3d(rl.linear()), r);
-        cv::eigen2cv(Eigen::Vector3d(rl.translation()), t);
         cv::Vec3d at;
         if (zero_disparity_at.is_none()) {
           // On the left optical axis at the median depth the frame sees.
@@ -637,10 +627,9 @@ skull's folder when the model is another skull (a template).)");
           if (v.size() != 3) throw twin::InputError("zero_disparity_at: expected (x, y, z) in mm");
           at = {v[0], v[1], v[2]};
         }
-        const twin::sim::Intrinsics& left = rig.intrinsics(twin::sim::Side::kLeft);
         twin::pipeline::WritePinholeStereo(
-            path, twin::pipeline::PinholeFromCameras(k[0], d[0], k[1], d[1], r, t,
-                                                     cv::Size(left.width_px, left.height_px), at));
+            path,
+            twin::validation::ExactPinhole(twin::validation::RigCameras::Of(f.bench->rig()), at));
       },
       py::arg("frame"), py::arg("path"), py::arg("zero_disparity_at") = py::none(),
       R"(Writes the pinhole calibration (`calibrate pinhole`'s file) of the frame's exact cameras,
