@@ -57,12 +57,13 @@ find_package(TBB REQUIRED)
 # PCL 1.13 loads VTK, whose Debian targets name MPI::MPI_C without finding MPI themselves.
 find_package(MPI QUIET COMPONENTS C)
 find_package(PCL 1.13 REQUIRED COMPONENTS common io features kdtree search)
-# CT volumes and their bone isosurface (sim/ct_volume.cpp only).
+# CT volumes and their bone isosurface (sim/ct_volume.cpp and ct_readers.cpp only).
 find_package(VTK 9.1 REQUIRED COMPONENTS CommonCore CommonDataModel CommonExecutionModel IOImage
              FiltersCore)
 find_package(nanoflann REQUIRED)
-find_package(ZLIB REQUIRED)  # NIfTI headers, read before VTK (sim/ct_volume.cpp)
-# The OpenGL renderer (sim/gl_renderer.cpp only): EGL (glvnd + Mesa) and OSMesa, both headless.
+find_package(ZLIB REQUIRED)  # NIfTI headers, read before VTK (sim/ct_readers.cpp)
+# The OpenGL renderer (sim/gl_renderer.cpp and gl_context.cpp): EGL (glvnd + Mesa) and OSMesa,
+# both headless.
 find_package(OpenGL REQUIRED COMPONENTS OpenGL EGL)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(OSMESA REQUIRED IMPORTED_TARGET GLOBAL osmesa)
@@ -100,7 +101,9 @@ install(TARGETS twin_io twin_geometry twin_sim twin_pipeline twin_bag twin_segme
 # The segmenter's libtorch module, which twin_pipeline loads at run time (torch_module.hpp).
 install(TARGETS twin_segmenter_torch LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}/mscs_twin)
 install(DIRECTORY pipeline sim validation DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/mscs_twin
-        FILES_MATCHING PATTERN "*.hpp")
+        FILES_MATCHING PATTERN "*.hpp"
+        PATTERN "ct_readers.hpp" EXCLUDE  # private, and includes VTK (a private dependency)
+        PATTERN "gl_context.hpp" EXCLUDE)  # private, and includes GL (a private dependency)
 install(EXPORT MscsTwinTargets NAMESPACE MscsTwin:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/MscsTwin)
 configure_package_config_file(cmake/MscsTwinConfig.cmake.in
                               ${CMAKE_CURRENT_BINARY_DIR}/MscsTwinConfig.cmake

@@ -35,6 +35,8 @@ add_library(twin_pipeline
   registration/icp.cpp
   registration/masked_cloud.cpp
   registration/register.cpp
+  registration/prepared_model.cpp
+  registration/second_opinion.cpp
   registration/ply_reader.cpp
   registration/descriptors.cpp
   registration/presets.cpp

@@ -22,9 +22,11 @@ add_library(twin_sim
   embree_renderer.cpp
   shading.cpp
   gl_renderer.cpp
+  gl_context.cpp
   renderer.cpp
   frame_io.cpp
   ct_volume.cpp
+  ct_readers.cpp
   landmarks.cpp
   ${CMAKE_CURRENT_BINARY_DIR}/default_scene.cpp
 )
@@ -33,10 +35,12 @@ target_include_directories(twin_sim PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DI
 target_link_libraries(twin_sim
   PUBLIC twin::io twin::geometry Eigen3::Eigen opencv_core yaml-cpp
   PRIVATE embree assimp::assimp TBB::tbb fmt::fmt opencv_imgcodecs opencv_imgproc nanoflann::nanoflann)
-# EGL/OSMesa stay private: only gl_renderer.cpp includes them. It calls GL only through pointers
-# from the current context's GetProcAddress (OpenGL::EGL brings libOpenGL along, unused).
+# EGL/OSMesa stay private: only gl_context.cpp includes them (gl_renderer.cpp and the private
+# gl_context.hpp see only GL's headers). GL is called only through pointers from the current
+# context's GetProcAddress (OpenGL::EGL brings libOpenGL along, unused).
 target_link_libraries(twin_sim PRIVATE OpenGL::EGL PkgConfig::OSMESA)
-# VTK stays private: only ct_volume.cpp includes it (and zlib, for NIfTI headers before VTK).
+# VTK stays private: only ct_volume.cpp and ct_readers.cpp (and its private header) include it, and
+# zlib, for NIfTI headers before VTK (ct_readers.cpp).
 target_link_libraries(twin_sim PRIVATE ZLIB::ZLIB)
 target_link_libraries(twin_sim PRIVATE VTK::CommonCore VTK::CommonDataModel VTK::CommonExecutionModel
                                        VTK::IOImage VTK::FiltersCore)

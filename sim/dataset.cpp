@@ -53,6 +53,159 @@ std::pair<std::vector<double>, std::vector<double>> PoseVectors(const YAML::Node
   return {read("translation_mm"), read("rotation_deg")};
 }
 
+// The draws of one sample: one stream per sample, so that any shard draws it alike.
+struct SampleDraws {
+  const DatasetConfig& c;
+  int index;
+  // Draw k of this sample.
+  double operator()(uint64_t k) const {
+    return ToUnit(HashKey(c.seed, static_cast<uint64_t>(index), Stream::kDataset, k, 0));
+  }
+  double Sym(uint64_t k, double half) const { return (2 * (*this)(k)-1) * half; }
+};
+
+// Lights and camera.
+void DrawLightsAndCamera(const DatasetConfig& c, const SampleDraws& u, YAML::Node& doc,
+                         DatasetSample* s) {
+  const double light = c.light_intensity.At(u(10));
+  if (doc["lights"] && doc["lights"].IsSequence()) {
+    for (YAML::Node l : doc["lights"]) {
+      const double i = l["intensity"] ? l["intensity"].as<double>() : 1.0;
+      l["intensity"] = i * light;
+    }
+  }
+  YAML::Node render = doc["render"];
+  render["ambient"] = c.ambient.At(u(11));
+  render["exposure"] = c.exposure.At(u(12));
+  render["white_balance"] = Seq({c.white_balance.At(u(13)), 1.0, c.white_balance.At(u(14))});
+  YAML::Node rig = doc["rig"];
+  rig["lens"]["f_number"] = c.f_number.At(u(15));
+  rig["noise"]["read_noise_e"] = c.read_noise_e.At(u(16));
+  if (c.pixel_um.hi > 0) {
+    // Magnification for the pixel size drawn, the focal length that keeps the working distance.
+    YAML::Node lens = rig["lens"], sensor = rig["sensor"];
+    const double f = lens["focal_length_mm"] ? lens["focal_length_mm"].as<double>() : 75.0;
+    const double m = lens["magnification"] ? lens["magnification"].as<double>() : 0.175;
+    const double pitch = sensor["pixel_pitch_um"] ? sensor["pixel_pitch_um"].as<double>() : 6.7313;
+    const double binning = sensor["binning"] ? sensor["binning"].as<double>() : 2;
+    const double working = f * (1 + 1 / m);
+    const double px = std::exp(std::log(c.pixel_um.lo) +
+                               (std::log(c.pixel_um.hi) - std::log(c.pixel_um.lo)) * u(18));
+    const double m2 = pitch * binning / px;
+    lens["magnification"] = m2;
+    lens["focal_length_mm"] = working * m2 / (1 + m2);
+  }
+  s->blur_px = c.blur_px.At(u(19));
+  const bool defocus = u(17) < c.defocus_probability;
+  rig["defocus"]["enabled"] = defocus;
+  render["samples_per_pixel"] = defocus ? 4 : 1;
+}
+
+// The skull replaced by the sample's specimen, its look drawn and its pose shifted; returns the
+// pose's z.
+double DrawSkull(const DatasetConfig& c, const SampleDraws& u, const DatasetSample& s,
+                 const std::function<fs::path(const std::string&)>& strain_folder, YAML::Node& o) {
+  for (const char* k : {"seed", "ct", "mesh", "folder"}) o.remove(k);
+  if (s.strain.empty()) {
+    o["seed"] = s.procedural_seed;
+  } else {
+    o["folder"] = fs::absolute(strain_folder(s.strain)).string();
+  }
+  YAML::Node look = o["appearance"];
+  look["pinkness"] = c.pinkness.At(u(20));
+  look["mottle"] = c.mottle.At(u(21));
+  look["suture_contrast"] = c.suture_contrast.At(u(22));
+  look["suture_half_width_mm"] = c.suture_half_width_mm.At(u(23));
+  look["vessels"] = static_cast<int>(std::lround(c.vessels.At(u(24))));
+  look["blood_spots"] = static_cast<int>(std::lround(c.blood_spots.At(u(25))));
+  look["texture_seed"] = static_cast<int>(s.scene_seed & 0x7fffffff);
+  look["translucency"] = c.translucency.At(u(60));
+  look["parietal_pallor"] = c.parietal_pallor.At(u(65));
+  look["brain_vessels"] = static_cast<int>(std::lround(c.brain_vessels.At(u(61))));
+  look["suture_blood"] = c.suture_blood.At(u(62));
+  look["dry_patches"] = c.dry_patches.At(u(63));
+  look["blood_pools"] = static_cast<int>(std::lround(c.blood_pools.At(u(64))));
+  o["material"]["specular"] = c.specular.At(u(26));
+  o["material"]["shininess"] = c.shininess.At(u(27));
+  YAML::Node pose = o["pose"];
+  auto [t, r] = PoseVectors(pose);
+  if (t.size() != 3 || r.size() != 3)
+    throw InputError(c.base_scene.string() + ": the skull's pose needs 3-vectors");
+  for (int i = 0; i < 3; ++i) {
+    t[i] += u.Sym(30 + i, c.shift_mm[i]);
+    r[i] += u.Sym(33 + i, c.rotation_deg[i]);
+  }
+  pose["translation_mm"] = Seq({t[0], t[1], t[2]});
+  pose["rotation_deg"] = Seq({r[0], r[1], r[2]});
+  return t[2];
+}
+
+void DrawFlap(const DatasetConfig& c, const SampleDraws& u, const std::string& name,
+              YAML::Node& o) {
+  const double side = name == "flap_left" ? -1 : 1;
+  YAML::Node pose = o["pose"];
+  std::vector<double> t = pose["translation_mm"].as<std::vector<double>>();
+  t[0] = side * c.flap_x_mm.At(u(side < 0 ? 40 : 41));
+  pose["translation_mm"] = Seq({t[0], t[1], t[2]});
+  YAML::Node m = o["material"];
+  m["texture"] = "skin";
+  m["hair_side"] = static_cast<int>(side);  // hair on the edge away from the midline
+  m["hair_angle_deg"] = u.Sym(side < 0 ? 42 : 43, 40.0) + (side < 0 ? 180 : 0);
+}
+
+void DrawHead(const DatasetConfig& c, const SampleDraws& u, const DatasetSample& s, YAML::Node& o) {
+  const char* coats[4] = {"black", "agouti", "white", "grey"};
+  const double sum = c.coat_weights[0] + c.coat_weights[1] + c.coat_weights[2] + c.coat_weights[3];
+  double pick = u(70) * sum;
+  int coat = 0;
+  while (coat < 3 && pick >= c.coat_weights[coat]) pick -= c.coat_weights[coat++];
+  o["coat"] = coats[coat];
+  o["opening_mm"] = Seq({c.opening_x_mm.At(u(71)), c.opening_y_mm.At(u(72))});
+  o["opening_center_mm"] = Seq({0.0, c.opening_center_y_mm.At(u(73))});
+  o["hair_angle_deg"] = c.hair_angle_deg.At(u(74));
+  o["hair_length_mm"] = c.hair_length_mm.At(u(75));
+  o["skin_edge_mm"] = c.skin_edge_mm.At(u(76));
+  o["whiskers"] = static_cast<int>(std::lround(c.whiskers.At(u(77))));
+  o["seed"] = static_cast<int>((s.scene_seed >> 3) & 0x7fffffff) | 1;
+}
+
+// The head goes where the skull went; then the field turns in the image's plane about the
+// rig's z through the skull: extrinsic rotations end with z, so adding to the z angle turns
+// the object about the rig's z. Last, the drill's height below the skull.
+void PlaceField(const DatasetConfig& c, const SampleDraws& u, double skull_z, YAML::Node& kept) {
+  YAML::Node skull_pose;
+  for (YAML::Node o : kept) {
+    if (o["name"] && o["name"].as<std::string>() == "skull") skull_pose = YAML::Clone(o["pose"]);
+  }
+  for (YAML::Node o : kept) {
+    if (o["name"] && o["name"].as<std::string>() == "head") o["pose"] = YAML::Clone(skull_pose);
+  }
+  const double turn = c.in_plane_deg.At(u(84));
+  if (turn != 0) {
+    const std::vector<double> centre = skull_pose["translation_mm"].as<std::vector<double>>();
+    const double a = turn * std::numbers::pi / 180, ca = std::cos(a), sa = std::sin(a);
+    for (YAML::Node o : kept) {
+      YAML::Node pose = o["pose"];
+      auto [t, r] = PoseVectors(pose);
+      if (t.size() != 3 || r.size() != 3)
+        throw InputError(c.base_scene.string() + ": every pose needs 3-vectors");
+      const double dx = t[0] - centre[0], dy = t[1] - centre[1];
+      t[0] = centre[0] + ca * dx - sa * dy;
+      t[1] = centre[1] + sa * dx + ca * dy;
+      r[2] += turn;
+      pose["translation_mm"] = Seq({t[0], t[1], t[2]});
+      pose["rotation_deg"] = Seq({r[0], r[1], r[2]});
+    }
+  }
+  for (YAML::Node o : kept) {
+    if (o["name"] && o["name"].as<std::string>() == "drill") {
+      std::vector<double> t = o["pose"]["translation_mm"].as<std::vector<double>>();
+      t[2] = skull_z - c.drill_height_mm.At(u(53));  // the rig's z grows away from the cameras
+      o["pose"]["translation_mm"] = Seq({t[0], t[1], t[2]});
+    }
+  }
+}
+
 }  // namespace
 
 std::pair<int, int> DatasetImageSize(const DatasetConfig& c) {
@@ -203,11 +356,7 @@ bool IsTestSample(const DatasetConfig& c, int index) {
 DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
                                 const std::function<fs::path(const std::string&)>& strain_folder) {
   if (index < 0) throw InputError(fmt::format("dataset sample index must be >= 0, got {}", index));
-  // Draw k of this sample: one stream per sample, so that any shard draws it alike.
-  auto u = [&](uint64_t k) {
-    return ToUnit(HashKey(c.seed, static_cast<uint64_t>(index), Stream::kDataset, k, 0));
-  };
-  auto sym = [&](uint64_t k, double half) { return (2 * u(k) - 1) * half; };
+  const SampleDraws u{c, index};
   DatasetSample s;
   s.index = index;
   s.test = IsTestSample(c, index);
@@ -230,39 +379,7 @@ DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
   if (!doc.IsMap()) throw InputError(c.base_scene.string() + ": not a scene (a YAML map)");
   doc["seed"] = s.scene_seed;
   doc.remove("sequence");
-  // Lights and camera.
-  const double light = c.light_intensity.At(u(10));
-  if (doc["lights"] && doc["lights"].IsSequence()) {
-    for (YAML::Node l : doc["lights"]) {
-      const double i = l["intensity"] ? l["intensity"].as<double>() : 1.0;
-      l["intensity"] = i * light;
-    }
-  }
-  YAML::Node render = doc["render"];
-  render["ambient"] = c.ambient.At(u(11));
-  render["exposure"] = c.exposure.At(u(12));
-  render["white_balance"] = Seq({c.white_balance.At(u(13)), 1.0, c.white_balance.At(u(14))});
-  YAML::Node rig = doc["rig"];
-  rig["lens"]["f_number"] = c.f_number.At(u(15));
-  rig["noise"]["read_noise_e"] = c.read_noise_e.At(u(16));
-  if (c.pixel_um.hi > 0) {
-    // Magnification for the pixel size drawn, the focal length that keeps the working distance.
-    YAML::Node lens = rig["lens"], sensor = rig["sensor"];
-    const double f = lens["focal_length_mm"] ? lens["focal_length_mm"].as<double>() : 75.0;
-    const double m = lens["magnification"] ? lens["magnification"].as<double>() : 0.175;
-    const double pitch = sensor["pixel_pitch_um"] ? sensor["pixel_pitch_um"].as<double>() : 6.7313;
-    const double binning = sensor["binning"] ? sensor["binning"].as<double>() : 2;
-    const double working = f * (1 + 1 / m);
-    const double px = std::exp(std::log(c.pixel_um.lo) +
-                               (std::log(c.pixel_um.hi) - std::log(c.pixel_um.lo)) * u(18));
-    const double m2 = pitch * binning / px;
-    lens["magnification"] = m2;
-    lens["focal_length_mm"] = working * m2 / (1 + m2);
-  }
-  s.blur_px = c.blur_px.At(u(19));
-  const bool defocus = u(17) < c.defocus_probability;
-  rig["defocus"]["enabled"] = defocus;
-  render["samples_per_pixel"] = defocus ? 4 : 1;
+  DrawLightsAndCamera(c, u, doc, &s);
 
   // Objects: the skull replaced and posed, the flaps placed and haired, the drill placed.
   YAML::Node objects = doc["objects"];
@@ -275,64 +392,11 @@ DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
     const std::string name = o["name"] ? o["name"].as<std::string>() : "";
     if (name == "skull") {
       has_skull = true;
-      for (const char* k : {"seed", "ct", "mesh", "folder"}) o.remove(k);
-      if (s.strain.empty()) {
-        o["seed"] = s.procedural_seed;
-      } else {
-        o["folder"] = fs::absolute(strain_folder(s.strain)).string();
-      }
-      YAML::Node look = o["appearance"];
-      look["pinkness"] = c.pinkness.At(u(20));
-      look["mottle"] = c.mottle.At(u(21));
-      look["suture_contrast"] = c.suture_contrast.At(u(22));
-      look["suture_half_width_mm"] = c.suture_half_width_mm.At(u(23));
-      look["vessels"] = static_cast<int>(std::lround(c.vessels.At(u(24))));
-      look["blood_spots"] = static_cast<int>(std::lround(c.blood_spots.At(u(25))));
-      look["texture_seed"] = static_cast<int>(s.scene_seed & 0x7fffffff);
-      look["translucency"] = c.translucency.At(u(60));
-      look["parietal_pallor"] = c.parietal_pallor.At(u(65));
-      look["brain_vessels"] = static_cast<int>(std::lround(c.brain_vessels.At(u(61))));
-      look["suture_blood"] = c.suture_blood.At(u(62));
-      look["dry_patches"] = c.dry_patches.At(u(63));
-      look["blood_pools"] = static_cast<int>(std::lround(c.blood_pools.At(u(64))));
-      o["material"]["specular"] = c.specular.At(u(26));
-      o["material"]["shininess"] = c.shininess.At(u(27));
-      YAML::Node pose = o["pose"];
-      auto [t, r] = PoseVectors(pose);
-      if (t.size() != 3 || r.size() != 3)
-        throw InputError(c.base_scene.string() + ": the skull's pose needs 3-vectors");
-      for (int i = 0; i < 3; ++i) {
-        t[i] += sym(30 + i, c.shift_mm[i]);
-        r[i] += sym(33 + i, c.rotation_deg[i]);
-      }
-      skull_z = t[2];
-      pose["translation_mm"] = Seq({t[0], t[1], t[2]});
-      pose["rotation_deg"] = Seq({r[0], r[1], r[2]});
+      skull_z = DrawSkull(c, u, s, strain_folder, o);
     } else if (name == "flap_left" || name == "flap_right") {
-      const double side = name == "flap_left" ? -1 : 1;
-      YAML::Node pose = o["pose"];
-      std::vector<double> t = pose["translation_mm"].as<std::vector<double>>();
-      t[0] = side * c.flap_x_mm.At(u(side < 0 ? 40 : 41));
-      pose["translation_mm"] = Seq({t[0], t[1], t[2]});
-      YAML::Node m = o["material"];
-      m["texture"] = "skin";
-      m["hair_side"] = static_cast<int>(side);  // hair on the edge away from the midline
-      m["hair_angle_deg"] = sym(side < 0 ? 42 : 43, 40.0) + (side < 0 ? 180 : 0);
+      DrawFlap(c, u, name, o);
     } else if (name == "head") {
-      const char* coats[4] = {"black", "agouti", "white", "grey"};
-      const double sum =
-          c.coat_weights[0] + c.coat_weights[1] + c.coat_weights[2] + c.coat_weights[3];
-      double pick = u(70) * sum;
-      int coat = 0;
-      while (coat < 3 && pick >= c.coat_weights[coat]) pick -= c.coat_weights[coat++];
-      o["coat"] = coats[coat];
-      o["opening_mm"] = Seq({c.opening_x_mm.At(u(71)), c.opening_y_mm.At(u(72))});
-      o["opening_center_mm"] = Seq({0.0, c.opening_center_y_mm.At(u(73))});
-      o["hair_angle_deg"] = c.hair_angle_deg.At(u(74));
-      o["hair_length_mm"] = c.hair_length_mm.At(u(75));
-      o["skin_edge_mm"] = c.skin_edge_mm.At(u(76));
-      o["whiskers"] = static_cast<int>(std::lround(c.whiskers.At(u(77))));
-      o["seed"] = static_cast<int>((s.scene_seed >> 3) & 0x7fffffff) | 1;
+      DrawHead(c, u, s, o);
     } else if (name == "ear_bar_left" || name == "ear_bar_right" || name == "nose_clamp") {
       if (u(80) >= c.holder_probability) continue;
     } else if (name == "plate" && c.background.hi > 0) {
@@ -350,40 +414,7 @@ DatasetSample DrawDatasetSample(const DatasetConfig& c, int index,
   }
   if (!has_skull)
     throw InputError(c.base_scene.string() + ": needs an object named 'skull' (the specimen)");
-  // The head goes where the skull went; then the field turns in the image's plane about the
-  // rig's z through the skull: extrinsic rotations end with z, so adding to the z angle turns
-  // the object about the rig's z.
-  YAML::Node skull_pose;
-  for (YAML::Node o : kept) {
-    if (o["name"] && o["name"].as<std::string>() == "skull") skull_pose = YAML::Clone(o["pose"]);
-  }
-  for (YAML::Node o : kept) {
-    if (o["name"] && o["name"].as<std::string>() == "head") o["pose"] = YAML::Clone(skull_pose);
-  }
-  const double turn = c.in_plane_deg.At(u(84));
-  if (turn != 0) {
-    const std::vector<double> centre = skull_pose["translation_mm"].as<std::vector<double>>();
-    const double a = turn * std::numbers::pi / 180, ca = std::cos(a), sa = std::sin(a);
-    for (YAML::Node o : kept) {
-      YAML::Node pose = o["pose"];
-      auto [t, r] = PoseVectors(pose);
-      if (t.size() != 3 || r.size() != 3)
-        throw InputError(c.base_scene.string() + ": every pose needs 3-vectors");
-      const double dx = t[0] - centre[0], dy = t[1] - centre[1];
-      t[0] = centre[0] + ca * dx - sa * dy;
-      t[1] = centre[1] + sa * dx + ca * dy;
-      r[2] += turn;
-      pose["translation_mm"] = Seq({t[0], t[1], t[2]});
-      pose["rotation_deg"] = Seq({r[0], r[1], r[2]});
-    }
-  }
-  for (YAML::Node o : kept) {
-    if (o["name"] && o["name"].as<std::string>() == "drill") {
-      std::vector<double> t = o["pose"]["translation_mm"].as<std::vector<double>>();
-      t[2] = skull_z - c.drill_height_mm.At(u(53));  // the rig's z grows away from the cameras
-      o["pose"]["translation_mm"] = Seq({t[0], t[1], t[2]});
-    }
-  }
+  PlaceField(c, u, skull_z, kept);
   doc["objects"] = kept;
   YAML::Emitter out;
   out.SetDoublePrecision(17);

@@ -17,10 +17,8 @@
 // GL entry points are loaded through the context's own GetProcAddress (eglGetProcAddress or
 // OSMesaGetProcAddress) into a table: libOSMesa is a GL implementation of its own, so calls
 // through libGL/libOpenGL (GL_GLEXT_PROTOTYPES, or libepoxy, which dlopens libGL) would reach
-// glvnd's dispatch, not the OSMesa context. The GL headers stay in this file.
-#include <EGL/egl.h>
-#include <EGL/eglext.h>
-#include <GL/osmesa.h>  // GL/gl.h (1.0/1.1 declarations) and GL/glext.h (PFNGL...PROC types)
+// glvnd's dispatch, not the OSMesa context. The contexts and the table are in gl_context.cpp,
+// which alone includes the EGL and OSMesa headers; this file sees only GL's (gl_context.hpp).
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
@@ -32,277 +30,22 @@
 #include <cstring>
 #include <limits>
 #include <memory>
-#include <mutex>
 #include <string>
 #include <unordered_map>
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
+#include "sim/gl_context.hpp"
 #include "sim/renderer.hpp"
 #include "sim/shading.hpp"
 
 namespace twin::sim {
 namespace {
 
-[[noreturn]] void Fail(const std::string& what) {
-  throw std::runtime_error(fmt::format("OpenGL renderer: {}", what));
-}
-
-bool HasToken(const char* list, const char* token) {
-  if (list == nullptr) return false;
-  const size_t n = std::strlen(token);
-  for (const char* p = list; (p = std::strstr(p, token)) != nullptr; p += n) {
-    if ((p == list || p[-1] == ' ') && (p[n] == ' ' || p[n] == '\0')) return true;
-  }
-  return false;
-}
-
-using GlProc = void (*)();
-
-// A headless OpenGL 3.3 core context. GL calls go between MakeCurrent and Release on one thread.
-class HeadlessContext {
- public:
-  virtual ~HeadlessContext() = default;
-  virtual void MakeCurrent() = 0;
-  virtual void Release() = 0;
-  virtual GlProc Proc(const char* name) const = 0;
-};
-
-// eglTerminate ends every context on a display and displays are shared by the process, so the
-// last renderer to let go of the surfaceless display terminates it.
-std::mutex& EglMutex() {
-  static std::mutex m;
-  return m;
-}
-int& EglUsers() {
-  static int n = 0;
-  return n;
-}
-
-class EglContext final : public HeadlessContext {
- public:
-  explicit EglContext(bool device) {
-    try {
-      Create(device);
-    } catch (...) {
-      Destroy();
-      throw;
-    }
-  }
-  ~EglContext() override { Destroy(); }
-
-  void MakeCurrent() override {
-    if (!eglMakeCurrent(display_, EGL_NO_SURFACE, EGL_NO_SURFACE, context_))
-      Fail(fmt::format("EGL: eglMakeCurrent failed (error 0x{:04x})", eglGetError()));
-  }
-  void Release() override { eglMakeCurrent(display_, EGL_NO_SURFACE, EGL_NO_SURFACE, nullptr); }
-  GlProc Proc(const char* name) const override { return eglGetProcAddress(name); }
-
- private:
-  // The first device of EGL_EXT_platform_device that is not Mesa's software one, else that one:
-  // a vendor driver (NVIDIA's has no surfaceless platform) drives its GPU this way.
-  static EGLDeviceEXT PickDevice() {
-    auto query_devices =
-        reinterpret_cast<PFNEGLQUERYDEVICESEXTPROC>(eglGetProcAddress("eglQueryDevicesEXT"));
-    auto query_string = reinterpret_cast<PFNEGLQUERYDEVICESTRINGEXTPROC>(
-        eglGetProcAddress("eglQueryDeviceStringEXT"));
-    if (query_devices == nullptr || query_string == nullptr)
-      Fail("EGL: no eglQueryDevicesEXT / eglQueryDeviceStringEXT");
-    EGLDeviceEXT devices[16];
-    EGLint count = 0;
-    if (!query_devices(16, devices, &count) || count < 1) Fail("EGL: no EGL device");
-    for (EGLint i = 0; i < count; ++i) {
-      if (!HasToken(query_string(devices[i], EGL_EXTENSIONS), "EGL_MESA_device_software"))
-        return devices[i];
-    }
-    return devices[0];
-  }
-
-  void Create(bool device) {
-    const char* client = eglQueryString(EGL_NO_DISPLAY, EGL_EXTENSIONS);
-    const bool surfaceless = HasToken(client, "EGL_MESA_platform_surfaceless");
-    const bool has_devices = HasToken(client, "EGL_EXT_platform_device") &&
-                             HasToken(client, "EGL_EXT_device_enumeration");
-    device = device || !surfaceless;
-    if (device && !has_devices) {
-      Fail(
-          "EGL: neither EGL_MESA_platform_surfaceless nor EGL_EXT_platform_device with "
-          "EGL_EXT_device_enumeration (headless platforms); try render.gl_context=osmesa");
-    }
-    if (!HasToken(client, "EGL_KHR_client_get_all_proc_addresses"))
-      Fail("EGL: no EGL_KHR_client_get_all_proc_addresses (core GL entry points)");
-    auto get_display = reinterpret_cast<PFNEGLGETPLATFORMDISPLAYEXTPROC>(
-        eglGetProcAddress("eglGetPlatformDisplayEXT"));
-    if (get_display == nullptr) Fail("EGL: no eglGetPlatformDisplayEXT");
-    std::lock_guard lock(EglMutex());
-    display_ = device ? get_display(EGL_PLATFORM_DEVICE_EXT, PickDevice(), nullptr)
-                      : get_display(EGL_PLATFORM_SURFACELESS_MESA, EGL_DEFAULT_DISPLAY, nullptr);
-    if (display_ == EGL_NO_DISPLAY) {
-      Fail(fmt::format("EGL: no {} display (error 0x{:04x})", device ? "device" : "surfaceless",
-                       eglGetError()));
-    }
-    EGLint major = 0, minor = 0;
-    if (!eglInitialize(display_, &major, &minor))
-      Fail(
-          fmt::format("EGL: cannot initialise the surfaceless display (error 0x{:04x}); try "
-                      "render.gl_context=osmesa",
-                      eglGetError()));
-    initialized_ = true;
-    ++EglUsers();
-    const char* ext = eglQueryString(display_, EGL_EXTENSIONS);
-    if (!HasToken(ext, "EGL_KHR_surfaceless_context"))
-      Fail("EGL: the display has no EGL_KHR_surfaceless_context");
-    if (!eglBindAPI(EGL_OPENGL_API)) Fail("EGL: cannot bind the desktop OpenGL API");
-    EGLConfig config = EGL_NO_CONFIG_KHR;
-    if (!HasToken(ext, "EGL_KHR_no_config_context")) {
-      const EGLint want[] = {EGL_RENDERABLE_TYPE, EGL_OPENGL_BIT, EGL_NONE};
-      EGLint count = 0;
-      if (!eglChooseConfig(display_, want, &config, 1, &count) || count < 1)
-        Fail("EGL: no config renders desktop OpenGL");
-    }
-    const EGLint attribs[] = {EGL_CONTEXT_MAJOR_VERSION,
-                              3,
-                              EGL_CONTEXT_MINOR_VERSION,
-                              3,
-                              EGL_CONTEXT_OPENGL_PROFILE_MASK,
-                              EGL_CONTEXT_OPENGL_CORE_PROFILE_BIT,
-                              EGL_NONE};
-    context_ = eglCreateContext(display_, config, EGL_NO_CONTEXT, attribs);
-    if (context_ == EGL_NO_CONTEXT) {
-      Fail(fmt::format("EGL: cannot create an OpenGL 3.3 core context (error 0x{:04x})",
-                       eglGetError()));
-    }
-  }
-
-  void Destroy() {
-    std::lock_guard lock(EglMutex());
-    if (context_ != EGL_NO_CONTEXT) eglDestroyContext(display_, context_);
-    context_ = EGL_NO_CONTEXT;
-    if (initialized_ && --EglUsers() == 0) eglTerminate(display_);
-    initialized_ = false;
-  }
-
-  EGLDisplay display_ = EGL_NO_DISPLAY;
-  EGLContext context_ = EGL_NO_CONTEXT;
-  bool initialized_ = false;
-};
-
-class OsMesaContext final : public HeadlessContext {
- public:
-  OsMesaContext() {
-    const int attribs[] = {OSMESA_FORMAT,
-                           OSMESA_RGBA,
-                           OSMESA_DEPTH_BITS,
-                           0,
-                           OSMESA_STENCIL_BITS,
-                           0,
-                           OSMESA_ACCUM_BITS,
-                           0,
-                           OSMESA_PROFILE,
-                           OSMESA_CORE_PROFILE,
-                           OSMESA_CONTEXT_MAJOR_VERSION,
-                           3,
-                           OSMESA_CONTEXT_MINOR_VERSION,
-                           3,
-                           0};
-    context_ = OSMesaCreateContextAttribs(attribs, nullptr);
-    if (context_ == nullptr) Fail("OSMesa: cannot create an OpenGL 3.3 core context");
-  }
-  ~OsMesaContext() override { OSMesaDestroyContext(context_); }
-
-  void MakeCurrent() override {
-    // The window-system buffer is never drawn to (everything goes to framebuffer objects).
-    if (!OSMesaMakeCurrent(context_, buffer_, GL_UNSIGNED_BYTE, 1, 1))
-      Fail("OSMesa: OSMesaMakeCurrent failed");
-  }
-  void Release() override { OSMesaMakeCurrent(nullptr, nullptr, 0, 0, 0); }
-  GlProc Proc(const char* name) const override { return OSMesaGetProcAddress(name); }
-
- private:
-  OSMesaContext context_ = nullptr;
-  unsigned char buffer_[4] = {0, 0, 0, 0};
-};
-
-// The GL entry points this file uses, from the context's GetProcAddress.
-#define TWIN_GL_FUNCTIONS(X)                                   \
-  X(decltype(&::glGetError), GetError)                         \
-  X(decltype(&::glGetIntegerv), GetIntegerv)                   \
-  X(decltype(&::glViewport), Viewport)                         \
-  X(decltype(&::glEnable), Enable)                             \
-  X(decltype(&::glDepthFunc), DepthFunc)                       \
-  X(decltype(&::glDrawElements), DrawElements)                 \
-  X(decltype(&::glReadBuffer), ReadBuffer)                     \
-  X(decltype(&::glReadPixels), ReadPixels)                     \
-  X(decltype(&::glPixelStorei), PixelStorei)                   \
-  X(decltype(&::glFinish), Finish)                             \
-  X(PFNGLGENFRAMEBUFFERSPROC, GenFramebuffers)                 \
-  X(PFNGLBINDFRAMEBUFFERPROC, BindFramebuffer)                 \
-  X(PFNGLFRAMEBUFFERRENDERBUFFERPROC, FramebufferRenderbuffer) \
-  X(PFNGLCHECKFRAMEBUFFERSTATUSPROC, CheckFramebufferStatus)   \
-  X(PFNGLDELETEFRAMEBUFFERSPROC, DeleteFramebuffers)           \
-  X(PFNGLGENRENDERBUFFERSPROC, GenRenderbuffers)               \
-  X(PFNGLBINDRENDERBUFFERPROC, BindRenderbuffer)               \
-  X(PFNGLRENDERBUFFERSTORAGEPROC, RenderbufferStorage)         \
-  X(PFNGLDELETERENDERBUFFERSPROC, DeleteRenderbuffers)         \
-  X(PFNGLDRAWBUFFERSPROC, DrawBuffers)                         \
-  X(PFNGLCLEARBUFFERUIVPROC, ClearBufferuiv)                   \
-  X(PFNGLCLEARBUFFERFVPROC, ClearBufferfv)                     \
-  X(PFNGLCREATESHADERPROC, CreateShader)                       \
-  X(PFNGLSHADERSOURCEPROC, ShaderSource)                       \
-  X(PFNGLCOMPILESHADERPROC, CompileShader)                     \
-  X(PFNGLGETSHADERIVPROC, GetShaderiv)                         \
-  X(PFNGLGETSHADERINFOLOGPROC, GetShaderInfoLog)               \
-  X(PFNGLDELETESHADERPROC, DeleteShader)                       \
-  X(PFNGLCREATEPROGRAMPROC, CreateProgram)                     \
-  X(PFNGLATTACHSHADERPROC, AttachShader)                       \
-  X(PFNGLLINKPROGRAMPROC, LinkProgram)                         \
-  X(PFNGLGETPROGRAMIVPROC, GetProgramiv)                       \
-  X(PFNGLGETPROGRAMINFOLOGPROC, GetProgramInfoLog)             \
-  X(PFNGLDELETEPROGRAMPROC, DeleteProgram)                     \
-  X(PFNGLUSEPROGRAMPROC, UseProgram)                           \
-  X(PFNGLGETUNIFORMLOCATIONPROC, GetUniformLocation)           \
-  X(PFNGLUNIFORMMATRIX4FVPROC, UniformMatrix4fv)               \
-  X(PFNGLUNIFORM1UIPROC, Uniform1ui)                           \
-  X(PFNGLGENVERTEXARRAYSPROC, GenVertexArrays)                 \
-  X(PFNGLBINDVERTEXARRAYPROC, BindVertexArray)                 \
-  X(PFNGLDELETEVERTEXARRAYSPROC, DeleteVertexArrays)           \
-  X(PFNGLGENBUFFERSPROC, GenBuffers)                           \
-  X(PFNGLBINDBUFFERPROC, BindBuffer)                           \
-  X(PFNGLBUFFERDATAPROC, BufferData)                           \
-  X(PFNGLDELETEBUFFERSPROC, DeleteBuffers)                     \
-  X(PFNGLVERTEXATTRIBPOINTERPROC, VertexAttribPointer)         \
-  X(PFNGLENABLEVERTEXATTRIBARRAYPROC, EnableVertexAttribArray)
-
-struct Gl {
-#define TWIN_GL_DECLARE(type, name) type name = nullptr;
-  TWIN_GL_FUNCTIONS(TWIN_GL_DECLARE)
-#undef TWIN_GL_DECLARE
-
-  void Load(const HeadlessContext& c) {
-#define TWIN_GL_LOAD(type, name)                     \
-  name = reinterpret_cast<type>(c.Proc("gl" #name)); \
-  if (name == nullptr) Fail("the context has no gl" #name);
-    TWIN_GL_FUNCTIONS(TWIN_GL_LOAD)
-#undef TWIN_GL_LOAD
-  }
-
-  void Check(const char* stage) const {
-    const GLenum e = GetError();
-    if (e != GL_NO_ERROR) Fail(fmt::format("GL error 0x{:04x} in {}", e, stage));
-  }
-};
-
-// The context is current exactly while one of these lives.
-class Current {
- public:
-  explicit Current(HeadlessContext* c) : c_(c) { c_->MakeCurrent(); }
-  ~Current() { c_->Release(); }
-  Current(const Current&) = delete;
-  Current& operator=(const Current&) = delete;
-
- private:
-  HeadlessContext* c_;
-};
+using gl_detail::Current;
+using gl_detail::Fail;
+using gl_detail::Gl;
+using gl_detail::HeadlessContext;
 
 constexpr const char* kVertexShader = R"(#version 330 core
 layout(location = 0) in vec3 p_in_object;
@@ -442,11 +185,7 @@ class GlRenderer final : public Renderer {
     if (rig_.options().defocus.enabled)
       throw InputError("render.backend gl needs rig.defocus.enabled false");
     if (scene_.render.shadows) throw InputError("render.backend gl needs render.shadows false");
-    if (scene_.render.gl_context == GlContext::kOsMesa) {
-      context_ = std::make_unique<OsMesaContext>();
-    } else {
-      context_ = std::make_unique<EglContext>(scene_.render.gl_context == GlContext::kEglDevice);
-    }
+    context_ = gl_detail::MakeHeadlessContext(scene_.render.gl_context);
     meshes_.resize(scene_.objects.size());
     objects_.resize(scene_.objects.size());
     for (size_t i = 0; i < scene_.objects.size(); ++i) {

@@ -200,221 +200,244 @@ void PlaceInSkullFrame(const Params& p, double scale, SceneObject* o) {
   o->landmarks["lambda"] = skull_from_mesh * lambda;
 }
 
-SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::path& base,
-                       uint64_t seed, std::vector<std::string>* warnings) {
-  SceneObject o;
-  const std::string type = p.RequireString("type");
-  o.name = p.GetString("name", fmt::format("{}{}", type, index));
-  if (o.name.empty() ||
-      o.name.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_") != std::string::npos) {
-    p.Fail("name", "must be lower-case letters, digits and '_', got '" + o.name + "'");
+void ReadCheckerboard(const Params& p, SceneObject* o) {
+  o->kind = ObjectKind::kCheckerboard;
+  const std::vector<double> sq = p.GetDoubles("squares", {10, 7}, 2);
+  o->board_cols = static_cast<int>(sq[0]);
+  o->board_rows = static_cast<int>(sq[1]);
+  if (o->board_cols != sq[0] || o->board_rows != sq[1] || o->board_cols < 2 || o->board_rows < 2) {
+    p.Fail("squares", "must be two integers >= 2 (squares, not inner corners)");
   }
-  if (type == "checkerboard") {
-    o.kind = ObjectKind::kCheckerboard;
-    const std::vector<double> sq = p.GetDoubles("squares", {10, 7}, 2);
-    o.board_cols = static_cast<int>(sq[0]);
-    o.board_rows = static_cast<int>(sq[1]);
-    if (o.board_cols != sq[0] || o.board_rows != sq[1] || o.board_cols < 2 || o.board_rows < 2) {
-      p.Fail("squares", "must be two integers >= 2 (squares, not inner corners)");
+  o->board_square_mm = p.GetDouble("square_mm", 0.5);
+  p.CheckRange("square_mm", o->board_square_mm, 1e-3, 1e4);
+  const double margin = p.GetDouble("margin_mm", o->board_square_mm);
+  p.CheckRange("margin_mm", margin, 0, 1e4);
+  o->mesh = MakeCheckerboard(o->board_cols, o->board_rows, o->board_square_mm, margin);
+}
+
+void ReadPlate(const Params& p, SceneObject* o) {
+  o->kind = ObjectKind::kPlate;
+  const std::vector<double> size = p.GetDoubles("size_mm", {80, 50}, 2);
+  p.CheckRange("size_mm", size[0], 1e-3, 1e5);
+  p.CheckRange("size_mm", size[1], 1e-3, 1e5);
+  o->mesh = MakeRectangle(size[0], size[1]);
+  o->mesh.material.texture = TextureKind::kSpeckle;
+  o->stage_heights_mm = p.GetDoubles("stage_heights_mm", {}, 0);
+}
+
+void ReadDome(const Params& p, SceneObject* o) {
+  o->kind = ObjectKind::kDome;
+  const std::vector<double> axes = p.GetDoubles("semi_axes_mm", {5.5, 11.5}, 2);
+  p.CheckRange("semi_axes_mm", axes[0], 1e-3, 1e4);
+  p.CheckRange("semi_axes_mm", axes[1], 1e-3, 1e4);
+  const double h = p.GetDouble("height_mm", 1.3);
+  p.CheckRange("height_mm", h, 0, 1e4);
+  const int rings = p.GetInt("rings", 96);
+  p.CheckRange("rings", rings, 2, 4096);
+  o->mesh = MakeDome(axes[0], axes[1], h, rings);
+  o->mesh.material.texture = TextureKind::kSpeckle;
+  o->mesh.material.albedo = {0.93f, 0.86f, 0.74f};
+  o->mesh.material.albedo_dark = {0.55f, 0.45f, 0.36f};
+  o->mesh.material.specular = 0.3;
+}
+
+// A skull's grid, texture size and bone look (its `appearance`).
+SpecimenOptions ReadSpecimenOptions(const Params& p) {
+  SpecimenOptions so;
+  so.grid = p.GetInt("grid", 160);
+  p.CheckRange("grid", so.grid, 8, 2048);
+  so.texture_rows = p.GetInt("texture_rows", 1024);
+  p.CheckRange("texture_rows", so.texture_rows, 16, 8192);
+  // The bone's look, for datasets: unset keys keep the specimen's own.
+  const Params look = p.Child("appearance");
+  auto look_double = [&](const char* key, double lo, double hi) -> std::optional<double> {
+    if (!look.Has(key)) return std::nullopt;
+    const double v = look.GetDouble(key, 0);
+    look.CheckRange(key, v, lo, hi);
+    return v;
+  };
+  auto look_int = [&](const char* key, int lo, int hi) -> std::optional<int> {
+    if (!look.Has(key)) return std::nullopt;
+    const int v = look.GetInt(key, 0);
+    look.CheckRange(key, v, lo, hi);
+    return v;
+  };
+  SkullAppearance& a = so.appearance;
+  a.pinkness = look_double("pinkness", 0, 1);
+  a.mottle = look_double("mottle", 0, 1);
+  a.suture_contrast = look_double("suture_contrast", 0, 1);
+  a.suture_half_width_mm = look_double("suture_half_width_mm", 0.01, 1);
+  a.vessels = look_int("vessels", 0, 100);
+  a.blood_spots = look_int("blood_spots", 0, 100);
+  a.translucency = look_double("translucency", 0, 1);
+  a.parietal_pallor = look_double("parietal_pallor", 0, 1);
+  a.brain_vessels = look_int("brain_vessels", 0, 100);
+  a.suture_blood = look_double("suture_blood", 0, 1);
+  a.dry_patches = look_double("dry_patches", 0, 1);
+  a.blood_pools = look_int("blood_pools", 0, 100);
+  if (const std::optional<int> t = look_int("texture_seed", 0, 2147483647))
+    a.texture_seed = static_cast<uint64_t>(*t);
+  return so;
+}
+
+// One source: a procedural individual (seed), a micro-CT volume, a skull mesh, or a folder
+// written by `mscs-twin skull`.
+SkullSpecimen ReadSpecimen(const Params& p, const std::filesystem::path& base,
+                           const SpecimenOptions& so) {
+  const int sources = p.Has("seed") + p.Has("ct") + p.Has("mesh") + p.Has("folder");
+  if (sources > 1) p.Fail("seed", "give one of seed, ct, mesh, folder");
+  auto resolve = [&](const Params& q, const std::string& key) {
+    std::filesystem::path f = q.RequireString(key);
+    return f.is_relative() ? base / f : f;
+  };
+  SkullSpecimen spec;
+  try {
+    if (p.Has("ct")) {
+      const Params ct = p.Child("ct");
+      CtSpecimenInput in;
+      in.volume = resolve(ct, "volume");
+      in.landmarks = resolve(ct, "landmarks");
+      in.bregma_id = ct.RequireString("bregma");
+      in.lambda_id = ct.RequireString("lambda");
+      in.threshold = ct.GetDouble("threshold", in.threshold);
+      in.triangles = ct.GetInt("triangles", in.triangles);
+      ct.CheckRange("triangles", in.triangles, 1000, 20000000);
+      spec = CtSpecimen(in, so);
+    } else if (p.Has("mesh")) {
+      const Params m = p.Child("mesh");
+      const double scale = UnitsToMm(m);
+      LandmarkedMesh in = LoadSkullMesh(resolve(m, "path"), scale);
+      in.bregma = m.GetVec3("bregma", {}) * scale;
+      in.lambda = m.GetVec3("lambda", {}) * scale;
+      if (!m.Has("bregma") || !m.Has("lambda")) m.Fail("bregma", "needs bregma and lambda");
+      if (m.Has("dorsal")) in.dorsal = m.GetVec3("dorsal", {});
+      spec = MeshSpecimen(std::move(in), so);
+    } else if (p.Has("folder")) {
+      spec = FolderSpecimen(resolve(p, "folder"), so);
+    } else {
+      const int seed = p.GetInt("seed", 0);
+      p.CheckRange("seed", seed, 0, 2147483647);
+      spec = ProceduralSpecimen(static_cast<uint64_t>(seed), so);
     }
-    o.board_square_mm = p.GetDouble("square_mm", 0.5);
-    p.CheckRange("square_mm", o.board_square_mm, 1e-3, 1e4);
-    const double margin = p.GetDouble("margin_mm", o.board_square_mm);
-    p.CheckRange("margin_mm", margin, 0, 1e4);
-    o.mesh = MakeCheckerboard(o.board_cols, o.board_rows, o.board_square_mm, margin);
-  } else if (type == "plate") {
-    o.kind = ObjectKind::kPlate;
-    const std::vector<double> size = p.GetDoubles("size_mm", {80, 50}, 2);
-    p.CheckRange("size_mm", size[0], 1e-3, 1e5);
-    p.CheckRange("size_mm", size[1], 1e-3, 1e5);
-    o.mesh = MakeRectangle(size[0], size[1]);
-    o.mesh.material.texture = TextureKind::kSpeckle;
-    o.stage_heights_mm = p.GetDoubles("stage_heights_mm", {}, 0);
-  } else if (type == "dome") {
-    o.kind = ObjectKind::kDome;
-    const std::vector<double> axes = p.GetDoubles("semi_axes_mm", {5.5, 11.5}, 2);
-    p.CheckRange("semi_axes_mm", axes[0], 1e-3, 1e4);
-    p.CheckRange("semi_axes_mm", axes[1], 1e-3, 1e4);
-    const double h = p.GetDouble("height_mm", 1.3);
-    p.CheckRange("height_mm", h, 0, 1e4);
-    const int rings = p.GetInt("rings", 96);
-    p.CheckRange("rings", rings, 2, 4096);
-    o.mesh = MakeDome(axes[0], axes[1], h, rings);
-    o.mesh.material.texture = TextureKind::kSpeckle;
-    o.mesh.material.albedo = {0.93f, 0.86f, 0.74f};
-    o.mesh.material.albedo_dark = {0.55f, 0.45f, 0.36f};
-    o.mesh.material.specular = 0.3;
-  } else if (type == "skull") {
-    o.kind = ObjectKind::kSkull;
-    SpecimenOptions so;
-    so.grid = p.GetInt("grid", 160);
-    p.CheckRange("grid", so.grid, 8, 2048);
-    so.texture_rows = p.GetInt("texture_rows", 1024);
-    p.CheckRange("texture_rows", so.texture_rows, 16, 8192);
-    // The bone's look, for datasets: unset keys keep the specimen's own.
-    const Params look = p.Child("appearance");
-    auto look_double = [&](const char* key, double lo, double hi) -> std::optional<double> {
-      if (!look.Has(key)) return std::nullopt;
-      const double v = look.GetDouble(key, 0);
-      look.CheckRange(key, v, lo, hi);
-      return v;
-    };
-    auto look_int = [&](const char* key, int lo, int hi) -> std::optional<int> {
-      if (!look.Has(key)) return std::nullopt;
-      const int v = look.GetInt(key, 0);
-      look.CheckRange(key, v, lo, hi);
-      return v;
-    };
-    SkullAppearance& a = so.appearance;
-    a.pinkness = look_double("pinkness", 0, 1);
-    a.mottle = look_double("mottle", 0, 1);
-    a.suture_contrast = look_double("suture_contrast", 0, 1);
-    a.suture_half_width_mm = look_double("suture_half_width_mm", 0.01, 1);
-    a.vessels = look_int("vessels", 0, 100);
-    a.blood_spots = look_int("blood_spots", 0, 100);
-    a.translucency = look_double("translucency", 0, 1);
-    a.parietal_pallor = look_double("parietal_pallor", 0, 1);
-    a.brain_vessels = look_int("brain_vessels", 0, 100);
-    a.suture_blood = look_double("suture_blood", 0, 1);
-    a.dry_patches = look_double("dry_patches", 0, 1);
-    a.blood_pools = look_int("blood_pools", 0, 100);
-    if (const std::optional<int> t = look_int("texture_seed", 0, 2147483647))
-      a.texture_seed = static_cast<uint64_t>(*t);
-    // One source: a procedural individual (seed), a micro-CT volume, a skull mesh, or a folder
-    // written by `mscs-twin skull`.
-    const int sources = p.Has("seed") + p.Has("ct") + p.Has("mesh") + p.Has("folder");
-    if (sources > 1) p.Fail("seed", "give one of seed, ct, mesh, folder");
-    auto resolve = [&](const Params& q, const std::string& key) {
-      std::filesystem::path f = q.RequireString(key);
-      return f.is_relative() ? base / f : f;
-    };
-    SkullSpecimen spec;
-    try {
-      if (p.Has("ct")) {
-        const Params ct = p.Child("ct");
-        CtSpecimenInput in;
-        in.volume = resolve(ct, "volume");
-        in.landmarks = resolve(ct, "landmarks");
-        in.bregma_id = ct.RequireString("bregma");
-        in.lambda_id = ct.RequireString("lambda");
-        in.threshold = ct.GetDouble("threshold", in.threshold);
-        in.triangles = ct.GetInt("triangles", in.triangles);
-        ct.CheckRange("triangles", in.triangles, 1000, 20000000);
-        spec = CtSpecimen(in, so);
-      } else if (p.Has("mesh")) {
-        const Params m = p.Child("mesh");
-        const double scale = UnitsToMm(m);
-        LandmarkedMesh in = LoadSkullMesh(resolve(m, "path"), scale);
-        in.bregma = m.GetVec3("bregma", {}) * scale;
-        in.lambda = m.GetVec3("lambda", {}) * scale;
-        if (!m.Has("bregma") || !m.Has("lambda")) m.Fail("bregma", "needs bregma and lambda");
-        if (m.Has("dorsal")) in.dorsal = m.GetVec3("dorsal", {});
-        spec = MeshSpecimen(std::move(in), so);
-      } else if (p.Has("folder")) {
-        spec = FolderSpecimen(resolve(p, "folder"), so);
-      } else {
-        const int seed = p.GetInt("seed", 0);
-        p.CheckRange("seed", seed, 0, 2147483647);
-        spec = ProceduralSpecimen(static_cast<uint64_t>(seed), so);
-      }
-    } catch (const InputError& e) {
-      p.Fail("type", std::string("skull: ") + e.what());
-    }
-    o.mesh = std::move(spec.mesh);
-    spec.mesh = TriangleMesh();
-    o.landmarks = spec.landmarks;
-    o.specimen = std::make_shared<const SkullSpecimen>(std::move(spec));
-  } else if (type == "box") {
-    o.kind = ObjectKind::kBox;
-    const Eigen::Vector3d size = p.GetVec3("size_mm", {4, 20, 4});
-    for (int i = 0; i < 3; ++i) p.CheckRange("size_mm", size[i], 1e-3, 1e5);
-    o.mesh = MakeBox(size);
-  } else if (type == "flap") {
-    o.kind = ObjectKind::kFlap;
-    const std::vector<double> size = p.GetDoubles("size_mm", {6, 14}, 2);
-    p.CheckRange("size_mm", size[0], 1e-2, 1e4);
-    p.CheckRange("size_mm", size[1], 1e-2, 1e4);
-    const double t = p.GetDouble("thickness_mm", 0.8);
-    p.CheckRange("thickness_mm", t, 1e-3, 100);
-    const double bend = p.GetDouble("bend_radius_mm", 8);
-    p.CheckRange("bend_radius_mm", bend, 0, 1e5);
-    if (bend > 0 && bend < size[0] / 2)
-      p.Fail("bend_radius_mm", "must be 0 or at least half the flap's width");
-    o.mesh = MakeFlap(size[0], size[1], t, bend);
-  } else if (type == "head") {
-    o.kind = ObjectKind::kHead;
-    HeadParams h;
-    const std::string coat = p.GetString("coat", "black");
-    if (!ParseCoat(coat, &h.coat))
-      p.Fail("coat", "must be one of black, agouti, white, grey; got '" + coat + "'");
-    const std::vector<double> centre = p.GetDoubles("opening_center_mm", {0, -2.0}, 2);
-    const std::vector<double> axes = p.GetDoubles("opening_mm", {5.5, 8.0}, 2);
-    for (int i = 0; i < 2; ++i) {
-      p.CheckRange("opening_center_mm", centre[i], -10, 10);
-      p.CheckRange("opening_mm", axes[i], 1, 15);
-    }
-    h.opening_center_mm = {centre[0], centre[1]};
-    h.opening_mm = {axes[0], axes[1]};
-    h.skin_lift_mm = p.GetDouble("skin_lift_mm", h.skin_lift_mm);
-    p.CheckRange("skin_lift_mm", h.skin_lift_mm, 0, 5);
-    h.skin_edge_mm = p.GetDouble("skin_edge_mm", h.skin_edge_mm);
-    p.CheckRange("skin_edge_mm", h.skin_edge_mm, 0, 3);
-    h.hair_length_mm = p.GetDouble("hair_length_mm", h.hair_length_mm);
-    p.CheckRange("hair_length_mm", h.hair_length_mm, 0.1, 10);
-    h.hair_angle_deg = p.GetDouble("hair_angle_deg", h.hair_angle_deg);
-    p.CheckRange("hair_angle_deg", h.hair_angle_deg, -180, 180);
-    h.hair_density = p.GetDouble("hair_density", h.hair_density);
-    p.CheckRange("hair_density", h.hair_density, 0, 4);
-    h.ears = p.GetBool("ears", h.ears);
-    h.eyes = p.GetBool("eyes", h.eyes);
-    h.whiskers = p.GetInt("whiskers", h.whiskers);
-    p.CheckRange("whiskers", h.whiskers, 0, 200);
-    h.texel_mm = p.GetDouble("texel_mm", h.texel_mm);
-    p.CheckRange("texel_mm", h.texel_mm, 0.01, 0.5);
-    const int head_seed = p.GetInt("seed", 0);
-    p.CheckRange("seed", head_seed, 0, 2147483647);
-    h.seed = head_seed ? static_cast<uint64_t>(head_seed) : Mix64(seed ^ Mix64(index + 1));
-    Eigen::Vector3d fur;
-    o.mesh = MakeHead(h, &fur);
-    o.landmarks["fur"] = fur;
-  } else if (type == "drill") {
-    o.kind = ObjectKind::kDrill;
-    const double r = p.GetDouble("radius_mm", 0.25), len = p.GetDouble("length_mm", 12),
-                 tip = p.GetDouble("tip_length_mm", 0.5);
-    p.CheckRange("radius_mm", r, 1e-3, 100);
-    p.CheckRange("length_mm", len, 1e-2, 1e4);
-    p.CheckRange("tip_length_mm", tip, 1e-3, len * 0.99);
-    o.mesh = MakeDrill(r, len, tip);
-  } else if (type == "mesh") {
-    o.kind = ObjectKind::kMesh;
-    std::filesystem::path path = p.RequireString("path");
-    if (path.is_relative()) path = base / path;
-    const double scale = UnitsToMm(p);
-    size_t dropped = 0;
-    try {
-      o.mesh = LoadMesh(path, scale);
-      dropped = ValidateMesh(&o.mesh, path.string());
-    } catch (const InputError& e) {
-      p.Fail("path", std::string("names an unusable mesh: ") + e.what());
-    }
-    // Repairs and oddities are warnings: the renderer needs no closed surface.
-    if (dropped > 0) {
-      warnings->push_back(fmt::format("{}: mesh '{}': dropped {} zero-area faces", p.file(),
-                                      path.string(), dropped));
-    }
-    const MeshTopology topo = InspectTopology(o.mesh);
-    if (topo.boundary_edges > 0 || topo.nonmanifold_edges > 0) {
-      warnings->push_back(
-          fmt::format("{}: mesh '{}' is not closed: {} boundary edges (holes), {} non-manifold "
-                      "edges; rendered as it is",
-                      p.file(), path.string(), topo.boundary_edges, topo.nonmanifold_edges));
-    }
-    if (p.Has("landmarks")) PlaceInSkullFrame(p, scale, &o);
-  } else {
-    p.Fail("type",
-           "must be one of checkerboard, plate, dome, skull, box, flap, drill, head, mesh; got '" +
-               type + "'");
+  } catch (const InputError& e) {
+    p.Fail("type", std::string("skull: ") + e.what());
   }
+  return spec;
+}
+
+void ReadSkull(const Params& p, const std::filesystem::path& base, SceneObject* o) {
+  o->kind = ObjectKind::kSkull;
+  const SpecimenOptions so = ReadSpecimenOptions(p);
+  SkullSpecimen spec = ReadSpecimen(p, base, so);
+  o->mesh = std::move(spec.mesh);
+  spec.mesh = TriangleMesh();
+  o->landmarks = spec.landmarks;
+  o->specimen = std::make_shared<const SkullSpecimen>(std::move(spec));
+}
+
+void ReadBox(const Params& p, SceneObject* o) {
+  o->kind = ObjectKind::kBox;
+  const Eigen::Vector3d size = p.GetVec3("size_mm", {4, 20, 4});
+  for (int i = 0; i < 3; ++i) p.CheckRange("size_mm", size[i], 1e-3, 1e5);
+  o->mesh = MakeBox(size);
+}
+
+void ReadFlap(const Params& p, SceneObject* o) {
+  o->kind = ObjectKind::kFlap;
+  const std::vector<double> size = p.GetDoubles("size_mm", {6, 14}, 2);
+  p.CheckRange("size_mm", size[0], 1e-2, 1e4);
+  p.CheckRange("size_mm", size[1], 1e-2, 1e4);
+  const double t = p.GetDouble("thickness_mm", 0.8);
+  p.CheckRange("thickness_mm", t, 1e-3, 100);
+  const double bend = p.GetDouble("bend_radius_mm", 8);
+  p.CheckRange("bend_radius_mm", bend, 0, 1e5);
+  if (bend > 0 && bend < size[0] / 2)
+    p.Fail("bend_radius_mm", "must be 0 or at least half the flap's width");
+  o->mesh = MakeFlap(size[0], size[1], t, bend);
+}
+
+// `index` and the scene's `seed` give the head's own seed when it names none.
+void ReadHead(const Params& p, size_t index, uint64_t seed, SceneObject* o) {
+  o->kind = ObjectKind::kHead;
+  HeadParams h;
+  const std::string coat = p.GetString("coat", "black");
+  if (!ParseCoat(coat, &h.coat))
+    p.Fail("coat", "must be one of black, agouti, white, grey; got '" + coat + "'");
+  const std::vector<double> centre = p.GetDoubles("opening_center_mm", {0, -2.0}, 2);
+  const std::vector<double> axes = p.GetDoubles("opening_mm", {5.5, 8.0}, 2);
+  for (int i = 0; i < 2; ++i) {
+    p.CheckRange("opening_center_mm", centre[i], -10, 10);
+    p.CheckRange("opening_mm", axes[i], 1, 15);
+  }
+  h.opening_center_mm = {centre[0], centre[1]};
+  h.opening_mm = {axes[0], axes[1]};
+  h.skin_lift_mm = p.GetDouble("skin_lift_mm", h.skin_lift_mm);
+  p.CheckRange("skin_lift_mm", h.skin_lift_mm, 0, 5);
+  h.skin_edge_mm = p.GetDouble("skin_edge_mm", h.skin_edge_mm);
+  p.CheckRange("skin_edge_mm", h.skin_edge_mm, 0, 3);
+  h.hair_length_mm = p.GetDouble("hair_length_mm", h.hair_length_mm);
+  p.CheckRange("hair_length_mm", h.hair_length_mm, 0.1, 10);
+  h.hair_angle_deg = p.GetDouble("hair_angle_deg", h.hair_angle_deg);
+  p.CheckRange("hair_angle_deg", h.hair_angle_deg, -180, 180);
+  h.hair_density = p.GetDouble("hair_density", h.hair_density);
+  p.CheckRange("hair_density", h.hair_density, 0, 4);
+  h.ears = p.GetBool("ears", h.ears);
+  h.eyes = p.GetBool("eyes", h.eyes);
+  h.whiskers = p.GetInt("whiskers", h.whiskers);
+  p.CheckRange("whiskers", h.whiskers, 0, 200);
+  h.texel_mm = p.GetDouble("texel_mm", h.texel_mm);
+  p.CheckRange("texel_mm", h.texel_mm, 0.01, 0.5);
+  const int head_seed = p.GetInt("seed", 0);
+  p.CheckRange("seed", head_seed, 0, 2147483647);
+  h.seed = head_seed ? static_cast<uint64_t>(head_seed) : Mix64(seed ^ Mix64(index + 1));
+  Eigen::Vector3d fur;
+  o->mesh = MakeHead(h, &fur);
+  o->landmarks["fur"] = fur;
+}
+
+void ReadDrill(const Params& p, SceneObject* o) {
+  o->kind = ObjectKind::kDrill;
+  const double r = p.GetDouble("radius_mm", 0.25), len = p.GetDouble("length_mm", 12),
+               tip = p.GetDouble("tip_length_mm", 0.5);
+  p.CheckRange("radius_mm", r, 1e-3, 100);
+  p.CheckRange("length_mm", len, 1e-2, 1e4);
+  p.CheckRange("tip_length_mm", tip, 1e-3, len * 0.99);
+  o->mesh = MakeDrill(r, len, tip);
+}
+
+void ReadMeshObject(const Params& p, const std::filesystem::path& base,
+                    std::vector<std::string>* warnings, SceneObject* o) {
+  o->kind = ObjectKind::kMesh;
+  std::filesystem::path path = p.RequireString("path");
+  if (path.is_relative()) path = base / path;
+  const double scale = UnitsToMm(p);
+  size_t dropped = 0;
+  try {
+    o->mesh = LoadMesh(path, scale);
+    dropped = ValidateMesh(&o->mesh, path.string());
+  } catch (const InputError& e) {
+    p.Fail("path", std::string("names an unusable mesh: ") + e.what());
+  }
+  // Repairs and oddities are warnings: the renderer needs no closed surface.
+  if (dropped > 0) {
+    warnings->push_back(
+        fmt::format("{}: mesh '{}': dropped {} zero-area faces", p.file(), path.string(), dropped));
+  }
+  const MeshTopology topo = InspectTopology(o->mesh);
+  if (topo.boundary_edges > 0 || topo.nonmanifold_edges > 0) {
+    warnings->push_back(
+        fmt::format("{}: mesh '{}' is not closed: {} boundary edges (holes), {} non-manifold "
+                    "edges; rendered as it is",
+                    p.file(), path.string(), topo.boundary_edges, topo.nonmanifold_edges));
+  }
+  if (p.Has("landmarks")) PlaceInSkullFrame(p, scale, o);
+}
+
+// The keys every type shares, after the type's own: the material over the type's defaults, then
+// the textures made from it.
+void ReadObjectMaterial(const Params& p, size_t index, const std::filesystem::path& base,
+                        uint64_t seed, SceneObject* obj) {
+  SceneObject& o = *obj;
   o.mesh.material.texture_seed = Mix64(seed ^ Mix64(index + 1));
   ReadMaterial(p.Child("material"), base, &o.mesh.material);
   if (o.kind == ObjectKind::kMesh) ReadLabelsByMaterial(p.Child("material"), &o.mesh);
@@ -437,6 +460,41 @@ SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::pat
     if (o.mesh.uvs.empty() && !o.mesh.material.planar)
       p.Fail("material", "uses an image texture but the mesh has no UV coordinates");
   }
+}
+
+SceneObject ReadObject(const Params& p, size_t index, const std::filesystem::path& base,
+                       uint64_t seed, std::vector<std::string>* warnings) {
+  SceneObject o;
+  const std::string type = p.RequireString("type");
+  o.name = p.GetString("name", fmt::format("{}{}", type, index));
+  if (o.name.empty() ||
+      o.name.find_first_not_of("abcdefghijklmnopqrstuvwxyz0123456789_") != std::string::npos) {
+    p.Fail("name", "must be lower-case letters, digits and '_', got '" + o.name + "'");
+  }
+  if (type == "checkerboard") {
+    ReadCheckerboard(p, &o);
+  } else if (type == "plate") {
+    ReadPlate(p, &o);
+  } else if (type == "dome") {
+    ReadDome(p, &o);
+  } else if (type == "skull") {
+    ReadSkull(p, base, &o);
+  } else if (type == "box") {
+    ReadBox(p, &o);
+  } else if (type == "flap") {
+    ReadFlap(p, &o);
+  } else if (type == "head") {
+    ReadHead(p, index, seed, &o);
+  } else if (type == "drill") {
+    ReadDrill(p, &o);
+  } else if (type == "mesh") {
+    ReadMeshObject(p, base, warnings, &o);
+  } else {
+    p.Fail("type",
+           "must be one of checkerboard, plate, dome, skull, box, flap, drill, head, mesh; got '" +
+               type + "'");
+  }
+  ReadObjectMaterial(p, index, base, seed, &o);
   BakeSpeckle(&o.mesh);
   o.rig_from_object = ReadPose(p.Child("pose"));
   const Params motion = p.Child("motion");

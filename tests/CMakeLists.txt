@@ -103,6 +103,10 @@ add_test(NAME layering
          COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.py ${PROJECT_SOURCE_DIR}
                  ${CMAKE_CURRENT_BINARY_DIR}/layering_links.txt)
 set_tests_properties(layering PROPERTIES LABELS unit)
+# The size rules (docs/design.md, "Sizes"): functions, files and the CLI's ceiling.
+add_test(NAME size_rules COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_sizes.py
+                                 ${PROJECT_SOURCE_DIR})
+set_tests_properties(size_rules PROPERTIES LABELS unit)
 
 # Every option of every command at its extremes (docs/robustness.md), on small valid inputs made
 # first; about 10 minutes on 2 cores.

@@ -11,6 +11,7 @@ add_library(twin_validation
   cli/bench_commands.cpp
   cli/dataset_command.cpp
   cli/segment_commands.cpp
+  segmentation/segment_files.cpp
   ground_truth/ground_truth.cpp
   experiments/experiment_options.cpp
   experiments/twin_calibration.cpp

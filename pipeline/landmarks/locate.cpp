@@ -180,53 +180,78 @@ void LocateOptions::Check() const {
     throw InputError("locate: need 0 < min_bregma_lambda_mm < max_bregma_lambda_mm");
 }
 
-LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const LocateOptions& o) {
-  o.Check();
-  if (labels.empty() || labels.type() != CV_8UC1)
-    throw InputError("locate: labels must be a non-empty 8-bit single-channel image");
-  if (!(pixel_um > 0 && std::isfinite(pixel_um)))
-    throw InputError(fmt::format("locate: pixel_um must be > 0, got {}", pixel_um));
-  LocateResult r;
-  r.pixel_um = pixel_um;
-  const double mm_px = pixel_um / 1000;
-  std::vector<Eigen::Vector2d> midline, coronal, lambdoid;
+namespace {
+
+// What the steps of LocateFromLabels share: the labels, their suture pixels, the midline (t along
+// it, n across, px) and the junctions on it.
+struct Sutures {
+  const cv::Mat& labels;
+  const LocateOptions& o;
+  const double mm_px;
+  std::vector<Eigen::Vector2d> midline{}, coronal{}, lambdoid{};
+  Line line{};
+  Eigen::Vector2d v{0, 0};  // across the line
+  double reach_px = 0;
+  double tb = 0, tl = 0, cb = 0, cl = 0;  // the junctions along the line, and their curvatures
+  double lo = 0, hi = 0, rostral = 0;     // the junctions' span, and the sign of rostral along t
+};
+
+// The pixels of each suture, counted into r.
+void CollectSutures(Sutures& s, LocateResult& r) {
+  const cv::Mat& labels = s.labels;
   for (int y = 0; y < labels.rows; ++y) {
     const uint8_t* row = labels.ptr<uint8_t>(y);
     for (int x = 0; x < labels.cols; ++x) {
       const uint8_t l = row[x];
       if (l < 5) ++r.suture_pixels[l];
-      if (l == kInterfrontal || l == kSagittal) midline.emplace_back(x, y);
-      if (l == kCoronal) coronal.emplace_back(x, y);
-      if (l == kLambdoid) lambdoid.emplace_back(x, y);
+      if (l == kInterfrontal || l == kSagittal) s.midline.emplace_back(x, y);
+      if (l == kCoronal) s.coronal.emplace_back(x, y);
+      if (l == kLambdoid) s.lambdoid.emplace_back(x, y);
     }
   }
-  if (static_cast<int>(midline.size()) < o.min_midline_pixels) {
+}
+
+// The straight midline through the sagittal and interfrontal pixels. False (r.reason set) when
+// there is none.
+bool FitLine(Sutures& s, LocateResult& r) {
+  const LocateOptions& o = s.o;
+  if (static_cast<int>(s.midline.size()) < o.min_midline_pixels) {
     r.reason = fmt::format("no midline: {} sagittal or interfrontal pixels (needs {})",
-                           midline.size(), o.min_midline_pixels);
-    return r;
+                           s.midline.size(), o.min_midline_pixels);
+    return false;
   }
-  const Line line = FitMidline(midline, std::max(1.5, o.midline_tolerance_mm / mm_px));
-  r.midline_pixels = line.inliers;
-  if (line.inliers < o.min_midline_pixels) {
+  s.line = FitMidline(s.midline, std::max(1.5, o.midline_tolerance_mm / s.mm_px));
+  r.midline_pixels = s.line.inliers;
+  if (s.line.inliers < o.min_midline_pixels) {
     r.reason = fmt::format("no straight midline: {} pixels on the best line (needs {})",
-                           line.inliers, o.min_midline_pixels);
-    return r;
+                           s.line.inliers, o.min_midline_pixels);
+    return false;
   }
-  const Eigen::Vector2d v(-line.u.y(), line.u.x());
-  const double reach_px = o.junction_reach_mm / mm_px;
-  auto near_line = [&](const std::vector<Eigen::Vector2d>& pts) {
-    std::vector<Eigen::Vector2d> tn;
-    for (const Eigen::Vector2d& q : pts) {
-      const double t = (q - line.p).dot(line.u), n = (q - line.p).dot(v);
-      if (std::abs(n) <= reach_px) tn.emplace_back(t, n);
-    }
-    return tn;
-  };
-  double tb = 0, tl = 0, cb = 0, cl = 0;
-  const bool fb = Junction(near_line(coronal), o.min_junction_pixels, &tb, &r.bregma.suture_pixels,
-                           &r.bregma.slope, &cb);
-  const bool fl = Junction(near_line(lambdoid), o.min_junction_pixels, &tl, &r.lambda.suture_pixels,
-                           &r.lambda.slope, &cl);
+  s.v = Eigen::Vector2d(-s.line.u.y(), s.line.u.x());
+  s.reach_px = o.junction_reach_mm / s.mm_px;
+  return true;
+}
+
+// The points near the midline in its frame (t, n).
+std::vector<Eigen::Vector2d> NearLine(const Sutures& s, const std::vector<Eigen::Vector2d>& pts) {
+  std::vector<Eigen::Vector2d> tn;
+  for (const Eigen::Vector2d& q : pts) {
+    const double t = (q - s.line.p).dot(s.line.u), n = (q - s.line.p).dot(s.v);
+    if (std::abs(n) <= s.reach_px) tn.emplace_back(t, n);
+  }
+  return tn;
+}
+
+// Bregma and lambda where the coronal and lambdoid sutures meet the midline, a plausible distance
+// apart. False (r.reason set) when either is missing or the distance is not.
+bool FindJunctions(Sutures& s, LocateResult& r) {
+  const LocateOptions& o = s.o;
+  const double mm_px = s.mm_px, reach_px = s.reach_px;
+  const Line& line = s.line;
+  const bool fb = Junction(NearLine(s, s.coronal), o.min_junction_pixels, &s.tb,
+                           &r.bregma.suture_pixels, &r.bregma.slope, &s.cb);
+  const bool fl = Junction(NearLine(s, s.lambdoid), o.min_junction_pixels, &s.tl,
+                           &r.lambda.suture_pixels, &r.lambda.slope, &s.cl);
   // Support: the junction's pixels against what a suture of 0.1 mm half-width over the reach on
   // both sides would give.
   const double full = 2 * reach_px * std::max(2.0, 0.2 / mm_px);
@@ -238,41 +263,70 @@ LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const Loca
         "needs {})",
         !fb ? "coronal" : "lambdoid", r.bregma.suture_pixels, r.lambda.suture_pixels,
         o.min_junction_pixels);
-    return r;
+    return false;
   }
+  const double tb = s.tb, tl = s.tl;
   const double d_mm = std::abs(tb - tl) * mm_px;
   if (d_mm < o.min_bregma_lambda_mm || d_mm > o.max_bregma_lambda_mm) {
     r.reason = fmt::format("bregma and lambda {:.2f} mm apart, outside [{}, {}] mm", d_mm,
                            o.min_bregma_lambda_mm, o.max_bregma_lambda_mm);
-    return r;
+    return false;
   }
   r.pair_measured = true;
   r.bregma.px = line.p + tb * line.u;  // on the straight line until the checks pass
   r.lambda.px = line.p + tl * line.u;
-  // The sagittal suture lies between them; the interfrontal, where seen, on bregma's far side.
-  int between = 0, sagittal = 0, beyond = 0, interfrontal = 0;
-  const double lo = std::min(tb, tl), hi = std::max(tb, tl), rostral = tb > tl ? 1 : -1;
+  s.lo = std::min(tb, tl);
+  s.hi = std::max(tb, tl);
+  s.rostral = tb > tl ? 1 : -1;
   // t = a + b n + c n^2 in pixels: at n = 1 mm the parabola is c / mm_px mm along the line.
-  r.bregma.bend_mm = rostral * cb / mm_px;
-  r.lambda.bend_mm = rostral * cl / mm_px;
+  r.bregma.bend_mm = s.rostral * s.cb / mm_px;
+  r.lambda.bend_mm = s.rostral * s.cl / mm_px;
+  return true;
+}
+
+// The midline sutures' pixels near the line: the sagittal ones, and those between the junctions;
+// the interfrontal ones, and those on bregma's far side.
+struct MidlineCounts {
+  int between = 0, sagittal = 0, beyond = 0, interfrontal = 0;
+};
+
+// The sagittal suture lies between them; the interfrontal, where seen, on bregma's far side.
+MidlineCounts CountMidline(const Sutures& s) {
+  const cv::Mat& labels = s.labels;
+  const Line& line = s.line;
+  const double mm_px = s.mm_px, lo = s.lo, hi = s.hi, tb = s.tb, rostral = s.rostral;
+  MidlineCounts c;
   for (int y = 0; y < labels.rows; ++y) {
     const uint8_t* row = labels.ptr<uint8_t>(y);
     for (int x = 0; x < labels.cols; ++x) {
       if (row[x] != kSagittal && row[x] != kInterfrontal) continue;
       const Eigen::Vector2d q(x, y);
-      if (std::abs((q - line.p).dot(v)) > reach_px) continue;
+      if (std::abs((q - line.p).dot(s.v)) > s.reach_px) continue;
       const double t = (q - line.p).dot(line.u);
       if (row[x] == kSagittal) {
-        ++sagittal;
-        between += t >= lo - 0.3 / mm_px && t <= hi + 0.3 / mm_px;
+        ++c.sagittal;
+        c.between += t >= lo - 0.3 / mm_px && t <= hi + 0.3 / mm_px;
       } else {
-        ++interfrontal;
-        beyond += (t - tb) * rostral > -0.3 / mm_px;
+        ++c.interfrontal;
+        c.beyond += (t - tb) * rostral > -0.3 / mm_px;
       }
     }
   }
-  // The parietals: the left on one side of the midline and the right on the other, between the
-  // junctions (a line through one parietal, or along the vault's edge, has both on one side).
+  return c;
+}
+
+// The parietals' pixels between the junctions on either side of the midline.
+struct ParietalSides {
+  double left_total = 0, right_total = 0, apart = 0;
+};
+
+// The parietals: the left on one side of the midline and the right on the other, between the
+// junctions (a line through one parietal, or along the vault's edge, has both on one side).
+// Also each junction's parietal fill, into r.
+ParietalSides MeasureParietals(const Sutures& s, LocateResult& r) {
+  const cv::Mat& labels = s.labels;
+  const Line& line = s.line;
+  const double mm_px = s.mm_px, reach_px = s.reach_px, lo = s.lo, hi = s.hi;
   int side[2][2] = {{0, 0}, {0, 0}};  // [left, right parietal][n < 0, n >= 0]
   const double band_px = kParietalBandMm / mm_px;
   int near_bregma = 0, near_lambda = 0;
@@ -281,35 +335,45 @@ LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const Loca
     for (int x = 0; x < labels.cols; ++x) {
       if (row[x] != 5 && row[x] != 6) continue;
       const Eigen::Vector2d q(x, y);
-      const double t = (q - line.p).dot(line.u), n = (q - line.p).dot(v);
+      const double t = (q - line.p).dot(line.u), n = (q - line.p).dot(s.v);
       if (t < lo || t > hi || std::abs(n) > reach_px) continue;
       ++side[row[x] - 5][n >= 0];
-      near_bregma += std::abs(t - tb) <= band_px;
-      near_lambda += std::abs(t - tl) <= band_px;
+      near_bregma += std::abs(t - s.tb) <= band_px;
+      near_lambda += std::abs(t - s.tl) <= band_px;
     }
   }
   const double band_area = 2 * reach_px * band_px;
   r.bregma.parietal_fill = near_bregma / band_area;
   r.lambda.parietal_fill = near_lambda / band_area;
-  const double left_total = side[0][0] + side[0][1], right_total = side[1][0] + side[1][1];
-  const double apart =
-      left_total > 0 && right_total > 0
-          ? std::max(side[0][0] * side[1][1], side[0][1] * side[1][0]) / (left_total * right_total)
-          : 0;
-  if (left_total < 4 * o.min_junction_pixels || right_total < 4 * o.min_junction_pixels ||
-      apart < o.min_parietal_separation) {
+  ParietalSides p;
+  p.left_total = side[0][0] + side[0][1];
+  p.right_total = side[1][0] + side[1][1];
+  p.apart = p.left_total > 0 && p.right_total > 0
+                ? std::max(side[0][0] * side[1][1], side[0][1] * side[1][0]) /
+                      (p.left_total * p.right_total)
+                : 0;
+  return p;
+}
+
+// The plausibility checks of a measured pair: the parietals either side, the coronal suture
+// square to the midline, neither suture bent caudally nor without parietal bone beside it, and
+// the midline sutures where they belong. False (r.reason set) at the first that fails.
+bool CheckPlausible(const LocateOptions& o, const MidlineCounts& m, const ParietalSides& p,
+                    LocateResult& r) {
+  if (p.left_total < 4 * o.min_junction_pixels || p.right_total < 4 * o.min_junction_pixels ||
+      p.apart < o.min_parietal_separation) {
     r.reason = fmt::format(
         "the parietals do not lie either side of the midline ({:.0f} left and {:.0f} right "
         "pixels, {:.2f} apart; needs {})",
-        left_total, right_total, apart, o.min_parietal_separation);
-    return r;
+        p.left_total, p.right_total, p.apart, o.min_parietal_separation);
+    return false;
   }
   if (std::abs(r.bregma.slope) > o.max_coronal_slope) {
     r.reason = fmt::format(
         "the coronal suture crosses the midline askew (slope {:.2f}, at most {}): the midline is "
         "not the sagittal suture",
         r.bregma.slope, o.max_coronal_slope);
-    return r;
+    return false;
   }
   struct Suture {
     const char* name;
@@ -324,44 +388,66 @@ LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const Loca
           "the {} suture bends caudally ({:.3f} mm at 1 mm from the midline, at most {} "
           "allowed): the skull upside down?",
           name, -p->bend_mm, max_caudal_bend_mm);
-      return r;
+      return false;
     }
     if (!(p->parietal_fill >= o.min_parietal_fill)) {
       r.reason = fmt::format(
           "no parietal bone next to the {} junction ({:.2f} of the band within {} mm, needs {}): "
           "a stray suture label?",
           name, p->parietal_fill, kParietalBandMm, o.min_parietal_fill);
-      return r;
+      return false;
     }
   }
-  if (sagittal < o.min_junction_pixels || between < 0.6 * sagittal) {
+  if (m.sagittal < o.min_junction_pixels || m.between < 0.6 * m.sagittal) {
     r.reason = fmt::format("the sagittal suture does not lie between them ({} of {} pixels)",
-                           between, sagittal);
-    return r;
+                           m.between, m.sagittal);
+    return false;
   }
-  if (interfrontal >= o.min_junction_pixels && beyond < 0.6 * interfrontal) {
+  if (m.interfrontal >= o.min_junction_pixels && m.beyond < 0.6 * m.interfrontal) {
     r.reason = fmt::format(
         "the interfrontal suture is not rostral of bregma ({} of {} pixels): lambda and bregma "
         "swapped?",
-        beyond, interfrontal);
-    return r;
+        m.beyond, m.interfrontal);
+    return false;
   }
+  return true;
+}
+
+// The midline sutures meander about the fitted line: each point sits where they are at its
+// junction (the mean offset of their pixels within 0.3 mm along the line and near it).
+Eigen::Vector2d OnSuture(const Sutures& s, double tj) {
+  const Line& line = s.line;
+  const double mm_px = s.mm_px;
+  std::vector<double> offsets;
+  for (const Eigen::Vector2d& q : s.midline) {
+    const double t = (q - line.p).dot(line.u), n = (q - line.p).dot(s.v);
+    if (std::abs(t - tj) <= 0.3 / mm_px && std::abs(n) <= 3 * s.o.midline_tolerance_mm / mm_px)
+      offsets.push_back(n);
+  }
+  double n = 0;
+  for (double x : offsets) n += x / static_cast<double>(offsets.size());
+  return Eigen::Vector2d(line.p + tj * line.u + n * s.v);
+}
+
+}  // namespace
+
+LocateResult LocateFromLabels(const cv::Mat& labels, double pixel_um, const LocateOptions& o) {
+  o.Check();
+  if (labels.empty() || labels.type() != CV_8UC1)
+    throw InputError("locate: labels must be a non-empty 8-bit single-channel image");
+  if (!(pixel_um > 0 && std::isfinite(pixel_um)))
+    throw InputError(fmt::format("locate: pixel_um must be > 0, got {}", pixel_um));
+  LocateResult r;
+  r.pixel_um = pixel_um;
+  Sutures s{labels, o, pixel_um / 1000};
+  CollectSutures(s, r);
+  if (!FitLine(s, r) || !FindJunctions(s, r)) return r;
+  const MidlineCounts m = CountMidline(s);
+  const ParietalSides p = MeasureParietals(s, r);
+  if (!CheckPlausible(o, m, p, r)) return r;
   r.bregma.found = r.lambda.found = true;
-  // The midline sutures meander about the fitted line: each point sits where they are at its
-  // junction (the mean offset of their pixels within 0.3 mm along the line and near it).
-  auto on_suture = [&](double tj) {
-    std::vector<double> offsets;
-    for (const Eigen::Vector2d& q : midline) {
-      const double t = (q - line.p).dot(line.u), n = (q - line.p).dot(v);
-      if (std::abs(t - tj) <= 0.3 / mm_px && std::abs(n) <= 3 * o.midline_tolerance_mm / mm_px)
-        offsets.push_back(n);
-    }
-    double n = 0;
-    for (double x : offsets) n += x / static_cast<double>(offsets.size());
-    return Eigen::Vector2d(line.p + tj * line.u + n * v);
-  };
-  r.bregma.px = on_suture(tb);
-  r.lambda.px = on_suture(tl);
+  r.bregma.px = OnSuture(s, s.tb);
+  r.lambda.px = OnSuture(s, s.tl);
   r.success = true;
   return r;
 }

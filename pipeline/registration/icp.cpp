@@ -351,11 +351,159 @@ size_t IcpTarget::size() const { return impl_->normals.size(); }
 const std::vector<Eigen::Vector3d>& IcpTarget::normals() const { return impl_->normals; }
 const std::vector<Eigen::Vector3d>& IcpTarget::gradients() const { return impl_->gradients; }
 
+namespace {
+
+// The sums of one evaluation: the normal equations, the correspondences and their distances.
+struct Evaluation {
+  Matrix6d jtj;
+  Vector6d jtr;
+  size_t count;
+  double sum_d2;
+  double Fitness(size_t n) const { return double(count) / double(n); }
+  double Rmse() const { return count ? std::sqrt(sum_d2 / double(count)) : 0.0; }
+};
+
+// What RunIcp's evaluations share: the residuals' weights, the per-source data resolved once (so
+// the inner loop only searches and accumulates), the matches carried from one evaluation to the
+// next, and the blocks' sums.
+struct IcpProblem {
+  size_t n = 0;
+  double max_d2 = 0;
+  double sqrt_geo = 0, sqrt_photo = 0;
+  bool photometric = false;
+  std::vector<Eigen::Vector3d> src{};
+  std::vector<double> src_intensity{};
+  std::vector<const Index*> index{};
+  std::vector<uint32_t> match{};  // per source point, local to its index
+  nanoflann::SearchParams search_params{};
+  size_t blocks = 0;
+  std::vector<Evaluation> partial{};
+};
+
+// Per-source data resolved once, so the inner loop only searches and accumulates.
+void ResolveSource(const io::ColoredCloud& source, const IcpTarget::Impl& tgt, bool by_class,
+                   IcpProblem& p) {
+  const size_t n = p.n;
+  p.src.resize(n);
+  p.src_intensity.resize(p.photometric ? n : 0);
+  p.index.resize(n);
+  for (size_t i = 0; i < n; ++i) {
+    p.src[i] = source.points_mm[i].cast<double>();
+    if (p.photometric) p.src_intensity[i] = Intensity(source.rgb[i]);
+    // A class the target lacks has nothing to match.
+    p.index[i] = by_class ? tgt.by_label[source.labels[i]].get() : tgt.all.get();
+  }
+  p.match.assign(n, kNoMatch);
+}
+
+// One block of the source's correspondences at `pose` and its share of the normal equations.
+void EvaluateBlock(IcpProblem& p, const Eigen::Isometry3d& pose, size_t block) {
+  const size_t n = p.n;
+  const double max_d2 = p.max_d2, sqrt_geo = p.sqrt_geo, sqrt_photo = p.sqrt_photo;
+  const bool photometric = p.photometric;
+  const std::vector<Eigen::Vector3d>& src = p.src;
+  const std::vector<double>& src_intensity = p.src_intensity;
+  const std::vector<const Index*>& index = p.index;
+  std::vector<uint32_t>& match = p.match;
+  // Sums kept local and written back once.
+  Matrix6d jtj = Matrix6d::Zero();
+  Vector6d jtr = Vector6d::Zero();
+  size_t count = 0;
+  double sum_d2 = 0;
+  const Eigen::Matrix3d rot = pose.linear();
+  const Eigen::Vector3d trans = pose.translation();
+  uint32_t hint = kNoMatch;
+  const Index* hint_index = nullptr;
+  const size_t end = std::min(n, (block + 1) * kBlock);
+  for (size_t i = block * kBlock; i < end; ++i) {
+    const Index* idx = index[i];
+    if (idx == nullptr) continue;
+    const Eigen::Vector3d q = rot * src[i] + trans;
+    // Start from last iteration's match or, failing that, the previous source point's (sources
+    // are usually scanned in spatial order).
+    const uint32_t prev = match[i] != kNoMatch ? match[i] : idx == hint_index ? hint : kNoMatch;
+    const NearestWithin nearest = FindNearest(*idx, q, prev, max_d2, p.search_params);
+    match[i] = nearest.index;
+    if (nearest.index == kNoMatch) continue;
+    hint = nearest.index;
+    hint_index = idx;
+    const Surfel& t = idx->surfels[nearest.index];
+    ++count;
+    sum_d2 += nearest.worst;
+
+    const Eigen::Vector3d diff = q - idx->points[nearest.index];
+    const double dist_n = diff.dot(t.n);
+    Vector6d jg;
+    jg << q.cross(t.n), t.n;
+    jg *= sqrt_geo;
+    const double r_geo = sqrt_geo * dist_n;
+    jtr += jg * r_geo;
+    jtj.noalias() += jg * jg.transpose();
+    if (!photometric) continue;
+    // Intensity the target predicts at q's projection onto its tangent plane, and the
+    // derivative of the residual: -(I - n n^T) grad.
+    const Eigen::Vector3d tangent = diff - dist_n * t.n;
+    const double predicted = t.intensity + t.grad.dot(tangent);
+    const Eigen::Vector3d dr = t.n * t.n.dot(t.grad) - t.grad;
+    Vector6d jp;
+    jp << q.cross(dr), dr;
+    jp *= sqrt_photo;
+    const double r_photo = sqrt_photo * (src_intensity[i] - predicted);
+    jtr += jp * r_photo;
+    jtj.noalias() += jp * jp.transpose();
+  }
+  p.partial[block] = {jtj, jtr, count, sum_d2};
+}
+
+// Correspondences at `pose` and the normal equations of the step from there (one pass). The
+// source is cut into fixed blocks summed in block order, so the result does not depend on how
+// many threads ran them (tbb's partitioner only decides who runs a block).
+void Evaluate(IcpProblem& p, const Eigen::Isometry3d& pose, Evaluation& e) {
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, p.blocks, 1),
+                    [&](const tbb::blocked_range<size_t>& r) {
+                      for (size_t b = r.begin(); b != r.end(); ++b) EvaluateBlock(p, pose, b);
+                    });
+  e = {Matrix6d::Zero(), Vector6d::Zero(), 0, 0};
+  for (const Evaluation& part : p.partial) {
+    e.jtj += part.jtj;
+    e.jtr += part.jtr;
+    e.count += part.count;
+    e.sum_d2 += part.sum_d2;
+  }
+}
+
+// The Gauss-Newton step from `pose` by the normal equations of `cur`, into `moved`. False when
+// the equations are degenerate or the step is not finite.
+bool StepPose(const Evaluation& cur, const Eigen::Isometry3d& pose, Eigen::Isometry3d& moved) {
+  const Eigen::LDLT<Matrix6d> ldlt(cur.jtj);
+  const Vector6d d = ldlt.vectorD().cwiseAbs();
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive() ||
+      !(d.minCoeff() > kRankTolerance * d.maxCoeff())) {
+    return false;
+  }
+  const Vector6d x = ldlt.solve(-cur.jtr);
+  if (!x.allFinite()) return false;
+
+  // Small-angle step q' = exp([w]x) q + t, composed on the left like Open3D.
+  const Eigen::Vector3d w = x.head<3>();
+  const double angle = w.norm();
+  Eigen::Isometry3d step = Eigen::Isometry3d::Identity();
+  if (angle > 0) step.linear() = Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
+  step.translation() = x.tail<3>();
+  moved = step * pose;
+  // Re-orthonormalise so rounding does not accumulate over iterations.
+  moved.linear() = Eigen::Quaterniond(moved.linear()).normalized().toRotationMatrix();
+  return true;
+}
+
+}  // namespace
+
 IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
                  const Eigen::Isometry3d& init, const IcpOptions& options) {
   options.Check();
-  const size_t n = source.points_mm.size();
-  const double max_d2 = options.max_correspondence_mm * options.max_correspondence_mm;
+  IcpProblem p;
+  const size_t n = p.n = source.points_mm.size();
+  p.max_d2 = options.max_correspondence_mm * options.max_correspondence_mm;
   // A malformed source is reported as a failed registration, never as an exception.
   if (n < 3 || !init.matrix().allFinite() || (options.colored && source.rgb.size() != n) ||
       (!source.labels.empty() && source.labels.size() != n)) {
@@ -365,104 +513,17 @@ IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
   const bool by_class = options.same_class && tgt.has_labels && !source.labels.empty();
   const double lambda = options.colored ? options.lambda_geometric : 1.0;
   // Geometric residuals in units of geometric_scale_mm (exactly Park et al.'s at 1).
-  const double sqrt_geo = std::sqrt(lambda) / options.geometric_scale_mm;
-  const double sqrt_photo = std::sqrt(1.0 - lambda);
-  const bool photometric = sqrt_photo > 0;
-
-  // Per-source data resolved once, so the inner loop only searches and accumulates.
-  std::vector<Eigen::Vector3d> src(n);
-  std::vector<double> src_intensity(photometric ? n : 0);
-  std::vector<const Index*> index(n);
-  for (size_t i = 0; i < n; ++i) {
-    src[i] = source.points_mm[i].cast<double>();
-    if (photometric) src_intensity[i] = Intensity(source.rgb[i]);
-    // A class the target lacks has nothing to match.
-    index[i] = by_class ? tgt.by_label[source.labels[i]].get() : tgt.all.get();
-  }
-  std::vector<uint32_t> match(n, kNoMatch);  // per source point, local to its index
-  const nanoflann::SearchParams search_params;
-
-  struct Evaluation {
-    Matrix6d jtj;
-    Vector6d jtr;
-    size_t count;
-    double sum_d2;
-    double Fitness(size_t n) const { return double(count) / double(n); }
-    double Rmse() const { return count ? std::sqrt(sum_d2 / double(count)) : 0.0; }
-  };
-  // Correspondences at `pose` and the normal equations of the step from there (one pass). The
-  // source is cut into fixed blocks summed in block order, so the result does not depend on how
-  // many threads ran them (tbb's partitioner only decides who runs a block).
-  const size_t blocks = (n + kBlock - 1) / kBlock;
-  std::vector<Evaluation> partial(blocks);
-  auto evaluate_block = [&](const Eigen::Isometry3d& pose, size_t block) {
-    // Sums kept local and written back once.
-    Matrix6d jtj = Matrix6d::Zero();
-    Vector6d jtr = Vector6d::Zero();
-    size_t count = 0;
-    double sum_d2 = 0;
-    const Eigen::Matrix3d rot = pose.linear();
-    const Eigen::Vector3d trans = pose.translation();
-    uint32_t hint = kNoMatch;
-    const Index* hint_index = nullptr;
-    const size_t end = std::min(n, (block + 1) * kBlock);
-    for (size_t i = block * kBlock; i < end; ++i) {
-      const Index* idx = index[i];
-      if (idx == nullptr) continue;
-      const Eigen::Vector3d q = rot * src[i] + trans;
-      // Start from last iteration's match or, failing that, the previous source point's (sources
-      // are usually scanned in spatial order).
-      const uint32_t prev = match[i] != kNoMatch ? match[i] : idx == hint_index ? hint : kNoMatch;
-      const NearestWithin nearest = FindNearest(*idx, q, prev, max_d2, search_params);
-      match[i] = nearest.index;
-      if (nearest.index == kNoMatch) continue;
-      hint = nearest.index;
-      hint_index = idx;
-      const Surfel& t = idx->surfels[nearest.index];
-      ++count;
-      sum_d2 += nearest.worst;
-
-      const Eigen::Vector3d diff = q - idx->points[nearest.index];
-      const double dist_n = diff.dot(t.n);
-      Vector6d jg;
-      jg << q.cross(t.n), t.n;
-      jg *= sqrt_geo;
-      const double r_geo = sqrt_geo * dist_n;
-      jtr += jg * r_geo;
-      jtj.noalias() += jg * jg.transpose();
-      if (!photometric) continue;
-      // Intensity the target predicts at q's projection onto its tangent plane, and the
-      // derivative of the residual: -(I - n n^T) grad.
-      const Eigen::Vector3d tangent = diff - dist_n * t.n;
-      const double predicted = t.intensity + t.grad.dot(tangent);
-      const Eigen::Vector3d dr = t.n * t.n.dot(t.grad) - t.grad;
-      Vector6d jp;
-      jp << q.cross(dr), dr;
-      jp *= sqrt_photo;
-      const double r_photo = sqrt_photo * (src_intensity[i] - predicted);
-      jtr += jp * r_photo;
-      jtj.noalias() += jp * jp.transpose();
-    }
-    partial[block] = {jtj, jtr, count, sum_d2};
-  };
-  auto evaluate = [&](const Eigen::Isometry3d& pose, Evaluation& e) {
-    tbb::parallel_for(tbb::blocked_range<size_t>(0, blocks, 1),
-                      [&](const tbb::blocked_range<size_t>& r) {
-                        for (size_t b = r.begin(); b != r.end(); ++b) evaluate_block(pose, b);
-                      });
-    e = {Matrix6d::Zero(), Vector6d::Zero(), 0, 0};
-    for (const Evaluation& p : partial) {
-      e.jtj += p.jtj;
-      e.jtr += p.jtr;
-      e.count += p.count;
-      e.sum_d2 += p.sum_d2;
-    }
-  };
+  p.sqrt_geo = std::sqrt(lambda) / options.geometric_scale_mm;
+  p.sqrt_photo = std::sqrt(1.0 - lambda);
+  p.photometric = p.sqrt_photo > 0;
+  ResolveSource(source, tgt, by_class, p);
+  p.blocks = (n + kBlock - 1) / kBlock;
+  p.partial.resize(p.blocks);
 
   IcpResult result;
   result.target_from_source = init;
   Evaluation cur;
-  evaluate(init, cur);
+  Evaluate(p, init, cur);
   if (cur.count == 0) return Failure(init);
   result.fitness = cur.Fitness(n);
   result.inlier_rmse_mm = cur.Rmse();
@@ -470,26 +531,10 @@ IcpResult RunIcp(const io::ColoredCloud& source, const IcpTarget& target,
   Evaluation next;
   Eigen::Isometry3d pose = init;
   for (int it = 0; it < options.max_iterations; ++it) {
-    const Eigen::LDLT<Matrix6d> ldlt(cur.jtj);
-    const Vector6d d = ldlt.vectorD().cwiseAbs();
-    if (ldlt.info() != Eigen::Success || !ldlt.isPositive() ||
-        !(d.minCoeff() > kRankTolerance * d.maxCoeff())) {
-      return result;  // degenerate: keep the current estimate, not converged
-    }
-    const Vector6d x = ldlt.solve(-cur.jtr);
-    if (!x.allFinite()) return result;
-
-    // Small-angle step q' = exp([w]x) q + t, composed on the left like Open3D.
-    const Eigen::Vector3d w = x.head<3>();
-    const double angle = w.norm();
-    Eigen::Isometry3d step = Eigen::Isometry3d::Identity();
-    if (angle > 0) step.linear() = Eigen::AngleAxisd(angle, w / angle).toRotationMatrix();
-    step.translation() = x.tail<3>();
-    Eigen::Isometry3d moved = step * pose;
-    // Re-orthonormalise so rounding does not accumulate over iterations.
-    moved.linear() = Eigen::Quaterniond(moved.linear()).normalized().toRotationMatrix();
-
-    evaluate(moved, next);
+    Eigen::Isometry3d moved;
+    // Degenerate: keep the current estimate, not converged.
+    if (!StepPose(cur, pose, moved)) return result;
+    Evaluate(p, moved, next);
     if (next.count == 0) return result;  // stepped off the target: keep the last good pose
     pose = moved;
     const double prev_fitness = cur.Fitness(n), prev_rmse = cur.Rmse();

@@ -11,7 +11,6 @@
 #include <vector>
 
 #include "pipeline/io/ply.hpp"
-#include "pipeline/landmarks/locate.hpp"
 #include "pipeline/registration/register.hpp"
 #include "pipeline/stereo/disparity.hpp"
 
@@ -24,9 +23,6 @@ pipeline::RegistrationOptions RegistrationOptionsFromFlags(const std::vector<std
 // The result as `register` prints it (what success was checked against, the settings used).
 nlohmann::json RegistrationResultJson(const pipeline::RegistrationResult& r,
                                       const pipeline::RegistrationOptions& o);
-
-// The result as `locate --json` writes it (but for the image's name and the stereo points).
-nlohmann::json LocateResultJson(const pipeline::LocateResult& r);
 
 // `reconstruct` on a pair in memory (8-bit, BGR or grey, the calibration's size).
 struct Reconstruction {

@@ -214,66 +214,43 @@ void AppendChecks(const pipeline::RegistrationResult& r, std::vector<std::string
   row->push_back(r.roi_fitness < 0 ? "" : r.roi_wide ? "1" : "0");
 }
 
-}  // namespace
+// The template case's skull.
+struct TemplateSkull {
+  std::shared_ptr<const sim::SkullSurface> surface;
+  Eigen::Vector3d lambda;
+  std::string source;
+};
 
-RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
-                                                       const RegistrationExperimentOptions& a,
-                                                       const Log& log) {
-  a.Check();
-  const int skull_index = SkullIndex(scene);
-  const sim::SkullSpecimen& specimen = *scene.objects[skull_index].specimen;
-  // --bag: its frames, read (and checked) before any work.
-  std::vector<BagTruthFrame> bag_frames;
-  if (!a.bag.empty())
-    bag_frames =
-        ReadTruthFrames(a.bag, a.left_topic, a.right_topic, scene.objects[skull_index].name);
-  const int available = a.bag.empty() ? scene.frames : static_cast<int>(bag_frames.size());
-  const int frames = a.frames > 0 ? std::min(a.frames, available) : available;
-  // The template case's skull: a folder written by `mscs-twin skull`, or a procedural one.
-  std::shared_ptr<const sim::SkullSurface> template_surface;
-  Eigen::Vector3d template_lambda;
-  std::string template_source;
+// The template case's skull: a folder written by `mscs-twin skull`, or a procedural one.
+TemplateSkull LoadTemplate(const RegistrationExperimentOptions& a) {
+  TemplateSkull tmpl;
   if (!a.template_dir.empty()) {
     sim::SkullSpecimen t = sim::FolderSpecimen(a.template_dir);
-    template_surface = t.surface;
-    template_lambda = t.landmarks.at("lambda") - t.landmarks.at("bregma");
-    template_source = a.template_dir.string();
+    tmpl.surface = t.surface;
+    tmpl.lambda = t.landmarks.at("lambda") - t.landmarks.at("bregma");
+    tmpl.source = a.template_dir.string();
   } else {
     auto m = std::make_shared<sim::SkullModel>(sim::SkullParams::FromSeed(a.template_seed));
-    template_lambda = m->Lambda() - m->Bregma();
-    template_surface = m;
-    template_source = fmt::format("procedural seed {}", a.template_seed);
+    tmpl.lambda = m->Lambda() - m->Bregma();
+    tmpl.surface = m;
+    tmpl.source = fmt::format("procedural seed {}", a.template_seed);
   }
-  // The plan must lie on both skulls' vaults (throws InputError otherwise).
-  const CraniotomyPlan plan;  // the default plan of `mscs-twin skull`
-  PlanJson(plan, *specimen.surface);
-  PlanJson(plan, *template_surface);
+  return tmpl;
+}
 
-  io::CreateOutputFolder(a.out_dir);
-  const Calibrations cal = Calibrate(scene, a.sgbm, a.out_dir, Pinhole::kBoardsAndStage, log);
-  const pipeline::LinearModel& lm = cal.linear;
-  // The calibrated way back to the left camera, for the end-to-end errors (b): fitted over the
-  // image region where the first frame's features are, as a user would for the site.
-  pipeline::LmToCamera lm_to_cam, lm_to_cam_sheared;
-  const pipeline::RowAlignment align = pipeline::MakeRowAlignment(lm);
-  const sim::StereoRig rig(scene.rig);
-  const LmMapper to_lm{RigCameras::Of(rig), lm, false},
-      to_lm_desheared{RigCameras::Of(rig), lm, true};
-
-  // Cases: the specimen's own model, and the template registered to the individual. The ground
-  // truth is the specimen's: its surface, landmarks and plan.
-  const std::vector<Eigen::Vector3d> rim_truth = plan.Rim(*specimen.surface);
-  const Eigen::Vector3d lambda_truth =
-      specimen.landmarks.at("lambda") - specimen.landmarks.at("bregma");
-  std::vector<Case> cases(2);
+// Fills the two cases (same_skull, template): each model prepared for every method and variant
+// that runs, and writes each model.
+void PrepareCases(const RegistrationExperimentOptions& a, const sim::SkullSpecimen& specimen,
+                  const TemplateSkull& tmpl, const CraniotomyPlan& plan,
+                  const Eigen::Vector3d& lambda_truth, std::vector<Case>& cases) {
   for (int c = 0; c < 2; ++c) {
     Case& k = cases[c];
     k.name = c == 0 ? "same_skull" : "template";
-    const sim::SkullSurface& sm = c == 0 ? *specimen.surface : *template_surface;
-    k.source = c == 0 ? specimen.source : template_source;
+    const sim::SkullSurface& sm = c == 0 ? *specimen.surface : *tmpl.surface;
+    k.source = c == 0 ? specimen.source : tmpl.source;
     k.model = CloudA(sm, a.cloud_a_spacing_mm);
     k.rim_model = plan.Rim(sm);
-    k.lambda_model = c == 0 ? lambda_truth : template_lambda;
+    k.lambda_model = c == 0 ? lambda_truth : tmpl.lambda;
     auto prepare = [&](const char* m) {
       k.options[m] = CaseOptions(m, c == 1, sm, plan);
       k.options[m].model.icp_gradient_neighbours = a.icp_gradient_neighbours;
@@ -288,148 +265,200 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
     // The model each case's estimates place, for `mscs-twin view` and other programs.
     io::WritePly(a.out_dir / fmt::format("cloud_a_{}.ply", k.name), k.model);
   }
-  log(fmt::format("registration: {} frames, specimen {}, template {}", frames, specimen.source,
-                  template_source));
-  std::vector<std::vector<std::string>> rows;
+}
+
+// What the frame loop shares: its inputs, the calibrated maps, the truth, and what it gathers.
+struct Sequence {
+  const RegistrationExperimentOptions& a;
+  const Log& log;
+  const int skull_index, frames;
+  const std::vector<BagTruthFrame>& bag_frames;
+  const Calibrations& cal;
+  const pipeline::RowAlignment& align;
+  const sim::StereoRig& rig;
+  const LmMapper &to_lm, &to_lm_desheared;
+  const std::vector<Eigen::Vector3d>& rim_truth;
+  const Eigen::Vector3d& lambda_truth;
+  std::vector<Case>& cases;
+  // Gathered over the frames.
+  // The calibrated way back to the left camera, for the end-to-end errors (b): fitted over the
+  // image region where the first frame's features are, as a user would for the site.
+  pipeline::LmToCamera lm_to_cam{}, lm_to_cam_sheared{};
+  std::vector<std::vector<std::string>> rows{};
   double fit_rms_sum = 0, fit_rms_desheared_sum = 0;
   nlohmann::json truth_poses = nlohmann::json::array();  // lm'_from_specimen per frame
-  auto renderer = sim::MakeRenderer(scene);
-  std::optional<pipeline::Segmenter> segmenter;
-  if (!a.segment_model.empty()) segmenter = pipeline::Segmenter::Load(a.segment_model);
-  pipeline::SegmentationScores seg_scores;
-  for (int f = 0; f < frames; ++f) {
-    // A rendered frame, or the bag's: the pair, the exact labels and the skull's pose.
-    sim::Frame rendered;
-    if (bag_frames.empty()) rendered = renderer->Render(f);
-    const BagTruthFrame* from_bag = bag_frames.empty() ? nullptr : &bag_frames[f];
-    const cv::Mat& left_rgb = from_bag ? from_bag->left : rendered.left().rgb;
-    const cv::Mat& right_rgb = from_bag ? from_bag->right : rendered.right().rgb;
-    const cv::Mat& exact_labels = from_bag ? from_bag->labels_left : rendered.left().labels;
-    if (left_rgb.size() != cv::Size(rig.intrinsics(sim::Side::kLeft).width_px,
-                                    rig.intrinsics(sim::Side::kLeft).height_px))
-      throw InputError(fmt::format("bag '{}': its images are {}x{}, the scene's rig {}x{}",
-                                   a.bag.string(), left_rgb.cols, left_rgb.rows,
-                                   rig.intrinsics(sim::Side::kLeft).width_px,
-                                   rig.intrinsics(sim::Side::kLeft).height_px));
-    // Cloud B's labels: the segmenter's, scored against the exact ones, or the exact ones.
-    cv::Mat labels = exact_labels;
-    if (segmenter) {
-      labels = segmenter->Segment(left_rgb);
-      seg_scores.Add(exact_labels, labels);
-      if (f == 0) io::WritePng(a.out_dir / "segmented_labels_frame0.png", labels);
-    }
-    if (f == 0) {
-      const cv::Rect site = cv::boundingRect(exact_labels > 0);
-      lm_to_cam = pipeline::FitLmToCamera(cal.pinhole, lm, true, 3.0, site);
-      lm_to_cam_sheared = pipeline::FitLmToCamera(cal.pinhole, lm, false, 3.0, site);
-      log(fmt::format("lm-to-camera affine fit over {}x{} px: {:.4f} mm RMS ({:.4f} sheared)",
-                      site.width, site.height, lm_to_cam.fit_rms_mm, lm_to_cam_sheared.fit_rms_mm));
-    }
-    const Eigen::Isometry3d cam_left_from_skull =
-        from_bag ? from_bag->cam_left_from_object : rendered.cam_left_from_object[skull_index];
-    const cv::Mat d =
-        pipeline::ComputeDisparity(pipeline::ToGray8(left_rgb, "left"),
-                                   align.Apply(pipeline::ToGray8(right_rgb, "right")), a.sgbm);
-    double rms = 0, rms_d = 0;
-    const Eigen::Isometry3d truth = TruthInLm(to_lm, cam_left_from_skull, cases[0].model, &rms);
-    const Eigen::Isometry3d truth_d =
-        TruthInLm(to_lm_desheared, cam_left_from_skull, cases[0].model, &rms_d);
-    fit_rms_sum += rms;
-    fit_rms_desheared_sum += rms_d;
-    truth_poses.push_back({{"frame", f}, {"target_from_source", geom::MatrixJson(truth_d)}});
-    const io::ColoredCloud cloud_b = pipeline::MaskedCloud(lm, d, labels, {true, false});
-    const io::ColoredCloud cloud_b_d = pipeline::MaskedCloud(lm, d, labels, {true, true});
-    if (f == 0) io::WritePly(a.out_dir / "cloud_b_frame0.ply", cloud_b_d);
-    std::string line = fmt::format("frame {}/{}:", f + 1, frames);
-    for (Case& k : cases) {
-      for (const auto& [name, prepared] : k.prepared) {
-        const bool desheared = name != "R+Cs+Co sheared";
-        const pipeline::RegistrationResult r =
-            pipeline::Register(*prepared, desheared ? cloud_b_d : cloud_b, k.options.at(name));
-        RegistrationTrack& t = k.tracks[name];
-        const LmMapper& map = desheared ? to_lm_desheared : to_lm;
-        const Eigen::Isometry3d& gt = desheared ? truth_d : truth;
-        if (!r.success) {
-          k.estimates[name][f] = std::nullopt;
-          t.failures.push_back(fmt::format("frame {}: {}", f, r.reason));
-          std::vector<std::string> row(16);  // the error columns stay empty
-          row[0] = fmt::format("{}", f);
-          row[1] = k.name;
-          row[2] = name;
-          row[3] = "0";
-          row[9] = fmt::format("{:.2f}", r.total_ms);
-          AppendChecks(r, &row);
-          row.insert(row.end(), 3, "");  // no camera error
-          rows.push_back(std::move(row));
-          continue;
-        }
-        const Eigen::Isometry3d& est = r.target_from_source;
-        // Scored as `score registration` scores an estimate: against the exact lm position of
-        // the specimen's own landmarks and rim (every point the scene puts in front of the
-        // cameras maps; NaN marks one that did not).
-        const PoseTruth pt = LmTruth(map, gt, cam_left_from_skull, lambda_truth, rim_truth);
-        const PoseScore ps = ScorePose(est, pt, {k.lambda_model, k.rim_model});
-        const double e_t = ps.e_t_mm, e_r = ps.e_r_deg, e_b = ps.bregma_mm, e_l = ps.lambda_mm,
-                     e_rim = ps.rim_mm;
-        const Eigen::Vector3d& d_b = ps.bregma_d_mm;
-        k.estimates[name][f] = est;
-        // (b) End to end: the pose through the calibrated lm-to-camera map, against the exact
-        // cam_left_from_skull.
-        const Eigen::Affine3d& a_cam = (desheared ? lm_to_cam : lm_to_cam_sheared).cam_left_from_lm;
-        const Eigen::Matrix3d r_cam = pipeline::NearestRotation(a_cam.linear() * est.linear());
-        const Eigen::Vector3d t_cam = a_cam * est.translation();
-        const Eigen::Vector3d cam_d = t_cam - cam_left_from_skull.translation();
-        t.cam_e_t_mm.push_back(cam_d.norm());
-        t.cam_e_r_deg.push_back(geom::RotationErrorDeg(r_cam, cam_left_from_skull.linear()));
-        double cam_rim = 0;
-        for (size_t i = 0; i < rim_truth.size(); ++i) {
-          cam_rim += (a_cam * (est * k.rim_model[i]) - cam_left_from_skull * rim_truth[i]).norm() /
-                     rim_truth.size();
-        }
-        t.cam_rim_mm.push_back(cam_rim);
-        t.e_t_mm.push_back(e_t);
-        t.e_r_deg.push_back(e_r);
-        t.ms.push_back(r.total_ms);
-        t.bregma_mm.push_back(e_b);
-        t.lambda_mm.push_back(e_l);
-        t.rim_mm.push_back(e_rim);
-        t.frames.push_back(f);
-        rows.push_back(
-            {fmt::format("{}", f), k.name, name, "1", fmt::format("{:.5f}", e_t),
-             fmt::format("{:.4f}", e_r), fmt::format("{:.5f}", e_b), fmt::format("{:.5f}", e_l),
-             fmt::format("{:.5f}", e_rim), fmt::format("{:.2f}", r.total_ms),
-             fmt::format("{:.5f}", d_b.x()), fmt::format("{:.5f}", d_b.y()),
-             fmt::format("{:.5f}", d_b.z()), fmt::format("{:.4f}", ps.r_axes_deg.x()),
-             fmt::format("{:.4f}", ps.r_axes_deg.y()), fmt::format("{:.4f}", ps.r_axes_deg.z())});
-        AppendChecks(r, &rows.back());
-        for (int i = 0; i < 3; ++i) rows.back().push_back(fmt::format("{:.5f}", cam_d[i]));
-        if (name == std::string("R+Cs+Co")) {
-          line += fmt::format(" {} e_t {:.3f} mm e_r {:.2f} deg ({:.0f} ms);", k.name, e_t, e_r,
-                              r.total_ms);
-        }
-      }
-    }
-    log(line);
+  std::optional<pipeline::Segmenter> segmenter{};
+  pipeline::SegmentationScores seg_scores{};
+};
+
+// One frame's inputs to every registration: the exact pose, the truth in lm and lm', Cloud B.
+struct FrameInputs {
+  Eigen::Isometry3d cam_left_from_skull, truth, truth_d;
+  io::ColoredCloud cloud_b, cloud_b_d;
+};
+
+// Renders frame f (or takes the bag's), segments it, fits lm-to-camera on the first, and makes
+// its truth and Cloud B.
+FrameInputs PrepareFrame(Sequence& s, sim::Renderer& renderer, int f) {
+  const RegistrationExperimentOptions& a = s.a;
+  const pipeline::LinearModel& lm = s.cal.linear;
+  // A rendered frame, or the bag's: the pair, the exact labels and the skull's pose.
+  sim::Frame rendered;
+  if (s.bag_frames.empty()) rendered = renderer.Render(f);
+  const BagTruthFrame* from_bag = s.bag_frames.empty() ? nullptr : &s.bag_frames[f];
+  const cv::Mat& left_rgb = from_bag ? from_bag->left : rendered.left().rgb;
+  const cv::Mat& right_rgb = from_bag ? from_bag->right : rendered.right().rgb;
+  const cv::Mat& exact_labels = from_bag ? from_bag->labels_left : rendered.left().labels;
+  if (left_rgb.size() != cv::Size(s.rig.intrinsics(sim::Side::kLeft).width_px,
+                                  s.rig.intrinsics(sim::Side::kLeft).height_px))
+    throw InputError(fmt::format("bag '{}': its images are {}x{}, the scene's rig {}x{}",
+                                 a.bag.string(), left_rgb.cols, left_rgb.rows,
+                                 s.rig.intrinsics(sim::Side::kLeft).width_px,
+                                 s.rig.intrinsics(sim::Side::kLeft).height_px));
+  // Cloud B's labels: the segmenter's, scored against the exact ones, or the exact ones.
+  cv::Mat labels = exact_labels;
+  if (s.segmenter) {
+    labels = s.segmenter->Segment(left_rgb);
+    s.seg_scores.Add(exact_labels, labels);
+    if (f == 0) io::WritePng(a.out_dir / "segmented_labels_frame0.png", labels);
   }
+  if (f == 0) {
+    const cv::Rect site = cv::boundingRect(exact_labels > 0);
+    s.lm_to_cam = pipeline::FitLmToCamera(s.cal.pinhole, lm, true, 3.0, site);
+    s.lm_to_cam_sheared = pipeline::FitLmToCamera(s.cal.pinhole, lm, false, 3.0, site);
+    s.log(fmt::format("lm-to-camera affine fit over {}x{} px: {:.4f} mm RMS ({:.4f} sheared)",
+                      site.width, site.height, s.lm_to_cam.fit_rms_mm,
+                      s.lm_to_cam_sheared.fit_rms_mm));
+  }
+  FrameInputs in;
+  in.cam_left_from_skull =
+      from_bag ? from_bag->cam_left_from_object : rendered.cam_left_from_object[s.skull_index];
+  const cv::Mat d =
+      pipeline::ComputeDisparity(pipeline::ToGray8(left_rgb, "left"),
+                                 s.align.Apply(pipeline::ToGray8(right_rgb, "right")), a.sgbm);
+  double rms = 0, rms_d = 0;
+  in.truth = TruthInLm(s.to_lm, in.cam_left_from_skull, s.cases[0].model, &rms);
+  in.truth_d = TruthInLm(s.to_lm_desheared, in.cam_left_from_skull, s.cases[0].model, &rms_d);
+  s.fit_rms_sum += rms;
+  s.fit_rms_desheared_sum += rms_d;
+  s.truth_poses.push_back({{"frame", f}, {"target_from_source", geom::MatrixJson(in.truth_d)}});
+  in.cloud_b = pipeline::MaskedCloud(lm, d, labels, {true, false});
+  in.cloud_b_d = pipeline::MaskedCloud(lm, d, labels, {true, true});
+  if (f == 0) io::WritePly(a.out_dir / "cloud_b_frame0.ply", in.cloud_b_d);
+  return in;
+}
+
+// The CSV row of a failed registration.
+std::vector<std::string> FailureRow(int f, const std::string& case_name, const std::string& name,
+                                    const pipeline::RegistrationResult& r) {
+  // Built from a list, not assigned cell by cell: GCC 12 sees a false -Wrestrict overlap in
+  // `row[3] = "0"` once this is inlined.
+  std::vector<std::string> row = {fmt::format("{}", f), case_name, name, "0"};
+  row.resize(16);  // the error columns stay empty
+  row[9] = fmt::format("{:.2f}", r.total_ms);
+  AppendChecks(r, &row);
+  row.resize(row.size() + 3);  // no camera error (empty cells)
+  return row;
+}
+
+// Registers frame f's Cloud B with case k's model by one method or variant, scores the pose and
+// adds its CSV row (and the R+Cs+Co errors to the progress line).
+void RegisterOne(Sequence& s, Case& k, const std::string& name,
+                 const pipeline::PreparedModel& prepared, int f, const FrameInputs& in,
+                 std::string& line) {
+  const bool desheared = name != "R+Cs+Co sheared";
+  const pipeline::RegistrationResult r =
+      pipeline::Register(prepared, desheared ? in.cloud_b_d : in.cloud_b, k.options.at(name));
+  RegistrationTrack& t = k.tracks[name];
+  const LmMapper& map = desheared ? s.to_lm_desheared : s.to_lm;
+  const Eigen::Isometry3d& gt = desheared ? in.truth_d : in.truth;
+  const Eigen::Isometry3d& cam_left_from_skull = in.cam_left_from_skull;
+  const std::vector<Eigen::Vector3d>& rim_truth = s.rim_truth;
+  if (!r.success) {
+    k.estimates[name][f] = std::nullopt;
+    t.failures.push_back(fmt::format("frame {}: {}", f, r.reason));
+    s.rows.push_back(FailureRow(f, k.name, name, r));
+    return;
+  }
+  const Eigen::Isometry3d& est = r.target_from_source;
+  // Scored as `score registration` scores an estimate: against the exact lm position of
+  // the specimen's own landmarks and rim (every point the scene puts in front of the
+  // cameras maps; NaN marks one that did not).
+  const PoseTruth pt = LmTruth(map, gt, cam_left_from_skull, s.lambda_truth, rim_truth);
+  const PoseScore ps = ScorePose(est, pt, {k.lambda_model, k.rim_model});
+  const double e_t = ps.e_t_mm, e_r = ps.e_r_deg, e_b = ps.bregma_mm, e_l = ps.lambda_mm,
+               e_rim = ps.rim_mm;
+  const Eigen::Vector3d& d_b = ps.bregma_d_mm;
+  k.estimates[name][f] = est;
+  // (b) End to end: the pose through the calibrated lm-to-camera map, against the exact
+  // cam_left_from_skull.
+  const Eigen::Affine3d& a_cam = (desheared ? s.lm_to_cam : s.lm_to_cam_sheared).cam_left_from_lm;
+  const Eigen::Matrix3d r_cam = pipeline::NearestRotation(a_cam.linear() * est.linear());
+  const Eigen::Vector3d t_cam = a_cam * est.translation();
+  const Eigen::Vector3d cam_d = t_cam - cam_left_from_skull.translation();
+  t.cam_e_t_mm.push_back(cam_d.norm());
+  t.cam_e_r_deg.push_back(geom::RotationErrorDeg(r_cam, cam_left_from_skull.linear()));
+  double cam_rim = 0;
+  for (size_t i = 0; i < rim_truth.size(); ++i) {
+    cam_rim += (a_cam * (est * k.rim_model[i]) - cam_left_from_skull * rim_truth[i]).norm() /
+               rim_truth.size();
+  }
+  t.cam_rim_mm.push_back(cam_rim);
+  t.e_t_mm.push_back(e_t);
+  t.e_r_deg.push_back(e_r);
+  t.ms.push_back(r.total_ms);
+  t.bregma_mm.push_back(e_b);
+  t.lambda_mm.push_back(e_l);
+  t.rim_mm.push_back(e_rim);
+  t.frames.push_back(f);
+  s.rows.push_back(
+      {fmt::format("{}", f), k.name, name, "1", fmt::format("{:.5f}", e_t),
+       fmt::format("{:.4f}", e_r), fmt::format("{:.5f}", e_b), fmt::format("{:.5f}", e_l),
+       fmt::format("{:.5f}", e_rim), fmt::format("{:.2f}", r.total_ms),
+       fmt::format("{:.5f}", d_b.x()), fmt::format("{:.5f}", d_b.y()),
+       fmt::format("{:.5f}", d_b.z()), fmt::format("{:.4f}", ps.r_axes_deg.x()),
+       fmt::format("{:.4f}", ps.r_axes_deg.y()), fmt::format("{:.4f}", ps.r_axes_deg.z())});
+  AppendChecks(r, &s.rows.back());
+  for (int i = 0; i < 3; ++i) s.rows.back().push_back(fmt::format("{:.5f}", cam_d[i]));
+  if (name == std::string("R+Cs+Co")) {
+    line +=
+        fmt::format(" {} e_t {:.3f} mm e_r {:.2f} deg ({:.0f} ms);", k.name, e_t, e_r, r.total_ms);
+  }
+}
+
+// The result: each case's tracks, the calibration, the mean rigid fits and the segmenter's scores.
+RegistrationExperimentResult MakeResult(const Sequence& s, const sim::SkullSpecimen& specimen,
+                                        const TemplateSkull& tmpl) {
+  const RegistrationExperimentOptions& a = s.a;
+  const int frames = s.frames;
   RegistrationExperimentResult res;
-  for (Case& k : cases) res.cases.push_back({k.name, k.tracks, k.model.points_mm.size()});
+  for (const Case& k : s.cases) res.cases.push_back({k.name, k.tracks, k.model.points_mm.size()});
   res.frames = frames;
   res.specimen_seed = specimen.seed;
   res.template_seed = a.template_dir.empty() ? a.template_seed : -1;
   res.specimen = specimen.source;
-  res.template_source = template_source;
-  res.lm_to_camera = lm_to_cam;
-  res.lm_to_camera_sheared = lm_to_cam_sheared;
-  res.pinhole_rms_px = cal.pinhole.rms;
-  res.lm_rigid_fit_rms_mm = fit_rms_sum / frames;
-  res.lm_desheared_rigid_fit_rms_mm = fit_rms_desheared_sum / frames;
-  res.calibration = cal.report;
-  if (segmenter) {
+  res.template_source = tmpl.source;
+  res.lm_to_camera = s.lm_to_cam;
+  res.lm_to_camera_sheared = s.lm_to_cam_sheared;
+  res.pinhole_rms_px = s.cal.pinhole.rms;
+  res.lm_rigid_fit_rms_mm = s.fit_rms_sum / frames;
+  res.lm_desheared_rigid_fit_rms_mm = s.fit_rms_desheared_sum / frames;
+  res.calibration = s.cal.report;
+  if (s.segmenter) {
     res.segmented = true;
-    res.segmentation_miou = seg_scores.MeanIou();
-    for (int c = 0; c < seg_scores.classes; ++c) res.segmentation_iou.push_back(seg_scores.Iou(c));
-    log(fmt::format("segmenter on the sequence's left images: mIoU {:.3f}", res.segmentation_miou));
+    res.segmentation_miou = s.seg_scores.MeanIou();
+    for (int c = 0; c < s.seg_scores.classes; ++c) {
+      res.segmentation_iou.push_back(s.seg_scores.Iou(c));
+    }
+    s.log(
+        fmt::format("segmenter on the sequence's left images: mIoU {:.3f}", res.segmentation_miou));
   }
+  return res;
+}
+
+// Writes registration.csv, the plots, every method's poses and the exact ones.
+void WriteOutputs(const Sequence& s, const RegistrationExperimentResult& res) {
+  const RegistrationExperimentOptions& a = s.a;
   // Per frame: the errors, what the registration checked (a wrong pose that passed shows in
   // these), and the end-to-end error in the left camera frame by axis.
   const std::vector<std::string> header = {"frame",          "case",
@@ -446,12 +475,12 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
                                            "roi_fitness",    "roi_wide",
                                            "cam_dx_mm",      "cam_dy_mm",
                                            "cam_dz_mm"};
-  report::WriteCsv(a.out_dir / "registration.csv", header, rows);
+  report::WriteCsv(a.out_dir / "registration.csv", header, s.rows);
   WritePlots(res, a.out_dir);
   // Every method's poses, for `score registration --frame-of lm --calib calib_linear.yaml`
   // (lm_desheared except the sheared variant).
   fs::create_directories(a.out_dir / "estimates");
-  for (const Case& k : cases) {
+  for (const Case& k : s.cases) {
     for (const auto& [name, poses] : k.estimates) {
       std::string file = k.name + "_" + name;
       std::replace(file.begin(), file.end(), ' ', '_');
@@ -464,7 +493,12 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
                       {{"frame",
                         "lm_desheared_from_model, mm: the specimen's exact pose (cloud_a_same_skull"
                         ".ply) in lm', the rigid fit over its labelled classes"},
-                       {"poses", truth_poses}});
+                       {"poses", s.truth_poses}});
+}
+
+// The summary table per case, and where the report is.
+void LogSummary(const RegistrationExperimentResult& res, int frames,
+                const RegistrationExperimentOptions& a, const Log& log) {
   for (const RegistrationCaseResult& k : res.cases) {
     log(fmt::format("{}:", k.name));
     log(fmt::format("  {:<18} {:>17} {:>17} {:>9} {:>8} {:>14}", "method", "e_t mm (mean±std)",
@@ -483,6 +517,62 @@ RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
       fmt::format("report: {}/registration.csv, {}/registration_box_e_t_*.png, "
                   "{}/registration_frames_*.png",
                   a.out_dir.string(), a.out_dir.string(), a.out_dir.string()));
+}
+
+}  // namespace
+
+RegistrationExperimentResult RunRegistrationExperiment(const sim::Scene& scene,
+                                                       const RegistrationExperimentOptions& a,
+                                                       const Log& log) {
+  a.Check();
+  const int skull_index = SkullIndex(scene);
+  const sim::SkullSpecimen& specimen = *scene.objects[skull_index].specimen;
+  // --bag: its frames, read (and checked) before any work.
+  std::vector<BagTruthFrame> bag_frames;
+  if (!a.bag.empty())
+    bag_frames =
+        ReadTruthFrames(a.bag, a.left_topic, a.right_topic, scene.objects[skull_index].name);
+  const int available = a.bag.empty() ? scene.frames : static_cast<int>(bag_frames.size());
+  const int frames = a.frames > 0 ? std::min(a.frames, available) : available;
+  const TemplateSkull tmpl = LoadTemplate(a);
+  // The plan must lie on both skulls' vaults (throws InputError otherwise).
+  const CraniotomyPlan plan;  // the default plan of `mscs-twin skull`
+  PlanJson(plan, *specimen.surface);
+  PlanJson(plan, *tmpl.surface);
+
+  io::CreateOutputFolder(a.out_dir);
+  const Calibrations cal = Calibrate(scene, a.sgbm, a.out_dir, Pinhole::kBoardsAndStage, log);
+  const pipeline::LinearModel& lm = cal.linear;
+  const pipeline::RowAlignment align = pipeline::MakeRowAlignment(lm);
+  const sim::StereoRig rig(scene.rig);
+  const LmMapper to_lm{RigCameras::Of(rig), lm, false},
+      to_lm_desheared{RigCameras::Of(rig), lm, true};
+
+  // Cases: the specimen's own model, and the template registered to the individual. The ground
+  // truth is the specimen's: its surface, landmarks and plan.
+  const std::vector<Eigen::Vector3d> rim_truth = plan.Rim(*specimen.surface);
+  const Eigen::Vector3d lambda_truth =
+      specimen.landmarks.at("lambda") - specimen.landmarks.at("bregma");
+  std::vector<Case> cases(2);
+  PrepareCases(a, specimen, tmpl, plan, lambda_truth, cases);
+  log(fmt::format("registration: {} frames, specimen {}, template {}", frames, specimen.source,
+                  tmpl.source));
+  Sequence s{a,   log,   skull_index,     frames,    bag_frames,   cal,  align,
+             rig, to_lm, to_lm_desheared, rim_truth, lambda_truth, cases};
+  auto renderer = sim::MakeRenderer(scene);
+  if (!a.segment_model.empty()) s.segmenter = pipeline::Segmenter::Load(a.segment_model);
+  for (int f = 0; f < frames; ++f) {
+    const FrameInputs in = PrepareFrame(s, *renderer, f);
+    std::string line = fmt::format("frame {}/{}:", f + 1, frames);
+    for (Case& k : cases) {
+      for (const auto& [name, prepared] : k.prepared)
+        RegisterOne(s, k, name, *prepared, f, in, line);
+    }
+    log(line);
+  }
+  RegistrationExperimentResult res = MakeResult(s, specimen, tmpl);
+  WriteOutputs(s, res);
+  LogSummary(res, frames, a, log);
   return res;
 }
 

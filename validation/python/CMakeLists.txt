@@ -12,7 +12,7 @@ set(PYBIND11_FINDPYTHON ON)
 find_package(pybind11 2.10 CONFIG REQUIRED)
 set(TWIN_PYTHON ${Python_EXECUTABLE} CACHE INTERNAL "The python3 the package is built for")
 set(TWIN_PYTHON_PACKAGE_DIR ${CMAKE_BINARY_DIR}/python/mscs_twin)
-pybind11_add_module(mscs_twin_core MODULE module.cpp)
+pybind11_add_module(mscs_twin_core MODULE module.cpp convert.cpp)
 set_target_properties(mscs_twin_core PROPERTIES OUTPUT_NAME _core
                                                 LIBRARY_OUTPUT_DIRECTORY ${TWIN_PYTHON_PACKAGE_DIR})
 target_link_libraries(mscs_twin_core PRIVATE twin::validation opencv_imgproc)

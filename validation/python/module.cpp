@@ -35,59 +35,30 @@
 #include "validation/cli/calls.hpp"
 #include "validation/cli/dataset_command.hpp"
 #include "validation/ground_truth/ground_truth.hpp"
+#include "validation/python/convert.hpp"
 #include "validation/report/stats.hpp"
 #include "validation/score/score.hpp"
 #include "validation/score/score_files.hpp"
+#include "validation/segmentation/segment_files.hpp"
 
 namespace py = pybind11;
 
 namespace {
 
 using twin::bench::Bench;
-
-// `set={"key.path": value}` as the CLI's --set strings; bools as true/false (YAML).
-std::vector<std::string> Overrides(const py::object& set) {
-  std::vector<std::string> out;
-  if (set.is_none()) return out;
-  if (!py::isinstance<py::dict>(set)) throw twin::InputError("set: expected a dict of key: value");
-  for (const auto& [k, v] : set.cast<py::dict>()) {
-    std::string value;
-    if (py::isinstance<py::bool_>(v)) {
-      value = v.cast<bool>() ? "true" : "false";
-    } else {
-      value = py::str(v).cast<std::string>();
-    }
-    out.push_back(py::str(k).cast<std::string>() + "=" + value);
-  }
-  return out;
-}
-
-// A NumPy view of a cv::Mat that keeps the Mat's buffer alive (no copy): H x W, or H x W x C.
-template <typename T>
-py::array MatArray(const cv::Mat& m, bool writable = false) {
-  if (m.empty()) return py::array_t<T>(std::vector<py::ssize_t>{0, 0});
-  auto* keep = new cv::Mat(m);
-  py::capsule owner(keep, [](void* p) { delete static_cast<cv::Mat*>(p); });
-  std::vector<py::ssize_t> shape{m.rows, m.cols};
-  std::vector<py::ssize_t> strides{static_cast<py::ssize_t>(m.step[0]),
-                                   static_cast<py::ssize_t>(m.elemSize())};
-  if (m.channels() > 1) {
-    shape.push_back(m.channels());
-    strides.push_back(static_cast<py::ssize_t>(m.elemSize1()));
-  }
-  py::array a = py::array_t<T>(shape, strides, reinterpret_cast<const T*>(keep->data), owner);
-  // Read-only where the scores compare with these buffers (copy to change them).
-  if (!writable) a.attr("setflags")(py::arg("write") = false);
-  return a;
-}
-
-py::array Matrix4(const Eigen::Isometry3d& t) {
-  py::array_t<double> a({4, 4});
-  auto r = a.mutable_unchecked<2>();
-  for (int i = 0; i < 4; ++i)
-    for (int j = 0; j < 4; ++j) r(i, j) = t.matrix()(i, j);
-  return a;
-}
+using twin::python::CloudFromPython;
+using twin::python::CloudToPython;
+using twin::python::Flags;
+using twin::python::FloatImage;
+using twin::python::Image8;
+using twin::python::JsonToPython;
+using twin::python::Labels8;
+using twin::python::MatArray;
+using twin::python::Matrix4;
+using twin::python::Overrides;
+using twin::python::Rgb;
+using twin::python::Sgbm;
+using twin::python::Transform;
 
 py::dict Camera(const twin::sim::Intrinsics& in) {
   py::array_t<double> k({3, 3});
@@ -147,206 +118,6 @@ PyFrame ToPython(const Bench& bench, twin::sim::Frame f) {
   return p;
 }
 
-// A 2-D float estimate as CV_32F (a copy when it is float64 or not C-contiguous); anything else
-// is refused naming the argument.
-cv::Mat FloatImage(const py::array& a, const char* what) {
-  if (a.dtype().kind() != 'f')
-    throw twin::InputError(std::string(what) + ": expected a float array, got dtype " +
-                           py::str(a.dtype()).cast<std::string>());
-  if (a.ndim() != 2)
-    throw twin::InputError(std::string(what) + ": expected an H x W array, got " +
-                           std::to_string(a.ndim()) + " dimensions");
-  const auto f = py::array_t<float, py::array::c_style | py::array::forcecast>::ensure(a);
-  return cv::Mat(static_cast<int>(f.shape(0)), static_cast<int>(f.shape(1)), CV_32F,
-                 const_cast<float*>(f.data()))
-      .clone();
-}
-
-// An 8-bit image, H x W (grey) or H x W x 3 (RGB), as OpenCV's BGR or grey (a copy).
-cv::Mat Image8(const py::array& a, const char* what) {
-  if (a.dtype().kind() != 'u' || a.itemsize() != 1)
-    throw twin::InputError(std::string(what) + ": expected a uint8 image, got dtype " +
-                           py::str(a.dtype()).cast<std::string>());
-  if (!(a.ndim() == 2 || (a.ndim() == 3 && a.shape(2) == 3)))
-    throw twin::InputError(std::string(what) + ": expected H x W (grey) or H x W x 3 (RGB)");
-  const auto c = py::array_t<uint8_t, py::array::c_style | py::array::forcecast>::ensure(a);
-  const cv::Mat view(static_cast<int>(c.shape(0)), static_cast<int>(c.shape(1)),
-                     a.ndim() == 2 ? CV_8U : CV_8UC3, const_cast<uint8_t*>(c.data()));
-  cv::Mat out;
-  if (a.ndim() == 2) {
-    out = view.clone();
-  } else {
-    cv::cvtColor(view, out, cv::COLOR_RGB2BGR);
-  }
-  return out;
-}
-
-// H x W uint8 class ids as CV_8U (a copy); anything else refused naming the argument.
-cv::Mat Labels8(const py::object& o, const char* what) {
-  const py::array a = py::array::ensure(o);
-  if (!a || a.dtype().kind() != 'u' || a.itemsize() != 1 || a.ndim() != 2)
-    throw twin::InputError(std::string(what) + ": expected an H x W uint8 array of class ids");
-  const auto c = py::array_t<uint8_t, py::array::c_style>::ensure(a);
-  return cv::Mat(static_cast<int>(c.shape(0)), static_cast<int>(c.shape(1)), CV_8U,
-                 const_cast<uint8_t*>(c.data()))
-      .clone();
-}
-
-// SgbmOptions from keyword arguments named as its fields; an unknown name is refused.
-twin::pipeline::SgbmOptions Sgbm(const py::kwargs& kw) {
-  using O = twin::pipeline::SgbmOptions;
-  using Field = std::variant<int O::*, double O::*, bool O::*, std::string O::*>;
-  static const std::map<std::string, Field> fields = {
-      {"min_disparity", &O::min_disparity},
-      {"num_disparities", &O::num_disparities},
-      {"block_size", &O::block_size},
-      {"p1", &O::p1},
-      {"p2", &O::p2},
-      {"uniqueness_ratio", &O::uniqueness_ratio},
-      {"speckle_window", &O::speckle_window},
-      {"speckle_range", &O::speckle_range},
-      {"disp12_max_diff", &O::disp12_max_diff},
-      {"mode", &O::mode},
-      {"highpass_sigma_px", &O::highpass_sigma_px},
-      {"refine", &O::refine},
-      {"refine_window", &O::refine_window},
-      {"refine_iterations", &O::refine_iterations},
-      {"refine_offset", &O::refine_offset},
-      {"consistency_max_dn", &O::consistency_max_dn},
-      {"consistency_sigma_px", &O::consistency_sigma_px},
-      {"fill_invalid", &O::fill_invalid},
-      {"full_width", &O::full_width}};
-  O o;
-  for (const auto& item : kw) {
-    // Not a structured binding: clang before 16 cannot capture one in the lambda below.
-    const py::handle value = item.second;
-    const std::string k = py::str(item.first).cast<std::string>();
-    const auto it = fields.find(k);
-    if (it == fields.end()) throw twin::InputError("disparity: unknown option '" + k + "'");
-    try {
-      std::visit(
-          [&](auto member) {
-            using T = std::remove_reference_t<decltype(o.*member)>;
-            o.*member = value.template cast<T>();
-          },
-          it->second);
-    } catch (const py::cast_error&) {
-      throw twin::InputError("disparity: option '" + k + "' has the wrong type (" +
-                             py::str(py::type::of(value)).cast<std::string>() + ")");
-    }
-  }
-  o.Check();
-  return o;
-}
-
-// The score's figures as `mscs-twin score` writes them (the same JSON, so the same digits).
-py::object JsonToPython(const nlohmann::json& j) {
-  return py::module_::import("json").attr("loads")(j.dump());
-}
-
-// A 4 x 4 rigid transform from Python (any float array-like); refused unless it is one.
-Eigen::Isometry3d Transform(const py::object& o, const char* what) {
-  const auto a = py::array_t<double, py::array::c_style | py::array::forcecast>::ensure(o);
-  if (!a || a.ndim() != 2 || a.shape(0) != 4 || a.shape(1) != 4)
-    throw twin::InputError(std::string(what) + ": expected a 4 x 4 matrix");
-  Eigen::Matrix4d m;
-  for (int i = 0; i < 4; ++i)
-    for (int j = 0; j < 4; ++j) m(i, j) = a.at(i, j);
-  const Eigen::Matrix3d r = m.topLeftCorner<3, 3>();
-  if (!m.allFinite() || (r * r.transpose() - Eigen::Matrix3d::Identity()).norm() > 1e-6 ||
-      r.determinant() < 0 || (m.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > 1e-9)
-    throw twin::InputError(std::string(what) +
-                           ": not a rigid transform (rotation and translation)");
-  Eigen::Isometry3d t = Eigen::Isometry3d::Identity();
-  t.linear() = r;
-  t.translation() = m.topRightCorner<3, 1>();
-  return t;
-}
-
-// A cloud as Python sees it: {"points": N x 3 float32 (mm), "colors": N x 3 uint8 RGB, "labels":
-// N uint8 class ids (only when the cloud has them)}.
-py::dict CloudToPython(const twin::io::ColoredCloud& c) {
-  const auto n = static_cast<py::ssize_t>(c.points_mm.size());
-  py::array_t<float> points({n, py::ssize_t{3}});
-  py::array_t<uint8_t> colors({n, py::ssize_t{3}});
-  auto p = points.mutable_unchecked<2>();
-  auto q = colors.mutable_unchecked<2>();
-  for (py::ssize_t i = 0; i < n; ++i)
-    for (int k = 0; k < 3; ++k) {
-      p(i, k) = c.points_mm[i](k);
-      q(i, k) = c.rgb[i](k);
-    }
-  py::dict d;
-  d["points"] = points;
-  d["colors"] = colors;
-  if (!c.labels.empty()) d["labels"] = py::array_t<uint8_t>(n, c.labels.data());
-  return d;
-}
-
-twin::io::ColoredCloud CloudFromPython(const py::object& o, const std::string& what) {
-  if (!py::isinstance<py::dict>(o))
-    throw twin::InputError(what + ": expected a dict with points (N x 3) and colors (N x 3 uint8)");
-  const py::dict d = o.cast<py::dict>();
-  for (const auto& [k, v] : d) {
-    const std::string key = py::str(k).cast<std::string>();
-    if (key != "points" && key != "colors" && key != "labels")
-      throw twin::InputError(what + ": unknown key '" + key + "' (points, colors, labels)");
-  }
-  if (!d.contains("points") || !d.contains("colors"))
-    throw twin::InputError(what + ": needs points (N x 3, mm) and colors (N x 3 uint8 RGB)");
-  const py::array pa = py::array::ensure(d["points"]), ca = py::array::ensure(d["colors"]);
-  if (!pa || pa.dtype().kind() != 'f' || pa.ndim() != 2 || pa.shape(1) != 3)
-    throw twin::InputError(what + ": points must be an N x 3 float array (mm)");
-  if (!ca || ca.dtype().kind() != 'u' || ca.itemsize() != 1 || ca.ndim() != 2 || ca.shape(1) != 3 ||
-      ca.shape(0) != pa.shape(0))
-    throw twin::InputError(what + ": colors must be an N x 3 uint8 array, one row a point");
-  const auto points = py::array_t<float, py::array::c_style | py::array::forcecast>::ensure(pa);
-  const auto colors = py::array_t<uint8_t, py::array::c_style>::ensure(ca);
-  twin::io::ColoredCloud c;
-  const py::ssize_t n = points.shape(0);
-  c.points_mm.resize(n);
-  c.rgb.resize(n);
-  for (py::ssize_t i = 0; i < n; ++i) {
-    c.points_mm[i] = {points.at(i, 0), points.at(i, 1), points.at(i, 2)};
-    c.rgb[i] = {colors.at(i, 0), colors.at(i, 1), colors.at(i, 2)};
-  }
-  if (d.contains("labels")) {
-    const py::array la = py::array::ensure(d["labels"]);
-    if (!la || la.dtype().kind() != 'u' || la.itemsize() != 1 || la.ndim() != 1 || la.shape(0) != n)
-      throw twin::InputError(what + ": labels must be N uint8 class ids, one a point");
-    const auto labels = py::array_t<uint8_t, py::array::c_style>::ensure(la);
-    c.labels.assign(labels.data(), labels.data() + n);
-  }
-  return c;
-}
-
-// Keyword arguments as a command's flags: name_with_underscores=value gives --name-with-
-// underscores value; True gives the bare flag, False leaves it out, a list or tuple gives its
-// values in turn.
-std::vector<std::string> Flags(const py::kwargs& kw) {
-  std::vector<std::string> out;
-  const py::object numpy_bool = py::module_::import("numpy").attr("bool_");
-  for (const auto& [key, value] : kw) {
-    std::string name = py::str(key).cast<std::string>();
-    if (name == "help")
-      throw twin::InputError("help: see the docstring, or `mscs-twin ... --help`");
-    std::replace(name.begin(), name.end(), '_', '-');
-    name = "--" + name;
-    if (py::isinstance<py::bool_>(value) || py::isinstance(value, numpy_bool)) {
-      if (PyObject_IsTrue(value.ptr()) == 1)
-        out.push_back(name);  // False: not given, as on the CLI
-      continue;
-    }
-    out.push_back(name);
-    if (py::isinstance<py::list>(value) || py::isinstance<py::tuple>(value)) {
-      for (const auto& v : value) out.push_back(py::str(v).cast<std::string>());
-    } else {
-      out.push_back(py::str(value).cast<std::string>());
-    }
-  }
-  return out;
-}
-
 // A registration's outcome; `json` is what `mscs-twin register` prints.
 struct PyRegistration {
   bool success = false, ambiguous = false;
@@ -394,14 +165,6 @@ PySegmenter SegmenterArg(const py::object& model) {
   return LoadSegmenter(py::str(model).cast<std::string>(), 0);
 }
 
-// RGB for Python from OpenCV's BGR (grey and other channel counts as they are).
-py::array Rgb(const cv::Mat& bgr, bool writable = false) {
-  if (bgr.channels() != 3) return MatArray<uint8_t>(bgr, writable);
-  cv::Mat rgb;
-  cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
-  return MatArray<uint8_t>(rgb, writable);
-}
-
 // A dataset sample's one view as a dict of arrays (the files' pixels; each its own buffer, so
 // writable, as torch.from_numpy wants) and its names; the meta as JSON text beside it.
 py::dict SampleDict(const cv::Mat& bgr, const cv::Mat& labels, const cv::Mat& depth, int index,
@@ -443,12 +206,7 @@ class DatasetGenerator {
   int threads_;
 };
 
-}  // namespace
-
-PYBIND11_MODULE(_core, m) {
-  m.doc() = "The MSCS digital twin's bench: scenes rendered to NumPy arrays with exact truth.";
-  py::register_exception<twin::InputError>(m, "InputError", PyExc_ValueError);
-
+void BindBench(py::module_& m) {
   py::class_<PyFrame>(m, "Frame", R"(One rendered stereo frame and its exact ground truth.
 
 left, right: H x W x 3 uint8, RGB. depth_left, depth_right: H x W float32, z of the surface point
@@ -511,9 +269,9 @@ files `mscs-twin render` writes for the same scene and overrides, for any thread
             return ToPython(b, std::move(f));
           },
           py::arg("i"), "Frame i (0 <= i < len(bench)) with its ground truth, as a Frame.");
+}
 
-  py::module_ pipeline = m.def_submodule(
-      "pipeline", "The pipeline's steps on NumPy arrays, as the commands run them.");
+void BindDisparity(py::module_& pipeline) {
   pipeline.def(
       "disparity",
       [](const py::array& left, const py::array& right, const py::kwargs& kw) {
@@ -539,9 +297,9 @@ block^2), uniqueness_ratio=10, speckle_window=150, speckle_range=1, disp12_max_d
 mode="3way", highpass_sigma_px=0, refine=True, refine_window=9, refine_iterations=2,
 refine_offset=False, consistency_max_dn=0, consistency_sigma_px=2, fill_invalid=False,
 full_width=False.)");
+}
 
-  py::module_ score = m.def_submodule(
-      "score", "An estimate against a frame's exact truth: the figures of `mscs-twin score`.");
+void BindScore(py::module_& score) {
   score.def(
       "disparity",
       [](const PyFrame& f, const py::array& estimate, const std::string& sign) {
@@ -609,7 +367,9 @@ the surface's there; bad-0.05/0.1/0.2 mm, RMSE, median, as a dict.)");
 `mscs-twin skull` folder) against the frame's exact pose of `object`: e_t_mm, e_r_deg, bregma_mm,
 lambda_mm and rim_mm, as `score registration` lists them per frame. specimen_dir: the rendered
 skull's folder when the model is another skull (a template).)");
+}
 
+void BindFiles(py::module_& m) {
   m.def(
       "exact_pinhole_calibration",
       [](const PyFrame& f, const std::string& path, const py::object& zero_disparity_at) {
@@ -649,7 +409,9 @@ N uint8 (when the file has them)}.)");
       },
       py::arg("path"), py::arg("cloud"),
       "Writes a cloud dict (read_ply's) as binary PLY, atomically.");
+}
 
+void BindModels(py::module_& m) {
   py::class_<PyRegistration>(m, "Registration", R"(A registration's outcome. target_from_source:
 4 x 4 (mm), model coordinates into the cloud's frame. success: verified (fitness and RMSE
 within bounds, no rival pose). ambiguous: two poses both verified (json has both). json: what
@@ -676,7 +438,9 @@ its .json), loaded once. Calls from several threads are serialised.)")
       .def_readonly("path", &PySegmenter::path)
       .def("segment", &SegmentArray, py::arg("image"),
            "Class ids (H x W uint8) of an H x W x 3 uint8 RGB image.");
+}
 
+void BindSegmentation(py::module_& pipeline) {
   pipeline.def(
       "segment",
       [](const py::array& image, const py::object& model) {
@@ -711,6 +475,9 @@ the path of a model file), as `mscs-twin segment`.)");
 success, bregma_px and lambda_px (input pixels) when found, confidences, the sutures' pixels;
 reason when not found (a point is never guessed). pixel_um: the image's scale at the skull (µm a
 pixel; None: searched for). model: a Segmenter or a model path (None: assets/locate/model.pt).)");
+}
+
+void BindReconstruct(py::module_& pipeline) {
   pipeline.def(
       "reconstruct",
       [](const py::array& left, const py::array& right, const std::string& calibration,
@@ -765,6 +532,9 @@ H x W float32 z_lm, mm), "rectified_from_left" (pinhole: 4 x 4, the cloud's fram
 cam_left's)} and, with labels (H x W uint8 class ids of the left view) or
 segment_model (a Segmenter or a model path), "labels" and "cloud_b" (the feature points,
 desheared lm frame). Keyword options: the SGBM options of pipeline.disparity.)");
+}
+
+void BindRegister(py::module_& pipeline) {
   pipeline.def(
       "register",
       [](const py::object& cloud, const py::object& model, const py::kwargs& kw) {
@@ -799,7 +569,9 @@ descriptor correspondences, colored ICP, then a verification. Clouds are read_pl
 Keyword options are register's flags, dashes as underscores: method="R+Cs", ransac_iterations=
 2000, seed=3, constrain=True, nominal_rotation_deg=(180, 0, 0), roi_mm=(x, y, z, r), geometric=True,
 ... (`mscs-twin register --help`). Returns a Registration.)");
+}
 
+void BindDataset(py::module_& m) {
   py::class_<DatasetGenerator>(m, "_DatasetGenerator")
       .def(py::init<const std::string&, const std::string&, int>(), py::arg("config"),
            py::arg("specimens"), py::arg("threads") = 0)
@@ -836,4 +608,24 @@ Keyword options are register's flags, dashes as underscores: method="R+Cs", rans
                               MatArray<float>(z, true));
       },
       py::arg("image"), py::arg("annotation"), py::arg("depth"));
+}
+
+}  // namespace
+
+PYBIND11_MODULE(_core, m) {
+  m.doc() = "The MSCS digital twin's bench: scenes rendered to NumPy arrays with exact truth.";
+  py::register_exception<twin::InputError>(m, "InputError", PyExc_ValueError);
+  BindBench(m);
+  py::module_ pipeline = m.def_submodule(
+      "pipeline", "The pipeline's steps on NumPy arrays, as the commands run them.");
+  BindDisparity(pipeline);
+  py::module_ score = m.def_submodule(
+      "score", "An estimate against a frame's exact truth: the figures of `mscs-twin score`.");
+  BindScore(score);
+  BindFiles(m);
+  BindModels(m);
+  BindSegmentation(pipeline);
+  BindReconstruct(pipeline);
+  BindRegister(pipeline);
+  BindDataset(m);
 }

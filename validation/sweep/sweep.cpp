@@ -374,31 +374,38 @@ void CheckSweepDisk(const SweepConfig& c, const std::vector<Cell>& todo, const f
                     io::HumanBytes(bytes / std::max<double>(todo.size(), 1)) + " a cell");
 }
 
-int RunSweep(const SweepOptions& o, const Log& log) {
-  if (o.jobs < 1 || o.jobs > 256)
-    throw InputError(fmt::format("--jobs must be 1..256, got {}", o.jobs));
-  if (o.threads < 0) throw InputError("--threads must be >= 0");
-  const SweepConfig c = LoadSweepConfig(o.config);
-  const std::vector<Cell> cells = ExpandCells(c);
-  CheckCells(c, cells);
-  // This shard's cells still to run (records of an earlier run kept), read before anything is
-  // written.
+namespace {
+
+// This shard's cells still to run, and what earlier runs left of the others.
+struct ShardTodo {
   std::vector<Cell> todo;
   std::vector<fs::path> retried;  // their old records, removed once the run starts
   int done_before = 0, failed_before = 0, mine = 0;
+};
+
+// This shard's cells still to run (records of an earlier run kept), read before anything is
+// written.
+ShardTodo FindTodo(const SweepOptions& o, const std::vector<Cell>& cells) {
+  ShardTodo t;
   for (const Cell& cell : cells) {
     if (cell.index % o.shards != o.shard) continue;
-    ++mine;
+    ++t.mine;
     const nlohmann::json r = ReadRecord(RecordPath(o.out_dir, cell.hash));
     if (!r.is_null() && (r["status"] == "ok" || !o.retry_failed)) {
-      ++done_before;
-      failed_before += r["status"] != "ok";
+      ++t.done_before;
+      t.failed_before += r["status"] != "ok";
       continue;
     }
-    if (!r.is_null()) retried.push_back(RecordPath(o.out_dir, cell.hash));
-    todo.push_back(cell);
+    if (!r.is_null()) t.retried.push_back(RecordPath(o.out_dir, cell.hash));
+    t.todo.push_back(cell);
   }
-  CheckSweepDisk(c, todo, o.out_dir);
+  return t;
+}
+
+// Creates and locks the output folder, writes sweep.json, and clears what an earlier run left
+// half-written and the retried cells' records.
+void PrepareOutFolder(const SweepOptions& o, const SweepConfig& c, const std::vector<Cell>& cells,
+                      const std::vector<fs::path>& retried) {
   io::CreateOutputFolder(o.out_dir);
   const int lock = LockFolder(o.out_dir);
   (void)lock;
@@ -413,122 +420,173 @@ int RunSweep(const SweepOptions& o, const Log& log) {
   }
   // A retried cell's old record goes first: a rerun that dies must not leave it standing.
   for (const fs::path& r : retried) fs::remove(r);
+}
+
+double Elapsed(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+// The cells running as child processes, and the run's counts.
+struct Pool {
+  const SweepOptions& o;
+  const std::vector<Cell>& todo;
+  const int threads;
+  std::vector<Running> running{};
+  size_t next = 0;
+  int finished = 0, failed = 0;
+  double busy_s = 0;
+  std::chrono::steady_clock::time_point t0{};
+  struct sigaction old_int {
+  }, old_term{};
+};
+
+void InstallSignals(Pool& p) {
+  struct sigaction sa {};
+  sa.sa_handler = OnSignal;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGINT, &sa, &p.old_int);
+  sigaction(SIGTERM, &sa, &p.old_term);
+}
+
+void RestoreSignals(const Pool& p) {
+  sigaction(SIGINT, &p.old_int, nullptr);
+  sigaction(SIGTERM, &p.old_term, nullptr);
+}
+
+// Ends the cells still running and restores the signal handlers.
+void StopRunning(const Pool& p) {
+  for (const Running& r : p.running) kill(r.pid, SIGTERM);
+  for (const Running& r : p.running) waitpid(r.pid, nullptr, 0);
+  RestoreSignals(p);
+}
+
+std::string Eta(const Pool& p) {
+  if (p.finished == 0) return std::string("?");
+  const double per_cell = p.busy_s / p.finished;
+  double left = 0;
+  for (const Running& r : p.running) left += std::max(0.0, per_cell - Elapsed(r.start));
+  left += per_cell * static_cast<double>(p.todo.size() - p.next);
+  return Duration(left / p.o.jobs);
+}
+
+void Bar(const Pool& p) {
+  if (!p.o.progress_bar) return;
+  const int total = static_cast<int>(p.todo.size());
+  const int width = 30, filled = total ? width * p.finished / total : width;
+  std::fprintf(stderr, "\r[%s%s] %d/%d cells, %zu running, %s elapsed, %s left   ",
+               std::string(filled, '#').c_str(), std::string(width - filled, '.').c_str(),
+               p.finished, total, p.running.size(), Duration(Elapsed(p.t0)).c_str(),
+               Eta(p).c_str());
+  std::fflush(stderr);
+}
+
+// A cell that ended: an interruption, a cell that could not start (throws), or a record (written
+// here as a failure when the cell left none), logged.
+void FinishCell(Pool& p, const Running& r, int status, const Log& log) {
+  const SweepOptions& o = p.o;
+  const bool signalled = WIFSIGNALED(status);
+  const int sig = signalled ? WTERMSIG(status) : 0;
+  if (signalled && (sig == SIGINT || sig == SIGTERM)) {
+    g_interrupted = true;  // Ctrl-C reached the cells first: an interruption, not a failure
+    return;
+  }
+  const fs::path log_file = o.out_dir / "logs" / (r.cell.hash + ".log");
+  nlohmann::json rec = ReadRecord(RecordPath(o.out_dir, r.cell.hash));
+  if (rec.is_null() && !signalled && (WEXITSTATUS(status) == 127 || WEXITSTATUS(status) == 2)) {
+    // The cell could not start (the program is gone, the config changed): no failure to keep.
+    StopRunning(p);
+    throw InputError(fmt::format("sweep stopped: {} did not start: {}", CellLabel(r.cell),
+                                 OneLine(LastLine(log_file))));
+  }
+  if (rec.is_null()) {
+    const std::string why =
+        signalled
+            ? fmt::format("killed by signal {}{}", sig, sig == SIGKILL ? " (out of memory?)" : "")
+            : fmt::format("exited with status {}: {}", WEXITSTATUS(status),
+                          OneLine(LastLine(log_file)));
+    WriteFailure(o.out_dir, r.cell, why);
+    rec = ReadRecord(RecordPath(o.out_dir, r.cell.hash));
+  }
+  ++p.finished;
+  p.busy_s += Elapsed(r.start);
+  const std::string st = rec["status"].get<std::string>();
+  if (st != "ok") ++p.failed;
+  if (o.progress_bar) std::fprintf(stderr, "\r%*s\r", 100, "");
+  std::string why;
+  if (st != "ok")
+    for (const auto& [k, v] : rec["errors"].items())
+      why += fmt::format("; {}: {}", k, v.get<std::string>());
+  log(fmt::format("sweep: {} {} in {:.1f} s ({}/{}, {} left){}", CellLabel(r.cell), st,
+                  Elapsed(r.start), p.finished, p.todo.size(), Eta(p), why));
+}
+
+// Runs the cells, o.jobs at a time, until all have finished or the run is interrupted.
+void RunPool(Pool& p, const Log& log) {
+  const SweepOptions& o = p.o;
+  while ((p.next < p.todo.size() || !p.running.empty()) && !g_interrupted) {
+    while (p.running.size() < static_cast<size_t>(o.jobs) && p.next < p.todo.size()) {
+      const Cell& cell = p.todo[p.next++];
+      p.running.push_back({cell,
+                           StartCell(o, cell, p.threads, o.out_dir / "logs" / (cell.hash + ".log")),
+                           std::chrono::steady_clock::now()});
+    }
+    int status = 0;
+    const pid_t pid = waitpid(-1, &status, WNOHANG);
+    if (pid <= 0) {
+      Bar(p);
+      std::this_thread::sleep_for(std::chrono::milliseconds(200));
+      continue;
+    }
+    const auto it = std::find_if(p.running.begin(), p.running.end(),
+                                 [&](const Running& r) { return r.pid == pid; });
+    if (it == p.running.end()) continue;
+    const Running r = *it;
+    p.running.erase(it);
+    // An interruption sets g_interrupted, which ends the loop.
+    FinishCell(p, r, status, log);
+  }
+}
+
+}  // namespace
+
+int RunSweep(const SweepOptions& o, const Log& log) {
+  if (o.jobs < 1 || o.jobs > 256)
+    throw InputError(fmt::format("--jobs must be 1..256, got {}", o.jobs));
+  if (o.threads < 0) throw InputError("--threads must be >= 0");
+  const SweepConfig c = LoadSweepConfig(o.config);
+  const std::vector<Cell> cells = ExpandCells(c);
+  CheckCells(c, cells);
+  const ShardTodo t = FindTodo(o, cells);
+  const std::vector<Cell>& todo = t.todo;
+  CheckSweepDisk(c, todo, o.out_dir);
+  PrepareOutFolder(o, c, cells, t.retried);
   const int cores = std::max(1u, std::thread::hardware_concurrency());
   const int threads = o.threads > 0 ? o.threads : std::max(1, cores / o.jobs);
   log(fmt::format(
       "sweep: {} cells{}, {} of them done ({} failed, {}), {} to run, {} at a time "
       "with {} thread(s) each",
-      mine, o.shards > 1 ? fmt::format(" in shard {}/{}", o.shard, o.shards) : "", done_before,
-      failed_before, o.retry_failed ? "retried" : "kept; --retry-failed reruns them", todo.size(),
+      t.mine, o.shards > 1 ? fmt::format(" in shard {}/{}", o.shard, o.shards) : "", t.done_before,
+      t.failed_before, o.retry_failed ? "retried" : "kept; --retry-failed reruns them", todo.size(),
       o.jobs, threads));
+  Pool p{o, todo, threads};
   g_interrupted = false;
-  struct sigaction sa {};
-  sa.sa_handler = OnSignal;
-  sigemptyset(&sa.sa_mask);
-  struct sigaction old_int {
-  }, old_term{};
-  sigaction(SIGINT, &sa, &old_int);
-  sigaction(SIGTERM, &sa, &old_term);
-  std::vector<Running> running;
-  size_t next = 0;
-  int finished = 0, failed = 0;
-  double busy_s = 0;
-  const auto t0 = std::chrono::steady_clock::now();
-  auto elapsed = [](std::chrono::steady_clock::time_point t) {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
-  };
-  auto eta = [&] {
-    if (finished == 0) return std::string("?");
-    const double per_cell = busy_s / finished;
-    double left = 0;
-    for (const Running& r : running) left += std::max(0.0, per_cell - elapsed(r.start));
-    left += per_cell * static_cast<double>(todo.size() - next);
-    return Duration(left / o.jobs);
-  };
-  auto bar = [&] {
-    if (!o.progress_bar) return;
-    const int total = static_cast<int>(todo.size());
-    const int width = 30, filled = total ? width * finished / total : width;
-    std::fprintf(stderr, "\r[%s%s] %d/%d cells, %zu running, %s elapsed, %s left   ",
-                 std::string(filled, '#').c_str(), std::string(width - filled, '.').c_str(),
-                 finished, total, running.size(), Duration(elapsed(t0)).c_str(), eta().c_str());
-    std::fflush(stderr);
-  };
-  while ((next < todo.size() || !running.empty()) && !g_interrupted) {
-    while (running.size() < static_cast<size_t>(o.jobs) && next < todo.size()) {
-      const Cell& cell = todo[next++];
-      running.push_back({cell,
-                         StartCell(o, cell, threads, o.out_dir / "logs" / (cell.hash + ".log")),
-                         std::chrono::steady_clock::now()});
-    }
-    int status = 0;
-    const pid_t pid = waitpid(-1, &status, WNOHANG);
-    if (pid <= 0) {
-      bar();
-      std::this_thread::sleep_for(std::chrono::milliseconds(200));
-      continue;
-    }
-    const auto it = std::find_if(running.begin(), running.end(),
-                                 [&](const Running& r) { return r.pid == pid; });
-    if (it == running.end()) continue;
-    const Running r = *it;
-    running.erase(it);
-    const bool signalled = WIFSIGNALED(status);
-    const int sig = signalled ? WTERMSIG(status) : 0;
-    if (signalled && (sig == SIGINT || sig == SIGTERM)) {
-      g_interrupted = true;  // Ctrl-C reached the cells first: an interruption, not a failure
-      break;
-    }
-    const fs::path log_file = o.out_dir / "logs" / (r.cell.hash + ".log");
-    nlohmann::json rec = ReadRecord(RecordPath(o.out_dir, r.cell.hash));
-    if (rec.is_null() && !signalled && (WEXITSTATUS(status) == 127 || WEXITSTATUS(status) == 2)) {
-      // The cell could not start (the program is gone, the config changed): no failure to keep.
-      for (const Running& other : running) kill(other.pid, SIGTERM);
-      for (const Running& other : running) waitpid(other.pid, nullptr, 0);
-      sigaction(SIGINT, &old_int, nullptr);
-      sigaction(SIGTERM, &old_term, nullptr);
-      throw InputError(fmt::format("sweep stopped: {} did not start: {}", CellLabel(r.cell),
-                                   OneLine(LastLine(log_file))));
-    }
-    if (rec.is_null()) {
-      const std::string why =
-          signalled
-              ? fmt::format("killed by signal {}{}", sig, sig == SIGKILL ? " (out of memory?)" : "")
-              : fmt::format("exited with status {}: {}", WEXITSTATUS(status),
-                            OneLine(LastLine(log_file)));
-      WriteFailure(o.out_dir, r.cell, why);
-      rec = ReadRecord(RecordPath(o.out_dir, r.cell.hash));
-    }
-    ++finished;
-    busy_s += elapsed(r.start);
-    const std::string st = rec["status"].get<std::string>();
-    if (st != "ok") ++failed;
-    if (o.progress_bar) std::fprintf(stderr, "\r%*s\r", 100, "");
-    std::string why;
-    if (st != "ok")
-      for (const auto& [k, v] : rec["errors"].items())
-        why += fmt::format("; {}: {}", k, v.get<std::string>());
-    log(fmt::format("sweep: {} {} in {:.1f} s ({}/{}, {} left){}", CellLabel(r.cell), st,
-                    elapsed(r.start), finished, todo.size(), eta(), why));
-  }
+  InstallSignals(p);
+  p.t0 = std::chrono::steady_clock::now();
+  RunPool(p, log);
   if (g_interrupted) {
-    for (const Running& r : running) kill(r.pid, SIGTERM);
-    for (const Running& r : running) waitpid(r.pid, nullptr, 0);
-    sigaction(SIGINT, &old_int, nullptr);
-    sigaction(SIGTERM, &old_term, nullptr);
+    StopRunning(p);
     if (o.progress_bar) std::fprintf(stderr, "\n");
     throw InputError(fmt::format(
         "sweep interrupted: {} cells finished in this run; the same command runs the {} left",
-        finished, todo.size() - finished));
+        p.finished, todo.size() - p.finished));
   }
-  sigaction(SIGINT, &old_int, nullptr);
-  sigaction(SIGTERM, &old_term, nullptr);
+  RestoreSignals(p);
   if (o.progress_bar) std::fprintf(stderr, "\n");
   log(fmt::format("sweep: {} cells run in {} ({:.2f} cells/min), {} failed; {} of {} in '{}'",
-                  finished, Duration(elapsed(t0)),
-                  finished > 0 ? finished / (elapsed(t0) / 60) : 0.0, failed,
-                  done_before + finished, mine, o.out_dir.string()));
-  return failed + failed_before;
+                  p.finished, Duration(Elapsed(p.t0)),
+                  p.finished > 0 ? p.finished / (Elapsed(p.t0) / 60) : 0.0, p.failed,
+                  t.done_before + p.finished, t.mine, o.out_dir.string()));
+  return p.failed + t.failed_before;
 }
 
 int RunCellCommand(const fs::path& config, const fs::path& out, const std::string& hash,

@@ -99,10 +99,24 @@ const Metric kTableColumns[] = {{"geometry.working_distance_mm", "WD (mm)", 0},
                                 {"registration.same_skull.e_r_deg", "e_r (deg)", 2},
                                 {"speed.reconstruct_fps", "fps", 1}};
 
-void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
-  const Collected col = CollectSweep({dir}, true);
-  const json& snap = col.snapshot;
+// The sweep's requirements, its criterion and axes, and how each cell fares against them.
+struct Judged {
   std::vector<Req> reqs;
+  std::string best_metric;
+  bool minimise = true;
+  std::vector<std::string> axes;
+  std::vector<bool> meets;
+  std::vector<std::string> fails;  // the failing requirements, or the status of a cell not run
+  std::vector<double> margin;
+  int ran = 0;
+  int best = -1;  // the best cell meeting every requirement, or -1
+};
+
+// Reads the requirements, criterion and axes from sweep.json and judges every cell by them.
+Judged Judge(const Collected& col) {
+  const json& snap = col.snapshot;
+  Judged j;
+  std::vector<Req>& reqs = j.reqs;
   for (const json& r : snap.value("requirements", json::array())) {
     Req q;
     q.name = r.value("name", "");
@@ -111,52 +125,60 @@ void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
     if (r.contains("max")) q.max = r["max"].get<double>();
     reqs.push_back(q);
   }
-  const std::string best_metric = snap["best"].value("metric", "");
-  const bool minimise = snap["best"].value("goal", "min") == "min";
-  std::vector<std::string> axes;
-  for (const json& a : snap["axes"]) axes.push_back(a["key"]);
+  j.best_metric = snap["best"].value("metric", "");
+  j.minimise = snap["best"].value("goal", "min") == "min";
+  for (const json& a : snap["axes"]) j.axes.push_back(a["key"]);
   const size_t n = col.rows.size();
-  std::vector<bool> meets(n, false);
-  std::vector<std::string> fails(n);
-  std::vector<double> margin(n, kNan);
-  int ran = 0;
+  j.meets.assign(n, false);
+  j.fails.resize(n);
+  j.margin.assign(n, kNan);
   for (size_t i = 0; i < n; ++i) {
     const json& r = col.rows[i];
     const std::string st = r.value("status", "");
     if (st != "ok" && st != "partial") {
-      fails[i] = st;
+      j.fails[i] = st;
       continue;
     }
-    ++ran;
+    ++j.ran;
     bool all = true;
     double m = INFINITY;
     for (const Req& q : reqs) {
       const double v = Value(r, q.metric);
       if (!q.Met(v)) {
         all = false;
-        fails[i] += (fails[i].empty() ? "" : "; ") + q.name;
+        j.fails[i] += (j.fails[i].empty() ? "" : "; ") + q.name;
       } else {
         m = std::min(m, q.Margin(v));
       }
     }
-    meets[i] = all;
-    if (all) margin[i] = m;
+    j.meets[i] = all;
+    if (all) j.margin[i] = m;
   }
-  auto better = [&](double a, double b) { return minimise ? a < b : a > b; };
-  int best = -1;
+  auto better = [&](double a, double b) { return j.minimise ? a < b : a > b; };
   for (size_t i = 0; i < n; ++i) {
-    const double v = Value(col.rows[i], best_metric);
-    if (meets[i] && std::isfinite(v) && (best < 0 || better(v, Value(col.rows[best], best_metric))))
-      best = static_cast<int>(i);
+    const double v = Value(col.rows[i], j.best_metric);
+    if (j.meets[i] && std::isfinite(v) &&
+        (j.best < 0 || better(v, Value(col.rows[j.best], j.best_metric))))
+      j.best = static_cast<int>(i);
   }
-  auto params_text = [&](const json& r) {
-    std::string s;
-    for (const auto& [k, v] : r["params"].items())
-      s += (s.empty() ? "" : ", ") + fmt::format("{} = {}", k, ParamText(v));
-    return s;
-  };
-  std::string md = fmt::format("# Sweep report: {}\n\n", dir.string());
-  md += fmt::format("{} cells, {} with figures ({} missing or failed).", n, ran, n - ran);
+  return j;
+}
+
+// A cell's parameters as "key = value, ...".
+std::string ParamsText(const json& r) {
+  std::string s;
+  for (const auto& [k, v] : r["params"].items())
+    s += (s.empty() ? "" : ", ") + fmt::format("{} = {}", k, ParamText(v));
+  return s;
+}
+
+// The title, the grid and the figure of merit with its requirements and the best cell. Returns
+// how many cells meet every requirement.
+int OverviewSection(const Collected& col, const Judged& j, const fs::path& dir, std::string& md) {
+  const json& snap = col.snapshot;
+  const size_t n = col.rows.size();
+  md += fmt::format("# Sweep report: {}\n\n", dir.string());
+  md += fmt::format("{} cells, {} with figures ({} missing or failed).", n, j.ran, n - j.ran);
   std::string axes_text;
   for (const json& a : snap["axes"]) {
     std::string vals;
@@ -170,42 +192,90 @@ void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
       "Among the cells that meet them all, the best is the one with the {} `{}`. The margin of a "
       "cell is its tightest requirement's distance inside its bound, relative to the bound (+25% "
       "means every figure is at least 25% inside).\n\n",
-      minimise ? "lowest" : "highest", best_metric);
+      j.minimise ? "lowest" : "highest", j.best_metric);
   md += "| requirement | figure | bound | cells meeting it |\n|---|---|---|---|\n";
-  for (const Req& q : reqs) {
+  for (const Req& q : j.reqs) {
     int k = 0;
     for (size_t i = 0; i < n; ++i) k += q.Met(Value(col.rows[i], q.metric));
     md += fmt::format("| {} | `{}` | {} | {} of {} |\n", q.name, q.metric, q.Bound(), k, n);
   }
-  const int meeting = static_cast<int>(std::count(meets.begin(), meets.end(), true));
+  const int meeting = static_cast<int>(std::count(j.meets.begin(), j.meets.end(), true));
   md += fmt::format("\n**{} of {} cells meet every requirement.**", meeting, n);
+  const int best = j.best;
   if (best >= 0) {
     md += fmt::format(
         " The best by the criterion is cell {} ({}): `{}` = {:.4g}, margin {:+.0f}%.\n\n",
-        col.rows[best]["index"].get<int>(), params_text(col.rows[best]), best_metric,
-        Value(col.rows[best], best_metric), 100 * margin[best]);
+        col.rows[best]["index"].get<int>(), ParamsText(col.rows[best]), j.best_metric,
+        Value(col.rows[best], j.best_metric), 100 * j.margin[best]);
   } else {
     md += " No cell meets them all, so none is named best.\n\n";
   }
+  return meeting;
+}
+
+// The table of every cell: its parameters, figures and verdict.
+void CellsSection(const Collected& col, const Judged& j, std::string& md) {
+  const std::vector<std::string>& axes = j.axes;
   md += "## Cells\n\n| cell |";
   for (const std::string& a : axes) md += fmt::format(" `{}` |", a);
   for (const Metric& m : kTableColumns) md += fmt::format(" {} |", m.label);
   md += " meets all | margin / failing |\n|---|";
   for (size_t i = 0; i < axes.size() + std::size(kTableColumns) + 2; ++i) md += "---|";
   md += "\n";
-  for (size_t i = 0; i < n; ++i) {
+  for (size_t i = 0; i < col.rows.size(); ++i) {
     const json& r = col.rows[i];
     md += fmt::format("| {}{} |", r["index"].get<int>(),
-                      static_cast<int>(i) == best ? " (best)" : "");
+                      static_cast<int>(i) == j.best ? " (best)" : "");
     for (const std::string& a : axes)
       md += fmt::format(" {} |", r["params"].contains(a) ? ParamText(r["params"][a]) : "");
     for (const Metric& m : kTableColumns)
       md += fmt::format(" {} |", report::Fmt(Value(r, m.name), m.decimals));
-    md += meets[i] ? (std::isfinite(margin[i]) ? fmt::format(" yes | {:+.0f}% |\n", 100 * margin[i])
-                                               : std::string(" yes | – |\n"))
-                   : fmt::format(" no | {} |\n", fails[i]);
+    md += j.meets[i]
+              ? (std::isfinite(j.margin[i]) ? fmt::format(" yes | {:+.0f}% |\n", 100 * j.margin[i])
+                                            : std::string(" yes | – |\n"))
+              : fmt::format(" no | {} |\n", j.fails[i]);
   }
-  // Heatmaps over every pair of grid axes (the other axes averaged).
+}
+
+// Fills h's values (the mean of m over the cells at each pair of values of axes ax and ay) and
+// marks. Returns whether any cell had the figure.
+bool FillHeatmap(const Collected& col, const Judged& j, size_t ax, size_t ay, const Metric& m,
+                 report::Heatmap& h) {
+  const std::vector<std::string>& axes = j.axes;
+  const std::vector<std::string>& xs = h.x_ticks;
+  const std::vector<std::string>& ys = h.y_ticks;
+  h.values.assign(ys.size(), std::vector<double>(xs.size(), kNan));
+  h.mark.assign(ys.size(), std::vector<bool>(xs.size(), false));
+  bool any = false;
+  for (size_t y = 0; y < ys.size(); ++y) {
+    for (size_t x = 0; x < xs.size(); ++x) {
+      double sum = 0;
+      int k = 0, cells = 0;
+      bool all = true;
+      for (size_t i = 0; i < col.rows.size(); ++i) {
+        const json& p = col.rows[i]["params"];
+        if (!p.contains(axes[ax]) || !p.contains(axes[ay])) continue;
+        if (ParamText(p[axes[ax]]) != xs[x] || ParamText(p[axes[ay]]) != ys[y]) continue;
+        ++cells;
+        all = all && j.meets[i];
+        const double v = Value(col.rows[i], m.name);
+        if (std::isfinite(v)) {
+          sum += v;
+          ++k;
+        }
+      }
+      if (k > 0) h.values[y][x] = sum / k;
+      h.mark[y][x] = cells > 0 && all;
+      any = any || k > 0;
+    }
+  }
+  return any;
+}
+
+// Heatmaps over every pair of grid axes (the other axes averaged). Returns how many it wrote.
+int HeatmapsSection(const Collected& col, const Judged& j, const fs::path& out, std::string& md) {
+  const json& snap = col.snapshot;
+  const std::vector<std::string>& axes = j.axes;
   int maps = 0;
   if (axes.size() >= 2) md += "\n## Heatmaps\n\n";
   if (axes.size() >= 2)
@@ -228,32 +298,7 @@ void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
         h.y_ticks = ys;
         h.decimals = m.decimals;
         h.mark_label = "meets every requirement";
-        h.values.assign(ys.size(), std::vector<double>(xs.size(), kNan));
-        h.mark.assign(ys.size(), std::vector<bool>(xs.size(), false));
-        bool any = false;
-        for (size_t y = 0; y < ys.size(); ++y) {
-          for (size_t x = 0; x < xs.size(); ++x) {
-            double sum = 0;
-            int k = 0, cells = 0;
-            bool all = true;
-            for (size_t i = 0; i < n; ++i) {
-              const json& p = col.rows[i]["params"];
-              if (!p.contains(axes[ax]) || !p.contains(axes[ay])) continue;
-              if (ParamText(p[axes[ax]]) != xs[x] || ParamText(p[axes[ay]]) != ys[y]) continue;
-              ++cells;
-              all = all && meets[i];
-              const double v = Value(col.rows[i], m.name);
-              if (std::isfinite(v)) {
-                sum += v;
-                ++k;
-              }
-            }
-            if (k > 0) h.values[y][x] = sum / k;
-            h.mark[y][x] = cells > 0 && all;
-            any = any || k > 0;
-          }
-        }
-        if (!any) continue;
+        if (!FillHeatmap(col, j, ax, ay, m, h)) continue;
         std::string file = fmt::format("heatmap_{}_{}_{}.png", m.name, ax, ay);
         std::replace(file.begin(), file.end(), '.', '_');
         file = file.substr(0, file.size() - 4) + ".png";
@@ -264,7 +309,12 @@ void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
       }
     }
   }
-  // The best cell's own plots.
+  return maps;
+}
+
+// The best cell's own plots.
+void BestCellSection(const Collected& col, const Judged& j, const fs::path& out, std::string& md) {
+  const int best = j.best;
   if (best >= 0 && !col.from[best].empty()) {
     const fs::path cell = col.from[best] / "cells" / col.rows[best]["hash"].get<std::string>();
     md += fmt::format("## The best cell's experiments (cell {})\n\n",
@@ -283,6 +333,17 @@ void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
       md += fmt::format("![{}](figures/best/{})\n\n", png.stem().string(), name);
     }
   }
+}
+
+void SweepReport(const fs::path& dir, const fs::path& out, const Log& log) {
+  const Collected col = CollectSweep({dir}, true);
+  const Judged j = Judge(col);
+  const size_t n = col.rows.size();
+  std::string md;
+  const int meeting = OverviewSection(col, j, dir, md);
+  CellsSection(col, j, md);
+  const int maps = HeatmapsSection(col, j, out, md);
+  BestCellSection(col, j, out, md);
   io::WriteFileAtomic(out / "report.md", md);
   log(fmt::format("report: {} cells, {} meet every requirement, {} heatmaps: {}", n, meeting, maps,
                   (out / "report.md").string()));

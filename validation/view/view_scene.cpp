@@ -365,30 +365,16 @@ ViewScene LoadRenderFrame(const ViewInputs& in) {
   return s;
 }
 
-}  // namespace
-
-const Layer* ViewScene::Find(LayerKind k) const {
-  for (const Layer& l : layers) {
-    if (l.kind == k) return &l;
-  }
-  return nullptr;
-}
-
-ViewScene LoadViewScene(const ViewInputs& in) {
-  std::error_code ec;
-  if (!fs::is_directory(in.dir, ec))
-    throw InputError(fmt::format("view: '{}' is not a folder", in.dir.string()));
-  const fs::path calib_dir = in.calib_dir.empty() ? in.dir : in.calib_dir;
-  if (!fs::is_directory(calib_dir, ec))
-    throw InputError(fmt::format("--calib '{}' is not a folder", calib_dir.string()));
-  if (IsFile(in.dir / "run.json") || IsFile(in.dir / "cameras.json")) return LoadRenderFrame(in);
-  ViewScene s;
-  s.dir = in.dir;
-
-  const fs::path linear_file = calib_dir / "calib_linear.yaml";
+// The calibration the folder's layers are read with: calib_linear.yaml when there is one.
+struct Calibration {
+  fs::path dir, linear_file;
   std::optional<pipeline::LinearModel> linear;
-  if (IsFile(linear_file)) linear = pipeline::ReadLinearModel(linear_file);
+};
 
+// reconstruct's cloud.ply, desheared into lm' when the calibration and disparity.tiff allow.
+void AddReconstructedCloud(const ViewInputs& in, const Calibration& cal, ViewScene& s) {
+  const std::optional<pipeline::LinearModel>& linear = cal.linear;
+  const fs::path& linear_file = cal.linear_file;
   if (IsFile(in.dir / "cloud.ply")) {
     Layer l = MakeLayer(LayerKind::kRgb, in.dir / "cloud.ply");
     const fs::path disparity_file = in.dir / "disparity.tiff";
@@ -415,7 +401,10 @@ ViewScene LoadViewScene(const ViewInputs& in) {
     }
     s.layers.push_back(std::move(l));
   }
+}
 
+// The first of cloud_b.ply and cloud_b_frame0.ply, in the label colours.
+void AddCloudB(const ViewInputs& in, ViewScene& s) {
   for (const char* name : {"cloud_b.ply", "cloud_b_frame0.ply"}) {
     if (!IsFile(in.dir / name)) continue;
     Layer l = MakeLayer(LayerKind::kCloudB, in.dir / name);
@@ -423,10 +412,32 @@ ViewScene LoadViewScene(const ViewInputs& in) {
     s.layers.push_back(std::move(l));
     break;
   }
+}
 
+// The cloud the result registered to, when the folder shows no cloud of its own.
+void AddTargetCloud(const PoseRead& pr, const fs::path& pose_file, ViewScene& s) {
+  const bool has_cloud = std::any_of(s.layers.begin(), s.layers.end(), [](const Layer& l) {
+    return l.kind == LayerKind::kRgb || l.kind == LayerKind::kCloudB;
+  });
+  if (!pr.cloud_named.empty() && !has_cloud) {
+    const fs::path cloud = FindNamed(pr.cloud_named, pose_file);
+    if (cloud.empty()) {
+      s.notes.push_back(fmt::format("the cloud '{}' that {} names is not found: not shown",
+                                    pr.cloud_named, pose_file.filename().string()));
+    } else {
+      Layer l = MakeLayer(LayerKind::kRgb, cloud);
+      l.title = "target cloud (register --cloud)";
+      l.source = fmt::format("{}, the cloud {} registered to", cloud.string(), pose_file.string());
+      s.layers.insert(s.layers.begin(), std::move(l));
+    }
+  }
+}
+
+// The model at the estimated pose (and the target cloud a register result names). Returns the
+// ambiguous result's other pose, to add after the truth (in LayerKind order).
+std::optional<Layer> AddEstimate(const ViewInputs& in, ViewScene& s) {
   const fs::path pose_file = FindPoseFile(in);
-  std::optional<Layer> second;  // after the truth, in LayerKind order
-  std::string estimate_case;    // the experiment's case of the estimate
+  std::optional<Layer> second;
   if (!pose_file.empty()) {
     const PoseRead pr = ReadFramePose(pose_file);
     std::string why;
@@ -453,25 +464,13 @@ ViewScene LoadViewScene(const ViewInputs& in) {
       }
       s.layers.push_back(std::move(l));
     }
-    // The cloud the result registered to, when the folder shows no cloud of its own.
-    const bool has_cloud = std::any_of(s.layers.begin(), s.layers.end(), [](const Layer& l) {
-      return l.kind == LayerKind::kRgb || l.kind == LayerKind::kCloudB;
-    });
-    if (!pr.cloud_named.empty() && !has_cloud) {
-      const fs::path cloud = FindNamed(pr.cloud_named, pose_file);
-      if (cloud.empty()) {
-        s.notes.push_back(fmt::format("the cloud '{}' that {} names is not found: not shown",
-                                      pr.cloud_named, pose_file.filename().string()));
-      } else {
-        Layer l = MakeLayer(LayerKind::kRgb, cloud);
-        l.title = "target cloud (register --cloud)";
-        l.source =
-            fmt::format("{}, the cloud {} registered to", cloud.string(), pose_file.string());
-        s.layers.insert(s.layers.begin(), std::move(l));
-      }
-    }
+    AddTargetCloud(pr, pose_file, s);
   }
+  return second;
+}
 
+// The specimen's model at the exact pose of an experiment's truth.json.
+void AddTruth(const ViewInputs& in, ViewScene& s) {
   if (IsFile(in.dir / "truth.json")) {
     const PoseRead pr = ReadFramePose(in.dir / "truth.json");
     const fs::path model = in.dir / "cloud_a_same_skull.ply";
@@ -486,6 +485,108 @@ ViewScene LoadViewScene(const ViewInputs& in) {
       s.layers.push_back(std::move(l));
     }
   }
+}
+
+// Cloud B's part of the image (empty: none, or too small to fit over).
+cv::Rect CloudBRegion(const ViewScene& s, const pipeline::LinearModel& linear) {
+  cv::Rect region;
+  if (const Layer* b = s.Find(LayerKind::kCloudB); b && !b->cloud.points_mm.empty()) {
+    cv::Rect2d box;
+    for (size_t i = 0; i < b->cloud.points_mm.size(); ++i) {
+      const Eigen::Vector3f& q = b->cloud.points_mm[i];
+      const cv::Point2d px(q.x() / linear.p_rho_x_mm_per_px + linear.cx_px,
+                           q.y() / linear.p_rho_y_mm_per_px + linear.cy_px);
+      box = i == 0 ? cv::Rect2d(px, px) : box | cv::Rect2d(px, px);
+    }
+    region = cv::Rect(box) & cv::Rect(0, 0, linear.width_px, linear.height_px);
+    if (region.width < 16 || region.height < 16) region = {};
+  }
+  return region;
+}
+
+// The left camera of the pinhole calibration at cam_from_view (lm' to the left camera).
+PinholeCamera LeftCamera(const pipeline::PinholeStereo& p, const fs::path& pinhole_file,
+                         const Eigen::Affine3d& cam_from_view) {
+  if (p.K1.rows != 3 || p.K1.cols != 3 || p.image_size.width < 1 || p.image_size.height < 1)
+    throw InputError(
+        fmt::format("'{}': K1 is not 3x3 or the image size is not set", pinhole_file.string()));
+  cv::Mat k;
+  p.K1.convertTo(k, CV_64F);
+  PinholeCamera c;
+  c.fx = k.at<double>(0, 0);
+  c.fy = k.at<double>(1, 1);
+  c.cx = k.at<double>(0, 2);
+  c.cy = k.at<double>(1, 2);
+  c.width = p.image_size.width;
+  c.height = p.image_size.height;
+  if (!(c.fx > 0) || !(c.fy > 0) || !std::isfinite(c.cx) || !std::isfinite(c.cy))
+    throw InputError(fmt::format("'{}': K1 has no positive focal lengths", pinhole_file.string()));
+  // The affine map is nearly rigid (lm' is orthographic and in mm): its nearest rotation.
+  Eigen::Isometry3d rigid = Eigen::Isometry3d::Identity();
+  rigid.linear() = pipeline::NearestRotation(cam_from_view.linear());
+  rigid.translation() = cam_from_view.translation();
+  c.view_from_cam = rigid.inverse();
+  return c;
+}
+
+// The left microscope camera: its intrinsics, and where it is in lm'.
+void AddLeftCamera(const Calibration& cal, ViewScene& s) {
+  const fs::path& calib_dir = cal.dir;
+  const std::optional<pipeline::LinearModel>& linear = cal.linear;
+  const fs::path pinhole_file = calib_dir / "calib_pinhole.yaml";
+  if (IsFile(pinhole_file)) {
+    const pipeline::PinholeStereo p = pipeline::ReadPinholeStereo(pinhole_file);
+    std::optional<Eigen::Affine3d> cam_from_view = ResultLmToCamera(calib_dir / "result.json");
+    std::string how =
+        fmt::format("{} and {}", pinhole_file.string(), (calib_dir / "result.json").string());
+    if (!cam_from_view && linear) {
+      // Fitted over Cloud B's part of the image, as the experiment fits it over the site.
+      const cv::Rect region = CloudBRegion(s, *linear);
+      cam_from_view = pipeline::FitLmToCamera(p, *linear, true, 3.0, region).cam_left_from_lm;
+      how = fmt::format("{} and {} (cam_left_from_lm' fitted)", pinhole_file.string(),
+                        cal.linear_file.string());
+    }
+    if (cam_from_view) {
+      PinholeCamera c = LeftCamera(p, pinhole_file, *cam_from_view);
+      c.source = how;
+      s.left = c;
+    } else {
+      s.notes.push_back(fmt::format(
+          "{} without result.json or calib_linear.yaml beside it: where the left camera is in "
+          "Cloud B's frame is unknown",
+          pinhole_file.string()));
+    }
+  }
+}
+
+}  // namespace
+
+const Layer* ViewScene::Find(LayerKind k) const {
+  for (const Layer& l : layers) {
+    if (l.kind == k) return &l;
+  }
+  return nullptr;
+}
+
+ViewScene LoadViewScene(const ViewInputs& in) {
+  std::error_code ec;
+  if (!fs::is_directory(in.dir, ec))
+    throw InputError(fmt::format("view: '{}' is not a folder", in.dir.string()));
+  Calibration cal;
+  cal.dir = in.calib_dir.empty() ? in.dir : in.calib_dir;
+  if (!fs::is_directory(cal.dir, ec))
+    throw InputError(fmt::format("--calib '{}' is not a folder", cal.dir.string()));
+  if (IsFile(in.dir / "run.json") || IsFile(in.dir / "cameras.json")) return LoadRenderFrame(in);
+  ViewScene s;
+  s.dir = in.dir;
+
+  cal.linear_file = cal.dir / "calib_linear.yaml";
+  if (IsFile(cal.linear_file)) cal.linear = pipeline::ReadLinearModel(cal.linear_file);
+
+  AddReconstructedCloud(in, cal, s);
+  AddCloudB(in, s);
+  std::optional<Layer> second = AddEstimate(in, s);  // after the truth, in LayerKind order
+  AddTruth(in, s);
   if (second) s.layers.push_back(std::move(*second));
 
   if (s.layers.empty()) {
@@ -498,61 +599,7 @@ ViewScene LoadViewScene(const ViewInputs& in) {
         in.dir.string()));
   }
 
-  // The left microscope camera: its intrinsics, and where it is in lm'.
-  const fs::path pinhole_file = calib_dir / "calib_pinhole.yaml";
-  if (IsFile(pinhole_file)) {
-    const pipeline::PinholeStereo p = pipeline::ReadPinholeStereo(pinhole_file);
-    std::optional<Eigen::Affine3d> cam_from_view = ResultLmToCamera(calib_dir / "result.json");
-    std::string how =
-        fmt::format("{} and {}", pinhole_file.string(), (calib_dir / "result.json").string());
-    if (!cam_from_view && linear) {
-      // Fitted over Cloud B's part of the image, as the experiment fits it over the site.
-      cv::Rect region;
-      if (const Layer* b = s.Find(LayerKind::kCloudB); b && !b->cloud.points_mm.empty()) {
-        cv::Rect2d box;
-        for (size_t i = 0; i < b->cloud.points_mm.size(); ++i) {
-          const Eigen::Vector3f& q = b->cloud.points_mm[i];
-          const cv::Point2d px(q.x() / linear->p_rho_x_mm_per_px + linear->cx_px,
-                               q.y() / linear->p_rho_y_mm_per_px + linear->cy_px);
-          box = i == 0 ? cv::Rect2d(px, px) : box | cv::Rect2d(px, px);
-        }
-        region = cv::Rect(box) & cv::Rect(0, 0, linear->width_px, linear->height_px);
-        if (region.width < 16 || region.height < 16) region = {};
-      }
-      cam_from_view = pipeline::FitLmToCamera(p, *linear, true, 3.0, region).cam_left_from_lm;
-      how = fmt::format("{} and {} (cam_left_from_lm' fitted)", pinhole_file.string(),
-                        linear_file.string());
-    }
-    if (cam_from_view) {
-      if (p.K1.rows != 3 || p.K1.cols != 3 || p.image_size.width < 1 || p.image_size.height < 1)
-        throw InputError(
-            fmt::format("'{}': K1 is not 3x3 or the image size is not set", pinhole_file.string()));
-      cv::Mat k;
-      p.K1.convertTo(k, CV_64F);
-      PinholeCamera c;
-      c.fx = k.at<double>(0, 0);
-      c.fy = k.at<double>(1, 1);
-      c.cx = k.at<double>(0, 2);
-      c.cy = k.at<double>(1, 2);
-      c.width = p.image_size.width;
-      c.height = p.image_size.height;
-      if (!(c.fx > 0) || !(c.fy > 0) || !std::isfinite(c.cx) || !std::isfinite(c.cy))
-        throw InputError(
-            fmt::format("'{}': K1 has no positive focal lengths", pinhole_file.string()));
-      // The affine map is nearly rigid (lm' is orthographic and in mm): its nearest rotation.
-      Eigen::Isometry3d rigid = Eigen::Isometry3d::Identity();
-      rigid.linear() = pipeline::NearestRotation(cam_from_view->linear());
-      rigid.translation() = cam_from_view->translation();
-      c.view_from_cam = rigid.inverse();
-      c.source = how;
-      s.left = c;
-    } else {
-      s.notes.push_back(fmt::format(
-          "{} without result.json or calib_linear.yaml beside it: where the left camera is in "
-          "Cloud B's frame is unknown",
-          pinhole_file.string()));
-    }
-  }
+  AddLeftCamera(cal, s);
   return s;
 }
 
