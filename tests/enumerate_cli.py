@@ -24,10 +24,12 @@ An option that several commands share (one binder) gets every value on the first
 has it; on the others, the first value the parser let through there (each option of each command
 does its work at least once). --full tries every value on every command.
 
-Usage: enumerate_cli.py MSCS_TWIN SOURCE_DIR WORK_DIR [--jobs N] [--timeout S] [--only CMD,...]
-           [--skip CMD_OR_GROUP,...] [--fixtures-exe RELEASE_MSCS_TWIN] [--reuse-fixtures]
+Usage: enumerate_cli.py MSCS_TWIN SOURCE_DIR WORK_DIR [--jobs N] [--timeout S]
+           [--only CMD_OR_GROUP,...] [--skip CMD_OR_GROUP,...] [--fixtures-exe RELEASE_MSCS_TWIN] [--reuse-fixtures]
            [--full] [--times FILE]
-The sanitizer build (ci/sanitize) runs it with the Release build's fixtures.
+The sanitizer build (ci/sanitize) runs it with the Release build's fixtures. --only defaults to
+$TWIN_ENUMERATION_ONLY: .ci/run sets it for the Release run to the commands the sanitizer run
+leaves out, so that CI tries each command once (a command alone, ctest, tries them all).
 """
 import argparse
 import concurrent.futures
@@ -321,7 +323,9 @@ def main():
     ap.add_argument("work")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--timeout", type=float, default=120)
-    ap.add_argument("--only", default="", help="commands, comma-separated")
+    ap.add_argument("--only", default=os.environ.get("TWIN_ENUMERATION_ONLY", ""),
+                    help="commands or command groups (a first word: experiment), comma-separated "
+                         "(default: $TWIN_ENUMERATION_ONLY, else every command)")
     ap.add_argument("--skip", default="",
                     help="commands or command groups (a first word: experiment), comma-separated")
     ap.add_argument("--fixtures-exe", default="", help="the build that makes the fixtures")
@@ -344,7 +348,7 @@ def main():
     all_cases, problems = cases(options, base_commands(fx, src))
     only = set(filter(None, a.only.split(",")))
     skip = set(filter(None, a.skip.split(",")))
-    todo = [c for c in all_cases if (not only or c[0] in only) and
+    todo = [c for c in all_cases if (not only or c[0] in only or c[0].split()[0] in only) and
             c[0] not in skip and c[0].split()[0] not in skip]
     covered = {(c[0], c[1]) for c in todo if c[1] != "(base)"}
     print("%d options of %d commands; %d cases" %

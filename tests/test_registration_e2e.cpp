@@ -97,8 +97,8 @@ TEST(RegisterCli, RegistersTheModelToAMovedViewOfItself) {
   EXPECT_THAT(est, testing::PoseNear(truth, kCliPoseTolDeg, kCliPoseTolMm));
   EXPECT_THAT(out, HasSubstr("\"target_from_source\""));
   EXPECT_EQ(j.at("used").at("icp_gradient_neighbours").get<int>(), 16) << j.dump(2);
-  // The gradients over every point of the normal's neighbourhood (the previous default): the
-  // JSON says 0 (all), and the pose is found too.
+  // The gradients over every point of the normal's neighbourhood: the JSON says -1 (all), as the
+  // flag does (one meaning for each value), and the pose is found too.
   ASSERT_EQ(RunCli("register --method R+Cs+Co --icp-gradient-neighbours -1 --cloud '" +
                        (dir / "b.ply").string() + "' --model '" +
                        (dir / "skull" / "cloud_a.ply").string() + "' --json '" +
@@ -107,7 +107,7 @@ TEST(RegisterCli, RegistersTheModelToAMovedViewOfItself) {
             0)
       << err;
   const nlohmann::json all = ReadJson(dir / "r_all.json");
-  EXPECT_EQ(all.at("used").at("icp_gradient_neighbours").get<int>(), 0) << all.dump(2);
+  EXPECT_EQ(all.at("used").at("icp_gradient_neighbours").get<int>(), -1) << all.dump(2);
   ASSERT_TRUE(all.at("success").get<bool>()) << all.dump(2);
 
   // A tiny cloud is a result with a reason, not a crash; a missing file is one error line.

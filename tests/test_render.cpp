@@ -18,7 +18,7 @@
 #include "sim/renderer.hpp"
 #include "sim/scene.hpp"
 #include "test_util.hpp"
-#include "validation/cli/render_command.hpp"
+#include "validation/render/render_files.hpp"
 
 namespace twin {
 namespace {

@@ -17,10 +17,10 @@
 #include "sim/scene.hpp"
 #include "test_util.hpp"
 #include "validation/bench/bench.hpp"
-#include "validation/cli/pipeline_commands.hpp"
 #include "validation/experiments/experiments.hpp"
 #include "validation/experiments/specular.hpp"
 #include "validation/experiments/twin_calibration.hpp"
+#include "validation/stereo/stereo_files.hpp"
 
 namespace twin {
 namespace {

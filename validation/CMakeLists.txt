@@ -2,14 +2,19 @@
 add_library(twin_validation
   scene_args.cpp
   assets.cpp
+  threads.cpp
   cli/options.cpp
   cli/render_command.cpp
+  render/render_files.cpp
   cli/pipeline_commands.cpp
   cli/register_command.cpp
+  stereo/stereo_files.cpp
+  registration/register_files.cpp
   cli/skull_command.cpp
   cli/experiment_commands.cpp
   cli/bench_commands.cpp
   cli/dataset_command.cpp
+  dataset/dataset_files.cpp
   cli/segment_commands.cpp
   segmentation/segment_files.cpp
   ground_truth/ground_truth.cpp
@@ -79,6 +84,7 @@ add_library(twin_view STATIC
   view/view_scene.cpp
   view/x_server.cpp
   view/viewer.cpp
+  view/view_files.cpp
   cli/view_command.cpp
 )
 target_link_libraries(twin_view PUBLIC twin::validation CLI11::CLI11

@@ -77,7 +77,7 @@ void Registration::DeriveSettings() {
   u.feature_radius_mm = mo_.feature_radius_mm;
   u.icp_voxel_mm = mo_.icp_voxel_mm;
   u.icp_normal_radius_mm = mo_.icp_normal_radius_mm;
-  u.icp_gradient_neighbours = static_cast<int>(IcpGradientNeighbours(mo_));
+  u.icp_gradient_neighbours = mo_.icp_gradient_neighbours;  // derived: 16, N or -1 (all)
   u.inlier_mm = o_.ransac.inlier_mm > 0 ? o_.ransac.inlier_mm : kInlierVoxels * v;
   u.verify_reach_mm = o_.ransac.verify_reach_mm > 0 ? o_.ransac.verify_reach_mm : 2 * u.inlier_mm;
   u.icp_max_correspondence_mm = o_.icp_max_correspondence_mm;

@@ -222,7 +222,7 @@ struct UsedSettings {
   double voxel_mm = 0, normal_radius_mm = 0, feature_radius_mm = 0, icp_voxel_mm = 0,
          icp_normal_radius_mm = 0, inlier_mm = 0, verify_reach_mm = 0, agreement_mm = 0,
          max_rmse_mm = 0, icp_geometric_scale_mm = 0;
-  int icp_gradient_neighbours = 0;  // 0: all within icp_normal_radius_mm
+  int icp_gradient_neighbours = 0;  // as ModelOptions' after deriving: N, or -1: all
   // roi_wide: the region's reaches with the wide first stage (empty: no such start).
   std::vector<double> icp_max_correspondence_mm, roi_max_correspondence_mm,
       roi_wide_max_correspondence_mm;

@@ -4,7 +4,7 @@
 #include <algorithm>
 
 #include "tests/fuzz/fuzz_support.hpp"
-#include "validation/cli/pipeline_commands.hpp"
+#include "validation/stereo/stereo_files.hpp"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   static const char* const kExtensions[] = {"png", "jpg", "tif", "bmp"};

@@ -4,8 +4,8 @@
 #include "validation/bench/bench.hpp"
 #include "validation/bench/register_table.hpp"
 #include "validation/cli/cli.hpp"
-#include "validation/cli/render_command.hpp"
 #include "validation/experiments/registration.hpp"
+#include "validation/render/render_files.hpp"
 
 namespace twin::validation::cli {
 namespace {

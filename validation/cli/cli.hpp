@@ -6,6 +6,7 @@
 
 #include <CLI/CLI.hpp>
 #include <functional>
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -14,6 +15,7 @@
 #include "validation/log.hpp"
 #include "validation/scene_args.hpp"
 #include "validation/sweep/slurm.hpp"
+#include "validation/threads.hpp"
 
 namespace twin::pipeline {
 struct RegistrationOptions;
@@ -59,6 +61,9 @@ void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional);
 // --slurm, --partition, --array-size, --cpus-per-task, --time, --dry-run.
 void AddSlurmOptions(CLI::App* cmd, bool* on, slurm::SlurmOptions* o);
 void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o);
+// --backend and --gl-context (render, bench render; defined in render_command.cpp).
+void AddBackendOptions(CLI::App* cmd, std::optional<std::string>* backend,
+                       std::optional<std::string>* gl_context);
 
 // Flags over a preset: every flag writes into `given`; Apply copies onto options built from a
 // preset only the flags the user gave, in the order they were declared. Each flag is declared
@@ -94,13 +99,17 @@ struct OverPreset {
 // angles go to `nominal_rotation_deg` (extrinsic x, y, z), turned into the constraint later.
 void AddRegistrationOptions(CLI::App* cmd, OverPreset<pipeline::RegistrationOptions>* p,
                             std::vector<double>* nominal_rotation_deg);
+// `register`'s flags as on its command line ("--method", "R", "--ransac-iterations", "2000",
+// "--constrain", ...) to the options it runs with (the preset, then the flags given, then the
+// orientation constraint's nominal rotation). Throws InputError: one line naming the flag. Also
+// the Python package's (validation/python), so both run with the same options and checks.
+pipeline::RegistrationOptions RegistrationOptionsFromFlags(const std::vector<std::string>& flags);
 // --threads N, every command's one binder: 0 (all cores) to sim::kMaxThreads, refused outside
 // at parse time. Results do not depend on it (tests/test_determinism.cpp). A scene command
 // passes it to the scene reader as render.threads (LoadSceneArgs), not recorded in run
-// files; LimitThreads sets the limit for the rest of the process (OpenCV, TBB).
+// files; LimitThreads (validation/threads.hpp) sets the limit for the rest of the process.
 inline constexpr const char* kThreadsHelp = "Threads, 0 = all cores";
 void AddThreadsOption(CLI::App* cmd, int* threads, const char* help = kThreadsHelp);
 void AddThreadsOption(CLI::App* cmd, std::optional<int>* threads, const char* help = kThreadsHelp);
-void LimitThreads(int threads);
 
 }  // namespace twin::validation::cli

@@ -1,9 +1,6 @@
-#include <tbb/global_control.h>
-
 #include <cmath>
 #include <cstdlib>
 #include <memory>
-#include <opencv2/core/utility.hpp>
 
 #include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
@@ -34,14 +31,6 @@ void AddThreadsOption(CLI::App* cmd, int* threads, const char* help) {
 
 void AddThreadsOption(CLI::App* cmd, std::optional<int>* threads, const char* help) {
   cmd->add_option("--threads", *threads, help)->check(InRange(0, sim::kMaxThreads));
-}
-
-void LimitThreads(int threads) {
-  if (threads <= 0) return;
-  cv::setNumThreads(threads);
-  static std::unique_ptr<tbb::global_control> limit;
-  limit = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism,
-                                                static_cast<size_t>(threads));
 }
 
 void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional) {
@@ -97,7 +86,7 @@ void AddRegistrationOptions(CLI::App* cmd, OverPreset<pipeline::RegistrationOpti
   Options& g = p->given;
   // Flags that are no one field: their values live beside the command.
   auto descriptor = std::make_shared<std::string>("auto");
-  auto no_same_class = std::make_shared<bool>(true);
+  auto no_same_class = std::make_shared<bool>(true), any_class_icp = std::make_shared<bool>(false);
   auto roi = std::make_shared<std::vector<double>>();
   p->Effect(cmd->add_option("--descriptor", *descriptor,
                             "RANSAC descriptors: auto (label context when both clouds carry "
@@ -114,10 +103,13 @@ void AddRegistrationOptions(CLI::App* cmd, OverPreset<pipeline::RegistrationOpti
             [no_same_class /* keeps the flag's storage alive */](Options& o) {
               o.model.descriptor = pipeline::Descriptor::kFpfh;
             });
-  p->Effect(cmd->add_flag("!--any-class-icp", g.icp.same_class,
+  // IcpOptions::same_class is Register's to set (from icp_classes): the flag sets icp_classes.
+  p->Effect(cmd->add_flag("!--any-class-icp", *any_class_icp,
                           "ICP correspondences between any classes (nearest point; default: "
                           "within each class when both clouds carry labels)"),
-            [](Options& o) { o.icp_classes = pipeline::ClassRule::kOff; });
+            [any_class_icp /* keeps the flag's storage alive */](Options& o) {
+              o.icp_classes = pipeline::ClassRule::kOff;
+            });
   p->Effect(cmd->add_flag("!--geometric", g.icp.colored, "Point-to-plane ICP, no colour term"),
             [p](Options& o) { o.icp.colored = p->given.icp.colored; });
   // The orientation constraint: off unless asked for (by any of these, or a method preset); it

@@ -1,26 +1,17 @@
-// `mscs-twin register`: any two PLY point clouds, no twin involved.
+// `mscs-twin register`: any two PLY point clouds, no twin involved; the work is in
+// validation/registration/register_files.
 #include <memory>
-#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
 
-#include "fmt/format.h"
-#include "pipeline/geometry/geometry.hpp"
 #include "pipeline/io/errors.hpp"
-#include "pipeline/io/files.hpp"
 #include "pipeline/registration/presets.hpp"
 #include "pipeline/registration/register.hpp"
-#include "validation/cli/calls.hpp"
 #include "validation/cli/cli.hpp"
+#include "validation/registration/register_files.hpp"
 
-namespace twin::validation {
+namespace twin::validation::cli {
 namespace {
-
-// The constraint's nominal rotation from the angles of --nominal-rotation-deg, then the checks.
-void FinishOptions(pipeline::RegistrationOptions* o, const std::vector<double>& nominal_deg) {
-  if (nominal_deg.size() != 3) throw InputError("--nominal-rotation-deg takes 3 angles");
-  if (o->constraint.enabled)
-    o->constraint.nominal = geom::RotationXyzDeg({nominal_deg[0], nominal_deg[1], nominal_deg[2]});
-  o->Check();
-}
 
 void AddMethodOption(CLI::App* cmd, std::string* method) {
   cmd->add_option("--method", *method,
@@ -38,9 +29,9 @@ pipeline::RegistrationOptions RegistrationOptionsFromFlags(const std::vector<std
   CLI::App app("register's options");
   std::string method;
   std::vector<double> nominal = {180, 0, 0};
-  cli::OverPreset<pipeline::RegistrationOptions> given;
+  OverPreset<pipeline::RegistrationOptions> given;
   AddMethodOption(&app, &method);
-  cli::AddRegistrationOptions(&app, &given, &nominal);
+  AddRegistrationOptions(&app, &given, &nominal);
   std::vector<std::string> args(flags.rbegin(), flags.rend());  // CLI11 reads them last first
   try {
     app.parse(args);
@@ -49,122 +40,9 @@ pipeline::RegistrationOptions RegistrationOptionsFromFlags(const std::vector<std
   }
   pipeline::RegistrationOptions o = Preset(method);
   given.Apply(&o);
-  FinishOptions(&o, nominal);
+  FinishRegistrationOptions(&o, nominal);
   return o;
 }
-
-namespace {
-
-struct RegisterArgs {
-  std::filesystem::path cloud, model, json;  // cloud: target (B); model: source (A)
-  pipeline::RegistrationOptions options;
-  std::vector<double> nominal_rotation_deg = {180, 0, 0};  // extrinsic x, y, z
-  int threads = 0;                                         // OpenCV's and TBB's; 0: all cores
-};
-
-}  // namespace
-
-nlohmann::json RegistrationResultJson(const pipeline::RegistrationResult& r,
-                                      const pipeline::RegistrationOptions& o) {
-  const pipeline::UsedSettings& u = r.used;
-  const pipeline::OrientationConstraint& c = o.constraint;
-  Eigen::Isometry3d nominal = Eigen::Isometry3d::Identity();
-  nominal.linear() = c.nominal;
-  return {{"success", r.success},
-          {"ambiguous", r.ambiguous},
-          {"reason", r.reason},
-          {"target_from_source", geom::MatrixJson(r.target_from_source)},
-          {"initial_target_from_source", geom::MatrixJson(r.initial_target_from_source)},
-          {"fitness", r.fitness},
-          {"inlier_rmse_mm", r.inlier_rmse_mm},
-          {"iterations", {{"ransac", r.ransac_iterations}, {"icp", r.icp_iterations}}},
-          {"correspondences", r.correspondences},
-          {"ransac_inliers", r.ransac_inliers},
-          {"starts_tried", r.starts_tried},
-          {"roi",
-           {{"points", r.roi_points}, {"fitness", r.roi_fitness}, {"wide_start_won", r.roi_wide}}},
-          {"points", {{"source", r.source_points}, {"target", r.target_points}}},
-          // What success was checked against, and the second opinion (register.hpp).
-          {"verification",
-           {{"min_fitness", o.min_fitness},
-            {"max_inlier_rmse_mm", u.max_rmse_mm},
-            {"second_opinion", pipeline::SecondOpinionName(r.second_opinion)},
-            {"second_fitness", r.second_fitness},
-            {"second_inlier_rmse_mm", r.second_inlier_rmse_mm},
-            {"second_distance_mm", r.second_distance_mm},
-            {"second_rejection", r.second_rejection},
-            {"second_origin", r.second_origin},
-            {"second_colour_agreement", r.second_colour_agreement},
-            {"conditioning", r.conditioning},
-            {"colour_agreement", r.colour_agreement},
-            {"geometric_last_reach", r.geometric_last_reach},
-            {"second_target_from_source", geom::MatrixJson(r.second_target_from_source)},
-            {"agreement_mm", u.agreement_mm},
-            {"constraint",
-             {{"enabled", c.enabled},
-              {"nominal", geom::MatrixJson(nominal)},
-              {"max_twist_deg", c.max_twist_deg},
-              {"max_tilt_deg", c.max_tilt_deg}}}}},
-          // The settings used, given or derived from the model (mm).
-          {"used",
-           {{"descriptor", pipeline::DescriptorName(u.descriptor)},
-            {"icp_same_class", u.icp_same_class},
-            {"voxel_mm", u.voxel_mm},
-            {"normal_radius_mm", u.normal_radius_mm},
-            {"feature_radius_mm", u.feature_radius_mm},
-            {"icp_voxel_mm", u.icp_voxel_mm},
-            {"icp_normal_radius_mm", u.icp_normal_radius_mm},
-            {"icp_gradient_neighbours", u.icp_gradient_neighbours},
-            {"inlier_mm", u.inlier_mm},
-            {"verify_reach_mm", u.verify_reach_mm},
-            {"icp_max_correspondence_mm", u.icp_max_correspondence_mm},
-            {"roi_max_correspondence_mm", u.roi_max_correspondence_mm},
-            {"roi_wide_max_correspondence_mm", u.roi_wide_max_correspondence_mm},
-            {"icp_geometric_scale_mm", u.icp_geometric_scale_mm},
-            {"target_viewpoint",
-             {u.target_viewpoint.x(), u.target_viewpoint.y(), u.target_viewpoint.z()}},
-            {"model_extent_mm", u.model_extent_mm},
-            {"model_spacing_mm", u.model_spacing_mm}}},
-          {"time_ms", {{"ransac", r.ransac_ms}, {"icp", r.icp_ms}, {"total", r.total_ms}}}};
-}
-
-namespace {
-
-// Prints the result as JSON and writes it to `json` when given. A failed registration is a
-// result (success false, reason), exit code 0; an ambiguous one (two poses, both verified) is
-// also one line on stderr and exit code 3.
-void RunRegister(const RegisterArgs& a, const Log& print, const Log& log) {
-  cli::LimitThreads(a.threads);
-  const io::ColoredCloud target = pipeline::ReadPly(a.cloud);
-  const io::ColoredCloud source = pipeline::ReadPly(a.model);
-  pipeline::RegistrationOptions o = a.options;
-  FinishOptions(&o, a.nominal_rotation_deg);
-  // The model's own checks (too few points, non-finite points, labels) are the pipeline's; the
-  // message gains the file's name.
-  std::unique_ptr<pipeline::PreparedModel> model;
-  try {
-    model = std::make_unique<pipeline::PreparedModel>(source, o.model);
-  } catch (const InputError& e) {
-    throw InputError(fmt::format("'{}': {}", a.model.string(), e.what()));
-  }
-  const pipeline::RegistrationResult r = pipeline::Register(*model, target, o);
-  nlohmann::json j = RegistrationResultJson(r, o);
-  j["cloud"] = a.cloud.string();
-  j["model"] = a.model.string();
-  j["frames"] =
-      "target_from_source maps model (source) coordinates into the cloud's (target) frame, mm";
-  if (!a.json.empty()) io::WriteJsonAtomic(a.json, j);
-  print(j.dump(2));
-  if (r.ambiguous) {
-    log("mscs-twin: register: " + r.reason + "; both poses are in the result");
-    std::exit(3);
-  }
-}
-
-}  // namespace
-}  // namespace twin::validation
-
-namespace twin::validation::cli {
 
 void AddRegisterCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   auto a = std::make_shared<RegisterArgs>();

@@ -32,14 +32,16 @@
 #include "sim/dataset.hpp"
 #include "validation/api/bench.hpp"
 #include "validation/assets.hpp"
-#include "validation/cli/calls.hpp"
-#include "validation/cli/dataset_command.hpp"
+#include "validation/cli/cli.hpp"
+#include "validation/dataset/dataset_files.hpp"
 #include "validation/ground_truth/ground_truth.hpp"
 #include "validation/python/convert.hpp"
+#include "validation/registration/register_files.hpp"
 #include "validation/report/stats.hpp"
 #include "validation/score/score.hpp"
 #include "validation/score/score_files.hpp"
 #include "validation/segmentation/segment_files.hpp"
+#include "validation/stereo/stereo_files.hpp"
 
 namespace py = pybind11;
 
@@ -539,7 +541,7 @@ void BindRegister(py::module_& pipeline) {
       "register",
       [](const py::object& cloud, const py::object& model, const py::kwargs& kw) {
         const twin::pipeline::RegistrationOptions o =
-            twin::validation::RegistrationOptionsFromFlags(Flags(kw));
+            twin::validation::cli::RegistrationOptionsFromFlags(Flags(kw));
         const twin::io::ColoredCloud target = CloudFromPython(cloud, "cloud");
         const twin::io::ColoredCloud source = CloudFromPython(model, "model");
         twin::pipeline::RegistrationResult r;

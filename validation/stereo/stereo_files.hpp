@@ -1,10 +1,18 @@
-// Commands that run the pipeline on image files, as on a real microscope (no twin involved).
+// The stereo commands' work on files and in memory, as on a real microscope (no twin involved):
+// `disparity` (a pair's images to a float32 TIFF, px), `reconstruct` (a pair's images, or a bag's
+// pairs, with a calibration to cloud.ply in mm: the linear model's lm frame or the rectified left
+// camera's), `calibrate linear|pinhole` (board and step images to a calibration file). The
+// command line (validation/cli/pipeline_commands.cpp) parses into these and calls them; the
+// Python package (validation/python) calls Reconstruct.
 #pragma once
 
 #include <filesystem>
+#include <functional>
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
 
+#include "pipeline/io/ply.hpp"
 #include "pipeline/stereo/disparity.hpp"
 #include "validation/log.hpp"
 
@@ -16,6 +24,30 @@ struct DisparityArgs {
   int threads = 0;  // OpenCV's and TBB's; 0: all cores
 };
 void RunDisparity(const DisparityArgs& a, const Log& log);
+
+// `reconstruct` on a pair in memory (8-bit, BGR or grey, the calibration's size).
+struct Reconstruction {
+  std::string kind;             // "linear" or "pinhole": the calibration's model
+  io::ColoredCloud cloud;       // every valid pixel: lm frame (linear) or rectified left camera
+  cv::Mat disparity;            // CV_32F px, NaN invalid (the raw pair's, or the rectified one's)
+  cv::Mat depth_lm;             // linear model only: CV_32F z_lm per pixel (mm), NaN invalid
+  cv::Mat rectified_from_left;  // pinhole only: R1 (3x3), the cloud's rotation from cam_left
+  cv::Mat labels;               // the class ids Cloud B was cut from (given or segmented)
+  io::ColoredCloud cloud_b;     // with labels: the feature points, desheared lm frame
+};
+struct ReconstructInputs {
+  // For the messages.
+  std::string left_name = "left", right_name = "right", labels_name = "labels";
+  bool compensate = true;
+  // Optional: the class ids of the left view that cut Cloud B (CV_8U, the image's size), asked
+  // for once the calibration and the images have passed their checks (a label file read, or a
+  // segmenter run, only then); refused unless 8-bit single-channel of the left image's size.
+  // Linear model only.
+  std::function<cv::Mat(const cv::Mat& left)> labels;
+};
+Reconstruction Reconstruct(const cv::Mat& left, const cv::Mat& right,
+                           const std::filesystem::path& calib, const pipeline::SgbmOptions& sgbm,
+                           const ReconstructInputs& in);
 
 struct ReconstructArgs {
   std::filesystem::path left, right, calib, out_dir;

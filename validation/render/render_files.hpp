@@ -1,4 +1,9 @@
-// `mscs-twin render`: frames of a scene with their exact ground truth, as files.
+// `mscs-twin render`'s work: frames of a scene with their exact ground truth, as files. Reads the
+// scene (YAML and --set overrides); writes out_dir/run.json and frame_NNNN/ (sim/frame_io.hpp: the
+// views' images and labels, depth z in each camera's frame in mm, disparity in px, the left
+// view's ground-truth cloud in the left camera frame, poses cam_left_from_<object> in mm), and
+// with --bag the frames as a ROS bag. The command line (validation/cli/render_command.cpp) parses
+// into RenderArgs and calls RunRender; `bench render` uses WithBackend.
 #pragma once
 
 #include <filesystem>
@@ -38,15 +43,3 @@ SceneArgs WithBackend(SceneArgs scene, const std::optional<std::string>& backend
 int RunRender(const RenderArgs& args, const Log& log);
 
 }  // namespace twin::validation
-
-namespace CLI {
-class App;
-}
-
-namespace twin::validation::cli {
-
-// --backend and --gl-context (render, bench render).
-void AddBackendOptions(CLI::App* cmd, std::optional<std::string>* backend,
-                       std::optional<std::string>* gl_context);
-
-}  // namespace twin::validation::cli

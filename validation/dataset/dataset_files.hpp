@@ -1,5 +1,10 @@
-// `mscs-twin dataset`: synthetic segmentation data with exact labels, in the layout of the keras
-// image-segmentation library (the paper's VGG U-Net).
+// `mscs-twin dataset`'s work: synthetic segmentation data with exact labels, in the layout of the
+// keras image-segmentation library (the paper's VGG U-Net). Reads a dataset config (YAML) and the
+// micro-CT strains it names; writes each view's image (8-bit colour, PNG or JPEG), class ids
+// (8-bit PNG), depth (float32 TIFF: z in that view's camera frame, mm) and meta (JSON: the
+// cameras, cam_from_skull in mm, bregma's and lambda's pixels). The command line
+// (validation/cli/dataset_command.cpp) parses into DatasetArgs and calls these; the Python package
+// makes samples in memory (MakeDatasetSample).
 #pragma once
 
 #include <filesystem>
