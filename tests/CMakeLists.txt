@@ -107,6 +107,11 @@ set_tests_properties(layering PROPERTIES LABELS unit)
 add_test(NAME size_rules COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_sizes.py
                                  ${PROJECT_SOURCE_DIR})
 set_tests_properties(size_rules PROPERTIES LABELS unit)
+# docs/scenes.md lists exactly the keys the scene reader (sim/scene.cpp) accepts.
+add_test(NAME scene_keys
+         COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_scene_keys.py
+                 ${PROJECT_SOURCE_DIR})
+set_tests_properties(scene_keys PROPERTIES LABELS unit)
 
 # Every option of every command at its extremes (docs/robustness.md), on small valid inputs made
 # first; about 10 minutes on 2 cores.

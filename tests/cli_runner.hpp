@@ -21,6 +21,14 @@ struct Result {
   std::string out, err;
 };
 
+// A path quoted for the shell (appended piecewise: GCC 12's -Wrestrict misfires on "'" + s + "'").
+inline std::string Q(const std::filesystem::path& p) {
+  std::string q = "'";
+  q += p.string();
+  q += '\'';
+  return q;
+}
+
 inline std::string Slurp(const std::filesystem::path& p) {
   std::ifstream in(p);
   std::stringstream ss;

@@ -20,11 +20,10 @@ namespace {
 
 namespace fs = std::filesystem;
 using testing::Result;
+using testing::Q;
 using testing::RunCli;
 using testing::Slurp;
 using testing::TempDir;
-
-std::string Q(const fs::path& p) { return fmt::format("'{}'", p.string()); }
 
 // The JSON without the keys that time the run.
 nlohmann::json WithoutTimings(nlohmann::json j) {

@@ -22,12 +22,11 @@ namespace {
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 using testing::Result;
+using testing::Q;
 using testing::RunCli;
 using testing::Slurp;
 using testing::TempDir;
 using testing::WriteText;
-
-std::string Q(const fs::path& p) { return "'" + p.string() + "'"; }
 
 std::string Head(const fs::path& p, size_t bytes) { return Slurp(p).substr(0, bytes); }
 

@@ -22,18 +22,11 @@ namespace twin {
 namespace {
 
 using ::testing::HasSubstr;
+using testing::Q;
 using testing::RunCli;
 using testing::Slurp;
 using testing::TempDir;
 namespace fs = std::filesystem;
-
-// Quoted for the shell (appended piecewise: GCC 12's -Wrestrict misfires on "'" + s + "'").
-std::string Q(const fs::path& p) {
-  std::string q = "'";
-  q += p.string();
-  q += '\'';
-  return q;
-}
 
 TEST(Score, DisparityAndDepthEqualTheDepthMapExperimentsFigures) {
   TempDir dir;
