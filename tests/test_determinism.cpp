@@ -19,8 +19,8 @@ namespace twin {
 namespace {
 
 namespace fs = std::filesystem;
-using testing::Result;
 using testing::Q;
+using testing::Result;
 using testing::RunCli;
 using testing::Slurp;
 using testing::TempDir;

@@ -21,8 +21,8 @@ namespace {
 
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
-using testing::Result;
 using testing::Q;
+using testing::Result;
 using testing::RunCli;
 using testing::Slurp;
 using testing::TempDir;
