@@ -109,8 +109,8 @@ def exceptions(root):
 
 
 def cli_ceiling(root):
-  """The ceiling docs/design.md records for validation/cli/ (`cli_ceiling: N`), at most the aim
-  once the aim is met."""
+  """The ceiling docs/design.md records for validation/cli/ (`cli_ceiling: N`); the aim without
+  one."""
   design = (root / "docs" / "design.md").read_text(encoding="utf-8")
   m = re.search(r"cli_ceiling: (\d+)", design)
   return int(m.group(1)) if m else MAX_CLI_LINES
@@ -142,6 +142,10 @@ def main():
   if cli_lines > ceiling:
     problems.append(f"validation/cli/: {cli_lines} lines, above the ceiling {ceiling} that "
                     f"docs/design.md records (the aim is {MAX_CLI_LINES})")
+  elif ceiling > max(cli_lines, MAX_CLI_LINES):
+    # The ceiling only comes down: lowered to the count whenever the CLI shrinks.
+    problems.append(f"docs/design.md's cli_ceiling {ceiling} is above validation/cli/'s "
+                    f"{cli_lines} lines: lower it to {max(cli_lines, MAX_CLI_LINES)}")
   if listing:
     for length, what, where in sorted(measured, reverse=True):
       if (where == "file" and length > 600) or (where != "file" and length > 100):

@@ -347,6 +347,8 @@ def main():
     print("fixtures: %.0f s" % (time.monotonic() - t0), flush=True)
     all_cases, problems = cases(options, base_commands(fx, src))
     only = set(filter(None, a.only.split(",")))
+    if only and "--only" not in sys.argv:
+        print("--only from $TWIN_ENUMERATION_ONLY: " + a.only, flush=True)
     skip = set(filter(None, a.skip.split(",")))
     todo = [c for c in all_cases if (not only or c[0] in only or c[0].split()[0] in only) and
             c[0] not in skip and c[0].split()[0] not in skip]

@@ -32,6 +32,7 @@ namespace {
 
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
+using testing::Q;
 using testing::Result;
 using testing::RunCli;
 using testing::TempDir;
@@ -58,8 +59,6 @@ bool HaveXvfb() {
       FAIL() << "Xvfb is not installed: apt-get install xvfb (or TWIN_ALLOW_NO_X=1 to skip)"; \
     }                                                                                         \
   } while (0)
-
-std::string Quote(const fs::path& p) { return fmt::format("'{}'", p.string()); }
 
 // Pixels that differ from the background (the colour of the top-left corner, which every
 // snapshot here leaves empty): their share and their centroid (px, pixel centres at integers).
@@ -92,7 +91,7 @@ Foreground ForegroundOf(const cv::Mat& bgr) {
 // and the Xvfb the command started gone afterwards (socket removed, process ended).
 cv::Mat Snapshot(const TempDir& dir, const std::string& args, const fs::path& png, int width,
                  int height) {
-  const Result r = RunCli(dir, "view " + args + " --snapshot " + Quote(png));
+  const Result r = RunCli(dir, "view " + args + " --snapshot " + Q(png));
   EXPECT_EQ(r.exit_code, 0) << args << "\n" << r.err;
   std::smatch m;
   if (std::regex_search(r.err, m, std::regex("started Xvfb :([0-9]+) \\(pid ([0-9]+)\\)"))) {
@@ -147,38 +146,35 @@ TEST(ViewCli, SnapshotsOfARegistrationRunLookLikeTheMicroscopeAndPutTheModelWher
   TempDir dir;
   const fs::path exp = dir / "exp", rec = dir / "rec", frame = dir / "render" / "frame_0000";
   // The registration experiment on one frame: calibrations, Cloud B, Cloud A, estimate, truth.
-  Result r = RunCli(dir, "experiment registration --frames 1 --methods R+Cs+Co --out " +
-                             Quote(exp) + " --json " + Quote(dir / "exp.json"));
+  Result r = RunCli(dir, "experiment registration --frames 1 --methods R+Cs+Co --out " + Q(exp) +
+                             " --json " + Q(dir / "exp.json"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   // The same frame through the separate commands: reconstruct (RGB cloud, Cloud B), register.
   r = RunCli(dir, "render '" TWIN_SOURCE_DIR "/scenes/skull_sequence.yaml' --frames 1 --out " +
-                      Quote(dir / "render"));
+                      Q(dir / "render"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  r = RunCli(dir, "reconstruct --left " + Quote(frame / "left.png") + " --right " +
-                      Quote(frame / "right.png") + " --calib " + Quote(exp / "calib_linear.yaml") +
-                      " --labels " + Quote(frame / "labels_left.png") + " --out " + Quote(rec));
+  r = RunCli(dir, "reconstruct --left " + Q(frame / "left.png") + " --right " +
+                      Q(frame / "right.png") + " --calib " + Q(exp / "calib_linear.yaml") +
+                      " --labels " + Q(frame / "labels_left.png") + " --out " + Q(rec));
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  r = RunCli(dir, "register --method R+Cs+Co --cloud " + Quote(rec / "cloud_b.ply") + " --model " +
-                      Quote(exp / "cloud_a_same_skull.ply") + " --json " +
-                      Quote(rec / "register.json"));
+  r = RunCli(dir, "register --method R+Cs+Co --cloud " + Q(rec / "cloud_b.ply") + " --model " +
+                      Q(exp / "cloud_a_same_skull.ply") + " --json " + Q(rec / "register.json"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
 
   // Every layer of the reconstruct folder from the left camera: the microscope's image size and
   // most of its field covered.
-  const cv::Mat rec_png =
-      Snapshot(dir, Quote(rec) + " --calib " + Quote(exp), dir / "rec.png", 960, 540);
+  const cv::Mat rec_png = Snapshot(dir, Q(rec) + " --calib " + Q(exp), dir / "rec.png", 960, 540);
   EXPECT_GT(ForegroundOf(rec_png).share, kMinSceneShare);
   EXPECT_THAT(testing::Slurp(dir / "stderr"), HasSubstr("desheared into lm'"));
   // The experiment folder from a fitted view at another size, and from the left camera.
-  EXPECT_GT(ForegroundOf(Snapshot(dir, Quote(exp) + " --camera oblique --size 640x360",
+  EXPECT_GT(ForegroundOf(Snapshot(dir, Q(exp) + " --camera oblique --size 640x360",
                                   dir / "oblique.png", 640, 360))
                 .share,
             5 * kMinModelShare);
-  EXPECT_GT(ForegroundOf(Snapshot(dir, Quote(exp), dir / "exp.png", 960, 540)).share,
-            kMinModelShare);
+  EXPECT_GT(ForegroundOf(Snapshot(dir, Q(exp), dir / "exp.png", 960, 540)).share, kMinModelShare);
 
   // The report of the experiment folder shows it as the viewer does, from the left camera.
-  r = RunCli(dir, "report " + Quote(exp) + " --out " + Quote(dir / "report"));
+  r = RunCli(dir, "report " + Q(exp) + " --out " + Q(dir / "report"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const std::string md = testing::Slurp(dir / "report" / "report.md");
   EXPECT_THAT(md, HasSubstr("![view](figures_0/view.png)"));
@@ -196,7 +192,7 @@ TEST(ViewCli, SnapshotsOfARegistrationRunLookLikeTheMicroscopeAndPutTheModelWher
   const io::ColoredCloud model = pipeline::ReadPly(exp / "cloud_a_same_skull.ply");
   const Eigen::Vector2d predicted = cam.Project(*est.at(0) * Centroid(model));
   const Foreground fg =
-      ForegroundOf(Snapshot(dir, Quote(exp) + " --layers estimate", dir / "model.png", 960, 540));
+      ForegroundOf(Snapshot(dir, Q(exp) + " --layers estimate", dir / "model.png", 960, 540));
   EXPECT_GT(fg.share, kMinModelShare);
   EXPECT_LT((fg.centroid - predicted).norm(), kCentroidTolPx)
       << "rendered " << fg.centroid.transpose() << ", predicted " << predicted.transpose();
@@ -231,19 +227,19 @@ TEST(ViewCli, SnapshotsOfARegistrationRunLookLikeTheMicroscopeAndPutTheModelWher
                                                 .dump());
   const Camera own_cam = ReadCamera(own);
   const Eigen::Vector2d own_predicted = own_cam.Project(pose.translation());
-  const Foreground own_fg = ForegroundOf(Snapshot(dir, Quote(own), dir / "own.png", 960, 540));
+  const Foreground own_fg = ForegroundOf(Snapshot(dir, Q(own), dir / "own.png", 960, 540));
   EXPECT_LT((own_fg.centroid - own_predicted).norm(), kCentroidTolPx)
       << "rendered " << own_fg.centroid.transpose() << ", predicted " << own_predicted.transpose();
   // Twice the size: the same view, every pixel edge twice as far from the corner.
   const Foreground big =
-      ForegroundOf(Snapshot(dir, Quote(own) + " --size 1920x1080", dir / "big.png", 1920, 1080));
+      ForegroundOf(Snapshot(dir, Q(own) + " --size 1920x1080", dir / "big.png", 1920, 1080));
   EXPECT_LT((big.centroid - (2 * (own_predicted.array() + 0.5) - 0.5).matrix()).norm(),
             2 * kCentroidTolPx)
       << "rendered " << big.centroid.transpose();
 
   // An error after Xvfb started (the PNG's name is a folder) is one line, and Xvfb is stopped.
   fs::create_directories(dir / "taken.png");
-  r = RunCli(dir, "view " + Quote(own) + " --snapshot " + Quote(dir / "taken.png"));
+  r = RunCli(dir, "view " + Q(own) + " --snapshot " + Q(dir / "taken.png"));
   EXPECT_EQ(r.exit_code, 2) << r.err;
   EXPECT_THAT(r.err, HasSubstr("taken.png"));
   std::smatch m;
@@ -257,7 +253,7 @@ TEST(ViewCli, ReportOfAFolderWithoutViewerLayersHasNoSnapshot) {
   TempDir dir;
   fs::create_directories(dir / "exp");
   testing::WriteText(dir / "exp" / "result.json", "{\"depth_map\": {\"rmse_mm\": 0.25}}");
-  const Result r = RunCli(dir, "report " + Quote(dir / "exp") + " --out " + Quote(dir / "report"));
+  const Result r = RunCli(dir, "report " + Q(dir / "exp") + " --out " + Q(dir / "report"));
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const std::string md = testing::Slurp(dir / "report" / "report.md");
   EXPECT_THAT(md, HasSubstr("depth_map.rmse_mm"));
@@ -279,15 +275,14 @@ TEST(ViewCli, BadFoldersAndFilesAreOneLineErrors) {
   ::unsetenv("DISPLAY");
   TempDir dir;
   fs::create_directories(dir / "empty");
-  ExpectOneLineError(dir, "view " + Quote(dir / "empty"), "holds none of");
-  ExpectOneLineError(dir, "view " + Quote(dir / "empty") + " --snapshot " + Quote(dir / "e.png"),
-                     "empty");
+  ExpectOneLineError(dir, "view " + Q(dir / "empty"), "holds none of");
+  ExpectOneLineError(dir, "view " + Q(dir / "empty") + " --snapshot " + Q(dir / "e.png"), "empty");
   EXPECT_FALSE(fs::exists(dir / "e.png"));
-  ExpectOneLineError(dir, "view " + Quote(dir / "nowhere"), "is not a folder");
+  ExpectOneLineError(dir, "view " + Q(dir / "nowhere"), "is not a folder");
   // A cloud that is not a PLY, a truncated one, a register result that is not JSON.
   fs::create_directories(dir / "bad");
   testing::WriteText(dir / "bad" / "cloud_b.ply", "not a cloud\n");
-  ExpectOneLineError(dir, "view " + Quote(dir / "bad") + " --snapshot " + Quote(dir / "b.png"),
+  ExpectOneLineError(dir, "view " + Q(dir / "bad") + " --snapshot " + Q(dir / "b.png"),
                      "cloud_b.ply");
   io::ColoredCloud c;
   for (int i = 0; i < 2000; ++i) {
@@ -298,29 +293,27 @@ TEST(ViewCli, BadFoldersAndFilesAreOneLineErrors) {
   const std::string bytes = testing::Slurp(dir / "whole.ply");
   fs::create_directories(dir / "cut");
   testing::WriteText(dir / "cut" / "cloud.ply", bytes.substr(0, bytes.size() / 2));
-  ExpectOneLineError(dir, "view " + Quote(dir / "cut") + " --snapshot " + Quote(dir / "c.png"),
+  ExpectOneLineError(dir, "view " + Q(dir / "cut") + " --snapshot " + Q(dir / "c.png"),
                      "cloud.ply");
   fs::create_directories(dir / "json");
   fs::copy_file(dir / "whole.ply", dir / "json" / "cloud_a.ply");
   testing::WriteText(dir / "json" / "register.json", "{\"target_from_source\": [[1, 0]");
-  ExpectOneLineError(dir, "view " + Quote(dir / "json") + " --snapshot " + Quote(dir / "j.png"),
+  ExpectOneLineError(dir, "view " + Q(dir / "json") + " --snapshot " + Q(dir / "j.png"),
                      "register.json");
   testing::WriteText(dir / "json" / "register.json",
                      "{\"target_from_source\": [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}");
-  ExpectOneLineError(dir, "view " + Quote(dir / "json") + " --snapshot " + Quote(dir / "j.png"),
+  ExpectOneLineError(dir, "view " + Q(dir / "json") + " --snapshot " + Q(dir / "j.png"),
                      "target_from_source");
   // The window without a display; a camera the folder cannot give; options out of range.
   fs::create_directories(dir / "ok");
   fs::copy_file(dir / "whole.ply", dir / "ok" / "cloud.ply");
-  ExpectOneLineError(dir, "view " + Quote(dir / "ok"), "DISPLAY is unset");
-  ExpectOneLineError(dir, "view " + Quote(dir / "ok") + " --camera left --snapshot x.png",
+  ExpectOneLineError(dir, "view " + Q(dir / "ok"), "DISPLAY is unset");
+  ExpectOneLineError(dir, "view " + Q(dir / "ok") + " --camera left --snapshot x.png",
                      "--camera left");
-  ExpectOneLineError(dir, "view " + Quote(dir / "ok") + " --size 10x5000 --snapshot x.png",
-                     "--size");
-  ExpectOneLineError(dir, "view " + Quote(dir / "ok") + " --layers rgb,bone --snapshot x.png",
+  ExpectOneLineError(dir, "view " + Q(dir / "ok") + " --size 10x5000 --snapshot x.png", "--size");
+  ExpectOneLineError(dir, "view " + Q(dir / "ok") + " --layers rgb,bone --snapshot x.png",
                      "'bone'");
-  ExpectOneLineError(dir, "view " + Quote(dir / "ok") + " --snapshot " + Quote(dir / "x.jpg"),
-                     ".png");
+  ExpectOneLineError(dir, "view " + Q(dir / "ok") + " --snapshot " + Q(dir / "x.jpg"), ".png");
 }
 
 // Pixels within `tol` (sum over channels) of an RGB colour.
@@ -350,9 +343,8 @@ TEST(ViewCli, AnAmbiguousRegisterResultShowsBothPosesBesideItsCloud) {
   const validation::TableClouds clouds = validation::MakeTableClouds(c, 20000, {});
   io::WritePly(dir / "target.ply", clouds.target);
   io::WritePly(dir / "model.ply", clouds.model);
-  const Result r =
-      RunCli(dir, "register --cloud " + Quote(dir / "target.ply") + " --model " +
-                      Quote(dir / "model.ply") + " --json " + Quote(dir / "register.json"));
+  const Result r = RunCli(dir, "register --cloud " + Q(dir / "target.ply") + " --model " +
+                                   Q(dir / "model.ply") + " --json " + Q(dir / "register.json"));
   ASSERT_EQ(r.exit_code, 3) << r.err;
   EXPECT_THAT(r.err, HasSubstr("register: ambiguous:"));
   EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
@@ -369,12 +361,12 @@ TEST(ViewCli, AnAmbiguousRegisterResultShowsBothPosesBesideItsCloud) {
   EXPECT_LT(to_truth, validation::kRightRotationDeg);
   EXPECT_NEAR(twin::geom::RotationErrorDeg(a.linear(), b.linear()), 180, 5);
 
-  const cv::Mat png = Snapshot(dir, Quote(dir.path()), dir / "ambiguous.png", 960, 540);
+  const cv::Mat png = Snapshot(dir, Q(dir.path()), dir / "ambiguous.png", 960, 540);
   EXPECT_THAT(testing::Slurp(dir / "stderr"), HasSubstr("other pose"));
   EXPECT_THAT(testing::Slurp(dir / "stderr"), HasSubstr("target cloud (register --cloud)"));
   EXPECT_GT(ShareNear(png, {255, 51, 230}, 90), 0.005) << "no magenta model";
   const cv::Mat second_only =
-      Snapshot(dir, Quote(dir.path()) + " --layers second", dir / "second.png", 960, 540);
+      Snapshot(dir, Q(dir.path()) + " --layers second", dir / "second.png", 960, 540);
   EXPECT_GT(ShareNear(second_only, {255, 51, 230}, 90), 0.005);
   EXPECT_EQ(ShareNear(second_only, {255, 255, 255}, 30), 0) << "the white model is hidden";
 }
@@ -387,11 +379,11 @@ TEST(ViewCli, RenderFolderShowsTheGroundTruthThroughItsLeftCamera) {
   ::unsetenv("DISPLAY");
   TempDir dir;
   const fs::path render = dir / "r";
-  ASSERT_EQ(RunCli(dir, "render " + Quote(fs::path(TWIN_SOURCE_DIR) / "scenes" / "skull.yaml") +
-                            " --frames 1 --out " + Quote(render))
+  ASSERT_EQ(RunCli(dir, "render " + Q(fs::path(TWIN_SOURCE_DIR) / "scenes" / "skull.yaml") +
+                            " --frames 1 --out " + Q(render))
                 .exit_code,
             0);
-  const cv::Mat shot = Snapshot(dir, Quote(render), dir / "v.png", 960, 540);
+  const cv::Mat shot = Snapshot(dir, Q(render), dir / "v.png", 960, 540);
   ASSERT_FALSE(shot.empty());
   const cv::Mat labels =
       cv::imread((render / "frame_0000" / "labels_left.png").string(), cv::IMREAD_UNCHANGED);
@@ -413,7 +405,7 @@ TEST(ViewCli, RenderFolderShowsTheGroundTruthThroughItsLeftCamera) {
   ASSERT_GT(labelled, 1000);
   EXPECT_GE(matching / labelled, kMinLabelledShare) << matching << " of " << labelled;
   // A frame that is not there is one line.
-  ExpectOneLineError(dir, "view " + Quote(render) + " --frame 3 --snapshot " + Quote(dir / "n.png"),
+  ExpectOneLineError(dir, "view " + Q(render) + " --frame 3 --snapshot " + Q(dir / "n.png"),
                      "frame_0003");
 }
 

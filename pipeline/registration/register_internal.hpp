@@ -124,7 +124,13 @@ class Registration {
                       const char* origin);
   void RivalModes();
   void HalfTurns();
-  Eigen::Isometry3d HalfTurnStart(int k) const;
+  struct HalfTurnScan {
+    double step = 0;    // the shifts' spacing: the first ICP reach (mm)
+    float cap2 = 0;     // the misfit's cap, squared (mm^2)
+    int shifts = 0;     // shifts each way along the longest axis
+    size_t stride = 1;  // every stride-th target point
+  };
+  Eigen::Isometry3d HalfTurnStart(int k, const HalfTurnScan& scan) const;
   // The continuous-symmetry check.
   bool ContinuousSymmetry();
   // The result.

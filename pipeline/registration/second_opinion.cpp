@@ -140,9 +140,16 @@ void Registration::HalfTurns() {
   // RANSAC's poor start; the true pose, its twin under the turn about the dome's axis, shows
   // the result ambiguous): up to kHalfTurnRestarts times.
   int restarts = 0;
+  // The scan's shifts (one first ICP reach apart), and its misfit's cap.
+  HalfTurnScan scan;
+  scan.step = r_.used.icp_max_correspondence_mm.front();
+  scan.cap2 = static_cast<float>(scan.step * scan.step);
+  scan.shifts = static_cast<int>(std::min(0.5 * m_.long_span_mm / scan.step, 64.0));
+  scan.stride = kHalfTurnScanThinning * stride_;
   for (int k = 0; k < 3 && !settled_by_colour && r_.second_opinion != SecondOpinion::kAmbiguous;
        ++k) {
-    const Eigen::Isometry3d start = HalfTurnStart(k);
+    const Eigen::Isometry3d start = HalfTurnStart(k, scan);
+    // Refined when it checks at least second_opinion_score as well as the pose.
     if (CheckScore(start) < o_.second_opinion_score * CheckScore(best_.target_from_source))
       continue;
     const Refined other = Refine(start, &best_.target_from_source);
@@ -163,14 +170,9 @@ void Registration::HalfTurns() {
 // its rostral one, a quarter of the skull's length away), and a vault's dorsal axis leans from
 // its least principal axis by its slope (9 deg): the turn about the model's axis k is scanned
 // over axes tilted up to 16 deg and shifts along the longest axis one ICP reach apart; the start
-// of least misfit at that reach is returned (refined when it checks at least half as well as the
-// pose).
-Eigen::Isometry3d Registration::HalfTurnStart(int k) const {
-  // The scan's shifts, and its misfit's cap.
-  const double step = r_.used.icp_max_correspondence_mm.front();
-  const float coarse2 = static_cast<float>(step * step);
-  const int shifts = static_cast<int>(std::min(0.5 * m_.long_span_mm / step, 64.0));
-  const size_t scan_stride = kHalfTurnScanThinning * stride_;
+// of least misfit at that reach is returned.
+Eigen::Isometry3d Registration::HalfTurnStart(int k, const HalfTurnScan& scan) const {
+  const double step = scan.step;
   Eigen::Isometry3d start = Eigen::Isometry3d::Identity();
   double start_misfit = std::numeric_limits<double>::infinity();
   for (const double ta : kHalfTurnTiltsDeg) {
@@ -181,11 +183,11 @@ Eigen::Isometry3d Registration::HalfTurnStart(int k) const {
       Eigen::Isometry3d turn = Eigen::Isometry3d::Identity();  // model frame
       turn.linear() = Eigen::AngleAxisd(std::numbers::pi, axis).matrix();
       turn.translation() = m_.centroid - turn.linear() * m_.centroid;
-      for (int j = -shifts; j <= shifts; ++j) {
+      for (int j = -scan.shifts; j <= scan.shifts; ++j) {
         Eigen::Isometry3d shifted = turn;
         shifted.pretranslate(j * step * m_.axes.col(2));
         const Eigen::Isometry3d h = best_.target_from_source * shifted;
-        const double e = Misfit(h, coarse2, scan_stride);
+        const double e = Misfit(h, scan.cap2, scan.stride);
         if (e < start_misfit) {
           start = h;
           start_misfit = e;
