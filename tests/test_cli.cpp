@@ -18,36 +18,44 @@ namespace {
 
 using testing::ExpectCleanFailure;
 using ::testing::HasSubstr;
+using testing::Q;
 using testing::Result;
 using testing::RunCli;
 using testing::Slurp;
 using testing::TempDir;
+using testing::TestData;
 using testing::WriteText;
 
-constexpr char kPlateScene[] =
-    "rig: {baseline_mm: 120}\nobjects:\n  - {type: plate, pose: {translation_mm: [0, 0, 490]}}\n";
+// `render` of the plate scene, the plate at 490 mm.
+std::string RenderPlate() {
+  return "render " + Q(TestData("scenes/plate.yaml")) +
+         " --set 'objects.0.pose.translation_mm=[0, 0, 490]'";
+}
+
+// `render` of one mesh object, read from `mesh`.
+std::string RenderMesh(const std::filesystem::path& mesh) {
+  return "render " + Q(TestData("scenes/mesh_object.yaml")) + " --set " +
+         Q("objects.0.path=" + mesh.string());
+}
 
 TEST(Cli, UnknownKey) {
   TempDir dir;
   WriteText(dir / "s.yaml", "rig: {baseline_mm: 120, focal_mm: 75}\nobjects: [{type: plate}]\n");
   ExpectCleanFailure(dir, "render '" + (dir / "s.yaml").string() + "'",
                      "unknown key 'rig.focal_mm'");
-  WriteText(dir / "ok.yaml", kPlateScene);
-  ExpectCleanFailure(dir, "render '" + (dir / "ok.yaml").string() + "' --set rig.lens.fnumber=4",
+  ExpectCleanFailure(dir, RenderPlate() + " --set rig.lens.fnumber=4",
                      "unknown key 'rig.lens.fnumber'");
 }
 
 TEST(Cli, MissingMeshFile) {
   TempDir dir;
-  WriteText(dir / "s.yaml", "rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: skull.stl}]\n");
-  ExpectCleanFailure(dir, "render '" + (dir / "s.yaml").string() + "'", "skull.stl");
+  ExpectCleanFailure(dir, RenderMesh(dir / "skull.stl"), "skull.stl");
 }
 
 TEST(Cli, MeshWithNanVertices) {
   TempDir dir;
   WriteText(dir / "bad.obj", "v 0 0 0\nv 1 nan 0\nv 0 1 0\nf 1 2 3\n");
-  WriteText(dir / "s.yaml", "rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: bad.obj}]\n");
-  ExpectCleanFailure(dir, "render '" + (dir / "s.yaml").string() + "'", "NaN");
+  ExpectCleanFailure(dir, RenderMesh(dir / "bad.obj"), "NaN");
 }
 
 TEST(Cli, MeshWithoutFaces) {
@@ -57,14 +65,12 @@ TEST(Cli, MeshWithoutFaces) {
       "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float "
       "z\n"
       "element face 0\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n");
-  WriteText(dir / "s.yaml", "rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: empty.ply}]\n");
-  ExpectCleanFailure(dir, "render '" + (dir / "s.yaml").string() + "'", "empty.ply");
+  ExpectCleanFailure(dir, RenderMesh(dir / "empty.ply"), "empty.ply");
 }
 
 TEST(Cli, ZeroOrNegativeResolution) {
   TempDir dir;
-  WriteText(dir / "s.yaml", kPlateScene);
-  const std::string scene = "render '" + (dir / "s.yaml").string() + "'";
+  const std::string scene = RenderPlate();
   ExpectCleanFailure(dir, scene + " --set rig.sensor.width_px=0", "rig.sensor.width_px");
   ExpectCleanFailure(dir, scene + " --set rig.sensor.height_px=-1080", "rig.sensor.height_px");
   ExpectCleanFailure(dir, scene + " --set rig.sensor.binning=0", "rig.sensor.binning");

@@ -15,6 +15,7 @@ namespace twin::sim {
 namespace {
 
 using ::testing::HasSubstr;
+using twin::testing::ReadTestScene;
 using twin::testing::TempDir;
 using twin::testing::WriteText;
 
@@ -42,24 +43,15 @@ ForeignMesh MakeForeign(const Skull& skull, TriangleMesh* out) {
   return f;
 }
 
-std::string MeshScene(const std::string& path, const ForeignMesh& f) {
+// The scene of the mesh file `path`, placed from f's landmarks.
+Scene MeshScene(const std::filesystem::path& path, const ForeignMesh& f) {
   auto v = [](const Eigen::Vector3d& p) {
     return fmt::format("[{:.9g}, {:.9g}, {:.9g}]", p.x(), p.y(), p.z());
   };
-  return fmt::format(R"(
-rig: {{convergence_distance_mm: 499.82, noise: {{enabled: false}}}}
-lights: [{{type: point, position_mm: [0, 0, 0]}}]
-objects:
-  - name: skull
-    type: mesh
-    path: {}
-    units: um
-    landmarks: {{bregma: {}, lambda: {}}}
-    dorsal: {}
-    pose: {{translation_mm: [0, 0, 498.82], rotation_deg: [180, 0, 0]}}
-    material: {{texture: skull}}
-)",
-                     path, v(f.bregma), v(f.lambda), v(f.dorsal));
+  return ParseScene(
+      ReadTestScene("external_skull_mesh.yaml"), "t.yaml", path.parent_path(),
+      {"objects.0.path=" + path.string(), "objects.0.landmarks.bregma=" + v(f.bregma),
+       "objects.0.landmarks.lambda=" + v(f.lambda), "objects.0.dorsal=" + v(f.dorsal)});
 }
 
 class ExternalMesh : public ::testing::TestWithParam<std::pair<std::string, std::string>> {};
@@ -72,7 +64,7 @@ TEST_P(ExternalMesh, PlacedAndTexturedFromLandmarks) {
   TempDir dir;
   const auto path = dir / ("skull." + ext);
   ExportMesh(foreign, path, format_id);
-  const Scene scene = ParseScene(MeshScene(path.string(), f), "t.yaml", dir.path(), {});
+  const Scene scene = MeshScene(path, f);
   EXPECT_TRUE(scene.warnings.empty()) << scene.warnings[0];  // closed once welded
   const SceneObject& o = scene.objects[0];
   // In the skull frame: bregma at the origin, lambda on -y, the vertices where they were.
@@ -131,10 +123,9 @@ TEST(ExternalMesh, OpenMeshesAreRenderedWithAWarning) {
   TempDir dir;
   WriteText(dir / "open.obj",
             "v -5 -5 0\nv 5 -5 0\nv 5 5 0\nv -5 5 0\nv 0 0 0\nf 1 2 3\nf 1 3 4\nf 1 5 5\n");
-  const Scene s = ParseScene(
-      "rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: open.obj, pose: {translation_mm: [0, "
-      "0, 500]}}]\n",
-      "t.yaml", dir.path(), {});
+  const Scene s =
+      ParseScene(ReadTestScene("mesh_object.yaml"), "t.yaml", dir.path(),
+                 {"objects.0.path=open.obj", "objects.0.pose.translation_mm=[0, 0, 500]"});
   ASSERT_EQ(s.warnings.size(), 2u);
   EXPECT_THAT(s.warnings[0], HasSubstr("dropped 1 zero-area faces"));
   EXPECT_THAT(s.warnings[1], HasSubstr("4 boundary edges"));
@@ -149,7 +140,7 @@ TEST(ExternalMesh, AMillionTrianglesLoadAndRender) {
   const auto path = dir / "big.ply";
   ExportMesh(foreign, path, "plyb");
   const auto t0 = std::chrono::steady_clock::now();
-  const Scene scene = ParseScene(MeshScene(path.string(), f), "t.yaml", dir.path(), {});
+  const Scene scene = MeshScene(path, f);
   const auto t1 = std::chrono::steady_clock::now();
   const Frame frame = MakeEmbreeRenderer(scene)->Render(0);
   const auto t2 = std::chrono::steady_clock::now();

@@ -17,6 +17,7 @@
 #include "pipeline/io/files.hpp"
 #include "sim/renderer.hpp"
 #include "sim/scene.hpp"
+#include "test_util.hpp"
 
 namespace twin::sim {
 // Names the parameter in test listings (ctest shows it).
@@ -27,6 +28,8 @@ void PrintTo(GlContext c, std::ostream* os) {
 
 namespace twin {
 namespace {
+
+using testing::ReadTestScene;
 
 constexpr double kDepthTolMm = 1e-3;      // interior pixels, GL vs Embree
 constexpr double kDisparityTolPx = 1e-3;  // interior pixels, GL vs Embree
@@ -169,46 +172,13 @@ void ExpectAgreement(const std::string& name, const sim::Scene& scene, sim::GlCo
   EXPECT_LT(normal_max, 1e-3);
 }
 
-// test_render.cpp's scenes: the checkerboard and the fronto-parallel plate.
-std::string BoardScene(const std::string& distortion) {
-  return fmt::format(R"(
-seed: 3
-rig:
-  convergence_distance_mm: 499.82
-  distortion: {}
-  noise: {{enabled: false}}
-render: {{samples_per_pixel: 4}}
-lights: [{{type: ring, count: 8, radius_mm: 70, intensity: 1.0}}]
-objects:
-  - name: board
-    type: checkerboard
-    squares: [12, 9]
-    square_mm: 2.5
-    margin_mm: 2.5
-    pose: {{translation_mm: [1.5, -0.7, 500.5], rotation_deg: [187, 6, 4]}}
-  - name: plate
-    type: plate
-    size_mm: [120, 80]
-    pose: {{translation_mm: [0, 0, 512], rotation_deg: [180, 0, 0]}}
-)",
-                     distortion);
-}
-
-std::string FrontoParallelPlate(double distance_mm, const std::string& distortion) {
+// The overrides of test_render.cpp's fronto-parallel plate (fronto_parallel_plate.yaml).
+std::vector<std::string> FrontoParallelPlate(double distance_mm, const std::string& distortion) {
   const double phi = 7.0 * std::numbers::pi / 180;
   const double b = 2 * 499.82 * std::tan(phi);
-  return fmt::format(R"(
-rig:
-  convergence_distance_mm: 499.82
-  distortion: {}
-lights: [{{type: point, position_mm: [0, 0, 0]}}]
-objects:
-  - name: plate
-    type: plate
-    size_mm: [300, 300]
-    pose: {{translation_mm: [{:.17g}, 0, {:.17g}], rotation_deg: [180, 7, 0]}}
-)",
-                     distortion, -b / 2 + distance_mm * std::sin(phi), distance_mm * std::cos(phi));
+  return {"rig.distortion=" + distortion,
+          fmt::format("objects.0.pose.translation_mm=[{:.17g}, 0, {:.17g}]",
+                      -b / 2 + distance_mm * std::sin(phi), distance_mm * std::cos(phi))};
 }
 
 const std::vector<std::string> kDistortion = {"rig.distortion.k1=3.0", "rig.distortion.p1=0.001",
@@ -229,8 +199,7 @@ TEST_P(GlVsEmbree, ProceduralSkullWithDistortion) {
 }
 
 TEST_P(GlVsEmbree, CheckerboardWithDistortionAndFourSamples) {
-  ExpectAgreement("checkerboard",
-                  SceneOf(BoardScene("{k1: 4.0, k2: -20.0, k3: 0, p1: 0.002, p2: -0.001}"), {}),
+  ExpectAgreement("checkerboard", SceneOf(ReadTestScene("checkerboard_before_plate.yaml"), {}),
                   GetParam());
 }
 
@@ -238,7 +207,8 @@ TEST_P(GlVsEmbree, FrontoParallelPlateDepthIsAnalytic) {
   for (const std::string dist : {"{k1: 0}", "{k1: 3.0, k2: -10.0, p1: 0.001, p2: 0.001}"}) {
     const double d = 503.25;
     std::unique_ptr<sim::Renderer> gl;
-    if (!MakeGl(SceneOf(FrontoParallelPlate(d, dist), {}), GetParam(), &gl))
+    if (!MakeGl(SceneOf(ReadTestScene("fronto_parallel_plate.yaml"), FrontoParallelPlate(d, dist)),
+                GetParam(), &gl))
       GTEST_SKIP() << "no GL context (TWIN_ALLOW_NO_GL=1)";
     const sim::Frame f = gl->Render(0);
     double worst = 0, worst_n = 0;

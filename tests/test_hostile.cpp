@@ -26,9 +26,16 @@ using testing::Result;
 using testing::RunCli;
 using testing::Slurp;
 using testing::TempDir;
+using testing::TestData;
 using testing::WriteText;
 
 std::string Head(const fs::path& p, size_t bytes) { return Slurp(p).substr(0, bytes); }
+
+// `render` of one mesh object, read from `mesh`.
+std::string RenderMesh(const fs::path& mesh) {
+  return "render " + Q(TestData("scenes/mesh_object.yaml")) + " --set " +
+         Q("objects.0.path=" + mesh.string());
+}
 
 // One frame of the default scene and a one-frame registration experiment (calibration files and
 // clouds), made once per build of the CLI in the build tree's test cache and shared by the suite's
@@ -252,14 +259,9 @@ TEST_F(Hostile, OptionsAtTheirExtremesAreRefusedWithOneLine) {
 }
 
 TEST_F(Hostile, BrokenMeshesAndVolumesAreRefused) {
-  auto scene = [](const std::string& mesh) {
-    return "rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: " + mesh + "}]\n";
-  };
   auto refused = [&](const std::string& name, const std::string& bytes, const std::string& names) {
     WriteText(tmp_ / name, bytes);
-    WriteText(tmp_ / "s.yaml", scene(name));
-    ExpectRefused("render " + Q(tmp_ / "s.yaml") + " --out " + Q(tmp_ / "out"), names,
-                  tmp_ / "out");
+    ExpectRefused(RenderMesh(tmp_ / name) + " --out " + Q(tmp_ / "out"), names, tmp_ / "out");
   };
   refused("zero.stl", "", "zero.stl");
   refused("cut.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 ", "cut.obj");
@@ -286,9 +288,7 @@ TEST_F(Hostile, FilesFoundByFuzzingAreRefusedWithOneLine) {
   WriteText(tmp_ / "crash.off", body("mesh/regress_assimp_off_segv"));
   WriteText(tmp_ / "hang.ply", body("mesh/regress_assimp_ply_hang"));
   for (const std::string mesh : {"crash.off", "hang.ply"}) {
-    WriteText(tmp_ / "s.yaml",
-              "rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: " + mesh + "}]\n");
-    ExpectRefused("render " + Q(tmp_ / "s.yaml") + " --out " + Q(tmp_ / "out"), mesh, tmp_ / "out");
+    ExpectRefused(RenderMesh(tmp_ / mesh) + " --out " + Q(tmp_ / "out"), mesh, tmp_ / "out");
   }
   const std::string model =
       " --model " + Q(Exp() / "cloud_a_same_skull.ply") + " --json " + Q(tmp_ / "r.json");

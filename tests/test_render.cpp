@@ -23,7 +23,9 @@
 namespace twin {
 namespace {
 
+using testing::ReadTestScene;
 using testing::TempDir;
+using testing::TestData;
 using testing::WriteText;
 
 constexpr double kCornerRmsTolPx = 0.1;    // the issue's bound for detected vs true corners
@@ -51,13 +53,12 @@ cv::Matx44d ToMatx(const nlohmann::json& m) {
   return out;
 }
 
-// Renders frame 0 of `scene_yaml` through the CLI's code path and reads every file back.
-RenderedFrame RenderScene(const std::string& scene_yaml,
-                          const std::vector<std::string>& overrides = {}) {
+// Renders frame 0 of the scene file `scene` through the CLI's code path and reads every file back.
+RenderedFrame RenderSceneFile(const std::filesystem::path& scene,
+                              const std::vector<std::string>& overrides = {}) {
   TempDir dir;
-  WriteText(dir / "scene.yaml", scene_yaml);
   validation::RenderArgs args;
-  args.scene.scene = dir / "scene.yaml";
+  args.scene.scene = scene;
   args.scene.overrides = overrides;
   args.out_dir = dir / "out";
   validation::RunRender(args, [](const std::string&) {});
@@ -92,6 +93,14 @@ RenderedFrame RenderScene(const std::string& scene_yaml,
   return r;
 }
 
+// RenderSceneFile of the scene text `scene_yaml`, written to a file first.
+RenderedFrame RenderScene(const std::string& scene_yaml,
+                          const std::vector<std::string>& overrides = {}) {
+  TempDir dir;
+  WriteText(dir / "scene.yaml", scene_yaml);
+  return RenderSceneFile(dir / "scene.yaml", overrides);
+}
+
 std::vector<cv::Point2d> Project(const std::vector<cv::Point3d>& pts,
                                  const cv::Matx44d& cam_from_obj, const Camera& cam) {
   const cv::Matx33d r = cam_from_obj.get_minor<3, 3>(0, 0);
@@ -101,26 +110,6 @@ std::vector<cv::Point2d> Project(const std::vector<cv::Point3d>& pts,
   std::vector<cv::Point2d> px;
   cv::projectPoints(pts, rvec, t, cam.K, cam.dist, px);
   return px;
-}
-
-std::string BoardScene(const std::string& distortion) {
-  return fmt::format(R"(
-seed: 3
-rig:
-  convergence_distance_mm: 499.82
-  distortion: {}
-  noise: {{enabled: false}}
-render: {{samples_per_pixel: 64}}
-lights: [{{type: ring, count: 8, radius_mm: 70, intensity: 1.0}}]
-objects:
-  - name: board
-    type: checkerboard
-    squares: [12, 9]
-    square_mm: 2.5
-    margin_mm: 2.5
-    pose: {{translation_mm: [1.5, -0.7, 500.5], rotation_deg: [187, 6, 4]}}
-)",
-                     distortion);
 }
 
 // Detected corners (OpenCV sub-pixel finder) vs the true corners projected through the files.
@@ -151,7 +140,7 @@ double CornerRms(const RenderedFrame& r, int side) {
 }
 
 TEST(Checkerboard, CornersLieWhereTheFilesProjectThemWithoutDistortion) {
-  const RenderedFrame r = RenderScene(BoardScene("{k1: 0, k2: 0, k3: 0, p1: 0, p2: 0}"));
+  const RenderedFrame r = RenderSceneFile(TestData("scenes/checkerboard.yaml"));
   for (int side = 0; side < 2; ++side) {
     const double rms = CornerRms(r, side);
     RecordProperty(side == 0 ? "rms_left_px" : "rms_right_px", std::to_string(rms));
@@ -162,7 +151,8 @@ TEST(Checkerboard, CornersLieWhereTheFilesProjectThemWithoutDistortion) {
 TEST(Checkerboard, CornersLieWhereTheFilesProjectThemWithDistortion) {
   // About 10 px of barrel-free pincushion at the frame's edge plus tangential terms.
   const RenderedFrame r =
-      RenderScene(BoardScene("{k1: 4.0, k2: -20.0, k3: 0, p1: 0.002, p2: -0.001}"));
+      RenderSceneFile(TestData("scenes/checkerboard.yaml"),
+                      {"rig.distortion={k1: 4.0, k2: -20.0, k3: 0, p1: 0.002, p2: -0.001}"});
   for (int side = 0; side < 2; ++side) {
     const double rms = CornerRms(r, side);
     RecordProperty(side == 0 ? "rms_left_px" : "rms_right_px", std::to_string(rms));
@@ -212,30 +202,23 @@ TEST(GroundTruth, DisparityAgreesWithReprojectedDepthUnderDistortion) {
                                 "rig.distortion_right.k1=-2.0", "rig.distortion_right.p2=0.002"}));
 }
 
-std::string FrontoParallelPlate(double distance_mm, const std::string& distortion) {
+// The overrides of fronto_parallel_plate.yaml that put it at `distance_mm` from the left camera.
+std::vector<std::string> FrontoParallelPlate(double distance_mm, const std::string& distortion) {
   // Facing the left camera squarely: rig_from_plate = rig_from_left * T(0, 0, d) * Rx(180).
   // rig_from_left is Ry(phi), so the rotation is Ry(7) Rx(180) and the centre is
   // (-B/2 + d sin(phi), 0, d cos(phi)).
   const double phi = 7.0 * std::numbers::pi / 180;
   const double b = 2 * 499.82 * std::tan(phi);
-  return fmt::format(R"(
-rig:
-  convergence_distance_mm: 499.82
-  distortion: {}
-lights: [{{type: point, position_mm: [0, 0, 0]}}]
-objects:
-  - name: plate
-    type: plate
-    size_mm: [300, 300]
-    pose: {{translation_mm: [{:.17g}, 0, {:.17g}], rotation_deg: [180, 7, 0]}}
-)",
-                     distortion, -b / 2 + distance_mm * std::sin(phi), distance_mm * std::cos(phi));
+  return {"rig.distortion=" + distortion,
+          fmt::format("objects.0.pose.translation_mm=[{:.17g}, 0, {:.17g}]",
+                      -b / 2 + distance_mm * std::sin(phi), distance_mm * std::cos(phi))};
 }
 
 TEST(GroundTruth, FrontoParallelPlateDepthIsAnalytic) {
   for (const std::string dist : {"{k1: 0}", "{k1: 3.0, k2: -10.0, p1: 0.001, p2: 0.001}"}) {
     const double d = 503.25;
-    const RenderedFrame r = RenderScene(FrontoParallelPlate(d, dist));
+    const RenderedFrame r = RenderSceneFile(TestData("scenes/fronto_parallel_plate.yaml"),
+                                            FrontoParallelPlate(d, dist));
     double worst = 0, worst_n = 0;
     for (int y = 0; y < r.depth_left.rows; ++y) {
       for (int x = 0; x < r.depth_left.cols; ++x) {
@@ -277,19 +260,10 @@ TEST(Meshes, ImageTextureAndLabelsByMaterialOfAnObjFile) {
   cv::Mat tex(64, 64, CV_8UC3, cv::Scalar(255, 0, 0));
   tex.rowRange(0, 32).setTo(cv::Scalar(0, 0, 255));
   cv::imwrite((dir / "tex.png").string(), tex);
-  const std::string scene = fmt::format(R"(
-rig: {{convergence_distance_mm: 499.82, noise: {{enabled: false}}}}
-lights: [{{type: point, position_mm: [0, 0, 0]}}]
-objects:
-  - name: quad
-    type: mesh
-    path: {}
-    units: mm
-    pose: {{translation_mm: [0, 0, 499.82], rotation_deg: [180, 0, 0]}}
-    material: {{texture: image, image: {}, label: 0, labels_by_material: {{bone: 5, suture: 2}}}}
-)",
-                                        (dir / "quad.obj").string(), (dir / "tex.png").string());
-  const RenderedFrame r = RenderScene(scene);
+  const RenderedFrame r =
+      RenderSceneFile(TestData("scenes/textured_quad.yaml"),
+                      {"objects.0.path=" + (dir / "quad.obj").string(),
+                       "objects.0.material.image=" + (dir / "tex.png").string()});
   // The quad's +x is the rig's +x (image right); its +y is the rig's -y (image up).
   const int cy = 269, cx = 479;
   EXPECT_EQ(r.labels_left.at<uint8_t>(cy, cx - 100), 5);
@@ -366,14 +340,8 @@ TEST(RawFloor, CastsTheChiefRaysOfTheRender) {
 
 // DESIGN.md's numbers from first principles, measured on the ground truth.
 TEST(DesignNumbers, DisparityPerMillimetreAndVerticalParallax) {
-  const sim::Scene scene = sim::ParseScene(R"(
-rig: {convergence_distance_mm: 499.82, noise: {enabled: false}}
-lights: [{type: point, position_mm: [0, 0, 0]}]
-objects:
-  - {name: plate, type: plate, size_mm: [400, 400], pose: {translation_mm: [0, 0, 499.82], rotation_deg: [180, 0, 0]},
-     stage_heights_mm: [0, -1]}
-)",
-                                           "design.yaml", ".", {});
+  const sim::Scene scene =
+      sim::ParseScene(ReadTestScene("plate_stage_step.yaml"), "design.yaml", ".", {});
   auto renderer = sim::MakeEmbreeRenderer(scene);
   const sim::Frame at = renderer->Render(0), deeper = renderer->Render(1);
   const sim::StereoRig& rig = renderer->rig();

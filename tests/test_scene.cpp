@@ -15,15 +15,9 @@ namespace {
 
 using ::testing::AllOf;
 using ::testing::HasSubstr;
+using twin::testing::ReadTestScene;
 using twin::testing::TempDir;
 using twin::testing::WriteText;
-
-constexpr char kMinimal[] = R"(
-rig: {baseline_mm: 120}
-objects:
-  - type: plate
-    pose: {translation_mm: [0, 0, 500]}
-)";
 
 std::string ErrorOf(const std::string& text, const std::vector<std::string>& overrides = {},
                     const std::filesystem::path& base = ".") {
@@ -45,32 +39,35 @@ TEST(Scene, DefaultSceneLoads) {
 }
 
 TEST(Scene, UnknownKeysAreErrorsNamingFileAndPath) {
+  const std::string plate = ReadTestScene("plate.yaml");
   EXPECT_THAT(ErrorOf("rig: {baselin_mm: 120}\nobjects: [{type: plate}]"),
               AllOf(HasSubstr("test.yaml"), HasSubstr("unknown key 'rig.baselin_mm'")));
-  EXPECT_THAT(ErrorOf(std::string(kMinimal) + "    materail: {}\n"),
+  EXPECT_THAT(ErrorOf(plate + "    materail: {}\n"),
               HasSubstr("unknown key 'objects[0].materail'"));
-  EXPECT_THAT(ErrorOf(std::string(kMinimal) + "colour: red\n"), HasSubstr("unknown key 'colour'"));
+  EXPECT_THAT(ErrorOf(plate + "colour: red\n"), HasSubstr("unknown key 'colour'"));
   // A key valid for one object type is unknown for another.
   EXPECT_THAT(ErrorOf("rig: {baseline_mm: 120}\nobjects: [{type: plate, squares: [3, 3]}]"),
               HasSubstr("unknown key 'objects[0].squares'"));
 }
 
 TEST(Scene, WrongTypesAndRangesNameTheKey) {
-  EXPECT_THAT(ErrorOf(kMinimal, {"rig.lens.focal_length_mm=abc"}),
+  const std::string plate = ReadTestScene("plate.yaml");
+  EXPECT_THAT(ErrorOf(plate, {"rig.lens.focal_length_mm=abc"}),
               AllOf(HasSubstr("rig.lens.focal_length_mm"), HasSubstr("number")));
-  EXPECT_THAT(ErrorOf(kMinimal, {"rig.sensor.width_px=0"}), HasSubstr("rig.sensor.width_px"));
-  EXPECT_THAT(ErrorOf(kMinimal, {"rig.sensor.height_px=-540"}), HasSubstr("rig.sensor.height_px"));
-  EXPECT_THAT(ErrorOf(kMinimal, {"rig.sensor.width_px=1.5"}), HasSubstr("integer"));
-  EXPECT_THAT(ErrorOf(kMinimal, {"render.samples_per_pixel=0"}),
+  EXPECT_THAT(ErrorOf(plate, {"rig.sensor.width_px=0"}), HasSubstr("rig.sensor.width_px"));
+  EXPECT_THAT(ErrorOf(plate, {"rig.sensor.height_px=-540"}), HasSubstr("rig.sensor.height_px"));
+  EXPECT_THAT(ErrorOf(plate, {"rig.sensor.width_px=1.5"}), HasSubstr("integer"));
+  EXPECT_THAT(ErrorOf(plate, {"render.samples_per_pixel=0"}),
               HasSubstr("render.samples_per_pixel"));
-  EXPECT_THAT(ErrorOf(kMinimal, {"objects[0].type=teapot"}), HasSubstr("objects[0].type"));
+  EXPECT_THAT(ErrorOf(plate, {"objects[0].type=teapot"}), HasSubstr("objects[0].type"));
   EXPECT_THAT(ErrorOf("rig: {baseline_mm: 120}\nobjects: []"), HasSubstr("at least one object"));
   EXPECT_THAT(ErrorOf("rig: [1, 2"), HasSubstr("YAML syntax error"));
 }
 
 TEST(Scene, OverridesSetNestedAndListKeys) {
+  const std::string plate = ReadTestScene("plate.yaml");
   const Scene s =
-      ParseScene(kMinimal, "test.yaml", ".",
+      ParseScene(plate, "test.yaml", ".",
                  {"rig.baseline_mm=100", "objects.0.stage_heights_mm=[0, 0.5, 1.0]",
                   "objects[0].pose.translation_mm=[1, 2, 480]", "rig.distortion.k1=0.25"});
   EXPECT_DOUBLE_EQ(*s.rig.baseline_mm, 100);
@@ -82,10 +79,10 @@ TEST(Scene, OverridesSetNestedAndListKeys) {
   // The stage lifts along the object's +z.
   EXPECT_DOUBLE_EQ(s.RigFromObject(s.objects[0], 2).translation().z(), 481);
   // A misspelt override is an unknown key, not a silent no-op.
-  EXPECT_THAT(ErrorOf(kMinimal, {"rig.lens.focal_lenght_mm=50"}),
+  EXPECT_THAT(ErrorOf(plate, {"rig.lens.focal_lenght_mm=50"}),
               HasSubstr("unknown key 'rig.lens.focal_lenght_mm'"));
-  EXPECT_THAT(ErrorOf(kMinimal, {"objects.3.name=x"}), HasSubstr("past the end"));
-  EXPECT_THAT(ErrorOf(kMinimal, {"novalue"}), HasSubstr("key.path=value"));
+  EXPECT_THAT(ErrorOf(plate, {"objects.3.name=x"}), HasSubstr("past the end"));
+  EXPECT_THAT(ErrorOf(plate, {"novalue"}), HasSubstr("key.path=value"));
 }
 
 TEST(Scene, BaselineOverrideReplacesConvergenceDistance) {
@@ -98,26 +95,22 @@ TEST(Scene, BaselineOverrideReplacesConvergenceDistance) {
 }
 
 TEST(Scene, MissingAndBadMeshesAreErrors) {
+  const std::string mesh = ReadTestScene("mesh_object.yaml");
   TempDir dir;
   EXPECT_THAT(
-      ErrorOf("rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: nope.ply}]", {}, dir.path()),
+      ErrorOf(mesh, {"objects.0.path=nope.ply"}, dir.path()),
       AllOf(HasSubstr("objects[0].path"), HasSubstr("nope.ply"), HasSubstr("does not exist")));
   WriteText(dir / "nan.obj", "v 0 0 0\nv 1 0 nan\nv 0 1 0\nf 1 2 3\n");
-  EXPECT_THAT(
-      ErrorOf("rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: nan.obj}]", {}, dir.path()),
-      HasSubstr("NaN"));
+  EXPECT_THAT(ErrorOf(mesh, {"objects.0.path=nan.obj"}, dir.path()), HasSubstr("NaN"));
   WriteText(
       dir / "nofaces.ply",
       "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float "
       "z\n"
       "element face 0\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n");
-  EXPECT_THAT(ErrorOf("rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: nofaces.ply}]", {},
-                      dir.path()),
+  EXPECT_THAT(ErrorOf(mesh, {"objects.0.path=nofaces.ply"}, dir.path()),
               AllOf(HasSubstr("nofaces.ply"), HasSubstr("face")));
   WriteText(dir / "flat.obj", "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n");
-  EXPECT_THAT(
-      ErrorOf("rig: {baseline_mm: 120}\nobjects: [{type: mesh, path: flat.obj}]", {}, dir.path()),
-      HasSubstr("degenerate"));
+  EXPECT_THAT(ErrorOf(mesh, {"objects.0.path=flat.obj"}, dir.path()), HasSubstr("degenerate"));
 }
 
 // Every format the issue names loads through assimp to the same geometry, in the given units.

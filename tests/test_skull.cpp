@@ -8,9 +8,12 @@
 #include "sim/renderer.hpp"
 #include "sim/scene.hpp"
 #include "sim/skull.hpp"
+#include "test_util.hpp"
 
 namespace twin::sim {
 namespace {
+
+using twin::testing::ReadTestScene;
 
 constexpr double kAnatomyTolMm = 0.3;  // the issue's bound for the default seed
 constexpr double kOnSurfaceTolMm = 1e-9;
@@ -114,13 +117,7 @@ TEST(Skull, DeterministicPerSeedAndVariesBetweenSeeds) {
 
 // Rendered labels agree with the label texture projected through the ground-truth pose.
 TEST(Skull, RenderedLabelsAgreeWithTheTextureThroughThePose) {
-  Scene scene = ParseScene(R"(
-rig: {convergence_distance_mm: 499.82, noise: {enabled: false}}
-lights: [{type: point, position_mm: [0, 0, 0]}]
-objects:
-  - {name: skull, type: skull, seed: 4, pose: {translation_mm: [0.5, -0.3, 498.82], rotation_deg: [183, 2, 5]}}
-)",
-                           "t.yaml", ".", {});
+  Scene scene = ParseScene(ReadTestScene("procedural_skull.yaml"), "t.yaml", ".", {});
   auto r = MakeEmbreeRenderer(scene);
   const Frame f = r->Render(0);
   const SkullModel model(SkullParams::FromSeed(4));

@@ -26,6 +26,7 @@ namespace twin {
 namespace {
 
 using ::testing::HasSubstr;
+using testing::ReadTestScene;
 using testing::TempDir;
 
 const validation::Log kQuiet = [](const std::string&) {};
@@ -118,15 +119,20 @@ TEST(Experiments, SpecularSweepWetBoneWithTheConsistencyCheck) {
   EXPECT_THROW(validation::RunSpecularSweep(sim::LoadDefaultScene({}), o, kQuiet), InputError);
 }
 
-// Renders the left and right images of a scene made of `objects_yaml` to dir/name_{left,right}.png.
+// The objects of a scene of tests/data/scenes/, placed by overrides.
+struct ObjectScene {
+  std::string file;
+  std::vector<std::string> overrides;
+};
+
+// Renders the left and right images of the default scene with the objects of `objects` instead of
+// its own to dir/name_{left,right}.png.
 std::pair<std::filesystem::path, std::filesystem::path> RenderFiles(const TempDir& dir,
                                                                     const std::string& name,
-                                                                    const std::string& objects_yaml,
+                                                                    const ObjectScene& objects,
                                                                     int frame) {
   sim::Scene s = sim::LoadDefaultScene();
-  const sim::Scene objects =
-      sim::ParseScene("rig: {baseline_mm: 1}\nobjects:\n" + objects_yaml, "t", ".", {});
-  s.objects = objects.objects;
+  s.objects = sim::ParseScene(ReadTestScene(objects.file), "t", ".", objects.overrides).objects;
   s.render.samples_per_pixel = 4;
   const sim::Frame f = sim::MakeEmbreeRenderer(s)->Render(frame);
   const auto l = dir / (name + "_left.png"), r = dir / (name + "_right.png");
@@ -135,18 +141,14 @@ std::pair<std::filesystem::path, std::filesystem::path> RenderFiles(const TempDi
   return {l, r};
 }
 
-std::string Board(double x, double y, double z, double rx, double ry, double rz) {
-  return fmt::format(
-      "  - {{type: checkerboard, squares: [15, 8], square_mm: 4, margin_mm: 4, "
-      "pose: {{translation_mm: [{}, {}, {}], rotation_deg: [{}, {}, {}]}}}}\n",
-      x, y, z, rx, ry, rz);
+ObjectScene Board(double x, double y, double z, double rx, double ry, double rz) {
+  return {"calibration_board.yaml",
+          {fmt::format("objects.0.pose.translation_mm=[{}, {}, {}]", x, y, z),
+           fmt::format("objects.0.pose.rotation_deg=[{}, {}, {}]", rx, ry, rz)}};
 }
 
-std::string Plate(double z) {
-  return fmt::format(
-      "  - {{type: plate, size_mm: [120, 80], pose: {{translation_mm: [0, 0, {}], rotation_deg: "
-      "[180, 0, 0]}}}}\n",
-      z);
+ObjectScene Plate(double z) {
+  return {"calibration_plate.yaml", {fmt::format("objects.0.pose.translation_mm=[0, 0, {}]", z)}};
 }
 
 TEST(Commands, CalibrateBothModelsAndReconstructFromFiles) {

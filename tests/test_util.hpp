@@ -8,6 +8,7 @@
 #include <fstream>
 #include <map>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -62,5 +63,23 @@ inline std::vector<std::map<std::string, std::string>> ReadCsvRows(
   }
   return rows;
 }
+
+#ifdef TWIN_SOURCE_DIR  // the test targets that read the source tree define it (CMakeLists.txt)
+// A file or folder under tests/data/ of the source tree.
+inline std::filesystem::path TestData(const std::string& name) {
+  return std::filesystem::path(TWIN_SOURCE_DIR) / "tests" / "data" / name;
+}
+
+// The text of tests/data/scenes/NAME, for the tests that parse a scene themselves. A missing
+// file throws rather than parsing as an empty scene.
+inline std::string ReadTestScene(const std::string& name) {
+  const std::filesystem::path path = TestData("scenes/" + name);
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw std::runtime_error("cannot read " + path.string());
+  std::stringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+#endif
 
 }  // namespace twin::testing
