@@ -293,11 +293,15 @@ TEST(Registration, OptionsAreCheckedAtTheBoundary) {
   io::ColoredCloud plain_model = model;
   std::fill(plain_model.labels.begin(), plain_model.labels.end(), 0);
   EXPECT_THROW(PreparedModel(plain_model, good), InputError);
-  // The model keeps what it was prepared with: Register cannot disagree with it.
+  // The model keeps what it was prepared with: options whose model part differs are refused, and
+  // the options it was prepared with or the default model part register alike.
   RegistrationOptions other = good;
   other.model.voxel_mm = 0.5;
   other.model.descriptor = Descriptor::kFpfh;
-  const RegistrationResult a = Register(prepared, view, good), b = Register(prepared, view, other);
+  expect_error(other, "RegistrationOptions.model differs from the options the model was prepared");
+  RegistrationOptions unset = good;
+  unset.model = ModelOptions{};
+  const RegistrationResult a = Register(prepared, view, good), b = Register(prepared, view, unset);
   ASSERT_TRUE(a.success) << a.reason;
   EXPECT_EQ(a.target_from_source.matrix(), b.target_from_source.matrix());
   EXPECT_EQ(b.used.voxel_mm, 0.2);

@@ -309,6 +309,7 @@ PreparedModel::PreparedModel(const io::ColoredCloud& source, const ModelOptions&
     throw InputError(
         fmt::format("model cloud has {} points; need at least 10", source.points_mm.size()));
   Impl& m = *impl_;
+  m.given = given;
   m.labels = CarriesLabels(source);
   if (given.descriptor == Descriptor::kLabelContext && !m.labels) {
     throw InputError(
@@ -372,5 +373,6 @@ PreparedModel::PreparedModel(const io::ColoredCloud& source, const ModelOptions&
 PreparedModel::~PreparedModel() = default;
 PreparedModel::PreparedModel(PreparedModel&&) noexcept = default;
 const ModelOptions& PreparedModel::options() const { return impl_->options; }
+const ModelOptions& PreparedModel::given() const { return impl_->given; }
 
 }  // namespace twin::pipeline

@@ -551,6 +551,11 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
                             const RegistrationOptions& o) {
   const auto t0 = std::chrono::steady_clock::now();
   o.Check();
+  if (!(o.model == ModelOptions{}) && !(o.model == model.given()))
+    throw InputError(
+        "RegistrationOptions.model differs from the options the model was prepared with, and "
+        "Register cannot change them: prepare the model with these options "
+        "(PreparedModel(source, options))");
   registration_detail::CheckFinite(target, "target cloud");
   return registration_detail::Registration(model.impl(), target, o, t0).Run();
 }

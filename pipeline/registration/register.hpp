@@ -94,6 +94,7 @@ struct ModelOptions {
   Eigen::Vector3d viewpoint = Eigen::Vector3d(0, 0, 1e6);
 
   void Check() const;  // throws InputError naming the field
+  bool operator==(const ModelOptions&) const = default;
 };
 
 // What IcpTarget's gradient_neighbours gets from these options (0 derived to 16, -1 to 0: all).
@@ -117,7 +118,9 @@ struct RansacOptions {
 
 // Per call: nothing here changes the prepared model.
 struct RegistrationOptions {
-  // Read only by PreparedModel(source, options); Register uses the model's own (model.options()).
+  // What PreparedModel(source, options) prepares the model with. Register uses the model's own
+  // (model.options()) and refuses options whose `model` is neither the default nor what the
+  // model was prepared with: a change here has no effect without preparing the model again.
   ModelOptions model;
   RansacOptions ransac;
   OrientationConstraint constraint;
@@ -207,6 +210,8 @@ class PreparedModel {
   // What it was prepared with, every derived length filled in; descriptor: kLabelContext or kFpfh
   // when only that one was prepared, kAuto when both were.
   const ModelOptions& options() const;
+  // The options as they were given (0 where a length was to be derived).
+  const ModelOptions& given() const;
 
   struct Impl;
   const Impl& impl() const { return *impl_; }

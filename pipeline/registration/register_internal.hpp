@@ -20,6 +20,7 @@
 namespace twin::pipeline {
 
 struct PreparedModel::Impl {
+  ModelOptions given;    // as given to the constructor
   ModelOptions options;  // derived lengths filled in
   double extent_mm = 0, spacing_mm = 0;
   bool labels = false;    // the model carries labels
