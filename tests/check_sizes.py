@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The size rules of docs/design.md ("Sizes"): no function over 150 lines, no source file over
 800 lines, except what the design's exception table names with its reason; validation/cli/ no
-larger than the ceiling the design records (the aim: 1300 lines).
+more than 1300 lines.
 
 Functions are found the way clang-format (Google style) lays them out: a definition starts at
 column 0 (namespaces are not indented) and its body closes with a `}` at column 0, so a
@@ -108,14 +108,6 @@ def exceptions(root):
   return names
 
 
-def cli_ceiling(root):
-  """The ceiling docs/design.md records for validation/cli/ (`cli_ceiling: N`); the aim without
-  one."""
-  design = (root / "docs" / "design.md").read_text(encoding="utf-8")
-  m = re.search(r"cli_ceiling: (\d+)", design)
-  return int(m.group(1)) if m else MAX_CLI_LINES
-
-
 def main():
   root = pathlib.Path(sys.argv[1])
   listing = "--list" in sys.argv
@@ -138,14 +130,9 @@ def main():
         measured.append((length, f"{rel}:{name}", f"line {first}"))
         if length > MAX_FUNCTION_LINES and f"{rel}:{name}" not in allowed:
           problems.append(f"{rel}:{first}: {name} is {length} lines (at most {MAX_FUNCTION_LINES})")
-  ceiling = cli_ceiling(root)
-  if cli_lines > ceiling:
-    problems.append(f"validation/cli/: {cli_lines} lines, above the ceiling {ceiling} that "
-                    f"docs/design.md records (the aim is {MAX_CLI_LINES})")
-  elif ceiling > max(cli_lines, MAX_CLI_LINES):
-    # The ceiling only comes down: lowered to the count whenever the CLI shrinks.
-    problems.append(f"docs/design.md's cli_ceiling {ceiling} is above validation/cli/'s "
-                    f"{cli_lines} lines: lower it to {max(cli_lines, MAX_CLI_LINES)}")
+  if cli_lines > MAX_CLI_LINES:
+    problems.append(f"validation/cli/: {cli_lines} lines (at most {MAX_CLI_LINES}: the program "
+                    "only binds options and calls the folder that owns the work)")
   if listing:
     for length, what, where in sorted(measured, reverse=True):
       if (where == "file" and length > 600) or (where != "file" and length > 100):

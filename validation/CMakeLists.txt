@@ -3,6 +3,7 @@ add_library(twin_validation
   scene_args.cpp
   assets.cpp
   threads.cpp
+  program/program.cpp
   cli/options.cpp
   cli/render_command.cpp
   render/render_files.cpp
@@ -57,6 +58,7 @@ add_library(twin_validation
   sweep/sweep_config.cpp
   sweep/sweep_report.cpp
   sweep/slurm.cpp
+  sweep/sweep_files.cpp
   cli/sweep_commands.cpp
 )
 add_library(twin::validation ALIAS twin_validation)

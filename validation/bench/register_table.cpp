@@ -21,6 +21,7 @@
 #include "sim/specimen.hpp"
 #include "validation/assets.hpp"
 #include "validation/ground_truth/ground_truth.hpp"
+#include "validation/threads.hpp"
 
 namespace twin::validation {
 namespace {
@@ -539,6 +540,18 @@ TableCounts RunRegisterTable(const TableOptions& o, const Log& log, const Log& p
                         {"verified_rate", t.VerifiedRate()}}}};
   io::WriteJsonAtomic(o.json, j);
   return t;
+}
+
+bool RunRegisterTableCommand(TableOptions o, const std::vector<std::string>& shapes, int threads,
+                             const Log& log, const Log& print) {
+  LimitThreads(threads);
+  for (const std::string& s : shapes) o.shapes.push_back(ParseTableShape(s));
+  const TableCounts t = RunRegisterTable(o, log, print);
+  if (t.wrong + t.unsettled == 0) return true;
+  log(fmt::format(
+      "mscs-twin: bench register-table: {} wrong successes and {} successes on symmetric cases",
+      t.wrong, t.unsettled));
+  return false;
 }
 
 }  // namespace twin::validation

@@ -120,5 +120,10 @@ std::string TableMarkdown(const std::vector<TableRow>& rows);
 // writes o.json (atomically). Returns the counts; the command exits 1 when a case is wrong or
 // unsettled.
 TableCounts RunRegisterTable(const TableOptions& o, const Log& log, const Log& print);
+// `bench register-table`: RunRegisterTable with the given shapes' names (ParseTableShape) and
+// threads (validation/threads.hpp); returns false, having logged the count, when a case is wrong
+// or unsettled (a success on a symmetric case).
+bool RunRegisterTableCommand(TableOptions o, const std::vector<std::string>& shapes, int threads,
+                             const Log& log, const Log& print);
 
 }  // namespace twin::validation

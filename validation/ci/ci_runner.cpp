@@ -538,4 +538,21 @@ std::string MarkdownSummary(const std::vector<CiCheck>& checks, const std::strin
   return m;
 }
 
+bool RunCiCommand(const std::filesystem::path& suite_file, CiOptions o, const Log& log,
+                  const Log& print) {
+  if (o.out_dir.empty()) o.out_dir = "out/ci";
+  const CiSuite suite = LoadCiSuite(suite_file);
+  const std::vector<CiCheck> checks = RunCiSuite(suite, o, log);
+  size_t failed = 0;
+  for (const CiCheck& c : checks) {
+    if (!c.passed) {
+      ++failed;
+      print("FAIL " + c.message);
+    }
+  }
+  print(fmt::format("ci: {} of {} checks passed ({})", checks.size() - failed, checks.size(),
+                    suite.source));
+  return failed == 0;
+}
+
 }  // namespace twin::validation

@@ -69,6 +69,11 @@ struct CiOptions {
 // failing command or score: those fail the scenario's checks with the reason.
 std::vector<CiCheck> RunCiSuite(const CiSuite& suite, const CiOptions& o, const Log& log);
 
+// `mscs-twin ci`: the suite file's scenarios run (out_dir empty: out/ci), each failed check
+// printed as "FAIL ..." and a count line; returns whether every check passed.
+bool RunCiCommand(const std::filesystem::path& suite_file, CiOptions o, const Log& log,
+                  const Log& print);
+
 // JUnit XML: one testsuite per scenario, one testcase per metric.
 std::string JunitXml(const std::vector<CiCheck>& checks, const std::string& suite_name);
 std::string MarkdownSummary(const std::vector<CiCheck>& checks, const std::string& suite_name);

@@ -1,5 +1,6 @@
 // `mscs-twin bench render|reconstruct|register`: benchmarks that print and record figures.
-#include "fmt/format.h"
+#include <cstdlib>
+
 #include "validation/assets.hpp"
 #include "validation/bench/bench.hpp"
 #include "validation/bench/register_table.hpp"
@@ -27,7 +28,7 @@ void AddBench(CLI::App* bench, const Sinks& sinks, Commands* out, const char* na
   CLI::App* cmd = bench->add_subcommand(name, what);
   AddSceneOptions(cmd, &a->scene, false);
   cmd->add_option("--json", a->options.json, "Write the figures here")->required();
-  cmd->add_option("--repeats", a->options.repeats, "Timed repetitions")->check(InRange(1, 10000));
+  AddNumber(cmd, "--repeats", &a->options.repeats, 1, 10000, "Timed repetitions");
   if (threads) {
     AddThreadsOption(cmd, &a->options.threads);
     AddBackendOptions(cmd, &a->backend, &a->gl_context);
@@ -61,10 +62,9 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       "A sequence to MCAP and ROS 1 bags from memory vs writing its PNGs; bag vs folder size");
   AddSceneOptions(bc, &bg->scene, false);
   bc->add_option("--json", bg->options.json, "Write the figures here")->required();
-  bc->add_option("--frames", bg->options.frames,
-                 "Frames (default: the scene's; the built-in "
-                 "sequence has 105)")
-      ->check(InRange(1, 100000));
+  AddNumber(bc, "--frames", &bg->options.frames, 1, 100000,
+            "Frames (default: the scene's; the built-in "
+            "sequence has 105)");
   out->push_back({bc, [bg, sinks] {
                     RunBenchBag(LoadSequenceArgs(bg->scene, std::nullopt), bg->options,
                                 sinks.print);
@@ -79,10 +79,9 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   sp->add_option("--left", p->left, "Left image (default: assets/stereo_aloe/aloeL.jpg)");
   sp->add_option("--right", p->right, "Right image");
   sp->add_option("--truth", p->truth, "Ground-truth disparity, 8-bit, 0 = unknown");
-  sp->add_option("--truth-scale", p->truth_scale, "Ground truth = value / scale (1)")
-      ->check(InRange(1e-6, 1e6));
+  AddNumber(sp, "--truth-scale", &p->truth_scale, 1e-6, 1e6, "Ground truth = value / scale (1)");
   sp->add_option("--json", p->json, "Write the figures here")->required();
-  sp->add_option("--repeats", p->repeats, "Timed repetitions (5)")->check(InRange(1, 10000));
+  AddNumber(sp, "--repeats", &p->repeats, 1, 10000, "Timed repetitions (5)");
   AddSgbmOptions(sp, &p->sgbm);
   out->push_back({sp, [p, sinks] { RunBenchStereoPair(*p, sinks.print); }});
   // The segmenter's needs a model beside the usual flags.
@@ -97,7 +96,7 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       bench->add_subcommand("segment", "Segmenter ms per frame, and the whole chain per frame");
   AddSceneOptions(cmd, &s->scene, false);
   cmd->add_option("--json", s->options.json, "Write the figures here")->required();
-  cmd->add_option("--repeats", s->options.repeats, "Timed repetitions")->check(InRange(1, 10000));
+  AddNumber(cmd, "--repeats", &s->options.repeats, 1, 10000, "Timed repetitions");
   AddThreadsOption(cmd, &s->options.threads);
   cmd->add_option("--model", s->model, "Model file (default: assets/segmenter/model.pt)");
   out->push_back({cmd, [s, sinks] {
@@ -109,13 +108,12 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       "locate", "locate's ms per one-megapixel photograph, against the segmenter's pass alone");
   lc->add_option("--image", lb->image,
                  "Photograph (default: assets/real_skull_photos/IMG_3014.png)");
-  lc->add_option("--pixel-um", lb->pixel_um, "Its scale at the skull, µm per pixel (25.55)")
-      ->check(InRange(0.1, 1000));
-  lc->add_option("--size", lb->size_px, "Resized to this many pixels square (1024)")
-      ->check(InRange(16, 16384));
+  AddNumber(lc, "--pixel-um", &lb->pixel_um, 0.1, 1000,
+            "Its scale at the skull, µm per pixel (25.55)");
+  AddNumber(lc, "--size", &lb->size_px, 16, 16384, "Resized to this many pixels square (1024)");
   lc->add_option("--model", lb->model, "Model file (default: assets/locate/model.pt)");
   lc->add_option("--json", lb->json, "Write the figures here")->required();
-  lc->add_option("--repeats", lb->repeats, "Timed repetitions (15)")->check(InRange(1, 10000));
+  AddNumber(lc, "--repeats", &lb->repeats, 1, 10000, "Timed repetitions (15)");
   AddThreadsOption(lc, &lb->threads);
   out->push_back({lc, [lb, sinks] { RunBenchLocate(*lb, sinks.print); }});
   auto sb = std::make_shared<StartupBenchOptions>();
@@ -123,7 +121,7 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       "startup", "A command's start-up against a bare process's, and what segmenting adds");
   su->add_option("--model", sb->model, "Model file (default: assets/segmenter/model.pt)");
   su->add_option("--json", sb->json, "Write the figures here")->required();
-  su->add_option("--repeats", sb->repeats, "Timed repetitions (21)")->check(InRange(1, 10000));
+  AddNumber(su, "--repeats", &sb->repeats, 1, 10000, "Timed repetitions (21)");
   out->push_back({su, [sb, sinks] { RunBenchStartup(*sb, sinks.print); }});
   // register on shapes, scales, colours, noise and overlap: right, ambiguous, refused or wrong.
   auto rt = std::make_shared<TableOptions>();
@@ -132,13 +130,13 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       "register-table",
       "register's defaults over random shapes, scales, colours, noise and overlap: never a wrong "
       "pose marked right");
-  tb->add_option("--cases", rt->cases, "Random cases (200)")->check(InRange(1, 100000));
-  tb->add_option("--seed", rt->seed, "Seed of the cases (1000; the tests use seeds below 1000)")
-      ->check(InRange(0, kMaxSeed));
-  tb->add_option("--case", rt->only_case, "Run only this case of the draws (a JSON row's \"case\")")
-      ->check(InRange(1, 100000));
-  tb->add_option("--points", rt->points, "Points of the model and of the target (20000)")
-      ->check(InRange(100, 1000000));
+  AddNumber(tb, "--cases", &rt->cases, 1, 100000, "Random cases (200)");
+  AddNumber(tb, "--seed", &rt->seed, 0, kMaxSeed,
+            "Seed of the cases (1000; the tests use seeds below 1000)");
+  AddNumber(tb, "--case", &rt->only_case, 1, 100000,
+            "Run only this case of the draws (a JSON row's \"case\")");
+  AddNumber(tb, "--points", &rt->points, 100, 1000000,
+            "Points of the model and of the target (20000)");
   tb->add_option("--shapes", *shapes,
                  "Shapes to draw from (all): skull, ct-skull, dome-plate, sphere, plane, box")
       ->check(CLI::IsMember({"skull", "ct-skull", "dome-plate", "sphere", "plane", "box"}));
@@ -146,16 +144,8 @@ void AddBenchCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   auto tb_threads = std::make_shared<int>(0);
   AddThreadsOption(tb, tb_threads.get());
   out->push_back({tb, [rt, shapes, tb_threads, sinks] {
-                    LimitThreads(*tb_threads);
-                    for (const std::string& s : *shapes) rt->shapes.push_back(ParseTableShape(s));
-                    const TableCounts t = RunRegisterTable(*rt, sinks.log, sinks.print);
-                    if (t.wrong + t.unsettled > 0) {
-                      sinks.log(fmt::format(
-                          "mscs-twin: bench register-table: {} wrong successes and {} successes "
-                          "on symmetric cases",
-                          t.wrong, t.unsettled));
+                    if (!RunRegisterTableCommand(*rt, *shapes, *tb_threads, sinks.log, sinks.print))
                       std::exit(1);
-                    }
                   }});
 }
 

@@ -3,7 +3,6 @@
 #include <cstdlib>
 #include <memory>
 
-#include "fmt/format.h"
 #include "validation/ci/ci_runner.hpp"
 #include "validation/cli/cli.hpp"
 
@@ -25,19 +24,7 @@ void AddCiCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   cmd->add_option("--cache", a->o.cache_dir, "Rendered scenarios (default: the suite's cache_dir)");
   cmd->add_option("--only", a->o.only, "Run only these scenarios");
   out->push_back({cmd, [a, sinks] {
-                    if (a->o.out_dir.empty()) a->o.out_dir = "out/ci";
-                    const CiSuite suite = LoadCiSuite(a->suite);
-                    const std::vector<CiCheck> checks = RunCiSuite(suite, a->o, sinks.log);
-                    size_t failed = 0;
-                    for (const CiCheck& c : checks) {
-                      if (!c.passed) {
-                        ++failed;
-                        sinks.print("FAIL " + c.message);
-                      }
-                    }
-                    sinks.print(fmt::format("ci: {} of {} checks passed ({})",
-                                            checks.size() - failed, checks.size(), suite.source));
-                    if (failed > 0) std::exit(1);
+                    if (!RunCiCommand(a->suite, a->o, sinks.log, sinks.print)) std::exit(1);
                   }});
 }
 

@@ -1,18 +1,16 @@
 // The command-line program's parts: each command group adds its subcommands to the app and a
-// runner per subcommand; main parses and runs the one that was chosen. Flags live on the
-// subcommand that reads them, so a flag the chosen command does not read is an error (pbrt's
-// unused-parameter rule), not silently ignored.
+// runner per subcommand; main parses and runs the one that was chosen (validation/program). Flags
+// live on the subcommand that reads them, so a flag the chosen command does not read is an error
+// (pbrt's unused-parameter rule), not silently ignored.
 #pragma once
 
 #include <CLI/CLI.hpp>
-#include <functional>
 #include <optional>
 #include <string>
-#include <utility>
 #include <vector>
 
 #include "pipeline/stereo/disparity.hpp"
-#include "validation/log.hpp"
+#include "validation/program/program.hpp"
 #include "validation/scene_args.hpp"
 #include "validation/sweep/slurm.hpp"
 #include "validation/threads.hpp"
@@ -23,16 +21,13 @@ struct RegistrationOptions;
 
 namespace twin::validation::cli {
 
-struct Command {
-  CLI::App* app;
-  std::function<void()> run;
-};
-using Commands = std::vector<Command>;
-
-// Where progress (stderr) and results (stdout) go.
-struct Sinks {
-  Log log, print;
-};
+using program::AddNumber;
+using program::Command;
+using program::Commands;
+using program::InRange;
+using program::kMaxSeed;
+using program::OverPreset;
+using program::Sinks;
 
 void AddRenderCommands(CLI::App& app, const Sinks& sinks, Commands* out);      // render
 void AddPipelineCommands(CLI::App& app, const Sinks& sinks, Commands* out);    // disparity, ...
@@ -49,13 +44,6 @@ void AddBagCommand(CLI::App& app, const Sinks& sinks, Commands* out);          /
 // view (VTK rendering: in the library twin_view, which only the program links).
 void AddViewCommand(CLI::App& app, const Sinks& sinks, Commands* out);
 
-// A numeric option's valid values, inclusive: shown in --help ("in [min, max]") and checked at
-// parse time, a value outside refused in one line naming the option, the value and the range.
-// NaN and infinities are refused too (CLI::Range lets NaN through). Every numeric option has one
-// (tests/enumerate_cli.py fails on one that does not).
-CLI::Validator InRange(double min, double max);
-inline constexpr double kMaxSeed = 4294967295.0;  // seeds: 32 bits
-
 // Shared flags.
 void AddSceneOptions(CLI::App* cmd, SceneArgs* a, bool positional);
 // --slurm, --partition, --array-size, --cpus-per-task, --time, --dry-run.
@@ -64,36 +52,6 @@ void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o);
 // --backend and --gl-context (render, bench render; defined in render_command.cpp).
 void AddBackendOptions(CLI::App* cmd, std::optional<std::string>* backend,
                        std::optional<std::string>* gl_context);
-
-// Flags over a preset: every flag writes into `given`; Apply copies onto options built from a
-// preset only the flags the user gave, in the order they were declared. Each flag is declared
-// once. Keep it where it was made (the copies point back at `given`): hold it in a shared_ptr.
-template <typename Options>
-struct OverPreset {
-  Options given;
-  std::vector<std::pair<CLI::Option*, std::function<void(Options&)>>> effects;
-  OverPreset() = default;
-  OverPreset(const OverPreset&) = delete;
-  OverPreset& operator=(const OverPreset&) = delete;
-
-  // A flag bound to one field: `field(o)` returns that field of `o` (a reference).
-  template <typename Field>
-  CLI::Option* Add(CLI::App* cmd, const std::string& name, Field field, const std::string& help) {
-    CLI::Option* opt = cmd->add_option(name, field(given), help);
-    effects.emplace_back(opt, [this, field](Options& o) { field(o) = field(given); });
-    return opt;
-  }
-  // A flag whose effect is not a copy of one field.
-  CLI::Option* Effect(CLI::Option* opt, std::function<void(Options&)> f) {
-    effects.emplace_back(opt, std::move(f));
-    return opt;
-  }
-  void Apply(Options* o) const {
-    for (const auto& [opt, f] : effects) {
-      if (opt->count() > 0) f(*o);
-    }
-  }
-};
 
 // The registration's flags (register --help) over a method preset; --nominal-rotation-deg's
 // angles go to `nominal_rotation_deg` (extrinsic x, y, z), turned into the constraint later.

@@ -16,9 +16,7 @@ void AddDatasetCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
   cmd->add_option("--config", a->config, "Dataset YAML (scenes/dataset.yaml)")
       ->required()
       ->check(CLI::ExistingFile);
-  cmd->add_option("--count", a->count, "Samples over all shards")
-      ->check(InRange(1, 1e7))
-      ->required();
+  AddNumber(cmd, "--count", &a->count, 1, 1e7, "Samples over all shards")->required();
   cmd->add_option("--out", a->out_dir, "Output folder")->required();
   cmd->add_option("--shard", a->shard, "i/n: make the samples whose index is i modulo n");
   cmd->add_flag("--resume", a->resume, "Keep the samples an interrupted run finished");

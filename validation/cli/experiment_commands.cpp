@@ -17,17 +17,6 @@
 namespace twin::validation::cli {
 namespace {
 
-// Removes what a folder holds (files and subfolders), keeping the folder.
-void ClearFolder(const std::filesystem::path& dir) {
-  for (const auto& e : std::filesystem::directory_iterator(dir)) {
-    std::error_code ec;
-    std::filesystem::remove_all(e.path(), ec);
-    if (ec)
-      throw InputError(
-          fmt::format("cannot remove '{}' for --overwrite: {}", e.path().string(), ec.message()));
-  }
-}
-
 template <typename Options>
 struct ExperimentCli {
   SceneArgs scene;
@@ -54,23 +43,12 @@ void Add(CLI::App* parent, const Sinks& sinks, Commands* out, const char* name, 
   AddSgbmOptions(cmd, &a->options.sgbm);
   out->push_back({cmd, [a, sinks, load, run] {
                     a->options.Check();
-                    if (!a->overwrite &&
-                        std::filesystem::exists(a->options.out_dir / "result.json"))
-                      throw InputError(fmt::format(
-                          "'{}' holds an experiment's results (result.json): --overwrite "
-                          "replaces them",
-                          a->options.out_dir.string()));
+                    CheckExperimentFolder(a->options.out_dir, a->overwrite);
                     const sim::Scene scene = load(a->scene, std::nullopt);
                     for (const std::string& w : scene.warnings) sinks.log("warning: " + w);
-                    // --overwrite of an experiment's folder (it has result.json): its files go
-                    // first, or a shorter run would leave a longer one's (frames, estimates)
-                    // beside its own. Only once the scene and options have been accepted.
-                    if (a->overwrite && std::filesystem::exists(a->options.out_dir / "result.json"))
-                      ClearFolder(a->options.out_dir);
-                    const nlohmann::json result = ToJson(run(scene, a->options, sinks.log));
-                    io::WriteJsonAtomic(a->json, result);
-                    // Beside the plots too, for `mscs-twin report`.
-                    io::WriteJsonAtomic(a->options.out_dir / "result.json", result);
+                    if (a->overwrite) ClearExperimentFolder(a->options.out_dir);
+                    WriteExperimentResult(ToJson(run(scene, a->options, sinks.log)), a->json,
+                                          a->options.out_dir);
                   }});
 }
 
@@ -83,8 +61,7 @@ void AddImageSources(CLI::App* cmd, std::filesystem::path* truth, std::filesyste
   cmd->add_option("--data", *data, "Or a folder written by `mscs-twin dataset`");
   cmd->add_option("--split", *split, "The dataset's split: train or test (default)")
       ->check(CLI::IsMember({"train", "test"}));
-  cmd->add_option("--limit", *limit, "Images used, the first in order (default: all)")
-      ->check(InRange(1, 1e9));
+  AddNumber(cmd, "--limit", limit, 1, 1e9, "Images used, the first in order (default: all)");
 }
 
 }  // namespace
@@ -94,7 +71,7 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   experiment->require_subcommand(1);
   const std::function<void(CLI::App*, ExperimentOptions*)> captures = [](CLI::App* cmd,
                                                                          ExperimentOptions* o) {
-    cmd->add_option("--captures", o->captures, "Noisy captures per step")->check(InRange(1, 1000));
+    AddNumber(cmd, "--captures", &o->captures, 1, 1000, "Noisy captures per step");
   };
   const std::function<void(CLI::App*, ExperimentOptions*)> none = [](CLI::App*,
                                                                      ExperimentOptions*) {};
@@ -108,24 +85,21 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       experiment, sinks, out, "specular",
       "The depth map over the specimen's specular weight and shininess (dry to wet bone)",
       &LoadSceneArgs, RunSpecularSweep, [](CLI::App* cmd, SpecularOptions* o) {
-        cmd->add_option("--specular", o->specular, "Specular weights (Blinn-Phong)")
-            ->check(InRange(0, 100))
+        AddNumber(cmd, "--specular", &o->specular, 0, 100, "Specular weights (Blinn-Phong)")
             ->expected(1, -1);
-        cmd->add_option("--shininess", o->shininess, "Blinn-Phong exponents")
-            ->check(InRange(0, 1e5))
+        AddNumber(cmd, "--shininess", &o->shininess, 0, 1e5, "Blinn-Phong exponents")
             ->expected(1, -1);
-        cmd->add_option("--object", o->object, "The specimen's index in the scene's objects")
-            ->check(InRange(0, 1000));
+        AddNumber(cmd, "--object", &o->object, 0, 1000,
+                  "The specimen's index in the scene's objects");
       });
   Add<RegistrationExperimentOptions>(
       experiment, sinks, out, "registration",
       "The registration scheme over a rendered sequence (default: built in)", &LoadSequenceArgs,
       RunRegistrationExperiment, [](CLI::App* cmd, RegistrationExperimentOptions* o) {
-        cmd->add_option("--frames", o->frames, "Frames of the sequence to use (default: all)")
-            ->check(InRange(1, 1e7));
-        cmd->add_option("--template-seed", o->template_seed,
-                        "The template case's model: a procedural individual (0)")
-            ->check(InRange(0, kMaxSeed));
+        AddNumber(cmd, "--frames", &o->frames, 1, 1e7,
+                  "Frames of the sequence to use (default: all)");
+        AddNumber(cmd, "--template-seed", &o->template_seed, 0, kMaxSeed,
+                  "The template case's model: a procedural individual (0)");
         cmd->add_option("--methods", o->methods,
                         "Methods to run (default: all): R R+Cs R+Co R+Cs+Co "
                         "'R+Cs+Co sheared' 'R+Cs+Co any-class'")
@@ -136,10 +110,9 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
         cmd->add_option("--segment-model", o->segment_model,
                         "Cloud B from this segmenter's labels (train-seg) instead of the rendered "
                         "ones");
-        cmd->add_option("--icp-gradient-neighbours", o->icp_gradient_neighbours,
-                        "Colour gradients of the ICP target from this many nearest points (0: "
-                        "16, -1: all within the normal radius)")
-            ->check(InRange(-1, 1e6));
+        AddNumber(cmd, "--icp-gradient-neighbours", &o->icp_gradient_neighbours, -1, 1e6,
+                  "Colour gradients of the ICP target from this many nearest points (0: "
+                  "16, -1: all within the normal radius)");
         CLI::Option* bag = cmd->add_option(
             "--bag", o->bag,
             "The frames from this bag (.mcap, .bag: `render --bag` of the scene), scored against "
@@ -158,8 +131,8 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       ->expected(1, -1);
   fid->add_option("--out", fo->out_dir, "Output folder (CSV, profiles)")->required();
   fid->add_option("--json", *json, "Figures as JSON")->required();
-  fid->add_option("--template-seed", fo->template_seed, "The procedural skull compared (0)")
-      ->check(InRange(0, kMaxSeed));
+  AddNumber(fid, "--template-seed", &fo->template_seed, 0, kMaxSeed,
+            "The procedural skull compared (0)");
   out->push_back({fid, [fo, json, sinks] {
                     io::WriteJsonAtomic(*json, ToJson(RunFidelity(*fo, sinks.log)));
                   }});
@@ -173,7 +146,7 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   seg->add_option("--json", *sjson, "Figures as JSON")->required();
   seg->add_option("--split", so->split, "train or test (default)")
       ->check(CLI::IsMember({"train", "test"}));
-  seg->add_option("--limit", so->limit, "Images scored (default: all)")->check(InRange(1, 1e9));
+  AddNumber(seg, "--limit", &so->limit, 1, 1e9, "Images scored (default: all)");
   AddThreadsOption(seg, &so->threads);
   out->push_back({seg, [so, sjson, sinks] {
                     io::WriteJsonAtomic(*sjson, ToJson(RunSegmentationExperiment(*so, sinks.log)));
@@ -191,21 +164,17 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
                  "Or a sequence (e.g. scenes/surgical_sequence.yaml): 2D and 3D errors per frame")
       ->check(CLI::ExistingFile);
   lm->add_option("--set", lscene->overrides, "Override a scene key: key.path=value (repeatable)");
-  lm->add_option("--frames", lo->frames, "Frames of the sequence (default: all)")
-      ->check(InRange(1, 1e7));
+  AddNumber(lm, "--frames", &lo->frames, 1, 1e7, "Frames of the sequence (default: all)");
   AddSgbmOptions(lm, &lo->sgbm);
   lm->add_option("--model", lo->model, "Segmenter model (default: assets/locate/model.pt)");
   lm->add_flag("--exact-labels", lo->exact_labels,
                "Dataset only: locate from the rendered labels (the geometry alone)");
-  lm->add_option("--working-pixel-um", lo->working_pixel_um,
-                 "Images are resampled to this scale before segmenting (µm a pixel, 35)")
-      ->check(InRange(0.1, 1000));
+  AddNumber(lm, "--working-pixel-um", &lo->working_pixel_um, 0.1, 1000,
+            "Images are resampled to this scale before segmenting (µm a pixel, 35)");
   AddThreadsOption(lm, &lo->threads);
-  lm->add_option("--figure-mm", lo->figure_mm,
-                 "Also figure.png: the first overlays cropped to this many mm at 25 µm a pixel")
-      ->check(InRange(0, 1000));
-  lm->add_option("--figure-tiles", lo->figure_tiles, "Overlays in figure.png (3)")
-      ->check(InRange(1, 100));
+  AddNumber(lm, "--figure-mm", &lo->figure_mm, 0, 1000,
+            "Also figure.png: the first overlays cropped to this many mm at 25 µm a pixel");
+  AddNumber(lm, "--figure-tiles", &lo->figure_tiles, 1, 100, "Overlays in figure.png (3)");
   lm->add_option("--out", lo->out_dir, "Output folder (landmarks.csv, report.md, overlays)")
       ->required();
   lm->add_option("--json", *ljson, "Figures as JSON")->required();

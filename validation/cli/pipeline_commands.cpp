@@ -32,10 +32,8 @@ void AddPipelineCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
       ->needs(bag);
   reconstruct->add_option("--right-topic", r->right_topic, "--bag: the right images' topic")
       ->needs(bag);
-  reconstruct
-      ->add_option("--stamp-tolerance-ms", r->stamp_tolerance_ms,
-                   "--bag: the largest stamp gap of a pair (1 ms)")
-      ->check(InRange(0, 1e6))
+  AddNumber(reconstruct, "--stamp-tolerance-ms", &r->stamp_tolerance_ms, 0, 1e6,
+            "--bag: the largest stamp gap of a pair (1 ms)")
       ->needs(bag);
   reconstruct->add_option("--out", r->out_dir, "Output folder")->required();
   reconstruct->add_option("--labels", r->labels,
@@ -57,23 +55,20 @@ void AddPipelineCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   lin->add_option("--board-left", l->board_left, "Checkerboard images of the left camera")
       ->required();
   lin->add_option("--board", l->board, "COLSxROWS inner corners")->required();
-  lin->add_option("--square-mm", l->square_mm, "Checkerboard square size (mm)")
-      ->check(InRange(0.001, 1000))
+  AddNumber(lin, "--square-mm", &l->square_mm, 0.001, 1000, "Checkerboard square size (mm)")
       ->required();
   lin->add_option("--step-left", l->step_left, "Step-height images, left")->required();
   lin->add_option("--step-right", l->step_right, "Step-height images, right")->required();
-  lin->add_option("--heights-mm", l->heights_mm, "Stage height of each step (mm, to the camera)")
-      ->check(InRange(-1e4, 1e4))
+  AddNumber(lin, "--heights-mm", &l->heights_mm, -1e4, 1e4,
+            "Stage height of each step (mm, to the camera)")
       ->required();
   lin->add_option("--flat-left", l->flat_left, "Flat board, left (compensation map)");
   lin->add_option("--flat-right", l->flat_right, "Flat board, right (compensation map)");
-  lin->add_option("--compensation-degree", l->compensation_degree, "Degree of the map [2, 14]")
-      ->check(InRange(2, 14));
-  lin->add_option("--parallax-degree", l->parallax_degree,
-                  "Degree of the vertical parallax map [1, 14]")
-      ->check(InRange(1, 14));
-  lin->add_option("--d-e-mm", l->d_e_mm, "Effective working distance d_e (mm)")
-      ->check(InRange(0, 1e5));
+  AddNumber(lin, "--compensation-degree", &l->compensation_degree, 2, 14,
+            "Degree of the map [2, 14]");
+  AddNumber(lin, "--parallax-degree", &l->parallax_degree, 1, 14,
+            "Degree of the vertical parallax map [1, 14]");
+  AddNumber(lin, "--d-e-mm", &l->d_e_mm, 0, 1e5, "Effective working distance d_e (mm)");
   lin->add_option("--out", l->out, "Calibration file (OpenCV YAML)")->required();
   lin->add_option("--json", l->json, "Also write a report here");
   AddSgbmOptions(lin, &l->sgbm);
@@ -84,16 +79,14 @@ void AddPipelineCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   pin->add_option("--left", p->left, "Left checkerboard images")->required();
   pin->add_option("--right", p->right, "Right checkerboard images, same order")->required();
   pin->add_option("--board", p->board, "COLSxROWS inner corners")->required();
-  pin->add_option("--square-mm", p->square_mm, "Checkerboard square size (mm)")
-      ->check(InRange(0.001, 1000))
+  AddNumber(pin, "--square-mm", &p->square_mm, 0.001, 1000, "Checkerboard square size (mm)")
       ->required();
   pin->add_option("--out", p->out, "Calibration file (OpenCV YAML)")->required();
   pin->add_option("--stage-left", p->stage_left,
                   "Left images of a speckled plate on a stage, one per height (absolute scale)");
   pin->add_option("--stage-right", p->stage_right, "Right images of the plate, same order");
-  pin->add_option("--heights-mm", p->heights_mm,
-                  "Stage heights of those images (mm, towards the camera; 20-30 mm of travel)")
-      ->check(InRange(-1e4, 1e4));
+  AddNumber(pin, "--heights-mm", &p->heights_mm, -1e4, 1e4,
+            "Stage heights of those images (mm, towards the camera; 20-30 mm of travel)");
   pin->add_option("--json", p->json, "Also write a report here");
   out->push_back({pin, [p, sinks] { RunCalibratePinhole(*p, sinks.log); }});
 }

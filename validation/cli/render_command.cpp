@@ -23,8 +23,7 @@ void AddRenderCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
   CLI::App* cmd = app.add_subcommand("render", "Render stereo frames with exact ground truth");
   AddSceneOptions(cmd, &a->scene, true);
   cmd->add_option("--out", a->out_dir, "Output folder")->required();
-  cmd->add_option("--frames", a->frames, "Number of frames (default: the scene's)")
-      ->check(InRange(1, 1e7));
+  AddNumber(cmd, "--frames", &a->frames, 1, 1e7, "Number of frames (default: the scene's)");
   AddThreadsOption(cmd, &a->threads);
   cmd->add_flag("--resume", a->resume,
                 "Keep the frames an interrupted run of the same settings finished");

@@ -27,8 +27,8 @@ void AddScoreCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
     auto [cmd, a] = image_command("disparity", "Disparity map: bad-0.5/1/2, RMSE, median, valid");
     cmd->add_option("--sign", a->sign, "left-minus-right (x_l - x_r, default) or right-minus-left")
         ->check(CLI::IsMember({"left-minus-right", "right-minus-left"}));
-    cmd->add_option("--scale", a->scale, "Integer images: disparity = pixel / scale (0 invalid)")
-        ->check(InRange(1e-9, 1e9));
+    AddNumber(cmd, "--scale", &a->scale, 1e-9, 1e9,
+              "Integer images: disparity = pixel / scale (0 invalid)");
     out->push_back({cmd, [a = a, sinks] { RunScoreDisparity(*a, sinks.print); }});
   }
   {
@@ -39,8 +39,8 @@ void AddScoreCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
     cmd->add_option("--offset", a->offset,
                     "none or median: remove a constant first (default: median for lm)")
         ->check(CLI::IsMember({"none", "median"}));
-    cmd->add_option("--scale", a->scale, "Integer images: depth = pixel / scale (0 invalid)")
-        ->check(InRange(1e-9, 1e9));
+    AddNumber(cmd, "--scale", &a->scale, 1e-9, 1e9,
+              "Integer images: depth = pixel / scale (0 invalid)");
     out->push_back({cmd, [a = a, sinks] { RunScoreDepth(*a, sinks.print); }});
   }
   {

@@ -1,29 +1,17 @@
 // `mscs-twin sweep` (run, merge, on Slurm) and `mscs-twin report`.
 #include <unistd.h>
 
-#include <algorithm>
 #include <memory>
 
-#include "fmt/format.h"
-#include "pipeline/io/errors.hpp"
 #include "validation/cli/cli.hpp"
 #include "validation/report/report.hpp"
 #include "validation/sweep/slurm.hpp"
 #include "validation/sweep/sweep.hpp"
+#include "validation/sweep/sweep_files.hpp"
 #include "validation/sweep/sweep_report.hpp"
 
 namespace twin::validation::cli {
 namespace fs = std::filesystem;
-namespace {
-
-struct SweepArgs {
-  sweep::SweepOptions run;
-  std::string shard;
-  bool slurm = false;
-  slurm::SlurmOptions slurm_options;
-};
-
-}  // namespace
 
 void AddSlurmOptions(CLI::App* cmd, bool* on, slurm::SlurmOptions* o) {
   CLI::Option* slurm = cmd->add_flag(
@@ -31,11 +19,9 @@ void AddSlurmOptions(CLI::App* cmd, bool* on, slurm::SlurmOptions* o) {
   // Without --slurm these would be read by nothing: refused, not ignored (a run would start).
   cmd->add_option("--partition", o->partition, "Slurm partition (default: the cluster's)")
       ->needs(slurm);
-  cmd->add_option("--array-size", o->array_size, "Slurm array tasks, one shard each (4)")
-      ->check(InRange(1, 100000))
+  AddNumber(cmd, "--array-size", &o->array_size, 1, 100000, "Slurm array tasks, one shard each (4)")
       ->needs(slurm);
-  cmd->add_option("--cpus-per-task", o->cpus_per_task, "CPUs per Slurm task (1)")
-      ->check(InRange(1, 1024))
+  AddNumber(cmd, "--cpus-per-task", &o->cpus_per_task, 1, 1024, "CPUs per Slurm task (1)")
       ->needs(slurm);
   cmd->add_option("--time", o->time_limit, "Slurm time limit per task (sbatch --time)")
       ->needs(slurm);
@@ -43,72 +29,13 @@ void AddSlurmOptions(CLI::App* cmd, bool* on, slurm::SlurmOptions* o) {
       ->needs(slurm);
 }
 
-namespace {
-
-void RunSweepCommand(const SweepArgs& a, const Sinks& sinks) {
-  sweep::SweepOptions o = a.run;
-  if (o.config.empty()) throw InputError("sweep: --config is required");
-  if (o.out_dir.empty()) throw InputError("sweep: --out is required");
-  if (!a.shard.empty()) sweep::ParseShard(a.shard, &o.shard, &o.shards);
-  o.self = slurm::SelfPath();
-  if (a.slurm) {
-    if (!a.shard.empty()) throw InputError("sweep: --slurm makes its own shards; drop --shard");
-    // Everything a task needs is checked here, before anything is submitted.
-    slurm::CheckSlurmOptions(a.slurm_options);
-    const sweep::SweepConfig c = sweep::LoadSweepConfig(o.config);
-    const std::vector<sweep::Cell> cells = sweep::ExpandCells(c);
-    sweep::CheckCells(c, cells);
-    // The tasks write onto the same (shared) disk: every cell still to run (none done by an
-    // earlier submission's tasks, in its shards) must fit before any is submitted.
-    std::vector<fs::path> shards;
-    if (fs::is_directory(o.out_dir / "shards")) {
-      for (const fs::directory_entry& shard : fs::directory_iterator(o.out_dir / "shards"))
-        shards.push_back(shard.path());
-    }
-    std::vector<sweep::Cell> todo;
-    for (const sweep::Cell& cell : cells) {
-      if (std::none_of(shards.begin(), shards.end(),
-                       [&](const fs::path& shard) { return sweep::CellDoneIn(shard, cell); }))
-        todo.push_back(cell);
-    }
-    sweep::CheckSweepDisk(c, todo, o.out_dir);
-    slurm::SlurmJob j;
-    j.name = "mscs-sweep";
-    const fs::path out = fs::absolute(o.out_dir);
-    j.dir = out / "slurm";
-    j.options = a.slurm_options;
-    j.task_command = {o.self.string(), "sweep",
-                      "--config",      fs::absolute(o.config).string(),
-                      "--out",         (out / "shards" / "{task}").string(),
-                      "--shard",       "{task}/{tasks}",
-                      "--jobs",        "1",
-                      "--threads",     "{cpus}"};
-    if (o.retry_failed) j.task_command.push_back("--retry-failed");
-    j.merge_command = {o.self.string(), "sweep", "merge"};
-    for (int i = 0; i < j.options.array_size; ++i)
-      j.merge_command.push_back((out / "shards" / std::to_string(i)).string());
-    j.merge_command.insert(j.merge_command.end(), {"--out", out.string()});
-    slurm::SubmitSlurm(j, sinks.log);
-    return;
-  }
-  const int failed = sweep::RunSweep(o, sinks.log);
-  if (failed > 0)
-    sinks.log(
-        fmt::format("sweep: {} cell(s) failed; their records hold the errors, and "
-                    "--retry-failed runs them again",
-                    failed));
-}
-
-}  // namespace
-
 void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
-  auto a = std::make_shared<SweepArgs>();
+  auto a = std::make_shared<sweep::SweepArgs>();
   CLI::App* sw = app.add_subcommand(
       "sweep", "Sweep rig and scene parameters over a grid; each cell runs the experiments");
   sw->add_option("--config", a->run.config, "Sweep YAML (scenes/sweep_baseline_angle.yaml)");
   sw->add_option("--out", a->run.out_dir, "Output folder (a record per cell; resumable)");
-  sw->add_option("--jobs", a->run.jobs, "Cells run at once, each in its own process (1)")
-      ->check(InRange(1, 1024));
+  AddNumber(sw, "--jobs", &a->run.jobs, 1, 1024, "Cells run at once, each in its own process (1)");
   AddThreadsOption(sw, &a->run.threads, "Threads per cell, 0 = cores / jobs");
   sw->add_option("--shard", a->shard, "i/n: run the cells whose index is i modulo n");
   sw->add_flag("--retry-failed", a->run.retry_failed, "Run failed cells again");
@@ -146,7 +73,7 @@ void AddSweepCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
                   }});
   out->push_back({sw, [a, sinks] {
                     a->run.progress_bar = isatty(2) != 0;
-                    RunSweepCommand(*a, sinks);
+                    sweep::RunSweepCommand(*a, sinks.log);
                   }});
   // report
   auto in = std::make_shared<fs::path>();

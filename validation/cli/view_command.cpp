@@ -16,7 +16,7 @@ void AddViewCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
                   "Folder written by render, reconstruct, register --json or experiment "
                   "registration")
       ->required();
-  cmd->add_option("--frame", a->in.frame, "A render folder's frame (0)")->check(InRange(0, 1e7));
+  AddNumber(cmd, "--frame", &a->in.frame, 0, 1e7, "A render folder's frame (0)");
   cmd->add_option("--snapshot", a->snapshot,
                   "Render off-screen to this PNG (written atomically) instead of a window");
   cmd->add_option("--camera", a->camera,
@@ -30,9 +30,8 @@ void AddViewCommand(CLI::App& app, const Sinks& sinks, Commands* out) {
                   "Folder with calib_pinhole.yaml, calib_linear.yaml, result.json (default: DIR)");
   cmd->add_option("--pose", a->in.pose, "The estimated pose (register --json, or estimates file)");
   cmd->add_option("--model", a->in.model, "The model cloud (PLY) the pose places");
-  cmd->add_option("--point-size", a->point_size_px,
-                  "Point size in px (default: from the point spacing on screen)")
-      ->check(InRange(0, 64));
+  AddNumber(cmd, "--point-size", &a->point_size_px, 0, 64,
+            "Point size in px (default: from the point spacing on screen)");
   cmd->add_flag("--legend", a->legend, "Draw the layer legend in the snapshot too");
   cmd->footer(ViewFooter());
   out->push_back({cmd, [a, sinks] { RunView(*a, sinks.log, sinks.print); }});

@@ -30,6 +30,17 @@ struct ExperimentOptions {
   void Check() const;
 };
 
+// An experiment's --out folder. One that holds another run's results (result.json) is refused
+// unless `overwrite` (InputError); with it, ClearExperimentFolder removes what the folder holds
+// once the scene and options are accepted, or a shorter run would leave a longer one's frames
+// and estimates beside its own.
+void CheckExperimentFolder(const std::filesystem::path& out_dir, bool overwrite);
+void ClearExperimentFolder(const std::filesystem::path& out_dir);
+// The figures, written atomically to `json` and beside the plots (out_dir/result.json, which
+// `mscs-twin report` reads).
+void WriteExperimentResult(const nlohmann::json& result, const std::filesystem::path& json,
+                           const std::filesystem::path& out_dir);
+
 // Measured heights against the stage's: R^2 of the line fit of measured on true, RMSE and MAE of
 // measured - true (mm), and the fitted line.
 struct HeightFit {

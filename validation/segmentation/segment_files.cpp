@@ -114,6 +114,21 @@ void RunTune(const TuneFiles& a, const Log& log) {
                   fmt::join(bias, ", "), logits.size(), a.split, before, after, side.string()));
 }
 
+void RunTrainSeg(const pipeline::SegmenterTrainOptions& t, const Log& log) {
+  pipeline::TrainSegmenter(
+      t, [&](const std::vector<pipeline::SegmenterEpoch>& h) { WriteTrainingRecord(t.out, h); },
+      log);
+}
+
+void RunSegment(const SegmentFiles& s, const Log& log) {
+  const cv::Mat image = io::ReadImage(s.image);
+  if (image.type() != CV_8UC3) throw InputError(s.image.string() + ": not an 8-bit colour image");
+  if (s.threads < 0) throw InputError("--threads must be >= 0");
+  const pipeline::Segmenter m = pipeline::Segmenter::Load(s.model, s.threads);
+  io::WritePng(s.out, m.Segment(image));
+  log(fmt::format("segment: {} -> {}", s.image.string(), s.out.string()));
+}
+
 bool RunLocate(LocateFiles& l, const Log& log) {
   const bool stereo = !l.left.empty() || !l.right.empty() || !l.calib.empty();
   if (stereo && (l.left.empty() || l.right.empty() || l.calib.empty()))

@@ -1,4 +1,5 @@
-// The segmenter's commands' work on files: `train-seg`'s record, `locate` and `tune-seg`. The
+// The segmenter's commands' work on files: `train-seg` and its record, `segment`, `locate` and
+// `tune-seg`. The
 // command line (validation/cli/segment_commands.cpp) parses into these and calls them. Pixels are
 // the input image's; 3-D points are mm in the left camera frame of a pinhole calibration.
 #pragma once
@@ -22,6 +23,17 @@ nlohmann::json LocateResultJson(const pipeline::LocateResult& r);
 // The training record beside the model: <model>.csv (one row per epoch) and <model>_training.png.
 void WriteTrainingRecord(const std::filesystem::path& model,
                          const std::vector<pipeline::SegmenterEpoch>& h);
+
+// `train-seg`: trains on the options' dataset and writes the model, its checkpoint and, after
+// every epoch, the training record.
+void RunTrainSeg(const pipeline::SegmenterTrainOptions& t, const Log& log);
+
+// `segment`: the class-id label image (8-bit PNG) of an 8-bit colour image.
+struct SegmentFiles {
+  std::filesystem::path image, model, out;
+  int threads = 0;
+};
+void RunSegment(const SegmentFiles& s, const Log& log);
 
 // `locate`: bregma and lambda from the segmenter's labels; a point not found is never guessed.
 struct LocateFiles {

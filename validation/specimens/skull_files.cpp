@@ -52,6 +52,40 @@ sim::SkullSpecimen MakeSpecimen(const SkullArgs& a) {
 
 }  // namespace
 
+void ApplySkullWords(const SkullWords& w, SkullArgs* a) {
+  if (w.centre.size() == 2) a->plan.center_mm = {w.centre[0], w.centre[1]};
+  auto point = [](const std::vector<std::string>& v, const char* flag) {
+    Eigen::Vector3d p;
+    size_t used = 0;
+    for (size_t k = 0; k < v.size() && k < 3; ++k) {
+      try {
+        p[k] = std::stod(v[k], &used);
+      } catch (const std::exception&) {
+        used = 0;
+      }
+      if (used != v[k].size() || !std::isfinite(p[k])) used = 0;
+      if (used == 0) break;
+    }
+    if (v.size() != 3 || used == 0)
+      throw InputError(fmt::format("{} needs three numbers X Y Z", flag));
+    return p;
+  };
+  if (!a->ct.empty()) {
+    auto id = [](const std::vector<std::string>& v, const char* flag) {
+      if (v.size() != 1) throw InputError(fmt::format("--ct needs {} ID (one landmark id)", flag));
+      return v[0];
+    };
+    if (!w.bregma.empty()) a->bregma_id = id(w.bregma, "--bregma");
+    if (!w.lambda.empty()) a->lambda_id = id(w.lambda, "--lambda");
+  } else if (!a->mesh.empty()) {
+    if (!w.bregma.empty()) a->bregma = point(w.bregma, "--bregma");
+    if (!w.lambda.empty()) a->lambda = point(w.lambda, "--lambda");
+  } else if (!w.bregma.empty() || !w.lambda.empty()) {
+    throw InputError("--bregma and --lambda go with --ct or --mesh");
+  }
+  if (!w.dorsal.empty()) a->dorsal = point(w.dorsal, "--dorsal");
+}
+
 void RunSkull(const SkullArgs& a, const Log& log) {
   if (!(a.cloud_spacing_mm >= 0.01)) throw InputError("--cloud-spacing-mm must be >= 0.01");
   a.plan.Check();

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "validation/ground_truth/ground_truth.hpp"
 #include "validation/log.hpp"
@@ -29,6 +30,15 @@ struct SkullArgs {
   std::optional<Eigen::Vector3d> bregma, lambda, dorsal;
   std::string units = "mm";
 };
+
+// The words of --bregma and --lambda (a landmark id with --ct, X Y Z with --mesh), --dorsal
+// (X Y Z, --mesh) and --craniotomy-center-mm (x y), as the command line gives them.
+struct SkullWords {
+  std::vector<std::string> bregma, lambda, dorsal;
+  std::vector<double> centre;
+};
+// Parses them into `a` by its mode (a->ct or a->mesh set). Throws InputError naming the flag.
+void ApplySkullWords(const SkullWords& w, SkullArgs* a);
 
 // Writes skull.ply, skull.gltf (+ skull.bin), skull_color.png, skull_labels.png,
 // thickness_mm.tiff, landmarks.json, cloud_a.ply, plan.json and specimen.json (source, mesh
