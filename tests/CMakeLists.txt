@@ -112,6 +112,10 @@ add_test(NAME scene_keys
          COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_scene_keys.py
                  ${PROJECT_SOURCE_DIR})
 set_tests_properties(scene_keys PROPERTIES LABELS unit)
+# The documentation's links, the README's size and no words about the software's making.
+add_test(NAME docs_rules
+         COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_docs.py ${PROJECT_SOURCE_DIR})
+set_tests_properties(docs_rules PROPERTIES LABELS unit)
 
 # Every option of every command at its extremes (docs/robustness.md), on small valid inputs made
 # first; about 10 minutes on 2 cores.
