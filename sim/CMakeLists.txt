@@ -37,8 +37,15 @@ target_link_libraries(twin_sim
   PRIVATE embree assimp::assimp TBB::tbb fmt::fmt opencv_imgcodecs opencv_imgproc nanoflann::nanoflann)
 # EGL/OSMesa stay private: only gl_context.cpp includes them (gl_renderer.cpp and the private
 # gl_context.hpp see only GL's headers). GL is called only through pointers from the current
-# context's GetProcAddress (OpenGL::EGL brings libOpenGL along, unused).
-target_link_libraries(twin_sim PRIVATE OpenGL::EGL PkgConfig::OSMESA)
+# context's GetProcAddress (OpenGL::EGL brings libOpenGL along, unused). libOSMesa is loaded by
+# gl_context.cpp when an OSMesa context is first made (its headers only here), except in the
+# sanitizer build, which links it: LeakSanitizer (clang 14) can crash at exit on the dynamic TLS
+# of a library dlopen loaded while its threads live (llvmpipe's), as with libtorch.
+target_link_libraries(twin_sim PRIVATE OpenGL::EGL ${CMAKE_DL_LIBS})
+target_include_directories(twin_sim SYSTEM PRIVATE ${OSMESA_INCLUDE_DIRS})
+if(TWIN_SANITIZE)
+  target_link_libraries(twin_sim PRIVATE PkgConfig::OSMESA)
+endif()
 # VTK stays private: only ct_volume.cpp and ct_readers.cpp (and its private header) include it, and
 # zlib, for NIfTI headers before VTK (ct_readers.cpp).
 target_link_libraries(twin_sim PRIVATE ZLIB::ZLIB)

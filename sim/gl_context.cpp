@@ -3,17 +3,23 @@
 // of its own; and the loading of the GL entry points through the context's own GetProcAddress
 // (eglGetProcAddress or OSMesaGetProcAddress). The EGL and OSMesa headers are included here only,
 // so that they, and the window-system types they bring, stay private to this file.
+//
+// libOSMesa is loaded when an OSMesa context is first made, not linked: it links Mesa's
+// llvmpipe and so libLLVM, whose relocation at start cost every process of the program, most of
+// which never render with OSMesa, tens of milliseconds (`bench startup`).
 #include "sim/gl_context.hpp"
 
 #include <EGL/egl.h>
 #include <EGL/eglext.h>
 #include <GL/osmesa.h>
+#include <dlfcn.h>
 
 #include <cstring>
 #include <memory>
 #include <mutex>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 
 #include "fmt/format.h"
 
@@ -147,9 +153,41 @@ class EglContext final : public HeadlessContext {
   bool initialized_ = false;
 };
 
+// The four OSMesa calls, from libOSMesa loaded once (never unloaded).
+struct OsMesaApi {
+  decltype(&OSMesaCreateContextAttribs) create = nullptr;
+  decltype(&OSMesaDestroyContext) destroy = nullptr;
+  decltype(&OSMesaMakeCurrent) make_current = nullptr;
+  decltype(&OSMesaGetProcAddress) proc = nullptr;
+};
+
+const OsMesaApi& OsMesa() {
+  static const OsMesaApi api = [] {
+    void* lib = nullptr;
+    std::string errors;
+    for (const char* name : {"libOSMesa.so.8", "libOSMesa.so"}) {
+      lib = dlopen(name, RTLD_NOW | RTLD_LOCAL);
+      if (lib != nullptr) break;
+      errors += (errors.empty() ? "" : "; ") + std::string(dlerror());
+    }
+    if (lib == nullptr) Fail("OSMesa: cannot load libOSMesa (Debian's libosmesa6): " + errors);
+    OsMesaApi a;
+    auto load = [lib](auto* fn, const char* name) {
+      *fn = reinterpret_cast<std::remove_pointer_t<decltype(fn)>>(dlsym(lib, name));
+      if (*fn == nullptr) Fail(fmt::format("OSMesa: libOSMesa has no {}", name));
+    };
+    load(&a.create, "OSMesaCreateContextAttribs");
+    load(&a.destroy, "OSMesaDestroyContext");
+    load(&a.make_current, "OSMesaMakeCurrent");
+    load(&a.proc, "OSMesaGetProcAddress");
+    return a;
+  }();
+  return api;
+}
+
 class OsMesaContext final : public HeadlessContext {
  public:
-  OsMesaContext() {
+  OsMesaContext() : api_(OsMesa()) {
     const int attribs[] = {OSMESA_FORMAT,
                            OSMESA_RGBA,
                            OSMESA_DEPTH_BITS,
@@ -165,20 +203,21 @@ class OsMesaContext final : public HeadlessContext {
                            OSMESA_CONTEXT_MINOR_VERSION,
                            3,
                            0};
-    context_ = OSMesaCreateContextAttribs(attribs, nullptr);
+    context_ = api_.create(attribs, nullptr);
     if (context_ == nullptr) Fail("OSMesa: cannot create an OpenGL 3.3 core context");
   }
-  ~OsMesaContext() override { OSMesaDestroyContext(context_); }
+  ~OsMesaContext() override { api_.destroy(context_); }
 
   void MakeCurrent() override {
     // The window-system buffer is never drawn to (everything goes to framebuffer objects).
-    if (!OSMesaMakeCurrent(context_, buffer_, GL_UNSIGNED_BYTE, 1, 1))
+    if (!api_.make_current(context_, buffer_, GL_UNSIGNED_BYTE, 1, 1))
       Fail("OSMesa: OSMesaMakeCurrent failed");
   }
-  void Release() override { OSMesaMakeCurrent(nullptr, nullptr, 0, 0, 0); }
-  GlProc Proc(const char* name) const override { return OSMesaGetProcAddress(name); }
+  void Release() override { api_.make_current(nullptr, nullptr, 0, 0, 0); }
+  GlProc Proc(const char* name) const override { return api_.proc(name); }
 
  private:
+  const OsMesaApi& api_;
   OSMesaContext context_ = nullptr;
   unsigned char buffer_[4] = {0, 0, 0, 0};
 };

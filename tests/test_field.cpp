@@ -298,6 +298,12 @@ TEST(DefaultLocateModel, FindsTheTwinsPointsAndMarksNoWrongPointOnThePhotographs
   constexpr double kMinFound = 0.6, kMaxMedianMm = 0.15;
   EXPECT_GE(t.at("found_fraction").get<double>(), kMinFound) << t.dump(2);
   EXPECT_LE(t.at("median_2d_mm").get<double>(), kMaxMedianMm) << t.dump(2);
+  // A found pair was read the right way up (the twin's heads point up within 45 degrees).
+  for (const nlohmann::json& c : io::ReadJson(dir / "lt.json").at("cases")) {
+    if (c.at("found").get<bool>()) {
+      EXPECT_FALSE(c.at("upside_down").get<bool>()) << c.dump();
+    }
+  }
   // The photographs: whatever is reported as found lies within a millimetre of the hand marks
   // (a point further off is a wrong point, the worst output the command can give).
   const testing::Result photos = RunCli(
@@ -311,6 +317,7 @@ TEST(DefaultLocateModel, FindsTheTwinsPointsAndMarksNoWrongPointOnThePhotographs
     if (!c.at("found").get<bool>()) continue;
     EXPECT_LT(c.at("bregma_error_mm").get<double>(), kWrongMm) << c.dump();
     EXPECT_LT(c.at("lambda_error_mm").get<double>(), kWrongMm) << c.dump();
+    EXPECT_EQ(c.at("upside_down"), c.at("truth_upside_down")) << c.dump();
   }
   // --limit takes the truth's first rows, as for a dataset.
   const testing::Result two = RunCli(

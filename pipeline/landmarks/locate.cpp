@@ -483,6 +483,7 @@ LocateResult Locate(const cv::Mat& bgr, std::optional<double> pixel_um, const Se
       }
       cv::Mat labels = model.Segment(turned);
       LocateResult r = LocateFromLabels(labels, um / kx, o);
+      r.upside_down = upside_down;
       // Back to the working image.
       const double w = work.cols - 1.0, h = work.rows - 1.0;
       if (upside_down) {

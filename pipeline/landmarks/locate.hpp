@@ -84,7 +84,8 @@ struct LocateResult {
   bool pair_measured = false;
   int midline_pixels = 0;                  // inliers of the midline fit
   int suture_pixels[5] = {0, 0, 0, 0, 0};  // per class 0..4 (classes 1-4: the sutures)
-  cv::Mat labels;                          // the segmenter's labels at the input's size (nearest)
+  bool upside_down = false;  // Locate: the points were read off the image turned by 180 degrees
+  cv::Mat labels;            // the segmenter's labels at the input's size (nearest)
 };
 
 // Locates bregma and lambda from labels already computed at `pixel_um` (CV_8U class ids of

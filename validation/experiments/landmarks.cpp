@@ -183,6 +183,8 @@ void AddCase(const LandmarksOptions& o, const cv::Mat& bgr, const pipeline::Loca
   c.lambda_parietal_fill = res.lambda.parietal_fill;
   c.bregma_slope = res.bregma.slope;
   c.lambda_slope = res.lambda.slope;
+  c.upside_down = res.upside_down;
+  c.truth_upside_down = bregma.y() > lambda.y();
   if (c.found) {
     c.bregma_error_px = (res.bregma.px - bregma).norm();
     c.lambda_error_px = (res.lambda.px - lambda).norm();
@@ -352,6 +354,8 @@ nlohmann::json ToJson(const LandmarksResult& r) {
                         {"lambda_parietal_fill", num(c.lambda_parietal_fill)},
                         {"bregma_slope", num(c.bregma_slope)},
                         {"lambda_slope", num(c.lambda_slope)},
+                        {"upside_down", c.upside_down},
+                        {"truth_upside_down", c.truth_upside_down},
                         {"ms", c.ms}};
     if (c.found) {
       e["bregma_error_mm"] = c.bregma_error_mm;

@@ -50,6 +50,9 @@ struct LandmarkCase {
   double bregma_bend_mm = std::nan(""), lambda_bend_mm = std::nan("");  // LandmarkPoint::bend_mm
   double bregma_parietal_fill = std::nan(""), lambda_parietal_fill = std::nan("");
   double bregma_slope = std::nan(""), lambda_slope = std::nan("");
+  // The way up the points were read (LocateResult::upside_down; when not found, the way up whose
+  // labels are reported) and the truth's (bregma below lambda in the image).
+  bool upside_down = false, truth_upside_down = false;
   double ms = 0;
   // Sequences: bregma_mm (left camera frame, stereo depth) against the exact landmark; NaN
   // where the pair gave no depth there.

@@ -29,6 +29,7 @@ nlohmann::json LocateResultJson(const pipeline::LocateResult& r) {
   for (int c = 1; c <= 4; ++c)
     sutures[io::LabelTable()[static_cast<size_t>(c)].name] = r.suture_pixels[c];
   j["suture_pixels"] = sutures;
+  j["upside_down"] = r.upside_down;
   for (const auto& [name, p] : {std::pair{"bregma", &r.bregma}, std::pair{"lambda", &r.lambda}}) {
     j[std::string(name) + "_confidence"] = p->confidence;
     j[std::string(name) + "_suture_pixels"] = p->suture_pixels;
