@@ -168,7 +168,8 @@ const OsMesaApi& OsMesa() {
     for (const char* name : {"libOSMesa.so.8", "libOSMesa.so"}) {
       lib = dlopen(name, RTLD_NOW | RTLD_LOCAL);
       if (lib != nullptr) break;
-      errors += (errors.empty() ? "" : "; ") + std::string(dlerror());
+      const char* e = dlerror();
+      errors += (errors.empty() ? "" : "; ") + std::string(e != nullptr ? e : name);
     }
     if (lib == nullptr) Fail("OSMesa: cannot load libOSMesa (Debian's libosmesa6): " + errors);
     OsMesaApi a;

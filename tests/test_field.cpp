@@ -268,7 +268,7 @@ namespace {
 
 const fs::path kLocateModel = fs::path(TWIN_SOURCE_DIR) / "assets" / "locate" / "model.pt";
 
-// The committed locate model (README, "Sim-to-real"): on freshly drawn twin images of unseen
+// The committed locate model (docs/segmentation.md, "Sim-to-real"): on freshly drawn twin images of unseen
 // specimens it finds both points near the exact projections, and on the real photographs a point
 // it reports is never a wrong one.
 TEST(DefaultLocateModel, FindsTheTwinsPointsAndMarksNoWrongPointOnThePhotographs) {

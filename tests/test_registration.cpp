@@ -299,11 +299,14 @@ TEST(Registration, OptionsAreCheckedAtTheBoundary) {
   other.model.voxel_mm = 0.5;
   other.model.descriptor = Descriptor::kFpfh;
   expect_error(other, "RegistrationOptions.model differs from the options the model was prepared");
-  RegistrationOptions unset = good;
+  RegistrationOptions unset = good, derived = good;
   unset.model = ModelOptions{};
-  const RegistrationResult a = Register(prepared, view, good), b = Register(prepared, view, unset);
+  derived.model = prepared.options();  // the derived lengths filled in
+  const RegistrationResult a = Register(prepared, view, good), b = Register(prepared, view, unset),
+                           c = Register(prepared, view, derived);
   ASSERT_TRUE(a.success) << a.reason;
   EXPECT_EQ(a.target_from_source.matrix(), b.target_from_source.matrix());
+  EXPECT_EQ(a.target_from_source.matrix(), c.target_from_source.matrix());
   EXPECT_EQ(b.used.voxel_mm, 0.2);
 }
 

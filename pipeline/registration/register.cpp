@@ -551,7 +551,7 @@ RegistrationResult Register(const PreparedModel& model, const io::ColoredCloud& 
                             const RegistrationOptions& o) {
   const auto t0 = std::chrono::steady_clock::now();
   o.Check();
-  if (!(o.model == ModelOptions{}) && !(o.model == model.given()))
+  if (!(o.model == ModelOptions{}) && !(o.model == model.given()) && !(o.model == model.options()))
     throw InputError(
         "RegistrationOptions.model differs from the options the model was prepared with, and "
         "Register cannot change them: prepare the model with these options "

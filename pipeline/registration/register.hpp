@@ -83,7 +83,7 @@ struct ModelOptions {
   double icp_voxel_mm = 0;          // grid of the clouds ICP works on; 0: 0.35 v
   double icp_normal_radius_mm = 0;  // neighbourhood of the ICP normals and gradients; 0: 2 v
   // The ICP target's intensity gradients from only the nearest this many points of that
-  // neighbourhood (the point included); 0: 16 (README, registration); -1: all of them.
+  // neighbourhood (the point included); 0: 16 (docs/registration.md); -1: all of them.
   int icp_gradient_neighbours = 0;
   // Weight of the colour context appended to FPFH (the mean colour of the neighbours in the
   // label context's three shells): holes and paint on a plane are invisible to FPFH. 0: geometry
@@ -119,17 +119,18 @@ struct RansacOptions {
 // Per call: nothing here changes the prepared model.
 struct RegistrationOptions {
   // What PreparedModel(source, options) prepares the model with. Register uses the model's own
-  // (model.options()) and refuses options whose `model` is neither the default nor what the
-  // model was prepared with: a change here has no effect without preparing the model again.
+  // (model.options()) and refuses options whose `model` is none of the default, what the model
+  // was given (model.given()) and what it was prepared with (model.options()): a change here
+  // has no effect without preparing the model again.
   ModelOptions model;
   RansacOptions ransac;
   OrientationConstraint constraint;
   // Colored ICP, the photometric term weighted 0.1: on the twin's skull sequence this beat
-  // Open3D's default 0.968 (README, registration). Register sets icp.same_class from
+  // Open3D's default 0.968 (docs/registration.md). Register sets icp.same_class from
   // icp_classes, icp.geometric_scale_mm from icp_geometric_scale_mm and icp.max_correspondence_mm
   // from the stages below. The stages before the last stop at a relative change of 1e-3: on the
   // skull sequence that saves a third of the iterations and moves no pose by more than 0.001 mm
-  // (README, registration).
+  // (docs/registration.md).
   IcpOptions icp{.colored = true, .lambda_geometric = 0.9, .coarse_relative = 1e-3};
   ClassRule icp_classes = ClassRule::kAuto;
   // Sets icp.geometric_scale_mm, the length the colored ICP's geometric residuals are measured
@@ -153,7 +154,7 @@ struct RegistrationOptions {
   // reaches, and the start that ends with the higher fitness at the last reach is kept. The
   // global fit of another individual can be far off at the site (0.9 mm at bregma on the
   // micro-CT strains), and from there the region's short reaches alone can stop in a local
-  // minimum (0.7 mm off, 0.05 lower fitness: README, "Registration on real skulls").
+  // minimum (0.7 mm off, 0.05 lower fitness: docs/registration.md, "Registration on real skulls").
   bool roi_wide_start = true;
   // ICP turning its start by more than this means the start was wrong ("divergence"), deg.
   double max_icp_turn_deg = 45;

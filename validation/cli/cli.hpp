@@ -24,7 +24,6 @@ namespace twin::validation::cli {
 using program::AddNumber;
 using program::Command;
 using program::Commands;
-using program::InRange;
 using program::kMaxSeed;
 using program::OverPreset;
 using program::Sinks;

@@ -2,7 +2,6 @@
 // reads; the typed result is written as JSON.
 #include <functional>
 
-#include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/io/files.hpp"
 #include "validation/cli/cli.hpp"

@@ -1,8 +1,5 @@
-#include <cmath>
-#include <cstdlib>
 #include <memory>
 
-#include "fmt/format.h"
 #include "pipeline/io/errors.hpp"
 #include "pipeline/registration/register.hpp"
 #include "sim/scene.hpp"

@@ -1,6 +1,5 @@
 // `mscs-twin skull`: the command's options; the work is validation/specimens/skull_files.
 #include <memory>
-#include <string>
 
 #include "validation/cli/cli.hpp"
 #include "validation/specimens/skull_files.hpp"

@@ -1,6 +1,7 @@
 // `mscs-twin sweep` (run, merge, on Slurm) and `mscs-twin report`.
 #include <unistd.h>
 
+#include <cstdlib>
 #include <memory>
 
 #include "validation/cli/cli.hpp"

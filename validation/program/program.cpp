@@ -1,5 +1,6 @@
 #include "validation/program/program.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>

@@ -1,5 +1,5 @@
-// The segmenter's commands' work on files (train-seg's record, locate, tune-seg), for the command
-// line and its tests: segment_files.hpp says what each reads and writes.
+// The segmenter's commands' work on files (train-seg and its record, segment, locate, tune-seg),
+// for the command line and its tests: segment_files.hpp says what each reads and writes.
 #include "validation/segmentation/segment_files.hpp"
 
 #include <cmath>

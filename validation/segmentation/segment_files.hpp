@@ -1,7 +1,7 @@
 // The segmenter's commands' work on files: `train-seg` and its record, `segment`, `locate` and
-// `tune-seg`. The
-// command line (validation/cli/segment_commands.cpp) parses into these and calls them. Pixels are
-// the input image's; 3-D points are mm in the left camera frame of a pinhole calibration.
+// `tune-seg`. The command line (validation/cli/segment_commands.cpp) parses into these and calls
+// them. Pixels are the input image's; 3-D points are mm in the left camera frame of a pinhole
+// calibration.
 #pragma once
 
 #include <filesystem>
