@@ -268,9 +268,9 @@ namespace {
 
 const fs::path kLocateModel = fs::path(TWIN_SOURCE_DIR) / "assets" / "locate" / "model.pt";
 
-// The committed locate model (docs/segmentation.md, "Sim-to-real"): on freshly drawn twin images of unseen
-// specimens it finds both points near the exact projections, and on the real photographs a point
-// it reports is never a wrong one.
+// The committed locate model (docs/segmentation.md, "Sim-to-real"): on freshly drawn twin images of
+// unseen specimens it finds both points near the exact projections, and on the real photographs a
+// point it reports is never a wrong one.
 TEST(DefaultLocateModel, FindsTheTwinsPointsAndMarksNoWrongPointOnThePhotographs) {
   TempDir dir;
   ASSERT_TRUE(fs::exists(kLocateModel)) << "the locate model is committed under assets/locate";
