@@ -1,6 +1,6 @@
-// Hostile and broken input (docs/robustness.md, "Hostile input, limits and interrupted runs"): every case gives one
-// line on stderr naming the input, a non-zero exit below 128 (no crash), no hang, no output of
-// the failed command, and earlier results left as they were.
+// Hostile and broken input (docs/robustness.md, "Hostile input, limits and interrupted runs"):
+// every case gives one line on stderr naming the input, a non-zero exit below 128 (no crash), no
+// hang, no output of the failed command, and earlier results left as they were.
 #include <fcntl.h>
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
