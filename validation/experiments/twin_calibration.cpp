@@ -150,8 +150,8 @@ Calibrations Calibrate(const sim::Scene& base, const pipeline::SgbmOptions& sgbm
     }
     // The absolute scale: the speckled plate on the stage again, over 30 mm (3 mm steps) around
     // the convergence plane: the distance's error falls with the travel (20 mm gave 0.15-0.24
-    // mm, 30 mm 0.01-0.05 mm on the plate alone; docs/stereo.md, "Absolute depth"). The plate at height
-    // 0 is stage_z0 from the perspective centres (rig z = 0).
+    // mm, 30 mm 0.01-0.05 mm on the plate alone; docs/stereo.md, "Absolute depth"). The plate at
+    // height 0 is stage_z0 from the perspective centres (rig z = 0).
     pipeline::StageImages stage;
     stage.sgbm = sgbm;
     const double stage_z0 = zc + 5 * kStageStepMm * k;
