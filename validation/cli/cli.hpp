@@ -52,6 +52,9 @@ void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o);
 void AddBackendOptions(CLI::App* cmd, std::optional<std::string>* backend,
                        std::optional<std::string>* gl_context);
 
+// --icp-gradient-neighbours (register, experiment registration): ModelOptions'
+// icp_gradient_neighbours, 0 derived (16), -1 all.
+CLI::Option* AddIcpGradientNeighboursOption(CLI::App* cmd, int* neighbours);
 // The registration's flags (register --help) over a method preset; --nominal-rotation-deg's
 // angles go to `nominal_rotation_deg` (extrinsic x, y, z), turned into the constraint later.
 void AddRegistrationOptions(CLI::App* cmd, OverPreset<pipeline::RegistrationOptions>* p,

@@ -109,9 +109,7 @@ void AddExperimentCommands(CLI::App& app, const Sinks& sinks, Commands* out) {
         cmd->add_option("--segment-model", o->segment_model,
                         "Cloud B from this segmenter's labels (train-seg) instead of the rendered "
                         "ones");
-        AddNumber(cmd, "--icp-gradient-neighbours", &o->icp_gradient_neighbours, -1, 1e6,
-                  "Colour gradients of the ICP target from this many nearest points (0: "
-                  "16, -1: all within the normal radius)");
+        AddIcpGradientNeighboursOption(cmd, &o->icp_gradient_neighbours);
         CLI::Option* bag = cmd->add_option(
             "--bag", o->bag,
             "The frames from this bag (.mcap, .bag: `render --bag` of the scene), scored against "

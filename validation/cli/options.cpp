@@ -56,6 +56,12 @@ void AddSgbmOptions(CLI::App* cmd, pipeline::SgbmOptions* o) {
                 "-min) by widening both views with their edge column");
 }
 
+CLI::Option* AddIcpGradientNeighboursOption(CLI::App* cmd, int* neighbours) {
+  return AddNumber(cmd, "--icp-gradient-neighbours", neighbours, -1, 1e6,
+                   "Colour gradients of the ICP target from this many nearest points (0: 16, -1: "
+                   "all within the normal radius)");
+}
+
 void AddRegistrationOptions(CLI::App* cmd, OverPreset<pipeline::RegistrationOptions>* p,
                             std::vector<double>* nominal_rotation_deg) {
   using Options = pipeline::RegistrationOptions;
@@ -126,10 +132,9 @@ void AddRegistrationOptions(CLI::App* cmd, OverPreset<pipeline::RegistrationOpti
          1e6, "FPFH normal radius (mm; default: derived)");
   p->Add(cmd, "--icp-voxel-mm", &Options::model, &pipeline::ModelOptions::icp_voxel_mm, 0, 1e6,
          "ICP grid (mm; default: derived)");
-  p->Add(cmd, "--icp-gradient-neighbours", &Options::model,
-         &pipeline::ModelOptions::icp_gradient_neighbours, -1, 1e6,
-         "Colour gradients of the ICP target from this many nearest points (0: 16, -1: all "
-         "within the normal radius)");
+  p->Effect(AddIcpGradientNeighboursOption(cmd, &g.model.icp_gradient_neighbours), [p](Options& o) {
+    o.model.icp_gradient_neighbours = p->given.model.icp_gradient_neighbours;
+  });
   p->Add(cmd, "--inlier-mm", &Options::ransac, &pipeline::RansacOptions::inlier_mm, 0, 1e6,
          "RANSAC inlier distance (mm; default: derived)");
   p->Add(cmd, "--ransac-iterations", &Options::ransac, &pipeline::RansacOptions::iterations, 1, 1e7,
