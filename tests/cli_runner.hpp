@@ -29,12 +29,13 @@ inline std::string Q(const std::filesystem::path& p) {
   return q;
 }
 
-inline std::string Slurp(const std::filesystem::path& p) {
-  std::ifstream in(p);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
+#ifdef TWIN_SOURCE_DIR
+// `render` of tests/data/scenes/mesh_object.yaml, its one mesh read from `mesh`.
+inline std::string RenderMesh(const std::filesystem::path& mesh) {
+  return "render " + Q(TestData("scenes/mesh_object.yaml")) + " --set " +
+         Q("objects.0.path=" + mesh.string());
 }
+#endif
 
 // Every file under `root`: its path relative to `root` -> its bytes (for byte-for-byte runs).
 inline std::map<std::string, std::string> FilesUnder(const std::filesystem::path& root) {

@@ -19,6 +19,7 @@ namespace {
 using testing::ExpectCleanFailure;
 using ::testing::HasSubstr;
 using testing::Q;
+using testing::RenderMesh;
 using testing::Result;
 using testing::RunCli;
 using testing::Slurp;
@@ -30,12 +31,6 @@ using testing::WriteText;
 std::string RenderPlate() {
   return "render " + Q(TestData("scenes/plate.yaml")) +
          " --set 'objects.0.pose.translation_mm=[0, 0, 490]'";
-}
-
-// `render` of one mesh object, read from `mesh`.
-std::string RenderMesh(const std::filesystem::path& mesh) {
-  return "render " + Q(TestData("scenes/mesh_object.yaml")) + " --set " +
-         Q("objects.0.path=" + mesh.string());
 }
 
 TEST(Cli, UnknownKey) {

@@ -17,6 +17,7 @@
 #include "pipeline/io/files.hpp"
 #include "sim/renderer.hpp"
 #include "sim/scene.hpp"
+#include "test_scenes.hpp"
 #include "test_util.hpp"
 
 namespace twin::sim {
@@ -29,6 +30,7 @@ void PrintTo(GlContext c, std::ostream* os) {
 namespace twin {
 namespace {
 
+using testing::FrontoParallelPlate;
 using testing::ReadTestScene;
 
 constexpr double kDepthTolMm = 1e-3;      // interior pixels, GL vs Embree
@@ -170,15 +172,6 @@ void ExpectAgreement(const std::string& name, const sim::Scene& scene, sim::GlCo
   EXPECT_LT(vpar_max, kDisparityTolPx);
   EXPECT_LT(one, interior.total() / 200) << "visible in the right camera by one backend only";
   EXPECT_LT(normal_max, 1e-3);
-}
-
-// The overrides of test_render.cpp's fronto-parallel plate (fronto_parallel_plate.yaml).
-std::vector<std::string> FrontoParallelPlate(double distance_mm, const std::string& distortion) {
-  const double phi = 7.0 * std::numbers::pi / 180;
-  const double b = 2 * 499.82 * std::tan(phi);
-  return {"rig.distortion=" + distortion,
-          fmt::format("objects.0.pose.translation_mm=[{:.17g}, 0, {:.17g}]",
-                      -b / 2 + distance_mm * std::sin(phi), distance_mm * std::cos(phi))};
 }
 
 const std::vector<std::string> kDistortion = {"rig.distortion.k1=3.0", "rig.distortion.p1=0.001",

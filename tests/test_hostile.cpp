@@ -22,20 +22,14 @@ namespace {
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 using testing::Q;
+using testing::RenderMesh;
 using testing::Result;
 using testing::RunCli;
 using testing::Slurp;
 using testing::TempDir;
-using testing::TestData;
 using testing::WriteText;
 
 std::string Head(const fs::path& p, size_t bytes) { return Slurp(p).substr(0, bytes); }
-
-// `render` of one mesh object, read from `mesh`.
-std::string RenderMesh(const fs::path& mesh) {
-  return "render " + Q(TestData("scenes/mesh_object.yaml")) + " --set " +
-         Q("objects.0.path=" + mesh.string());
-}
 
 // One frame of the default scene and a one-frame registration experiment (calibration files and
 // clouds), made once per build of the CLI in the build tree's test cache and shared by the suite's

@@ -17,12 +17,14 @@
 #include "sim/objects.hpp"
 #include "sim/renderer.hpp"
 #include "sim/scene.hpp"
+#include "test_scenes.hpp"
 #include "test_util.hpp"
 #include "validation/render/render_files.hpp"
 
 namespace twin {
 namespace {
 
+using testing::FrontoParallelPlate;
 using testing::ReadTestScene;
 using testing::TempDir;
 using testing::TestData;
@@ -200,18 +202,6 @@ TEST(GroundTruth, DisparityAgreesWithReprojectedDepthUnderDistortion) {
   CheckDisparityAgainstDepth(RenderScene(
       sim::DefaultSceneText(), {"rig.distortion.k1=3.0", "rig.distortion.p1=0.001",
                                 "rig.distortion_right.k1=-2.0", "rig.distortion_right.p2=0.002"}));
-}
-
-// The overrides of fronto_parallel_plate.yaml that put it at `distance_mm` from the left camera.
-std::vector<std::string> FrontoParallelPlate(double distance_mm, const std::string& distortion) {
-  // Facing the left camera squarely: rig_from_plate = rig_from_left * T(0, 0, d) * Rx(180).
-  // rig_from_left is Ry(phi), so the rotation is Ry(7) Rx(180) and the centre is
-  // (-B/2 + d sin(phi), 0, d cos(phi)).
-  const double phi = 7.0 * std::numbers::pi / 180;
-  const double b = 2 * 499.82 * std::tan(phi);
-  return {"rig.distortion=" + distortion,
-          fmt::format("objects.0.pose.translation_mm=[{:.17g}, 0, {:.17g}]",
-                      -b / 2 + distance_mm * std::sin(phi), distance_mm * std::cos(phi))};
 }
 
 TEST(GroundTruth, FrontoParallelPlateDepthIsAnalytic) {

@@ -37,6 +37,14 @@ class TempDir {
   std::filesystem::path path_;
 };
 
+// The file's bytes; empty when it cannot be read.
+inline std::string Slurp(const std::filesystem::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
 inline void WriteText(const std::filesystem::path& path, const std::string& text) {
   std::ofstream out(path, std::ios::binary);
   out << text;
@@ -74,11 +82,8 @@ inline std::filesystem::path TestData(const std::string& name) {
 // file throws rather than parsing as an empty scene.
 inline std::string ReadTestScene(const std::string& name) {
   const std::filesystem::path path = TestData("scenes/" + name);
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw std::runtime_error("cannot read " + path.string());
-  std::stringstream text;
-  text << in.rdbuf();
-  return text.str();
+  if (!std::filesystem::is_regular_file(path)) throw std::runtime_error("no " + path.string());
+  return Slurp(path);
 }
 #endif
 
